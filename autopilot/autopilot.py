@@ -1,0 +1,169 @@
+"""The flight software of one vehicle: sensor frames in, rotor commands out.
+
+    ap = Autopilot(geometry)              # geometry: mass, inertia, rotors
+    commands = ap.update(sensor_frame)    # call at IMU_GYRO_RATEMAX
+
+One update runs: estimator -> (every MPC loop period) commander, navigator and position
+control -> attitude control -> rate control -> mixer. Offboard setpoints may enter at any
+level of the cascade (trajectory, attitude, rates, rotors).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.commander import Commander, OffboardSetpoint
+from autopilot.control import (
+    AttitudeController,
+    Mixer,
+    MultirotorGeometry,
+    PositionController,
+    RateController,
+)
+from autopilot.estimator import Estimate, Estimator
+from autopilot.events import Event
+from autopilot.land_detector import LandDetector
+from autopilot.mathutil import quat_from_euler, yaw_from_quat
+from autopilot.modes import FlightMode
+from autopilot.params import ParameterError, ParameterStore
+from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
+from sitl.interface import SensorFrame
+
+
+class AutopilotFault(RuntimeError):
+    """The flight software met a state it cannot fly with (non-finite estimate)."""
+
+
+@dataclass(frozen=True, slots=True)
+class ControlStatus:
+    """The cascade's last setpoints, for logs and analysis."""
+
+    trajectory: TrajectorySetpoint | None
+    attitude: AttitudeSetpoint | None
+    rates_sp: tuple[float, float, float]
+    thrust: float
+    commands: tuple[float, ...]
+
+
+class Autopilot:
+    def __init__(
+        self,
+        geometry: MultirotorGeometry,
+        params: ParameterStore | None = None,
+        declination_rad: float = 0.0,
+    ) -> None:
+        self.geometry = geometry
+        self.params = params or ParameterStore()
+        p = self.params
+        if p["IMU_GYRO_RATEMAX"] % p["MPC_LOOP_HZ"]:
+            raise ParameterError(
+                f"IMU_GYRO_RATEMAX ({p['IMU_GYRO_RATEMAX']}) must be a multiple of MPC_LOOP_HZ ({p['MPC_LOOP_HZ']})"
+            )
+        self.estimator = Estimator(declination_rad)
+        self.commander = Commander(p)
+        self.position_control = PositionController(p, geometry)
+        self.attitude_control = AttitudeController(p)
+        self.rate_control = RateController(p, geometry.inertia_kg_m2)
+        self.mixer = Mixer(geometry)
+        self.land_detector = LandDetector(geometry.hover_thrust)
+        self.estimate: Estimate | None = None
+        self.status = ControlStatus(None, None, (0.0, 0.0, 0.0), 0.0, (0.0,) * len(geometry.rotors))
+        self._tick = 0
+        self._outer_every = p["IMU_GYRO_RATEMAX"] // p["MPC_LOOP_HZ"]
+        self._dt = 1.0 / p["IMU_GYRO_RATEMAX"]
+        self._att_sp: AttitudeSetpoint | None = None
+        self._traj_sp: TrajectorySetpoint | None = None
+        p.subscribe(self._on_param)
+
+    def _on_param(self, name: str, value: float) -> None:
+        if name in ("IMU_GYRO_RATEMAX", "MPC_LOOP_HZ"):
+            return  # loop rates take effect at the next boot, as in PX4
+        for c in (self.position_control, self.attitude_control, self.rate_control):
+            c.apply_params(self.params)
+
+    # -- the loop ---------------------------------------------------------------------------
+    def update(self, frame: SensorFrame, estimate: Estimate | None = None) -> list[float]:
+        """One control tick. `estimate` replaces the estimator's output (ground-truth runs)."""
+        est = self.estimator.update(frame) if estimate is None else estimate
+        if not all(math.isfinite(c) for c in (*est.position_ned_m, *est.velocity_ned_m_s, *est.quaternion)):
+            raise AutopilotFault(f"t={est.time_us / 1e6:.3f} s: estimate became non-finite: {est}")
+        self.estimate = est
+        cmd = self.commander
+        if self._tick % self._outer_every == 0:
+            self._outer_loop(est)
+        self._tick += 1
+        if not cmd.armed:
+            return self._output(None, (0.0, 0.0, 0.0), 0.0, [0.0] * len(self.geometry.rotors))
+        if self._idle_on_ground():
+            self._reset_integrators()
+            idle = self.params["MOT_SPIN_IDLE"]
+            return self._output(None, (0.0, 0.0, 0.0), 0.0, [idle] * len(self.geometry.rotors))
+        sp = cmd.offboard_setpoint if cmd.mode is FlightMode.OFFBOARD else None
+        if isinstance(sp, RotorSetpoint):
+            return self._output(None, (0.0, 0.0, 0.0), 0.0, list(sp.commands))
+        if isinstance(sp, RateSetpoint):
+            rates_sp, thrust = sp.rates_frd_rad_s, sp.thrust
+        else:
+            att = sp if isinstance(sp, AttitudeSetpoint) else self._att_sp
+            if att is None:
+                att = AttitudeSetpoint(quat_from_euler(0.0, 0.0, yaw_from_quat(est.quaternion)), 0.0)
+            rates_sp = self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
+            thrust = att.thrust
+        torque = self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed)
+        commands = self.mixer.mix(thrust * self.geometry.max_thrust_n, torque)
+        return self._output(att if not isinstance(sp, RateSetpoint) else None, rates_sp, thrust, commands)
+
+    def _outer_loop(self, est: Estimate) -> None:
+        cmd = self.commander
+        dt = self._outer_every * self._dt
+        task = cmd.task
+        descending = task is not None and task.landing
+        self.land_detector.update(est, self.status.thrust, cmd.armed, descending, dt)
+        cmd.observe(est, self.land_detector.landed)
+        task = cmd.task
+        if not cmd.armed:
+            self._traj_sp = self._att_sp = None
+            return
+        sp = cmd.offboard_setpoint if cmd.mode is FlightMode.OFFBOARD else None
+        if cmd.mode is FlightMode.OFFBOARD:
+            traj = sp if isinstance(sp, TrajectorySetpoint) else None
+        else:
+            traj = task.update(est, cmd.time_s) if task is not None else None
+        self._traj_sp = traj
+        if traj is not None:
+            self._att_sp = self.position_control.update(traj, est, dt)
+        elif not isinstance(sp, AttitudeSetpoint | RateSetpoint | RotorSetpoint):
+            self._att_sp = None
+
+    def _idle_on_ground(self) -> bool:
+        cmd = self.commander
+        if not self.land_detector.landed:
+            return False
+        flying_modes = (FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD)
+        return cmd.mode not in flying_modes or (cmd.task is not None and cmd.task.landing)
+
+    def _reset_integrators(self) -> None:
+        self.rate_control.reset()
+        self.position_control.reset()
+
+    def _output(self, att, rates_sp, thrust, commands) -> list[float]:  # noqa: ANN001
+        self.status = ControlStatus(self._traj_sp, att, rates_sp, thrust, tuple(commands))
+        return commands
+
+    # -- convenience ----------------------------------------------------------------------
+    def drain_events(self) -> list[Event]:
+        events = list(self.commander.events)
+        self.commander.events.clear()
+        return events
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.commander.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    def set_offboard(self, sp: OffboardSetpoint) -> None:
+        self.commander.set_offboard_setpoint(sp)

@@ -1,0 +1,201 @@
+"""Commander: arming, flight mode changes and failsafes, with PX4's rules and refusals.
+
+Every request answers with a Reply (a MAVLink MAV_RESULT and a reason); every change and
+refusal is also an Event for the log and for STATUSTEXT.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from autopilot import navigator as nav
+from autopilot.estimator import Estimate
+from autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
+from autopilot.mathutil import NAN, Vec3, yaw_from_quat
+from autopilot.mission import MissionItem
+from autopilot.modes import FlightMode
+from autopilot.params import ParameterStore
+from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
+
+OffboardSetpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorSetpoint
+
+
+class Commander:
+    def __init__(self, params: ParameterStore) -> None:
+        self.params = params
+        self.armed = False
+        self.mode = FlightMode.AUTO_LOITER
+        self.task: nav.Task | None = None
+        self.home: Vec3 | None = None  # local NED, set at arming
+        self.mission: list[MissionItem] = []
+        self.mission_task: nav.MissionTask | None = None
+        self.offboard_setpoint: OffboardSetpoint | None = None
+        self.offboard_time_s = -math.inf
+        self.events: deque[Event] = deque(maxlen=1000)
+        self.time_us = 0
+        self._est: Estimate | None = None
+        self._landed = True
+        self._landed_since_s: float | None = None
+        self._flew = False
+        self._takeoff_alt = NAN
+
+    # -- inputs from the autopilot each tick ------------------------------------------------
+    def observe(self, est: Estimate, landed: bool) -> None:
+        """Latest estimate and land state; runs the automatic transitions and failsafes."""
+        self.time_us = est.time_us
+        self._est = est
+        t = self.time_s
+        if landed and not self._landed:
+            self._event(Severity.INFO, "Landing detected")
+            self._landed_since_s = t
+        self._landed = landed
+        if not landed:
+            self._landed_since_s = None
+        if not landed:
+            self._flew = True
+        if self.armed and landed and self._landed_since_s is not None:
+            timeout = self.params["COM_DISARM_LAND"] if self._flew else self.params["COM_DISARM_PRFLT"]
+            if t - self._landed_since_s >= timeout:
+                self._disarm("Disarmed by landing" if self._flew else "Disarmed: no takeoff after arming")
+        if self.armed and self.mode is FlightMode.AUTO_TAKEOFF and self.task is not None and self.task.done:
+            self._switch(FlightMode.AUTO_LOITER, "takeoff complete")
+        offboard_lost = t - self.offboard_time_s > self.params["COM_OF_LOSS_T"]
+        if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
+            self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
+            self._switch(FlightMode.AUTO_LOITER, "offboard loss")
+
+    @property
+    def time_s(self) -> float:
+        return self.time_us * 1e-6
+
+    @property
+    def landed(self) -> bool:
+        return self._landed
+
+    # -- requests ----------------------------------------------------------------------------
+    def arm(self, force: bool = False, checks: list[str] | None = None) -> Reply:
+        if self.armed:
+            return ACCEPTED
+        if not force:
+            failed = checks if checks is not None else self.preflight_failures()
+            if failed:
+                return self._refuse(CommandResult.DENIED, f"Arming denied: {failed[0]}")
+        est = self._est
+        if est is None:
+            return self._refuse(CommandResult.TEMPORARILY_REJECTED, "Arming denied: no estimate yet")
+        self.armed = True
+        self._flew = False
+        self.home = est.position_ned_m
+        self._landed_since_s = self.time_s  # the idle timeout also disarms a vehicle that never takes off
+        self._switch(FlightMode.AUTO_LOITER if self.mode is not FlightMode.OFFBOARD else self.mode, "armed")
+        self._event(Severity.INFO, "Armed")
+        return ACCEPTED
+
+    def preflight_failures(self) -> list[str]:
+        """Reasons arming is unsafe now (empty when it is safe)."""
+        est = self._est
+        out = []
+        if est is None or not est.attitude_valid:
+            out.append("attitude estimate not ready")
+        if est is None or not est.position_valid:
+            out.append("position estimate not ready (waiting for GPS)")
+        if est is not None and est.attitude_valid:
+            w, x, y, _z = est.quaternion
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y)))))
+            if tilt > self.params["COM_ARM_TILT_MAX"]:
+                out.append(f"vehicle not level (tilt {tilt:.0f} deg > COM_ARM_TILT_MAX)")
+        if not self._landed:
+            out.append("vehicle not landed")
+        return out
+
+    def disarm(self, force: bool = False) -> Reply:
+        if not self.armed:
+            return ACCEPTED
+        if not self._landed and not force:
+            return self._refuse(CommandResult.DENIED, "Disarming denied: not landed")
+        self._disarm("Disarmed" + (" (forced)" if force else ""))
+        return ACCEPTED
+
+    def set_mode(self, mode: FlightMode) -> Reply:
+        est = self._est
+        if mode is not FlightMode.OFFBOARD and (est is None or not est.position_valid):
+            return self._refuse(CommandResult.TEMPORARILY_REJECTED, f"{mode.label} denied: no position estimate")
+        if mode is FlightMode.OFFBOARD and self.time_s - self.offboard_time_s > self.params["COM_OF_LOSS_T"]:
+            return self._refuse(CommandResult.DENIED, "OFFBOARD denied: no offboard setpoint stream")
+        if mode is FlightMode.AUTO_MISSION and not self.mission:
+            return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
+        if mode is FlightMode.AUTO_TAKEOFF:
+            return self.takeoff()
+        self._switch(mode, "requested")
+        return ACCEPTED
+
+    def takeoff(self, altitude_m: float = NAN) -> Reply:
+        """AUTO.TAKEOFF to altitude_m above home (NaN: MIS_TAKEOFF_ALT)."""
+        if not self.armed:
+            return self._refuse(CommandResult.DENIED, "Takeoff denied: not armed")
+        if not self._landed and self.mode is not FlightMode.AUTO_TAKEOFF:
+            return self._refuse(CommandResult.DENIED, "Takeoff denied: already flying")
+        if math.isnan(altitude_m):
+            altitude_m = self.params["MIS_TAKEOFF_ALT"]
+        lo, hi = 0.5, 500.0
+        if not lo <= altitude_m <= hi:
+            return self._refuse(
+                CommandResult.DENIED,
+                f"Takeoff denied: altitude {altitude_m:g} m outside [{lo:g}, {hi:g}]",
+            )
+        self._takeoff_alt = altitude_m
+        self._switch(FlightMode.AUTO_TAKEOFF, f"to {altitude_m:g} m")
+        return ACCEPTED
+
+    def set_mission(self, items: list[MissionItem]) -> Reply:
+        if self.armed and self.mode is FlightMode.AUTO_MISSION:
+            return self._refuse(CommandResult.TEMPORARILY_REJECTED, "Mission change denied while flying it")
+        self.mission = list(items)
+        self.mission_task = None
+        return ACCEPTED
+
+    def set_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        self.offboard_setpoint = sp
+        self.offboard_time_s = self.time_s
+
+    # -- internals -----------------------------------------------------------------------------
+    def _switch(self, mode: FlightMode, why: str) -> None:
+        est = self._est
+        previous = self.mode
+        self.mode = mode
+        if est is not None and self.armed:
+            self.task = self._task_for(mode, est)
+        if mode is not previous:
+            self._event(Severity.INFO, f"Mode {mode.label} ({why})")
+
+    def _task_for(self, mode: FlightMode, est: Estimate) -> nav.Task | None:
+        t, p = self.time_s, self.params
+        home = self.home or est.position_ned_m
+        yaw = yaw_from_quat(est.quaternion)
+        if mode is FlightMode.AUTO_TAKEOFF:
+            return nav.takeoff_task(est, t, p, home[2], self._takeoff_alt)
+        if mode is FlightMode.AUTO_LAND:
+            sp = nav.stop_point(est, p["MPC_ACC_HOR"])
+            return nav.LandTask((sp[0], sp[1]), yaw, home[2], p)
+        if mode is FlightMode.AUTO_RTL:
+            return nav.rtl_task(est, t, p, home)
+        if mode is FlightMode.AUTO_MISSION:
+            if self.mission_task is None or self.mission_task.progress.finished:
+                self.mission_task = nav.MissionTask(self.mission, p, home)
+            return self.mission_task
+        if mode is FlightMode.OFFBOARD:
+            return None
+        return nav.HoldTask(nav.stop_point(est, p["MPC_ACC_HOR"]), yaw)
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self.task = None
+        self._event(Severity.INFO, text)
+
+    def _refuse(self, result: CommandResult, reason: str) -> Reply:
+        self._event(Severity.CRITICAL, reason)
+        return Reply(result, reason)
+
+    def _event(self, severity: Severity, text: str) -> None:
+        self.events.append(Event(self.time_us, severity, text))

@@ -1,0 +1,115 @@
+"""Position P and velocity PID: a trajectory setpoint to an attitude and collective thrust.
+
+As PX4's PositionControl: position error gives a velocity setpoint (plus feed-forward),
+limited to the speed limits; velocity error gives an acceleration (plus feed-forward); the
+acceleration and gravity give a thrust vector, tilt-limited with vertical priority, whose
+direction and the yaw setpoint give the attitude.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.control.mixer import MultirotorGeometry
+from autopilot.estimator import Estimate
+from autopilot.mathutil import Vec3, quat_from_body_z_yaw, yaw_from_quat
+from autopilot.params import ParameterStore
+from autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
+
+GRAVITY = 9.80665
+
+
+class PositionController:
+    def __init__(self, params: ParameterStore, geometry: MultirotorGeometry) -> None:
+        self.geometry = geometry
+        self.integral = [0.0, 0.0, 0.0]  # m/s^2
+        self._prev_vel: Vec3 | None = None
+        self.last_velocity_sp: Vec3 = (0.0, 0.0, 0.0)
+        self.last_acceleration_sp: Vec3 = (0.0, 0.0, 0.0)
+        self.apply_params(params)
+
+    def apply_params(self, p: ParameterStore) -> None:
+        self.kp = (p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"])
+        self.kv = (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"])
+        self.ki = (p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"])
+        self.kd = (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"])
+        self.vel_max_xy = p["MPC_XY_VEL_MAX"]
+        self.vel_max_up = p["MPC_Z_VEL_MAX_UP"]
+        self.vel_max_dn = p["MPC_Z_VEL_MAX_DN"]
+        self.tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
+        self.thr_min = p["MPC_THR_MIN"]
+        self.thr_max = p["MPC_THR_MAX"]
+
+    def reset(self) -> None:
+        self.integral = [0.0, 0.0, 0.0]
+        self._prev_vel = None
+
+    def update(self, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
+        pos, vel = est.position_ned_m, est.velocity_ned_m_s
+        psp, vsp_ff, asp_ff = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
+        vsp = [0.0, 0.0, 0.0]
+        for i in range(3):
+            ff = vsp_ff[i]
+            v = 0.0 if ff != ff else ff
+            if psp[i] == psp[i]:
+                v += self.kp[i] * (psp[i] - pos[i])
+            vsp[i] = v
+        # speed limits: horizontal magnitude, then climb/descent
+        h = math.hypot(vsp[0], vsp[1])
+        if h > self.vel_max_xy:
+            k = self.vel_max_xy / h
+            vsp[0] *= k
+            vsp[1] *= k
+        vsp[2] = max(-self.vel_max_up, min(self.vel_max_dn, vsp[2]))
+        self.last_velocity_sp = (vsp[0], vsp[1], vsp[2])
+
+        prev = self._prev_vel or vel
+        self._prev_vel = vel
+        acc = [0.0, 0.0, 0.0]
+        for i in range(3):
+            ff = asp_ff[i]
+            d = (vel[i] - prev[i]) / dt if dt > 0 else 0.0
+            acc[i] = self.kv[i] * (vsp[i] - vel[i]) + self.integral[i] - self.kd[i] * d + (0.0 if ff != ff else ff)
+
+        thrust, saturated_xy, saturated_z = self._thrust_vector(acc)
+        # integrate unless the output is saturated in the direction the error pushes
+        for i in range(3):
+            err = vsp[i] - vel[i]
+            if (saturated_xy and i < 2) or (saturated_z and i == 2 and err * self.integral[i] > 0):
+                continue
+            self.integral[i] += self.ki[i] * err * dt
+        self.integral[2] = max(-GRAVITY, min(GRAVITY, self.integral[2]))
+        self.last_acceleration_sp = (acc[0], acc[1], acc[2])
+
+        f_norm = math.sqrt(thrust[0] ** 2 + thrust[1] ** 2 + thrust[2] ** 2)
+        z_b = (-thrust[0] / f_norm, -thrust[1] / f_norm, -thrust[2] / f_norm)
+        yaw = sp.yaw_rad
+        if yaw != yaw:
+            yaw = yaw_from_quat(est.quaternion)
+        yawspeed = sp.yawspeed_rad_s
+        return AttitudeSetpoint(
+            quat_from_body_z_yaw(z_b, yaw),
+            f_norm / self.geometry.max_thrust_n,
+            0.0 if yawspeed != yawspeed else yawspeed,
+        )
+
+    def _thrust_vector(self, acc: list[float]) -> tuple[Vec3, bool, bool]:
+        """Thrust (N, NED) for an acceleration setpoint, tilt- and thrust-limited, vertical first."""
+        m = self.geometry.mass_kg
+        t_max = self.geometry.max_thrust_n
+        fz = m * (acc[2] - GRAVITY)  # negative: upward thrust
+        fz_min, fz_max = -self.thr_max * t_max, -self.thr_min * t_max
+        saturated_z = not fz_min <= fz <= fz_max
+        fz = max(fz_min, min(fz_max, fz))
+        fx, fy = m * acc[0], m * acc[1]
+        fxy = math.hypot(fx, fy)
+        # tilt limit, and what thrust remains after the vertical component
+        fxy_max = min(
+            abs(fz) * math.tan(self.tilt_max),
+            math.sqrt(max(0.0, (self.thr_max * t_max) ** 2 - fz * fz)),
+        )
+        saturated_xy = fxy > fxy_max
+        if saturated_xy:
+            k = fxy_max / fxy
+            fx, fy = fx * k, fy * k
+        return (fx, fy, fz), saturated_xy, saturated_z

@@ -1,0 +1,119 @@
+"""Attitude from gyro, accelerometer and magnetometer: a Mahony complementary filter.
+
+At boot the vehicle rests: the first second of samples gives the gyro bias (their mean)
+and the initial attitude (gravity and magnetic field). In flight the gyro carries the
+attitude and weak corrections remove drift: the accelerometer's gravity direction is
+corrected for the vehicle's own acceleration (from GPS velocity), as PX4's
+attitude_estimator_q does, and its gain is low so manoeuvres do not tilt the estimate.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.mathutil import Quat, Vec3, cross, norm3, quat_from_euler, rotate, rotate_inv
+
+GRAVITY = 9.80665
+
+
+class AttitudeEstimator:
+    """Quaternion attitude and gyro bias; call update() at the IMU rate."""
+
+    def __init__(
+        self,
+        kp_acc: float = 0.1,
+        kp_mag: float = 0.1,
+        ki: float = 0.002,
+        declination_rad: float = 0.0,
+        init_samples: int = 250,
+    ) -> None:
+        self.kp_acc = kp_acc
+        self.kp_mag = kp_mag
+        self.ki = ki
+        self.declination_rad = declination_rad
+        self.q: Quat = (1.0, 0.0, 0.0, 0.0)
+        self.gyro_bias: list[float] = [0.0, 0.0, 0.0]
+        self.rates: Vec3 = (0.0, 0.0, 0.0)
+        self.initialized = False
+        self.converged_s = 0.0  # time since the low-passed tilt error went below 0.02 rad
+        self.tilt_error_lp = 0.0
+        self._kin_acc_ned: Vec3 = (0.0, 0.0, 0.0)
+        self._init_samples = init_samples
+        self._sums = [0.0] * 9  # gyro, accel, mag
+        self._count = 0
+        self._mag_count = 0
+
+    def set_kinematic_acceleration(self, acc_ned: Vec3) -> None:
+        """The vehicle's own acceleration (NED, m/s^2), removed from the accelerometer's gravity."""
+        self._kin_acc_ned = acc_ned
+
+    def update(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None, dt: float) -> None:
+        if not self.initialized:
+            self._accumulate(gyro, accel, mag)
+            return
+        q = self.q
+        ex = ey = ez = 0.0
+        # gravity: measured "up" in body against the estimate's up
+        ka = rotate_inv(q, self._kin_acc_ned)
+        up_meas = (accel[0] - ka[0], accel[1] - ka[1], accel[2] - ka[2])
+        n = norm3(up_meas)
+        if 0.5 * GRAVITY < n < 1.5 * GRAVITY:
+            up_meas = (
+                -up_meas[0] / n,
+                -up_meas[1] / n,
+                -up_meas[2] / n,
+            )  # gravity direction (down)
+            down_est = rotate_inv(q, (0.0, 0.0, 1.0))
+            c = cross(up_meas, down_est)
+            ex, ey, ez = self.kp_acc * c[0], self.kp_acc * c[1], self.kp_acc * c[2]
+            self.tilt_error_lp += (norm3(c) - self.tilt_error_lp) * min(1.0, dt / 0.5)
+        if mag is not None:
+            m = rotate(q, mag)
+            yaw_err = math.atan2(m[1], m[0]) - self.declination_rad
+            yaw_err = (yaw_err + math.pi) % (2 * math.pi) - math.pi
+            cb = rotate_inv(q, (0.0, 0.0, self.kp_mag * yaw_err))
+            ex, ey, ez = ex + cb[0], ey + cb[1], ez + cb[2]
+        b = self.gyro_bias
+        ki = self.ki * dt
+        b[0] -= ki * ex
+        b[1] -= ki * ey
+        b[2] -= ki * ez
+        wx, wy, wz = gyro[0] - b[0], gyro[1] - b[1], gyro[2] - b[2]
+        self.rates = (wx, wy, wz)
+        wx, wy, wz = wx + ex, wy + ey, wz + ez
+        w, x, y, z = q
+        h = 0.5 * dt
+        w, x, y, z = (
+            w + h * (-x * wx - y * wy - z * wz),
+            x + h * (w * wx + y * wz - z * wy),
+            y + h * (w * wy - x * wz + z * wx),
+            z + h * (w * wz + x * wy - y * wx),
+        )
+        s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        self.q = (w * s, x * s, y * s, z * s)
+        self.converged_s = self.converged_s + dt if self.tilt_error_lp < 0.02 else 0.0
+
+    def _accumulate(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None) -> None:
+        s = self._sums
+        for i in range(3):
+            s[i] += gyro[i]
+            s[3 + i] += accel[i]
+        self._count += 1
+        if mag is not None:
+            for i in range(3):
+                s[6 + i] += mag[i]
+            self._mag_count += 1
+        if self._count >= self._init_samples and self._mag_count:
+            n, nm = self._count, self._mag_count
+            self.gyro_bias = [s[i] / n for i in range(3)]
+            self._initialize((s[3] / n, s[4] / n, s[5] / n), (s[6] / nm, s[7] / nm, s[8] / nm))
+
+    def _initialize(self, accel: Vec3, mag: Vec3) -> None:
+        ax, ay, az = accel
+        roll = math.atan2(-ay, -az)
+        pitch = math.atan2(ax, math.sqrt(ay * ay + az * az))
+        q0 = quat_from_euler(roll, pitch, 0.0)
+        m = rotate(q0, mag)
+        yaw = self.declination_rad - math.atan2(m[1], m[0])
+        self.q = quat_from_euler(roll, pitch, yaw)
+        self.initialized = True

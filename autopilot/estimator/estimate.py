@@ -1,0 +1,20 @@
+"""What the estimator hands the controllers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from autopilot.mathutil import Quat, Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """Vehicle state in the autopilot's local NED frame (origin: see LocalFrame)."""
+
+    time_us: int
+    position_ned_m: Vec3
+    velocity_ned_m_s: Vec3
+    quaternion: Quat  # [w, x, y, z], body FRD to NED
+    rates_frd_rad_s: Vec3  # bias-corrected
+    attitude_valid: bool
+    position_valid: bool

@@ -1,0 +1,63 @@
+"""The estimator as the controllers see it: sensor frames in, Estimate out."""
+
+from __future__ import annotations
+
+from autopilot.estimator.attitude import AttitudeEstimator
+from autopilot.estimator.estimate import Estimate
+from autopilot.estimator.position import PositionEstimator
+from sitl.geodesy import GeodeticPoint
+from sitl.interface import SensorFrame
+
+ATTITUDE_SETTLE_S = 0.5
+
+
+class Estimator:
+    """Attitude and position estimators run in order on every IMU sample."""
+
+    name = "ekf"
+
+    def __init__(self, declination_rad: float = 0.0) -> None:
+        self.attitude = AttitudeEstimator(declination_rad=declination_rad)
+        self.position = PositionEstimator()
+        self._last_imu_us: int | None = None
+        self._last_baro_us: int | None = None
+        self._last_gps_us: int | None = None
+
+    def update(self, frame: SensorFrame) -> Estimate:
+        imu = frame.imu
+        dt = 0.0 if self._last_imu_us is None else (imu.time_us - self._last_imu_us) * 1e-6
+        self._last_imu_us = imu.time_us
+        att, pos = self.attitude, self.position
+        if dt > 0:
+            att.set_kinematic_acceleration(pos.kinematic_acc)
+            att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss if frame.mag else None, dt)
+            pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
+        elif frame.mag is not None:
+            att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss, 0.0)
+        if frame.baro is not None:
+            pos.fuse_baro(frame.baro, _interval_s(self._last_baro_us, frame.baro.time_us, 0.02))
+            self._last_baro_us = frame.baro.time_us
+        if frame.gps is not None:
+            pos.fuse_gps(frame.gps, _interval_s(self._last_gps_us, frame.gps.time_us, 0.1))
+            self._last_gps_us = frame.gps.time_us
+        p, v = pos.p, pos.v
+        return Estimate(
+            time_us=imu.time_us,
+            position_ned_m=(p[0], p[1], p[2]),
+            velocity_ned_m_s=(v[0], v[1], v[2]),
+            quaternion=att.q,
+            rates_frd_rad_s=att.rates,
+            attitude_valid=att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
+            position_valid=pos.valid,
+        )
+
+    @property
+    def origin(self) -> GeodeticPoint | None:
+        return self.position.origin
+
+
+def _interval_s(last_us: int | None, now_us: int, default_s: float) -> float:
+    """Time since the previous sample of a sensor (s), capped so a gap cannot over-correct."""
+    if last_us is None or now_us <= last_us:
+        return default_s
+    return min((now_us - last_us) * 1e-6, 0.5)

@@ -1,0 +1,121 @@
+"""Position and velocity from GPS, barometer and accelerometer.
+
+A fixed-gain (steady-state Kalman) observer per NED axis with states position, velocity and
+accelerometer bias, predicted with the rotated accelerometer at the IMU rate. GPS arrives
+late (its time of validity is in the past): innovations are taken against the state stored
+at that time and applied now, as PX4's EKF2 does with its delayed horizon.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from autopilot.mathutil import Quat, Vec3, rotate
+from sitl.geodesy import GeodeticPoint, LocalTangentPlane
+from sitl.interface import BaroSample, GpsSample, pressure_altitude_m
+
+GRAVITY = 9.80665
+ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin
+
+
+class PositionEstimator:
+    """NED position/velocity in a local frame whose origin is set from the first GPS fixes."""
+
+    # continuous-time correction gains: (position, velocity, bias) per innovation kind
+    GPS_POS_GAINS = (1.2, 0.6, 0.05)
+    GPS_VEL_GAINS = (0.0, 1.5, 0.2)
+    BARO_GAINS = (1.5, 0.8, 0.1)
+
+    def __init__(self) -> None:
+        self.p = [0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0]
+        self.b = [0.0, 0.0, 0.0]  # accelerometer bias in NED
+        self.frame: LocalTangentPlane | None = None
+        self.valid = False
+        self.kinematic_acc: Vec3 = (0.0, 0.0, 0.0)  # low-passed GPS velocity derivative
+        self._history: deque[tuple[int, float, float, float, float, float, float]] = deque(maxlen=400)
+        self._pending: list[GpsSample] = []
+        self._baro_ref_m: float | None = None
+        self._baro_samples: list[float] = []
+        self._last_gps: GpsSample | None = None
+        self._last_gps_vel: Vec3 | None = None
+
+    def predict(self, time_us: int, q: Quat, accel: Vec3, dt: float) -> None:
+        if not self.valid:
+            return
+        a = rotate(q, accel)
+        p, v, b = self.p, self.v, self.b
+        for i in range(3):
+            acc = a[i] - b[i] + (GRAVITY if i == 2 else 0.0)
+            p[i] += (v[i] + 0.5 * acc * dt) * dt
+            v[i] += acc * dt
+        self._history.append((time_us, p[0], p[1], p[2], v[0], v[1], v[2]))
+
+    def fuse_baro(self, baro: BaroSample, dt: float) -> None:
+        alt = pressure_altitude_m(baro.pressure_pa)
+        if not self.valid:
+            self._baro_samples.append(alt)
+            return
+        z_meas = -(alt - self._baro_ref_m)
+        self._correct(2, z_meas - self.p[2], self.BARO_GAINS, dt)
+
+    def fuse_gps(self, gps: GpsSample, dt: float) -> None:
+        self._update_kinematic_acc(gps)
+        if self.frame is None:
+            self._collect_origin(gps)
+            return
+        n, e, _d = self.frame.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
+        past = self._state_at(gps.time_us)
+        for i, (meas, gains) in enumerate(((n, self.GPS_POS_GAINS), (e, self.GPS_POS_GAINS))):
+            self._correct(i, meas - past[1 + i], gains, dt)
+        for i in range(3):
+            self._correct(i, gps.vel_ned_m_s[i] - past[4 + i], self.GPS_VEL_GAINS, dt)
+
+    def _correct(self, i: int, innovation: float, gains: tuple[float, float, float], dt: float) -> None:
+        self.p[i] += gains[0] * innovation * dt
+        self.v[i] += gains[1] * innovation * dt
+        self.b[i] -= gains[2] * innovation * dt
+
+    def _state_at(self, time_us: int) -> tuple[int, float, float, float, float, float, float]:
+        for entry in reversed(self._history):
+            if entry[0] <= time_us:
+                return entry
+        return self._history[0] if self._history else (time_us, *self.p, *self.v)
+
+    def _collect_origin(self, gps: GpsSample) -> None:
+        self._pending.append(gps)
+        if len(self._pending) < ORIGIN_FIXES or not self._baro_samples:
+            return
+        k = len(self._pending)
+        lat = sum(g.lat_deg for g in self._pending) / k
+        lon = sum(g.lon_deg for g in self._pending) / k
+        alt = sum(g.alt_m for g in self._pending) / k
+        self.frame = LocalTangentPlane(GeodeticPoint(lat, lon, alt))
+        self._baro_ref_m = sum(self._baro_samples) / len(self._baro_samples)
+        self.p = [0.0, 0.0, 0.0]
+        self.v = list(gps.vel_ned_m_s)
+        self._pending.clear()
+        self._baro_samples.clear()
+        self.valid = True
+
+    def _update_kinematic_acc(self, gps: GpsSample) -> None:
+        last = self._last_gps
+        self._last_gps = gps
+        if last is None:
+            return
+        dt = (gps.time_us - last.time_us) * 1e-6
+        if dt <= 0:
+            return
+        a = 0.3  # low-pass weight per fix (about 0.3 s at 10 Hz)
+        k = self.kinematic_acc
+        self.kinematic_acc = tuple(
+            (1 - a) * k[i] + a * (gps.vel_ned_m_s[i] - last.vel_ned_m_s[i]) / dt for i in range(3)
+        )  # type: ignore[assignment]
+
+    @property
+    def origin(self) -> GeodeticPoint | None:
+        return self.frame.origin if self.frame else None
+
+    def is_finite(self) -> bool:
+        return all(math.isfinite(x) for x in (*self.p, *self.v))

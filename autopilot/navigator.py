@@ -1,0 +1,233 @@
+"""Auto modes as tasks that turn the estimate into trajectory setpoints (PX4's navigator).
+
+Each task is told the time (s) and the estimate at the position-loop rate and answers with a
+TrajectorySetpoint; `done` says it finished, `landing` that it wants the land detector.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from autopilot.estimator import Estimate
+from autopilot.mathutil import NAN, Vec3, yaw_from_quat
+from autopilot.mission import ItemKind, MissionItem
+from autopilot.params import ParameterStore
+from autopilot.setpoints import TrajectorySetpoint
+from autopilot.trajectory import LineTrajectory
+
+
+def stop_point(est: Estimate, accel_m_s2: float) -> Vec3:
+    """Where the vehicle comes to rest braking at accel_m_s2 from its current velocity."""
+    p, v = est.position_ned_m, est.velocity_ned_m_s
+    return tuple(p[i] + v[i] * abs(v[i]) / (2 * accel_m_s2) for i in range(3))  # type: ignore[return-value]
+
+
+def line(params: ParameterStore, start: Vec3, end: Vec3, t0: float, cruise: float | None = None) -> LineTrajectory:
+    """A trajectory whose speed and acceleration respect the horizontal and vertical limits."""
+    d = [end[i] - start[i] for i in range(3)]
+    length = math.sqrt(sum(c * c for c in d)) or 1.0
+    h_frac, v_frac = math.hypot(d[0], d[1]) / length, abs(d[2]) / length
+    z_speed = params["MPC_Z_VEL_MAX_UP"] if d[2] < 0 else params["MPC_Z_VEL_MAX_DN"]
+    z_acc = params["MPC_ACC_UP_MAX"] if d[2] < 0 else params["MPC_ACC_DOWN_MAX"]
+    speed = min(
+        (cruise or params["MPC_XY_CRUISE"]) / h_frac if h_frac > 1e-6 else math.inf,
+        z_speed / v_frac if v_frac > 1e-6 else math.inf,
+    )
+    acc = min(
+        params["MPC_ACC_HOR"] / h_frac if h_frac > 1e-6 else math.inf,
+        z_acc / v_frac if v_frac > 1e-6 else math.inf,
+    )
+    return LineTrajectory(start, end, speed, acc, t0)
+
+
+class Task:
+    done = False
+    landing = False
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        raise NotImplementedError
+
+
+class HoldTask(Task):
+    """Hold a point (AUTO.LOITER, POSCTL without sticks)."""
+
+    def __init__(self, point: Vec3, yaw: float) -> None:
+        self.point, self.yaw = point, yaw
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        return TrajectorySetpoint.hold(self.point, self.yaw)
+
+
+class LineTask(Task):
+    """Fly a line and stop at its end; done once there, slow and within the acceptance radius."""
+
+    def __init__(self, traj: LineTrajectory, yaw: float, params: ParameterStore, acceptance_m: float = NAN) -> None:
+        self.traj, self.yaw, self.params = traj, yaw, params
+        self.acceptance = params["NAV_ACC_RAD"] if math.isnan(acceptance_m) else acceptance_m
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        pos, vel, acc = self.traj.sample(t)
+        if self.traj.done(t) and not self.done:
+            e, v = est.position_ned_m, est.velocity_ned_m_s
+            h_err = math.hypot(e[0] - pos[0], e[1] - pos[1])
+            speed = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+            self.done = (
+                h_err <= self.acceptance
+                and abs(e[2] - pos[2]) <= self.params["NAV_MC_ALT_RAD"]
+                and speed <= self.params["NAV_ACC_SPEED"]
+            )
+        return TrajectorySetpoint(pos, vel, acc, self.yaw)
+
+
+class LandTask(Task):
+    """Descend over a point until the land detector says landed."""
+
+    landing = True
+
+    def __init__(self, xy: tuple[float, float], yaw: float, home_z: float, params: ParameterStore) -> None:
+        self.xy, self.yaw, self.home_z, self.params = xy, yaw, home_z, params
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        height = self.home_z - est.position_ned_m[2]
+        p = self.params
+        speed = p["MPC_Z_VEL_MAX_DN"] if height > p["MPC_LAND_ALT1"] else p["MPC_LAND_SPEED"]
+        return TrajectorySetpoint((self.xy[0], self.xy[1], NAN), (0.0, 0.0, speed), yaw_rad=self.yaw)
+
+
+@dataclass
+class Reached:
+    index: int
+    time_s: float
+
+
+class SequenceTask(Task):
+    """Tasks one after the other; the last one stays active."""
+
+    def __init__(self, tasks: list[Task]) -> None:
+        self.tasks = tasks
+        self.i = 0
+
+    @property
+    def current(self) -> Task:
+        return self.tasks[self.i]
+
+    @property
+    def landing(self) -> bool:  # type: ignore[override]
+        return self.current.landing
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        sp = self.current.update(est, t)
+        if self.current.done and self.i + 1 < len(self.tasks):
+            self.i += 1
+            self._start_next(est, t)
+        self.done = self.i == len(self.tasks) - 1 and self.current.done
+        return sp
+
+    def _start_next(self, est: Estimate, t: float) -> None:
+        task = self.current
+        if isinstance(task, _Deferred):
+            self.tasks[self.i] = task.build(est, t)
+
+
+class _Deferred(Task):
+    """A task built only when it starts (its start point is where the previous one ended)."""
+
+    def __init__(self, build) -> None:  # noqa: ANN001 - callable(est, t) -> Task
+        self.build = build
+
+
+def takeoff_task(est: Estimate, t: float, params: ParameterStore, home_z: float, altitude_m: float) -> Task:
+    p = est.position_ned_m
+    yaw = yaw_from_quat(est.quaternion)
+    start = (p[0], p[1], p[2])
+    end = (p[0], p[1], home_z - altitude_m)
+    speed = params["MPC_TKO_SPEED"]
+    traj = LineTrajectory(start, end, speed, params["MPC_ACC_UP_MAX"] * 0.5, t)
+    return LineTask(traj, yaw, params)  # holds the end point once there
+
+
+def rtl_task(est: Estimate, t: float, params: ParameterStore, home: Vec3) -> Task:
+    p = est.position_ned_m
+    yaw = yaw_from_quat(est.quaternion)
+    return_z = min(p[2], home[2] - params["RTL_RETURN_ALT"])
+    climb_end = (p[0], p[1], return_z)
+    over_home = (home[0], home[1], return_z)
+    return SequenceTask(
+        [
+            LineTask(line(params, p, climb_end, t), yaw, params),
+            _Deferred(lambda e, t2: LineTask(line(params, e.position_ned_m, over_home, t2), yaw, params)),
+            LandTask((home[0], home[1]), yaw, home[2], params),
+        ]
+    )
+
+
+@dataclass
+class MissionProgress:
+    current: int = 0
+    reached: list[Reached] = field(default_factory=list)
+    finished: bool = False
+
+
+class MissionTask(Task):
+    """Fly mission items in order; each waypoint is reached at rest, then held for hold_s."""
+
+    def __init__(self, items: list[MissionItem], params: ParameterStore, home: Vec3, start_index: int = 0) -> None:
+        self.items, self.params, self.home = items, params, home
+        self.progress = MissionProgress(current=start_index)
+        self.cruise: float | None = None
+        self._task: Task | None = None
+        self._hold_until: float | None = None
+        self._yaw = NAN
+
+    @property
+    def landing(self) -> bool:  # type: ignore[override]
+        return self._task is not None and self._task.landing
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        if math.isnan(self._yaw):
+            self._yaw = yaw_from_quat(est.quaternion)
+        if self._task is None:
+            self._task = self._start_item(est, t)
+        sp = self._task.update(est, t)
+        if self._task.done and not self.progress.finished:
+            self._item_done(est, t)
+        return sp
+
+    def _start_item(self, est: Estimate, t: float) -> Task:
+        prog = self.progress
+        while prog.current < len(self.items) and self.items[prog.current].kind is ItemKind.CHANGE_SPEED:
+            self.cruise = self.items[prog.current].speed_m_s
+            prog.current += 1
+        here = est.position_ned_m
+        if prog.current >= len(self.items):
+            prog.finished = True
+            self.done = True
+            return HoldTask(stop_point(est, self.params["MPC_ACC_HOR"]), self._yaw)
+        item = self.items[prog.current]
+        if not math.isnan(item.yaw_rad):
+            self._yaw = item.yaw_rad
+        target = tuple(here[i] if math.isnan(item.position_ned_m[i]) else item.position_ned_m[i] for i in range(3))
+        if item.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME):
+            return LineTask(
+                line(self.params, here, target, t, self.cruise),
+                self._yaw,
+                self.params,
+                item.acceptance_m,
+            )
+        if item.kind is ItemKind.TAKEOFF:
+            z = target[2] if not math.isnan(item.position_ned_m[2]) else self.home[2] - self.params["MIS_TAKEOFF_ALT"]
+            return LineTask(line(self.params, here, (here[0], here[1], z), t), self._yaw, self.params)
+        if item.kind is ItemKind.LAND:
+            return LandTask((target[0], target[1]), self._yaw, self.home[2], self.params)
+        return rtl_task(est, t, self.params, self.home)
+
+    def _item_done(self, est: Estimate, t: float) -> None:
+        item = self.items[self.progress.current]
+        if self._hold_until is None:
+            self.progress.reached.append(Reached(self.progress.current, t))
+            self._hold_until = t + item.hold_s
+        if t >= self._hold_until:
+            self._hold_until = None
+            self.progress.current += 1
+            self._task = self._start_item(est, t)

@@ -1,0 +1,186 @@
+"""Autopilot parameters: PX4 names where PX4 has one, with bounds, units and defaults.
+
+Unlike PX4, rate-loop gains are in angular-acceleration units ((rad/s^2) per (rad/s)) and the
+velocity-loop gains in m/s^2 per m/s (as PX4's *_ACC gains), so the same defaults fly any
+airframe: the mixer turns accelerations into torques and thrust with the airframe's inertia
+and mass.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+
+class ParameterError(ValueError):
+    """An unknown parameter name, or a value outside the parameter's bounds."""
+
+
+@dataclass(frozen=True, slots=True)
+class ParamDef:
+    name: str
+    default: float
+    min: float
+    max: float
+    unit: str
+    description: str
+    is_int: bool = False
+
+
+def _f(name: str, default: float, lo: float, hi: float, unit: str, desc: str) -> ParamDef:
+    return ParamDef(name, default, lo, hi, unit, desc)
+
+
+def _i(name: str, default: int, lo: int, hi: int, unit: str, desc: str) -> ParamDef:
+    return ParamDef(name, default, lo, hi, unit, desc, is_int=True)
+
+
+PARAMS: tuple[ParamDef, ...] = (
+    # loop rates
+    _i(
+        "IMU_GYRO_RATEMAX",
+        250,
+        50,
+        1000,
+        "Hz",
+        "IMU sampling, estimator, attitude and rate loop rate",
+    ),
+    _i("MPC_LOOP_HZ", 50, 10, 250, "Hz", "position and velocity loop rate"),
+    # position / velocity control
+    _f("MPC_XY_P", 0.95, 0.0, 2.0, "1/s", "horizontal position gain"),
+    _f("MPC_Z_P", 1.0, 0.0, 2.0, "1/s", "vertical position gain"),
+    _f("MPC_XY_VEL_P_ACC", 1.8, 0.0, 10.0, "(m/s^2)/(m/s)", "horizontal velocity P"),
+    _f("MPC_XY_VEL_I_ACC", 0.4, 0.0, 10.0, "(m/s^2)/m", "horizontal velocity I"),
+    _f("MPC_XY_VEL_D_ACC", 0.2, 0.0, 2.0, "(m/s^2)/(m/s^2)", "horizontal velocity D"),
+    _f("MPC_Z_VEL_P_ACC", 4.0, 0.0, 15.0, "(m/s^2)/(m/s)", "vertical velocity P"),
+    _f("MPC_Z_VEL_I_ACC", 2.0, 0.0, 15.0, "(m/s^2)/m", "vertical velocity I"),
+    _f("MPC_Z_VEL_D_ACC", 0.0, 0.0, 2.0, "(m/s^2)/(m/s^2)", "vertical velocity D"),
+    _f("MPC_XY_VEL_MAX", 12.0, 0.0, 20.0, "m/s", "horizontal speed limit"),
+    _f("MPC_XY_CRUISE", 5.0, 0.5, 20.0, "m/s", "horizontal speed of auto modes (mission, RTL)"),
+    _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate limit"),
+    _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate limit"),
+    _f("MPC_ACC_HOR", 3.0, 0.5, 15.0, "m/s^2", "horizontal acceleration of auto trajectories"),
+    _f("MPC_ACC_UP_MAX", 4.0, 0.5, 15.0, "m/s^2", "upward acceleration of auto trajectories"),
+    _f("MPC_ACC_DOWN_MAX", 3.0, 0.5, 15.0, "m/s^2", "downward acceleration of auto trajectories"),
+    _f("MPC_TILTMAX_AIR", 45.0, 5.0, 89.0, "deg", "maximum tilt in flight"),
+    _f(
+        "MPC_THR_MIN",
+        0.08,
+        0.02,
+        0.5,
+        "norm",
+        "minimum collective thrust in flight, fraction of maximum",
+    ),
+    _f("MPC_THR_MAX", 1.0, 0.5, 1.0, "norm", "maximum collective thrust, fraction of maximum"),
+    _f("MPC_YAWRAUTO_MAX", 45.0, 5.0, 360.0, "deg/s", "yaw rate limit of auto modes"),
+    _f("MPC_TKO_SPEED", 1.5, 0.5, 5.0, "m/s", "takeoff climb rate"),
+    _f("MPC_LAND_SPEED", 0.7, 0.2, 2.0, "m/s", "landing descent rate"),
+    _f(
+        "MPC_LAND_ALT1",
+        5.0,
+        0.0,
+        50.0,
+        "m",
+        "height above home below which landing slows to MPC_LAND_SPEED",
+    ),
+    # attitude control
+    _f("MC_ROLL_P", 6.5, 0.0, 12.0, "1/s", "roll angle gain"),
+    _f("MC_PITCH_P", 6.5, 0.0, 12.0, "1/s", "pitch angle gain"),
+    _f("MC_YAW_P", 2.8, 0.0, 5.0, "1/s", "yaw angle gain"),
+    _f(
+        "MC_YAW_WEIGHT",
+        0.4,
+        0.0,
+        1.0,
+        "",
+        "yaw priority against roll and pitch in the attitude error",
+    ),
+    _f("MC_ROLLRATE_MAX", 220.0, 0.0, 1800.0, "deg/s", "roll rate limit"),
+    _f("MC_PITCHRATE_MAX", 220.0, 0.0, 1800.0, "deg/s", "pitch rate limit"),
+    _f("MC_YAWRATE_MAX", 200.0, 0.0, 1800.0, "deg/s", "yaw rate limit"),
+    # rate control (angular acceleration units)
+    _f("MC_ROLLRATE_P", 20.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "roll rate P"),
+    _f("MC_ROLLRATE_I", 10.0, 0.0, 100.0, "(rad/s^2)/rad", "roll rate I"),
+    _f("MC_ROLLRATE_D", 0.3, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "roll rate D"),
+    _f("MC_PITCHRATE_P", 20.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "pitch rate P"),
+    _f("MC_PITCHRATE_I", 10.0, 0.0, 100.0, "(rad/s^2)/rad", "pitch rate I"),
+    _f("MC_PITCHRATE_D", 0.3, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "pitch rate D"),
+    _f("MC_YAWRATE_P", 8.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "yaw rate P"),
+    _f("MC_YAWRATE_I", 4.0, 0.0, 100.0, "(rad/s^2)/rad", "yaw rate I"),
+    _f("MC_YAWRATE_D", 0.0, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "yaw rate D"),
+    _f("MC_RR_INT_LIM", 10.0, 0.0, 100.0, "rad/s^2", "roll rate integrator limit"),
+    _f("MC_PR_INT_LIM", 10.0, 0.0, 100.0, "rad/s^2", "pitch rate integrator limit"),
+    _f("MC_YR_INT_LIM", 5.0, 0.0, 100.0, "rad/s^2", "yaw rate integrator limit"),
+    # navigation, commander
+    _f("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m", "takeoff altitude above home"),
+    _f("NAV_ACC_RAD", 0.3, 0.05, 20.0, "m", "default waypoint acceptance radius"),
+    _f("NAV_MC_ALT_RAD", 0.3, 0.05, 20.0, "m", "waypoint vertical acceptance"),
+    _f("NAV_ACC_SPEED", 0.1, 0.01, 5.0, "m/s", "speed below which a waypoint counts as reached"),
+    _f("RTL_RETURN_ALT", 15.0, 0.0, 500.0, "m", "minimum height above home on the way back"),
+    _f("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s", "time after landing before automatic disarm"),
+    _f("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "time after arming without takeoff before automatic disarm"),
+    _f("COM_ARM_TILT_MAX", 10.0, 1.0, 90.0, "deg", "arming refused above this tilt"),
+    _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
+    _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
+)
+
+_BY_NAME = {p.name: p for p in PARAMS}
+
+
+class ParameterStore:
+    """Current values of every parameter; set() validates and notifies subscribers."""
+
+    def __init__(self, overrides: dict[str, float] | None = None) -> None:
+        self._values: dict[str, float] = {p.name: p.default for p in PARAMS}
+        self._subscribers: list[Callable[[str, float], None]] = []
+        for name, value in (overrides or {}).items():
+            self.set(name, value)
+
+    def __getitem__(self, name: str) -> float:
+        try:
+            return self._values[name]
+        except KeyError:
+            raise ParameterError(self._unknown(name)) from None
+
+    def __iter__(self) -> Iterator[ParamDef]:
+        return iter(PARAMS)
+
+    def __len__(self) -> int:
+        return len(PARAMS)
+
+    def definition(self, name: str) -> ParamDef:
+        if name not in _BY_NAME:
+            raise ParameterError(self._unknown(name))
+        return _BY_NAME[name]
+
+    def set(self, name: str, value: float) -> float:
+        """Set a parameter; raises ParameterError (nothing changes) for unknown names or bad values."""
+        d = self.definition(name)
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(f"{name}: value {value!r} is not a number") from None
+        if not math.isfinite(v) or not d.min <= v <= d.max:
+            raise ParameterError(f"{name}: value {value!r} outside allowed range [{d.min:g}, {d.max:g}] {d.unit}")
+        if d.is_int:
+            if v != int(v):
+                raise ParameterError(f"{name}: value {value!r} must be an integer in [{d.min:g}, {d.max:g}]")
+            v = int(v)
+        self._values[name] = v
+        for callback in self._subscribers:
+            callback(name, v)
+        return v
+
+    def subscribe(self, callback: Callable[[str, float], None]) -> None:
+        self._subscribers.append(callback)
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self._values)
+
+    @staticmethod
+    def _unknown(name: str) -> str:
+        close = difflib.get_close_matches(name, _BY_NAME, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        return f"unknown parameter {name!r}{hint}"

@@ -1,0 +1,220 @@
+"""Airframe files: a JSBSim aircraft definition plus the rotor table it includes.
+
+An airframe is a folder `airframes/<name>/` holding `<name>.xml` (JSBSim: mass, inertia,
+legs, drag, one external force per rotor) and `rotors.xml` (a JSBSim system that integrates
+the motor lag and sets each rotor's force F = k*rpm^2, k = MassLift*g/RPMLift^2, and the
+reaction torque). This module reads both files into SI, body-FRD dataclasses.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from sitl.units import FT_TO_M, STANDARD_GRAVITY
+
+_LENGTH_TO_M = {"M": 1.0, "FT": FT_TO_M, "IN": 0.0254}
+_MASS_TO_KG = {"KG": 1.0, "LBS": 0.45359237}
+_INERTIA_TO_KG_M2 = {"KG*M2": 1.0, "SLUG*FT2": 1.35581795}
+_ROTOR_KEYS = ("mass-lift-kg", "rpm-lift", "rpm-max", "spin", "tau-s", "torque-lift-nm")
+
+
+class AirframeError(ValueError):
+    """An airframe file is missing or malformed; the message names the file and the element."""
+
+
+@dataclass(frozen=True, slots=True)
+class RotorSpec:
+    """One rotor: position in body FRD (m) and its motor/propeller model.
+
+    Thrust acts along -z body: F = k * rpm^2 with k = mass_lift_kg * g / rpm_lift^2 (N/rpm^2).
+    Reaction torque about +z body: -spin * k_m * rpm^2 with k_m = torque_lift_nm / rpm_lift^2.
+    spin is +1 for clockwise seen from above, -1 for counter-clockwise.
+    """
+
+    name: str
+    position_m: tuple[float, float, float]
+    mass_lift_kg: float
+    rpm_lift: float
+    rpm_max: float
+    spin: int
+    tau_s: float
+    torque_lift_nm: float
+
+    @property
+    def k_n_per_rpm2(self) -> float:
+        return self.mass_lift_kg * STANDARD_GRAVITY / self.rpm_lift**2
+
+    @property
+    def km_nm_per_rpm2(self) -> float:
+        return self.torque_lift_nm / self.rpm_lift**2
+
+    @property
+    def max_thrust_n(self) -> float:
+        return self.k_n_per_rpm2 * self.rpm_max**2
+
+    @property
+    def torque_per_thrust_m(self) -> float:
+        return self.km_nm_per_rpm2 / self.k_n_per_rpm2
+
+
+@dataclass(frozen=True, slots=True)
+class Airframe:
+    """Physical description of one quadrotor, SI units, body FRD."""
+
+    name: str
+    folder: Path
+    mass_kg: float
+    inertia_kg_m2: tuple[float, float, float]
+    rotors: tuple[RotorSpec, ...]
+    gear_depth_m: float  # distance from the CG down to the lowest contact point
+
+    @property
+    def max_thrust_n(self) -> float:
+        return sum(r.max_thrust_n for r in self.rotors)
+
+    @property
+    def hover_command(self) -> float:
+        """Normalised rotor command that hovers with all rotors equal (thrust ~ cmd^2)."""
+        return math.sqrt(self.mass_kg * STANDARD_GRAVITY / self.max_thrust_n)
+
+
+def airframes_root() -> Path:
+    """Folder holding the airframes shipped with mavfleet."""
+    return Path(str(resources.files("sitl") / "airframes"))
+
+
+def available_airframes() -> list[str]:
+    root = airframes_root()
+    return sorted(p.name for p in root.iterdir() if (p / f"{p.name}.xml").is_file())
+
+
+def load_airframe(name_or_folder: str | Path) -> Airframe:
+    """Load a shipped airframe by name (e.g. "quad_x") or any airframe folder by path."""
+    folder = Path(name_or_folder)
+    if not folder.is_dir():
+        shipped = airframes_root() / str(name_or_folder)
+        if not shipped.is_dir():
+            raise AirframeError(
+                f"airframe {str(name_or_folder)!r} not found: not a folder, and not one of "
+                f"the shipped airframes {available_airframes()}"
+            )
+        folder = shipped
+    main_file = folder / f"{folder.name}.xml"
+    main = _parse(main_file)
+    rotor_file = folder / "rotors.xml"
+    rotor_props = _rotor_properties(_parse(rotor_file), rotor_file)
+
+    mass_el = _child(main, "mass_balance", main_file)
+    mass = _number(_child(mass_el, "emptywt", main_file), main_file, _MASS_TO_KG, "LBS")
+    inertia = tuple(
+        _number(_child(mass_el, axis, main_file), main_file, _INERTIA_TO_KG_M2, "SLUG*FT2")
+        for axis in ("ixx", "iyy", "izz")
+    )
+    rotors = []
+    reactions = _child(main, "external_reactions", main_file)
+    for force in reactions.findall("force"):
+        name = force.get("name", "")
+        if not name.startswith("rotor-"):
+            continue
+        props = rotor_props.get(name)
+        if props is None:
+            raise AirframeError(f"{rotor_file}: no <property> entries for {name} (rotors/{name}/...)")
+        rotors.append(
+            RotorSpec(
+                name=name,
+                position_m=_location_frd(force, main_file),
+                mass_lift_kg=props["mass-lift-kg"],
+                rpm_lift=props["rpm-lift"],
+                rpm_max=props["rpm-max"],
+                spin=int(props["spin"]),
+                tau_s=props["tau-s"],
+                torque_lift_nm=props["torque-lift-nm"],
+            )
+        )
+    if len(rotors) != 4:
+        raise AirframeError(
+            f"{main_file}: <external_reactions> must define 4 <force name='rotor-N'>, found {len(rotors)}"
+        )
+    contacts = _child(main, "ground_reactions", main_file).findall("contact")
+    if len(contacts) < 3:
+        raise AirframeError(f"{main_file}: <ground_reactions> needs at least 3 <contact>, found {len(contacts)}")
+    gear_depth = max(_location_frd(c, main_file)[2] for c in contacts)
+    return Airframe(
+        name=folder.name,
+        folder=folder,
+        mass_kg=mass,
+        inertia_kg_m2=inertia,  # type: ignore[arg-type]
+        rotors=tuple(rotors),
+        gear_depth_m=gear_depth,
+    )
+
+
+def _parse(path: Path) -> ET.Element:
+    if not path.is_file():
+        raise AirframeError(f"{path}: file not found")
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise AirframeError(f"{path}: malformed XML: {exc}") from None
+
+
+def _child(parent: ET.Element, tag: str, path: Path) -> ET.Element:
+    el = parent.find(tag)
+    if el is None:
+        raise AirframeError(f"{path}: <{parent.tag}> has no <{tag}> element")
+    return el
+
+
+def _number(el: ET.Element, path: Path, units: dict[str, float], default_unit: str) -> float:
+    unit = el.get("unit", default_unit)
+    if unit not in units:
+        raise AirframeError(f"{path}: <{el.tag}> has unit {unit!r}, expected one of {sorted(units)}")
+    try:
+        value = float((el.text or "").strip())
+    except ValueError:
+        raise AirframeError(f"{path}: <{el.tag}> must be a number, got {el.text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise AirframeError(f"{path}: <{el.tag}> must be a positive number, got {value!r}")
+    return value * units[unit]
+
+
+def _location_frd(el: ET.Element, path: Path) -> tuple[float, float, float]:
+    """A JSBSim <location> (structural frame: x aft, y right, z up) as body FRD metres."""
+    loc = _child(el, "location", path)
+    unit = loc.get("unit", "IN")
+    if unit not in _LENGTH_TO_M:
+        raise AirframeError(f"{path}: <location> of {el.get('name')!r} has unit {unit!r}")
+    xyz = []
+    for axis in ("x", "y", "z"):
+        try:
+            xyz.append(float((_child(loc, axis, path).text or "").strip()) * _LENGTH_TO_M[unit])
+        except ValueError:
+            raise AirframeError(f"{path}: <location><{axis}> of {el.get('name')!r} is not a number") from None
+    return (-xyz[0], xyz[1], -xyz[2])
+
+
+def _rotor_properties(root: ET.Element, path: Path) -> dict[str, dict[str, float]]:
+    out: dict[str, dict[str, float]] = {}
+    for prop in root.findall("property"):  # declarations; references sit inside functions
+        parts = (prop.text or "").strip().split("/")
+        if len(parts) != 3 or parts[0] != "rotors" or parts[2] not in _ROTOR_KEYS:
+            continue
+        try:
+            value = float(prop.get("value", ""))
+        except ValueError:
+            raise AirframeError(f"{path}: <property>{prop.text}</property> needs a numeric value attribute") from None
+        out.setdefault(parts[1], {})[parts[2]] = value
+    for rotor, values in out.items():
+        missing = [k for k in _ROTOR_KEYS if k not in values]
+        if missing:
+            raise AirframeError(f"{path}: rotor {rotor} lacks <property> rotors/{rotor}/{missing[0]}")
+        for key in ("mass-lift-kg", "rpm-lift", "rpm-max", "tau-s"):
+            if not math.isfinite(values[key]) or values[key] <= 0:
+                raise AirframeError(f"{path}: rotors/{rotor}/{key} must be positive, got {values[key]!r}")
+        if values["spin"] not in (1.0, -1.0):
+            raise AirframeError(f"{path}: rotors/{rotor}/spin must be 1 or -1, got {values['spin']!r}")
+    return out

@@ -1,0 +1,158 @@
+<?xml version="1.0"?>
+<!--
+  quad_250: 250-class X quadrotor, 0.5 kg
+  Frames: JSBSim structural frame in this file (x aft, y right, z up); mavfleet converts to
+  body FRD at the sitl boundary. Rotor numbering follows PX4's quad X: 1 front right, 2 rear left,
+  3 front left, 4 rear right; 1 and 2 spin counter-clockwise seen from above.
+  Sources:
+  - mass 0.5 kg and inertia (Ixx = Iyy = 0.0015, Izz = 0.0028 kg m^2): typical 250-class racer
+    with a 3S battery (point-mass estimate of motors on 125 mm arms plus a central body).
+  - rotors: 2205 2300 KV motors with 5x4.5 in props, about 500 g maximum thrust each;
+    RPMLift 12000 rpm at 125 g, rpm-max 24000 rpm (F = k rpm^2 gives 500 g).
+  - reaction torque: torque/thrust 0.0083 m (same propeller coefficients scaled to 5 in).
+  - motor time constant 15 ms (smaller motor and prop); drag 0.1 N/(m/s), Cd*A 0.008 m^2.
+-->
+<fdm_config name="quad_250" version="2.0" release="BETA">
+  <fileheader>
+    <author>mavfleet</author>
+    <description>250-class X quadrotor, 0.5 kg</description>
+  </fileheader>
+
+  <metrics>
+    <wingarea unit="M2">0.05</wingarea>
+    <wingspan unit="M">0.45</wingspan>
+    <chord unit="M">0.1</chord>
+    <location name="AERORP" unit="M"><x>0</x><y>0</y><z>0</z></location>
+    <location name="EYEPOINT" unit="M"><x>0</x><y>0</y><z>0</z></location>
+    <location name="VRP" unit="M"><x>0</x><y>0</y><z>0</z></location>
+  </metrics>
+
+  <mass_balance>
+    <ixx unit="KG*M2">0.0015</ixx>
+    <iyy unit="KG*M2">0.0015</iyy>
+    <izz unit="KG*M2">0.0028</izz>
+    <emptywt unit="KG">0.5</emptywt>
+    <location name="CG" unit="M"><x>0</x><y>0</y><z>0</z></location>
+  </mass_balance>
+
+  <!-- Four stiff, well-damped legs: static deflection about 1 mm, no rebound. -->
+  <ground_reactions>
+    <contact type="STRUCTURE" name="leg-front-right">
+      <location unit="M"><x>-0.08</x><y>0.08</y><z>-0.05</z></location>
+      <static_friction>1.0</static_friction>
+      <dynamic_friction>0.8</dynamic_friction>
+      <spring_coeff unit="N/M">1500</spring_coeff>
+      <damping_coeff unit="N/M/SEC">30</damping_coeff>
+    </contact>
+    <contact type="STRUCTURE" name="leg-rear-left">
+      <location unit="M"><x>0.08</x><y>-0.08</y><z>-0.05</z></location>
+      <static_friction>1.0</static_friction>
+      <dynamic_friction>0.8</dynamic_friction>
+      <spring_coeff unit="N/M">1500</spring_coeff>
+      <damping_coeff unit="N/M/SEC">30</damping_coeff>
+    </contact>
+    <contact type="STRUCTURE" name="leg-front-left">
+      <location unit="M"><x>-0.08</x><y>-0.08</y><z>-0.05</z></location>
+      <static_friction>1.0</static_friction>
+      <dynamic_friction>0.8</dynamic_friction>
+      <spring_coeff unit="N/M">1500</spring_coeff>
+      <damping_coeff unit="N/M/SEC">30</damping_coeff>
+    </contact>
+    <contact type="STRUCTURE" name="leg-rear-right">
+      <location unit="M"><x>0.08</x><y>0.08</y><z>-0.05</z></location>
+      <static_friction>1.0</static_friction>
+      <dynamic_friction>0.8</dynamic_friction>
+      <spring_coeff unit="N/M">1500</spring_coeff>
+      <damping_coeff unit="N/M/SEC">30</damping_coeff>
+    </contact>
+  </ground_reactions>
+
+  <propulsion/>
+
+  <system file="rotors.xml"/>
+
+  <external_reactions>
+    <force name="rotor-1" frame="BODY">
+      <location unit="M"><x>-0.0884</x><y>0.0884</y><z>0.0</z></location>
+      <direction><x>0</x><y>0</y><z>-1</z></direction>
+    </force>
+    <force name="rotor-2" frame="BODY">
+      <location unit="M"><x>0.0884</x><y>-0.0884</y><z>0.0</z></location>
+      <direction><x>0</x><y>0</y><z>-1</z></direction>
+    </force>
+    <force name="rotor-3" frame="BODY">
+      <location unit="M"><x>-0.0884</x><y>-0.0884</y><z>0.0</z></location>
+      <direction><x>0</x><y>0</y><z>-1</z></direction>
+    </force>
+    <force name="rotor-4" frame="BODY">
+      <location unit="M"><x>0.0884</x><y>0.0884</y><z>0.0</z></location>
+      <direction><x>0</x><y>0</y><z>-1</z></direction>
+    </force>
+    <moment name="rotors-yaw" frame="BODY">
+      <direction><x>0</x><y>0</y><z>1</z></direction>
+    </moment>
+  </external_reactions>
+
+  <aerodynamics>
+    <axis name="X">
+      <!-- linear (rotor) drag 0.1 N/(m/s) and quadratic body drag, Cd*A = 0.008 m^2 -->
+      <function name="aero/force/x-linear-lbs">
+        <product><value>-0.00685218</value><property>velocities/u-aero-fps</property></product>
+      </function>
+      <function name="aero/force/x-quadratic-lbs">
+        <product>
+          <value>-0.0430556</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <property>velocities/u-aero-fps</property>
+          <abs><property>velocities/u-aero-fps</property></abs>
+        </product>
+      </function>
+    </axis>
+    <axis name="Y">
+      <!-- linear (rotor) drag 0.1 N/(m/s) and quadratic body drag, Cd*A = 0.008 m^2 -->
+      <function name="aero/force/y-linear-lbs">
+        <product><value>-0.00685218</value><property>velocities/v-aero-fps</property></product>
+      </function>
+      <function name="aero/force/y-quadratic-lbs">
+        <product>
+          <value>-0.0430556</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <property>velocities/v-aero-fps</property>
+          <abs><property>velocities/v-aero-fps</property></abs>
+        </product>
+      </function>
+    </axis>
+    <axis name="Z">
+      <!-- linear (rotor) drag 0.12 N/(m/s) and quadratic body drag, Cd*A = 0.015 m^2 -->
+      <function name="aero/force/z-linear-lbs">
+        <product><value>-0.00822261</value><property>velocities/w-aero-fps</property></product>
+      </function>
+      <function name="aero/force/z-quadratic-lbs">
+        <product>
+          <value>-0.0807293</value>
+          <property>atmosphere/rho-slugs_ft3</property>
+          <property>velocities/w-aero-fps</property>
+          <abs><property>velocities/w-aero-fps</property></abs>
+        </product>
+      </function>
+    </axis>
+    <axis name="ROLL">
+      <!-- rotational air damping 0.0003 N m/(rad/s) -->
+      <function name="aero/moment/roll-damping-lbsft">
+        <product><value>-0.000221269</value><property>velocities/p-aero-rad_sec</property></product>
+      </function>
+    </axis>
+    <axis name="PITCH">
+      <!-- rotational air damping 0.0003 N m/(rad/s) -->
+      <function name="aero/moment/pitch-damping-lbsft">
+        <product><value>-0.000221269</value><property>velocities/q-aero-rad_sec</property></product>
+      </function>
+    </axis>
+    <axis name="YAW">
+      <!-- rotational air damping 0.0003 N m/(rad/s) -->
+      <function name="aero/moment/yaw-damping-lbsft">
+        <product><value>-0.000221269</value><property>velocities/r-aero-rad_sec</property></product>
+      </function>
+    </axis>
+  </aerodynamics>
+</fdm_config>

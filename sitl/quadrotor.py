@@ -1,0 +1,310 @@
+"""One simulated quadrotor: JSBSim rigid body, rotors, ground, wind and sensors.
+
+    sim = QuadrotorSim("quad_x", home=GeodeticPoint(47.397742, 8.545594, 488.0), seed=1)
+    truth = sim.step([0.55] * 4, 0.004)   # normalised rotor commands held for 4 ms
+    frame = sim.sensors()                 # IMU every call; baro, mag, GPS at their own rates
+
+Public quantities are SI, NED for position/velocity, body FRD for rates and forces,
+quaternions [w, x, y, z]. Time is integer microseconds since boot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+
+from sitl.airframe import Airframe, load_airframe
+from sitl.geodesy import GeodeticPoint, LocalTangentPlane
+from sitl.interface import SensorFrame, Vec3
+from sitl.sensors import NoiseConfig, SensorSuite
+from sitl.units import FT_TO_M, M_TO_FT
+from sitl.wind import WindConfig
+
+log = logging.getLogger(__name__)
+
+DEFAULT_HOME = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+SETTLE_S = 0.3  # physics run before boot so the legs rest on the ground at t = 0
+
+
+class SimulationDiverged(RuntimeError):
+    """The physics produced a non-finite state; the message says when and which quantity."""
+
+
+@dataclass(frozen=True, slots=True)
+class TruthState:
+    """Ground truth at one instant."""
+
+    time_us: int
+    position_ned_m: Vec3  # relative to the home origin
+    velocity_ned_m_s: Vec3
+    quaternion: tuple[float, float, float, float]  # [w, x, y, z], body FRD to NED
+    euler_rad: Vec3  # roll, pitch, yaw
+    rates_frd_rad_s: Vec3
+    accel_frd_m_s2: Vec3  # specific force, what an ideal accelerometer reads
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # above mean sea level
+    rotor_rpm: tuple[float, ...]
+    on_ground: bool
+
+    @property
+    def tilt_rad(self) -> float:
+        """Angle between body z and the vertical."""
+        roll, pitch, _ = self.euler_rad
+        return math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))
+
+    @property
+    def speed_m_s(self) -> float:
+        return math.sqrt(sum(v * v for v in self.velocity_ned_m_s))
+
+    def ned_to_frd(self, v: Vec3) -> Vec3:
+        """Rotate a NED vector into the body FRD frame."""
+        w, x, y, z = self.quaternion
+        vx, vy, vz = v
+        # R^T v for the body-to-NED rotation R of the quaternion
+        return (
+            (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
+            2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
+            2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz,
+        )
+
+
+@dataclass
+class SimStats:
+    """Counters of what the simulation had to correct."""
+
+    rotor_commands_clamped: int = 0
+    physics_steps: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
+    cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
+    cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def _silence_jsbsim() -> None:
+    jsbsim.FGJSBBase().debug_lvl = 0
+
+
+class QuadrotorSim:
+    """A JSBSim quadrotor with sensors; rotor commands in, truth and sensor samples out."""
+
+    def __init__(
+        self,
+        airframe: str | Path | Airframe = "quad_x",
+        home: GeodeticPoint = DEFAULT_HOME,
+        wind: WindConfig | None = None,
+        noise: NoiseConfig | None = None,
+        seed: int = 0,
+        physics_rate_hz: int = 1000,
+        sensor_rate_hz: int = 250,
+        start_ned_m: Vec3 = (0.0, 0.0, 0.0),
+        start_yaw_rad: float = 0.0,
+    ) -> None:
+        self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
+        self.home = home
+        self.wind = wind or WindConfig()
+        self.noise = noise or NoiseConfig()
+        self.seed = seed
+        if not isinstance(physics_rate_hz, int) or not 100 <= physics_rate_hz <= 10000:
+            raise ValueError(f"physics_rate_hz must be an integer in [100, 10000], got {physics_rate_hz!r}")
+        if 1_000_000 % physics_rate_hz:
+            raise ValueError(f"physics_rate_hz must divide 1e6 us exactly, got {physics_rate_hz}")
+        if not isinstance(sensor_rate_hz, int) or sensor_rate_hz <= 0 or physics_rate_hz % sensor_rate_hz:
+            raise ValueError(
+                f"physics_rate_hz ({physics_rate_hz}) must be a multiple of sensor_rate_hz ({sensor_rate_hz})"
+            )
+        self.physics_rate_hz = physics_rate_hz
+        self.physics_dt_us = 1_000_000 // physics_rate_hz
+        self.plane = LocalTangentPlane(home)
+        self.stats = SimStats()
+        self.time_us = 0
+        self._diverged: str | None = None
+        self._rng = np.random.Generator(np.random.PCG64(seed))
+        self._sensors = SensorSuite(self.noise, self._rng, sensor_rate_hz, self.plane)
+        self._fdm = self._build_fdm(start_ned_m, start_yaw_rad)
+        self._bind_properties()
+        self._truth = self._read_truth()
+
+    # -- construction -------------------------------------------------------------------
+    def _build_fdm(self, start_ned_m: Vec3, start_yaw_rad: float) -> jsbsim.FGFDMExec:
+        _silence_jsbsim()
+        folder = self.airframe.folder
+        fdm = jsbsim.FGFDMExec(str(folder.parent))
+        fdm.set_debug_level(0)
+        if not fdm.load_model_with_paths(folder.name, str(folder.parent), str(folder.parent), str(folder)):
+            raise RuntimeError(f"JSBSim could not load airframe {folder}")
+        fdm.set_dt(1.0 / self.physics_rate_hz)
+        fdm["simulation/randomseed"] = self.seed
+        start = self.plane.to_geodetic(*start_ned_m)
+        fdm["ic/lat-geod-deg"] = start.lat_deg
+        fdm["ic/long-gc-deg"] = start.lon_deg
+        # home is the resting CG: the ground lies gear_depth below it
+        fdm["ic/terrain-elevation-ft"] = (self.home.alt_m - self.airframe.gear_depth_m) * M_TO_FT
+        fdm["ic/h-agl-ft"] = self.airframe.gear_depth_m * M_TO_FT
+        fdm["ic/psi-true-deg"] = math.degrees(start_yaw_rad)
+        for name in (
+            "ic/u-fps",
+            "ic/v-fps",
+            "ic/w-fps",
+            "ic/p-rad_sec",
+            "ic/q-rad_sec",
+            "ic/r-rad_sec",
+        ):
+            fdm[name] = 0.0
+        self.wind.apply(fdm)
+        if not fdm.run_ic():
+            raise RuntimeError(f"JSBSim could not initialise airframe {folder}")
+        for _ in range(round(SETTLE_S * self.physics_rate_hz)):
+            fdm.run()
+        return fdm
+
+    def _bind_properties(self) -> None:
+        pm = self._fdm.get_property_manager()
+
+        def getter(name: str):  # noqa: ANN202
+            node = pm.get_node(name)
+            if node is None:
+                raise RuntimeError(f"JSBSim property {name} missing in airframe {self.airframe.folder}")
+            return node.get_double_value
+
+        self._get = [
+            getter(n)
+            for n in (
+                "position/lat-geod-deg",
+                "position/long-gc-deg",
+                "position/h-sl-meters",
+                "velocities/v-north-fps",
+                "velocities/v-east-fps",
+                "velocities/v-down-fps",
+                "attitude/phi-rad",
+                "attitude/theta-rad",
+                "attitude/psi-rad",
+                "velocities/p-rad_sec",
+                "velocities/q-rad_sec",
+                "velocities/r-rad_sec",
+                "accelerations/a-pilot-x-ft_sec2",
+                "accelerations/a-pilot-y-ft_sec2",
+                "accelerations/a-pilot-z-ft_sec2",
+                "forces/fbz-gear-lbs",
+            )
+        ]
+        n_rotors = len(self.airframe.rotors)
+        self._get_rpm = [getter(f"rotors/rotor-{i + 1}/rpm") for i in range(n_rotors)]
+        self._set_cmd = [pm.get_node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
+
+    # -- stepping -------------------------------------------------------------------------
+    def step(self, rotor_commands, dt: float) -> TruthState:  # noqa: ANN001 - sequence of 4 floats
+        """Hold normalised rotor commands (0..1, rpm = cmd * rpm_max) for dt seconds; return the truth.
+
+        dt must be a whole number of physics periods. Commands that are NaN or outside [0, 1]
+        are clamped (NaN to 0) and counted in `stats.rotor_commands_clamped`.
+        """
+        steps = dt * self.physics_rate_hz
+        n = round(steps)
+        if n < 1 or abs(steps - n) > 1e-6:
+            raise ValueError(f"dt={dt!r} s is not a whole number of physics periods (1/{self.physics_rate_hz} s)")
+        return self.step_n(rotor_commands, n)
+
+    def step_n(self, rotor_commands, n: int) -> TruthState:  # noqa: ANN001
+        """Hold rotor commands for n physics periods; return the truth."""
+        if self._diverged:
+            raise SimulationDiverged(self._diverged)
+        self._write_commands(rotor_commands)
+        run = self._fdm.run
+        for _ in range(n):
+            run()
+        self.time_us += n * self.physics_dt_us
+        self.stats.physics_steps += n
+        self._truth = self._read_truth()
+        return self._truth
+
+    def _write_commands(self, commands) -> None:  # noqa: ANN001
+        if len(commands) != len(self._set_cmd):
+            raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
+        for setter, c in zip(self._set_cmd, commands, strict=True):
+            if not 0.0 <= c <= 1.0:  # also catches NaN
+                self._report_clamp(c)
+                c = 0.0 if c != c else min(1.0, max(0.0, c))
+            setter(c)
+
+    def _report_clamp(self, value: float) -> None:
+        self.stats.rotor_commands_clamped += 1
+        count = self.stats.rotor_commands_clamped
+        if count == 1 or count % 1000 == 0:
+            msg = f"t={self.time_us / 1e6:.3f} s: rotor command {value!r} outside [0, 1] clamped ({count} so far)"
+            log.warning(msg)
+            self.stats.notes.append(msg)
+
+    def _read_truth(self) -> TruthState:
+        g = self._get
+        lat, lon, alt = g[0](), g[1](), g[2]()
+        roll, pitch, yaw = g[6](), g[7](), g[8]()
+        vel = (g[3]() * FT_TO_M, g[4]() * FT_TO_M, g[5]() * FT_TO_M)
+        rates = (g[9](), g[10](), g[11]())
+        acc = (g[12]() * FT_TO_M, g[13]() * FT_TO_M, g[14]() * FT_TO_M)
+        if not math.isfinite(lat + lon + alt + roll + pitch + yaw + sum(vel) + sum(rates) + sum(acc)):
+            self._fail(lat, lon, alt, roll, pitch, yaw, vel, rates, acc)
+        return TruthState(
+            time_us=self.time_us,
+            position_ned_m=self.plane.to_ned(lat, lon, alt),
+            velocity_ned_m_s=vel,
+            quaternion=quaternion_from_euler(roll, pitch, yaw),
+            euler_rad=(roll, pitch, yaw),
+            rates_frd_rad_s=rates,
+            accel_frd_m_s2=acc,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_m=alt,
+            rotor_rpm=tuple(r() for r in self._get_rpm),
+            on_ground=g[15]() != 0.0,
+        )
+
+    def _fail(self, lat, lon, alt, roll, pitch, yaw, vel, rates, acc) -> None:  # noqa: ANN001
+        named = {
+            "latitude": lat,
+            "longitude": lon,
+            "altitude": alt,
+            "roll": roll,
+            "pitch": pitch,
+            "yaw": yaw,
+            "velocity north": vel[0],
+            "velocity east": vel[1],
+            "velocity down": vel[2],
+            "roll rate": rates[0],
+            "pitch rate": rates[1],
+            "yaw rate": rates[2],
+            "acceleration x": acc[0],
+            "acceleration y": acc[1],
+            "acceleration z": acc[2],
+        }
+        bad = [f"{k} = {v!r}" for k, v in named.items() if not math.isfinite(v)]
+        self._diverged = f"simulation diverged at t={self.time_us / 1e6:.3f} s: {', '.join(bad)}"
+        self.stats.notes.append(self._diverged)
+        raise SimulationDiverged(self._diverged)
+
+    # -- outputs --------------------------------------------------------------------------
+    def truth(self) -> TruthState:
+        return self._truth
+
+    def sensors(self) -> SensorFrame:
+        """Sensor samples at the current time: IMU always, the others when due."""
+        return self._sensors.sample(self._truth)
+
+    @property
+    def fdm(self) -> jsbsim.FGFDMExec:
+        """The underlying JSBSim instance (English units) for experiments beyond this API."""
+        return self._fdm

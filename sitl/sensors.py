@@ -1,0 +1,180 @@
+"""Sensor models with seeded noise: IMU, barometer, magnetometer, GPS.
+
+Each model turns the ground truth at a sample time into what the real sensor would report.
+Defaults follow the PX4 Gazebo sensor plugins (ADIS16448-class IMU) and u-blox M8-class
+GPS short-term noise; `NoiseConfig.zero()` gives perfect sensors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from sitl.geodesy import LocalTangentPlane
+from sitl.interface import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame, isa_pressure_pa
+
+# Earth magnetic field in NED (gauss), roughly Zurich (WMM): 48 uT horizontal, 43 uT down.
+EARTH_FIELD_NED_GAUSS = (0.216, 0.016, 0.424)
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Sensor noise and timing. Densities are continuous-time; the discrete sigma is density*sqrt(rate)."""
+
+    gyro_noise_density: float = 1.8665e-4  # rad/s/sqrt(Hz)
+    gyro_bias_sigma: float = 0.003  # rad/s, turn-on bias
+    gyro_bias_walk: float = 3.8785e-5  # rad/s^2/sqrt(Hz)
+    accel_noise_density: float = 1.86e-3  # m/s^2/sqrt(Hz)
+    accel_bias_sigma: float = 0.03  # m/s^2, turn-on bias
+    accel_bias_walk: float = 6.0e-5  # m/s^3/sqrt(Hz)
+    baro_rate_hz: float = 50.0
+    baro_noise_m: float = 0.05  # white altitude noise
+    mag_rate_hz: float = 50.0
+    mag_noise_gauss: float = 0.003
+    gps_rate_hz: float = 10.0
+    gps_latency_s: float = 0.1  # delivery delay after the time of validity
+    gps_noise_h_m: float = 0.05  # white horizontal position noise (1 sigma)
+    gps_noise_v_m: float = 0.1
+    gps_vel_noise_m_s: float = 0.03
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"noise.{f.name} must be a finite number >= 0, got {value!r}")
+        for name in ("baro_rate_hz", "mag_rate_hz", "gps_rate_hz"):
+            if not 0 < getattr(self, name) <= 1000:
+                raise ValueError(f"noise.{name} must be in (0, 1000] Hz, got {getattr(self, name)!r}")
+        if self.gps_latency_s > 1.0:
+            raise ValueError(f"noise.gps_latency_s must be <= 1 s, got {self.gps_latency_s!r}")
+
+    @classmethod
+    def zero(cls) -> NoiseConfig:
+        """Noise-free, bias-free sensors (rates and GPS latency kept)."""
+        rates = {"baro_rate_hz", "mag_rate_hz", "gps_rate_hz", "gps_latency_s"}
+        return replace(cls(), **{f.name: 0.0 for f in fields(cls) if f.name not in rates})
+
+
+class NormalStream:
+    """Standard normal draws from a seeded generator, handed out one float at a time.
+
+    Drawing in blocks keeps the per-sample cost to an index, and the sequence depends only
+    on the seed and the order of draws.
+    """
+
+    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
+        self._rng = rng
+        self._block = block
+        self._buf: list[float] = []
+        self._i = 0
+
+    def __call__(self) -> float:
+        if self._i >= len(self._buf):
+            self._buf = self._rng.standard_normal(self._block).tolist()
+            self._i = 0
+        v = self._buf[self._i]
+        self._i += 1
+        return v
+
+
+class SensorSuite:
+    """All sensors of one vehicle, sampled from ground truth at the control rate."""
+
+    def __init__(
+        self,
+        noise: NoiseConfig,
+        rng: np.random.Generator,
+        imu_rate_hz: float,
+        plane: LocalTangentPlane,
+    ) -> None:
+        self.noise = noise
+        self._plane = plane
+        self._n = NormalStream(rng)
+        n = self._n
+        self._imu_dt = 1.0 / imu_rate_hz
+        self._gyro_sigma = noise.gyro_noise_density * math.sqrt(imu_rate_hz)
+        self._accel_sigma = noise.accel_noise_density * math.sqrt(imu_rate_hz)
+        self._gyro_walk = noise.gyro_bias_walk * math.sqrt(self._imu_dt)
+        self._accel_walk = noise.accel_bias_walk * math.sqrt(self._imu_dt)
+        self.gyro_bias = [noise.gyro_bias_sigma * n() for _ in range(3)]
+        self.accel_bias = [noise.accel_bias_sigma * n() for _ in range(3)]
+        self._baro_period_us = round(1e6 / noise.baro_rate_hz)
+        self._mag_period_us = round(1e6 / noise.mag_rate_hz)
+        self._gps_period_us = round(1e6 / noise.gps_rate_hz)
+        self._gps_latency_us = round(noise.gps_latency_s * 1e6)
+        self._next_baro_us = 0
+        self._next_mag_us = 0
+        self._next_gps_us = 0
+        self._gps_queue: deque[GpsSample] = deque()
+
+    def sample(self, truth) -> SensorFrame:  # noqa: ANN001 - sitl.quadrotor.TruthState
+        t = truth.time_us
+        return SensorFrame(
+            imu=self._imu(truth),
+            baro=self._baro(truth) if t >= self._next_baro_us else None,
+            mag=self._mag(truth) if t >= self._next_mag_us else None,
+            gps=self._gps(truth),
+        )
+
+    def _imu(self, truth) -> ImuSample:  # noqa: ANN001
+        n = self._n
+        gb, ab = self.gyro_bias, self.accel_bias
+        gw, aw = self._gyro_walk, self._accel_walk
+        for i in range(3):
+            gb[i] += gw * n()
+            ab[i] += aw * n()
+        gs, as_ = self._gyro_sigma, self._accel_sigma
+        p, q, r = truth.rates_frd_rad_s
+        ax, ay, az = truth.accel_frd_m_s2
+        return ImuSample(
+            truth.time_us,
+            (p + gb[0] + gs * n(), q + gb[1] + gs * n(), r + gb[2] + gs * n()),
+            (ax + ab[0] + as_ * n(), ay + ab[1] + as_ * n(), az + ab[2] + as_ * n()),
+        )
+
+    def _baro(self, truth) -> BaroSample:  # noqa: ANN001
+        self._next_baro_us += self._baro_period_us
+        alt = truth.alt_m + self.noise.baro_noise_m * self._n()
+        return BaroSample(truth.time_us, isa_pressure_pa(alt), 15.0 - 0.0065 * truth.alt_m)
+
+    def _mag(self, truth) -> MagSample:  # noqa: ANN001
+        self._next_mag_us += self._mag_period_us
+        bx, by, bz = truth.ned_to_frd(EARTH_FIELD_NED_GAUSS)
+        s = self.noise.mag_noise_gauss
+        n = self._n
+        return MagSample(truth.time_us, (bx + s * n(), by + s * n(), bz + s * n()))
+
+    def _gps(self, truth) -> GpsSample | None:  # noqa: ANN001
+        t = truth.time_us
+        if t >= self._next_gps_us:
+            self._next_gps_us += self._gps_period_us
+            self._gps_queue.append(self._gps_measure(truth))
+        if self._gps_queue and self._gps_queue[0].time_us + self._gps_latency_us <= t:
+            return self._gps_queue.popleft()
+        return None
+
+    def _gps_measure(self, truth) -> GpsSample:  # noqa: ANN001
+        nz = self.noise
+        n = self._n
+        north, east, down = truth.position_ned_m
+        lat, lon, alt = self._plane.to_geodetic(
+            north + nz.gps_noise_h_m * n(),
+            east + nz.gps_noise_h_m * n(),
+            down + nz.gps_noise_v_m * n(),
+        ).astuple()
+        vn, ve, vd = truth.velocity_ned_m_s
+        sv = nz.gps_vel_noise_m_s
+        return GpsSample(
+            truth.time_us,
+            lat,
+            lon,
+            alt,
+            (vn + sv * n(), ve + sv * n(), vd + sv * n()),
+            eph_m=max(nz.gps_noise_h_m, 0.01),
+            epv_m=max(nz.gps_noise_v_m, 0.01),
+            fix_type=3,
+            satellites=14,
+        )

@@ -1,0 +1,1 @@
+"""The mavfleet command line, the in-process vehicle API, benchmarks and instruments."""

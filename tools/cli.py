@@ -1,0 +1,29 @@
+"""The `mavfleet` command line."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from tools import demo
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="mavfleet", description="MAVLink SITL fleets of quadrotors.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo_parser = sub.add_parser("demo", help="fly one vehicle through takeoff, a square and landing")
+    demo.add_arguments(demo_parser)
+    demo_parser.set_defaults(run=demo.run)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    try:
+        return args.run(args)
+    except (ValueError, RuntimeError, TimeoutError) as exc:
+        print(f"mavfleet {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

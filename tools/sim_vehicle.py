@@ -1,0 +1,273 @@
+"""One simulated vehicle in-process: QuadrotorSim physics flown by the Autopilot, in lockstep.
+
+    v = SimVehicle("quad_x", seed=1)
+    v.wait_ready()
+    v.arm(); v.takeoff(5.0)
+    v.run_until(lambda: v.mode is FlightMode.AUTO_LOITER, timeout_s=20)
+    v.set_position_ned(5.0, 0.0, -5.0)         # OFFBOARD at the trajectory level
+    v.run(8.0)
+    print(v.truth_local(), v.estimate)
+
+Setpoints can enter at any level: set_trajectory / set_position_ned / set_velocity_ned,
+set_attitude, set_rates, set_rotors. Time is simulation time; nothing waits on the wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from autopilot import (
+    AttitudeSetpoint,
+    Autopilot,
+    FlightMode,
+    MissionItem,
+    MultirotorGeometry,
+    ParameterStore,
+    RateSetpoint,
+    Reply,
+    RotorGeometry,
+    RotorSetpoint,
+    TrajectorySetpoint,
+)
+from autopilot.estimator import Estimate
+from autopilot.mathutil import NAN, Vec3
+from sitl import (
+    Airframe,
+    GeodeticPoint,
+    NoiseConfig,
+    QuadrotorSim,
+    TruthState,
+    WindConfig,
+    load_airframe,
+)
+from sitl.geodesy import LocalTangentPlane
+from sitl.quadrotor import DEFAULT_HOME
+from sitl.sensors import EARTH_FIELD_NED_GAUSS
+
+
+class CommandRefused(RuntimeError):
+    """A command the autopilot refused; the message is its reason."""
+
+
+def geometry_from_airframe(airframe: Airframe) -> MultirotorGeometry:
+    """What the autopilot must know of the airframe (PX4's CA_ROTOR* and thrust curve)."""
+    return MultirotorGeometry(
+        mass_kg=airframe.mass_kg,
+        inertia_kg_m2=airframe.inertia_kg_m2,
+        rotors=tuple(
+            RotorGeometry(r.position_m[0], r.position_m[1], r.max_thrust_n, r.torque_per_thrust_m, r.spin)
+            for r in airframe.rotors
+        ),
+    )
+
+
+def estimate_from_truth(truth: TruthState) -> Estimate:
+    """Ground truth in the shape of the estimator's output (local frame = home)."""
+    return Estimate(
+        time_us=truth.time_us,
+        position_ned_m=truth.position_ned_m,
+        velocity_ned_m_s=truth.velocity_ned_m_s,
+        quaternion=truth.quaternion,
+        rates_frd_rad_s=truth.rates_frd_rad_s,
+        attitude_valid=True,
+        position_valid=True,
+    )
+
+
+@dataclass
+class Trace:
+    """Samples at the position-loop rate: time (s), truth in the autopilot frame, setpoints."""
+
+    t: list[float] = field(default_factory=list)
+    pos: list[Vec3] = field(default_factory=list)
+    vel: list[Vec3] = field(default_factory=list)
+    est_pos: list[Vec3] = field(default_factory=list)
+    euler: list[Vec3] = field(default_factory=list)
+    tilt: list[float] = field(default_factory=list)
+    sp_pos: list[Vec3] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(getattr(self, k)) for k in ("t", "pos", "vel", "est_pos", "euler", "tilt", "sp_pos")}
+
+
+class SimVehicle:
+    def __init__(
+        self,
+        airframe: str | Path | Airframe = "quad_x",
+        home: GeodeticPoint = DEFAULT_HOME,
+        wind: WindConfig | None = None,
+        noise: NoiseConfig | None = None,
+        seed: int = 0,
+        params: dict[str, float] | None = None,
+        estimator: str = "ekf",
+        physics_rate_hz: int = 1000,
+        start_ned_m: Vec3 = (0.0, 0.0, 0.0),
+        trace: bool = True,
+    ) -> None:
+        if estimator not in ("ekf", "truth"):
+            raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
+        self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
+        self.params = ParameterStore(params)
+        rate = int(self.params["IMU_GYRO_RATEMAX"])
+        if physics_rate_hz % rate:
+            raise ValueError(
+                f"physics rate {physics_rate_hz} Hz is not a multiple of the control rate IMU_GYRO_RATEMAX={rate} Hz"
+            )
+        self.sim = QuadrotorSim(self.airframe, home, wind, noise, seed, physics_rate_hz, rate, start_ned_m=start_ned_m)
+        declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])
+        self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination)
+        self.estimator_name = estimator
+        self._steps_per_tick = physics_rate_hz // rate
+        self._commands: list[float] = [0.0] * len(self.airframe.rotors)
+        self._truth_frame = LocalTangentPlane(home)
+        self._origin_frame: LocalTangentPlane | None = self._truth_frame if estimator == "truth" else None
+        self.trace = Trace() if trace else None
+        self._tick = 0
+        self._trace_every = rate // int(self.params["MPC_LOOP_HZ"])
+
+    # -- stepping ----------------------------------------------------------------------------
+    def tick(self) -> TruthState:
+        """One control period: sensors -> autopilot -> physics."""
+        frame = self.sim.sensors()
+        given = estimate_from_truth(self.sim.truth()) if self.estimator_name == "truth" else None
+        self._commands = self.autopilot.update(frame, given)
+        truth = self.sim.step_n(self._commands, self._steps_per_tick)
+        if self.trace is not None and self._tick % self._trace_every == 0:
+            self._record(truth)
+        self._tick += 1
+        return truth
+
+    def run(self, seconds: float) -> TruthState:
+        truth = self.sim.truth()
+        for _ in range(round(seconds * self.params["IMU_GYRO_RATEMAX"])):
+            truth = self.tick()
+        return truth
+
+    def run_until(self, predicate: Callable[[], bool], timeout_s: float) -> float:
+        """Step until predicate() holds; returns the simulation time (s) it took. Raises on timeout."""
+        start = self.time_s
+        n = round(timeout_s * self.params["IMU_GYRO_RATEMAX"])
+        for _ in range(n):
+            if predicate():
+                return self.time_s - start
+            self.tick()
+        if predicate():
+            return self.time_s - start
+        raise TimeoutError(f"condition not met within {timeout_s} s of simulation time (mode {self.mode.label})")
+
+    def wait_ready(self, timeout_s: float = 10.0) -> float:
+        """Run until arming checks pass (estimator converged, GPS origin set)."""
+        return self.run_until(lambda: not self.autopilot.commander.preflight_failures(), timeout_s)
+
+    # -- commands ------------------------------------------------------------------------------
+    def _check(self, reply: Reply) -> Reply:
+        if not reply.ok:
+            raise CommandRefused(reply.reason)
+        return reply
+
+    def arm(self, force: bool = False) -> Reply:
+        return self._check(self.autopilot.commander.arm(force))
+
+    def disarm(self, force: bool = False) -> Reply:
+        return self._check(self.autopilot.commander.disarm(force))
+
+    def takeoff(self, altitude_m: float = NAN) -> Reply:
+        return self._check(self.autopilot.commander.takeoff(altitude_m))
+
+    def land(self) -> Reply:
+        return self._check(self.autopilot.commander.set_mode(FlightMode.AUTO_LAND))
+
+    def return_to_launch(self) -> Reply:
+        return self._check(self.autopilot.commander.set_mode(FlightMode.AUTO_RTL))
+
+    def hold(self) -> Reply:
+        return self._check(self.autopilot.commander.set_mode(FlightMode.AUTO_LOITER))
+
+    def fly_mission(self, items: list[MissionItem]) -> Reply:
+        self._check(self.autopilot.commander.set_mission(items))
+        return self._check(self.autopilot.commander.set_mode(FlightMode.AUTO_MISSION))
+
+    def set_offboard(self, sp: TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorSetpoint) -> None:
+        """Send an offboard setpoint at any level and switch to OFFBOARD if not there yet."""
+        cmd = self.autopilot.commander
+        cmd.set_offboard_setpoint(sp)
+        if cmd.mode is not FlightMode.OFFBOARD:
+            self._check(cmd.set_mode(FlightMode.OFFBOARD))
+
+    def set_trajectory(self, sp: TrajectorySetpoint) -> None:
+        self.set_offboard(sp)
+
+    def set_position_ned(self, north: float, east: float, down: float, yaw_rad: float = NAN) -> None:
+        self.set_offboard(TrajectorySetpoint.hold((north, east, down), yaw_rad))
+
+    def set_velocity_ned(self, vn: float, ve: float, vd: float, yaw_rad: float = NAN, down_m: float = NAN) -> None:
+        """Velocity setpoint; give down_m to hold an altitude while moving horizontally."""
+        if math.isnan(down_m):
+            self.set_offboard(TrajectorySetpoint(velocity_ned_m_s=(vn, ve, vd), yaw_rad=yaw_rad))
+        else:
+            self.set_offboard(TrajectorySetpoint((NAN, NAN, down_m), (vn, ve, 0.0), yaw_rad=yaw_rad))
+
+    def set_attitude(self, quaternion, thrust: float) -> None:  # noqa: ANN001
+        self.set_offboard(AttitudeSetpoint(tuple(quaternion), thrust))
+
+    def set_rates(self, rates_frd_rad_s: Vec3, thrust: float) -> None:
+        self.set_offboard(RateSetpoint(rates_frd_rad_s, thrust))
+
+    def set_rotors(self, commands: list[float]) -> None:
+        self.set_offboard(RotorSetpoint(tuple(commands)))
+
+    # -- state -----------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.sim.time_us * 1e-6
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.autopilot.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.autopilot.armed
+
+    @property
+    def landed(self) -> bool:
+        return self.autopilot.land_detector.landed
+
+    @property
+    def truth(self) -> TruthState:
+        return self.sim.truth()
+
+    @property
+    def estimate(self) -> Estimate | None:
+        return self.autopilot.estimate
+
+    def truth_local(self) -> Vec3:
+        """Ground-truth position in the autopilot's local frame (its GPS origin), NED m."""
+        frame = self._origin_frame
+        if frame is None:
+            origin = self.autopilot.estimator.origin
+            if origin is None:
+                frame = self._truth_frame
+            else:
+                frame = self._origin_frame = LocalTangentPlane(origin)
+        t = self.sim.truth()
+        return frame.to_ned(t.lat_deg, t.lon_deg, t.alt_m)
+
+    def _record(self, truth: TruthState) -> None:
+        tr = self.trace
+        est = self.autopilot.estimate
+        sp = self.autopilot.status.trajectory
+        tr.t.append(truth.time_us * 1e-6)
+        tr.pos.append(self.truth_local())
+        tr.vel.append(truth.velocity_ned_m_s)
+        tr.est_pos.append(est.position_ned_m if est else (NAN, NAN, NAN))
+        tr.euler.append(truth.euler_rad)
+        tr.tilt.append(truth.tilt_rad)
+        tr.sp_pos.append(sp.position_ned_m if sp else (NAN, NAN, NAN))
+        tr.mode.append(self.mode.label)
