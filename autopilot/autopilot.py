@@ -22,7 +22,7 @@ from autopilot.control import (
     RateController,
 )
 from autopilot.estimator import Estimate, Estimator
-from autopilot.events import Event
+from autopilot.events import Event, Severity
 from autopilot.land_detector import LandDetector
 from autopilot.mathutil import quat_from_euler, yaw_from_quat
 from autopilot.modes import FlightMode
@@ -52,6 +52,7 @@ class Autopilot:
         geometry: MultirotorGeometry,
         params: ParameterStore | None = None,
         declination_rad: float = 0.0,
+        estimator_name: str = "ekf",
     ) -> None:
         self.geometry = geometry
         self.params = params or ParameterStore()
@@ -75,6 +76,9 @@ class Autopilot:
         self._att_sp: AttitudeSetpoint | None = None
         self._traj_sp: TrajectorySetpoint | None = None
         p.subscribe(self._on_param)
+        self.estimator_name = estimator_name
+        source = "ground truth" if estimator_name == "truth" else "ekf (IMU+mag attitude, GPS+baro+IMU position)"
+        self.commander.report(Severity.INFO, f"Estimator: {source}")
 
     def _on_param(self, name: str, value: float) -> None:
         if name in ("IMU_GYRO_RATEMAX", "MPC_LOOP_HZ"):

@@ -197,5 +197,9 @@ class Commander:
         self._event(Severity.CRITICAL, reason)
         return Reply(result, reason)
 
+    def report(self, severity: Severity, text: str) -> None:
+        """Add an event from outside the commander (estimator, failsafes)."""
+        self._event(severity, text)
+
     def _event(self, severity: Severity, text: str) -> None:
         self.events.append(Event(self.time_us, severity, text))

@@ -57,7 +57,7 @@ class SensorFrame:
 
 def pressure_altitude_m(pressure_pa: float) -> float:
     """ISA pressure altitude (m AMSL) of a static pressure, as a barometric altimeter reads it."""
-    return (1.0 - (pressure_pa / 101325.0) ** 0.190263) / 2.25577e-5
+    return (1.0 - (pressure_pa / 101325.0) ** (1.0 / 5.25588)) / 2.25577e-5
 
 
 def isa_pressure_pa(alt_m: float) -> float:

@@ -145,9 +145,10 @@ class QuadrotorSim:
         folder = self.airframe.folder
         fdm = jsbsim.FGFDMExec(str(folder.parent))
         fdm.set_debug_level(0)
+        # before loading: JSBSim's filters (the motor lag) take their time step at load time
+        fdm.set_dt(1.0 / self.physics_rate_hz)
         if not fdm.load_model_with_paths(folder.name, str(folder.parent), str(folder.parent), str(folder)):
             raise RuntimeError(f"JSBSim could not load airframe {folder}")
-        fdm.set_dt(1.0 / self.physics_rate_hz)
         fdm["simulation/randomseed"] = self.seed
         start = self.plane.to_geodetic(*start_ned_m)
         fdm["ic/lat-geod-deg"] = start.lat_deg
@@ -165,9 +166,9 @@ class QuadrotorSim:
             "ic/r-rad_sec",
         ):
             fdm[name] = 0.0
-        self.wind.apply(fdm)
         if not fdm.run_ic():
             raise RuntimeError(f"JSBSim could not initialise airframe {folder}")
+        self.wind.apply(fdm)  # after run_ic, which resets the atmosphere
         for _ in range(round(SETTLE_S * self.physics_rate_hz)):
             fdm.run()
         return fdm

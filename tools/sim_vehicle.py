@@ -121,11 +121,12 @@ class SimVehicle:
             )
         self.sim = QuadrotorSim(self.airframe, home, wind, noise, seed, physics_rate_hz, rate, start_ned_m=start_ned_m)
         declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])
-        self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination)
+        self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination, estimator)
         self.estimator_name = estimator
         self._steps_per_tick = physics_rate_hz // rate
         self._commands: list[float] = [0.0] * len(self.airframe.rotors)
         self._truth_frame = LocalTangentPlane(home)
+        self._boot_down_m = self.sim.truth().position_ned_m[2]
         self._origin_frame: LocalTangentPlane | None = self._truth_frame if estimator == "truth" else None
         self.trace = Trace() if trace else None
         self._tick = 0
@@ -248,7 +249,11 @@ class SimVehicle:
         return self.autopilot.estimate
 
     def truth_local(self) -> Vec3:
-        """Ground-truth position in the autopilot's local frame (its GPS origin), NED m."""
+        """Ground truth in the autopilot's local frame, NED m.
+
+        North and east are measured from the autopilot's GPS origin; down from the boot
+        point, which is what its barometric height is relative to (as PX4's local z).
+        """
         frame = self._origin_frame
         if frame is None:
             origin = self.autopilot.estimator.origin
@@ -257,7 +262,8 @@ class SimVehicle:
             else:
                 frame = self._origin_frame = LocalTangentPlane(origin)
         t = self.sim.truth()
-        return frame.to_ned(t.lat_deg, t.lon_deg, t.alt_m)
+        n, e, _ = frame.to_ned(t.lat_deg, t.lon_deg, t.alt_m)
+        return (n, e, t.position_ned_m[2] - self._boot_down_m)
 
     def _record(self, truth: TruthState) -> None:
         tr = self.trace

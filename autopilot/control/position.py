@@ -37,6 +37,7 @@ class PositionController:
         self.vel_max_up = p["MPC_Z_VEL_MAX_UP"]
         self.vel_max_dn = p["MPC_Z_VEL_MAX_DN"]
         self.tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
+        self.acc_max_xy = p["MPC_ACC_HOR_MAX"]
         self.thr_min = p["MPC_THR_MIN"]
         self.thr_max = p["MPC_THR_MAX"]
 
@@ -71,7 +72,13 @@ class PositionController:
             d = (vel[i] - prev[i]) / dt if dt > 0 else 0.0
             acc[i] = self.kv[i] * (vsp[i] - vel[i]) + self.integral[i] - self.kd[i] * d + (0.0 if ff != ff else ff)
 
+        a_xy = math.hypot(acc[0], acc[1])
+        limited_xy = a_xy > self.acc_max_xy
+        if limited_xy:
+            acc[0] *= self.acc_max_xy / a_xy
+            acc[1] *= self.acc_max_xy / a_xy
         thrust, saturated_xy, saturated_z = self._thrust_vector(acc)
+        saturated_xy = saturated_xy or limited_xy
         # integrate unless the output is saturated in the direction the error pushes
         for i in range(3):
             err = vsp[i] - vel[i]

@@ -21,7 +21,7 @@ class AttitudeEstimator:
 
     def __init__(
         self,
-        kp_acc: float = 0.1,
+        kp_acc: float = 0.05,
         kp_mag: float = 0.1,
         ki: float = 0.002,
         declination_rad: float = 0.0,

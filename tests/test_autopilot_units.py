@@ -1,0 +1,98 @@
+"""Autopilot parts in isolation: parameters, mixer, trajectories, attitude math."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot import Autopilot, ParameterError, ParameterStore
+from autopilot.control.mixer import Mixer
+from autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate
+from autopilot.trajectory import LineTrajectory
+from sitl import load_airframe
+from tools.sim_vehicle import geometry_from_airframe
+
+
+def test_unknown_parameter_is_refused_with_suggestion() -> None:
+    store = ParameterStore()
+    with pytest.raises(ParameterError, match="unknown parameter 'MPC_XY_VELMAX'; did you mean MPC_XY_VEL_MAX"):
+        store.set("MPC_XY_VELMAX", 3.0)
+
+
+def test_out_of_range_parameter_is_refused_and_nothing_changes() -> None:
+    store = ParameterStore()
+    before = store["MPC_TILTMAX_AIR"]
+    with pytest.raises(ParameterError, match=r"MPC_TILTMAX_AIR: value 120 outside allowed range \[5, 89\] deg"):
+        store.set("MPC_TILTMAX_AIR", 120)
+    with pytest.raises(ParameterError, match="outside allowed range"):
+        store.set("MPC_TILTMAX_AIR", math.nan)
+    assert store["MPC_TILTMAX_AIR"] == before
+
+
+def test_integer_parameter_must_be_whole() -> None:
+    with pytest.raises(ParameterError, match="must be an integer"):
+        ParameterStore({"IMU_GYRO_RATEMAX": 250.5})
+
+
+def test_parameter_change_reaches_the_controllers() -> None:
+    ap = Autopilot(geometry_from_airframe(load_airframe("quad_x")))
+    ap.params.set("MPC_XY_P", 1.5)
+    assert ap.position_control.kp[0] == 1.5
+
+
+def test_control_rate_must_divide_into_outer_rate() -> None:
+    with pytest.raises(ParameterError, match="multiple of MPC_LOOP_HZ"):
+        Autopilot(geometry_from_airframe(load_airframe("quad_x")), ParameterStore({"MPC_LOOP_HZ": 60}))
+
+
+def test_physics_rate_must_be_multiple_of_control_rate() -> None:
+    from tools.sim_vehicle import SimVehicle
+
+    with pytest.raises(ValueError, match="not a multiple of the control rate"):
+        SimVehicle("quad_x", physics_rate_hz=1000, params={"IMU_GYRO_RATEMAX": 300, "MPC_LOOP_HZ": 50})
+
+
+@pytest.mark.parametrize("name", ["quad_x", "quad_250"])
+def test_mixer_hover_and_torque_signs(name: str) -> None:
+    af = load_airframe(name)
+    mixer = Mixer(geometry_from_airframe(af))
+    weight = af.mass_kg * 9.80665
+    hover = mixer.mix(weight, (0.0, 0.0, 0.0))
+    assert all(c == pytest.approx(af.hover_command) for c in hover)
+    roll_right = mixer.mix(weight, (0.05, 0.0, 0.0))
+    # positive roll torque (right wing down) needs the left rotors (2, 3) faster
+    assert roll_right[1] > roll_right[0] and roll_right[2] > roll_right[3]
+    yaw_right = mixer.mix(weight, (0.0, 0.0, 0.02))
+    # positive yaw comes from the counter-clockwise rotors (1, 2)
+    assert yaw_right[0] > yaw_right[2] and yaw_right[1] > yaw_right[3]
+
+
+def test_mixer_keeps_roll_authority_at_full_thrust() -> None:
+    af = load_airframe("quad_x")
+    mixer = Mixer(geometry_from_airframe(af))
+    c = mixer.mix(af.max_thrust_n, (0.2, 0.0, 0.0))
+    assert all(0.0 <= x <= 1.0 for x in c)
+    assert c[1] > c[0]  # roll still commanded: thrust gave way
+    assert mixer.status.saturated_thrust
+
+
+def test_trajectory_ends_at_rest_within_limits() -> None:
+    traj = LineTrajectory((0.0, 0.0, -5.0), (20.0, 0.0, -5.0), 5.0, 3.0, 0.0)
+    speeds, accs = [], []
+    t = 0.0
+    while t < traj.duration:
+        _, v, a = traj.sample(t)
+        speeds.append(math.hypot(*v))
+        accs.append(math.hypot(*a))
+        t += 0.01
+    assert max(speeds) <= 5.0 + 1e-9 and max(accs) <= 3.0 + 1e-9
+    p, v, a = traj.sample(traj.duration + 1.0)
+    assert p == (20.0, 0.0, -5.0) and v == (0.0, 0.0, 0.0)
+
+
+def test_body_z_yaw_attitude_round_trip() -> None:
+    q = quat_from_euler(0.2, -0.1, 1.3)
+    z_b = rotate(q, (0.0, 0.0, 1.0))
+    roll, pitch, yaw = euler_from_quat(quat_from_body_z_yaw(z_b, 1.3))
+    assert (roll, pitch, yaw) == pytest.approx((0.2, -0.1, 1.3), abs=1e-9)
