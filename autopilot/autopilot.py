@@ -35,7 +35,7 @@ class AutopilotFault(RuntimeError):
     """The flight software met a state it cannot fly with (non-finite estimate)."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
 class ControlStatus:
     """The cascade's last setpoints, for logs and analysis."""
 
@@ -90,7 +90,7 @@ class Autopilot:
     def update(self, frame: SensorFrame, estimate: Estimate | None = None) -> list[float]:
         """One control tick. `estimate` replaces the estimator's output (ground-truth runs)."""
         est = self.estimator.update(frame) if estimate is None else estimate
-        if not all(math.isfinite(c) for c in (*est.position_ned_m, *est.velocity_ned_m_s, *est.quaternion)):
+        if not math.isfinite(sum(est.position_ned_m) + sum(est.velocity_ned_m_s) + sum(est.quaternion)):
             raise AutopilotFault(f"t={est.time_us / 1e6:.3f} s: estimate became non-finite: {est}")
         self.estimate = est
         cmd = self.commander

@@ -52,7 +52,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("MPC_XY_P", 0.95, 0.0, 2.0, "1/s", "horizontal position gain"),
     _f("MPC_Z_P", 1.0, 0.0, 2.0, "1/s", "vertical position gain"),
     _f("MPC_XY_VEL_P_ACC", 2.5, 0.0, 10.0, "(m/s^2)/(m/s)", "horizontal velocity P"),
-    _f("MPC_XY_VEL_I_ACC", 0.1, 0.0, 10.0, "(m/s^2)/m", "horizontal velocity I"),
+    _f("MPC_XY_VEL_I_ACC", 0.4, 0.0, 10.0, "(m/s^2)/m", "horizontal velocity I"),
     _f("MPC_XY_VEL_D_ACC", 0.2, 0.0, 2.0, "(m/s^2)/(m/s^2)", "horizontal velocity D"),
     _f("MPC_Z_VEL_P_ACC", 4.0, 0.0, 15.0, "(m/s^2)/(m/s)", "vertical velocity P"),
     _f("MPC_Z_VEL_I_ACC", 2.0, 0.0, 15.0, "(m/s^2)/m", "vertical velocity I"),

@@ -1,7 +1,8 @@
 """The narrow interface between the simulated vehicle and its flight software.
 
 Sensor samples go out of sitl/, rotor commands come in. Vectors are plain tuples of floats
-(cheap to build at the control rate); frames are body FRD for inertial sensors and NED for
+(cheap to build at the control rate; the records are not frozen for the same reason:
+treat them as read-only); frames are body FRD for inertial sensors and NED for
 GPS velocity. Times are simulation microseconds since boot.
 """
 
@@ -12,27 +13,27 @@ from dataclasses import dataclass
 Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
 class ImuSample:
     time_us: int
     gyro_rad_s: Vec3  # body FRD angular rate
     accel_m_s2: Vec3  # body FRD specific force (reads -g on z at rest)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class BaroSample:
     time_us: int
     pressure_pa: float
     temperature_c: float
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class MagSample:
     time_us: int
     field_gauss: Vec3  # body FRD
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class GpsSample:
     time_us: int  # time of validity (the receiver's measurement time), not of delivery
     lat_deg: float
@@ -45,7 +46,7 @@ class GpsSample:
     satellites: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class SensorFrame:
     """What the flight software receives at one control tick; a sensor without a new sample is None."""
 

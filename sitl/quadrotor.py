@@ -35,14 +35,13 @@ class SimulationDiverged(RuntimeError):
     """The physics produced a non-finite state; the message says when and which quantity."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
 class TruthState:
     """Ground truth at one instant."""
 
     time_us: int
     position_ned_m: Vec3  # relative to the home origin
     velocity_ned_m_s: Vec3
-    quaternion: tuple[float, float, float, float]  # [w, x, y, z], body FRD to NED
     euler_rad: Vec3  # roll, pitch, yaw
     rates_frd_rad_s: Vec3
     accel_frd_m_s2: Vec3  # specific force, what an ideal accelerometer reads
@@ -51,6 +50,11 @@ class TruthState:
     alt_m: float  # above mean sea level
     rotor_rpm: tuple[float, ...]
     on_ground: bool
+
+    @property
+    def quaternion(self) -> tuple[float, float, float, float]:
+        """[w, x, y, z], body FRD to NED."""
+        return quaternion_from_euler(*self.euler_rad)
 
     @property
     def tilt_rad(self) -> float:
@@ -64,7 +68,7 @@ class TruthState:
 
     def ned_to_frd(self, v: Vec3) -> Vec3:
         """Rotate a NED vector into the body FRD frame."""
-        w, x, y, z = self.quaternion
+        w, x, y, z = quaternion_from_euler(*self.euler_rad)
         vx, vy, vz = v
         # R^T v for the body-to-NED rotation R of the quaternion
         return (
@@ -263,7 +267,6 @@ class QuadrotorSim:
             time_us=self.time_us,
             position_ned_m=self.plane.to_ned(lat, lon, alt),
             velocity_ned_m_s=vel,
-            quaternion=quaternion_from_euler(roll, pitch, yaw),
             euler_rad=(roll, pitch, yaw),
             rates_frd_rad_s=rates,
             accel_frd_m_s2=acc,

@@ -80,6 +80,39 @@ class NormalStream:
         return v
 
 
+class ImuErrorStream:
+    """Gyro and accelerometer errors (turn-on bias + bias random walk + white noise) per IMU sample.
+
+    Computed in numpy blocks of `block` samples; each call hands out one row
+    (gyro x, y, z in rad/s, accel x, y, z in m/s^2). The bias at any time is kept in `bias`.
+    """
+
+    def __init__(self, noise: NoiseConfig, rng: np.random.Generator, rate_hz: float, block: int = 2048) -> None:
+        dt = 1.0 / rate_hz
+        self._rng = rng
+        self._block = block
+        self._walk = np.array([noise.gyro_bias_walk] * 3 + [noise.accel_bias_walk] * 3) * math.sqrt(dt)
+        self._white = np.array([noise.gyro_noise_density] * 3 + [noise.accel_noise_density] * 3) * math.sqrt(rate_hz)
+        turn_on = np.array([noise.gyro_bias_sigma] * 3 + [noise.accel_bias_sigma] * 3)
+        self.bias = turn_on * rng.standard_normal(6)
+        self._rows: list[tuple[float, ...]] = []
+        self._i = 0
+
+    def __call__(self) -> tuple[float, ...]:
+        if self._i >= len(self._rows):
+            self._refill()
+        row = self._rows[self._i]
+        self._i += 1
+        return row
+
+    def _refill(self) -> None:
+        draws = self._rng.standard_normal((self._block, 12))
+        biases = self.bias + np.cumsum(draws[:, :6] * self._walk, axis=0)
+        self.bias = biases[-1].copy()
+        self._rows = list(map(tuple, (biases + draws[:, 6:] * self._white).tolist()))
+        self._i = 0
+
+
 class SensorSuite:
     """All sensors of one vehicle, sampled from ground truth at the control rate."""
 
@@ -92,15 +125,9 @@ class SensorSuite:
     ) -> None:
         self.noise = noise
         self._plane = plane
-        self._n = NormalStream(rng)
-        n = self._n
-        self._imu_dt = 1.0 / imu_rate_hz
-        self._gyro_sigma = noise.gyro_noise_density * math.sqrt(imu_rate_hz)
-        self._accel_sigma = noise.accel_noise_density * math.sqrt(imu_rate_hz)
-        self._gyro_walk = noise.gyro_bias_walk * math.sqrt(self._imu_dt)
-        self._accel_walk = noise.accel_bias_walk * math.sqrt(self._imu_dt)
-        self.gyro_bias = [noise.gyro_bias_sigma * n() for _ in range(3)]
-        self.accel_bias = [noise.accel_bias_sigma * n() for _ in range(3)]
+        imu_rng, other_rng = rng.spawn(2)
+        self._imu_errors = ImuErrorStream(noise, imu_rng, imu_rate_hz)
+        self._n = NormalStream(other_rng)
         self._baro_period_us = round(1e6 / noise.baro_rate_hz)
         self._mag_period_us = round(1e6 / noise.mag_rate_hz)
         self._gps_period_us = round(1e6 / noise.gps_rate_hz)
@@ -120,19 +147,13 @@ class SensorSuite:
         )
 
     def _imu(self, truth) -> ImuSample:  # noqa: ANN001
-        n = self._n
-        gb, ab = self.gyro_bias, self.accel_bias
-        gw, aw = self._gyro_walk, self._accel_walk
-        for i in range(3):
-            gb[i] += gw * n()
-            ab[i] += aw * n()
-        gs, as_ = self._gyro_sigma, self._accel_sigma
+        e = self._imu_errors()
         p, q, r = truth.rates_frd_rad_s
         ax, ay, az = truth.accel_frd_m_s2
         return ImuSample(
             truth.time_us,
-            (p + gb[0] + gs * n(), q + gb[1] + gs * n(), r + gb[2] + gs * n()),
-            (ax + ab[0] + as_ * n(), ay + ab[1] + as_ * n(), az + ab[2] + as_ * n()),
+            (p + e[0], q + e[1], r + e[2]),
+            (ax + e[3], ay + e[4], az + e[5]),
         )
 
     def _baro(self, truth) -> BaroSample:  # noqa: ANN001

@@ -8,8 +8,8 @@ headroom remains (PX4's allocation without airmode).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from math import sqrt
 
 import numpy as np
 
@@ -68,45 +68,38 @@ class Mixer:
         self._pitch_col = inv[:, 2].tolist()
         self._yaw_col = inv[:, 3].tolist()
         self._fmax = [r.max_thrust_n for r in geometry.rotors]
-        self._n = len(geometry.rotors)
+        self._fmin = min(self._fmax)
         self.status = MixerStatus()
 
     def mix(self, thrust_n: float, torque_nm: Vec3) -> list[float]:
         """Rotor commands (0..1) for collective thrust (N) and body torque (N m, FRD)."""
-        n, fmax = self._n, self._fmax
-        tc, rc, pc, yc = self._thrust_col, self._roll_col, self._pitch_col, self._yaw_col
+        fmax = self._fmax
         tx, ty, tz = torque_nm
         st = self.status
-        st.saturated_roll_pitch = st.saturated_yaw = st.saturated_thrust = False
-        rp = [rc[i] * tx + pc[i] * ty for i in range(n)]
+        rp = [r * tx + p * ty for r, p in zip(self._roll_col, self._pitch_col)]
         span = max(rp) - min(rp)
-        fmin_all = min(fmax)
-        if span > fmin_all:  # roll/pitch alone exceed the range: scale them down
-            k = fmin_all / span
+        st.saturated_roll_pitch = span > self._fmin
+        if st.saturated_roll_pitch:  # roll/pitch alone exceed the range: scale them down
+            k = self._fmin / span
             rp = [v * k for v in rp]
-            st.saturated_roll_pitch = True
-        f = [tc[i] * thrust_n + rp[i] for i in range(n)]
-        low = min(f[i] for i in range(n))
-        high = max(f[i] - fmax[i] for i in range(n))
+        f = [t * thrust_n + v for t, v in zip(self._thrust_col, rp)]
+        low = min(f)
+        high = max([fi - m for fi, m in zip(f, fmax)])
+        st.saturated_thrust = low < 0.0 or high > 0.0
         if low < 0.0:  # raise thrust to keep attitude authority
             f = [v - low for v in f]
-            st.saturated_thrust = True
         elif high > 0.0:
-            f = [f[i] - high for i in range(n)]
-            st.saturated_thrust = True
-        yaw = [yc[i] * tz for i in range(n)]
+            f = [v - high for v in f]
+        yaw = [y * tz for y in self._yaw_col]
         k = 1.0
-        for i in range(n):
-            y = yaw[i]
-            if y > 0.0 and f[i] + y > fmax[i]:
-                k = min(k, max(0.0, (fmax[i] - f[i]) / y))
-            elif y < 0.0 and f[i] + y < 0.0:
-                k = min(k, max(0.0, -f[i] / y))
-        if k < 1.0:
-            st.saturated_yaw = True
+        for fi, y, m in zip(f, yaw, fmax):
+            if y > 0.0 and fi + y > m:
+                k = min(k, max(0.0, (m - fi) / y))
+            elif y < 0.0 and fi + y < 0.0:
+                k = min(k, max(0.0, -fi / y))
+        st.saturated_yaw = k < 1.0
         out = []
-        for i in range(n):
-            fi = f[i] + k * yaw[i]
-            fi = 0.0 if fi < 0.0 else fmax[i] if fi > fmax[i] else fi
-            out.append(math.sqrt(fi / fmax[i]))
+        for fi, y, m in zip(f, yaw, fmax):
+            fi += k * y
+            out.append(0.0 if fi <= 0.0 else 1.0 if fi >= m else sqrt(fi / m))
         return out

@@ -17,6 +17,7 @@ from autopilot.params import ParameterStore
 from autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
 
 GRAVITY = 9.80665
+XY_INTEGRATION_BAND_M_S = 0.3
 
 
 class PositionController:
@@ -79,10 +80,13 @@ class PositionController:
             acc[1] *= self.acc_max_xy / a_xy
         thrust, saturated_xy, saturated_z = self._thrust_vector(acc)
         saturated_xy = saturated_xy or limited_xy
-        # integrate unless the output is saturated in the direction the error pushes
+        # integrate unless the output is saturated in the direction the error pushes; horizontally
+        # only near the setpoint, so transients (steps, trajectory lag) do not wind it up
         for i in range(3):
             err = vsp[i] - vel[i]
             if (saturated_xy and i < 2) or (saturated_z and i == 2 and err * self.integral[i] > 0):
+                continue
+            if i < 2 and abs(err) > XY_INTEGRATION_BAND_M_S:
                 continue
             self.integral[i] += self.ki[i] * err * dt
         self.integral[2] = max(-GRAVITY, min(GRAVITY, self.integral[2]))

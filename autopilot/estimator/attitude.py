@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.mathutil import Quat, Vec3, cross, norm3, quat_from_euler, rotate, rotate_inv
+from autopilot.mathutil import Quat, Vec3, cross, norm3, quat_from_euler, quat_mul, quat_normalize, rotate, rotate_inv
 
 GRAVITY = 9.80665
 
@@ -46,6 +46,11 @@ class AttitudeEstimator:
     def set_kinematic_acceleration(self, acc_ned: Vec3) -> None:
         """The vehicle's own acceleration (NED, m/s^2), removed from the accelerometer's gravity."""
         self._kin_acc_ned = acc_ned
+
+    def correct_tilt(self, delta_ned_rad: Vec3) -> None:
+        """Rotate the estimate by a small rotation vector given in NED (rad)."""
+        dx, dy, dz = delta_ned_rad
+        self.q = quat_normalize(quat_mul((1.0, 0.5 * dx, 0.5 * dy, 0.5 * dz), self.q))
 
     def update(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None, dt: float) -> None:
         if not self.initialized:

@@ -9,6 +9,10 @@ from sitl.geodesy import GeodeticPoint
 from sitl.interface import SensorFrame
 
 ATTITUDE_SETTLE_S = 0.5
+GRAVITY = 9.80665
+# rate (1/s) at which a horizontal accelerometer bias seen by the position filter is
+# handed to the attitude filter as tilt error (the two are indistinguishable in hover)
+TILT_FROM_BIAS_GAIN = 0.5
 
 
 class Estimator:
@@ -32,6 +36,8 @@ class Estimator:
             att.set_kinematic_acceleration(pos.kinematic_acc)
             att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss if frame.mag else None, dt)
             pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
+            if pos.valid:
+                self._tilt_from_bias(dt)
         elif frame.mag is not None:
             att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss, 0.0)
         if frame.baro is not None:
@@ -50,6 +56,14 @@ class Estimator:
             attitude_valid=att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
             position_valid=pos.valid,
         )
+
+    def _tilt_from_bias(self, dt: float) -> None:
+        """A horizontal NED acceleration error (g*dy, -g*dx) comes from a tilt error (dx, dy)."""
+        b = self.position.b
+        k = TILT_FROM_BIAS_GAIN * dt
+        self.attitude.correct_tilt((-b[1] / GRAVITY * k, b[0] / GRAVITY * k, 0.0))
+        b[0] -= k * b[0]
+        b[1] -= k * b[1]
 
     @property
     def origin(self) -> GeodeticPoint | None:
