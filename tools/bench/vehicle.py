@@ -64,12 +64,10 @@ def main(argv: list[str] | None = None) -> int:
         full.append(speed)
     b, f = statistics.median(bare), statistics.median(full)
     print(f"vehicle benchmark: {args.airframe}, physics {PHYSICS_RATE_HZ} Hz, median of {args.repeats}")
-    print(
-        f"(a) bare JSBSim, constant rotor commands : {b:7.1f} x real time  (runs: {', '.join(f'{x:.0f}' for x in bare)})"
-    )
-    print(
-        f"(b) full vehicle flying the square ({flight_s:.0f} s): {f:7.1f} x real time  (runs: {', '.join(f'{x:.0f}' for x in full)})"
-    )
+    runs_a = ", ".join(f"{x:.0f}" for x in bare)
+    runs_b = ", ".join(f"{x:.0f}" for x in full)
+    print(f"(a) bare JSBSim, constant rotor commands  : {b:7.1f} x real time  (runs: {runs_a})")
+    print(f"(b) full vehicle flying the square ({flight_s:.0f} s): {f:7.1f} x real time  (runs: {runs_b})")
     print(f"(b)/(a) = {f / b:.2f}   targets: (b) >= 50x, (b)/(a) >= 0.40")
     return 0
 
