@@ -59,6 +59,8 @@ class Mixer:
             [r.x_m for r in geometry.rotors],
             [-r.spin * r.torque_per_thrust_m for r in geometry.rotors],
         ]
+        if len(geometry.rotors) != 4:
+            raise ValueError(f"the mixer flies quadrotors: 4 rotors, got {len(geometry.rotors)}")
         effectiveness = np.array(rows)
         if np.linalg.matrix_rank(effectiveness) < 4:
             raise ValueError("rotor geometry cannot produce independent thrust, roll, pitch and yaw")
@@ -72,34 +74,47 @@ class Mixer:
         self.status = MixerStatus()
 
     def mix(self, thrust_n: float, torque_nm: Vec3) -> list[float]:
-        """Rotor commands (0..1) for collective thrust (N) and body torque (N m, FRD)."""
-        fmax = self._fmax
+        """Rotor commands (0..1) for collective thrust (N) and body torque (N m, FRD).
+
+        Written out for four rotors: this runs every control tick.
+        """
         tx, ty, tz = torque_nm
         st = self.status
-        rp = [r * tx + p * ty for r, p in zip(self._roll_col, self._pitch_col)]
-        span = max(rp) - min(rp)
+        (r0, r1, r2, r3), (p0, p1, p2, p3) = self._roll_col, self._pitch_col
+        a0, a1, a2, a3 = r0 * tx + p0 * ty, r1 * tx + p1 * ty, r2 * tx + p2 * ty, r3 * tx + p3 * ty
+        span = max(a0, a1, a2, a3) - min(a0, a1, a2, a3)
         st.saturated_roll_pitch = span > self._fmin
         if st.saturated_roll_pitch:  # roll/pitch alone exceed the range: scale them down
             k = self._fmin / span
-            rp = [v * k for v in rp]
-        f = [t * thrust_n + v for t, v in zip(self._thrust_col, rp)]
-        low = min(f)
-        high = max([fi - m for fi, m in zip(f, fmax)])
-        st.saturated_thrust = low < 0.0 or high > 0.0
-        if low < 0.0:  # raise thrust to keep attitude authority
-            f = [v - low for v in f]
-        elif high > 0.0:
-            f = [v - high for v in f]
-        yaw = [y * tz for y in self._yaw_col]
-        k = 1.0
-        for fi, y, m in zip(f, yaw, fmax):
-            if y > 0.0 and fi + y > m:
-                k = min(k, max(0.0, (m - fi) / y))
-            elif y < 0.0 and fi + y < 0.0:
-                k = min(k, max(0.0, -fi / y))
+            a0, a1, a2, a3 = a0 * k, a1 * k, a2 * k, a3 * k
+        t0, t1, t2, t3 = self._thrust_col
+        f0, f1, f2, f3 = t0 * thrust_n + a0, t1 * thrust_n + a1, t2 * thrust_n + a2, t3 * thrust_n + a3
+        m0, m1, m2, m3 = self._fmax
+        low = min(f0, f1, f2, f3)
+        high = max(f0 - m0, f1 - m1, f2 - m2, f3 - m3)
+        shift = -low if low < 0.0 else -high if high > 0.0 else 0.0  # thrust gives way to attitude
+        st.saturated_thrust = shift != 0.0
+        f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
+        y0, y1, y2, y3 = (c * tz for c in self._yaw_col)
+        k = min(_yaw_room(f0, y0, m0), _yaw_room(f1, y1, m1), _yaw_room(f2, y2, m2), _yaw_room(f3, y3, m3))
         st.saturated_yaw = k < 1.0
-        out = []
-        for fi, y, m in zip(f, yaw, fmax):
-            fi += k * y
-            out.append(0.0 if fi <= 0.0 else 1.0 if fi >= m else sqrt(fi / m))
-        return out
+        return [
+            _command(f0 + k * y0, m0),
+            _command(f1 + k * y1, m1),
+            _command(f2 + k * y2, m2),
+            _command(f3 + k * y3, m3),
+        ]
+
+
+def _yaw_room(f: float, y: float, fmax: float) -> float:
+    """Fraction (0..1) of the yaw share y that fits in rotor thrust f within [0, fmax]."""
+    if y > 0.0 and f + y > fmax:
+        return max(0.0, (fmax - f) / y)
+    if y < 0.0 and f + y < 0.0:
+        return max(0.0, -f / y)
+    return 1.0
+
+
+def _command(f: float, fmax: float) -> float:
+    """Normalised command for a thrust (thrust grows with command squared)."""
+    return 0.0 if f <= 0.0 else 1.0 if f >= fmax else sqrt(f / fmax)

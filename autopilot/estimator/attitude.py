@@ -14,6 +14,7 @@ import math
 from autopilot.mathutil import Quat, Vec3, cross, norm3, quat_from_euler, quat_mul, quat_normalize, rotate, rotate_inv
 
 GRAVITY = 9.80665
+GRAVITY_CORRECTION_PERIOD_S = 0.02  # the gravity correction is slow (20 s); 50 Hz is plenty
 
 
 class AttitudeEstimator:
@@ -42,6 +43,8 @@ class AttitudeEstimator:
         self._sums = [0.0] * 9  # gyro, accel, mag
         self._count = 0
         self._mag_count = 0
+        self._since_gravity_s = 0.0
+        self._imu_dt = 0.004
 
     def set_kinematic_acceleration(self, acc_ned: Vec3) -> None:
         """The vehicle's own acceleration (NED, m/s^2), removed from the accelerometer's gravity."""
@@ -58,26 +61,17 @@ class AttitudeEstimator:
             return
         q = self.q
         ex = ey = ez = 0.0
-        # gravity: measured "up" in body against the estimate's up
-        ka = rotate_inv(q, self._kin_acc_ned)
-        up_meas = (accel[0] - ka[0], accel[1] - ka[1], accel[2] - ka[2])
-        n = norm3(up_meas)
-        if 0.5 * GRAVITY < n < 1.5 * GRAVITY:
-            up_meas = (
-                -up_meas[0] / n,
-                -up_meas[1] / n,
-                -up_meas[2] / n,
-            )  # gravity direction (down)
-            down_est = rotate_inv(q, (0.0, 0.0, 1.0))
-            c = cross(up_meas, down_est)
-            ex, ey, ez = self.kp_acc * c[0], self.kp_acc * c[1], self.kp_acc * c[2]
-            self.tilt_error_lp += (norm3(c) - self.tilt_error_lp) * min(1.0, dt / 0.5)
+        self._since_gravity_s += dt
+        if self._since_gravity_s >= GRAVITY_CORRECTION_PERIOD_S:
+            ex, ey, ez = self._gravity_correction(q, accel, self._since_gravity_s)
+            self._since_gravity_s = 0.0
         if mag is not None:
             m = rotate(q, mag)
             yaw_err = math.atan2(m[1], m[0]) - self.declination_rad
             yaw_err = (yaw_err + math.pi) % (2 * math.pi) - math.pi
             cb = rotate_inv(q, (0.0, 0.0, self.kp_mag * yaw_err))
             ex, ey, ez = ex + cb[0], ey + cb[1], ez + cb[2]
+        self._imu_dt = dt
         b = self.gyro_bias
         ki = self.ki * dt
         b[0] -= ki * ex
@@ -97,6 +91,22 @@ class AttitudeEstimator:
         s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
         self.q = (w * s, x * s, y * s, z * s)
         self.converged_s = self.converged_s + dt if self.tilt_error_lp < 0.02 else 0.0
+
+    def _gravity_correction(self, q: Quat, accel: Vec3, period_s: float) -> Vec3:
+        """Rate correction (rad/s, body) that turns the estimated down toward the measured one.
+
+        Scaled to be applied during one IMU step for a whole correction period.
+        """
+        ka = rotate_inv(q, self._kin_acc_ned)
+        up = (accel[0] - ka[0], accel[1] - ka[1], accel[2] - ka[2])
+        n = norm3(up)
+        if not 0.5 * GRAVITY < n < 1.5 * GRAVITY:
+            return (0.0, 0.0, 0.0)
+        down_meas = (-up[0] / n, -up[1] / n, -up[2] / n)
+        c = cross(down_meas, rotate_inv(q, (0.0, 0.0, 1.0)))
+        self.tilt_error_lp += (norm3(c) - self.tilt_error_lp) * min(1.0, period_s / 0.5)
+        k = self.kp_acc * period_s / self._imu_dt
+        return (k * c[0], k * c[1], k * c[2])
 
     def _accumulate(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None) -> None:
         s = self._sums

@@ -36,16 +36,17 @@ class Estimator:
             att.set_kinematic_acceleration(pos.kinematic_acc)
             att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss if frame.mag else None, dt)
             pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
-            if pos.valid:
-                self._tilt_from_bias(dt)
         elif frame.mag is not None:
             att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss, 0.0)
         if frame.baro is not None:
             pos.fuse_baro(frame.baro, _interval_s(self._last_baro_us, frame.baro.time_us, 0.02))
             self._last_baro_us = frame.baro.time_us
         if frame.gps is not None:
-            pos.fuse_gps(frame.gps, _interval_s(self._last_gps_us, frame.gps.time_us, 0.1))
+            gps_dt = _interval_s(self._last_gps_us, frame.gps.time_us, 0.1)
+            pos.fuse_gps(frame.gps, gps_dt)
             self._last_gps_us = frame.gps.time_us
+            if pos.valid:  # the bias only changes when GPS or baro correct it
+                self._tilt_from_bias(gps_dt)
         p, v = pos.p, pos.v
         return Estimate(
             time_us=imu.time_us,
