@@ -28,7 +28,8 @@ from autopilot.mathutil import quat_from_euler, yaw_from_quat
 from autopilot.modes import FlightMode
 from autopilot.params import ParameterError, ParameterStore
 from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
-from sitl.interface import SensorFrame
+from sitl.geodesy import GeodeticPoint
+from sitl.interface import BaroSample, BatterySample, GpsSample, SensorFrame
 
 
 class AutopilotFault(RuntimeError):
@@ -69,6 +70,9 @@ class Autopilot:
         self.mixer = Mixer(geometry)
         self.land_detector = LandDetector(geometry.hover_thrust)
         self.estimate: Estimate | None = None
+        self.last_gps: GpsSample | None = None
+        self.last_baro: BaroSample | None = None
+        self.last_battery: BatterySample | None = None
         self.status = ControlStatus(None, None, (0.0, 0.0, 0.0), 0.0, (0.0,) * len(geometry.rotors))
         self._tick = 0
         self._outer_every = p["IMU_GYRO_RATEMAX"] // p["MPC_LOOP_HZ"]
@@ -77,6 +81,7 @@ class Autopilot:
         self._traj_sp: TrajectorySetpoint | None = None
         p.subscribe(self._on_param)
         self.estimator_name = estimator_name
+        self._truth_origin: GeodeticPoint | None = None
         source = "ground truth" if estimator_name == "truth" else "ekf (IMU+mag attitude, GPS+baro+IMU position)"
         self.commander.report(Severity.INFO, f"Estimator: {source}")
 
@@ -90,6 +95,12 @@ class Autopilot:
     def update(self, frame: SensorFrame, estimate: Estimate | None = None) -> list[float]:
         """One control tick. `estimate` replaces the estimator's output (ground-truth runs)."""
         est = self.estimator.update(frame) if estimate is None else estimate
+        if frame.gps is not None:
+            self.last_gps = frame.gps
+        if frame.baro is not None:
+            self.last_baro = frame.baro
+        if frame.battery is not None:
+            self.last_battery = frame.battery
         if not math.isfinite(sum(est.position_ned_m) + sum(est.velocity_ned_m_s) + sum(est.quaternion)):
             raise AutopilotFault(f"t={est.time_us / 1e6:.3f} s: estimate became non-finite: {est}")
         self.estimate = est
@@ -171,3 +182,12 @@ class Autopilot:
 
     def set_offboard(self, sp: OffboardSetpoint) -> None:
         self.commander.set_offboard_setpoint(sp)
+
+    @property
+    def origin(self) -> GeodeticPoint | None:
+        """Geodetic origin of the local frame (GPS_GLOBAL_ORIGIN), None before the first fixes."""
+        return self.estimator.origin if self.estimator_name != "truth" else self._truth_origin
+
+    def set_truth_origin(self, origin: GeodeticPoint) -> None:
+        """The local frame's origin when the estimate is ground truth (the sim's home)."""
+        self._truth_origin = origin

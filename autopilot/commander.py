@@ -19,6 +19,7 @@ from autopilot.params import ParameterStore
 from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
 
 OffboardSetpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorSetpoint
+OFFBOARD_MIN_PERIOD_S = 0.5
 
 
 class Commander:
@@ -32,6 +33,9 @@ class Commander:
         self.mission_task: nav.MissionTask | None = None
         self.offboard_setpoint: OffboardSetpoint | None = None
         self.offboard_time_s = -math.inf
+        self._offboard_prev_time_s = -math.inf
+        self._offboard_lost_at_s: float | None = None
+        self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
         self.events: deque[Event] = deque(maxlen=1000)
         self.time_us = 0
         self._est: Estimate | None = None
@@ -39,6 +43,7 @@ class Commander:
         self._landed_since_s: float | None = None
         self._flew = False
         self._takeoff_alt = NAN
+        self._mission_start = 0
 
     # -- inputs from the autopilot each tick ------------------------------------------------
     def observe(self, est: Estimate, landed: bool) -> None:
@@ -64,6 +69,14 @@ class Commander:
         if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
             self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
             self._switch(FlightMode.AUTO_LOITER, "offboard loss")
+            self._offboard_lost_at_s = t
+        if self._offboard_lost_at_s is not None:
+            if self.mode is not FlightMode.AUTO_LOITER or not self.armed:
+                self._offboard_lost_at_s = None  # someone took over
+            elif t - self._offboard_lost_at_s >= self.params["COM_OF_LAND_T"]:
+                self._offboard_lost_at_s = None
+                self._event(Severity.WARNING, "Failsafe: offboard still lost, landing")
+                self._switch(FlightMode.AUTO_LAND, "offboard loss")
 
     @property
     def time_s(self) -> float:
@@ -121,8 +134,8 @@ class Commander:
         est = self._est
         if mode is not FlightMode.OFFBOARD and (est is None or not est.position_valid):
             return self._refuse(CommandResult.TEMPORARILY_REJECTED, f"{mode.label} denied: no position estimate")
-        if mode is FlightMode.OFFBOARD and self.time_s - self.offboard_time_s > self.params["COM_OF_LOSS_T"]:
-            return self._refuse(CommandResult.DENIED, "OFFBOARD denied: no offboard setpoint stream")
+        if mode is FlightMode.OFFBOARD and not self.offboard_stream_ok():
+            return self._refuse(CommandResult.DENIED, "OFFBOARD denied: no offboard setpoint stream (need > 2 Hz)")
         if mode is FlightMode.AUTO_MISSION and not self.mission:
             return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
         if mode is FlightMode.AUTO_TAKEOFF:
@@ -157,7 +170,46 @@ class Commander:
 
     def set_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
         self.offboard_setpoint = sp
+        self._offboard_prev_time_s = self.offboard_time_s
         self.offboard_time_s = self.time_s
+
+    def offboard_stream_ok(self) -> bool:
+        """PX4's rule: OFFBOARD needs setpoints arriving faster than 2 Hz."""
+        t = self.time_s
+        return t - self.offboard_time_s <= OFFBOARD_MIN_PERIOD_S and (
+            self.offboard_time_s - self._offboard_prev_time_s <= OFFBOARD_MIN_PERIOD_S
+        )
+
+    def reposition(self, target_ned_m: Vec3, speed_m_s: float | None = None) -> Reply:
+        """Fly to a local point and hold there (MAV_CMD_DO_REPOSITION, MAVSDK goto_location)."""
+        est = self._est
+        if not self.armed or est is None:
+            return self._refuse(CommandResult.DENIED, "Reposition denied: not armed")
+        if self._landed:
+            return self._refuse(CommandResult.DENIED, "Reposition denied: landed (take off first)")
+        yaw = yaw_from_quat(est.quaternion)
+        traj = nav.line(self.params, est.position_ned_m, target_ned_m, self.time_s, speed_m_s or self.cruise_speed_m_s)
+        self.mode = FlightMode.AUTO_LOITER
+        self.task = nav.LineTask(traj, yaw, self.params)
+        self._event(Severity.INFO, "Reposition")
+        return ACCEPTED
+
+    def change_speed(self, speed_m_s: float) -> Reply:
+        if not (math.isfinite(speed_m_s) and 0.1 <= speed_m_s <= self.params["MPC_XY_VEL_MAX"]):
+            return self._refuse(CommandResult.DENIED, f"Speed change denied: {speed_m_s!r} m/s out of range")
+        self.cruise_speed_m_s = speed_m_s
+        if isinstance(self.task, nav.MissionTask):
+            self.task.cruise = speed_m_s
+        return ACCEPTED
+
+    def start_mission(self, first_item: int = 0) -> Reply:
+        if not self.mission:
+            return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
+        if not 0 <= first_item < len(self.mission):
+            return self._refuse(CommandResult.DENIED, f"Mission denied: no item {first_item}")
+        self.mission_task = None
+        self._mission_start = first_item
+        return self.set_mode(FlightMode.AUTO_MISSION)
 
     # -- internals -----------------------------------------------------------------------------
     def _switch(self, mode: FlightMode, why: str) -> None:
@@ -182,7 +234,9 @@ class Commander:
             return nav.rtl_task(est, t, p, home)
         if mode is FlightMode.AUTO_MISSION:
             if self.mission_task is None or self.mission_task.progress.finished:
-                self.mission_task = nav.MissionTask(self.mission, p, home)
+                self.mission_task = nav.MissionTask(self.mission, p, home, self._mission_start)
+                self.mission_task.cruise = self.cruise_speed_m_s
+                self._mission_start = 0
             return self.mission_task
         if mode is FlightMode.OFFBOARD:
             return None

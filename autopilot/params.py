@@ -124,6 +124,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "time after arming without takeoff before automatic disarm"),
     _f("COM_ARM_TILT_MAX", 10.0, 1.0, 90.0, "deg", "arming refused above this tilt"),
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
+    _f("COM_OF_LAND_T", 5.0, 0.0, 120.0, "s", "after an offboard loss, hold this long, then land"),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
 )
 

@@ -19,7 +19,7 @@ from sitl.units import FT_TO_M, STANDARD_GRAVITY
 _LENGTH_TO_M = {"M": 1.0, "FT": FT_TO_M, "IN": 0.0254}
 _MASS_TO_KG = {"KG": 1.0, "LBS": 0.45359237}
 _INERTIA_TO_KG_M2 = {"KG*M2": 1.0, "SLUG*FT2": 1.35581795}
-_ROTOR_KEYS = ("mass-lift-kg", "rpm-lift", "rpm-max", "spin", "tau-s", "torque-lift-nm")
+_ROTOR_KEYS = ("mass-lift-kg", "rpm-lift", "rpm-max", "spin", "tau-s", "torque-lift-nm", "diameter-m")
 
 
 class AirframeError(ValueError):
@@ -43,6 +43,7 @@ class RotorSpec:
     spin: int
     tau_s: float
     torque_lift_nm: float
+    diameter_m: float
 
     @property
     def k_n_per_rpm2(self) -> float:
@@ -62,6 +63,14 @@ class RotorSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class BatterySpec:
+    """Flight battery: LiPo cells in series and capacity (mAh)."""
+
+    cells: int
+    capacity_mah: float
+
+
+@dataclass(frozen=True, slots=True)
 class Airframe:
     """Physical description of one quadrotor, SI units, body FRD."""
 
@@ -71,6 +80,7 @@ class Airframe:
     inertia_kg_m2: tuple[float, float, float]
     rotors: tuple[RotorSpec, ...]
     gear_depth_m: float  # distance from the CG down to the lowest contact point
+    battery: BatterySpec
 
     @property
     def max_thrust_n(self) -> float:
@@ -106,7 +116,9 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
     main_file = folder / f"{folder.name}.xml"
     main = _parse(main_file)
     rotor_file = folder / "rotors.xml"
-    rotor_props = _rotor_properties(_parse(rotor_file), rotor_file)
+    rotor_root = _parse(rotor_file)
+    rotor_props = _rotor_properties(rotor_root, rotor_file)
+    battery = _battery(rotor_root, rotor_file)
 
     mass_el = _child(main, "mass_balance", main_file)
     mass = _number(_child(mass_el, "emptywt", main_file), main_file, _MASS_TO_KG, "LBS")
@@ -133,6 +145,7 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
                 spin=int(props["spin"]),
                 tau_s=props["tau-s"],
                 torque_lift_nm=props["torque-lift-nm"],
+                diameter_m=props["diameter-m"],
             )
         )
     if len(rotors) != 4:
@@ -150,6 +163,7 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
         inertia_kg_m2=inertia,  # type: ignore[arg-type]
         rotors=tuple(rotors),
         gear_depth_m=gear_depth,
+        battery=battery,
     )
 
 
@@ -212,9 +226,29 @@ def _rotor_properties(root: ET.Element, path: Path) -> dict[str, dict[str, float
         missing = [k for k in _ROTOR_KEYS if k not in values]
         if missing:
             raise AirframeError(f"{path}: rotor {rotor} lacks <property> rotors/{rotor}/{missing[0]}")
-        for key in ("mass-lift-kg", "rpm-lift", "rpm-max", "tau-s"):
+        for key in ("mass-lift-kg", "rpm-lift", "rpm-max", "tau-s", "diameter-m"):
             if not math.isfinite(values[key]) or values[key] <= 0:
                 raise AirframeError(f"{path}: rotors/{rotor}/{key} must be positive, got {values[key]!r}")
         if values["spin"] not in (1.0, -1.0):
             raise AirframeError(f"{path}: rotors/{rotor}/spin must be 1 or -1, got {values['spin']!r}")
     return out
+
+
+def _battery(root: ET.Element, path: Path) -> BatterySpec:
+    values = {}
+    for prop in root.findall("property"):
+        name = (prop.text or "").strip()
+        if name in ("battery/cells", "battery/capacity-mah"):
+            try:
+                values[name] = float(prop.get("value", ""))
+            except ValueError:
+                raise AirframeError(f"{path}: <property>{name}</property> needs a numeric value attribute") from None
+    for name in ("battery/cells", "battery/capacity-mah"):
+        if name not in values:
+            raise AirframeError(f"{path}: no <property> {name}")
+    cells, capacity = values["battery/cells"], values["battery/capacity-mah"]
+    if cells != int(cells) or not 1 <= cells <= 14:
+        raise AirframeError(f"{path}: battery/cells must be a whole number in [1, 14], got {cells!r}")
+    if not (math.isfinite(capacity) and capacity > 0):
+        raise AirframeError(f"{path}: battery/capacity-mah must be positive, got {capacity!r}")
+    return BatterySpec(int(cells), capacity)

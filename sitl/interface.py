@@ -47,6 +47,16 @@ class GpsSample:
 
 
 @dataclass(slots=True)
+class BatterySample:
+    time_us: int
+    voltage_v: float
+    current_a: float
+    remaining: float  # state of charge, 0..1
+    consumed_mah: float
+    cells: int
+
+
+@dataclass(slots=True)
 class SensorFrame:
     """What the flight software receives at one control tick; a sensor without a new sample is None."""
 
@@ -54,6 +64,7 @@ class SensorFrame:
     baro: BaroSample | None
     mag: MagSample | None
     gps: GpsSample | None
+    battery: BatterySample | None = None
 
 
 def pressure_altitude_m(pressure_pa: float) -> float:

@@ -19,6 +19,7 @@ import jsbsim
 import numpy as np
 
 from sitl.airframe import Airframe, load_airframe
+from sitl.battery import Battery
 from sitl.geodesy import GeodeticPoint, LocalTangentPlane
 from sitl.interface import SensorFrame, Vec3
 from sitl.sensors import NoiseConfig, SensorSuite
@@ -139,6 +140,7 @@ class QuadrotorSim:
         self._diverged: str | None = None
         self._rng = np.random.Generator(np.random.PCG64(seed))
         self._sensors = SensorSuite(self.noise, self._rng, sensor_rate_hz, self.plane)
+        self.battery = Battery(self.airframe)
         self._fdm = self._build_fdm(start_ned_m, start_yaw_rad)
         self._bind_properties()
         self._truth = self._read_truth()
@@ -235,6 +237,7 @@ class QuadrotorSim:
         self.time_us += n * self.physics_dt_us
         self.stats.physics_steps += n
         self._truth = self._read_truth()
+        self.battery.drain(self._truth.rotor_rpm, n * self.physics_dt_us * 1e-6)
         return self._truth
 
     def _write_commands(self, commands) -> None:  # noqa: ANN001
@@ -306,7 +309,10 @@ class QuadrotorSim:
 
     def sensors(self) -> SensorFrame:
         """Sensor samples at the current time: IMU always, the others when due."""
-        return self._sensors.sample(self._truth)
+        frame = self._sensors.sample(self._truth)
+        if frame.baro is not None:  # the power monitor is sampled with the barometer
+            frame.battery = self.battery.sample(self.time_us)
+        return frame
 
     @property
     def fdm(self) -> jsbsim.FGFDMExec:

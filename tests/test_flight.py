@@ -185,11 +185,31 @@ def test_offboard_refused_without_setpoint_and_lost_setpoints_fail_safe() -> Non
     v = hovering("quad_x", seed=17, settle_s=1.0)
     reply = v.autopilot.commander.set_mode(FlightMode.OFFBOARD)
     assert not reply.ok and "setpoint" in reply.reason
-    v.set_velocity_ned(1.0, 0.0, 0.0, down_m=-5.0)
+    for _ in range(10):
+        v.set_velocity_ned(1.0, 0.0, 0.0, down_m=-5.0)
+        v.run(0.05)
     assert v.mode is FlightMode.OFFBOARD
     v.run(v.params["COM_OF_LOSS_T"] + 0.5)
     assert v.mode is FlightMode.AUTO_LOITER
     assert any("offboard setpoints lost" in e.text for e in v.autopilot.drain_events())
+    v.run(v.params["COM_OF_LAND_T"] + 0.5)
+    assert v.mode is FlightMode.AUTO_LAND
+    assert any("landing" in e.text for e in v.autopilot.drain_events())
+
+
+def test_offboard_needs_a_stream_faster_than_2hz() -> None:
+    v = hovering("quad_x", seed=18, settle_s=1.0)
+    v.set_position_ned(0.0, 0.0, -5.0)
+    v.run(0.6)
+    v.set_position_ned(0.0, 0.0, -5.0)  # 0.6 s after the first: 1.7 Hz, too slow
+    assert v.mode is FlightMode.AUTO_LOITER
+    with pytest.raises(CommandRefused, match="2 Hz"):
+        v.run(0.6)
+        v.start_offboard()
+    v.set_position_ned(0.0, 0.0, -5.0)
+    v.run(0.1)
+    v.set_position_ned(0.0, 0.0, -5.0)
+    assert v.mode is FlightMode.OFFBOARD
 
 
 def test_mission_items_in_local_frame_validate() -> None:

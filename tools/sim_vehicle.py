@@ -123,6 +123,8 @@ class SimVehicle:
         declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])
         self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination, estimator)
         self.estimator_name = estimator
+        if estimator == "truth":
+            self.autopilot.set_truth_origin(home)
         self._steps_per_tick = physics_rate_hz // rate
         self._commands: list[float] = [0.0] * len(self.airframe.rotors)
         self._truth_frame = LocalTangentPlane(home)
@@ -195,11 +197,20 @@ class SimVehicle:
         return self._check(self.autopilot.commander.set_mode(FlightMode.AUTO_MISSION))
 
     def set_offboard(self, sp: TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorSetpoint) -> None:
-        """Send an offboard setpoint at any level and switch to OFFBOARD if not there yet."""
+        """Send an offboard setpoint at any level.
+
+        As with PX4, setpoints must stream (faster than 2 Hz, COM_OF_LOSS_T at most between
+        them): the vehicle switches to OFFBOARD at the second setpoint of a stream, and
+        fails safe when the stream stops.
+        """
         cmd = self.autopilot.commander
         cmd.set_offboard_setpoint(sp)
-        if cmd.mode is not FlightMode.OFFBOARD:
+        if cmd.mode is not FlightMode.OFFBOARD and cmd.offboard_stream_ok():
             self._check(cmd.set_mode(FlightMode.OFFBOARD))
+
+    def start_offboard(self) -> Reply:
+        """Switch to OFFBOARD now (MAVSDK's offboard.start()); refused without a setpoint stream."""
+        return self._check(self.autopilot.commander.set_mode(FlightMode.OFFBOARD))
 
     def set_trajectory(self, sp: TrajectorySetpoint) -> None:
         self.set_offboard(sp)

@@ -13,10 +13,13 @@
   Per rotor: mass-lift-kg (MassLift: mass one rotor lifts at RPMLift), rpm-lift (RPMLift),
   rpm-max (speed at full command), spin (+1 clockwise seen from above, -1 counter-clockwise),
   tau-s (first-order motor time constant on rotor speed), torque-lift-nm (reaction torque at
-  RPMLift, so k_m = torque_lift / RPMLift^2). cmd-norm is the command in [0, 1] (rpm = cmd * rpm-max),
+  RPMLift, so k_m = torque_lift / RPMLift^2), diameter-m (propeller diameter, for the power draw). cmd-norm is the command in [0, 1] (rpm = cmd * rpm-max),
   written by the simulation every control step.
 -->
 <system name="rotors">
+  <!-- flight battery: LiPo cells in series and capacity; drained by the rotors' electric power -->
+  <property value="4">battery/cells</property>
+  <property value="5000">battery/capacity-mah</property>
   <!-- rotor 1 -->
   <property value="0.35">rotors/rotor-1/mass-lift-kg</property>
   <property value="5600">rotors/rotor-1/rpm-lift</property>
@@ -24,6 +27,7 @@
   <property value="-1">rotors/rotor-1/spin</property>
   <property value="0.02">rotors/rotor-1/tau-s</property>
   <property value="0.054">rotors/rotor-1/torque-lift-nm</property>
+  <property value="0.239">rotors/rotor-1/diameter-m</property>
   <property value="0.0">rotors/rotor-1/cmd-norm</property>
   <!-- rotor 2 -->
   <property value="0.35">rotors/rotor-2/mass-lift-kg</property>
@@ -32,6 +36,7 @@
   <property value="-1">rotors/rotor-2/spin</property>
   <property value="0.02">rotors/rotor-2/tau-s</property>
   <property value="0.054">rotors/rotor-2/torque-lift-nm</property>
+  <property value="0.239">rotors/rotor-2/diameter-m</property>
   <property value="0.0">rotors/rotor-2/cmd-norm</property>
   <!-- rotor 3 -->
   <property value="0.35">rotors/rotor-3/mass-lift-kg</property>
@@ -40,6 +45,7 @@
   <property value="1">rotors/rotor-3/spin</property>
   <property value="0.02">rotors/rotor-3/tau-s</property>
   <property value="0.054">rotors/rotor-3/torque-lift-nm</property>
+  <property value="0.239">rotors/rotor-3/diameter-m</property>
   <property value="0.0">rotors/rotor-3/cmd-norm</property>
   <!-- rotor 4 -->
   <property value="0.35">rotors/rotor-4/mass-lift-kg</property>
@@ -48,6 +54,7 @@
   <property value="1">rotors/rotor-4/spin</property>
   <property value="0.02">rotors/rotor-4/tau-s</property>
   <property value="0.054">rotors/rotor-4/torque-lift-nm</property>
+  <property value="0.239">rotors/rotor-4/diameter-m</property>
   <property value="0.0">rotors/rotor-4/cmd-norm</property>
 
   <channel name="rotor speed and forces">

@@ -1,0 +1,164 @@
+"""Byte links a MAVLink endpoint talks over: UDP, TCP server, in-memory.
+
+A link moves opaque bytes: `receive()` returns what arrived since the last call (a list of
+datagrams or stream chunks), `send(data)` sends one frame. Addresses are (host, port).
+"""
+
+from __future__ import annotations
+
+import errno
+import socket
+from collections import deque
+
+
+class LinkError(OSError):
+    """A link could not be opened; the message names the address and port."""
+
+
+class Link:
+    name = "link"
+
+    def receive(self) -> list[bytes]:
+        raise NotImplementedError
+
+    def send(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+class UdpLink(Link):
+    """UDP: bound to a local port, sending to a fixed remote (PX4 SITL's -u/-o ports).
+
+    Replies go to the remote given; if `follow_sender` is set the remote becomes the source
+    of the last datagram received (how a GCS on another port is answered).
+    """
+
+    def __init__(self, local: tuple[str, int], remote: tuple[str, int], name: str = "udp", follow_sender: bool = False):
+        self.name = name
+        self.local = local
+        self.remote = remote
+        self.follow_sender = follow_sender
+        self.send_errors = 0
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind(local)
+        except OSError as exc:
+            self._sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise LinkError(exc.errno, f"{name}: UDP port {local[1]} on {local[0]} is already in use") from None
+            raise LinkError(exc.errno, f"{name}: cannot bind UDP {local[0]}:{local[1]}: {exc.strerror}") from None
+        self._sock.setblocking(False)
+
+    def receive(self) -> list[bytes]:
+        out = []
+        while True:
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionRefusedError:  # ICMP from an earlier send to a closed port
+                continue
+            if self.follow_sender:
+                self.remote = addr
+            out.append(data)
+
+    def send(self, data: bytes) -> None:
+        try:
+            self._sock.sendto(data, self.remote)
+        except (BlockingIOError, ConnectionRefusedError, InterruptedError):
+            self.send_errors += 1  # nobody listening yet, or a full buffer: MAVLink tolerates loss
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+
+class TcpServerLink(Link):
+    """TCP server (MAVLink `tcpin`): every connected client gets every frame."""
+
+    def __init__(self, local: tuple[str, int], name: str = "tcp") -> None:
+        self.name = name
+        self.local = local
+        self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self._server.bind(local)
+        except OSError as exc:
+            self._server.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise LinkError(exc.errno, f"{name}: TCP port {local[1]} on {local[0]} is already in use") from None
+            raise LinkError(exc.errno, f"{name}: cannot bind TCP {local[0]}:{local[1]}: {exc.strerror}") from None
+        self._server.listen(4)
+        self._server.setblocking(False)
+        self._clients: list[socket.socket] = []
+
+    def receive(self) -> list[bytes]:
+        self._accept()
+        out = []
+        for client in list(self._clients):
+            while True:
+                try:
+                    data = client.recv(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    data = b""
+                if not data:
+                    self._drop(client)
+                    break
+                out.append(data)
+        return out
+
+    def send(self, data: bytes) -> None:
+        for client in list(self._clients):
+            try:
+                client.sendall(data)
+            except OSError:
+                self._drop(client)
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                client, _ = self._server.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._clients.append(client)
+
+    def _drop(self, client: socket.socket) -> None:
+        self._clients.remove(client)
+        client.close()
+
+    def close(self) -> None:
+        for client in self._clients:
+            client.close()
+        self._server.close()
+
+
+class MemoryLink(Link):
+    """One end of an in-memory pipe carrying the same bytes a socket would (lockstep runs)."""
+
+    def __init__(self, name: str = "memory") -> None:
+        self.name = name
+        self.inbox: deque[bytes] = deque()
+        self.peer: MemoryLink | None = None
+
+    @classmethod
+    def pair(cls, a: str = "a", b: str = "b") -> tuple[MemoryLink, MemoryLink]:
+        x, y = cls(a), cls(b)
+        x.peer, y.peer = y, x
+        return x, y
+
+    def receive(self) -> list[bytes]:
+        out = list(self.inbox)
+        self.inbox.clear()
+        return out
+
+    def send(self, data: bytes) -> None:
+        if self.peer is not None:
+            self.peer.inbox.append(data)
