@@ -194,6 +194,12 @@ class MissionTask(Task):
             self._item_done(est, t)
         return sp
 
+    def jump_to(self, index: int) -> None:
+        """Continue with item `index` (MISSION_SET_CURRENT)."""
+        self.progress.current = index
+        self._task = None
+        self._hold_until = None
+
     def _start_item(self, est: Estimate, t: float) -> Task:
         prog = self.progress
         while prog.current < len(self.items) and self.items[prog.current].kind is ItemKind.CHANGE_SPEED:

@@ -6,7 +6,7 @@ import argparse
 import logging
 import sys
 
-from tools import demo
+from tools import demo, fleet
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -16,6 +16,9 @@ def main(argv: list[str] | None = None) -> int:
     demo_parser = sub.add_parser("demo", help="fly one vehicle through takeoff, a square and landing")
     demo.add_arguments(demo_parser)
     demo_parser.set_defaults(run=demo.run)
+    sitl_parser = sub.add_parser("sitl", help="run a fleet of SITL vehicles behind MAVLink endpoints")
+    fleet.add_arguments(sitl_parser)
+    sitl_parser.set_defaults(run=fleet.run)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:

@@ -1,0 +1,342 @@
+"""The MAVLink mission protocol (MISSION_ITEM_INT only) for missions, fences and rally points.
+
+Uploads are checked item by item and committed whole: a bad item ends the transfer with the
+MISSION_ACK error that names the problem, and the vehicle keeps its previous plan. Mission
+items become autopilot MissionItems in the local frame when the upload completes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mathutil import NAN
+from autopilot.mission import ItemKind, MissionItem
+from autopilot.modes import FlightMode
+
+if TYPE_CHECKING:
+    from autopilot.mavlink.endpoint import MavlinkEndpoint
+    from autopilot.mavlink.links import Link
+
+M = mavlink
+MAX_ITEMS = 500
+RETRY_S = 0.5  # resend a MISSION_REQUEST_INT after this long without an answer (sim time)
+MAX_RETRIES = 5
+
+NAV_COMMANDS = {
+    M.MAV_CMD_NAV_WAYPOINT,
+    M.MAV_CMD_NAV_TAKEOFF,
+    M.MAV_CMD_NAV_LAND,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    M.MAV_CMD_NAV_LOITER_TIME,
+}
+MISSION_COMMANDS = NAV_COMMANDS | {M.MAV_CMD_DO_CHANGE_SPEED}
+FENCE_COMMANDS = {
+    M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+    M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+    M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+    M.MAV_CMD_NAV_FENCE_RETURN_POINT,
+}
+RALLY_COMMANDS = {M.MAV_CMD_NAV_RALLY_POINT}
+GLOBAL_FRAMES = {
+    M.MAV_FRAME_GLOBAL,
+    M.MAV_FRAME_GLOBAL_INT,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+}
+ALLOWED = {
+    M.MAV_MISSION_TYPE_MISSION: MISSION_COMMANDS,
+    M.MAV_MISSION_TYPE_FENCE: FENCE_COMMANDS,
+    M.MAV_MISSION_TYPE_RALLY: RALLY_COMMANDS,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class RawItem:
+    """A mission item as it travelled (for download echo)."""
+
+    frame: int
+    command: int
+    autocontinue: int
+    params: tuple[float, float, float, float]
+    x: int
+    y: int
+    z: float
+
+
+@dataclass
+class Upload:
+    link: Link
+    sysid: int
+    compid: int
+    mission_type: int
+    count: int
+    items: list[RawItem]
+    last_request_s: float
+    retries: int = 0
+
+
+class MissionService:
+    def __init__(self, ep: MavlinkEndpoint) -> None:
+        self.ep = ep
+        self.plans: dict[int, list[RawItem]] = {t: [] for t in ALLOWED}
+        self._upload: Upload | None = None
+        self._reached_sent = 0
+        self._last_current: tuple[int, int, int] | None = None
+        self._seq_map: list[int] = []  # uploaded seq of each autopilot mission item
+
+    # -- protocol ---------------------------------------------------------------------------------
+    def handle(self, link: Link, msg) -> None:  # noqa: ANN001
+        t = msg.get_type()
+        mission_type = getattr(msg, "mission_type", 0)
+        if t == "MISSION_COUNT":
+            self._start_upload(link, msg, mission_type)
+        elif t == "MISSION_ITEM_INT":
+            self._item(link, msg)
+        elif t == "MISSION_ITEM":
+            self._ack(
+                link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, "MISSION_ITEM unsupported: use MISSION_ITEM_INT"
+            )
+        elif t == "MISSION_REQUEST_LIST":
+            self._reply(link, msg, self.ep.encoder(link).mission_count_encode(
+                msg.get_srcSystem(), msg.get_srcComponent(), len(self._plan(mission_type)), mission_type))  # fmt: skip
+        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self._send_item(link, msg, mission_type)
+        elif t == "MISSION_CLEAR_ALL":
+            types = list(ALLOWED) if mission_type == M.MAV_MISSION_TYPE_ALL else [mission_type]
+            if mission_type != M.MAV_MISSION_TYPE_ALL and mission_type not in ALLOWED:
+                self._ack(link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, "unknown mission type")
+                return
+            if M.MAV_MISSION_TYPE_MISSION in types and not self._commit_mission([]):
+                self._ack(link, msg, mission_type, M.MAV_MISSION_DENIED, "Mission clear denied while flying it")
+                return
+            for each in types:
+                self.plans[each] = []
+            self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
+        elif t == "MISSION_SET_CURRENT":
+            self._set_current(link, msg.seq)
+        elif t == "MISSION_ACK":
+            pass  # end of a download: nothing to do
+
+    def update(self) -> None:
+        """Retries of a stalled upload, MISSION_ITEM_REACHED and MISSION_CURRENT on change."""
+        up = self._upload
+        now = self.ep.time_s
+        if up is not None and now - up.last_request_s > RETRY_S:
+            if up.retries >= MAX_RETRIES:
+                self._upload = None
+                self._ack(up.link, None, up.mission_type, M.MAV_MISSION_OPERATION_CANCELLED, "upload timed out",
+                          target=(up.sysid, up.compid))  # fmt: skip
+            else:
+                up.retries += 1
+                self._request(up)
+        task = self.ep.autopilot.commander.mission_task
+        if task is not None:
+            reached = task.progress.reached
+            while self._reached_sent < len(reached):
+                seq = self._mavlink_seq(reached[self._reached_sent].index)
+                for link in self.ep.links:
+                    self.ep.send(link, self.ep.encoder(link).mission_item_reached_encode(seq))
+                self._reached_sent += 1
+        state = self.current_state()
+        if state != self._last_current:
+            self._last_current = state
+            for link in self.ep.links:
+                self.ep.send(link, self.ep.encoder(link).mission_current_encode(*state))
+
+    def current_state(self) -> tuple[int, int, int]:
+        """(seq, total, MISSION_STATE) for MISSION_CURRENT."""
+        plan = self.plans[M.MAV_MISSION_TYPE_MISSION]
+        if not plan:
+            return 0, 0, M.MISSION_STATE_NO_MISSION
+        cmd = self.ep.autopilot.commander
+        task = cmd.mission_task
+        if task is None:
+            return 0, len(plan), M.MISSION_STATE_NOT_STARTED
+        seq = min(self._mavlink_seq(task.progress.current), len(plan) - 1)
+        if task.progress.finished:
+            return len(plan) - 1, len(plan), M.MISSION_STATE_COMPLETE
+        state = M.MISSION_STATE_ACTIVE if cmd.mode is FlightMode.AUTO_MISSION else M.MISSION_STATE_PAUSED
+        return seq, len(plan), state
+
+    # -- upload -----------------------------------------------------------------------------------
+    def _start_upload(self, link: Link, msg, mission_type: int) -> None:  # noqa: ANN001
+        if mission_type not in ALLOWED:
+            self._ack(link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, f"unknown mission type {mission_type}")
+            return
+        if msg.count > MAX_ITEMS:
+            self._ack(link, msg, mission_type, M.MAV_MISSION_NO_SPACE, f"{msg.count} items, at most {MAX_ITEMS}")
+            return
+        if msg.count == 0:
+            if mission_type == M.MAV_MISSION_TYPE_MISSION and not self._commit_mission([]):
+                self._ack(link, msg, mission_type, M.MAV_MISSION_DENIED, "Mission change denied while flying it")
+                return
+            self.plans[mission_type] = []
+            self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
+            return
+        self._upload = Upload(link, msg.get_srcSystem(), msg.get_srcComponent(), mission_type, msg.count, [], 0.0)
+        self._request(self._upload)
+
+    def _request(self, up: Upload) -> None:
+        up.last_request_s = self.ep.time_s
+        enc = self.ep.encoder(up.link)
+        self.ep.send(up.link, enc.mission_request_int_encode(up.sysid, up.compid, len(up.items), up.mission_type))
+
+    def _item(self, link: Link, msg) -> None:  # noqa: ANN001
+        up = self._upload
+        if up is None or msg.mission_type != up.mission_type:
+            return  # a late duplicate, or nothing under way
+        if msg.seq != len(up.items):
+            self._request(up)  # out of order: ask again for the one we need
+            return
+        item = RawItem(
+            msg.frame,
+            msg.command,
+            msg.autocontinue,
+            (msg.param1, msg.param2, msg.param3, msg.param4),
+            msg.x,
+            msg.y,
+            msg.z,
+        )
+        error = self._check(item, up.mission_type)
+        if error is not None:
+            self._upload = None
+            self._ack(link, msg, up.mission_type, error[0], f"item {msg.seq}: {error[1]}")
+            return
+        up.items.append(item)
+        up.retries = 0
+        if len(up.items) < up.count:
+            self._request(up)
+            return
+        self._upload = None
+        if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
+            converted = self._convert(up.items)
+            if isinstance(converted, str):
+                self._ack(link, msg, up.mission_type, M.MAV_MISSION_ERROR, converted)
+                return
+            if not self._commit_mission(converted):
+                self._ack(link, msg, up.mission_type, M.MAV_MISSION_DENIED, "Mission change denied while flying it")
+                return
+        self.plans[up.mission_type] = up.items
+        self._ack(link, msg, up.mission_type, M.MAV_MISSION_ACCEPTED)
+
+    def _check(self, item: RawItem, mission_type: int) -> tuple[int, str] | None:
+        if item.command not in ALLOWED[mission_type]:
+            return M.MAV_MISSION_UNSUPPORTED, f"command {item.command} not supported"
+        needs_position = item.command in NAV_COMMANDS - {M.MAV_CMD_NAV_RETURN_TO_LAUNCH} or mission_type != 0
+        if needs_position and item.frame not in GLOBAL_FRAMES:
+            return M.MAV_MISSION_UNSUPPORTED_FRAME, f"frame {item.frame} not supported (use a global frame)"
+        if not all(math.isfinite(p) or math.isnan(p) for p in item.params):
+            return M.MAV_MISSION_INVALID_PARAM1, "parameters must be finite or NaN"
+        if needs_position:
+            if not -90e7 <= item.x <= 90e7 or (item.x == 0 and item.command == M.MAV_CMD_NAV_WAYPOINT):
+                return M.MAV_MISSION_INVALID_PARAM5_X, f"latitude {item.x / 1e7} invalid"
+            if not -180e7 <= item.y <= 180e7:
+                return M.MAV_MISSION_INVALID_PARAM6_Y, f"longitude {item.y / 1e7} invalid"
+            if not (math.isfinite(item.z) and -1000.0 <= item.z <= 10000.0):
+                return M.MAV_MISSION_INVALID_PARAM7, f"altitude {item.z} invalid"
+        p1, p2 = item.params[0], item.params[1]
+        if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) and p1 < 0:
+            return M.MAV_MISSION_INVALID_PARAM1, f"hold time {p1} < 0"
+        if item.command == M.MAV_CMD_NAV_WAYPOINT and p2 < 0:
+            return M.MAV_MISSION_INVALID_PARAM2, f"acceptance radius {p2} < 0"
+        if item.command == M.MAV_CMD_DO_CHANGE_SPEED and not (p2 == -1 or 0 < p2 <= 20):
+            return M.MAV_MISSION_INVALID_PARAM2, f"speed {p2} m/s out of range"
+        return None
+
+    def _convert(self, items: list[RawItem]) -> list[MissionItem] | str:
+        """Mission items in the local frame, or the reason they cannot be placed yet."""
+        frame = self.ep.frame()
+        if frame is None:
+            return "no position estimate yet: cannot place the items"
+        home_z = self.ep.home_local()[2]
+        out = []
+        for raw in items:
+            p1, p2, _p3, p4 = raw.params
+            if raw.command == M.MAV_CMD_DO_CHANGE_SPEED:
+                if p2 > 0:
+                    out.append(MissionItem(ItemKind.CHANGE_SPEED, speed_m_s=p2))
+                continue
+            if raw.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                out.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
+                continue
+            north, east, down = frame.to_ned(raw.x / 1e7, raw.y / 1e7, 0.0)
+            if raw.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                down = home_z - raw.z
+            else:
+                down = frame.to_ned(raw.x / 1e7, raw.y / 1e7, raw.z)[2]
+            yaw = math.radians(p4) if math.isfinite(p4) else NAN
+            if raw.command == M.MAV_CMD_NAV_LAND and raw.x == 0 and raw.y == 0:
+                north = east = NAN  # land where it is
+            kind = {
+                M.MAV_CMD_NAV_WAYPOINT: ItemKind.WAYPOINT,
+                M.MAV_CMD_NAV_LOITER_TIME: ItemKind.LOITER_TIME,
+                M.MAV_CMD_NAV_TAKEOFF: ItemKind.TAKEOFF,
+                M.MAV_CMD_NAV_LAND: ItemKind.LAND,
+            }[raw.command]
+            hold = max(0.0, p1) if kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME) and math.isfinite(p1) else 0.0
+            accept = p2 if kind is ItemKind.WAYPOINT and math.isfinite(p2) and p2 > 0 else NAN
+            if kind is ItemKind.TAKEOFF:
+                north = east = NAN
+            out.append(MissionItem(kind, (north, east, down), hold, accept, yaw))
+        self._seq_map = [
+            i for i, raw in enumerate(items) if not (raw.command == M.MAV_CMD_DO_CHANGE_SPEED and raw.params[1] <= 0)
+        ]
+        return out
+
+    def _commit_mission(self, items: list[MissionItem]) -> bool:
+        reply = self.ep.autopilot.commander.set_mission(items)
+        if reply.ok:
+            self._reached_sent = 0
+        return reply.ok
+
+    def _mavlink_seq(self, local_index: int) -> int:
+        """The uploaded item's seq for an autopilot mission index."""
+        if not self._seq_map:
+            return local_index
+        return self._seq_map[min(local_index, len(self._seq_map) - 1)]
+
+    def local_index(self, seq: int) -> int:
+        for i, s in enumerate(self._seq_map):
+            if s >= seq:
+                return i
+        return max(0, len(self._seq_map) - 1)
+
+    # -- download ---------------------------------------------------------------------------------
+    def _send_item(self, link: Link, msg, mission_type: int) -> None:  # noqa: ANN001
+        plan = self._plan(mission_type)
+        if not 0 <= msg.seq < len(plan):
+            self._ack(link, msg, mission_type, M.MAV_MISSION_INVALID_SEQUENCE, f"no item {msg.seq}")
+            return
+        raw = plan[msg.seq]
+        current = 1 if msg.seq == self.current_state()[0] else 0
+        enc = self.ep.encoder(link)
+        self._reply(link, msg, enc.mission_item_int_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), msg.seq, raw.frame, raw.command, current,
+            raw.autocontinue, *raw.params, raw.x, raw.y, raw.z, mission_type))  # fmt: skip
+
+    def _set_current(self, link: Link, seq: int) -> None:
+        plan = self.plans[M.MAV_MISSION_TYPE_MISSION]
+        if not 0 <= seq < len(plan):
+            self.ep.refuse(f"Mission item {seq} does not exist")
+            return
+        task = self.ep.autopilot.commander.mission_task
+        if task is not None and not task.progress.finished:
+            task.jump_to(self.local_index(seq))
+        self._last_current = None
+
+    def _plan(self, mission_type: int) -> list[RawItem]:
+        return self.plans.get(mission_type, [])
+
+    def _reply(self, link: Link, msg, out) -> None:  # noqa: ANN001
+        self.ep.send(link, out)
+
+    def _ack(self, link: Link, msg, mission_type: int, result: int, why: str = "", target=None) -> None:  # noqa: ANN001
+        if why:
+            self.ep.refuse(f"Mission: {why}")
+        sysid, compid = target or (msg.get_srcSystem(), msg.get_srcComponent())
+        self.ep.send(link, self.ep.encoder(link).mission_ack_encode(sysid, compid, result, mission_type))

@@ -1,0 +1,90 @@
+"""The MAVLink parameter protocol over the autopilot's ParameterStore.
+
+Integers travel with PX4's bytewise encoding (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE):
+the float field carries the int32's bytes. Index order and count are fixed.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import deque
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.params import PARAMS, ParamDef, ParameterError
+
+if TYPE_CHECKING:
+    from autopilot.mavlink.endpoint import MavlinkEndpoint
+    from autopilot.mavlink.links import Link
+
+M = mavlink
+INT_TYPES = {M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_UINT32, M.MAV_PARAM_TYPE_INT16, M.MAV_PARAM_TYPE_UINT16,
+             M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_UINT8}  # fmt: skip
+LIST_BURST = 20  # PARAM_VALUEs per update while streaming the list
+
+
+def encode_value(d: ParamDef, value: float) -> tuple[float, int]:
+    """(param_value, param_type) as it goes on the wire."""
+    if d.is_int:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0], M.MAV_PARAM_TYPE_INT32
+    return float(value), M.MAV_PARAM_TYPE_REAL32
+
+
+def decode_value(d: ParamDef, wire_value: float, wire_type: int) -> float:
+    if wire_type in INT_TYPES:
+        return struct.unpack("<i", struct.pack("<f", wire_value))[0]
+    return wire_value
+
+
+class ParamService:
+    def __init__(self, ep: MavlinkEndpoint) -> None:
+        self.ep = ep
+        self._index = {d.name: i for i, d in enumerate(PARAMS)}
+        self._queue: deque[tuple[Link, int]] = deque()
+
+    def handle(self, link: Link, msg) -> None:  # noqa: ANN001 - a pymavlink message
+        t = msg.get_type()
+        if t == "PARAM_REQUEST_LIST":
+            self._queue.extend((link, i) for i in range(len(PARAMS)))
+        elif t == "PARAM_REQUEST_READ":
+            i = msg.param_index if msg.param_index >= 0 else self._index.get(_name(msg.param_id), -1)
+            if 0 <= i < len(PARAMS):
+                self._send(link, i)
+            else:
+                self.ep.refuse(f"Parameter {_name(msg.param_id) or msg.param_index} not found")
+        elif t == "PARAM_SET":
+            self._set(link, msg)
+
+    def update(self) -> None:
+        for _ in range(min(LIST_BURST, len(self._queue))):
+            link, i = self._queue.popleft()
+            self._send(link, i)
+
+    def _set(self, link: Link, msg) -> None:  # noqa: ANN001
+        name = _name(msg.param_id)
+        i = self._index.get(name)
+        if i is None:
+            self.ep.refuse(f"Parameter {name} not found")
+            return
+        d = PARAMS[i]
+        store = self.ep.autopilot.params
+        try:
+            store.set(name, decode_value(d, msg.param_value, msg.param_type))
+        except ParameterError as exc:
+            self.ep.refuse(str(exc))
+            self._send(link, i)  # echo the unchanged value, as PX4 does
+            return
+        for each in self.ep.links:  # every link learns of a change
+            self._send(each, i)
+
+    def _send(self, link: Link, i: int) -> None:
+        d = PARAMS[i]
+        value, ptype = encode_value(d, self.ep.autopilot.params[d.name])
+        self.ep.send(link, self.ep.encoder(link).param_value_encode(d.name.encode(), value, ptype, len(PARAMS), i))
+
+
+def _name(raw: bytes | str) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]

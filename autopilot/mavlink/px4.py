@@ -1,0 +1,64 @@
+"""PX4's MAVLink conventions: heartbeat mode flags, custom modes, landed states."""
+
+from __future__ import annotations
+
+import struct
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.modes import FlightMode
+
+AUTO_FLAGS = (
+    mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+)
+POSCTL_FLAGS = (
+    mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+)
+
+
+def base_mode(mode: FlightMode, armed: bool) -> int:
+    """HEARTBEAT base_mode as PX4's commander sets it (get_mavlink_navigation_mode)."""
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    flags |= POSCTL_FLAGS if mode is FlightMode.POSCTL else AUTO_FLAGS
+    if armed:
+        flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return flags
+
+
+def mode_from_custom(main_mode: int, sub_mode: int) -> FlightMode | None:
+    """The flight mode for a PX4 (main, sub) pair, None for modes this vehicle cannot fly."""
+    if main_mode == FlightMode.OFFBOARD.main_mode:
+        return FlightMode.OFFBOARD
+    if main_mode == FlightMode.POSCTL.main_mode:
+        return FlightMode.POSCTL
+    for mode in FlightMode:
+        if (mode.main_mode, mode.sub_mode) == (main_mode, sub_mode):
+            return mode
+    return None
+
+
+class ProtocolVersionMessage(mavlink.MAVLink_message):
+    """PROTOCOL_VERSION (id 300), which pymavlink's dialects no longer carry."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
+    ordered_fieldnames = fieldnames
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8s8s")
+
+    def __init__(self, version: int = 200, min_version: int = 100, max_version: int = 200) -> None:
+        mavlink.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self._instance_field = None
+        self._instance_offset = -1
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash = self.library_version_hash = bytes(8)
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        payload = self.unpacker.pack(
+            self.version, self.min_version, self.max_version, self.spec_version_hash, self.library_version_hash
+        )
+        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)

@@ -1,0 +1,364 @@
+"""Telemetry messages built from the autopilot's state, and PX4-like default stream rates.
+
+Every builder takes the endpoint (for the vehicle's state) and an encoder, and returns a
+message, or None when it has nothing to say yet (no GPS fix, no origin).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mathutil import euler_from_quat, quat_from_euler
+from autopilot.mavlink import px4
+from autopilot.modes import FlightMode
+
+if TYPE_CHECKING:
+    from autopilot.mavlink.endpoint import MavlinkEndpoint
+
+M = mavlink
+UINT16_MAX = 65535
+
+# Hz, close to PX4's "normal" mavlink mode; SET_MESSAGE_INTERVAL changes them per link
+DEFAULT_RATES_HZ: dict[int, float] = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_ALTITUDE: 5.0,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 5.0,
+}
+
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+)
+CONTROLS = (
+    M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+PRESENT = SENSORS | CONTROLS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+
+
+def heartbeat(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    ap = ep.autopilot
+    armed = ap.armed
+    status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
+    if ep.fault:
+        status = M.MAV_STATE_CRITICAL
+    return enc.heartbeat_encode(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, px4.base_mode(ap.mode, armed), ap.mode.custom_mode, status
+    )
+
+
+def sys_status(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    ap = ep.autopilot
+    est = ap.estimate
+    health = CONTROLS | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    if est is not None and est.attitude_valid:
+        health |= SENSORS & ~M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS
+    if est is not None and est.position_valid and ap.last_gps is not None:
+        health |= M.MAV_SYS_STATUS_SENSOR_GPS
+    if not ap.commander.preflight_failures():
+        health |= M.MAV_SYS_STATUS_PREARM_CHECK
+    enabled = SENSORS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+    if ap.armed:
+        enabled |= CONTROLS
+    bat = ap.last_battery
+    s = ep.stats
+    drop_rate = round(10000 * s.dropped / max(1, s.frames_in + s.dropped))
+    return enc.sys_status_encode(
+        PRESENT,
+        enabled,
+        health,
+        0,
+        round(bat.voltage_v * 1000) if bat else UINT16_MAX,
+        round(bat.current_a * 100) if bat else -1,
+        math.ceil(bat.remaining * 100) if bat else -1,
+        min(10000, drop_rate),
+        min(UINT16_MAX, s.dropped),
+        min(UINT16_MAX, s.refused),
+        0,
+        0,
+        0,
+    )
+
+
+def extended_sys_state(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    ap = ep.autopilot
+    if not ap.armed or ap.land_detector.landed:
+        state = M.MAV_LANDED_STATE_ON_GROUND
+    elif ap.mode is FlightMode.AUTO_TAKEOFF:
+        state = M.MAV_LANDED_STATE_TAKEOFF
+    elif ap.commander.task is not None and ap.commander.task.landing:
+        state = M.MAV_LANDED_STATE_LANDING
+    else:
+        state = M.MAV_LANDED_STATE_IN_AIR
+    return enc.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, state)
+
+
+def attitude(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    est = ep.autopilot.estimate
+    if est is None:
+        return None
+    roll, pitch, yaw = euler_from_quat(est.quaternion)
+    p, q, r = est.rates_frd_rad_s
+    return enc.attitude_encode(ep.time_boot_ms, roll, pitch, yaw, p, q, r)
+
+
+def attitude_quaternion(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    est = ep.autopilot.estimate
+    if est is None:
+        return None
+    p, q, r = est.rates_frd_rad_s
+    return enc.attitude_quaternion_encode(ep.time_boot_ms, *est.quaternion, p, q, r, (0.0, 0.0, 0.0, 0.0))
+
+
+def local_position_ned(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    est = ep.autopilot.estimate
+    if est is None or not est.position_valid:
+        return None
+    return enc.local_position_ned_encode(ep.time_boot_ms, *est.position_ned_m, *est.velocity_ned_m_s)
+
+
+def global_position_int(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    est = ep.autopilot.estimate
+    frame = ep.frame()
+    if est is None or frame is None or not est.position_valid:
+        return None
+    g = frame.to_geodetic(*est.position_ned_m)
+    vn, ve, vd = est.velocity_ned_m_s
+    heading = math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0
+    return enc.global_position_int_encode(
+        ep.time_boot_ms,
+        round(g.lat_deg * 1e7),
+        round(g.lon_deg * 1e7),
+        round(g.alt_m * 1000),
+        round((ep.home_local()[2] - est.position_ned_m[2]) * 1000),
+        round(vn * 100),
+        round(ve * 100),
+        round(vd * 100),
+        round(heading * 100) % 36000,
+    )
+
+
+def gps_raw_int(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    gps = ep.autopilot.last_gps
+    if gps is None:
+        return enc.gps_raw_int_encode(
+            ep.time_us, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, UINT16_MAX, UINT16_MAX, UINT16_MAX, UINT16_MAX, 0
+        )
+    vn, ve, _ = gps.vel_ned_m_s
+    return enc.gps_raw_int_encode(
+        gps.time_us,
+        gps.fix_type,
+        round(gps.lat_deg * 1e7),
+        round(gps.lon_deg * 1e7),
+        round(gps.alt_m * 1000),
+        round(gps.eph_m * 100),
+        round(gps.epv_m * 100),
+        round(math.hypot(vn, ve) * 100),
+        round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) % 36000,
+        gps.satellites,
+    )
+
+
+def gps_global_origin(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    origin = ep.autopilot.origin
+    if origin is None:
+        return None
+    return enc.gps_global_origin_encode(
+        round(origin.lat_deg * 1e7), round(origin.lon_deg * 1e7), round(origin.alt_m * 1000), ep.time_us
+    )
+
+
+def home_position(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    frame = ep.frame()
+    if frame is None:
+        return None
+    home = ep.home_local()
+    g = frame.to_geodetic(*home)
+    return enc.home_position_encode(
+        round(g.lat_deg * 1e7),
+        round(g.lon_deg * 1e7),
+        round(g.alt_m * 1000),
+        *home,
+        (1.0, 0.0, 0.0, 0.0),
+        0.0,
+        0.0,
+        0.0,
+        ep.time_us,
+    )
+
+
+def battery_status(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    bat = ep.autopilot.last_battery
+    if bat is None:
+        return None
+    cell_mv = round(bat.voltage_v / bat.cells * 1000)
+    voltages = [cell_mv] * min(bat.cells, 10) + [UINT16_MAX] * (10 - min(bat.cells, 10))
+    return enc.battery_status_encode(
+        0,
+        M.MAV_BATTERY_FUNCTION_ALL,
+        M.MAV_BATTERY_TYPE_LIPO,
+        32767,  # temperature unknown (INT16_MAX)
+        voltages,
+        round(bat.current_a * 100),
+        round(bat.consumed_mah),
+        -1,
+        math.ceil(bat.remaining * 100),
+    )
+
+
+def vfr_hud(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    ap = ep.autopilot
+    est = ap.estimate
+    frame = ep.frame()
+    if est is None or frame is None or not est.position_valid:
+        return None
+    vn, ve, vd = est.velocity_ned_m_s
+    speed = math.hypot(vn, ve)
+    heading = round(math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0) % 360
+    alt = frame.to_geodetic(*est.position_ned_m).alt_m
+    return enc.vfr_hud_encode(speed, speed, heading, round(ap.status.thrust * 100), alt, -vd)
+
+
+def altitude(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    est = ep.autopilot.estimate
+    frame = ep.frame()
+    if est is None or frame is None or not est.position_valid:
+        return None
+    z = est.position_ned_m[2]
+    amsl = frame.to_geodetic(*est.position_ned_m).alt_m
+    nan = math.nan
+    return enc.altitude_encode(ep.time_us, amsl, amsl, -z, ep.home_local()[2] - z, nan, nan)
+
+
+def system_time(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    # no wall clock on simulated vehicles: Unix time unknown (0), boot time is simulation time
+    return enc.system_time_encode(0, ep.time_boot_ms)
+
+
+def mission_current(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    seq, total, state = ep.missions.current_state()
+    return enc.mission_current_encode(seq, total, state)
+
+
+def position_target_local_ned(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    sp = ep.autopilot.status.trajectory
+    if sp is None:
+        return None
+    p, v, a = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
+    mask = 0
+    for i, bit in enumerate((1, 2, 4)):
+        mask |= bit if math.isnan(p[i]) else 0
+        mask |= bit << 3 if math.isnan(v[i]) else 0
+        mask |= bit << 6 if math.isnan(a[i]) else 0
+    mask |= 1024 if math.isnan(sp.yaw_rad) else 0
+    mask |= 2048 if math.isnan(sp.yawspeed_rad_s) else 0
+    return enc.position_target_local_ned_encode(
+        ep.time_boot_ms, M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, sp.yaw_rad, sp.yawspeed_rad_s
+    )
+
+
+def hil_state_quaternion(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    """Ground truth (simulated vehicles only)."""
+    if ep.truth is None:
+        return None
+    t = ep.truth()
+    q = quat_from_euler(*t.euler_rad)
+    vn, ve, vd = t.velocity_ned_m_s
+    ax, ay, az = t.accel_frd_m_s2
+    speed_cm = round(math.sqrt(vn * vn + ve * ve + vd * vd) * 100)
+    return enc.hil_state_quaternion_encode(
+        t.time_us,
+        q,
+        *t.rates_frd_rad_s,
+        round(t.lat_deg * 1e7),
+        round(t.lon_deg * 1e7),
+        round(t.alt_m * 1000),
+        round(vn * 100),
+        round(ve * 100),
+        round(vd * 100),
+        speed_cm,
+        speed_cm,
+        round(ax / 9.80665 * 1000),
+        round(ay / 9.80665 * 1000),
+        round(az / 9.80665 * 1000),
+    )
+
+
+def protocol_version(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    return px4.ProtocolVersionMessage()
+
+
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reports as PX4 1.15.0 (release)
+
+
+def autopilot_version(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+    return enc.autopilot_version_encode(
+        CAPABILITIES,
+        FLIGHT_SW_VERSION,
+        0,
+        0,
+        0,
+        bytes(8),
+        bytes(8),
+        bytes(8),
+        0,
+        0,
+        ep.sysid,  # uid: unique per vehicle in a fleet
+    )
+
+
+BUILDERS = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
+    M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
+    M.MAVLINK_MSG_ID_ATTITUDE: attitude,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
+    M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
+    M.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
+    M.MAVLINK_MSG_ID_ALTITUDE: altitude,
+    M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
+    M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: hil_state_quaternion,
+    px4.ProtocolVersionMessage.id: protocol_version,
+    M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+}

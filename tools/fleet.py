@@ -1,0 +1,317 @@
+"""`mavfleet sitl`: a fleet of simulated vehicles, each behind its own MAVLink endpoint.
+
+Instance i has sysid i+1 and, as PX4 SITL, an API link from UDP 14580+i to 127.0.0.1:14540+i
+(MAVSDK `udpin://0.0.0.0:14540+i`) and a GCS link from 18570+i to 127.0.0.1:14550
+(QGroundControl, MAVProxy). Vehicles run in worker processes (one per core by default),
+each paced by the wall clock at `speed` times real time on a shared start instant, so the
+workers do not drift apart. Every 10 s each worker reports the speed it achieved and its
+worst control-loop lateness.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import multiprocessing as mp
+import os
+import queue
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+
+from autopilot.mavlink import Link, TcpServerLink, UdpLink
+from autopilot.mavlink.links import LinkError
+from sitl import GeodeticPoint
+from sitl.airframe import load_airframe
+from sitl.geodesy import LocalTangentPlane
+from sitl.quadrotor import DEFAULT_HOME
+from tools.mavlink_vehicle import MavlinkVehicle
+from tools.sim_vehicle import SimVehicle
+
+log = logging.getLogger(__name__)
+REPORT_PERIOD_S = 10.0
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    count: int = 1
+    airframe: str = "quad_x"
+    speed: float = 1.0
+    spacing_m: float = 3.0
+    home: GeodeticPoint = DEFAULT_HOME
+    first_instance: int = 0
+    host: str = "127.0.0.1"
+    api_remote_base: int = 14540
+    api_local_base: int = 14580
+    gcs_remote_port: int = 14550
+    gcs_local_base: int = 18570
+    tcp_base: int | None = None  # also serve tcpin on tcp_base + i
+    seed: int = 0
+    workers: int = 0  # 0: one per core, at most one per vehicle
+    record: str | None = None
+    report_period_s: float = REPORT_PERIOD_S
+    params: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.count <= 254:
+            raise ValueError(f"--count must be in [1, 254], got {self.count}")
+        if not 0 <= self.first_instance <= 254 - self.count:
+            raise ValueError(f"--first-instance must leave sysids within 1..255, got {self.first_instance}")
+        if not (math.isfinite(self.speed) and 0.05 <= self.speed <= 100.0):
+            raise ValueError(f"--speed must be in [0.05, 100], got {self.speed}")
+        if not (math.isfinite(self.spacing_m) and 0.5 <= self.spacing_m <= 1000.0):
+            raise ValueError(f"--spacing must be in [0.5, 1000] m, got {self.spacing_m}")
+        load_airframe(self.airframe)  # fail early on a bad airframe name
+
+    def instances(self) -> list[int]:
+        return list(range(self.first_instance, self.first_instance + self.count))
+
+    def sysid(self, instance: int) -> int:
+        return instance + 1
+
+    def vehicle_home(self, instance: int) -> GeodeticPoint:
+        """Vehicles stand in a row eastwards, `spacing` apart, each with its own home there."""
+        return LocalTangentPlane(self.home).to_geodetic(0.0, (instance - self.first_instance) * self.spacing_m, 0.0)
+
+    def api_ports(self, instance: int) -> tuple[int, int]:
+        return self.api_local_base + instance, self.api_remote_base + instance
+
+    def gcs_ports(self, instance: int) -> tuple[int, int]:
+        return self.gcs_local_base + instance, self.gcs_remote_port
+
+    def worker_count(self) -> int:
+        n = self.workers or (os.cpu_count() or 1)
+        return max(1, min(n, self.count))
+
+
+def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
+    """The instance's links; a port in use raises LinkError naming it (and closes the others)."""
+    links: list[Link] = []
+    try:
+        api_local, api_remote = cfg.api_ports(instance)
+        links.append(UdpLink((cfg.host, api_local), (cfg.host, api_remote), name=f"api{instance}"))
+        gcs_local, gcs_remote = cfg.gcs_ports(instance)
+        links.append(UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name=f"gcs{instance}", follow_sender=True))
+        if cfg.tcp_base is not None:
+            links.append(TcpServerLink((cfg.host, cfg.tcp_base + instance), name=f"tcp{instance}"))
+    except LinkError:
+        for link in links:
+            link.close()
+        raise
+    return links
+
+
+def build_vehicle(cfg: FleetConfig, instance: int, on_frame=None) -> MavlinkVehicle:  # noqa: ANN001
+    sim = SimVehicle(
+        cfg.airframe,
+        home=cfg.vehicle_home(instance),
+        seed=cfg.seed * 1000 + instance,
+        params=cfg.params or None,
+        trace=False,
+    )
+    return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), on_frame=on_frame)
+
+
+@dataclass
+class WorkerReport:
+    worker: int
+    sysids: list[int]
+    sim_s: float
+    wall_s: float
+    speed: float
+    worst_lateness_ms: float
+    p99_lateness_ms: float
+    control_period_ms: float
+    dropped: int
+    refused: int
+    error: str | None = None
+
+
+def run_worker(
+    worker: int,
+    cfg: FleetConfig,
+    instances: list[int],
+    start_wall: float,
+    stop: mp.synchronize.Event,
+    reports: mp.Queue,
+    duration_s: float | None = None,
+) -> None:
+    """Build this worker's vehicles and step them in real time until `stop` (or duration_s)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
+    vehicles: list[MavlinkVehicle] = []
+    try:
+        for i in instances:
+            vehicles.append(build_vehicle(cfg, i))
+    except (LinkError, ValueError, RuntimeError) as exc:
+        for v in vehicles:
+            v.close()
+        reports.put(WorkerReport(worker, [], 0, 0, 0, 0, 0, 0, 0, 0, error=str(exc)))
+        return
+    rate = int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
+    tick_wall = 1.0 / rate / cfg.speed
+    latenesses: list[float] = []
+    k = 0
+    last_report_wall, last_report_k = start_wall, 0
+    while time.monotonic() < start_wall:
+        time.sleep(0.001)
+    try:
+        while not stop.is_set():
+            for v in vehicles:
+                v.tick()
+            k += 1
+            target = start_wall + k * tick_wall
+            now = time.monotonic()
+            latenesses.append(max(0.0, now - target))
+            if now < target:
+                time.sleep(target - now)
+            elif now - target > 1.0:  # hopelessly behind (suspended?): restart the schedule
+                start_wall = now - k * tick_wall
+            if now - last_report_wall >= cfg.report_period_s:
+                reports.put(
+                    _report(worker, vehicles, k, last_report_k, rate, now - last_report_wall, latenesses, tick_wall)
+                )
+                last_report_wall, last_report_k = now, k
+                latenesses = []
+            if duration_s is not None and k >= duration_s * rate:
+                break
+    finally:
+        for v in vehicles:
+            v.close()
+
+
+def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:  # noqa: ANN001
+    sim = (k - k0) / rate
+    ordered = sorted(latenesses) or [0.0]
+    p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+    return WorkerReport(
+        worker,
+        [v.sysid for v in vehicles],
+        sim,
+        wall,
+        sim / wall if wall > 0 else 0.0,
+        ordered[-1] * 1e3,
+        p99 * 1e3,
+        tick_wall * 1e3,
+        sum(v.endpoint.stats.dropped for v in vehicles),
+        sum(v.endpoint.stats.refused for v in vehicles),
+    )
+
+
+def print_table(cfg: FleetConfig, out=sys.stdout) -> None:  # noqa: ANN001
+    print(f"mavfleet sitl: {cfg.count} x {cfg.airframe} at {cfg.speed:g}x real time", file=out)
+    print(f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt", file=out)
+    for i in cfg.instances():
+        a_local, a_remote = cfg.api_ports(i)
+        g_local, g_remote = cfg.gcs_ports(i)
+        h = cfg.vehicle_home(i)
+        api = f"{a_local} -> {a_remote}"
+        gcs = f"{g_local} -> {g_remote}"
+        tcp = f"  tcpin {cfg.tcp_base + i}" if cfg.tcp_base is not None else ""
+        print(
+            f"{i:>4} {cfg.sysid(i):>5} {api:>22} {gcs:>22}  {h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}{tcp}",
+            file=out,
+        )
+    print(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "
+          f"QGroundControl/MAVProxy to udp 14550; Ctrl-C stops", file=out, flush=True)  # fmt: skip
+
+
+def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout) -> int:  # noqa: ANN001
+    """Run until SIGINT/SIGTERM (or duration_s of simulation time); 0 on a clean stop."""
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    reports: mp.Queue = ctx.Queue()
+    instances = cfg.instances()
+    n = cfg.worker_count()
+    groups = [instances[w::n] for w in range(n)]
+    start_wall = time.monotonic() + 2.0  # time for the workers to import and build
+    procs = [
+        ctx.Process(
+            target=run_worker, args=(w, cfg, g, start_wall, stop, reports, duration_s), name=f"fleet-worker-{w}"
+        )
+        for w, g in enumerate(groups)
+    ]
+    print_table(cfg, out)
+    stopping = {"signal": None}
+
+    def on_signal(signum, frame):  # noqa: ANN001, ARG001
+        stopping["signal"] = signum
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    status = 0
+    try:
+        for p in procs:
+            p.start()
+        while any(p.is_alive() for p in procs):
+            try:
+                r: WorkerReport = reports.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            if r.error:
+                print(f"mavfleet sitl: error: {r.error}", file=sys.stderr, flush=True)
+                status = 2
+                stop.set()
+                continue
+            print(
+                f"[worker {r.worker}] sysid {','.join(map(str, r.sysids))}: {r.speed:.2f}x real time "
+                f"(target {cfg.speed:g}x), control-loop lateness worst {r.worst_lateness_ms:.2f} ms, "
+                f"p99 {r.p99_lateness_ms:.2f} ms (period {r.control_period_ms:.2f} ms); "
+                f"dropped frames {r.dropped}, refused {r.refused}",
+                file=out,
+                flush=True,
+            )
+    finally:
+        stop.set()
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.terminate()
+        for s, h in old.items():
+            signal.signal(s, h)
+    if status == 0:
+        why = f" ({signal.Signals(stopping['signal']).name})" if stopping["signal"] else ""
+        print(f"mavfleet sitl: stopped{why}", file=out, flush=True)
+    return status
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--count", type=int, default=1, help="number of vehicles")
+    ap.add_argument("--airframe", default="quad_x")
+    ap.add_argument("--speed", type=float, default=1.0, help="simulation speed, times real time")
+    ap.add_argument("--spacing", type=float, default=3.0, help="distance between vehicles in the row (m)")
+    ap.add_argument("--home", type=GeodeticPoint.parse, default=DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
+    ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
+    ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=0, help="worker processes (default: one per core)")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    ap.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    params = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
+        params[name] = float(value)
+    cfg = FleetConfig(
+        count=args.count,
+        airframe=args.airframe,
+        speed=args.speed,
+        spacing_m=args.spacing,
+        home=args.home,
+        first_instance=args.first_instance,
+        tcp_base=args.tcp,
+        seed=args.seed,
+        workers=args.workers,
+        params=params,
+    )
+    return run_fleet(cfg, args.duration)
+
+
+__all__ = ["FleetConfig", "run_fleet"]
