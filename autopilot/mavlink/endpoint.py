@@ -146,6 +146,8 @@ class MavlinkEndpoint:
         except Exception:  # noqa: BLE001 - pymavlink raises bare MAVError on some garbage
             self.stats.bad_frames += 1
             return
+        if state.link.datagrams:
+            self._discard_partial(state.parser)
         for msg in messages:
             if msg.get_type() == "BAD_DATA":
                 self.stats.bad_frames += 1
@@ -163,6 +165,15 @@ class MavlinkEndpoint:
             except Exception:  # a handler bug must not take the vehicle down
                 log.exception("sysid %d: error handling %s", self.sysid, msg.get_type())
                 self.stats.refused += 1
+
+    def _discard_partial(self, parser: mavlink.MAVLink) -> None:
+        """A datagram holds whole frames: bytes left over are a truncated frame, not a prefix."""
+        if len(parser.buf) > parser.buf_index:
+            self.stats.bad_frames += 1
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        parser.have_prefix_error = False
 
     def _for_us(self, msg) -> bool:  # noqa: ANN001
         target = getattr(msg, "target_system", 0)

@@ -17,6 +17,7 @@ class LinkError(OSError):
 
 class Link:
     name = "link"
+    datagrams = True  # each receive() item holds whole frames (UDP); False for byte streams (TCP)
 
     def receive(self) -> list[bytes]:
         raise NotImplementedError
@@ -79,6 +80,8 @@ class UdpLink(Link):
 
 class TcpServerLink(Link):
     """TCP server (MAVLink `tcpin`): every connected client gets every frame."""
+
+    datagrams = False
 
     def __init__(self, local: tuple[str, int], name: str = "tcp") -> None:
         self.name = name

@@ -1,0 +1,73 @@
+"""A real `mavfleet sitl` process on loopback, for real MAVLink clients to talk to."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+
+class Fleet:
+    def __init__(self, proc: subprocess.Popen, log_path: Path, speed: float) -> None:
+        self.proc, self.log_path, self.speed = proc, log_path, speed
+
+    def output(self) -> str:
+        return self.log_path.read_text()
+
+    def sim_seconds(self, wall_s: float) -> float:
+        return wall_s * self.speed
+
+    def wall(self, sim_s: float) -> float:
+        """Wall seconds for sim_s of simulation (plus a margin for slow machines)."""
+        return sim_s / self.speed * 1.5 + 2.0
+
+
+@contextlib.contextmanager
+def fleet_process(tmp_path: Path, *args: str, speed: float = 1.0) -> Iterator[Fleet]:
+    log_path = tmp_path / "fleet.log"
+    log = log_path.open("w")
+    cmd = [sys.executable, "-m", "tools.cli", "sitl", "--speed", str(speed), *args]
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    fleet = Fleet(proc, log_path, speed)
+    try:
+        deadline = time.monotonic() + 30
+        while "Ctrl-C stops" not in fleet.output():
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"fleet did not start:\n{fleet.output()}")
+            time.sleep(0.1)
+        time.sleep(2.5)  # workers build their vehicles and open their ports
+        yield fleet
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        log.close()
+
+
+@pytest.fixture
+def wait_for():  # noqa: ANN201
+    def wait(predicate, timeout_s: float, what: str, poll_s: float = 0.1):  # noqa: ANN001, ANN202
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            time.sleep(poll_s)
+        raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+    return wait
+
+
+def mavutil_connection(url: str) -> mavutil.mavfile:
+    return mavutil.mavlink_connection(url, source_system=250, dialect="common")
