@@ -33,7 +33,6 @@ class Commander:
         self.mission_task: nav.MissionTask | None = None
         self.offboard_setpoint: OffboardSetpoint | None = None
         self.offboard_time_s = -math.inf
-        self._offboard_prev_time_s = -math.inf
         self._offboard_lost_at_s: float | None = None
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
         self.events: deque[Event] = deque(maxlen=1000)
@@ -170,15 +169,11 @@ class Commander:
 
     def set_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
         self.offboard_setpoint = sp
-        self._offboard_prev_time_s = self.offboard_time_s
         self.offboard_time_s = self.time_s
 
     def offboard_stream_ok(self) -> bool:
-        """PX4's rule: OFFBOARD needs setpoints arriving faster than 2 Hz."""
-        t = self.time_s
-        return t - self.offboard_time_s <= OFFBOARD_MIN_PERIOD_S and (
-            self.offboard_time_s - self._offboard_prev_time_s <= OFFBOARD_MIN_PERIOD_S
-        )
+        """PX4's rule: OFFBOARD needs a setpoint stream faster than 2 Hz, i.e. one in the last 0.5 s."""
+        return self.time_s - self.offboard_time_s <= OFFBOARD_MIN_PERIOD_S
 
     def reposition(self, target_ned_m: Vec3, speed_m_s: float | None = None) -> Reply:
         """Fly to a local point and hold there (MAV_CMD_DO_REPOSITION, MAVSDK goto_location)."""

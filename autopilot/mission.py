@@ -15,6 +15,7 @@ class ItemKind(Enum):
     RETURN_TO_LAUNCH = 20  # MAV_CMD_NAV_RETURN_TO_LAUNCH
     LAND = 21  # MAV_CMD_NAV_LAND
     TAKEOFF = 22  # MAV_CMD_NAV_TAKEOFF
+    DELAY = 93  # MAV_CMD_NAV_DELAY: hold where the vehicle is for hold_s
     CHANGE_SPEED = 178  # MAV_CMD_DO_CHANGE_SPEED
 
 

@@ -214,6 +214,8 @@ class MissionTask(Task):
         if not math.isnan(item.yaw_rad):
             self._yaw = item.yaw_rad
         target = tuple(here[i] if math.isnan(item.position_ned_m[i]) else item.position_ned_m[i] for i in range(3))
+        if item.kind is ItemKind.DELAY:
+            return LineTask(line(self.params, here, here, t), self._yaw, self.params)  # reached at once, then held
         if item.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME):
             return LineTask(
                 line(self.params, here, target, t, self.cruise),

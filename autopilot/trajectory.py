@@ -23,7 +23,7 @@ class LineTrajectory:
         self.length = math.sqrt(sum(c * c for c in d))
         self.dir = tuple(c / self.length for c in d) if self.length > 1e-9 else (0.0, 0.0, 0.0)
         # a ramp to speed v takes v*pi/(2a) and covers half of v times that
-        v = min(speed_m_s, math.sqrt(2.0 * accel_m_s2 * self.length / math.pi))
+        v = min(speed_m_s, math.sqrt(2.0 * accel_m_s2 * self.length / math.pi)) if self.length > 1e-9 else 0.0
         self.v = v
         self.t_ramp = v * math.pi / (2.0 * accel_m_s2) if v > 0 else 0.0
         d_ramp = 0.5 * v * self.t_ramp

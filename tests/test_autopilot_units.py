@@ -96,3 +96,9 @@ def test_body_z_yaw_attitude_round_trip() -> None:
     z_b = rotate(q, (0.0, 0.0, 1.0))
     roll, pitch, yaw = euler_from_quat(quat_from_body_z_yaw(z_b, 1.3))
     assert (roll, pitch, yaw) == pytest.approx((0.2, -0.1, 1.3), abs=1e-9)
+
+
+def test_zero_length_trajectory_is_done_at_once() -> None:
+    traj = LineTrajectory((1.0, 2.0, -5.0), (1.0, 2.0, -5.0), math.inf, math.inf, 3.0)
+    assert traj.duration == 0.0 and traj.done(3.0)
+    assert traj.sample(4.0) == ((1.0, 2.0, -5.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))

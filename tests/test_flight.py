@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from autopilot import FlightMode, MissionItem
+from autopilot import FlightMode, MissionItem, TrajectorySetpoint
 from sitl import WindConfig
 from tests.conftest import hovering, settling_time, window
 from tools.demo import square
@@ -197,17 +197,12 @@ def test_offboard_refused_without_setpoint_and_lost_setpoints_fail_safe() -> Non
     assert any("landing" in e.text for e in v.autopilot.drain_events())
 
 
-def test_offboard_needs_a_stream_faster_than_2hz() -> None:
+def test_offboard_needs_a_fresh_setpoint() -> None:
     v = hovering("quad_x", seed=18, settle_s=1.0)
-    v.set_position_ned(0.0, 0.0, -5.0)
-    v.run(0.6)
-    v.set_position_ned(0.0, 0.0, -5.0)  # 0.6 s after the first: 1.7 Hz, too slow
-    assert v.mode is FlightMode.AUTO_LOITER
+    v.autopilot.commander.set_offboard_setpoint(TrajectorySetpoint.hold((0.0, 0.0, -5.0)))
+    v.run(0.6)  # the last setpoint is 0.6 s old: slower than the 2 Hz a stream needs
     with pytest.raises(CommandRefused, match="2 Hz"):
-        v.run(0.6)
         v.start_offboard()
-    v.set_position_ned(0.0, 0.0, -5.0)
-    v.run(0.1)
     v.set_position_ned(0.0, 0.0, -5.0)
     assert v.mode is FlightMode.OFFBOARD
 

@@ -200,8 +200,8 @@ class SimVehicle:
         """Send an offboard setpoint at any level.
 
         As with PX4, setpoints must stream (faster than 2 Hz, COM_OF_LOSS_T at most between
-        them): the vehicle switches to OFFBOARD at the second setpoint of a stream, and
-        fails safe when the stream stops.
+        them): the vehicle switches to OFFBOARD at the first setpoint and fails safe when
+        the stream stops.
         """
         cmd = self.autopilot.commander
         cmd.set_offboard_setpoint(sp)

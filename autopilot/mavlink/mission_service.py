@@ -33,7 +33,7 @@ NAV_COMMANDS = {
     M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
     M.MAV_CMD_NAV_LOITER_TIME,
 }
-MISSION_COMMANDS = NAV_COMMANDS | {M.MAV_CMD_DO_CHANGE_SPEED}
+MISSION_COMMANDS = NAV_COMMANDS | {M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_NAV_DELAY}
 FENCE_COMMANDS = {
     M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
     M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -240,6 +240,8 @@ class MissionService:
             if not (math.isfinite(item.z) and -1000.0 <= item.z <= 10000.0):
                 return M.MAV_MISSION_INVALID_PARAM7, f"altitude {item.z} invalid"
         p1, p2 = item.params[0], item.params[1]
+        if item.command == M.MAV_CMD_NAV_DELAY and not p1 >= 0:
+            return M.MAV_MISSION_INVALID_PARAM1, f"delay {p1} s: only a delay in seconds (>= 0) is supported"
         if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) and p1 < 0:
             return M.MAV_MISSION_INVALID_PARAM1, f"hold time {p1} < 0"
         if item.command == M.MAV_CMD_NAV_WAYPOINT and p2 < 0:
@@ -263,6 +265,9 @@ class MissionService:
                 continue
             if raw.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 out.append(MissionItem(ItemKind.RETURN_TO_LAUNCH))
+                continue
+            if raw.command == M.MAV_CMD_NAV_DELAY:
+                out.append(MissionItem(ItemKind.DELAY, hold_s=max(0.0, p1) if math.isfinite(p1) else 0.0))
                 continue
             north, east, down = frame.to_ned(raw.x / 1e7, raw.y / 1e7, 0.0)
             if raw.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):

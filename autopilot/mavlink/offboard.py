@@ -32,6 +32,10 @@ class Refused(ValueError):
 
 
 def _fields(values: tuple[float, float, float], mask: int, bits: tuple[int, int, int]) -> tuple[float, float, float]:
+    """The fields the type mask uses; ignored ones become NaN (our "not set"). A used field must be finite."""
+    for v, b in zip(values, bits):
+        if not mask & b and not math.isfinite(v):
+            raise Refused(f"a field the type mask uses is {v!r}")
     return tuple(NAN if mask & b else v for v, b in zip(values, bits))  # type: ignore[return-value]
 
 
@@ -61,8 +65,7 @@ def local_ned(msg, est: Estimate) -> TrajectorySetpoint:  # noqa: ANN001 - SET_P
     _check("position", pos, MAX_DISTANCE_M)
     _check("velocity", vel, MAX_SPEED_M_S)
     _check("acceleration", acc, MAX_ACCEL_M_S2)
-    yaw = NAN if mask & 1024 else msg.yaw
-    yaw_rate = NAN if mask & 2048 else msg.yaw_rate
+    yaw, yaw_rate = _fields((msg.yaw, msg.yaw_rate, 0.0), mask, (1024, 2048, 1 << 15))[:2]
     _check("yaw", (yaw,), 4 * math.pi)
     _check("yaw rate", (yaw_rate,), MAX_YAW_RATE_RAD_S)
     if frame in BODY_FRAMES:
@@ -87,14 +90,13 @@ def global_int(msg, est: Estimate, frame: LocalTangentPlane | None, home_z: floa
     north, east, down = frame.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, msg.alt if math.isfinite(msg.alt) else 0.0)
     if msg.coordinate_frame == M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
         down = home_z - msg.alt
-    pos = _fields((north, east, down if math.isfinite(msg.alt) else math.inf), mask, (1, 2, 4))
+    pos = _fields((north, east, down if math.isfinite(msg.alt) else math.nan), mask, (1, 2, 4))
     vel = _fields((msg.vx, msg.vy, msg.vz), mask, (8, 16, 32))
     acc = _fields((msg.afx, msg.afy, msg.afz), mask, (64, 128, 256))
     _check("position", pos, MAX_DISTANCE_M)
     _check("velocity", vel, MAX_SPEED_M_S)
     _check("acceleration", acc, MAX_ACCEL_M_S2)
-    yaw = NAN if mask & 1024 else msg.yaw
-    yaw_rate = NAN if mask & 2048 else msg.yaw_rate
+    yaw, yaw_rate = _fields((msg.yaw, msg.yaw_rate, 0.0), mask, (1024, 2048, 1 << 15))[:2]
     _check("yaw", (yaw,), 4 * math.pi)
     _check("yaw rate", (yaw_rate,), MAX_YAW_RATE_RAD_S)
     return TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 import os
-import struct
 import random
 import socket
+import struct
 import subprocess
 import sys
 import time
@@ -118,7 +118,9 @@ def test_commands_ack_to_sender_and_refuse_with_reason(fleet) -> None:  # noqa: 
 
 def test_autopilot_version_and_message_interval(fleet) -> None:  # noqa: ANN001
     m = connect(5)
-    m.mav.command_long_send(6, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    m.mav.command_long_send(
+        6, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+    )
     ver = m.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=5)
     for cap in ("MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "MAVLINK2", "SET_POSITION_TARGET_LOCAL_NED",
                 "SET_ATTITUDE_TARGET"):  # fmt: skip
@@ -164,18 +166,23 @@ def test_bad_input_is_dropped_counted_and_vehicle_keeps_answering(fleet) -> None
         raw.sendto(bytes(bad_crc), target)
         raw.sendto(v1, target)
         raw.sendto(other, target)  # for sysid 99
-    nan_setpoint = enc.set_position_target_local_ned_encode(0, 7, 1, 1, 0b110111111000, math.nan, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0)
+    nan_setpoint = enc.set_position_target_local_ned_encode(
+        0, 7, 1, 1, 0b110111111000, math.nan, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0
+    )
     absurd = enc.set_position_target_local_ned_encode(0, 7, 1, 1, 0b110111000111, 0, 0, 0, 1e6, 0, 0, 0, 0, 0, 0, 0)
     nan_cmd = enc.command_long_encode(7, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, math.nan, 0, 0, 0, 0, 0, 0)
     for frame in (nan_setpoint.pack(enc), absurd.pack(enc), nan_cmd.pack(enc)):
         raw.sendto(frame, target)
     time.sleep(2.0)
-    # still answering, and saying what it dropped
-    m.mav.command_long_send(7, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    # still answering, and saying what it dropped (drain what queued up while we slept: at 5x
+    # the telemetry overflows the client's socket buffer in a second and the answer would be lost)
+    m = connect(6)
+    m.mav.command_long_send(7, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                            0, 0, 0, 0, 0, 0)  # fmt: skip
     assert m.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=5)
     status = m.recv_match(type="SYS_STATUS", blocking=True, timeout=5)
     assert status.errors_comm >= 60, status  # bad CRC, garbage, truncated and MAVLink 1 frames
-    assert status.errors_count1 >= 3, status  # refused setpoints and the NaN command
+    assert status.errors_count1 >= 3, status  # the NaN and the absurd setpoint, the NaN command
     assert not m.messages["HEARTBEAT"].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # the sysid-99 arm was ignored
 
 
