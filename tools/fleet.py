@@ -23,15 +23,17 @@ from dataclasses import dataclass, field
 
 from autopilot.mavlink import Link, TcpServerLink, UdpLink
 from autopilot.mavlink.links import LinkError
+from logs import McapRecorder
 from sitl import GeodeticPoint
 from sitl.airframe import load_airframe
 from sitl.geodesy import LocalTangentPlane
 from sitl.quadrotor import DEFAULT_HOME
-from tools.mavlink_vehicle import MavlinkVehicle
+from tools.mavlink_vehicle import MavlinkVehicle, write_record
 from tools.sim_vehicle import SimVehicle
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
+RECORD_BATCH_TICKS = 25  # records travel to the recorder process in batches of this many ticks
 
 
 @dataclass(frozen=True)
@@ -91,11 +93,11 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
     links: list[Link] = []
     try:
         api_local, api_remote = cfg.api_ports(instance)
-        links.append(UdpLink((cfg.host, api_local), (cfg.host, api_remote), name=f"api{instance}"))
+        links.append(UdpLink((cfg.host, api_local), (cfg.host, api_remote), name="api"))
         gcs_local, gcs_remote = cfg.gcs_ports(instance)
-        links.append(UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name=f"gcs{instance}", follow_sender=True))
+        links.append(UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name="gcs", follow_sender=True))
         if cfg.tcp_base is not None:
-            links.append(TcpServerLink((cfg.host, cfg.tcp_base + instance), name=f"tcp{instance}"))
+            links.append(TcpServerLink((cfg.host, cfg.tcp_base + instance), name="tcp"))
     except LinkError:
         for link in links:
             link.close()
@@ -103,7 +105,7 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
     return links
 
 
-def build_vehicle(cfg: FleetConfig, instance: int, on_frame=None) -> MavlinkVehicle:  # noqa: ANN001
+def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:  # noqa: ANN001
     sim = SimVehicle(
         cfg.airframe,
         home=cfg.vehicle_home(instance),
@@ -111,7 +113,7 @@ def build_vehicle(cfg: FleetConfig, instance: int, on_frame=None) -> MavlinkVehi
         params=cfg.params or None,
         trace=False,
     )
-    return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), on_frame=on_frame)
+    return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), record=record)
 
 
 @dataclass
@@ -137,13 +139,16 @@ def run_worker(
     stop: mp.synchronize.Event,
     reports: mp.Queue,
     duration_s: float | None = None,
+    records: mp.Queue | None = None,
 ) -> None:
     """Build this worker's vehicles and step them in real time until `stop` (or duration_s)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
+    parent = os.getppid()
     vehicles: list[MavlinkVehicle] = []
+    batch: list = []
     try:
         for i in instances:
-            vehicles.append(build_vehicle(cfg, i))
+            vehicles.append(build_vehicle(cfg, i, batch.append if records is not None else None))
     except (LinkError, ValueError, RuntimeError) as exc:
         for v in vehicles:
             v.close()
@@ -174,11 +179,19 @@ def run_worker(
                 )
                 last_report_wall, last_report_k = now, k
                 latenesses = []
+            if records is not None and k % RECORD_BATCH_TICKS == 0:
+                records.put(batch[:])
+                batch.clear()
+            if k % rate == 0 and os.getppid() != parent:
+                break  # the fleet's parent died (killed): do not run on as an orphan
             if duration_s is not None and k >= duration_s * rate:
                 break
     finally:
         for v in vehicles:
             v.close()
+        if records is not None:
+            records.put(batch[:])
+            records.put(None)  # this worker is done
 
 
 def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:  # noqa: ANN001
@@ -197,6 +210,29 @@ def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> Worke
         sum(v.endpoint.stats.dropped for v in vehicles),
         sum(v.endpoint.stats.refused for v in vehicles),
     )
+
+
+def run_recorder(path: str, records: mp.Queue, writers: int, metadata: dict[str, str]) -> None:
+    """Write every worker's records into one MCAP file until each worker said it is done."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = os.getppid()
+    recorder = McapRecorder(path, metadata)
+    done = 0
+    try:
+        while done < writers:
+            try:
+                batch = records.get(timeout=0.5)
+            except queue.Empty:
+                if os.getppid() != parent:
+                    break
+                continue
+            if batch is None:
+                done += 1
+                continue
+            for record in batch:
+                write_record(recorder, record)
+    finally:
+        recorder.close()
 
 
 def print_table(cfg: FleetConfig, out=sys.stdout) -> None:  # noqa: ANN001
@@ -226,12 +262,20 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     n = cfg.worker_count()
     groups = [instances[w::n] for w in range(n)]
     start_wall = time.monotonic() + 2.0  # time for the workers to import and build
+    records = ctx.Queue() if cfg.record else None
     procs = [
         ctx.Process(
-            target=run_worker, args=(w, cfg, g, start_wall, stop, reports, duration_s), name=f"fleet-worker-{w}"
+            target=run_worker,
+            args=(w, cfg, g, start_wall, stop, reports, duration_s, records),
+            name=f"fleet-worker-{w}",
         )
         for w, g in enumerate(groups)
     ]
+    recorder = None
+    if cfg.record:
+        meta = {"command": "mavfleet sitl", "count": cfg.count, "airframe": cfg.airframe, "speed": cfg.speed,
+                "seed": cfg.seed, "first_instance": cfg.first_instance}  # fmt: skip
+        recorder = ctx.Process(target=run_recorder, args=(cfg.record, records, n, meta), name="fleet-recorder")
     print_table(cfg, out)
     stopping = {"signal": None}
 
@@ -242,6 +286,8 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
     try:
+        if recorder is not None:
+            recorder.start()
         for p in procs:
             p.start()
         while any(p.is_alive() for p in procs):
@@ -268,6 +314,11 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
             p.join(timeout=10)
             if p.is_alive():
                 p.terminate()
+        if recorder is not None:
+            recorder.join(timeout=30)
+            if recorder.is_alive():
+                recorder.terminate()
+            print(f"mavfleet sitl: log written to {cfg.record}", file=out, flush=True)
         for s, h in old.items():
             signal.signal(s, h)
     if status == 0:
@@ -287,6 +338,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=0, help="worker processes (default: one per core)")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
     ap.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
     )
@@ -309,6 +361,7 @@ def run(args: argparse.Namespace) -> int:
         tcp_base=args.tcp,
         seed=args.seed,
         workers=args.workers,
+        record=args.record,
         params=params,
     )
     return run_fleet(cfg, args.duration)

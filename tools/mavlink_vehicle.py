@@ -2,16 +2,33 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from autopilot.mavlink import Link, MavlinkEndpoint
 from tools.sim_vehicle import SimVehicle
 
+Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, dict) | ("event", ...)
+
 
 class MavlinkVehicle:
-    """Steps the physics and autopilot, then lets the endpoint read and answer its links."""
+    """Steps the physics and autopilot, then lets the endpoint read and answer its links.
 
-    def __init__(self, vehicle: SimVehicle, sysid: int, links: list[Link], on_frame=None) -> None:  # noqa: ANN001
+    With `record` set, every frame, event and the control-rate state go to record(...).
+    """
+
+    def __init__(
+        self, vehicle: SimVehicle, sysid: int, links: list[Link], record: Callable[[Record], None] | None = None
+    ):
         self.vehicle = vehicle
-        self.endpoint = MavlinkEndpoint(vehicle.autopilot, sysid, links, truth=vehicle.sim.truth, on_frame=on_frame)
+        self.record = record
+        self.endpoint = MavlinkEndpoint(
+            vehicle.autopilot,
+            sysid,
+            links,
+            truth=vehicle.sim.truth,
+            on_frame=self._on_frame if record else None,
+            on_text=self._on_text if record else None,
+        )
         self.endpoint.update(vehicle.sim.time_us)
 
     @property
@@ -21,7 +38,45 @@ class MavlinkVehicle:
     def tick(self) -> None:
         self.vehicle.tick()
         self.endpoint.update(self.vehicle.sim.time_us)
+        if self.record is not None:
+            self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state()))
+
+    def state(self) -> dict:
+        """Ground truth, rotor commands, armed and mode (logs.schemas.VEHICLE_STATE)."""
+        v = self.vehicle
+        t = v.sim.truth()
+        return {
+            "time_us": t.time_us,
+            "position_ned_m": list(t.position_ned_m),
+            "velocity_ned_m_s": list(t.velocity_ned_m_s),
+            "euler_rad": list(t.euler_rad),
+            "rates_frd_rad_s": list(t.rates_frd_rad_s),
+            "lat_deg": t.lat_deg,
+            "lon_deg": t.lon_deg,
+            "alt_m": t.alt_m,
+            "rotor_rpm": list(t.rotor_rpm),
+            "rotor_commands": list(v.autopilot.status.commands),
+            "on_ground": t.on_ground,
+            "armed": v.armed,
+            "mode": v.mode.label,
+        }
+
+    def _on_frame(self, direction: str, link: Link, data: bytes) -> None:
+        self.record(("frame", self.vehicle.sim.time_us, self.sysid, link.name, direction, bytes(data)))
+
+    def _on_text(self, severity: int, text: str) -> None:
+        self.record(("event", self.vehicle.sim.time_us, self.sysid, severity, text))
 
     def close(self) -> None:
         for link in self.endpoint.links:
             link.close()
+
+
+def write_record(recorder, record: Record) -> None:  # noqa: ANN001 - a logs.McapRecorder
+    kind = record[0]
+    if kind == "frame":
+        recorder.frame(*record[1:])
+    elif kind == "state":
+        recorder.state(*record[1:])
+    elif kind == "event":
+        recorder.event(*record[1:])

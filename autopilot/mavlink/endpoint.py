@@ -74,6 +74,7 @@ class MavlinkEndpoint:
         truth: Callable[[], object] | None = None,
         rates_hz: dict[int, float] | None = None,
         on_frame: Callable[[str, Link, bytes], None] | None = None,
+        on_text: Callable[[int, str], None] | None = None,
     ) -> None:
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be in [1, 255], got {sysid}")
@@ -84,6 +85,7 @@ class MavlinkEndpoint:
         self.fault = False
         self.time_us = 0
         self.on_frame = on_frame  # recorder hook: ("in"|"out", link, raw bytes)
+        self.on_text = on_text  # recorder hook: every STATUSTEXT (severity, text)
         self._defaults = {mid: round(1e6 / hz) for mid, hz in (rates_hz or telemetry.DEFAULT_RATES_HZ).items()}
         self._links: list[_LinkState] = []
         for link in links:
@@ -256,6 +258,8 @@ class MavlinkEndpoint:
     def statustext(self, severity: Severity, text: str) -> None:
         """Send text to every link (chunked to 50 characters as the message requires)."""
         log.info("sysid %d: %s", self.sysid, text)
+        if self.on_text is not None:
+            self.on_text(int(severity), text)
         self._statustext_id = (self._statustext_id + 1) % 65536 or 1
         raw = text.encode("utf-8", "replace")
         chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)] or [b""]

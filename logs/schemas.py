@@ -1,0 +1,105 @@
+"""Channels and schemas of mavfleet's MCAP files (documented in logs/README.md).
+
+Structured channels are JSON with JSON Schemas; where Foxglove has a well-known schema
+(foxglove.LocationFix, foxglove.PoseInFrame, foxglove.Log) we use its name and fields so
+Foxglove's Map, 3D and Log panels show them. MAVLink frames are stored raw, as they
+travelled, with message encoding "mavlink2" and no schema.
+"""
+
+from __future__ import annotations
+
+import json
+
+TIME = {
+    "type": "object",
+    "title": "time",
+    "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}},
+}
+VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+
+LOCATION_FIX = {
+    "title": "foxglove.LocationFix",
+    "type": "object",
+    "properties": {
+        "timestamp": TIME,
+        "frame_id": {"type": "string"},
+        "latitude": {"type": "number", "description": "degrees"},
+        "longitude": {"type": "number", "description": "degrees"},
+        "altitude": {"type": "number", "description": "metres above mean sea level"},
+        "position_covariance": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
+        "position_covariance_type": {"type": "integer"},
+    },
+}
+POSE_IN_FRAME = {
+    "title": "foxglove.PoseInFrame",
+    "type": "object",
+    "properties": {
+        "timestamp": TIME,
+        "frame_id": {"type": "string"},
+        "pose": {"type": "object", "properties": {"position": VEC3, "orientation": QUAT}},
+    },
+}
+LOG = {
+    "title": "foxglove.Log",
+    "type": "object",
+    "properties": {
+        "timestamp": TIME,
+        "level": {"type": "integer", "description": "1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"},
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer"},
+    },
+}
+VEHICLE_STATE = {
+    "title": "mavfleet.VehicleState",
+    "type": "object",
+    "description": "Ground truth and rotor commands at the control rate. SI units, NED, body FRD.",
+    "properties": {
+        "time_us": {"type": "integer", "description": "simulation time since boot"},
+        "position_ned_m": {"type": "array", "items": {"type": "number"}, "description": "from the vehicle's home"},
+        "velocity_ned_m_s": {"type": "array", "items": {"type": "number"}},
+        "euler_rad": {"type": "array", "items": {"type": "number"}, "description": "roll, pitch, yaw"},
+        "rates_frd_rad_s": {"type": "array", "items": {"type": "number"}},
+        "lat_deg": {"type": "number"},
+        "lon_deg": {"type": "number"},
+        "alt_m": {"type": "number"},
+        "rotor_rpm": {"type": "array", "items": {"type": "number"}},
+        "rotor_commands": {"type": "array", "items": {"type": "number"}, "description": "0..1"},
+        "on_ground": {"type": "boolean"},
+        "armed": {"type": "boolean"},
+        "mode": {"type": "string", "description": "PX4 mode name"},
+    },
+}
+
+SCHEMAS = {s["title"]: s for s in (LOCATION_FIX, POSE_IN_FRAME, LOG, VEHICLE_STATE)}
+FRAME_ENCODING = "mavlink2"
+
+# MAVLink severity (0 emergency .. 7 debug) to foxglove.Log level
+LOG_LEVEL = {0: 5, 1: 5, 2: 4, 3: 4, 4: 3, 5: 2, 6: 2, 7: 1}
+
+
+def schema_bytes(title: str) -> bytes:
+    return json.dumps(SCHEMAS[title]).encode()
+
+
+def frame_topic(sysid: int, link: str, direction: str) -> str:
+    """Raw MAVLink frames of one vehicle's link, direction "in" (to the vehicle) or "out"."""
+    return f"/vehicle{sysid}/mavlink/{link}/{direction}"
+
+
+def state_topic(sysid: int) -> str:
+    return f"/vehicle{sysid}/state"
+
+
+def location_topic(sysid: int) -> str:
+    return f"/vehicle{sysid}/location"
+
+
+def pose_topic(sysid: int) -> str:
+    return f"/vehicle{sysid}/pose"
+
+
+def events_topic(sysid: int) -> str:
+    return f"/vehicle{sysid}/events"
