@@ -32,6 +32,7 @@ class Fleet:
 
 @contextlib.contextmanager
 def fleet_process(tmp_path: Path, *args: str, speed: float = 1.0) -> Iterator[Fleet]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     log_path = tmp_path / "fleet.log"
     log = log_path.open("w")
     cmd = [sys.executable, "-m", "tools.cli", "sitl", "--speed", str(speed), *args]

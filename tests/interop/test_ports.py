@@ -1,0 +1,28 @@
+"""Two fleets on one machine, and the TCP (tcpin) endpoint option."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.interop.conftest import fleet_process, mavutil_connection
+
+
+def test_second_fleet_with_first_instance_does_not_collide_and_tcp_serves(tmp_path: Path) -> None:
+    with (
+        fleet_process(tmp_path / "a", "--count", "1", "--first-instance", "30", "--tcp", "5790", speed=2.0),
+        fleet_process(tmp_path / "b", "--count", "2", "--first-instance", "31", speed=2.0),
+    ):
+        for port, sysid in ((14570, 31), (14571, 32), (14572, 33)):
+            m = mavutil_connection(f"udpin:127.0.0.1:{port}")
+            hb = m.wait_heartbeat(timeout=10)
+            assert hb is not None and hb.get_srcSystem() == sysid
+            m.close()
+        tcp = mavutil_connection("tcp:127.0.0.1:5820")  # 5790 + instance 30
+        try:
+            hb = tcp.wait_heartbeat(timeout=10)
+            assert hb is not None and hb.get_srcSystem() == 31
+            tcp.mav.param_request_read_send(31, 1, b"MPC_XY_VEL_MAX", -1)
+            pv = tcp.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+            assert pv is not None and abs(pv.param_value - 12.0) < 1e-6
+        finally:
+            tcp.close()

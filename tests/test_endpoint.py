@@ -1,0 +1,204 @@
+"""The MAVLink endpoint over in-memory links (the same bytes as sockets), with a real vehicle behind it."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from autopilot import FlightMode
+from autopilot.mathutil import yaw_from_quat
+from autopilot.mavlink import MavlinkEndpoint, MemoryLink
+from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, TrajectorySetpoint
+from tools.sim_vehicle import SimVehicle
+
+
+class Client:
+    """A GCS on the other end of an in-memory link."""
+
+    def __init__(self, seed: int = 1) -> None:
+        self.vehicle = SimVehicle("quad_x", seed=seed, trace=False)
+        self.link, self.peer = MemoryLink.pair("vehicle", "client")
+        self.ep = MavlinkEndpoint(self.vehicle.autopilot, 1, [self.link], truth=self.vehicle.sim.truth)
+        self.enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.parser = M.MAVLink(None)
+        self.inbox: list = []
+
+    def send(self, msg) -> None:  # noqa: ANN001
+        self.peer.send(msg.pack(self.enc))
+
+    def run(self, ticks: int = 1) -> list:
+        out = []
+        for _ in range(ticks):
+            self.vehicle.tick()
+            self.ep.update(self.vehicle.sim.time_us)
+            for data in self.peer.receive():
+                out.extend(self.parser.parse_buffer(data) or [])
+        self.inbox.extend(out)
+        return out
+
+    def expect(self, kind: str, ticks: int = 50):  # noqa: ANN201
+        for _ in range(ticks):
+            for msg in self.run():
+                if msg.get_type() == kind:
+                    return msg
+        raise AssertionError(f"no {kind}")
+
+    def ready(self) -> Client:
+        self.vehicle.wait_ready()
+        return self
+
+
+@pytest.fixture
+def client() -> Client:
+    return Client().ready()
+
+
+def test_command_retry_is_answered_not_executed_twice(client: Client) -> None:
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+    client.vehicle.disarm()  # someone else disarms; a late retry of the arm must not re-arm
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 1, 0, 0, 0, 0, 0, 0))
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+    assert not client.vehicle.armed
+
+
+def test_takeoff_altitude_nan_uses_mis_takeoff_alt_and_amsl_otherwise(client: Client) -> None:
+    client.vehicle.arm()
+    home_alt = client.vehicle.truth.alt_m
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan,
+                                               home_alt + 4.0))  # fmt: skip
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+    client.run(250 * 8)
+    assert client.vehicle.truth_local()[2] == pytest.approx(-4.0, abs=0.15)
+
+
+def test_set_mode_to_unavailable_mode_is_denied_with_text(client: Client) -> None:
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 1, 0, 0, 0, 0, 0))  # MANUAL
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
+    assert any("not available" in m.text for m in client.inbox if m.get_type() == "STATUSTEXT")
+
+
+def upload(client: Client, items: list, mission_type: int = 0):  # noqa: ANN201
+    client.send(client.enc.mission_count_encode(1, 1, len(items), mission_type))
+    for _ in range(200):
+        for msg in client.run():
+            if msg.get_type() == "MISSION_REQUEST_INT":
+                frame, cmd, params, x, y, z = items[msg.seq]
+                client.send(
+                    client.enc.mission_item_int_encode(1, 1, msg.seq, frame, cmd, 0, 1, *params, x, y, z, mission_type)
+                )
+            elif msg.get_type() == "MISSION_ACK":
+                return msg
+    raise AssertionError("no MISSION_ACK")
+
+
+def test_fence_and_rally_upload_download_and_clear(client: Client) -> None:
+    lat, lon = 473977420, 85455940
+    fence = [(M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, (50, 0, 0, 0), lat, lon, 0.0)]
+    rally = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_RALLY_POINT, (0, 0, 0, 0), lat + 100, lon, 10.0)]
+    assert upload(client, fence, M.MAV_MISSION_TYPE_FENCE).type == M.MAV_MISSION_ACCEPTED
+    assert upload(client, rally, M.MAV_MISSION_TYPE_RALLY).type == M.MAV_MISSION_ACCEPTED
+    client.send(client.enc.mission_request_list_encode(1, 1, M.MAV_MISSION_TYPE_FENCE))
+    assert client.expect("MISSION_COUNT").count == 1
+    client.send(client.enc.mission_request_int_encode(1, 1, 0, M.MAV_MISSION_TYPE_FENCE))
+    item = client.expect("MISSION_ITEM_INT")
+    assert item.command == M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION and item.param1 == 50 and item.x == lat
+    client.send(client.enc.mission_clear_all_encode(1, 1, M.MAV_MISSION_TYPE_ALL))
+    assert client.expect("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    client.send(client.enc.mission_request_list_encode(1, 1, M.MAV_MISSION_TYPE_RALLY))
+    assert client.expect("MISSION_COUNT").count == 0
+
+
+@pytest.mark.parametrize(
+    ("item", "error"),
+    [
+        (
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 31000, (0, 0, 0, 0), 473977420, 85455940, 5.0),
+            M.MAV_MISSION_UNSUPPORTED,
+        ),
+        ((M.MAV_FRAME_LOCAL_NED, 16, (0, 0, 0, 0), 10, 10, -5.0), M.MAV_MISSION_UNSUPPORTED_FRAME),
+        (
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, (0, 0, 0, 0), 990000000, 85455940, 5.0),
+            M.MAV_MISSION_INVALID_PARAM5_X,
+        ),
+        (
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, (0, 0, 0, 0), 473977420, 85455940, math.nan),
+            M.MAV_MISSION_INVALID_PARAM7,
+        ),
+        (
+            (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, (-3, 0, 0, 0), 473977420, 85455940, 5.0),
+            M.MAV_MISSION_INVALID_PARAM1,
+        ),
+    ],
+)
+def test_bad_mission_item_gets_the_error_that_names_it_and_keeps_the_old_plan(client: Client, item, error) -> None:  # noqa: ANN001
+    good = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, (0, 0, 0, 0), 473977420 + 90, 85455940, 5.0)]
+    assert upload(client, good).type == M.MAV_MISSION_ACCEPTED
+    assert upload(client, [good[0], item]).type == error
+    assert len(client.vehicle.autopilot.commander.mission) == 1
+
+
+def hovering_client() -> Client:
+    c = Client(seed=3).ready()
+    c.vehicle.arm()
+    c.vehicle.takeoff(5.0)
+    c.vehicle.run_until(lambda: c.vehicle.mode is FlightMode.AUTO_LOITER, 20)
+    return c
+
+
+def test_attitude_and_rate_targets_reach_the_cascade() -> None:
+    c = hovering_client()
+    q = (math.cos(0.05), math.sin(0.05), 0.0, 0.0)  # 5.7 deg of roll
+    c.send(c.enc.set_attitude_target_encode(0, 1, 1, 0b00000111, q, 0, 0, 0, 0.45))
+    c.run(2)
+    sp = c.vehicle.autopilot.commander.offboard_setpoint
+    assert isinstance(sp, AttitudeSetpoint) and sp.thrust == pytest.approx(0.45)
+    c.send(c.enc.set_attitude_target_encode(0, 1, 1, 0b10000000, (1, 0, 0, 0), 0, 0, 0.3, 0.45))
+    c.run(2)
+    sp = c.vehicle.autopilot.commander.offboard_setpoint
+    assert isinstance(sp, RateSetpoint) and sp.rates_frd_rad_s[2] == pytest.approx(0.3)
+    c.send(c.enc.set_attitude_target_encode(0, 1, 1, 0, (1, 0, 0, 0), 0, 0, 0, 1.7))
+    c.run(2)
+    assert c.ep.stats.refused == 1 and c.vehicle.autopilot.commander.offboard_setpoint is sp  # kept the good one
+
+
+def test_global_setpoint_maps_through_the_origin() -> None:
+    c = hovering_client()
+    frame = c.ep.frame()
+    g = frame.to_geodetic(10.0, -4.0, 0.0)
+    c.send(c.enc.set_position_target_global_int_encode(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
+           round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), 6.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    c.run(2)
+    sp = c.vehicle.autopilot.commander.offboard_setpoint
+    assert isinstance(sp, TrajectorySetpoint)
+    n, e, d = sp.position_ned_m
+    assert (n, e) == pytest.approx((10.0, -4.0), abs=0.02) and d == pytest.approx(c.ep.home_local()[2] - 6.0)
+
+
+def test_body_frame_velocity_is_rotated_by_heading() -> None:
+    c = hovering_client()
+    c.send(c.enc.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_BODY_NED, 0b110111000111,
+           0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
+    c.run(1)  # decoded with the heading of that tick's estimate
+    heading = yaw_from_quat(c.vehicle.estimate.quaternion)
+    v = c.vehicle.autopilot.commander.offboard_setpoint.velocity_ned_m_s
+    assert v[0] == pytest.approx(math.cos(heading), abs=1e-3) and v[1] == pytest.approx(math.sin(heading), abs=1e-3)
+
+
+def test_unknown_parameter_read_is_reported(client: Client) -> None:
+    client.send(client.enc.param_request_read_encode(1, 1, b"NO_SUCH_PARAM", -1))
+    text = client.expect("STATUSTEXT")
+    assert "NO_SUCH_PARAM not found" in text.text
+
+
+def test_heartbeat_flags_follow_px4(client: Client) -> None:
+    hb = client.expect("HEARTBEAT", 300)
+    assert hb.base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_AUTO_ENABLED | \
+        M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED  # fmt: skip
+    assert hb.custom_mode == (4 << 16) | (3 << 24)  # AUTO.LOITER
+    client.vehicle.arm()
+    client.inbox.clear()
+    hb = client.expect("HEARTBEAT", 300)
+    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == M.MAV_STATE_ACTIVE
