@@ -125,16 +125,18 @@ class SensorSuite:
     ) -> None:
         self.noise = noise
         self._plane = plane
-        imu_rng, other_rng = rng.spawn(2)
+        imu_rng, other_rng, phase_rng = rng.spawn(3)
         self._imu_errors = ImuErrorStream(noise, imu_rng, imu_rate_hz)
         self._n = NormalStream(other_rng)
         self._baro_period_us = round(1e6 / noise.baro_rate_hz)
         self._mag_period_us = round(1e6 / noise.mag_rate_hz)
         self._gps_period_us = round(1e6 / noise.gps_rate_hz)
         self._gps_latency_us = round(noise.gps_latency_s * 1e6)
-        self._next_baro_us = 0
-        self._next_mag_us = 0
-        self._next_gps_us = 0
+        # slower sensors start at a seeded phase, as real ones are not in step with boot
+        ms = 1000
+        self._next_baro_us = int(phase_rng.integers(0, self._baro_period_us // ms)) * ms
+        self._next_mag_us = int(phase_rng.integers(0, self._mag_period_us // ms)) * ms
+        self._next_gps_us = int(phase_rng.integers(0, self._gps_period_us // ms)) * ms
         self._gps_queue: deque[GpsSample] = deque()
 
     def sample(self, truth) -> SensorFrame:  # noqa: ANN001 - sitl.quadrotor.TruthState

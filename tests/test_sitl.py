@@ -162,6 +162,9 @@ def test_unknown_airframe_lists_the_shipped_ones() -> None:
 def test_zero_noise_sensors_read_truth() -> None:
     sim = QuadrotorSim("quad_x", noise=NoiseConfig.zero())
     frame = sim.sensors()
+    while frame.baro is None:  # the barometer runs at 50 Hz from its own phase
+        sim.step([0.0] * 4, 0.004)
+        frame = sim.sensors()
     t = sim.truth()
     assert frame.imu.gyro_rad_s == t.rates_frd_rad_s
     assert frame.imu.accel_m_s2 == t.accel_frd_m_s2
@@ -173,13 +176,15 @@ def test_gps_rate_and_latency() -> None:
     noise = NoiseConfig(gps_rate_hz=10.0, gps_latency_s=0.1)
     sim = QuadrotorSim("quad_x", noise=noise)
     deliveries = []
-    for _ in range(251):  # 0 to 1 s inclusive
+    for _ in range(3 * 250):
         frame = sim.sensors()
         if frame.gps is not None:
             deliveries.append((sim.time_us, frame.gps.time_us))
         sim.step([0.0] * 4, 0.004)
-    assert len(deliveries) == 10  # 10 Hz over one second
-    assert all(delivered - valid == 100_000 for delivered, valid in deliveries)
+    valid = [v for _, v in deliveries]
+    assert {b - a for a, b in zip(valid, valid[1:])} == {100_000}  # 10 Hz
+    assert len(deliveries) >= 28
+    assert all(delivered - v == 100_000 for delivered, v in deliveries)  # 100 ms latency
 
 
 def test_noise_is_seeded() -> None:

@@ -11,6 +11,7 @@ worst control-loop lateness.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import math
 import multiprocessing as mp
@@ -156,6 +157,8 @@ def run_worker(
         return
     rate = int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
     tick_wall = 1.0 / rate / cfg.speed
+    gc.collect()
+    gc.freeze()  # the vehicles live as long as the worker: keep them out of the collector's full passes
     latenesses: list[float] = []
     k = 0
     last_report_wall, last_report_k = start_wall, 0

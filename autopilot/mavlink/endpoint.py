@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 M = mavlink
 COMPID_AUTOPILOT = 1
 COMMAND_RETRY_WINDOW_S = 3.0
+STREAM_PHASE_STEP_US = 37_000
 REFUSAL_TEXT_PERIOD_S = 1.0  # at most one STATUSTEXT per second for repeated setpoint refusals
 MISSION_MESSAGES = {
     "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
@@ -103,7 +104,9 @@ class MavlinkEndpoint:
         parser = M.MAVLink(None)
         parser.robust_parsing = True
         encoder = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPID_AUTOPILOT)
-        self._links.append(_LinkState(link, parser, encoder, dict(self._defaults), {}))
+        # each vehicle's streams start at their own phase, so a fleet's 1 Hz messages do not all fall on one tick
+        phase = {mid: (self.sysid * STREAM_PHASE_STEP_US) % interval for mid, interval in self._defaults.items()}
+        self._links.append(_LinkState(link, parser, encoder, dict(self._defaults), phase))
 
     @property
     def links(self) -> list[Link]:

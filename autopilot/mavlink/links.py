@@ -15,6 +15,22 @@ class LinkError(OSError):
     """A link could not be opened; the message names the address and port."""
 
 
+def _bound(kind: int, local: tuple[str, int], name: str) -> socket.socket:
+    """A socket bound to local; a port in use raises LinkError naming it."""
+    proto = "TCP" if kind == socket.SOCK_STREAM else "UDP"
+    sock = socket.socket(socket.AF_INET, kind)
+    if kind == socket.SOCK_STREAM:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind(local)
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(exc.errno, f"{name}: {proto} port {local[1]} on {local[0]} is already in use") from None
+        raise LinkError(exc.errno, f"{name}: cannot bind {proto} {local[0]}:{local[1]}: {exc.strerror}") from None
+    return sock
+
+
 class Link:
     name = "link"
     datagrams = True  # each receive() item holds whole frames (UDP); False for byte streams (TCP)
@@ -42,14 +58,7 @@ class UdpLink(Link):
         self.remote = remote
         self.follow_sender = follow_sender
         self.send_errors = 0
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self._sock.bind(local)
-        except OSError as exc:
-            self._sock.close()
-            if exc.errno == errno.EADDRINUSE:
-                raise LinkError(exc.errno, f"{name}: UDP port {local[1]} on {local[0]} is already in use") from None
-            raise LinkError(exc.errno, f"{name}: cannot bind UDP {local[0]}:{local[1]}: {exc.strerror}") from None
+        self._sock = _bound(socket.SOCK_DGRAM, local, name)
         self._sock.setblocking(False)
 
     def receive(self) -> list[bytes]:
@@ -86,15 +95,7 @@ class TcpServerLink(Link):
     def __init__(self, local: tuple[str, int], name: str = "tcp") -> None:
         self.name = name
         self.local = local
-        self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self._server.bind(local)
-        except OSError as exc:
-            self._server.close()
-            if exc.errno == errno.EADDRINUSE:
-                raise LinkError(exc.errno, f"{name}: TCP port {local[1]} on {local[0]} is already in use") from None
-            raise LinkError(exc.errno, f"{name}: cannot bind TCP {local[0]}:{local[1]}: {exc.strerror}") from None
+        self._server = _bound(socket.SOCK_STREAM, local, name)
         self._server.listen(4)
         self._server.setblocking(False)
         self._clients: list[socket.socket] = []

@@ -49,6 +49,21 @@ def _check(name: str, values: tuple[float, ...], limit: float) -> None:
             raise Refused(f"{name} {v:g} beyond {limit:g}")
 
 
+def _target(msg, position: tuple[float, float, float]):  # noqa: ANN001, ANN202
+    """Position, velocity, acceleration, yaw and yaw rate of a SET_POSITION_TARGET_*, per type mask, checked."""
+    mask = msg.type_mask
+    pos = _fields(position, mask, (1, 2, 4))
+    vel = _fields((msg.vx, msg.vy, msg.vz), mask, (8, 16, 32))
+    acc = _fields((msg.afx, msg.afy, msg.afz), mask, (64, 128, 256))
+    yaw, yaw_rate = _fields((msg.yaw, msg.yaw_rate, 0.0), mask, (1024, 2048, 1 << 15))[:2]
+    _check("position", pos, MAX_DISTANCE_M)
+    _check("velocity", vel, MAX_SPEED_M_S)
+    _check("acceleration", acc, MAX_ACCEL_M_S2)
+    _check("yaw", (yaw,), 4 * math.pi)
+    _check("yaw rate", (yaw_rate,), MAX_YAW_RATE_RAD_S)
+    return pos, vel, acc, yaw, yaw_rate
+
+
 def _rotate_yaw(v: tuple[float, float, float], yaw: float) -> tuple[float, float, float]:
     c, s = math.cos(yaw), math.sin(yaw)
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
@@ -58,16 +73,7 @@ def local_ned(msg, est: Estimate) -> TrajectorySetpoint:  # noqa: ANN001 - SET_P
     frame = msg.coordinate_frame
     if frame not in LOCAL_FRAMES:
         raise Refused(f"frame {frame} not supported")
-    mask = msg.type_mask
-    pos = _fields((msg.x, msg.y, msg.z), mask, (1, 2, 4))
-    vel = _fields((msg.vx, msg.vy, msg.vz), mask, (8, 16, 32))
-    acc = _fields((msg.afx, msg.afy, msg.afz), mask, (64, 128, 256))
-    _check("position", pos, MAX_DISTANCE_M)
-    _check("velocity", vel, MAX_SPEED_M_S)
-    _check("acceleration", acc, MAX_ACCEL_M_S2)
-    yaw, yaw_rate = _fields((msg.yaw, msg.yaw_rate, 0.0), mask, (1024, 2048, 1 << 15))[:2]
-    _check("yaw", (yaw,), 4 * math.pi)
-    _check("yaw rate", (yaw_rate,), MAX_YAW_RATE_RAD_S)
+    pos, vel, acc, yaw, yaw_rate = _target(msg, (msg.x, msg.y, msg.z))
     if frame in BODY_FRAMES:
         heading = yaw_from_quat(est.quaternion)
         pos, vel, acc = (_rotate_yaw(v, heading) for v in (pos, vel, acc))
@@ -90,15 +96,7 @@ def global_int(msg, est: Estimate, frame: LocalTangentPlane | None, home_z: floa
     north, east, down = frame.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, msg.alt if math.isfinite(msg.alt) else 0.0)
     if msg.coordinate_frame == M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
         down = home_z - msg.alt
-    pos = _fields((north, east, down if math.isfinite(msg.alt) else math.nan), mask, (1, 2, 4))
-    vel = _fields((msg.vx, msg.vy, msg.vz), mask, (8, 16, 32))
-    acc = _fields((msg.afx, msg.afy, msg.afz), mask, (64, 128, 256))
-    _check("position", pos, MAX_DISTANCE_M)
-    _check("velocity", vel, MAX_SPEED_M_S)
-    _check("acceleration", acc, MAX_ACCEL_M_S2)
-    yaw, yaw_rate = _fields((msg.yaw, msg.yaw_rate, 0.0), mask, (1024, 2048, 1 << 15))[:2]
-    _check("yaw", (yaw,), 4 * math.pi)
-    _check("yaw rate", (yaw_rate,), MAX_YAW_RATE_RAD_S)
+    pos, vel, acc, yaw, yaw_rate = _target(msg, (north, east, down if math.isfinite(msg.alt) else math.nan))
     return TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate)
 
 
