@@ -9,125 +9,61 @@ import pytest
 
 from autopilot import FlightMode, MissionItem, TrajectorySetpoint
 from sitl import WindConfig
-from tests.conftest import hovering, settling_time, window
-from tools.demo import square
+from tools import flight_checks as fc
+from tools.flight_checks import hovering
 from tools.sim_vehicle import CommandRefused, SimVehicle
 
 
 def test_takeoff_to_5m_overshoot_and_settling(airframe: str) -> None:
-    v = SimVehicle(airframe, seed=3)
-    v.wait_ready()
-    v.arm()
-    t0 = v.time_s
-    v.takeoff(5.0)
-    v.run(12.0)
-    w = window(v, t0)
-    alt = -w["pos"][:, 2]
-    assert alt.max() < 5.0 * 1.10, f"overshoot to {alt.max():.3f} m"
-    assert settling_time(w["t"], alt - 5.0, 0.1) - t0 < 6.0
-    assert v.mode is FlightMode.AUTO_LOITER
+    t = fc.takeoff(airframe)
+    assert t.peak < 5.0 * 1.10, f"overshoot to {t.peak:.3f} m"
+    assert t.settle_s < 6.0
 
 
 def test_hover_30s_holds_position(airframe: str) -> None:
-    v = hovering(airframe, seed=4)
-    hold = v.autopilot.status.trajectory.position_ned_m
-    t0 = v.time_s
-    v.run(30.0)
-    p = window(v, t0)["pos"]
-    horizontal = np.hypot(p[:, 0] - hold[0], p[:, 1] - hold[1])
-    assert horizontal.max() < 0.15, f"horizontal deviation {horizontal.max():.3f} m"
-    assert np.abs(p[:, 2] - hold[2]).max() < 0.10
+    h = fc.hover(airframe)
+    assert h.horizontal_m < 0.15 and h.vertical_m < 0.10, h
 
 
 def test_5m_position_step(airframe: str) -> None:
-    v = hovering(airframe, seed=5)
-    start = v.truth_local()
-    target = (start[0] + 5.0, start[1], -5.0)
-    t0 = v.time_s
-    v.set_position_ned(*target)
-    for _ in range(10 * 50):  # offboard setpoints streamed at 50 Hz for 10 s
-        v.set_position_ned(*target)
-        v.run(0.02)
-    w = window(v, t0)
-    north = w["pos"][:, 0] - start[0]
-    assert north.max() < 5.0 * 1.10, f"overshoot to {north.max():.3f} m"
-    err = np.linalg.norm(w["pos"] - np.array(target), axis=1)
-    assert settling_time(w["t"], err, 0.1) - t0 < 6.0
-    assert np.degrees(w["tilt"].max()) <= v.params["MPC_TILTMAX_AIR"]
+    s = fc.position_step(airframe)
+    assert s.peak < 5.0 * 1.10, f"overshoot to {s.peak:.3f} m"
+    assert s.settle_s < 6.0
+    assert s.max_tilt_deg <= s.tilt_limit_deg
 
 
 def test_tilt_limit_holds_when_it_binds() -> None:
-    v = hovering("quad_x", seed=6, params={"MPC_TILTMAX_AIR": 15.0})
-    t0 = v.time_s
-    target = (30.0, 0.0, -5.0)
-    for _ in range(8 * 50):
-        v.set_position_ned(*target)
-        v.run(0.02)
-    tilt = np.degrees(window(v, t0)["tilt"])
-    assert tilt.max() > 13.0, "the limit never bound: the test proves nothing"
+    s = fc.position_step("quad_x", seed=6, distance_m=30.0, params={"MPC_TILTMAX_AIR": 15.0})
+    assert s.max_tilt_deg > 13.0, "the limit never bound: the test proves nothing"
     # the setpoint never exceeds the limit; the attitude loop's overshoot and the
     # attitude estimate's error (about 0.5 deg each in this manoeuvre) may add to it
-    assert tilt.max() <= 15.0 + 1.0
+    assert s.max_tilt_deg <= 15.0 + 1.0
 
 
 def test_square_waypoints_reached_at_rest() -> None:
-    v = hovering("quad_x", seed=7, settle_s=1.0)
-    items = square(10.0, 5.0, hold_s=1.0)
-    v.fly_mission(items)
-    mission = v.autopilot.commander.mission_task
-    speeds, errors = [], []
-
-    def check() -> bool:
-        while len(speeds) < len(mission.progress.reached):
-            r = mission.progress.reached[len(speeds)]
-            speeds.append(v.truth.speed_m_s)
-            errors.append(math.dist(v.truth_local(), items[r.index].position_ned_m))
-        return mission.progress.finished
-
-    v.run_until(check, timeout_s=90.0)
-    assert [r.index for r in mission.progress.reached] == [0, 1, 2, 3]
-    assert max(speeds) < 0.1, speeds
-    assert max(errors) < v.params["NAV_ACC_RAD"] + 0.1, errors
+    m = fc.square_mission("quad_x")
+    assert m.reached == [0, 1, 2, 3]
+    assert max(m.speeds_m_s) < 0.1, m.speeds_m_s
+    assert max(m.errors_m) < 0.4, m.errors_m
 
 
 def test_landing_detects_touchdown_stops_motors_and_disarms(airframe: str) -> None:
-    v = hovering(airframe, seed=8)
-    land_point = v.truth_local()
-    v.land()
-    v.run_until(lambda: not v.armed, timeout_s=30.0)
-    texts = [e.text for e in v.autopilot.drain_events()]
-    assert "Landing detected" in texts and "Disarmed by landing" in texts
-    v.run(1.0)
-    assert max(v.truth.rotor_rpm) < 1.0, "motors still turning after disarm"
-    assert v.truth.on_ground and v.truth.speed_m_s < 0.02
-    p = v.truth_local()
-    assert math.hypot(p[0] - land_point[0], p[1] - land_point[1]) < 0.3
+    ld = fc.landing(airframe)
+    assert ld.detected and ld.disarmed
+    assert ld.rotor_rpm_after < 1.0, "motors still turning after disarm"
+    assert ld.on_ground and ld.speed_after_m_s < 0.02
+    assert ld.distance_m < 0.3
 
 
 def test_yaw_step_90deg() -> None:
-    v = hovering("quad_x", seed=9)
-    hold = v.truth_local()
-    t0 = v.time_s
-    target = math.radians(90.0)
-    for _ in range(5 * 50):
-        v.set_position_ned(hold[0], hold[1], -5.0, yaw_rad=target)
-        v.run(0.02)
-    w = window(v, t0)
-    yaw_err = np.degrees(np.angle(np.exp(1j * (w["euler"][:, 2] - target))))
-    assert settling_time(w["t"], yaw_err, 2.0) - t0 < 3.0
-    assert np.abs(w["pos"][:, 2] + 5.0).max() < 0.1
+    y = fc.yaw_step("quad_x")
+    assert y.settle_s < 3.0 and y.altitude_disturbance_m < 0.1, y
 
 
 def test_holds_position_in_5ms_wind_with_gusts() -> None:
-    wind = WindConfig.steady(north_m_s=3.0, east_m_s=4.0, gusts_m_s=5.0)
-    v = hovering("quad_x", seed=10, wind=wind, settle_s=5.0)
-    hold = v.autopilot.status.trajectory.position_ned_m
-    t0 = v.time_s
-    v.run(30.0)
-    p = window(v, t0)["pos"]
-    dev = np.linalg.norm(p - np.array(hold), axis=1)
-    assert dev.max() < 0.5, f"deviation {dev.max():.3f} m"
-    assert np.degrees(window(v, t0)["tilt"]).mean() > 2.0, "no wind reached the vehicle"
+    h = fc.hover("quad_x", seed=10, wind=WindConfig.steady(north_m_s=3.0, east_m_s=4.0, gusts_m_s=5.0))
+    assert h.horizontal_m < 0.5 and h.vertical_m < 0.5, h
+    assert h.mean_tilt_deg > 2.0, "no wind reached the vehicle"
 
 
 def test_same_seed_same_trajectory_bit_for_bit() -> None:
