@@ -77,6 +77,7 @@ class Autopilot:
         self._tick = 0
         self._outer_every = p["IMU_GYRO_RATEMAX"] // p["MPC_LOOP_HZ"]
         self._dt = 1.0 / p["IMU_GYRO_RATEMAX"]
+        self._max_thrust_n = geometry.max_thrust_n
         self._att_sp: AttitudeSetpoint | None = None
         self._traj_sp: TrajectorySetpoint | None = None
         p.subscribe(self._on_param)
@@ -126,7 +127,7 @@ class Autopilot:
             rates_sp = self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
             thrust = att.thrust
         torque = self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed)
-        commands = self.mixer.mix(thrust * self.geometry.max_thrust_n, torque)
+        commands = self.mixer.mix(thrust * self._max_thrust_n, torque)
         return self._output(att if not isinstance(sp, RateSetpoint) else None, rates_sp, thrust, commands)
 
     def _outer_loop(self, est: Estimate) -> None:

@@ -23,6 +23,7 @@ XY_INTEGRATION_BAND_M_S = 0.3
 class PositionController:
     def __init__(self, params: ParameterStore, geometry: MultirotorGeometry) -> None:
         self.geometry = geometry
+        self._max_thrust_n = geometry.max_thrust_n
         self.integral = [0.0, 0.0, 0.0]  # m/s^2
         self._prev_vel: Vec3 | None = None
         self.last_velocity_sp: Vec3 = (0.0, 0.0, 0.0)
@@ -100,14 +101,14 @@ class PositionController:
         yawspeed = sp.yawspeed_rad_s
         return AttitudeSetpoint(
             quat_from_body_z_yaw(z_b, yaw),
-            f_norm / self.geometry.max_thrust_n,
+            f_norm / self._max_thrust_n,
             0.0 if yawspeed != yawspeed else yawspeed,
         )
 
     def _thrust_vector(self, acc: list[float]) -> tuple[Vec3, bool, bool]:
         """Thrust (N, NED) for an acceleration setpoint, tilt- and thrust-limited, vertical first."""
         m = self.geometry.mass_kg
-        t_max = self.geometry.max_thrust_n
+        t_max = self._max_thrust_n
         fz = m * (acc[2] - GRAVITY)  # negative: upward thrust
         fz_min, fz_max = -self.thr_max * t_max, -self.thr_min * t_max
         saturated_z = not fz_min <= fz <= fz_max
