@@ -276,7 +276,7 @@ class QuadrotorSim:
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            rotor_rpm=tuple(r() for r in self._get_rpm),
+            rotor_rpm=tuple([r() for r in self._get_rpm]),
             on_ground=g[15]() != 0.0,
         )
 

@@ -142,10 +142,10 @@ class SensorSuite:
     def sample(self, truth) -> SensorFrame:  # noqa: ANN001 - sitl.quadrotor.TruthState
         t = truth.time_us
         return SensorFrame(
-            imu=self._imu(truth),
-            baro=self._baro(truth) if t >= self._next_baro_us else None,
-            mag=self._mag(truth) if t >= self._next_mag_us else None,
-            gps=self._gps(truth),
+            self._imu(truth),
+            self._baro(truth) if t >= self._next_baro_us else None,
+            self._mag(truth) if t >= self._next_mag_us else None,
+            self._gps(truth) if self._gps_queue or t >= self._next_gps_us else None,
         )
 
     def _imu(self, truth) -> ImuSample:  # noqa: ANN001

@@ -123,6 +123,7 @@ class SimVehicle:
         declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])
         self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination, estimator)
         self.estimator_name = estimator
+        self._use_truth = estimator == "truth"
         if estimator == "truth":
             self.autopilot.set_truth_origin(home)
         self._steps_per_tick = physics_rate_hz // rate
@@ -138,7 +139,7 @@ class SimVehicle:
     def tick(self) -> TruthState:
         """One control period: sensors -> autopilot -> physics."""
         frame = self.sim.sensors()
-        given = estimate_from_truth(self.sim.truth()) if self.estimator_name == "truth" else None
+        given = estimate_from_truth(self.sim.truth()) if self._use_truth else None
         self._commands = self.autopilot.update(frame, given)
         truth = self.sim.step_n(self._commands, self._steps_per_tick)
         if self.trace is not None and self._tick % self._trace_every == 0:

@@ -49,13 +49,13 @@ class Estimator:
                 self._tilt_from_bias(gps_dt)
         p, v = pos.p, pos.v
         return Estimate(
-            time_us=imu.time_us,
-            position_ned_m=(p[0], p[1], p[2]),
-            velocity_ned_m_s=(v[0], v[1], v[2]),
-            quaternion=att.q,
-            rates_frd_rad_s=att.rates,
-            attitude_valid=att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
-            position_valid=pos.valid,
+            imu.time_us,
+            (p[0], p[1], p[2]),
+            (v[0], v[1], v[2]),
+            att.q,
+            att.rates,
+            att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
+            pos.valid,
         )
 
     def _tilt_from_bias(self, dt: float) -> None:
