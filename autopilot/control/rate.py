@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 from autopilot.mathutil import Vec3
 from autopilot.params import ParameterStore
 
@@ -48,7 +46,3 @@ class RateController:
             jy * alpha[1] + (jx - jz) * p * r,
             jz * alpha[2] + (jy - jx) * p * q,
         )
-
-    @staticmethod
-    def finite(v: Vec3) -> bool:
-        return all(math.isfinite(c) for c in v)

@@ -8,7 +8,6 @@ at that time and applied now, as PX4's EKF2 does with its delayed horizon.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 
 from autopilot.mathutil import Quat, Vec3, rotate
@@ -116,6 +115,3 @@ class PositionEstimator:
     @property
     def origin(self) -> GeodeticPoint | None:
         return self.frame.origin if self.frame else None
-
-    def is_finite(self) -> bool:
-        return all(math.isfinite(x) for x in (*self.p, *self.v))

@@ -25,7 +25,6 @@ from autopilot.mavlink.commands import Command, CommandService
 from autopilot.mavlink.links import Link
 from autopilot.mavlink.mission_service import MissionService
 from autopilot.mavlink.param_service import ParamService
-from autopilot.modes import FlightMode
 from sitl.geodesy import LocalTangentPlane
 
 log = logging.getLogger(__name__)
@@ -336,9 +335,3 @@ class MavlinkEndpoint:
         """Home in the local frame: where the vehicle armed, or the origin before that."""
         home = self.autopilot.commander.home
         return home if home is not None else (0.0, 0.0, 0.0)
-
-    def mode_label(self) -> str:
-        return self.autopilot.mode.label
-
-
-__all__ = ["EndpointStats", "FlightMode", "MavlinkEndpoint"]
