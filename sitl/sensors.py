@@ -65,7 +65,7 @@ class NormalStream:
     on the seed and the order of draws.
     """
 
-    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
+    def __init__(self, rng: np.random.Generator, block: int = 512) -> None:
         self._rng = rng
         self._block = block
         self._buf: list[float] = []
@@ -87,7 +87,7 @@ class ImuErrorStream:
     (gyro x, y, z in rad/s, accel x, y, z in m/s^2). The bias at any time is kept in `bias`.
     """
 
-    def __init__(self, noise: NoiseConfig, rng: np.random.Generator, rate_hz: float, block: int = 2048) -> None:
+    def __init__(self, noise: NoiseConfig, rng: np.random.Generator, rate_hz: float, block: int = 256) -> None:
         dt = 1.0 / rate_hz
         self._rng = rng
         self._block = block
@@ -96,7 +96,9 @@ class ImuErrorStream:
         turn_on = np.array([noise.gyro_bias_sigma] * 3 + [noise.accel_bias_sigma] * 3)
         self.bias = turn_on * rng.standard_normal(6)
         self._rows: list[tuple[float, ...]] = []
-        self._i = 0
+        self._refill()
+        # start at a seeded row, so the vehicles of a fleet do not all refill on the same tick
+        self._i = int(rng.integers(0, block))
 
     def __call__(self) -> tuple[float, ...]:
         if self._i >= len(self._rows):
