@@ -34,6 +34,7 @@ class Commander:
         self.offboard_setpoint: OffboardSetpoint | None = None
         self.offboard_time_s = -math.inf
         self._offboard_lost_at_s: float | None = None
+        self.failsafe: str | None = None  # the failsafe in effect, until a command takes over or disarm
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
         self.events: deque[Event] = deque(maxlen=1000)
         self.time_us = 0
@@ -69,6 +70,7 @@ class Commander:
             self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
             self._switch(FlightMode.AUTO_LOITER, "offboard loss")
             self._offboard_lost_at_s = t
+            self.failsafe = "offboard loss"
         if self._offboard_lost_at_s is not None:
             if self.mode is not FlightMode.AUTO_LOITER or not self.armed:
                 self._offboard_lost_at_s = None  # someone took over
@@ -130,6 +132,12 @@ class Commander:
         return ACCEPTED
 
     def set_mode(self, mode: FlightMode) -> Reply:
+        reply = self._set_mode(mode)
+        if reply.ok:
+            self.failsafe = None
+        return reply
+
+    def _set_mode(self, mode: FlightMode) -> Reply:
         est = self._est
         if mode is not FlightMode.OFFBOARD and (est is None or not est.position_valid):
             return self._refuse(CommandResult.TEMPORARILY_REJECTED, f"{mode.label} denied: no position estimate")
@@ -186,6 +194,7 @@ class Commander:
         traj = nav.line(self.params, est.position_ned_m, target_ned_m, self.time_s, speed_m_s or self.cruise_speed_m_s)
         self.mode = FlightMode.AUTO_LOITER
         self.task = nav.LineTask(traj, yaw, self.params)
+        self.failsafe = None
         self._event(Severity.INFO, "Reposition")
         return ACCEPTED
 
@@ -239,6 +248,7 @@ class Commander:
 
     def _disarm(self, text: str) -> None:
         self.armed = False
+        self.failsafe = None
         self.task = None
         self._event(Severity.INFO, text)
 

@@ -202,3 +202,18 @@ def test_heartbeat_flags_follow_px4(client: Client) -> None:
     client.inbox.clear()
     hb = client.expect("HEARTBEAT", 300)
     assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and hb.system_status == M.MAV_STATE_ACTIVE
+
+
+def test_heartbeat_reports_critical_during_a_failsafe() -> None:
+    c = hovering_client()
+    for _ in range(10):
+        c.vehicle.set_velocity_ned(0.5, 0.0, 0.0, down_m=-5.0)
+        c.run(12)
+    assert c.vehicle.mode is FlightMode.OFFBOARD
+    c.run(round(250 * (c.vehicle.params["COM_OF_LOSS_T"] + 0.3)))  # the setpoints stop
+    c.inbox.clear()
+    hb = c.expect("HEARTBEAT", 300)
+    assert hb.system_status == M.MAV_STATE_CRITICAL and c.vehicle.mode is FlightMode.AUTO_LOITER
+    c.vehicle.hold()  # an operator takes over
+    c.inbox.clear()
+    assert c.expect("HEARTBEAT", 300).system_status == M.MAV_STATE_ACTIVE

@@ -63,8 +63,8 @@ def heartbeat(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
     ap = ep.autopilot
     armed = ap.armed
     status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-    if ep.fault:
-        status = M.MAV_STATE_CRITICAL
+    if ep.fault or (armed and ap.commander.failsafe):
+        status = M.MAV_STATE_CRITICAL  # as PX4 in failsafe
     return enc.heartbeat_encode(
         M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, px4.base_mode(ap.mode, armed), ap.mode.custom_mode, status
     )
