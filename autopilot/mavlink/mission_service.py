@@ -102,7 +102,7 @@ class MissionService:
                 link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, "MISSION_ITEM unsupported: use MISSION_ITEM_INT"
             )
         elif t == "MISSION_REQUEST_LIST":
-            self._reply(link, msg, self.ep.encoder(link).mission_count_encode(
+            self.ep.send(link, self.ep.encoder(link).mission_count_encode(
                 msg.get_srcSystem(), msg.get_srcComponent(), len(self._plan(mission_type)), mission_type))  # fmt: skip
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             self._send_item(link, msg, mission_type)
@@ -320,7 +320,7 @@ class MissionService:
         raw = plan[msg.seq]
         current = 1 if msg.seq == self.current_state()[0] else 0
         enc = self.ep.encoder(link)
-        self._reply(link, msg, enc.mission_item_int_encode(
+        self.ep.send(link, enc.mission_item_int_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), msg.seq, raw.frame, raw.command, current,
             raw.autocontinue, *raw.params, raw.x, raw.y, raw.z, mission_type))  # fmt: skip
 
@@ -336,9 +336,6 @@ class MissionService:
 
     def _plan(self, mission_type: int) -> list[RawItem]:
         return self.plans.get(mission_type, [])
-
-    def _reply(self, link: Link, msg, out) -> None:  # noqa: ANN001
-        self.ep.send(link, out)
 
     def _ack(self, link: Link, msg, mission_type: int, result: int, why: str = "", target=None) -> None:  # noqa: ANN001
         if why:
