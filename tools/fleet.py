@@ -21,6 +21,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from autopilot.mavlink import Link, TcpServerLink, UdpLink
 from autopilot.mavlink.links import LinkError
@@ -67,6 +68,8 @@ class FleetConfig:
         if not (math.isfinite(self.spacing_m) and 0.5 <= self.spacing_m <= 1000.0):
             raise ValueError(f"--spacing must be in [0.5, 1000] m, got {self.spacing_m}")
         load_airframe(self.airframe)  # fail early on a bad airframe name
+        if self.record is not None:
+            _check_writable(self.record)
 
     def instances(self) -> list[int]:
         return list(range(self.first_instance, self.first_instance + self.count))
@@ -87,6 +90,15 @@ class FleetConfig:
     def worker_count(self) -> int:
         n = self.workers or (os.cpu_count() or 1)
         return max(1, min(n, self.count))
+
+
+def _check_writable(path: str) -> None:
+    """Fail before anything starts if the log cannot be written."""
+    target = Path(path)
+    if target.is_dir() or not target.parent.is_dir():
+        raise ValueError(f"--record {path}: not a file in an existing folder")
+    if not os.access(target.parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise ValueError(f"--record {path}: not writable")
 
 
 def open_links(cfg: FleetConfig, instance: int) -> list[Link]:

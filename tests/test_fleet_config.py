@@ -1,0 +1,38 @@
+"""`mavfleet sitl` refuses bad options before anything starts, naming the option and value."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from sitl import GeodeticPoint
+from tools.fleet import FleetConfig
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"count": 0}, "--count must be in"),
+        ({"speed": 0.0}, "--speed must be in"),
+        ({"speed": float("nan")}, "--speed must be in"),
+        ({"spacing_m": -1.0}, "--spacing must be in"),
+        ({"count": 10, "first_instance": 250}, "--first-instance"),
+        ({"airframe": "no_such_frame"}, "airframe 'no_such_frame' not found"),
+        ({"record": "/nonexistent/folder/x.mcap"}, "--record /nonexistent/folder/x.mcap"),
+    ],
+)
+def test_bad_fleet_options_are_named(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        FleetConfig(**kwargs)
+
+
+def test_ports_sysids_and_homes_follow_px4_sitl(tmp_path: Path) -> None:
+    cfg = FleetConfig(count=3, first_instance=2, spacing_m=4.0, home=GeodeticPoint(47.0, 8.0, 400.0),
+                      record=str(tmp_path / "x.mcap"))  # fmt: skip
+    assert cfg.instances() == [2, 3, 4]
+    assert [cfg.sysid(i) for i in cfg.instances()] == [3, 4, 5]
+    assert cfg.api_ports(3) == (14583, 14543) and cfg.gcs_ports(3) == (18573, 14550)
+    first, second = cfg.vehicle_home(2), cfg.vehicle_home(3)
+    assert first == GeodeticPoint(47.0, 8.0, 400.0)
+    assert second.lat_deg == pytest.approx(47.0) and second.lon_deg > 8.0  # 4 m east
