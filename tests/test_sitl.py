@@ -129,28 +129,28 @@ def test_missing_airframe_file_is_named(tmp_path: Path) -> None:
         load_airframe(folder)
 
 
-def test_malformed_airframe_xml_is_named(tmp_path: Path) -> None:
+def _drop_emptywt(text: str) -> str:
+    return text.replace(text[text.index("<emptywt") : text.index("</emptywt>") + 10], "")
+
+
+@pytest.mark.parametrize(
+    ("file", "edit", "message"),
+    [
+        ("quad_x.xml", lambda t: t.replace("</mass_balance>", ""), r"quad_x\.xml: malformed XML"),
+        ("quad_x.xml", _drop_emptywt, r"<mass_balance> has no <emptywt>"),
+        (
+            "rotors.xml",
+            lambda t: t.replace('value="1">rotors/rotor-3/spin', 'value="2">rotors/rotor-3/spin'),
+            r"rotors/rotor-3/spin must be 1 or -1, got 2",
+        ),
+    ],
+    ids=["malformed-xml", "missing-element", "bad-rotor-value"],
+)
+def test_bad_airframe_file_names_file_and_element(tmp_path: Path, file: str, edit, message: str) -> None:  # noqa: ANN001
     folder = _copy_airframe(tmp_path)
-    main = folder / "quad_x.xml"
-    main.write_text(main.read_text().replace("</mass_balance>", ""))
-    with pytest.raises(AirframeError, match=r"quad_x\.xml: malformed XML"):
-        load_airframe(folder)
-
-
-def test_missing_element_is_named(tmp_path: Path) -> None:
-    folder = _copy_airframe(tmp_path)
-    main = folder / "quad_x.xml"
-    text = main.read_text()
-    main.write_text(text.replace(text[text.index("<emptywt") : text.index("</emptywt>") + 10], ""))
-    with pytest.raises(AirframeError, match=r"<mass_balance> has no <emptywt>"):
-        load_airframe(folder)
-
-
-def test_bad_rotor_value_is_named(tmp_path: Path) -> None:
-    folder = _copy_airframe(tmp_path)
-    rotors = folder / "rotors.xml"
-    rotors.write_text(rotors.read_text().replace('value="1">rotors/rotor-3/spin', 'value="2">rotors/rotor-3/spin'))
-    with pytest.raises(AirframeError, match=r"rotors/rotor-3/spin must be 1 or -1, got 2"):
+    path = folder / file
+    path.write_text(edit(path.read_text()))
+    with pytest.raises(AirframeError, match=message):
         load_airframe(folder)
 
 
