@@ -28,7 +28,7 @@ from autopilot.mathutil import quat_from_euler, yaw_from_quat
 from autopilot.modes import FlightMode
 from autopilot.params import ParameterError, ParameterStore
 from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
-from sitl.geodesy import GeodeticPoint
+from logs.geodesy import GeodeticPoint
 from sitl.interface import BaroSample, BatterySample, GpsSample, SensorFrame
 
 

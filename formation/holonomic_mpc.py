@@ -8,7 +8,9 @@ u = the displacement each vehicle makes in one sample time Ts (m), eq. (13) read
 Over the horizon p the agent knows only its own state, the leader's state and the leader's
 previous optimal plan u_j*(.|k-1); it minimises eq. (21),
 
-    sum_{h=1..p} ||d_{k+h|k} - d_ref||^2_rho + mu ||u_i,k+h-1||^2,
+    sum_{h=1..p} ||d_{k+h|k} - d_ref||^2_rho + mu ||u_i,k+h-1 / Ts||^2,
+
+(mu weighs the move as a velocity, m/s, so that a weight means the same at any Ts),
 
 subject to eq. (16) on the velocities (|u| <= v_max Ts per axis) and eq. (17) on their
 increments (|u_k - u_{k-1}| <= a_max Ts^2 per axis). The problem is a small QP, built once
@@ -17,41 +19,10 @@ with CasADi and wrapped in one Function with a single packed input, solved warm 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import casadi as ca
 import numpy as np
 
-
-@dataclass(frozen=True)
-class MpcConfig:
-    """Weights, horizon and bounds. Speeds in m/s, accelerations in m/s^2, Ts in s."""
-
-    horizon: int = 20
-    rho_x: float = 3.8
-    rho_y: float = 3.8
-    mu: float = 0.1
-    ts_s: float = 0.1
-    v_max_m_s: float = 3.0
-    a_max_m_s2: float = 3.0
-    solver: str = "daqp"  # qpOASES works too but prints its licence banner whenever a solver is built
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.horizon, int) or self.horizon < 1:
-            raise ValueError(f"mpc.horizon must be an integer >= 1, got {self.horizon!r}")
-        for name in ("rho_x", "rho_y", "mu"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"mpc.{name} must be a finite number >= 0, got {v!r}")
-        if self.rho_x + self.rho_y + self.mu <= 0:
-            raise ValueError("mpc: rho_x, rho_y and mu cannot all be 0")
-        for name in ("ts_s", "v_max_m_s", "a_max_m_s2"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"mpc.{name} must be a finite number > 0, got {v!r}")
-        if self.solver not in ("qpoases", "daqp", "osqp"):
-            raise ValueError(f"mpc.solver must be qpoases, daqp or osqp, got {self.solver!r}")
+from formation.mpc_config import MpcConfig
 
 
 class HolonomicMpc:
@@ -66,13 +37,15 @@ class HolonomicMpc:
         u = ca.SX.sym("u", 2 * p)  # [ux_0, uy_0, ux_1, uy_1, ...] displacements per Ts
         par = ca.SX.sym("par", 6 + 2 * p)
         d0, d_ref, u_prev, u_lead = par[0:2], par[2:4], par[4:6], par[6:]
+        relative = cfg.input_penalty == "leader_relative"
         cost = 0
         d = d0
         for h in range(p):
             ui = u[2 * h : 2 * h + 2]
             d = d - ui + u_lead[2 * h : 2 * h + 2]
             e = d - d_ref
-            cost += cfg.rho_x * e[0] ** 2 + cfg.rho_y * e[1] ** 2 + cfg.mu * ca.sumsqr(ui)
+            move = ui - u_lead[2 * h : 2 * h + 2] if relative else ui
+            cost += cfg.rho_x * e[0] ** 2 + cfg.rho_y * e[1] ** 2 + cfg.mu * ca.sumsqr(move) / cfg.ts_s**2
         # increments: u_0 - u_prev, u_h - u_{h-1}
         incr = ca.vertcat(u[0:2] - u_prev, *(u[2 * h : 2 * h + 2] - u[2 * h - 2 : 2 * h] for h in range(1, p)))
         qp = {"x": u, "p": par, "f": cost, "g": incr}
@@ -81,8 +54,7 @@ class HolonomicMpc:
             opts = {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9}, "print_time": False}
         opts["error_on_fail"] = False
         self._qp = ca.qpsol(f"mpc_{cfg.solver}", cfg.solver, qp, opts)
-        du = cfg.a_max_m_s2 * cfg.ts_s**2
-        umax = cfg.v_max_m_s * cfg.ts_s
+        du, umax = cfg.du_max_m, cfg.u_max_m
         packed = ca.MX.sym("packed", 6 + 2 * p + 2 * p)  # parameters, then the warm start
         sol = self._qp(
             x0=packed[6 + 2 * p :],

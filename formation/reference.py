@@ -18,6 +18,7 @@ class Leg:
     to_ned_m: tuple[float, float, float]
     depart_s: float
     arrive_s: float
+    name: str = ""
 
     def __post_init__(self) -> None:
         if len(self.to_ned_m) != 3 or not all(math.isfinite(c) for c in self.to_ned_m):
@@ -26,12 +27,26 @@ class Leg:
             raise ValueError(f"leg times must satisfy depart < arrive, got {self.depart_s!r} -> {self.arrive_s!r}")
 
 
+@dataclass(frozen=True)
+class Phase:
+    """A stretch of mission time: a transit (kind "transit") or a hold ("hold"), seconds."""
+
+    name: str
+    start_s: float
+    end_s: float
+    kind: str
+
+
 class Reference:
     """Position and velocity of the virtual leader V0 at any mission time."""
 
-    def __init__(self, start_ned_m: tuple[float, float, float], legs: list[Leg]) -> None:
+    def __init__(self, start_ned_m: tuple[float, float, float], legs: list[Leg], end_s: float | None = None) -> None:
         self.start = tuple(start_ned_m)
         self.legs = list(legs)
+        last = self.legs[-1].arrive_s if self.legs else 0.0
+        self.end_s = last if end_s is None else float(end_s)
+        if not (math.isfinite(self.end_s) and self.end_s >= last):
+            raise ValueError(f"end_s = {end_s!r}: must be at or after the last arrival ({last} s)")
         previous_end = -math.inf
         for i, leg in enumerate(self.legs):
             if leg.depart_s < previous_end:
@@ -41,7 +56,7 @@ class Reference:
 
     @property
     def duration_s(self) -> float:
-        return self.legs[-1].arrive_s if self.legs else 0.0
+        return self.end_s
 
     def sample(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(position NED m, velocity NED m/s) at mission time t_s; holds before, between and after legs."""
@@ -58,6 +73,38 @@ class Reference:
                 return pos, vel  # type: ignore[return-value]
             here = leg.to_ned_m
         return here, (0.0, 0.0, 0.0)
+
+    def plan(self, t_s: float, horizon: int, ts_s: float) -> list[tuple[float, float]]:
+        """V0's moves over the horizon: horizontal displacement (N, E m) in each of the next Ts."""
+        points = [self.sample(t_s + h * ts_s)[0] for h in range(horizon + 1)]
+        return [(b[0] - a[0], b[1] - a[1]) for a, b in zip(points, points[1:])]
+
+    def heading(self, t_s: float) -> float:
+        """Heading (rad from north) of the horizontal leg being flown, else of the next one, else of the last."""
+        heading = 0.0
+        for i, leg in enumerate(self.legs):
+            origin = self._points[i]
+            dn, de = leg.to_ned_m[0] - origin[0], leg.to_ned_m[1] - origin[1]
+            if math.hypot(dn, de) < 1e-6:
+                continue
+            heading = math.atan2(de, dn)
+            if t_s < leg.arrive_s:
+                return heading
+        return heading
+
+    def phases(self) -> list[Phase]:
+        """The mission cut into transits and holds (the paper's T1...T10), in time order."""
+        out: list[Phase] = []
+        t = 0.0
+        for i, leg in enumerate(self.legs):
+            if leg.depart_s > t:
+                out.append(Phase(f"hold {self.legs[i - 1].name if i else 'start'}", t, leg.depart_s, "hold"))
+            label = leg.name or f"leg {i}"
+            out.append(Phase(f"to {label}", leg.depart_s, leg.arrive_s, "transit"))
+            t = leg.arrive_s
+        if self.end_s > t:
+            out.append(Phase(f"hold {self.legs[-1].name}", t, self.end_s, "hold"))
+        return [Phase(f"T{k + 1} {p.name}", p.start_s, p.end_s, p.kind) for k, p in enumerate(out)]
 
     def max_speed_m_s(self) -> float:
         return max(

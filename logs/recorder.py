@@ -111,6 +111,11 @@ class McapRecorder:
         cid = self._channel(schemas.events_topic(sysid), "json", "foxglove.Log")
         self._write(cid, time_us, json.dumps(log).encode())
 
+    def formation(self, time_us: int, sysid: int, tick: dict) -> None:
+        """One formation agent tick (schemas.FORMATION_TICK)."""
+        cid = self._channel(schemas.formation_topic(sysid), "json", "mavfleet.FormationTick")
+        self._write(cid, time_us, json.dumps(tick, allow_nan=False, default=_finite).encode())
+
     def close(self) -> None:
         self._writer.finish()
         self._file.close()

@@ -73,7 +73,23 @@ VEHICLE_STATE = {
     },
 }
 
-SCHEMAS = {s["title"]: s for s in (LOCATION_FIX, POSE_IN_FRAME, LOG, VEHICLE_STATE)}
+FORMATION_TICK = {
+    "title": "mavfleet.FormationTick",
+    "description": "One formation agent tick, shared frame (NED m, m/s); formation_error_m is eq. (24) on the "
+    "agents' configurations, not ground truth",
+    "type": "object",
+    "properties": {
+        "vehicle": {"type": "integer"},
+        "time_us": {"type": "integer", "description": "the vehicle's clock (us since boot)"},
+        "mission_time_s": {"type": "number"},
+        "position_ned_m": {"type": "array", "items": {"type": "number"}},
+        "formation_error_m": {"type": "array", "items": {"type": "number"}},
+        "command_ne_m_s": {"type": "array", "items": {"type": "number"}},
+        "solve_ms": {"type": "number"},
+        "status": {"type": "integer"},
+    },
+}
+SCHEMAS = {s["title"]: s for s in (LOCATION_FIX, POSE_IN_FRAME, LOG, VEHICLE_STATE, FORMATION_TICK)}
 FRAME_ENCODING = "mavlink2"
 
 # MAVLink severity (0 emergency .. 7 debug) to foxglove.Log level
@@ -99,6 +115,10 @@ def location_topic(sysid: int) -> str:
 
 def pose_topic(sysid: int) -> str:
     return f"/vehicle{sysid}/pose"
+
+
+def formation_topic(sysid: int) -> str:
+    return f"/formation/vehicle{sysid}"
 
 
 def events_topic(sysid: int) -> str:

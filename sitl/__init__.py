@@ -4,8 +4,8 @@ Knows nothing of MAVLink or of control. Everything public is SI and NED; JSBSim'
 pounds stay inside this package.
 """
 
+from logs.geodesy import GeodeticPoint
 from sitl.airframe import Airframe, AirframeError, RotorSpec, load_airframe
-from sitl.geodesy import GeodeticPoint
 from sitl.quadrotor import QuadrotorSim, SimulationDiverged, TruthState
 from sitl.sensors import NoiseConfig
 from sitl.wind import WindConfig

@@ -18,9 +18,9 @@ from pathlib import Path
 import jsbsim
 import numpy as np
 
+from logs.geodesy import GeodeticPoint, LocalTangentPlane
 from sitl.airframe import Airframe, load_airframe
 from sitl.battery import Battery
-from sitl.geodesy import GeodeticPoint, LocalTangentPlane
 from sitl.interface import SensorFrame, Vec3
 from sitl.sensors import NoiseConfig, SensorSuite
 from sitl.units import FT_TO_M, M_TO_FT

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from sitl.geodesy import LocalTangentPlane
+from logs.geodesy import LocalTangentPlane
 from sitl.interface import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame, isa_pressure_pa
 
 # Earth magnetic field in NED (gauss), roughly Zurich (WMM): 48 uT horizontal, 43 uT down.

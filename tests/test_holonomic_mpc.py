@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation.holonomic_mpc import HolonomicMpc, MpcConfig, shift
+from formation.holonomic_mpc import HolonomicMpc, shift
+from formation.mpc_config import MpcConfig
 
 
 def step(d: np.ndarray, u_i: np.ndarray, u_j: np.ndarray) -> np.ndarray:
@@ -65,7 +66,7 @@ def test_warm_start_is_the_shifted_plan() -> None:
 
 
 def test_bad_settings_name_the_key() -> None:
-    with pytest.raises(ValueError, match="mpc.horizon must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="mpc.horizon = 0: must be an integer >= 1"):
         MpcConfig(horizon=0)
     with pytest.raises(ValueError, match="mpc.v_max_m_s"):
         MpcConfig(v_max_m_s=-1.0)

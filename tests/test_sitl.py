@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from logs.geodesy import GeodeticPoint, LocalTangentPlane
 from sitl import AirframeError, NoiseConfig, QuadrotorSim, SimulationDiverged, WindConfig, load_airframe
 from sitl.airframe import airframes_root, available_airframes
-from sitl.geodesy import GeodeticPoint, LocalTangentPlane
 from sitl.interface import pressure_altitude_m
 from sitl.units import LBF_TO_N
 

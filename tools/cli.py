@@ -6,7 +6,9 @@ import argparse
 import logging
 import sys
 
-from tools import demo, fleet
+from formation.daemon import FormationError
+from formation.scenario import ScenarioError
+from tools import demo, fleet, formation_cli
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,11 +21,12 @@ def main(argv: list[str] | None = None) -> int:
     sitl_parser = sub.add_parser("sitl", help="run a fleet of SITL vehicles behind MAVLink endpoints")
     fleet.add_arguments(sitl_parser)
     sitl_parser.set_defaults(run=fleet.run)
+    formation_cli.register(sub)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         return args.run(args)
-    except (ValueError, RuntimeError, TimeoutError) as exc:
+    except (ScenarioError, FormationError, ValueError, RuntimeError, TimeoutError, OSError) as exc:
         print(f"mavfleet {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -25,10 +25,11 @@ from pathlib import Path
 
 from autopilot.mavlink import Link, TcpServerLink, UdpLink
 from autopilot.mavlink.links import LinkError
+from formation.scenario import load_scenario
 from logs import McapRecorder
+from logs.geodesy import LocalTangentPlane
 from sitl import GeodeticPoint
 from sitl.airframe import load_airframe
-from sitl.geodesy import LocalTangentPlane
 from sitl.quadrotor import DEFAULT_HOME
 from tools.mavlink_vehicle import MavlinkVehicle, write_record
 from tools.sim_vehicle import SimVehicle
@@ -57,6 +58,7 @@ class FleetConfig:
     record: str | None = None
     report_period_s: float = REPORT_PERIOD_S
     params: dict[str, float] = field(default_factory=dict)
+    layout_ned_m: tuple[tuple[float, float], ...] = ()  # where each vehicle stands (N, E m from home); else a row
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -67,6 +69,8 @@ class FleetConfig:
             raise ValueError(f"--speed must be in [0.05, 100], got {self.speed}")
         if not (math.isfinite(self.spacing_m) and 0.5 <= self.spacing_m <= 1000.0):
             raise ValueError(f"--spacing must be in [0.5, 1000] m, got {self.spacing_m}")
+        if self.layout_ned_m and len(self.layout_ned_m) != self.count:
+            raise ValueError(f"the layout places {len(self.layout_ned_m)} vehicles, --count is {self.count}")
         load_airframe(self.airframe)  # fail early on a bad airframe name
         if self.record is not None:
             _check_writable(self.record)
@@ -78,8 +82,10 @@ class FleetConfig:
         return instance + 1
 
     def vehicle_home(self, instance: int) -> GeodeticPoint:
-        """Vehicles stand in a row eastwards, `spacing` apart, each with its own home there."""
-        return LocalTangentPlane(self.home).to_geodetic(0.0, (instance - self.first_instance) * self.spacing_m, 0.0)
+        """Vehicles stand in a row eastwards, `spacing` apart (or where the layout puts them), each its home there."""
+        k = instance - self.first_instance
+        north, east = self.layout_ned_m[k] if self.layout_ned_m else (0.0, k * self.spacing_m)
+        return LocalTangentPlane(self.home).to_geodetic(north, east, 0.0)
 
     def api_ports(self, instance: int) -> tuple[int, int]:
         return self.api_local_base + instance, self.api_remote_base + instance
@@ -351,6 +357,12 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
     ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--scenario",
+        default=None,
+        metavar="SCENARIO.toml",
+        help="stand the vehicles where a formation scenario starts them (count, home and layout from the file)",
+    )
     ap.add_argument("--workers", type=int, default=0, help="worker processes (default: one per core)")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
@@ -366,12 +378,16 @@ def run(args: argparse.Namespace) -> int:
         if not sep:
             raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
         params[name] = float(value)
+    count, home, layout = args.count, args.home, ()
+    if args.scenario:
+        count, home, layout = scenario_layout(args.scenario)
     cfg = FleetConfig(
-        count=args.count,
+        count=count,
+        layout_ned_m=layout,
         airframe=args.airframe,
         speed=args.speed,
         spacing_m=args.spacing,
-        home=args.home,
+        home=home,
         first_instance=args.first_instance,
         tcp_base=args.tcp,
         seed=args.seed,
@@ -380,6 +396,16 @@ def run(args: argparse.Namespace) -> int:
         params=params,
     )
     return run_fleet(cfg, args.duration)
+
+
+def scenario_layout(path: str) -> tuple[int, GeodeticPoint, tuple[tuple[float, float], ...]]:
+    """Count, home and starting places of a formation scenario's vehicles (ids must be 1..N)."""
+    scenario = load_scenario(path)
+    ids = sorted(v.id for v in scenario.vehicles)
+    if ids != list(range(1, len(ids) + 1)):
+        raise ValueError(f"--scenario {path}: vehicle ids must be 1..N to map onto instances, got {ids}")
+    layout = tuple(scenario.vehicle(i).start_ned_m for i in ids)
+    return len(ids), scenario.origin, layout
 
 
 __all__ = ["FleetConfig", "run_fleet"]

@@ -36,6 +36,7 @@ from autopilot import (
 )
 from autopilot.estimator import Estimate
 from autopilot.mathutil import NAN, Vec3
+from logs.geodesy import LocalTangentPlane
 from sitl import (
     Airframe,
     GeodeticPoint,
@@ -45,7 +46,6 @@ from sitl import (
     WindConfig,
     load_airframe,
 )
-from sitl.geodesy import LocalTangentPlane
 from sitl.quadrotor import DEFAULT_HOME
 from sitl.sensors import EARTH_FIELD_NED_GAUSS
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from autopilot.estimator.attitude import AttitudeEstimator
 from autopilot.estimator.estimate import Estimate
 from autopilot.estimator.position import PositionEstimator
-from sitl.geodesy import GeodeticPoint
+from logs.geodesy import GeodeticPoint
 from sitl.interface import SensorFrame
 
 ATTITUDE_SETTLE_S = 0.5

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import deque
 
 from autopilot.mathutil import Quat, Vec3, rotate
-from sitl.geodesy import GeodeticPoint, LocalTangentPlane
+from logs.geodesy import GeodeticPoint, LocalTangentPlane
 from sitl.interface import BaroSample, GpsSample, pressure_altitude_m
 
 GRAVITY = 9.80665

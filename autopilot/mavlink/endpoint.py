@@ -25,7 +25,7 @@ from autopilot.mavlink.commands import Command, CommandService
 from autopilot.mavlink.links import Link
 from autopilot.mavlink.mission_service import MissionService
 from autopilot.mavlink.param_service import ParamService
-from sitl.geodesy import LocalTangentPlane
+from logs.geodesy import LocalTangentPlane
 
 log = logging.getLogger(__name__)
 M = mavlink

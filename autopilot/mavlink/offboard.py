@@ -16,7 +16,7 @@ from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, TrajectorySetpoi
 
 if TYPE_CHECKING:
     from autopilot.estimator import Estimate
-    from sitl.geodesy import LocalTangentPlane
+    from logs.geodesy import LocalTangentPlane
 
 M = mavlink
 MAX_DISTANCE_M = 10_000.0

@@ -1,0 +1,378 @@
+"""The formation daemon: flies a scenario with one agent per vehicle, over standard MAVLink.
+
+For each vehicle it runs in this process, the daemon waits for heartbeat, GPS_GLOBAL_ORIGIN and
+LOCAL_POSITION_NED, asks for the telemetry it needs, streams a hold setpoint, switches to
+OFFBOARD and arms (as PX4 requires: setpoints first), then reports READY on the plan bus. The
+agent of V1 (leader 0) starts the mission when every agent of the scenario is READY and ticks
+at Ts on its vehicle's clock; every other agent ticks when its leader's plan arrives, so the
+tree runs leaders first in one process and with one message of latency across processes.
+At the end every vehicle lands (NAV_LAND) and is done when disarmed.
+
+`poll(now_s)` never blocks: `now_s` is the daemon's clock for timeouts and retries (the wall
+clock in live runs, simulation time in lockstep runs). Vehicle time comes from the vehicles.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from formation.agent import FollowerAgent, Move, ReferenceAgent
+from formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
+from formation.scenario import Scenario, VehicleSpec
+from formation.vehicle_client import VehicleClient
+from logs.geodesy import LocalTangentPlane
+
+M = mavlink
+CONNECT_TIMEOUT_S = 10.0
+TELEMETRY_TIMEOUT_S = 1.0
+RETRY_S = 1.0
+RESYNC_M = 1.0
+SETUP_TIMEOUT_S = 30.0
+STREAMS_HZ = {
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+}
+
+
+def advance(config: tuple, move, model: str) -> tuple:  # noqa: ANN001
+    """The configuration after one move: eq. (13) (displacement N, E) or eq. (4) (v Ts, omega Ts)."""
+    x, y, theta = config[:3]
+    if model == "holonomic":
+        return (x + move[0], y + move[1], theta, *config[3:])
+    return (x + math.cos(theta) * move[0], y + math.sin(theta) * move[0], theta + move[1], *config[3:])
+
+
+class FormationError(RuntimeError):
+    """The formation cannot go on; the message names the vehicle and its URL."""
+
+
+@dataclass
+class TickRecord:
+    """One agent tick, for the log: shared-frame state (m, m/s), formation error, command."""
+
+    vehicle: int
+    time_us: int
+    mission_time_s: float
+    position_ned_m: tuple[float, float, float]
+    formation_error_m: tuple[float, float]
+    command_ne_m_s: tuple[float, float]
+    solve_ms: float
+    status: int
+
+
+@dataclass
+class AgentRunner:
+    """One vehicle this process flies: its client, its agent and where it is in the flight."""
+
+    spec: VehicleSpec
+    client: VehicleClient
+    agent: FollowerAgent | ReferenceAgent
+    phase: str = "connecting"
+    offset_ned_m: tuple[float, float, float] | None = None  # shared = local + offset
+    next_tick_ms: int | None = None
+    phase_since_s: float = math.nan
+    last_retry_s: float = -math.inf
+    hold_ned_m: tuple[float, float, float] | None = None
+    hold_mission_time_s: float = 0.0
+    config: tuple | None = None  # the agent's configuration this tick (x, y, theta, z, vx, vy, vz), shared frame
+    next_config: tuple | None = None  # where its plan takes it by the next tick
+    status: int = 0
+    t0_ms: int | None = None  # vehicle time of mission start (V1's agents only)
+    mission_time_s: float = math.nan
+    last_leader_time_us: int = -1
+    started: bool = False
+    ticks: int = 0
+    solve_failures: int = 0
+    solve_ms: list[float] = field(default_factory=list)
+
+    # -- frames ---------------------------------------------------------------------------------
+    def shared(self) -> tuple[float, float, float, float, float, float, float]:
+        """x, y, theta, z, vx, vy, vz in the shared frame."""
+        p, v, o = self.client.local.position_ned_m, self.client.local.velocity_ned_m_s, self.offset_ned_m
+        return (p[0] + o[0], p[1] + o[1], self.client.local.yaw_rad, p[2] + o[2], v[0], v[1], v[2])
+
+    def to_local(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
+        o = self.offset_ned_m
+        return (pos[0] - o[0], pos[1] - o[1], pos[2] - o[2])
+
+    @property
+    def time_us(self) -> int:
+        return self.client.local.time_boot_ms * 1000
+
+
+class FormationDaemon:
+    def __init__(
+        self,
+        scenario: Scenario,
+        clients: dict[int, VehicleClient],
+        bus: LocalPlanBus | UdpPlanBus | None = None,
+        log: Callable[[str], None] = print,
+        record: Callable[[TickRecord], None] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.bus = bus if bus is not None else LocalPlanBus()
+        self.log = log
+        self.record = record
+        self.frame = LocalTangentPlane(scenario.origin)
+        self.runners: list[AgentRunner] = []
+        for spec in scenario.order():
+            if spec.id not in clients:
+                continue
+            agent = (
+                ReferenceAgent(scenario.reference, scenario.mpc)
+                if spec.leader == 0
+                else FollowerAgent(spec.offset_m, scenario.mpc)
+            )
+            self.runners.append(AgentRunner(spec, clients[spec.id], agent))
+        if not self.runners:
+            raise FormationError("none of the scenario's vehicles is run by this daemon")
+        self.ts_ms = round(scenario.mpc.ts_s * 1000)
+        self.started_s: float | None = None
+        self.done = False
+
+    # -- the loop -----------------------------------------------------------------------------
+    def poll(self, now_s: float) -> bool:
+        """Read every link, advance every vehicle's flight, tick agents due; True when all are done."""
+        if self.started_s is None:
+            self.started_s = now_s
+        for r in self.runners:
+            r.client.poll(now_s)
+        for r in self.runners:
+            self._advance(r, now_s)
+        self.bus.poll(now_s)
+        for r in self.runners:
+            self._tick_if_due(r, now_s)
+        self.done = all(r.phase == "done" for r in self.runners)
+        return self.done
+
+    def _enter(self, r: AgentRunner, phase: str, now_s: float) -> None:
+        r.phase, r.phase_since_s, r.last_retry_s = phase, now_s, -math.inf
+
+    def _retry_due(self, r: AgentRunner, now_s: float) -> bool:
+        if now_s - r.phase_since_s > SETUP_TIMEOUT_S:
+            texts = "; ".join(r.client.texts[-3:]) or "no reason given"
+            raise FormationError(f"vehicle {r.spec.id} ({r.client.url}): {r.phase} failed for 30 s ({texts})")
+        if now_s - r.last_retry_s >= RETRY_S:
+            r.last_retry_s = now_s
+            return True
+        return False
+
+    def _advance(self, r: AgentRunner, now_s: float) -> None:
+        c = r.client
+        if math.isnan(r.phase_since_s):
+            r.phase_since_s = now_s
+        if r.phase == "connecting":
+            if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
+                r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
+                for msg_id, hz in STREAMS_HZ.items():
+                    c.set_message_interval(msg_id, hz)
+                self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
+                         f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
+                r.hold_ned_m = r.shared()[:2] + (r.shared()[3],)  # type: ignore[assignment]
+                r.next_tick_ms = c.local.time_boot_ms
+                self._enter(r, "offboard", now_s)
+            elif now_s - r.phase_since_s > CONNECT_TIMEOUT_S:
+                missing = [
+                    what
+                    for what, ok in (
+                        ("HEARTBEAT", now_s - c.heartbeat_at_s < 3.0),
+                        ("GPS_GLOBAL_ORIGIN", c.origin is not None),
+                        ("LOCAL_POSITION_NED", c.has_position),
+                    )
+                    if not ok
+                ]
+                raise FormationError(
+                    f"vehicle {r.spec.id} ({c.url}): no answer within {CONNECT_TIMEOUT_S:.0f} s "
+                    f"(missing {', '.join(missing)})"
+                )
+            return
+        if r.phase in ("done", "lost"):
+            return
+        if now_s - c.telemetry_at_s > TELEMETRY_TIMEOUT_S:
+            self.log(f"vehicle {r.spec.id} ({c.url}): lost, no telemetry for {TELEMETRY_TIMEOUT_S:.0f} s; "
+                     f"its followers hold position")  # fmt: skip
+            r.status = LOST
+            self._enter(r, "lost", now_s)
+            return
+        if r.phase == "offboard":
+            if c.offboard:
+                self._enter(r, "arming", now_s)
+            elif self._retry_due(r, now_s) and now_s - r.phase_since_s >= 0.5:  # setpoints stream first
+                c.set_offboard()
+        elif r.phase == "arming":
+            if c.armed:
+                self.log(f"vehicle {r.spec.id}: armed in OFFBOARD, ready")
+                r.status = READY
+                self._enter(r, "ready", now_s)
+            elif self._retry_due(r, now_s):
+                c.arm()
+        elif r.phase == "landing":
+            if not c.armed:
+                self.log(f"vehicle {r.spec.id}: landed and disarmed")
+                r.status = DONE
+                self._enter(r, "done", now_s)
+            elif self._retry_due(r, now_s) and not c.acks.get(M.MAV_CMD_NAV_LAND):
+                c.land()
+
+    # -- ticks ------------------------------------------------------------------------------------
+    def _tick_if_due(self, r: AgentRunner, now_s: float) -> None:
+        if r.phase in ("connecting", "done", "lost"):
+            return
+        if isinstance(r.agent, ReferenceAgent):
+            if r.client.local.time_boot_ms >= r.next_tick_ms:
+                r.next_tick_ms += self.ts_ms * max(1, 1 + (r.client.local.time_boot_ms - r.next_tick_ms) // self.ts_ms)
+                self._tick_reference(r, now_s)
+            return
+        leader = self.bus.latest.get(r.spec.leader)
+        fresh = leader is not None and leader.time_us != r.last_leader_time_us
+        silent = now_s - self.bus.received_at.get(r.spec.leader, -math.inf) > self.scenario.leader_timeout_s
+        if r.started and r.phase == "flying" and (silent or (leader is not None and leader.status & (LOST | HOLDING))):
+            self._hold(r, now_s, "lost" if silent or leader.status & LOST else "holding")
+        if fresh:
+            r.last_leader_time_us = leader.time_us
+            self._tick_follower(r, leader, now_s)
+        elif r.client.local.time_boot_ms >= r.next_tick_ms:  # no mission yet, or holding: keep the stream
+            r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
+            self._stream_hold(r, now_s)
+            if r.phase == "holding" and now_s - r.phase_since_s >= self.scenario.duration_s - r.hold_mission_time_s:
+                self._land(r, now_s)
+
+    def _publish(self, r: AgentRunner, plan: np.ndarray, now_s: float) -> None:
+        state = r.config if r.phase == "flying" and r.config is not None else r.shared()
+        msg = PlanMessage(r.spec.id, r.time_us, r.status, r.mission_time_s, state, plan)
+        self.bus.publish(msg, now_s)
+
+    def _stream_hold(self, r: AgentRunner, now_s: float) -> None:
+        if r.phase != "landing":
+            r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
+        self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
+
+    def _status(self, vehicle_id: int) -> int:
+        for r in self.runners:
+            if r.spec.id == vehicle_id:
+                return r.status
+        m = self.bus.latest.get(vehicle_id)
+        return m.status if m is not None else 0
+
+    def _everyone_ready(self) -> bool:
+        statuses = [self._status(v.id) for v in self.scenario.vehicles]
+        return all(s & READY and not s & (LOST | DONE) for s in statuses)
+
+    def _tick_reference(self, r: AgentRunner, now_s: float) -> None:
+        agent: ReferenceAgent = r.agent  # type: ignore[assignment]
+        if r.t0_ms is None:
+            if r.phase == "ready" and self._everyone_ready():
+                r.t0_ms = r.client.local.time_boot_ms
+                r.started = True
+                self.log(f"vehicle {r.spec.id}: all {len(self.scenario.vehicles)} vehicles ready, mission starts")
+                self._enter(r, "flying", now_s)
+            else:
+                self._stream_hold(r, now_s)
+                return
+        t = (r.client.local.time_boot_ms - r.t0_ms) / 1000.0
+        r.mission_time_s = t
+        if r.phase == "flying" and t >= self.scenario.duration_s:
+            self._land(r, now_s)
+        if r.phase == "flying":
+            r.status = READY | FLYING
+            pos, vel = agent.setpoint(t)
+            yaw = math.nan if self.scenario.mpc.model == "holonomic" else agent.heading(t)
+            r.client.position_velocity(r.to_local(pos), vel, yaw)
+            r.config = (pos[0], pos[1], agent.heading(t), pos[2], *vel)
+            self._log_tick(r, (pos[0] - r.shared()[0], pos[1] - r.shared()[1]), vel[:2], 0.0)
+        r.ticks += 1
+        self._publish(r, agent.plan(t), now_s)
+
+    def _tick_follower(self, r: AgentRunner, leader: PlanMessage, now_s: float) -> None:
+        r.mission_time_s = leader.mission_time_s
+        if not r.started:
+            if leader.status & FLYING and r.phase == "ready":
+                r.started = True
+                self._enter(r, "flying", now_s)
+            else:
+                r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
+                self._stream_hold(r, now_s)
+                return
+        if r.phase == "holding":
+            self._stream_hold(r, now_s)
+            if now_s - r.phase_since_s >= self.scenario.duration_s - r.hold_mission_time_s:
+                self._land(r, now_s)
+            return
+        if r.phase == "flying" and not leader.status & FLYING:
+            self._land(r, now_s)
+        if r.phase != "flying":
+            self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
+            return
+        own = r.shared()
+        if self.scenario.follower_setpoint == "plan":
+            q = self._configuration(r, own)
+        else:
+            q = own
+        agent: FollowerAgent = r.agent  # type: ignore[assignment]
+        move: Move = agent.step((q[0], q[1], q[2]), leader.state[:3], leader.plan)
+        if move.failed:
+            r.solve_failures += 1
+            self.log(f"vehicle {r.spec.id}: tick {agent.ticks} (mission {leader.mission_time_s:.1f} s): "
+                     f"solver failed, flying the shifted previous plan")  # fmt: skip
+        vn, ve = move.velocity_ne_m_s
+        if self.scenario.follower_setpoint == "plan":
+            z, vz = leader.state[3], leader.state[6]
+            r.client.position_velocity(
+                r.to_local((q[0], q[1], z)), (vn, ve, vz), q[2] if move.yaw_rad == move.yaw_rad else math.nan
+            )
+            r.config = (q[0], q[1], q[2], z, vn, ve, vz)
+            r.next_config = advance(r.config, move.plan[0], self.scenario.mpc.model)
+        else:
+            vz = leader.state[6] + self.scenario.altitude_gain_1_s * (leader.state[3] - own[3])
+            r.client.velocity((vn, ve, vz), move.yaw_rad)
+        r.status = READY | FLYING
+        r.ticks += 1
+        r.solve_ms.append(move.solve_ms)
+        error = (leader.state[0] - q[0] - agent.offset[0], leader.state[1] - q[1] - agent.offset[1])
+        self._log_tick(r, error, move.velocity_ne_m_s, move.solve_ms)
+        self._publish(r, move.plan, now_s)
+
+    def _configuration(self, r: AgentRunner, own: tuple) -> tuple:
+        """The agent's configuration in the kinematic model (where its plan has taken it), resynchronised
+        with the vehicle's estimate when the vehicle could not follow (more than RESYNC_M away)."""
+        q = r.next_config
+        if q is None:
+            return own
+        if math.dist(q[:2], own[:2]) > RESYNC_M:
+            self.log(f"vehicle {r.spec.id}: {math.dist(q[:2], own[:2]):.2f} m from its plan, replanning from its "
+                     f"estimated position")  # fmt: skip
+            return own
+        return q
+
+    def _hold(self, r: AgentRunner, now_s: float, why: str) -> None:
+        s = r.shared()
+        r.hold_ned_m = (s[0], s[1], s[3])
+        r.config = r.next_config = None
+        r.hold_mission_time_s = r.mission_time_s if math.isfinite(r.mission_time_s) else 0.0
+        r.status = READY | HOLDING
+        if isinstance(r.agent, FollowerAgent):
+            r.agent.hold()
+        self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")
+        self._enter(r, "holding", now_s)
+
+    def _land(self, r: AgentRunner, now_s: float) -> None:
+        self.log(f"vehicle {r.spec.id}: mission over, landing")
+        r.status = READY
+        r.client.land()
+        self._enter(r, "landing", now_s)
+        r.last_retry_s = now_s
+
+    def _log_tick(self, r: AgentRunner, error, command, solve_ms: float) -> None:  # noqa: ANN001
+        if self.record is not None:
+            s = r.shared()
+            self.record(
+                TickRecord(r.spec.id, r.time_us, r.mission_time_s, (s[0], s[1], s[3]),
+                           (float(error[0]), float(error[1])), (float(command[0]), float(command[1])),
+                           solve_ms, r.status)
+            )  # fmt: skip

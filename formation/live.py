@@ -1,0 +1,76 @@
+"""The daemon against live vehicles: MAVLink over UDP/TCP/serial, paced by the wall clock.
+
+    mavfleet formation formation/scenarios/paper.toml                 # every agent, vehicles on 14540+i
+    mavfleet formation paper.toml --agents 2 --vehicles udpin://0.0.0.0:14541   # one agent per process
+
+With --agents, this process flies only those vehicles and exchanges plans with the agents of
+other processes over UDP (`formation.plans.UdpPlanBus`, port plan_port + vehicle id).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable
+
+from formation.daemon import FormationDaemon, FormationError, TickRecord
+from formation.plans import LocalPlanBus, UdpPlanBus
+from formation.scenario import Scenario
+from formation.vehicle_client import MavutilLink, VehicleClient
+
+POLL_PERIOD_S = 0.001
+
+
+def open_clients(scenario: Scenario, agents: list[int], urls: list[str] | None) -> dict[int, VehicleClient]:
+    """One client per vehicle flown here; urls (in the order of `agents`) override the scenario's."""
+    if urls is not None and len(urls) != len(agents):
+        raise FormationError(f"--vehicles gives {len(urls)} URLs for {len(agents)} agents ({agents})")
+    clients = {}
+    for k, vid in enumerate(agents):
+        spec = scenario.vehicle(vid)
+        url = urls[k] if urls is not None else spec.connection_url
+        try:
+            clients[vid] = VehicleClient(MavutilLink(url), vid, url=url)
+        except OSError as exc:
+            raise FormationError(f"vehicle {vid} ({url}): cannot open: {exc}") from None
+    return clients
+
+
+def run_live(
+    scenario: Scenario,
+    agents: list[int] | None = None,
+    urls: list[str] | None = None,
+    plan_port: int = 14900,
+    record: Callable[[TickRecord], None] | None = None,
+    log: Callable[[str], None] = print,
+) -> FormationDaemon:
+    """Fly the scenario's agents `agents` (all by default) until they are landed and disarmed."""
+    everyone = [v.id for v in scenario.vehicles]
+    agents = agents or everyone
+    for a in agents:
+        if a not in everyone:
+            raise FormationError(f"--agents: no vehicle {a} in {scenario.source} (ids {everyone})")
+    clients = open_clients(scenario, agents, urls)
+    bus = LocalPlanBus() if set(agents) == set(everyone) else UdpPlanBus(agents, everyone, base_port=plan_port)
+    daemon = FormationDaemon(scenario, clients, bus=bus, log=log, record=record)
+    stop = {"signal": None}
+
+    def on_signal(signum, frame) -> None:  # noqa: ANN001, ARG001
+        stop["signal"] = signum
+
+    old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
+    try:
+        while not daemon.poll(time.monotonic()):
+            if stop["signal"] is not None:
+                log("interrupted: landing every vehicle of this daemon")
+                for c in clients.values():
+                    c.land()
+                break
+            time.sleep(POLL_PERIOD_S)
+    finally:
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
+        bus.close()
+        for c in clients.values():
+            c.link.close()
+    return daemon

@@ -1,0 +1,308 @@
+"""Formation scenarios: a TOML file parsed into frozen dataclasses that validate on construction.
+
+    scenario = load_scenario("formation/scenarios/paper.toml", overrides=["mpc.horizon=10"])
+
+Every error names the key and the value (`ScenarioError: paper.toml: mpc.horizon = 0: ...`),
+and everything is checked before anything flies: unknown keys, the leader tree (no cycle, no
+missing leader), the MPC bounds, and whether the reference and the starting positions can be
+flown within them. Positions are NED metres in the scenario's shared frame, whose origin is
+`frame.origin`; times are seconds of mission time (0 = take-off starts).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from formation.mpc_config import MpcConfig
+from formation.reference import Leg, Reference
+from logs.geodesy import GeodeticPoint
+
+DEFAULT_ORIGIN = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+MIN_SEPARATION_M = 1.0
+API_PORT = 14540
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot fly; the message names the file, the key and the value."""
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle of the fleet. `offset_m` is the desired d = q_leader - q_self (N, E m); leader 0 is V0."""
+
+    id: int
+    leader: int
+    offset_m: tuple[float, float]
+    start_ned_m: tuple[float, float]
+    airframe: str = "quad_x"
+    url: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.id, int) or not 1 <= self.id <= 254:
+            raise ValueError(f"vehicle.id = {self.id!r}: must be an integer sysid in 1..254")
+        if not isinstance(self.leader, int) or self.leader < 0:
+            raise ValueError(f"vehicle {self.id}: leader = {self.leader!r}: must be 0 (the reference) or a vehicle id")
+        if self.leader == self.id:
+            raise ValueError(f"vehicle {self.id}: leader = {self.leader}: a vehicle cannot lead itself")
+        for name in ("offset_m", "start_ned_m"):
+            value = getattr(self, name)
+            if len(value) != 2 or not all(isinstance(c, int | float) and math.isfinite(c) for c in value):
+                raise ValueError(f"vehicle {self.id}: {name} = {value!r}: must be two finite numbers [N, E] in m")
+
+    @property
+    def connection_url(self) -> str:
+        """Where the daemon listens for this vehicle: PX4 SITL's API port 14540 + instance by default."""
+        return self.url or f"udpin://0.0.0.0:{API_PORT + self.id - 1}"
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """How lockstep runs simulate the fleet: noise on or off, steady wind (NED m/s), seed."""
+
+    seed: int = 1
+    noise: str = "default"
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, int):
+            raise ValueError(f"sim.seed = {self.seed!r}: must be an integer")
+        if self.noise not in ("default", "none"):
+            raise ValueError(f"sim.noise = {self.noise!r}: must be 'default' or 'none'")
+        if len(self.wind_ned_m_s) != 3 or not all(math.isfinite(c) for c in self.wind_ned_m_s):
+            raise ValueError(f"sim.wind_ned_m_s = {self.wind_ned_m_s!r}: must be three finite numbers")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    vehicles: tuple[VehicleSpec, ...]
+    mpc: MpcConfig
+    reference: Reference
+    sim: SimSpec
+    origin: GeodeticPoint = DEFAULT_ORIGIN
+    altitude_gain_1_s: float = 1.0  # followers' vertical velocity = leader's + gain * altitude error
+    leader_timeout_s: float = 1.0  # a leader silent this long is lost: its followers hold position
+    follower_setpoint: str = "plan"  # "plan": position along the MPC plan + its velocity; "velocity": velocity only
+    source: str = "<scenario>"
+
+    def __post_init__(self) -> None:
+        if self.follower_setpoint not in ("plan", "velocity"):
+            raise ValueError(f"daemon.follower_setpoint = {self.follower_setpoint!r}: must be 'plan' or 'velocity'")
+        check_tree(self.vehicles)
+        check_feasible(self)
+
+    @property
+    def duration_s(self) -> float:
+        return self.reference.duration_s
+
+    def vehicle(self, vehicle_id: int) -> VehicleSpec:
+        for v in self.vehicles:
+            if v.id == vehicle_id:
+                return v
+        raise KeyError(f"no vehicle {vehicle_id} in {self.source}")
+
+    def order(self) -> list[VehicleSpec]:
+        """Vehicles with every leader before its followers (the order agents run in one process)."""
+        depth = {v.id: tree_depth(self.vehicles, v.id) for v in self.vehicles}
+        return sorted(self.vehicles, key=lambda v: (depth[v.id], v.id))
+
+    def followers(self, vehicle_id: int) -> list[int]:
+        return [v.id for v in self.vehicles if v.leader == vehicle_id]
+
+
+def tree_depth(vehicles: tuple[VehicleSpec, ...], vehicle_id: int) -> int:
+    leaders = {v.id: v.leader for v in vehicles}
+    depth, here = 0, vehicle_id
+    while here != 0:
+        here = leaders[here]
+        depth += 1
+    return depth
+
+
+def check_tree(vehicles: tuple[VehicleSpec, ...]) -> None:
+    """Every leader exists, ids are unique, and following leaders from any vehicle ends at V0."""
+    if not vehicles:
+        raise ValueError("vehicle: the scenario needs at least one [[vehicle]]")
+    ids = [v.id for v in vehicles]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"vehicle.id: ids must be unique, got {ids}")
+    leaders = {v.id: v.leader for v in vehicles}
+    for v in vehicles:
+        if v.leader != 0 and v.leader not in leaders:
+            raise ValueError(f"vehicle {v.id}: leader = {v.leader}: no such vehicle (ids {ids}; 0 = the reference)")
+    for v in vehicles:
+        seen, here = [v.id], v.leader
+        while here != 0:
+            if here in seen:
+                chain = " -> ".join(str(i) for i in seen + [here])
+                raise ValueError(f"vehicle {v.id}: leader: the tree has a cycle {chain}")
+            seen.append(here)
+            here = leaders[here]
+
+
+def check_feasible(s: Scenario) -> None:
+    """The reference within the speed bound; vehicles apart; the reference starting where V1 stands."""
+    ref = s.reference
+    for i, leg in enumerate(ref.legs):
+        start = ref.start if i == 0 else ref.legs[i - 1].to_ned_m
+        speed = math.dist(start, leg.to_ned_m) / (leg.arrive_s - leg.depart_s)
+        if speed > s.mpc.v_max_m_s:
+            raise ValueError(
+                f"reference.leg[{i}]: speed {speed:.2f} m/s exceeds mpc.v_max_m_s = {s.mpc.v_max_m_s}: infeasible"
+            )
+    starts = [(v.id, v.start_ned_m) for v in s.vehicles]
+    for a in range(len(starts)):
+        for b in range(a + 1, len(starts)):
+            if math.dist(starts[a][1], starts[b][1]) < MIN_SEPARATION_M:
+                raise ValueError(
+                    f"vehicle {starts[b][0]}: start_ned_m = {list(starts[b][1])} is within {MIN_SEPARATION_M} m "
+                    f"of vehicle {starts[a][0]}: infeasible start"
+                )
+
+
+# -- parsing -------------------------------------------------------------------------------------
+
+TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon"}
+DAEMON_KEYS = {"altitude_gain_1_s", "leader_timeout_s", "follower_setpoint"}
+VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
+MPC_KEYS = {f.name for f in fields(MpcConfig)}
+SIM_KEYS = {f.name for f in fields(SimSpec)}
+REFERENCE_KEYS = {"start_ned_m", "waypoints", "leg", "end_s"}
+LEG_KEYS = {"to", "depart_s", "arrive_s", "name"}
+
+
+def _unknown(table: dict, known: set[str], where: str) -> None:
+    for key in table:
+        if key not in known:
+            raise ValueError(f"{where}{key}: unknown key (known: {', '.join(sorted(known))})")
+
+
+def _point3(value: Any, key: str) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3 or not all(isinstance(c, int | float) for c in value):
+        raise ValueError(f"{key} = {value!r}: must be [N, E, D] in m")
+    return tuple(float(c) for c in value)  # type: ignore[return-value]
+
+
+def _reference(table: dict) -> Reference:
+    _unknown(table, REFERENCE_KEYS, "reference.")
+    waypoints = {name: _point3(p, f"reference.waypoints.{name}") for name, p in table.get("waypoints", {}).items()}
+    legs = []
+    for i, leg in enumerate(table.get("leg", [])):
+        _unknown(leg, LEG_KEYS, f"reference.leg[{i}].")
+        to = leg.get("to")
+        if isinstance(to, str):
+            if to not in waypoints:
+                raise ValueError(f"reference.leg[{i}].to = {to!r}: no such waypoint (have {', '.join(waypoints)})")
+            point = waypoints[to]
+        else:
+            point = _point3(to, f"reference.leg[{i}].to")
+        try:
+            legs.append(Leg(point, float(leg["depart_s"]), float(leg["arrive_s"]), str(leg.get("name", to))))
+        except KeyError as exc:
+            raise ValueError(f"reference.leg[{i}].{exc.args[0]}: missing") from None
+        except ValueError as exc:
+            raise ValueError(f"reference.leg[{i}]: {exc}") from None
+    if not legs:
+        raise ValueError("reference.leg: the reference needs at least one leg")
+    start = _point3(table.get("start_ned_m", [0.0, 0.0, 0.0]), "reference.start_ned_m")
+    try:
+        return Reference(start, legs, table.get("end_s"))
+    except ValueError as exc:
+        raise ValueError(f"reference.leg: {exc}") from None
+
+
+def _vehicles(rows: list[dict]) -> tuple[VehicleSpec, ...]:
+    out = []
+    for i, row in enumerate(rows):
+        _unknown(row, VEHICLE_KEYS, f"vehicle[{i}].")
+        row = dict(row)
+        for key in ("offset_m", "start_ned_m"):
+            if key in row:
+                row[key] = tuple(row[key]) if isinstance(row[key], list) else row[key]
+        row.setdefault("offset_m", (0.0, 0.0))
+        if "start_ned_m" not in row:
+            raise ValueError(f"vehicle[{i}].start_ned_m: missing (where the vehicle stands, [N, E] m)")
+        if "id" not in row or "leader" not in row:
+            raise ValueError(f"vehicle[{i}]: needs id and leader")
+        out.append(VehicleSpec(**row))
+    return tuple(out)
+
+
+def _set(data: dict, override: str) -> None:
+    """Apply one `--set key.path=value` to the parsed TOML (value parsed as TOML, else a string)."""
+    if "=" not in override:
+        raise ValueError(f"--set {override!r}: must be KEY=VALUE, e.g. mpc.horizon=10")
+    path, text = override.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    keys = path.strip().split(".")
+    node = data
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise ValueError(f"--set {override!r}: {k} is not a table")
+    node[keys[-1]] = value
+
+
+def parse_scenario(data: dict, source: str = "<scenario>", overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    try:
+        for o in overrides:
+            _set(data, o)
+        _unknown(data, TOP_KEYS, "")
+        mpc_table = data.get("mpc", {})
+        _unknown(mpc_table, MPC_KEYS, "mpc.")
+        if "wind_ned_m_s" in data.get("sim", {}):
+            data["sim"]["wind_ned_m_s"] = tuple(data["sim"]["wind_ned_m_s"])
+        _unknown(data.get("sim", {}), SIM_KEYS, "sim.")
+        daemon = data.get("daemon", {})
+        _unknown(daemon, DAEMON_KEYS, "daemon.")
+        frame = data.get("frame", {})
+        _unknown(frame, {"origin"}, "frame.")
+        origin = DEFAULT_ORIGIN
+        if "origin" in frame:
+            o = frame["origin"]
+            if not isinstance(o, list) or len(o) != 3:
+                raise ValueError(f"frame.origin = {o!r}: must be [lat deg, lon deg, alt m AMSL]")
+            origin = GeodeticPoint(*(float(c) for c in o))
+        scenario = Scenario(
+            name=str(data.get("name", Path(source).stem)),
+            vehicles=_vehicles(data.get("vehicle", [])),
+            mpc=MpcConfig(**mpc_table),
+            reference=_reference(data.get("reference", {})),
+            sim=SimSpec(**data.get("sim", {})),
+            origin=origin,
+            source=source,
+            **{k: (v if k == "follower_setpoint" else float(v)) for k, v in daemon.items()},
+        )
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+    return scenario
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read and validate a scenario file; `overrides` are `key.path=value` strings (the CLI's --set).
+
+    A bare name ("paper") that is not a file names a bundled scenario in formation/scenarios/.
+    """
+    path = Path(path)
+    bundled = Path(__file__).parent / "scenarios" / f"{path.name}.toml"
+    if not path.exists() and path.suffix == "" and bundled.exists():
+        path = bundled
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return parse_scenario(data, str(path), overrides)
+
+
+def with_mpc(scenario: Scenario, **changes: Any) -> Scenario:
+    """The same scenario with other MPC settings (the sweep's grid)."""
+    return replace(scenario, mpc=replace(scenario.mpc, **changes))

@@ -1,0 +1,1 @@
+"""Bundled formation scenarios (TOML); `mavfleet run paper` finds paper.toml here."""

@@ -1,0 +1,210 @@
+"""The daemon's MAVLink client for one vehicle: what it reports, and the standard messages that command it.
+
+It works over any byte link with `receive() -> list[bytes]` and `send(bytes)`: `connect(url)`
+opens one from a MAVSDK-style URL (udpin://0.0.0.0:14540, udpout://host:port, tcp://host:port,
+serial:///dev/ttyACM0:57600) through pymavlink's mavutil, so a real PX4 over a radio works as
+a simulated one; lockstep runs hand it an in-memory link. Only messages a real PX4 accepts
+are sent: COMMAND_LONG, SET_MESSAGE_INTERVAL (as a command) and SET_POSITION_TARGET_LOCAL_NED.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from logs.geodesy import GeodeticPoint
+
+M = mavlink
+DAEMON_SYSID = 250
+DAEMON_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
+PX4_CUSTOM_MAIN_MODE_OFFBOARD = 6
+IGNORE_POSITION = 0b111
+IGNORE_ACCELERATION = 0b1_1100_0000
+IGNORE_YAW = 1 << 10
+IGNORE_YAW_RATE = 1 << 11
+
+
+class ByteLink(Protocol):
+    def receive(self) -> list[bytes]: ...
+    def send(self, data: bytes) -> None: ...
+
+
+class MavutilLink:
+    """A pymavlink mavutil connection (UDP, TCP, serial) as a byte link."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.conn = mavutil.mavlink_connection(mavutil_address(url), source_system=DAEMON_SYSID)
+
+    def receive(self) -> list[bytes]:
+        out = []
+        for _ in range(256):
+            data = self.conn.recv(65535)
+            if not data:
+                break
+            out.append(bytes(data))
+        return out
+
+    def send(self, data: bytes) -> None:
+        with contextlib.suppress(OSError):  # udpin before the vehicle's first datagram has no address yet
+            self.conn.write(data)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def mavutil_address(url: str) -> str:
+    """MAVSDK-style URL to a mavutil address: udpin://0.0.0.0:14540 -> udpin:0.0.0.0:14540."""
+    for scheme, prefix in (("udpin://", "udpin:"), ("udpout://", "udpout:"), ("udp://", "udpin:"), ("tcp://", "tcp:")):
+        if url.startswith(scheme):
+            return prefix + url[len(scheme) :]
+    if url.startswith("serial://"):
+        device, _, baud = url[len("serial://") :].rpartition(":")
+        return f"{device},{baud}" if device else url[len("serial://") :]
+    return url
+
+
+@dataclass
+class LocalState:
+    """LOCAL_POSITION_NED and ATTITUDE: the vehicle's own local frame (NED m, m/s, rad)."""
+
+    time_boot_ms: int = 0
+    position_ned_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    velocity_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+
+
+@dataclass
+class CommandAck:
+    command: int
+    result: int
+    time_s: float
+
+
+@dataclass
+class VehicleClient:
+    """Reads one vehicle's link; keeps its latest heartbeat, origin, local state, acks and texts."""
+
+    link: ByteLink
+    sysid: int
+    url: str = ""
+    heartbeat_at_s: float = -math.inf
+    telemetry_at_s: float = -math.inf
+    armed: bool = False
+    custom_mode: int = 0
+    landed_state: int = M.MAV_LANDED_STATE_UNDEFINED
+    origin: GeodeticPoint | None = None
+    local: LocalState = field(default_factory=LocalState)
+    acks: dict[int, CommandAck] = field(default_factory=dict)
+    texts: list[str] = field(default_factory=list)
+    received: int = 0
+    bad_frames: int = 0
+    others: list = field(default_factory=list)  # messages from other components (e.g. plans), for the caller
+
+    def __post_init__(self) -> None:
+        self._mav = M.MAVLink(None, srcSystem=DAEMON_SYSID, srcComponent=DAEMON_COMPID)
+        self._mav.robust_parsing = True
+        self._confirmation: dict[int, int] = {}
+
+    # -- reading ---------------------------------------------------------------------------------
+    def poll(self, now_s: float) -> int:
+        """Parse what arrived; returns how many messages from the vehicle's autopilot."""
+        n = 0
+        for data in self.link.receive():
+            for m in self._mav.parse_buffer(data) or []:
+                if m.get_type() == "BAD_DATA":
+                    self.bad_frames += 1
+                    continue
+                if m.get_srcSystem() != self.sysid or m.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
+                    self.others.append(m)
+                    continue
+                n += 1
+                self._take(m, now_s)
+        self.received += n
+        return n
+
+    def _take(self, m, now_s: float) -> None:  # noqa: ANN001
+        kind = m.get_msgId()
+        if kind == M.MAVLINK_MSG_ID_HEARTBEAT:
+            self.heartbeat_at_s = now_s
+            self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.custom_mode = m.custom_mode
+        elif kind == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            self.telemetry_at_s = now_s
+            self.local.time_boot_ms = m.time_boot_ms
+            self.local.position_ned_m = (m.x, m.y, m.z)
+            self.local.velocity_ned_m_s = (m.vx, m.vy, m.vz)
+        elif kind == M.MAVLINK_MSG_ID_ATTITUDE:
+            self.local.yaw_rad = m.yaw
+        elif kind == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            self.origin = GeodeticPoint(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+        elif kind == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            self.landed_state = m.landed_state
+        elif kind == M.MAVLINK_MSG_ID_COMMAND_ACK:
+            self.acks[m.command] = CommandAck(m.command, m.result, now_s)
+        elif kind == M.MAVLINK_MSG_ID_STATUSTEXT:
+            self.texts.append(m.text)
+
+    @property
+    def offboard(self) -> bool:
+        return (self.custom_mode >> 16) & 0xFF == PX4_CUSTOM_MAIN_MODE_OFFBOARD
+
+    @property
+    def has_position(self) -> bool:
+        return math.isfinite(self.local.position_ned_m[0])
+
+    @property
+    def landed(self) -> bool:
+        return self.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+    # -- commanding ------------------------------------------------------------------------------
+    def _send(self, msg) -> None:  # noqa: ANN001
+        self.link.send(msg.pack(self._mav))
+
+    def command(self, command: int, *params: float) -> None:
+        """COMMAND_LONG to the autopilot; a resend of the same command raises its confirmation."""
+        p = list(params) + [0.0] * (7 - len(params))
+        confirmation = self._confirmation.get(command, -1) + 1
+        self._confirmation[command] = confirmation
+        self.acks.pop(command, None)
+        self._send(M.MAVLink_command_long_message(self.sysid, 1, command, min(confirmation, 255), *p))
+
+    def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
+        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+
+    def arm(self) -> None:
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    def set_offboard(self) -> None:
+        self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_CUSTOM_MAIN_MODE_OFFBOARD)
+
+    def land(self) -> None:
+        self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+
+    def position_velocity(self, pos_ned_m, vel_ned_m_s, yaw_rad: float) -> None:  # noqa: ANN001
+        """Position with velocity feed-forward in the vehicle's local NED frame; yaw NaN = keep heading."""
+        mask = IGNORE_ACCELERATION | IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
+        self._send(
+            M.MAVLink_set_position_target_local_ned_message(
+                self.local.time_boot_ms, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                *pos_ned_m, *vel_ned_m_s, 0.0, 0.0, 0.0, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
+            )
+        )  # fmt: skip
+
+    def velocity(self, vel_ned_m_s, yaw_rad: float) -> None:  # noqa: ANN001
+        """Velocity only (NED m/s), as PX4 flies a pure velocity setpoint; yaw NaN = keep heading."""
+        mask = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
+        self._send(
+            M.MAVLink_set_position_target_local_ned_message(
+                self.local.time_boot_ms, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                0.0, 0.0, 0.0, *vel_ned_m_s, 0.0, 0.0, 0.0, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
+            )
+        )  # fmt: skip
+
+    def send_raw(self, frame: bytes) -> None:
+        self.link.send(frame)

@@ -1,0 +1,138 @@
+"""`mavfleet run`, `mavfleet formation` and `mavfleet sweep`: the formation scenarios from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import multiprocessing as mp
+import os
+
+from formation.daemon import TickRecord
+from formation.live import run_live
+from formation.scenario import Scenario, load_scenario, with_mpc
+from logs import McapRecorder
+from tools.lockstep import format_table, run_lockstep
+
+
+def _ids(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected vehicle ids like 2,3, got {text!r}") from None
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0.5,1.5, got {text!r}") from None
+
+
+def _recorder(path: str | None, scenario: Scenario, command: str) -> McapRecorder | None:
+    if path is None:
+        return None
+    return McapRecorder(path, {"command": command, "scenario": scenario.source, "seed": scenario.sim.seed})
+
+
+# -- mavfleet run --------------------------------------------------------------------------------
+def add_run_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("scenario", help="scenario TOML, e.g. formation/scenarios/paper.toml")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
+    ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth, agents and events")
+    ap.add_argument("--quiet", action="store_true", help="print only the results")
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario, args.set)
+    recorder = _recorder(args.record, scenario, "run")
+    try:
+        result = run_lockstep(scenario, recorder, log=None if args.quiet else print)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    print(format_table(result))
+    print(f"message stream sha256 {result.stream_sha256[:16]}")
+    return 0
+
+
+# -- mavfleet formation -------------------------------------------------------------------------
+def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("scenario", help="scenario TOML, e.g. formation/scenarios/paper.toml")
+    ap.add_argument("--vehicles", default=None, help="MAVLink URLs of the agents' vehicles, comma separated, "
+                    "in the order of --agents (default udpin://0.0.0.0:14540+id-1)")  # fmt: skip
+    ap.add_argument("--agents", type=_ids, default=None, help="fly only these vehicle ids (others run elsewhere)")
+    ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
+    ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record every agent tick")
+
+
+def formation(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario, args.set)
+    recorder = _recorder(args.record, scenario, "formation")
+    ticks: list[TickRecord] = []
+
+    def record(t: TickRecord) -> None:
+        ticks.append(t)
+        if recorder is not None:
+            recorder.formation(t.time_us, t.vehicle, t.__dict__)
+
+    urls = args.vehicles.split(",") if args.vehicles else None
+    try:
+        daemon = run_live(scenario, args.agents, urls, args.plan_port, record, log=lambda s: print(s, flush=True))
+    finally:
+        if recorder is not None:
+            recorder.close()
+    for r in daemon.runners:
+        mine = [t for t in ticks if t.vehicle == r.spec.id and t.status & 2]
+        if mine and r.spec.leader:
+            ex = max(abs(t.formation_error_m[0]) for t in mine)
+            ey = max(abs(t.formation_error_m[1]) for t in mine)
+            print(f"vehicle {r.spec.id}: {len(mine)} ticks, max |planned formation error| x {ex:.3f} y {ey:.3f} m, "
+                  f"{r.solve_failures} solver failures (ground-truth errors: record the fleet)")  # fmt: skip
+    return 0
+
+
+# -- mavfleet sweep -----------------------------------------------------------------------------
+def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("scenario")
+    ap.add_argument("--rho", type=_floats, default=[0.5, 1.5, 3.5, 3.8], help="rho_x = rho_y values")
+    ap.add_argument("--mu", type=_floats, default=[0.1, 0.5])
+    ap.add_argument("--horizon", type=_ids, default=[10, 20])
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
+
+
+def _sweep_one(job: tuple[Scenario, int]) -> tuple[int, str, list]:
+    scenario, number = job
+    result = run_lockstep(scenario)
+    rows = [f for f in result.followers if f.leader != 0]
+    return number, format_table(result, phases=False).splitlines()[-1], rows
+
+
+def sweep(args: argparse.Namespace) -> int:
+    base = load_scenario(args.scenario, args.set)
+    jobs = []
+    for n, (h, rho, mu) in enumerate(itertools.product(args.horizon, args.rho, args.mu), start=1):
+        jobs.append((with_mpc(base, horizon=h, rho_x=rho, rho_y=rho, mu=mu), n))
+    print(f"{'#':>3} {'rho':>5} {'mu':>5} {'h':>3} {'veh':>4} {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} "
+          f"{'RMS y':>7}   (m, ground truth, eq. 24)", flush=True)  # fmt: skip
+    with mp.get_context("spawn").Pool(max(1, min(args.jobs, len(jobs)))) as pool:
+        for number, _timing, rows in pool.imap(_sweep_one, jobs):
+            m = jobs[number - 1][0].mpc
+            for f in rows:
+                w = f.whole
+                print(f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {'V' + str(f.vehicle):>4} "
+                      f"{w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}", flush=True)  # fmt: skip
+    return 0
+
+
+def register(sub) -> None:  # noqa: ANN001 - argparse subparsers
+    p = sub.add_parser("run", help="fly a formation scenario in lockstep (one process, simulation time)")
+    add_run_arguments(p)
+    p.set_defaults(run=run)
+    p = sub.add_parser("formation", help="fly a formation scenario on live MAVLink vehicles")
+    add_formation_arguments(p)
+    p.set_defaults(run=formation)
+    p = sub.add_parser("sweep", help="the paper's Table 2/3 grid of rho, mu and horizon, in lockstep")
+    add_sweep_arguments(p)
+    p.set_defaults(run=sweep)
