@@ -32,6 +32,7 @@ CONNECT_TIMEOUT_S = 10.0
 TELEMETRY_TIMEOUT_S = 1.0
 RETRY_S = 1.0
 RESYNC_M = 1.0
+GROUND_HOLD_BELOW_M = 0.0
 SETUP_TIMEOUT_S = 30.0
 STREAMS_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
@@ -148,7 +149,7 @@ class FormationDaemon:
         self.bus.poll(now_s)
         for r in self.runners:
             self._tick_if_due(r, now_s)
-        self.done = all(r.phase == "done" for r in self.runners)
+        self.done = all(r.phase in ("done", "lost") for r in self.runners)
         return self.done
 
     def _enter(self, r: AgentRunner, phase: str, now_s: float) -> None:
@@ -174,7 +175,6 @@ class FormationDaemon:
                     c.set_message_interval(msg_id, hz)
                 self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
                          f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
-                r.hold_ned_m = r.shared()[:2] + (r.shared()[3],)  # type: ignore[assignment]
                 r.next_tick_ms = c.local.time_boot_ms
                 self._enter(r, "offboard", now_s)
             elif now_s - r.phase_since_s > CONNECT_TIMEOUT_S:
@@ -237,7 +237,7 @@ class FormationDaemon:
         if fresh:
             r.last_leader_time_us = leader.time_us
             self._tick_follower(r, leader, now_s)
-        elif r.client.local.time_boot_ms >= r.next_tick_ms:  # no mission yet, or holding: keep the stream
+        elif r.phase != "flying" and r.client.local.time_boot_ms >= r.next_tick_ms:  # before, holding, landing
             r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
             self._stream_hold(r, now_s)
             if r.phase == "holding" and now_s - r.phase_since_s >= self.scenario.duration_s - r.hold_mission_time_s:
@@ -249,6 +249,11 @@ class FormationDaemon:
         self.bus.publish(msg, now_s)
 
     def _stream_hold(self, r: AgentRunner, now_s: float) -> None:
+        """Before the mission, a setpoint just below where the vehicle stands (it stays down, armed);
+        when its leader is lost, the point where it was."""
+        if not r.started:
+            s = r.shared()
+            r.hold_ned_m = (s[0], s[1], s[3] + GROUND_HOLD_BELOW_M)
         if r.phase != "landing":
             r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
         self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)

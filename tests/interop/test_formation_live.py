@@ -1,0 +1,85 @@
+"""The formation daemon against a live `mavfleet sitl` fleet over UDP: one daemon, one process per agent,
+a vehicle that does not answer. Errors come from the fleet's recorded ground truth."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from formation.scenario import load_scenario
+from tests.interop.conftest import fleet_process
+from tools.formation_logs import errors_from_logs
+from tools.lockstep import run_lockstep
+
+SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
+PAPER = Path(__file__).parents[2] / "formation" / "scenarios" / "paper.toml"
+SPEED = 4.0
+
+
+def daemon(*args: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "tools.cli", "formation", *args]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+
+
+def finish(proc: subprocess.Popen, timeout_s: float) -> str:
+    try:
+        out, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        raise AssertionError(f"daemon did not finish in {timeout_s:.0f} s:\n{out}") from None
+    assert proc.returncode == 0, out
+    return out
+
+
+def test_one_daemon_flies_the_live_fleet(tmp_path: Path) -> None:
+    scenario = load_scenario(SHORT)
+    with fleet_process(tmp_path, "--scenario", str(SHORT), "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
+        out = finish(daemon(str(SHORT), "--record", str(tmp_path / "formation.mcap")), 60)
+    assert "vehicle 1 (udpin://0.0.0.0:14540): connected" in out
+    assert "all 2 vehicles ready, mission starts" in out
+    assert "vehicle 2: landed and disarmed" in out and "vehicle 1: landed and disarmed" in out
+    v2 = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "formation.mcap")[1]
+    assert v2.whole.rms_x_m < 0.06 and v2.whole.rms_y_m < 0.06, v2.whole
+    assert v2.whole.max_x_m < 0.25 and v2.whole.max_y_m < 0.25, v2.whole
+
+
+def test_one_process_per_agent_exchanging_plans_over_udp(tmp_path: Path) -> None:
+    scenario = load_scenario(SHORT)
+    with fleet_process(tmp_path, "--scenario", str(SHORT), "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
+        follower = daemon(str(SHORT), "--agents", "2", "--plan-port", "14950")
+        time.sleep(0.5)
+        leader = daemon(str(SHORT), "--agents", "1", "--plan-port", "14950", "--record", str(tmp_path / "f.mcap"))
+        out_leader, out_follower = finish(leader, 60), finish(follower, 60)
+    assert "vehicle 1: all 2 vehicles ready, mission starts" in out_leader
+    assert "vehicle 2" not in out_leader.replace("all 2 vehicles", "")  # the other process flies vehicle 2
+    assert "vehicle 2: landed and disarmed" in out_follower
+    v2 = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "f.mcap")[1]
+    assert v2.whole.rms_x_m < 0.08 and v2.whole.rms_y_m < 0.08, v2.whole
+
+
+def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
+    t0 = time.monotonic()
+    proc = daemon(str(SHORT), "--vehicles", "udpin://127.0.0.1:15998,udpin://127.0.0.1:15999")
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2, out
+    assert "vehicle 1 (udpin://127.0.0.1:15998): no answer within 10 s (missing HEARTBEAT" in out
+    assert time.monotonic() - t0 < 20
+
+
+@pytest.mark.slow
+def test_paper_mission_live_within_20_percent_of_lockstep(tmp_path: Path) -> None:
+    scenario = load_scenario(PAPER)
+    lock = run_lockstep(scenario).followers[1].whole
+    with fleet_process(tmp_path, "--scenario", str(PAPER), "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
+        finish(daemon(str(PAPER), "--record", str(tmp_path / "formation.mcap")), 200 / SPEED + 60)
+    live = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "formation.mcap")[1].whole
+    print(f"lockstep {lock}\nlive     {live}")
+    for a, b in ((live.rms_x_m, lock.rms_x_m), (live.rms_y_m, lock.rms_y_m)):
+        assert abs(a - b) <= 0.2 * b, (live, lock)

@@ -1,0 +1,69 @@
+"""Formation flights in lockstep: real JSBSim vehicles, their MAVLink endpoints, the daemon and CasADi solves,
+joined by in-memory links carrying MAVLink bytes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from formation.plans import HOLDING
+from formation.scenario import load_scenario
+from tools.lockstep import format_table, run_lockstep
+
+HERE = Path(__file__).parent / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return run_lockstep(load_scenario(HERE / "short.toml"))
+
+
+def test_two_vehicles_keep_formation_through_takeoff_transit_and_landing(short_run) -> None:  # noqa: ANN001
+    v2 = short_run.followers[1]
+    assert v2.vehicle == 2 and v2.leader == 1
+    assert v2.whole.rms_x_m < 0.05 and v2.whole.rms_y_m < 0.05, format_table(short_run)
+    assert v2.whole.max_x_m < 0.2 and v2.whole.max_y_m < 0.2, format_table(short_run)
+    assert any("vehicle 2: landed and disarmed" in line for line in short_run.log)
+    assert short_run.solver_failures == 0
+    table = format_table(short_run)
+    assert "V2     V1" in table and "max|err x|" in table
+
+
+def test_every_solved_plan_respects_the_bounds(short_run) -> None:  # noqa: ANN001
+    mpc = short_run.scenario.mpc
+    ticks = [t for t in short_run.ticks if t.vehicle == 2 and t.status & 2]
+    v = np.array([t.command_ne_m_s for t in ticks])
+    assert len(v) > 150
+    assert np.abs(v).max() <= mpc.v_max_m_s + 1e-6  # eq. (16)
+    assert np.abs(np.diff(v, axis=0)).max() <= mpc.a_max_m_s2 * mpc.ts_s + 1e-6  # eq. (17)
+
+
+def test_same_seed_same_message_stream_other_seed_differs(short_run) -> None:  # noqa: ANN001
+    again = run_lockstep(load_scenario(HERE / "short.toml"))
+    assert again.stream_sha256 == short_run.stream_sha256
+    other = run_lockstep(load_scenario(HERE / "short.toml", ["sim.seed=2"]))
+    assert other.stream_sha256 != short_run.stream_sha256
+
+
+def test_four_vehicles_in_a_vee() -> None:
+    result = run_lockstep(load_scenario(HERE / "vee.toml"))
+    rows = {f.vehicle: f for f in result.followers}
+    assert [rows[i].leader for i in (2, 3, 4)] == [1, 1, 2]
+    for i in (2, 3, 4):
+        assert rows[i].whole.rms_x_m < 0.06 and rows[i].whole.rms_y_m < 0.06, format_table(result)
+    assert sum("landed and disarmed" in line for line in result.log) == 4
+
+
+def test_followers_hold_when_their_leader_is_lost() -> None:
+    def cut_vehicle_1(now_s: float, clients) -> None:  # noqa: ANN001
+        if now_s > 25.0:  # mission time ~12 s: mid-transit
+            clients[1].link.receive = list  # the daemon hears nothing more from vehicle 1
+
+    result = run_lockstep(load_scenario(HERE / "short.toml"), fault=cut_vehicle_1)
+    assert any("vehicle 1 (memory://vehicle1): lost" in line for line in result.log), result.log
+    assert any("vehicle 2: leader 1 lost, holding position" in line for line in result.log), result.log
+    held = [t for t in result.ticks if t.vehicle == 2 and t.status & HOLDING]
+    assert not held or all(t.command_ne_m_s == (0.0, 0.0) for t in held)
+    assert any("vehicle 2: landed and disarmed" in line for line in result.log)

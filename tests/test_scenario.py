@@ -1,0 +1,82 @@
+"""Scenario files: the bundled paper mission parses; bad ones are refused naming the key, before anything flies."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from formation.scenario import ScenarioError, load_scenario, parse_scenario
+
+PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
+
+
+def paper_data() -> dict:
+    return tomllib.loads(PAPER.read_text())
+
+
+def test_paper_scenario_is_the_papers_mission() -> None:
+    s = load_scenario(PAPER)
+    assert s.duration_s == 180.0
+    assert [(v.id, v.leader, v.offset_m) for v in s.vehicles] == [(1, 0, (0.0, 0.0)), (2, 1, (2.0, 2.0))]
+    assert (s.mpc.rho_x, s.mpc.mu, s.mpc.horizon, s.mpc.v_max_m_s) == (3.8, 0.1, 20, 3.0)
+    windows = [(p.start_s, p.end_s) for p in s.reference.phases()]
+    assert windows[:9] == [
+        (0, 20),
+        (20, 30),
+        (30, 50),
+        (50, 70),
+        (70, 80),
+        (80, 100),
+        (100, 120),
+        (120, 135),
+        (135, 145),
+    ]
+    assert (160.0, 175.0) in windows
+    assert s.reference.sample(40.0)[0] == (10.0, 0.0, -5.0)  # halfway WP1 -> WP2 at 1 m/s
+    assert load_scenario("paper").source.endswith("paper.toml")  # bundled name
+
+
+def test_overrides_apply_and_are_checked() -> None:
+    s = load_scenario(PAPER, ["mpc.horizon=10", "mpc.rho_x=1.5", 'mpc.model="unicycle"'])
+    assert (s.mpc.horizon, s.mpc.rho_x, s.mpc.model) == (10, 1.5, "unicycle")
+    with pytest.raises(ScenarioError, match="mpc.horizon = 0: must be an integer >= 1"):
+        load_scenario(PAPER, ["mpc.horizon=0"])
+
+
+def _refused(edit, match: str) -> None:  # noqa: ANN001
+    data = paper_data()
+    edit(data)
+    with pytest.raises(ScenarioError, match=match):
+        parse_scenario(data, "paper.toml")
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda d: d["mpc"].update(horizn=10), r"paper.toml: mpc.horizn: unknown key"),
+        (lambda d: d.update(speed=3), r"paper.toml: speed: unknown key"),
+        (lambda d: d["vehicle"][1].update(leader=7), r"vehicle 2: leader = 7: no such vehicle"),
+        (lambda d: d["vehicle"][0].update(leader=2), r"the tree has a cycle 1 -> 2 -> 1"),
+        (lambda d: d["mpc"].update(horizon=0), r"mpc.horizon = 0: must be an integer >= 1"),
+        (lambda d: d["mpc"].update(v_max_m_s=-3.0), r"mpc.v_max_m_s = -3.0: .*min > max"),
+        (lambda d: d["mpc"].update(v_max_m_s=0.5), r"reference.leg\[1\]: speed 1.00 m/s exceeds mpc.v_max_m_s"),
+        (lambda d: d["vehicle"][1].update(start_ned_m=[0.3, 0.2]), r"vehicle 2: start_ned_m .* infeasible start"),
+        (lambda d: d["reference"]["leg"][1].update(to="WP9"), r"reference.leg\[1\].to = 'WP9': no such waypoint"),
+        (lambda d: d["reference"]["leg"][2].update(depart_s=40.0), r"leg 2 departs at 40.0 s, before leg 1 arrives"),
+        (lambda d: d["mpc"].update(model="bicycle"), r"mpc.model = 'bicycle'"),
+        (lambda d: d["sim"].update(noise="loud"), r"sim.noise = 'loud'"),
+    ],
+)
+def test_bad_scenarios_name_the_key(edit, match: str) -> None:  # noqa: ANN001
+    _refused(edit, match)
+
+
+def test_missing_and_broken_files(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        load_scenario(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mpc\nhorizon = 3")
+    with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
+        load_scenario(bad)
