@@ -99,5 +99,5 @@ class ReferenceAgent:
         return self.reference.heading(t_s)
 
     def setpoint(self, t_s: float):  # noqa: ANN201
-        """(position NED m, velocity NED m/s) of V0 at mission time t_s."""
-        return self.reference.sample(t_s)
+        """(position m, velocity m/s, acceleration m/s^2), NED, of V0 at mission time t_s."""
+        return self.reference.sample_full(t_s)

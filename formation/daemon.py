@@ -81,7 +81,7 @@ class AgentRunner:
     last_retry_s: float = -math.inf
     hold_ned_m: tuple[float, float, float] | None = None
     hold_mission_time_s: float = 0.0
-    config: tuple | None = None  # the agent's configuration this tick (x, y, theta, z, vx, vy, vz), shared frame
+    config: tuple | None = None  # the agent's configuration this tick (x, y, theta, z, v, a), shared frame
     next_config: tuple | None = None  # where its plan takes it by the next tick
     status: int = 0
     t0_ms: int | None = None  # vehicle time of mission start (V1's agents only)
@@ -94,9 +94,9 @@ class AgentRunner:
 
     # -- frames ---------------------------------------------------------------------------------
     def shared(self) -> tuple[float, float, float, float, float, float, float]:
-        """x, y, theta, z, vx, vy, vz in the shared frame."""
+        """x, y, theta, z, vx, vy, vz, ax, ay, az in the shared frame (acceleration not measured: 0)."""
         p, v, o = self.client.local.position_ned_m, self.client.local.velocity_ned_m_s, self.offset_ned_m
-        return (p[0] + o[0], p[1] + o[1], self.client.local.yaw_rad, p[2] + o[2], v[0], v[1], v[2])
+        return (p[0] + o[0], p[1] + o[1], self.client.local.yaw_rad, p[2] + o[2], v[0], v[1], v[2], 0.0, 0.0, 0.0)
 
     def to_local(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         o = self.offset_ned_m
@@ -286,10 +286,10 @@ class FormationDaemon:
             self._land(r, now_s)
         if r.phase == "flying":
             r.status = READY | FLYING
-            pos, vel = agent.setpoint(t)
+            pos, vel, acc = agent.setpoint(t)
             yaw = math.nan if self.scenario.mpc.model == "holonomic" else agent.heading(t)
-            r.client.position_velocity(r.to_local(pos), vel, yaw)
-            r.config = (pos[0], pos[1], agent.heading(t), pos[2], *vel)
+            r.client.position_velocity(r.to_local(pos), vel, yaw, acc)
+            r.config = (pos[0], pos[1], agent.heading(t), pos[2], *vel, *acc)
             self._log_tick(r, (pos[0] - r.shared()[0], pos[1] - r.shared()[1]), vel[:2], 0.0)
         r.ticks += 1
         self._publish(r, agent.plan(t), now_s)
@@ -328,10 +328,11 @@ class FormationDaemon:
         vn, ve = move.velocity_ne_m_s
         if self.scenario.follower_setpoint == "plan":
             z, vz = leader.state[3], leader.state[6]
+            acc = leader.state[7:10]  # the leader's feed-forward, so both vehicles' loops see the same manoeuvre
             r.client.position_velocity(
-                r.to_local((q[0], q[1], z)), (vn, ve, vz), q[2] if move.yaw_rad == move.yaw_rad else math.nan
+                r.to_local((q[0], q[1], z)), (vn, ve, vz), q[2] if move.yaw_rad == move.yaw_rad else math.nan, acc
             )
-            r.config = (q[0], q[1], q[2], z, vn, ve, vz)
+            r.config = (q[0], q[1], q[2], z, vn, ve, vz, *acc)
             r.next_config = advance(r.config, move.plan[0], self.scenario.mpc.model)
         else:
             vz = leader.state[6] + self.scenario.altitude_gain_1_s * (leader.state[3] - own[3])

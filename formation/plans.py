@@ -2,8 +2,8 @@
 
 An agent publishes one PlanMessage per tick, from its vehicle's companion-computer component
 (sysid = the vehicle's, compid 191), so any MAVLink tool can see the exchange. The floats are
-[status, mission time s, x, y, theta, z, vx, vy, vz, n, plan...] in the shared frame (NED m,
-m/s, rad); a plan that does not fit one message's 58 floats is split over several with the
+[status, mission time s, x, y, theta, z, vx, vy, vz, ax, ay, az, n, plan...] in the shared
+frame (NED m, m/s, m/s^2, rad); a plan that does not fit one message's 58 floats is split over several with the
 same time_usec, named fplan0, fplan1, ...
 
 Buses: `LocalPlanBus` for agents in one process (still through the encoded bytes, so the
@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 FLOATS_PER_MESSAGE = 58
-HEADER = 10
+HEADER = 13
 PLAN_BASE_PORT = 14900
 
 READY = 1  # armed, in OFFBOARD, streaming: may start the mission
@@ -41,7 +41,7 @@ class PlanMessage:
     time_us: int
     status: int
     mission_time_s: float  # NaN before the mission starts
-    state: tuple[float, ...]  # x, y, theta, z, vx, vy, vz
+    state: tuple[float, ...]  # x, y, theta, z, vx, vy, vz, ax, ay, az
     plan: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
     def floats(self) -> list[float]:
@@ -98,7 +98,7 @@ class PlanDecoder:
             time_us=m.time_usec,
             status=int(values[0]),
             mission_time_s=values[1],
-            state=tuple(values[2:9]),
+            state=tuple(values[2 : HEADER - 1]),
             plan=np.asarray(values[HEADER:], dtype=float).reshape(-1, 2),
         )
 

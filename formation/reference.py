@@ -40,8 +40,15 @@ class Phase:
 class Reference:
     """Position and velocity of the virtual leader V0 at any mission time."""
 
-    def __init__(self, start_ned_m: tuple[float, float, float], legs: list[Leg], end_s: float | None = None) -> None:
+    def __init__(
+        self,
+        start_ned_m: tuple[float, float, float],
+        legs: list[Leg],
+        end_s: float | None = None,
+        blend_s: float = 0.0,
+    ) -> None:
         self.start = tuple(start_ned_m)
+        self.blend_s = float(blend_s)
         self.legs = list(legs)
         last = self.legs[-1].arrive_s if self.legs else 0.0
         self.end_s = last if end_s is None else float(end_s)
@@ -49,6 +56,8 @@ class Reference:
             raise ValueError(f"end_s = {end_s!r}: must be at or after the last arrival ({last} s)")
         previous_end = -math.inf
         for i, leg in enumerate(self.legs):
+            if not 0.0 <= self.blend_s <= (leg.arrive_s - leg.depart_s) / 2:
+                raise ValueError(f"blend_s = {blend_s!r}: must be in [0, half the shortest leg] (leg {i})")
             if leg.depart_s < previous_end:
                 raise ValueError(f"leg {i} departs at {leg.depart_s} s, before leg {i - 1} arrives ({previous_end} s)")
             previous_end = leg.arrive_s
@@ -60,19 +69,28 @@ class Reference:
 
     def sample(self, t_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """(position NED m, velocity NED m/s) at mission time t_s; holds before, between and after legs."""
+        pos, vel, _ = self.sample_full(t_s)
+        return pos, vel
+
+    def sample_full(self, t_s: float):  # noqa: ANN201
+        """(position m, velocity m/s, acceleration m/s^2), NED, at mission time t_s.
+
+        With blend_s = 0 a leg is a ramp at constant speed (the paper's legs); with blend_s > 0
+        the speed rises and falls linearly over blend_s at each end (same departure and arrival).
+        """
+        zero = (0.0, 0.0, 0.0)
         here = self.start
         for i, leg in enumerate(self.legs):
             origin = self._points[i]
             if t_s < leg.depart_s:
-                return origin, (0.0, 0.0, 0.0)
+                return origin, zero, zero
             if t_s < leg.arrive_s:
-                span = leg.arrive_s - leg.depart_s
-                f = (t_s - leg.depart_s) / span
-                pos = tuple(o + f * (e - o) for o, e in zip(origin, leg.to_ned_m))
-                vel = tuple((e - o) / span for o, e in zip(origin, leg.to_ned_m))
-                return pos, vel  # type: ignore[return-value]
+                f, df, ddf = _profile(t_s - leg.depart_s, leg.arrive_s - leg.depart_s, self.blend_s)
+                delta = [e - o for o, e in zip(origin, leg.to_ned_m)]
+                pos = tuple(o + f * d for o, d in zip(origin, delta))
+                return pos, tuple(df * d for d in delta), tuple(ddf * d for d in delta)
             here = leg.to_ned_m
-        return here, (0.0, 0.0, 0.0)
+        return here, zero, zero
 
     def plan(self, t_s: float, horizon: int, ts_s: float) -> list[tuple[float, float]]:
         """V0's moves over the horizon: horizontal displacement (N, E m) in each of the next Ts."""
@@ -109,8 +127,22 @@ class Reference:
     def max_speed_m_s(self) -> float:
         return max(
             (
-                math.dist(self._points[i], leg.to_ned_m) / (leg.arrive_s - leg.depart_s)
+                math.dist(self._points[i], leg.to_ned_m) / (leg.arrive_s - leg.depart_s - self.blend_s)
                 for i, leg in enumerate(self.legs)
             ),
             default=0.0,
         )
+
+
+def _profile(t: float, span: float, blend: float) -> tuple[float, float, float]:
+    """Fraction of a leg flown at time t into it, and its first and second derivatives (1/s, 1/s^2)."""
+    if blend <= 0.0:
+        return t / span, 1.0 / span, 0.0
+    v = 1.0 / (span - blend)  # cruise rate; the blends accelerate at v / blend
+    a = v / blend
+    if t < blend:
+        return 0.5 * a * t * t, a * t, a
+    if t < span - blend:
+        return 0.5 * a * blend * blend + v * (t - blend), v, 0.0
+    r = span - t
+    return 1.0 - 0.5 * a * r * r, a * r, -a

@@ -149,7 +149,7 @@ def check_feasible(s: Scenario) -> None:
     ref = s.reference
     for i, leg in enumerate(ref.legs):
         start = ref.start if i == 0 else ref.legs[i - 1].to_ned_m
-        speed = math.dist(start, leg.to_ned_m) / (leg.arrive_s - leg.depart_s)
+        speed = math.dist(start, leg.to_ned_m) / (leg.arrive_s - leg.depart_s - ref.blend_s)
         if speed > s.mpc.v_max_m_s:
             raise ValueError(
                 f"reference.leg[{i}]: speed {speed:.2f} m/s exceeds mpc.v_max_m_s = {s.mpc.v_max_m_s}: infeasible"
@@ -171,7 +171,7 @@ DAEMON_KEYS = {"altitude_gain_1_s", "leader_timeout_s", "follower_setpoint"}
 VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
 MPC_KEYS = {f.name for f in fields(MpcConfig)}
 SIM_KEYS = {f.name for f in fields(SimSpec)}
-REFERENCE_KEYS = {"start_ned_m", "waypoints", "leg", "end_s"}
+REFERENCE_KEYS = {"start_ned_m", "waypoints", "leg", "end_s", "blend_s"}
 LEG_KEYS = {"to", "depart_s", "arrive_s", "name"}
 
 
@@ -210,7 +210,7 @@ def _reference(table: dict) -> Reference:
         raise ValueError("reference.leg: the reference needs at least one leg")
     start = _point3(table.get("start_ned_m", [0.0, 0.0, 0.0]), "reference.start_ned_m")
     try:
-        return Reference(start, legs, table.get("end_s"))
+        return Reference(start, legs, table.get("end_s"), float(table.get("blend_s", 0.0)))
     except ValueError as exc:
         raise ValueError(f"reference.leg: {exc}") from None
 

@@ -186,13 +186,16 @@ class VehicleClient:
     def land(self) -> None:
         self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
 
-    def position_velocity(self, pos_ned_m, vel_ned_m_s, yaw_rad: float) -> None:  # noqa: ANN001
-        """Position with velocity feed-forward in the vehicle's local NED frame; yaw NaN = keep heading."""
-        mask = IGNORE_ACCELERATION | IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
+    def position_velocity(self, pos_ned_m, vel_ned_m_s, yaw_rad: float, acc_ned_m_s2=None) -> None:  # noqa: ANN001
+        """Position with velocity (and acceleration) feed-forward, vehicle's local NED; yaw NaN = keep heading."""
+        mask = IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
+        if acc_ned_m_s2 is None:
+            mask |= IGNORE_ACCELERATION
+            acc_ned_m_s2 = (0.0, 0.0, 0.0)
         self._send(
             M.MAVLink_set_position_target_local_ned_message(
                 self.local.time_boot_ms, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask,
-                *pos_ned_m, *vel_ned_m_s, 0.0, 0.0, 0.0, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
+                *pos_ned_m, *vel_ned_m_s, *acc_ned_m_s2, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
             )
         )  # fmt: skip
 

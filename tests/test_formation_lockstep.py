@@ -67,3 +67,11 @@ def test_followers_hold_when_their_leader_is_lost() -> None:
     held = [t for t in result.ticks if t.vehicle == 2 and t.status & HOLDING]
     assert not held or all(t.command_ne_m_s == (0.0, 0.0) for t in held)
     assert any("vehicle 2: landed and disarmed" in line for line in result.log)
+
+
+def test_unicycle_model_flies_the_same_scenario() -> None:
+    result = run_lockstep(load_scenario(HERE / "short.toml", ['mpc.model="unicycle"']))
+    v2 = result.followers[1]
+    assert result.solver_failures == 0
+    assert v2.whole.rms_x_m < 0.06 and v2.whole.rms_y_m < 0.06, format_table(result)
+    assert any("vehicle 2: landed and disarmed" in line for line in result.log)
