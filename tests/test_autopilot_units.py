@@ -8,9 +8,11 @@ import pytest
 
 from autopilot import Autopilot, ParameterError, ParameterStore
 from autopilot.control.mixer import Mixer
-from autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate
+from autopilot.estimator.attitude import AttitudeEstimator
+from autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate, yaw_from_quat
 from autopilot.trajectory import LineTrajectory
 from sitl import load_airframe
+from sitl.sensors import EARTH_FIELD_NED_GAUSS
 from tools.sim_vehicle import geometry_from_airframe
 
 
@@ -102,3 +104,13 @@ def test_zero_length_trajectory_is_done_at_once() -> None:
     traj = LineTrajectory((1.0, 2.0, -5.0), (1.0, 2.0, -5.0), math.inf, math.inf, 3.0)
     assert traj.duration == 0.0 and traj.done(3.0)
     assert traj.sample(4.0) == ((1.0, 2.0, -5.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def test_magnetometer_pulls_a_wrong_heading_estimate_back() -> None:
+    """Regression: the yaw correction had the wrong sign, so heading errors grew (a slow toilet bowl)."""
+    field = EARTH_FIELD_NED_GAUSS
+    est = AttitudeEstimator(declination_rad=math.atan2(field[1], field[0]))
+    est.q, est.initialized = quat_from_euler(0.0, 0.0, math.radians(10.0)), True
+    for _ in range(250 * 60):  # 60 s at rest, level, heading north
+        est.update((0.0, 0.0, 0.0), (0.0, 0.0, -9.80665), field, 0.004)
+    assert abs(math.degrees(yaw_from_quat(est.q))) < 0.5

@@ -69,7 +69,7 @@ class AttitudeEstimator:
             m = rotate(q, mag)
             yaw_err = math.atan2(m[1], m[0]) - self.declination_rad
             yaw_err = (yaw_err + math.pi) % (2 * math.pi) - math.pi
-            cb = rotate_inv(q, (0.0, 0.0, self.kp_mag * yaw_err))
+            cb = rotate_inv(q, (0.0, 0.0, -self.kp_mag * yaw_err))  # turn the estimate back by the error
             ex, ey, ez = ex + cb[0], ey + cb[1], ez + cb[2]
         self._imu_dt = dt
         b = self.gyro_bias
