@@ -128,7 +128,7 @@ def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicl
     sim = SimVehicle(
         cfg.airframe,
         home=cfg.vehicle_home(instance),
-        seed=cfg.seed * 1000 + instance,
+        seed=cfg.seed * 1000 + cfg.sysid(instance),  # as lockstep runs seed vehicle id i: same noise
         params=cfg.params or None,
         trace=False,
     )
@@ -356,7 +356,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--home", type=GeodeticPoint.parse, default=DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
     ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
     ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=None, help="noise seed (default 0, or the scenario's sim.seed)")
     ap.add_argument(
         "--scenario",
         default=None,
@@ -378,9 +378,10 @@ def run(args: argparse.Namespace) -> int:
         if not sep:
             raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
         params[name] = float(value)
-    count, home, layout = args.count, args.home, ()
+    count, home, layout, seed = args.count, args.home, (), args.seed
     if args.scenario:
-        count, home, layout = scenario_layout(args.scenario)
+        count, home, layout, scenario_seed = scenario_layout(args.scenario)
+        seed = scenario_seed if seed is None else seed
     cfg = FleetConfig(
         count=count,
         layout_ned_m=layout,
@@ -390,7 +391,7 @@ def run(args: argparse.Namespace) -> int:
         home=home,
         first_instance=args.first_instance,
         tcp_base=args.tcp,
-        seed=args.seed,
+        seed=seed or 0,
         workers=args.workers,
         record=args.record,
         params=params,
@@ -398,14 +399,14 @@ def run(args: argparse.Namespace) -> int:
     return run_fleet(cfg, args.duration)
 
 
-def scenario_layout(path: str) -> tuple[int, GeodeticPoint, tuple[tuple[float, float], ...]]:
-    """Count, home and starting places of a formation scenario's vehicles (ids must be 1..N)."""
+def scenario_layout(path: str) -> tuple[int, GeodeticPoint, tuple[tuple[float, float], ...], int]:
+    """Count, home, starting places and noise seed of a formation scenario's vehicles (ids must be 1..N)."""
     scenario = load_scenario(path)
     ids = sorted(v.id for v in scenario.vehicles)
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"--scenario {path}: vehicle ids must be 1..N to map onto instances, got {ids}")
     layout = tuple(scenario.vehicle(i).start_ned_m for i in ids)
-    return len(ids), scenario.origin, layout
+    return len(ids), scenario.origin, layout, scenario.sim.seed
 
 
 __all__ = ["FleetConfig", "run_fleet"]
