@@ -75,3 +75,33 @@ def test_unicycle_model_flies_the_same_scenario() -> None:
     assert result.solver_failures == 0
     assert v2.whole.rms_x_m < 0.06 and v2.whole.rms_y_m < 0.06, format_table(result)
     assert any("vehicle 2: landed and disarmed" in line for line in result.log)
+
+
+def test_mavfleet_run_prints_table_2_and_records_the_flight(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from logs import read_messages
+
+    log = tmp_path / "run.mcap"
+    out = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "run", str(HERE / "short.toml"), "--record", str(log), "--quiet"],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert "max|err x|" in out and "     V2     V1" in out and "message stream sha256" in out
+    topics = {m.topic for m in read_messages(log)}
+    assert {"/formation/vehicle1", "/formation/vehicle2", "/vehicle1/state", "/vehicle2/state"} <= topics
+    assert "/vehicle2/mavlink/api/in" in topics and "/vehicle2/mavlink/api/out" in topics
+    ticks = [m.json() for m in read_messages(log) if m.topic == "/formation/vehicle2"]
+    assert ticks and all(t["time_us"] > 0 for t in ticks)
+
+
+def test_bad_scenario_is_refused_before_anything_flies(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text((HERE / "short.toml").read_text().replace("leader = 1", "leader = 2"))
+    done = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(bad)], capture_output=True, text=True)
+    assert done.returncode == 2
+    assert "bad.toml: vehicle 2: leader = 2: a vehicle cannot lead itself" in done.stderr

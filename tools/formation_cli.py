@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import itertools
-import multiprocessing as mp
 import os
 
 from formation.daemon import TickRecord
 from formation.live import run_live
-from formation.scenario import Scenario, load_scenario, with_mpc
+from formation.scenario import Scenario, load_scenario
 from logs import McapRecorder
-from tools.lockstep import format_table, run_lockstep
+from tools.formation_logs import errors_from_logs
+from tools.lockstep import format_rows, format_table, run_lockstep
+from tools.sweep import run_grid
 
 
 def _ids(text: str) -> list[int]:
@@ -102,27 +102,30 @@ def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
 
 
-def _sweep_one(job: tuple[Scenario, int]) -> tuple[int, str, list]:
-    scenario, number = job
-    result = run_lockstep(scenario)
-    rows = [f for f in result.followers if f.leader != 0]
-    return number, format_table(result, phases=False).splitlines()[-1], rows
-
-
 def sweep(args: argparse.Namespace) -> int:
     base = load_scenario(args.scenario, args.set)
-    jobs = []
-    for n, (h, rho, mu) in enumerate(itertools.product(args.horizon, args.rho, args.mu), start=1):
-        jobs.append((with_mpc(base, horizon=h, rho_x=rho, rho_y=rho, mu=mu), n))
     print(f"{'#':>3} {'rho':>5} {'mu':>5} {'h':>3} {'veh':>4} {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} "
           f"{'RMS y':>7}   (m, ground truth, eq. 24)", flush=True)  # fmt: skip
-    with mp.get_context("spawn").Pool(max(1, min(args.jobs, len(jobs)))) as pool:
-        for number, _timing, rows in pool.imap(_sweep_one, jobs):
-            m = jobs[number - 1][0].mpc
-            for f in rows:
-                w = f.whole
-                print(f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {'V' + str(f.vehicle):>4} "
-                      f"{w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}", flush=True)  # fmt: skip
+    for number, m, rows in run_grid(base, args.rho, args.mu, args.horizon, args.jobs):
+        for f in rows:
+            w = f.whole
+            print(f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {'V' + str(f.vehicle):>4} "
+                  f"{w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}", flush=True)  # fmt: skip
+    return 0
+
+
+# -- mavfleet analyze ---------------------------------------------------------------------------
+def add_analyze_arguments(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("scenario", help="the scenario that was flown")
+    ap.add_argument("--fleet", required=True, metavar="FLEET.mcap", help="mavfleet sitl --record (ground truth)")
+    ap.add_argument("--formation", required=True, metavar="FORMATION.mcap", help="mavfleet formation --record")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+
+
+def analyze(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario, args.set)
+    rows = errors_from_logs(scenario, args.fleet, args.formation)
+    print(format_rows(scenario, rows))
     return 0
 
 
@@ -133,6 +136,9 @@ def register(sub) -> None:  # noqa: ANN001 - argparse subparsers
     p = sub.add_parser("formation", help="fly a formation scenario on live MAVLink vehicles")
     add_formation_arguments(p)
     p.set_defaults(run=formation)
+    p = sub.add_parser("analyze", help="Table 2 of a live flight from the fleet's and the daemon's MCAP logs")
+    add_analyze_arguments(p)
+    p.set_defaults(run=analyze)
     p = sub.add_parser("sweep", help="the paper's Table 2/3 grid of rho, mu and horizon, in lockstep")
     add_sweep_arguments(p)
     p.set_defaults(run=sweep)

@@ -178,14 +178,14 @@ def follower_errors(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.nd
     return out
 
 
-def format_table(result: RunResult, phases: bool = True) -> str:
+def format_rows(scenario: Scenario, followers: list[FollowerResult], phases: bool = True) -> str:
     """The paper's Table 2 row for each vehicle (rho, mu, h, max |error| and RMS along x and y), then per phase."""
-    m = result.scenario.mpc
+    m = scenario.mpc
     lines = [
         f"{'vehicle':>7} {'leader':>6} {'rho_x':>5} {'rho_y':>5} {'mu':>5} {'h':>3} "
         f"{'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}   (m, ground truth, eq. 24)"
     ]
-    for f in result.followers:
+    for f in followers:
         w = f.whole
         leader = "V0" if f.leader == 0 else f"V{f.leader}"
         lines.append(
@@ -193,16 +193,21 @@ def format_table(result: RunResult, phases: bool = True) -> str:
             f"{w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}"
         )
     if phases:
-        for f in result.followers:
+        for f in followers:
             lines.append(f"\nV{f.vehicle} per phase    {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}")
             for p in f.phases:
                 lines.append(
                     f"  {p.name:<15} {p.max_x_m:10.3f} {p.rms_x_m:7.3f} {p.max_y_m:10.3f} {p.rms_y_m:7.3f}"
                     f"   {p.start_s:5.0f}-{p.end_s:<5.0f}s"
                 )
-    lines.append(
-        f"\n{result.sim_s:.0f} s simulated in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
-        f"{len(result.solve_ms)} MPC solves, median {np.median(result.solve_ms) if result.solve_ms else 0:.3f} ms, "
-        f"{result.solver_failures} solver failures"
-    )
     return "\n".join(lines)
+
+
+def format_table(result: RunResult, phases: bool = True) -> str:
+    """format_rows for a lockstep run, with its wall time and solver figures."""
+    solve = np.median(result.solve_ms) if result.solve_ms else 0.0
+    return (
+        format_rows(result.scenario, result.followers, phases)
+        + f"\n\n{result.sim_s:.0f} s simulated in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
+        f"{len(result.solve_ms)} MPC solves, median {solve:.3f} ms, {result.solver_failures} solver failures"
+    )

@@ -48,6 +48,12 @@ def test_one_daemon_flies_the_live_fleet(tmp_path: Path) -> None:
     v2 = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "formation.mcap")[1]
     assert v2.whole.rms_x_m < 0.06 and v2.whole.rms_y_m < 0.06, v2.whole
     assert v2.whole.max_x_m < 0.25 and v2.whole.max_y_m < 0.25, v2.whole
+    table = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "analyze", str(SHORT), "--fleet", str(tmp_path / "fleet.mcap"),
+         "--formation", str(tmp_path / "formation.mcap")],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert f"{v2.whole.rms_x_m:7.3f}" in table.splitlines()[2]  # the V2 row of Table 2
 
 
 def test_one_process_per_agent_exchanging_plans_over_udp(tmp_path: Path) -> None:
