@@ -35,18 +35,19 @@ def errors_from_logs(scenario: Scenario, fleet_log: str | Path, formation_log: s
     t0_us = mission_start_us(formation_log, root)
     frame = LocalTangentPlane(scenario.origin)
     topics = {state_topic(v.id): v.id for v in scenario.vehicles}
-    raw: dict[int, list[tuple[float, float, float]]] = {v.id: [] for v in scenario.vehicles}
+    raw: dict[int, list[tuple[float, float, float, float]]] = {v.id: [] for v in scenario.vehicles}
     for m in read_messages(fleet_log):
         vid = topics.get(m.topic)
         if vid is not None:
             s = m.json()
             n, e, _ = frame.to_ned(s["lat_deg"], s["lon_deg"], s["alt_m"])
-            raw[vid].append(((s["time_us"] - t0_us) * 1e-6, n, e))
+            raw[vid].append(((s["time_us"] - t0_us) * 1e-6, n, e, s["euler_rad"][2]))
     t = np.arange(0.0, scenario.duration_s + 1e-9, SAMPLE_PERIOD_S)
     tracks = {}
     for vid, rows in raw.items():
         a = np.asarray(rows)
         if not len(a) or a[0, 0] > 0 or a[-1, 0] < scenario.duration_s:
             raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the mission")
-        tracks[vid] = np.column_stack([np.interp(t, a[:, 0], a[:, 1]), np.interp(t, a[:, 0], a[:, 2])])
+        yaw = np.unwrap(a[:, 3])
+        tracks[vid] = np.column_stack([np.interp(t, a[:, 0], a[:, k]) for k in (1, 2)] + [np.interp(t, a[:, 0], yaw)])
     return follower_errors(scenario, t, tracks)

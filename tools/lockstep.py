@@ -19,7 +19,7 @@ from autopilot.mavlink import MemoryLink
 from formation.daemon import FormationDaemon, TickRecord
 from formation.scenario import Scenario
 from formation.vehicle_client import VehicleClient
-from logs.formation_errors import ErrorStats, error_stats, formation_error
+from logs.formation_errors import ErrorStats, error_stats, formation_error, formation_error_in_follower_frame
 from logs.geodesy import LocalTangentPlane
 from sitl import NoiseConfig, WindConfig
 from tools.mavlink_vehicle import MavlinkVehicle, write_record
@@ -132,7 +132,7 @@ def run_lockstep(
     frame = LocalTangentPlane(scenario.origin)
     root = next(r for r in daemon.runners if r.spec.leader == 0)
     t_us: list[int] = []
-    tracks: dict[int, list[tuple[float, float]]] = {v.sysid: [] for v in vehicles}
+    tracks: dict[int, list[tuple[float, float, float]]] = {v.sysid: [] for v in vehicles}  # N, E m, yaw rad
     limit_s = scenario.duration_s + END_MARGIN_S + 60.0
     wall0 = time.perf_counter()
     k = 0
@@ -148,7 +148,7 @@ def run_lockstep(
             t_us.append(vehicles[0].vehicle.sim.time_us)
             for v in vehicles:
                 tr = v.vehicle.sim.truth()
-                tracks[v.sysid].append(frame.to_ned(tr.lat_deg, tr.lon_deg, tr.alt_m)[:2])
+                tracks[v.sysid].append((*frame.to_ned(tr.lat_deg, tr.lon_deg, tr.alt_m)[:2], tr.euler_rad[2]))
         if now_s > limit_s:
             raise RunError(f"the formation did not finish within {limit_s:.0f} s of simulation time: "
                            + "; ".join(f"vehicle {r.spec.id} {r.phase}" for r in daemon.runners))  # fmt: skip
@@ -163,7 +163,10 @@ def run_lockstep(
 
 
 def follower_errors(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> list[FollowerResult]:
-    """Table 2 rows for every vehicle, over the mission [0, end] and per phase; V1 against V0."""
+    """Table 2 rows for every vehicle, over the mission [0, end] and per phase; V1 against V0.
+
+    tracks: per vehicle, true (north m, east m, yaw rad) at each t_s.
+    """
     phases = scenario.reference.phases()
     out = []
     for spec in scenario.order():
@@ -171,7 +174,10 @@ def follower_errors(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.nd
             leader = np.asarray([scenario.reference.sample(t)[0][:2] for t in t_s])
         else:
             leader = tracks[spec.leader]
-        e = formation_error(leader, tracks[spec.id], spec.offset_m)
+        if scenario.mpc.model == "unicycle":  # d is set in the follower's frame, eq. (7)
+            e = formation_error_in_follower_frame(leader, tracks[spec.id], spec.offset_m)
+        else:
+            e = formation_error(leader, tracks[spec.id], spec.offset_m)
         whole = error_stats("whole flight", t_s, e, 0.0, scenario.duration_s)
         per_phase = [error_stats(p.name, t_s, e, p.start_s, p.end_s) for p in phases]
         out.append(FollowerResult(spec.id, spec.leader, whole, per_phase, t_s, e))
@@ -181,9 +187,10 @@ def follower_errors(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.nd
 def format_rows(scenario: Scenario, followers: list[FollowerResult], phases: bool = True) -> str:
     """The paper's Table 2 row for each vehicle (rho, mu, h, max |error| and RMS along x and y), then per phase."""
     m = scenario.mpc
+    what = "eq. 24" if m.model == "holonomic" else "eq. 7 - d, x ahead and y right of the follower"
     lines = [
         f"{'vehicle':>7} {'leader':>6} {'rho_x':>5} {'rho_y':>5} {'mu':>5} {'h':>3} "
-        f"{'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}   (m, ground truth, eq. 24)"
+        f"{'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}   (m, ground truth, {what})"
     ]
     for f in followers:
         w = f.whole
