@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from formation.mpc_config import MpcConfig
+from formation.plan_keeper import PlanKeeper
 
 
 class HolonomicMpc:
@@ -65,36 +66,16 @@ class HolonomicMpc:
             ubg=du,
         )
         self.function = ca.Function("holonomic_mpc", [packed], [sol["x"], sol["f"]], ["packed"], ["u", "cost"])
-        self._umax, self._du = umax, du
-        self._warm = np.zeros(2 * p)
-        self.last_plan = np.zeros(2 * p)
-        self.failures = 0
+        self.plans = PlanKeeper(p, (umax, umax), (du, du))
+
+    @property
+    def failures(self) -> int:
+        return self.plans.failures
 
     def solve(self, d: np.ndarray, d_ref: np.ndarray, leader_plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The optimal displacement plan (p x 2, m per Ts) and its first move is what the agent applies.
+        """The optimal displacement plan (p x 2, m per Ts); its first move is what the agent applies.
 
         A failed or non-finite solve falls back to the previous plan shifted by one step.
         """
-        p = self.cfg.horizon
-        packed = np.concatenate([d, d_ref, u_prev, np.asarray(leader_plan).reshape(-1), self._warm])
-        u, _cost = self.function(packed)
-        u = np.asarray(u).reshape(-1)
-        if not self._feasible(u, u_prev):
-            self.failures += 1
-            u = shift(self.last_plan)
-        self.last_plan = u
-        self._warm = shift(u)
-        return u.reshape(p, 2)
-
-    def _feasible(self, u: np.ndarray, u_prev: np.ndarray, tol: float = 1e-6) -> bool:
-        """A solution is usable when it is finite and within the bounds of eqs. (16)-(17)."""
-        if not np.all(np.isfinite(u)) or np.abs(u).max() > self._umax + tol:
-            return False
-        increments = np.diff(np.concatenate([u_prev, u]).reshape(-1, 2), axis=0)
-        return bool(np.abs(increments).max() <= self._du + tol)
-
-
-def shift(plan: np.ndarray) -> np.ndarray:
-    """A plan one step later: drop the first move, repeat the last (the warm start and the fallback)."""
-    flat = np.asarray(plan).reshape(-1)
-    return np.concatenate([flat[2:], flat[-2:]])
+        packed = np.concatenate([d, d_ref, u_prev, np.asarray(leader_plan).reshape(-1), self.plans.warm])
+        return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)

@@ -19,8 +19,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from formation.holonomic_mpc import shift
 from formation.mpc_config import MpcConfig
+from formation.plan_keeper import PlanKeeper
 
 N_PAR = 3 + 3 + 3 + 2  # own q, leader q, d_ref, u_prev; then the leader plan (2p)
 
@@ -73,27 +73,16 @@ class UnicycleMpc:
         u_new = u0 + sol["x"]
         _, _, cost = gn(u_new, mx_par)
         self.function = ca.Function("unicycle_rti", [packed], [u_new, cost], ["packed"], ["u", "cost"])
-        self._umax, self._dumax = umax, dumax
-        self._warm = np.zeros(2 * p)
-        self.last_plan = np.zeros(2 * p)
-        self.failures = 0
+        self.plans = PlanKeeper(
+            p, (cfg.u_max_m, cfg.w_max_rad_s * cfg.ts_s), (cfg.du_max_m, cfg.alpha_max_rad_s2 * cfg.ts_s**2)
+        )
+
+    @property
+    def failures(self) -> int:
+        return self.plans.failures
 
     def solve(self, own, leader, d_ref, leader_plan, u_prev) -> np.ndarray:  # noqa: ANN001
         """The plan (p x 2: v Ts in m, omega Ts in rad); a failed solve falls back to the shifted previous plan."""
-        p = self.cfg.horizon
-        packed = np.concatenate(
-            [own, leader, d_ref, u_prev, np.asarray(leader_plan, dtype=float).reshape(-1), self._warm]
-        )
-        u = np.asarray(self.function(packed)[0]).reshape(-1)
-        if not self._feasible(u, np.asarray(u_prev, dtype=float)):
-            self.failures += 1
-            u = shift(self.last_plan)
-        self.last_plan = u
-        self._warm = shift(u)
-        return u.reshape(p, 2)
-
-    def _feasible(self, u: np.ndarray, u_prev: np.ndarray, tol: float = 1e-6) -> bool:
-        if not np.all(np.isfinite(u)) or np.any(np.abs(u) > self._umax + tol):
-            return False
-        increments = np.diff(np.concatenate([u_prev, u]).reshape(-1, 2), axis=0).reshape(-1)
-        return bool(np.all(np.abs(increments) <= self._dumax + tol))
+        lead = np.asarray(leader_plan, dtype=float).reshape(-1)
+        packed = np.concatenate([own, leader, d_ref, u_prev, lead, self.plans.warm])
+        return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)

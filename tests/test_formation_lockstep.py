@@ -57,7 +57,7 @@ def test_four_vehicles_in_a_vee() -> None:
 
 
 def test_followers_hold_when_their_leader_is_lost() -> None:
-    def cut_vehicle_1(now_s: float, clients) -> None:  # noqa: ANN001
+    def cut_vehicle_1(now_s: float, clients, daemon) -> None:  # noqa: ANN001, ARG001
         if now_s > 25.0:  # mission time ~12 s: mid-transit
             clients[1].link.receive = list  # the daemon hears nothing more from vehicle 1
 
@@ -66,6 +66,20 @@ def test_followers_hold_when_their_leader_is_lost() -> None:
     assert any("vehicle 2: leader 1 lost, holding position" in line for line in result.log), result.log
     held = [t for t in result.ticks if t.vehicle == 2 and t.status & HOLDING]
     assert not held or all(t.command_ne_m_s == (0.0, 0.0) for t in held)
+    assert any("vehicle 2: landed and disarmed" in line for line in result.log)
+
+
+def test_a_solver_failure_is_logged_with_its_tick_and_the_flight_goes_on() -> None:
+    def corrupt_previous_move(now_s: float, clients, daemon) -> None:  # noqa: ANN001, ARG001
+        agent = daemon.runners[1].agent
+        if agent.ticks in (100, 101, 102):  # a previous move far outside eq. (16): the QP has no solution
+            agent.u_prev = np.array([5.0, 5.0])
+
+    result = run_lockstep(load_scenario(HERE / "short.toml"), fault=corrupt_previous_move)
+    failed = [line for line in result.log if "solver failed, flying the shifted previous plan" in line]
+    assert len(failed) == 3 and "vehicle 2: tick 101 (mission" in failed[0], failed
+    assert result.solver_failures == 3
+    assert result.followers[1].whole.rms_x_m < 0.06
     assert any("vehicle 2: landed and disarmed" in line for line in result.log)
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation.holonomic_mpc import HolonomicMpc, shift
+from formation.holonomic_mpc import HolonomicMpc
 from formation.mpc_config import MpcConfig
+from formation.plan_keeper import shift
 
 
 def step(d: np.ndarray, u_i: np.ndarray, u_j: np.ndarray) -> np.ndarray:
@@ -70,3 +71,15 @@ def test_bad_settings_name_the_key() -> None:
         MpcConfig(horizon=0)
     with pytest.raises(ValueError, match="mpc.v_max_m_s"):
         MpcConfig(v_max_m_s=-1.0)
+
+
+def test_an_unusable_solution_falls_back_to_the_shifted_plan() -> None:
+    from formation.plan_keeper import PlanKeeper
+
+    keeper = PlanKeeper(3, (1.0, 1.0), (0.5, 0.5))
+    good = keeper.accept(np.array([0.1, 0.0, 0.2, 0.0, 0.3, 0.0]), np.zeros(2))
+    assert good.shape == (3, 2) and keeper.failures == 0
+    for bad in (np.full(6, np.nan), np.array([2.0, 0, 0, 0, 0, 0]), np.array([0.1, 0, 0.9, 0, 0.9, 0])):
+        plan = keeper.accept(bad, np.zeros(2))  # NaN, beyond eq. (16), a jump beyond eq. (17)
+    assert keeper.failures == 3
+    assert np.allclose(plan[:, 0], [0.3, 0.3, 0.3])  # shifted three times, last move repeated

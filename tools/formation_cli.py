@@ -129,16 +129,16 @@ def analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+COMMANDS = (
+    ("run", "fly a formation scenario in lockstep (one process, simulation time)", add_run_arguments, run),
+    ("formation", "fly a formation scenario on live MAVLink vehicles", add_formation_arguments, formation),
+    ("analyze", "Table 2 of a live flight from the fleet's and the daemon's MCAP logs", add_analyze_arguments, analyze),
+    ("sweep", "the paper's Table 2/3 grid of rho, mu and horizon, in lockstep", add_sweep_arguments, sweep),
+)
+
+
 def register(sub) -> None:  # noqa: ANN001 - argparse subparsers
-    p = sub.add_parser("run", help="fly a formation scenario in lockstep (one process, simulation time)")
-    add_run_arguments(p)
-    p.set_defaults(run=run)
-    p = sub.add_parser("formation", help="fly a formation scenario on live MAVLink vehicles")
-    add_formation_arguments(p)
-    p.set_defaults(run=formation)
-    p = sub.add_parser("analyze", help="Table 2 of a live flight from the fleet's and the daemon's MCAP logs")
-    add_analyze_arguments(p)
-    p.set_defaults(run=analyze)
-    p = sub.add_parser("sweep", help="the paper's Table 2/3 grid of rho, mu and horizon, in lockstep")
-    add_sweep_arguments(p)
-    p.set_defaults(run=sweep)
+    for name, help_text, add_arguments, command in COMMANDS:
+        p = sub.add_parser(name, help=help_text)
+        add_arguments(p)
+        p.set_defaults(run=command)

@@ -105,11 +105,11 @@ def run_lockstep(
     scenario: Scenario,
     recorder=None,  # noqa: ANN001 - a logs.McapRecorder
     log: Callable[[str], None] | None = None,
-    fault: Callable[[float, dict[int, VehicleClient]], None] | None = None,
+    fault: Callable[[float, dict[int, VehicleClient], FormationDaemon], None] | None = None,
 ) -> RunResult:
     """Fly the scenario to the end; the errors come from ground truth sampled at 50 Hz.
 
-    `fault(sim_time_s, clients)` runs every control period, to break links or vehicles on purpose.
+    `fault(sim_time_s, clients, daemon)` runs every control period, to break links or state on purpose.
     """
     messages: list[str] = []
 
@@ -141,7 +141,7 @@ def run_lockstep(
             v.tick()
         now_s = vehicles[0].vehicle.sim.time_us * 1e-6
         if fault is not None:
-            fault(now_s, clients)
+            fault(now_s, clients, daemon)
         daemon.poll(now_s)
         k += 1
         if k % SAMPLE_EVERY_TICKS == 0 and root.t0_ms is not None:
