@@ -141,6 +141,7 @@ class QuadrotorSim:
         self._rng = np.random.Generator(np.random.PCG64(seed))
         self._sensors = SensorSuite(self.noise, self._rng, sensor_rate_hz, self.plane)
         self.battery = Battery(self.airframe)
+        self._undrained_us = 0
         self._fdm = self._build_fdm(start_ned_m, start_yaw_rad)
         self._bind_properties()
         self._truth = self._read_truth()
@@ -237,7 +238,7 @@ class QuadrotorSim:
         self.time_us += n * self.physics_dt_us
         self.stats.physics_steps += n
         self._truth = self._read_truth()
-        self.battery.drain(self._truth.rotor_rpm, n * self.physics_dt_us * 1e-6)
+        self._undrained_us += n * self.physics_dt_us
         return self._truth
 
     def _write_commands(self, commands) -> None:  # noqa: ANN001
@@ -303,6 +304,11 @@ class QuadrotorSim:
         self.stats.notes.append(self._diverged)
         raise SimulationDiverged(self._diverged)
 
+    def _drain_battery(self) -> None:
+        """Charge drawn since the last sample, at the rotor speeds now (they change slowly against 20 ms)."""
+        self.battery.drain(self._truth.rotor_rpm, self._undrained_us * 1e-6)
+        self._undrained_us = 0
+
     # -- outputs --------------------------------------------------------------------------
     def truth(self) -> TruthState:
         return self._truth
@@ -310,7 +316,8 @@ class QuadrotorSim:
     def sensors(self) -> SensorFrame:
         """Sensor samples at the current time: IMU always, the others when due."""
         frame = self._sensors.sample(self._truth)
-        if frame.baro is not None:  # the power monitor is sampled with the barometer
+        if frame.baro is not None:  # the power monitor is sampled with the barometer (50 Hz)
+            self._drain_battery()
             frame.battery = self.battery.sample(self.time_us)
         return frame
 

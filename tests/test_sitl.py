@@ -230,3 +230,17 @@ def test_home_parse_names_the_problem() -> None:
         GeodeticPoint.parse("47.1,8.5")
     with pytest.raises(ValueError, match="lat_deg"):
         GeodeticPoint.parse("97,8.5,400")
+
+
+def test_hover_draws_the_battery_as_momentum_theory_says() -> None:
+    """F450 on 4S hovering: about 10 A; charge drawn is current x time; the voltage sags under load."""
+    sim = QuadrotorSim(load_airframe("quad_x"), noise=NoiseConfig.zero())
+    hover = sim.airframe.hover_command
+    full_v = sim.battery.voltage_v
+    for _ in range(20 * 250):  # 20 s, reading the sensors each control tick as the autopilot does
+        sim.sensors()
+        sim.step_n([hover] * 4, 4)
+    sample = sim.sensors().battery or sim.battery.sample(sim.time_us)
+    assert 7.0 < sample.current_a < 14.0
+    assert sample.consumed_mah == pytest.approx(sample.current_a * 20.0 / 3.6, rel=0.05)
+    assert sample.voltage_v < full_v
