@@ -29,6 +29,7 @@ from logs.geodesy import LocalTangentPlane
 
 M = mavlink
 CONNECT_TIMEOUT_S = 10.0
+ORIGIN_TIMEOUT_S = 60.0
 TELEMETRY_TIMEOUT_S = 1.0
 RETRY_S = 1.0
 RESYNC_M = 1.0
@@ -81,6 +82,7 @@ class AgentRunner:
     last_retry_s: float = -math.inf
     hold_ned_m: tuple[float, float, float] | None = None
     hold_mission_time_s: float = 0.0
+    warned_waiting: bool = False
     config: tuple | None = None  # the agent's configuration this tick (x, y, theta, z, v, a), shared frame
     next_config: tuple | None = None  # where its plan takes it by the next tick
     status: int = 0
@@ -177,20 +179,10 @@ class FormationDaemon:
                          f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
                 r.next_tick_ms = c.local.time_boot_ms
                 self._enter(r, "offboard", now_s)
-            elif now_s - r.phase_since_s > CONNECT_TIMEOUT_S:
-                missing = [
-                    what
-                    for what, ok in (
-                        ("HEARTBEAT", now_s - c.heartbeat_at_s < 3.0),
-                        ("GPS_GLOBAL_ORIGIN", c.origin is not None),
-                        ("LOCAL_POSITION_NED", c.has_position),
-                    )
-                    if not ok
-                ]
-                raise FormationError(
-                    f"vehicle {r.spec.id} ({c.url}): no answer within {CONNECT_TIMEOUT_S:.0f} s "
-                    f"(missing {', '.join(missing)})"
-                )
+            elif now_s - c.heartbeat_at_s < 3.0 and c.origin is None and self._retry_due(r, now_s):
+                c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # PX4 sends it on change only
+            if r.phase == "connecting" and now_s - r.phase_since_s > CONNECT_TIMEOUT_S:
+                self._check_connecting(r, now_s)
             return
         if r.phase in ("done", "lost"):
             return
@@ -219,6 +211,27 @@ class FormationDaemon:
                 self._enter(r, "done", now_s)
             elif self._retry_due(r, now_s) and not c.acks.get(M.MAV_CMD_NAV_LAND):
                 c.land()
+
+    def _check_connecting(self, r: AgentRunner, now_s: float) -> None:
+        """No heartbeat within 10 s is an error; a vehicle that answers may take a minute to get its GPS origin."""
+        c = r.client
+        missing = [
+            what
+            for what, ok in (
+                ("HEARTBEAT", now_s - c.heartbeat_at_s < 3.0),
+                ("GPS_GLOBAL_ORIGIN", c.origin is not None),
+                ("LOCAL_POSITION_NED", c.has_position),
+            )
+            if not ok
+        ]
+        waited = now_s - r.phase_since_s
+        if "HEARTBEAT" in missing or waited > ORIGIN_TIMEOUT_S:
+            limit = CONNECT_TIMEOUT_S if "HEARTBEAT" in missing else ORIGIN_TIMEOUT_S
+            raise FormationError(f"vehicle {r.spec.id} ({c.url}): no answer within {limit:.0f} s "
+                                 f"(missing {', '.join(missing)})")  # fmt: skip
+        if not r.warned_waiting:
+            r.warned_waiting = True
+            self.log(f"vehicle {r.spec.id} ({c.url}): answers, waiting for {', '.join(missing)} (GPS fix?)")
 
     # -- ticks ------------------------------------------------------------------------------------
     def _tick_if_due(self, r: AgentRunner, now_s: float) -> None:

@@ -119,3 +119,28 @@ def test_bad_scenario_is_refused_before_anything_flies(tmp_path: Path) -> None:
     done = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(bad)], capture_output=True, text=True)
     assert done.returncode == 2
     assert "bad.toml: vehicle 2: leader = 2: a vehicle cannot lead itself" in done.stderr
+
+
+def test_a_vehicle_slow_to_report_its_origin_is_waited_for_and_asked_again() -> None:
+    hidden = {"until_s": 16.0, "dropped": 0}
+
+    def hide_origin(now_s: float, clients, daemon) -> None:  # noqa: ANN001, ARG001
+        link = clients[2].link
+        if getattr(link, "filtered", False):
+            return
+        receive = link.receive
+
+        def without_origin() -> list[bytes]:
+            frames = receive()
+            if clients[2].heartbeat_at_s > hidden["until_s"]:
+                return frames
+            kept = [f for f in frames if int.from_bytes(f[7:10], "little") != 49]  # GPS_GLOBAL_ORIGIN
+            hidden["dropped"] += len(frames) - len(kept)
+            return kept
+
+        link.receive, link.filtered = without_origin, True
+
+    result = run_lockstep(load_scenario(HERE / "short.toml"), fault=hide_origin)
+    assert hidden["dropped"] >= 2  # streamed (0.2 Hz) and answered (REQUEST_MESSAGE) origins were hidden
+    assert any("vehicle 2 (memory://vehicle2): answers, waiting for GPS_GLOBAL_ORIGIN" in x for x in result.log)
+    assert any("vehicle 2: landed and disarmed" in line for line in result.log)
