@@ -174,7 +174,8 @@ class FormationDaemon:
             if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
                 r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
                 for msg_id, hz in STREAMS_HZ.items():
-                    c.set_message_interval(msg_id, hz)
+                    if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or self.scenario.mpc.model == "unicycle":
+                        c.set_message_interval(msg_id, hz)  # heading matters to the unicycle model only
                 self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
                          f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
                 r.next_tick_ms = c.local.time_boot_ms

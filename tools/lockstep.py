@@ -8,6 +8,7 @@ time is the only clock (the daemon's timeouts run on it too), so a seed gives on
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import time
 from collections.abc import Callable
@@ -134,6 +135,8 @@ def run_lockstep(
     t_us: list[int] = []
     tracks: dict[int, list[tuple[float, float, float]]] = {v.sysid: [] for v in vehicles}  # N, E m, yaw rad
     limit_s = scenario.duration_s + END_MARGIN_S + 60.0
+    gc.collect()
+    gc.freeze()  # the models and solvers built above stay: keep the collector off them
     wall0 = time.perf_counter()
     k = 0
     while not daemon.done:

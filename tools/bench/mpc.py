@@ -1,13 +1,18 @@
 """MPC solve times per tick (both models, p = 10 and 20) and the lockstep paper run's wall time.
 
-    python -m tools.bench.mpc [--runs 1]
+    python -m tools.bench.mpc [--runs 3]
 
-Medians and p99 over warm solves closing a formation error while the leader transits.
+Per model and horizon: the median and p99 of our solve() (packing, the CasADi Function, the
+bounds check and warm start) over warm solves closing a formation error behind a moving leader,
+and of the bare CasADi Function call on the same inputs, with their ratio. Then the paper
+mission in lockstep (vehicles + MAVLink + daemon) against the same two vehicles flown by
+SimVehicle alone for as long (no MAVLink, no daemon): wall time, speed, and the ratio.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import numpy as np
@@ -17,42 +22,81 @@ from formation.mpc_config import MpcConfig
 from formation.scenario import load_scenario
 from formation.unicycle_mpc import UnicycleMpc
 from tools.lockstep import run_lockstep
+from tools.sim_vehicle import SimVehicle
 
 
-def solve_times(model: str, horizon: int, n: int = 400) -> np.ndarray:
+def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """(our solve() ms, bare CasADi Function call ms) per tick."""
     cfg = MpcConfig(model=model, horizon=horizon)
     solver = HolonomicMpc(cfg) if model == "holonomic" else UnicycleMpc(cfg)
-    times = []
+    ours, bare = [], []
     own, lead, u_prev = np.array([0.0, 0.0, 0.0]), np.array([4.0, 1.0, 0.0]), np.zeros(2)
     plan = np.tile([0.1, 0.0], (horizon, 1))
     for _ in range(n):
-        t0 = time.perf_counter()
         if model == "holonomic":
-            p = solver.solve(lead[:2] - own[:2], np.array([2.0, 2.0]), plan, u_prev)
+            args = (lead[:2] - own[:2], np.array([2.0, 2.0]), plan, u_prev)
+            packed = np.concatenate([args[0], args[1], u_prev, plan.reshape(-1), solver.plans.warm])
+        else:
+            args = (own.copy(), lead.copy(), [2.0, 0.0, 0.0], plan, u_prev)
+            packed = np.concatenate([own, lead, [2.0, 0.0, 0.0], u_prev, plan.reshape(-1), solver.plans.warm])
+        t0 = time.perf_counter()
+        solver.function(packed)
+        t1 = time.perf_counter()
+        p = solver.solve(*args)
+        t2 = time.perf_counter()
+        bare.append(t1 - t0)
+        ours.append(t2 - t1)
+        if model == "holonomic":
             own[:2] += p[0]
         else:
-            p = solver.solve(own, lead, [2.0, 0.0, 0.0], plan, u_prev)
             own += [np.cos(own[2]) * p[0, 0], np.sin(own[2]) * p[0, 0], p[0, 1]]
-        times.append(time.perf_counter() - t0)
         lead[0] += 0.1
         u_prev = p[0]
-    return np.asarray(times[20:]) * 1e3
+    return np.asarray(ours[20:]) * 1e3, np.asarray(bare[20:]) * 1e3
+
+
+def bare_vehicles(scenario, sim_s: float) -> float:  # noqa: ANN001
+    """Wall seconds for the scenario's vehicles, flown by SimVehicle alone, to hover for sim_s."""
+    vehicles = [SimVehicle(v.airframe, seed=scenario.sim.seed * 1000 + v.id, trace=False) for v in scenario.vehicles]
+    for v in vehicles:
+        v.wait_ready()
+        v.set_position_ned(0.0, 0.0, -5.0)
+        v.start_offboard()
+        v.arm()
+    ticks = round(sim_s * 250)
+    t0 = time.perf_counter()
+    for k in range(ticks):
+        for v in vehicles:
+            if k % 25 == 0:
+                v.set_position_ned(0.0, 0.0, -5.0)
+            v.tick()
+    return time.perf_counter() - t0
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=1, help="lockstep paper runs (median wall time)")
+    ap.add_argument("--runs", type=int, default=3, help="lockstep paper runs (medians)")
     args = ap.parse_args()
     for model in ("holonomic", "unicycle"):
         for h in (10, 20):
-            t = solve_times(model, h)
-            print(f"{model:9s} p={h:2d}: median {np.median(t):.3f} ms  p99 {np.percentile(t, 99):.3f} ms")
-    walls = []
+            ours, bare = solve_times(model, h)
+            print(
+                f"{model:9s} p={h:2d}: solve median {np.median(ours):.3f} ms  p99 {np.percentile(ours, 99):.3f} ms"
+                f"  | bare CasADi call median {np.median(bare):.3f} ms  | ratio {np.median(ours) / np.median(bare):.2f}"
+            )
+    scenario = load_scenario("paper")
+    walls, bares, sim_s = [], [], 0.0
     for _ in range(args.runs):
-        r = run_lockstep(load_scenario("paper"))
+        r = run_lockstep(scenario)
         walls.append(r.wall_s)
-    w = float(np.median(walls))
-    print(f"paper run (180 s mission, {r.sim_s:.0f} s simulated): {w:.1f} s wall, {r.sim_s / w:.1f}x real time")
+        sim_s = r.sim_s
+        bares.append(bare_vehicles(scenario, sim_s))
+    w, b = statistics.median(walls), statistics.median(bares)
+    print(f"paper run ({sim_s:.0f} s simulated, 2 vehicles): {w:.1f} s wall, {sim_s / w:.1f}x real time "
+          f"(target <= 15 s)")  # fmt: skip
+    print(
+        f"the same vehicles alone (SimVehicle, no MAVLink, no daemon): {b:.1f} s wall; lockstep / alone = {w / b:.2f}"
+    )
 
 
 if __name__ == "__main__":
