@@ -132,7 +132,6 @@ def analyze(args: argparse.Namespace) -> int:
 COMMANDS = (
     ("run", "fly a formation scenario in lockstep (one process, simulation time)", add_run_arguments, run),
     ("formation", "fly a formation scenario on live MAVLink vehicles", add_formation_arguments, formation),
-    ("analyze", "Table 2 of a live flight from the fleet's and the daemon's MCAP logs", add_analyze_arguments, analyze),
     ("sweep", "the paper's Table 2/3 grid of rho, mu and horizon, in lockstep", add_sweep_arguments, sweep),
 )
 
@@ -142,3 +141,9 @@ def register(sub) -> None:  # noqa: ANN001 - argparse subparsers
         p = sub.add_parser(name, help=help_text)
         add_arguments(p)
         p.set_defaults(run=command)
+    logs = sub.add_parser("logs", help="work with recorded MCAP logs").add_subparsers(
+        dest="logs_command", required=True
+    )
+    p = logs.add_parser("analyze", help="Table 2 of a live flight from the fleet's and the daemon's MCAP logs")
+    add_analyze_arguments(p)
+    p.set_defaults(run=analyze)

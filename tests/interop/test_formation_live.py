@@ -49,7 +49,7 @@ def test_one_daemon_flies_the_live_fleet(tmp_path: Path) -> None:
     assert v2.whole.rms_x_m < 0.06 and v2.whole.rms_y_m < 0.06, v2.whole
     assert v2.whole.max_x_m < 0.25 and v2.whole.max_y_m < 0.25, v2.whole
     table = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "analyze", str(SHORT), "--fleet", str(tmp_path / "fleet.mcap"),
+        [sys.executable, "-m", "tools.cli", "logs", "analyze", str(SHORT), "--fleet", str(tmp_path / "fleet.mcap"),
          "--formation", str(tmp_path / "formation.mcap")],
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
