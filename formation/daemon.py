@@ -33,8 +33,8 @@ ORIGIN_TIMEOUT_S = 60.0
 TELEMETRY_TIMEOUT_S = 1.0
 RETRY_S = 1.0
 RESYNC_M = 1.0
-GROUND_HOLD_BELOW_M = 0.0
 SETUP_TIMEOUT_S = 30.0
+LANDING_TIMEOUT_S = 300.0  # from any height the fleet flies at
 STREAMS_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
@@ -82,6 +82,7 @@ class AgentRunner:
     last_retry_s: float = -math.inf
     hold_ned_m: tuple[float, float, float] | None = None
     hold_mission_time_s: float = 0.0
+    hold_since_ms: int = 0
     warned_waiting: bool = False
     config: tuple | None = None  # the agent's configuration this tick (x, y, theta, z, v, a), shared frame
     next_config: tuple | None = None  # where its plan takes it by the next tick
@@ -157,10 +158,12 @@ class FormationDaemon:
     def _enter(self, r: AgentRunner, phase: str, now_s: float) -> None:
         r.phase, r.phase_since_s, r.last_retry_s = phase, now_s, -math.inf
 
-    def _retry_due(self, r: AgentRunner, now_s: float) -> bool:
-        if now_s - r.phase_since_s > SETUP_TIMEOUT_S:
+    def _retry_due(self, r: AgentRunner, now_s: float, limit_s: float = SETUP_TIMEOUT_S) -> bool:
+        if now_s - r.phase_since_s > limit_s:
             texts = "; ".join(r.client.texts[-3:]) or "no reason given"
-            raise FormationError(f"vehicle {r.spec.id} ({r.client.url}): {r.phase} failed for 30 s ({texts})")
+            raise FormationError(
+                f"vehicle {r.spec.id} ({r.client.url}): {r.phase} failed for {limit_s:.0f} s ({texts})"
+            )
         if now_s - r.last_retry_s >= RETRY_S:
             r.last_retry_s = now_s
             return True
@@ -210,7 +213,7 @@ class FormationDaemon:
                 self.log(f"vehicle {r.spec.id}: landed and disarmed")
                 r.status = DONE
                 self._enter(r, "done", now_s)
-            elif self._retry_due(r, now_s) and not c.acks.get(M.MAV_CMD_NAV_LAND):
+            elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not c.acks.get(M.MAV_CMD_NAV_LAND):
                 c.land()
 
     def _check_connecting(self, r: AgentRunner, now_s: float) -> None:
@@ -254,7 +257,7 @@ class FormationDaemon:
         elif r.phase != "flying" and r.client.local.time_boot_ms >= r.next_tick_ms:  # before, holding, landing
             r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
             self._stream_hold(r, now_s)
-            if r.phase == "holding" and now_s - r.phase_since_s >= self.scenario.duration_s - r.hold_mission_time_s:
+            if r.phase == "holding" and self._hold_over(r):
                 self._land(r, now_s)
 
     def _publish(self, r: AgentRunner, plan: np.ndarray, now_s: float) -> None:
@@ -263,11 +266,11 @@ class FormationDaemon:
         self.bus.publish(msg, now_s)
 
     def _stream_hold(self, r: AgentRunner, now_s: float) -> None:
-        """Before the mission, a setpoint just below where the vehicle stands (it stays down, armed);
-        when its leader is lost, the point where it was."""
+        """Before the mission, a setpoint where the vehicle stands (it stays down, armed); when its
+        leader is lost, the point where it was."""
         if not r.started:
             s = r.shared()
-            r.hold_ned_m = (s[0], s[1], s[3] + GROUND_HOLD_BELOW_M)
+            r.hold_ned_m = (s[0], s[1], s[3])
         if r.phase != "landing":
             r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
         self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
@@ -320,7 +323,7 @@ class FormationDaemon:
                 return
         if r.phase == "holding":
             self._stream_hold(r, now_s)
-            if now_s - r.phase_since_s >= self.scenario.duration_s - r.hold_mission_time_s:
+            if self._hold_over(r):
                 self._land(r, now_s)
             return
         if r.phase == "flying" and not leader.status & FLYING:
@@ -375,11 +378,17 @@ class FormationDaemon:
         r.hold_ned_m = (s[0], s[1], s[3])
         r.config = r.next_config = None
         r.hold_mission_time_s = r.mission_time_s if math.isfinite(r.mission_time_s) else 0.0
+        r.hold_since_ms = r.client.local.time_boot_ms
         r.status = READY | HOLDING
         if isinstance(r.agent, FollowerAgent):
             r.agent.hold()
         self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")
         self._enter(r, "holding", now_s)
+
+    def _hold_over(self, r: AgentRunner) -> bool:
+        """A follower holding for a lost leader lands when the mission would have ended (vehicle time)."""
+        held_s = (r.client.local.time_boot_ms - r.hold_since_ms) / 1000.0
+        return held_s >= self.scenario.duration_s - r.hold_mission_time_s
 
     def _land(self, r: AgentRunner, now_s: float) -> None:
         self.log(f"vehicle {r.spec.id}: mission over, landing")
