@@ -34,3 +34,14 @@ def test_overlapping_legs_and_bad_times_are_refused() -> None:
         Reference((0, 0, 0), [Leg((1.0, 0.0, 0.0), 0.0, 20.0), Leg((2.0, 0.0, 0.0), 10.0, 30.0)])
     with pytest.raises(ValueError, match="depart < arrive"):
         Leg((1.0, 0.0, 0.0), 5.0, 5.0)
+
+
+def test_blended_legs_keep_their_times_and_ramp_the_speed() -> None:
+    ref = Reference((0.0, 0.0, -5.0), [Leg((20.0, 0.0, -5.0), 10.0, 30.0, "WP2")], blend_s=2.0)
+    assert ref.sample(10.0)[0] == (0.0, 0.0, -5.0) and ref.sample(30.0)[0] == (20.0, 0.0, -5.0)
+    pos, vel, acc = ref.sample_full(11.0)  # halfway through the first blend
+    cruise = 20.0 / 18.0
+    assert abs(vel[0] - cruise / 2) < 1e-9 and abs(acc[0] - cruise / 2.0) < 1e-9
+    assert abs(ref.sample_full(20.0)[1][0] - cruise) < 1e-9 and ref.sample_full(20.0)[2] == (0.0, 0.0, 0.0)
+    assert abs(ref.sample(20.0)[0][0] - 10.0) < 1e-9  # symmetric: halfway in space at halfway in time
+    assert ref.max_speed_m_s() == cruise

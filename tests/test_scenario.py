@@ -61,7 +61,7 @@ def _refused(edit, match: str) -> None:  # noqa: ANN001
         (lambda d: d["vehicle"][0].update(leader=2), r"the tree has a cycle 1 -> 2 -> 1"),
         (lambda d: d["mpc"].update(horizon=0), r"mpc.horizon = 0: must be an integer >= 1"),
         (lambda d: d["mpc"].update(v_max_m_s=-3.0), r"mpc.v_max_m_s = -3.0: .*min > max"),
-        (lambda d: d["mpc"].update(v_max_m_s=0.5), r"reference.leg\[1\]: speed 1.11 m/s exceeds mpc.v_max_m_s"),
+        (lambda d: d["mpc"].update(v_max_m_s=0.5), r"reference.leg\[1\]: speed 1.00 m/s exceeds mpc.v_max_m_s"),
         (lambda d: d["vehicle"][1].update(start_ned_m=[0.3, 0.2]), r"vehicle 2: start_ned_m .* infeasible start"),
         (lambda d: d["reference"]["leg"][1].update(to="WP9"), r"reference.leg\[1\].to = 'WP9': no such waypoint"),
         (lambda d: d["reference"]["leg"][2].update(depart_s=40.0), r"leg 2 departs at 40.0 s, before leg 1 arrives"),
