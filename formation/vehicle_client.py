@@ -69,6 +69,31 @@ def mavutil_address(url: str) -> str:
     return url
 
 
+USED_MESSAGES = frozenset(
+    {
+        M.MAVLINK_MSG_ID_HEARTBEAT,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_ATTITUDE,
+        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        M.MAVLINK_MSG_ID_COMMAND_ACK,
+        M.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
+
+
+def _unused_single_frame(data: bytes) -> bool:
+    """True for a datagram that is exactly one MAVLink 2 frame of a message the client never reads.
+
+    Decoding (and checking the CRC of) the telemetry a daemon ignores is most of its MAVLink cost;
+    anything else (several frames, MAVLink 1, a partial frame) goes to the parser as it is.
+    """
+    if len(data) < 12 or data[0] != 0xFD:
+        return False
+    size = 12 + data[1] + (13 if data[2] & 1 else 0)
+    return len(data) == size and (data[7] | data[8] << 8 | data[9] << 16) not in USED_MESSAGES
+
+
 @dataclass
 class LocalState:
     """LOCAL_POSITION_NED and ATTITUDE: the vehicle's own local frame (NED m, m/s, rad)."""
@@ -105,6 +130,7 @@ class VehicleClient:
     received: int = 0
     bad_frames: int = 0
     others: list = field(default_factory=list)  # messages from other components (e.g. plans), for the caller
+    skipped: int = 0  # whole frames of telemetry the daemon does not use, left undecoded
 
     def __post_init__(self) -> None:
         self._mav = M.MAVLink(None, srcSystem=DAEMON_SYSID, srcComponent=DAEMON_COMPID)
@@ -116,6 +142,9 @@ class VehicleClient:
         """Parse what arrived; returns how many messages from the vehicle's autopilot."""
         n = 0
         for data in self.link.receive():
+            if _unused_single_frame(data):
+                self.skipped += 1
+                continue
             for m in self._mav.parse_buffer(data) or []:
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
