@@ -254,7 +254,7 @@ class FormationDaemon:
         if fresh:
             r.last_leader_time_us = leader.time_us
             self._tick_follower(r, leader, now_s)
-        elif r.phase != "flying" and r.client.local.time_boot_ms >= r.next_tick_ms:  # before, holding, landing
+        if r.phase != "flying" and r.client.local.time_boot_ms >= r.next_tick_ms:  # before, holding, landing
             r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
             self._stream_hold(r, now_s)
             if r.phase == "holding" and self._hold_over(r):
@@ -312,24 +312,15 @@ class FormationDaemon:
         self._publish(r, agent.plan(t), now_s)
 
     def _tick_follower(self, r: AgentRunner, leader: PlanMessage, now_s: float) -> None:
+        """One MPC tick on the leader's fresh plan; outside the flight the own-clock hold stream speaks for it."""
         r.mission_time_s = leader.mission_time_s
-        if not r.started:
-            if leader.status & FLYING and r.phase == "ready":
-                r.started = True
-                self._enter(r, "flying", now_s)
-            else:
-                r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
-                self._stream_hold(r, now_s)
-                return
-        if r.phase == "holding":
-            self._stream_hold(r, now_s)
-            if self._hold_over(r):
-                self._land(r, now_s)
-            return
-        if r.phase == "flying" and not leader.status & FLYING:
-            self._land(r, now_s)
+        if not r.started and leader.status & FLYING and r.phase == "ready":
+            r.started = True
+            self._enter(r, "flying", now_s)
         if r.phase != "flying":
-            self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
+            return
+        if not leader.status & FLYING:
+            self._land(r, now_s)
             return
         own = r.shared()
         if self.scenario.follower_setpoint == "plan":

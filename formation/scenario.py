@@ -110,9 +110,6 @@ class Scenario:
         depth = {v.id: tree_depth(self.vehicles, v.id) for v in self.vehicles}
         return sorted(self.vehicles, key=lambda v: (depth[v.id], v.id))
 
-    def followers(self, vehicle_id: int) -> list[int]:
-        return [v.id for v in self.vehicles if v.leader == vehicle_id]
-
 
 def tree_depth(vehicles: tuple[VehicleSpec, ...], vehicle_id: int) -> int:
     leaders = {v.id: v.leader for v in vehicles}

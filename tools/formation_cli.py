@@ -7,6 +7,7 @@ import os
 
 from formation.daemon import TickRecord
 from formation.live import run_live
+from formation.plans import FLYING
 from formation.scenario import Scenario, load_scenario
 from logs import McapRecorder
 from tools.formation_logs import errors_from_logs
@@ -69,12 +70,15 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
 def formation(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "formation")
-    ticks: list[TickRecord] = []
+    worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its planned formation error
 
     def record(t: TickRecord) -> None:
-        ticks.append(t)
         if recorder is not None:
             recorder.formation(t.time_us, t.vehicle, t.__dict__)
+        if t.status & FLYING:
+            w = worst.setdefault(t.vehicle, [0, 0.0, 0.0])
+            w[0] += 1
+            w[1], w[2] = max(w[1], abs(t.formation_error_m[0])), max(w[2], abs(t.formation_error_m[1]))
 
     urls = args.vehicles.split(",") if args.vehicles else None
     try:
@@ -83,11 +87,9 @@ def formation(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
     for r in daemon.runners:
-        mine = [t for t in ticks if t.vehicle == r.spec.id and t.status & 2]
-        if mine and r.spec.leader:
-            ex = max(abs(t.formation_error_m[0]) for t in mine)
-            ey = max(abs(t.formation_error_m[1]) for t in mine)
-            print(f"vehicle {r.spec.id}: {len(mine)} ticks, max |planned formation error| x {ex:.3f} y {ey:.3f} m, "
+        if r.spec.leader and r.spec.id in worst:
+            n, ex, ey = worst[r.spec.id]
+            print(f"vehicle {r.spec.id}: {n} ticks, max |planned formation error| x {ex:.3f} y {ey:.3f} m, "
                   f"{r.solve_failures} solver failures (ground-truth errors: record the fleet)")  # fmt: skip
     return 0
 

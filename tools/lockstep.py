@@ -78,13 +78,12 @@ def build_vehicles(scenario: Scenario, record=None) -> tuple[list[MavlinkVehicle
     return vehicles, clients
 
 
-class _Hasher:
-    """SHA-256 of every frame the daemon sent and received, in order: the run's message stream."""
-
-    def __init__(self, clients: dict[int, VehicleClient]) -> None:
-        self.digest = hashlib.sha256()
-        for c in clients.values():
-            c.link = _Tap(c.link, self.digest)
+def _tap(clients: dict[int, VehicleClient]):  # noqa: ANN202 - a hashlib digest
+    """SHA-256 of every frame the daemon sends and receives, in order: the run's message stream."""
+    digest = hashlib.sha256()
+    for c in clients.values():
+        c.link = _Tap(c.link, digest)
+    return digest
 
 
 class _Tap:
@@ -121,7 +120,7 @@ def run_lockstep(
 
     record = (lambda r: write_record(recorder, r)) if recorder is not None else None
     vehicles, clients = build_vehicles(scenario, record)
-    hasher = _Hasher(clients)
+    stream = _tap(clients)
     ticks: list[TickRecord] = []
 
     def on_tick(t: TickRecord) -> None:
@@ -160,7 +159,7 @@ def run_lockstep(
     results = follower_errors(scenario, t_mission, {i: np.asarray(tr) for i, tr in tracks.items()})
     solve = [ms for r in daemon.runners for ms in r.solve_ms]
     return RunResult(
-        scenario, results, vehicles[0].vehicle.sim.time_us * 1e-6, wall, hasher.digest.hexdigest(), solve,
+        scenario, results, vehicles[0].vehicle.sim.time_us * 1e-6, wall, stream.hexdigest(), solve,
         sum(r.solve_failures for r in daemon.runners), messages, ticks,
     )  # fmt: skip
 
