@@ -129,7 +129,7 @@ class VehicleClient:
     texts: list[str] = field(default_factory=list)
     received: int = 0
     bad_frames: int = 0
-    others: list = field(default_factory=list)  # messages from other components (e.g. plans), for the caller
+    from_others: int = 0  # messages from other systems or components on this link, ignored
     skipped: int = 0  # whole frames of telemetry the daemon does not use, left undecoded
 
     def __post_init__(self) -> None:
@@ -150,7 +150,7 @@ class VehicleClient:
                     self.bad_frames += 1
                     continue
                 if m.get_srcSystem() != self.sysid or m.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
-                    self.others.append(m)
+                    self.from_others += 1
                     continue
                 n += 1
                 self._take(m, now_s)
