@@ -13,23 +13,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.commander import Commander, OffboardSetpoint
-from autopilot.control import (
+from mavfleet.autopilot.commander import Commander, OffboardSetpoint
+from mavfleet.autopilot.control import (
     AttitudeController,
     Mixer,
     MultirotorGeometry,
     PositionController,
     RateController,
 )
-from autopilot.estimator import Estimate, Estimator
-from autopilot.events import Event, Severity
-from autopilot.land_detector import LandDetector
-from autopilot.mathutil import quat_from_euler, yaw_from_quat
-from autopilot.modes import FlightMode
-from autopilot.params import ParameterError, ParameterStore
-from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
-from logs.geodesy import GeodeticPoint
-from sitl.interface import BaroSample, BatterySample, GpsSample, SensorFrame
+from mavfleet.autopilot.estimator import Estimate, Estimator
+from mavfleet.autopilot.events import Event, Severity
+from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
+from mavfleet.autopilot.land_detector import LandDetector
+from mavfleet.autopilot.mathutil import quat_from_euler, yaw_from_quat
+from mavfleet.autopilot.modes import FlightMode
+from mavfleet.autopilot.params import ParameterError, ParameterStore
+from mavfleet.autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
+from mavfleet.logs.geodesy import GeodeticPoint
 
 
 class AutopilotFault(RuntimeError):

@@ -9,14 +9,14 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from autopilot import navigator as nav
-from autopilot.estimator import Estimate
-from autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
-from autopilot.mathutil import NAN, Vec3, yaw_from_quat
-from autopilot.mission import MissionItem
-from autopilot.modes import FlightMode
-from autopilot.params import ParameterStore
-from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
+from mavfleet.autopilot import navigator as nav
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
+from mavfleet.autopilot.mathutil import NAN, Vec3, yaw_from_quat
+from mavfleet.autopilot.mission import MissionItem
+from mavfleet.autopilot.modes import FlightMode
+from mavfleet.autopilot.params import ParameterStore
+from mavfleet.autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
 
 OffboardSetpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorSetpoint
 OFFBOARD_MIN_PERIOD_S = 0.5
@@ -254,7 +254,7 @@ class Commander:
 
     def _refuse(self, result: CommandResult, reason: str) -> Reply:
         self._event(Severity.CRITICAL, reason)
-        return Reply(result, reason)
+        return Reply(result, reason, reported=True)
 
     def report(self, severity: Severity, text: str) -> None:
         """Add an event from outside the commander (estimator, failsafes)."""

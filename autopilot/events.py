@@ -38,8 +38,11 @@ class CommandResult(IntEnum):
 
 @dataclass(frozen=True, slots=True)
 class Reply:
+    """A request's answer: its MAV_RESULT, why when it is refused, and whether that was already reported."""
+
     result: CommandResult
     reason: str = ""
+    reported: bool = False  # the reason went out as an event already: do not say it twice
 
     @property
     def ok(self) -> bool:

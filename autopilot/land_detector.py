@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from autopilot.estimator import Estimate
+from mavfleet.autopilot.estimator import Estimate
 
 GROUND_CONTACT_S = 0.4
 MAX_CLIMB_RATE_M_S = 0.25

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from autopilot.mathutil import NAN
+from mavfleet.autopilot.mathutil import NAN
 
 
 class ItemKind(Enum):

@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from autopilot.estimator import Estimate
-from autopilot.mathutil import NAN, Vec3, yaw_from_quat
-from autopilot.mission import ItemKind, MissionItem
-from autopilot.params import ParameterStore
-from autopilot.setpoints import TrajectorySetpoint
-from autopilot.trajectory import LineTrajectory
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.mathutil import NAN, Vec3, yaw_from_quat
+from mavfleet.autopilot.mission import ItemKind, MissionItem
+from mavfleet.autopilot.params import ParameterStore
+from mavfleet.autopilot.setpoints import TrajectorySetpoint
+from mavfleet.autopilot.trajectory import LineTrajectory
 
 
 def stop_point(est: Estimate, accel_m_s2: float) -> Vec3:

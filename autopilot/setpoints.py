@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from autopilot.mathutil import NAN, Quat, Vec3
+from mavfleet.autopilot.mathutil import NAN, Quat, Vec3
 
 NAN3: Vec3 = (NAN, NAN, NAN)
 

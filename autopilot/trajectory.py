@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.mathutil import Vec3
+from mavfleet.autopilot.mathutil import Vec3
 
 
 class LineTrajectory:

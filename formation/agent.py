@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation.holonomic_mpc import HolonomicMpc
-from formation.mpc_config import MpcConfig
-from formation.reference import Reference
-from formation.unicycle_mpc import UnicycleMpc
+from mavfleet.formation.holonomic_mpc import HolonomicMpc
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.reference import Reference
+from mavfleet.formation.unicycle_mpc import UnicycleMpc
 
 
 @dataclass

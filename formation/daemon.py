@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from formation.agent import FollowerAgent, Move, ReferenceAgent
-from formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
-from formation.scenario import Scenario, VehicleSpec
-from formation.vehicle_client import VehicleClient
-from logs.geodesy import LocalTangentPlane
+from mavfleet.formation.agent import FollowerAgent, Move, ReferenceAgent
+from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
+from mavfleet.formation.scenario import Scenario, VehicleSpec
+from mavfleet.formation.vehicle_client import VehicleClient
+from mavfleet.logs.geodesy import LocalTangentPlane
 
 M = mavlink
 CONNECT_TIMEOUT_S = 10.0

@@ -22,8 +22,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from formation.mpc_config import MpcConfig
-from formation.plan_keeper import PlanKeeper
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.plan_keeper import PlanKeeper
 
 
 class HolonomicMpc:

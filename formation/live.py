@@ -13,10 +13,10 @@ import signal
 import time
 from collections.abc import Callable
 
-from formation.daemon import FormationDaemon, FormationError, TickRecord
-from formation.plans import LocalPlanBus, UdpPlanBus
-from formation.scenario import Scenario
-from formation.vehicle_client import MavutilLink, VehicleClient
+from mavfleet.formation.daemon import FormationDaemon, FormationError, TickRecord
+from mavfleet.formation.plans import LocalPlanBus, UdpPlanBus
+from mavfleet.formation.scenario import Scenario
+from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 
 POLL_PERIOD_S = 0.001
 

@@ -17,9 +17,9 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from formation.mpc_config import MpcConfig
-from formation.reference import Leg, Reference
-from logs.geodesy import GeodeticPoint
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.reference import Leg, Reference
+from mavfleet.logs.geodesy import GeodeticPoint
 
 DEFAULT_ORIGIN = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 MIN_SEPARATION_M = 1.0

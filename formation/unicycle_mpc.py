@@ -19,8 +19,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from formation.mpc_config import MpcConfig
-from formation.plan_keeper import PlanKeeper
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.plan_keeper import PlanKeeper
 
 N_PAR = 3 + 3 + 3 + 2  # own q, leader q, d_ref, u_prev; then the leader plan (2p)
 

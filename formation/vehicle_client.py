@@ -17,7 +17,7 @@ from typing import Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from logs.geodesy import GeodeticPoint
+from mavfleet.logs.geodesy import GeodeticPoint
 
 M = mavlink
 DAEMON_SYSID = 250

@@ -1,6 +1,25 @@
-"""MCAP logs: channels and schemas, the recorder, readers and analysis."""
+"""The shared leaf: frames and geodesy, MCAP schemas, the recorder, readers and analysis.
 
-from logs.reader import read_messages, read_recorded
-from logs.recorder import McapRecorder
+Every other floor imports from here, so importing it stays cheap: the MCAP library loads only
+when the recorder or a reader is used (the flight software needs geodesy, never mcap).
+"""
 
-__all__ = ["McapRecorder", "read_messages", "read_recorded"]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "McapRecorder": "mavfleet.logs.recorder",
+    "read_messages": "mavfleet.logs.reader",
+    "read_recorded": "mavfleet.logs.reader",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

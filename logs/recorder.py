@@ -19,7 +19,7 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from logs import schemas
+from mavfleet.logs import schemas
 
 FLUSH_PERIOD_NS = 1_000_000_000
 POSE_PERIOD_US = 20_000  # pose and location at 50 Hz; the full state goes at the control rate

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from sitl.units import FT_TO_M, STANDARD_GRAVITY
+from mavfleet.sitl.units import FT_TO_M, STANDARD_GRAVITY
 
 _LENGTH_TO_M = {"M": 1.0, "FT": FT_TO_M, "IN": 0.0254}
 _MASS_TO_KG = {"KG": 1.0, "LBS": 0.45359237}
@@ -94,7 +94,7 @@ class Airframe:
 
 def airframes_root() -> Path:
     """Folder holding the airframes shipped with mavfleet."""
-    return Path(str(resources.files("sitl") / "airframes"))
+    return Path(str(resources.files("mavfleet.sitl") / "airframes"))
 
 
 def available_airframes() -> list[str]:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import math
 
-from sitl.airframe import Airframe
-from sitl.interface import BatterySample
+from mavfleet.autopilot.hal import BatterySample
+from mavfleet.sitl.airframe import Airframe
 
 FIGURE_OF_MERIT = 0.6
 DRIVE_EFFICIENCY = 0.8

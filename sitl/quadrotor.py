@@ -18,13 +18,13 @@ from pathlib import Path
 import jsbsim
 import numpy as np
 
-from logs.geodesy import GeodeticPoint, LocalTangentPlane
-from sitl.airframe import Airframe, load_airframe
-from sitl.battery import Battery
-from sitl.interface import SensorFrame, Vec3
-from sitl.sensors import NoiseConfig, SensorSuite
-from sitl.units import FT_TO_M, M_TO_FT
-from sitl.wind import WindConfig
+from mavfleet.autopilot.hal import SensorFrame, Vec3
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.sitl.airframe import Airframe, load_airframe
+from mavfleet.sitl.battery import Battery
+from mavfleet.sitl.sensors import NoiseConfig, SensorSuite
+from mavfleet.sitl.units import FT_TO_M, M_TO_FT
+from mavfleet.sitl.wind import WindConfig
 
 log = logging.getLogger(__name__)
 

@@ -13,11 +13,19 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from logs.geodesy import LocalTangentPlane
-from sitl.interface import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame, isa_pressure_pa
+from mavfleet.autopilot.hal import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame
+from mavfleet.logs.geodesy import LocalTangentPlane
 
 # Earth magnetic field in NED (gauss), roughly Zurich (WMM): 48 uT horizontal, 43 uT down.
 EARTH_FIELD_NED_GAUSS = (0.216, 0.016, 0.424)
+
+
+def isa_pressure_pa(alt_m: float) -> float:
+    """ISA static pressure at an altitude (m AMSL): what a barometer at that altitude senses.
+
+    The inverse of mavfleet.autopilot.hal.pressure_altitude_m, the altimeter's reading.
+    """
+    return 101325.0 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588
 
 
 @dataclass(frozen=True)

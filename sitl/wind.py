@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from sitl.units import M_TO_FT
+from mavfleet.sitl.units import M_TO_FT
 
 # JSBSim's atmosphere/turb-type: 3 is the MIL-F-8785C / MIL-HDBK-1797 Dryden model.
 _TURB_MILSPEC_DRYDEN = 3

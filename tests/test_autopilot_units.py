@@ -6,14 +6,14 @@ import math
 
 import pytest
 
-from autopilot import Autopilot, ParameterError, ParameterStore
-from autopilot.control.mixer import Mixer
-from autopilot.estimator.attitude import AttitudeEstimator
-from autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate, yaw_from_quat
-from autopilot.trajectory import LineTrajectory
-from sitl import load_airframe
-from sitl.sensors import EARTH_FIELD_NED_GAUSS
-from tools.sim_vehicle import geometry_from_airframe
+from mavfleet.autopilot import Autopilot, ParameterError, ParameterStore
+from mavfleet.autopilot.control.mixer import Mixer
+from mavfleet.autopilot.estimator.attitude import AttitudeEstimator
+from mavfleet.autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate, yaw_from_quat
+from mavfleet.autopilot.trajectory import LineTrajectory
+from mavfleet.sitl import load_airframe
+from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
+from mavfleet.sitl.vehicle import geometry_from_airframe
 
 
 def test_unknown_parameter_is_refused_with_suggestion() -> None:
@@ -49,7 +49,7 @@ def test_control_rate_must_divide_into_outer_rate() -> None:
 
 
 def test_physics_rate_must_be_multiple_of_control_rate() -> None:
-    from tools.sim_vehicle import SimVehicle
+    from mavfleet.sitl.vehicle import SimVehicle
 
     with pytest.raises(ValueError, match="not a multiple of the control rate"):
         SimVehicle("quad_x", physics_rate_hz=1000, params={"IMU_GYRO_RATEMAX": 300, "MPC_LOOP_HZ": 50})

@@ -7,11 +7,11 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from autopilot import FlightMode
-from autopilot.mathutil import yaw_from_quat
-from autopilot.mavlink import MavlinkEndpoint, MemoryLink
-from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, TrajectorySetpoint
-from tools.sim_vehicle import SimVehicle
+from mavfleet.autopilot import FlightMode
+from mavfleet.autopilot.mathutil import yaw_from_quat
+from mavfleet.autopilot.mavlink import MavlinkEndpoint, MemoryLink
+from mavfleet.autopilot.setpoints import AttitudeSetpoint, RateSetpoint, TrajectorySetpoint
+from mavfleet.sitl.vehicle import SimVehicle
 
 
 class Client:
@@ -166,7 +166,7 @@ def test_attitude_and_rate_targets_reach_the_cascade() -> None:
 
 def test_global_setpoint_maps_through_the_origin() -> None:
     c = hovering_client()
-    frame = c.ep.frame()
+    frame = c.ep.vehicle.frame()
     g = frame.to_geodetic(10.0, -4.0, 0.0)
     c.send(c.enc.set_position_target_global_int_encode(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
            round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), 6.0, 0, 0, 0, 0, 0, 0, 0, 0))  # fmt: skip
@@ -174,7 +174,7 @@ def test_global_setpoint_maps_through_the_origin() -> None:
     sp = c.vehicle.autopilot.commander.offboard_setpoint
     assert isinstance(sp, TrajectorySetpoint)
     n, e, d = sp.position_ned_m
-    assert (n, e) == pytest.approx((10.0, -4.0), abs=0.02) and d == pytest.approx(c.ep.home_local()[2] - 6.0)
+    assert (n, e) == pytest.approx((10.0, -4.0), abs=0.02) and d == pytest.approx(c.ep.vehicle.home_local()[2] - 6.0)
 
 
 def test_body_frame_velocity_is_rotated_by_heading() -> None:

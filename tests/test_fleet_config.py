@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from sitl import GeodeticPoint
-from tools.fleet import FleetConfig
+from mavfleet.sitl import GeodeticPoint
+from mavfleet.sitl.fleet import FleetConfig
 
 
 @pytest.mark.parametrize(

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from autopilot import FlightMode, MissionItem, TrajectorySetpoint
-from sitl import WindConfig
-from tools import flight_checks as fc
-from tools.flight_checks import hovering
-from tools.sim_vehicle import CommandRefused, SimVehicle
+from mavfleet.autopilot import FlightMode, MissionItem, TrajectorySetpoint
+from mavfleet.sitl import WindConfig
+from mavfleet.sitl import flight_checks as fc
+from mavfleet.sitl.flight_checks import hovering
+from mavfleet.sitl.vehicle import CommandRefused, SimVehicle
 
 
 def test_takeoff_to_5m_overshoot_and_settling(airframe: str) -> None:

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formation.plans import HOLDING
-from formation.scenario import load_scenario
-from tools.lockstep import format_table, run_lockstep
+from mavfleet.formation.plans import HOLDING
+from mavfleet.formation.scenario import load_scenario
+from mavfleet.tools.formation_run import format_table, run_lockstep
 
 HERE = Path(__file__).parent / "scenarios"
 
@@ -95,11 +95,11 @@ def test_mavfleet_run_prints_table_2_and_records_the_flight(tmp_path: Path) -> N
     import subprocess
     import sys
 
-    from logs import read_messages
+    from mavfleet.logs import read_messages
 
     log = tmp_path / "run.mcap"
     out = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "run", str(HERE / "short.toml"), "--record", str(log), "--quiet"],
+        [sys.executable, "-m", "mavfleet.tools.cli", "run", str(HERE / "short.toml"), "--record", str(log), "--quiet"],
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     assert "max|err x|" in out and "     V2     V1" in out and "message stream sha256" in out
@@ -116,7 +116,7 @@ def test_bad_scenario_is_refused_before_anything_flies(tmp_path: Path) -> None:
 
     bad = tmp_path / "bad.toml"
     bad.write_text((HERE / "short.toml").read_text().replace("leader = 1", "leader = 2"))
-    done = subprocess.run([sys.executable, "-m", "tools.cli", "run", str(bad)], capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "run", str(bad)], capture_output=True, text=True)
     assert done.returncode == 2
     assert "bad.toml: vehicle 2: leader = 2: a vehicle cannot lead itself" in done.stderr
 

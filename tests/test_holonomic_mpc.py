@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formation.holonomic_mpc import HolonomicMpc
-from formation.mpc_config import MpcConfig
-from formation.plan_keeper import shift
+from mavfleet.formation.holonomic_mpc import HolonomicMpc
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.plan_keeper import shift
 
 
 def step(d: np.ndarray, u_i: np.ndarray, u_j: np.ndarray) -> np.ndarray:
@@ -74,7 +74,7 @@ def test_bad_settings_name_the_key() -> None:
 
 
 def test_an_unusable_solution_falls_back_to_the_shifted_plan() -> None:
-    from formation.plan_keeper import PlanKeeper
+    from mavfleet.formation.plan_keeper import PlanKeeper
 
     keeper = PlanKeeper(3, (1.0, 1.0), (0.5, 0.5))
     good = keeper.accept(np.array([0.1, 0.0, 0.2, 0.0, 0.3, 0.0]), np.zeros(2))

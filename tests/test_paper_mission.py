@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from formation.scenario import load_scenario
-from tools.lockstep import format_table, run_lockstep
+from mavfleet.formation.scenario import load_scenario
+from mavfleet.tools.formation_run import format_table, run_lockstep
 
 PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
 

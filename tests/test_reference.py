@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from formation.reference import Leg, Reference
+from mavfleet.formation.reference import Leg, Reference
 
 
 def paper_reference() -> Reference:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from formation.scenario import ScenarioError, load_scenario, parse_scenario
+from mavfleet.formation.scenario import ScenarioError, load_scenario, parse_scenario
 
 PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
 

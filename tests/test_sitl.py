@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from logs.geodesy import GeodeticPoint, LocalTangentPlane
-from sitl import AirframeError, NoiseConfig, QuadrotorSim, SimulationDiverged, WindConfig, load_airframe
-from sitl.airframe import airframes_root, available_airframes
-from sitl.interface import pressure_altitude_m
-from sitl.units import LBF_TO_N
+from mavfleet.autopilot.hal import pressure_altitude_m
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.sitl import AirframeError, NoiseConfig, QuadrotorSim, SimulationDiverged, WindConfig, load_airframe
+from mavfleet.sitl.airframe import airframes_root, available_airframes
+from mavfleet.sitl.units import LBF_TO_N
 
 
 def test_shipped_airframes_load_in_si() -> None:
@@ -87,7 +87,7 @@ def test_lift_off_is_clean_and_soft_touchdown_ends_at_rest() -> None:
 
 def test_nan_and_out_of_range_rotor_commands_are_clamped_counted_reported(caplog) -> None:  # noqa: ANN001
     sim = QuadrotorSim("quad_x")
-    with caplog.at_level(logging.WARNING, logger="sitl.quadrotor"):
+    with caplog.at_level(logging.WARNING, logger="mavfleet.sitl.quadrotor"):
         t = sim.step([math.nan, 1.7, -0.3, 0.5], 0.004)
     assert sim.stats.rotor_commands_clamped == 3
     assert "outside [0, 1] clamped" in caplog.text

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from formation.scenario import load_scenario
-from tools.sweep import run_grid
+from mavfleet.formation.scenario import load_scenario
+from mavfleet.tools.sweep import run_grid
 
 PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
 FLOOR_M = 0.002  # below this, RMS differences are sensor noise, not the controller

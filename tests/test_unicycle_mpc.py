@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation.mpc_config import MpcConfig
-from formation.unicycle_mpc import UnicycleMpc
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.unicycle_mpc import UnicycleMpc
 
 
 def unicycle_step(q: np.ndarray, u: np.ndarray) -> np.ndarray:

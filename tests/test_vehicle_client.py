@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from formation.vehicle_client import _unused_single_frame, mavutil_address
+from mavfleet.formation.vehicle_client import _unused_single_frame, mavutil_address
 
 
 def test_the_daemon_client_skips_only_whole_frames_it_never_reads() -> None:

@@ -6,9 +6,9 @@ import argparse
 import logging
 import sys
 
-from formation.daemon import FormationError
-from formation.scenario import ScenarioError
-from tools import demo, fleet, formation_cli
+from mavfleet.formation.daemon import FormationError
+from mavfleet.formation.scenario import ScenarioError
+from mavfleet.tools import demo, formation_cli, sitl_cli
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,8 +19,8 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_arguments(demo_parser)
     demo_parser.set_defaults(run=demo.run)
     sitl_parser = sub.add_parser("sitl", help="run a fleet of SITL vehicles behind MAVLink endpoints")
-    fleet.add_arguments(sitl_parser)
-    sitl_parser.set_defaults(run=fleet.run)
+    sitl_cli.add_arguments(sitl_parser)
+    sitl_parser.set_defaults(run=sitl_cli.run)
     formation_cli.register(sub)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")

@@ -7,8 +7,9 @@ import math
 import time
 from dataclasses import dataclass
 
-from autopilot import FlightMode, MissionItem
-from tools.sim_vehicle import SimVehicle
+from mavfleet.autopilot import FlightMode
+from mavfleet.sitl.flight_checks import square
+from mavfleet.sitl.vehicle import SimVehicle
 
 
 @dataclass
@@ -32,12 +33,6 @@ class DemoResult:
     flight_s: float
     wall_s: float
     disarmed: bool
-
-
-def square(side_m: float, altitude_m: float, hold_s: float = 1.0) -> list[MissionItem]:
-    z = -altitude_m
-    corners = [(side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0)]
-    return [MissionItem.waypoint(n, e, z, hold_s=hold_s) for n, e in corners]
 
 
 def fly_square(

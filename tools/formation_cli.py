@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 import os
 
-from formation.daemon import TickRecord
-from formation.live import run_live
-from formation.plans import FLYING
-from formation.scenario import Scenario, load_scenario
-from logs import McapRecorder
-from tools.formation_logs import errors_from_logs
-from tools.lockstep import format_rows, format_table, run_lockstep
-from tools.sweep import run_grid
+from mavfleet.formation.daemon import TickRecord
+from mavfleet.formation.live import run_live
+from mavfleet.formation.plans import FLYING
+from mavfleet.formation.scenario import Scenario, load_scenario
+from mavfleet.logs.analysis import format_rows
+from mavfleet.logs.recorder import McapRecorder
+from mavfleet.tools.formation_run import errors_from_logs, format_table, run_lockstep, settings
+from mavfleet.tools.sweep import run_grid
 
 
 def _ids(text: str) -> list[int]:
@@ -127,7 +127,7 @@ def add_analyze_arguments(ap: argparse.ArgumentParser) -> None:
 def analyze(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     rows = errors_from_logs(scenario, args.fleet, args.formation)
-    print(format_rows(scenario, rows))
+    print(format_rows(rows, settings(scenario)))
     return 0
 
 

@@ -6,9 +6,10 @@ import itertools
 import multiprocessing as mp
 from collections.abc import Iterator
 
-from formation.mpc_config import MpcConfig
-from formation.scenario import Scenario, with_mpc
-from tools.lockstep import FollowerResult, run_lockstep
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.scenario import Scenario, with_mpc
+from mavfleet.logs.analysis import FollowerResult
+from mavfleet.tools.formation_run import run_lockstep
 
 
 def _one(scenario: Scenario) -> tuple[MpcConfig, list[FollowerResult]]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from autopilot.mathutil import (
+from mavfleet.autopilot.mathutil import (
     Quat,
     Vec3,
     body_z,
@@ -17,7 +17,7 @@ from autopilot.mathutil import (
     quat_mul,
     rotate_inv,
 )
-from autopilot.params import ParameterStore
+from mavfleet.autopilot.params import ParameterStore
 
 
 class AttitudeController:

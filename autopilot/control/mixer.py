@@ -13,7 +13,7 @@ from math import sqrt
 
 import numpy as np
 
-from autopilot.mathutil import Vec3
+from mavfleet.autopilot.mathutil import Vec3
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import math
 
-from autopilot.control.mixer import MultirotorGeometry
-from autopilot.estimator import Estimate
-from autopilot.mathutil import Vec3, quat_from_body_z_yaw, yaw_from_quat
-from autopilot.params import ParameterStore
-from autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
+from mavfleet.autopilot.control.mixer import MultirotorGeometry
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.mathutil import Vec3, quat_from_body_z_yaw, yaw_from_quat
+from mavfleet.autopilot.params import ParameterStore
+from mavfleet.autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
 
 GRAVITY = 9.80665
 XY_INTEGRATION_BAND_M_S = 0.3

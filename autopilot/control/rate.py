@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from autopilot.mathutil import Vec3
-from autopilot.params import ParameterStore
+from mavfleet.autopilot.mathutil import Vec3
+from mavfleet.autopilot.params import ParameterStore
 
 
 class RateController:

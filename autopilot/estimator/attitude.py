@@ -11,7 +11,17 @@ from __future__ import annotations
 
 import math
 
-from autopilot.mathutil import Quat, Vec3, cross, norm3, quat_from_euler, quat_mul, quat_normalize, rotate, rotate_inv
+from mavfleet.autopilot.mathutil import (
+    Quat,
+    Vec3,
+    cross,
+    norm3,
+    quat_from_euler,
+    quat_mul,
+    quat_normalize,
+    rotate,
+    rotate_inv,
+)
 
 GRAVITY = 9.80665
 GRAVITY_CORRECTION_PERIOD_S = 0.02  # the gravity correction is slow (20 s); 50 Hz is plenty

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from autopilot.mathutil import Quat, Vec3
+from mavfleet.autopilot.mathutil import Quat, Vec3
 
 
 @dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from autopilot.estimator.attitude import AttitudeEstimator
-from autopilot.estimator.estimate import Estimate
-from autopilot.estimator.position import PositionEstimator
-from logs.geodesy import GeodeticPoint
-from sitl.interface import SensorFrame
+from mavfleet.autopilot.estimator.attitude import AttitudeEstimator
+from mavfleet.autopilot.estimator.estimate import Estimate
+from mavfleet.autopilot.estimator.position import PositionEstimator
+from mavfleet.autopilot.hal import SensorFrame
+from mavfleet.logs.geodesy import GeodeticPoint
 
 ATTITUDE_SETTLE_S = 0.5
 GRAVITY = 9.80665

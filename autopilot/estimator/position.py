@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from collections import deque
 
-from autopilot.mathutil import Quat, Vec3, rotate
-from logs.geodesy import GeodeticPoint, LocalTangentPlane
-from sitl.interface import BaroSample, GpsSample, pressure_altitude_m
+from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
+from mavfleet.autopilot.mathutil import Quat, Vec3, rotate
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
 GRAVITY = 9.80665
 ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin

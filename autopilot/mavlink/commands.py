@@ -9,19 +9,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.events import ACCEPTED, CommandResult, Reply
-from autopilot.mavlink import px4
-from autopilot.modes import FlightMode
-
-if TYPE_CHECKING:
-    from autopilot.mavlink.endpoint import MavlinkEndpoint
-    from autopilot.mavlink.links import Link
+from mavfleet.autopilot.commander import Commander
+from mavfleet.autopilot.events import ACCEPTED, CommandResult, Reply, Severity
+from mavfleet.autopilot.mavlink import px4
+from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.mavlink.links import Link
+from mavfleet.autopilot.mavlink.mission_store import MissionStore
+from mavfleet.autopilot.mavlink.telemetry import TelemetryService
+from mavfleet.autopilot.modes import FlightMode
 
 M = mavlink
+COMMAND_RETRY_WINDOW_S = 3.0
 AUTOPILOT_VERSION = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that forces the action
 
@@ -51,9 +52,22 @@ def denied(reason: str) -> Reply:
 
 
 class CommandService:
-    def __init__(self, ep: MavlinkEndpoint) -> None:
-        self.ep = ep
-        self.handlers = {
+    """COMMAND_LONG / COMMAND_INT: each command executed once, answered with COMMAND_ACK to its sender.
+
+    A retry (confirmation > 0) of a command done in the last COMMAND_RETRY_WINDOW_S is answered
+    with the first answer and not executed again. A refusal the commander did not report itself
+    is said in STATUSTEXT.
+    """
+
+    def __init__(
+        self, ctx: ServiceContext, commander: Commander, missions: MissionStore, telemetry: TelemetryService
+    ) -> None:
+        self.ctx = ctx
+        self.commander = commander
+        self.missions = missions
+        self.telemetry = telemetry
+        self._recent: dict[tuple[int, int, int], tuple[float, CommandResult]] = {}
+        self.by_command = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
             M.MAV_CMD_NAV_TAKEOFF: self.takeoff,
             M.MAV_CMD_NAV_LAND: self.land,
@@ -69,12 +83,31 @@ class CommandService:
             M.MAV_CMD_GET_HOME_POSITION: lambda c, link: self.send_once(link, M.MAVLINK_MSG_ID_HOME_POSITION),
         }  # fmt: skip
 
-    @property
-    def commander(self):  # noqa: ANN201
-        return self.ep.autopilot.commander
+    def handlers(self) -> dict[str, Handler]:
+        return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle}
+
+    def handle(self, link: Link, msg) -> None:  # noqa: ANN001
+        cmd = Command.from_message(msg)
+        key = (msg.get_srcSystem(), msg.get_srcComponent(), cmd.command)
+        recent = self._recent.get(key)
+        now = self.ctx.time_s
+        if cmd.confirmation > 0 and recent is not None and now - recent[0] < COMMAND_RETRY_WINDOW_S:
+            result = recent[1]  # a retry of one already done: answer, do not do it twice
+        else:
+            reply = self.execute(cmd, link)
+            result = reply.result
+            if not reply.ok:
+                self.ctx.refused()
+                if reply.reason and not reply.reported:
+                    self.ctx.statustext(
+                        Severity.CRITICAL if result is CommandResult.DENIED else Severity.WARNING, reply.reason
+                    )
+            self._recent[key] = (now, result)
+        self.ctx.send(link, self.ctx.msg.command_ack_encode(
+            cmd.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
 
     def execute(self, cmd: Command, link: Link) -> Reply:
-        handler = self.handlers.get(cmd.command)
+        handler = self.by_command.get(cmd.command)
         if handler is None:
             return Reply(CommandResult.UNSUPPORTED, f"Command {cmd.command} not supported")
         if not all(math.isfinite(p) or math.isnan(p) for p in cmd.params):
@@ -96,7 +129,7 @@ class CommandService:
             return self.commander.takeoff()
         if not math.isfinite(alt):
             return denied("Takeoff denied: altitude not finite")
-        relative = alt if _relative(cmd.frame) else alt - self._home_alt()
+        relative = alt if _relative(cmd.frame) else alt - self.ctx.vehicle.home_alt_m()
         return self.commander.takeoff(relative)
 
     def land(self, cmd: Command, link: Link) -> Reply:
@@ -116,8 +149,8 @@ class CommandService:
         return self.commander.set_mode(mode)
 
     def reposition(self, cmd: Command, link: Link) -> Reply:
-        frame = self.ep.frame()
-        est = self.ep.autopilot.estimate
+        frame = self.ctx.vehicle.frame()
+        est = self.ctx.vehicle.estimate
         if frame is None or est is None:
             return Reply(CommandResult.TEMPORARILY_REJECTED, "Reposition denied: no position estimate")
         here = est.position_ned_m
@@ -129,7 +162,7 @@ class CommandService:
         if math.isnan(cmd.alt_m):
             down = here[2]
         elif _relative(cmd.frame):
-            down = self.ep.home_local()[2] - cmd.alt_m
+            down = self.ctx.vehicle.home_local()[2] - cmd.alt_m
         else:
             down = frame.to_ned(cmd.lat_deg, cmd.lon_deg, cmd.alt_m)[2]
         if not all(math.isfinite(c) for c in (north, east, down)) or math.hypot(north, east) > 10_000.0:
@@ -145,19 +178,19 @@ class CommandService:
 
     def mission_start(self, cmd: Command, link: Link) -> Reply:
         first = cmd.params[0]
-        index = self.ep.missions.local_index(int(first)) if math.isfinite(first) and first > 0 else 0
+        index = self.missions.local_index(int(first)) if math.isfinite(first) and first > 0 else 0
         return self.commander.start_mission(index)
 
     def set_message_interval(self, cmd: Command, link: Link) -> Reply:
         msg_id, interval_us = cmd.params[0], cmd.params[1]
-        if not math.isfinite(msg_id) or not self.ep.can_stream(int(msg_id)):
+        if not math.isfinite(msg_id) or not self.telemetry.can_stream(int(msg_id)):
             return denied(f"Message {msg_id:g} cannot be streamed")
         if math.isnan(interval_us) or interval_us == 0:
-            self.ep.set_interval(link, int(msg_id), None)
+            self.telemetry.set_interval(link, int(msg_id), None)
         elif interval_us == -1:
-            self.ep.set_interval(link, int(msg_id), -1)
+            self.telemetry.set_interval(link, int(msg_id), -1)
         elif 1000 <= interval_us <= 100_000_000:  # 1 kHz to once every 100 s
-            self.ep.set_interval(link, int(msg_id), int(interval_us))
+            self.telemetry.set_interval(link, int(msg_id), int(interval_us))
         else:
             return denied(f"Interval {interval_us:g} us out of range")
         return ACCEPTED
@@ -169,16 +202,12 @@ class CommandService:
         return self.send_once(link, int(msg_id))
 
     def send_once(self, link: Link, msg_id: int) -> Reply:
-        if not self.ep.send_message(link, msg_id):
-            return Reply(CommandResult.TEMPORARILY_REJECTED if self.ep.can_stream(msg_id) else CommandResult.DENIED,
-                         f"Message {msg_id} not available")  # fmt: skip
+        if not self.telemetry.send_once(link, msg_id):
+            result = CommandResult.TEMPORARILY_REJECTED if self.telemetry.can_stream(msg_id) else CommandResult.DENIED
+            return Reply(result, f"Message {msg_id} not available")
         return ACCEPTED
 
     # -- helpers -----------------------------------------------------------------------------------
-    def _home_alt(self) -> float:
-        frame = self.ep.frame()
-        return frame.to_geodetic(*self.ep.home_local()).alt_m if frame else 0.0
-
     def _resumable(self) -> bool:
         task = self.commander.mission_task
         return task is not None and not task.progress.finished

@@ -9,17 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.mathutil import NAN
-from autopilot.mission import ItemKind, MissionItem
-from autopilot.modes import FlightMode
-
-if TYPE_CHECKING:
-    from autopilot.mavlink.endpoint import MavlinkEndpoint
-    from autopilot.mavlink.links import Link
+from mavfleet.autopilot.commander import Commander
+from mavfleet.autopilot.mathutil import NAN
+from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.mavlink.links import Link
+from mavfleet.autopilot.mavlink.mission_store import MissionStore, RawItem
+from mavfleet.autopilot.mavlink.telemetry import Builder
+from mavfleet.autopilot.mission import ItemKind, MissionItem
 
 M = mavlink
 MAX_ITEMS = 500
@@ -55,19 +54,6 @@ ALLOWED = {
 }
 
 
-@dataclass(frozen=True, slots=True)
-class RawItem:
-    """A mission item as it travelled (for download echo)."""
-
-    frame: int
-    command: int
-    autocontinue: int
-    params: tuple[float, float, float, float]
-    x: int
-    y: int
-    z: float
-
-
 @dataclass
 class Upload:
     link: Link
@@ -81,51 +67,63 @@ class Upload:
 
 
 class MissionService:
-    def __init__(self, ep: MavlinkEndpoint) -> None:
-        self.ep = ep
-        self.plans: dict[int, list[RawItem]] = {t: [] for t in ALLOWED}
+    """The mission protocol over the store of plans; uploaded missions go to the commander."""
+
+    def __init__(self, ctx: ServiceContext, commander: Commander, store: MissionStore) -> None:
+        self.ctx = ctx
+        self.commander = commander
+        self.store = store
         self._upload: Upload | None = None
         self._reached_sent = 0
         self._last_current: tuple[int, int, int] | None = None
-        self._seq_map: list[int] = []  # uploaded seq of each autopilot mission item
+
+    def handlers(self) -> dict[str, Handler]:
+        return {
+            "MISSION_COUNT": self._start_upload,
+            "MISSION_ITEM_INT": self._item,
+            "MISSION_ITEM": self._item_float,
+            "MISSION_REQUEST_LIST": self._send_count,
+            "MISSION_REQUEST_INT": self._send_item,
+            "MISSION_REQUEST": self._send_item,
+            "MISSION_CLEAR_ALL": self._clear_all,
+            "MISSION_SET_CURRENT": lambda link, msg: self._set_current(link, msg.seq),
+            "MISSION_ACK": lambda link, msg: None,  # end of a download: nothing to do
+        }
+
+    def builders(self) -> dict[int, Builder]:
+        """Telemetry this service owns: MISSION_CURRENT (also sent on every change)."""
+        return {
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: lambda ctx: ctx.msg.mission_current_encode(*self.store.current_state())
+        }
 
     # -- protocol ---------------------------------------------------------------------------------
-    def handle(self, link: Link, msg) -> None:  # noqa: ANN001
-        t = msg.get_type()
-        mission_type = getattr(msg, "mission_type", 0)
-        if t == "MISSION_COUNT":
-            self._start_upload(link, msg, mission_type)
-        elif t == "MISSION_ITEM_INT":
-            self._item(link, msg)
-        elif t == "MISSION_ITEM":
-            self._ack(
-                link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, "MISSION_ITEM unsupported: use MISSION_ITEM_INT"
-            )
-        elif t == "MISSION_REQUEST_LIST":
-            self.ep.send(link, self.ep.encoder(link).mission_count_encode(
-                msg.get_srcSystem(), msg.get_srcComponent(), len(self._plan(mission_type)), mission_type))  # fmt: skip
-        elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            self._send_item(link, msg, mission_type)
-        elif t == "MISSION_CLEAR_ALL":
-            types = list(ALLOWED) if mission_type == M.MAV_MISSION_TYPE_ALL else [mission_type]
-            if mission_type != M.MAV_MISSION_TYPE_ALL and mission_type not in ALLOWED:
-                self._ack(link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, "unknown mission type")
-                return
-            if M.MAV_MISSION_TYPE_MISSION in types and not self._commit_mission([]):
-                self._ack(link, msg, mission_type, M.MAV_MISSION_DENIED, "Mission clear denied while flying it")
-                return
-            for each in types:
-                self.plans[each] = []
-            self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
-        elif t == "MISSION_SET_CURRENT":
-            self._set_current(link, msg.seq)
-        elif t == "MISSION_ACK":
-            pass  # end of a download: nothing to do
+    def _item_float(self, link: Link, msg) -> None:  # noqa: ANN001
+        self._ack(
+            link, msg, msg.mission_type, M.MAV_MISSION_UNSUPPORTED, "MISSION_ITEM unsupported: use MISSION_ITEM_INT"
+        )
+
+    def _send_count(self, link: Link, msg) -> None:  # noqa: ANN001
+        mission_type = msg.mission_type
+        self.ctx.send(link, self.ctx.msg.mission_count_encode(
+            msg.get_srcSystem(), msg.get_srcComponent(), len(self.store.plan(mission_type)), mission_type))  # fmt: skip
+
+    def _clear_all(self, link: Link, msg) -> None:  # noqa: ANN001
+        mission_type = msg.mission_type
+        types = list(ALLOWED) if mission_type == M.MAV_MISSION_TYPE_ALL else [mission_type]
+        if mission_type != M.MAV_MISSION_TYPE_ALL and mission_type not in ALLOWED:
+            self._ack(link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, "unknown mission type")
+            return
+        if M.MAV_MISSION_TYPE_MISSION in types and not self._commit_mission([]):
+            self._ack(link, msg, mission_type, M.MAV_MISSION_DENIED, "Mission clear denied while flying it")
+            return
+        for each in types:
+            self.store.plans[each] = []
+        self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
 
     def update(self) -> None:
         """Retries of a stalled upload, MISSION_ITEM_REACHED and MISSION_CURRENT on change."""
         up = self._upload
-        now = self.ep.time_s
+        now = self.ctx.time_s
         if up is not None and now - up.last_request_s > RETRY_S:
             if up.retries >= MAX_RETRIES:
                 self._upload = None
@@ -134,37 +132,21 @@ class MissionService:
             else:
                 up.retries += 1
                 self._request(up)
-        task = self.ep.autopilot.commander.mission_task
+        task = self.commander.mission_task
         if task is not None:
             reached = task.progress.reached
             while self._reached_sent < len(reached):
-                seq = self._mavlink_seq(reached[self._reached_sent].index)
-                for link in self.ep.links:
-                    self.ep.send(link, self.ep.encoder(link).mission_item_reached_encode(seq))
+                seq = self.store.mavlink_seq(reached[self._reached_sent].index)
+                self.ctx.broadcast(self.ctx.msg.mission_item_reached_encode(seq))
                 self._reached_sent += 1
-        state = self.current_state()
+        state = self.store.current_state()
         if state != self._last_current:
             self._last_current = state
-            for link in self.ep.links:
-                self.ep.send(link, self.ep.encoder(link).mission_current_encode(*state))
-
-    def current_state(self) -> tuple[int, int, int]:
-        """(seq, total, MISSION_STATE) for MISSION_CURRENT."""
-        plan = self.plans[M.MAV_MISSION_TYPE_MISSION]
-        if not plan:
-            return 0, 0, M.MISSION_STATE_NO_MISSION
-        cmd = self.ep.autopilot.commander
-        task = cmd.mission_task
-        if task is None:
-            return 0, len(plan), M.MISSION_STATE_NOT_STARTED
-        seq = min(self._mavlink_seq(task.progress.current), len(plan) - 1)
-        if task.progress.finished:
-            return len(plan) - 1, len(plan), M.MISSION_STATE_COMPLETE
-        state = M.MISSION_STATE_ACTIVE if cmd.mode is FlightMode.AUTO_MISSION else M.MISSION_STATE_PAUSED
-        return seq, len(plan), state
+            self.ctx.broadcast(self.ctx.msg.mission_current_encode(*state))
 
     # -- upload -----------------------------------------------------------------------------------
-    def _start_upload(self, link: Link, msg, mission_type: int) -> None:  # noqa: ANN001
+    def _start_upload(self, link: Link, msg) -> None:  # noqa: ANN001
+        mission_type = msg.mission_type
         if mission_type not in ALLOWED:
             self._ack(link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, f"unknown mission type {mission_type}")
             return
@@ -175,16 +157,16 @@ class MissionService:
             if mission_type == M.MAV_MISSION_TYPE_MISSION and not self._commit_mission([]):
                 self._ack(link, msg, mission_type, M.MAV_MISSION_DENIED, "Mission change denied while flying it")
                 return
-            self.plans[mission_type] = []
+            self.store.plans[mission_type] = []
             self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
             return
         self._upload = Upload(link, msg.get_srcSystem(), msg.get_srcComponent(), mission_type, msg.count, [], 0.0)
         self._request(self._upload)
 
     def _request(self, up: Upload) -> None:
-        up.last_request_s = self.ep.time_s
-        enc = self.ep.encoder(up.link)
-        self.ep.send(up.link, enc.mission_request_int_encode(up.sysid, up.compid, len(up.items), up.mission_type))
+        up.last_request_s = self.ctx.time_s
+        msg = self.ctx.msg.mission_request_int_encode(up.sysid, up.compid, len(up.items), up.mission_type)
+        self.ctx.send(up.link, msg)
 
     def _item(self, link: Link, msg) -> None:  # noqa: ANN001
         up = self._upload
@@ -221,7 +203,7 @@ class MissionService:
             if not self._commit_mission(converted):
                 self._ack(link, msg, up.mission_type, M.MAV_MISSION_DENIED, "Mission change denied while flying it")
                 return
-        self.plans[up.mission_type] = up.items
+        self.store.plans[up.mission_type] = up.items
         self._ack(link, msg, up.mission_type, M.MAV_MISSION_ACCEPTED)
 
     def _check(self, item: RawItem, mission_type: int) -> tuple[int, str] | None:
@@ -252,10 +234,10 @@ class MissionService:
 
     def _convert(self, items: list[RawItem]) -> list[MissionItem] | str:
         """Mission items in the local frame, or the reason they cannot be placed yet."""
-        frame = self.ep.frame()
+        frame = self.ctx.vehicle.frame()
         if frame is None:
             return "no position estimate yet: cannot place the items"
-        home_z = self.ep.home_local()[2]
+        home_z = self.ctx.vehicle.home_local()[2]
         out = []
         for raw in items:
             p1, p2, _p3, p4 = raw.params
@@ -288,57 +270,42 @@ class MissionService:
             if kind is ItemKind.TAKEOFF:
                 north = east = NAN
             out.append(MissionItem(kind, (north, east, down), hold, accept, yaw))
-        self._seq_map = [
+        self.store.seq_map = [
             i for i, raw in enumerate(items) if not (raw.command == M.MAV_CMD_DO_CHANGE_SPEED and raw.params[1] <= 0)
         ]
         return out
 
     def _commit_mission(self, items: list[MissionItem]) -> bool:
-        reply = self.ep.autopilot.commander.set_mission(items)
+        reply = self.commander.set_mission(items)
         if reply.ok:
             self._reached_sent = 0
         return reply.ok
 
-    def _mavlink_seq(self, local_index: int) -> int:
-        """The uploaded item's seq for an autopilot mission index."""
-        if not self._seq_map:
-            return local_index
-        return self._seq_map[min(local_index, len(self._seq_map) - 1)]
-
-    def local_index(self, seq: int) -> int:
-        for i, s in enumerate(self._seq_map):
-            if s >= seq:
-                return i
-        return max(0, len(self._seq_map) - 1)
-
     # -- download ---------------------------------------------------------------------------------
-    def _send_item(self, link: Link, msg, mission_type: int) -> None:  # noqa: ANN001
-        plan = self._plan(mission_type)
+    def _send_item(self, link: Link, msg) -> None:  # noqa: ANN001
+        mission_type = msg.mission_type
+        plan = self.store.plan(mission_type)
         if not 0 <= msg.seq < len(plan):
             self._ack(link, msg, mission_type, M.MAV_MISSION_INVALID_SEQUENCE, f"no item {msg.seq}")
             return
         raw = plan[msg.seq]
-        current = 1 if msg.seq == self.current_state()[0] else 0
-        enc = self.ep.encoder(link)
-        self.ep.send(link, enc.mission_item_int_encode(
+        current = 1 if msg.seq == self.store.current_state()[0] else 0
+        self.ctx.send(link, self.ctx.msg.mission_item_int_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), msg.seq, raw.frame, raw.command, current,
             raw.autocontinue, *raw.params, raw.x, raw.y, raw.z, mission_type))  # fmt: skip
 
     def _set_current(self, link: Link, seq: int) -> None:
-        plan = self.plans[M.MAV_MISSION_TYPE_MISSION]
+        plan = self.store.plans[M.MAV_MISSION_TYPE_MISSION]
         if not 0 <= seq < len(plan):
-            self.ep.refuse(f"Mission item {seq} does not exist")
+            self.ctx.refuse(f"Mission item {seq} does not exist")
             return
-        task = self.ep.autopilot.commander.mission_task
+        task = self.commander.mission_task
         if task is not None and not task.progress.finished:
-            task.jump_to(self.local_index(seq))
+            task.jump_to(self.store.local_index(seq))
         self._last_current = None
-
-    def _plan(self, mission_type: int) -> list[RawItem]:
-        return self.plans.get(mission_type, [])
 
     def _ack(self, link: Link, msg, mission_type: int, result: int, why: str = "", target=None) -> None:  # noqa: ANN001
         if why:
-            self.ep.refuse(f"Mission: {why}")
+            self.ctx.refuse(f"Mission: {why}")
         sysid, compid = target or (msg.get_srcSystem(), msg.get_srcComponent())
-        self.ep.send(link, self.ep.encoder(link).mission_ack_encode(sysid, compid, result, mission_type))
+        self.ctx.send(link, self.ctx.msg.mission_ack_encode(sysid, compid, result, mission_type))

@@ -1,24 +1,26 @@
-"""Offboard setpoint messages to autopilot setpoints, with PX4's frames and type masks.
+"""Offboard setpoints: SET_POSITION_TARGET_* and SET_ATTITUDE_TARGET to autopilot setpoints.
 
-A setpoint with NaN or infinite values in the fields it uses, or with absurd magnitudes,
-is refused (None and a reason): the vehicle keeps its last good setpoint.
+PX4's frames and type masks. A setpoint with NaN or infinite values in the fields it uses,
+or with absurd magnitudes, is refused (counted, and said at most once a second): the vehicle
+keeps its last good setpoint.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.mathutil import NAN, quat_normalize, yaw_from_quat
-from autopilot.setpoints import AttitudeSetpoint, RateSetpoint, TrajectorySetpoint
-
-if TYPE_CHECKING:
-    from autopilot.estimator import Estimate
-    from logs.geodesy import LocalTangentPlane
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.events import Severity
+from mavfleet.autopilot.mathutil import NAN, quat_normalize, yaw_from_quat
+from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.setpoints import AttitudeSetpoint, RateSetpoint, TrajectorySetpoint
+from mavfleet.logs.geodesy import LocalTangentPlane
 
 M = mavlink
+REFUSAL_TEXT_PERIOD_S = 1.0  # at most one STATUSTEXT per second for repeated setpoint refusals
 MAX_DISTANCE_M = 10_000.0
 MAX_SPEED_M_S = 50.0
 MAX_ACCEL_M_S2 = 50.0
@@ -117,3 +119,42 @@ def attitude_target(msg) -> AttitudeSetpoint | RateSetpoint:  # noqa: ANN001 - S
     if not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 0.5:
         raise Refused(f"attitude quaternion {q} invalid")
     return AttitudeSetpoint(quat_normalize(q), thrust, rates[2] if not mask & 4 else 0.0)
+
+
+OffboardInput = Callable[[TrajectorySetpoint | AttitudeSetpoint | RateSetpoint], None]
+
+
+class OffboardService:
+    """Decodes offboard setpoint messages and hands the good ones to the autopilot's offboard input."""
+
+    def __init__(self, ctx: ServiceContext, set_offboard: OffboardInput) -> None:
+        self.ctx = ctx
+        self.set_offboard = set_offboard
+        self._last_refusal_text_s = -math.inf
+
+    def handlers(self) -> dict[str, Handler]:
+        v = self.ctx.vehicle
+        return {
+            "SET_POSITION_TARGET_LOCAL_NED": lambda link, msg: self._setpoint(lambda: local_ned(msg, self._estimate())),
+            "SET_POSITION_TARGET_GLOBAL_INT": lambda link, msg: self._setpoint(
+                lambda: global_int(msg, self._estimate(), v.frame(), v.home_local()[2])
+            ),
+            "SET_ATTITUDE_TARGET": lambda link, msg: self._setpoint(lambda: attitude_target(msg)),
+        }
+
+    def _estimate(self) -> Estimate:
+        est = self.ctx.vehicle.estimate
+        if est is None or not est.position_valid:
+            raise Refused("no position estimate yet")
+        return est
+
+    def _setpoint(self, decode: Callable[[], TrajectorySetpoint | AttitudeSetpoint | RateSetpoint]) -> None:
+        try:
+            sp = decode()
+        except (Refused, ValueError) as exc:
+            self.ctx.refused()
+            if self.ctx.time_s - self._last_refusal_text_s >= REFUSAL_TEXT_PERIOD_S:
+                self._last_refusal_text_s = self.ctx.time_s
+                self.ctx.statustext(Severity.WARNING, f"Offboard setpoint refused: {exc}")
+            return
+        self.set_offboard(sp)

@@ -8,15 +8,12 @@ from __future__ import annotations
 
 import struct
 from collections import deque
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.params import PARAMS, ParamDef, ParameterError
-
-if TYPE_CHECKING:
-    from autopilot.mavlink.endpoint import MavlinkEndpoint
-    from autopilot.mavlink.links import Link
+from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.mavlink.links import Link
+from mavfleet.autopilot.params import PARAMS, ParamDef, ParameterError, ParameterStore
 
 M = mavlink
 INT_TYPES = {M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_UINT32, M.MAV_PARAM_TYPE_INT16, M.MAV_PARAM_TYPE_UINT16,
@@ -38,23 +35,26 @@ def decode_value(d: ParamDef, wire_value: float, wire_type: int) -> float:
 
 
 class ParamService:
-    def __init__(self, ep: MavlinkEndpoint) -> None:
-        self.ep = ep
+    """The parameter protocol over the autopilot's parameter store."""
+
+    def __init__(self, ctx: ServiceContext, store: ParameterStore) -> None:
+        self.ctx = ctx
+        self.store = store
         self._index = {d.name: i for i, d in enumerate(PARAMS)}
         self._queue: deque[tuple[Link, int]] = deque()
 
-    def handle(self, link: Link, msg) -> None:  # noqa: ANN001 - a pymavlink message
-        t = msg.get_type()
-        if t == "PARAM_REQUEST_LIST":
-            self._queue.extend((link, i) for i in range(len(PARAMS)))
-        elif t == "PARAM_REQUEST_READ":
-            i = msg.param_index if msg.param_index >= 0 else self._index.get(_name(msg.param_id), -1)
-            if 0 <= i < len(PARAMS):
-                self._send(link, i)
-            else:
-                self.ep.refuse(f"Parameter {_name(msg.param_id) or msg.param_index} not found")
-        elif t == "PARAM_SET":
-            self._set(link, msg)
+    def handlers(self) -> dict[str, Handler]:
+        return {"PARAM_REQUEST_LIST": self._list, "PARAM_REQUEST_READ": self._read, "PARAM_SET": self._set}
+
+    def _list(self, link: Link, msg) -> None:  # noqa: ANN001 - a pymavlink message
+        self._queue.extend((link, i) for i in range(len(PARAMS)))
+
+    def _read(self, link: Link, msg) -> None:  # noqa: ANN001
+        i = msg.param_index if msg.param_index >= 0 else self._index.get(_name(msg.param_id), -1)
+        if 0 <= i < len(PARAMS):
+            self._send(link, i)
+        else:
+            self.ctx.refuse(f"Parameter {_name(msg.param_id) or msg.param_index} not found")
 
     def update(self) -> None:
         for _ in range(min(LIST_BURST, len(self._queue))):
@@ -65,23 +65,24 @@ class ParamService:
         name = _name(msg.param_id)
         i = self._index.get(name)
         if i is None:
-            self.ep.refuse(f"Parameter {name} not found")
+            self.ctx.refuse(f"Parameter {name} not found")
             return
         d = PARAMS[i]
-        store = self.ep.autopilot.params
         try:
-            store.set(name, decode_value(d, msg.param_value, msg.param_type))
+            self.store.set(name, decode_value(d, msg.param_value, msg.param_type))
         except ParameterError as exc:
-            self.ep.refuse(str(exc))
+            self.ctx.refuse(str(exc))
             self._send(link, i)  # echo the unchanged value, as PX4 does
             return
-        for each in self.ep.links:  # every link learns of a change
-            self._send(each, i)
+        self.ctx.broadcast(self._value(i))  # every link learns of a change
 
     def _send(self, link: Link, i: int) -> None:
+        self.ctx.send(link, self._value(i))
+
+    def _value(self, i: int):  # noqa: ANN202 - a PARAM_VALUE message
         d = PARAMS[i]
-        value, ptype = encode_value(d, self.ep.autopilot.params[d.name])
-        self.ep.send(link, self.ep.encoder(link).param_value_encode(d.name.encode(), value, ptype, len(PARAMS), i))
+        value, ptype = encode_value(d, self.store[d.name])
+        return self.ctx.msg.param_value_encode(d.name.encode(), value, ptype, len(PARAMS), i)
 
 
 def _name(raw: bytes | str) -> str:

@@ -6,7 +6,7 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.modes import FlightMode
+from mavfleet.autopilot.modes import FlightMode
 
 AUTO_FLAGS = (
     mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED

@@ -1,24 +1,27 @@
-"""Telemetry messages built from the autopilot's state, and PX4-like default stream rates.
+"""Telemetry: messages built from the vehicle's state, streamed per link at PX4-like default rates.
 
-Every builder takes the endpoint (for the vehicle's state) and an encoder, and returns a
-message, or None when it has nothing to say yet (no GPS fix, no origin).
+Every builder takes the service context (for the vehicle view, time and counters) and returns
+a message, or None when it has nothing to say yet (no GPS fix, no origin). TelemetryService
+streams them per link on simulation time; SET_MESSAGE_INTERVAL changes a link's rates.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.mathutil import euler_from_quat, quat_from_euler
-from autopilot.mavlink import px4
-from autopilot.modes import FlightMode
-
-if TYPE_CHECKING:
-    from autopilot.mavlink.endpoint import MavlinkEndpoint
+from mavfleet.autopilot.mathutil import euler_from_quat, quat_from_euler
+from mavfleet.autopilot.mavlink import px4
+from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.mavlink.links import Link
+from mavfleet.autopilot.modes import FlightMode
 
 M = mavlink
+Builder = Callable[[ServiceContext], "mavlink.MAVLink_message | None"]
+STREAM_PHASE_STEP_US = 37_000
 UINT16_MAX = 65535
 
 # Hz, close to PX4's "normal" mavlink mode; SET_MESSAGE_INTERVAL changes them per link
@@ -59,34 +62,34 @@ CONTROLS = (
 PRESENT = SENSORS | CONTROLS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
 
 
-def heartbeat(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    ap = ep.autopilot
-    armed = ap.armed
+def heartbeat(ctx: ServiceContext):
+    v = ctx.vehicle
+    armed = v.armed
     status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-    if ep.fault or (armed and ap.commander.failsafe):
+    if armed and v.in_failsafe:
         status = M.MAV_STATE_CRITICAL  # as PX4 in failsafe
-    return enc.heartbeat_encode(
-        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, px4.base_mode(ap.mode, armed), ap.mode.custom_mode, status
+    return ctx.msg.heartbeat_encode(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, px4.base_mode(v.mode, armed), v.mode.custom_mode, status
     )
 
 
-def sys_status(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    ap = ep.autopilot
+def sys_status(ctx: ServiceContext):
+    ap = ctx.vehicle
     est = ap.estimate
     health = CONTROLS | M.MAV_SYS_STATUS_SENSOR_BATTERY
     if est is not None and est.attitude_valid:
         health |= SENSORS & ~M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS
     if est is not None and est.position_valid and ap.last_gps is not None:
         health |= M.MAV_SYS_STATUS_SENSOR_GPS
-    if not ap.commander.preflight_failures():
+    if ap.preflight_ok:
         health |= M.MAV_SYS_STATUS_PREARM_CHECK
     enabled = SENSORS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
     if ap.armed:
         enabled |= CONTROLS
     bat = ap.last_battery
-    s = ep.stats
+    s = ctx.stats
     drop_rate = round(10000 * s.dropped / max(1, s.frames_in + s.dropped))
-    return enc.sys_status_encode(
+    return ctx.msg.sys_status_encode(
         PRESENT,
         enabled,
         health,
@@ -103,57 +106,57 @@ def sys_status(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
     )
 
 
-def extended_sys_state(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    ap = ep.autopilot
-    if not ap.armed or ap.land_detector.landed:
+def extended_sys_state(ctx: ServiceContext):
+    ap = ctx.vehicle
+    if not ap.armed or ap.landed:
         state = M.MAV_LANDED_STATE_ON_GROUND
     elif ap.mode is FlightMode.AUTO_TAKEOFF:
         state = M.MAV_LANDED_STATE_TAKEOFF
-    elif ap.commander.task is not None and ap.commander.task.landing:
+    elif ap.landing:
         state = M.MAV_LANDED_STATE_LANDING
     else:
         state = M.MAV_LANDED_STATE_IN_AIR
-    return enc.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, state)
+    return ctx.msg.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, state)
 
 
-def attitude(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    est = ep.autopilot.estimate
+def attitude(ctx: ServiceContext):
+    est = ctx.vehicle.estimate
     if est is None:
         return None
     roll, pitch, yaw = euler_from_quat(est.quaternion)
     p, q, r = est.rates_frd_rad_s
-    return enc.attitude_encode(ep.time_boot_ms, roll, pitch, yaw, p, q, r)
+    return ctx.msg.attitude_encode(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
 
 
-def attitude_quaternion(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    est = ep.autopilot.estimate
+def attitude_quaternion(ctx: ServiceContext):
+    est = ctx.vehicle.estimate
     if est is None:
         return None
     p, q, r = est.rates_frd_rad_s
-    return enc.attitude_quaternion_encode(ep.time_boot_ms, *est.quaternion, p, q, r, (0.0, 0.0, 0.0, 0.0))
+    return ctx.msg.attitude_quaternion_encode(ctx.time_boot_ms, *est.quaternion, p, q, r, (0.0, 0.0, 0.0, 0.0))
 
 
-def local_position_ned(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    est = ep.autopilot.estimate
+def local_position_ned(ctx: ServiceContext):
+    est = ctx.vehicle.estimate
     if est is None or not est.position_valid:
         return None
-    return enc.local_position_ned_encode(ep.time_boot_ms, *est.position_ned_m, *est.velocity_ned_m_s)
+    return ctx.msg.local_position_ned_encode(ctx.time_boot_ms, *est.position_ned_m, *est.velocity_ned_m_s)
 
 
-def global_position_int(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    est = ep.autopilot.estimate
-    frame = ep.frame()
+def global_position_int(ctx: ServiceContext):
+    est = ctx.vehicle.estimate
+    frame = ctx.vehicle.frame()
     if est is None or frame is None or not est.position_valid:
         return None
     g = frame.to_geodetic(*est.position_ned_m)
     vn, ve, vd = est.velocity_ned_m_s
     heading = math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0
-    return enc.global_position_int_encode(
-        ep.time_boot_ms,
+    return ctx.msg.global_position_int_encode(
+        ctx.time_boot_ms,
         round(g.lat_deg * 1e7),
         round(g.lon_deg * 1e7),
         round(g.alt_m * 1000),
-        round((ep.home_local()[2] - est.position_ned_m[2]) * 1000),
+        round((ctx.vehicle.home_local()[2] - est.position_ned_m[2]) * 1000),
         round(vn * 100),
         round(ve * 100),
         round(vd * 100),
@@ -161,14 +164,14 @@ def global_position_int(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
     )
 
 
-def gps_raw_int(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    gps = ep.autopilot.last_gps
+def gps_raw_int(ctx: ServiceContext):
+    gps = ctx.vehicle.last_gps
     if gps is None:
-        return enc.gps_raw_int_encode(
-            ep.time_us, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, UINT16_MAX, UINT16_MAX, UINT16_MAX, UINT16_MAX, 0
+        return ctx.msg.gps_raw_int_encode(
+            ctx.time_us, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, UINT16_MAX, UINT16_MAX, UINT16_MAX, UINT16_MAX, 0
         )
     vn, ve, _ = gps.vel_ned_m_s
-    return enc.gps_raw_int_encode(
+    return ctx.msg.gps_raw_int_encode(
         gps.time_us,
         gps.fix_type,
         round(gps.lat_deg * 1e7),
@@ -182,22 +185,22 @@ def gps_raw_int(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
     )
 
 
-def gps_global_origin(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    origin = ep.autopilot.origin
+def gps_global_origin(ctx: ServiceContext):
+    origin = ctx.vehicle.origin
     if origin is None:
         return None
-    return enc.gps_global_origin_encode(
-        round(origin.lat_deg * 1e7), round(origin.lon_deg * 1e7), round(origin.alt_m * 1000), ep.time_us
+    return ctx.msg.gps_global_origin_encode(
+        round(origin.lat_deg * 1e7), round(origin.lon_deg * 1e7), round(origin.alt_m * 1000), ctx.time_us
     )
 
 
-def home_position(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    frame = ep.frame()
+def home_position(ctx: ServiceContext):
+    frame = ctx.vehicle.frame()
     if frame is None:
         return None
-    home = ep.home_local()
+    home = ctx.vehicle.home_local()
     g = frame.to_geodetic(*home)
-    return enc.home_position_encode(
+    return ctx.msg.home_position_encode(
         round(g.lat_deg * 1e7),
         round(g.lon_deg * 1e7),
         round(g.alt_m * 1000),
@@ -206,17 +209,17 @@ def home_position(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
         0.0,
         0.0,
         0.0,
-        ep.time_us,
+        ctx.time_us,
     )
 
 
-def battery_status(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    bat = ep.autopilot.last_battery
+def battery_status(ctx: ServiceContext):
+    bat = ctx.vehicle.last_battery
     if bat is None:
         return None
     cell_mv = round(bat.voltage_v / bat.cells * 1000)
     voltages = [cell_mv] * min(bat.cells, 10) + [UINT16_MAX] * (10 - min(bat.cells, 10))
-    return enc.battery_status_encode(
+    return ctx.msg.battery_status_encode(
         0,
         M.MAV_BATTERY_FUNCTION_ALL,
         M.MAV_BATTERY_TYPE_LIPO,
@@ -229,42 +232,37 @@ def battery_status(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
     )
 
 
-def vfr_hud(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    ap = ep.autopilot
+def vfr_hud(ctx: ServiceContext):
+    ap = ctx.vehicle
     est = ap.estimate
-    frame = ep.frame()
+    frame = ap.frame()
     if est is None or frame is None or not est.position_valid:
         return None
     vn, ve, vd = est.velocity_ned_m_s
     speed = math.hypot(vn, ve)
     heading = round(math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0) % 360
     alt = frame.to_geodetic(*est.position_ned_m).alt_m
-    return enc.vfr_hud_encode(speed, speed, heading, round(ap.status.thrust * 100), alt, -vd)
+    return ctx.msg.vfr_hud_encode(speed, speed, heading, round(ap.thrust * 100), alt, -vd)
 
 
-def altitude(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    est = ep.autopilot.estimate
-    frame = ep.frame()
+def altitude(ctx: ServiceContext):
+    est = ctx.vehicle.estimate
+    frame = ctx.vehicle.frame()
     if est is None or frame is None or not est.position_valid:
         return None
     z = est.position_ned_m[2]
     amsl = frame.to_geodetic(*est.position_ned_m).alt_m
     nan = math.nan
-    return enc.altitude_encode(ep.time_us, amsl, amsl, -z, ep.home_local()[2] - z, nan, nan)
+    return ctx.msg.altitude_encode(ctx.time_us, amsl, amsl, -z, ctx.vehicle.home_local()[2] - z, nan, nan)
 
 
-def system_time(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+def system_time(ctx: ServiceContext):
     # no wall clock on simulated vehicles: Unix time unknown (0), boot time is simulation time
-    return enc.system_time_encode(0, ep.time_boot_ms)
+    return ctx.msg.system_time_encode(0, ctx.time_boot_ms)
 
 
-def mission_current(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    seq, total, state = ep.missions.current_state()
-    return enc.mission_current_encode(seq, total, state)
-
-
-def position_target_local_ned(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    sp = ep.autopilot.status.trajectory
+def position_target_local_ned(ctx: ServiceContext):
+    sp = ctx.vehicle.trajectory_setpoint
     if sp is None:
         return None
     p, v, a = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
@@ -275,21 +273,21 @@ def position_target_local_ned(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
         mask |= bit << 6 if math.isnan(a[i]) else 0
     mask |= 1024 if math.isnan(sp.yaw_rad) else 0
     mask |= 2048 if math.isnan(sp.yawspeed_rad_s) else 0
-    return enc.position_target_local_ned_encode(
-        ep.time_boot_ms, M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, sp.yaw_rad, sp.yawspeed_rad_s
+    return ctx.msg.position_target_local_ned_encode(
+        ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, sp.yaw_rad, sp.yawspeed_rad_s
     )
 
 
-def hil_state_quaternion(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+def hil_state_quaternion(ctx: ServiceContext):
     """Ground truth (simulated vehicles only)."""
-    if ep.truth is None:
+    t = ctx.vehicle.truth()
+    if t is None:
         return None
-    t = ep.truth()
     q = quat_from_euler(*t.euler_rad)
     vn, ve, vd = t.velocity_ned_m_s
     ax, ay, az = t.accel_frd_m_s2
     speed_cm = round(math.sqrt(vn * vn + ve * ve + vd * vd) * 100)
-    return enc.hil_state_quaternion_encode(
+    return ctx.msg.hil_state_quaternion_encode(
         t.time_us,
         q,
         *t.rates_frd_rad_s,
@@ -307,7 +305,7 @@ def hil_state_quaternion(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
     )
 
 
-def protocol_version(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
+def protocol_version(ctx: ServiceContext):
     return px4.ProtocolVersionMessage()
 
 
@@ -325,8 +323,8 @@ CAPABILITIES = (
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reports as PX4 1.15.0 (release)
 
 
-def autopilot_version(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
-    return enc.autopilot_version_encode(
+def autopilot_version(ctx: ServiceContext):
+    return ctx.msg.autopilot_version_encode(
         CAPABILITIES,
         FLIGHT_SW_VERSION,
         0,
@@ -337,11 +335,11 @@ def autopilot_version(ep: MavlinkEndpoint, enc: mavlink.MAVLink):
         bytes(8),
         0,
         0,
-        ep.sysid,  # uid: unique per vehicle in a fleet
+        ctx.sysid,  # uid: unique per vehicle in a fleet
     )
 
 
-BUILDERS = {
+BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
     M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
@@ -356,9 +354,90 @@ BUILDERS = {
     M.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
     M.MAVLINK_MSG_ID_ALTITUDE: altitude,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: hil_state_quaternion,
     px4.ProtocolVersionMessage.id: protocol_version,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
 }
+
+
+@dataclass
+class _Schedule:
+    """One link's streams: msg id -> interval (absent: not streamed) and when each is next due, us."""
+
+    link: Link
+    intervals_us: dict[int, int]
+    next_due_us: dict[int, int]
+    earliest_due_us: int = 0
+
+
+class TelemetryService:
+    """Streams every link's messages when due; answers single requests for any message it can build.
+
+    `builders` adds to BUILDERS the messages other services own (MISSION_CURRENT).
+    """
+
+    def __init__(
+        self, ctx: ServiceContext, builders: dict[int, Builder], rates_hz: dict[int, float] | None = None
+    ) -> None:
+        self.ctx = ctx
+        self._builders = {**BUILDERS, **builders}
+        self._defaults = {mid: round(1e6 / hz) for mid, hz in (rates_hz or DEFAULT_RATES_HZ).items()}
+        self._schedules: list[_Schedule] = []
+
+    def handlers(self) -> dict[str, Handler]:
+        return {}
+
+    def add_link(self, link: Link) -> None:
+        # each vehicle's streams start at their own phase, so a fleet's 1 Hz messages do not all fall on one tick
+        phase = {mid: (self.ctx.sysid * STREAM_PHASE_STEP_US) % interval for mid, interval in self._defaults.items()}
+        self._schedules.append(_Schedule(link, dict(self._defaults), phase))
+
+    def can_stream(self, msg_id: int) -> bool:
+        return msg_id in self._builders
+
+    def set_interval(self, link: Link, msg_id: int, interval_us: int | None) -> None:
+        """Stream msg_id every interval_us on this link; None restores the default, -1 stops it."""
+        s = self._schedule(link)
+        now = self.ctx.time_us
+        if interval_us is None:
+            interval_us = self._defaults.get(msg_id, -1)
+        if interval_us < 0:
+            s.intervals_us.pop(msg_id, None)
+        else:
+            s.intervals_us[msg_id] = interval_us
+            s.next_due_us[msg_id] = now
+        s.earliest_due_us = now
+
+    def send_once(self, link: Link, msg_id: int) -> bool:
+        """Send msg_id now on this link; False if it cannot be built (unknown, or nothing to say yet)."""
+        builder = self._builders.get(msg_id)
+        msg = builder(self.ctx) if builder else None
+        if msg is None:
+            return False
+        self.ctx.send(link, msg)
+        return True
+
+    def update(self) -> None:
+        for s in self._schedules:
+            self._stream(s)
+
+    def _stream(self, s: _Schedule) -> None:
+        now = self.ctx.time_us
+        if now < s.earliest_due_us:
+            return
+        due = s.next_due_us
+        for msg_id, interval in s.intervals_us.items():
+            if now < due.get(msg_id, 0):
+                continue
+            due[msg_id] = max(due.get(msg_id, 0) + interval, now)
+            msg = self._builders[msg_id](self.ctx)
+            if msg is not None:
+                self.ctx.send(s.link, msg)
+        s.earliest_due_us = min(due.get(m, now) for m in s.intervals_us) if s.intervals_us else now + 10**6
+
+    def _schedule(self, link: Link) -> _Schedule:
+        for s in self._schedules:
+            if s.link is link:
+                return s
+        raise KeyError(link.name)

@@ -11,10 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from formation.scenario import load_scenario
+from mavfleet.formation.scenario import load_scenario
+from mavfleet.tools.formation_run import errors_from_logs, run_lockstep
 from tests.interop.conftest import fleet_process
-from tools.formation_logs import errors_from_logs
-from tools.lockstep import run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 PAPER = Path(__file__).parents[2] / "formation" / "scenarios" / "paper.toml"
@@ -22,7 +21,7 @@ SPEED = 4.0
 
 
 def daemon(*args: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "tools.cli", "formation", *args]
+    cmd = [sys.executable, "-m", "mavfleet.tools.cli", "formation", *args]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
 
@@ -49,8 +48,8 @@ def test_one_daemon_flies_the_live_fleet(tmp_path: Path) -> None:
     assert v2.whole.rms_x_m < 0.06 and v2.whole.rms_y_m < 0.06, v2.whole
     assert v2.whole.max_x_m < 0.25 and v2.whole.max_y_m < 0.25, v2.whole
     table = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "logs", "analyze", str(SHORT), "--fleet", str(tmp_path / "fleet.mcap"),
-         "--formation", str(tmp_path / "formation.mcap")],
+        [sys.executable, "-m", "mavfleet.tools.cli", "logs", "analyze", str(SHORT),
+         "--fleet", str(tmp_path / "fleet.mcap"), "--formation", str(tmp_path / "formation.mcap")],
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     assert f"{v2.whole.rms_x_m:7.3f}" in table.splitlines()[2]  # the V2 row of Table 2

@@ -16,7 +16,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.params import PARAMS
+from mavfleet.autopilot.params import PARAMS
 from tests.interop.conftest import fleet_process, mavutil_connection
 
 SPEED = 5.0
@@ -191,7 +191,18 @@ def test_port_in_use_is_named(tmp_path: Path) -> None:
     blocker.bind(("127.0.0.1", 14580 + 20))
     try:
         proc = subprocess.run(
-            [sys.executable, "-m", "tools.cli", "sitl", "--count", "1", "--first-instance", "20", "--duration", "5"],
+            [
+                sys.executable,
+                "-m",
+                "mavfleet.tools.cli",
+                "sitl",
+                "--count",
+                "1",
+                "--first-instance",
+                "20",
+                "--duration",
+                "5",
+            ],
             capture_output=True,
             text=True,
             timeout=60,

@@ -14,7 +14,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink
 
-from logs import read_messages
+from mavfleet.logs.reader import read_messages
 from tests.interop.conftest import fleet_process, mavutil_connection
 
 
@@ -62,7 +62,18 @@ def test_record_has_frames_truth_and_events(tmp_path: Path) -> None:
 def test_record_survives_sigkill_up_to_its_last_second(tmp_path: Path) -> None:
     log = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tools.cli", "sitl", "--count", "1", "--first-instance", "9", "--record", str(log)],
+        [
+            sys.executable,
+            "-m",
+            "mavfleet.tools.cli",
+            "sitl",
+            "--count",
+            "1",
+            "--first-instance",
+            "9",
+            "--record",
+            str(log),
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,

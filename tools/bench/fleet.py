@@ -15,7 +15,7 @@ import multiprocessing as mp
 import queue
 import time
 
-from tools.fleet import FleetConfig, WorkerReport, run_worker
+from mavfleet.sitl.fleet import FleetConfig, WorkerReport, run_worker
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
 

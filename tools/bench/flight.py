@@ -5,8 +5,8 @@ python -m tools.bench.flight
 
 from __future__ import annotations
 
-from sitl import WindConfig
-from tools import flight_checks as fc
+from mavfleet.sitl import WindConfig
+from mavfleet.sitl import flight_checks as fc
 
 GUSTY_5MS = WindConfig.steady(north_m_s=3.0, east_m_s=4.0, gusts_m_s=5.0)
 

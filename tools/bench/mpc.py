@@ -17,12 +17,12 @@ import time
 
 import numpy as np
 
-from formation.holonomic_mpc import HolonomicMpc
-from formation.mpc_config import MpcConfig
-from formation.scenario import load_scenario
-from formation.unicycle_mpc import UnicycleMpc
-from tools.lockstep import run_lockstep
-from tools.sim_vehicle import SimVehicle
+from mavfleet.formation.holonomic_mpc import HolonomicMpc
+from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.scenario import load_scenario
+from mavfleet.formation.unicycle_mpc import UnicycleMpc
+from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.tools.formation_run import run_lockstep
 
 
 def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray]:

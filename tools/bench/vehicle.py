@@ -17,9 +17,9 @@ import time
 
 import jsbsim
 
-from sitl import load_airframe
-from sitl.quadrotor import _silence_jsbsim
-from tools.demo import fly_square
+from mavfleet.sitl import load_airframe
+from mavfleet.sitl.quadrotor import _silence_jsbsim
+from mavfleet.tools.demo import fly_square
 
 PHYSICS_RATE_HZ = 1000
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from autopilot.mavlink import Link, MavlinkEndpoint
-from tools.sim_vehicle import SimVehicle
+from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
+from mavfleet.sitl.vehicle import SimVehicle
 
 Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, dict) | ("event", ...)
 

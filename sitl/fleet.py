@@ -1,4 +1,4 @@
-"""`mavfleet sitl`: a fleet of simulated vehicles, each behind its own MAVLink endpoint.
+"""A live SITL fleet: simulated vehicles, each behind its own MAVLink endpoint, paced by the wall clock.
 
 Instance i has sysid i+1 and, as PX4 SITL, an API link from UDP 14580+i to 127.0.0.1:14540+i
 (MAVSDK `udpin://0.0.0.0:14540+i`) and a GCS link from 18570+i to 127.0.0.1:14550
@@ -10,7 +10,6 @@ worst control-loop lateness.
 
 from __future__ import annotations
 
-import argparse
 import gc
 import logging
 import math
@@ -23,16 +22,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.mavlink import Link, TcpServerLink, UdpLink
-from autopilot.mavlink.links import LinkError
-from formation.scenario import load_scenario
-from logs import McapRecorder
-from logs.geodesy import LocalTangentPlane
-from sitl import GeodeticPoint
-from sitl.airframe import load_airframe
-from sitl.quadrotor import DEFAULT_HOME
-from tools.mavlink_vehicle import MavlinkVehicle, write_record
-from tools.sim_vehicle import SimVehicle
+from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
+from mavfleet.autopilot.mavlink.links import LinkError
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.recorder import McapRecorder
+from mavfleet.sitl.airframe import load_airframe
+from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
+from mavfleet.sitl.quadrotor import DEFAULT_HOME
+from mavfleet.sitl.vehicle import SimVehicle
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
@@ -348,65 +345,4 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     return status
 
 
-def add_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--count", type=int, default=1, help="number of vehicles")
-    ap.add_argument("--airframe", default="quad_x")
-    ap.add_argument("--speed", type=float, default=1.0, help="simulation speed, times real time")
-    ap.add_argument("--spacing", type=float, default=3.0, help="distance between vehicles in the row (m)")
-    ap.add_argument("--home", type=GeodeticPoint.parse, default=DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
-    ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
-    ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
-    ap.add_argument("--seed", type=int, default=None, help="noise seed (default 0, or the scenario's sim.seed)")
-    ap.add_argument(
-        "--scenario",
-        default=None,
-        metavar="SCENARIO.toml",
-        help="stand the vehicles where a formation scenario starts them (count, home and layout from the file)",
-    )
-    ap.add_argument("--workers", type=int, default=0, help="worker processes (default: one per core)")
-    ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
-    ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
-    ap.add_argument(
-        "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    params = {}
-    for item in args.param:
-        name, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
-        params[name] = float(value)
-    count, home, layout, seed = args.count, args.home, (), args.seed
-    if args.scenario:
-        count, home, layout, scenario_seed = scenario_layout(args.scenario)
-        seed = scenario_seed if seed is None else seed
-    cfg = FleetConfig(
-        count=count,
-        layout_ned_m=layout,
-        airframe=args.airframe,
-        speed=args.speed,
-        spacing_m=args.spacing,
-        home=home,
-        first_instance=args.first_instance,
-        tcp_base=args.tcp,
-        seed=seed or 0,
-        workers=args.workers,
-        record=args.record,
-        params=params,
-    )
-    return run_fleet(cfg, args.duration)
-
-
-def scenario_layout(path: str) -> tuple[int, GeodeticPoint, tuple[tuple[float, float], ...], int]:
-    """Count, home, starting places and noise seed of a formation scenario's vehicles (ids must be 1..N)."""
-    scenario = load_scenario(path)
-    ids = sorted(v.id for v in scenario.vehicles)
-    if ids != list(range(1, len(ids) + 1)):
-        raise ValueError(f"--scenario {path}: vehicle ids must be 1..N to map onto instances, got {ids}")
-    layout = tuple(scenario.vehicle(i).start_ned_m for i in ids)
-    return len(ids), scenario.origin, layout, scenario.sim.seed
-
-
-__all__ = ["FleetConfig", "run_fleet"]
+__all__ = ["FleetConfig", "WorkerReport", "run_fleet", "run_worker"]

@@ -1,8 +1,8 @@
-"""The vehicle core's closed-loop manoeuvres and their figures (issue 2's requirements).
+"""Closed-loop manoeuvres of one SITL vehicle and the figures a control engineer reads off them.
 
-Each function flies one manoeuvre in full physics (default sensor noise unless given) and
-returns what a control engineer reads off it. The tests assert on these figures and
-`python -m tools.bench.flight` prints them for both airframes.
+Each function flies one manoeuvre (takeoff, hover, steps, yaw, square, wind, landing) in full
+physics (default sensor noise unless given) and returns its figures. The tests assert on them
+and `python -m mavfleet.tools.bench.flight` prints them for both airframes.
 """
 
 from __future__ import annotations
@@ -12,10 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot import FlightMode
-from sitl import WindConfig
-from tools.demo import square
-from tools.sim_vehicle import SimVehicle
+from mavfleet.autopilot import FlightMode, MissionItem
+from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.sitl.wind import WindConfig
+
+
+def square(side_m: float, altitude_m: float, hold_s: float = 1.0) -> list[MissionItem]:
+    """A square of waypoints side_m (m) on a side at altitude_m (m) above home, north first, back to home."""
+    z = -altitude_m
+    corners = [(side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0)]
+    return [MissionItem.waypoint(n, e, z, hold_s=hold_s) for n, e in corners]
 
 
 def hovering(airframe: str = "quad_x", altitude_m: float = 5.0, settle_s: float = 3.0, **kw) -> SimVehicle:  # noqa: ANN003

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot import (
+from mavfleet.autopilot import (
     AttitudeSetpoint,
     Autopilot,
     FlightMode,
@@ -34,20 +34,13 @@ from autopilot import (
     RotorSetpoint,
     TrajectorySetpoint,
 )
-from autopilot.estimator import Estimate
-from autopilot.mathutil import NAN, Vec3
-from logs.geodesy import LocalTangentPlane
-from sitl import (
-    Airframe,
-    GeodeticPoint,
-    NoiseConfig,
-    QuadrotorSim,
-    TruthState,
-    WindConfig,
-    load_airframe,
-)
-from sitl.quadrotor import DEFAULT_HOME
-from sitl.sensors import EARTH_FIELD_NED_GAUSS
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.mathutil import NAN, Vec3
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.sitl.airframe import Airframe, load_airframe
+from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim, TruthState
+from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS, NoiseConfig
+from mavfleet.sitl.wind import WindConfig
 
 
 class CommandRefused(RuntimeError):

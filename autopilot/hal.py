@@ -1,9 +1,12 @@
-"""The narrow interface between the simulated vehicle and its flight software.
+"""The flight software's hardware abstraction: the records it consumes and produces.
 
-Sensor samples go out of sitl/, rotor commands come in. Vectors are plain tuples of floats
-(cheap to build at the control rate; the records are not frozen for the same reason:
-treat them as read-only); frames are body FRD for inertial sensors and NED for
-GPS velocity. Times are simulation microseconds since boot.
+As PX4's modules share uORB messages, the autopilot sees its hardware only through these:
+a SensorFrame in at every control tick, RotorCommands out. Whatever produces them (the SITL
+world in mavfleet.sitl, or a driver on a real vehicle) imports them from here; the autopilot
+knows nothing of who that is. Vectors are plain tuples of floats (cheap to build at the
+control rate; the records are not frozen for the same reason: treat them as read-only);
+frames are body FRD for inertial sensors and NED for GPS velocity. Times are microseconds
+since boot (simulation time in SITL).
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 Vec3 = tuple[float, float, float]
+RotorCommands = list[float]  # one normalised command (0 = stopped, 1 = full thrust) per rotor, in airframe order
 
 
 @dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
@@ -68,10 +72,5 @@ class SensorFrame:
 
 
 def pressure_altitude_m(pressure_pa: float) -> float:
-    """ISA pressure altitude (m AMSL) of a static pressure, as a barometric altimeter reads it."""
+    """ISA pressure altitude (m AMSL) of a static pressure, as a barometric altimeter driver reads it."""
     return (1.0 - (pressure_pa / 101325.0) ** (1.0 / 5.25588)) / 2.25577e-5
-
-
-def isa_pressure_pa(alt_m: float) -> float:
-    """ISA static pressure at an altitude (m AMSL), the inverse of pressure_altitude_m."""
-    return 101325.0 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588

@@ -1,0 +1,165 @@
+"""What a MAVLink service may use: send, broadcast, refuse with a reason, time, a read-only vehicle view.
+
+Every service of the endpoint (commands, parameters, missions, offboard, telemetry, ping) is
+built on one ServiceContext and is handed the one piece of the flight software it acts on (the
+commander, the parameter store, the offboard input); it reaches no other service through it.
+The endpoint implements the context; services never see the endpoint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavfleet.autopilot.autopilot import Autopilot
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.events import Severity
+from mavfleet.autopilot.hal import BatterySample, GpsSample
+from mavfleet.autopilot.mavlink.links import Link
+from mavfleet.autopilot.modes import FlightMode
+from mavfleet.autopilot.setpoints import TrajectorySetpoint
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+
+Handler = Callable[[Link, mavlink.MAVLink_message], None]
+
+
+@dataclass
+class EndpointStats:
+    """Frame counters of one endpoint (SYS_STATUS reports them)."""
+
+    frames_in: int = 0
+    frames_out: int = 0
+    bad_frames: int = 0  # CRC errors, garbage, truncated
+    mavlink1_frames: int = 0
+    other_target: int = 0  # addressed to another system or component
+    refused: int = 0  # commands and setpoints refused
+
+    @property
+    def dropped(self) -> int:
+        return self.bad_frames + self.mavlink1_frames
+
+
+class VehicleView:
+    """The vehicle as the MAVLink services read it: state, never a way to change it.
+
+    Positions are in the autopilot's local frame (NED m from its GPS origin), times in
+    microseconds since boot.
+    """
+
+    def __init__(self, autopilot: Autopilot, truth: Callable[[], object] | None = None) -> None:
+        self._ap = autopilot
+        self._truth = truth
+        self._frame: LocalTangentPlane | None = None
+
+    @property
+    def armed(self) -> bool:
+        return self._ap.armed
+
+    @property
+    def mode(self) -> FlightMode:
+        return self._ap.mode
+
+    @property
+    def in_failsafe(self) -> bool:
+        return self._ap.commander.failsafe is not None
+
+    @property
+    def landed(self) -> bool:
+        return self._ap.land_detector.landed
+
+    @property
+    def landing(self) -> bool:
+        task = self._ap.commander.task
+        return task is not None and task.landing
+
+    @property
+    def preflight_ok(self) -> bool:
+        return not self._ap.commander.preflight_failures()
+
+    @property
+    def estimate(self) -> Estimate | None:
+        return self._ap.estimate
+
+    @property
+    def last_gps(self) -> GpsSample | None:
+        return self._ap.last_gps
+
+    @property
+    def last_battery(self) -> BatterySample | None:
+        return self._ap.last_battery
+
+    @property
+    def thrust(self) -> float:
+        """Collective thrust command, 0..1."""
+        return self._ap.status.thrust
+
+    @property
+    def trajectory_setpoint(self) -> TrajectorySetpoint | None:
+        return self._ap.status.trajectory
+
+    @property
+    def origin(self) -> GeodeticPoint | None:
+        """The local frame's origin (GPS_GLOBAL_ORIGIN), None before the estimator set it."""
+        return self._ap.origin
+
+    def frame(self) -> LocalTangentPlane | None:
+        """The local frame's tangent plane, None before the origin is set."""
+        origin = self._ap.origin
+        if origin is None:
+            return None
+        if self._frame is None or self._frame.origin != origin:
+            self._frame = LocalTangentPlane(origin)
+        return self._frame
+
+    def home_local(self) -> tuple[float, float, float]:
+        """Home in the local frame: where the vehicle armed, or the origin before that."""
+        home = self._ap.commander.home
+        return home if home is not None else (0.0, 0.0, 0.0)
+
+    def home_alt_m(self) -> float:
+        """Home altitude AMSL (m); 0 before the origin is set."""
+        frame = self.frame()
+        return frame.to_geodetic(*self.home_local()).alt_m if frame else 0.0
+
+    def truth(self) -> object | None:
+        """Ground truth (a sitl TruthState) on simulated vehicles, None on others."""
+        return self._truth() if self._truth is not None else None
+
+
+class ServiceContext(Protocol):
+    """The endpoint as a service sees it."""
+
+    sysid: int
+    stats: EndpointStats
+    vehicle: VehicleView
+    msg: mavlink.MAVLink  # builds messages (msg.heartbeat_encode(...)); sending packs them per link
+
+    @property
+    def time_us(self) -> int: ...
+
+    @property
+    def time_s(self) -> float: ...
+
+    @property
+    def time_boot_ms(self) -> int: ...
+
+    @property
+    def links(self) -> list[Link]: ...
+
+    def send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
+        """Send one message on one link."""
+
+    def broadcast(self, msg: mavlink.MAVLink_message) -> None:
+        """Send one message on every link."""
+
+    def statustext(self, severity: Severity, text: str) -> None:
+        """Tell every link (STATUSTEXT, chunked as the message requires)."""
+
+    def refuse(self, text: str) -> None:
+        """Count a refused request and say why (STATUSTEXT WARNING)."""
+
+    def refused(self) -> None:
+        """Count a refused request whose reason is told elsewhere."""

@@ -1,0 +1,166 @@
+"""The paper's Table 2 for a formation flight, from ground truth, and the tracks it needs from MCAP logs.
+
+A row is eq. (24) for one vehicle against its leader (V1 against the virtual V0, the
+reference), max |e| and RMS along x (north) and y (east), over the whole mission and per
+phase. Tracks are true (north m, east m, yaw rad) in the shared frame, sampled on mission
+time (s). Nothing here knows a scenario: the caller says who follows whom, with which offset.
+
+From logs of a live flight:
+
+    mavfleet sitl --scenario paper.toml --record fleet.mcap      # truth of every vehicle
+    mavfleet formation paper.toml --record formation.mcap        # agent ticks: when the mission started
+
+mission time 0 is found from the root vehicle's ticks (vehicle clock minus mission time); the
+fleet's vehicles share one simulation clock, so their truth tracks align on it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from mavfleet.logs.formation_errors import ErrorStats, error_stats, formation_error, formation_error_in_follower_frame
+from mavfleet.logs.geodesy import LocalTangentPlane
+from mavfleet.logs.reader import read_messages
+from mavfleet.logs.schemas import formation_topic, state_topic
+
+SAMPLE_PERIOD_S = 0.02  # tracks resampled from a log at 50 Hz, as lockstep runs sample them
+
+
+class Phase(Protocol):
+    """A named interval of mission time (s)."""
+
+    name: str
+    start_s: float
+    end_s: float
+
+
+@dataclass(frozen=True)
+class Pair:
+    """One row of Table 2: a vehicle, its leader (0: the reference V0) and the desired offset d, m.
+
+    d = q_leader - q_vehicle in the shared frame (north, east), or in the vehicle's own frame
+    (forward, right) when the table is computed in the follower's frame (eq. 7).
+    """
+
+    vehicle: int
+    leader: int
+    offset_m: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Table2Settings:
+    """The controller settings a row is printed with, and the frame the error is measured in."""
+
+    rho_x: float
+    rho_y: float
+    mu: float
+    horizon: int
+    follower_frame: bool = False  # eq. 7 (unicycle) instead of eq. 24
+
+
+@dataclass
+class FollowerResult:
+    """Eq. (24) from ground truth for one vehicle against its leader (V0 = the reference for V1)."""
+
+    vehicle: int
+    leader: int
+    whole: ErrorStats
+    phases: list[ErrorStats]
+    t_s: np.ndarray | None = None  # mission time of each sample
+    error_ne_m: np.ndarray | None = None  # eq. (24) at each sample
+
+
+def follower_errors(
+    pairs: Iterable[Pair],
+    phases: Sequence[Phase],
+    t_s: np.ndarray,
+    tracks: dict[int, np.ndarray],
+    reference_ne_m: np.ndarray,
+    duration_s: float,
+    follower_frame: bool = False,
+) -> list[FollowerResult]:
+    """Table 2 rows for every pair, over the mission [0, duration_s] and per phase.
+
+    tracks: per vehicle, true (north m, east m, yaw rad) at each t_s; reference_ne_m: V0's
+    (north, east) at each t_s, for the vehicles whose leader is 0.
+    """
+    out = []
+    for pair in pairs:
+        leader = reference_ne_m if pair.leader == 0 else tracks[pair.leader]
+        if follower_frame:
+            e = formation_error_in_follower_frame(leader, tracks[pair.vehicle], pair.offset_m)
+        else:
+            e = formation_error(leader, tracks[pair.vehicle], pair.offset_m)
+        whole = error_stats("whole flight", t_s, e, 0.0, duration_s)
+        per_phase = [error_stats(p.name, t_s, e, p.start_s, p.end_s) for p in phases]
+        out.append(FollowerResult(pair.vehicle, pair.leader, whole, per_phase, t_s, e))
+    return out
+
+
+def format_rows(followers: list[FollowerResult], settings: Table2Settings, phases: bool = True) -> str:
+    """The paper's Table 2 row for each vehicle (rho, mu, h, max |error| and RMS along x and y), then per phase."""
+    m = settings
+    what = "eq. 7 - d, x ahead and y right of the follower" if m.follower_frame else "eq. 24"
+    lines = [
+        f"{'vehicle':>7} {'leader':>6} {'rho_x':>5} {'rho_y':>5} {'mu':>5} {'h':>3} "
+        f"{'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}   (m, ground truth, {what})"
+    ]
+    for f in followers:
+        w = f.whole
+        leader = "V0" if f.leader == 0 else f"V{f.leader}"
+        lines.append(
+            f"{'V' + str(f.vehicle):>7} {leader:>6} {m.rho_x:5.2f} {m.rho_y:5.2f} {m.mu:5.2f} {m.horizon:3d} "
+            f"{w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}"
+        )
+    if phases:
+        for f in followers:
+            lines.append(f"\nV{f.vehicle} per phase    {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}")
+            for p in f.phases:
+                lines.append(
+                    f"  {p.name:<15} {p.max_x_m:10.3f} {p.rms_x_m:7.3f} {p.max_y_m:10.3f} {p.rms_y_m:7.3f}"
+                    f"   {p.start_s:5.0f}-{p.end_s:<5.0f}s"
+                )
+    return "\n".join(lines)
+
+
+# -- from logs -----------------------------------------------------------------------------------------
+def mission_start_us(formation_log: str | Path, root: int) -> int:
+    """Vehicle time (us) of mission time 0, from the root agent's first recorded tick."""
+    for m in read_messages(formation_log):
+        if m.topic == formation_topic(root):
+            tick = m.json()
+            return int(tick["time_us"] - tick["mission_time_s"] * 1e6)
+    raise ValueError(f"{formation_log}: no tick of vehicle {root}: did the mission start?")
+
+
+def truth_tracks(
+    fleet_log: str | Path,
+    frame: LocalTangentPlane,
+    vehicles: Iterable[int],
+    t0_us: int,
+    t_s: np.ndarray,
+) -> dict[int, np.ndarray]:
+    """Each vehicle's recorded ground truth as (north m, east m, yaw rad) in `frame`, at mission times t_s."""
+    topics = {state_topic(v): v for v in vehicles}
+    raw: dict[int, list[tuple[float, float, float, float]]] = {v: [] for v in topics.values()}
+    for m in read_messages(fleet_log):
+        vid = topics.get(m.topic)
+        if vid is not None:
+            s = m.json()
+            n, e, _ = frame.to_ned(s["lat_deg"], s["lon_deg"], s["alt_m"])
+            raw[vid].append(((s["time_us"] - t0_us) * 1e-6, n, e, s["euler_rad"][2]))
+    tracks = {}
+    for vid, rows in raw.items():
+        a = np.asarray(rows)
+        if not len(a) or a[0, 0] > t_s[0] or a[-1, 0] < t_s[-1]:
+            raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the mission")
+        yaw = np.unwrap(a[:, 3])
+        tracks[vid] = np.column_stack(
+            [np.interp(t_s, a[:, 0], a[:, k]) for k in (1, 2)] + [np.interp(t_s, a[:, 0], yaw)]
+        )
+    return tracks

@@ -1,0 +1,185 @@
+"""`mavfleet run SCENARIO`: a formation scenario's vehicles, its daemon and a recorder in one process.
+
+The scenario is wired into a lockstep fleet (mavfleet.sitl.lockstep): each vehicle's endpoint and
+the daemon's client for it are the two ends of an in-memory link carrying the same MAVLink bytes as
+the sockets of a live run. One loop steps every vehicle one control period, then lets the daemon
+read and answer, as fast as the CPU allows; simulation time is the only clock (the daemon's
+timeouts run on it too), so a seed gives one message stream. The Table 2 figures come from ground
+truth sampled at 50 Hz (mavfleet.logs.analysis).
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mavfleet.formation.daemon import FormationDaemon, TickRecord
+from mavfleet.formation.scenario import Scenario
+from mavfleet.formation.vehicle_client import VehicleClient
+from mavfleet.logs.analysis import (
+    SAMPLE_PERIOD_S,
+    FollowerResult,
+    Pair,
+    Table2Settings,
+    follower_errors,
+    format_rows,
+    mission_start_us,
+    truth_tracks,
+)
+from mavfleet.logs.geodesy import LocalTangentPlane
+from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
+from mavfleet.sitl.mavlink_vehicle import write_record
+from mavfleet.sitl.sensors import NoiseConfig
+from mavfleet.sitl.wind import WindConfig
+
+SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
+END_MARGIN_S = 60.0  # the run fails if the vehicles are not down this long after the mission
+
+
+class RunError(RuntimeError):
+    pass
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    followers: list[FollowerResult]
+    sim_s: float
+    wall_s: float
+    stream_sha256: str
+    solve_ms: list[float] = field(default_factory=list)
+    solver_failures: int = 0
+    log: list[str] = field(default_factory=list)
+    ticks: list[TickRecord] = field(default_factory=list)
+
+    @property
+    def speed(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> LockstepFleet:
+    """The scenario's vehicles, each booted where it starts, seeded seed*1000 + id (as `mavfleet sitl`)."""
+    frame = LocalTangentPlane(scenario.origin)
+    noise = NoiseConfig() if scenario.sim.noise == "default" else NoiseConfig.zero()
+    wind = WindConfig(mean_ned_m_s=scenario.sim.wind_ned_m_s)
+    specs = [
+        LockstepVehicle(
+            v.id,
+            v.airframe,
+            frame.to_geodetic(v.start_ned_m[0], v.start_ned_m[1], 0.0),
+            scenario.sim.seed * 1000 + v.id,
+        )
+        for v in scenario.vehicles
+    ]
+    return LockstepFleet(specs, noise, wind, record)
+
+
+def run_lockstep(
+    scenario: Scenario,
+    recorder=None,  # noqa: ANN001 - a mavfleet.logs.McapRecorder
+    log: Callable[[str], None] | None = None,
+    fault: Callable[[float, dict[int, VehicleClient], FormationDaemon], None] | None = None,
+) -> RunResult:
+    """Fly the scenario to the end; the errors come from ground truth sampled at 50 Hz.
+
+    `fault(sim_time_s, clients, daemon)` runs every control period, to break links or state on purpose.
+    """
+    messages: list[str] = []
+
+    def say(text: str) -> None:
+        messages.append(text)
+        if log is not None:
+            log(text)
+
+    record = (lambda r: write_record(recorder, r)) if recorder is not None else None
+    fleet = lockstep_fleet(scenario, record)
+    clients = {
+        v.id: VehicleClient(fleet.peer_link(v.id), v.id, url=f"memory://vehicle{v.id}") for v in scenario.vehicles
+    }
+    ticks: list[TickRecord] = []
+
+    def on_tick(t: TickRecord) -> None:
+        ticks.append(t)
+        if recorder is not None:
+            recorder.formation(t.time_us, t.vehicle, t.__dict__)
+
+    daemon = FormationDaemon(scenario, clients, log=say, record=on_tick)
+    frame = LocalTangentPlane(scenario.origin)
+    root = next(r for r in daemon.runners if r.spec.leader == 0)
+    t_us: list[int] = []
+    tracks: dict[int, list[tuple[float, float, float]]] = {v.id: [] for v in scenario.vehicles}  # N, E m, yaw rad
+    limit_s = scenario.duration_s + END_MARGIN_S + 60.0
+    gc.collect()
+    gc.freeze()  # the models and solvers built above stay: keep the collector off them
+    wall0 = time.perf_counter()
+    k = 0
+    while not daemon.done:
+        now_s = fleet.step()
+        if fault is not None:
+            fault(now_s, clients, daemon)
+        daemon.poll(now_s)
+        k += 1
+        if k % SAMPLE_EVERY_TICKS == 0 and root.t0_ms is not None:
+            t_us.append(fleet.time_us)
+            for vid, track in tracks.items():
+                tr = fleet.truth(vid)
+                track.append((*frame.to_ned(tr.lat_deg, tr.lon_deg, tr.alt_m)[:2], tr.euler_rad[2]))
+        if now_s > limit_s:
+            raise RunError(f"the formation did not finish within {limit_s:.0f} s of simulation time: "
+                           + "; ".join(f"vehicle {r.spec.id} {r.phase}" for r in daemon.runners))  # fmt: skip
+    wall = time.perf_counter() - wall0
+    t_mission = (np.asarray(t_us) - root.t0_ms * 1000) * 1e-6
+    results = table2(scenario, t_mission, {i: np.asarray(tr) for i, tr in tracks.items()})
+    solve = [ms for r in daemon.runners for ms in r.solve_ms]
+    return RunResult(
+        scenario, results, fleet.time_s, wall, fleet.stream_sha256, solve,
+        sum(r.solve_failures for r in daemon.runners), messages, ticks,
+    )  # fmt: skip
+
+
+def table2(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> list[FollowerResult]:
+    """Table 2 rows for every vehicle of the scenario, over the mission and per phase; V1 against V0.
+
+    tracks: per vehicle, true (north m, east m, yaw rad) at each t_s.
+    """
+    pairs = [Pair(v.id, v.leader, v.offset_m) for v in scenario.order()]
+    reference = np.asarray([scenario.reference.sample(t)[0][:2] for t in t_s])
+    return follower_errors(
+        pairs,
+        scenario.reference.phases(),
+        t_s,
+        tracks,
+        reference,
+        scenario.duration_s,
+        follower_frame=scenario.mpc.model == "unicycle",  # d is set in the follower's frame, eq. (7)
+    )
+
+
+def errors_from_logs(scenario: Scenario, fleet_log: str | Path, formation_log: str | Path) -> list[FollowerResult]:
+    """Table 2 of a live flight of the scenario, from the fleet's truth and the daemon's ticks."""
+    root = next(v.id for v in scenario.vehicles if v.leader == 0)
+    t0_us = mission_start_us(formation_log, root)
+    t = np.arange(0.0, scenario.duration_s + 1e-9, SAMPLE_PERIOD_S)
+    frame = LocalTangentPlane(scenario.origin)
+    tracks = truth_tracks(fleet_log, frame, [v.id for v in scenario.vehicles], t0_us, t)
+    return table2(scenario, t, tracks)
+
+
+def settings(scenario: Scenario) -> Table2Settings:
+    m = scenario.mpc
+    return Table2Settings(m.rho_x, m.rho_y, m.mu, m.horizon, follower_frame=m.model == "unicycle")
+
+
+def format_table(result: RunResult, phases: bool = True) -> str:
+    """Table 2 of a lockstep run, with its wall time and solver figures."""
+    solve = np.median(result.solve_ms) if result.solve_ms else 0.0
+    return (
+        format_rows(result.followers, settings(result.scenario), phases)
+        + f"\n\n{result.sim_s:.0f} s simulated in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
+        f"{len(result.solve_ms)} MPC solves, median {solve:.3f} ms, {result.solver_failures} solver failures"
+    )
