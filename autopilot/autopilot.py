@@ -164,7 +164,7 @@ class Autopilot:
         self.rate_control.reset()
         self.position_control.reset()
 
-    def _output(self, att, rates_sp, thrust, commands) -> list[float]:  # noqa: ANN001
+    def _output(self, att, rates_sp, thrust, commands) -> list[float]:
         self.status = ControlStatus(self._traj_sp, att, rates_sp, thrust, tuple(commands))
         return commands
 

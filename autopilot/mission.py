@@ -49,5 +49,5 @@ class MissionItem:
             raise ValueError(f"{self.kind.name} needs north and east, got {self.position_ned_m!r}")
 
     @classmethod
-    def waypoint(cls, north: float, east: float, down: float, hold_s: float = 0.0, **kw) -> MissionItem:  # noqa: ANN003
+    def waypoint(cls, north: float, east: float, down: float, hold_s: float = 0.0, **kw) -> MissionItem:
         return cls(ItemKind.WAYPOINT, (north, east, down), hold_s, **kw)

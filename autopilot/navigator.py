@@ -133,7 +133,7 @@ class SequenceTask(Task):
 class _Deferred(Task):
     """A task built only when it starts (its start point is where the previous one ended)."""
 
-    def __init__(self, build) -> None:  # noqa: ANN001 - callable(est, t) -> Task
+    def __init__(self, build) -> None:  # callable(est, t) -> Task
         self.build = build
 
 

@@ -52,7 +52,7 @@ class FollowerAgent:
         self.u_prev = np.zeros(2)
         self.ticks = 0
 
-    def step(self, own: tuple[float, float, float], leader: tuple[float, float, float], leader_plan) -> Move:  # noqa: ANN001
+    def step(self, own: tuple[float, float, float], leader: tuple[float, float, float], leader_plan) -> Move:
         """own and leader are (x, y, theta); leader_plan is the leader's last optimal plan (p x 2)."""
         lead = pad_plan(leader_plan, self.cfg.horizon)
         failures = self.solver.failures
@@ -98,6 +98,6 @@ class ReferenceAgent:
         """V0's heading (rad from north) for the unicycle model: along the leg flown or next flown."""
         return self.reference.heading(t_s)
 
-    def setpoint(self, t_s: float):  # noqa: ANN201
+    def setpoint(self, t_s: float):
         """(position m, velocity m/s, acceleration m/s^2), NED, of V0 at mission time t_s."""
         return self.reference.sample_full(t_s)

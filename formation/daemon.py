@@ -42,7 +42,7 @@ STREAMS_HZ = {
 }
 
 
-def advance(config: tuple, move, model: str) -> tuple:  # noqa: ANN001
+def advance(config: tuple, move, model: str) -> tuple:
     """The configuration after one move: eq. (13) (displacement N, E) or eq. (4) (v Ts, omega Ts)."""
     x, y, theta = config[:3]
     if model == "holonomic":
@@ -388,7 +388,7 @@ class FormationDaemon:
         self._enter(r, "landing", now_s)
         r.last_retry_s = now_s
 
-    def _log_tick(self, r: AgentRunner, error, command, solve_ms: float) -> None:  # noqa: ANN001
+    def _log_tick(self, r: AgentRunner, error, command, solve_ms: float) -> None:
         if self.record is not None:
             s = r.shared()
             self.record(

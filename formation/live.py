@@ -55,7 +55,7 @@ def run_live(
     daemon = FormationDaemon(scenario, clients, bus=bus, log=log, record=record)
     stop = {"signal": None}
 
-    def on_signal(signum, frame) -> None:  # noqa: ANN001, ARG001
+    def on_signal(signum, frame) -> None:
         stop["signal"] = signum
 
     old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)

@@ -68,7 +68,7 @@ class PlanDecoder:
         self._parts: dict[int, tuple[int, dict[int, list[float]]]] = {}
         self.malformed = 0
 
-    def add(self, m) -> PlanMessage | None:  # noqa: ANN001 - a pymavlink DEBUG_FLOAT_ARRAY
+    def add(self, m) -> PlanMessage | None:  # a pymavlink DEBUG_FLOAT_ARRAY
         name = m.name if isinstance(m.name, str) else m.name.decode(errors="replace")
         if not name.startswith("fplan"):
             return None

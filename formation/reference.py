@@ -72,7 +72,7 @@ class Reference:
         pos, vel, _ = self.sample_full(t_s)
         return pos, vel
 
-    def sample_full(self, t_s: float):  # noqa: ANN201
+    def sample_full(self, t_s: float):
         """(position m, velocity m/s, acceleration m/s^2), NED, at mission time t_s.
 
         With blend_s = 0 a leg is a ramp at constant speed (the paper's legs); with blend_s > 0

@@ -282,14 +282,31 @@ def parse_scenario(data: dict, source: str = "<scenario>", overrides: list[str] 
     return scenario
 
 
+def bundled_scenarios() -> dict[str, Path]:
+    """The scenarios shipped with mavfleet (mavfleet.formation.scenarios), by short name: name -> file."""
+    folder = Path(__file__).parent / "scenarios"
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
+
+
+def scenario_summary(path: Path) -> str:
+    """The first line of a scenario file's leading comment (what `mavfleet run --list` shows)."""
+    for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            return line.lstrip("# ").strip()
+        if line.strip():
+            break
+    return ""
+
+
 def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
     """Read and validate a scenario file; `overrides` are `key.path=value` strings (the CLI's --set).
 
-    A bare name ("paper") that is not a file names a bundled scenario in formation/scenarios/.
+    A bare name ("paper") that is not a file names a shipped scenario (bundled_scenarios()), from
+    any folder.
     """
     path = Path(path)
-    bundled = Path(__file__).parent / "scenarios" / f"{path.name}.toml"
-    if not path.exists() and path.suffix == "" and bundled.exists():
+    bundled = bundled_scenarios().get(path.name)
+    if not path.exists() and path.suffix == "" and bundled is not None:
         path = bundled
     try:
         data = tomllib.loads(path.read_text())

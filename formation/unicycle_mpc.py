@@ -25,12 +25,12 @@ from mavfleet.formation.plan_keeper import PlanKeeper
 N_PAR = 3 + 3 + 3 + 2  # own q, leader q, d_ref, u_prev; then the leader plan (2p)
 
 
-def rotation(alpha):  # noqa: ANN001, ANN201 - eq. (6), fixed-frame to rotated-frame coordinates
+def rotation(alpha):  # eq. (6), fixed-frame to rotated-frame coordinates
     c, s = ca.cos(alpha), ca.sin(alpha)
     return ca.vertcat(ca.horzcat(c, s, 0), ca.horzcat(-s, c, 0), ca.horzcat(0, 0, 1))
 
 
-def step(q, u):  # noqa: ANN001, ANN201 - eq. (4): q_{k+1} = q_k + H(q_k) u_k
+def step(q, u):  # eq. (4): q_{k+1} = q_k + H(q_k) u_k
     return q + ca.vertcat(ca.cos(q[2]) * u[0], ca.sin(q[2]) * u[0], u[1])
 
 
@@ -81,7 +81,7 @@ class UnicycleMpc:
     def failures(self) -> int:
         return self.plans.failures
 
-    def solve(self, own, leader, d_ref, leader_plan, u_prev) -> np.ndarray:  # noqa: ANN001
+    def solve(self, own, leader, d_ref, leader_plan, u_prev) -> np.ndarray:
         """The plan (p x 2: v Ts in m, omega Ts in rad); a failed solve falls back to the shifted previous plan."""
         lead = np.asarray(leader_plan, dtype=float).reshape(-1)
         packed = np.concatenate([own, leader, d_ref, u_prev, lead, self.plans.warm])

@@ -157,7 +157,7 @@ class VehicleClient:
         self.received += n
         return n
 
-    def _take(self, m, now_s: float) -> None:  # noqa: ANN001
+    def _take(self, m, now_s: float) -> None:
         kind = m.get_msgId()
         if kind == M.MAVLINK_MSG_ID_HEARTBEAT:
             self.heartbeat_at_s = now_s
@@ -192,7 +192,7 @@ class VehicleClient:
         return self.landed_state == M.MAV_LANDED_STATE_ON_GROUND
 
     # -- commanding ------------------------------------------------------------------------------
-    def _send(self, msg) -> None:  # noqa: ANN001
+    def _send(self, msg) -> None:
         self.link.send(msg.pack(self._mav))
 
     def command(self, command: int, *params: float) -> None:
@@ -215,7 +215,7 @@ class VehicleClient:
     def land(self) -> None:
         self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
 
-    def position_velocity(self, pos_ned_m, vel_ned_m_s, yaw_rad: float, acc_ned_m_s2=None) -> None:  # noqa: ANN001
+    def position_velocity(self, pos_ned_m, vel_ned_m_s, yaw_rad: float, acc_ned_m_s2=None) -> None:
         """Position with velocity (and acceleration) feed-forward, vehicle's local NED; yaw NaN = keep heading."""
         mask = IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
         if acc_ned_m_s2 is None:
@@ -228,7 +228,7 @@ class VehicleClient:
             )
         )  # fmt: skip
 
-    def velocity(self, vel_ned_m_s, yaw_rad: float) -> None:  # noqa: ANN001
+    def velocity(self, vel_ned_m_s, yaw_rad: float) -> None:
         """Velocity only (NED m/s), as PX4 flies a pure velocity setpoint; yaw NaN = keep heading."""
         mask = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
         self._send(

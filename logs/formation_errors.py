@@ -43,12 +43,12 @@ def error_stats(name: str, t_s: np.ndarray, error_ne_m: np.ndarray, start_s: flo
     )
 
 
-def formation_error(leader_ne_m: np.ndarray, follower_ne_m: np.ndarray, offset_ne_m) -> np.ndarray:  # noqa: ANN001
+def formation_error(leader_ne_m: np.ndarray, follower_ne_m: np.ndarray, offset_ne_m) -> np.ndarray:
     """Eq. (24) at every sample: leader - follower - d (N x 2, m)."""
     return np.asarray(leader_ne_m)[:, :2] - np.asarray(follower_ne_m)[:, :2] - np.asarray(offset_ne_m)[None, :]
 
 
-def formation_error_in_follower_frame(leader_ne_m: np.ndarray, follower: np.ndarray, offset_m) -> np.ndarray:  # noqa: ANN001
+def formation_error_in_follower_frame(leader_ne_m: np.ndarray, follower: np.ndarray, offset_m) -> np.ndarray:
     """Eq. (7) less d: the leader seen from the follower, T(theta_i)(q_j - q_i), minus the desired offset.
 
     follower holds (north, east, yaw rad) per sample; the offset is in the follower's frame (forward, right).

@@ -121,7 +121,7 @@ class McapRecorder:
         self._file.close()
 
 
-def _finite(value):  # noqa: ANN001, ANN202
+def _finite(value):
     raise TypeError(f"not JSON serialisable: {value!r}")
 
 

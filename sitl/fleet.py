@@ -121,7 +121,7 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
     return links
 
 
-def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:  # noqa: ANN001
+def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
     sim = SimVehicle(
         cfg.airframe,
         home=cfg.vehicle_home(instance),
@@ -212,7 +212,7 @@ def run_worker(
             records.put(None)  # this worker is done
 
 
-def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:  # noqa: ANN001
+def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:
     sim = (k - k0) / rate
     ordered = sorted(latenesses) or [0.0]
     p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
@@ -253,7 +253,7 @@ def run_recorder(path: str, records: mp.Queue, writers: int, metadata: dict[str,
         recorder.close()
 
 
-def print_table(cfg: FleetConfig, out=sys.stdout) -> None:  # noqa: ANN001
+def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
     print(f"mavfleet sitl: {cfg.count} x {cfg.airframe} at {cfg.speed:g}x real time", file=out)
     print(f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt", file=out)
     for i in cfg.instances():
@@ -271,7 +271,7 @@ def print_table(cfg: FleetConfig, out=sys.stdout) -> None:  # noqa: ANN001
           f"QGroundControl/MAVProxy to udp 14550; Ctrl-C stops", file=out, flush=True)  # fmt: skip
 
 
-def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout) -> int:  # noqa: ANN001
+def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout) -> int:
     """Run until SIGINT/SIGTERM (or duration_s of simulation time); 0 on a clean stop."""
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
@@ -297,7 +297,7 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     print_table(cfg, out)
     stopping = {"signal": None}
 
-    def on_signal(signum, frame):  # noqa: ANN001, ARG001
+    def on_signal(signum, frame):
         stopping["signal"] = signum
         stop.set()
 

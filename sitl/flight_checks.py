@@ -24,7 +24,7 @@ def square(side_m: float, altitude_m: float, hold_s: float = 1.0) -> list[Missio
     return [MissionItem.waypoint(n, e, z, hold_s=hold_s) for n, e in corners]
 
 
-def hovering(airframe: str = "quad_x", altitude_m: float = 5.0, settle_s: float = 3.0, **kw) -> SimVehicle:  # noqa: ANN003
+def hovering(airframe: str = "quad_x", altitude_m: float = 5.0, settle_s: float = 3.0, **kw) -> SimVehicle:
     """A vehicle that took off and holds altitude_m above home."""
     v = SimVehicle(airframe, **kw)
     v.wait_ready()
@@ -83,7 +83,7 @@ def takeoff(airframe: str = "quad_x", seed: int = 3, altitude_m: float = 5.0) ->
                 float(np.degrees(w["tilt"].max())), v.params["MPC_TILTMAX_AIR"])  # fmt: skip
 
 
-def position_step(airframe: str = "quad_x", seed: int = 5, distance_m: float = 5.0, **kw) -> Step:  # noqa: ANN003
+def position_step(airframe: str = "quad_x", seed: int = 5, distance_m: float = 5.0, **kw) -> Step:
     v = hovering(airframe, seed=seed, **kw)
     start = v.truth_local()
     target = (start[0] + distance_m, start[1], -5.0)

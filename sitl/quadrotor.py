@@ -183,7 +183,7 @@ class QuadrotorSim:
     def _bind_properties(self) -> None:
         pm = self._fdm.get_property_manager()
 
-        def getter(name: str):  # noqa: ANN202
+        def getter(name: str):
             node = pm.get_node(name)
             if node is None:
                 raise RuntimeError(f"JSBSim property {name} missing in airframe {self.airframe.folder}")
@@ -215,7 +215,7 @@ class QuadrotorSim:
         self._set_cmd = [pm.get_node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
 
     # -- stepping -------------------------------------------------------------------------
-    def step(self, rotor_commands, dt: float) -> TruthState:  # noqa: ANN001 - sequence of 4 floats
+    def step(self, rotor_commands, dt: float) -> TruthState:  # sequence of 4 floats
         """Hold normalised rotor commands (0..1, rpm = cmd * rpm_max) for dt seconds; return the truth.
 
         dt must be a whole number of physics periods. Commands that are NaN or outside [0, 1]
@@ -227,7 +227,7 @@ class QuadrotorSim:
             raise ValueError(f"dt={dt!r} s is not a whole number of physics periods (1/{self.physics_rate_hz} s)")
         return self.step_n(rotor_commands, n)
 
-    def step_n(self, rotor_commands, n: int) -> TruthState:  # noqa: ANN001
+    def step_n(self, rotor_commands, n: int) -> TruthState:
         """Hold rotor commands for n physics periods; return the truth."""
         if self._diverged:
             raise SimulationDiverged(self._diverged)
@@ -241,7 +241,7 @@ class QuadrotorSim:
         self._undrained_us += n * self.physics_dt_us
         return self._truth
 
-    def _write_commands(self, commands) -> None:  # noqa: ANN001
+    def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
             raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
         for setter, c in zip(self._set_cmd, commands, strict=True):
@@ -281,7 +281,7 @@ class QuadrotorSim:
             on_ground=g[15]() != 0.0,
         )
 
-    def _fail(self, lat, lon, alt, roll, pitch, yaw, vel, rates, acc) -> None:  # noqa: ANN001
+    def _fail(self, lat, lon, alt, roll, pitch, yaw, vel, rates, acc) -> None:
         named = {
             "latitude": lat,
             "longitude": lon,

@@ -149,7 +149,7 @@ class SensorSuite:
         self._next_gps_us = int(phase_rng.integers(0, self._gps_period_us // ms)) * ms
         self._gps_queue: deque[GpsSample] = deque()
 
-    def sample(self, truth) -> SensorFrame:  # noqa: ANN001 - sitl.quadrotor.TruthState
+    def sample(self, truth) -> SensorFrame:  # sitl.quadrotor.TruthState
         t = truth.time_us
         return SensorFrame(
             self._imu(truth),
@@ -158,7 +158,7 @@ class SensorSuite:
             self._gps(truth) if self._gps_queue or t >= self._next_gps_us else None,
         )
 
-    def _imu(self, truth) -> ImuSample:  # noqa: ANN001
+    def _imu(self, truth) -> ImuSample:
         e = self._imu_errors()
         p, q, r = truth.rates_frd_rad_s
         ax, ay, az = truth.accel_frd_m_s2
@@ -168,19 +168,19 @@ class SensorSuite:
             (ax + e[3], ay + e[4], az + e[5]),
         )
 
-    def _baro(self, truth) -> BaroSample:  # noqa: ANN001
+    def _baro(self, truth) -> BaroSample:
         self._next_baro_us += self._baro_period_us
         alt = truth.alt_m + self.noise.baro_noise_m * self._n()
         return BaroSample(truth.time_us, isa_pressure_pa(alt), 15.0 - 0.0065 * truth.alt_m)
 
-    def _mag(self, truth) -> MagSample:  # noqa: ANN001
+    def _mag(self, truth) -> MagSample:
         self._next_mag_us += self._mag_period_us
         bx, by, bz = truth.ned_to_frd(EARTH_FIELD_NED_GAUSS)
         s = self.noise.mag_noise_gauss
         n = self._n
         return MagSample(truth.time_us, (bx + s * n(), by + s * n(), bz + s * n()))
 
-    def _gps(self, truth) -> GpsSample | None:  # noqa: ANN001
+    def _gps(self, truth) -> GpsSample | None:
         t = truth.time_us
         if t >= self._next_gps_us:
             self._next_gps_us += self._gps_period_us
@@ -189,7 +189,7 @@ class SensorSuite:
             return self._gps_queue.popleft()
         return None
 
-    def _gps_measure(self, truth) -> GpsSample:  # noqa: ANN001
+    def _gps_measure(self, truth) -> GpsSample:
         nz = self.noise
         n = self._n
         north, east, down = truth.position_ned_m

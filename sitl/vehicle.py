@@ -219,7 +219,7 @@ class SimVehicle:
         else:
             self.set_offboard(TrajectorySetpoint((NAN, NAN, down_m), (vn, ve, 0.0), yaw_rad=yaw_rad))
 
-    def set_attitude(self, quaternion, thrust: float) -> None:  # noqa: ANN001
+    def set_attitude(self, quaternion, thrust: float) -> None:
         self.set_offboard(AttitudeSetpoint(tuple(quaternion), thrust))
 
     def set_rates(self, rates_frd_rad_s: Vec3, thrust: float) -> None:

@@ -35,7 +35,7 @@ class WindConfig:
     def steady(cls, north_m_s: float = 0.0, east_m_s: float = 0.0, gusts_m_s: float = 0.0) -> WindConfig:
         return cls((north_m_s, east_m_s, 0.0), gusts_m_s)
 
-    def apply(self, fdm) -> None:  # noqa: ANN001 - a jsbsim.FGFDMExec
+    def apply(self, fdm) -> None:  # a jsbsim.FGFDMExec
         """Write the wind into a JSBSim instance (feet per second)."""
         n, e, d = self.mean_ned_m_s
         fdm["atmosphere/wind-north-fps"] = n * M_TO_FT

@@ -2,7 +2,23 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In CI (MAVFLEET_TEST_INSTALLED=1) the tests must import the installed wheel, not this source tree."""
+    if os.environ.get("MAVFLEET_TEST_INSTALLED") != "1":
+        return
+    import mavfleet.sitl
+
+    where = Path(mavfleet.sitl.__file__).resolve()
+    if where.is_relative_to(REPO):
+        raise pytest.UsageError(f"mavfleet is imported from the source tree ({where}), not from the installed wheel")
 
 
 @pytest.fixture(params=["quad_x", "quad_250"])

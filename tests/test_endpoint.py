@@ -25,7 +25,7 @@ class Client:
         self.parser = M.MAVLink(None)
         self.inbox: list = []
 
-    def send(self, msg) -> None:  # noqa: ANN001
+    def send(self, msg) -> None:
         self.peer.send(msg.pack(self.enc))
 
     def run(self, ticks: int = 1) -> list:
@@ -38,7 +38,7 @@ class Client:
         self.inbox.extend(out)
         return out
 
-    def expect(self, kind: str, ticks: int = 50):  # noqa: ANN201
+    def expect(self, kind: str, ticks: int = 50):
         for _ in range(ticks):
             for msg in self.run():
                 if msg.get_type() == kind:
@@ -80,7 +80,7 @@ def test_set_mode_to_unavailable_mode_is_denied_with_text(client: Client) -> Non
     assert any("not available" in m.text for m in client.inbox if m.get_type() == "STATUSTEXT")
 
 
-def upload(client: Client, items: list, mission_type: int = 0):  # noqa: ANN201
+def upload(client: Client, items: list, mission_type: int = 0):
     client.send(client.enc.mission_count_encode(1, 1, len(items), mission_type))
     for _ in range(200):
         for msg in client.run():
@@ -133,7 +133,7 @@ def test_fence_and_rally_upload_download_and_clear(client: Client) -> None:
         ),
     ],
 )
-def test_bad_mission_item_gets_the_error_that_names_it_and_keeps_the_old_plan(client: Client, item, error) -> None:  # noqa: ANN001
+def test_bad_mission_item_gets_the_error_that_names_it_and_keeps_the_old_plan(client: Client, item, error) -> None:
     good = [(M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, (0, 0, 0, 0), 473977420 + 90, 85455940, 5.0)]
     assert upload(client, good).type == M.MAV_MISSION_ACCEPTED
     assert upload(client, [good[0], item]).type == error

@@ -20,7 +20,7 @@ def short_run():
     return run_lockstep(load_scenario(HERE / "short.toml"))
 
 
-def test_two_vehicles_keep_formation_through_takeoff_transit_and_landing(short_run) -> None:  # noqa: ANN001
+def test_two_vehicles_keep_formation_through_takeoff_transit_and_landing(short_run) -> None:
     v2 = short_run.followers[1]
     assert v2.vehicle == 2 and v2.leader == 1
     assert v2.whole.rms_x_m < 0.05 and v2.whole.rms_y_m < 0.05, format_table(short_run)
@@ -31,7 +31,7 @@ def test_two_vehicles_keep_formation_through_takeoff_transit_and_landing(short_r
     assert "V2     V1" in table and "max|err x|" in table
 
 
-def test_every_solved_plan_respects_the_bounds(short_run) -> None:  # noqa: ANN001
+def test_every_solved_plan_respects_the_bounds(short_run) -> None:
     mpc = short_run.scenario.mpc
     ticks = [t for t in short_run.ticks if t.vehicle == 2 and t.status & 2]
     v = np.array([t.command_ne_m_s for t in ticks])
@@ -40,7 +40,7 @@ def test_every_solved_plan_respects_the_bounds(short_run) -> None:  # noqa: ANN0
     assert np.abs(np.diff(v, axis=0)).max() <= mpc.a_max_m_s2 * mpc.ts_s + 1e-6  # eq. (17)
 
 
-def test_same_seed_same_message_stream_other_seed_differs(short_run) -> None:  # noqa: ANN001
+def test_same_seed_same_message_stream_other_seed_differs(short_run) -> None:
     again = run_lockstep(load_scenario(HERE / "short.toml"))
     assert again.stream_sha256 == short_run.stream_sha256
     other = run_lockstep(load_scenario(HERE / "short.toml", ["sim.seed=2"]))
@@ -57,7 +57,7 @@ def test_four_vehicles_in_a_vee() -> None:
 
 
 def test_followers_hold_when_their_leader_is_lost() -> None:
-    def cut_vehicle_1(now_s: float, clients, daemon) -> None:  # noqa: ANN001, ARG001
+    def cut_vehicle_1(now_s: float, clients, daemon) -> None:
         if now_s > 25.0:  # mission time ~12 s: mid-transit
             clients[1].link.receive = list  # the daemon hears nothing more from vehicle 1
 
@@ -70,7 +70,7 @@ def test_followers_hold_when_their_leader_is_lost() -> None:
 
 
 def test_a_solver_failure_is_logged_with_its_tick_and_the_flight_goes_on() -> None:
-    def corrupt_previous_move(now_s: float, clients, daemon) -> None:  # noqa: ANN001, ARG001
+    def corrupt_previous_move(now_s: float, clients, daemon) -> None:
         agent = daemon.runners[1].agent
         if agent.ticks in (100, 101, 102):  # a previous move far outside eq. (16): the QP has no solution
             agent.u_prev = np.array([5.0, 5.0])
@@ -124,7 +124,7 @@ def test_bad_scenario_is_refused_before_anything_flies(tmp_path: Path) -> None:
 def test_a_vehicle_slow_to_report_its_origin_is_waited_for_and_asked_again() -> None:
     hidden = {"until_s": 16.0, "dropped": 0}
 
-    def hide_origin(now_s: float, clients, daemon) -> None:  # noqa: ANN001, ARG001
+    def hide_origin(now_s: float, clients, daemon) -> None:
         link = clients[2].link
         if getattr(link, "filtered", False):
             return

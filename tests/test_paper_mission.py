@@ -3,12 +3,10 @@ Table 3 #15 (rho = 3.8, mu = 0.1, h = 20) must reach max |error| <= 0.12 m and R
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from mavfleet.formation.scenario import load_scenario
+from mavfleet.formation.scenario import bundled_scenarios, load_scenario
 from mavfleet.tools.formation_run import format_table, run_lockstep
 
-PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
+PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 
 
 def test_paper_mission_reaches_the_papers_best() -> None:

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import ScenarioError, load_scenario, parse_scenario
+from mavfleet.formation.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 
-PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
+PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 
 
 def paper_data() -> dict:
@@ -45,7 +45,7 @@ def test_overrides_apply_and_are_checked() -> None:
         load_scenario(PAPER, ["mpc.horizon=0"])
 
 
-def _refused(edit, match: str) -> None:  # noqa: ANN001
+def _refused(edit, match: str) -> None:
     data = paper_data()
     edit(data)
     with pytest.raises(ScenarioError, match=match):
@@ -69,7 +69,7 @@ def _refused(edit, match: str) -> None:  # noqa: ANN001
         (lambda d: d["sim"].update(noise="loud"), r"sim.noise = 'loud'"),
     ],
 )
-def test_bad_scenarios_name_the_key(edit, match: str) -> None:  # noqa: ANN001
+def test_bad_scenarios_name_the_key(edit, match: str) -> None:
     _refused(edit, match)
 
 

@@ -85,7 +85,7 @@ def test_lift_off_is_clean_and_soft_touchdown_ends_at_rest() -> None:
     assert t.on_ground and t.speed_m_s < 0.01 and abs(t.position_ned_m[2]) < 0.005
 
 
-def test_nan_and_out_of_range_rotor_commands_are_clamped_counted_reported(caplog) -> None:  # noqa: ANN001
+def test_nan_and_out_of_range_rotor_commands_are_clamped_counted_reported(caplog) -> None:
     sim = QuadrotorSim("quad_x")
     with caplog.at_level(logging.WARNING, logger="mavfleet.sitl.quadrotor"):
         t = sim.step([math.nan, 1.7, -0.3, 0.5], 0.004)
@@ -146,7 +146,7 @@ def _drop_emptywt(text: str) -> str:
     ],
     ids=["malformed-xml", "missing-element", "bad-rotor-value"],
 )
-def test_bad_airframe_file_names_file_and_element(tmp_path: Path, file: str, edit, message: str) -> None:  # noqa: ANN001
+def test_bad_airframe_file_names_file_and_element(tmp_path: Path, file: str, edit, message: str) -> None:
     folder = _copy_airframe(tmp_path)
     path = folder / file
     path.write_text(edit(path.read_text()))

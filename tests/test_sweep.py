@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import load_scenario
+from mavfleet.formation.scenario import bundled_scenarios, load_scenario
 from mavfleet.tools.sweep import run_grid
 
-PAPER = Path(__file__).parents[1] / "formation" / "scenarios" / "paper.toml"
+PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 FLOOR_M = 0.002  # below this, RMS differences are sensor noise, not the controller
 
 

@@ -8,7 +8,7 @@ import os
 from mavfleet.formation.daemon import TickRecord
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
-from mavfleet.formation.scenario import Scenario, load_scenario
+from mavfleet.formation.scenario import Scenario, bundled_scenarios, load_scenario, scenario_summary
 from mavfleet.logs.analysis import format_rows
 from mavfleet.logs.recorder import McapRecorder
 from mavfleet.tools.formation_run import errors_from_logs, format_table, run_lockstep, settings
@@ -37,13 +37,24 @@ def _recorder(path: str | None, scenario: Scenario, command: str) -> McapRecorde
 
 # -- mavfleet run --------------------------------------------------------------------------------
 def add_run_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("scenario", help="scenario TOML, e.g. formation/scenarios/paper.toml")
+    ap.add_argument("scenario", nargs="?", help="scenario TOML file, or a shipped scenario's name (see --list)")
+    ap.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth, agents and events")
     ap.add_argument("--quiet", action="store_true", help="print only the results")
 
 
+def list_scenarios() -> str:
+    rows = [f"{name:<12} {scenario_summary(path)}" for name, path in bundled_scenarios().items()]
+    return "shipped scenarios (mavfleet run NAME, from any folder):\n" + "\n".join(rows)
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.list:
+        print(list_scenarios())
+        return 0
+    if args.scenario is None:
+        raise ValueError("give a scenario file or a shipped scenario's name (mavfleet run --list shows them)")
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "run")
     try:
@@ -58,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
 
 # -- mavfleet formation -------------------------------------------------------------------------
 def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("scenario", help="scenario TOML, e.g. formation/scenarios/paper.toml")
+    ap.add_argument("scenario", help="scenario TOML file, or a shipped scenario's name (mavfleet run --list)")
     ap.add_argument("--vehicles", default=None, help="MAVLink URLs of the agents' vehicles, comma separated, "
                     "in the order of --agents (default udpin://0.0.0.0:14540+id-1)")  # fmt: skip
     ap.add_argument("--agents", type=_ids, default=None, help="fly only these vehicle ids (others run elsewhere)")
@@ -138,7 +149,7 @@ COMMANDS = (
 )
 
 
-def register(sub) -> None:  # noqa: ANN001 - argparse subparsers
+def register(sub) -> None:  # argparse subparsers
     for name, help_text, add_arguments, command in COMMANDS:
         p = sub.add_parser(name, help=help_text)
         add_arguments(p)

@@ -81,7 +81,7 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> Lockst
 
 def run_lockstep(
     scenario: Scenario,
-    recorder=None,  # noqa: ANN001 - a mavfleet.logs.McapRecorder
+    recorder=None,  # a mavfleet.logs.McapRecorder
     log: Callable[[str], None] | None = None,
     fault: Callable[[float, dict[int, VehicleClient], FormationDaemon], None] | None = None,
 ) -> RunResult:

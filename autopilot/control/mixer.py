@@ -43,13 +43,6 @@ class MultirotorGeometry:
         return self.mass_kg * 9.80665 / self.max_thrust_n
 
 
-@dataclass
-class MixerStatus:
-    saturated_roll_pitch: bool = False
-    saturated_yaw: bool = False
-    saturated_thrust: bool = False
-
-
 class Mixer:
     def __init__(self, geometry: MultirotorGeometry) -> None:
         self.geometry = geometry
@@ -71,7 +64,6 @@ class Mixer:
         self._yaw_col = inv[:, 3].tolist()
         self._fmax = [r.max_thrust_n for r in geometry.rotors]
         self._fmin = min(self._fmax)
-        self.status = MixerStatus()
 
     def mix(self, thrust_n: float, torque_nm: Vec3) -> list[float]:
         """Rotor commands (0..1) for collective thrust (N) and body torque (N m, FRD).
@@ -79,12 +71,10 @@ class Mixer:
         Written out for four rotors: this runs every control tick.
         """
         tx, ty, tz = torque_nm
-        st = self.status
         (r0, r1, r2, r3), (p0, p1, p2, p3) = self._roll_col, self._pitch_col
         a0, a1, a2, a3 = r0 * tx + p0 * ty, r1 * tx + p1 * ty, r2 * tx + p2 * ty, r3 * tx + p3 * ty
         span = max(a0, a1, a2, a3) - min(a0, a1, a2, a3)
-        st.saturated_roll_pitch = span > self._fmin
-        if st.saturated_roll_pitch:  # roll/pitch alone exceed the range: scale them down
+        if span > self._fmin:  # roll/pitch alone exceed the range: scale them down
             k = self._fmin / span
             a0, a1, a2, a3 = a0 * k, a1 * k, a2 * k, a3 * k
         t0, t1, t2, t3 = self._thrust_col
@@ -93,11 +83,9 @@ class Mixer:
         low = min(f0, f1, f2, f3)
         high = max(f0 - m0, f1 - m1, f2 - m2, f3 - m3)
         shift = -low if low < 0.0 else -high if high > 0.0 else 0.0  # thrust gives way to attitude
-        st.saturated_thrust = shift != 0.0
         f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
         y0, y1, y2, y3 = (c * tz for c in self._yaw_col)
         k = min(_yaw_room(f0, y0, m0), _yaw_room(f1, y1, m1), _yaw_room(f2, y2, m2), _yaw_room(f3, y3, m3))
-        st.saturated_yaw = k < 1.0
         return [
             _command(f0 + k * y0, m0),
             _command(f1 + k * y1, m1),

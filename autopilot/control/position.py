@@ -26,7 +26,6 @@ class PositionController:
         self._max_thrust_n = geometry.max_thrust_n
         self.integral = [0.0, 0.0, 0.0]  # m/s^2
         self._prev_vel: Vec3 | None = None
-        self.last_velocity_sp: Vec3 = (0.0, 0.0, 0.0)
         self.last_acceleration_sp: Vec3 = (0.0, 0.0, 0.0)
         self.apply_params(params)
 
@@ -64,7 +63,6 @@ class PositionController:
             vsp[0] *= k
             vsp[1] *= k
         vsp[2] = max(-self.vel_max_up, min(self.vel_max_dn, vsp[2]))
-        self.last_velocity_sp = (vsp[0], vsp[1], vsp[2])
 
         prev = self._prev_vel or vel
         self._prev_vel = vel

@@ -40,7 +40,7 @@ class Command:
     confirmation: int
 
     @classmethod
-    def from_message(cls, msg) -> Command:  # noqa: ANN001
+    def from_message(cls, msg) -> Command:
         p = (msg.param1, msg.param2, msg.param3, msg.param4)
         if msg.get_type() == "COMMAND_INT":
             return cls(msg.command, p, msg.x / 1e7, msg.y / 1e7, msg.z, msg.frame, 0)
@@ -86,7 +86,7 @@ class CommandService:
     def handlers(self) -> dict[str, Handler]:
         return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle}
 
-    def handle(self, link: Link, msg) -> None:  # noqa: ANN001
+    def handle(self, link: Link, msg) -> None:
         cmd = Command.from_message(msg)
         key = (msg.get_srcSystem(), msg.get_srcComponent(), cmd.command)
         recent = self._recent.get(key)

@@ -57,7 +57,6 @@ class UdpLink(Link):
         self.local = local
         self.remote = remote
         self.follow_sender = follow_sender
-        self.send_errors = 0
         self._sock = _bound(socket.SOCK_DGRAM, local, name)
         self._sock.setblocking(False)
 
@@ -75,10 +74,10 @@ class UdpLink(Link):
             out.append(data)
 
     def send(self, data: bytes) -> None:
-        try:
+        try:  # noqa: SIM105 - contextlib.suppress costs a context manager on every frame
             self._sock.sendto(data, self.remote)
         except (BlockingIOError, ConnectionRefusedError, InterruptedError):
-            self.send_errors += 1  # nobody listening yet, or a full buffer: MAVLink tolerates loss
+            pass  # nobody listening yet, or a full buffer: MAVLink tolerates loss
 
     def close(self) -> None:
         self._sock.close()

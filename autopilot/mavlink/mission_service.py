@@ -97,17 +97,17 @@ class MissionService:
         }
 
     # -- protocol ---------------------------------------------------------------------------------
-    def _item_float(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _item_float(self, link: Link, msg) -> None:
         self._ack(
             link, msg, msg.mission_type, M.MAV_MISSION_UNSUPPORTED, "MISSION_ITEM unsupported: use MISSION_ITEM_INT"
         )
 
-    def _send_count(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _send_count(self, link: Link, msg) -> None:
         mission_type = msg.mission_type
         self.ctx.send(link, self.ctx.msg.mission_count_encode(
             msg.get_srcSystem(), msg.get_srcComponent(), len(self.store.plan(mission_type)), mission_type))  # fmt: skip
 
-    def _clear_all(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _clear_all(self, link: Link, msg) -> None:
         mission_type = msg.mission_type
         types = list(ALLOWED) if mission_type == M.MAV_MISSION_TYPE_ALL else [mission_type]
         if mission_type != M.MAV_MISSION_TYPE_ALL and mission_type not in ALLOWED:
@@ -145,7 +145,7 @@ class MissionService:
             self.ctx.broadcast(self.ctx.msg.mission_current_encode(*state))
 
     # -- upload -----------------------------------------------------------------------------------
-    def _start_upload(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _start_upload(self, link: Link, msg) -> None:
         mission_type = msg.mission_type
         if mission_type not in ALLOWED:
             self._ack(link, msg, mission_type, M.MAV_MISSION_UNSUPPORTED, f"unknown mission type {mission_type}")
@@ -168,7 +168,7 @@ class MissionService:
         msg = self.ctx.msg.mission_request_int_encode(up.sysid, up.compid, len(up.items), up.mission_type)
         self.ctx.send(up.link, msg)
 
-    def _item(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _item(self, link: Link, msg) -> None:
         up = self._upload
         if up is None or msg.mission_type != up.mission_type:
             return  # a late duplicate, or nothing under way
@@ -282,7 +282,7 @@ class MissionService:
         return reply.ok
 
     # -- download ---------------------------------------------------------------------------------
-    def _send_item(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _send_item(self, link: Link, msg) -> None:
         mission_type = msg.mission_type
         plan = self.store.plan(mission_type)
         if not 0 <= msg.seq < len(plan):
@@ -304,7 +304,7 @@ class MissionService:
             task.jump_to(self.store.local_index(seq))
         self._last_current = None
 
-    def _ack(self, link: Link, msg, mission_type: int, result: int, why: str = "", target=None) -> None:  # noqa: ANN001
+    def _ack(self, link: Link, msg, mission_type: int, result: int, why: str = "", target=None) -> None:
         if why:
             self.ctx.refuse(f"Mission: {why}")
         sysid, compid = target or (msg.get_srcSystem(), msg.get_srcComponent())

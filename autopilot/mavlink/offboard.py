@@ -51,7 +51,7 @@ def _check(name: str, values: tuple[float, ...], limit: float) -> None:
             raise Refused(f"{name} {v:g} beyond {limit:g}")
 
 
-def _target(msg, position: tuple[float, float, float]):  # noqa: ANN001, ANN202
+def _target(msg, position: tuple[float, float, float]):
     """Position, velocity, acceleration, yaw and yaw rate of a SET_POSITION_TARGET_*, per type mask, checked."""
     mask = msg.type_mask
     pos = _fields(position, mask, (1, 2, 4))
@@ -71,7 +71,7 @@ def _rotate_yaw(v: tuple[float, float, float], yaw: float) -> tuple[float, float
     return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
 
 
-def local_ned(msg, est: Estimate) -> TrajectorySetpoint:  # noqa: ANN001 - SET_POSITION_TARGET_LOCAL_NED
+def local_ned(msg, est: Estimate) -> TrajectorySetpoint:  # SET_POSITION_TARGET_LOCAL_NED
     frame = msg.coordinate_frame
     if frame not in LOCAL_FRAMES:
         raise Refused(f"frame {frame} not supported")
@@ -85,7 +85,7 @@ def local_ned(msg, est: Estimate) -> TrajectorySetpoint:  # noqa: ANN001 - SET_P
     return TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate)
 
 
-def global_int(msg, est: Estimate, frame: LocalTangentPlane | None, home_z: float) -> TrajectorySetpoint:  # noqa: ANN001
+def global_int(msg, est: Estimate, frame: LocalTangentPlane | None, home_z: float) -> TrajectorySetpoint:
     if frame is None:
         raise Refused("no position estimate yet")
     if msg.coordinate_frame not in (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
@@ -102,7 +102,7 @@ def global_int(msg, est: Estimate, frame: LocalTangentPlane | None, home_z: floa
     return TrajectorySetpoint(pos, vel, acc, yaw, yaw_rate)
 
 
-def attitude_target(msg) -> AttitudeSetpoint | RateSetpoint:  # noqa: ANN001 - SET_ATTITUDE_TARGET
+def attitude_target(msg) -> AttitudeSetpoint | RateSetpoint:  # SET_ATTITUDE_TARGET
     mask = msg.type_mask
     thrust = msg.thrust
     if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):

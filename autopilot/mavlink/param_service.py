@@ -46,10 +46,10 @@ class ParamService:
     def handlers(self) -> dict[str, Handler]:
         return {"PARAM_REQUEST_LIST": self._list, "PARAM_REQUEST_READ": self._read, "PARAM_SET": self._set}
 
-    def _list(self, link: Link, msg) -> None:  # noqa: ANN001 - a pymavlink message
+    def _list(self, link: Link, msg) -> None:  # a pymavlink message
         self._queue.extend((link, i) for i in range(len(PARAMS)))
 
-    def _read(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _read(self, link: Link, msg) -> None:
         i = msg.param_index if msg.param_index >= 0 else self._index.get(_name(msg.param_id), -1)
         if 0 <= i < len(PARAMS):
             self._send(link, i)
@@ -61,7 +61,7 @@ class ParamService:
             link, i = self._queue.popleft()
             self._send(link, i)
 
-    def _set(self, link: Link, msg) -> None:  # noqa: ANN001
+    def _set(self, link: Link, msg) -> None:
         name = _name(msg.param_id)
         i = self._index.get(name)
         if i is None:
@@ -79,7 +79,7 @@ class ParamService:
     def _send(self, link: Link, i: int) -> None:
         self.ctx.send(link, self._value(i))
 
-    def _value(self, i: int):  # noqa: ANN202 - a PARAM_VALUE message
+    def _value(self, i: int):  # a PARAM_VALUE message
         d = PARAMS[i]
         value, ptype = encode_value(d, self.store[d.name])
         return self.ctx.msg.param_value_encode(d.name.encode(), value, ptype, len(PARAMS), i)

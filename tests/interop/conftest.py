@@ -57,8 +57,8 @@ def fleet_process(tmp_path: Path, *args: str, speed: float = 1.0) -> Iterator[Fl
 
 
 @pytest.fixture
-def wait_for():  # noqa: ANN201
-    def wait(predicate, timeout_s: float, what: str, poll_s: float = 0.1):  # noqa: ANN001, ANN202
+def wait_for():
+    def wait(predicate, timeout_s: float, what: str, poll_s: float = 0.1):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             value = predicate()

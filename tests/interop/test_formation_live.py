@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import load_scenario
+from mavfleet.formation.scenario import bundled_scenarios, load_scenario
 from mavfleet.tools.formation_run import errors_from_logs, run_lockstep
 from tests.interop.conftest import fleet_process
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
-PAPER = Path(__file__).parents[2] / "formation" / "scenarios" / "paper.toml"
+PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 SPEED = 4.0
 
 

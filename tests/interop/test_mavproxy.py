@@ -58,7 +58,7 @@ class MavProxy:
 
 
 @pytest.fixture
-def mavproxy(tmp_path: Path):  # noqa: ANN201
+def mavproxy(tmp_path: Path):
     with fleet_process(tmp_path, "--count", "2", speed=2.0) as fleet:
         mp = MavProxy(tmp_path)
         try:
@@ -67,7 +67,7 @@ def mavproxy(tmp_path: Path):  # noqa: ANN201
             mp.close()
 
 
-def test_mavproxy_sees_both_vehicles_arms_takes_off_and_lands_one(mavproxy) -> None:  # noqa: ANN001
+def test_mavproxy_sees_both_vehicles_arms_takes_off_and_lands_one(mavproxy) -> None:
     fleet, mp = mavproxy
     mp.expect("Detected vehicle 1:1", 15)
     mp.expect("Detected vehicle 2:1", 15)

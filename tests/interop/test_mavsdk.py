@@ -36,7 +36,7 @@ class Drone:
         self.mavsdk.destroy()
 
 
-def wait(predicate, timeout_s: float, what: str):  # noqa: ANN001, ANN201
+def wait(predicate, timeout_s: float, what: str):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = predicate()
@@ -50,13 +50,13 @@ def offset(lat: float, lon: float, north_m: float, east_m: float) -> tuple[float
     return lat + north_m / EARTH_M_PER_DEG, lon + east_m / (EARTH_M_PER_DEG * math.cos(math.radians(lat)))
 
 
-def horizontal_m(a, b) -> float:  # noqa: ANN001
+def horizontal_m(a, b) -> float:
     dn = (a.latitude_deg - b.latitude_deg) * EARTH_M_PER_DEG
     de = (a.longitude_deg - b.longitude_deg) * EARTH_M_PER_DEG * math.cos(math.radians(a.latitude_deg))
     return math.hypot(dn, de)
 
 
-def fly_everything(fleet, drones: list[Drone]) -> None:  # noqa: ANN001, C901
+def fly_everything(fleet, drones: list[Drone]) -> None:
     """The issue's MAVSDK flight: both vehicles, arm, takeoff, goto, offboard, mission, RTL, land."""
     w = fleet.wall
     a, b = drones
@@ -110,7 +110,7 @@ def fly_everything(fleet, drones: list[Drone]) -> None:  # noqa: ANN001, C901
         target = PositionNedYaw(pv.north_m + dn, pv.east_m + de, -5.0, 0.0)
         a.offboard.set_position_ned(target)
 
-        def there(t=target) -> bool:  # noqa: ANN001
+        def there(t=target) -> bool:
             p = a.telemetry.position_velocity_ned().position
             return math.hypot(p.north_m - t.north_m, p.east_m - t.east_m) < 0.3
 
@@ -142,14 +142,14 @@ def fly_everything(fleet, drones: list[Drone]) -> None:  # noqa: ANN001, C901
     assert horizontal_m(a.telemetry.position(), home) < 0.5
 
 
-def _at(lat: float, lon: float):  # noqa: ANN202
+def _at(lat: float, lon: float):
     class P:
         latitude_deg, longitude_deg = lat, lon
 
     return P()
 
 
-def run_flight(tmp_path, speed: float) -> float:  # noqa: ANN001
+def run_flight(tmp_path, speed: float) -> float:
     with fleet_process(tmp_path, "--count", "2", speed=speed) as fleet:
         drones = [Drone(14540), Drone(14541)]
         try:
@@ -161,18 +161,18 @@ def run_flight(tmp_path, speed: float) -> float:  # noqa: ANN001
                 d.close()
 
 
-def test_mavsdk_flies_two_vehicles_at_5x(tmp_path) -> None:  # noqa: ANN001
+def test_mavsdk_flies_two_vehicles_at_5x(tmp_path) -> None:
     run_flight(tmp_path, 5.0)
 
 
 @pytest.mark.slow
-def test_mavsdk_flies_two_vehicles_at_1x_and_5x_is_five_times_faster(tmp_path) -> None:  # noqa: ANN001
+def test_mavsdk_flies_two_vehicles_at_1x_and_5x_is_five_times_faster(tmp_path) -> None:
     slow = run_flight(tmp_path / "1x", 1.0)
     fast = run_flight(tmp_path / "5x", 5.0)
     assert fast < slow / 3.5, (slow, fast)
 
 
-def test_gcs_and_mavsdk_are_served_at_once(tmp_path) -> None:  # noqa: ANN001
+def test_gcs_and_mavsdk_are_served_at_once(tmp_path) -> None:
     from tests.interop.conftest import mavutil_connection
 
     with fleet_process(tmp_path, "--count", "1", speed=5.0) as fleet:

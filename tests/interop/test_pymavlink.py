@@ -23,7 +23,7 @@ SPEED = 5.0
 
 
 @pytest.fixture(scope="module")
-def fleet(tmp_path_factory):  # noqa: ANN001, ANN201
+def fleet(tmp_path_factory):
     with fleet_process(tmp_path_factory.mktemp("fleet"), "--count", "2", "--first-instance", "5", speed=SPEED) as f:
         yield f
 
@@ -43,7 +43,7 @@ def connect(instance: int) -> mavutil.mavfile:
 
 
 @pytest.fixture(scope="module", autouse=True)
-def close_connections():  # noqa: ANN201
+def close_connections():
     yield
     for m in _connections.values():
         m.close()
@@ -62,7 +62,7 @@ def collect(m: mavutil.mavfile, types: set[str], timeout_s: float = 5.0) -> dict
     return got
 
 
-def test_heartbeat_and_px4_modes(fleet) -> None:  # noqa: ANN001
+def test_heartbeat_and_px4_modes(fleet) -> None:
     m = connect(5)
     hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
     assert hb.get_srcSystem() == 6 and hb.get_srcComponent() == 1  # instance 5 -> sysid 6, autopilot compid 1
@@ -74,7 +74,7 @@ def test_heartbeat_and_px4_modes(fleet) -> None:  # noqa: ANN001
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
 
 
-def test_full_parameter_download(fleet) -> None:  # noqa: ANN001
+def test_full_parameter_download(fleet) -> None:
     m = connect(5)
     m.param_fetch_all()
     deadline = time.monotonic() + 15
@@ -84,7 +84,7 @@ def test_full_parameter_download(fleet) -> None:  # noqa: ANN001
     assert m.params["MPC_XY_VEL_MAX"] == pytest.approx(12.0)
 
 
-def test_parameter_set_echoes_type_and_refuses_out_of_range(fleet) -> None:  # noqa: ANN001
+def test_parameter_set_echoes_type_and_refuses_out_of_range(fleet) -> None:
     m = connect(6)
     m.mav.param_set_send(7, 1, b"MPC_XY_CRUISE", 4.5, mavlink.MAV_PARAM_TYPE_REAL32)
     pv = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=5, condition="PARAM_VALUE.param_id=='MPC_XY_CRUISE'")
@@ -96,7 +96,7 @@ def test_parameter_set_echoes_type_and_refuses_out_of_range(fleet) -> None:  # n
     assert "outside allowed range" in got["STATUSTEXT"].text
 
 
-def test_integer_parameter_travels_bytewise(fleet) -> None:  # noqa: ANN001
+def test_integer_parameter_travels_bytewise(fleet) -> None:
     m = connect(5)
     m.mav.param_request_read_send(6, 1, b"IMU_GYRO_RATEMAX", -1)
     pv = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
@@ -104,7 +104,7 @@ def test_integer_parameter_travels_bytewise(fleet) -> None:  # noqa: ANN001
     assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 250
 
 
-def test_commands_ack_to_sender_and_refuse_with_reason(fleet) -> None:  # noqa: ANN001
+def test_commands_ack_to_sender_and_refuse_with_reason(fleet) -> None:
     m = connect(5)
     m.mav.command_long_send(6, 0, 31999, 0, 0, 0, 0, 0, 0, 0, 0)  # unknown command, target compid 0
     ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
@@ -116,7 +116,7 @@ def test_commands_ack_to_sender_and_refuse_with_reason(fleet) -> None:  # noqa: 
     assert "not armed" in got["STATUSTEXT"].text
 
 
-def test_autopilot_version_and_message_interval(fleet) -> None:  # noqa: ANN001
+def test_autopilot_version_and_message_interval(fleet) -> None:
     m = connect(5)
     m.mav.command_long_send(
         6, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
@@ -137,7 +137,7 @@ def test_autopilot_version_and_message_interval(fleet) -> None:  # noqa: ANN001
     m.mav.command_long_send(6, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 115, -1, 0, 0, 0, 0, 0)
 
 
-def test_ping_and_timesync_answered(fleet) -> None:  # noqa: ANN001
+def test_ping_and_timesync_answered(fleet) -> None:
     m = connect(5)
     m.mav.ping_send(123456, 7, 0, 0)
     pong = m.recv_match(type="PING", blocking=True, timeout=5)
@@ -147,7 +147,7 @@ def test_ping_and_timesync_answered(fleet) -> None:  # noqa: ANN001
     assert ts.ts1 == 987654321
 
 
-def test_bad_input_is_dropped_counted_and_vehicle_keeps_answering(fleet) -> None:  # noqa: ANN001
+def test_bad_input_is_dropped_counted_and_vehicle_keeps_answering(fleet) -> None:
     m = connect(6)
     target = ("127.0.0.1", 14580 + 6)
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -55,7 +55,7 @@ def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.
     return np.asarray(ours[20:]) * 1e3, np.asarray(bare[20:]) * 1e3
 
 
-def bare_vehicles(scenario, sim_s: float) -> float:  # noqa: ANN001
+def bare_vehicles(scenario, sim_s: float) -> float:
     """Wall seconds for the scenario's vehicles, flown by SimVehicle alone, to hover for sim_s."""
     vehicles = [SimVehicle(v.airframe, seed=scenario.sim.seed * 1000 + v.id, trace=False) for v in scenario.vehicles]
     for v in vehicles:
