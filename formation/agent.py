@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -91,8 +92,8 @@ class ReferenceAgent:
         if self.cfg.model == "holonomic":
             return np.asarray(moves)
         headings = [self.reference.heading(t_s + h * self.cfg.ts_s) for h in range(self.cfg.horizon + 1)]
-        turns = [float(np.angle(np.exp(1j * (b - a)))) for a, b in zip(headings, headings[1:])]
-        return np.asarray([(np.hypot(*m), w) for m, w in zip(moves, turns)])
+        turns = [float(np.angle(np.exp(1j * (b - a)))) for a, b in pairwise(headings)]
+        return np.asarray([(np.hypot(*m), w) for m, w in zip(moves, turns, strict=True)])
 
     def heading(self, t_s: float) -> float:
         """V0's heading (rad from north) for the unicycle model: along the leg flown or next flown."""

@@ -1,6 +1,6 @@
 """The leader's reference trajectory: waypoints joined by constant-speed ramps, with holds.
 
-As the paper's T1...T10 (section 5): each leg names the waypoint, when the transit to it
+As the paper's phases (section 5): each leg names the waypoint, when the transit to it
 starts and when it arrives; between legs the reference holds the last waypoint. Positions
 are NED (m) in the daemon's shared frame, times in seconds of mission time.
 """
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
 
 
 @dataclass(frozen=True)
@@ -86,8 +87,8 @@ class Reference:
                 return origin, zero, zero
             if t_s < leg.arrive_s:
                 f, df, ddf = _profile(t_s - leg.depart_s, leg.arrive_s - leg.depart_s, self.blend_s)
-                delta = [e - o for o, e in zip(origin, leg.to_ned_m)]
-                pos = tuple(o + f * d for o, d in zip(origin, delta))
+                delta = [e - o for o, e in zip(origin, leg.to_ned_m, strict=True)]
+                pos = tuple(o + f * d for o, d in zip(origin, delta, strict=True))
                 return pos, tuple(df * d for d in delta), tuple(ddf * d for d in delta)
             here = leg.to_ned_m
         return here, zero, zero
@@ -95,7 +96,7 @@ class Reference:
     def plan(self, t_s: float, horizon: int, ts_s: float) -> list[tuple[float, float]]:
         """V0's moves over the horizon: horizontal displacement (N, E m) in each of the next Ts."""
         points = [self.sample(t_s + h * ts_s)[0] for h in range(horizon + 1)]
-        return [(b[0] - a[0], b[1] - a[1]) for a, b in zip(points, points[1:])]
+        return [(b[0] - a[0], b[1] - a[1]) for a, b in pairwise(points)]
 
     def heading(self, t_s: float) -> float:
         """Heading (rad from north) of the horizontal leg being flown, else of the next one, else of the last."""
@@ -111,7 +112,11 @@ class Reference:
         return heading
 
     def phases(self) -> list[Phase]:
-        """The mission cut into transits and holds (the paper's T1...T10), in time order."""
+        """The mission cut into transits and holds, T1, T2, ... in time order.
+
+        Every second of the mission is in one phase, so the paper's list (T1...T9, then its
+        T10 for the landing, skipping the hold before it) becomes T1...T12 for paper.toml.
+        """
         out: list[Phase] = []
         t = 0.0
         for i, leg in enumerate(self.legs):

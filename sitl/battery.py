@@ -45,7 +45,7 @@ class Battery:
     def drain(self, rotor_rpm: tuple[float, ...], dt_s: float) -> None:
         """Draw the power the rotors need at these speeds for dt_s seconds."""
         power = AVIONICS_W
-        for k, c, rpm in zip(self._k, self._inv_sqrt_2rhoA, rotor_rpm):
+        for k, c, rpm in zip(self._k, self._inv_sqrt_2rhoA, rotor_rpm, strict=True):
             thrust = k * rpm * rpm
             power += thrust * math.sqrt(thrust) * c / (FIGURE_OF_MERIT * DRIVE_EFFICIENCY)
         open_circuit = self.cells * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * self.remaining)

@@ -72,7 +72,7 @@ class MavlinkVehicle:
             link.close()
 
 
-def write_record(recorder, record: Record) -> None:  # a logs.McapRecorder
+def write_record(recorder, record: Record) -> None:  # a mavfleet.logs.McapRecorder
     kind = record[0]
     if kind == "frame":
         recorder.frame(*record[1:])

@@ -4,12 +4,14 @@
     v.wait_ready()
     v.arm(); v.takeoff(5.0)
     v.run_until(lambda: v.mode is FlightMode.AUTO_LOITER, timeout_s=20)
-    v.set_position_ned(5.0, 0.0, -5.0)         # OFFBOARD at the trajectory level
-    v.run(8.0)
+    for _ in range(400):                       # OFFBOARD at the trajectory level, streamed at 50 Hz
+        v.set_position_ned(5.0, 0.0, -5.0)
+        v.run(0.02)
     print(v.truth_local(), v.estimate)
 
 Setpoints can enter at any level: set_trajectory / set_position_ned / set_velocity_ned,
-set_attitude, set_rates, set_rotors. Time is simulation time; nothing waits on the wall clock.
+set_attitude, set_rates, set_rotors; as with PX4 they must stream (faster than 2 Hz). Time is
+simulation time; nothing waits on the wall clock.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Closed-loop flight in full physics with default sensor noise: the figures issue 2 asks for."""
+"""Closed-loop flight in full physics with default sensor noise: the figures of mavfleet.sitl.flight_checks."""
 
 from __future__ import annotations
 

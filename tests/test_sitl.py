@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import shutil
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -182,7 +183,7 @@ def test_gps_rate_and_latency() -> None:
             deliveries.append((sim.time_us, frame.gps.time_us))
         sim.step([0.0] * 4, 0.004)
     valid = [v for _, v in deliveries]
-    assert {b - a for a, b in zip(valid, valid[1:])} == {100_000}  # 10 Hz
+    assert {b - a for a, b in pairwise(valid)} == {100_000}  # 10 Hz
     assert len(deliveries) >= 28
     assert all(delivered - v == 100_000 for delivered, v in deliveries)  # 100 ms latency
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from itertools import pairwise
 
 import pytest
 
@@ -22,7 +23,7 @@ def test_paper_grid_trends() -> None:
     for mu in (0.1, 0.5):
         for h in (10, 20):
             series = [rms[(rho, mu, h)] for rho in (0.5, 1.5, 3.5, 3.8)]
-            assert all(b <= a + FLOOR_M for a, b in zip(series, series[1:])), (mu, h, series)  # falls with rho
+            assert all(b <= a + FLOOR_M for a, b in pairwise(series)), (mu, h, series)  # falls with rho
             assert series[0] > series[-1] + 0.01
     for rho in (0.5, 1.5, 3.5, 3.8):
         for h in (10, 20):

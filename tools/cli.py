@@ -11,7 +11,8 @@ from mavfleet.formation.scenario import ScenarioError
 from mavfleet.tools import demo, formation_cli, sitl_cli
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The whole command line: each sub-command's arguments and the function that runs it."""
     parser = argparse.ArgumentParser(prog="mavfleet", description="MAVLink SITL fleets of quadrotors.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -22,7 +23,11 @@ def main(argv: list[str] | None = None) -> int:
     sitl_cli.add_arguments(sitl_parser)
     sitl_parser.set_defaults(run=sitl_cli.run)
     formation_cli.register(sub)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         return args.run(args)

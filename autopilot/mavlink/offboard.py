@@ -35,10 +35,10 @@ class Refused(ValueError):
 
 def _fields(values: tuple[float, float, float], mask: int, bits: tuple[int, int, int]) -> tuple[float, float, float]:
     """The fields the type mask uses; ignored ones become NaN (our "not set"). A used field must be finite."""
-    for v, b in zip(values, bits):
+    for v, b in zip(values, bits, strict=True):
         if not mask & b and not math.isfinite(v):
             raise Refused(f"a field the type mask uses is {v!r}")
-    return tuple(NAN if mask & b else v for v, b in zip(values, bits))  # type: ignore[return-value]
+    return tuple(NAN if mask & b else v for v, b in zip(values, bits, strict=True))  # type: ignore[return-value]
 
 
 def _check(name: str, values: tuple[float, ...], limit: float) -> None:

@@ -57,7 +57,7 @@ def horizontal_m(a, b) -> float:
 
 
 def fly_everything(fleet, drones: list[Drone]) -> None:
-    """The issue's MAVSDK flight: both vehicles, arm, takeoff, goto, offboard, mission, RTL, land."""
+    """The whole MAVSDK flight: both vehicles, arm, takeoff, goto, offboard, mission, RTL, land."""
     w = fleet.wall
     a, b = drones
     assert a.system.get_system_id() == 1 and b.system.get_system_id() == 2

@@ -10,6 +10,7 @@ import struct
 import subprocess
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -132,7 +133,7 @@ def test_autopilot_version_and_message_interval(fleet) -> None:
     times = [first.time_usec]
     for _ in range(5):
         times.append(m.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=5).time_usec)
-    gaps = [b - a for a, b in zip(times, times[1:])]
+    gaps = [b - a for a, b in pairwise(times)]
     assert all(abs(g - 100_000) <= 4_000 for g in gaps), gaps  # simulation time, whatever --speed
     m.mav.command_long_send(6, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 115, -1, 0, 0, 0, 0, 0)
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from itertools import pairwise
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -52,7 +53,7 @@ def test_record_has_frames_truth_and_events(tmp_path: Path) -> None:
     assert "Armed" in events and any("AUTO.TAKEOFF" in e for e in events)
     states = [m.json() for m in read_messages(log) if m.topic == "/vehicle1/state"]
     assert states[-1]["armed"] and min(s["position_ned_m"][2] for s in states) < -1.0  # it climbed
-    gaps = {b["time_us"] - a["time_us"] for a, b in zip(states, states[1:])}
+    gaps = {b["time_us"] - a["time_us"] for a, b in pairwise(states)}
     assert gaps == {4000}  # every control tick, in simulation time
     frame = next(m for m in read_messages(log) if m.topic == "/vehicle1/mavlink/api/out")
     parser = mavlink.MAVLink(None)

@@ -1,6 +1,6 @@
 """Benchmark: how fast a fleet runs on this machine, and how late its control loops are.
 
-    python -m tools.bench.fleet [--sizes 1,4,16,32] [--seconds 12]
+    python -m mavfleet.tools.bench.fleet [--sizes 1,4,16,32] [--seconds 12]
 
 For each fleet size N, all default MAVLink streams on (nobody listening; the frames are
 still built and sent): (a) paced at 1x real time, the 99th-percentile and worst lateness

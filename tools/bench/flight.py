@@ -1,6 +1,6 @@
 """Print the vehicle core's closed-loop figures for both airframes (what tests/test_flight.py asserts).
 
-python -m tools.bench.flight
+python -m mavfleet.tools.bench.flight
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """MPC solve times per tick (both models, p = 10 and 20) and the lockstep paper run's wall time.
 
-    python -m tools.bench.mpc [--runs 3]
+    python -m mavfleet.tools.bench.mpc [--runs 3]
 
 Per model and horizon: the median and p99 of our solve() (packing, the CasADi Function, the
 bounds check and warm start) over warm solves closing a formation error behind a moving leader,

@@ -1,6 +1,6 @@
 """Benchmark: one vehicle flying the square in lockstep, against bare JSBSim stepping.
 
-    python -m tools.bench.vehicle [--repeats 5] [--airframe quad_x]
+    python -m mavfleet.tools.bench.vehicle [--repeats 5] [--airframe quad_x]
 
 (a) bare JSBSim: the same airframe at the same physics rate, constant rotor commands,
     stepped in a Python loop with nothing else;

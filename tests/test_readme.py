@@ -1,0 +1,99 @@
+"""Every code block of the README is run, so the README cannot rot.
+
+Python blocks run as they are written (the MAVSDK one against a real fleet, on ports of the
+test's own). Shell blocks: every `mavfleet` command is parsed by the real command line and its
+scenario loaded; the quick start's main job runs for real; other programs must be known ones.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mavfleet.formation.scenario import load_scenario
+from mavfleet.tools.cli import build_parser
+from tests.interop.conftest import fleet_process
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
+# programs a shell block may start besides mavfleet: set-up steps and third-party clients
+OTHER_PROGRAMS = {"python3.11", "pip", "mavproxy.py"}
+MAVSDK_PORT = 14540
+TEST_INSTANCE = 12  # the README's MAVSDK snippet is pointed at instance 12's API port instead
+
+
+def blocks(language: str) -> list[str]:
+    return [body for lang, body in BLOCK.findall(README.read_text()) if lang == language]
+
+
+def shell_commands() -> list[list[str]]:
+    """Every command of every sh block (lines split at &&, comments dropped)."""
+    out = []
+    for body in blocks("sh"):
+        for line in body.splitlines():
+            for part in line.split("&&"):
+                words = shlex.split(part, comments=True)
+                if words:
+                    out.append(words)
+    return out
+
+
+def test_the_readme_has_the_blocks_this_test_runs() -> None:
+    assert len(blocks("python")) == 2 and len(blocks("sh")) >= 3
+
+
+@pytest.mark.parametrize("words", shell_commands(), ids=lambda w: " ".join(w)[:60])
+def test_every_shell_command_is_a_real_command(words: list[str]) -> None:
+    program = Path(words[0]).name
+    if program != "mavfleet":
+        assert program in OTHER_PROGRAMS or words[:2] == [".venv/bin/python", "-m"], f"unknown program {words}"
+        return
+    args = build_parser().parse_args(words[1:])  # exits (fails the test) on an unknown option
+    scenario = getattr(args, "scenario", None)
+    if scenario is not None:
+        load_scenario(scenario, getattr(args, "set", []))
+
+
+def test_the_quick_start_main_job_prints_table_2(tmp_path: Path) -> None:
+    main_job = next(w for w in shell_commands() if Path(w[0]).name == "mavfleet")
+    assert main_job[1:] == ["run", "paper"], "the quick start's first line should fly the paper mission"
+    done = subprocess.run(
+        [sys.executable, "-m", "mavfleet.tools.cli", *main_job[1:]], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    for row in ("     V1     V0  3.80  3.80  0.10  20", "     V2     V1  3.80  3.80  0.10  20", "T12 hold GROUND"):
+        assert row in done.stdout, done.stdout
+    assert "message stream sha256" in done.stdout
+
+
+def test_the_simvehicle_example_flies_and_lands(capsys: pytest.CaptureFixture[str]) -> None:
+    code = next(b for b in blocks("python") if "SimVehicle" in b)
+    namespace: dict = {}
+    exec(compile(code, "README.md (SimVehicle example)", "exec"), namespace)
+    v = namespace["v"]
+    assert not v.armed and v.landed
+    north, east, _ = v.truth_local()
+    assert abs(north - 10.0) < 0.5 and abs(east) < 0.5  # landed at the mission's waypoint (10, 0)
+    assert "Estimator" in capsys.readouterr().out  # the printed event log
+
+
+def test_the_mavsdk_example_arms_and_takes_off(tmp_path: Path) -> None:
+    code = next(b for b in blocks("python") if "mavsdk" in b)
+    port = MAVSDK_PORT + TEST_INSTANCE
+    assert f"udpin://0.0.0.0:{MAVSDK_PORT}" in code
+    code = code.replace(f"udpin://0.0.0.0:{MAVSDK_PORT}", f"udpin://0.0.0.0:{port}")
+    check = """
+end = time.monotonic() + 20
+while not (telemetry.armed() and telemetry.in_air()) and time.monotonic() < end:
+    time.sleep(0.1)
+print("armed", telemetry.armed(), "in_air", telemetry.in_air())
+"""
+    with fleet_process(tmp_path, "--count", "1", "--first-instance", str(TEST_INSTANCE), speed=2.0):
+        done = subprocess.run([sys.executable, "-c", code + check], capture_output=True, text=True, timeout=90)
+    assert done.returncode == 0, done.stderr
+    assert "armed True in_air True" in done.stdout, done.stdout + done.stderr
