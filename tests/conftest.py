@@ -17,7 +17,7 @@ def pytest_configure(config: pytest.Config) -> None:
     import mavfleet.sitl
 
     where = Path(mavfleet.sitl.__file__).resolve()
-    if where.is_relative_to(REPO):
+    if where.parent == (REPO / "sitl").resolve():
         raise pytest.UsageError(f"mavfleet is imported from the source tree ({where}), not from the installed wheel")
 
 
