@@ -8,6 +8,11 @@ at Ts on its vehicle's clock; every other agent ticks when its leader's plan arr
 tree runs leaders first in one process and with one message of latency across processes.
 At the end every vehicle lands (NAV_LAND) and is done when disarmed.
 
+Every tick starts from what the vehicle reports (LOCAL_POSITION_NED, ATTITUDE), mapped into the
+shared frame: the MPC's initial state is the measured one, an agent publishes its measured state
+and its predicted moves, and V1 runs the same MPC against the virtual V0 (the reference). The
+command is a horizontal velocity with the formation's altitude (the reference's, at mission time).
+
 `poll(now_s)` never blocks: `now_s` is the daemon's clock for timeouts and retries (the wall
 clock in live runs, simulation time in lockstep runs). Vehicle time comes from the vehicles.
 """
@@ -21,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.formation.agent import FollowerAgent, Move, ReferenceAgent
+from mavfleet.formation.agent import FollowerAgent, MeasuredState, Move, VirtualLeader
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
 from mavfleet.formation.scenario import Scenario, VehicleSpec
 from mavfleet.formation.vehicle_client import VehicleClient
@@ -32,7 +37,6 @@ CONNECT_TIMEOUT_S = 10.0
 ORIGIN_TIMEOUT_S = 60.0
 TELEMETRY_TIMEOUT_S = 1.0
 RETRY_S = 1.0
-RESYNC_M = 1.0
 SETUP_TIMEOUT_S = 30.0
 LANDING_TIMEOUT_S = 300.0  # from any height the fleet flies at
 STREAMS_HZ = {
@@ -56,13 +60,17 @@ class FormationError(RuntimeError):
 
 @dataclass
 class TickRecord:
-    """One agent tick, for the log: shared-frame state (m, m/s), formation error, command."""
+    """One agent tick, for the log: shared-frame state (m, m/s), estimated formation error, command.
+
+    estimated_error_m is eq. (24) on the vehicles' own estimates (what the agent acts on), not
+    the formation error: that comes from ground truth (mavfleet.logs.analysis).
+    """
 
     vehicle: int
     time_us: int
     mission_time_s: float
     position_ned_m: tuple[float, float, float]
-    formation_error_m: tuple[float, float]
+    estimated_error_m: tuple[float, float]
     command_ne_m_s: tuple[float, float]
     solve_ms: float
     status: int
@@ -74,7 +82,8 @@ class AgentRunner:
 
     spec: VehicleSpec
     client: VehicleClient
-    agent: FollowerAgent | ReferenceAgent
+    agent: FollowerAgent
+    virtual: VirtualLeader  # the reference: V1's leader, and everyone's altitude
     phase: str = "connecting"
     offset_ned_m: tuple[float, float, float] | None = None  # shared = local + offset
     next_tick_ms: int | None = None
@@ -84,8 +93,6 @@ class AgentRunner:
     hold_mission_time_s: float = 0.0
     hold_since_ms: int = 0
     warned_waiting: bool = False
-    config: tuple | None = None  # the agent's configuration this tick (x, y, theta, z, v, a), shared frame
-    next_config: tuple | None = None  # where its plan takes it by the next tick
     status: int = 0
     t0_ms: int | None = None  # vehicle time of mission start (V1's agents only)
     mission_time_s: float = math.nan
@@ -96,10 +103,14 @@ class AgentRunner:
     solve_ms: list[float] = field(default_factory=list)
 
     # -- frames ---------------------------------------------------------------------------------
-    def shared(self) -> tuple[float, float, float, float, float, float, float]:
-        """x, y, theta, z, vx, vy, vz, ax, ay, az in the shared frame (acceleration not measured: 0)."""
+    def shared(self) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+        """x, y, theta, z, vx, vy, vz, ax, ay, az in the shared frame, as measured (acceleration not: 0)."""
         p, v, o = self.client.local.position_ned_m, self.client.local.velocity_ned_m_s, self.offset_ned_m
         return (p[0] + o[0], p[1] + o[1], self.client.local.yaw_rad, p[2] + o[2], v[0], v[1], v[2], 0.0, 0.0, 0.0)
+
+    def measured(self) -> MeasuredState:
+        s = self.shared()
+        return MeasuredState(s[0], s[1], s[2], s[4], s[5])
 
     def to_local(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         o = self.offset_ned_m
@@ -128,12 +139,10 @@ class FormationDaemon:
         for spec in scenario.order():
             if spec.id not in clients:
                 continue
-            agent = (
-                ReferenceAgent(scenario.reference, scenario.mpc)
-                if spec.leader == 0
-                else FollowerAgent(spec.offset_m, scenario.mpc)
-            )
-            self.runners.append(AgentRunner(spec, clients[spec.id], agent))
+            offset = (0.0, 0.0) if spec.leader == 0 else spec.offset_m
+            agent = FollowerAgent(offset, scenario.mpc)
+            virtual = VirtualLeader(scenario.reference, scenario.mpc)
+            self.runners.append(AgentRunner(spec, clients[spec.id], agent, virtual))
         if not self.runners:
             raise FormationError("none of the scenario's vehicles is run by this daemon")
         self.ts_ms = round(scenario.mpc.ts_s * 1000)
@@ -241,7 +250,7 @@ class FormationDaemon:
     def _tick_if_due(self, r: AgentRunner, now_s: float) -> None:
         if r.phase in ("connecting", "done", "lost"):
             return
-        if isinstance(r.agent, ReferenceAgent):
+        if r.spec.leader == 0:
             if r.client.local.time_boot_ms >= r.next_tick_ms:
                 r.next_tick_ms += self.ts_ms * max(1, 1 + (r.client.local.time_boot_ms - r.next_tick_ms) // self.ts_ms)
                 self._tick_reference(r, now_s)
@@ -261,8 +270,8 @@ class FormationDaemon:
                 self._land(r, now_s)
 
     def _publish(self, r: AgentRunner, plan: np.ndarray, now_s: float) -> None:
-        state = r.config if r.phase == "flying" and r.config is not None else r.shared()
-        msg = PlanMessage(r.spec.id, r.time_us, r.status, r.mission_time_s, state, plan)
+        """The agent's measured state and its predicted moves: what ND-MPC exchanges."""
+        msg = PlanMessage(r.spec.id, r.time_us, r.status, r.mission_time_s, r.shared(), plan)
         self.bus.publish(msg, now_s)
 
     def _stream_hold(self, r: AgentRunner, now_s: float) -> None:
@@ -287,7 +296,7 @@ class FormationDaemon:
         return all(s & READY and not s & (LOST | DONE) for s in statuses)
 
     def _tick_reference(self, r: AgentRunner, now_s: float) -> None:
-        agent: ReferenceAgent = r.agent  # type: ignore[assignment]
+        """V1's tick on its own clock: the MPC against V0, the reference at mission time."""
         if r.t0_ms is None:
             if r.phase == "ready" and self._everyone_ready():
                 r.t0_ms = r.client.local.time_boot_ms
@@ -301,15 +310,12 @@ class FormationDaemon:
         r.mission_time_s = t
         if r.phase == "flying" and t >= self.scenario.duration_s:
             self._land(r, now_s)
-        if r.phase == "flying":
-            r.status = READY | FLYING
-            pos, vel, acc = agent.setpoint(t)
-            yaw = math.nan if self.scenario.mpc.model == "holonomic" else agent.heading(t)
-            r.client.position_velocity(r.to_local(pos), vel, yaw, acc)
-            r.config = (pos[0], pos[1], agent.heading(t), pos[2], *vel, *acc)
-            self._log_tick(r, (pos[0] - r.shared()[0], pos[1] - r.shared()[1]), vel[:2], 0.0)
-        r.ticks += 1
-        self._publish(r, agent.plan(t), now_s)
+        if r.phase != "flying":
+            r.ticks += 1
+            self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
+            return
+        v0 = r.virtual
+        self._fly(r, v0.state(t), v0.plan(t), t, now_s)
 
     def _tick_follower(self, r: AgentRunner, leader: PlanMessage, now_s: float) -> None:
         """One MPC tick on the leader's fresh plan; outside the flight the own-clock hold stream speaks for it."""
@@ -322,57 +328,49 @@ class FormationDaemon:
         if not leader.status & FLYING:
             self._land(r, now_s)
             return
-        own = r.shared()
-        if self.scenario.follower_setpoint == "plan":
-            q = self._configuration(r, own)
-        else:
-            q = own
-        agent: FollowerAgent = r.agent  # type: ignore[assignment]
-        move: Move = agent.step((q[0], q[1], q[2]), leader.state[:3], leader.plan)
+        state, plan, late_s = self._leader_now(r, leader)
+        self._fly(r, state, plan, leader.mission_time_s + late_s, now_s)
+
+    def _leader_now(self, r: AgentRunner, leader: PlanMessage) -> tuple[tuple, np.ndarray, float]:
+        """The leader's state and plan brought to this vehicle's time along the leader's own plan.
+
+        A plan from another process arrives a tick or so late; the leader has moved on by the moves
+        it predicted for that time. Returns (x, y, theta), the remaining plan and the delay (s).
+        """
+        ts = self.scenario.mpc.ts_s
+        late_s = max(0.0, (r.time_us - leader.time_us) * 1e-6)
+        steps = min(round(late_s / ts), len(leader.plan))
+        state = tuple(leader.state[:3])
+        for move in leader.plan[:steps]:
+            state = advance(state, move, self.scenario.mpc.model)
+        return state, np.asarray(leader.plan)[steps:], late_s
+
+    def _fly(self, r: AgentRunner, leader: tuple, leader_plan: np.ndarray, t: float, now_s: float) -> None:
+        """Solve from the vehicle's measured state, command the first velocity at the formation's altitude."""
+        own = r.measured()
+        move: Move = r.agent.step(own, leader[:3], leader_plan)
         if move.failed:
             r.solve_failures += 1
-            self.log(f"vehicle {r.spec.id}: tick {agent.ticks} (mission {leader.mission_time_s:.1f} s): "
+            self.log(f"vehicle {r.spec.id}: tick {r.agent.ticks} (mission {t:.1f} s): "
                      f"solver failed, flying the shifted previous plan")  # fmt: skip
         vn, ve = move.velocity_ne_m_s
-        if self.scenario.follower_setpoint == "plan":
-            z, vz = leader.state[3], leader.state[6]
-            acc = leader.state[7:10]  # the leader's feed-forward, so both vehicles' loops see the same manoeuvre
-            r.client.position_velocity(
-                r.to_local((q[0], q[1], z)), (vn, ve, vz), q[2] if move.yaw_rad == move.yaw_rad else math.nan, acc
-            )
-            r.config = (q[0], q[1], q[2], z, vn, ve, vz, *acc)
-            r.next_config = advance(r.config, move.plan[0], self.scenario.mpc.model)
-        else:
-            vz = leader.state[6] + self.scenario.altitude_gain_1_s * (leader.state[3] - own[3])
-            r.client.velocity((vn, ve, vz), move.yaw_rad)
+        down, vz = r.virtual.altitude(t)
+        r.client.velocity_altitude((vn, ve, vz), r.to_local((0.0, 0.0, down))[2], move.yaw_rad)
         r.status = READY | FLYING
         r.ticks += 1
         r.solve_ms.append(move.solve_ms)
-        error = (leader.state[0] - q[0] - agent.offset[0], leader.state[1] - q[1] - agent.offset[1])
+        offset = r.agent.offset
+        error = (leader[0] - own.x_m - offset[0], leader[1] - own.y_m - offset[1])
         self._log_tick(r, error, move.velocity_ne_m_s, move.solve_ms)
         self._publish(r, move.plan, now_s)
-
-    def _configuration(self, r: AgentRunner, own: tuple) -> tuple:
-        """The agent's configuration in the kinematic model (where its plan has taken it), resynchronised
-        with the vehicle's estimate when the vehicle could not follow (more than RESYNC_M away)."""
-        q = r.next_config
-        if q is None:
-            return own
-        if math.dist(q[:2], own[:2]) > RESYNC_M:
-            self.log(f"vehicle {r.spec.id}: {math.dist(q[:2], own[:2]):.2f} m from its plan, replanning from its "
-                     f"estimated position")  # fmt: skip
-            return own
-        return q
 
     def _hold(self, r: AgentRunner, now_s: float, why: str) -> None:
         s = r.shared()
         r.hold_ned_m = (s[0], s[1], s[3])
-        r.config = r.next_config = None
         r.hold_mission_time_s = r.mission_time_s if math.isfinite(r.mission_time_s) else 0.0
         r.hold_since_ms = r.client.local.time_boot_ms
         r.status = READY | HOLDING
-        if isinstance(r.agent, FollowerAgent):
-            r.agent.hold()
+        r.agent.hold()
         self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")
         self._enter(r, "holding", now_s)
 

@@ -5,6 +5,12 @@ u = the displacement each vehicle makes in one sample time Ts (m), eq. (13) read
 
     d_{k+1} = d_k - u_i,k + u_j,k.
 
+The decision variables are the velocity commands, as per-Ts displacements c_k Ts (m). With
+mpc.velocity_lag_s = tau > 0 the vehicle's move u_i,k follows them through a first-order
+velocity response from its measured velocity (MpcConfig.predicted_moves); with tau = 0 the move
+is the command itself, the paper's eq. (13) exactly. The agent starts every solve from its
+measured formation vector and velocity, so the loop is closed on what the vehicles did.
+
 Over the horizon p the agent knows only its own state, the leader's state and the leader's
 previous optimal plan u_j*(.|k-1); it minimises eq. (21),
 
@@ -12,8 +18,8 @@ previous optimal plan u_j*(.|k-1); it minimises eq. (21),
 
 (mu weighs the move as a velocity, m/s, so that a weight means the same at any Ts),
 
-subject to eq. (16) on the velocities (|u| <= v_max Ts per axis) and eq. (17) on their
-increments (|u_k - u_{k-1}| <= a_max Ts^2 per axis). The problem is a small QP, built once
+(u_i the commanded move), subject to eq. (16) on the commands (|c Ts| <= v_max Ts per axis)
+and eq. (17) on their increments (<= a_max Ts^2 per axis). The problem is a small QP, built once
 with CasADi and wrapped in one Function with a single packed input, solved warm every tick.
 """
 
@@ -25,25 +31,33 @@ import numpy as np
 from mavfleet.formation.mpc_config import MpcConfig
 from mavfleet.formation.plan_keeper import PlanKeeper
 
+N_PAR = 10  # d, d_ref, u_prev, v0, velocity bias; then the leader plan (2p)
+ZERO2 = np.zeros(2)
+
 
 class HolonomicMpc:
     """One agent's solver: build once, then solve(d, d_ref, leader_plan, u_prev) every tick.
 
-    The packed parameter vector is [d (2), d_ref (2), u_prev (2), leader plan (2p)].
+    The packed parameter vector is [d (2), d_ref (2), u_prev (2), v0 (2), bias (2), leader plan (2p)]:
+    the measured formation vector (m), its reference, the last command (m per Ts), the vehicle's
+    measured horizontal velocity (m/s), the velocity it gets beyond its command (m/s, see
+    MpcConfig.bias_gain) and the leader's predicted moves.
     """
 
     def __init__(self, cfg: MpcConfig) -> None:
         self.cfg = cfg
         p = cfg.horizon
-        u = ca.SX.sym("u", 2 * p)  # [ux_0, uy_0, ux_1, uy_1, ...] displacements per Ts
-        par = ca.SX.sym("par", 6 + 2 * p)
-        d0, d_ref, u_prev, u_lead = par[0:2], par[2:4], par[4:6], par[6:]
+        u = ca.SX.sym("u", 2 * p)  # [cx_0, cy_0, cx_1, cy_1, ...] commands, displacements per Ts
+        par = ca.SX.sym("par", N_PAR + 2 * p)
+        d0, d_ref, u_prev, v0, bias, u_lead = par[0:2], par[2:4], par[4:6], par[6:8], par[8:10], par[N_PAR:]
         relative = cfg.input_penalty == "leader_relative"
+        commands = [u[2 * h : 2 * h + 2] for h in range(p)]
+        moves = cfg.predicted_moves([c + bias * cfg.ts_s for c in commands], v0)
         cost = 0
         d = d0
         for h in range(p):
-            ui = u[2 * h : 2 * h + 2]
-            d = d - ui + u_lead[2 * h : 2 * h + 2]
+            ui = commands[h]
+            d = d - moves[h] + u_lead[2 * h : 2 * h + 2]
             e = d - d_ref
             move = ui - u_lead[2 * h : 2 * h + 2] if relative else ui
             cost += cfg.rho_x * e[0] ** 2 + cfg.rho_y * e[1] ** 2 + cfg.mu * ca.sumsqr(move) / cfg.ts_s**2
@@ -56,10 +70,10 @@ class HolonomicMpc:
         opts["error_on_fail"] = False
         self._qp = ca.qpsol(f"mpc_{cfg.solver}", cfg.solver, qp, opts)
         du, umax = cfg.du_max_m, cfg.u_max_m
-        packed = ca.MX.sym("packed", 6 + 2 * p + 2 * p)  # parameters, then the warm start
+        packed = ca.MX.sym("packed", N_PAR + 2 * p + 2 * p)  # parameters, then the warm start
         sol = self._qp(
-            x0=packed[6 + 2 * p :],
-            p=packed[: 6 + 2 * p],
+            x0=packed[N_PAR + 2 * p :],
+            p=packed[: N_PAR + 2 * p],
             lbx=-umax,
             ubx=umax,
             lbg=-du,
@@ -72,10 +86,24 @@ class HolonomicMpc:
     def failures(self) -> int:
         return self.plans.failures
 
-    def solve(self, d: np.ndarray, d_ref: np.ndarray, leader_plan: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        """The optimal displacement plan (p x 2, m per Ts); its first move is what the agent applies.
+    def solve(
+        self,
+        d: np.ndarray,
+        d_ref: np.ndarray,
+        leader_plan: np.ndarray,
+        u_prev: np.ndarray,
+        v0: np.ndarray = ZERO2,
+        bias: np.ndarray = ZERO2,
+    ) -> np.ndarray:
+        """The optimal command plan (p x 2, m per Ts); its first command is what the agent applies.
 
-        A failed or non-finite solve falls back to the previous plan shifted by one step.
+        v0 is the vehicle's measured horizontal velocity (m/s), the lag model's initial state. A
+        failed or non-finite solve falls back to the previous plan shifted by one step.
         """
-        packed = np.concatenate([d, d_ref, u_prev, np.asarray(leader_plan).reshape(-1), self.plans.warm])
+        packed = np.concatenate([d, d_ref, u_prev, v0, bias, np.asarray(leader_plan).reshape(-1), self.plans.warm])
         return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)
+
+    def predicted_moves(self, plan: np.ndarray, v0: np.ndarray, bias: np.ndarray = ZERO2) -> np.ndarray:
+        """The vehicle's moves (p x 2, m per Ts) under a command plan from velocity v0: what it publishes."""
+        effective = [c + np.asarray(bias) * self.cfg.ts_s for c in np.asarray(plan)]
+        return np.asarray(self.cfg.predicted_moves(effective, np.asarray(v0, dtype=float)))

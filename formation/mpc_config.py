@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 MODELS = ("holonomic", "unicycle")
 INPUT_PENALTIES = ("absolute", "leader_relative")
@@ -18,6 +20,20 @@ class MpcConfig:
     one Gauss-Newton real-time iteration per tick). input_penalty: "absolute" is eq. (21)'s
     mu ||u_i||^2; "leader_relative" penalises mu ||u_i - u_j||^2, the follower's move relative
     to its leader's plan, which removes the steady lag that mu causes in transits.
+
+    velocity_lag_s: the time constant tau (s) of the vehicle's response to a velocity command,
+    modelled as first order in the prediction: v_{k+1} = a v_k + (1 - a) c_k, a = exp(-Ts / tau),
+    starting from the vehicle's measured velocity. 0 is the paper's pure model (eq. 13 / eq. 4:
+    every move happens at once). 0.5 s is identified on this project's autopilot: velocity steps
+    of 0.5, 1 and 2 m/s in OFFBOARD fit a first-order response with tau 0.49-0.56 s on quad_x and
+    0.51-0.57 s on quad_250 (no overshoot); see tests/test_formation_lag.py. Set it to what your
+    vehicle does (a PX4 vehicle: MPC_XY_VEL_P_ACC and the jerk limit set it).
+
+    bias_gain: offset-free MPC. Each tick the agent compares the velocity its vehicle reports
+    with the one its model predicted and moves a velocity bias b (m/s, shared frame) by this
+    share of the difference; the prediction then carries b (wind, a heavier vehicle, a velocity
+    loop that does not quite reach its setpoint), so a steady disturbance leaves no steady
+    formation error. 0 turns it off (the paper's model).
     """
 
     model: str = "holonomic"
@@ -32,6 +48,8 @@ class MpcConfig:
     a_max_m_s2: float = 2.0
     w_max_rad_s: float = 1.5  # unicycle only: turn rate bound
     alpha_max_rad_s2: float = 3.0  # unicycle only: turn acceleration bound
+    velocity_lag_s: float = 0.5  # tau of the vehicle's velocity response; 0: the paper's instant moves
+    bias_gain: float = 0.1  # per tick: how fast the agent learns the velocity its vehicle gets beyond its command
     solver: str = "daqp"  # qpOASES works too but prints its licence banner whenever a solver is built
 
     def __post_init__(self) -> None:
@@ -51,6 +69,12 @@ class MpcConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"mpc.{name} = {v!r}: must be a finite number > 0 (a bound with min > max)")
+        lag = self.velocity_lag_s
+        if not (isinstance(lag, int | float) and math.isfinite(lag) and lag >= 0):
+            raise ValueError(f"mpc.velocity_lag_s = {lag!r}: must be a finite number >= 0 (s)")
+        gain = self.bias_gain
+        if not (isinstance(gain, int | float) and math.isfinite(gain) and 0 <= gain <= 1):
+            raise ValueError(f"mpc.bias_gain = {gain!r}: must be a number in [0, 1]")
         if self.solver not in ("qpoases", "daqp", "osqp"):
             raise ValueError(f"mpc.solver = {self.solver!r}: must be qpoases, daqp or osqp")
 
@@ -58,6 +82,26 @@ class MpcConfig:
     def du_max_m(self) -> float:
         """Eq. (17): the largest change of a per-Ts displacement between two steps (m)."""
         return self.a_max_m_s2 * self.ts_s**2
+
+    @property
+    def lag_pole(self) -> float:
+        """a = exp(-Ts / tau): the share of the velocity that remains after one Ts (0 without lag)."""
+        return math.exp(-self.ts_s / self.velocity_lag_s) if self.velocity_lag_s > 0 else 0.0
+
+    def predicted_moves(self, commands_m: Sequence[Any], v0_m_s: Any) -> list[Any]:
+        """Displacements per Ts (m) that commands (per-Ts displacements c Ts, m) produce from velocity v0 (m/s).
+
+        Exact for the first-order response: over one Ts the vehicle moves c Ts + (v - c) tau (1 - a).
+        Works on numbers, numpy arrays and CasADi symbols alike (one axis or a vector per step).
+        """
+        a, tau, ts = self.lag_pole, self.velocity_lag_s, self.ts_s
+        v = v0_m_s
+        out = []
+        for c in commands_m:
+            c_v = c / ts
+            out.append(c + (v - c_v) * tau * (1 - a))
+            v = a * v + (1 - a) * c_v
+        return out
 
     @property
     def u_max_m(self) -> float:

@@ -40,6 +40,8 @@ class VehicleSpec:
     start_ned_m: tuple[float, float]
     airframe: str = "quad_x"
     url: str = ""
+    mass_scale: float = 1.0  # simulated vehicles: true mass / the airframe's (the autopilot knows the airframe's)
+    wind_ned_m_s: tuple[float, float, float] | None = None  # simulated vehicles: this vehicle's wind, else sim's
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, int) or not 1 <= self.id <= 254:
@@ -52,6 +54,12 @@ class VehicleSpec:
             value = getattr(self, name)
             if len(value) != 2 or not all(isinstance(c, int | float) and math.isfinite(c) for c in value):
                 raise ValueError(f"vehicle {self.id}: {name} = {value!r}: must be two finite numbers [N, E] in m")
+        m = self.mass_scale
+        if not (isinstance(m, int | float) and not isinstance(m, bool) and math.isfinite(m) and m > 0):
+            raise ValueError(f"vehicle {self.id}: mass_scale = {m!r}: must be a number > 0")
+        w = self.wind_ned_m_s
+        if w is not None and (len(w) != 3 or not all(isinstance(c, int | float) and math.isfinite(c) for c in w)):
+            raise ValueError(f"vehicle {self.id}: wind_ned_m_s = {w!r}: must be three finite numbers [N, E, D] m/s")
 
     @property
     def connection_url(self) -> str:
@@ -59,21 +67,69 @@ class VehicleSpec:
         return self.url or f"udpin://0.0.0.0:{API_PORT + self.id - 1}"
 
 
+GPS_PRESETS = ("default", "rtk", "standard")  # mavfleet.sitl.sensors.GPS_PRESETS gives their numbers
+DISTURBANCE_KINDS = ("impulse", "force")
+
+
 @dataclass(frozen=True)
 class SimSpec:
-    """How lockstep runs simulate the fleet: noise on or off, steady wind (NED m/s), seed."""
+    """How simulated vehicles fly the scenario (lockstep runs and `mavfleet sitl --scenario` alike).
+
+    noise "default" or "none"; gps: a GPS error preset (a slow walk on top of the default white noise);
+    wind_ned_m_s: the steady wind, m/s NED (a vehicle's own wind_ned_m_s replaces it);
+    turbulence_m_s: Dryden turbulence, the wind speed at 6 m that sets its intensity (0: none).
+    """
 
     seed: int = 1
     noise: str = "default"
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    turbulence_m_s: float = 0.0
+    gps: str = "default"
 
     def __post_init__(self) -> None:
+        if self.gps not in GPS_PRESETS:
+            raise ValueError(f"sim.gps = {self.gps!r}: must be one of {', '.join(GPS_PRESETS)}")
+        t = self.turbulence_m_s
+        if not (isinstance(t, int | float) and math.isfinite(t) and 0 <= t <= 30):
+            raise ValueError(f"sim.turbulence_m_s = {t!r}: must be a number in [0, 30] m/s")
         if not isinstance(self.seed, int):
             raise ValueError(f"sim.seed = {self.seed!r}: must be an integer")
         if self.noise not in ("default", "none"):
             raise ValueError(f"sim.noise = {self.noise!r}: must be 'default' or 'none'")
         if len(self.wind_ned_m_s) != 3 or not all(math.isfinite(c) for c in self.wind_ned_m_s):
             raise ValueError(f"sim.wind_ned_m_s = {self.wind_ned_m_s!r}: must be three finite numbers")
+
+
+@dataclass(frozen=True)
+class DisturbanceSpec:
+    """A push on one simulated vehicle: an impulse (N s) or a force (N) in local NED, from start_s for
+    duration_s, both in seconds after that vehicle armed (the mission starts within a second of arming)."""
+
+    vehicle: int
+    kind: str
+    start_s: float
+    vector_ned: tuple[float, float, float]  # N s for an impulse, N for a force
+    duration_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        where = f"disturbance (vehicle {self.vehicle})"
+        if self.kind not in DISTURBANCE_KINDS:
+            raise ValueError(f"{where}: kind = {self.kind!r}: must be one of {', '.join(DISTURBANCE_KINDS)}")
+        if not (isinstance(self.start_s, int | float) and math.isfinite(self.start_s) and self.start_s >= 0):
+            raise ValueError(f"{where}: start_s = {self.start_s!r}: must be a number >= 0 (s after arming)")
+        if not (isinstance(self.duration_s, int | float) and math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"{where}: duration_s = {self.duration_s!r}: must be a number > 0 (s)")
+        v = self.vector_ned
+        if len(v) != 3 or not all(isinstance(c, int | float) and math.isfinite(c) for c in v):
+            key = "impulse_ned_n_s" if self.kind == "impulse" else "force_ned_n"
+            raise ValueError(f"{where}: {key} = {v!r}: must be three finite numbers [N, E, D]")
+
+    @property
+    def force_ned_n(self) -> tuple[float, float, float]:
+        """The force it applies while it lasts (N)."""
+        if self.kind == "impulse":
+            return tuple(c / self.duration_s for c in self.vector_ned)  # type: ignore[return-value]
+        return self.vector_ned
 
 
 @dataclass(frozen=True)
@@ -84,14 +140,15 @@ class Scenario:
     reference: Reference
     sim: SimSpec
     origin: GeodeticPoint = DEFAULT_ORIGIN
-    altitude_gain_1_s: float = 1.0  # followers' vertical velocity = leader's + gain * altitude error
     leader_timeout_s: float = 1.0  # a leader silent this long is lost: its followers hold position
-    follower_setpoint: str = "plan"  # "plan": position along the MPC plan + its velocity; "velocity": velocity only
     source: str = "<scenario>"
+    disturbances: tuple[DisturbanceSpec, ...] = ()
 
     def __post_init__(self) -> None:
-        if self.follower_setpoint not in ("plan", "velocity"):
-            raise ValueError(f"daemon.follower_setpoint = {self.follower_setpoint!r}: must be 'plan' or 'velocity'")
+        ids = {v.id for v in self.vehicles}
+        for d in self.disturbances:
+            if d.vehicle not in ids:
+                raise ValueError(f"disturbance: vehicle = {d.vehicle!r}: no such vehicle (have {sorted(ids)})")
         check_tree(self.vehicles)
         check_feasible(self)
 
@@ -163,8 +220,9 @@ def check_feasible(s: Scenario) -> None:
 
 # -- parsing -------------------------------------------------------------------------------------
 
-TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon"}
-DAEMON_KEYS = {"altitude_gain_1_s", "leader_timeout_s", "follower_setpoint"}
+TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon", "disturbance"}
+DISTURBANCE_KEYS = {"vehicle", "kind", "start_s", "duration_s", "impulse_ned_n_s", "force_ned_n"}
+DAEMON_KEYS = {"leader_timeout_s"}
 VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
 MPC_KEYS = {f.name for f in fields(MpcConfig)}
 SIM_KEYS = {f.name for f in fields(SimSpec)}
@@ -217,7 +275,7 @@ def _vehicles(rows: list[dict]) -> tuple[VehicleSpec, ...]:
     for i, row in enumerate(rows):
         _unknown(row, VEHICLE_KEYS, f"vehicle[{i}].")
         row = dict(row)
-        for key in ("offset_m", "start_ned_m"):
+        for key in ("offset_m", "start_ned_m", "wind_ned_m_s"):
             if key in row:
                 row[key] = tuple(row[key]) if isinstance(row[key], list) else row[key]
         row.setdefault("offset_m", (0.0, 0.0))
@@ -226,6 +284,30 @@ def _vehicles(rows: list[dict]) -> tuple[VehicleSpec, ...]:
         if "id" not in row or "leader" not in row:
             raise ValueError(f"vehicle[{i}]: needs id and leader")
         out.append(VehicleSpec(**row))
+    return tuple(out)
+
+
+def _disturbances(rows: list[dict]) -> tuple[DisturbanceSpec, ...]:
+    out = []
+    for i, row in enumerate(rows):
+        where = f"disturbance[{i}]"
+        _unknown(row, DISTURBANCE_KEYS, where + ".")
+        for key in ("vehicle", "kind", "start_s"):
+            if key not in row:
+                raise ValueError(f"{where}.{key}: missing")
+        kind = row["kind"]
+        key = "impulse_ned_n_s" if kind == "impulse" else "force_ned_n"
+        if kind in DISTURBANCE_KINDS and key not in row:
+            raise ValueError(f"{where}.{key}: missing (a {kind} needs it)")
+        if kind == "force" and "duration_s" not in row:
+            raise ValueError(f"{where}.duration_s: missing (how long the force lasts, s)")
+        vector = row.get(key, (0.0, 0.0, 0.0))
+        vector = tuple(vector) if isinstance(vector, list) else vector
+        try:
+            spec = DisturbanceSpec(row["vehicle"], kind, row["start_s"], vector, row.get("duration_s", 0.1))
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
+        out.append(spec)
     return tuple(out)
 
 
@@ -275,7 +357,8 @@ def parse_scenario(data: dict, source: str = "<scenario>", overrides: list[str] 
             sim=SimSpec(**data.get("sim", {})),
             origin=origin,
             source=source,
-            **{k: (v if k == "follower_setpoint" else float(v)) for k, v in daemon.items()},
+            disturbances=_disturbances(data.get("disturbance", [])),
+            **{k: float(v) for k, v in daemon.items()},
         )
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{source}: {exc}") from None

@@ -9,7 +9,9 @@ eq. (21) with the heading term of eq. (19):
     sum_h rho_x (d_x - xbar)^2 + rho_y (d_y - ybar)^2 + rho_theta sin^2((d_theta - thetabar) / 2) + mu ||u / Ts||^2
 
 subject to eqs. (16)-(17) on v, omega and their increments. The leader is predicted over the
-horizon with its previous optimal plan. Each tick runs one Gauss-Newton real-time iteration
+horizon with its previous optimal plan. With mpc.velocity_lag_s = tau > 0 the follower's forward
+move follows its speed command through a first-order response from its measured speed
+(MpcConfig.predicted_moves); tau = 0 is eq. (4) exactly. Each tick runs one Gauss-Newton real-time iteration
 (RTI): the residuals are linearised at the shifted previous plan and the resulting QP is solved
 by a CasADi `conic` (DAQP), all wrapped in one Function with a single packed input.
 """
@@ -22,7 +24,7 @@ import numpy as np
 from mavfleet.formation.mpc_config import MpcConfig
 from mavfleet.formation.plan_keeper import PlanKeeper
 
-N_PAR = 3 + 3 + 3 + 2  # own q, leader q, d_ref, u_prev; then the leader plan (2p)
+N_PAR = 3 + 3 + 3 + 2 + 1  # own q, leader q, d_ref, u_prev, own forward speed; then the leader plan (2p)
 
 
 def rotation(alpha):  # eq. (6), fixed-frame to rotated-frame coordinates
@@ -42,11 +44,12 @@ class UnicycleMpc:
         p = cfg.horizon
         u = ca.SX.sym("u", 2 * p)
         par = ca.SX.sym("par", N_PAR + 2 * p)
-        qi, qj, d_ref, u_lead = par[0:3], par[3:6], par[6:9], par[11:]  # par[9:11] = u_prev
+        qi, qj, d_ref, speed0, u_lead = par[0:3], par[3:6], par[6:9], par[11], par[N_PAR:]  # par[9:11] = u_prev
+        forward = cfg.predicted_moves([u[2 * h] for h in range(p)], speed0)
         residuals = []
         for h in range(p):
             ui = u[2 * h : 2 * h + 2]
-            qi = step(qi, ui)
+            qi = step(qi, ca.vertcat(forward[h], ui[1]))
             qj = step(qj, u_lead[2 * h : 2 * h + 2])
             d = rotation(qi[2]) @ (qj - qi)
             residuals += [
@@ -81,8 +84,15 @@ class UnicycleMpc:
     def failures(self) -> int:
         return self.plans.failures
 
-    def solve(self, own, leader, d_ref, leader_plan, u_prev) -> np.ndarray:
-        """The plan (p x 2: v Ts in m, omega Ts in rad); a failed solve falls back to the shifted previous plan."""
+    def solve(self, own, leader, d_ref, leader_plan, u_prev, speed0: float = 0.0) -> np.ndarray:
+        """The command plan (p x 2: v Ts in m, omega Ts in rad) from the measured configuration and forward
+        speed (m/s); a failed solve falls back to the shifted previous plan."""
         lead = np.asarray(leader_plan, dtype=float).reshape(-1)
-        packed = np.concatenate([own, leader, d_ref, u_prev, lead, self.plans.warm])
+        packed = np.concatenate([own, leader, d_ref, u_prev, [speed0], lead, self.plans.warm])
         return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)
+
+    def predicted_moves(self, plan: np.ndarray, speed0: float) -> np.ndarray:
+        """The moves (p x 2: forward m, turn rad per Ts) the vehicle makes under a command plan: what it publishes."""
+        plan = np.asarray(plan)
+        forward = self.cfg.predicted_moves(list(plan[:, 0]), float(speed0))
+        return np.column_stack([forward, plan[:, 1]])

@@ -24,6 +24,7 @@ DAEMON_SYSID = 250
 DAEMON_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
 PX4_CUSTOM_MAIN_MODE_OFFBOARD = 6
 IGNORE_POSITION = 0b111
+IGNORE_XY = 0b011
 IGNORE_ACCELERATION = 0b1_1100_0000
 IGNORE_YAW = 1 << 10
 IGNORE_YAW_RATE = 1 << 11
@@ -225,6 +226,19 @@ class VehicleClient:
             M.MAVLink_set_position_target_local_ned_message(
                 self.local.time_boot_ms, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask,
                 *pos_ned_m, *vel_ned_m_s, *acc_ned_m_s2, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
+            )
+        )  # fmt: skip
+
+    def velocity_altitude(self, vel_ned_m_s, down_m: float, yaw_rad: float) -> None:
+        """Horizontal velocity (NED m/s) at an altitude (local down, m) with its rate as feed-forward.
+
+        PX4 flies it as a velocity setpoint in x, y and a position setpoint in z; yaw NaN = keep heading.
+        """
+        mask = IGNORE_XY | IGNORE_ACCELERATION | IGNORE_YAW_RATE | (IGNORE_YAW if math.isnan(yaw_rad) else 0)
+        self._send(
+            M.MAVLink_set_position_target_local_ned_message(
+                self.local.time_boot_ms, self.sysid, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                0.0, 0.0, down_m, *vel_ned_m_s, 0.0, 0.0, 0.0, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
             )
         )  # fmt: skip
 

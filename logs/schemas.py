@@ -75,15 +75,15 @@ VEHICLE_STATE = {
 
 FORMATION_TICK = {
     "title": "mavfleet.FormationTick",
-    "description": "One formation agent tick, shared frame (NED m, m/s); formation_error_m is eq. (24) on the "
-    "agents' configurations, not ground truth",
+    "description": "One formation agent tick, shared frame (NED m, m/s); estimated_error_m is eq. (24) on the "
+    "vehicles' own estimates (what the agent acts on), not the formation error, which comes from ground truth",
     "type": "object",
     "properties": {
         "vehicle": {"type": "integer"},
         "time_us": {"type": "integer", "description": "the vehicle's clock (us since boot)"},
         "mission_time_s": {"type": "number"},
         "position_ned_m": {"type": "array", "items": {"type": "number"}},
-        "formation_error_m": {"type": "array", "items": {"type": "number"}},
+        "estimated_error_m": {"type": "array", "items": {"type": "number"}},
         "command_ne_m_s": {"type": "array", "items": {"type": "number"}},
         "solve_ms": {"type": "number"},
         "status": {"type": "integer"},

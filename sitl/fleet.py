@@ -29,7 +29,7 @@ from mavfleet.logs.recorder import McapRecorder
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
-from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.sitl.vehicle_setup import VehicleSetup
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
@@ -56,6 +56,7 @@ class FleetConfig:
     report_period_s: float = REPORT_PERIOD_S
     params: dict[str, float] = field(default_factory=dict)
     layout_ned_m: tuple[tuple[float, float], ...] = ()  # where each vehicle stands (N, E m from home); else a row
+    setups: tuple[VehicleSetup, ...] = ()  # one per vehicle (airframe, noise, wind, mass, disturbances); else default
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -68,6 +69,8 @@ class FleetConfig:
             raise ValueError(f"--spacing must be in [0.5, 1000] m, got {self.spacing_m}")
         if self.layout_ned_m and len(self.layout_ned_m) != self.count:
             raise ValueError(f"the layout places {len(self.layout_ned_m)} vehicles, --count is {self.count}")
+        if self.setups and len(self.setups) != self.count:
+            raise ValueError(f"{len(self.setups)} vehicle setups for --count {self.count}")
         load_airframe(self.airframe)  # fail early on a bad airframe name
         if self.record is not None:
             _check_writable(self.record)
@@ -83,6 +86,12 @@ class FleetConfig:
         k = instance - self.first_instance
         north, east = self.layout_ned_m[k] if self.layout_ned_m else (0.0, k * self.spacing_m)
         return LocalTangentPlane(self.home).to_geodetic(north, east, 0.0)
+
+    def setup(self, instance: int) -> VehicleSetup:
+        """How the instance's vehicle is built: its own setup, or the fleet's airframe in still air."""
+        if self.setups:
+            return self.setups[instance - self.first_instance]
+        return VehicleSetup(self.airframe)
 
     def api_ports(self, instance: int) -> tuple[int, int]:
         return self.api_local_base + instance, self.api_remote_base + instance
@@ -122,13 +131,8 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
 
 
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
-    sim = SimVehicle(
-        cfg.airframe,
-        home=cfg.vehicle_home(instance),
-        seed=cfg.seed * 1000 + cfg.sysid(instance),  # as lockstep runs seed vehicle id i: same noise
-        params=cfg.params or None,
-        trace=False,
-    )
+    seed = cfg.seed * 1000 + cfg.sysid(instance)  # as lockstep runs seed vehicle id i: same noise
+    sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None)
     return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), record=record)
 
 
@@ -254,7 +258,8 @@ def run_recorder(path: str, records: mp.Queue, writers: int, metadata: dict[str,
 
 
 def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
-    print(f"mavfleet sitl: {cfg.count} x {cfg.airframe} at {cfg.speed:g}x real time", file=out)
+    airframes = sorted({cfg.setup(i).airframe for i in cfg.instances()})
+    print(f"mavfleet sitl: {cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time", file=out)
     print(f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt", file=out)
     for i in cfg.instances():
         a_local, a_remote = cfg.api_ports(i)
@@ -263,6 +268,8 @@ def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
         api = f"{a_local} -> {a_remote}"
         gcs = f"{g_local} -> {g_remote}"
         tcp = f"  tcpin {cfg.tcp_base + i}" if cfg.tcp_base is not None else ""
+        if len(airframes) > 1:
+            tcp += f"  {cfg.setup(i).airframe}"
         print(
             f"{i:>4} {cfg.sysid(i):>5} {api:>22} {gcs:>22}  {h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}{tcp}",
             file=out,

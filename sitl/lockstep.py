@@ -6,7 +6,7 @@ run. `step()` advances every vehicle one control period; the caller then lets it
 answer, as fast as the CPU allows. Simulation time is the only clock, so a seed gives one message
 stream, and `stream_sha256` is its fingerprint (every byte the peers send and receive, in order).
 
-    fleet = LockstepFleet([LockstepVehicle(1, "quad_x", home, seed=1001)], noise, wind)
+    fleet = LockstepFleet([LockstepVehicle(1, home, seed=1001, setup=VehicleSetup("quad_x"))])
     client = VehicleClient(fleet.peer_link(1), 1)      # any MAVLink client on a byte link
     while ...:
         now_s = fleet.step()
@@ -17,25 +17,24 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from mavfleet.autopilot.mavlink import Link, MemoryLink
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record
 from mavfleet.sitl.quadrotor import TruthState
-from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle import SimVehicle
-from mavfleet.sitl.wind import WindConfig
+from mavfleet.sitl.vehicle_setup import VehicleSetup
 
 
 @dataclass(frozen=True)
 class LockstepVehicle:
-    """One vehicle of a lockstep fleet: its system id, airframe name, home (where it boots) and noise seed."""
+    """One vehicle of a lockstep fleet: its system id, home (where it boots), noise seed and setup."""
 
     sysid: int
-    airframe: str
     home: GeodeticPoint
     seed: int
+    setup: VehicleSetup = field(default_factory=VehicleSetup)
 
 
 class StreamTap(Link):
@@ -66,20 +65,14 @@ class LockstepFleet:
     (see mavfleet.sitl.mavlink_vehicle.write_record for an MCAP recorder).
     """
 
-    def __init__(
-        self,
-        vehicles: list[LockstepVehicle],
-        noise: NoiseConfig,
-        wind: WindConfig,
-        record: Callable[[Record], None] | None = None,
-    ) -> None:
+    def __init__(self, vehicles: list[LockstepVehicle], record: Callable[[Record], None] | None = None) -> None:
         if not vehicles:
             raise ValueError("a lockstep fleet needs at least one vehicle")
         self._digest = hashlib.sha256()
         self.vehicles: list[MavlinkVehicle] = []
         self._peers: dict[int, StreamTap] = {}
         for spec in vehicles:
-            sim = SimVehicle(spec.airframe, home=spec.home, noise=noise, wind=wind, seed=spec.seed, trace=False)
+            sim = spec.setup.build(spec.home, spec.seed)
             vehicle_end, peer_end = MemoryLink.pair("api", "daemon")
             self.vehicles.append(MavlinkVehicle(sim, spec.sysid, [vehicle_end], record=record))
             self._peers[spec.sysid] = StreamTap(peer_end, self._digest)
@@ -106,6 +99,10 @@ class LockstepFleet:
 
     def truth(self, sysid: int) -> TruthState:
         return self._by_sysid[sysid].vehicle.sim.truth()
+
+    def vehicle(self, sysid: int) -> SimVehicle:
+        """The vehicle's physics and flight software (its estimate, parameters, trace)."""
+        return self._by_sysid[sysid].vehicle
 
     @property
     def stream_sha256(self) -> str:

@@ -23,7 +23,7 @@ from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, load_airframe
 from mavfleet.sitl.battery import Battery
 from mavfleet.sitl.sensors import NoiseConfig, SensorSuite
-from mavfleet.sitl.units import FT_TO_M, M_TO_FT
+from mavfleet.sitl.units import FT_TO_M, M_TO_FT, N_TO_LBF, STANDARD_GRAVITY
 from mavfleet.sitl.wind import WindConfig
 
 log = logging.getLogger(__name__)
@@ -118,7 +118,13 @@ class QuadrotorSim:
         sensor_rate_hz: int = 250,
         start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         start_yaw_rad: float = 0.0,
+        mass_scale: float = 1.0,
     ) -> None:
+        """mass_scale: the vehicle's true mass as a multiple of the airframe's (a payload at the CG that
+        the flight software does not know of); must be > 0."""
+        if not (isinstance(mass_scale, int | float) and math.isfinite(mass_scale) and mass_scale > 0):
+            raise ValueError(f"mass_scale must be a number > 0, got {mass_scale!r}")
+        self.mass_scale = float(mass_scale)
         self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
         self.home = home
         self.wind = wind or WindConfig()
@@ -157,6 +163,9 @@ class QuadrotorSim:
         if not fdm.load_model_with_paths(folder.name, str(folder.parent), str(folder.parent), str(folder)):
             raise RuntimeError(f"JSBSim could not load airframe {folder}")
         fdm["simulation/randomseed"] = self.seed
+        if self.mass_scale != 1.0:
+            payload_kg = (self.mass_scale - 1.0) * self.airframe.mass_kg
+            fdm["inertia/pointmass-weight-lbs[0]"] = payload_kg * STANDARD_GRAVITY * N_TO_LBF
         start = self.plane.to_geodetic(*start_ned_m)
         fdm["ic/lat-geod-deg"] = start.lat_deg
         fdm["ic/long-gc-deg"] = start.lon_deg
@@ -213,6 +222,19 @@ class QuadrotorSim:
         n_rotors = len(self.airframe.rotors)
         self._get_rpm = [getter(f"rotors/rotor-{i + 1}/rpm") for i in range(n_rotors)]
         self._set_cmd = [pm.get_node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
+        self._set_disturbance = [
+            pm.get_node(f"external_reactions/disturbance-{axis}/magnitude").set_double_value
+            for axis in ("north", "east", "down")
+        ]
+        self.disturbance_ned_n: Vec3 = (0.0, 0.0, 0.0)
+
+    def set_disturbance(self, force_ned_n: Vec3) -> None:
+        """An external force at the CG along local north, east, down (N), held until changed."""
+        if not all(math.isfinite(f) for f in force_ned_n):
+            raise ValueError(f"disturbance force must be finite, got {force_ned_n!r}")
+        self.disturbance_ned_n = tuple(force_ned_n)  # type: ignore[assignment]
+        for setter, f in zip(self._set_disturbance, force_ned_n, strict=True):
+            setter(f * N_TO_LBF)
 
     # -- stepping -------------------------------------------------------------------------
     def step(self, rotor_commands, dt: float) -> TruthState:  # sequence of 4 floats

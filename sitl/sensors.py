@@ -28,6 +28,20 @@ def isa_pressure_pa(alt_m: float) -> float:
     return 101325.0 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588
 
 
+# GPS error presets: the white noise stays as NoiseConfig's defaults (5 cm horizontal, 10 cm vertical),
+# a first-order Gauss-Markov walk is added with the correlation time of PX4's SITL GPS model (60 s).
+#   rtk:      RTK fixed, 1 cm horizontal and 2 cm vertical: u-blox ZED-F9P's RTK accuracy is given as
+#             0.01 m + 1 ppm (horizontal, CEP) and 0.01 m + 1 ppm vertical (a few cm at baselines of km).
+#   standard: a single-frequency receiver without corrections: 1 m horizontal, 2 m vertical 1-sigma,
+#             about u-blox M8/M9's 1.5-2.5 m CEP. Each vehicle's walk is independent, which is
+#             pessimistic for a formation: receivers metres apart share much of their error.
+GPS_PRESETS: dict[str, dict[str, float]] = {
+    "default": {},
+    "rtk": {"gps_walk_h_m": 0.01, "gps_walk_v_m": 0.02, "gps_walk_tau_s": 60.0},
+    "standard": {"gps_walk_h_m": 1.0, "gps_walk_v_m": 2.0, "gps_walk_tau_s": 60.0},
+}
+
+
 @dataclass(frozen=True)
 class NoiseConfig:
     """Sensor noise and timing. Densities are continuous-time; the discrete sigma is density*sqrt(rate)."""
@@ -47,6 +61,11 @@ class NoiseConfig:
     gps_noise_h_m: float = 0.05  # white horizontal position noise (1 sigma)
     gps_noise_v_m: float = 0.1
     gps_vel_noise_m_s: float = 0.03
+    # a slow position error on top of the white noise: first-order Gauss-Markov, sigma (m) and
+    # correlation time (s), what receivers show as a wandering fix (0: none)
+    gps_walk_h_m: float = 0.0
+    gps_walk_v_m: float = 0.0
+    gps_walk_tau_s: float = 60.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -58,11 +77,20 @@ class NoiseConfig:
                 raise ValueError(f"noise.{name} must be in (0, 1000] Hz, got {getattr(self, name)!r}")
         if self.gps_latency_s > 1.0:
             raise ValueError(f"noise.gps_latency_s must be <= 1 s, got {self.gps_latency_s!r}")
+        if self.gps_walk_tau_s <= 0:
+            raise ValueError(f"noise.gps_walk_tau_s must be > 0 s, got {self.gps_walk_tau_s!r}")
+
+    @classmethod
+    def with_gps(cls, preset: str) -> NoiseConfig:
+        """Default sensors with one of the GPS_PRESETS (a slow position walk on top of the white noise)."""
+        if preset not in GPS_PRESETS:
+            raise ValueError(f"gps preset {preset!r}: must be one of {', '.join(GPS_PRESETS)}")
+        return replace(cls(), **GPS_PRESETS[preset])
 
     @classmethod
     def zero(cls) -> NoiseConfig:
         """Noise-free, bias-free sensors (rates and GPS latency kept)."""
-        rates = {"baro_rate_hz", "mag_rate_hz", "gps_rate_hz", "gps_latency_s"}
+        rates = {"baro_rate_hz", "mag_rate_hz", "gps_rate_hz", "gps_latency_s", "gps_walk_tau_s"}
         return replace(cls(), **{f.name: 0.0 for f in fields(cls) if f.name not in rates})
 
 
@@ -148,6 +176,12 @@ class SensorSuite:
         self._next_mag_us = int(phase_rng.integers(0, self._mag_period_us // ms)) * ms
         self._next_gps_us = int(phase_rng.integers(0, self._gps_period_us // ms)) * ms
         self._gps_queue: deque[GpsSample] = deque()
+        self._walk: np.ndarray | None = None  # the GPS walk (N, E, D m), drawn apart so default noise is unchanged
+        if noise.gps_walk_h_m > 0 or noise.gps_walk_v_m > 0:
+            (self._walk_rng,) = rng.spawn(1)
+            self._walk_sigma = np.array([noise.gps_walk_h_m, noise.gps_walk_h_m, noise.gps_walk_v_m])
+            self._walk_pole = math.exp(-1.0 / noise.gps_rate_hz / noise.gps_walk_tau_s)
+            self._walk = self._walk_sigma * self._walk_rng.standard_normal(3)
 
     def sample(self, truth) -> SensorFrame:  # sitl.quadrotor.TruthState
         t = truth.time_us
@@ -193,6 +227,10 @@ class SensorSuite:
         nz = self.noise
         n = self._n
         north, east, down = truth.position_ned_m
+        if self._walk is not None:
+            a = self._walk_pole
+            self._walk = a * self._walk + self._walk_sigma * math.sqrt(1 - a * a) * self._walk_rng.standard_normal(3)
+            north, east, down = north + self._walk[0], east + self._walk[1], down + self._walk[2]
         lat, lon, alt = self._plane.to_geodetic(
             north + nz.gps_noise_h_m * n(),
             east + nz.gps_noise_h_m * n(),
@@ -206,8 +244,8 @@ class SensorSuite:
             lon,
             alt,
             (vn + sv * n(), ve + sv * n(), vd + sv * n()),
-            eph_m=max(nz.gps_noise_h_m, 0.01),
-            epv_m=max(nz.gps_noise_v_m, 0.01),
+            eph_m=max(math.hypot(nz.gps_noise_h_m, nz.gps_walk_h_m), 0.01),
+            epv_m=max(math.hypot(nz.gps_noise_v_m, nz.gps_walk_v_m), 0.01),
             fix_type=3,
             satellites=14,
         )

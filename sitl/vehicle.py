@@ -17,7 +17,7 @@ simulation time; nothing waits on the wall clock.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +40,7 @@ from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.mathutil import NAN, Vec3
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, load_airframe
+from mavfleet.sitl.disturbance import Disturbance, force_at
 from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim, TruthState
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
@@ -104,7 +105,11 @@ class SimVehicle:
         physics_rate_hz: int = 1000,
         start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         trace: bool = True,
+        mass_scale: float = 1.0,
+        disturbances: Sequence[Disturbance] = (),
     ) -> None:
+        """mass_scale: the true mass as a multiple of the airframe's, unknown to the autopilot;
+        disturbances: forces on the vehicle, timed from when it armed (mavfleet.sitl.disturbance)."""
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
         self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
@@ -114,7 +119,19 @@ class SimVehicle:
             raise ValueError(
                 f"physics rate {physics_rate_hz} Hz is not a multiple of the control rate IMU_GYRO_RATEMAX={rate} Hz"
             )
-        self.sim = QuadrotorSim(self.airframe, home, wind, noise, seed, physics_rate_hz, rate, start_ned_m=start_ned_m)
+        self.sim = QuadrotorSim(
+            self.airframe,
+            home,
+            wind,
+            noise,
+            seed,
+            physics_rate_hz,
+            rate,
+            start_ned_m=start_ned_m,
+            mass_scale=mass_scale,
+        )
+        self.disturbances = tuple(disturbances)
+        self._armed_at_us: int | None = None
         declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])
         self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination, estimator)
         self.estimator_name = estimator
@@ -136,11 +153,22 @@ class SimVehicle:
         frame = self.sim.sensors()
         given = estimate_from_truth(self.sim.truth()) if self._use_truth else None
         self._commands = self.autopilot.update(frame, given)
+        if self.disturbances:
+            self._disturb()
         truth = self.sim.step_n(self._commands, self._steps_per_tick)
         if self.trace is not None and self._tick % self._trace_every == 0:
             self._record(truth)
         self._tick += 1
         return truth
+
+    def _disturb(self) -> None:
+        if self._armed_at_us is None:
+            if not self.autopilot.armed:
+                return
+            self._armed_at_us = self.sim.time_us
+        force = force_at(self.disturbances, (self.sim.time_us - self._armed_at_us) * 1e-6)
+        if force != self.sim.disturbance_ned_n:
+            self.sim.set_disturbance(force)
 
     def run(self, seconds: float) -> TruthState:
         truth = self.sim.truth()

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavfleet.formation.plans import HOLDING
 from mavfleet.formation.scenario import load_scenario
 from mavfleet.tools.formation_run import format_table, run_lockstep
 
@@ -57,16 +56,25 @@ def test_four_vehicles_in_a_vee() -> None:
 
 
 def test_followers_hold_when_their_leader_is_lost() -> None:
+    cut: dict[str, float] = {}
+
     def cut_vehicle_1(now_s: float, clients, daemon) -> None:
-        if now_s > 25.0:  # mission time ~12 s: mid-transit
+        if now_s > 25.0 and not cut:  # mission time ~12 s: mid-transit
+            cut["mission_s"] = now_s - daemon.runners[0].t0_ms / 1000
             clients[1].link.receive = list  # the daemon hears nothing more from vehicle 1
 
     result = run_lockstep(load_scenario(HERE / "short.toml"), fault=cut_vehicle_1)
     assert any("vehicle 1 (memory://vehicle1): lost" in line for line in result.log), result.log
     assert any("vehicle 2: leader 1 lost, holding position" in line for line in result.log), result.log
-    held = [t for t in result.ticks if t.vehicle == 2 and t.status & HOLDING]
-    assert not held or all(t.command_ne_m_s == (0.0, 0.0) for t in held)
     assert any("vehicle 2: landed and disarmed" in line for line in result.log)
+    # from ground truth: once it has stopped (the leader is declared lost after 1 s), V2 stays where it held
+    t, v2 = result.t_s, result.tracks[2][:, :2]
+    before = (t > cut["mission_s"] - 3.0) & (t < cut["mission_s"])
+    assert np.linalg.norm(v2[before][-1] - v2[before][0]) > 1.0  # it was moving before the cut
+    held = v2[t > cut["mission_s"] + 4.0]
+    assert len(held) > 100
+    drift = np.linalg.norm(held - held[0], axis=1).max()
+    assert drift < 0.25, f"V2 drifted {drift:.2f} m while holding"
 
 
 def test_a_solver_failure_is_logged_with_its_tick_and_the_flight_goes_on() -> None:

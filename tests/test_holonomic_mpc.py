@@ -24,7 +24,7 @@ def test_sign_convention_of_eq13() -> None:
 
 @pytest.mark.parametrize("solver", ["qpoases", "daqp"])
 def test_follower_closes_on_the_formation_within_its_bounds(solver: str) -> None:
-    cfg = MpcConfig(horizon=20, ts_s=0.1, v_max_m_s=3.0, a_max_m_s2=3.0, solver=solver)
+    cfg = MpcConfig(horizon=20, ts_s=0.1, v_max_m_s=3.0, a_max_m_s2=3.0, solver=solver, velocity_lag_s=0.0)
     mpc = HolonomicMpc(cfg)
     d_ref = np.array([2.0, 2.0])
     d = np.array([6.0, -1.0])  # far from the formation
@@ -45,7 +45,7 @@ def test_higher_rho_tracks_tighter_and_higher_mu_looser() -> None:
     """The paper's trends (Table 3): error falls as rho rises and rises with mu."""
 
     def rms_error(rho: float, mu: float) -> float:
-        cfg = MpcConfig(horizon=10, rho_x=rho, rho_y=rho, mu=mu, a_max_m_s2=50.0)
+        cfg = MpcConfig(horizon=10, rho_x=rho, rho_y=rho, mu=mu, a_max_m_s2=50.0, velocity_lag_s=0.0)
         mpc = HolonomicMpc(cfg)
         d, d_ref, u_prev = np.array([2.0, 2.0]), np.array([2.0, 2.0]), np.zeros(2)
         errors = []

@@ -20,7 +20,7 @@ def follower_frame(own: np.ndarray, lead: np.ndarray) -> np.ndarray:
 
 
 def test_follower_takes_its_place_behind_a_turning_leader_within_the_bounds() -> None:
-    cfg = MpcConfig(model="unicycle", horizon=20)
+    cfg = MpcConfig(model="unicycle", horizon=20, velocity_lag_s=0.0)  # eq. (4): the test integrates it
     mpc = UnicycleMpc(cfg)
     own, lead, u_prev = np.array([0.0, 0.0, 0.0]), np.array([4.0, 1.0, 0.0]), np.zeros(2)
     lead_plan = np.tile([1.0 * cfg.ts_s, 0.2 * cfg.ts_s], (cfg.horizon, 1))  # 1 m/s, turning at 0.2 rad/s

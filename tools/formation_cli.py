@@ -81,7 +81,7 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
 def formation(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "formation")
-    worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its planned formation error
+    worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 
     def record(t: TickRecord) -> None:
         if recorder is not None:
@@ -89,7 +89,7 @@ def formation(args: argparse.Namespace) -> int:
         if t.status & FLYING:
             w = worst.setdefault(t.vehicle, [0, 0.0, 0.0])
             w[0] += 1
-            w[1], w[2] = max(w[1], abs(t.formation_error_m[0])), max(w[2], abs(t.formation_error_m[1]))
+            w[1], w[2] = max(w[1], abs(t.estimated_error_m[0])), max(w[2], abs(t.estimated_error_m[1]))
 
     urls = args.vehicles.split(",") if args.vehicles else None
     try:
@@ -100,7 +100,7 @@ def formation(args: argparse.Namespace) -> int:
     for r in daemon.runners:
         if r.spec.leader and r.spec.id in worst:
             n, ex, ey = worst[r.spec.id]
-            print(f"vehicle {r.spec.id}: {n} ticks, max |planned formation error| x {ex:.3f} y {ey:.3f} m, "
+            print(f"vehicle {r.spec.id}: {n} ticks, max |error on the estimates| x {ex:.3f} y {ey:.3f} m, "
                   f"{r.solve_failures} solver failures (ground-truth errors: record the fleet)")  # fmt: skip
     return 0
 

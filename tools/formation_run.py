@@ -34,8 +34,8 @@ from mavfleet.logs.analysis import (
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
-from mavfleet.sitl.sensors import NoiseConfig
-from mavfleet.sitl.wind import WindConfig
+from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.tools.scenario_world import vehicle_seed, vehicle_setup
 
 SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
 END_MARGIN_S = 60.0  # the run fails if the vehicles are not down this long after the mission
@@ -56,6 +56,19 @@ class RunResult:
     solver_failures: int = 0
     log: list[str] = field(default_factory=list)
     ticks: list[TickRecord] = field(default_factory=list)
+    estimate_errors: dict[int, np.ndarray] = field(default_factory=dict)  # per vehicle: estimate - truth, N E m
+    t_s: np.ndarray | None = None  # mission time of each truth sample (50 Hz)
+    tracks: dict[int, np.ndarray] = field(default_factory=dict)  # per vehicle: true north, east (m), yaw (rad)
+
+    def estimate_floor(self, follower: FollowerResult) -> tuple[float, float]:
+        """RMS (x, y, m) of the error no controller acting on estimates can remove: the difference of the
+        two vehicles' position-estimate errors (the leader's alone against V0), over the mission."""
+        t = follower.t_s
+        keep = (t >= 0) & (t <= self.scenario.duration_s)
+        e = self.estimate_errors[follower.vehicle][keep]
+        if follower.leader:
+            e = self.estimate_errors[follower.leader][keep] - e
+        return float(np.sqrt(np.mean(e[:, 0] ** 2))), float(np.sqrt(np.mean(e[:, 1] ** 2)))
 
     @property
     def speed(self) -> float:
@@ -65,18 +78,16 @@ class RunResult:
 def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> LockstepFleet:
     """The scenario's vehicles, each booted where it starts, seeded seed*1000 + id (as `mavfleet sitl`)."""
     frame = LocalTangentPlane(scenario.origin)
-    noise = NoiseConfig() if scenario.sim.noise == "default" else NoiseConfig.zero()
-    wind = WindConfig(mean_ned_m_s=scenario.sim.wind_ned_m_s)
     specs = [
         LockstepVehicle(
             v.id,
-            v.airframe,
             frame.to_geodetic(v.start_ned_m[0], v.start_ned_m[1], 0.0),
-            scenario.sim.seed * 1000 + v.id,
+            vehicle_seed(scenario, v),
+            vehicle_setup(scenario, v),
         )
         for v in scenario.vehicles
     ]
-    return LockstepFleet(specs, noise, wind, record)
+    return LockstepFleet(specs, record)
 
 
 def run_lockstep(
@@ -113,6 +124,7 @@ def run_lockstep(
     root = next(r for r in daemon.runners if r.spec.leader == 0)
     t_us: list[int] = []
     tracks: dict[int, list[tuple[float, float, float]]] = {v.id: [] for v in scenario.vehicles}  # N, E m, yaw rad
+    estimate_errors: dict[int, list[tuple[float, float]]] = {v.id: [] for v in scenario.vehicles}
     limit_s = scenario.duration_s + END_MARGIN_S + 60.0
     gc.collect()
     gc.freeze()  # the models and solvers built above stay: keep the collector off them
@@ -129,17 +141,29 @@ def run_lockstep(
             for vid, track in tracks.items():
                 tr = fleet.truth(vid)
                 track.append((*frame.to_ned(tr.lat_deg, tr.lon_deg, tr.alt_m)[:2], tr.euler_rad[2]))
+                estimate_errors[vid].append(_estimate_error(fleet.vehicle(vid)))
         if now_s > limit_s:
             raise RunError(f"the formation did not finish within {limit_s:.0f} s of simulation time: "
                            + "; ".join(f"vehicle {r.spec.id} {r.phase}" for r in daemon.runners))  # fmt: skip
     wall = time.perf_counter() - wall0
     t_mission = (np.asarray(t_us) - root.t0_ms * 1000) * 1e-6
-    results = table2(scenario, t_mission, {i: np.asarray(tr) for i, tr in tracks.items()})
+    track_arrays = {i: np.asarray(tr) for i, tr in tracks.items()}
+    results = table2(scenario, t_mission, track_arrays)
     solve = [ms for r in daemon.runners for ms in r.solve_ms]
     return RunResult(
         scenario, results, fleet.time_s, wall, fleet.stream_sha256, solve,
         sum(r.solve_failures for r in daemon.runners), messages, ticks,
+        {i: np.asarray(e) for i, e in estimate_errors.items()}, t_mission, track_arrays,
     )  # fmt: skip
+
+
+def _estimate_error(vehicle: SimVehicle) -> tuple[float, float]:
+    """The vehicle's position estimate minus its true position, north and east (m), in its own local frame."""
+    est = vehicle.estimate
+    if est is None or not est.position_valid:
+        return (np.nan, np.nan)
+    truth = vehicle.truth_local()
+    return (est.position_ned_m[0] - truth[0], est.position_ned_m[1] - truth[1])
 
 
 def table2(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> list[FollowerResult]:

@@ -12,6 +12,7 @@ from mavfleet.formation.scenario import load_scenario
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
+from mavfleet.tools.scenario_world import vehicle_setup
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -44,20 +45,17 @@ def run(args: argparse.Namespace) -> int:
         if not sep:
             raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
         params[name] = float(value)
-    count, home, layout, seed = args.count, args.home, (), args.seed
+    placed = {"count": args.count, "home": args.home, "seed": args.seed or 0}
     if args.scenario:
-        count, home, layout, scenario_seed = scenario_layout(args.scenario)
-        seed = scenario_seed if seed is None else seed
+        placed = scenario_fleet(args.scenario)
+        placed["seed"] = placed["seed"] if args.seed is None else args.seed
     cfg = FleetConfig(
-        count=count,
-        layout_ned_m=layout,
+        **placed,
         airframe=args.airframe,
         speed=args.speed,
         spacing_m=args.spacing,
-        home=home,
         first_instance=args.first_instance,
         tcp_base=args.tcp,
-        seed=seed or 0,
         workers=args.workers,
         record=args.record,
         params=params,
@@ -65,11 +63,19 @@ def run(args: argparse.Namespace) -> int:
     return run_fleet(cfg, args.duration)
 
 
-def scenario_layout(path: str) -> tuple[int, GeodeticPoint, tuple[tuple[float, float], ...], int]:
-    """Count, home, starting places and noise seed of a formation scenario's vehicles (ids must be 1..N)."""
+def scenario_fleet(path: str) -> dict:
+    """FleetConfig fields that stand and build a formation scenario's vehicles as lockstep runs do
+    (ids must be 1..N): count, home, layout, seed and each vehicle's setup (airframe, mass, wind,
+    turbulence, noise and GPS preset, disturbances)."""
     scenario = load_scenario(path)
     ids = sorted(v.id for v in scenario.vehicles)
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"--scenario {path}: vehicle ids must be 1..N to map onto instances, got {ids}")
-    layout = tuple(scenario.vehicle(i).start_ned_m for i in ids)
-    return len(ids), scenario.origin, layout, scenario.sim.seed
+    vehicles = [scenario.vehicle(i) for i in ids]
+    return {
+        "count": len(ids),
+        "home": scenario.origin,
+        "layout_ned_m": tuple(v.start_ned_m for v in vehicles),
+        "seed": scenario.sim.seed,
+        "setups": tuple(vehicle_setup(scenario, v) for v in vehicles),
+    }

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -33,12 +34,14 @@ def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.
     own, lead, u_prev = np.array([0.0, 0.0, 0.0]), np.array([4.0, 1.0, 0.0]), np.zeros(2)
     plan = np.tile([0.1, 0.0], (horizon, 1))
     for _ in range(n):
+        v0, bias = u_prev / cfg.ts_s, np.array([0.0, 0.1])  # measured velocity, learned bias (m/s)
         if model == "holonomic":
-            args = (lead[:2] - own[:2], np.array([2.0, 2.0]), plan, u_prev)
-            packed = np.concatenate([args[0], args[1], u_prev, plan.reshape(-1), solver.plans.warm])
+            args = (lead[:2] - own[:2], np.array([2.0, 2.0]), plan, u_prev, v0, bias)
+            packed = np.concatenate([args[0], args[1], u_prev, v0, bias, plan.reshape(-1), solver.plans.warm])
         else:
-            args = (own.copy(), lead.copy(), [2.0, 0.0, 0.0], plan, u_prev)
-            packed = np.concatenate([own, lead, [2.0, 0.0, 0.0], u_prev, plan.reshape(-1), solver.plans.warm])
+            speed0 = float(v0[0])
+            args = (own.copy(), lead.copy(), [2.0, 0.0, 0.0], plan, u_prev, speed0)
+            packed = np.concatenate([own, lead, [2.0, 0.0, 0.0], u_prev, [speed0], plan.reshape(-1), solver.plans.warm])
         t0 = time.perf_counter()
         solver.function(packed)
         t1 = time.perf_counter()
@@ -73,16 +76,26 @@ def bare_vehicles(scenario, sim_s: float) -> float:
     return time.perf_counter() - t0
 
 
-def main() -> None:
+TARGET_MS = {"holonomic": 0.3, "unicycle": 1.0}  # median solve per tick at p = 20
+
+
+def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3, help="lockstep paper runs (medians)")
     args = ap.parse_args()
+    ok = True
     for model in ("holonomic", "unicycle"):
         for h in (10, 20):
             ours, bare = solve_times(model, h)
+            verdict = ""
+            if h == 20:
+                met = np.median(ours) <= TARGET_MS[model]
+                ok &= met
+                verdict = f"  | target <= {TARGET_MS[model]} ms: {'met' if met else 'MISSED'}"
             print(
                 f"{model:9s} p={h:2d}: solve median {np.median(ours):.3f} ms  p99 {np.percentile(ours, 99):.3f} ms"
                 f"  | bare CasADi call median {np.median(bare):.3f} ms  | ratio {np.median(ours) / np.median(bare):.2f}"
+                + verdict
             )
     scenario = load_scenario("paper")
     walls, bares, sim_s = [], [], 0.0
@@ -97,7 +110,8 @@ def main() -> None:
     print(
         f"the same vehicles alone (SimVehicle, no MAVLink, no daemon): {b:.1f} s wall; lockstep / alone = {w / b:.2f}"
     )
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

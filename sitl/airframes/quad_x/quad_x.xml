@@ -35,6 +35,12 @@
     <izz unit="KG*M2">0.0252</izz>
     <emptywt unit="KG">1.4</emptywt>
     <location name="CG" unit="M"><x>0</x><y>0</y><z>0</z></location>
+    <!-- A payload at the CG, weightless unless a scenario sets mass_scale: the autopilot keeps the
+         nominal mass above, so the vehicle flies with a mass it does not know. -->
+    <pointmass name="payload">
+      <weight unit="KG">0</weight>
+      <location unit="M"><x>0</x><y>0</y><z>0</z></location>
+    </pointmass>
   </mass_balance>
 
   <!-- Four stiff, well-damped legs: static deflection about 1 mm, no rebound. -->
@@ -93,6 +99,20 @@
     <moment name="rotors-yaw" frame="BODY">
       <direction><x>0</x><y>0</y><z>1</z></direction>
     </moment>
+    <!-- Disturbances (a push, a kick, a tether): forces at the CG along local north, east, down (N),
+         zero unless a scenario sets them; mavfleet.sitl writes their magnitudes. -->
+    <force name="disturbance-north" frame="LOCAL">
+      <location unit="M"><x>0</x><y>0</y><z>0</z></location>
+      <direction><x>1</x><y>0</y><z>0</z></direction>
+    </force>
+    <force name="disturbance-east" frame="LOCAL">
+      <location unit="M"><x>0</x><y>0</y><z>0</z></location>
+      <direction><x>0</x><y>1</y><z>0</z></direction>
+    </force>
+    <force name="disturbance-down" frame="LOCAL">
+      <location unit="M"><x>0</x><y>0</y><z>0</z></location>
+      <direction><x>0</x><y>0</y><z>1</z></direction>
+    </force>
   </external_reactions>
 
   <aerodynamics>

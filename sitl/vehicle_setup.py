@@ -1,0 +1,46 @@
+"""How one simulated vehicle is built: its airframe, the world it flies in, and what its autopilot does not know.
+
+The same setup builds a vehicle for a lockstep run and for a live fleet, so a scenario's
+mismatch and disturbances fly the same way in both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.sitl.airframe import load_airframe
+from mavfleet.sitl.disturbance import Disturbance
+from mavfleet.sitl.sensors import NoiseConfig
+from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.sitl.wind import WindConfig
+
+
+@dataclass(frozen=True)
+class VehicleSetup:
+    """airframe: a shipped name or a folder; mass_scale: the true mass over the airframe's (> 0);
+    disturbances: forces timed from arming (mavfleet.sitl.disturbance)."""
+
+    airframe: str = "quad_x"
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    wind: WindConfig = field(default_factory=WindConfig)
+    mass_scale: float = 1.0
+    disturbances: tuple[Disturbance, ...] = ()
+
+    def __post_init__(self) -> None:
+        load_airframe(self.airframe)  # a bad name fails here, naming the file
+        if not self.mass_scale > 0:
+            raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
+
+    def build(self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None) -> SimVehicle:
+        return SimVehicle(
+            self.airframe,
+            home=home,
+            wind=self.wind,
+            noise=self.noise,
+            seed=seed,
+            params=params,
+            trace=False,
+            mass_scale=self.mass_scale,
+            disturbances=self.disturbances,
+        )

@@ -1,0 +1,28 @@
+"""A formation scenario's simulated world, per vehicle: what `mavfleet run` and `mavfleet sitl --scenario` build.
+
+Both read the same keys through here (airframe, mass_scale, wind, turbulence, GPS preset, noise,
+disturbances), so a scenario flies the same vehicles in lockstep and in a live fleet.
+"""
+
+from __future__ import annotations
+
+from mavfleet.formation.scenario import Scenario, VehicleSpec
+from mavfleet.sitl.disturbance import Disturbance
+from mavfleet.sitl.sensors import NoiseConfig
+from mavfleet.sitl.vehicle_setup import VehicleSetup
+from mavfleet.sitl.wind import WindConfig
+
+
+def vehicle_setup(scenario: Scenario, vehicle: VehicleSpec) -> VehicleSetup:
+    sim = scenario.sim
+    noise = NoiseConfig.with_gps(sim.gps) if sim.noise == "default" else NoiseConfig.zero()
+    wind = WindConfig(vehicle.wind_ned_m_s or sim.wind_ned_m_s, sim.turbulence_m_s)
+    disturbances = tuple(
+        Disturbance(d.start_s, d.duration_s, d.force_ned_n) for d in scenario.disturbances if d.vehicle == vehicle.id
+    )
+    return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances)
+
+
+def vehicle_seed(scenario: Scenario, vehicle: VehicleSpec) -> int:
+    """Vehicle i's noise seed, seed * 1000 + i, in lockstep and live alike."""
+    return scenario.sim.seed * 1000 + vehicle.id
