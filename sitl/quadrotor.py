@@ -228,6 +228,11 @@ class QuadrotorSim:
         ]
         self.disturbance_ned_n: Vec3 = (0.0, 0.0, 0.0)
 
+    def air_velocity_ned_m_s(self) -> Vec3:
+        """The air's velocity at the vehicle (NED m/s): the mean wind plus the turbulence."""
+        f = self._fdm
+        return tuple(f[f"atmosphere/total-wind-{a}-fps"] * FT_TO_M for a in ("north", "east", "down"))  # type: ignore[return-value]
+
     def set_disturbance(self, force_ned_n: Vec3) -> None:
         """An external force at the CG along local north, east, down (N), held until changed."""
         if not all(math.isfinite(f) for f in force_ned_n):
@@ -255,11 +260,20 @@ class QuadrotorSim:
             raise SimulationDiverged(self._diverged)
         self._write_commands(rotor_commands)
         run = self._fdm.run
-        for _ in range(n):
+        gp, gq, gr, gx, gy, gz = self._get[9:15]
+        sp = sq = sr = sx = sy = sz = 0.0
+        for _ in range(n):  # the IMU integrates over the period, as a real one's delta-angle and delta-velocity
             run()
+            sp += gp()
+            sq += gq()
+            sr += gr()
+            sx += gx()
+            sy += gy()
+            sz += gz()
         self.time_us += n * self.physics_dt_us
         self.stats.physics_steps += n
-        self._truth = self._read_truth()
+        k = FT_TO_M / n
+        self._truth = self._read_truth((sp / n, sq / n, sr / n), (sx * k, sy * k, sz * k))
         self._undrained_us += n * self.physics_dt_us
         return self._truth
 
@@ -280,13 +294,23 @@ class QuadrotorSim:
             log.warning(msg)
             self.stats.notes.append(msg)
 
-    def _read_truth(self) -> TruthState:
+    def _read_truth(self, rates: Vec3 | None = None, acc: Vec3 | None = None) -> TruthState:
+        """The state now; rates (rad/s) and acc, the specific force (m/s^2), body FRD, are the averages over
+        the last step (what an IMU integrates), else read now.
+
+        The average matters: the airframe chatters from one physics step to the next (JSBSim's gear
+        friction on the ground, the rate loop in the air), and a sample taken every few steps catches one
+        phase of it only. Sampled, a landed quad_250 in a 4 m/s wind read 0.9 m/s^2 of false sideways
+        acceleration and -0.01 rad/s of roll rate, and its attitude estimate ended 4-10 deg off in flight.
+        """
         g = self._get
         lat, lon, alt = g[0](), g[1](), g[2]()
         roll, pitch, yaw = g[6](), g[7](), g[8]()
         vel = (g[3]() * FT_TO_M, g[4]() * FT_TO_M, g[5]() * FT_TO_M)
-        rates = (g[9](), g[10](), g[11]())
-        acc = (g[12]() * FT_TO_M, g[13]() * FT_TO_M, g[14]() * FT_TO_M)
+        if rates is None:
+            rates = (g[9](), g[10](), g[11]())
+        if acc is None:
+            acc = (g[12]() * FT_TO_M, g[13]() * FT_TO_M, g[14]() * FT_TO_M)
         if not math.isfinite(lat + lon + alt + roll + pitch + yaw + sum(vel) + sum(rates) + sum(acc)):
             self._fail(lat, lon, alt, roll, pitch, yaw, vel, rates, acc)
         return TruthState(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from itertools import pairwise
 
+import numpy as np
 import pytest
 
 from mavfleet.formation.scenario import bundled_scenarios, load_scenario
@@ -14,12 +15,19 @@ PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 FLOOR_M = 0.002  # below this, RMS differences are sensor noise, not the controller
 
 
+SEEDS = [1, 2, 3]
+
+
 @pytest.mark.slow
-def test_paper_grid_trends() -> None:
-    rms = {}
-    for _, m, rows in run_grid(load_scenario(PAPER), [0.5, 1.5, 3.5, 3.8], [0.1, 0.5], [10, 20], os.cpu_count() or 1):
+def test_paper_grid_trends_hold_in_closed_loop_over_seeds() -> None:
+    """Tables 2-3: the error falls with rho, rises with mu, falls from h = 10 to 20 (median over three seeds)."""
+    runs: dict[tuple[float, float, int], list[float]] = {}
+    grid = run_grid(load_scenario(PAPER), [0.5, 1.5, 3.5, 3.8], [0.1, 0.5], [10, 20], os.cpu_count() or 1, SEEDS)
+    for _, m, _seed, rows in grid:
         w = rows[0].whole
-        rms[(m.rho_x, m.mu, m.horizon)] = max(w.rms_x_m, w.rms_y_m)
+        runs.setdefault((m.rho_x, m.mu, m.horizon), []).append(max(w.rms_x_m, w.rms_y_m))
+    assert all(len(v) == len(SEEDS) for v in runs.values())
+    rms = {k: float(np.median(v)) for k, v in runs.items()}
     for mu in (0.1, 0.5):
         for h in (10, 20):
             series = [rms[(rho, mu, h)] for rho in (0.5, 1.5, 3.5, 3.8)]
@@ -31,3 +39,21 @@ def test_paper_grid_trends() -> None:
         for mu in (0.1, 0.5):
             assert rms[(rho, mu, 20)] <= rms[(rho, mu, 10)] + FLOOR_M  # falls from h = 10 to 20
     assert rms[(0.5, 0.5, 20)] < rms[(0.5, 0.5, 10)] - 0.05
+
+
+def test_sweep_flies_every_point_for_every_seed_and_prints_median_and_p95() -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    short = Path(__file__).parent / "scenarios" / "short.toml"
+    args = ["sweep", str(short), "--rho", "3.8", "--mu", "0.1", "--horizon", "10", "--seeds", "1-2", "--jobs", "2"]
+    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", *args], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    rows = [line.split() for line in done.stdout.splitlines()[1:]]
+    assert [r[4] for r in rows] == ["1", "2", "med", "p95"]  # both seeds, then their statistics
+    first, second, median = (np.asarray(r[6:], dtype=float) for r in rows[:3])
+    assert np.allclose(median, (first + second) / 2, atol=1e-3)
+    bad = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sweep", str(short), "--seeds", "x"],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and "expected seeds like 1-10" in bad.stderr

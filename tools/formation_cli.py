@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 
+import numpy as np
+
 from mavfleet.formation.daemon import TickRecord
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
@@ -113,17 +115,53 @@ def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--horizon", type=_ids, default=[10, 20])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
+    ap.add_argument(
+        "--seeds",
+        type=_seeds,
+        default=None,
+        metavar="1-10",
+        help="fly every point for every seed, then print the median and 95th percentile of each figure",
+    )
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        out: list[int] = []
+        for part in text.split(","):
+            a, sep, b = part.partition("-")
+            out.extend(range(int(a), int(b) + 1) if sep else [int(a)])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seeds like 1-10 or 1,4,7, got {text!r}") from None
+    if not out:
+        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
+    return out
 
 
 def sweep(args: argparse.Namespace) -> int:
     base = load_scenario(args.scenario, args.set)
-    print(f"{'#':>3} {'rho':>5} {'mu':>5} {'h':>3} {'veh':>4} {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} "
-          f"{'RMS y':>7}   (m, ground truth, eq. 24)", flush=True)  # fmt: skip
-    for number, m, rows in run_grid(base, args.rho, args.mu, args.horizon, args.jobs):
+    print(f"{'#':>3} {'rho':>5} {'mu':>5} {'h':>3} {'seed':>5} {'veh':>4} {'max|err x|':>10} {'RMS x':>7} "
+          f"{'max|err y|':>10} {'RMS y':>7}   (m, ground truth, eq. 24)", flush=True)  # fmt: skip
+    seeds = args.seeds or [base.sim.seed]
+    collected: dict[tuple[int, int], list] = {}
+    for number, m, seed, rows in run_grid(base, args.rho, args.mu, args.horizon, args.jobs, seeds):
         for f in rows:
             w = f.whole
-            print(f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {'V' + str(f.vehicle):>4} "
-                  f"{w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}", flush=True)  # fmt: skip
+            figures = (w.max_x_m, w.rms_x_m, w.max_y_m, w.rms_y_m)
+            print(
+                f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {seed:5d} {'V' + str(f.vehicle):>4} "
+                + " ".join(f"{x:{10 if i % 2 == 0 else 7}.3f}" for i, x in enumerate(figures)),
+                flush=True,
+            )
+            point = collected.setdefault((number, f.vehicle), [m, []])
+            point[1].append(figures)
+            if len(point[1]) == len(seeds) and len(seeds) > 1:
+                a = np.asarray(point[1])
+                for label, values in (("med", np.median(a, axis=0)), ("p95", np.percentile(a, 95, axis=0))):
+                    print(
+                        f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {label:>5} {'V' + str(f.vehicle):>4} "
+                        + " ".join(f"{x:{10 if i % 2 == 0 else 7}.3f}" for i, x in enumerate(values)),
+                        flush=True,
+                    )
     return 0
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from mavfleet.formation.scenario import load_scenario
+from mavfleet.formation.scenario import Scenario, load_scenario
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         params[name] = float(value)
     placed = {"count": args.count, "home": args.home, "seed": args.seed or 0}
     if args.scenario:
-        placed = scenario_fleet(args.scenario)
+        placed = scenario_fleet(load_scenario(args.scenario))
         placed["seed"] = placed["seed"] if args.seed is None else args.seed
     cfg = FleetConfig(
         **placed,
@@ -63,14 +63,13 @@ def run(args: argparse.Namespace) -> int:
     return run_fleet(cfg, args.duration)
 
 
-def scenario_fleet(path: str) -> dict:
+def scenario_fleet(scenario: Scenario) -> dict:
     """FleetConfig fields that stand and build a formation scenario's vehicles as lockstep runs do
     (ids must be 1..N): count, home, layout, seed and each vehicle's setup (airframe, mass, wind,
     turbulence, noise and GPS preset, disturbances)."""
-    scenario = load_scenario(path)
     ids = sorted(v.id for v in scenario.vehicles)
     if ids != list(range(1, len(ids) + 1)):
-        raise ValueError(f"--scenario {path}: vehicle ids must be 1..N to map onto instances, got {ids}")
+        raise ValueError(f"--scenario {scenario.source}: vehicle ids must be 1..N to map onto instances, got {ids}")
     vehicles = [scenario.vehicle(i) for i in ids]
     return {
         "count": len(ids),

@@ -17,7 +17,9 @@ from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
 
 GRAVITY = 9.80665
-XY_INTEGRATION_BAND_M_S = 0.3
+# 0.6 m/s: a 4 m/s wind on the 0.5 kg quad_250 leaves 0.37 m/s of velocity error before the integrator
+# has taken it (0.95 m/s^2 of drag over MPC_XY_VEL_P_ACC); at 0.3 m/s the integrator never started
+XY_INTEGRATION_BAND_M_S = 0.6
 
 
 class PositionController:

@@ -88,3 +88,13 @@ def test_paper_mission_live_within_20_percent_of_lockstep(tmp_path: Path) -> Non
     print(f"lockstep {lock}\nlive     {live}")
     for a, b in ((live.rms_x_m, lock.rms_x_m), (live.rms_y_m, lock.rms_y_m)):
         assert abs(a - b) <= 0.2 * b, (live, lock)
+
+
+def test_a_live_fleet_builds_the_scenarios_vehicles(tmp_path: Path) -> None:
+    """`mavfleet sitl --scenario` honours the per-vehicle keys: V2 of paper_disturbed is a quad_250."""
+    disturbed = bundled_scenarios()["paper_disturbed"]
+    with fleet_process(tmp_path, "--scenario", str(disturbed), "--first-instance", "0", speed=1.0) as fleet:
+        table = fleet.output()
+    assert "2 x quad_250/quad_x" in table, table
+    rows = [line.split() for line in table.splitlines() if line.strip().startswith(("0 ", "1 "))]
+    assert [r[-1] for r in rows] == ["quad_x", "quad_250"], table

@@ -1,13 +1,20 @@
-"""Closed-loop formation figures over seeds: the paper mission (Table 3 #15) as shipped, in lockstep.
+"""Closed-loop formation figures over seeds, in lockstep: the paper mission and its disturbed twin.
 
-    python -m mavfleet.tools.bench.formation [--seeds 1-10] [--jobs 2] [--scenario paper] [--set KEY=VALUE ...]
+    python -m mavfleet.tools.bench.formation [--seeds 1-10] [--jobs 2] [--scenario paper|paper_disturbed] [--set K=V]
 
 For every seed it flies the scenario and prints each vehicle's Table 2 figures (ground truth,
 eq. 24) beside its estimate floor: the RMS of the difference between the two vehicles'
 position-estimate errors (V1's own against V0), the part of the error that no controller acting
-on the vehicles' estimates can remove. Then the median and 95th percentile over the seeds,
-against the targets (95th percentile of V2's max <= 0.12 m and RMS <= 0.03 m per axis). Exits 1
-when a target is missed.
+on the vehicles' estimates can remove. Where the scenario kicks V1, it also prints, for the 5 s
+after the kick, V1's peak deviation from V0 and V2's peak error against V1 (V2 follows the real
+V1 if the second is well below the first). Then the median and 95th percentile over the seeds
+against the targets:
+
+    paper            95th percentile of V2's max <= 0.12 m and RMS <= 0.03 m per axis
+    paper_disturbed  V2's max <= 0.25 m and RMS <= 0.05 m (95th percentile), and during the kick
+                     V2's peak error against V1 <= half of V1's peak deviation from V0 (every seed)
+
+Exits 1 when a target is missed.
 """
 
 from __future__ import annotations
@@ -20,10 +27,11 @@ import sys
 import numpy as np
 
 from mavfleet.formation.scenario import load_scenario
-from mavfleet.tools.formation_run import run_lockstep
+from mavfleet.tools.formation_run import RunResult, run_lockstep
 
-TARGET_MAX_M = 0.12
-TARGET_RMS_M = 0.03
+TARGETS = {"paper": (0.12, 0.03), "paper_disturbed": (0.25, 0.05)}  # V2 (max, RMS) m, 95th percentile
+KICK_RATIO = 0.5
+KICK_WINDOW_S = 5.0
 FIGURES = ("max_x", "max_y", "rms_x", "rms_y", "floor_x", "floor_y")
 
 
@@ -45,7 +53,24 @@ def fly(job: tuple[str, list[str], int]) -> tuple[int, dict[int, dict[str, float
         fx, fy = result.estimate_floor(f)
         w = f.whole
         rows[f.vehicle] = dict(zip(FIGURES, (w.max_x_m, w.max_y_m, w.rms_x_m, w.rms_y_m, fx, fy), strict=True))
+    kicks = [d for d in scenario.disturbances if d.vehicle == 1]
+    if kicks:
+        rows[0] = kick_figures(result, kicks[0].start_s)
     return seed, rows
+
+
+def kick_figures(result: RunResult, armed_after_s: float) -> dict[str, float]:
+    """V1's peak deviation from V0 and V2's peak error against V1 in the KICK_WINDOW_S after the kick.
+
+    The kick is timed from V1's arming; the mission started at the first sample after it, so the
+    window opens a second early to be sure to hold it.
+    """
+    v1, v2 = result.followers[0], result.followers[1]
+    t = v1.t_s
+    window = (t >= armed_after_s - 1.0) & (t <= armed_after_s + KICK_WINDOW_S)
+    dev1 = float(np.linalg.norm(v1.error_ne_m[window], axis=1).max())
+    err2 = float(np.linalg.norm(v2.error_ne_m[window], axis=1).max())
+    return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,25 +89,36 @@ def main(argv: list[str] | None = None) -> int:
         for seed, rows in pool.imap(fly, jobs):
             results[seed] = rows
             for vid, r in rows.items():
-                print(f"{seed:>4} {'V' + str(vid):>4}  " + "  ".join(f"{r[f]:7.3f}" for f in FIGURES), flush=True)
+                if vid:
+                    print(f"{seed:>4} {'V' + str(vid):>4}  " + "  ".join(f"{r[f]:7.3f}" for f in FIGURES), flush=True)
+            if 0 in rows:
+                k = rows[0]
+                print(f"{seed:>4} kick: V1 peak deviation from V0 {k['v1_peak']:.3f} m, V2 peak error against V1 "
+                      f"{k['v2_peak']:.3f} m, ratio {k['ratio']:.2f}", flush=True)  # fmt: skip
     ok = True
-    for vid in sorted(next(iter(results.values()))):
+    target_max, target_rms = TARGETS.get(args.scenario, TARGETS["paper"])
+    for vid in sorted(v for v in next(iter(results.values())) if v):
         table = np.asarray([[results[s][vid][f] for f in FIGURES] for s in sorted(results)])
         median, p95 = np.median(table, axis=0), np.percentile(table, 95, axis=0)
         print(f"{'med':>4} {'V' + str(vid):>4}  " + "  ".join(f"{x:7.3f}" for x in median))
         print(f"{'p95':>4} {'V' + str(vid):>4}  " + "  ".join(f"{x:7.3f}" for x in p95))
         if vid == 2:
             checks = [
-                ("p95 max x", p95[0], TARGET_MAX_M),
-                ("p95 max y", p95[1], TARGET_MAX_M),
-                ("p95 RMS x", p95[2], TARGET_RMS_M),
-                ("p95 RMS y", p95[3], TARGET_RMS_M),
+                ("p95 max x", p95[0], target_max),
+                ("p95 max y", p95[1], target_max),
+                ("p95 RMS x", p95[2], target_rms),
+                ("p95 RMS y", p95[3], target_rms),
             ]
             for name, value, target in checks:
                 met = value <= target
                 ok &= met
                 print(f"V2 {name}: {value:.3f} m, target <= {target:.2f} m: {'met' if met else 'MISSED'}")
             print(f"V2 estimate floor (p95): x {p95[4]:.3f} y {p95[5]:.3f} m")
+    if all(0 in rows for rows in results.values()):
+        worst = max(rows[0]["ratio"] for rows in results.values())
+        met = worst <= KICK_RATIO
+        ok &= met
+        print(f"kick: worst V2 peak / V1 peak {worst:.2f}, target <= {KICK_RATIO}: {'met' if met else 'MISSED'}")
     return 0 if ok else 1
 
 
