@@ -70,7 +70,11 @@ def kick_figures(result: RunResult, armed_after_s: float) -> dict[str, float]:
     window = (t >= armed_after_s - 1.0) & (t <= armed_after_s + KICK_WINDOW_S)
     dev1 = float(np.linalg.norm(v1.error_ne_m[window], axis=1).max())
     err2 = float(np.linalg.norm(v2.error_ne_m[window], axis=1).max())
-    return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1}
+    # where V2 would be had V1 not moved: V0 less both offsets; how far the kick took V2 from there
+    reference = np.asarray([result.scenario.reference.sample(s)[0][:2] for s in t[window]])
+    nominal = reference - np.asarray(result.scenario.vehicle(2).offset_m)
+    dev2 = float(np.linalg.norm(nominal - result.tracks[2][window, :2], axis=1).max())
+    return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1, "v2_followed": dev2 / dev1}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -94,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
             if 0 in rows:
                 k = rows[0]
                 print(f"{seed:>4} kick: V1 peak deviation from V0 {k['v1_peak']:.3f} m, V2 peak error against V1 "
-                      f"{k['v2_peak']:.3f} m, ratio {k['ratio']:.2f}", flush=True)  # fmt: skip
+                      f"{k['v2_peak']:.3f} m, ratio {k['ratio']:.2f}; V2 went {k['v2_followed']:.0%} of V1's way",
+                      flush=True)  # fmt: skip
     ok = True
     target_max, target_rms = TARGETS.get(args.scenario, TARGETS["paper"])
     for vid in sorted(v for v in next(iter(results.values())) if v):
