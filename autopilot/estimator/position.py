@@ -21,9 +21,13 @@ ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin
 class PositionEstimator:
     """NED position/velocity in a local frame whose origin is set from the first GPS fixes."""
 
-    # continuous-time correction gains: (position, velocity, bias) per innovation kind
-    GPS_POS_GAINS = (1.2, 0.6, 0.05)
-    GPS_VEL_GAINS = (0.0, 1.5, 0.2)
+    # continuous-time correction gains: (position, velocity, bias) per innovation kind. The GPS
+    # velocity gains are high: the slow part of the position error comes from velocity errors the
+    # accelerometer bias leaves, and GPS velocity is the cleaner measurement (3 cm/s white). With
+    # (0, 1.5, 0.2) the two paper-mission vehicles' estimate errors differed by 0.030 m RMS (p95 of
+    # seeds 1-10); with these, 0.024 m.
+    GPS_POS_GAINS = (1.2, 0.6, 0.1)
+    GPS_VEL_GAINS = (0.0, 3.0, 1.0)
     BARO_GAINS = (1.5, 0.8, 0.1)
 
     def __init__(self) -> None:
