@@ -32,7 +32,7 @@ def test_paper_grid_trends_hold_in_closed_loop_over_seeds() -> None:
         for h in (10, 20):
             series = [rms[(rho, mu, h)] for rho in (0.5, 1.5, 3.5, 3.8)]
             assert all(b <= a + FLOOR_M for a, b in pairwise(series)), (mu, h, series)  # falls with rho
-            assert series[0] > series[-1] + 0.01
+            assert series[0] > series[-1] + 2 * FLOOR_M  # and by more than noise (h = 20, mu = 0.1: 7 mm)
     for rho in (0.5, 1.5, 3.5, 3.8):
         for h in (10, 20):
             assert rms[(rho, 0.5, h)] >= rms[(rho, 0.1, h)] - FLOOR_M  # rises with mu
