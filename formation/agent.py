@@ -149,3 +149,45 @@ class VirtualLeader:
         """The formation's altitude at mission time t_s: down (m, shared frame) and its rate (m/s)."""
         pos, vel = self.reference.sample(t_s)
         return pos[2], vel[2]
+
+
+class LeaderObserver:
+    """The leader as a follower sees it: its measured state blended with where its own plan took it.
+
+    Each fresh message, the previous estimate is advanced along the leader's previous plan by the
+    time since (the moves it said it would make), then moved `gain` of the way to the measured
+    state (gain 1: the measurement as it is). The plan carries what the leader commands itself,
+    the measurement what really happened (a kick, a gust), at a time constant of
+    -Ts / ln(1 - gain): 0.45 s for 0.2 at Ts = 0.1 s. Positions m, heading rad (taken as measured).
+    """
+
+    def __init__(self, gain: float, cfg: MpcConfig) -> None:
+        self.gain = gain
+        self.cfg = cfg
+        self._last: tuple[tuple[float, float, float], np.ndarray, int] | None = None
+
+    def update(
+        self, measured: tuple[float, float, float], plan: np.ndarray, time_us: int
+    ) -> tuple[float, float, float]:
+        """The leader's (x, y, theta) at time_us (its own clock, us) from its measured state and plan."""
+        estimate = measured
+        if self._last is not None and self.gain < 1.0:
+            state, last_plan, last_us = self._last
+            steps = max(0, min(round((time_us - last_us) * 1e-6 / self.cfg.ts_s), len(last_plan)))
+            for move in last_plan[:steps]:
+                state = advance(state, move, self.cfg.model)
+            g = self.gain
+            estimate = (state[0] + g * (measured[0] - state[0]), state[1] + g * (measured[1] - state[1]), measured[2])
+        self._last = (estimate, np.asarray(plan), time_us)
+        return estimate
+
+    def reset(self) -> None:
+        self._last = None
+
+
+def advance(config: tuple, move: np.ndarray, model: str) -> tuple:
+    """The configuration after one move: eq. (13) (displacement N, E) or eq. (4) (v Ts, omega Ts)."""
+    x, y, theta = config[:3]
+    if model == "holonomic":
+        return (x + move[0], y + move[1], theta, *config[3:])
+    return (x + math.cos(theta) * move[0], y + math.sin(theta) * move[0], theta + move[1], *config[3:])

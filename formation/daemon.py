@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.formation.agent import FollowerAgent, MeasuredState, Move, VirtualLeader
+from mavfleet.formation.agent import FollowerAgent, LeaderObserver, MeasuredState, Move, VirtualLeader, advance
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
 from mavfleet.formation.scenario import Scenario, VehicleSpec
 from mavfleet.formation.vehicle_client import VehicleClient
@@ -44,14 +44,6 @@ STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
 }
-
-
-def advance(config: tuple, move, model: str) -> tuple:
-    """The configuration after one move: eq. (13) (displacement N, E) or eq. (4) (v Ts, omega Ts)."""
-    x, y, theta = config[:3]
-    if model == "holonomic":
-        return (x + move[0], y + move[1], theta, *config[3:])
-    return (x + math.cos(theta) * move[0], y + math.sin(theta) * move[0], theta + move[1], *config[3:])
 
 
 class FormationError(RuntimeError):
@@ -84,6 +76,7 @@ class AgentRunner:
     client: VehicleClient
     agent: FollowerAgent
     virtual: VirtualLeader  # the reference: V1's leader, and everyone's altitude
+    leader_seen: LeaderObserver | None = None  # the leader's state, measured and predicted (followers)
     phase: str = "connecting"
     offset_ned_m: tuple[float, float, float] | None = None  # shared = local + offset
     next_tick_ms: int | None = None
@@ -142,7 +135,8 @@ class FormationDaemon:
             offset = (0.0, 0.0) if spec.leader == 0 else spec.offset_m
             agent = FollowerAgent(offset, scenario.mpc)
             virtual = VirtualLeader(scenario.reference, scenario.mpc)
-            self.runners.append(AgentRunner(spec, clients[spec.id], agent, virtual))
+            seen = LeaderObserver(scenario.leader_filter_gain, scenario.mpc) if spec.leader else None
+            self.runners.append(AgentRunner(spec, clients[spec.id], agent, virtual, seen))
         if not self.runners:
             raise FormationError("none of the scenario's vehicles is run by this daemon")
         self.ts_ms = round(scenario.mpc.ts_s * 1000)
@@ -329,6 +323,7 @@ class FormationDaemon:
             self._land(r, now_s)
             return
         state, plan, late_s = self._leader_now(r, leader)
+        state = r.leader_seen.update(state, plan, r.time_us)
         self._fly(r, state, plan, leader.mission_time_s + late_s, now_s)
 
     def _leader_now(self, r: AgentRunner, leader: PlanMessage) -> tuple[tuple, np.ndarray, float]:
@@ -371,6 +366,8 @@ class FormationDaemon:
         r.hold_since_ms = r.client.local.time_boot_ms
         r.status = READY | HOLDING
         r.agent.hold()
+        if r.leader_seen is not None:
+            r.leader_seen.reset()
         self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")
         self._enter(r, "holding", now_s)
 

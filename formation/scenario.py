@@ -141,10 +141,14 @@ class Scenario:
     sim: SimSpec
     origin: GeodeticPoint = DEFAULT_ORIGIN
     leader_timeout_s: float = 1.0  # a leader silent this long is lost: its followers hold position
+    leader_filter_gain: float = 0.2  # a follower's blend of its leader's measured state into its plan (1: raw)
     source: str = "<scenario>"
     disturbances: tuple[DisturbanceSpec, ...] = ()
 
     def __post_init__(self) -> None:
+        g = self.leader_filter_gain
+        if not (math.isfinite(g) and 0 < g <= 1):
+            raise ValueError(f"daemon.leader_filter_gain = {g!r}: must be in (0, 1] (1: the measurement as it is)")
         ids = {v.id for v in self.vehicles}
         for d in self.disturbances:
             if d.vehicle not in ids:
@@ -222,7 +226,7 @@ def check_feasible(s: Scenario) -> None:
 
 TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon", "disturbance"}
 DISTURBANCE_KEYS = {"vehicle", "kind", "start_s", "duration_s", "impulse_ned_n_s", "force_ned_n"}
-DAEMON_KEYS = {"leader_timeout_s"}
+DAEMON_KEYS = {"leader_timeout_s", "leader_filter_gain"}
 VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
 MPC_KEYS = {f.name for f in fields(MpcConfig)}
 SIM_KEYS = {f.name for f in fields(SimSpec)}

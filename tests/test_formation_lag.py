@@ -86,3 +86,39 @@ def test_bad_lag_settings_name_the_key() -> None:
         MpcConfig(velocity_lag_s=-0.1)
     with pytest.raises(ValueError, match="mpc.bias_gain = 2"):
         MpcConfig(bias_gain=2)
+
+
+def test_the_leader_observer_trusts_the_plan_for_what_it_said_and_the_measurement_for_the_rest() -> None:
+    from mavfleet.formation.agent import LeaderObserver
+
+    cfg = MpcConfig(horizon=5)
+    plan = np.tile([0.1, 0.0], (5, 1))  # the leader says it flies north at 1 m/s
+    rng = np.random.default_rng(1)
+    raw, seen = LeaderObserver(1.0, cfg), LeaderObserver(0.2, cfg)
+    errors_raw, errors_seen, kick_seen = [], [], []
+    for k in range(300):
+        true = (0.1 * k + (0.5 if k >= 200 else 0.0), 0.0, 0.0)  # a 0.5 m jump it did not plan, at k = 200
+        noisy = (true[0] + 0.02 * rng.standard_normal(), true[1], 0.0)
+        a, b = raw.update(noisy, plan, k * 100_000), seen.update(noisy, plan, k * 100_000)
+        if 20 <= k < 200:
+            errors_raw.append(a[0] - true[0])
+            errors_seen.append(b[0] - true[0])
+        if k >= 200:
+            kick_seen.append(true[0] - b[0])
+    assert np.std(errors_seen) < 0.5 * np.std(errors_raw)  # the plan carries the motion, the noise is blended down
+    assert abs(np.mean(errors_seen)) < 0.005  # and it does not lag a leader that flies its plan
+    assert kick_seen[0] > 0.35 and abs(np.mean(kick_seen[15:])) < 0.02  # a real jump is taken in within 1.5 s
+    assert raw.update((1.0, 2.0, 0.3), plan, 400 * 100_000) == (1.0, 2.0, 0.3)  # gain 1: the measurement
+
+
+def test_a_bad_leader_filter_gain_names_the_key() -> None:
+    import tomllib
+    from pathlib import Path
+
+    from mavfleet.formation.scenario import ScenarioError, parse_scenario
+
+    data = tomllib.loads((Path(__file__).parent / "scenarios" / "short.toml").read_text())
+    for bad in (0.0, 1.5):
+        data["daemon"] = {"leader_filter_gain": bad}
+        with pytest.raises(ScenarioError, match=f"daemon.leader_filter_gain = {bad}"):
+            parse_scenario(dict(data), "short.toml")
