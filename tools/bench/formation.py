@@ -74,7 +74,10 @@ def kick_figures(result: RunResult, armed_after_s: float) -> dict[str, float]:
     reference = np.asarray([result.scenario.reference.sample(s)[0][:2] for s in t[window]])
     nominal = reference - np.asarray(result.scenario.vehicle(2).offset_m)
     dev2 = float(np.linalg.norm(nominal - result.tracks[2][window, :2], axis=1).max())
-    return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1, "v2_followed": dev2 / dev1}
+    rest = ~window & (t >= 0) & (t <= result.scenario.duration_s)  # the mission without the kick's window
+    rms_rest = np.sqrt(np.mean(v2.error_ne_m[rest] ** 2, axis=0))
+    return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1, "v2_followed": dev2 / dev1,
+            "v2_rms_rest": float(rms_rest.max())}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
             if 0 in rows:
                 k = rows[0]
                 print(f"{seed:>4} kick: V1 peak deviation from V0 {k['v1_peak']:.3f} m, V2 peak error against V1 "
-                      f"{k['v2_peak']:.3f} m, ratio {k['ratio']:.2f}; V2 went {k['v2_followed']:.0%} of V1's way",
+                      f"{k['v2_peak']:.3f} m, ratio {k['ratio']:.2f}; V2 went {k['v2_followed']:.0%} of V1's way; "
+                      f"V2 RMS outside the kick's window {k['v2_rms_rest']:.3f} m",
                       flush=True)  # fmt: skip
     ok = True
     target_max, target_rms = TARGETS.get(args.scenario, TARGETS["paper"])
