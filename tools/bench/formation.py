@@ -7,8 +7,9 @@ eq. 24) beside its estimate floor: the RMS of the difference between the two veh
 position-estimate errors (V1's own against V0), the part of the error that no controller acting
 on the vehicles' estimates can remove. Where the scenario kicks V1, it also prints, for the 5 s
 after the kick, V1's peak deviation from V0 and V2's peak error against V1 (V2 follows the real
-V1 if the second is well below the first). Then the median and 95th percentile over the seeds
-against the targets:
+V1 if the second is well below the first), and the least peak error any follower limited to the
+scenario's a_max (eq. 17), reacting one agent period late, could keep (`reach_bound`). Then the median and
+95th percentile over the seeds against the targets:
 
     paper            95th percentile of V2's max <= 0.12 m and RMS <= 0.03 m per axis
     paper_disturbed  V2's max <= 0.25 m and RMS <= 0.05 m (95th percentile), and during the kick
@@ -32,6 +33,7 @@ from mavfleet.tools.formation_run import RunResult, run_lockstep
 TARGETS = {"paper": (0.12, 0.03), "paper_disturbed": (0.25, 0.05)}  # V2 (max, RMS) m, 95th percentile
 KICK_RATIO = 0.5
 KICK_WINDOW_S = 5.0
+KICK_ONSET_M_S2 = 10.0  # a 3 N s kick over 0.1 s gives the 1.4 kg V1 ~21 m/s^2; its own flight stays below 5
 FIGURES = ("max_x", "max_y", "rms_x", "rms_y", "floor_x", "floor_y")
 
 
@@ -76,8 +78,28 @@ def kick_figures(result: RunResult, armed_after_s: float) -> dict[str, float]:
     dev2 = float(np.linalg.norm(nominal - result.tracks[2][window, :2], axis=1).max())
     rest = ~window & (t >= 0) & (t <= result.scenario.duration_s)  # the mission without the kick's window
     rms_rest = np.sqrt(np.mean(v2.error_ne_m[rest] ** 2, axis=0))
+    mpc = result.scenario.mpc
+    bound = reach_bound(t[window], v1.error_ne_m[window], mpc.a_max_m_s2, mpc.ts_s)
     return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1, "v2_followed": dev2 / dev1,
-            "v2_rms_rest": float(rms_rest.max())}  # fmt: skip
+            "v2_rms_rest": float(rms_rest.max()), "bound_peak": bound, "bound_ratio": bound / dev1}  # fmt: skip
+
+
+def reach_bound(t_s: np.ndarray, deviation_ne_m: np.ndarray, a_max_m_s2: float, latency_s: float) -> float:
+    """The least peak error (m) any follower could keep against the kicked leader.
+
+    The follower is at rest in its slot when the kick starts and learns of it `latency_s` later
+    (one agent period); from then on, at `a_max_m_s2` (eq. 17), it can be at most
+    a (t - t_kick - latency)^2 / 2 from its slot, so its error is at least the leader's deviation
+    less that. The kick starts 20 ms (one sample) before the leader's acceleration first exceeds
+    KICK_ONSET_M_S2, which gives the follower the benefit of the doubt.
+    """
+    v = np.gradient(deviation_ne_m, t_s, axis=0)
+    a = np.linalg.norm(np.gradient(v, t_s, axis=0), axis=1)
+    i = int(np.argmax(a > KICK_ONSET_M_S2))
+    onset = t_s[i] - 0.02
+    dev = np.linalg.norm(deviation_ne_m - deviation_ne_m[max(i - 2, 0)], axis=1)
+    reach = 0.5 * a_max_m_s2 * np.clip(t_s - onset - latency_s, 0.0, None) ** 2
+    return float(np.max(dev - reach))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
                 k = rows[0]
                 print(f"{seed:>4} kick: V1 peak deviation from V0 {k['v1_peak']:.3f} m, V2 peak error against V1 "
                       f"{k['v2_peak']:.3f} m, ratio {k['ratio']:.2f}; V2 went {k['v2_followed']:.0%} of V1's way; "
-                      f"V2 RMS outside the kick's window {k['v2_rms_rest']:.3f} m",
+                      f"V2 RMS outside the kick's window {k['v2_rms_rest']:.3f} m; the best any follower "
+                      f"at a_max could do: peak {k['bound_peak']:.3f} m, ratio {k['bound_ratio']:.2f}",
                       flush=True)  # fmt: skip
     ok = True
     target_max, target_rms = TARGETS.get(args.scenario, TARGETS["paper"])
@@ -121,13 +144,17 @@ def main(argv: list[str] | None = None) -> int:
             for name, value, target in checks:
                 met = value <= target
                 ok &= met
-                print(f"V2 {name}: {value:.3f} m, target <= {target:.2f} m: {'met' if met else 'MISSED'}")
+                print(f"V2 {name}: {value:.4f} m, target <= {target:.2f} m: {'met' if met else 'MISSED'}")
             print(f"V2 estimate floor (p95): x {p95[4]:.3f} y {p95[5]:.3f} m")
     if all(0 in rows for rows in results.values()):
         worst = max(rows[0]["ratio"] for rows in results.values())
         met = worst <= KICK_RATIO
         ok &= met
         print(f"kick: worst V2 peak / V1 peak {worst:.2f}, target <= {KICK_RATIO}: {'met' if met else 'MISSED'}")
+        best = min(rows[0]["bound_ratio"] for rows in results.values())
+        floor = min(rows[0]["bound_peak"] for rows in results.values())
+        print(f"kick: a follower limited to a_max with one period's latency gets at best ratio {best:.2f} "
+              f"and peak {floor:.3f} m (every seed); below the target it is out of reach for any law")  # fmt: skip
     return 0 if ok else 1
 
 
