@@ -11,9 +11,10 @@ flown within them. Positions are NED metres in the scenario's shared frame, whos
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -144,6 +145,8 @@ class Scenario:
     leader_filter_gain: float = 0.2  # a follower's blend of its leader's measured state into its plan (1: raw)
     source: str = "<scenario>"
     disturbances: tuple[DisturbanceSpec, ...] = ()
+    overrides: tuple[str, ...] = ()  # the --set strings applied to the file
+    toml_text: str = field(default="", repr=False, compare=False)  # the file as read, for the log's metadata
 
     def __post_init__(self) -> None:
         g = self.leader_filter_gain
@@ -333,7 +336,9 @@ def _set(data: dict, override: str) -> None:
     node[keys[-1]] = value
 
 
-def parse_scenario(data: dict, source: str = "<scenario>", overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+def parse_scenario(
+    data: dict, source: str = "<scenario>", overrides: list[str] | tuple[str, ...] = (), text: str = ""
+) -> Scenario:
     try:
         for o in overrides:
             _set(data, o)
@@ -362,6 +367,8 @@ def parse_scenario(data: dict, source: str = "<scenario>", overrides: list[str] 
             origin=origin,
             source=source,
             disturbances=_disturbances(data.get("disturbance", [])),
+            overrides=tuple(overrides),
+            toml_text=text,
             **{k: float(v) for k, v in daemon.items()},
         )
     except (TypeError, ValueError) as exc:
@@ -396,14 +403,47 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
     if not path.exists() and path.suffix == "" and bundled is not None:
         path = bundled
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text()
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such scenario file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
-    return parse_scenario(data, str(path), overrides)
+    return parse_scenario(data, str(path), overrides, text)
+
+
+def scenario_metadata(scenario: Scenario) -> dict[str, str]:
+    """The scenario as a log's metadata holds it: the file's text and the overrides, so the log stands alone."""
+    return {
+        "scenario": scenario.source,
+        "scenario_name": scenario.name,
+        "scenario_toml": scenario.toml_text,
+        "scenario_overrides": json.dumps(list(scenario.overrides)),
+        "seed": str(scenario.sim.seed),
+    }
+
+
+def scenario_from_metadata(meta: dict[str, str], where: str) -> Scenario:
+    """The scenario a log was flown with (scenario_metadata), or a ScenarioError naming `where`."""
+    text = meta.get("scenario_toml")
+    if not text:
+        raise ScenarioError(f"{where}: the log holds no scenario (recorded before logs kept it?): give --scenario")
+    try:
+        data = tomllib.loads(text)
+        overrides = json.loads(meta.get("scenario_overrides", "[]"))
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ScenarioError(f"{where}: the scenario in the log's metadata does not parse: {exc}") from None
+    return parse_scenario(data, f"{meta.get('scenario', '?')} (as recorded in {where})", overrides, text)
 
 
 def with_mpc(scenario: Scenario, **changes: Any) -> Scenario:
     """The same scenario with other MPC settings (the sweep's grid)."""
     return replace(scenario, mpc=replace(scenario.mpc, **changes))
+
+
+def with_overrides(scenario: Scenario, overrides: list[str] | tuple[str, ...]) -> Scenario:
+    """The scenario with more --set overrides, applied to its file's text after its own."""
+    if not overrides:
+        return scenario
+    data = tomllib.loads(scenario.toml_text)
+    return parse_scenario(data, scenario.source, [*scenario.overrides, *overrides], scenario.toml_text)

@@ -16,6 +16,7 @@ fleet's vehicles share one simulation clock, so their truth tracks align on it.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,8 +26,9 @@ import numpy as np
 
 from mavfleet.logs.formation_errors import ErrorStats, error_stats, formation_error, formation_error_in_follower_frame
 from mavfleet.logs.geodesy import LocalTangentPlane
+from mavfleet.logs.mavlink_frames import split_frames
 from mavfleet.logs.reader import read_messages
-from mavfleet.logs.schemas import formation_topic, state_topic
+from mavfleet.logs.schemas import formation_topic, location_topic, pose_topic, state_topic
 
 SAMPLE_PERIOD_S = 0.02  # tracks resampled from a log at 50 Hz, as lockstep runs sample them
 
@@ -131,11 +133,45 @@ def format_rows(followers: list[FollowerResult], settings: Table2Settings, phase
 # -- from logs -----------------------------------------------------------------------------------------
 def mission_start_us(formation_log: str | Path, root: int) -> int:
     """Vehicle time (us) of mission time 0, from the root agent's first recorded tick."""
-    for m in read_messages(formation_log):
-        if m.topic == formation_topic(root):
+    topic = formation_topic(root)
+    for m in read_messages(formation_log, topics=lambda t: t == topic):
+        if m.topic == topic:
             tick = m.json()
             return int(tick["time_us"] - tick["mission_time_s"] * 1e6)
     raise ValueError(f"{formation_log}: no tick of vehicle {root}: did the mission start?")
+
+
+SET_POSITION_TARGET_LOCAL_NED = 84
+IGNORE_X_Y = 0b11  # POSITION_TARGET_TYPEMASK X_IGNORE | Y_IGNORE
+
+
+def mission_start_from_setpoints(fleet_log: str | Path, root: int) -> int:
+    """Vehicle time (us) of mission time 0, from the fleet's log alone: the formation daemon holds its
+    root vehicle with position setpoints until the mission starts, then flies it with velocity
+    setpoints (x, y ignored) stamped with the vehicle time it started at (formation/daemon.py,
+    `_tick_reference`). The first of those, received by the root, gives the start to the millisecond.
+    """
+    from pymavlink.dialects.v20 import common as mavlink
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    prefix = f"/vehicle{root}/mavlink/"
+    for m in read_messages(fleet_log, topics=lambda t: t.startswith(prefix) and t.endswith("/in")):
+        for frame in split_frames(m.data):
+            if frame.msgid != SET_POSITION_TARGET_LOCAL_NED:
+                continue
+            for msg in parser.parse_buffer(frame.data) or []:
+                if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.type_mask & IGNORE_X_Y == IGNORE_X_Y:
+                    return int(msg.time_boot_ms) * 1000
+    raise ValueError(
+        f"{fleet_log}: vehicle {root} received no velocity setpoint from a formation daemon, so the log does "
+        "not say when the mission started: give the daemon's log too (--formation)"
+    )
+
+
+def has_ticks(formation_log: str | Path, root: int) -> bool:
+    topic = formation_topic(root)
+    return any(True for _ in read_messages(formation_log, topics=lambda t: t == topic))
 
 
 def truth_tracks(
@@ -144,23 +180,46 @@ def truth_tracks(
     vehicles: Iterable[int],
     t0_us: int,
     t_s: np.ndarray,
+    report: list | None = None,
 ) -> dict[int, np.ndarray]:
-    """Each vehicle's recorded ground truth as (north m, east m, yaw rad) in `frame`, at mission times t_s."""
-    topics = {state_topic(v): v for v in vehicles}
-    raw: dict[int, list[tuple[float, float, float, float]]] = {v: [] for v in topics.values()}
-    for m in read_messages(fleet_log):
-        vid = topics.get(m.topic)
-        if vid is not None:
+    """Each vehicle's recorded ground truth as (north m, east m, yaw rad) in `frame`, at mission times t_s.
+
+    Read from the 50 Hz truth channels (foxglove.LocationFix for the position, foxglove.PoseInFrame for
+    the yaw), the rate lockstep runs sample the truth at; logs without them fall back to the full state.
+    """
+    vehicles = list(vehicles)
+    location = {location_topic(v): v for v in vehicles}
+    pose = {pose_topic(v): v for v in vehicles}
+    state = {state_topic(v): v for v in vehicles}
+    fixes: dict[int, list[tuple[int, float, float]]] = {v: [] for v in vehicles}
+    yaws: dict[int, list[tuple[int, float]]] = {v: [] for v in vehicles}
+    states: dict[int, list[tuple[int, float, float, float]]] = {v: [] for v in vehicles}
+    wanted = location.keys() | pose.keys() | state.keys()
+    for m in read_messages(fleet_log, report, topics=lambda t: t in wanted):
+        if m.topic in location:
             s = m.json()
-            n, e, _ = frame.to_ned(s["lat_deg"], s["lon_deg"], s["alt_m"])
-            raw[vid].append(((s["time_us"] - t0_us) * 1e-6, n, e, s["euler_rad"][2]))
+            fixes[location[m.topic]].append((m.log_time_ns, s["latitude"], s["longitude"]))
+        elif m.topic in pose:
+            q = m.json()["pose"]["orientation"]
+            yaw = math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]), 1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
+            yaws[pose[m.topic]].append((m.log_time_ns, yaw))
+        elif not fixes[state[m.topic]]:  # only while no 50 Hz channel has been seen
+            s = m.json()
+            states[state[m.topic]].append((m.log_time_ns, s["lat_deg"], s["lon_deg"], s["euler_rad"][2]))
     tracks = {}
-    for vid, rows in raw.items():
-        a = np.asarray(rows)
-        if not len(a) or a[0, 0] > t_s[0] or a[-1, 0] < t_s[-1]:
+    for vid in vehicles:
+        if fixes[vid] and yaws[vid]:
+            f, y = np.asarray(fixes[vid]), np.asarray(yaws[vid])
+            tf, lat, lon, ty, yaw = f[:, 0], f[:, 1], f[:, 2], y[:, 0], y[:, 1]
+        else:
+            a = np.asarray(states[vid]).reshape(-1, 4)
+            tf, lat, lon, yaw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+            ty = tf
+        tf, ty = (tf - t0_us * 1000) * 1e-9, (ty - t0_us * 1000) * 1e-9
+        if not len(tf) or tf[0] > t_s[0] or tf[-1] < t_s[-1]:
             raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the mission")
-        yaw = np.unwrap(a[:, 3])
+        north, east, _ = frame.to_ned(lat, lon, 0.0)
         tracks[vid] = np.column_stack(
-            [np.interp(t_s, a[:, 0], a[:, k]) for k in (1, 2)] + [np.interp(t_s, a[:, 0], yaw)]
+            [np.interp(t_s, tf, north), np.interp(t_s, tf, east), np.interp(t_s, ty, np.unwrap(yaw))]
         )
     return tracks

@@ -43,6 +43,9 @@ class GeodeticPoint:
         return cls(lat, lon, alt)
 
 
+DEG_TO_RAD = math.pi / 180.0
+
+
 class LocalTangentPlane:
     """Maps small NED offsets (m) around an origin to geodetic coordinates and back.
 
@@ -66,10 +69,11 @@ class LocalTangentPlane:
             o.alt_m - down_m,
         )
 
-    def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    def to_ned(self, lat_deg, lon_deg, alt_m):
+        """NED (m) of a geodetic point; floats or numpy arrays alike (x * pi/180 is what math.radians does)."""
         o = self.origin
         return (
-            math.radians(lat_deg - o.lat_deg) * self._r_north,
-            math.radians(lon_deg - o.lon_deg) * self._r_east,
+            (lat_deg - o.lat_deg) * DEG_TO_RAD * self._r_north,
+            (lon_deg - o.lon_deg) * DEG_TO_RAD * self._r_east,
             o.alt_m - alt_m,
         )

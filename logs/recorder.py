@@ -8,25 +8,56 @@
 
 Chunks are zstd-compressed and flushed to the file at least once a second of log time, so
 a process killed without warning leaves a file readable up to its last second. Log times
-are simulation time (ns since boot); no wall clock reaches the file.
+are simulation time (ns since boot); the only wall clock in the file is the run's start, in
+the `mavfleet` metadata record (`wall_clock_start_ns`), for `logs export --epoch`.
+
+Given the shared frame's origin, the recorder also writes a foxglove.FrameTransform from the
+shared frame to each vehicle's home frame (1 Hz), so Foxglove's 3D panel shows the fleet together.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import platform
+import sys
+import time
+from importlib import metadata as package_metadata
 from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
 from mavfleet.logs import schemas
+from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
 FLUSH_PERIOD_NS = 1_000_000_000
 POSE_PERIOD_US = 20_000  # pose and location at 50 Hz; the full state goes at the control rate
+TRANSFORM_PERIOD_US = 1_000_000
+VERSIONED = ("mavfleet", "jsbsim", "pymavlink", "casadi", "mcap", "numpy")
+
+
+def run_metadata(command: str, extra: dict[str, object] | None = None) -> dict[str, str]:
+    """What a log says of the run that wrote it: the command, its arguments, versions, wall-clock start."""
+    meta = {
+        "command": command,
+        "argv": json.dumps(sys.argv),
+        "wall_clock_start_ns": str(time.time_ns()),
+        "wall_clock_start_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "python": platform.python_version(),
+    }
+    for name in VERSIONED:
+        with contextlib.suppress(package_metadata.PackageNotFoundError):
+            meta[f"version_{name}"] = package_metadata.version(name)
+    meta.update({k: str(v) for k, v in (extra or {}).items() if v is not None})
+    return meta
 
 
 class McapRecorder:
-    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, path: str | Path, metadata: dict[str, str] | None = None, frame_origin: GeodeticPoint | None = None
+    ) -> None:
+        """`frame_origin`: the shared frame's origin (lat, lon deg, alt m AMSL); without it no transforms."""
         self.path = Path(path)
         try:
             self._file = self.path.open("wb")
@@ -41,9 +72,15 @@ class McapRecorder:
         self._seq: dict[int, int] = {}
         self._last_flush_ns = 0
         self._last_pose_us: dict[int, int] = {}
+        self._last_transform_us: dict[int, int] = {}
+        self._homes: dict[int, tuple[float, float, float]] = {}  # shared-frame NED of each vehicle's home (m)
+        self._shared = LocalTangentPlane(frame_origin) if frame_origin is not None else None
         self.messages = 0
-        if metadata:
-            self._writer.add_metadata("mavfleet", {k: str(v) for k, v in metadata.items()})
+        meta = {k: str(v) for k, v in (metadata or {}).items()}
+        if frame_origin is not None:
+            meta["frame_origin"] = ",".join(repr(x) for x in frame_origin.astuple())
+        if meta:
+            self._writer.add_metadata("mavfleet", meta)
 
     def _channel(self, topic: str, encoding: str, schema: str | None) -> int:
         cid = self._channels.get(topic)
@@ -72,10 +109,12 @@ class McapRecorder:
         """Ground truth and rotor commands (see schemas.VEHICLE_STATE); also pose and location at 50 Hz."""
         cid = self._channel(schemas.state_topic(sysid), "json", "mavfleet.VehicleState")
         self._write(cid, time_us, json.dumps(state, allow_nan=False, default=_finite).encode())
+        if self._shared is not None:
+            self._transform(time_us, sysid, state)
         if time_us - self._last_pose_us.get(sysid, -POSE_PERIOD_US) < POSE_PERIOD_US:
             return
         self._last_pose_us[sysid] = time_us
-        stamp = {"sec": time_us // 1_000_000, "nsec": (time_us % 1_000_000) * 1000}
+        stamp = schemas.stamp(time_us)
         location = {
             "timestamp": stamp,
             "frame_id": f"vehicle{sysid}",
@@ -92,16 +131,40 @@ class McapRecorder:
         n, e, d = state["position_ned_m"]
         pose = {
             "timestamp": stamp,
-            "frame_id": f"vehicle{sysid}_home_ned",
+            "frame_id": schemas.home_frame(sysid),
             "pose": {"position": {"x": n, "y": e, "z": d}, "orientation": {"x": x, "y": y, "z": z, "w": w}},
         }
         cid = self._channel(schemas.pose_topic(sysid), "json", "foxglove.PoseInFrame")
         self._write(cid, time_us, json.dumps(pose).encode())
 
+    def _transform(self, time_us: int, sysid: int, state: dict) -> None:
+        """The shared frame to this vehicle's home frame: where its home lies in the shared frame."""
+        if time_us - self._last_transform_us.get(sysid, -TRANSFORM_PERIOD_US) < TRANSFORM_PERIOD_US:
+            return
+        self._last_transform_us[sysid] = time_us
+        home = self._homes.get(sysid)
+        if home is None:  # where it is in the shared frame, less where it is from its home
+            here = self._shared.to_ned(state["lat_deg"], state["lon_deg"], state["alt_m"])
+            home = self._homes[sysid] = tuple(a - b for a, b in zip(here, state["position_ned_m"], strict=True))
+        transform = {
+            "timestamp": schemas.stamp(time_us),
+            "parent_frame_id": schemas.SHARED_FRAME,
+            "child_frame_id": schemas.home_frame(sysid),
+            "translation": dict(zip("xyz", home, strict=True)),
+            "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+        }
+        cid = self._channel(schemas.TRANSFORMS_TOPIC, "json", "foxglove.FrameTransform")
+        self._write(cid, time_us, json.dumps(transform).encode())
+
+    def scene(self, time_us: int, update: dict) -> None:
+        """A foxglove.SceneUpdate in the shared frame (the reference path, the slots)."""
+        cid = self._channel(schemas.SCENE_TOPIC, "json", "foxglove.SceneUpdate")
+        self._write(cid, time_us, json.dumps(update, allow_nan=False, default=_finite).encode())
+
     def event(self, time_us: int, sysid: int, severity: int, text: str) -> None:
         """An event (arming, mode change, failsafe, refusal) with its MAVLink severity."""
         log = {
-            "timestamp": {"sec": time_us // 1_000_000, "nsec": (time_us % 1_000_000) * 1000},
+            "timestamp": schemas.stamp(time_us),
             "level": schemas.LOG_LEVEL.get(severity, 2),
             "message": text,
             "name": f"vehicle{sysid}",

@@ -15,8 +15,24 @@ TIME = {
     "title": "time",
     "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}},
 }
+DURATION = {**TIME, "title": "duration"}
 VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
 QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+COLOR = {"type": "object", "properties": {k: {"type": "number", "minimum": 0, "maximum": 1} for k in "rgba"}}
+POSE = {"type": "object", "properties": {"position": VEC3, "orientation": QUAT}}
+KEY_VALUES = {
+    "type": "array",
+    "items": {"type": "object", "properties": {"key": {"type": "string"}, "value": {"type": "string"}}},
+}
+
+
+def _array(items: dict) -> dict:
+    return {"type": "array", "items": items}
+
+
+def _primitive(**fields: dict) -> dict:
+    return {"type": "object", "properties": {"pose": POSE, **fields, "color": COLOR}}
+
 
 LOCATION_FIX = {
     "title": "foxglove.LocationFix",
@@ -28,7 +44,14 @@ LOCATION_FIX = {
         "longitude": {"type": "number", "description": "degrees"},
         "altitude": {"type": "number", "description": "metres above mean sea level"},
         "position_covariance": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
-        "position_covariance_type": {"type": "integer"},
+        "position_covariance_type": {
+            "type": "integer",
+            "description": "0 unknown, 1 approximated, 2 diagonal, 3 known",
+        },
+        "heading": {"type": "number", "description": "degrees clockwise from north"},
+        "velocity": VEC3,
+        "color": COLOR,
+        "metadata": KEY_VALUES,
     },
 }
 POSE_IN_FRAME = {
@@ -37,7 +60,83 @@ POSE_IN_FRAME = {
     "properties": {
         "timestamp": TIME,
         "frame_id": {"type": "string"},
-        "pose": {"type": "object", "properties": {"position": VEC3, "orientation": QUAT}},
+        "pose": POSE,
+    },
+}
+FRAME_TRANSFORM = {
+    "title": "foxglove.FrameTransform",
+    "type": "object",
+    "description": "The shared frame's origin to a vehicle's home frame (both NED, metres)",
+    "properties": {
+        "timestamp": TIME,
+        "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"},
+        "translation": VEC3,
+        "rotation": QUAT,
+    },
+}
+POINT3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+SCENE_ENTITY = {
+    "type": "object",
+    "properties": {
+        "timestamp": TIME,
+        "frame_id": {"type": "string"},
+        "id": {"type": "string"},
+        "lifetime": DURATION,
+        "frame_locked": {"type": "boolean"},
+        "metadata": KEY_VALUES,
+        "arrows": _array(
+            _primitive(
+                **{k: {"type": "number"} for k in ("shaft_length", "shaft_diameter", "head_length", "head_diameter")}
+            )
+        ),
+        "cubes": _array(_primitive(size=VEC3)),
+        "spheres": _array(_primitive(size=VEC3)),
+        "cylinders": _array(_primitive(size=VEC3, bottom_scale={"type": "number"}, top_scale={"type": "number"})),
+        "lines": _array(
+            _primitive(
+                type={"type": "integer", "description": "0 LINE_STRIP, 1 LINE_LOOP, 2 LINE_LIST"},
+                thickness={"type": "number"},
+                scale_invariant={"type": "boolean"},
+                points=_array(POINT3),
+                colors=_array(COLOR),
+                indices=_array({"type": "integer"}),
+            )
+        ),
+        "triangles": _array(
+            _primitive(points=_array(POINT3), colors=_array(COLOR), indices=_array({"type": "integer"}))
+        ),
+        "texts": _array(
+            _primitive(
+                billboard={"type": "boolean"},
+                font_size={"type": "number"},
+                scale_invariant={"type": "boolean"},
+                text={"type": "string"},
+            )
+        ),
+        "models": _array(
+            _primitive(
+                scale=VEC3,
+                override_color={"type": "boolean"},
+                url={"type": "string"},
+                media_type={"type": "string"},
+                data={"type": "string", "contentEncoding": "base64"},
+            )
+        ),
+    },
+}
+SCENE_UPDATE = {
+    "title": "foxglove.SceneUpdate",
+    "type": "object",
+    "description": "The scenario's reference path and the formation's slots, shared frame",
+    "properties": {
+        "deletions": _array(
+            {
+                "type": "object",
+                "properties": {"timestamp": TIME, "type": {"type": "integer"}, "id": {"type": "string"}},
+            }
+        ),
+        "entities": _array(SCENE_ENTITY),
     },
 }
 LOG = {
@@ -70,6 +169,17 @@ VEHICLE_STATE = {
         "on_ground": {"type": "boolean"},
         "armed": {"type": "boolean"},
         "mode": {"type": "string", "description": "PX4 mode name"},
+        "euler_sp_rad": {
+            "type": ["array", "null"],
+            "items": {"type": ["number", "null"]},
+            "description": "attitude setpoint: roll, pitch, yaw",
+        },
+        "rates_sp_frd_rad_s": {"type": ["array", "null"], "items": {"type": ["number", "null"]}},
+        "velocity_sp_ned_m_s": {
+            "type": ["array", "null"],
+            "items": {"type": ["number", "null"]},
+            "description": "the trajectory setpoint's velocity; null on a free axis",
+        },
     },
 }
 
@@ -89,7 +199,11 @@ FORMATION_TICK = {
         "status": {"type": "integer"},
     },
 }
-SCHEMAS = {s["title"]: s for s in (LOCATION_FIX, POSE_IN_FRAME, LOG, VEHICLE_STATE, FORMATION_TICK)}
+SCHEMAS = {
+    s["title"]: s
+    for s in (LOCATION_FIX, POSE_IN_FRAME, LOG, FRAME_TRANSFORM, SCENE_UPDATE, VEHICLE_STATE, FORMATION_TICK)
+}
+SHARED_FRAME = "shared_ned"  # the scenario's (or the fleet's) origin, NED
 FRAME_ENCODING = "mavlink2"
 
 # MAVLink severity (0 emergency .. 7 debug) to foxglove.Log level
@@ -123,3 +237,16 @@ def formation_topic(sysid: int) -> str:
 
 def events_topic(sysid: int) -> str:
     return f"/vehicle{sysid}/events"
+
+
+def home_frame(sysid: int) -> str:
+    return f"vehicle{sysid}_home_ned"
+
+
+TRANSFORMS_TOPIC = "/tf"  # foxglove.FrameTransform: the shared frame to each vehicle's home frame, 1 Hz
+SCENE_TOPIC = "/formation/scene"  # foxglove.SceneUpdate: the reference path and the slots
+
+
+def stamp(time_us: int) -> dict[str, int]:
+    """Foxglove's JSON time, {sec, nsec}, from integer microseconds."""
+    return {"sec": time_us // 1_000_000, "nsec": (time_us % 1_000_000) * 1000}

@@ -25,7 +25,7 @@ from pathlib import Path
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.recorder import McapRecorder
+from mavfleet.logs.recorder import McapRecorder, run_metadata
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
@@ -57,6 +57,7 @@ class FleetConfig:
     params: dict[str, float] = field(default_factory=dict)
     layout_ned_m: tuple[tuple[float, float], ...] = ()  # where each vehicle stands (N, E m from home); else a row
     setups: tuple[VehicleSetup, ...] = ()  # one per vehicle (airframe, noise, wind, mass, disturbances); else default
+    record_metadata: dict[str, str] = field(default_factory=dict)  # more for the log's metadata (the scenario)
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -234,11 +235,16 @@ def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> Worke
     )
 
 
-def run_recorder(path: str, records: mp.Queue, writers: int, metadata: dict[str, str]) -> None:
-    """Write every worker's records into one MCAP file until each worker said it is done."""
+def run_recorder(
+    path: str, records: mp.Queue, writers: int, metadata: dict[str, str], origin: GeodeticPoint | None = None
+) -> None:
+    """Write every worker's records into one MCAP file until each worker said it is done.
+
+    `origin` is the shared frame's: the fleet's home, where the vehicles' layout is measured from.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
-    recorder = McapRecorder(path, metadata)
+    recorder = McapRecorder(path, metadata, origin)
     done = 0
     try:
         while done < writers:
@@ -298,9 +304,11 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     ]
     recorder = None
     if cfg.record:
-        meta = {"command": "mavfleet sitl", "count": cfg.count, "airframe": cfg.airframe, "speed": cfg.speed,
-                "seed": cfg.seed, "first_instance": cfg.first_instance}  # fmt: skip
-        recorder = ctx.Process(target=run_recorder, args=(cfg.record, records, n, meta), name="fleet-recorder")
+        meta = run_metadata("mavfleet sitl", {**cfg.record_metadata, "count": cfg.count, "airframe": cfg.airframe,
+                            "speed": cfg.speed, "seed": cfg.seed, "first_instance": cfg.first_instance})  # fmt: skip
+        recorder = ctx.Process(
+            target=run_recorder, args=(cfg.record, records, n, meta, cfg.home), name="fleet-recorder"
+        )
     print_table(cfg, out)
     stopping = {"signal": None}
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
+from mavfleet.autopilot.mathutil import euler_from_quat
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
 from mavfleet.sitl.vehicle import SimVehicle
 
@@ -45,6 +47,7 @@ class MavlinkVehicle:
         """Ground truth, rotor commands, armed and mode (logs.schemas.VEHICLE_STATE)."""
         v = self.vehicle
         t = v.sim.truth()
+        status = v.autopilot.status
         return {
             "time_us": t.time_us,
             "position_ned_m": list(t.position_ned_m),
@@ -55,10 +58,13 @@ class MavlinkVehicle:
             "lon_deg": t.lon_deg,
             "alt_m": t.alt_m,
             "rotor_rpm": list(t.rotor_rpm),
-            "rotor_commands": list(v.autopilot.status.commands),
+            "rotor_commands": list(status.commands),
             "on_ground": t.on_ground,
             "armed": v.armed,
             "mode": v.mode.label,
+            "euler_sp_rad": _finite(euler_from_quat(status.attitude.quaternion)) if status.attitude else None,
+            "rates_sp_frd_rad_s": _finite(status.rates_sp),
+            "velocity_sp_ned_m_s": _finite(status.trajectory.velocity_ned_m_s) if status.trajectory else None,
         }
 
     def _on_frame(self, direction: str, link: Link, data: bytes) -> None:
@@ -70,6 +76,11 @@ class MavlinkVehicle:
     def close(self) -> None:
         for link in self.endpoint.links:
             link.close()
+
+
+def _finite(values) -> list[float | None]:
+    """JSON has no NaN: a free axis of a setpoint is null."""
+    return [x if math.isfinite(x) else None for x in values]
 
 
 def write_record(recorder, record: Record) -> None:  # a mavfleet.logs.McapRecorder

@@ -8,7 +8,7 @@ import sys
 
 from mavfleet.formation.daemon import FormationError
 from mavfleet.formation.scenario import ScenarioError
-from mavfleet.tools import demo, formation_cli, sitl_cli
+from mavfleet.tools import demo, formation_cli, logs_cli, sitl_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     sitl_cli.add_arguments(sitl_parser)
     sitl_parser.set_defaults(run=sitl_cli.run)
     formation_cli.register(sub)
+    logs_cli.register(sub)
     return parser
 
 

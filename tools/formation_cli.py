@@ -10,10 +10,16 @@ import numpy as np
 from mavfleet.formation.daemon import TickRecord
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
-from mavfleet.formation.scenario import Scenario, bundled_scenarios, load_scenario, scenario_summary
-from mavfleet.logs.analysis import format_rows
-from mavfleet.logs.recorder import McapRecorder
-from mavfleet.tools.formation_run import errors_from_logs, format_table, run_lockstep, settings
+from mavfleet.formation.scenario import (
+    Scenario,
+    bundled_scenarios,
+    load_scenario,
+    scenario_metadata,
+    scenario_summary,
+)
+from mavfleet.formation.scene import FormationScene
+from mavfleet.logs.recorder import McapRecorder, run_metadata
+from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
 from mavfleet.tools.sweep import run_grid
 
 
@@ -34,7 +40,7 @@ def _floats(text: str) -> list[float]:
 def _recorder(path: str | None, scenario: Scenario, command: str) -> McapRecorder | None:
     if path is None:
         return None
-    return McapRecorder(path, {"command": command, "scenario": scenario.source, "seed": scenario.sim.seed})
+    return McapRecorder(path, run_metadata(f"mavfleet {command}", scenario_metadata(scenario)), scenario.origin)
 
 
 # -- mavfleet run --------------------------------------------------------------------------------
@@ -83,11 +89,12 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
 def formation(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "formation")
+    scene = FormationScene(scenario)
     worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 
     def record(t: TickRecord) -> None:
         if recorder is not None:
-            recorder.formation(t.time_us, t.vehicle, t.__dict__)
+            record_tick(recorder, scene, t)
         if t.status & FLYING:
             w = worst.setdefault(t.vehicle, [0, 0.0, 0.0])
             w[0] += 1
@@ -165,21 +172,6 @@ def sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- mavfleet analyze ---------------------------------------------------------------------------
-def add_analyze_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("scenario", help="the scenario that was flown")
-    ap.add_argument("--fleet", required=True, metavar="FLEET.mcap", help="mavfleet sitl --record (ground truth)")
-    ap.add_argument("--formation", required=True, metavar="FORMATION.mcap", help="mavfleet formation --record")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-
-
-def analyze(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario, args.set)
-    rows = errors_from_logs(scenario, args.fleet, args.formation)
-    print(format_rows(rows, settings(scenario)))
-    return 0
-
-
 COMMANDS = (
     ("run", "fly a formation scenario in lockstep (one process, simulation time)", add_run_arguments, run),
     ("formation", "fly a formation scenario on live MAVLink vehicles", add_formation_arguments, formation),
@@ -192,9 +184,3 @@ def register(sub) -> None:  # argparse subparsers
         p = sub.add_parser(name, help=help_text)
         add_arguments(p)
         p.set_defaults(run=command)
-    logs = sub.add_parser("logs", help="work with recorded MCAP logs").add_subparsers(
-        dest="logs_command", required=True
-    )
-    p = logs.add_parser("analyze", help="Table 2 of a live flight from the fleet's and the daemon's MCAP logs")
-    add_analyze_arguments(p)
-    p.set_defaults(run=analyze)

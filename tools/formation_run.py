@@ -20,6 +20,7 @@ import numpy as np
 
 from mavfleet.formation.daemon import FormationDaemon, TickRecord
 from mavfleet.formation.scenario import Scenario
+from mavfleet.formation.scene import FormationScene
 from mavfleet.formation.vehicle_client import VehicleClient
 from mavfleet.logs.analysis import (
     SAMPLE_PERIOD_S,
@@ -28,6 +29,8 @@ from mavfleet.logs.analysis import (
     Table2Settings,
     follower_errors,
     format_rows,
+    has_ticks,
+    mission_start_from_setpoints,
     mission_start_us,
     truth_tracks,
 )
@@ -113,11 +116,12 @@ def run_lockstep(
         v.id: VehicleClient(fleet.peer_link(v.id), v.id, url=f"memory://vehicle{v.id}") for v in scenario.vehicles
     }
     ticks: list[TickRecord] = []
+    scene = FormationScene(scenario)
 
     def on_tick(t: TickRecord) -> None:
         ticks.append(t)
         if recorder is not None:
-            recorder.formation(t.time_us, t.vehicle, t.__dict__)
+            record_tick(recorder, scene, t)
 
     daemon = FormationDaemon(scenario, clients, log=say, record=on_tick)
     frame = LocalTangentPlane(scenario.origin)
@@ -157,6 +161,14 @@ def run_lockstep(
     )  # fmt: skip
 
 
+def record_tick(recorder, scene: FormationScene, tick: TickRecord) -> None:  # recorder: a McapRecorder
+    """One agent tick into the log, and the Foxglove scene it moves (the slots, the path once)."""
+    recorder.formation(tick.time_us, tick.vehicle, tick.__dict__)
+    update = scene.on_tick(tick)
+    if update is not None:
+        recorder.scene(tick.time_us, update)
+
+
 def _estimate_error(vehicle: SimVehicle) -> tuple[float, float]:
     """The vehicle's position estimate minus its true position, north and east (m), in its own local frame."""
     est = vehicle.estimate
@@ -184,13 +196,23 @@ def table2(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -
     )
 
 
-def errors_from_logs(scenario: Scenario, fleet_log: str | Path, formation_log: str | Path) -> list[FollowerResult]:
-    """Table 2 of a live flight of the scenario, from the fleet's truth and the daemon's ticks."""
+def errors_from_logs(
+    scenario: Scenario, fleet_log: str | Path, formation_log: str | Path | None = None, report: list | None = None
+) -> list[FollowerResult]:
+    """Table 2 of a flight of the scenario from the fleet's recorded truth.
+
+    Mission time 0 comes from the daemon's ticks (`formation_log`, which may be the fleet's own file,
+    as `mavfleet run --record` writes), or without them from the setpoints the root vehicle received.
+    A list as `report` receives the ReadReport of the fleet's log (what a cut file lost).
+    """
     root = next(v.id for v in scenario.vehicles if v.leader == 0)
-    t0_us = mission_start_us(formation_log, root)
+    if formation_log is not None and has_ticks(formation_log, root):
+        t0_us = mission_start_us(formation_log, root)
+    else:
+        t0_us = mission_start_from_setpoints(fleet_log, root)
     t = np.arange(0.0, scenario.duration_s + 1e-9, SAMPLE_PERIOD_S)
     frame = LocalTangentPlane(scenario.origin)
-    tracks = truth_tracks(fleet_log, frame, [v.id for v in scenario.vehicles], t0_us, t)
+    tracks = truth_tracks(fleet_log, frame, [v.id for v in scenario.vehicles], t0_us, t, report)
     return table2(scenario, t, tracks)
 
 

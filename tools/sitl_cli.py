@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from mavfleet.formation.scenario import Scenario, load_scenario
+from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
@@ -47,8 +47,10 @@ def run(args: argparse.Namespace) -> int:
         params[name] = float(value)
     placed = {"count": args.count, "home": args.home, "seed": args.seed or 0}
     if args.scenario:
-        placed = scenario_fleet(load_scenario(args.scenario))
+        scenario = load_scenario(args.scenario)
+        placed = scenario_fleet(scenario)
         placed["seed"] = placed["seed"] if args.seed is None else args.seed
+        placed["record_metadata"] = scenario_metadata(scenario)
     cfg = FleetConfig(
         **placed,
         airframe=args.airframe,

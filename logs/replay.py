@@ -1,0 +1,128 @@
+"""Send a log's MAVLink frames again, on their recorded schedule: a recorded fleet flies again in a GCS.
+
+    frames, report = recorded_frames("fleet.mcap", Selection())
+    targets = open_targets(["udpout:127.0.0.1:14550"])
+    stats = replay(frames, targets, speed=10.0)
+
+Like pymavlink's mavplayback.py, but for every vehicle of a fleet at once, each under its own
+sysid as recorded. Pacing follows log time: frame k goes at start + (t_k - t_0) / speed on the
+monotonic clock, whatever the time spent sending; speed 0 sends as fast as possible.
+
+A replay is not a vehicle: it never answers. What arrives on the targets (commands, parameter
+requests, heartbeats) is read and dropped, only so that a tcpin target can accept its client and a
+udpin target can learn where to send.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mavfleet.logs.export import ExportError, TimedFrame
+
+POLL_PERIOD_S = 0.05  # how often targets are read (to accept TCP clients, learn UDP peers)
+SPIN_S = 0.002  # the last stretch before a frame is due is spun, not slept: sleep() overshoots
+
+
+@dataclass
+class ReplayStats:
+    frames: int = 0
+    passes: int = 0
+    stopped_at_s: float | None = None  # log time of the last frame sent
+    start_wall_s: float = 0.0  # monotonic time of the first pass's first frame
+    lateness_s: list[float] = field(default_factory=list)  # send time minus schedule, every frame
+
+    def lateness_p99_ms(self) -> float:
+        return float(np.percentile(self.lateness_s, 99) * 1e3) if self.lateness_s else 0.0
+
+
+def open_targets(urls: list[str]) -> list:
+    """mavutil connections for each URL (udpout:, udpin:, tcpin:, tcp:), or an ExportError naming the URL."""
+    from pymavlink import mavutil
+
+    targets = []
+    for url in urls:
+        kind = url.split(":", 1)[0]
+        if kind not in ("udpout", "udpin", "udp", "tcpin", "tcp"):
+            raise ExportError(f"--to {url}: give udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT or tcp:HOST:PORT")
+        try:
+            conn = mavutil.mavlink_connection(url, source_system=255, autoreconnect=False)
+        except OSError as exc:
+            for t in targets:
+                t.close()
+            reason = "port in use" if getattr(exc, "errno", None) == 98 else exc.strerror or str(exc)
+            raise ExportError(f"--to {url}: cannot open it: {reason}") from None
+        targets.append(conn)
+    return targets
+
+
+def replay(
+    frames: list[TimedFrame],
+    targets: list,
+    speed: float = 1.0,
+    loop: bool = False,
+    progress: Callable[[float, float, ReplayStats], None] | None = None,
+    stop: threading.Event | None = None,
+) -> ReplayStats:
+    """Send every frame to every target on schedule; returns when done, or when `stop` is set.
+
+    `progress(log_time_s, duration_s, stats)` is called about four times a second.
+    """
+    if speed < 0:
+        raise ExportError(f"--speed {speed:g}: must be >= 0 (0: as fast as possible)")
+    stats = ReplayStats()
+    if not frames:
+        return stats
+    t0 = frames[0].time_ns
+    duration = (frames[-1].time_ns - t0) * 1e-9
+    stop = stop or threading.Event()
+    next_poll = next_progress = 0.0
+    while not stop.is_set():
+        start = time.monotonic()
+        if stats.passes == 0:
+            stats.start_wall_s = start
+        for f in frames:
+            offset = (f.time_ns - t0) * 1e-9
+            due = start + offset / speed if speed > 0 else time.monotonic()
+            while True:
+                now = time.monotonic()
+                if now >= next_poll:
+                    _drain(targets)
+                    next_poll = now + POLL_PERIOD_S
+                if progress is not None and now >= next_progress:
+                    progress(offset, duration, stats)
+                    next_progress = now + 0.25
+                if stop.is_set():
+                    return stats
+                wait = due - now
+                if wait <= 0:
+                    break
+                time.sleep(wait - SPIN_S if wait > SPIN_S else 0)
+            for t in targets:
+                with contextlib.suppress(OSError):  # a target that went away (TCP client gone): the others go on
+                    t.write(f.frame.data)
+            stats.lateness_s.append(time.monotonic() - due)
+            stats.frames += 1
+            stats.stopped_at_s = f.time_ns * 1e-9
+        stats.passes += 1
+        if not loop:
+            break
+    if progress is not None:
+        progress(duration, duration, stats)
+    return stats
+
+
+def _drain(targets: list) -> None:
+    """Read and drop whatever arrived: a replay never answers."""
+    for t in targets:
+        try:
+            for _ in range(100):
+                if not t.recv():
+                    break
+        except OSError:
+            pass
