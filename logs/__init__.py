@@ -13,6 +13,7 @@ _LAZY = {
     "McapRecorder": "mavfleet.logs.recorder",
     "read_messages": "mavfleet.logs.reader",
     "read_recorded": "mavfleet.logs.reader",
+    "LogReader": "mavfleet.logs.reader",
 }
 
 __all__ = sorted(_LAZY)

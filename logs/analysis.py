@@ -184,6 +184,7 @@ def truth_tracks(
 ) -> dict[int, np.ndarray]:
     """Each vehicle's recorded ground truth as (north m, east m, yaw rad) in `frame`, at mission times t_s.
 
+    Where the log ends before t_s does (a cut file), the samples beyond its end are NaN.
     Read from the 50 Hz truth channels (foxglove.LocationFix for the position, foxglove.PoseInFrame for
     the yaw), the rate lockstep runs sample the truth at; logs without them fall back to the full state.
     """
@@ -216,10 +217,10 @@ def truth_tracks(
             tf, lat, lon, yaw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
             ty = tf
         tf, ty = (tf - t0_us * 1000) * 1e-9, (ty - t0_us * 1000) * 1e-9
-        if not len(tf) or tf[0] > t_s[0] or tf[-1] < t_s[-1]:
-            raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the mission")
+        if not len(tf) or tf[0] > t_s[0] or tf[-1] < t_s[0]:
+            raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the start of the mission")
         north, east, _ = frame.to_ned(lat, lon, 0.0)
-        tracks[vid] = np.column_stack(
-            [np.interp(t_s, tf, north), np.interp(t_s, tf, east), np.interp(t_s, ty, np.unwrap(yaw))]
-        )
+        nan = math.nan
+        tracks[vid] = np.column_stack([np.interp(t_s, tf, north, right=nan), np.interp(t_s, tf, east, right=nan),
+                                       np.interp(t_s, ty, np.unwrap(yaw), right=nan)])  # fmt: skip
     return tracks

@@ -203,7 +203,8 @@ def errors_from_logs(
 
     Mission time 0 comes from the daemon's ticks (`formation_log`, which may be the fleet's own file,
     as `mavfleet run --record` writes), or without them from the setpoints the root vehicle received.
-    A list as `report` receives the ReadReport of the fleet's log (what a cut file lost).
+    A list as `report` receives the ReadReport of the fleet's log (what a cut file lost); a log that
+    ends before the mission does gives the table over the part it holds.
     """
     root = next(v.id for v in scenario.vehicles if v.leader == 0)
     if formation_log is not None and has_ticks(formation_log, root):
@@ -213,7 +214,8 @@ def errors_from_logs(
     t = np.arange(0.0, scenario.duration_s + 1e-9, SAMPLE_PERIOD_S)
     frame = LocalTangentPlane(scenario.origin)
     tracks = truth_tracks(fleet_log, frame, [v.id for v in scenario.vehicles], t0_us, t, report)
-    return table2(scenario, t, tracks)
+    covered = np.all([np.isfinite(tr[:, 0]) for tr in tracks.values()], axis=0)  # a cut log ends early
+    return table2(scenario, t[covered], {i: tr[covered] for i, tr in tracks.items()})
 
 
 def settings(scenario: Scenario) -> Table2Settings:

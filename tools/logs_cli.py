@@ -194,6 +194,10 @@ def analyze(args: argparse.Namespace) -> int:
         )
     else:
         print(format_rows(rows, settings(scenario)))
+    covered = max((float(r.t_s[-1]) for r in rows if r.t_s is not None and len(r.t_s)), default=0.0)
+    if covered < scenario.duration_s - 0.1:
+        print(f"warning: the log covers mission time 0-{covered:.1f} s of {scenario.duration_s:.0f} s: "
+              "the figures are over that part", file=sys.stderr)  # fmt: skip
     return _warn(reports[0]) if reports else 0
 
 
