@@ -43,6 +43,7 @@ class Reply:
     result: CommandResult
     reason: str = ""
     reported: bool = False  # the reason went out as an event already: do not say it twice
+    quiet: bool = False  # a routine "no" (a message this vehicle does not have): no STATUSTEXT, not counted
 
     @property
     def ok(self) -> bool:

@@ -48,6 +48,9 @@ class GpsSample:
     epv_m: float
     fix_type: int  # 3 = 3D fix, as MAVLink GPS_FIX_TYPE
     satellites: int
+    hdop: float = 0.8  # dilution of precision (unitless): the satellite geometry, not an accuracy
+    vdop: float = 1.2
+    speed_accuracy_m_s: float = 0.3  # 1 sigma
 
 
 @dataclass(slots=True)

@@ -68,6 +68,11 @@ class TickRecord:
     status: int
 
 
+def _accepted(ack) -> bool:
+    """An ACK that means done or doing: ACCEPTED, or IN_PROGRESS."""
+    return ack is not None and ack.result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS)
+
+
 @dataclass
 class AgentRunner:
     """One vehicle this process flies: its client, its agent and where it is in the flight."""
@@ -216,7 +221,10 @@ class FormationDaemon:
                 self.log(f"vehicle {r.spec.id}: landed and disarmed")
                 r.status = DONE
                 self._enter(r, "done", now_s)
-            elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not c.acks.get(M.MAV_CMD_NAV_LAND):
+            elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not _accepted(c.acks.get(M.MAV_CMD_NAV_LAND)):
+                ack = c.acks.get(M.MAV_CMD_NAV_LAND)
+                if ack is not None:  # refused (DENIED, TEMPORARILY_REJECTED...): say so, and ask again
+                    self.log(f"vehicle {r.spec.id}: NAV_LAND refused (result {ack.result}), asking again")
                 c.land()
 
     def _check_connecting(self, r: AgentRunner, now_s: float) -> None:

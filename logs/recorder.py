@@ -53,12 +53,29 @@ def run_metadata(command: str, extra: dict[str, object] | None = None) -> dict[s
     return meta
 
 
+def check_new_log(path: Path, overwrite: bool) -> None:
+    """A ValueError naming the file if writing it would destroy one that exists (or it is no file)."""
+    if path.is_dir():
+        raise ValueError(f"--record {path}: is a folder, not a file")
+    if path.exists() and not overwrite:
+        raise ValueError(f"--record {path}: the file exists (another run's log?); give a new name, or --force")
+
+
 class McapRecorder:
     def __init__(
-        self, path: str | Path, metadata: dict[str, str] | None = None, frame_origin: GeodeticPoint | None = None
+        self,
+        path: str | Path,
+        metadata: dict[str, str] | None = None,
+        frame_origin: GeodeticPoint | None = None,
+        overwrite: bool = False,
     ) -> None:
-        """`frame_origin`: the shared frame's origin (lat, lon deg, alt m AMSL); without it no transforms."""
+        """`frame_origin`: the shared frame's origin (lat, lon deg, alt m AMSL); without it no transforms.
+
+        A file that exists is never truncated unless `overwrite` (the CLI's --force): it may be
+        another fleet's log.
+        """
         self.path = Path(path)
+        check_new_log(self.path, overwrite)
         try:
             self._file = self.path.open("wb")
         except OSError as exc:
@@ -182,6 +199,11 @@ class McapRecorder:
     def close(self) -> None:
         self._writer.finish()
         self._file.close()
+
+    def abandon(self) -> None:
+        """Stop after a write error: close the file as it is (readable up to its last whole chunk)."""
+        with contextlib.suppress(OSError):
+            self._file.close()
 
 
 def _finite(value):

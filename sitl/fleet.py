@@ -10,6 +10,7 @@ worst control-loop lateness.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import logging
 import math
@@ -25,7 +26,7 @@ from pathlib import Path
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.recorder import McapRecorder, run_metadata
+from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
@@ -58,6 +59,8 @@ class FleetConfig:
     layout_ned_m: tuple[tuple[float, float], ...] = ()  # where each vehicle stands (N, E m from home); else a row
     setups: tuple[VehicleSetup, ...] = ()  # one per vehicle (airframe, noise, wind, mass, disturbances); else default
     record_metadata: dict[str, str] = field(default_factory=dict)  # more for the log's metadata (the scenario)
+    inject_faults: tuple[tuple[int, float], ...] = ()  # (sysid, sim s): that vehicle's physics diverges then
+    record_overwrite: bool = False  # --force: an existing log may be overwritten
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -72,9 +75,28 @@ class FleetConfig:
             raise ValueError(f"the layout places {len(self.layout_ned_m)} vehicles, --count is {self.count}")
         if self.setups and len(self.setups) != self.count:
             raise ValueError(f"{len(self.setups)} vehicle setups for --count {self.count}")
+        self._check_ports()
+        sysids = {self.sysid(i) for i in self.instances()}
+        for sysid, t_s in self.inject_faults:
+            if sysid not in sysids or not (math.isfinite(t_s) and t_s >= 0):
+                raise ValueError(f"--inject-fault {sysid}@{t_s:g}: needs a sysid of this fleet and a time >= 0 s")
         load_airframe(self.airframe)  # fail early on a bad airframe name
         if self.record is not None:
-            _check_writable(self.record)
+            _check_writable(self.record, self.record_overwrite)
+
+    def _check_ports(self) -> None:
+        """Every port the fleet opens or sends to in 1..65535, named by its option."""
+        last = self.first_instance + self.count - 1
+        ranges = [("API local port base", self.api_local_base), ("API remote port base", self.api_remote_base),
+                  ("GCS local port base", self.gcs_local_base)]  # fmt: skip
+        if self.tcp_base is not None:
+            ranges.append(("--tcp", self.tcp_base))
+        for option, base in ranges:
+            if not (isinstance(base, int) and base + self.first_instance >= 1 and base + last <= 65535):
+                raise ValueError(f"{option} {base}: the fleet's ports {base + self.first_instance}..{base + last} "
+                                 "must lie in 1..65535")  # fmt: skip
+        if not 1 <= self.gcs_remote_port <= 65535:
+            raise ValueError(f"GCS port {self.gcs_remote_port} must lie in 1..65535")
 
     def instances(self) -> list[int]:
         return list(range(self.first_instance, self.first_instance + self.count))
@@ -105,10 +127,11 @@ class FleetConfig:
         return max(1, min(n, self.count))
 
 
-def _check_writable(path: str) -> None:
-    """Fail before anything starts if the log cannot be written."""
+def _check_writable(path: str, overwrite: bool = False) -> None:
+    """Fail before anything starts if the log cannot be written, or would overwrite a file without --force."""
     target = Path(path)
-    if target.is_dir() or not target.parent.is_dir():
+    check_new_log(target, overwrite)
+    if not target.parent.is_dir():
         raise ValueError(f"--record {path}: not a file in an existing folder")
     if not os.access(target.parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
         raise ValueError(f"--record {path}: not writable")
@@ -149,7 +172,9 @@ class WorkerReport:
     control_period_ms: float
     dropped: int
     refused: int
-    error: str | None = None
+    error: str | None = None  # the worker could not start its vehicles: the fleet stops
+    ready: bool = False  # the worker's vehicles are built and their ports open
+    faults: list[str] = field(default_factory=list)  # vehicles stopped on an internal error: the others fly on
 
 
 def run_worker(
@@ -174,9 +199,14 @@ def run_worker(
         for v in vehicles:
             v.close()
         reports.put(WorkerReport(worker, [], 0, 0, 0, 0, 0, 0, 0, 0, error=str(exc)))
+        if records is not None:
+            records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
+    reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
     rate = int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
     tick_wall = 1.0 / rate / cfg.speed
+    faults = {sysid: round(t_s * rate) for sysid, t_s in cfg.inject_faults}
+    failed: list[MavlinkVehicle] = []
     gc.collect()
     gc.freeze()  # the vehicles live as long as the worker: keep them out of the collector's full passes
     latenesses: list[float] = []
@@ -187,7 +217,21 @@ def run_worker(
     try:
         while not stop.is_set():
             for v in vehicles:
-                v.tick()
+                if faults.get(v.sysid) == k:
+                    v.vehicle.sim.inject_divergence()
+                try:
+                    v.tick()
+                except Exception as exc:  # one vehicle's fault stops it alone; the worker flies the others on
+                    line = v.fail(exc)
+                    failed.append(v)
+                    reports.put(WorkerReport(worker, [v.sysid], 0, 0, 0, 0, 0, 0, 0, 0, faults=[line]))
+            if failed:
+                vehicles = [v for v in vehicles if v not in failed]
+                for v in failed:
+                    v.close()
+                failed.clear()
+                if not vehicles:
+                    break
             k += 1
             target = start_wall + k * tick_wall
             now = time.monotonic()
@@ -210,7 +254,7 @@ def run_worker(
             if duration_s is not None and k >= duration_s * rate:
                 break
     finally:
-        for v in vehicles:
+        for v in vehicles + failed:
             v.close()
         if records is not None:
             records.put(batch[:])
@@ -235,32 +279,59 @@ def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> Worke
     )
 
 
+RECORDER_WRITE_FAILED = 1
+INTERRUPTED = 130  # Ctrl-C, as a shell reports a SIGINT; SIGTERM is a requested stop: 0
+
+
 def run_recorder(
-    path: str, records: mp.Queue, writers: int, metadata: dict[str, str], origin: GeodeticPoint | None = None
+    path: str,
+    records: mp.Queue,
+    writers: int,
+    metadata: dict[str, str],
+    origin: GeodeticPoint | None = None,
+    overwrite: bool = False,
 ) -> None:
     """Write every worker's records into one MCAP file until each worker said it is done.
 
     `origin` is the shared frame's: the fleet's home, where the vehicles' layout is measured from.
+    A write error (a full disk) stops the recording with one line on stderr and exit status 1, but
+    the queue is still drained to the end, so the workers never block on it and the fleet flies on.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
-    recorder = McapRecorder(path, metadata, origin)
+    recorder: McapRecorder | None = McapRecorder(path, metadata, origin, overwrite=overwrite)
+    failed = False
     done = 0
-    try:
-        while done < writers:
-            try:
-                batch = records.get(timeout=0.5)
-            except queue.Empty:
-                if os.getppid() != parent:
-                    break
-                continue
-            if batch is None:
-                done += 1
-                continue
+    last_us = 0
+    while done < writers:
+        try:
+            batch = records.get(timeout=0.5)
+        except queue.Empty:
+            if os.getppid() != parent:
+                break
+            continue
+        if batch is None:
+            done += 1
+            continue
+        if recorder is None:
+            continue  # recording stopped: drain only
+        try:
             for record in batch:
                 write_record(recorder, record)
-    finally:
-        recorder.close()
+                last_us = record[1]
+        except OSError as exc:
+            print(f"mavfleet sitl: error: recording stopped at log time {last_us / 1e6:.1f} s: cannot write {path}: "
+                  f"{exc.strerror or exc}; the fleet flies on unrecorded", file=sys.stderr, flush=True)  # fmt: skip
+            recorder.abandon()
+            recorder, failed = None, True
+    if recorder is not None:
+        try:
+            recorder.close()
+        except OSError as exc:
+            print(f"mavfleet sitl: error: cannot finish {path}: {exc.strerror or exc}", file=sys.stderr, flush=True)
+            failed = True
+    if failed:
+        sys.exit(RECORDER_WRITE_FAILED)
 
 
 def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
@@ -307,7 +378,9 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
         meta = run_metadata("mavfleet sitl", {**cfg.record_metadata, "count": cfg.count, "airframe": cfg.airframe,
                             "speed": cfg.speed, "seed": cfg.seed, "first_instance": cfg.first_instance})  # fmt: skip
         recorder = ctx.Process(
-            target=run_recorder, args=(cfg.record, records, n, meta, cfg.home), name="fleet-recorder"
+            target=run_recorder,
+            args=(cfg.record, records, n, meta, cfg.home, cfg.record_overwrite),
+            name="fleet-recorder",
         )
     print_table(cfg, out)
     stopping = {"signal": None}
@@ -318,20 +391,31 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
+    ready = 0  # the recorder opens its file only once every worker has its ports: a port in use touches no file
     try:
-        if recorder is not None:
-            recorder.start()
         for p in procs:
             p.start()
+        dead: set[str] = set()
         while any(p.is_alive() for p in procs):
+            status = _report_dead_workers(cfg, procs, groups, dead) or status
             try:
                 r: WorkerReport = reports.get(timeout=0.2)
             except queue.Empty:
+                continue
+            if r.ready:
+                ready += 1
+                if ready == len(procs) and recorder is not None and status != 2:
+                    recorder.start()
                 continue
             if r.error:
                 print(f"mavfleet sitl: error: {r.error}", file=sys.stderr, flush=True)
                 status = 2
                 stop.set()
+                continue
+            if r.faults:
+                for line in r.faults:
+                    print(f"mavfleet sitl: error: {line}; the other vehicles fly on", file=sys.stderr, flush=True)
+                status = status or 1
                 continue
             print(
                 f"[worker {r.worker}] sysid {','.join(map(str, r.sysids))}: {r.speed:.2f}x real time "
@@ -341,22 +425,53 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
                 file=out,
                 flush=True,
             )
+        status = _report_dead_workers(cfg, procs, groups, dead) or status
     finally:
         stop.set()
+        if records is not None and (recorder is None or recorder.pid is None):
+            _drain_until_exit(records, procs)  # no recorder started: the workers' batches must not block their exit
         for p in procs:
             p.join(timeout=10)
             if p.is_alive():
                 p.terminate()
-        if recorder is not None:
+        if recorder is not None and recorder.pid is not None:
             recorder.join(timeout=30)
             if recorder.is_alive():
                 recorder.terminate()
-            print(f"mavfleet sitl: log written to {cfg.record}", file=out, flush=True)
+                recorder.join()
+            if recorder.exitcode == 0:
+                print(f"mavfleet sitl: log written to {cfg.record}", file=out, flush=True)
+            else:
+                print(f"mavfleet sitl: error: the log {cfg.record} is incomplete (the recorder ended with "
+                      f"exit code {recorder.exitcode})", file=sys.stderr, flush=True)  # fmt: skip
+                status = status or 1
         for s, h in old.items():
             signal.signal(s, h)
-    if status == 0:
+    if status != 2:
         why = f" ({signal.Signals(stopping['signal']).name})" if stopping["signal"] else ""
-        print(f"mavfleet sitl: stopped{why}", file=out, flush=True)
+        print(f"mavfleet sitl: stopped{why}" + (": a vehicle ended in error" if status else ""), file=out, flush=True)
+    if status == 0 and stopping["signal"] == signal.SIGINT:
+        return INTERRUPTED
+    return status
+
+
+def _drain_until_exit(records: mp.Queue, procs, limit_s: float = 10.0) -> None:
+    deadline = time.monotonic() + limit_s
+    while any(p.is_alive() for p in procs) and time.monotonic() < deadline:
+        with contextlib.suppress(queue.Empty):
+            records.get(timeout=0.1)
+
+
+def _report_dead_workers(cfg: FleetConfig, procs, groups, reported: set[str]) -> int:
+    """Say once of each worker that died (killed, crashed) which vehicles went with it; 1 if any did."""
+    status = 0
+    for p, group in zip(procs, groups, strict=True):
+        if p.exitcode not in (0, None) and p.name not in reported:
+            reported.add(p.name)
+            ids = ",".join(str(cfg.sysid(i)) for i in group)
+            print(f"mavfleet sitl: error: worker {p.name} (sysid {ids}) died with exit code {p.exitcode}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            status = 1
     return status
 
 

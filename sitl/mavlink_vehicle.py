@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
 from mavfleet.sitl.vehicle import SimVehicle
@@ -42,6 +43,19 @@ class MavlinkVehicle:
         self.endpoint.update(self.vehicle.sim.time_us)
         if self.record is not None:
             self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state()))
+
+    def fail(self, error: BaseException) -> str:
+        """The vehicle stops for good: an EMERGENCY STATUSTEXT on every link and an error event in the log.
+
+        Returns the line for the terminal. The links stay open until close(), so the text goes out.
+        """
+        text = f"Vehicle stopped: internal error: {type(error).__name__}: {error}"
+        try:
+            self.endpoint.statustext(Severity.EMERGENCY, text[:200])
+        except Exception:  # noqa: BLE001 - a broken endpoint must not hide the first error
+            if self.record is not None:
+                self.record(("event", self.vehicle.sim.time_us, self.sysid, int(Severity.EMERGENCY), text))
+        return f"vehicle {self.sysid} stopped at t={self.vehicle.sim.time_us / 1e6:.3f} s: {text}"
 
     def state(self) -> dict:
         """Ground truth, rotor commands, armed and mode (logs.schemas.VEHICLE_STATE)."""

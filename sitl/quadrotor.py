@@ -241,6 +241,12 @@ class QuadrotorSim:
         for setter, f in zip(self._set_disturbance, force_ned_n, strict=True):
             setter(f * N_TO_LBF)
 
+    def inject_divergence(self) -> None:
+        """Make the physics diverge from the next step on (a NaN force at the CG): for fault-isolation
+        tests, so the real divergence check (SimulationDiverged) is what stops the vehicle."""
+        for setter in self._set_disturbance:
+            setter(math.nan)
+
     # -- stepping -------------------------------------------------------------------------
     def step(self, rotor_commands, dt: float) -> TruthState:  # sequence of 4 floats
         """Hold normalised rotor commands (0..1, rpm = cmd * rpm_max) for dt seconds; return the truth.

@@ -248,4 +248,5 @@ class SensorSuite:
             epv_m=max(math.hypot(nz.gps_noise_v_m, nz.gps_walk_v_m), 0.01),
             fix_type=3,
             satellites=14,
-        )
+            speed_accuracy_m_s=max(sv, 0.01),
+        )  # hdop/vdop: the defaults, a 14-satellite open-sky geometry (u-blox M8/M9 report 0.7-1.0 / 1.0-1.5)

@@ -11,7 +11,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """In CI (MAVFLEET_TEST_INSTALLED=1) the tests must import the installed wheel, not this source tree."""
+    """Handlers run strict: an exception in a MAVLink handler propagates (in a live fleet it stops the
+    vehicle, and the fleet exits 1) instead of being answered FAILED and counted, as in production.
+    In CI (MAVFLEET_TEST_INSTALLED=1) the tests must import the installed wheel, not this source tree."""
+    os.environ["MAVFLEET_STRICT_HANDLERS"] = "1"  # inherited by every fleet the tests start
     if os.environ.get("MAVFLEET_TEST_INSTALLED") != "1":
         return
     import mavfleet.sitl

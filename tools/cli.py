@@ -10,6 +10,8 @@ from mavfleet.formation.daemon import FormationError
 from mavfleet.formation.scenario import ScenarioError
 from mavfleet.tools import demo, formation_cli, logs_cli, sitl_cli
 
+INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The whole command line: each sub-command's arguments and the function that runs it."""
@@ -32,6 +34,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         return args.run(args)
+    except KeyboardInterrupt:
+        print(f"mavfleet {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
+        return INTERRUPTED
     except (ScenarioError, FormationError, ValueError, RuntimeError, TimeoutError, OSError) as exc:
         print(f"mavfleet {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -37,10 +37,11 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected numbers like 0.5,1.5, got {text!r}") from None
 
 
-def _recorder(path: str | None, scenario: Scenario, command: str) -> McapRecorder | None:
+def _recorder(path: str | None, scenario: Scenario, command: str, force: bool = False) -> McapRecorder | None:
     if path is None:
         return None
-    return McapRecorder(path, run_metadata(f"mavfleet {command}", scenario_metadata(scenario)), scenario.origin)
+    meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
+    return McapRecorder(path, meta, scenario.origin, overwrite=force)
 
 
 # -- mavfleet run --------------------------------------------------------------------------------
@@ -49,6 +50,7 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--list", action="store_true", help="list the shipped scenarios and exit")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth, agents and events")
+    ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
     ap.add_argument("--quiet", action="store_true", help="print only the results")
 
 
@@ -64,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario is None:
         raise ValueError("give a scenario file or a shipped scenario's name (mavfleet run --list shows them)")
     scenario = load_scenario(args.scenario, args.set)
-    recorder = _recorder(args.record, scenario, "run")
+    recorder = _recorder(args.record, scenario, "run", args.force)
     try:
         result = run_lockstep(scenario, recorder, log=None if args.quiet else print)
     finally:
@@ -84,11 +86,12 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record every agent tick")
+    ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
 
 
 def formation(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
-    recorder = _recorder(args.record, scenario, "formation")
+    recorder = _recorder(args.record, scenario, "formation", args.force)
     scene = FormationScene(scenario)
     worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 

@@ -33,9 +33,23 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--workers", type=int, default=0, help="worker processes (default: one per core)")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
+    ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
+    ap.add_argument("--inject-fault", action="append", default=[], type=_fault, metavar="SYSID@T",
+                    help="testing aid: make vehicle SYSID's physics diverge at T s of simulation time; the fleet "
+                    "must stop that vehicle alone and exit 1")  # fmt: skip
     ap.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
     )
+
+
+def _fault(text: str) -> tuple[int, float]:
+    sysid, sep, t = text.partition("@")
+    try:
+        if not sep:
+            raise ValueError
+        return int(sysid), float(t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected SYSID@SECONDS like 2@5, got {text!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
         tcp_base=args.tcp,
         workers=args.workers,
         record=args.record,
+        record_overwrite=args.force,
+        inject_faults=tuple(args.inject_fault),
         params=params,
     )
     return run_fleet(cfg, args.duration)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing as mp
+import signal
 from collections.abc import Iterator
 from dataclasses import replace
 
@@ -16,6 +17,11 @@ from mavfleet.tools.formation_run import run_lockstep
 def _one(scenario: Scenario) -> tuple[MpcConfig, int, list[FollowerResult]]:
     result = run_lockstep(scenario)
     return scenario.mpc, scenario.sim.seed, [f for f in result.followers if f.leader != 0]
+
+
+def ignore_sigint() -> None:
+    """Pool workers leave Ctrl-C to the parent, which ends the run with one line (no trace from each child)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_grid(
@@ -40,6 +46,6 @@ def run_grid(
         for n, s in zip(numbers, grid, strict=True):
             yield (n, *_one(s))
         return
-    with mp.get_context("spawn").Pool(min(jobs, len(grid))) as pool:
+    with mp.get_context("spawn").Pool(min(jobs, len(grid)), initializer=ignore_sigint) as pool:
         for n, (cfg, seed, rows) in zip(numbers, pool.imap(_one, grid), strict=True):
             yield n, cfg, seed, rows

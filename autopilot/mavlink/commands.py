@@ -96,7 +96,7 @@ class CommandService:
         else:
             reply = self.execute(cmd, link)
             result = reply.result
-            if not reply.ok:
+            if not reply.ok and not reply.quiet:
                 self.ctx.refused()
                 if reply.reason and not reply.reported:
                     self.ctx.statustext(
@@ -202,9 +202,14 @@ class CommandService:
         return self.send_once(link, int(msg_id))
 
     def send_once(self, link: Link, msg_id: int) -> Reply:
+        """One message now. A message this vehicle does not have (COMPONENT_INFORMATION 395 and
+        COMPONENT_METADATA 397 among them: there is no MAVLink FTP to host metadata files) is DENIED
+        quietly, as PX4's MavlinkReceiver::handle_request_message_command answers ground stations
+        that ask on connect; one it has but cannot build yet (no position) is TEMPORARILY_REJECTED."""
         if not self.telemetry.send_once(link, msg_id):
-            result = CommandResult.TEMPORARILY_REJECTED if self.telemetry.can_stream(msg_id) else CommandResult.DENIED
-            return Reply(result, f"Message {msg_id} not available")
+            if self.telemetry.can_stream(msg_id):
+                return Reply(CommandResult.TEMPORARILY_REJECTED, quiet=True)
+            return Reply(CommandResult.DENIED, quiet=True)
         return ACCEPTED
 
     # -- helpers -----------------------------------------------------------------------------------

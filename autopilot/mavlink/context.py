@@ -36,6 +36,7 @@ class EndpointStats:
     mavlink1_frames: int = 0
     other_target: int = 0  # addressed to another system or component
     refused: int = 0  # commands and setpoints refused
+    handler_errors: int = 0  # messages whose handler raised (a bug: answered FAILED where a command)
 
     @property
     def dropped(self) -> int:

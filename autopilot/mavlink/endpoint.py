@@ -15,6 +15,7 @@ reported by STATUSTEXT.
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -35,6 +36,12 @@ from mavfleet.autopilot.mavlink.telemetry import TelemetryService
 log = logging.getLogger(__name__)
 M = mavlink
 COMPID_AUTOPILOT = 1
+STRICT_ENV = "MAVFLEET_STRICT_HANDLERS"  # "1": a handler exception propagates (the test suite sets it)
+COMMANDS = ("COMMAND_LONG", "COMMAND_INT")
+
+
+def strict_handlers() -> bool:
+    return os.environ.get(STRICT_ENV) == "1"
 
 
 @dataclass
@@ -67,6 +74,7 @@ class MavlinkEndpoint:
         self.on_text = on_text  # recorder hook: every STATUSTEXT (severity, text)
         self._links: list[_LinkState] = []
         self._statustext_id = 0
+        self.strict = strict_handlers()
         self.missions = MissionStore(autopilot.commander)
         mission_service = MissionService(self, autopilot.commander, self.missions)
         self.telemetry = TelemetryService(self, mission_service.builders(), rates_hz)
@@ -153,9 +161,19 @@ class MavlinkEndpoint:
                 continue
             try:
                 handler(state.link, msg)
-            except Exception:  # a handler bug must not take the vehicle down
-                log.exception("sysid %d: error handling %s", self.sysid, msg.get_type())
-                self.stats.refused += 1
+            except Exception:  # a handler bug must not take the vehicle down, but must not pass unseen
+                if self.strict:
+                    raise
+                self._handler_failed(state.link, msg)
+
+    def _handler_failed(self, link: Link, msg: mavlink.MAVLink_message) -> None:
+        """Count it, say it, and answer a command with FAILED (the sender must not wait for an ACK)."""
+        log.exception("sysid %d: error handling %s", self.sysid, msg.get_type())
+        self.stats.handler_errors += 1
+        if msg.get_type() in COMMANDS:
+            self.send(link, self.msg.command_ack_encode(
+                msg.command, M.MAV_RESULT_FAILED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
+        self.statustext(Severity.ERROR, f"Internal error handling {msg.get_type()}")
 
     def _discard_partial(self, parser: mavlink.MAVLink) -> None:
         """A datagram holds whole frames: bytes left over are a truncated frame, not a prefix."""
@@ -173,7 +191,11 @@ class MavlinkEndpoint:
 
     # -- the service context -------------------------------------------------------------------------
     def send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
-        data = msg.pack(self._state(link).encoder)
+        """Pack on the link's own encoder and advance its sequence number, as MAVLink.send() does
+        (pack() alone leaves it at 0, and a GCS then counts every frame lost)."""
+        encoder = self._state(link).encoder
+        data = msg.pack(encoder)
+        encoder.seq = (encoder.seq + 1) % 256
         link.send(data)
         self.stats.frames_out += 1
         if self.on_frame is not None:

@@ -10,6 +10,8 @@ import errno
 import socket
 from collections import deque
 
+TCP_CLIENT_BUFFER_BYTES = 256 * 1024  # a client this far behind loses its newest frames
+
 
 class LinkError(OSError):
     """A link could not be opened; the message names the address and port."""
@@ -86,8 +88,49 @@ class UdpLink(Link):
         return self._sock.fileno()
 
 
+class _TcpClient:
+    """One connected client and the frames not yet written to it (a slow reader is never sent half a frame)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.pending: deque[memoryview] = deque()
+        self.pending_bytes = 0
+        self.dropped_frames = 0
+
+    def queue(self, data: bytes) -> None:
+        while self.pending_bytes + len(data) > TCP_CLIENT_BUFFER_BYTES and len(self.pending) > 1:
+            dropped = self.pending.pop()  # the newest not yet started: the first may be half written
+            self.pending_bytes -= len(dropped)
+            self.dropped_frames += 1
+        if self.pending_bytes + len(data) > TCP_CLIENT_BUFFER_BYTES:
+            self.dropped_frames += 1
+            return
+        self.pending.append(memoryview(data))
+        self.pending_bytes += len(data)
+
+    def flush(self) -> None:
+        """Write what the socket takes now; raises OSError when the client is gone."""
+        while self.pending:
+            head = self.pending[0]
+            try:
+                n = self.sock.send(head)
+            except (BlockingIOError, InterruptedError):
+                return
+            self.pending_bytes -= n
+            if n == len(head):
+                self.pending.popleft()
+            else:
+                self.pending[0] = head[n:]
+                return
+
+
 class TcpServerLink(Link):
-    """TCP server (MAVLink `tcpin`): every connected client gets every frame."""
+    """TCP server (MAVLink `tcpin`): every connected client gets every frame.
+
+    Writes never block: what a client's socket does not take now waits in its queue, up to
+    TCP_CLIENT_BUFFER_BYTES, beyond which the newest whole frames are dropped (and counted), so a
+    slow client loses frames, never a part of one.
+    """
 
     datagrams = False
 
@@ -97,15 +140,24 @@ class TcpServerLink(Link):
         self._server = _bound(socket.SOCK_STREAM, local, name)
         self._server.listen(4)
         self._server.setblocking(False)
-        self._clients: list[socket.socket] = []
+        self._clients: list[_TcpClient] = []
+
+    @property
+    def dropped_frames(self) -> int:
+        return sum(c.dropped_frames for c in self._clients)
 
     def receive(self) -> list[bytes]:
         self._accept()
         out = []
         for client in list(self._clients):
+            try:
+                client.flush()  # what waited since the last send
+            except OSError:
+                self._drop(client)
+                continue
             while True:
                 try:
-                    data = client.recv(65535)
+                    data = client.sock.recv(65535)
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:
@@ -118,28 +170,29 @@ class TcpServerLink(Link):
 
     def send(self, data: bytes) -> None:
         for client in list(self._clients):
+            client.queue(data)
             try:
-                client.sendall(data)
+                client.flush()
             except OSError:
                 self._drop(client)
 
     def _accept(self) -> None:
         while True:
             try:
-                client, _ = self._server.accept()
+                sock, _ = self._server.accept()
             except (BlockingIOError, InterruptedError):
                 return
-            client.setblocking(False)
-            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._clients.append(client)
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._clients.append(_TcpClient(sock))
 
-    def _drop(self, client: socket.socket) -> None:
+    def _drop(self, client: _TcpClient) -> None:
         self._clients.remove(client)
-        client.close()
+        client.sock.close()
 
     def close(self) -> None:
         for client in self._clients:
-            client.close()
+            client.sock.close()
         self._server.close()
 
 

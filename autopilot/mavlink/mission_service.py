@@ -200,7 +200,7 @@ class MissionService:
             if isinstance(converted, str):
                 self._ack(link, msg, up.mission_type, M.MAV_MISSION_ERROR, converted)
                 return
-            if not self._commit_mission(converted):
+            if not self._commit_mission(converted, self._seq_map(up.items)):
                 self._ack(link, msg, up.mission_type, M.MAV_MISSION_DENIED, "Mission change denied while flying it")
                 return
         self.store.plans[up.mission_type] = up.items
@@ -270,15 +270,21 @@ class MissionService:
             if kind is ItemKind.TAKEOFF:
                 north = east = NAN
             out.append(MissionItem(kind, (north, east, down), hold, accept, yaw))
-        self.store.seq_map = [
-            i for i, raw in enumerate(items) if not (raw.command == M.MAV_CMD_DO_CHANGE_SPEED and raw.params[1] <= 0)
-        ]
         return out
 
-    def _commit_mission(self, items: list[MissionItem]) -> bool:
+    @staticmethod
+    def _seq_map(items: list[RawItem]) -> list[int]:
+        """The uploaded seq of each autopilot item (a DO_CHANGE_SPEED without a speed makes none)."""
+        return [
+            i for i, raw in enumerate(items) if not (raw.command == M.MAV_CMD_DO_CHANGE_SPEED and raw.params[1] <= 0)
+        ]
+
+    def _commit_mission(self, items: list[MissionItem], seq_map: list[int] | None = None) -> bool:
+        """Hand the mission to the commander; the store's seq map changes only if it takes it."""
         reply = self.commander.set_mission(items)
         if reply.ok:
             self._reached_sent = 0
+            self.store.seq_map = seq_map or []
         return reply.ok
 
     # -- download ---------------------------------------------------------------------------------

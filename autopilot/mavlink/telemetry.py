@@ -99,8 +99,8 @@ def sys_status(ctx: ServiceContext):
         math.ceil(bat.remaining * 100) if bat else -1,
         min(10000, drop_rate),
         min(UINT16_MAX, s.dropped),
-        min(UINT16_MAX, s.refused),
-        0,
+        min(UINT16_MAX, s.refused),  # errors_count1: commands and setpoints refused
+        min(UINT16_MAX, s.handler_errors),  # errors_count2: internal errors handling a message
         0,
         0,
     )
@@ -165,6 +165,8 @@ def global_position_int(ctx: ServiceContext):
 
 
 def gps_raw_int(ctx: ServiceContext):
+    """As PX4's GPS_RAW_INT stream (src/modules/mavlink/streams/GPS_RAW_INT.hpp): eph/epv are HDOP/VDOP
+    x 100; the accuracies in metres go in the MAVLink 2 extensions h_acc, v_acc, vel_acc (mm, mm/s)."""
     gps = ctx.vehicle.last_gps
     if gps is None:
         return ctx.msg.gps_raw_int_encode(
@@ -177,11 +179,16 @@ def gps_raw_int(ctx: ServiceContext):
         round(gps.lat_deg * 1e7),
         round(gps.lon_deg * 1e7),
         round(gps.alt_m * 1000),
-        round(gps.eph_m * 100),
-        round(gps.epv_m * 100),
+        round(gps.hdop * 100),
+        round(gps.vdop * 100),
         round(math.hypot(vn, ve) * 100),
         round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) % 36000,
         gps.satellites,
+        round(gps.alt_m * 1000),  # alt_ellipsoid: the simulated world has no geoid separation
+        round(gps.eph_m * 1000),
+        round(gps.epv_m * 1000),
+        round(gps.speed_accuracy_m_s * 1000),
+        0,
     )
 
 

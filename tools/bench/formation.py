@@ -29,6 +29,7 @@ import numpy as np
 
 from mavfleet.formation.scenario import load_scenario
 from mavfleet.tools.formation_run import RunResult, run_lockstep
+from mavfleet.tools.sweep import ignore_sigint
 
 TARGETS = {"paper": (0.12, 0.03), "paper_disturbed": (0.25, 0.05)}  # V2 (max, RMS) m, 95th percentile
 KICK_RATIO = 0.5
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     head = "  ".join(f"{f:>7}" for f in FIGURES)
     print(f"{args.scenario} {' '.join(args.set)}: {len(jobs)} seeds, errors in m (ground truth, eq. 24)")
     print(f"{'seed':>4} {'veh':>4}  {head}", flush=True)
-    with mp.get_context("spawn").Pool(max(1, min(args.jobs, len(jobs)))) as pool:
+    with mp.get_context("spawn").Pool(max(1, min(args.jobs, len(jobs))), initializer=ignore_sigint) as pool:
         for seed, rows in pool.imap(fly, jobs):
             results[seed] = rows
             for vid, r in rows.items():
