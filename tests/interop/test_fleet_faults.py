@@ -1,0 +1,114 @@
+"""A live fleet survives its own faults, and never loses data by its own hand.
+
+Real `mavfleet sitl` processes on loopback: one vehicle's physics made to diverge while its worker
+flies another; a log that exists; a port in use with --record; a full disk (/dev/full, which
+fails every write with ENOSPC, as a full file system does); bad ports; Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as M
+
+from tests.interop.conftest import mavutil_connection
+
+CLI = [sys.executable, "-m", "mavfleet.tools.cli"]
+
+
+def sitl(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, "sitl", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_a_vehicle_whose_physics_diverges_stops_alone_and_the_fleet_exits_1(tmp_path: Path) -> None:
+    # instances 50 and 51 in one worker: API links send to 14590 and 14591
+    proc = subprocess.Popen([*CLI, "sitl", "--count", "2", "--first-instance", "50", "--workers", "1",
+                             "--inject-fault", "52@4", "--duration", "10", "--record", str(tmp_path / "f.mcap")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    healthy = mavutil_connection("udpin:127.0.0.1:14590")
+    faulty = mavutil_connection("udpin:127.0.0.1:14591")
+    texts, healthy_beats_after = [], 0
+    deadline = time.monotonic() + 30
+    fault_seen_at = None
+    while proc.poll() is None and time.monotonic() < deadline:
+        m = faulty.recv_match(type="STATUSTEXT", blocking=True, timeout=0.05)
+        if m is not None:
+            texts.append((m.severity, m.text))
+            if "internal error" in m.text and fault_seen_at is None:
+                fault_seen_at = time.monotonic()
+        hb = healthy.recv_match(type="HEARTBEAT", blocking=True, timeout=0.05)
+        if hb is not None and fault_seen_at is not None and time.monotonic() - fault_seen_at > 1.0:
+            healthy_beats_after += 1
+    out, err = proc.communicate(timeout=30)
+    healthy.close()
+    faulty.close()
+    assert proc.returncode == 1, out + err
+    assert "vehicle 52 stopped" in err and "SimulationDiverged" in err and "the other vehicles fly on" in err
+    assert any(sev == M.MAV_SEVERITY_EMERGENCY and "Vehicle stopped" in text for sev, text in texts), texts
+    assert healthy_beats_after >= 3, "vehicle 51 did not fly on after 52's fault"
+    from mavfleet.logs.reader import LogReader
+
+    events = [m.json()["message"] for m in LogReader(tmp_path / "f.mcap").messages(lambda t: t == "/vehicle52/events")]
+    assert any("Vehicle stopped: internal error" in e for e in events)
+
+
+def test_a_log_that_exists_is_never_truncated(tmp_path: Path) -> None:
+    log = tmp_path / "other-fleet.mcap"
+    log.write_bytes(b"another fleet's precious log")
+    done = sitl("--first-instance", "53", "--duration", "1", "--record", str(log))
+    assert done.returncode == 2 and "the file exists" in done.stderr and "--force" in done.stderr
+    assert log.read_bytes() == b"another fleet's precious log"
+
+
+def test_a_port_in_use_fails_fast_and_touches_no_log(tmp_path: Path) -> None:
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 14580 + 54))  # instance 54's own API port
+    log = tmp_path / "new.mcap"
+    try:
+        t0 = time.monotonic()
+        done = sitl("--first-instance", "54", "--duration", "5", "--record", str(log))
+        took = time.monotonic() - t0
+    finally:
+        busy.close()
+    assert done.returncode == 2 and "14634" in done.stderr, done.stderr
+    assert not log.exists()
+    assert took < 20, f"{took:.0f} s to report a port in use"
+
+
+def test_a_full_disk_stops_the_recording_not_the_fleet_and_signals_still_stop_it() -> None:
+    proc = subprocess.Popen([*CLI, "sitl", "--first-instance", "55", "--record", "/dev/full", "--force"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    m = mavutil_connection("udpin:127.0.0.1:14595")
+    try:
+        assert m.wait_heartbeat(timeout=20) is not None
+        time.sleep(3.0)  # the first chunk (1 s of log) fails to write
+        assert m.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None  # flying on
+    finally:
+        m.close()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)  # a signal still stops it
+    assert "recording stopped" in err and "No space left on device" in err, err
+    assert "log written" not in out
+    assert proc.returncode == 1, out + err
+
+
+def test_bad_ports_are_one_line_naming_the_option() -> None:
+    done = sitl("--tcp", "70000", "--duration", "1")
+    assert done.returncode == 2 and "--tcp 70000" in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_ctrl_c_ends_every_command_with_one_line_and_130(tmp_path: Path) -> None:
+    for args, ready in ((["sitl", "--first-instance", "56"], "Ctrl-C stops"), (["run", "paper"], "")):
+        proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(6.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 130, (args, out, err)
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+        assert ready in out
