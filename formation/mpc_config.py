@@ -11,6 +11,11 @@ MODELS = ("holonomic", "unicycle")
 INPUT_PENALTIES = ("absolute", "leader_relative")
 
 
+def is_number(value: object) -> bool:
+    """A finite int or float, and not a bool (TOML's `true` is no number here)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 @dataclass(frozen=True)
 class MpcConfig:
     """Weights, horizon and bounds. Speeds in m/s, accelerations in m/s^2, angles in rad, Ts in s.
@@ -61,19 +66,19 @@ class MpcConfig:
             raise ValueError(f"mpc.horizon = {self.horizon!r}: must be an integer >= 1")
         for name in ("rho_x", "rho_y", "rho_theta", "mu"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            if not (is_number(v) and v >= 0):
                 raise ValueError(f"mpc.{name} = {v!r}: must be a finite number >= 0")
         if self.rho_x + self.rho_y + self.mu <= 0:
             raise ValueError("mpc.rho_x, mpc.rho_y, mpc.mu: cannot all be 0")
         for name in ("ts_s", "v_max_m_s", "a_max_m_s2", "w_max_rad_s", "alpha_max_rad_s2"):
             v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            if not (is_number(v) and v > 0):
                 raise ValueError(f"mpc.{name} = {v!r}: must be a finite number > 0 (a bound with min > max)")
         lag = self.velocity_lag_s
-        if not (isinstance(lag, int | float) and math.isfinite(lag) and lag >= 0):
+        if not (is_number(lag) and lag >= 0):
             raise ValueError(f"mpc.velocity_lag_s = {lag!r}: must be a finite number >= 0 (s)")
         gain = self.bias_gain
-        if not (isinstance(gain, int | float) and math.isfinite(gain) and 0 <= gain <= 1):
+        if not (is_number(gain) and 0 <= gain <= 1):
             raise ValueError(f"mpc.bias_gain = {gain!r}: must be a number in [0, 1]")
         if self.solver not in ("qpoases", "daqp", "osqp"):
             raise ValueError(f"mpc.solver = {self.solver!r}: must be qpoases, daqp or osqp")

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.mpc_config import MpcConfig, is_number
 from mavfleet.formation.reference import Leg, Reference
 from mavfleet.logs.geodesy import GeodeticPoint
 
@@ -45,7 +45,7 @@ class VehicleSpec:
     wind_ned_m_s: tuple[float, float, float] | None = None  # simulated vehicles: this vehicle's wind, else sim's
 
     def __post_init__(self) -> None:
-        if not isinstance(self.id, int) or not 1 <= self.id <= 254:
+        if not isinstance(self.id, int) or isinstance(self.id, bool) or not 1 <= self.id <= 254:
             raise ValueError(f"vehicle.id = {self.id!r}: must be an integer sysid in 1..254")
         if not isinstance(self.leader, int) or self.leader < 0:
             raise ValueError(f"vehicle {self.id}: leader = {self.leader!r}: must be 0 (the reference) or a vehicle id")
@@ -53,13 +53,13 @@ class VehicleSpec:
             raise ValueError(f"vehicle {self.id}: leader = {self.leader}: a vehicle cannot lead itself")
         for name in ("offset_m", "start_ned_m"):
             value = getattr(self, name)
-            if len(value) != 2 or not all(isinstance(c, int | float) and math.isfinite(c) for c in value):
+            if len(value) != 2 or not all(is_number(c) for c in value):
                 raise ValueError(f"vehicle {self.id}: {name} = {value!r}: must be two finite numbers [N, E] in m")
         m = self.mass_scale
-        if not (isinstance(m, int | float) and not isinstance(m, bool) and math.isfinite(m) and m > 0):
+        if not (is_number(m) and m > 0):
             raise ValueError(f"vehicle {self.id}: mass_scale = {m!r}: must be a number > 0")
         w = self.wind_ned_m_s
-        if w is not None and (len(w) != 3 or not all(isinstance(c, int | float) and math.isfinite(c) for c in w)):
+        if w is not None and (len(w) != 3 or not all(is_number(c) for c in w)):
             raise ValueError(f"vehicle {self.id}: wind_ned_m_s = {w!r}: must be three finite numbers [N, E, D] m/s")
 
     @property
@@ -91,13 +91,13 @@ class SimSpec:
         if self.gps not in GPS_PRESETS:
             raise ValueError(f"sim.gps = {self.gps!r}: must be one of {', '.join(GPS_PRESETS)}")
         t = self.turbulence_m_s
-        if not (isinstance(t, int | float) and math.isfinite(t) and 0 <= t <= 30):
+        if not (is_number(t) and 0 <= t <= 30):
             raise ValueError(f"sim.turbulence_m_s = {t!r}: must be a number in [0, 30] m/s")
-        if not isinstance(self.seed, int):
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ValueError(f"sim.seed = {self.seed!r}: must be an integer")
         if self.noise not in ("default", "none"):
             raise ValueError(f"sim.noise = {self.noise!r}: must be 'default' or 'none'")
-        if len(self.wind_ned_m_s) != 3 or not all(math.isfinite(c) for c in self.wind_ned_m_s):
+        if len(self.wind_ned_m_s) != 3 or not all(is_number(c) for c in self.wind_ned_m_s):
             raise ValueError(f"sim.wind_ned_m_s = {self.wind_ned_m_s!r}: must be three finite numbers")
 
 
@@ -116,12 +116,12 @@ class DisturbanceSpec:
         where = f"disturbance (vehicle {self.vehicle})"
         if self.kind not in DISTURBANCE_KINDS:
             raise ValueError(f"{where}: kind = {self.kind!r}: must be one of {', '.join(DISTURBANCE_KINDS)}")
-        if not (isinstance(self.start_s, int | float) and math.isfinite(self.start_s) and self.start_s >= 0):
+        if not (is_number(self.start_s) and self.start_s >= 0):
             raise ValueError(f"{where}: start_s = {self.start_s!r}: must be a number >= 0 (s after arming)")
-        if not (isinstance(self.duration_s, int | float) and math.isfinite(self.duration_s) and self.duration_s > 0):
+        if not (is_number(self.duration_s) and self.duration_s > 0):
             raise ValueError(f"{where}: duration_s = {self.duration_s!r}: must be a number > 0 (s)")
         v = self.vector_ned
-        if len(v) != 3 or not all(isinstance(c, int | float) and math.isfinite(c) for c in v):
+        if len(v) != 3 or not all(is_number(c) for c in v):
             key = "impulse_ned_n_s" if self.kind == "impulse" else "force_ned_n"
             raise ValueError(f"{where}: {key} = {v!r}: must be three finite numbers [N, E, D]")
 
@@ -149,8 +149,11 @@ class Scenario:
     toml_text: str = field(default="", repr=False, compare=False)  # the file as read, for the log's metadata
 
     def __post_init__(self) -> None:
+        t = self.leader_timeout_s
+        if not (is_number(t) and t > 0):
+            raise ValueError(f"daemon.leader_timeout_s = {t!r}: must be a number of seconds > 0")
         g = self.leader_filter_gain
-        if not (math.isfinite(g) and 0 < g <= 1):
+        if not (is_number(g) and 0 < g <= 1):
             raise ValueError(f"daemon.leader_filter_gain = {g!r}: must be in (0, 1] (1: the measurement as it is)")
         ids = {v.id for v in self.vehicles}
         for d in self.disturbances:
@@ -244,7 +247,7 @@ def _unknown(table: dict, known: set[str], where: str) -> None:
 
 
 def _point3(value: Any, key: str) -> tuple[float, float, float]:
-    if not isinstance(value, list) or len(value) != 3 or not all(isinstance(c, int | float) for c in value):
+    if not isinstance(value, list) or len(value) != 3 or not all(is_number(c) for c in value):
         raise ValueError(f"{key} = {value!r}: must be [N, E, D] in m")
     return tuple(float(c) for c in value)  # type: ignore[return-value]
 
@@ -369,7 +372,7 @@ def parse_scenario(
             disturbances=_disturbances(data.get("disturbance", [])),
             overrides=tuple(overrides),
             toml_text=text,
-            **{k: float(v) for k, v in daemon.items()},
+            **daemon,
         )
     except (TypeError, ValueError) as exc:
         raise ScenarioError(f"{source}: {exc}") from None
