@@ -21,7 +21,9 @@ from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 POLL_PERIOD_S = 0.001
 
 
-def open_clients(scenario: Scenario, agents: list[int], urls: list[str] | None) -> dict[int, VehicleClient]:
+def open_clients(
+    scenario: Scenario, agents: list[int], urls: list[str] | None, signing_key: bytes | None = None
+) -> dict[int, VehicleClient]:
     """One client per vehicle flown here; urls (in the order of `agents`) override the scenario's."""
     if urls is not None and len(urls) != len(agents):
         raise FormationError(f"--vehicles gives {len(urls)} URLs for {len(agents)} agents ({agents})")
@@ -30,7 +32,7 @@ def open_clients(scenario: Scenario, agents: list[int], urls: list[str] | None) 
         spec = scenario.vehicle(vid)
         url = urls[k] if urls is not None else spec.connection_url
         try:
-            clients[vid] = VehicleClient(MavutilLink(url), vid, url=url)
+            clients[vid] = VehicleClient(MavutilLink(url), vid, url=url, signing_key=signing_key)
         except OSError as exc:
             raise FormationError(f"vehicle {vid} ({url}): cannot open: {exc}") from None
     return clients
@@ -43,6 +45,7 @@ def run_live(
     plan_port: int = 14900,
     record: Callable[[TickRecord], None] | None = None,
     log: Callable[[str], None] = print,
+    signing_key: bytes | None = None,
 ) -> FormationDaemon:
     """Fly the scenario's agents `agents` (all by default) until they are landed and disarmed."""
     everyone = [v.id for v in scenario.vehicles]
@@ -50,7 +53,7 @@ def run_live(
     for a in agents:
         if a not in everyone:
             raise FormationError(f"--agents: no vehicle {a} in {scenario.source} (ids {everyone})")
-    clients = open_clients(scenario, agents, urls)
+    clients = open_clients(scenario, agents, urls, signing_key)
     bus = LocalPlanBus() if set(agents) == set(everyone) else UdpPlanBus(agents, everyone, base_port=plan_port)
     daemon = FormationDaemon(scenario, clients, bus=bus, log=log, record=record)
     stop = {"signal": None}

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -83,6 +84,14 @@ USED_MESSAGES = frozenset(
 )
 
 
+SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC, the signing spec's epoch
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink 2 signing timestamp: 10 us units since 2015-01-01 (https://mavlink.io/en/guide/message_signing.html)."""
+    return int((time.time() - SIGNING_EPOCH_S) * 1e5)
+
+
 def _unused_single_frame(data: bytes) -> bool:
     """True for a datagram that is exactly one MAVLink 2 frame of a message the client never reads.
 
@@ -132,10 +141,14 @@ class VehicleClient:
     bad_frames: int = 0
     from_others: int = 0  # messages from other systems or components on this link, ignored
     skipped: int = 0  # whole frames of telemetry the daemon does not use, left undecoded
+    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing: sign and check with it
 
     def __post_init__(self) -> None:
         self._mav = M.MAVLink(None, srcSystem=DAEMON_SYSID, srcComponent=DAEMON_COMPID)
         self._mav.robust_parsing = True
+        if self.signing_key is not None:  # as mavutil's setup_signing does
+            s = self._mav.signing
+            s.secret_key, s.sign_outgoing, s.timestamp = self.signing_key, True, signing_timestamp_now()
         self._confirmation: dict[int, int] = {}
 
     # -- reading ---------------------------------------------------------------------------------
@@ -194,6 +207,8 @@ class VehicleClient:
 
     # -- commanding ------------------------------------------------------------------------------
     def _send(self, msg) -> None:
+        if self.signing_key is not None:
+            self._mav.signing.timestamp = max(self._mav.signing.timestamp, signing_timestamp_now())
         self.link.send(msg.pack(self._mav))
 
     def command(self, command: int, *params: float) -> None:

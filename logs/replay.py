@@ -61,6 +61,37 @@ def open_targets(urls: list[str]) -> list:
     return targets
 
 
+SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC: MAVLink 2 signing timestamps count 10 us from it
+
+
+def sign_frames(frames: list[TimedFrame], key: bytes) -> list[TimedFrame]:
+    """The frames re-packed and signed with `key` (32 bytes), as each vehicle would sign them, keeping
+    their sysid, compid and sequence numbers (`logs replay --signing-key`, for a signed ground station)."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from mavfleet.logs.mavlink_frames import Frame
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    signers: dict[tuple[int, int], mavlink.MAVLink] = {}
+    start = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+    out = []
+    for f in frames:
+        msgs = [m for m in parser.parse_buffer(f.frame.data) or [] if m.get_type() != "BAD_DATA"]
+        if not msgs:
+            continue
+        msg = msgs[0]
+        key_ids = (msg.get_srcSystem(), msg.get_srcComponent())
+        mav = signers.get(key_ids)
+        if mav is None:
+            mav = signers[key_ids] = mavlink.MAVLink(None, srcSystem=key_ids[0], srcComponent=key_ids[1])
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, start
+        mav.seq = msg.get_seq()
+        data = bytes(msg.pack(mav))
+        out.append(TimedFrame(f.time_ns, f.sysid, f.link, f.direction, Frame(data, *key_ids, f.frame.msgid)))
+    return out
+
+
 def replay(
     frames: list[TimedFrame],
     targets: list,

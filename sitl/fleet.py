@@ -25,6 +25,7 @@ from pathlib import Path
 
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError
+from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
@@ -61,6 +62,8 @@ class FleetConfig:
     record_metadata: dict[str, str] = field(default_factory=dict)  # more for the log's metadata (the scenario)
     inject_faults: tuple[tuple[int, float], ...] = ()  # (sysid, sim s): that vehicle's physics diverges then
     record_overwrite: bool = False  # --force: an existing log may be overwritten
+    signing_key: bytes | None = None  # --signing-key: MAVLink 2 signing on every vehicle from boot
+    state_dir: str | None = None  # where each instance keeps what persists (the signing key); None: the default
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -154,10 +157,20 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
     return links
 
 
+def state_dir(cfg: FleetConfig, instance: int) -> Path:
+    """An instance's own folder for what persists across restarts, as PX4 SITL's rootfs/<instance>."""
+    base = (
+        Path(cfg.state_dir) if cfg.state_dir else Path(os.environ.get("XDG_STATE_HOME", Path.home() / ".local/state"))
+    )
+    return (base if cfg.state_dir else base / "mavfleet") / f"instance{instance}"
+
+
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
     seed = cfg.seed * 1000 + cfg.sysid(instance)  # as lockstep runs seed vehicle id i: same noise
     sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None)
-    return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), record=record)
+    store = SigningStore(state_dir(cfg, instance) / "mavlink-signing-key.bin")
+    return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), record=record, signing_store=store,
+                          signing_key=cfg.signing_key)  # fmt: skip
 
 
 @dataclass

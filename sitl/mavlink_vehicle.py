@@ -8,6 +8,7 @@ from collections.abc import Callable
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
+from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.sitl.vehicle import SimVehicle
 
 Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, dict) | ("event", ...)
@@ -20,7 +21,13 @@ class MavlinkVehicle:
     """
 
     def __init__(
-        self, vehicle: SimVehicle, sysid: int, links: list[Link], record: Callable[[Record], None] | None = None
+        self,
+        vehicle: SimVehicle,
+        sysid: int,
+        links: list[Link],
+        record: Callable[[Record], None] | None = None,
+        signing_store: SigningStore | None = None,
+        signing_key: bytes | None = None,
     ):
         self.vehicle = vehicle
         self.record = record
@@ -31,6 +38,8 @@ class MavlinkVehicle:
             truth=vehicle.sim.truth,
             on_frame=self._on_frame if record else None,
             on_text=self._on_text if record else None,
+            signing_store=signing_store,
+            signing_key=signing_key,
         )
         self.endpoint.update(vehicle.sim.time_us)
 
@@ -88,6 +97,7 @@ class MavlinkVehicle:
         self.record(("event", self.vehicle.sim.time_us, self.sysid, severity, text))
 
     def close(self) -> None:
+        self.endpoint.signing.close()  # the signing timestamp persists
         for link in self.endpoint.links:
             link.close()
 

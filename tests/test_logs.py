@@ -462,3 +462,24 @@ def test_an_unwritable_output_folder_and_a_port_in_use_are_refused(run_log, tmp_
     finally:
         busy.close()
     assert code == 2 and "port in use" in err, err
+
+
+def test_a_signed_replay_checks_out_with_the_key_and_keeps_ids_and_sequence(run_log) -> None:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from mavfleet.logs.replay import sign_frames
+
+    key = bytes(range(32))
+    frames, _ = recorded_frames(run_log, Selection(start_s=3, end_s=5))
+    signed = sign_frames(frames, key)
+    assert len(signed) == len(frames)
+    plain, checker = mavlink.MAVLink(None), mavlink.MAVLink(None)
+    checker.signing.secret_key = key
+    for a, b in zip(frames, signed, strict=True):
+        (m,) = plain.parse_buffer(a.frame.data)
+        (s,) = checker.parse_buffer(b.frame.data)
+        assert b.frame.data[2] & 1 and s.get_type() == m.get_type()
+        assert (s.get_srcSystem(), s.get_srcComponent(), s.get_seq()) == (m.get_srcSystem(), m.get_srcComponent(),
+                                                                          m.get_seq())  # fmt: skip
+        assert s.get_payload() == m.get_payload()
+    assert checker.signing.goodsig_count == len(frames) and checker.signing.badsig_count == 0

@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 
+from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.daemon import TickRecord
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
@@ -86,6 +87,12 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record every agent tick")
+    ap.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="sign with this 32-byte MAVLink 2 key (32 raw bytes or 64 hex characters), as the vehicles",
+    )
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
 
 
@@ -105,7 +112,9 @@ def formation(args: argparse.Namespace) -> int:
 
     urls = args.vehicles.split(",") if args.vehicles else None
     try:
-        daemon = run_live(scenario, args.agents, urls, args.plan_port, record, log=lambda s: print(s, flush=True))
+        key = read_key_file(args.signing_key) if args.signing_key else None
+        daemon = run_live(scenario, args.agents, urls, args.plan_port, record, log=lambda s: print(s, flush=True),
+                          signing_key=key)  # fmt: skip
     finally:
         if recorder is not None:
             recorder.close()

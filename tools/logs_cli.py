@@ -72,6 +72,11 @@ def replay(args: argparse.Namespace) -> int:
     if args.speed < 0:
         raise ExportError(f"--speed {args.speed:g}: must be >= 0 (0: as fast as possible)")
     frames, report = recorded_frames(args.file, _selection(args), link=args.link)
+    if args.signing_key:
+        from mavfleet.autopilot.mavlink.signing import read_key_file
+        from mavfleet.logs.replay import sign_frames
+
+        frames = sign_frames(frames, read_key_file(args.signing_key))
     status = _warn(report)
     if not frames:
         print(f"mavfleet logs replay: {args.file}: no MAVLink frames in the selection", file=sys.stderr)
@@ -250,6 +255,12 @@ def register(sub) -> None:  # argparse subparsers
     p.add_argument("--speed", type=float, default=1.0, help="times real time; 0: as fast as possible")
     p.add_argument("--loop", action="store_true", help="start again at the end, until Ctrl-C")
     p.add_argument("--link", default=None, help="which recorded link to send (default gcs, else api, else tcp)")
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="sign every frame with this 32-byte MAVLink 2 key, for a ground station that requires it",
+    )
     _selection_arguments(p)
     p.set_defaults(run=replay)
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 
+from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
@@ -34,6 +35,18 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
+    ap.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing from boot with this 32-byte key (32 raw bytes or 64 hex characters)",
+    )
+    ap.add_argument(
+        "--state-dir",
+        default=None,
+        metavar="DIR",
+        help="where each instance keeps what persists, its signing key (default ~/.local/state/mavfleet)",
+    )
     ap.add_argument("--inject-fault", action="append", default=[], type=_fault, metavar="SYSID@T",
                     help="testing aid: make vehicle SYSID's physics diverge at T s of simulation time; the fleet "
                     "must stop that vehicle alone and exit 1")  # fmt: skip
@@ -76,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
         record=args.record,
         record_overwrite=args.force,
         inject_faults=tuple(args.inject_fault),
+        signing_key=read_key_file(args.signing_key) if args.signing_key else None,
+        state_dir=args.state_dir,
         params=params,
     )
     return run_fleet(cfg, args.duration)

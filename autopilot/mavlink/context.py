@@ -37,10 +37,11 @@ class EndpointStats:
     other_target: int = 0  # addressed to another system or component
     refused: int = 0  # commands and setpoints refused
     handler_errors: int = 0  # messages whose handler raised (a bug: answered FAILED where a command)
+    bad_signature: int = 0  # with signing on: unsigned, wrongly signed or replayed frames, dropped
 
     @property
     def dropped(self) -> int:
-        return self.bad_frames + self.mavlink1_frames
+        return self.bad_frames + self.mavlink1_frames + self.bad_signature
 
 
 class VehicleView:

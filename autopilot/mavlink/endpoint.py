@@ -31,6 +31,7 @@ from mavfleet.autopilot.mavlink.mission_store import MissionStore
 from mavfleet.autopilot.mavlink.offboard import OffboardService
 from mavfleet.autopilot.mavlink.param_service import ParamService
 from mavfleet.autopilot.mavlink.ping import PingService
+from mavfleet.autopilot.mavlink.signing import INVALID_SIGNATURE, SigningService, SigningStore, allow_unsigned
 from mavfleet.autopilot.mavlink.telemetry import TelemetryService
 
 log = logging.getLogger(__name__)
@@ -61,7 +62,11 @@ class MavlinkEndpoint:
         rates_hz: dict[int, float] | None = None,
         on_frame: Callable[[str, Link, bytes], None] | None = None,
         on_text: Callable[[int, str], None] | None = None,
+        signing_store: SigningStore | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
+        """`signing_key` (32 bytes) turns MAVLink 2 signing on from boot; `signing_store` keeps the key
+        and timestamp across restarts (a key set by SETUP_SIGNING persists there)."""
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be in [1, 255], got {sysid}")
         self.autopilot = autopilot
@@ -73,6 +78,9 @@ class MavlinkEndpoint:
         self.on_frame = on_frame  # recorder hook: ("in"|"out", link, raw bytes)
         self.on_text = on_text  # recorder hook: every STATUSTEXT (severity, text)
         self._links: list[_LinkState] = []
+        self._signing_key: bytes | None = None
+        self._signing_timestamp = 0
+        self._next_signing_tick_us = 0
         self._statustext_id = 0
         self.strict = strict_handlers()
         self.missions = MissionStore(autopilot.commander)
@@ -80,7 +88,9 @@ class MavlinkEndpoint:
         self.telemetry = TelemetryService(self, mission_service.builders(), rates_hz)
         self.params = ParamService(self, autopilot.params)
         self.commands = CommandService(self, autopilot.commander, self.missions, self.telemetry)
+        self.signing = SigningService(self, signing_store or SigningStore(None), signing_key)
         services = [
+            self.signing,
             self.commands,
             self.params,
             mission_service,
@@ -103,8 +113,26 @@ class MavlinkEndpoint:
         parser = M.MAVLink(None)
         parser.robust_parsing = True
         encoder = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPID_AUTOPILOT)
-        self._links.append(_LinkState(link, parser, encoder))
+        state = _LinkState(link, parser, encoder)
+        self._links.append(state)
+        self._configure_signing(state, len(self._links) - 1)
         self.telemetry.add_link(link)
+
+    def apply_signing(self, key: bytes | None, timestamp: int) -> None:
+        """Sign and check every link with `key` from `timestamp` on (None: signing off)."""
+        self._signing_key, self._signing_timestamp = key, timestamp
+        for i, state in enumerate(self._links):
+            self._configure_signing(state, i)
+
+    def _configure_signing(self, state: _LinkState, link_id: int) -> None:
+        signing = M.MAVLinkSigning()  # one per link, shared by its parser and encoder (pymavlink's own model)
+        if self._signing_key is not None:
+            signing.secret_key = self._signing_key
+            signing.timestamp = self._signing_timestamp
+            signing.link_id = link_id
+            signing.sign_outgoing = True
+            signing.allow_unsigned_callback = allow_unsigned
+        state.parser.signing = state.encoder.signing = signing
 
     @property
     def links(self) -> list[Link]:
@@ -125,6 +153,10 @@ class MavlinkEndpoint:
                 self._receive(state, data)
         for update in self._periodic:
             update()
+        if self._signing_key is not None and time_us >= self._next_signing_tick_us:
+            self._next_signing_tick_us = time_us + 1_000_000
+            for state in self._links:
+                self.signing.keep_time(state.encoder.signing)
 
     @property
     def time_s(self) -> float:
@@ -147,7 +179,10 @@ class MavlinkEndpoint:
             self._discard_partial(state.parser)
         for msg in messages:
             if msg.get_type() == "BAD_DATA":
-                self.stats.bad_frames += 1
+                if getattr(msg, "reason", "") == INVALID_SIGNATURE:
+                    self.stats.bad_signature += 1  # unsigned, wrongly signed or replayed: dropped
+                else:
+                    self.stats.bad_frames += 1
                 continue
             if msg.get_msgbuf()[:1] == b"\xfe":
                 self.stats.mavlink1_frames += 1

@@ -101,7 +101,7 @@ def sys_status(ctx: ServiceContext):
         min(UINT16_MAX, s.dropped),
         min(UINT16_MAX, s.refused),  # errors_count1: commands and setpoints refused
         min(UINT16_MAX, s.handler_errors),  # errors_count2: internal errors handling a message
-        0,
+        min(UINT16_MAX, s.bad_signature),  # errors_count3: frames the signing refused
         0,
     )
 
