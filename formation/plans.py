@@ -25,6 +25,7 @@ COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 FLOATS_PER_MESSAGE = 58
 HEADER = 13
 PLAN_BASE_PORT = 14900
+MAX_PARTS = 16  # a plan of up to 16 x 58 floats: horizons far beyond any the MPC solves in time
 
 READY = 1  # armed, in OFFBOARD, streaming: may start the mission
 FLYING = 2  # the mission runs
@@ -75,6 +76,8 @@ class PlanDecoder:
         try:
             index = int(name[5:])
         except ValueError:
+            index = -1
+        if not 0 <= index < MAX_PARTS:
             self.malformed += 1
             return None
         time_us, parts = self._parts.get(m.array_id, (m.time_usec, {}))
@@ -84,7 +87,12 @@ class PlanDecoder:
         self._parts[m.array_id] = (m.time_usec, parts)
         if 0 not in parts:
             return None
-        n = int(parts[0][HEADER - 1])
+        raw_n = parts[0][HEADER - 1]
+        if not (math.isfinite(raw_n) and 0 <= raw_n <= MAX_PARTS * FLOATS_PER_MESSAGE - HEADER and raw_n % 2 == 0):
+            del self._parts[m.array_id]
+            self.malformed += 1  # a plan length no agent sends: not a plan
+            return None
+        n = int(raw_n)
         needed = -(-(HEADER + n) // FLOATS_PER_MESSAGE)
         if any(i not in parts for i in range(needed)):
             return None
@@ -113,6 +121,8 @@ class _Bus:
         self._parser = mavlink.MAVLink(None)
         self._parser.robust_parsing = True
         self._encoders: dict[int, mavlink.MAVLink] = {}
+        self.bad_frames = 0  # garbage, bad CRC, truncated
+        self.foreign = 0  # DEBUG_FLOAT_ARRAY not from the companion component of the agent it names
 
     def _frames(self, msg: PlanMessage) -> list[bytes]:
         enc = self._encoders.get(msg.agent)
@@ -122,8 +132,19 @@ class _Bus:
 
     def _take(self, data: bytes, now_s: float) -> list[PlanMessage]:
         out = []
-        for m in self._parser.parse_buffer(data) or []:
+        try:
+            messages = self._parser.parse_buffer(data) or []
+        except mavlink.MAVError:
+            self.bad_frames += 1
+            return out
+        for m in messages:
+            if m.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+                continue
             if m.get_msgId() != mavlink.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY:
+                continue
+            if m.get_srcComponent() != COMPANION_COMPID or m.get_srcSystem() != m.array_id:
+                self.foreign += 1  # an agent speaks for itself only
                 continue
             plan = self._decoder.add(m)
             if plan is not None:
@@ -187,7 +208,15 @@ class UdpPlanBus(_Bus):
                 except (BlockingIOError, InterruptedError, ConnectionRefusedError):
                     break
                 out.extend(self._take(data, now_s))
+                self._drop_partial()  # a datagram holds whole frames: what is left is a cut one
         return out
+
+    def _drop_partial(self) -> None:
+        p = self._parser
+        if len(p.buf) > p.buf_index:
+            self.bad_frames += 1
+        p.buf, p.buf_index, p.have_prefix_error = bytearray(), 0, False
+        p.expected_length = mavlink.HEADER_LEN_V1 + 2
 
     def close(self) -> None:
         for s in self._socks:
