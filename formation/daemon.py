@@ -95,6 +95,9 @@ class AgentRunner:
     t0_ms: int | None = None  # vehicle time of mission start (V1's agents only)
     mission_time_s: float = math.nan
     last_leader_time_us: int = -1
+    last_tick_ms: int = -(10**9)  # a follower's last MPC tick, vehicle time
+    coast_due_ms: int | None = None  # a follower's own-clock deadline: no fresh plan by then, tick on the last one
+    coasted: int = 0  # ticks flown on a leader plan that did not come (lost or late)
     started: bool = False
     ticks: int = 0
     solve_failures: int = 0
@@ -262,8 +265,20 @@ class FormationDaemon:
         silent = now_s - self.bus.received_at.get(r.spec.leader, -math.inf) > self.scenario.leader_timeout_s
         if r.started and r.phase == "flying" and (silent or (leader is not None and leader.status & (LOST | HOLDING))):
             self._hold(r, now_s, "lost" if silent or leader.status & LOST else "holding")
-        if fresh:
+        now_ms = r.client.local.time_boot_ms
+        spaced = now_ms >= r.last_tick_ms + self.ts_ms // 2  # never two ticks within half a period
+        if fresh and spaced:
             r.last_leader_time_us = leader.time_us
+            r.last_tick_ms = now_ms
+            r.coast_due_ms = now_ms + self.ts_ms + self.ts_ms // 5
+            self._tick_follower(r, leader, now_s)
+        elif r.phase == "flying" and leader is not None and r.coast_due_ms is not None and now_ms >= r.coast_due_ms:
+            # the leader's plan for this tick was lost (or is late): fly on its latest one, brought to now
+            # along its own predicted moves, rather than skip the tick (ND-MPC's use of the neighbour's plan)
+            r.last_leader_time_us = leader.time_us
+            r.last_tick_ms = now_ms
+            r.coast_due_ms += self.ts_ms
+            r.coasted += 1
             self._tick_follower(r, leader, now_s)
         if r.phase != "flying" and r.client.local.time_boot_ms >= r.next_tick_ms:  # before, holding, landing
             r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import random
 import socket
 from dataclasses import dataclass, field
 
@@ -159,10 +160,25 @@ class _Bus:
 
 
 class LocalPlanBus(_Bus):
-    """Agents in one process: publish() delivers at once, through the encoded bytes."""
+    """Agents in one process: publish() delivers at once, through the encoded bytes.
+
+    With `loss` > 0 each frame is lost with that probability (seeded), as over a lossy radio.
+    """
+
+    def __init__(self, loss: float = 0.0, seed: int = 0) -> None:
+        super().__init__()
+        self.loss = loss
+        self._rng = random.Random(seed)
+        self.lost = 0
 
     def publish(self, msg: PlanMessage, now_s: float) -> list[PlanMessage]:
-        return [p for frame in self._frames(msg) for p in self._take(frame, now_s)]
+        out = []
+        for frame in self._frames(msg):
+            if self.loss and self._rng.random() < self.loss:
+                self.lost += 1
+                continue
+            out.extend(self._take(frame, now_s))
+        return out
 
     def poll(self, now_s: float) -> list[PlanMessage]:
         return []

@@ -86,8 +86,15 @@ class SimSpec:
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     turbulence_m_s: float = 0.0
     gps: str = "default"
+    link_loss: float = 0.0  # each link (setpoints, telemetry) and the plan exchange: probability a frame is lost
+    link_latency_ms: float = 0.0  # each vehicle link, both ways
+    link_jitter_ms: float = 0.0  # extra delay, uniform in [0, jitter]
 
     def __post_init__(self) -> None:
+        for name, high in (("link_loss", 0.99), ("link_latency_ms", 10_000.0), ("link_jitter_ms", 10_000.0)):
+            v = getattr(self, name)
+            if not (is_number(v) and 0 <= v <= high):
+                raise ValueError(f"sim.{name} = {v!r}: must be a number in [0, {high:g}]")
         if self.gps not in GPS_PRESETS:
             raise ValueError(f"sim.gps = {self.gps!r}: must be one of {', '.join(GPS_PRESETS)}")
         t = self.turbulence_m_s

@@ -29,6 +29,7 @@ from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
+from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.sitl.vehicle_setup import VehicleSetup
@@ -64,6 +65,7 @@ class FleetConfig:
     record_overwrite: bool = False  # --force: an existing log may be overwritten
     signing_key: bytes | None = None  # --signing-key: MAVLink 2 signing on every vehicle from boot
     state_dir: str | None = None  # where each instance keeps what persists (the signing key); None: the default
+    link_faults: LinkFaults | None = None  # --link-loss/-latency-ms/-jitter-ms: frames lost and delayed, seeded
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -169,8 +171,16 @@ def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicl
     seed = cfg.seed * 1000 + cfg.sysid(instance)  # as lockstep runs seed vehicle id i: same noise
     sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None)
     store = SigningStore(state_dir(cfg, instance) / "mavlink-signing-key.bin")
-    return MavlinkVehicle(sim, cfg.sysid(instance), open_links(cfg, instance), record=record, signing_store=store,
+    links = open_links(cfg, instance)
+    if cfg.link_faults is not None and cfg.link_faults.active:
+        links = [ImpairedLink(link, cfg.link_faults, seed + 7919 * (k + 1), _sim_clock(sim))
+                 for k, link in enumerate(links)]  # fmt: skip
+    return MavlinkVehicle(sim, cfg.sysid(instance), links, record=record, signing_store=store,
                           signing_key=cfg.signing_key)  # fmt: skip
+
+
+def _sim_clock(sim):
+    return lambda: sim.sim.time_us
 
 
 @dataclass

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from mavfleet.autopilot.mavlink import Link, MemoryLink
 from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record
 from mavfleet.sitl.quadrotor import TruthState
 from mavfleet.sitl.vehicle import SimVehicle
@@ -58,6 +59,13 @@ class StreamTap(Link):
         self.link.close()
 
 
+LINK_SEED_OFFSET = 7919  # a link's loss draws from its own generator, not the vehicle's noise
+
+
+def _clock(sim: SimVehicle) -> Callable[[], int]:
+    return lambda: sim.sim.time_us
+
+
 class LockstepFleet:
     """Vehicles (physics + autopilot + endpoint) on in-memory links, stepped together on simulation time.
 
@@ -65,7 +73,13 @@ class LockstepFleet:
     (see mavfleet.sitl.mavlink_vehicle.write_record for an MCAP recorder).
     """
 
-    def __init__(self, vehicles: list[LockstepVehicle], record: Callable[[Record], None] | None = None) -> None:
+    def __init__(
+        self,
+        vehicles: list[LockstepVehicle],
+        record: Callable[[Record], None] | None = None,
+        link_faults: LinkFaults | None = None,
+    ) -> None:
+        """`link_faults` loses and delays the frames of every vehicle's link, seeded by its noise seed."""
         if not vehicles:
             raise ValueError("a lockstep fleet needs at least one vehicle")
         self._digest = hashlib.sha256()
@@ -74,7 +88,10 @@ class LockstepFleet:
         for spec in vehicles:
             sim = spec.setup.build(spec.home, spec.seed)
             vehicle_end, peer_end = MemoryLink.pair("api", "daemon")
-            self.vehicles.append(MavlinkVehicle(sim, spec.sysid, [vehicle_end], record=record))
+            link: Link = vehicle_end
+            if link_faults is not None and link_faults.active:
+                link = ImpairedLink(vehicle_end, link_faults, spec.seed + LINK_SEED_OFFSET, _clock(sim))
+            self.vehicles.append(MavlinkVehicle(sim, spec.sysid, [link], record=record))
             self._peers[spec.sysid] = StreamTap(peer_end, self._digest)
         self._by_sysid = {v.sysid: v for v in self.vehicles}
 

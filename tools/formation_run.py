@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from mavfleet.formation.daemon import FormationDaemon, TickRecord
+from mavfleet.formation.plans import LocalPlanBus
 from mavfleet.formation.scenario import Scenario
 from mavfleet.formation.scene import FormationScene
 from mavfleet.formation.vehicle_client import VehicleClient
@@ -38,8 +39,9 @@ from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
-from mavfleet.tools.scenario_world import vehicle_seed, vehicle_setup
+from mavfleet.tools.scenario_world import link_faults, vehicle_seed, vehicle_setup
 
+PLAN_SEED = 999  # the plan exchange's loss draws from its own generator
 SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
 END_MARGIN_S = 60.0  # the run fails if the vehicles are not down this long after the mission
 
@@ -90,7 +92,7 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> Lockst
         )
         for v in scenario.vehicles
     ]
-    return LockstepFleet(specs, record)
+    return LockstepFleet(specs, record, link_faults(scenario))
 
 
 def run_lockstep(
@@ -123,7 +125,8 @@ def run_lockstep(
         if recorder is not None:
             record_tick(recorder, scene, t)
 
-    daemon = FormationDaemon(scenario, clients, log=say, record=on_tick)
+    bus = LocalPlanBus(scenario.sim.link_loss, scenario.sim.seed * 1000 + PLAN_SEED)
+    daemon = FormationDaemon(scenario, clients, bus=bus, log=say, record=on_tick)
     frame = LocalTangentPlane(scenario.origin)
     root = next(r for r in daemon.runners if r.spec.leader == 0)
     t_us: list[int] = []

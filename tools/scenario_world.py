@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from mavfleet.formation.scenario import Scenario, VehicleSpec
 from mavfleet.sitl.disturbance import Disturbance
+from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.sitl.wind import WindConfig
@@ -26,3 +27,9 @@ def vehicle_setup(scenario: Scenario, vehicle: VehicleSpec) -> VehicleSetup:
 def vehicle_seed(scenario: Scenario, vehicle: VehicleSpec) -> int:
     """Vehicle i's noise seed, seed * 1000 + i, in lockstep and live alike."""
     return scenario.sim.seed * 1000 + vehicle.id
+
+
+def link_faults(scenario: Scenario) -> LinkFaults:
+    """The scenario's link loss and delay (sim.link_*), for lockstep and live fleets alike."""
+    s = scenario.sim
+    return LinkFaults(s.link_loss, s.link_latency_ms, s.link_jitter_ms)

@@ -12,8 +12,9 @@ from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
+from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
-from mavfleet.tools.scenario_world import vehicle_setup
+from mavfleet.tools.scenario_world import link_faults, vehicle_setup
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -47,6 +48,15 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="where each instance keeps what persists, its signing key (default ~/.local/state/mavfleet)",
     )
+    ap.add_argument(
+        "--link-loss",
+        type=float,
+        default=None,
+        metavar="P",
+        help="lose each frame with probability P, both ways (seeded; default 0, or the scenario's)",
+    )
+    ap.add_argument("--link-latency-ms", type=float, default=None, metavar="MS", help="delay every frame, both ways")
+    ap.add_argument("--link-jitter-ms", type=float, default=None, metavar="MS", help="and by up to this much more")
     ap.add_argument("--inject-fault", action="append", default=[], type=_fault, metavar="SYSID@T",
                     help="testing aid: make vehicle SYSID's physics diverge at T s of simulation time; the fleet "
                     "must stop that vehicle alone and exit 1")  # fmt: skip
@@ -73,11 +83,13 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
         params[name] = float(value)
     placed = {"count": args.count, "home": args.home, "seed": args.seed or 0}
+    faults = LinkFaults()
     if args.scenario:
         scenario = load_scenario(args.scenario)
         placed = scenario_fleet(scenario)
         placed["seed"] = placed["seed"] if args.seed is None else args.seed
         placed["record_metadata"] = scenario_metadata(scenario)
+        faults = link_faults(scenario)
     cfg = FleetConfig(
         **placed,
         airframe=args.airframe,
@@ -91,6 +103,11 @@ def run(args: argparse.Namespace) -> int:
         inject_faults=tuple(args.inject_fault),
         signing_key=read_key_file(args.signing_key) if args.signing_key else None,
         state_dir=args.state_dir,
+        link_faults=LinkFaults(
+            faults.loss if args.link_loss is None else args.link_loss,
+            faults.latency_ms if args.link_latency_ms is None else args.link_latency_ms,
+            faults.jitter_ms if args.link_jitter_ms is None else args.link_jitter_ms,
+        ),
         params=params,
     )
     return run_fleet(cfg, args.duration)

@@ -45,7 +45,7 @@ class FuzzResult:
     wall_s: float
     worst_gap_s: float = 0.0
     drift_m: float = 0.0
-    dropped: int = 0  # as SYS_STATUS errors_comm last said
+    dropped: int = 0  # the endpoint's count (SYS_STATUS errors_comm carries it, capped at 65535)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -114,8 +114,8 @@ def fuzz_vehicle_port(port: str, frames: int, seed: int = 1, instance: int | Non
         wall = time.perf_counter() - t0
         gaps = np.diff(beats) if len(beats) > 1 else np.asarray([math.inf])
         result = FuzzResult(port, sent, wall, float(gaps.max()), worst_drift)
-        result.dropped = status[-1].errors_comm if status else 0
-        if not status or result.dropped == 0:
+        result.dropped = v.endpoint.stats.dropped
+        if not status or status[-1].errors_comm == 0:  # SYS_STATUS says so too (its uint16 caps at 65535)
             result.notes.append("SYS_STATUS reported no dropped frames")
         return result
     finally:
