@@ -87,8 +87,16 @@ class MissionService:
             "MISSION_REQUEST": self._send_item,
             "MISSION_CLEAR_ALL": self._clear_all,
             "MISSION_SET_CURRENT": lambda link, msg: self._set_current(link, msg.seq),
-            "MISSION_ACK": lambda link, msg: None,  # end of a download: nothing to do
+            "MISSION_ACK": self._client_ack,
         }
+
+    def _client_ack(self, link: Link, msg) -> None:
+        """The end of a download (nothing to do), or the client cancelling its upload: the upload ends and
+        the old plan stays (https://mavlink.io/en/services/mission.html, "Canceling Operations")."""
+        up = self._upload
+        if (up is not None and up.link is link and msg.mission_type == up.mission_type
+                and (msg.get_srcSystem(), msg.get_srcComponent()) == (up.sysid, up.compid)):  # fmt: skip
+            self._upload = None
 
     def builders(self) -> dict[int, Builder]:
         """Telemetry this service owns: MISSION_CURRENT (also sent on every change)."""
