@@ -39,6 +39,7 @@ TELEMETRY_TIMEOUT_S = 1.0
 RETRY_S = 1.0
 SETUP_TIMEOUT_S = 30.0
 LANDING_TIMEOUT_S = 300.0  # from any height the fleet flies at
+STREAMS_REFRESH_S = 5.0  # the stream rates are asked for again this often (idempotent)
 STREAMS_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
@@ -95,6 +96,9 @@ class AgentRunner:
     t0_ms: int | None = None  # vehicle time of mission start (V1's agents only)
     mission_time_s: float = math.nan
     last_leader_time_us: int = -1
+    streams_requested_s: float = -math.inf
+    last_reengage_s: float = -math.inf  # when OFFBOARD was last asked for again after the vehicle left it
+    reengaged: int = 0
     last_tick_ms: int = -(10**9)  # a follower's last MPC tick, vehicle time
     coast_due_ms: int | None = None  # a follower's own-clock deadline: no fresh plan by then, tick on the last one
     coasted: int = 0  # ticks flown on a leader plan that did not come (lost or late)
@@ -187,9 +191,7 @@ class FormationDaemon:
         if r.phase == "connecting":
             if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
                 r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
-                for msg_id, hz in STREAMS_HZ.items():
-                    if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or self.scenario.mpc.model == "unicycle":
-                        c.set_message_interval(msg_id, hz)  # heading matters to the unicycle model only
+                self._request_streams(r, now_s)
                 self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
                          f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
                 r.next_tick_ms = c.local.time_boot_ms
@@ -201,6 +203,8 @@ class FormationDaemon:
             return
         if r.phase in ("done", "lost"):
             return
+        if now_s - r.streams_requested_s >= STREAMS_REFRESH_S:
+            self._request_streams(r, now_s)  # again: a request lost on the link would leave the rate low
         if now_s - c.telemetry_at_s > TELEMETRY_TIMEOUT_S:
             self.log(f"vehicle {r.spec.id} ({c.url}): lost, no telemetry for {TELEMETRY_TIMEOUT_S:.0f} s; "
                      f"its followers hold position")  # fmt: skip
@@ -219,6 +223,15 @@ class FormationDaemon:
                 self._enter(r, "ready", now_s)
             elif self._retry_due(r, now_s):
                 c.arm()
+        elif r.phase in ("ready", "flying", "holding") and c.armed and not c.offboard:
+            # the vehicle left OFFBOARD (its failsafe: the setpoint stream paused over a lossy link, or a
+            # pilot switched): the setpoints still stream, so ask for OFFBOARD again, as a MAVSDK client would
+            if now_s - r.last_reengage_s >= RETRY_S:
+                if r.last_reengage_s == -math.inf or now_s - r.last_reengage_s > 5.0:
+                    self.log(f"vehicle {r.spec.id}: left OFFBOARD (mode {c.custom_mode:#x}), asking for it again")
+                r.last_reengage_s = now_s
+                r.reengaged += 1
+                c.set_offboard()
         elif r.phase == "landing":
             if not c.armed:
                 self.log(f"vehicle {r.spec.id}: landed and disarmed")
@@ -229,6 +242,12 @@ class FormationDaemon:
                 if ack is not None:  # refused (DENIED, TEMPORARILY_REJECTED...): say so, and ask again
                     self.log(f"vehicle {r.spec.id}: NAV_LAND refused (result {ack.result}), asking again")
                 c.land()
+
+    def _request_streams(self, r: AgentRunner, now_s: float) -> None:
+        r.streams_requested_s = now_s
+        for msg_id, hz in STREAMS_HZ.items():
+            if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or self.scenario.mpc.model == "unicycle":
+                r.client.set_message_interval(msg_id, hz)  # heading matters to the unicycle model only
 
     def _check_connecting(self, r: AgentRunner, now_s: float) -> None:
         """No heartbeat within 10 s is an error; a vehicle that answers may take a minute to get its GPS origin."""
