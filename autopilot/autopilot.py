@@ -36,6 +36,10 @@ class AutopilotFault(RuntimeError):
     """The flight software met a state it cannot fly with (non-finite estimate)."""
 
 
+DESCEND_SP_M_S = 0.1  # a velocity setpoint this far down (m/s, NED) asks for a descent
+DESCEND_SP_BELOW_M = 0.3  # a position setpoint this far below the vehicle (m) asks for one too
+
+
 @dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
 class ControlStatus:
     """The cascade's last setpoints, for logs and analysis."""
@@ -69,6 +73,7 @@ class Autopilot:
         self.rate_control = RateController(p, geometry.inertia_kg_m2)
         self.mixer = Mixer(geometry)
         self.land_detector = LandDetector(geometry.hover_thrust)
+        self._descending = False  # the last setpoint asked the vehicle down
         self.estimate: Estimate | None = None
         self.last_gps: GpsSample | None = None
         self.last_baro: BaroSample | None = None
@@ -102,6 +107,7 @@ class Autopilot:
             self.last_baro = frame.baro
         if frame.battery is not None:
             self.last_battery = frame.battery
+            self.commander.observe_battery(frame.battery.remaining)
         p, v, q = est.position_ned_m, est.velocity_ned_m_s, est.quaternion
         if not math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + q[0] + q[1] + q[2] + q[3]):
             raise AutopilotFault(f"t={est.time_us / 1e6:.3f} s: estimate became non-finite: {est}")
@@ -111,7 +117,8 @@ class Autopilot:
             self._outer_loop(est)
         self._tick += 1
         if not cmd.armed:
-            return self._output(None, (0.0, 0.0, 0.0), 0.0, [0.0] * len(self.geometry.rotors))
+            test = cmd.motor_test_command(len(self.geometry.rotors))
+            return self._output(None, (0.0, 0.0, 0.0), 0.0, test or [0.0] * len(self.geometry.rotors))
         if self._idle_on_ground():
             self._reset_integrators()
             idle = self.params["MOT_SPIN_IDLE"]
@@ -135,7 +142,8 @@ class Autopilot:
         cmd = self.commander
         dt = self._outer_every * self._dt
         task = cmd.task
-        descending = task is not None and task.landing
+        descending = (task is not None and task.landing) or self._asked_down(est)
+        self._descending = descending
         self.land_detector.update(est, self.status.thrust, cmd.armed, descending, dt)
         cmd.observe(est, self.land_detector.landed)
         task = cmd.task
@@ -153,12 +161,24 @@ class Autopilot:
         elif not isinstance(sp, AttitudeSetpoint | RateSetpoint | RotorSetpoint):
             self._att_sp = None
 
+    def _asked_down(self, est: Estimate) -> bool:
+        """The last setpoint asks the vehicle down (or holds it at no more than hover thrust): in any mode,
+        as PX4's land detector looks at the setpoint, not at the flight task (MulticopterLandDetector)."""
+        traj = self._traj_sp
+        if traj is not None:
+            vz, z = traj.velocity_ned_m_s[2], traj.position_ned_m[2]
+            if math.isfinite(vz) and vz > DESCEND_SP_M_S:
+                return True
+            return math.isfinite(z) and z > est.position_ned_m[2] + DESCEND_SP_BELOW_M
+        sp = self.commander.offboard_setpoint if self.commander.mode is FlightMode.OFFBOARD else None
+        return isinstance(sp, AttitudeSetpoint | RateSetpoint) and sp.thrust < self.geometry.hover_thrust
+
     def _idle_on_ground(self) -> bool:
         cmd = self.commander
         if not self.land_detector.landed:
             return False
         flying_modes = (FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD)
-        return cmd.mode not in flying_modes or (cmd.task is not None and cmd.task.landing)
+        return cmd.mode not in flying_modes or (cmd.task is not None and cmd.task.landing) or self._descending
 
     def _reset_integrators(self) -> None:
         self.rate_control.reset()

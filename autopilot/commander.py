@@ -12,7 +12,8 @@ from collections import deque
 from mavfleet.autopilot import navigator as nav
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
-from mavfleet.autopilot.mathutil import NAN, Vec3, yaw_from_quat
+from mavfleet.autopilot.failure_injection import INJECTABLE
+from mavfleet.autopilot.mathutil import NAN, Vec3, euler_from_quat, yaw_from_quat
 from mavfleet.autopilot.mission import MissionItem
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.params import ParameterStore
@@ -29,6 +30,8 @@ class Commander:
         self.mode = FlightMode.AUTO_LOITER
         self.task: nav.Task | None = None
         self.home: Vec3 | None = None  # local NED, set at arming
+        self.motor_test_state: tuple[int, float, float] | None = None  # rotor, throttle 0..1, until (s)
+        self.injected_failures: dict[int, tuple[int, int]] = {}  # FAILURE_UNIT -> (FAILURE_TYPE, instance)
         self.mission: list[MissionItem] = []
         self.mission_task: nav.MissionTask | None = None
         self.offboard_setpoint: OffboardSetpoint | None = None
@@ -44,6 +47,9 @@ class Commander:
         self._flew = False
         self._takeoff_alt = NAN
         self._mission_start = 0
+        self._position_lost = False
+        self._tilt_since_s: float | None = None
+        self.battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency: each announced once
 
     # -- inputs from the autopilot each tick ------------------------------------------------
     def observe(self, est: Estimate, landed: bool) -> None:
@@ -65,6 +71,8 @@ class Commander:
                 self._disarm("Disarmed by landing" if self._flew else "Disarmed: no takeoff after arming")
         if self.armed and self.mode is FlightMode.AUTO_TAKEOFF and self.task is not None and self.task.done:
             self._switch(FlightMode.AUTO_LOITER, "takeoff complete")
+        self._check_position(est, landed)
+        self._check_attitude(est, landed, t)
         offboard_lost = t - self.offboard_time_s > self.params["COM_OF_LOSS_T"]
         if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
             self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
@@ -166,6 +174,105 @@ class Commander:
             )
         self._takeoff_alt = altitude_m
         self._switch(FlightMode.AUTO_TAKEOFF, f"to {altitude_m:g} m")
+        return ACCEPTED
+
+    def _check_position(self, est: Estimate, landed: bool) -> None:
+        """No local position in the air: descend level (PX4's Descend), said once; back when it returns."""
+        if est.position_valid or not self.armed or landed:
+            if self._position_lost and est.position_valid:
+                self._position_lost = False
+                self._event(Severity.NOTICE, "Local position regained")
+            return
+        if not self._position_lost:
+            self._position_lost = True
+            self._event(Severity.CRITICAL, "Failsafe: no local position, descending")
+            self.failsafe = "position loss"
+            if self.mode is not FlightMode.AUTO_LAND:
+                self._switch(FlightMode.AUTO_LAND, "position loss")
+
+    def _check_attitude(self, est: Estimate, landed: bool, t: float) -> None:
+        """PX4's failure detector: roll or pitch beyond FD_FAIL_R/P for FD_FAIL_*_TTRI stops the motors."""
+        if not self.armed or landed:
+            self._tilt_since_s = None
+            return
+        roll, pitch, _ = euler_from_quat(est.quaternion)
+        p = self.params
+        over_r, over_p = abs(math.degrees(roll)) > p["FD_FAIL_R"], abs(math.degrees(pitch)) > p["FD_FAIL_P"]
+        if not (over_r or over_p):
+            self._tilt_since_s = None
+            return
+        if self._tilt_since_s is None:
+            self._tilt_since_s = t
+        if t - self._tilt_since_s >= min(
+            p["FD_FAIL_R_TTRI"] if over_r else 99.0, p["FD_FAIL_P_TTRI"] if over_p else 99.0
+        ):
+            self._event(Severity.EMERGENCY, "Critical failure detected: attitude failure, motors stopped")
+            self._disarm("Disarmed by the failure detector")
+
+    def observe_battery(self, remaining: float) -> None:
+        """Low, critical and emergency battery (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR), each announced
+        once with PX4's words; at critical COM_LOW_BAT_ACT acts (0 warn, 2 land, 3 return, then land)."""
+        p = self.params
+        level = 3 if remaining <= p["BAT_EMERGEN_THR"] else 2 if remaining <= p["BAT_CRIT_THR"] else (
+            1 if remaining <= p["BAT_LOW_THR"] else 0)  # fmt: skip
+        if level <= self.battery_level:
+            return
+        self.battery_level = level
+        action = int(p["COM_LOW_BAT_ACT"])
+        flying = self.armed and not self._landed
+        if level == 1:
+            self._event(Severity.WARNING, "Low battery level! Return advised")
+        elif level == 2:
+            self._event(Severity.CRITICAL, "Critical battery level!" + {2: " Landing", 3: " Returning"}.get(action, ""))
+            if flying and action == 2:
+                self._failsafe_mode(FlightMode.AUTO_LAND, "battery critical")
+            elif flying and action == 3:
+                self._failsafe_mode(FlightMode.AUTO_RTL, "battery critical")
+        else:
+            self._event(Severity.EMERGENCY, "Emergency battery level! Landing immediately")
+            if flying and action in (2, 3):
+                self._failsafe_mode(FlightMode.AUTO_LAND, "battery emergency")
+
+    def _failsafe_mode(self, mode: FlightMode, why: str) -> None:
+        self.failsafe = why
+        if self.mode is not mode:
+            self._switch(mode, why)
+
+    def inject_failure(self, unit: int, kind: int, instance: int) -> Reply:
+        """MAV_CMD_INJECT_FAILURE, as PX4: refused unless SYS_FAILURE_EN = 1; FAILURE_TYPE_OK clears it."""
+        if int(self.params["SYS_FAILURE_EN"]) != 1:
+            return self._refuse(CommandResult.DENIED, "Failure injection denied: SYS_FAILURE_EN is 0")
+        if unit not in INJECTABLE or kind not in INJECTABLE[unit]:
+            return self._refuse(CommandResult.UNSUPPORTED, f"Failure injection: unit {unit} type {kind} not simulated")
+        if kind == 0:
+            self.injected_failures.pop(unit, None)
+            self._event(Severity.INFO, f"Failure injection: unit {unit} back to normal")
+        else:
+            self.injected_failures[unit] = (kind, instance)
+            self._event(Severity.WARNING, f"Failure injected: unit {unit} type {kind} instance {instance}")
+        return ACCEPTED
+
+    def motor_test(self, index: int, throttle: float, duration_s: float) -> Reply:
+        """Spin rotor `index` (0-based) at `throttle` (0..1) for duration_s, disarmed only (DO_MOTOR_TEST)."""
+        if self.armed:
+            return self._refuse(CommandResult.DENIED, "Motor test denied: armed")
+        self.motor_test_state = (index, throttle, self.time_s + duration_s)
+        return ACCEPTED
+
+    def motor_test_command(self, rotors: int) -> list[float] | None:
+        """The rotor commands of a motor test under way, else None."""
+        state = self.motor_test_state
+        if state is None or self.armed or self.time_s >= state[2]:
+            self.motor_test_state = None
+            return None
+        out = [0.0] * rotors
+        out[state[0]] = state[1]
+        return out
+
+    def set_home(self, home_ned_m: Vec3) -> Reply:
+        """Home (local NED m) for RTL and the relative altitudes, as DO_SET_HOME sets it."""
+        self.home = tuple(home_ned_m)  # type: ignore[assignment]
+        self._event(Severity.INFO, "Home position set")
         return ACCEPTED
 
     def set_mission(self, items: list[MissionItem]) -> Reply:

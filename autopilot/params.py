@@ -126,6 +126,16 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
     _f("COM_OF_LAND_T", 5.0, 0.0, 120.0, "s", "after an offboard loss, hold this long, then land"),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
+    # failure injection and detection, battery failsafe (PX4's names and meanings)
+    _i("SYS_FAILURE_EN", 0, 0, 1, "", "1: MAV_CMD_INJECT_FAILURE is accepted (simulation only)"),
+    _f("FD_FAIL_R", 60.0, 10.0, 180.0, "deg", "roll beyond which the failure detector stops the motors"),
+    _f("FD_FAIL_P", 60.0, 10.0, 180.0, "deg", "pitch beyond which the failure detector stops the motors"),
+    _f("FD_FAIL_R_TTRI", 0.3, 0.02, 5.0, "s", "how long the roll limit must be exceeded"),
+    _f("FD_FAIL_P_TTRI", 0.3, 0.02, 5.0, "s", "how long the pitch limit must be exceeded"),
+    _f("BAT_LOW_THR", 0.15, 0.12, 0.5, "norm", "remaining charge at which the battery is low (warning)"),
+    _f("BAT_CRIT_THR", 0.07, 0.05, 0.5, "norm", "remaining charge at which the battery is critical"),
+    _i("COM_LOW_BAT_ACT", 0, 0, 3, "", "at critical: 0 warning, 2 land, 3 return at critical and land at emergency"),
+    _f("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "norm", "remaining charge at which the battery is an emergency"),
 )
 
 _BY_NAME = {p.name: p for p in PARAMS}

@@ -41,6 +41,7 @@ from mavfleet.autopilot.mathutil import NAN, Vec3
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, load_airframe
 from mavfleet.sitl.disturbance import Disturbance, force_at
+from mavfleet.sitl.failures import FailureModel
 from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim, TruthState
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
@@ -142,6 +143,7 @@ class SimVehicle:
         self._commands: list[float] = [0.0] * len(self.airframe.rotors)
         self._truth_frame = LocalTangentPlane(home)
         self._boot_down_m = self.sim.truth().position_ned_m[2]
+        self._failures = FailureModel()
         self._origin_frame: LocalTangentPlane | None = self._truth_frame if estimator == "truth" else None
         self.trace = Trace() if trace else None
         self._tick = 0
@@ -150,9 +152,10 @@ class SimVehicle:
     # -- stepping ----------------------------------------------------------------------------
     def tick(self) -> TruthState:
         """One control period: sensors -> autopilot -> physics."""
-        frame = self.sim.sensors()
+        failures = self.autopilot.commander.injected_failures
+        frame = self._failures.sensors(self.sim.sensors(), failures)
         given = estimate_from_truth(self.sim.truth()) if self._use_truth else None
-        self._commands = self.autopilot.update(frame, given)
+        self._commands = self._failures.motors(self.autopilot.update(frame, given), failures)
         if self.disturbances:
             self._disturb()
         truth = self.sim.step_n(self._commands, self._steps_per_tick)

@@ -74,6 +74,8 @@ class PositionController:
             d = (vel[i] - prev[i]) / dt if dt > 0 else 0.0
             acc[i] = self.kv[i] * (vsp[i] - vel[i]) + self.integral[i] - self.kd[i] * d + (0.0 if ff != ff else ff)
 
+        if not est.position_valid:  # no horizontal aiding: fly level (PX4's Descend), never chase a drift
+            acc[0] = acc[1] = 0.0
         a_xy = math.hypot(acc[0], acc[1])
         limited_xy = a_xy > self.acc_max_xy
         if limited_xy:
@@ -87,7 +89,7 @@ class PositionController:
             err = vsp[i] - vel[i]
             if (saturated_xy and i < 2) or (saturated_z and i == 2 and err * self.integral[i] > 0):
                 continue
-            if i < 2 and abs(err) > XY_INTEGRATION_BAND_M_S:
+            if i < 2 and (abs(err) > XY_INTEGRATION_BAND_M_S or not est.position_valid):
                 continue
             self.integral[i] += self.ki[i] * err * dt
         self.integral[2] = max(-GRAVITY, min(GRAVITY, self.integral[2]))

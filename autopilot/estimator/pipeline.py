@@ -13,6 +13,7 @@ GRAVITY = 9.80665
 # rate (1/s) at which a horizontal accelerometer bias seen by the position filter is
 # handed to the attitude filter as tilt error (the two are indistinguishable in hover)
 TILT_FROM_BIAS_GAIN = 0.5
+GPS_TIMEOUT_US = 5_000_000  # PX4's EKF2_NOAID_TOUT: dead reckoning this long, then the position is invalid
 
 
 class Estimator:
@@ -26,6 +27,13 @@ class Estimator:
         self._last_imu_us: int | None = None
         self._last_baro_us: int | None = None
         self._last_gps_us: int | None = None
+        self._last_fused_gps_us: int | None = None
+
+    @property
+    def gps_lost(self) -> bool:
+        """No GPS fix fused (none came, or the gate rejected them) for GPS_TIMEOUT_US."""
+        t = self._last_fused_gps_us
+        return t is not None and self._last_imu_us is not None and self._last_imu_us - t > GPS_TIMEOUT_US
 
     def update(self, frame: SensorFrame) -> Estimate:
         imu = frame.imu
@@ -43,9 +51,13 @@ class Estimator:
             self._last_baro_us = frame.baro.time_us
         if frame.gps is not None:
             gps_dt = _interval_s(self._last_gps_us, frame.gps.time_us, 0.1)
-            pos.fuse_gps(frame.gps, gps_dt)
+            if self.gps_lost:  # back after a loss: take the fix as it is (EKF2 resets to GPS), then fuse on
+                pos.reset_horizontal(frame.gps)
+            fused = pos.fuse_gps(frame.gps, gps_dt)
             self._last_gps_us = frame.gps.time_us
-            if pos.valid:  # the bias only changes when GPS or baro correct it
+            if fused:
+                self._last_fused_gps_us = frame.gps.time_us
+            if pos.valid and fused:  # the bias only changes when GPS or baro correct it
                 self._tilt_from_bias(gps_dt)
         p, v = pos.p, pos.v
         return Estimate(
@@ -55,7 +67,7 @@ class Estimator:
             att.q,
             att.rates,
             att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
-            pos.valid,
+            pos.valid and not self.gps_lost,
         )
 
     def _tilt_from_bias(self, dt: float) -> None:

@@ -8,6 +8,7 @@ at that time and applied now, as PX4's EKF2 does with its delayed horizon.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
@@ -16,6 +17,10 @@ from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
 GRAVITY = 9.80665
 ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin
+
+
+GPS_GATE_SIGMAS = 5.0  # PX4's EKF2_GPS_P_GATE: a fix this many sigmas from the prediction is rejected
+GPS_GATE_MIN_M = 5.0  # never a gate tighter than this (the prediction drifts between fixes)
 
 
 class PositionEstimator:
@@ -43,6 +48,7 @@ class PositionEstimator:
         self._baro_samples: list[float] = []
         self._last_gps: GpsSample | None = None
         self._last_gps_vel: Vec3 | None = None
+        self.gps_rejected = 0  # fixes the innovation gate turned away
 
     def predict(self, time_us: int, q: Quat, accel: Vec3, dt: float) -> None:
         if not self.valid:
@@ -63,17 +69,33 @@ class PositionEstimator:
         z_meas = -(alt - self._baro_ref_m)
         self._correct(2, z_meas - self.p[2], self.BARO_GAINS, dt)
 
-    def fuse_gps(self, gps: GpsSample, dt: float) -> None:
-        self._update_kinematic_acc(gps)
+    def fuse_gps(self, gps: GpsSample, dt: float) -> bool:
+        """Fuse a fix; False if it was rejected by the innovation gate (a GPS that jumped or stuck)."""
         if self.frame is None:
+            self._update_kinematic_acc(gps)
             self._collect_origin(gps)
-            return
+            return True
         n, e, _d = self.frame.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
         past = self._state_at(gps.time_us)
+        gate = max(GPS_GATE_MIN_M, GPS_GATE_SIGMAS * gps.eph_m)
+        if math.hypot(n - past[1], e - past[2]) > gate:
+            self.gps_rejected += 1
+            return False
+        self._update_kinematic_acc(gps)
         for i, (meas, gains) in enumerate(((n, self.GPS_POS_GAINS), (e, self.GPS_POS_GAINS))):
             self._correct(i, meas - past[1 + i], gains, dt)
         for i in range(3):
             self._correct(i, gps.vel_ned_m_s[i] - past[4 + i], self.GPS_VEL_GAINS, dt)
+        return True
+
+    def reset_horizontal(self, gps: GpsSample) -> None:
+        """Horizontal position and velocity from the fix (after a GPS loss, as EKF2's reset to GPS)."""
+        if self.frame is None:
+            return
+        n, e, _d = self.frame.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
+        self.p[0], self.p[1] = n, e
+        self.v[0], self.v[1] = gps.vel_ned_m_s[0], gps.vel_ned_m_s[1]
+        self._history.clear()
 
     def _correct(self, i: int, innovation: float, gains: tuple[float, float, float], dt: float) -> None:
         self.p[i] += gains[0] * innovation * dt

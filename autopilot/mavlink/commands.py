@@ -42,9 +42,14 @@ class Command:
     @classmethod
     def from_message(cls, msg) -> Command:
         p = (msg.param1, msg.param2, msg.param3, msg.param4)
-        if msg.get_type() == "COMMAND_INT":
-            return cls(msg.command, p, msg.x / 1e7, msg.y / 1e7, msg.z, msg.frame, 0)
+        if msg.get_type() == "COMMAND_INT":  # INT32_MAX in x or y means "unchanged" (MAV_CMD_DO_REPOSITION)
+            lat = math.nan if msg.x == INT32_MAX else msg.x / 1e7
+            lon = math.nan if msg.y == INT32_MAX else msg.y / 1e7
+            return cls(msg.command, p, lat, lon, msg.z, msg.frame, 0)
         return cls(msg.command, p, msg.param5, msg.param6, msg.param7, M.MAV_FRAME_GLOBAL, msg.confirmation)
+
+
+INT32_MAX = 2**31 - 1
 
 
 def denied(reason: str) -> Reply:
@@ -81,10 +86,29 @@ class CommandService:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda c, link: self.send_once(link, AUTOPILOT_VERSION),
             M.MAV_CMD_REQUEST_PROTOCOL_VERSION: lambda c, link: self.send_once(link, px4.ProtocolVersionMessage.id),
             M.MAV_CMD_GET_HOME_POSITION: lambda c, link: self.send_once(link, M.MAVLINK_MSG_ID_HOME_POSITION),
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
+            M.MAV_CMD_DO_SET_HOME: self.set_home,
+            M.MAV_CMD_PREFLIGHT_CALIBRATION: self.calibrate,
+            M.MAV_CMD_DO_MOTOR_TEST: self.motor_test,
+            M.MAV_CMD_INJECT_FAILURE: self.inject_failure,
         }  # fmt: skip
 
     def handlers(self) -> dict[str, Handler]:
-        return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle}
+        return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle, "SET_MODE": self.handle_set_mode}
+
+    def handle_set_mode(self, link: Link, msg) -> None:
+        """The SET_MODE message, as PX4's receiver turns it into DO_SET_MODE (custom_mode: main in bits
+        16-23, sub in 24-31) and its commander answers with that command's ACK."""
+        main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+        cmd = Command(M.MAV_CMD_DO_SET_MODE, (float(msg.base_mode), float(main), float(sub), 0.0), 0.0, 0.0, 0.0,
+                      M.MAV_FRAME_GLOBAL, 0)  # fmt: skip
+        reply = self.set_mode(cmd, link)
+        if not reply.ok:
+            self.ctx.refused()
+            if reply.reason and not reply.reported:
+                self.ctx.statustext(Severity.WARNING, reply.reason)
+        self.ctx.send(link, self.ctx.msg.command_ack_encode(
+            M.MAV_CMD_DO_SET_MODE, int(reply.result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
 
     def handle(self, link: Link, msg) -> None:
         cmd = Command.from_message(msg)
@@ -194,6 +218,61 @@ class CommandService:
         else:
             return denied(f"Interval {interval_us:g} us out of range")
         return ACCEPTED
+
+    def get_message_interval(self, cmd: Command, link: Link) -> Reply:
+        """MESSAGE_INTERVAL for the id: the interval (us), -1 if not streamed, 0 if this vehicle has no such message."""
+        msg_id = cmd.params[0]
+        if not math.isfinite(msg_id) or not 0 <= msg_id < 2**24:
+            return denied(f"Message interval denied: message id {msg_id!r}")
+        interval = self.telemetry.interval_us(link, int(msg_id))
+        self.ctx.send(link, self.ctx.msg.message_interval_encode(int(msg_id), interval))
+        return ACCEPTED
+
+    def set_home(self, cmd: Command, link: Link) -> Reply:
+        """param1 = 1: home here; else home at lat, lon, alt (param5-7, AMSL), within 10 km."""
+        frame, est = self.ctx.vehicle.frame(), self.ctx.vehicle.estimate
+        if frame is None or est is None or not est.position_valid:
+            return Reply(CommandResult.TEMPORARILY_REJECTED, "Home denied: no position estimate")
+        if cmd.params[0] == 1.0:
+            return self.commander.set_home(est.position_ned_m)
+        if not all(math.isfinite(c) for c in (cmd.lat_deg, cmd.lon_deg, cmd.alt_m)):
+            return denied("Home denied: latitude, longitude and altitude must be given (or param1 = 1)")
+        home = frame.to_ned(cmd.lat_deg, cmd.lon_deg, cmd.alt_m)
+        if math.hypot(home[0], home[1]) > 10_000.0 or abs(home[2]) > 1000.0:
+            return denied("Home denied: more than 10 km away or 1000 m from the origin's altitude")
+        return self.commander.set_home(home)
+
+    def calibrate(self, cmd: Command, link: Link) -> Reply:
+        """Simulated sensors need no calibration: accepted while disarmed, and reported done as PX4 reports it."""
+        if self.commander.armed:
+            return denied("Calibration denied: armed")
+        if not all(math.isfinite(p) for p in cmd.params):
+            return denied("Calibration denied: parameters must be numbers")
+        self.ctx.statustext(Severity.INFO, "[cal] calibration started: simulated sensors are calibrated")
+        self.ctx.statustext(Severity.INFO, "[cal] calibration done")
+        return ACCEPTED
+
+    def motor_test(self, cmd: Command, link: Link) -> Reply:
+        """param1 motor (1-based), param2 throttle type (0 percent, 1 PWM, 2 passthrough), param3 value,
+        param4 timeout s: spins that motor while disarmed, as PX4's motor test."""
+        motor, kind, value, timeout = cmd.params
+        if self.commander.armed:
+            return denied("Motor test denied: armed")
+        n = self.ctx.vehicle.rotor_count
+        if not (math.isfinite(motor) and 1 <= motor <= n and motor == int(motor)):
+            return denied(f"Motor test denied: motor {motor!r} not in 1..{n}")
+        if kind != M.MOTOR_TEST_THROTTLE_PERCENT or not (math.isfinite(value) and 0 <= value <= 100):
+            return denied("Motor test denied: only a throttle percentage in 0..100 is supported")
+        if not (math.isfinite(timeout) and 0 < timeout <= 30):
+            return denied(f"Motor test denied: timeout {timeout!r} s not in (0, 30]")
+        return self.commander.motor_test(int(motor) - 1, value / 100.0, timeout)
+
+    def inject_failure(self, cmd: Command, link: Link) -> Reply:
+        """param1 FAILURE_UNIT, param2 FAILURE_TYPE, param3 instance (0: all)."""
+        unit, kind, instance = cmd.params[0], cmd.params[1], cmd.params[2]
+        if not all(math.isfinite(x) and x == int(x) and x >= 0 for x in (unit, kind, instance)):
+            return denied("Failure injection denied: unit, type and instance must be whole numbers >= 0")
+        return self.commander.inject_failure(int(unit), int(kind), int(instance))
 
     def request_message(self, cmd: Command, link: Link) -> Reply:
         msg_id = cmd.params[0]

@@ -57,6 +57,10 @@ class VehicleView:
         self._frame: LocalTangentPlane | None = None
 
     @property
+    def rotor_count(self) -> int:
+        return len(self._ap.geometry.rotors)
+
+    @property
     def armed(self) -> bool:
         return self._ap.armed
 

@@ -164,11 +164,14 @@ def global_position_int(ctx: ServiceContext):
     )
 
 
+GPS_STALE_US = 2_000_000
+
+
 def gps_raw_int(ctx: ServiceContext):
     """As PX4's GPS_RAW_INT stream (src/modules/mavlink/streams/GPS_RAW_INT.hpp): eph/epv are HDOP/VDOP
     x 100; the accuracies in metres go in the MAVLink 2 extensions h_acc, v_acc, vel_acc (mm, mm/s)."""
     gps = ctx.vehicle.last_gps
-    if gps is None:
+    if gps is None or ctx.time_us - gps.time_us > GPS_STALE_US:  # none yet, or the receiver went quiet
         return ctx.msg.gps_raw_int_encode(
             ctx.time_us, M.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, UINT16_MAX, UINT16_MAX, UINT16_MAX, UINT16_MAX, 0
         )
@@ -415,6 +418,12 @@ class TelemetryService:
             s.intervals_us[msg_id] = interval_us
             s.next_due_us[msg_id] = now
         s.earliest_due_us = now
+
+    def interval_us(self, link: Link, msg_id: int) -> int:
+        """As MESSAGE_INTERVAL reports it: the interval (us), -1 if not streamed here, 0 if there is no such message."""
+        if msg_id not in self._builders:
+            return 0
+        return self._schedule(link).intervals_us.get(msg_id, -1)
 
     def send_once(self, link: Link, msg_id: int) -> bool:
         """Send msg_id now on this link; False if it cannot be built (unknown, or nothing to say yet)."""
