@@ -13,6 +13,7 @@ from mavfleet.autopilot import navigator as nav
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
 from mavfleet.autopilot.failure_injection import INJECTABLE
+from mavfleet.autopilot.geofence import Geofence
 from mavfleet.autopilot.mathutil import NAN, Vec3, euler_from_quat, yaw_from_quat
 from mavfleet.autopilot.mission import MissionItem
 from mavfleet.autopilot.modes import FlightMode
@@ -50,6 +51,8 @@ class Commander:
         self._position_lost = False
         self._tilt_since_s: float | None = None
         self.battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency: each announced once
+        self.geofence = Geofence()
+        self._breached = False
 
     # -- inputs from the autopilot each tick ------------------------------------------------
     def observe(self, est: Estimate, landed: bool) -> None:
@@ -73,6 +76,7 @@ class Commander:
             self._switch(FlightMode.AUTO_LOITER, "takeoff complete")
         self._check_position(est, landed)
         self._check_attitude(est, landed, t)
+        self._check_geofence(est, landed)
         offboard_lost = t - self.offboard_time_s > self.params["COM_OF_LOSS_T"]
         if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
             self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
@@ -209,6 +213,42 @@ class Commander:
             self._event(Severity.EMERGENCY, "Critical failure detected: attitude failure, motors stopped")
             self._disarm("Disarmed by the failure detector")
 
+    def set_geofence(self, fence: Geofence) -> None:
+        self.geofence = fence
+        self._breached = False
+
+    def _check_geofence(self, est: Estimate, landed: bool) -> None:
+        """A breach of the fence or of GF_MAX_HOR/VER_DIST triggers GF_ACTION once, until back inside."""
+        if not self.armed or landed or not est.position_valid:
+            return
+        n, e, d = est.position_ned_m
+        why = self.geofence.breach((n, e))
+        home = self.home or (0.0, 0.0, 0.0)
+        p = self.params
+        if why is None and p["GF_MAX_HOR_DIST"] > 0 and math.hypot(n - home[0], e - home[1]) > p["GF_MAX_HOR_DIST"]:
+            why = f"more than GF_MAX_HOR_DIST {p['GF_MAX_HOR_DIST']:g} m from home"
+        if why is None and p["GF_MAX_VER_DIST"] > 0 and home[2] - d > p["GF_MAX_VER_DIST"]:
+            why = f"higher than GF_MAX_VER_DIST {p['GF_MAX_VER_DIST']:g} m above home"
+        if why is None:
+            self._breached = False
+            return
+        if self._breached:
+            return
+        self._breached = True
+        action = int(p["GF_ACTION"])
+        if action == 0:
+            return
+        self._event(Severity.CRITICAL, f"Geofence violated: {why}")
+        if action == 2:
+            self._failsafe_mode(FlightMode.AUTO_LOITER, "geofence")
+        elif action == 3:
+            self._failsafe_mode(FlightMode.AUTO_RTL, "geofence")
+        elif action == 4:
+            self._event(Severity.EMERGENCY, "Flight termination: geofence")
+            self._disarm("Disarmed: flight termination")
+        elif action == 5:
+            self._failsafe_mode(FlightMode.AUTO_LAND, "geofence")
+
     def observe_battery(self, remaining: float) -> None:
         """Low, critical and emergency battery (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR), each announced
         once with PX4's words; at critical COM_LOW_BAT_ACT acts (0 warn, 2 land, 3 return, then land)."""
@@ -234,9 +274,9 @@ class Commander:
                 self._failsafe_mode(FlightMode.AUTO_LAND, "battery emergency")
 
     def _failsafe_mode(self, mode: FlightMode, why: str) -> None:
+        """Into `mode` with a fresh task, even if already in it: a hold holds here, not at a reposition's target."""
         self.failsafe = why
-        if self.mode is not mode:
-            self._switch(mode, why)
+        self._switch(mode, why)
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Reply:
         """MAV_CMD_INJECT_FAILURE, as PX4: refused unless SYS_FAILURE_EN = 1; FAILURE_TYPE_OK clears it."""

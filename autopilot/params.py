@@ -126,6 +126,10 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
     _f("COM_OF_LAND_T", 5.0, 0.0, 120.0, "s", "after an offboard loss, hold this long, then land"),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
+    # geofence (PX4's names and meanings)
+    _i("GF_ACTION", 2, 0, 5, "", "on a breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land"),
+    _f("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "horizontal distance from home allowed (0: no limit)"),
+    _f("GF_MAX_VER_DIST", 0.0, 0.0, 10000.0, "m", "height above home allowed (0: no limit)"),
     # failure injection and detection, battery failsafe (PX4's names and meanings)
     _i("SYS_FAILURE_EN", 0, 0, 1, "", "1: MAV_CMD_INJECT_FAILURE is accepted (simulation only)"),
     _f("FD_FAIL_R", 60.0, 10.0, 180.0, "deg", "roll beyond which the failure detector stops the motors"),

@@ -69,6 +69,12 @@ class TickRecord:
     status: int
 
 
+def _offboard_failsafe(c: VehicleClient) -> bool:
+    """The vehicle left OFFBOARD for its offboard-loss failsafe (its STATUSTEXT says so), not for a geofence,
+    a battery failsafe or a pilot: only that one the daemon undoes."""
+    return any("offboard" in t.lower() and "lost" in t.lower() for t in c.texts[-3:])
+
+
 def _accepted(ack) -> bool:
     """An ACK that means done or doing: ACCEPTED, or IN_PROGRESS."""
     return ack is not None and ack.result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS)
@@ -223,7 +229,7 @@ class FormationDaemon:
                 self._enter(r, "ready", now_s)
             elif self._retry_due(r, now_s):
                 c.arm()
-        elif r.phase in ("ready", "flying", "holding") and c.armed and not c.offboard:
+        elif r.phase in ("ready", "flying", "holding") and c.armed and not c.offboard and _offboard_failsafe(c):
             # the vehicle left OFFBOARD (its failsafe: the setpoint stream paused over a lossy link, or a
             # pilot switched): the setpoints still stream, so ask for OFFBOARD again, as a MAVSDK client would
             if now_s - r.last_reengage_s >= RETRY_S:

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavfleet.autopilot import geofence
 from mavfleet.autopilot.commander import Commander
+from mavfleet.autopilot.geofence import FenceError
 from mavfleet.autopilot.mathutil import NAN
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.links import Link
@@ -126,6 +128,8 @@ class MissionService:
             return
         for each in types:
             self.store.plans[each] = []
+        if M.MAV_MISSION_TYPE_FENCE in types:
+            self.commander.set_geofence(geofence.Geofence())
         self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
 
     def update(self) -> None:
@@ -166,6 +170,8 @@ class MissionService:
                 self._ack(link, msg, mission_type, M.MAV_MISSION_DENIED, "Mission change denied while flying it")
                 return
             self.store.plans[mission_type] = []
+            if mission_type == M.MAV_MISSION_TYPE_FENCE:
+                self.commander.set_geofence(geofence.Geofence())
             self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
             return
         self._upload = Upload(link, msg.get_srcSystem(), msg.get_srcComponent(), mission_type, msg.count, [], 0.0)
@@ -203,6 +209,11 @@ class MissionService:
             self._request(up)
             return
         self._upload = None
+        if up.mission_type == M.MAV_MISSION_TYPE_FENCE:
+            error = self._commit_fence(up.items)
+            if error is not None:
+                self._ack(link, msg, up.mission_type, error.code, f"Geofence rejected: {error}")
+                return
         if up.mission_type == M.MAV_MISSION_TYPE_MISSION:
             converted = self._convert(up.items)
             if isinstance(converted, str):
@@ -286,6 +297,21 @@ class MissionService:
         return [
             i for i, raw in enumerate(items) if not (raw.command == M.MAV_CMD_DO_CHANGE_SPEED and raw.params[1] <= 0)
         ]
+
+    def _commit_fence(self, items: list[RawItem]) -> FenceError | None:
+        """Build and check the fence; the commander enforces it from now on. None when it is taken."""
+        frame = self.ctx.vehicle.frame()
+        if frame is None:
+            return FenceError(M.MAV_MISSION_ERROR, "no position estimate yet: cannot place the fence")
+        zones = [(raw.command, raw.params[0], frame.to_ned(raw.x / 1e7, raw.y / 1e7, 0.0)[:2]) for raw in items]
+        est = self.ctx.vehicle.estimate
+        home = self.commander.home or (est.position_ned_m if est is not None else None)
+        try:
+            fence = geofence.build(zones, (home[0], home[1]) if home is not None else None)
+        except FenceError as exc:
+            return exc
+        self.commander.set_geofence(fence)
+        return None
 
     def _commit_mission(self, items: list[MissionItem], seq_map: list[int] | None = None) -> bool:
         """Hand the mission to the commander; the store's seq map changes only if it takes it."""
