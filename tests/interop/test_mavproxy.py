@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from mavfleet.autopilot.params import PARAMS
 from tests.interop.conftest import fleet_process
 
 
@@ -71,7 +72,7 @@ def test_mavproxy_sees_both_vehicles_arms_takes_off_and_lands_one(mavproxy) -> N
     fleet, mp = mavproxy
     mp.expect("Detected vehicle 1:1", 15)
     mp.expect("Detected vehicle 2:1", 15)
-    mp.expect("Received 55 parameters", 30)  # MAVProxy downloads the whole parameter table
+    mp.expect(f"Received {len(PARAMS)} parameters", 30)  # MAVProxy downloads the whole parameter table
     mp.send("vehicle 1")
     mp.send("mode")
     i = mp.expect("Available modes:", 10)
