@@ -53,6 +53,9 @@ class Commander:
         self.battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency: each announced once
         self.geofence = Geofence()
         self._breached = False
+        self.rally_points: list[Vec3] = []  # local NED: RTL goes to the nearest of these and home
+        self._gcs_seen_s: float | None = None  # the last ground-station heartbeat
+        self._link_lost = False
 
     # -- inputs from the autopilot each tick ------------------------------------------------
     def observe(self, est: Estimate, landed: bool) -> None:
@@ -77,6 +80,7 @@ class Commander:
         self._check_position(est, landed)
         self._check_attitude(est, landed, t)
         self._check_geofence(est, landed)
+        self._check_data_link(landed, t)
         offboard_lost = t - self.offboard_time_s > self.params["COM_OF_LOSS_T"]
         if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
             self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
@@ -212,6 +216,25 @@ class Commander:
         ):
             self._event(Severity.EMERGENCY, "Critical failure detected: attitude failure, motors stopped")
             self._disarm("Disarmed by the failure detector")
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived (the data-link failsafe watches only once one has)."""
+        self._gcs_seen_s = self.time_s
+        if self._link_lost:
+            self._link_lost = False
+            self._event(Severity.INFO, "Data link regained")
+
+    def _check_data_link(self, landed: bool, t: float) -> None:
+        """PX4's data-link loss: no GCS heartbeat for COM_DL_LOSS_T in the air -> NAV_DLL_ACT, said once."""
+        action = int(self.params["NAV_DLL_ACT"])
+        if self._gcs_seen_s is None or self._link_lost or action == 0 or not self.armed or landed:
+            return
+        if t - self._gcs_seen_s <= self.params["COM_DL_LOSS_T"]:
+            return
+        self._link_lost = True
+        self._event(Severity.CRITICAL, "Connection to ground station lost")
+        mode = {1: FlightMode.AUTO_LOITER, 2: FlightMode.AUTO_RTL, 3: FlightMode.AUTO_LAND}[action]
+        self._failsafe_mode(mode, "data link loss")
 
     def set_geofence(self, fence: Geofence) -> None:
         self.geofence = fence
@@ -382,10 +405,10 @@ class Commander:
             sp = nav.stop_point(est, p["MPC_ACC_HOR"])
             return nav.LandTask((sp[0], sp[1]), yaw, home[2], p)
         if mode is FlightMode.AUTO_RTL:
-            return nav.rtl_task(est, t, p, home)
+            return nav.rtl_task(est, t, p, home, self.rally_points)
         if mode is FlightMode.AUTO_MISSION:
             if self.mission_task is None or self.mission_task.progress.finished:
-                self.mission_task = nav.MissionTask(self.mission, p, home, self._mission_start)
+                self.mission_task = nav.MissionTask(self.mission, p, home, self._mission_start, self.rally_points)
                 self.mission_task.cruise = self.cruise_speed_m_s
                 self._mission_start = 0
             return self.mission_task

@@ -17,6 +17,8 @@ class ItemKind(Enum):
     TAKEOFF = 22  # MAV_CMD_NAV_TAKEOFF
     DELAY = 93  # MAV_CMD_NAV_DELAY: hold where the vehicle is for hold_s
     CHANGE_SPEED = 178  # MAV_CMD_DO_CHANGE_SPEED
+    LOITER_UNLIM = 17  # MAV_CMD_NAV_LOITER_UNLIM: fly to the point and hold there until told otherwise
+    JUMP = 177  # MAV_CMD_DO_JUMP: continue at item jump_index, repeat times
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,6 +35,8 @@ class MissionItem:
     acceptance_m: float = NAN
     yaw_rad: float = NAN
     speed_m_s: float = NAN
+    jump_index: int = -1  # JUMP: the autopilot item to continue at
+    repeat: int = 0  # JUMP: how many times
 
     def __post_init__(self) -> None:
         if len(self.position_ned_m) != 3 or any(math.isinf(c) for c in self.position_ned_m):
@@ -43,7 +47,9 @@ class MissionItem:
             raise ValueError(f"mission item acceptance_m must be > 0, got {self.acceptance_m!r}")
         if self.kind is ItemKind.CHANGE_SPEED and not (self.speed_m_s > 0 and math.isfinite(self.speed_m_s)):
             raise ValueError(f"CHANGE_SPEED needs speed_m_s > 0, got {self.speed_m_s!r}")
-        if self.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME) and any(
+        if self.kind is ItemKind.JUMP and not (self.jump_index >= 0 and self.repeat >= 0):
+            raise ValueError(f"JUMP needs jump_index >= 0 and repeat >= 0, got {self.jump_index}, {self.repeat}")
+        if self.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME, ItemKind.LOITER_UNLIM) and any(
             math.isnan(c) for c in self.position_ned_m[:2]
         ):
             raise ValueError(f"{self.kind.name} needs north and east, got {self.position_ned_m!r}")

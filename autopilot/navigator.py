@@ -147,19 +147,46 @@ def takeoff_task(est: Estimate, t: float, params: ParameterStore, home_z: float,
     return LineTask(traj, yaw, params)  # holds the end point once there
 
 
-def rtl_task(est: Estimate, t: float, params: ParameterStore, home: Vec3) -> Task:
+def rtl_task(est: Estimate, t: float, params: ParameterStore, home: Vec3, rally: list[Vec3] | None = None) -> Task:
+    """PX4's RTL: climb to RTL_RETURN_ALT above home, fly to the nearest of home and the rally points,
+    descend to RTL_DESCEND_ALT above it, land there."""
     p = est.position_ned_m
     yaw = yaw_from_quat(est.quaternion)
+    dest = min([home, *(rally or [])], key=lambda q: math.hypot(q[0] - p[0], q[1] - p[1]))
     return_z = min(p[2], home[2] - params["RTL_RETURN_ALT"])
+    descend_z = max(return_z, dest[2] - params["RTL_DESCEND_ALT"])
     climb_end = (p[0], p[1], return_z)
-    over_home = (home[0], home[1], return_z)
+    over_dest = (dest[0], dest[1], return_z)
+    low = (dest[0], dest[1], descend_z)
     return SequenceTask(
         [
             LineTask(line(params, p, climb_end, t), yaw, params),
-            _Deferred(lambda e, t2: LineTask(line(params, e.position_ned_m, over_home, t2), yaw, params)),
-            LandTask((home[0], home[1]), yaw, home[2], params),
+            _Deferred(lambda e, t2: LineTask(line(params, e.position_ned_m, over_dest, t2), yaw, params)),
+            _Deferred(lambda e, t2: LineTask(line(params, e.position_ned_m, low, t2), yaw, params)),
+            LandTask((dest[0], dest[1]), yaw, dest[2], params),
         ]
     )
+
+
+def land_at_task(est: Estimate, t: float, params: ParameterStore, xy: tuple[float, float], yaw: float,
+                 ground_z: float, cruise: float | None = None) -> Task:  # fmt: skip
+    """A mission LAND as PX4 flies it: to the point at the current altitude and cruise speed, then down."""
+    p = est.position_ned_m
+    if math.isnan(xy[0]) or math.hypot(xy[0] - p[0], xy[1] - p[1]) < params["NAV_ACC_RAD"]:
+        here = (p[0], p[1]) if math.isnan(xy[0]) else xy
+        return LandTask(here, yaw, ground_z, params)
+    over = (xy[0], xy[1], p[2])
+    return SequenceTask([LineTask(line(params, p, over, t, cruise), yaw, params), LandTask(xy, yaw, ground_z, params)])
+
+
+class _Forever(Task):
+    """A task that never completes (NAV_LOITER_UNLIM: the mission waits here until told otherwise)."""
+
+    def __init__(self, task: Task) -> None:
+        self.task = task
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        return self.task.update(est, t)
 
 
 @dataclass
@@ -172,8 +199,16 @@ class MissionProgress:
 class MissionTask(Task):
     """Fly mission items in order; each waypoint is reached at rest, then held for hold_s."""
 
-    def __init__(self, items: list[MissionItem], params: ParameterStore, home: Vec3, start_index: int = 0) -> None:
-        self.items, self.params, self.home = items, params, home
+    def __init__(
+        self,
+        items: list[MissionItem],
+        params: ParameterStore,
+        home: Vec3,
+        start_index: int = 0,
+        rally: list[Vec3] | None = None,
+    ) -> None:
+        self.items, self.params, self.home, self.rally = items, params, home, rally or []
+        self._jumps: dict[int, int] = {}  # JUMP item -> jumps made
         self.progress = MissionProgress(current=start_index)
         self.cruise: float | None = None
         self._task: Task | None = None
@@ -202,9 +237,19 @@ class MissionTask(Task):
 
     def _start_item(self, est: Estimate, t: float) -> Task:
         prog = self.progress
-        while prog.current < len(self.items) and self.items[prog.current].kind is ItemKind.CHANGE_SPEED:
-            self.cruise = self.items[prog.current].speed_m_s
-            prog.current += 1
+        while prog.current < len(self.items) and self.items[prog.current].kind in (ItemKind.CHANGE_SPEED,
+                                                                                   ItemKind.JUMP):  # fmt: skip
+            item = self.items[prog.current]
+            if item.kind is ItemKind.CHANGE_SPEED:
+                self.cruise = item.speed_m_s
+                prog.current += 1
+                continue
+            done = self._jumps.get(prog.current, 0)
+            if done < item.repeat:
+                self._jumps[prog.current] = done + 1
+                prog.current = item.jump_index
+            else:
+                prog.current += 1
         here = est.position_ned_m
         if prog.current >= len(self.items):
             prog.finished = True
@@ -227,8 +272,11 @@ class MissionTask(Task):
             z = target[2] if not math.isnan(item.position_ned_m[2]) else self.home[2] - self.params["MIS_TAKEOFF_ALT"]
             return LineTask(line(self.params, here, (here[0], here[1], z), t), self._yaw, self.params)
         if item.kind is ItemKind.LAND:
-            return LandTask((target[0], target[1]), self._yaw, self.home[2], self.params)
-        return rtl_task(est, t, self.params, self.home)
+            xy = (item.position_ned_m[0], item.position_ned_m[1])
+            return land_at_task(est, t, self.params, xy, self._yaw, self.home[2], self.cruise)
+        if item.kind is ItemKind.LOITER_UNLIM:
+            return _Forever(LineTask(line(self.params, here, target, t, self.cruise), self._yaw, self.params))
+        return rtl_task(est, t, self.params, self.home, self.rally)
 
     def _item_done(self, est: Estimate, t: float) -> None:
         item = self.items[self.progress.current]

@@ -120,12 +120,16 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("NAV_MC_ALT_RAD", 0.3, 0.05, 20.0, "m", "waypoint vertical acceptance"),
     _f("NAV_ACC_SPEED", 0.05, 0.01, 5.0, "m/s", "speed below which a waypoint counts as reached"),
     _f("RTL_RETURN_ALT", 15.0, 0.0, 500.0, "m", "minimum height above home on the way back"),
+    _f("RTL_DESCEND_ALT", 10.0, 0.0, 500.0, "m", "height above the landing point to descend to before landing"),
     _f("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s", "time after landing before automatic disarm"),
     _f("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "time after arming without takeoff before automatic disarm"),
     _f("COM_ARM_TILT_MAX", 10.0, 1.0, 90.0, "deg", "arming refused above this tilt"),
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
     _f("COM_OF_LAND_T", 5.0, 0.0, 120.0, "s", "after an offboard loss, hold this long, then land"),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
+    # data link (PX4's names and meanings)
+    _f("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s", "no ground-station heartbeat this long: data link lost"),
+    _i("NAV_DLL_ACT", 0, 0, 3, "", "on data link loss: 0 disabled, 1 hold, 2 return, 3 land"),
     # geofence (PX4's names and meanings)
     _i("GF_ACTION", 2, 0, 5, "", "on a breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land"),
     _f("GF_MAX_HOR_DIST", 0.0, 0.0, 10000.0, "m", "horizontal distance from home allowed (0: no limit)"),

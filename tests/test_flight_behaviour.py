@@ -193,3 +193,20 @@ def test_battery_low_critical_and_emergency_are_announced_and_critical_lands(cli
     assert client.vehicle.mode is FlightMode.AUTO_LAND
     client.run(250 * 2)
     assert sum("Critical battery level" in t for t in texts(client)) == 1  # said once
+
+
+def test_data_link_loss_in_the_air_triggers_nav_dll_act_and_its_return_is_said(client: Client) -> None:
+    client.vehicle.params.set("NAV_DLL_ACT", 2)
+    client.vehicle.params.set("COM_DL_LOSS_T", 5.0)
+    hover(client)  # no ground station yet: nothing to lose
+    assert client.vehicle.mode is not FlightMode.AUTO_RTL
+    client.send(client.enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+    for _ in range(250 * 3):  # then it falls silent
+        client.run()
+    assert client.vehicle.mode is not FlightMode.AUTO_RTL
+    client.run(250 * 3)
+    assert client.vehicle.mode is FlightMode.AUTO_RTL
+    assert sum("Connection to ground station lost" in t for t in texts(client)) == 1
+    client.send(client.enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+    client.run(5)
+    assert any("Data link regained" in t for t in texts(client))

@@ -94,7 +94,12 @@ class CommandService:
         }  # fmt: skip
 
     def handlers(self) -> dict[str, Handler]:
-        return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle, "SET_MODE": self.handle_set_mode}
+        return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle, "SET_MODE": self.handle_set_mode,
+                "HEARTBEAT": self.heartbeat}  # fmt: skip
+
+    def heartbeat(self, link: Link, msg) -> None:
+        if msg.type == M.MAV_TYPE_GCS:
+            self.commander.gcs_heartbeat()
 
     def handle_set_mode(self, link: Link, msg) -> None:
         """The SET_MODE message, as PX4's receiver turns it into DO_SET_MODE (custom_mode: main in bits

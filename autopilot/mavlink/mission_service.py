@@ -28,13 +28,14 @@ RETRY_S = 0.5  # resend a MISSION_REQUEST_INT after this long without an answer 
 MAX_RETRIES = 5
 
 NAV_COMMANDS = {
+    M.MAV_CMD_NAV_LOITER_UNLIM,
     M.MAV_CMD_NAV_WAYPOINT,
     M.MAV_CMD_NAV_TAKEOFF,
     M.MAV_CMD_NAV_LAND,
     M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
     M.MAV_CMD_NAV_LOITER_TIME,
 }
-MISSION_COMMANDS = NAV_COMMANDS | {M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_NAV_DELAY}
+MISSION_COMMANDS = NAV_COMMANDS | {M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_NAV_DELAY, M.MAV_CMD_DO_JUMP}
 FENCE_COMMANDS = {
     M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
     M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
@@ -128,6 +129,8 @@ class MissionService:
             return
         for each in types:
             self.store.plans[each] = []
+        if M.MAV_MISSION_TYPE_RALLY in types:
+            self.commander.rally_points = []
         if M.MAV_MISSION_TYPE_FENCE in types:
             self.commander.set_geofence(geofence.Geofence())
         self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
@@ -209,6 +212,9 @@ class MissionService:
             self._request(up)
             return
         self._upload = None
+        if up.mission_type == M.MAV_MISSION_TYPE_RALLY and not self._commit_rally(up.items):
+            self._ack(link, msg, up.mission_type, M.MAV_MISSION_ERROR, "no position estimate yet: cannot place them")
+            return
         if up.mission_type == M.MAV_MISSION_TYPE_FENCE:
             error = self._commit_fence(up.items)
             if error is not None:
@@ -257,9 +263,16 @@ class MissionService:
         if frame is None:
             return "no position estimate yet: cannot place the items"
         home_z = self.ctx.vehicle.home_local()[2]
+        seq_map = self._seq_map(items)
         out = []
         for raw in items:
             p1, p2, _p3, p4 = raw.params
+            if raw.command == M.MAV_CMD_DO_JUMP:
+                target = int(p1) if math.isfinite(p1) and p1 == int(p1) else -1
+                if target not in seq_map or not (math.isfinite(p2) and p2 >= 0):
+                    return f"DO_JUMP to item {p1:g}, {p2:g} times: no such item, or a negative repeat"
+                out.append(MissionItem(ItemKind.JUMP, jump_index=seq_map.index(target), repeat=int(p2)))
+                continue
             if raw.command == M.MAV_CMD_DO_CHANGE_SPEED:
                 if p2 > 0:
                     out.append(MissionItem(ItemKind.CHANGE_SPEED, speed_m_s=p2))
@@ -279,6 +292,7 @@ class MissionService:
             if raw.command == M.MAV_CMD_NAV_LAND and raw.x == 0 and raw.y == 0:
                 north = east = NAN  # land where it is
             kind = {
+                M.MAV_CMD_NAV_LOITER_UNLIM: ItemKind.LOITER_UNLIM,
                 M.MAV_CMD_NAV_WAYPOINT: ItemKind.WAYPOINT,
                 M.MAV_CMD_NAV_LOITER_TIME: ItemKind.LOITER_TIME,
                 M.MAV_CMD_NAV_TAKEOFF: ItemKind.TAKEOFF,
@@ -297,6 +311,19 @@ class MissionService:
         return [
             i for i, raw in enumerate(items) if not (raw.command == M.MAV_CMD_DO_CHANGE_SPEED and raw.params[1] <= 0)
         ]
+
+    def _commit_rally(self, items: list[RawItem]) -> bool:
+        """Rally points for RTL, local NED (their altitude relative to home as the frame says)."""
+        frame = self.ctx.vehicle.frame()
+        if frame is None:
+            return False
+        home_z = self.ctx.vehicle.home_local()[2]
+        points = []
+        for raw in items:
+            n, e, _ = frame.to_ned(raw.x / 1e7, raw.y / 1e7, raw.z)
+            points.append((n, e, home_z))  # where RTL lands: the ground, taken level with home
+        self.commander.rally_points = points
+        return True
 
     def _commit_fence(self, items: list[RawItem]) -> FenceError | None:
         """Build and check the fence; the commander enforces it from now on. None when it is taken."""

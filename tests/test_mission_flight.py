@@ -1,0 +1,111 @@
+"""Missions flown as PX4 flies them: a LAND item away from the vehicle, RTL to the nearest rally point,
+DO_JUMP and NAV_LOITER_UNLIM; POSCTL refused without manual control. A real vehicle behind its endpoint."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from tests.test_endpoint import Client, upload
+
+LAT, LON = 473977420, 85455940
+DEG_PER_M = 1e7 / 111_320.0
+REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+
+def at(north_m: float, east_m: float = 0.0) -> tuple[int, int]:
+    return LAT + round(north_m * DEG_PER_M), LON + round(east_m * DEG_PER_M / math.cos(math.radians(LAT / 1e7)))
+
+
+def item(cmd: int, north_m: float = 0.0, alt: float = 5.0, params=(0, 0, 0, 0), east_m: float = 0.0):
+    x, y = at(north_m, east_m)
+    return (REL, cmd, params, x, y, alt)
+
+
+@pytest.fixture
+def client() -> Client:
+    return Client().ready()
+
+
+def start(c: Client) -> None:
+    c.vehicle.arm()
+    c.send(c.enc.command_long_encode(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert c.expect("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+
+
+def track(c: Client, seconds: float) -> np.ndarray:
+    """Truth (north, east, down, horizontal speed) at 25 Hz."""
+    rows = []
+    for _ in range(round(seconds * 25)):
+        c.run(10)
+        p, v = c.vehicle.truth_local(), c.vehicle.truth.velocity_ned_m_s
+        rows.append((*p, math.hypot(v[0], v[1])))
+    return np.asarray(rows)
+
+
+def test_a_land_item_away_is_flown_at_altitude_and_cruise_speed_then_straight_down(client: Client) -> None:
+    plan = [item(M.MAV_CMD_NAV_TAKEOFF), item(M.MAV_CMD_NAV_LAND, north_m=30.0, alt=0.0)]
+    assert upload(client, plan).type == M.MAV_MISSION_ACCEPTED
+    start(client)
+    t = track(client, 45)
+    cruise = client.vehicle.params["MPC_XY_CRUISE"]
+    assert t[:, 3].max() < cruise * 1.1, f"{t[:, 3].max():.1f} m/s horizontally (cruise {cruise} m/s)"
+    away = t[:, 0] < 29.0  # still short of the land point
+    climbed = np.argmax(t[:, 2] < -4.5)
+    assert (t[climbed:][away[climbed:]][:, 2] < -4.0).all(), "it came down before reaching the land point"
+    assert not client.vehicle.armed and abs(t[-1, 0] - 30.0) < 1.0 and t[-1, 2] > -0.2
+
+
+def test_rtl_goes_to_the_nearest_rally_point_and_lands_there(client: Client) -> None:
+    rally = [(REL, M.MAV_CMD_NAV_RALLY_POINT, (0, 0, 0, 0), *at(40.0), 10.0)]
+    assert upload(client, rally, M.MAV_MISSION_TYPE_RALLY).type == M.MAV_MISSION_ACCEPTED
+    plan = [
+        item(M.MAV_CMD_NAV_TAKEOFF),
+        item(M.MAV_CMD_NAV_WAYPOINT, north_m=35.0),
+        item(M.MAV_CMD_NAV_RETURN_TO_LAUNCH),
+    ]
+    assert upload(client, plan).type == M.MAV_MISSION_ACCEPTED
+    start(client)
+    t = track(client, 90)
+    assert not client.vehicle.armed
+    assert abs(t[-1, 0] - 40.0) < 1.0, f"landed {t[-1, 0]:.1f} m north: home is 0, the rally point 40"
+    assert t[:, 2].min() < -14.5  # RTL_RETURN_ALT 15 m on the way
+
+
+def test_do_jump_repeats_and_then_goes_on(client: Client) -> None:
+    plan = [item(M.MAV_CMD_NAV_TAKEOFF), item(M.MAV_CMD_NAV_WAYPOINT, north_m=5.0),
+            item(M.MAV_CMD_NAV_WAYPOINT, north_m=10.0), (REL, M.MAV_CMD_DO_JUMP, (1, 2, 0, 0), 0, 0, 0.0),
+            item(M.MAV_CMD_NAV_WAYPOINT, north_m=0.0, east_m=5.0)]  # fmt: skip
+    assert upload(client, plan).type == M.MAV_MISSION_ACCEPTED
+    start(client)
+    reached = []
+    for _ in range(250 * 80):
+        reached += [m.seq for m in client.run() if m.get_type() == "MISSION_ITEM_REACHED"]
+        if reached and reached[-1] == 4:
+            break
+    assert reached == [0, 1, 2, 1, 2, 1, 2, 4], reached
+
+
+def test_a_jump_to_nowhere_is_refused(client: Client) -> None:
+    plan = [item(M.MAV_CMD_NAV_TAKEOFF), (REL, M.MAV_CMD_DO_JUMP, (9, 1, 0, 0), 0, 0, 0.0)]
+    assert upload(client, plan).type == M.MAV_MISSION_ERROR
+
+
+def test_loiter_unlim_holds_until_told_otherwise(client: Client) -> None:
+    plan = [item(M.MAV_CMD_NAV_TAKEOFF), item(M.MAV_CMD_NAV_LOITER_UNLIM, north_m=8.0),
+            item(M.MAV_CMD_NAV_WAYPOINT, north_m=0.0)]  # fmt: skip
+    assert upload(client, plan).type == M.MAV_MISSION_ACCEPTED
+    start(client)
+    t = track(client, 40)
+    assert np.abs(t[-250:, 0] - 8.0).max() < 0.3, "left the unlimited loiter"
+    client.send(client.enc.mission_set_current_encode(1, 1, 2))
+    t = track(client, 15)
+    assert abs(t[-1, 0]) < 0.5  # went on to the next item when told
+
+
+def test_posctl_is_refused_without_manual_control(client: Client) -> None:
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
