@@ -134,7 +134,8 @@ class Autopilot:
                 att = AttitudeSetpoint(quat_from_euler(0.0, 0.0, yaw_from_quat(est.quaternion)), 0.0)
             rates_sp = self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
             thrust = att.thrust
-        torque = self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed)
+        torque = self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed,
+                                          self.mixer.saturated)  # fmt: skip
         commands = self.mixer.mix(thrust * self._max_thrust_n, torque)
         return self._output(att if not isinstance(sp, RateSetpoint) else None, rates_sp, thrust, commands)
 

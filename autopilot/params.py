@@ -111,6 +111,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("MC_YAWRATE_P", 8.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "yaw rate P"),
     _f("MC_YAWRATE_I", 4.0, 0.0, 100.0, "(rad/s^2)/rad", "yaw rate I"),
     _f("MC_YAWRATE_D", 0.0, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "yaw rate D"),
+    _f("MC_DTERM_CUTOFF", 30.0, 0.0, 1000.0, "Hz", "low-pass cutoff of the rate loop's D term (0: none)"),
     _f("MC_RR_INT_LIM", 10.0, 0.0, 100.0, "rad/s^2", "roll rate integrator limit"),
     _f("MC_PR_INT_LIM", 10.0, 0.0, 100.0, "rad/s^2", "pitch rate integrator limit"),
     _f("MC_YR_INT_LIM", 5.0, 0.0, 100.0, "rad/s^2", "yaw rate integrator limit"),

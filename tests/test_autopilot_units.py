@@ -114,3 +114,37 @@ def test_magnetometer_pulls_a_wrong_heading_estimate_back() -> None:
     for _ in range(250 * 60):  # 60 s at rest, level, heading north
         est.update((0.0, 0.0, 0.0), (0.0, 0.0, -9.80665), field, 0.004)
     assert abs(math.degrees(yaw_from_quat(est.q))) < 0.5
+
+
+def test_the_rate_integrator_does_not_wind_up_toward_a_torque_the_mixer_cut() -> None:
+    from mavfleet.autopilot.control.rate import RateController
+    from mavfleet.autopilot.params import ParameterStore
+
+    rc = RateController(ParameterStore(), (0.01, 0.01, 0.02))
+    rc.update((3.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)  # demanding roll
+    before = rc.integral[0]
+    for _ in range(50):  # a roll rate it cannot reach, the mixer saturated: the integrator holds still
+        rc.update((3.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004, saturated=(True, True, False))
+    assert rc.integral[0] == before
+    for _ in range(50):  # not saturated: it integrates
+        rc.update((3.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
+    grown = rc.integral[0]
+    assert grown > 0.1
+    rc.update((-3.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004, saturated=(True, True, False))
+    assert rc.integral[0] < grown  # unwinding, away from the saturation, is always allowed
+
+
+def test_the_d_term_is_low_passed_at_mc_dterm_cutoff() -> None:
+    from mavfleet.autopilot.control.rate import RateController
+    from mavfleet.autopilot.params import ParameterStore
+
+    filtered = RateController(ParameterStore({"MC_ROLLRATE_P": 0, "MC_ROLLRATE_I": 0}), (1.0, 1.0, 1.0))
+    raw = RateController(
+        ParameterStore({"MC_ROLLRATE_P": 0, "MC_ROLLRATE_I": 0, "MC_DTERM_CUTOFF": 0}), (1.0, 1.0, 1.0)
+    )
+    for rc in (filtered, raw):
+        rc.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
+    kick_f = filtered.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0]
+    kick_r = raw.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0]
+    a = 1 - math.exp(-2 * math.pi * 30.0 * 0.004)  # 30 Hz at 250 Hz
+    assert kick_f == pytest.approx(a * kick_r, rel=1e-6) and abs(kick_f) < abs(kick_r)

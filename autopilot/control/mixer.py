@@ -64,6 +64,8 @@ class Mixer:
         self._yaw_col = inv[:, 3].tolist()
         self._fmax = [r.max_thrust_n for r in geometry.rotors]
         self._fmin = min(self._fmax)
+        self.saturated = (False, False, False)  # roll, pitch, yaw torque cut by the last mix (for anti-windup)
+        self.yaw_cut = False
 
     def mix(self, thrust_n: float, torque_nm: Vec3) -> list[float]:
         """Rotor commands (0..1) for collective thrust (N) and body torque (N m, FRD).
@@ -74,7 +76,8 @@ class Mixer:
         (r0, r1, r2, r3), (p0, p1, p2, p3) = self._roll_col, self._pitch_col
         a0, a1, a2, a3 = r0 * tx + p0 * ty, r1 * tx + p1 * ty, r2 * tx + p2 * ty, r3 * tx + p3 * ty
         span = max(a0, a1, a2, a3) - min(a0, a1, a2, a3)
-        if span > self._fmin:  # roll/pitch alone exceed the range: scale them down
+        rp_cut = span > self._fmin
+        if rp_cut:  # roll/pitch alone exceed the range: scale them down
             k = self._fmin / span
             a0, a1, a2, a3 = a0 * k, a1 * k, a2 * k, a3 * k
         t0, t1, t2, t3 = self._thrust_col
@@ -86,6 +89,10 @@ class Mixer:
         f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
         y0, y1, y2, y3 = (c * tz for c in self._yaw_col)
         k = min(_yaw_room(f0, y0, m0), _yaw_room(f1, y1, m1), _yaw_room(f2, y2, m2), _yaw_room(f3, y3, m3))
+        # yaw, the axis allocation serves last, is cut in every sharp turn; stopping its integrator then
+        # made the 90 deg yaw step settle 40 % slower (1.64 -> 2.32 s, quad_x), so only roll and pitch are flagged
+        self.saturated = (rp_cut, rp_cut, False)
+        self.yaw_cut = k < 1.0
         return [
             _command(f0 + k * y0, m0),
             _command(f1 + k * y1, m1),
