@@ -414,7 +414,7 @@ class TelemetryService:
             interval_us = self._defaults.get(msg_id, -1)
         if interval_us < 0:
             s.intervals_us.pop(msg_id, None)
-        else:
+        elif s.intervals_us.get(msg_id) != interval_us:  # the same interval again changes nothing (nor the phase)
             s.intervals_us[msg_id] = interval_us
             s.next_due_us[msg_id] = now
         s.earliest_due_us = now

@@ -171,3 +171,15 @@ def test_an_endpoint_built_in_strict_mode_by_the_environment(monkeypatch) -> Non
     assert c.ep.strict
     monkeypatch.setenv("MAVFLEET_STRICT_HANDLERS", "0")
     assert not MavlinkEndpoint(c.vehicle.autopilot, 2, [], truth=c.vehicle.sim.truth).strict
+
+
+def test_asking_again_for_the_same_interval_keeps_the_streams_phase(client: Client) -> None:
+    def attitude_times(ticks: int) -> list[int]:
+        return [m.time_boot_ms for m in client.run(ticks) if m.get_type() == "ATTITUDE"]
+
+    before = attitude_times(100)[1:]  # (the first one catches up with the stream's phase)
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, 50_000, 0, 0, 0, 0, 0))
+    after = attitude_times(100)
+    times = before + after
+    # 20 Hz on 4 ms control ticks: 48 and 52 ms alternate; a reset phase would put one in between
+    assert set(b - a for a, b in zip(times, times[1:], strict=False)) <= {48, 52}
