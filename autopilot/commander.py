@@ -90,7 +90,7 @@ class Commander:
         if self._offboard_lost_at_s is not None:
             if self.mode is not FlightMode.AUTO_LOITER or not self.armed:
                 self._offboard_lost_at_s = None  # someone took over
-            elif t - self._offboard_lost_at_s >= self.params["COM_OF_LAND_T"]:
+            elif t - self._offboard_lost_at_s >= self.params["MF_OBL_LAND_T"]:
                 self._offboard_lost_at_s = None
                 self._event(Severity.WARNING, "Failsafe: offboard still lost, landing")
                 self._switch(FlightMode.AUTO_LAND, "offboard loss")

@@ -28,7 +28,9 @@ def line(params: ParameterStore, start: Vec3, end: Vec3, t0: float, cruise: floa
     d = [end[i] - start[i] for i in range(3)]
     length = math.sqrt(sum(c * c for c in d)) or 1.0
     h_frac, v_frac = math.hypot(d[0], d[1]) / length, abs(d[2]) / length
-    z_speed = params["MPC_Z_VEL_MAX_UP"] if d[2] < 0 else params["MPC_Z_VEL_MAX_DN"]
+    up = min(params["MPC_Z_V_AUTO_UP"], params["MPC_Z_VEL_MAX_UP"])
+    down = min(params["MPC_Z_V_AUTO_DN"], params["MPC_Z_VEL_MAX_DN"])
+    z_speed = up if d[2] < 0 else down
     z_acc = params["MPC_ACC_UP_MAX"] if d[2] < 0 else params["MPC_ACC_DOWN_MAX"]
     speed = min(
         (cruise or params["MPC_XY_CRUISE"]) / h_frac if h_frac > 1e-6 else math.inf,
@@ -91,7 +93,8 @@ class LandTask(Task):
     def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
         height = self.home_z - est.position_ned_m[2]
         p = self.params
-        speed = p["MPC_Z_VEL_MAX_DN"] if height > p["MPC_LAND_ALT1"] else p["MPC_LAND_SPEED"]
+        fast = min(p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"])
+        speed = fast if height > p["MPC_LAND_ALT1"] else p["MPC_LAND_SPEED"]
         return TrajectorySetpoint((self.xy[0], self.xy[1], NAN), (0.0, 0.0, speed), yaw_rad=self.yaw)
 
 

@@ -61,6 +61,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("MPC_XY_CRUISE", 5.0, 0.5, 20.0, "m/s", "horizontal speed of auto modes (mission, RTL)"),
     _f("MPC_Z_VEL_MAX_UP", 3.0, 0.5, 8.0, "m/s", "climb rate limit"),
     _f("MPC_Z_VEL_MAX_DN", 1.5, 0.5, 4.0, "m/s", "descent rate limit"),
+    _f("MPC_Z_V_AUTO_UP", 3.0, 0.5, 8.0, "m/s", "climb rate of the automatic modes (at most MPC_Z_VEL_MAX_UP)"),
+    _f("MPC_Z_V_AUTO_DN", 1.5, 0.5, 4.0, "m/s", "descent rate of the automatic modes (at most MPC_Z_VEL_MAX_DN)"),
     _f("MPC_ACC_HOR", 3.0, 0.5, 15.0, "m/s^2", "horizontal acceleration of auto trajectories"),
     _f("MPC_ACC_HOR_MAX", 5.0, 1.0, 15.0, "m/s^2", "horizontal acceleration limit of the velocity loop"),
     _f("MPC_ACC_UP_MAX", 4.0, 0.5, 15.0, "m/s^2", "upward acceleration of auto trajectories"),
@@ -126,7 +128,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "time after arming without takeoff before automatic disarm"),
     _f("COM_ARM_TILT_MAX", 10.0, 1.0, 90.0, "deg", "arming refused above this tilt"),
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
-    _f("COM_OF_LAND_T", 5.0, 0.0, 120.0, "s", "after an offboard loss, hold this long, then land"),
+    _f("MF_OBL_LAND_T", 5.0, 0.0, 120.0, "s", "ours (MF_, not PX4): after an offboard loss, hold this long, then land"),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
     # data link (PX4's names and meanings)
     _f("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s", "no ground-station heartbeat this long: data link lost"),

@@ -128,7 +128,7 @@ def test_offboard_refused_without_setpoint_and_lost_setpoints_fail_safe() -> Non
     v.run(v.params["COM_OF_LOSS_T"] + 0.5)
     assert v.mode is FlightMode.AUTO_LOITER
     assert any("offboard setpoints lost" in e.text for e in v.autopilot.drain_events())
-    v.run(v.params["COM_OF_LAND_T"] + 0.5)
+    v.run(v.params["MF_OBL_LAND_T"] + 0.5)
     assert v.mode is FlightMode.AUTO_LAND
     assert any("landing" in e.text for e in v.autopilot.drain_events())
 

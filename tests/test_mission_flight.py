@@ -109,3 +109,29 @@ def test_loiter_unlim_holds_until_told_otherwise(client: Client) -> None:
 def test_posctl_is_refused_without_manual_control(client: Client) -> None:
     client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
     assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
+
+
+def test_the_automatic_modes_keep_their_speed_limits_in_the_worst_case(client: Client) -> None:
+    """A long climbing diagonal, a steep dive, then RTL from 60 m with a high return altitude: every
+    metre of it within MPC_XY_CRUISE horizontally and MPC_Z_V_AUTO_UP/DN vertically (10 % margin for
+    the loop's own overshoot)."""
+    p = client.vehicle.params
+    p.set("RTL_RETURN_ALT", 25.0)
+    plan = [item(M.MAV_CMD_NAV_TAKEOFF), item(M.MAV_CMD_NAV_WAYPOINT, north_m=60.0, east_m=20.0, alt=30.0),
+            item(M.MAV_CMD_NAV_WAYPOINT, north_m=60.0, east_m=25.0, alt=3.0),
+            item(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)]  # fmt: skip
+    assert upload(client, plan).type == M.MAV_MISSION_ACCEPTED
+    start(client)
+    h, up, down = [], [], []
+    for _ in range(250 * 150):
+        client.run()
+        v = client.vehicle.truth.velocity_ned_m_s
+        h.append(math.hypot(v[0], v[1]))
+        up.append(-v[2])
+        down.append(v[2])
+        if not client.vehicle.armed:
+            break
+    assert not client.vehicle.armed, "the flight did not end"
+    assert max(h) < 1.1 * p["MPC_XY_CRUISE"], max(h)
+    assert max(up) < 1.1 * p["MPC_Z_V_AUTO_UP"], max(up)
+    assert max(down) < 1.1 * p["MPC_Z_V_AUTO_DN"], max(down)
