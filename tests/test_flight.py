@@ -146,3 +146,12 @@ def test_offboard_needs_a_fresh_setpoint() -> None:
 def test_mission_items_in_local_frame_validate() -> None:
     with pytest.raises(ValueError, match="hold_s"):
         MissionItem.waypoint(1.0, 2.0, -3.0, hold_s=-1.0)
+
+
+@pytest.mark.parametrize("mass_scale", [0.8, 1.2])
+def test_a_mass_the_autopilot_does_not_know_still_flies_the_square_within_tolerance(mass_scale: float) -> None:
+    """The autopilot's mixer and hover thrust are the airframe's nominal; the true mass is 20 % off."""
+    m = fc.square_mission("quad_x", mass_scale=mass_scale)
+    assert m.reached == [0, 1, 2, 3]
+    assert max(m.speeds_m_s) < 0.1, m.speeds_m_s
+    assert max(m.errors_m) < 0.4, m.errors_m
