@@ -54,6 +54,7 @@ class Commander:
         self.geofence = Geofence()
         self._breached = False
         self.rally_points: list[Vec3] = []  # local NED: RTL goes to the nearest of these and home
+        self.sticks: nav.Sticks | None = None  # the last MANUAL_CONTROL
         self._gcs_seen_s: float | None = None  # the last ground-station heartbeat
         self._link_lost = False
 
@@ -81,6 +82,7 @@ class Commander:
         self._check_attitude(est, landed, t)
         self._check_geofence(est, landed)
         self._check_data_link(landed, t)
+        self._check_manual_loss(landed)
         offboard_lost = t - self.offboard_time_s > self.params["COM_OF_LOSS_T"]
         if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
             self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
@@ -163,8 +165,28 @@ class Commander:
             return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
         if mode is FlightMode.AUTO_TAKEOFF:
             return self.takeoff()
+        if mode is FlightMode.POSCTL and not self._sticks_fresh():
+            return self._refuse(CommandResult.DENIED, "POSCTL denied: no manual control input (MANUAL_CONTROL)")
         self._switch(mode, "requested")
         return ACCEPTED
+
+    def set_sticks(self, x: float, y: float, z: float, r: float) -> None:
+        """MANUAL_CONTROL, normalised: x, y, r in [-1, 1], z in [0, 1]."""
+        clamp = lambda v, lo: max(lo, min(1.0, v if math.isfinite(v) else 0.0))  # noqa: E731
+        self.sticks = nav.Sticks(clamp(x, -1.0), clamp(y, -1.0), clamp(z, 0.0), clamp(r, -1.0), self.time_s)
+
+    def _sticks_fresh(self) -> bool:
+        return self.sticks is not None and self.time_s - self.sticks.time_s <= self.params["COM_RC_LOSS_T"]
+
+    def _check_manual_loss(self, landed: bool) -> None:
+        """PX4's RC loss in a manual mode: no MANUAL_CONTROL for COM_RC_LOSS_T -> NAV_RCL_ACT, said once."""
+        if self.mode is not FlightMode.POSCTL or not self.armed or self._sticks_fresh():
+            return
+        action = 0 if landed else int(self.params["NAV_RCL_ACT"])
+        self._event(Severity.CRITICAL, "Manual control lost")
+        # 0 (or on the ground): hold, since without sticks POSCTL cannot go on
+        mode = {0: FlightMode.AUTO_LOITER, 1: FlightMode.AUTO_LOITER, 2: FlightMode.AUTO_RTL, 3: FlightMode.AUTO_LAND}
+        self._failsafe_mode(mode[action], "manual control loss")
 
     def takeoff(self, altitude_m: float = NAN) -> Reply:
         """AUTO.TAKEOFF to altitude_m above home (NaN: MIS_TAKEOFF_ALT)."""
@@ -414,6 +436,8 @@ class Commander:
             return self.mission_task
         if mode is FlightMode.OFFBOARD:
             return None
+        if mode is FlightMode.POSCTL:
+            return nav.ManualPositionTask(est, p, lambda: self.sticks if self._sticks_fresh() else None)
         return nav.HoldTask(nav.stop_point(est, p["MPC_ACC_HOR"]), yaw)
 
     def _disarm(self, text: str) -> None:

@@ -7,6 +7,7 @@ TrajectorySetpoint; `done` says it finished, `landing` that it wants the land de
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from mavfleet.autopilot.estimator import Estimate
@@ -96,6 +97,74 @@ class LandTask(Task):
         fast = min(p["MPC_Z_V_AUTO_DN"], p["MPC_Z_VEL_MAX_DN"])
         speed = fast if height > p["MPC_LAND_ALT1"] else p["MPC_LAND_SPEED"]
         return TrajectorySetpoint((self.xy[0], self.xy[1], NAN), (0.0, 0.0, speed), yaw_rad=self.yaw)
+
+
+@dataclass
+class Sticks:
+    """MANUAL_CONTROL as PX4 reads it: pitch x (forward +), roll y (right +), yaw r in [-1, 1],
+    throttle z in [0, 1] (0.5: hold altitude in POSCTL), and when they came (s)."""
+
+    x: float
+    y: float
+    z: float
+    r: float
+    time_s: float
+
+
+class ManualPositionTask(Task):
+    """POSCTL as PX4 flies it: sticks command velocity in the heading frame (MPC_VEL_MANUAL forward and
+    sideways, MPC_Z_VEL_MAX_UP/DN up and down, MPC_MAN_Y_MAX yaw rate); a centred pair of sticks
+    (MPC_HOLD_DZ) holds the position where they were released, the throttle centred holds altitude."""
+
+    def __init__(self, est: Estimate, params: ParameterStore, sticks: Callable[[], Sticks | None]) -> None:
+        self.params, self.sticks = params, sticks
+        p = est.position_ned_m
+        self.hold_xy: tuple[float, float] | None = (p[0], p[1])
+        self.hold_z: float | None = p[2]
+        self.yaw = yaw_from_quat(est.quaternion)
+        self._t: float | None = None
+
+    def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
+        dt = 0.0 if self._t is None else t - self._t
+        self._t = t
+        s, p = self.sticks(), self.params
+        dz = p["MPC_HOLD_DZ"]
+        x, y, z, r = (s.x, s.y, s.z, s.r) if s is not None else (0.0, 0.0, 0.5, 0.0)
+        x, y, r = (_dead(v, dz) for v in (x, y, r))
+        climb = _dead(2.0 * z - 1.0, dz)
+        pos, vel = list(est.position_ned_m), [0.0, 0.0, 0.0]
+        if x or y:
+            c, sn = math.cos(self.yaw), math.sin(self.yaw)
+            v = p["MPC_VEL_MANUAL"]
+            vel[0], vel[1] = v * (c * x - sn * y), v * (sn * x + c * y)
+            pos[0] = pos[1] = NAN
+            self.hold_xy = None
+        else:
+            if self.hold_xy is None:
+                self.hold_xy = stop_point(est, p["MPC_ACC_HOR"])[:2]
+            pos[0], pos[1] = self.hold_xy
+        if climb:
+            vel[2] = -climb * (p["MPC_Z_VEL_MAX_UP"] if climb > 0 else p["MPC_Z_VEL_MAX_DN"])
+            pos[2] = NAN
+            self.hold_z = None
+        else:
+            if self.hold_z is None:
+                self.hold_z = est.position_ned_m[2]
+            pos[2] = self.hold_z
+        yawspeed = r * math.radians(p["MPC_MAN_Y_MAX"])
+        self.yaw = _wrap(self.yaw + yawspeed * dt) if r else self.yaw
+        return TrajectorySetpoint(tuple(pos), tuple(vel), yaw_rad=self.yaw, yawspeed_rad_s=yawspeed)  # type: ignore[arg-type]
+
+
+def _dead(v: float, zone: float) -> float:
+    """PX4's stick deadzone: 0 inside it, rescaled to reach 1 at full deflection outside."""
+    if abs(v) <= zone:
+        return 0.0
+    return math.copysign((abs(v) - zone) / (1.0 - zone), v)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass

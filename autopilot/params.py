@@ -130,6 +130,12 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
     _f("MF_OBL_LAND_T", 5.0, 0.0, 120.0, "s", "ours (MF_, not PX4): after an offboard loss, hold this long, then land"),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
+    # manual control (MANUAL_CONTROL, as QGroundControl's virtual joystick sends it)
+    _f("MPC_VEL_MANUAL", 10.0, 1.0, 20.0, "m/s", "POSCTL: horizontal speed at full stick"),
+    _f("MPC_MAN_Y_MAX", 150.0, 0.0, 400.0, "deg/s", "POSCTL: yaw rate at full stick"),
+    _f("MPC_HOLD_DZ", 0.1, 0.0, 1.0, "norm", "stick deadzone: inside it, hold"),
+    _f("COM_RC_LOSS_T", 0.5, 0.0, 35.0, "s", "no MANUAL_CONTROL this long in a manual mode: manual control lost"),
+    _i("NAV_RCL_ACT", 2, 0, 3, "", "on manual control loss: 0 disabled, 1 hold, 2 return, 3 land"),
     # data link (PX4's names and meanings)
     _f("COM_DL_LOSS_T", 10.0, 5.0, 300.0, "s", "no ground-station heartbeat this long: data link lost"),
     _i("NAV_DLL_ACT", 0, 0, 3, "", "on data link loss: 0 disabled, 1 hold, 2 return, 3 land"),

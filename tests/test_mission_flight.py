@@ -106,7 +106,7 @@ def test_loiter_unlim_holds_until_told_otherwise(client: Client) -> None:
     assert abs(t[-1, 0]) < 0.5  # went on to the next item when told
 
 
-def test_posctl_is_refused_without_manual_control(client: Client) -> None:
+def test_posctl_is_refused_without_manual_control_input(client: Client) -> None:
     client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
     assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
 
@@ -135,3 +135,39 @@ def test_the_automatic_modes_keep_their_speed_limits_in_the_worst_case(client: C
     assert max(h) < 1.1 * p["MPC_XY_CRUISE"], max(h)
     assert max(up) < 1.1 * p["MPC_Z_V_AUTO_UP"], max(up)
     assert max(down) < 1.1 * p["MPC_Z_V_AUTO_DN"], max(down)
+
+
+def sticks(c: Client, x: int = 0, y: int = 0, z: int = 500, r: int = 0, seconds: float = 1.0) -> None:
+    for _ in range(round(seconds * 25)):  # 25 Hz, as QGroundControl's virtual joystick
+        c.send(c.enc.manual_control_encode(1, x, y, z, r, 0))
+        c.run(10)
+
+
+def test_posctl_flies_on_manual_control_sticks_and_holds_when_they_centre(client: Client) -> None:
+    client.vehicle.arm()
+    client.vehicle.takeoff(5.0)
+    client.run(250 * 8)
+    sticks(client, seconds=0.5)
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
+    sticks(client, seconds=0.2)
+    assert [m.result for m in client.inbox if m.get_type() == "COMMAND_ACK"][-1] == M.MAV_RESULT_ACCEPTED
+    start = np.asarray(client.vehicle.truth_local())
+    yaw = client.vehicle.truth.euler_rad[2]
+    sticks(client, x=500, seconds=4.0)  # half forward: 5 m/s at MPC_VEL_MANUAL 10
+    moved = np.asarray(client.vehicle.truth_local()) - start
+    heading = np.array([math.cos(yaw), math.sin(yaw)])
+    assert moved[:2] @ heading > 10.0, moved  # forward along the heading
+    v = client.vehicle.truth.velocity_ned_m_s
+    assert math.hypot(v[0], v[1]) == pytest.approx(4.44, abs=0.6)  # (0.5 - 0.1) / 0.9 of 10 m/s
+    sticks(client, seconds=5.0)  # centred: stop and hold
+    held = np.asarray(client.vehicle.truth_local())
+    sticks(client, seconds=3.0)
+    assert np.linalg.norm(np.asarray(client.vehicle.truth_local()) - held) < 0.3
+    sticks(client, z=1000, seconds=2.0)  # full throttle: climb
+    assert client.vehicle.truth_local()[2] < held[2] - 3.0
+    client.run(250 * 2)  # the sticks stop coming: manual control lost -> NAV_RCL_ACT 2, return
+    texts = [m.text for m in client.inbox if m.get_type() == "STATUSTEXT"]
+    assert sum("Manual control lost" in t for t in texts) == 1
+    from mavfleet.autopilot import FlightMode
+
+    assert client.vehicle.mode is FlightMode.AUTO_RTL

@@ -95,7 +95,13 @@ class CommandService:
 
     def handlers(self) -> dict[str, Handler]:
         return {"COMMAND_LONG": self.handle, "COMMAND_INT": self.handle, "SET_MODE": self.handle_set_mode,
-                "HEARTBEAT": self.heartbeat}  # fmt: skip
+                "HEARTBEAT": self.heartbeat, "MANUAL_CONTROL": self.manual_control}  # fmt: skip
+
+    def manual_control(self, link: Link, msg) -> None:
+        """MANUAL_CONTROL (x, y, r in -1000..1000, z 0..1000) for this system, as PX4 maps it."""
+        if msg.target not in (0, self.ctx.sysid):
+            return
+        self.commander.set_sticks(msg.x / 1000.0, msg.y / 1000.0, msg.z / 1000.0, msg.r / 1000.0)
 
     def heartbeat(self, link: Link, msg) -> None:
         if msg.type == M.MAV_TYPE_GCS:

@@ -32,7 +32,7 @@ def mode_from_custom(main_mode: int, sub_mode: int) -> FlightMode | None:
     if main_mode == FlightMode.OFFBOARD.main_mode:
         return FlightMode.OFFBOARD
     if main_mode == FlightMode.POSCTL.main_mode:
-        return None  # POSCTL needs sticks: without MANUAL_CONTROL it could only pretend, so it is refused
+        return FlightMode.POSCTL  # flown on MANUAL_CONTROL; refused by the commander without it
     for mode in FlightMode:
         if (mode.main_mode, mode.sub_mode) == (main_mode, sub_mode):
             return mode
