@@ -240,25 +240,47 @@ def test_analyze_of_a_fleet_log_without_a_scenario_asks_for_one(run_log, tmp_pat
 
 
 # -- replay -------------------------------------------------------------------------------------
-def _receiver(sock: socket.socket, got: list[bytes], stop: threading.Event) -> None:
-    sock.settimeout(0.2)
-    while not stop.is_set():
+RECEIVER = """
+import socket, sys, time
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+s.settimeout(3.0)
+with open(sys.argv[1], "wb") as out:
+    while True:
         try:
-            got.append(sock.recv(65536))
+            d = s.recv(65536)
         except TimeoutError:
-            continue
+            break
+        out.write(len(d).to_bytes(4, "little") + d)
+"""
 
 
-def test_replay_sends_every_vehicles_frames_and_never_answers(run_log, capsys) -> None:
+def udp_receiver(tmp_path: Path) -> tuple[subprocess.Popen, int, Path]:
+    """A receiver in its own process (a thread here would starve for the GIL beside the replay's
+    pacing loop, and the kernel would drop what it could not take): it keeps every datagram until
+    3 s of silence."""
+    out = tmp_path / "received.bin"
+    proc = subprocess.Popen([sys.executable, "-c", RECEIVER, str(out)], stdout=subprocess.PIPE, text=True)
+    port = int(proc.stdout.readline())
+    return proc, port, out
+
+
+def received(proc: subprocess.Popen, out: Path) -> list[bytes]:
+    proc.wait(timeout=30)
+    data, got, i = out.read_bytes(), [], 0
+    while i < len(data):
+        n = int.from_bytes(data[i : i + 4], "little")
+        got.append(data[i + 4 : i + 4 + n])
+        i += 4 + n
+    return got
+
+
+def test_replay_sends_every_vehicles_frames_and_never_answers(run_log, capsys, tmp_path) -> None:
     from pymavlink.dialects.v20 import common as mavlink
 
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    got: list[bytes] = []
-    stop = threading.Event()
-    rx = threading.Thread(target=_receiver, args=(sock, got, stop))
-    rx.start()
+    rx, port, rx_file = udp_receiver(tmp_path)
     # a GCS talking to the replay's tcpin target: it must hear only the recording
     tcp = socket.socket()
     tcp.bind(("127.0.0.1", 0))
@@ -295,9 +317,7 @@ def test_replay_sends_every_vehicles_frames_and_never_answers(run_log, capsys) -
                              "--end", "8")  # fmt: skip
     finally:
         g.join(timeout=10)
-        stop.set()
-        rx.join()
-        sock.close()
+    got = received(rx, rx_file)
     assert code == 0, err
     frames, _ = recorded_frames(run_log, Selection(start_s=2, end_s=8))
     assert b"".join(got) == b"".join(f.frame.data for f in frames)
