@@ -55,6 +55,7 @@ class Commander:
         self._breached = False
         self.rally_points: list[Vec3] = []  # local NED: RTL goes to the nearest of these and home
         self.sticks: nav.Sticks | None = None  # the last MANUAL_CONTROL
+        self.reboot_requested = False  # PREFLIGHT_REBOOT_SHUTDOWN: the vehicle restarts its flight software
         self._gcs_seen_s: float | None = None  # the last ground-station heartbeat
         self._link_lost = False
 
@@ -353,6 +354,14 @@ class Commander:
         out = [0.0] * rotors
         out[state[0]] = state[1]
         return out
+
+    def request_reboot(self) -> Reply:
+        """PREFLIGHT_REBOOT_SHUTDOWN param1 = 1: disarmed only, as PX4; done after the ACK has gone out."""
+        if self.armed:
+            return self._refuse(CommandResult.DENIED, "Reboot denied: armed")
+        self.reboot_requested = True
+        self._event(Severity.WARNING, "Rebooting the autopilot")
+        return ACCEPTED
 
     def set_home(self, home_ned_m: Vec3) -> Reply:
         """Home (local NED m) for RTL and the relative altitudes, as DO_SET_HOME sets it."""

@@ -205,6 +205,10 @@ class ParameterStore:
     def subscribe(self, callback: Callable[[str, float], None]) -> None:
         self._subscribers.append(callback)
 
+    def unsubscribe_all(self) -> None:
+        """Forget every subscriber (a rebooted autopilot subscribes afresh)."""
+        self._subscribers.clear()
+
     def as_dict(self) -> dict[str, float]:
         return dict(self._values)
 

@@ -31,17 +31,17 @@ class MavlinkVehicle:
     ):
         self.vehicle = vehicle
         self.record = record
-        self.endpoint = MavlinkEndpoint(
-            vehicle.autopilot,
-            sysid,
-            links,
-            truth=vehicle.sim.truth,
-            on_frame=self._on_frame if record else None,
-            on_text=self._on_text if record else None,
-            signing_store=signing_store,
-            signing_key=signing_key,
-        )
+        self._signing = (signing_store, signing_key)
+        self.endpoint = self._endpoint(sysid, links)
         self.endpoint.update(vehicle.sim.time_us)
+
+    def _endpoint(self, sysid: int, links: list[Link]) -> MavlinkEndpoint:
+        v = self.vehicle
+        store, key = self._signing
+        return MavlinkEndpoint(v.autopilot, sysid, links, truth=v.sim.truth,
+                               on_frame=self._on_frame if self.record else None,
+                               on_text=self._on_text if self.record else None,
+                               signing_store=store, signing_key=key)  # fmt: skip
 
     @property
     def sysid(self) -> int:
@@ -49,6 +49,8 @@ class MavlinkVehicle:
 
     def tick(self) -> None:
         self.vehicle.tick()
+        if self.vehicle.autopilot is not self.endpoint.autopilot:  # it rebooted: a fresh endpoint, the same links
+            self.endpoint = self._endpoint(self.endpoint.sysid, self.endpoint.links)
         self.endpoint.update(self.vehicle.sim.time_us)
         if self.record is not None:
             self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state()))

@@ -241,6 +241,12 @@ class QuadrotorSim:
         for setter, f in zip(self._set_disturbance, force_ned_n, strict=True):
             setter(f * N_TO_LBF)
 
+    def set_sensor_rate(self, sensor_rate_hz: int) -> None:
+        """Sample the sensors at another rate from now on (a rebooted autopilot's IMU_GYRO_RATEMAX)."""
+        if sensor_rate_hz <= 0 or self.physics_rate_hz % sensor_rate_hz:
+            raise ValueError(f"physics_rate_hz ({self.physics_rate_hz}) must be a multiple of {sensor_rate_hz}")
+        self._sensors = SensorSuite(self.noise, self._rng, sensor_rate_hz, self.plane)
+
     def inject_divergence(self) -> None:
         """Make the physics diverge from the next step on (a NaN force at the CG): for fault-isolation
         tests, so the real divergence check (SimulationDiverged) is what stops the vehicle."""

@@ -134,6 +134,9 @@ class SimVehicle:
         self.disturbances = tuple(disturbances)
         self._armed_at_us: int | None = None
         declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])
+        self._declination = declination
+        self._home = home
+        self._physics_rate_hz = physics_rate_hz
         self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination, estimator)
         self.estimator_name = estimator
         self._use_truth = estimator == "truth"
@@ -149,6 +152,25 @@ class SimVehicle:
         self._tick = 0
         self._trace_every = rate // int(self.params["MPC_LOOP_HZ"])
 
+    def reboot(self) -> None:
+        """Restart the flight software as PX4 does on PREFLIGHT_REBOOT_SHUTDOWN: the parameters stay,
+        everything else starts over (estimator, commander, missions), and the parameters read only
+        at boot apply now: IMU_GYRO_RATEMAX (the control and sensor rate) and MPC_LOOP_HZ. The
+        physics, the world and the simulation clock go on: the vehicle stands where it stood."""
+        rate = int(self.params["IMU_GYRO_RATEMAX"])
+        if self._physics_rate_hz % rate:
+            raise ValueError(f"IMU_GYRO_RATEMAX={rate} Hz does not divide the physics rate {self._physics_rate_hz} Hz")
+        self.params.unsubscribe_all()
+        self.sim.set_sensor_rate(rate)
+        self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, self._declination,
+                                   self.estimator_name)  # fmt: skip
+        if self.estimator_name == "truth":
+            self.autopilot.set_truth_origin(self._home)
+        self._steps_per_tick = self._physics_rate_hz // rate
+        self._trace_every = max(1, rate // int(self.params["MPC_LOOP_HZ"]))
+        self._armed_at_us = None
+        self._failures = FailureModel()
+
     # -- stepping ----------------------------------------------------------------------------
     def tick(self) -> TruthState:
         """One control period: sensors -> autopilot -> physics."""
@@ -162,6 +184,8 @@ class SimVehicle:
         if self.trace is not None and self._tick % self._trace_every == 0:
             self._record(truth)
         self._tick += 1
+        if self.autopilot.commander.reboot_requested:
+            self.reboot()
         return truth
 
     def _disturb(self) -> None:

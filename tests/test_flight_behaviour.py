@@ -210,3 +210,50 @@ def test_data_link_loss_in_the_air_triggers_nav_dll_act_and_its_return_is_said(c
     client.send(client.enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
     client.run(5)
     assert any("Data link regained" in t for t in texts(client))
+
+
+def test_reboot_keeps_the_parameters_restarts_the_rest_and_applies_the_control_rate() -> None:
+    from mavfleet.autopilot.mavlink import MemoryLink
+    from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle
+    from mavfleet.sitl.vehicle import SimVehicle
+
+    sim = SimVehicle("quad_x", seed=3, trace=False)
+    link, peer = MemoryLink.pair("vehicle", "gcs")
+    mv = MavlinkVehicle(sim, 1, [link])
+    enc, parser = M.MAVLink(None, srcSystem=255, srcComponent=190), M.MAVLink(None)
+
+    def run(ticks: int) -> list:
+        out = []
+        for _ in range(ticks):
+            mv.tick()
+            for data in peer.receive():
+                out += parser.parse_buffer(data) or []
+        return out
+
+    def cmd(*params: float) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        peer.send(enc.command_long_encode(1, 1, M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 0, *p).pack(enc))
+        acks = [m for m in run(5) if m.get_type() == "COMMAND_ACK"]
+        return acks[0].result
+
+    sim.wait_ready()
+    sim.params.set("MPC_XY_CRUISE", 7.0)
+    sim.params.set("IMU_GYRO_RATEMAX", 200)  # read at boot only
+    sim.arm()
+    assert cmd(1) == M.MAV_RESULT_DENIED  # armed
+    sim.disarm()
+    assert cmd(2) == M.MAV_RESULT_UNSUPPORTED  # shutdown: no power switch here
+    old = sim.autopilot
+    assert cmd(1) == M.MAV_RESULT_ACCEPTED
+    run(2)
+    assert sim.autopilot is not old and mv.endpoint.autopilot is sim.autopilot
+    t0 = sim.sim.time_us
+    run(10)
+    assert sim.sim.time_us - t0 == 10 * 5000  # 200 Hz control ticks now
+    assert sim.params["MPC_XY_CRUISE"] == 7.0
+    sim.wait_ready()  # a fresh estimator converges again
+    sim.arm()
+    sim.takeoff(3.0)
+    sim.run(8)
+    assert sim.truth_local()[2] < -2.7
+    assert any(m.get_type() == "HEARTBEAT" for m in run(300))

@@ -91,6 +91,7 @@ class CommandService:
             M.MAV_CMD_PREFLIGHT_CALIBRATION: self.calibrate,
             M.MAV_CMD_DO_MOTOR_TEST: self.motor_test,
             M.MAV_CMD_INJECT_FAILURE: self.inject_failure,
+            M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self.reboot,
         }  # fmt: skip
 
     def handlers(self) -> dict[str, Handler]:
@@ -277,6 +278,16 @@ class CommandService:
         if not (math.isfinite(timeout) and 0 < timeout <= 30):
             return denied(f"Motor test denied: timeout {timeout!r} s not in (0, 30]")
         return self.commander.motor_test(int(motor) - 1, value / 100.0, timeout)
+
+    def reboot(self, cmd: Command, link: Link) -> Reply:
+        """param1: 0 nothing, 1 reboot the autopilot, 2 shutdown (a simulated vehicle has no power switch),
+        3 reboot to bootloader (none here)."""
+        action = cmd.params[0]
+        if action == 0:
+            return ACCEPTED
+        if action == 1:
+            return self.commander.request_reboot()
+        return Reply(CommandResult.UNSUPPORTED, f"Reboot/shutdown action {action:g} not supported: only 1 (reboot)")
 
     def inject_failure(self, cmd: Command, link: Link) -> Reply:
         """param1 FAILURE_UNIT, param2 FAILURE_TYPE, param3 instance (0: all)."""
