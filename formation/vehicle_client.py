@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -19,6 +18,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.logs.mavlink_frames import signing_timestamp_now
 
 M = mavlink
 DAEMON_SYSID = 250
@@ -82,14 +82,6 @@ USED_MESSAGES = frozenset(
         M.MAVLINK_MSG_ID_STATUSTEXT,
     }
 )
-
-
-SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC, the signing spec's epoch
-
-
-def signing_timestamp_now() -> int:
-    """MAVLink 2 signing timestamp: 10 us units since 2015-01-01 (https://mavlink.io/en/guide/message_signing.html)."""
-    return int((time.time() - SIGNING_EPOCH_S) * 1e5)
 
 
 def _unused_single_frame(data: bytes) -> bool:

@@ -9,12 +9,19 @@ STX 0xFE, len, seq, sysid, compid, msgid, payload, CRC (2).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 STX_V2 = 0xFD
 STX_V1 = 0xFE
 SIGNED = 0x01
 SIGNATURE_LEN = 13
+SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC: https://mavlink.io/en/guide/message_signing.html
+
+
+def signing_timestamp_now() -> int:
+    """The MAVLink 2 signing timestamp of now: 10 us units since 2015-01-01 UTC."""
+    return int((time.time() - SIGNING_EPOCH_S) * 1e5)
 
 
 @dataclass(frozen=True, slots=True)

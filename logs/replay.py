@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavfleet.logs.export import ExportError, TimedFrame
+from mavfleet.logs.mavlink_frames import signing_timestamp_now
 
 POLL_PERIOD_S = 0.05  # how often targets are read (to accept TCP clients, learn UDP peers)
 SPIN_S = 0.002  # the last stretch before a frame is due is spun, not slept: sleep() overshoots
@@ -61,9 +62,6 @@ def open_targets(urls: list[str]) -> list:
     return targets
 
 
-SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC: MAVLink 2 signing timestamps count 10 us from it
-
-
 def sign_frames(frames: list[TimedFrame], key: bytes) -> list[TimedFrame]:
     """The frames re-packed and signed with `key` (32 bytes), as each vehicle would sign them, keeping
     their sysid, compid and sequence numbers (`logs replay --signing-key`, for a signed ground station)."""
@@ -74,7 +72,7 @@ def sign_frames(frames: list[TimedFrame], key: bytes) -> list[TimedFrame]:
     parser = mavlink.MAVLink(None)
     parser.robust_parsing = True
     signers: dict[tuple[int, int], mavlink.MAVLink] = {}
-    start = int((time.time() - SIGNING_EPOCH_S) * 1e5)
+    start = signing_timestamp_now()
     out = []
     for f in frames:
         msgs = [m for m in parser.parse_buffer(f.frame.data) or [] if m.get_type() != "BAD_DATA"]

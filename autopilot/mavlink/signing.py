@@ -16,26 +16,22 @@ uint64, PX4's layout), so a restarted vehicle keeps both.
 
 from __future__ import annotations
 
-import datetime
 import os
 import struct
-import time
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.events import Severity
+from mavfleet.logs.mavlink_frames import signing_timestamp_now
 
 M = mavlink
 KEY_LEN = 32
 UNSIGNED_OK = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
-SIGNING_EPOCH = datetime.datetime(2015, 1, 1, tzinfo=datetime.UTC).timestamp()  # the spec's epoch
 INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason for a frame the signing refused
 
 
-def timestamp_now() -> int:
-    """The signing timestamp of now: 10 us units since 2015-01-01 UTC."""
-    return int((time.time() - SIGNING_EPOCH) * 1e5)
+timestamp_now = signing_timestamp_now
 
 
 def read_key_file(path: str | Path) -> bytes:
