@@ -24,7 +24,7 @@ from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
 from mavfleet.tools.sweep import run_grid
 
 
-def _ids(text: str) -> list[int]:
+def int_list(text: str) -> list[int]:
     try:
         return [int(x) for x in text.split(",") if x.strip()]
     except ValueError:
@@ -83,7 +83,7 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("scenario", help="scenario TOML file, or a shipped scenario's name (mavfleet run --list)")
     ap.add_argument("--vehicles", default=None, help="MAVLink URLs of the agents' vehicles, comma separated, "
                     "in the order of --agents (default udpin://0.0.0.0:14540+id-1)")  # fmt: skip
-    ap.add_argument("--agents", type=_ids, default=None, help="fly only these vehicle ids (others run elsewhere)")
+    ap.add_argument("--agents", type=int_list, default=None, help="fly only these vehicle ids (others run elsewhere)")
     ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record every agent tick")
@@ -131,7 +131,7 @@ def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("scenario")
     ap.add_argument("--rho", type=_floats, default=[0.5, 1.5, 3.5, 3.8], help="rho_x = rho_y values")
     ap.add_argument("--mu", type=_floats, default=[0.1, 0.5])
-    ap.add_argument("--horizon", type=_ids, default=[10, 20])
+    ap.add_argument("--horizon", type=int_list, default=[10, 20])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
     ap.add_argument(

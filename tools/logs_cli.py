@@ -22,15 +22,13 @@ from pathlib import Path
 from mavfleet.logs.export import ExportError, Selection, copy_mcap, recorded_frames, write_csv, write_tlog
 from mavfleet.logs.info import format_summary, summarize
 from mavfleet.logs.reader import LogReader, ReadReport
+from mavfleet.tools.formation_cli import int_list
 
 NOTHING_READABLE = 3
 
 
 def _vehicle_ids(text: str) -> frozenset[int]:
-    try:
-        ids = frozenset(int(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected vehicle ids like 1,2, got {text!r}") from None
+    ids = frozenset(int_list(text))
     if not ids:
         raise argparse.ArgumentTypeError("expected at least one vehicle id")
     return ids
@@ -148,9 +146,7 @@ def export(args: argparse.Namespace) -> int:
 
 def _keep(sel: Selection, path: str):
     if sel.vehicles is not None:
-        from mavfleet.logs.info import summarize as _summary
-
-        sel.check_vehicles(set(_summary(path).vehicles), Path(path))
+        sel.check_vehicles(set(summarize(path).vehicles), Path(path))
     return lambda topic, t_ns: sel.vehicle_ok(topic) and sel.time_ok(t_ns)
 
 
