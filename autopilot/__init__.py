@@ -5,7 +5,6 @@ its own hardware abstraction (mavfleet.autopilot.hal), as PX4 modules share uORB
 """
 
 from mavfleet.autopilot.autopilot import Autopilot, AutopilotFault
-from mavfleet.autopilot.control import MultirotorGeometry, RotorGeometry
 from mavfleet.autopilot.events import CommandResult, Event, Reply, Severity
 from mavfleet.autopilot.mission import ItemKind, MissionItem
 from mavfleet.autopilot.modes import FlightMode
@@ -22,12 +21,10 @@ __all__ = [
     "FlightMode",
     "ItemKind",
     "MissionItem",
-    "MultirotorGeometry",
     "ParameterError",
     "ParameterStore",
     "RateSetpoint",
     "Reply",
-    "RotorGeometry",
     "RotorSetpoint",
     "Severity",
     "TrajectorySetpoint",

@@ -1,6 +1,6 @@
 """The flight software of one vehicle: sensor frames in, rotor commands out.
 
-    ap = Autopilot(geometry)              # geometry: mass, inertia, rotors
+    ap = Autopilot(params)                # params: the airframe's CA_ROTOR*, MPC_THR_HOVER, gains
     commands = ap.update(sensor_frame)    # call at IMU_GYRO_RATEMAX
 
 One update runs: estimator -> (every MPC loop period) commander, navigator and position
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from mavfleet.autopilot.commander import Commander, OffboardSetpoint
 from mavfleet.autopilot.control import (
     AttitudeController,
+    HoverThrustEstimator,
     Mixer,
-    MultirotorGeometry,
     PositionController,
     RateController,
 )
@@ -36,6 +36,7 @@ class AutopilotFault(RuntimeError):
     """The flight software met a state it cannot fly with (non-finite estimate)."""
 
 
+GRAVITY = 9.80665
 DESCEND_SP_M_S = 0.1  # a velocity setpoint this far down (m/s, NED) asks for a descent
 DESCEND_SP_BELOW_M = 0.3  # a position setpoint this far below the vehicle (m) asks for one too
 
@@ -54,12 +55,10 @@ class ControlStatus:
 class Autopilot:
     def __init__(
         self,
-        geometry: MultirotorGeometry,
         params: ParameterStore | None = None,
         declination_rad: float = 0.0,
         estimator_name: str = "ekf",
     ) -> None:
-        self.geometry = geometry
         self.params = params or ParameterStore()
         p = self.params
         if p["IMU_GYRO_RATEMAX"] % p["MPC_LOOP_HZ"]:
@@ -68,22 +67,24 @@ class Autopilot:
             )
         self.estimator = Estimator(declination_rad)
         self.commander = Commander(p)
-        self.position_control = PositionController(p, geometry)
+        self.position_control = PositionController(p)
         self.attitude_control = AttitudeController(p)
-        self.rate_control = RateController(p, geometry.inertia_kg_m2)
-        self.mixer = Mixer(geometry)
-        self.land_detector = LandDetector(geometry.hover_thrust)
+        self.rate_control = RateController(p)
+        self.mixer = Mixer(p)
+        self.rotor_count = self.mixer.rotor_count
+        self.hover_thrust = HoverThrustEstimator(p)
+        self.land_detector = LandDetector(self.hover_thrust.hover_thrust)
         self._descending = False  # the last setpoint asked the vehicle down
         self.estimate: Estimate | None = None
         self.last_gps: GpsSample | None = None
         self.last_baro: BaroSample | None = None
         self.last_battery: BatterySample | None = None
-        self.status = ControlStatus(None, None, (0.0, 0.0, 0.0), 0.0, (0.0,) * len(geometry.rotors))
+        self.status = ControlStatus(None, None, (0.0, 0.0, 0.0), 0.0, (0.0,) * self.rotor_count)
         self._tick = 0
         self._outer_every = p["IMU_GYRO_RATEMAX"] // p["MPC_LOOP_HZ"]
         self._dt = 1.0 / p["IMU_GYRO_RATEMAX"]
-        self._max_thrust_n = geometry.max_thrust_n
         self._att_sp: AttitudeSetpoint | None = None
+        self._last_accel: tuple[float, float, float] | None = None
         self._traj_sp: TrajectorySetpoint | None = None
         p.subscribe(self._on_param)
         self.estimator_name = estimator_name
@@ -94,6 +95,12 @@ class Autopilot:
     def _on_param(self, name: str, value: float) -> None:
         if name in ("IMU_GYRO_RATEMAX", "MPC_LOOP_HZ"):
             return  # loop rates take effect at the next boot, as in PX4
+        if name == "CA_ROTOR_COUNT" or name.startswith(("CA_ROTOR", "THR_MDL_FAC")):
+            self.mixer.apply_params(self.params)
+        if name.startswith(("HTE_", "MPC_THR_HOVER", "MPC_USE_HTE")):
+            self.hover_thrust.apply_params(self.params)
+            if name == "MPC_THR_HOVER":
+                self.hover_thrust.reset()
         for c in (self.position_control, self.attitude_control, self.rate_control):
             c.apply_params(self.params)
 
@@ -101,6 +108,7 @@ class Autopilot:
     def update(self, frame: SensorFrame, estimate: Estimate | None = None) -> list[float]:
         """One control tick. `estimate` replaces the estimator's output (ground-truth runs)."""
         est = self.estimator.update(frame) if estimate is None else estimate
+        self._last_accel = frame.imu.accel_m_s2
         if frame.gps is not None:
             self.last_gps = frame.gps
         if frame.baro is not None:
@@ -117,12 +125,12 @@ class Autopilot:
             self._outer_loop(est)
         self._tick += 1
         if not cmd.armed:
-            test = cmd.motor_test_command(len(self.geometry.rotors))
-            return self._output(None, (0.0, 0.0, 0.0), 0.0, test or [0.0] * len(self.geometry.rotors))
+            test = cmd.motor_test_command(self.rotor_count)
+            return self._output(None, (0.0, 0.0, 0.0), 0.0, test or [0.0] * self.rotor_count)
         if self._idle_on_ground():
             self._reset_integrators()
             idle = self.params["MOT_SPIN_IDLE"]
-            return self._output(None, (0.0, 0.0, 0.0), 0.0, [idle] * len(self.geometry.rotors))
+            return self._output(None, (0.0, 0.0, 0.0), 0.0, [idle] * self.rotor_count)
         sp = cmd.offboard_setpoint if cmd.mode is FlightMode.OFFBOARD else None
         if isinstance(sp, RotorSetpoint):
             return self._output(None, (0.0, 0.0, 0.0), 0.0, list(sp.commands))
@@ -136,7 +144,7 @@ class Autopilot:
             thrust = att.thrust
         torque = self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed,
                                           self.mixer.saturated)  # fmt: skip
-        commands = self.mixer.mix(thrust * self._max_thrust_n, torque)
+        commands = self.mixer.mix(thrust, torque)
         return self._output(att if not isinstance(sp, RateSetpoint) else None, rates_sp, thrust, commands)
 
     def _outer_loop(self, est: Estimate) -> None:
@@ -145,6 +153,7 @@ class Autopilot:
         task = cmd.task
         descending = (task is not None and task.landing) or self._asked_down(est)
         self._descending = descending
+        self._estimate_hover_thrust(est, dt)
         self.land_detector.update(est, self.status.thrust, cmd.armed, descending, dt)
         cmd.observe(est, self.land_detector.landed)
         task = cmd.task
@@ -162,6 +171,19 @@ class Autopilot:
         elif not isinstance(sp, AttitudeSetpoint | RateSetpoint | RotorSetpoint):
             self._att_sp = None
 
+    def _estimate_hover_thrust(self, est: Estimate, dt: float) -> None:
+        """Feed the hover thrust estimator in the air, and give its figure to the loops that use it."""
+        hte = self.hover_thrust
+        if self.commander.armed and not self.land_detector.landed and self._last_accel is not None:
+            w, x, y, z = est.quaternion
+            r20, r21, r22 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z
+            f = self._last_accel
+            acc_up = -(r20 * f[0] + r21 * f[1] + r22 * f[2]) - GRAVITY  # specific force to NED, then up
+            hte.update(self.status.thrust * r22, acc_up, est.velocity_ned_m_s, dt)
+        h = hte.hover_thrust
+        self.position_control.hover_thrust = h
+        self.land_detector.hover_thrust = h
+
     def _asked_down(self, est: Estimate) -> bool:
         """The last setpoint asks the vehicle down (or holds it at no more than hover thrust): in any mode,
         as PX4's land detector looks at the setpoint, not at the flight task (MulticopterLandDetector)."""
@@ -172,7 +194,7 @@ class Autopilot:
                 return True
             return math.isfinite(z) and z > est.position_ned_m[2] + DESCEND_SP_BELOW_M
         sp = self.commander.offboard_setpoint if self.commander.mode is FlightMode.OFFBOARD else None
-        return isinstance(sp, AttitudeSetpoint | RateSetpoint) and sp.thrust < self.geometry.hover_thrust
+        return isinstance(sp, AttitudeSetpoint | RateSetpoint) and sp.thrust < self.hover_thrust.hover_thrust
 
     def _idle_on_ground(self) -> bool:
         cmd = self.commander

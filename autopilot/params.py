@@ -1,9 +1,10 @@
 """Autopilot parameters: PX4 names where PX4 has one, with bounds, units and defaults.
 
-Unlike PX4, rate-loop gains are in angular-acceleration units ((rad/s^2) per (rad/s)) and the
-velocity-loop gains in m/s^2 per m/s (as PX4's *_ACC gains), so the same defaults fly any
-airframe: the mixer turns accelerations into torques and thrust with the airframe's inertia
-and mass.
+As in PX4, the rate loop works in normalised torque and the position loop in normalised thrust
+(through the hover thrust), so the autopilot knows neither mass nor inertia: what it knows of the
+airframe is in these parameters (CA_ROTOR*, THR_MDL_FAC, MPC_THR_HOVER and the rate gains), and a
+shipped airframe sets them in its `autopilot.toml` as a PX4 airframe file does. The velocity-loop
+gains are PX4's *_ACC gains (m/s^2 per m/s).
 """
 
 from __future__ import annotations
@@ -103,20 +104,58 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("MC_ROLLRATE_MAX", 220.0, 0.0, 1800.0, "deg/s", "roll rate limit"),
     _f("MC_PITCHRATE_MAX", 220.0, 0.0, 1800.0, "deg/s", "pitch rate limit"),
     _f("MC_YAWRATE_MAX", 200.0, 0.0, 1800.0, "deg/s", "yaw rate limit"),
-    # rate control (angular acceleration units)
-    _f("MC_ROLLRATE_P", 20.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "roll rate P"),
-    _f("MC_ROLLRATE_I", 10.0, 0.0, 100.0, "(rad/s^2)/rad", "roll rate I"),
-    _f("MC_ROLLRATE_D", 0.3, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "roll rate D"),
-    _f("MC_PITCHRATE_P", 20.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "pitch rate P"),
-    _f("MC_PITCHRATE_I", 10.0, 0.0, 100.0, "(rad/s^2)/rad", "pitch rate I"),
-    _f("MC_PITCHRATE_D", 0.3, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "pitch rate D"),
-    _f("MC_YAWRATE_P", 8.0, 0.0, 100.0, "(rad/s^2)/(rad/s)", "yaw rate P"),
-    _f("MC_YAWRATE_I", 4.0, 0.0, 100.0, "(rad/s^2)/rad", "yaw rate I"),
-    _f("MC_YAWRATE_D", 0.0, 0.0, 5.0, "(rad/s^2)/(rad/s^2)", "yaw rate D"),
+    # rate control, PX4's units: the output is a torque normalised by the allocation (1 = the torque the
+    # mixer gives with its full per-motor range, PX4's ControlAllocationPseudoInverse), so the gains are
+    # per airframe; the shipped airframes set theirs in airframes/<name>/autopilot.toml
+    _f("MC_ROLLRATE_P", 0.15, 0.01, 0.5, "norm/(rad/s)", "roll rate P"),
+    _f("MC_ROLLRATE_I", 0.2, 0.0, 5.0, "norm/rad", "roll rate I"),
+    _f("MC_ROLLRATE_D", 0.003, 0.0, 0.1, "norm/(rad/s^2)", "roll rate D"),
+    _f("MC_ROLLRATE_K", 1.0, 0.01, 5.0, "", "roll rate gain multiplying P, I and D"),
+    _f("MC_ROLLRATE_FF", 0.0, 0.0, 1.0, "norm/(rad/s)", "roll rate feed-forward"),
+    _f("MC_PITCHRATE_P", 0.15, 0.01, 0.6, "norm/(rad/s)", "pitch rate P"),
+    _f("MC_PITCHRATE_I", 0.2, 0.0, 5.0, "norm/rad", "pitch rate I"),
+    _f("MC_PITCHRATE_D", 0.003, 0.0, 0.1, "norm/(rad/s^2)", "pitch rate D"),
+    _f("MC_PITCHRATE_K", 1.0, 0.01, 5.0, "", "pitch rate gain multiplying P, I and D"),
+    _f("MC_PITCHRATE_FF", 0.0, 0.0, 1.0, "norm/(rad/s)", "pitch rate feed-forward"),
+    _f("MC_YAWRATE_P", 0.2, 0.0, 0.6, "norm/(rad/s)", "yaw rate P"),
+    _f("MC_YAWRATE_I", 0.1, 0.0, 5.0, "norm/rad", "yaw rate I"),
+    _f("MC_YAWRATE_D", 0.0, 0.0, 0.1, "norm/(rad/s^2)", "yaw rate D"),
+    _f("MC_YAWRATE_K", 1.0, 0.01, 5.0, "", "yaw rate gain multiplying P, I and D"),
+    _f("MC_YAWRATE_FF", 0.0, 0.0, 1.0, "norm/(rad/s)", "yaw rate feed-forward"),
     _f("MC_DTERM_CUTOFF", 30.0, 0.0, 1000.0, "Hz", "low-pass cutoff of the rate loop's D term (0: none)"),
-    _f("MC_RR_INT_LIM", 10.0, 0.0, 100.0, "rad/s^2", "roll rate integrator limit"),
-    _f("MC_PR_INT_LIM", 10.0, 0.0, 100.0, "rad/s^2", "pitch rate integrator limit"),
-    _f("MC_YR_INT_LIM", 5.0, 0.0, 100.0, "rad/s^2", "yaw rate integrator limit"),
+    _f("MC_RR_INT_LIM", 0.3, 0.0, 1.0, "norm", "roll rate integrator limit"),
+    _f("MC_PR_INT_LIM", 0.3, 0.0, 1.0, "norm", "pitch rate integrator limit"),
+    _f("MC_YR_INT_LIM", 0.3, 0.0, 1.0, "norm", "yaw rate integrator limit"),
+    # control allocation and thrust model (PX4's CA_ROTOR*, THR_MDL_FAC); quadrotors only
+    _i("CA_ROTOR_COUNT", 4, 4, 4, "", "number of rotors (the mixer flies quadrotors)"),
+    *(
+        d
+        for i, (px, py, km) in enumerate(
+            ((0.15, 0.15, 0.05), (-0.15, -0.15, 0.05), (0.15, -0.15, -0.05), (-0.15, 0.15, -0.05))
+        )
+        for d in (
+            _f(f"CA_ROTOR{i}_PX", px, -100.0, 100.0, "m", f"rotor {i + 1}: position forward of the CG"),
+            _f(f"CA_ROTOR{i}_PY", py, -100.0, 100.0, "m", f"rotor {i + 1}: position right of the CG"),
+            _f(
+                f"CA_ROTOR{i}_KM",
+                km,
+                -1.0,
+                1.0,
+                "m",
+                f"rotor {i + 1}: torque/thrust, + counter-clockwise seen from above",
+            ),
+            _f(f"CA_ROTOR{i}_CT", 6.5, 0.0, 100.0, "N", f"rotor {i + 1}: thrust at full output"),
+        )
+    ),
+    _f("THR_MDL_FAC", 0.0, 0.0, 1.0, "", "thrust curve: thrust = (1-f) u + f u^2 of the motor output u"),
+    _f("MPC_THR_HOVER", 0.5, 0.1, 0.8, "norm", "collective thrust that hovers (the hover thrust estimator's start)"),
+    _i("MPC_USE_HTE", 1, 0, 1, "", "1: the position loop uses the hover thrust estimate, 0: MPC_THR_HOVER"),
+    _f("HTE_HT_NOISE", 0.0036, 0.0001, 1.0, "norm/s", "hover thrust process noise"),
+    _f("HTE_ACC_GATE", 3.0, 1.0, 10.0, "SD", "gate of the acceleration innovation"),
+    _f("HTE_HT_ERR_INIT", 0.1, 0.0, 1.0, "norm", "1-sigma initial hover thrust uncertainty"),
+    _f("HTE_VXY_THR", 10.0, 1.0, 20.0, "m/s", "no hover thrust fusion above this horizontal speed"),
+    _f("HTE_VZ_THR", 2.0, 1.0, 10.0, "m/s", "no hover thrust fusion above this vertical speed"),
+    _f("HTE_THR_RANGE", 0.2, 0.01, 0.4, "norm", "the estimate stays within MPC_THR_HOVER +- this"),
     # navigation, commander
     _f("MIS_TAKEOFF_ALT", 2.5, 0.5, 100.0, "m", "takeoff altitude above home"),
     _f("NAV_ACC_RAD", 0.3, 0.05, 20.0, "m", "default waypoint acceptance radius"),
@@ -161,9 +200,14 @@ _BY_NAME = {p.name: p for p in PARAMS}
 class ParameterStore:
     """Current values of every parameter; set() validates and notifies subscribers."""
 
-    def __init__(self, overrides: dict[str, float] | None = None) -> None:
+    def __init__(
+        self, overrides: dict[str, float] | None = None, airframe_defaults: dict[str, float] | None = None
+    ) -> None:
+        """airframe_defaults: what the airframe file sets (PX4's `param set-default`); overrides: the user's."""
         self._values: dict[str, float] = {p.name: p.default for p in PARAMS}
         self._subscribers: list[Callable[[str, float], None]] = []
+        for name, value in (airframe_defaults or {}).items():
+            self.set(name, value)
         for name, value in (overrides or {}).items():
             self.set(name, value)
 

@@ -1,14 +1,21 @@
 """Airframe files: a JSBSim aircraft definition plus the rotor table it includes.
 
 An airframe is a folder `airframes/<name>/` holding `<name>.xml` (JSBSim: mass, inertia,
-legs, drag, one external force per rotor) and `rotors.xml` (a JSBSim system that integrates
+legs, drag, one external force per rotor), `rotors.xml` (a JSBSim system that integrates
 the motor lag and sets each rotor's force F = k*rpm^2, k = MassLift*g/RPMLift^2, and the
-reaction torque). This module reads both files into SI, body-FRD dataclasses.
+reaction torque) and, optionally, `autopilot.toml`: the autopilot's parameters for this frame,
+as a PX4 airframe file sets them (`[params]`, e.g. MPC_THR_HOVER and the rate gains). This module
+reads them into SI, body-FRD dataclasses.
+
+What the autopilot knows of the frame is only parameters (`autopilot_defaults`): the rotor
+layout measured from the frame (CA_ROTOR*, the thrust curve THR_MDL_FAC = 1 of F ~ rpm^2), then
+the file's values. Mass and inertia stay the simulator's.
 """
 
 from __future__ import annotations
 
 import math
+import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import resources
@@ -81,6 +88,7 @@ class Airframe:
     rotors: tuple[RotorSpec, ...]
     gear_depth_m: float  # distance from the CG down to the lowest contact point
     battery: BatterySpec
+    autopilot_params: dict[str, float]  # autopilot.toml's [params]
 
     @property
     def max_thrust_n(self) -> float:
@@ -164,7 +172,47 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
         rotors=tuple(rotors),
         gear_depth_m=gear_depth,
         battery=battery,
+        autopilot_params=_autopilot_params(folder / "autopilot.toml"),
     )
+
+
+def autopilot_defaults(airframe: Airframe) -> dict[str, float]:
+    """The autopilot's parameters for this frame: rotor layout (CA_ROTOR*, measured from the JSBSim
+    geometry to the millimetre), thrust curve, then the airframe's autopilot.toml."""
+    out: dict[str, float] = {"CA_ROTOR_COUNT": len(airframe.rotors), "THR_MDL_FAC": 1.0}
+    for i, r in enumerate(airframe.rotors):
+        out[f"CA_ROTOR{i}_PX"] = round(r.position_m[0], 3)
+        out[f"CA_ROTOR{i}_PY"] = round(r.position_m[1], 3)
+        out[f"CA_ROTOR{i}_CT"] = round(r.max_thrust_n, 2)
+        out[f"CA_ROTOR{i}_KM"] = round(-r.spin * r.torque_per_thrust_m, 4)  # PX4: + counter-clockwise
+    out.update(airframe.autopilot_params)
+    return out
+
+
+def _autopilot_params(path: Path) -> dict[str, float]:
+    if not path.is_file():
+        return {}
+    from mavfleet.autopilot.params import ParameterError, ParameterStore
+
+    try:
+        doc = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise AirframeError(f"{path}: malformed TOML: {exc}") from None
+    unknown = sorted(set(doc) - {"params"})
+    if unknown:
+        raise AirframeError(f"{path}: unknown table or key {unknown[0]!r} (expected [params])")
+    params = doc.get("params", {})
+    if not isinstance(params, dict):
+        raise AirframeError(f"{path}: params must be a table")
+    store = ParameterStore()
+    for name, value in params.items():
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise AirframeError(f"{path}: params.{name} = {value!r} is not a number")
+        try:
+            store.set(name, value)
+        except ParameterError as exc:
+            raise AirframeError(f"{path}: params.{name}: {exc}") from None
+    return {name: float(value) for name, value in params.items()}
 
 
 def _parse(path: Path) -> ET.Element:

@@ -137,9 +137,9 @@ class Mission:
     errors_m: list[float]  # true distance to the waypoint then
 
 
-def square_mission(airframe: str = "quad_x", seed: int = 7, side_m: float = 10.0, mass_scale: float = 1.0) -> Mission:
-    """mass_scale: the true mass over the airframe's (which the autopilot believes), as a payload would make it."""
-    v = hovering(airframe, seed=seed, settle_s=1.0, mass_scale=mass_scale)
+def square_mission(airframe: str = "quad_x", seed: int = 7, side_m: float = 10.0, **kw) -> Mission:
+    """kw: SimVehicle's, e.g. mass_scale or motor_scale: a vehicle that is not what its autopilot believes."""
+    v = hovering(airframe, seed=seed, settle_s=1.0, **kw)
     items = square(side_m, 5.0, hold_s=1.0)
     v.fly_mission(items)
     mission = v.autopilot.commander.mission_task

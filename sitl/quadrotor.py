@@ -100,6 +100,18 @@ def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float,
     )
 
 
+def _motor_scale(scale: tuple[float, ...] | None, n_rotors: int) -> tuple[float, ...]:
+    if scale is None:
+        return (1.0,) * n_rotors
+    values = tuple(scale)
+    if len(values) != n_rotors:
+        raise ValueError(f"motor_scale needs one value per rotor ({n_rotors}), got {len(values)}")
+    for i, k in enumerate(values):
+        if isinstance(k, bool) or not isinstance(k, int | float) or not (math.isfinite(k) and 0 < k <= 1.5):
+            raise ValueError(f"motor_scale[{i}] = {k!r}: must be a number in (0, 1.5]")
+    return tuple(float(k) for k in values)
+
+
 def _silence_jsbsim() -> None:
     jsbsim.FGJSBBase().debug_lvl = 0
 
@@ -119,12 +131,16 @@ class QuadrotorSim:
         start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         start_yaw_rad: float = 0.0,
         mass_scale: float = 1.0,
+        motor_scale: tuple[float, ...] | None = None,
     ) -> None:
         """mass_scale: the vehicle's true mass as a multiple of the airframe's (a payload at the CG that
-        the flight software does not know of); must be > 0."""
+        the flight software does not know of); must be > 0. motor_scale: each rotor's thrust at full
+        command as a multiple of the airframe's (a worn motor or a chipped prop: its top speed drops
+        by the square root), one per rotor in (0, 1.5]."""
         if not (isinstance(mass_scale, int | float) and math.isfinite(mass_scale) and mass_scale > 0):
             raise ValueError(f"mass_scale must be a number > 0, got {mass_scale!r}")
         self.mass_scale = float(mass_scale)
+        self.motor_scale = _motor_scale(motor_scale, 4)
         self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
         self.home = home
         self.wind = wind or WindConfig()
@@ -163,6 +179,9 @@ class QuadrotorSim:
         if not fdm.load_model_with_paths(folder.name, str(folder.parent), str(folder.parent), str(folder)):
             raise RuntimeError(f"JSBSim could not load airframe {folder}")
         fdm["simulation/randomseed"] = self.seed
+        for i, (rotor, k) in enumerate(zip(self.airframe.rotors, self.motor_scale, strict=True)):
+            if k != 1.0:
+                fdm[f"rotors/rotor-{i + 1}/rpm-max"] = rotor.rpm_max * math.sqrt(k)
         if self.mass_scale != 1.0:
             payload_kg = (self.mass_scale - 1.0) * self.airframe.mass_kg
             fdm["inertia/pointmass-weight-lbs[0]"] = payload_kg * STANDARD_GRAVITY * N_TO_LBF

@@ -28,18 +28,16 @@ from mavfleet.autopilot import (
     Autopilot,
     FlightMode,
     MissionItem,
-    MultirotorGeometry,
     ParameterStore,
     RateSetpoint,
     Reply,
-    RotorGeometry,
     RotorSetpoint,
     TrajectorySetpoint,
 )
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.mathutil import NAN, Vec3
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
-from mavfleet.sitl.airframe import Airframe, load_airframe
+from mavfleet.sitl.airframe import Airframe, autopilot_defaults, load_airframe
 from mavfleet.sitl.disturbance import Disturbance, force_at
 from mavfleet.sitl.failures import FailureModel
 from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim, TruthState
@@ -49,18 +47,6 @@ from mavfleet.sitl.wind import WindConfig
 
 class CommandRefused(RuntimeError):
     """A command the autopilot refused; the message is its reason."""
-
-
-def geometry_from_airframe(airframe: Airframe) -> MultirotorGeometry:
-    """What the autopilot must know of the airframe (PX4's CA_ROTOR* and thrust curve)."""
-    return MultirotorGeometry(
-        mass_kg=airframe.mass_kg,
-        inertia_kg_m2=airframe.inertia_kg_m2,
-        rotors=tuple(
-            RotorGeometry(r.position_m[0], r.position_m[1], r.max_thrust_n, r.torque_per_thrust_m, r.spin)
-            for r in airframe.rotors
-        ),
-    )
 
 
 def estimate_from_truth(truth: TruthState) -> Estimate:
@@ -107,14 +93,16 @@ class SimVehicle:
         start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         trace: bool = True,
         mass_scale: float = 1.0,
+        motor_scale: tuple[float, ...] | None = None,
         disturbances: Sequence[Disturbance] = (),
     ) -> None:
-        """mass_scale: the true mass as a multiple of the airframe's, unknown to the autopilot;
+        """mass_scale: the true mass as a multiple of the airframe's, unknown to the autopilot; motor_scale:
+        each rotor's full thrust as a multiple of the airframe's, unknown too (QuadrotorSim);
         disturbances: forces on the vehicle, timed from when it armed (mavfleet.sitl.disturbance)."""
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
         self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
-        self.params = ParameterStore(params)
+        self.params = ParameterStore(params, autopilot_defaults(self.airframe))
         rate = int(self.params["IMU_GYRO_RATEMAX"])
         if physics_rate_hz % rate:
             raise ValueError(
@@ -130,6 +118,7 @@ class SimVehicle:
             rate,
             start_ned_m=start_ned_m,
             mass_scale=mass_scale,
+            motor_scale=motor_scale,
         )
         self.disturbances = tuple(disturbances)
         self._armed_at_us: int | None = None
@@ -137,7 +126,7 @@ class SimVehicle:
         self._declination = declination
         self._home = home
         self._physics_rate_hz = physics_rate_hz
-        self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, declination, estimator)
+        self.autopilot = Autopilot(self.params, declination, estimator)
         self.estimator_name = estimator
         self._use_truth = estimator == "truth"
         if estimator == "truth":
@@ -162,7 +151,7 @@ class SimVehicle:
             raise ValueError(f"IMU_GYRO_RATEMAX={rate} Hz does not divide the physics rate {self._physics_rate_hz} Hz")
         self.params.unsubscribe_all()
         self.sim.set_sensor_rate(rate)
-        self.autopilot = Autopilot(geometry_from_airframe(self.airframe), self.params, self._declination,
+        self.autopilot = Autopilot(self.params, self._declination,
                                    self.estimator_name)  # fmt: skip
         if self.estimator_name == "truth":
             self.autopilot.set_truth_origin(self._home)

@@ -7,13 +7,14 @@ import math
 import pytest
 
 from mavfleet.autopilot import Autopilot, ParameterError, ParameterStore
-from mavfleet.autopilot.control.mixer import Mixer
+from mavfleet.autopilot.control.hover_thrust import HoverThrustEstimator
+from mavfleet.autopilot.control.mixer import Mixer, normalised_allocation, rotors_from_params
 from mavfleet.autopilot.estimator.attitude import AttitudeEstimator
 from mavfleet.autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate, yaw_from_quat
 from mavfleet.autopilot.trajectory import LineTrajectory
 from mavfleet.sitl import load_airframe
+from mavfleet.sitl.airframe import AirframeError, autopilot_defaults
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
-from mavfleet.sitl.vehicle import geometry_from_airframe
 
 
 def test_unknown_parameter_is_refused_with_suggestion() -> None:
@@ -38,14 +39,14 @@ def test_integer_parameter_must_be_whole() -> None:
 
 
 def test_parameter_change_reaches_the_controllers() -> None:
-    ap = Autopilot(geometry_from_airframe(load_airframe("quad_x")))
+    ap = Autopilot(ParameterStore(None, autopilot_defaults(load_airframe("quad_x"))))
     ap.params.set("MPC_XY_P", 1.5)
     assert ap.position_control.kp[0] == 1.5
 
 
 def test_control_rate_must_divide_into_outer_rate() -> None:
     with pytest.raises(ParameterError, match="multiple of MPC_LOOP_HZ"):
-        Autopilot(geometry_from_airframe(load_airframe("quad_x")), ParameterStore({"MPC_LOOP_HZ": 60}))
+        Autopilot(ParameterStore({"MPC_LOOP_HZ": 60}))
 
 
 def test_physics_rate_must_be_multiple_of_control_rate() -> None:
@@ -55,28 +56,99 @@ def test_physics_rate_must_be_multiple_of_control_rate() -> None:
         SimVehicle("quad_x", physics_rate_hz=1000, params={"IMU_GYRO_RATEMAX": 300, "MPC_LOOP_HZ": 50})
 
 
+def _mixer(name: str) -> tuple[Mixer, ParameterStore]:
+    params = ParameterStore(None, autopilot_defaults(load_airframe(name)))
+    return Mixer(params), params
+
+
 @pytest.mark.parametrize("name", ["quad_x", "quad_250"])
 def test_mixer_hover_and_torque_signs(name: str) -> None:
     af = load_airframe(name)
-    mixer = Mixer(geometry_from_airframe(af))
-    weight = af.mass_kg * 9.80665
-    hover = mixer.mix(weight, (0.0, 0.0, 0.0))
-    assert all(c == pytest.approx(af.hover_command) for c in hover)
-    roll_right = mixer.mix(weight, (0.05, 0.0, 0.0))
+    mixer, _ = _mixer(name)
+    true_hover = af.mass_kg * 9.80665 / af.max_thrust_n  # normalised collective thrust
+    hover = mixer.mix(true_hover, (0.0, 0.0, 0.0))
+    assert all(c == pytest.approx(af.hover_command, rel=1e-3) for c in hover)  # THR_MDL_FAC = 1: u = sqrt(t)
+    roll_right = mixer.mix(true_hover, (0.05, 0.0, 0.0))
     # positive roll torque (right wing down) needs the left rotors (2, 3) faster
     assert roll_right[1] > roll_right[0] and roll_right[2] > roll_right[3]
-    yaw_right = mixer.mix(weight, (0.0, 0.0, 0.02))
+    yaw_right = mixer.mix(true_hover, (0.0, 0.0, 0.02))
     # positive yaw comes from the counter-clockwise rotors (1, 2)
     assert yaw_right[0] > yaw_right[2] and yaw_right[1] > yaw_right[3]
 
 
+def test_allocation_is_normalised_as_px4_does_it() -> None:
+    """ControlAllocationPseudoInverse: unit roll/pitch moves a quad X's motors by 1/sqrt(2), unit yaw and
+    unit thrust by 1, whatever the frame's size (so PX4's normalised gains mean the same on every quad)."""
+    for name in ("quad_x", "quad_250"):
+        _, params = _mixer(name)
+        mix = normalised_allocation(rotors_from_params(params))
+        assert abs(mix[:, 0]).tolist() == pytest.approx([2**-0.5] * 4)
+        assert abs(mix[:, 1]).tolist() == pytest.approx([2**-0.5] * 4)
+        assert abs(mix[:, 2]).tolist() == pytest.approx([1.0] * 4)
+        assert mix[:, 3].tolist() == pytest.approx([1.0] * 4)
+
+
+def test_thrust_curve_follows_thr_mdl_fac() -> None:
+    mixer, params = _mixer("quad_x")
+    assert mixer.mix(0.25, (0.0, 0.0, 0.0)) == pytest.approx([0.5] * 4)  # thrust ~ u^2
+    params.set("THR_MDL_FAC", 0.0)
+    mixer.apply_params(params)
+    assert mixer.mix(0.25, (0.0, 0.0, 0.0)) == pytest.approx([0.25] * 4)  # linear
+
+
+def test_mixer_refuses_a_rotor_layout_without_roll_authority() -> None:
+    params = ParameterStore()
+    for i in range(4):
+        params.set(f"CA_ROTOR{i}_PY", 0.0)
+    with pytest.raises(ValueError, match="CA_ROTOR"):
+        Mixer(params)
+
+
 def test_mixer_keeps_roll_authority_at_full_thrust() -> None:
-    af = load_airframe("quad_x")
-    mixer = Mixer(geometry_from_airframe(af))
-    c = mixer.mix(af.max_thrust_n, (0.2, 0.0, 0.0))
+    mixer, _ = _mixer("quad_x")
+    c = mixer.mix(1.0, (0.2, 0.0, 0.0))
     assert all(0.0 <= x <= 1.0 for x in c)
     assert c[1] > c[0]  # roll still commanded: thrust gave way
     assert sum(x * x for x in c) < 4.0 - 1e-6  # and the collective is below full: it gave way, not roll
+
+
+def test_hover_thrust_estimator_learns_a_heavier_vehicle_and_gates_outliers() -> None:
+    """PX4's zero-order EKF: a_up = g T / h - g. Hovering still at T = 0.5 means h = 0.5."""
+    params = ParameterStore({"MPC_THR_HOVER": 0.4})
+    hte = HoverThrustEstimator(params)
+    for _ in range(1000):  # 20 s at 50 Hz, hovering at 0.5 with 0.3 m/s^2 of alternating noise
+        hte.update(0.5, 0.3 if _ % 2 else -0.3, (0.0, 0.0, 0.0), 0.02)
+    assert hte.estimate == pytest.approx(0.5, abs=0.01)
+    hte.update(0.5, 40.0, (0.0, 0.0, 0.0), 0.02)  # a bump on landing: gated
+    assert hte.estimate == pytest.approx(0.5, abs=0.01)
+    hte.update(0.5, 0.0, (0.0, 0.0, 5.0), 0.02)  # too fast down to trust
+    params.set("MPC_USE_HTE", 0)
+    hte.apply_params(params)
+    assert hte.hover_thrust == 0.4
+
+
+def test_airframe_autopilot_file_errors_name_the_file_and_key(tmp_path) -> None:
+    import shutil
+
+    from mavfleet.sitl.airframe import airframes_root
+
+    folder = tmp_path / "quad_x"
+    shutil.copytree(airframes_root() / "quad_x", folder)
+    (folder / "autopilot.toml").write_text("[params]\nMC_ROLLRATE_P = 9.0\n")
+    with pytest.raises(AirframeError, match=r"autopilot.toml: params.MC_ROLLRATE_P: .*outside allowed range"):
+        load_airframe(folder)
+    (folder / "autopilot.toml").write_text("[params]\nMPC_THR_HOVR = 0.4\n")
+    with pytest.raises(AirframeError, match="did you mean MPC_THR_HOVER"):
+        load_airframe(folder)
+
+
+@pytest.mark.parametrize("name", ["quad_x", "quad_250"])
+def test_autopilot_rotor_layout_matches_the_frame_to_the_millimetre(name: str) -> None:
+    af = load_airframe(name)
+    rotors = rotors_from_params(ParameterStore(None, autopilot_defaults(af)))
+    for rotor, spec in zip(rotors, af.rotors, strict=True):
+        assert (rotor.x_m, rotor.y_m) == pytest.approx(spec.position_m[:2], abs=5e-4)
+        assert math.copysign(1.0, rotor.km_m) == -spec.spin  # PX4: KM > 0 counter-clockwise
 
 
 def test_trajectory_ends_at_rest_within_limits() -> None:
@@ -120,7 +192,7 @@ def test_the_rate_integrator_does_not_wind_up_toward_a_torque_the_mixer_cut() ->
     from mavfleet.autopilot.control.rate import RateController
     from mavfleet.autopilot.params import ParameterStore
 
-    rc = RateController(ParameterStore(), (0.01, 0.01, 0.02))
+    rc = RateController(ParameterStore())
     rc.update((3.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)  # demanding roll
     before = rc.integral[0]
     for _ in range(50):  # a roll rate it cannot reach, the mixer saturated: the integrator holds still
@@ -138,13 +210,12 @@ def test_the_d_term_is_low_passed_at_mc_dterm_cutoff() -> None:
     from mavfleet.autopilot.control.rate import RateController
     from mavfleet.autopilot.params import ParameterStore
 
-    filtered = RateController(ParameterStore({"MC_ROLLRATE_P": 0, "MC_ROLLRATE_I": 0}), (1.0, 1.0, 1.0))
-    raw = RateController(
-        ParameterStore({"MC_ROLLRATE_P": 0, "MC_ROLLRATE_I": 0, "MC_DTERM_CUTOFF": 0}), (1.0, 1.0, 1.0)
-    )
+    p_only = -0.01  # MC_ROLLRATE_P's least value times the 1 rad/s step
+    filtered = RateController(ParameterStore({"MC_ROLLRATE_P": 0.01, "MC_ROLLRATE_I": 0}))
+    raw = RateController(ParameterStore({"MC_ROLLRATE_P": 0.01, "MC_ROLLRATE_I": 0, "MC_DTERM_CUTOFF": 0}))
     for rc in (filtered, raw):
         rc.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
-    kick_f = filtered.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0]
-    kick_r = raw.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0]
+    kick_f = filtered.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0] - p_only
+    kick_r = raw.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0] - p_only
     a = 1 - math.exp(-2 * math.pi * 30.0 * 0.004)  # 30 Hz at 250 Hz
     assert kick_f == pytest.approx(a * kick_r, rel=1e-6) and abs(kick_f) < abs(kick_r)

@@ -148,10 +148,19 @@ def test_mission_items_in_local_frame_validate() -> None:
         MissionItem.waypoint(1.0, 2.0, -3.0, hold_s=-1.0)
 
 
-@pytest.mark.parametrize("mass_scale", [0.8, 1.2])
-def test_a_mass_the_autopilot_does_not_know_still_flies_the_square_within_tolerance(mass_scale: float) -> None:
-    """The autopilot's mixer and hover thrust are the airframe's nominal; the true mass is 20 % off."""
-    m = fc.square_mission("quad_x", mass_scale=mass_scale)
+@pytest.mark.parametrize(
+    ("airframe", "mismatch"),
+    [
+        ("quad_x", {"mass_scale": 0.8}),
+        ("quad_x", {"mass_scale": 1.2}),
+        ("quad_x", {"motor_scale": (0.9, 1.0, 1.0, 1.0)}),
+        ("quad_250", {"motor_scale": (1.0, 1.0, 0.9, 1.0)}),
+    ],
+)
+def test_a_vehicle_unlike_its_parameters_still_flies_the_square_within_tolerance(airframe, mismatch) -> None:
+    """The autopilot knows its frame only by parameters (MPC_THR_HOVER, CA_ROTOR*): the true mass is
+    20 % off, or one motor gives 10 % less thrust than the others."""
+    m = fc.square_mission(airframe, **mismatch)
     assert m.reached == [0, 1, 2, 3]
     assert max(m.speeds_m_s) < 0.1, m.speeds_m_s
     assert max(m.errors_m) < 0.4, m.errors_m

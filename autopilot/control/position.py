@@ -3,14 +3,15 @@
 As PX4's PositionControl: position error gives a velocity setpoint (plus feed-forward),
 limited to the speed limits; velocity error gives an acceleration (plus feed-forward); the
 acceleration and gravity give a thrust vector, tilt-limited with vertical priority, whose
-direction and the yaw setpoint give the attitude.
+direction and the yaw setpoint give the attitude. The thrust is normalised through the hover
+thrust (PX4's PositionControl::_accelerationControl: hover thrust gives 1 g), so the loop knows
+no mass: `hover_thrust` is set by the autopilot from its hover thrust estimator.
 """
 
 from __future__ import annotations
 
 import math
 
-from mavfleet.autopilot.control.mixer import MultirotorGeometry
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.mathutil import Vec3, quat_from_body_z_yaw, yaw_from_quat
 from mavfleet.autopilot.params import ParameterStore
@@ -23,9 +24,8 @@ XY_INTEGRATION_BAND_M_S = 0.6
 
 
 class PositionController:
-    def __init__(self, params: ParameterStore, geometry: MultirotorGeometry) -> None:
-        self.geometry = geometry
-        self._max_thrust_n = geometry.max_thrust_n
+    def __init__(self, params: ParameterStore) -> None:
+        self.hover_thrust = params["MPC_THR_HOVER"]  # normalised collective thrust that gives 1 g
         self.integral = [0.0, 0.0, 0.0]  # m/s^2
         self._prev_vel: Vec3 | None = None
         self.last_acceleration_sp: Vec3 = (0.0, 0.0, 0.0)
@@ -103,16 +103,15 @@ class PositionController:
         yawspeed = sp.yawspeed_rad_s
         return AttitudeSetpoint(
             quat_from_body_z_yaw(z_b, yaw),
-            f_norm / self._max_thrust_n,
+            f_norm,
             0.0 if yawspeed != yawspeed else yawspeed,
         )
 
     def _thrust_vector(self, acc: list[float]) -> tuple[Vec3, bool, bool]:
-        """Thrust (N, NED) for an acceleration setpoint, tilt- and thrust-limited, vertical first."""
-        m = self.geometry.mass_kg
-        t_max = self._max_thrust_n
+        """Normalised thrust (NED) for an acceleration setpoint, tilt- and thrust-limited, vertical first."""
+        m = self.hover_thrust / GRAVITY  # normalised thrust per m/s^2
         fz = m * (acc[2] - GRAVITY)  # negative: upward thrust
-        fz_min, fz_max = -self.thr_max * t_max, -self.thr_min * t_max
+        fz_min, fz_max = -self.thr_max, -self.thr_min
         saturated_z = not fz_min <= fz <= fz_max
         fz = max(fz_min, min(fz_max, fz))
         fx, fy = m * acc[0], m * acc[1]
@@ -120,7 +119,7 @@ class PositionController:
         # tilt limit, and what thrust remains after the vertical component
         fxy_max = min(
             abs(fz) * math.tan(self.tilt_max),
-            math.sqrt(max(0.0, (self.thr_max * t_max) ** 2 - fz * fz)),
+            math.sqrt(max(0.0, self.thr_max**2 - fz * fz)),
         )
         saturated_xy = fxy > fxy_max
         if saturated_xy:

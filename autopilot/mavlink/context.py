@@ -58,7 +58,7 @@ class VehicleView:
 
     @property
     def rotor_count(self) -> int:
-        return len(self._ap.geometry.rotors)
+        return self._ap.rotor_count
 
     @property
     def armed(self) -> bool:
