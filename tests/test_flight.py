@@ -148,6 +148,14 @@ def test_mission_items_in_local_frame_validate() -> None:
         MissionItem.waypoint(1.0, 2.0, -3.0, hold_s=-1.0)
 
 
+# PX4's own defaults (src/modules/mc_rate_control/mc_rate_control_params.c), pasted in: PX4's units
+PX4_STOCK_RATE_GAINS = {
+    **{f"MC_{a}RATE_{k}": v for a in ("ROLL", "PITCH") for k, v in (("P", 0.15), ("I", 0.2), ("D", 0.003))},
+    "MC_YAWRATE_P": 0.2,
+    "MC_YAWRATE_I": 0.1,
+}
+
+
 @pytest.mark.parametrize(
     ("airframe", "mismatch"),
     [
@@ -155,11 +163,12 @@ def test_mission_items_in_local_frame_validate() -> None:
         ("quad_x", {"mass_scale": 1.2}),
         ("quad_x", {"motor_scale": (0.9, 1.0, 1.0, 1.0)}),
         ("quad_250", {"motor_scale": (1.0, 1.0, 0.9, 1.0)}),
+        ("quad_x", {"params": PX4_STOCK_RATE_GAINS}),
     ],
 )
 def test_a_vehicle_unlike_its_parameters_still_flies_the_square_within_tolerance(airframe, mismatch) -> None:
     """The autopilot knows its frame only by parameters (MPC_THR_HOVER, CA_ROTOR*): the true mass is
-    20 % off, or one motor gives 10 % less thrust than the others."""
+    20 % off, or one motor gives 10 % less thrust than the others, or the rate gains are PX4's stock ones."""
     m = fc.square_mission(airframe, **mismatch)
     assert m.reached == [0, 1, 2, 3]
     assert max(m.speeds_m_s) < 0.1, m.speeds_m_s
