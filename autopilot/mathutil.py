@@ -1,5 +1,7 @@
 """Small vector and quaternion helpers on tuples of floats (faster than numpy at size 3-4).
 
+Each is plain Python for Python callers and callable from the compiled control loops (`jittable`).
+
 Quaternions are [w, x, y, z] and rotate body FRD vectors into NED.
 """
 
@@ -7,29 +9,36 @@ from __future__ import annotations
 
 import math
 
+from mavfleet.autopilot.jit import jittable
+
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 NAN = float("nan")
 
 
+@jittable
 def clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+@jittable
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+@jittable
 def norm3(v: Vec3) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
+@jittable
 def cross(a: Vec3, b: Vec3) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+@jittable
 def quat_mul(a: Quat, b: Quat) -> Quat:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -41,15 +50,18 @@ def quat_mul(a: Quat, b: Quat) -> Quat:
     )
 
 
+@jittable
 def quat_conj(q: Quat) -> Quat:
     return (q[0], -q[1], -q[2], -q[3])
 
 
+@jittable
 def quat_normalize(q: Quat) -> Quat:
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
+@jittable
 def rotate(q: Quat, v: Vec3) -> Vec3:
     """Rotate body vector v into NED by q."""
     w, x, y, z = q
@@ -61,17 +73,20 @@ def rotate(q: Quat, v: Vec3) -> Vec3:
     )
 
 
+@jittable
 def rotate_inv(q: Quat, v: Vec3) -> Vec3:
     """Rotate NED vector v into the body frame of q."""
     return rotate(quat_conj(q), v)
 
 
+@jittable
 def body_z(q: Quat) -> Vec3:
     """Body z axis expressed in NED (third column of the rotation matrix)."""
     w, x, y, z = q
     return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
 
 
+@jittable
 def quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
     cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
     cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
@@ -84,6 +99,7 @@ def quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
     )
 
 
+@jittable
 def euler_from_quat(q: Quat) -> Vec3:
     """Roll, pitch, yaw (rad, ZYX order)."""
     w, x, y, z = q
@@ -93,11 +109,13 @@ def euler_from_quat(q: Quat) -> Vec3:
     return (roll, pitch, yaw)
 
 
+@jittable
 def yaw_from_quat(q: Quat) -> float:
     w, x, y, z = q
     return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
+@jittable
 def quat_between(u: Vec3, v: Vec3) -> Quat:
     """Shortest rotation taking unit vector u onto unit vector v."""
     c = cross(u, v)
@@ -109,6 +127,7 @@ def quat_between(u: Vec3, v: Vec3) -> Quat:
     return quat_normalize((1.0 + d, c[0], c[1], c[2]))
 
 
+@jittable
 def quat_from_body_z_yaw(z_b: Vec3, yaw: float) -> Quat:
     """Attitude whose body z axis is z_b (unit, NED) and whose heading is yaw, as PX4's bodyzToAttitude."""
     y_c = (-math.sin(yaw), math.cos(yaw), 0.0)
@@ -122,6 +141,7 @@ def quat_from_body_z_yaw(z_b: Vec3, yaw: float) -> Quat:
     return quat_from_matrix(((x_b[0], y_b[0], z_b[0]), (x_b[1], y_b[1], z_b[1]), (x_b[2], y_b[2], z_b[2])))
 
 
+@jittable
 def quat_from_matrix(m: tuple[Vec3, Vec3, Vec3]) -> Quat:
     tr = m[0][0] + m[1][1] + m[2][2]
     if tr > 0:

@@ -12,11 +12,13 @@ output through the thrust curve THR_MDL_FAC (PX4's FunctionMotors).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from math import sqrt
 
 import numpy as np
 
+from mavfleet.autopilot.jit import jit
 from mavfleet.autopilot.mathutil import Vec3
 from mavfleet.autopilot.params import ParameterStore
 
@@ -74,44 +76,55 @@ class Mixer:
         self.yaw_cut = False
 
     def apply_params(self, p: ParameterStore) -> None:
-        mix = normalised_allocation(rotors_from_params(p))
-        self._roll_col, self._pitch_col, self._yaw_col, self._thrust_col = (mix[:, j].tolist() for j in range(4))
-        self._thrust_model = p["THR_MDL_FAC"]
-        self.rotor_count = mix.shape[0]
+        self._mix = np.ascontiguousarray(normalised_allocation(rotors_from_params(p)))
+        self._thrust_model = float(p["THR_MDL_FAC"])
+        self.rotor_count = self._mix.shape[0]
 
     def mix(self, thrust: float, torque: Vec3) -> list[float]:
-        """Motor outputs (0..1) for a collective thrust (0..1) and a body torque (normalised, FRD).
-
-        Written out for four rotors: this runs every control tick.
-        """
-        tx, ty, tz = torque
-        (r0, r1, r2, r3), (p0, p1, p2, p3) = self._roll_col, self._pitch_col
-        a0, a1, a2, a3 = r0 * tx + p0 * ty, r1 * tx + p1 * ty, r2 * tx + p2 * ty, r3 * tx + p3 * ty
-        span = max(a0, a1, a2, a3) - min(a0, a1, a2, a3)
-        rp_cut = span > 1.0
-        if rp_cut:  # roll/pitch alone exceed the range: scale them down
-            a0, a1, a2, a3 = a0 / span, a1 / span, a2 / span, a3 / span
-        t0, t1, t2, t3 = self._thrust_col
-        f0, f1, f2, f3 = t0 * thrust + a0, t1 * thrust + a1, t2 * thrust + a2, t3 * thrust + a3
-        low = min(f0, f1, f2, f3)
-        high = max(f0, f1, f2, f3) - 1.0
-        shift = -low if low < 0.0 else -high if high > 0.0 else 0.0  # thrust gives way to attitude
-        f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
-        y0, y1, y2, y3 = (c * tz for c in self._yaw_col)
-        k = min(_yaw_room(f0, y0), _yaw_room(f1, y1), _yaw_room(f2, y2), _yaw_room(f3, y3))
+        """Motor outputs (0..1) for a collective thrust (0..1) and a body torque (normalised, FRD)."""
+        c0, c1, c2, c3, rp_cut, yaw_cut = allocate(self._mix, self._thrust_model, thrust, torque)
         # yaw, the axis allocation serves last, is cut in every sharp turn; stopping its integrator then
         # made the 90 deg yaw step settle 40 % slower (1.64 -> 2.32 s, quad_x), so only roll and pitch are flagged
         self.saturated = (rp_cut, rp_cut, False)
-        self.yaw_cut = k < 1.0
-        f = self._thrust_model
-        return [
-            _output(f0 + k * y0, f),
-            _output(f1 + k * y1, f),
-            _output(f2 + k * y2, f),
-            _output(f3 + k * y3, f),
-        ]
+        self.yaw_cut = yaw_cut
+        return [c0, c1, c2, c3]
 
 
+@jit
+def allocate(mix, thrust_model: float, thrust: float, torque: Vec3):
+    """Four motor outputs (0..1), then whether roll/pitch and yaw were cut, for a collective thrust (0..1)
+    and a normalised torque (FRD); mix: normalised_allocation's columns (roll, pitch, yaw, thrust).
+
+    Written out for four rotors: this runs every control tick.
+    """
+    tx, ty, tz = torque
+    a0 = mix[0, 0] * tx + mix[0, 1] * ty
+    a1 = mix[1, 0] * tx + mix[1, 1] * ty
+    a2 = mix[2, 0] * tx + mix[2, 1] * ty
+    a3 = mix[3, 0] * tx + mix[3, 1] * ty
+    span = max(a0, a1, a2, a3) - min(a0, a1, a2, a3)
+    rp_cut = span > 1.0
+    if rp_cut:  # roll/pitch alone exceed the range: scale them down
+        a0, a1, a2, a3 = a0 / span, a1 / span, a2 / span, a3 / span
+    f0, f1, f2, f3 = mix[0, 3] * thrust + a0, mix[1, 3] * thrust + a1, mix[2, 3] * thrust + a2, mix[3, 3] * thrust + a3
+    low = min(f0, f1, f2, f3)
+    high = max(f0, f1, f2, f3) - 1.0
+    shift = -low if low < 0.0 else -high if high > 0.0 else 0.0  # thrust gives way to attitude
+    f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
+    y0, y1, y2, y3 = mix[0, 2] * tz, mix[1, 2] * tz, mix[2, 2] * tz, mix[3, 2] * tz
+    k = min(_yaw_room(f0, y0), _yaw_room(f1, y1), _yaw_room(f2, y2), _yaw_room(f3, y3))
+    f = thrust_model
+    return (
+        _output(f0 + k * y0, f),
+        _output(f1 + k * y1, f),
+        _output(f2 + k * y2, f),
+        _output(f3 + k * y3, f),
+        rp_cut,
+        k < 1.0,
+    )
+
+
+@jit
 def _yaw_room(f: float, y: float) -> float:
     """Fraction (0..1) of the yaw share y that fits in a motor's normalised thrust f within [0, 1]."""
     if y > 0.0 and f + y > 1.0:
@@ -121,6 +134,7 @@ def _yaw_room(f: float, y: float) -> float:
     return 1.0
 
 
+@jit
 def _output(t: float, factor: float) -> float:
     """Motor output for a normalised thrust t: the inverse of thrust = (1-f) u + f u^2 (PX4's THR_MDL_FAC)."""
     if t <= 0.0:
@@ -130,4 +144,4 @@ def _output(t: float, factor: float) -> float:
     if factor <= 0.0:
         return t
     b = 1.0 - factor
-    return (-b + sqrt(b * b + 4.0 * factor * t)) / (2.0 * factor)
+    return (-b + math.sqrt(b * b + 4.0 * factor * t)) / (2.0 * factor)

@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from mavfleet.autopilot.jit import jit
 from mavfleet.autopilot.mathutil import (
     Quat,
     Vec3,
@@ -25,6 +28,10 @@ from mavfleet.autopilot.mathutil import (
 
 GRAVITY = 9.80665
 GRAVITY_CORRECTION_PERIOD_S = 0.02  # the gravity correction is slow (20 s); 50 Hz is plenty
+NO_MAG = (0.0, 0.0, 0.0)
+# the filter's state array: gyro bias (rad/s), time since the last gravity correction (s), low-passed
+# tilt error (rad), time converged (s), the IMU period (s)
+BIAS, SINCE_GRAVITY, TILT_LP, CONVERGED, IMU_DT = slice(0, 3), 3, 4, 5, 6
 
 
 class AttitudeEstimator:
@@ -43,22 +50,19 @@ class AttitudeEstimator:
         self.ki = ki
         self.declination_rad = declination_rad
         self.q: Quat = (1.0, 0.0, 0.0, 0.0)
-        self.gyro_bias: list[float] = [0.0, 0.0, 0.0]
         self.rates: Vec3 = (0.0, 0.0, 0.0)
         self.initialized = False
-        self.converged_s = 0.0  # time since the low-passed tilt error went below 0.02 rad
-        self.tilt_error_lp = 0.0
+        self._state = np.zeros(7)  # gyro bias, time since gravity correction, tilt error lp, converged, imu dt
+        self._state[IMU_DT] = 0.004
         self._kin_acc_ned: Vec3 = (0.0, 0.0, 0.0)
         self._init_samples = init_samples
         self._sums = [0.0] * 9  # gyro, accel, mag
         self._count = 0
         self._mag_count = 0
-        self._since_gravity_s = 0.0
-        self._imu_dt = 0.004
 
     def set_kinematic_acceleration(self, acc_ned: Vec3) -> None:
         """The vehicle's own acceleration (NED, m/s^2), removed from the accelerometer's gravity."""
-        self._kin_acc_ned = acc_ned
+        self._kin_acc_ned = (float(acc_ned[0]), float(acc_ned[1]), float(acc_ned[2]))
 
     def correct_tilt(self, delta_ned_rad: Vec3) -> None:
         """Rotate the estimate by a small rotation vector given in NED (rad)."""
@@ -69,54 +73,24 @@ class AttitudeEstimator:
         if not self.initialized:
             self._accumulate(gyro, accel, mag)
             return
-        q = self.q
-        ex = ey = ez = 0.0
-        self._since_gravity_s += dt
-        if self._since_gravity_s >= GRAVITY_CORRECTION_PERIOD_S:
-            ex, ey, ez = self._gravity_correction(q, accel, self._since_gravity_s)
-            self._since_gravity_s = 0.0
-        if mag is not None:
-            m = rotate(q, mag)
-            yaw_err = math.atan2(m[1], m[0]) - self.declination_rad
-            yaw_err = (yaw_err + math.pi) % (2 * math.pi) - math.pi
-            cb = rotate_inv(q, (0.0, 0.0, -self.kp_mag * yaw_err))  # turn the estimate back by the error
-            ex, ey, ez = ex + cb[0], ey + cb[1], ez + cb[2]
-        self._imu_dt = dt
-        b = self.gyro_bias
-        ki = self.ki * dt
-        b[0] -= ki * ex
-        b[1] -= ki * ey
-        b[2] -= ki * ez
-        wx, wy, wz = gyro[0] - b[0], gyro[1] - b[1], gyro[2] - b[2]
-        self.rates = (wx, wy, wz)
-        wx, wy, wz = wx + ex, wy + ey, wz + ez
-        w, x, y, z = q
-        h = 0.5 * dt
-        w, x, y, z = (
-            w + h * (-x * wx - y * wy - z * wz),
-            x + h * (w * wx + y * wz - z * wy),
-            y + h * (w * wy - x * wz + z * wx),
-            z + h * (w * wz + x * wy - y * wx),
-        )
-        s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        self.q = (w * s, x * s, y * s, z * s)
-        self.converged_s = self.converged_s + dt if self.tilt_error_lp < 0.02 else 0.0
+        self.q, self.rates = mahony_step(
+            self._state, self.q, gyro, accel, mag if mag is not None else NO_MAG, mag is not None, dt,
+            self._kin_acc_ned, self.kp_acc, self.kp_mag, self.ki, self.declination_rad,
+        )  # fmt: skip
 
-    def _gravity_correction(self, q: Quat, accel: Vec3, period_s: float) -> Vec3:
-        """Rate correction (rad/s, body) that turns the estimated down toward the measured one.
+    @property
+    def gyro_bias(self) -> list[float]:
+        """Estimated gyro bias (rad/s, FRD)."""
+        return self._state[BIAS].tolist()
 
-        Scaled to be applied during one IMU step for a whole correction period.
-        """
-        ka = rotate_inv(q, self._kin_acc_ned)
-        up = (accel[0] - ka[0], accel[1] - ka[1], accel[2] - ka[2])
-        n = norm3(up)
-        if not 0.5 * GRAVITY < n < 1.5 * GRAVITY:
-            return (0.0, 0.0, 0.0)
-        down_meas = (-up[0] / n, -up[1] / n, -up[2] / n)
-        c = cross(down_meas, rotate_inv(q, (0.0, 0.0, 1.0)))
-        self.tilt_error_lp += (norm3(c) - self.tilt_error_lp) * min(1.0, period_s / 0.5)
-        k = self.kp_acc * period_s / self._imu_dt
-        return (k * c[0], k * c[1], k * c[2])
+    @property
+    def converged_s(self) -> float:
+        """Time (s) since the low-passed tilt error went below 0.02 rad."""
+        return float(self._state[CONVERGED])
+
+    @property
+    def tilt_error_lp(self) -> float:
+        return float(self._state[TILT_LP])
 
     def _accumulate(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None) -> None:
         s = self._sums
@@ -130,7 +104,7 @@ class AttitudeEstimator:
             self._mag_count += 1
         if self._count >= self._init_samples and self._mag_count:
             n, nm = self._count, self._mag_count
-            self.gyro_bias = [s[i] / n for i in range(3)]
+            self._state[BIAS] = [s[i] / n for i in range(3)]
             self._initialize((s[3] / n, s[4] / n, s[5] / n), (s[6] / nm, s[7] / nm, s[8] / nm))
 
     def _initialize(self, accel: Vec3, mag: Vec3) -> None:
@@ -142,3 +116,58 @@ class AttitudeEstimator:
         yaw = self.declination_rad - math.atan2(m[1], m[0])
         self.q = quat_from_euler(roll, pitch, yaw)
         self.initialized = True
+
+
+@jit
+def mahony_step(state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki, declination_rad):
+    """One IMU step of the filter (state: the array above, updated): the attitude q (body FRD to NED)
+    and the bias-corrected rates (rad/s, FRD). gyro (rad/s), accel (specific force, m/s^2), mag (gauss)
+    in body FRD; kin_acc_ned: the vehicle's own acceleration (m/s^2, NED)."""
+    ex = ey = ez = 0.0
+    state[SINCE_GRAVITY] += dt
+    if state[SINCE_GRAVITY] >= GRAVITY_CORRECTION_PERIOD_S:
+        ex, ey, ez = _gravity_correction(state, q, accel, kin_acc_ned, kp_acc, state[SINCE_GRAVITY])
+        state[SINCE_GRAVITY] = 0.0
+    if has_mag:
+        m = rotate(q, mag)
+        yaw_err = math.atan2(m[1], m[0]) - declination_rad
+        yaw_err = (yaw_err + math.pi) % (2 * math.pi) - math.pi
+        cb = rotate_inv(q, (0.0, 0.0, -kp_mag * yaw_err))  # turn the estimate back by the error
+        ex, ey, ez = ex + cb[0], ey + cb[1], ez + cb[2]
+    state[IMU_DT] = dt
+    k = ki * dt
+    state[0] -= k * ex
+    state[1] -= k * ey
+    state[2] -= k * ez
+    wx, wy, wz = gyro[0] - state[0], gyro[1] - state[1], gyro[2] - state[2]
+    rates = (wx, wy, wz)
+    wx, wy, wz = wx + ex, wy + ey, wz + ez
+    w, x, y, z = q
+    h = 0.5 * dt
+    w, x, y, z = (
+        w + h * (-x * wx - y * wy - z * wz),
+        x + h * (w * wx + y * wz - z * wy),
+        y + h * (w * wy - x * wz + z * wx),
+        z + h * (w * wz + x * wy - y * wx),
+    )
+    s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+    state[CONVERGED] = state[CONVERGED] + dt if state[TILT_LP] < 0.02 else 0.0
+    return (w * s, x * s, y * s, z * s), rates
+
+
+@jit
+def _gravity_correction(state, q, accel, kin_acc_ned, kp_acc, period_s):
+    """Rate correction (rad/s, body) that turns the estimated down toward the measured one.
+
+    Scaled to be applied during one IMU step for a whole correction period.
+    """
+    ka = rotate_inv(q, kin_acc_ned)
+    up = (accel[0] - ka[0], accel[1] - ka[1], accel[2] - ka[2])
+    n = norm3(up)
+    if not 0.5 * GRAVITY < n < 1.5 * GRAVITY:
+        return (0.0, 0.0, 0.0)
+    down_meas = (-up[0] / n, -up[1] / n, -up[2] / n)
+    c = cross(down_meas, rotate_inv(q, (0.0, 0.0, 1.0)))
+    state[TILT_LP] += (norm3(c) - state[TILT_LP]) * min(1.0, period_s / 0.5)
+    k = kp_acc * period_s / state[IMU_DT]
+    return (k * c[0], k * c[1], k * c[2])

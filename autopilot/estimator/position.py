@@ -12,6 +12,7 @@ import math
 from collections import deque
 
 from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
+from mavfleet.autopilot.jit import jit
 from mavfleet.autopilot.mathutil import Quat, Vec3, rotate
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
@@ -53,12 +54,8 @@ class PositionEstimator:
     def predict(self, time_us: int, q: Quat, accel: Vec3, dt: float) -> None:
         if not self.valid:
             return
-        a = rotate(q, accel)
-        p, v, b = self.p, self.v, self.b
-        for i in range(3):
-            acc = a[i] - b[i] + (GRAVITY if i == 2 else 0.0)
-            p[i] += (v[i] + 0.5 * acc * dt) * dt
-            v[i] += acc * dt
+        p, v = self.p, self.v
+        p[0], p[1], p[2], v[0], v[1], v[2] = predict_state(tuple(p), tuple(v), tuple(self.b), q, accel, dt)
         self._history.append((time_us, p[0], p[1], p[2], v[0], v[1], v[2]))
 
     def fuse_baro(self, baro: BaroSample, dt: float) -> None:
@@ -141,3 +138,16 @@ class PositionEstimator:
     @property
     def origin(self) -> GeodeticPoint | None:
         return self.frame.origin if self.frame else None
+
+
+@jit
+def predict_state(p, v, b, q, accel, dt):
+    """Position (m) and velocity (m/s), NED, after dt (s) of the rotated specific force accel (m/s^2,
+    body FRD) less the bias b (NED), plus gravity."""
+    a = rotate(q, (accel[0], accel[1], accel[2]))
+    out = [0.0] * 6
+    for i in range(3):
+        acc = a[i] - b[i] + (GRAVITY if i == 2 else 0.0)
+        out[i] = p[i] + (v[i] + 0.5 * acc * dt) * dt
+        out[3 + i] = v[i] + acc * dt
+    return out[0], out[1], out[2], out[3], out[4], out[5]
