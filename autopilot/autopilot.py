@@ -58,7 +58,10 @@ class Autopilot:
         params: ParameterStore | None = None,
         declination_rad: float = 0.0,
         estimator_name: str = "ekf",
+        outer_loop_phase: int = 0,
     ) -> None:
+        """outer_loop_phase: control ticks by which the MPC_LOOP_HZ loop is offset, so that a fleet's vehicles
+        stepped together do not all run it on the same tick."""
         self.params = params or ParameterStore()
         p = self.params
         if p["IMU_GYRO_RATEMAX"] % p["MPC_LOOP_HZ"]:
@@ -80,7 +83,7 @@ class Autopilot:
         self.last_baro: BaroSample | None = None
         self.last_battery: BatterySample | None = None
         self.status = ControlStatus(None, None, (0.0, 0.0, 0.0), 0.0, (0.0,) * self.rotor_count)
-        self._tick = 0
+        self._tick = outer_loop_phase
         self._outer_every = p["IMU_GYRO_RATEMAX"] // p["MPC_LOOP_HZ"]
         self._dt = 1.0 / p["IMU_GYRO_RATEMAX"]
         self._att_sp: AttitudeSetpoint | None = None

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
-from mavfleet.autopilot.mavlink.links import LinkError
+from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
 from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
@@ -32,6 +32,7 @@ from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
+from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 
 log = logging.getLogger(__name__)
@@ -66,6 +67,7 @@ class FleetConfig:
     signing_key: bytes | None = None  # --signing-key: MAVLink 2 signing on every vehicle from boot
     state_dir: str | None = None  # where each instance keeps what persists (the signing key); None: the default
     link_faults: LinkFaults | None = None  # --link-loss/-latency-ms/-jitter-ms: frames lost and delayed, seeded
+    takeoff_m: float | None = None  # arm and take off to this height as soon as each vehicle can (benchmarks)
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -169,7 +171,8 @@ def state_dir(cfg: FleetConfig, instance: int) -> Path:
 
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
     seed = cfg.seed * 1000 + cfg.sysid(instance)  # as lockstep runs seed vehicle id i: same noise
-    sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None)
+    # each vehicle's 50 Hz loop on its own tick: a worker's ticks then cost the same, not 5x every fifth
+    sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None, outer_loop_phase=instance)
     store = SigningStore(state_dir(cfg, instance) / "mavlink-signing-key.bin")
     links = open_links(cfg, instance)
     if cfg.link_faults is not None and cfg.link_faults.active:
@@ -198,6 +201,7 @@ class WorkerReport:
     error: str | None = None  # the worker could not start its vehicles: the fleet stops
     ready: bool = False  # the worker's vehicles are built and their ports open
     faults: list[str] = field(default_factory=list)  # vehicles stopped on an internal error: the others fly on
+    flying: int = 0  # vehicles armed and off the ground at the report
 
 
 def run_worker(
@@ -226,6 +230,7 @@ def run_worker(
             records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
+    poller = ReadinessPoller([link for v in vehicles for link in _udp_links(v)])
     rate = int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
     tick_wall = 1.0 / rate / cfg.speed
     faults = {sysid: round(t_s * rate) for sysid, t_s in cfg.inject_faults}
@@ -239,6 +244,10 @@ def run_worker(
         time.sleep(0.001)
     try:
         while not stop.is_set():
+            poller.poll()
+            if cfg.takeoff_m is not None and k % rate == 0:
+                for v in vehicles:
+                    _take_off_when_ready(v, cfg.takeoff_m)
             for v in vehicles:
                 if faults.get(v.sysid) == k:
                     v.vehicle.sim.inject_divergence()
@@ -277,11 +286,30 @@ def run_worker(
             if duration_s is not None and k >= duration_s * rate:
                 break
     finally:
+        poller.close()
         for v in vehicles + failed:
             v.close()
         if records is not None:
             records.put(batch[:])
             records.put(None)  # this worker is done
+
+
+def _take_off_when_ready(v: MavlinkVehicle, height_m: float) -> None:
+    """Arm and take off once the vehicle allows it (its estimator converged); a flying one is left alone."""
+    sim = v.vehicle
+    if sim.armed:
+        return
+    try:
+        sim.arm()
+        sim.takeoff(height_m)
+    except CommandRefused:
+        pass  # not ready yet: asked again in a second
+
+
+def _udp_links(v: MavlinkVehicle) -> list[UdpLink]:
+    """The vehicle's UDP sockets, under any fault injection wrapped around them."""
+    links = [getattr(link, "link", link) for link in v.endpoint.links]
+    return [link for link in links if isinstance(link, UdpLink)]
 
 
 def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:
@@ -299,6 +327,7 @@ def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> Worke
         tick_wall * 1e3,
         sum(v.endpoint.stats.dropped for v in vehicles),
         sum(v.endpoint.stats.refused for v in vehicles),
+        flying=sum(1 for v in vehicles if v.vehicle.armed and not v.vehicle.landed),
     )
 
 

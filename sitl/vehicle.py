@@ -94,10 +94,12 @@ class SimVehicle:
         trace: bool = True,
         mass_scale: float = 1.0,
         motor_scale: tuple[float, ...] | None = None,
+        outer_loop_phase: int = 0,
         disturbances: Sequence[Disturbance] = (),
     ) -> None:
         """mass_scale: the true mass as a multiple of the airframe's, unknown to the autopilot; motor_scale:
-        each rotor's full thrust as a multiple of the airframe's, unknown too (QuadrotorSim);
+        each rotor's full thrust as a multiple of the airframe's, unknown too (QuadrotorSim); outer_loop_phase:
+        the Autopilot's (a live fleet spreads its vehicles' 50 Hz loops over the control ticks);
         disturbances: forces on the vehicle, timed from when it armed (mavfleet.sitl.disturbance)."""
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
@@ -126,7 +128,8 @@ class SimVehicle:
         self._declination = declination
         self._home = home
         self._physics_rate_hz = physics_rate_hz
-        self.autopilot = Autopilot(self.params, declination, estimator)
+        self._outer_loop_phase = outer_loop_phase
+        self.autopilot = Autopilot(self.params, declination, estimator, outer_loop_phase)
         self.estimator_name = estimator
         self._use_truth = estimator == "truth"
         if estimator == "truth":
@@ -151,8 +154,7 @@ class SimVehicle:
             raise ValueError(f"IMU_GYRO_RATEMAX={rate} Hz does not divide the physics rate {self._physics_rate_hz} Hz")
         self.params.unsubscribe_all()
         self.sim.set_sensor_rate(rate)
-        self.autopilot = Autopilot(self.params, self._declination,
-                                   self.estimator_name)  # fmt: skip
+        self.autopilot = Autopilot(self.params, self._declination, self.estimator_name, self._outer_loop_phase)
         if self.estimator_name == "truth":
             self.autopilot.set_truth_origin(self._home)
         self._steps_per_tick = self._physics_rate_hz // rate

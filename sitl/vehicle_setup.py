@@ -32,7 +32,9 @@ class VehicleSetup:
         if not self.mass_scale > 0:
             raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
 
-    def build(self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None) -> SimVehicle:
+    def build(
+        self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None, outer_loop_phase: int = 0
+    ) -> SimVehicle:
         return SimVehicle(
             self.airframe,
             home=home,
@@ -43,4 +45,5 @@ class VehicleSetup:
             trace=False,
             mass_scale=self.mass_scale,
             disturbances=self.disturbances,
+            outer_loop_phase=outer_loop_phase,
         )

@@ -219,3 +219,24 @@ def test_the_d_term_is_low_passed_at_mc_dterm_cutoff() -> None:
     kick_r = raw.update((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), 0.004)[0] - p_only
     a = 1 - math.exp(-2 * math.pi * 30.0 * 0.004)  # 30 Hz at 250 Hz
     assert kick_f == pytest.approx(a * kick_r, rel=1e-6) and abs(kick_f) < abs(kick_r)
+
+
+def test_a_fleet_spreads_its_vehicles_outer_loops_over_the_control_ticks() -> None:
+    """Vehicles stepped together in one worker must not all run their 50 Hz loop on the same tick."""
+    from mavfleet.sitl.vehicle import SimVehicle
+
+    ticks: dict[int, list[int]] = {}
+    for phase in (0, 1, 2):
+        v = SimVehicle("quad_x", seed=1, outer_loop_phase=phase, trace=False)
+        seen = ticks[phase] = []
+        outer = v.autopilot._outer_loop
+        count = [0]
+
+        def spy(est, outer=outer, seen=seen, count=count):
+            seen.append(count[0])
+            outer(est)
+
+        v.autopilot._outer_loop = spy
+        for count[0] in range(10):
+            v.tick()
+    assert ticks[0] == [0, 5] and ticks[1] == [4, 9] and ticks[2] == [3, 8]

@@ -217,3 +217,32 @@ def test_heartbeat_reports_critical_during_a_failsafe() -> None:
     c.vehicle.hold()  # an operator takes over
     c.inbox.clear()
     assert c.expect("HEARTBEAT", 300).system_status == M.MAV_STATE_ACTIVE
+
+
+def test_a_polled_udp_link_reads_only_what_the_poll_saw_and_loses_nothing() -> None:
+    """A fleet worker polls all its sockets once a tick (one epoll); a link reads only when it has data."""
+    import socket
+    import time
+
+    from mavfleet.autopilot.mavlink.links import ReadinessPoller, UdpLink
+
+    link = UdpLink(("127.0.0.1", 0), ("127.0.0.1", 9), name="api")
+    port = link._sock.getsockname()[1]
+    poller = ReadinessPoller([link])
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        poller.poll()
+        assert link.receive() == []  # nothing seen, no read
+        for i in range(3):
+            sender.sendto(bytes([i]), ("127.0.0.1", port))
+        time.sleep(0.05)
+        assert link.receive() == []  # arrived after the poll: read at the next one
+        poller.poll()
+        assert link.receive() == [b"\x00", b"\x01", b"\x02"]
+        poller.poll()
+        assert link.receive() == []
+    finally:
+        poller.close()
+        sender.close()
+        link.close()
+    assert not link.gated

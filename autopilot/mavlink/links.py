@@ -7,6 +7,7 @@ datagrams or stream chunks), `send(data)` sends one frame. Addresses are (host, 
 from __future__ import annotations
 
 import errno
+import select
 import socket
 from collections import deque
 
@@ -61,8 +62,14 @@ class UdpLink(Link):
         self.follow_sender = follow_sender
         self._sock = _bound(socket.SOCK_DGRAM, local, name)
         self._sock.setblocking(False)
+        self.gated = False  # a ReadinessPoller watches the socket: receive() reads only when it saw data
+        self.readable = True
 
     def receive(self) -> list[bytes]:
+        if self.gated:
+            if not self.readable:
+                return _NOTHING
+            self.readable = False
         out = []
         while True:
             try:
@@ -86,6 +93,31 @@ class UdpLink(Link):
 
     def fileno(self) -> int:
         return self._sock.fileno()
+
+
+_NOTHING: list[bytes] = []
+
+
+class ReadinessPoller:
+    """One epoll for many UDP links (a fleet worker's): poll() marks the links with data waiting, and
+    their receive() reads only then, so a tick costs one system call instead of a failed recvfrom per link."""
+
+    def __init__(self, links: list[UdpLink]) -> None:
+        self._epoll = select.epoll()
+        self._by_fd: dict[int, UdpLink] = {}
+        for link in links:
+            self._epoll.register(link.fileno(), select.EPOLLIN | select.EPOLLERR)
+            self._by_fd[link.fileno()] = link
+            link.gated = True
+
+    def poll(self) -> None:
+        for fd, _events in self._epoll.poll(0):
+            self._by_fd[fd].readable = True
+
+    def close(self) -> None:
+        for link in self._by_fd.values():
+            link.gated = False
+        self._epoll.close()
 
 
 class _TcpClient:
