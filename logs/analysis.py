@@ -136,7 +136,7 @@ def mission_start_us(formation_log: str | Path, root: int) -> int:
     topic = formation_topic(root)
     for m in read_messages(formation_log, topics=lambda t: t == topic):
         if m.topic == topic:
-            tick = m.json()
+            tick = m.decode()
             return int(tick["time_us"] - tick["mission_time_s"] * 1e6)
     raise ValueError(f"{formation_log}: no tick of vehicle {root}: did the mission start?")
 
@@ -198,14 +198,14 @@ def truth_tracks(
     wanted = location.keys() | pose.keys() | state.keys()
     for m in read_messages(fleet_log, report, topics=lambda t: t in wanted):
         if m.topic in location:
-            s = m.json()
+            s = m.decode()
             fixes[location[m.topic]].append((m.log_time_ns, s["latitude"], s["longitude"]))
         elif m.topic in pose:
-            q = m.json()["pose"]["orientation"]
+            q = m.decode()["pose"]["orientation"]
             yaw = math.atan2(2 * (q["w"] * q["z"] + q["x"] * q["y"]), 1 - 2 * (q["y"] ** 2 + q["z"] ** 2))
             yaws[pose[m.topic]].append((m.log_time_ns, yaw))
         elif not fixes[state[m.topic]]:  # only while no 50 Hz channel has been seen
-            s = m.json()
+            s = m.decode()
             states[state[m.topic]].append((m.log_time_ns, s["lat_deg"], s["lon_deg"], s["euler_rad"][2]))
     tracks = {}
     for vid in vehicles:

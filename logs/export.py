@@ -239,7 +239,7 @@ def _json_rows(src, sel: Selection, types: set[str] | None) -> Iterator[tuple[st
     for m in LogReader(src).messages(wanted):
         if sel.time_ok(m.log_time_ns):
             table = m.topic.strip("/").replace("/", "_")
-            yield table, m.log_time_ns, m.json()
+            yield table, m.log_time_ns, m.decode()
 
 
 def _flat(fields: dict, prefix: str = "") -> dict:

@@ -28,6 +28,9 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata, Schema
 
+from mavfleet.logs import state_codec
+from mavfleet.logs.state_codec import decode_state
+
 MAGIC = b"\x89MCAP0\r\n"
 _HEAD = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time; then the data
@@ -49,6 +52,12 @@ class RecordedMessage:
     encoding: str
 
     def json(self) -> dict:
+        return json.loads(self.data)
+
+    def decode(self) -> dict:
+        """The message as a dict: JSON as it is, the protobuf vehicle state as logs.state_codec spells it."""
+        if self.encoding == state_codec.ENCODING:
+            return decode_state(self.data)
         return json.loads(self.data)
 
 

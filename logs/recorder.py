@@ -28,8 +28,9 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from mavfleet.logs import schemas
+from mavfleet.logs import schemas, state_codec
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.state_codec import decode_state, encode_state
 
 FLUSH_PERIOD_NS = 1_000_000_000
 POSE_PERIOD_US = 20_000  # pose and location at 50 Hz; the full state goes at the control rate
@@ -83,8 +84,13 @@ class McapRecorder:
         self._writer = Writer(self._file, chunk_size=512 * 1024, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="mavfleet")
         self._schema_ids = {
-            t: self._writer.register_schema(t, "jsonschema", schemas.schema_bytes(t)) for t in schemas.SCHEMAS
+            t: self._writer.register_schema(t, "jsonschema", schemas.schema_bytes(t))
+            for t in schemas.SCHEMAS
+            if t != state_codec.SCHEMA_NAME
         }
+        self._schema_ids[state_codec.SCHEMA_NAME] = self._writer.register_schema(
+            state_codec.SCHEMA_NAME, state_codec.ENCODING, state_codec.SCHEMA_DATA
+        )
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self._last_flush_ns = 0
@@ -117,18 +123,31 @@ class McapRecorder:
             self._writer.flush()
 
     # -- what is recorded ---------------------------------------------------------------------
+    def raw(self, topic: str, encoding: str, time_us: int, data: bytes) -> None:
+        """A message of any encoding on a topic of its own, without a schema (tools and benchmarks)."""
+        self._write(self._channel(topic, encoding, None), time_us, data)
+
     def frame(self, time_us: int, sysid: int, link: str, direction: str, data: bytes) -> None:
         """One raw MAVLink datagram (or TCP chunk) in or out of a vehicle's link."""
         cid = self._channel(schemas.frame_topic(sysid, link, direction), schemas.FRAME_ENCODING, None)
         self._write(cid, time_us, data)
 
-    def state(self, time_us: int, sysid: int, state: dict) -> None:
-        """Ground truth and rotor commands (see schemas.VEHICLE_STATE); also pose and location at 50 Hz."""
-        cid = self._channel(schemas.state_topic(sysid), "json", "mavfleet.VehicleState")
-        self._write(cid, time_us, json.dumps(state, allow_nan=False, default=_finite).encode())
-        if self._shared is not None:
+    def state(self, time_us: int, sysid: int, state: bytes | dict) -> None:
+        """Ground truth and rotor commands (logs.state_codec: protobuf bytes, or the dict); also pose and
+        location at 50 Hz."""
+        data = state if isinstance(state, bytes) else encode_state(state)
+        cid = self._channel(schemas.state_topic(sysid), state_codec.ENCODING, state_codec.SCHEMA_NAME)
+        self._write(cid, time_us, data)
+        transform_due = self._shared is not None and (
+            time_us - self._last_transform_us.get(sysid, -TRANSFORM_PERIOD_US) >= TRANSFORM_PERIOD_US
+        )
+        pose_due = time_us - self._last_pose_us.get(sysid, -POSE_PERIOD_US) >= POSE_PERIOD_US
+        if not (transform_due or pose_due):
+            return
+        state = decode_state(data) if isinstance(state, bytes) else state
+        if transform_due:
             self._transform(time_us, sysid, state)
-        if time_us - self._last_pose_us.get(sysid, -POSE_PERIOD_US) < POSE_PERIOD_US:
+        if not pose_due:
             return
         self._last_pose_us[sysid] = time_us
         stamp = schemas.stamp(time_us)

@@ -9,9 +9,10 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
 from mavfleet.autopilot.mavlink.signing import SigningStore
+from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.vehicle import SimVehicle
 
-Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, dict) | ("event", ...)
+Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, bytes) | ("event", ...)
 
 
 class MavlinkVehicle:
@@ -53,7 +54,7 @@ class MavlinkVehicle:
             self.endpoint = self._endpoint(self.endpoint.sysid, self.endpoint.links)
         self.endpoint.update(self.vehicle.sim.time_us)
         if self.record is not None:
-            self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state()))
+            self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state_record()))
 
     def fail(self, error: BaseException) -> str:
         """The vehicle stops for good: an EMERGENCY STATUSTEXT on every link and an error event in the log.
@@ -91,6 +92,17 @@ class MavlinkVehicle:
             "rates_sp_frd_rad_s": _finite(status.rates_sp),
             "velocity_sp_ned_m_s": _finite(status.trajectory.velocity_ned_m_s) if status.trajectory else None,
         }
+
+    def state_record(self) -> bytes:
+        """state() as the log records it (logs.state_codec's protobuf), encoded straight from the truth."""
+        v = self.vehicle
+        t = v.sim.truth()
+        status = v.autopilot.status
+        att, traj = status.attitude, status.trajectory
+        return encode_fields(t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s,
+                             t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, status.commands, t.on_ground, v.armed,
+                             v.mode.label, euler_from_quat(att.quaternion) if att else None, status.rates_sp,
+                             traj.velocity_ned_m_s if traj else None)  # fmt: skip
 
     def _on_frame(self, direction: str, link: Link, data: bytes) -> None:
         self.record(("frame", self.vehicle.sim.time_us, self.sysid, link.name, direction, bytes(data)))

@@ -233,7 +233,7 @@ def test_analyze_of_a_fleet_log_without_a_scenario_asks_for_one(run_log, tmp_pat
     bare = tmp_path / "bare.mcap"
     rec = McapRecorder(bare)
     for m in LogReader(run_log).messages(lambda t: t.endswith("/state")):
-        rec.state(m.log_time_ns // 1000, int(m.topic.split("/")[1][7:]), m.json())
+        rec.state(m.log_time_ns // 1000, int(m.topic.split("/")[1][7:]), m.data)
     rec.close()
     code, _, err = cli(capsys, "logs", "analyze", str(bare))
     assert code == 2 and "give --scenario" in err

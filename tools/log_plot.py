@@ -90,7 +90,7 @@ def read_series(path: str | Path, sel: Selection) -> tuple[dict[int, VehicleSeri
             continue
         v = series.setdefault(vid, VehicleSeries())
         if m.topic == state_topic(vid):
-            s = m.json()
+            s = m.decode()
             v.t_s.append(m.log_time_ns * 1e-9)
             v.ned.append(s["position_ned_m"])
             v.lat_lon_alt.append((s["lat_deg"], s["lon_deg"], s["alt_m"]))
@@ -103,7 +103,7 @@ def read_series(path: str | Path, sel: Selection) -> tuple[dict[int, VehicleSeri
             v.rotors.append(s["rotor_commands"])
             v.modes.append(s["mode"] if s["armed"] else "DISARMED")
         elif m.topic == events_topic(vid):
-            v.events.append((m.log_time_ns * 1e-9, m.json()["message"]))
+            v.events.append((m.log_time_ns * 1e-9, m.decode()["message"]))
     sel.check_vehicles(present, Path(path))
     return {k: series[k] for k in sorted(series) if series[k].t_s}, log
 

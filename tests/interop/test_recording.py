@@ -51,7 +51,7 @@ def test_record_has_frames_truth_and_events(tmp_path: Path) -> None:
     assert topics["/vehicle1/mavlink/api/in"] > 0  # what our client sent
     events = [m.json()["message"] for m in read_messages(log) if m.topic == "/vehicle1/events"]
     assert "Armed" in events and any("AUTO.TAKEOFF" in e for e in events)
-    states = [m.json() for m in read_messages(log) if m.topic == "/vehicle1/state"]
+    states = [m.decode() for m in read_messages(log) if m.topic == "/vehicle1/state"]
     assert states[-1]["armed"] and min(s["position_ned_m"][2] for s in states) < -1.0  # it climbed
     gaps = {b["time_us"] - a["time_us"] for a, b in pairwise(states)}
     assert gaps == {4000}  # every control tick, in simulation time
@@ -95,4 +95,4 @@ def test_record_survives_sigkill_up_to_its_last_second(tmp_path: Path) -> None:
     assert states, "nothing readable after SIGKILL"
     # everything up to a second before the kill is there
     assert states[-1].log_time_ns >= last_state
-    assert states[-1].json()["time_us"] * 1000 == states[-1].log_time_ns
+    assert states[-1].decode()["time_us"] * 1000 == states[-1].log_time_ns
