@@ -1,12 +1,17 @@
 """Benchmark: how fast a fleet runs on this machine, and how late its control loops are.
 
-    python -m mavfleet.tools.bench.fleet [--sizes 1,4,16,32] [--seconds 12]
+    python -m mavfleet.tools.bench.fleet [--sizes 32,64,96,128] [--seconds 12] [--target 128]
     python -m mavfleet.tools.bench.fleet --signing [--sizes 16] [--runs 3]
 
-For each fleet size N, all default MAVLink streams on (nobody listening; the frames are
-still built and sent): (a) paced at 1x real time, the 99th-percentile and worst lateness
-of a control tick against its wall-clock schedule; (b) unpaced (asked for 100x), the speed
-factor the fleet sustains, i.e. the highest it can be run at. Workers: one per core.
+For each fleet size N, every vehicle flying (armed, hovering at 5 m), all default MAVLink streams
+on both links: (a) paced at 1x real time,
+the 99th-percentile and worst lateness of a control tick against its wall-clock schedule;
+(b) unpaced (asked for 100x), the speed factor the fleet sustains, i.e. the highest it can be
+run at. Workers: one per core. The frames go to ports of the benchmark's own (API 14640+i, and
+a GCS socket it binds on an ephemeral port), never into a ground station a user has open.
+
+The target (the performance issue's): --target vehicles hold 1x real time with the p99 lateness
+under one control period; exit 1 if missed.
 
 With --signing: the unpaced speed of the same fleet with MAVLink 2 signing on (every frame signed,
 SHA-256) against off, alternating, median over --runs; the overhead target is <= 10 % (exit 1 if
@@ -18,36 +23,62 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import queue
+import socket
 import statistics
 import tempfile
 import time
 
-from mavfleet.sitl.fleet import FleetConfig, WorkerReport, run_worker
+from mavfleet.sitl.fleet import FleetConfig, WorkerReport, run_recorder, run_worker
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
 
 
 SIGNING_OVERHEAD_TARGET = 0.10
+TARGET_VEHICLES = 128
+TAKEOFF_M = 5.0
+WARM_UP_S = 18.0  # wall seconds for the estimators to converge (about 11 s simulated) and the climb to 5 m
 
 
-def measure(n: int, speed: float, seconds: float, signing_key: bytes | None = None) -> list[WorkerReport]:
-    """Run n vehicles at `speed` for `seconds` of wall time; the workers' last reports."""
+def gcs_sink() -> socket.socket:
+    """A UDP socket of the benchmark's own for the vehicles' GCS link: a listener, as a ground station is."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    return sock
+
+
+def measure(
+    n: int, speed: float, seconds: float, signing_key: bytes | None = None, record: str | None = None
+) -> list[WorkerReport]:
+    """Fly n vehicles (armed, hovering at 5 m) at `speed` for `seconds` of wall time after their takeoff;
+    the workers' last reports. record: an MCAP path to record to, as `mavfleet sitl --record` does."""
+    sink = gcs_sink()
+    try:
+        return _measure(n, speed, seconds, signing_key, sink.getsockname()[1], record)
+    finally:
+        sink.close()
+
+
+def _measure(n, speed, seconds, signing_key, gcs_port, record) -> list[WorkerReport]:
     cfg = FleetConfig(count=n, speed=speed, first_instance=FIRST_INSTANCE, report_period_s=seconds / 2,
-                      signing_key=signing_key, state_dir=tempfile.mkdtemp(prefix="mavfleet-bench-"))  # fmt: skip
+                      signing_key=signing_key, state_dir=tempfile.mkdtemp(prefix="mavfleet-bench-"),
+                      gcs_remote_port=gcs_port, takeoff_m=TAKEOFF_M, record=record)  # fmt: skip
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
     reports: mp.Queue = ctx.Queue()
     workers = cfg.worker_count()
     instances = cfg.instances()
     start = time.monotonic() + 3.0 + 0.1 * n
+    records = ctx.Queue() if record else None
     procs = [
-        ctx.Process(target=run_worker, args=(w, cfg, instances[w::workers], start, stop, reports))
+        ctx.Process(target=run_worker, args=(w, cfg, instances[w::workers], start, stop, reports, None, records))
         for w in range(workers)
     ]
+    if record:
+        procs.append(ctx.Process(target=run_recorder, args=(record, records, workers, {}, cfg.home)))
     for p in procs:
         p.start()
     last: dict[int, WorkerReport] = {}
-    deadline = start + seconds
+    deadline = start + WARM_UP_S + seconds  # booted, converged, armed and climbed: then measured
     while time.monotonic() < deadline + 1.0:
         try:
             r = reports.get(timeout=0.5)
@@ -68,19 +99,25 @@ def measure(n: int, speed: float, seconds: float, signing_key: bytes | None = No
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sizes", default="1,4,16,32")
+    ap.add_argument("--sizes", default="32,64,96,128")
+    ap.add_argument("--target", type=int, default=TARGET_VEHICLES, help="vehicles that must hold 1x (0: no check)")
     ap.add_argument("--seconds", type=float, default=12.0, help="wall seconds per measurement")
     ap.add_argument("--signing", action="store_true", help="signing on against off (default size 16)")
     ap.add_argument("--runs", type=int, default=3)
     args = ap.parse_args(argv)
     if args.signing:
-        return signing_overhead([int(x) for x in (args.sizes if args.sizes != "1,4,16,32" else "16").split(",")],
+        return signing_overhead([int(x) for x in (args.sizes if args.sizes != "32,64,96,128" else "16").split(",")],
                                 args.seconds, args.runs)  # fmt: skip
     print(f"fleet benchmark: {mp.cpu_count()} cores, default streams on two links per vehicle")
     print(
-        f"{'N':>4} {'1x: achieved':>13} {'p99 late (ms)':>14} {'worst (ms)':>11} {'period (ms)':>12} {'max speed':>10}"
+        f"{'N':>4} {'flying':>7} {'1x: achieved':>13} {'p99 late (ms)':>14} {'worst (ms)':>11} {'period (ms)':>12} "
+        f"{'max speed':>10}"
     )
-    for n in (int(x) for x in args.sizes.split(",")):
+    sizes = [int(x) for x in args.sizes.split(",")]
+    if args.target and args.target not in sizes:
+        sizes.append(args.target)
+    held: dict[int, bool] = {}
+    for n in sizes:
         paced = measure(n, 1.0, args.seconds)
         achieved = min(r.speed for r in paced)
         p99 = max(r.p99_lateness_ms for r in paced)
@@ -88,8 +125,17 @@ def main(argv: list[str] | None = None) -> int:
         period = paced[0].control_period_ms
         unpaced = measure(n, 100.0, args.seconds)
         top = min(r.speed for r in unpaced)  # the slowest worker sets the fleet's pace
-        print(f"{n:>4} {achieved:>12.2f}x {p99:>14.2f} {worst:>11.2f} {period:>12.2f} {top:>9.1f}x", flush=True)
-    return 0
+        flying = min(sum(r.flying for r in paced), sum(r.flying for r in unpaced))
+        held[n] = achieved >= 0.99 and p99 < period and flying == n
+        print(f"{n:>4} {flying:>7} {achieved:>12.2f}x {p99:>14.2f} {worst:>11.2f} {period:>12.2f} {top:>9.1f}x",
+              flush=True)  # fmt: skip
+    if not args.target:
+        return 0
+    met = held[args.target]
+    largest = max((n for n in held if held[n]), default=0)
+    print(f"target: {args.target} vehicles at 1x with p99 lateness under one control period: "
+          f"{'met' if met else 'MISSED'} (largest size that held: {largest})")  # fmt: skip
+    return 0 if met else 1
 
 
 def signing_overhead(sizes: list[int], seconds: float, runs: int) -> int:
