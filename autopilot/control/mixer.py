@@ -18,7 +18,7 @@ from math import sqrt
 
 import numpy as np
 
-from mavfleet.autopilot.jit import jit
+from mavfleet.autopilot.jit import jit, jittable
 from mavfleet.autopilot.mathutil import Vec3
 from mavfleet.autopilot.params import ParameterStore
 
@@ -124,7 +124,7 @@ def allocate(mix, thrust_model: float, thrust: float, torque: Vec3):
     )
 
 
-@jit
+@jittable
 def _yaw_room(f: float, y: float) -> float:
     """Fraction (0..1) of the yaw share y that fits in a motor's normalised thrust f within [0, 1]."""
     if y > 0.0 and f + y > 1.0:
@@ -134,7 +134,7 @@ def _yaw_room(f: float, y: float) -> float:
     return 1.0
 
 
-@jit
+@jittable
 def _output(t: float, factor: float) -> float:
     """Motor output for a normalised thrust t: the inverse of thrust = (1-f) u + f u^2 (PX4's THR_MDL_FAC)."""
     if t <= 0.0:

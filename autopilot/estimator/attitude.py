@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from mavfleet.autopilot.jit import jit
+from mavfleet.autopilot.jit import jit, jittable
 from mavfleet.autopilot.mathutil import (
     Quat,
     Vec3,
@@ -155,7 +155,7 @@ def mahony_step(state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp
     return (w * s, x * s, y * s, z * s), rates
 
 
-@jit
+@jittable
 def _gravity_correction(state, q, accel, kin_acc_ned, kp_acc, period_s):
     """Rate correction (rad/s, body) that turns the estimated down toward the measured one.
 

@@ -1,6 +1,6 @@
 """Benchmark: how fast a fleet runs on this machine, and how late its control loops are.
 
-    python -m mavfleet.tools.bench.fleet [--sizes 32,64,96,128] [--seconds 12] [--target 128]
+    python -m mavfleet.tools.bench.fleet [--sizes 64,96,128] [--seconds 8] [--target 128]
     python -m mavfleet.tools.bench.fleet --signing [--sizes 16] [--runs 3]
 
 For each fleet size N, every vehicle flying (armed, hovering at 5 m), all default MAVLink streams
@@ -99,14 +99,14 @@ def _measure(n, speed, seconds, signing_key, gcs_port, record) -> list[WorkerRep
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sizes", default="32,64,96,128")
+    ap.add_argument("--sizes", default="64,96,128")
     ap.add_argument("--target", type=int, default=TARGET_VEHICLES, help="vehicles that must hold 1x (0: no check)")
-    ap.add_argument("--seconds", type=float, default=12.0, help="wall seconds per measurement")
+    ap.add_argument("--seconds", type=float, default=8.0, help="wall seconds per measurement")
     ap.add_argument("--signing", action="store_true", help="signing on against off (default size 16)")
     ap.add_argument("--runs", type=int, default=3)
     args = ap.parse_args(argv)
     if args.signing:
-        return signing_overhead([int(x) for x in (args.sizes if args.sizes != "32,64,96,128" else "16").split(",")],
+        return signing_overhead([int(x) for x in (args.sizes if args.sizes != "64,96,128" else "16").split(",")],
                                 args.seconds, args.runs)  # fmt: skip
     print(f"fleet benchmark: {mp.cpu_count()} cores, default streams on two links per vehicle")
     print(

@@ -8,7 +8,7 @@
     and its MPC solves.
 Prints both wall times (median of the repeats), the ratio, Table 2's message-stream SHA-256, and
 the compile time the jitted control loops cost on a cold cache (a first run's wall time less a
-warm one's). Targets (the performance issue's): (b)/(a) <= 2.5; cold-cache compile <= 2 s;
+warm one's, median of three). Targets (the performance issue's): (b)/(a) <= 2.5; cold-cache compile <= 2 s;
 exit 1 if missed.
 """
 
@@ -38,17 +38,21 @@ def paper_run() -> tuple[float, float, str]:
     return time.perf_counter() - t0, result.sim_s, result.stream_sha256
 
 
-def cold_compile_s() -> float:
-    """Wall time of `mavfleet run paper` on an empty JIT cache less that of a warm one (fresh processes)."""
-    walls = []
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "MAVFLEET_NUMBA_CACHE": cache}
-        for _ in range(2):
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "run", "paper"], env=env, check=True,
-                           stdout=subprocess.DEVNULL)  # fmt: skip
-            walls.append(time.perf_counter() - t0)
-    return walls[0] - walls[1]
+def cold_compile_s(pairs: int = 3) -> float:
+    """Wall time of `mavfleet run paper` on an empty JIT cache less that of a warm one (fresh processes),
+    median of `pairs`."""
+    costs = []
+    for _ in range(pairs):
+        walls = []
+        with tempfile.TemporaryDirectory() as cache:
+            env = {**os.environ, "MAVFLEET_NUMBA_CACHE": cache, "NUMBA_CACHE_DIR": cache}
+            for _ in range(2):
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "run", "paper"], env=env, check=True,
+                               stdout=subprocess.DEVNULL)  # fmt: skip
+                walls.append(time.perf_counter() - t0)
+        costs.append(walls[0] - walls[1])
+    return statistics.median(costs)
 
 
 def main(argv: list[str] | None = None) -> int:
