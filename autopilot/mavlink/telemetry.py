@@ -435,10 +435,11 @@ class TelemetryService:
         return True
 
     def update(self) -> None:
+        built: dict[int, object] = {}  # a message due on several links this tick is built once
         for s in self._schedules:
-            self._stream(s)
+            self._stream(s, built)
 
-    def _stream(self, s: _Schedule) -> None:
+    def _stream(self, s: _Schedule, built: dict[int, object]) -> None:
         now = self.ctx.time_us
         if now < s.earliest_due_us:
             return
@@ -447,7 +448,7 @@ class TelemetryService:
             if now < due.get(msg_id, 0):
                 continue
             due[msg_id] = max(due.get(msg_id, 0) + interval, now)
-            msg = self._builders[msg_id](self.ctx)
+            msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, self._builders[msg_id](self.ctx))
             if msg is not None:
                 self.ctx.send(s.link, msg)
         s.earliest_due_us = min(due.get(m, now) for m in s.intervals_us) if s.intervals_us else now + 10**6
