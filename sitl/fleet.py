@@ -29,9 +29,10 @@ from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
-from mavfleet.sitl.quadrotor import DEFAULT_HOME
+from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim
 from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 
@@ -68,6 +69,9 @@ class FleetConfig:
     state_dir: str | None = None  # where each instance keeps what persists (the signing key); None: the default
     link_faults: LinkFaults | None = None  # --link-loss/-latency-ms/-jitter-ms: frames lost and delayed, seeded
     takeoff_m: float | None = None  # arm and take off to this height as soon as each vehicle can (benchmarks)
+    hil: bool = False  # --hil: no autopilot; instance i serves PX4's simulator protocol on TCP hil_base + i
+    hil_base: int = HIL_PORT_BASE
+    hil_timeout_s: float = CONTROLLER_TIMEOUT_S  # --hil-timeout: a silent controller is lost after this
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -88,8 +92,21 @@ class FleetConfig:
             if sysid not in sysids or not (math.isfinite(t_s) and t_s >= 0):
                 raise ValueError(f"--inject-fault {sysid}@{t_s:g}: needs a sysid of this fleet and a time >= 0 s")
         load_airframe(self.airframe)  # fail early on a bad airframe name
+        if self.hil:
+            self._check_hil()
         if self.record is not None:
             _check_writable(self.record, self.record_overwrite)
+
+    def _check_hil(self) -> None:
+        """--hil serves the simulator protocol alone: what belongs to our autopilot's MAVLink is refused."""
+        for option, value in (("--record", self.record), ("--signing-key", self.signing_key),
+                              ("--tcp", self.tcp_base), ("--param", self.params or None)):  # fmt: skip
+            if value is not None:
+                raise ValueError(f"--hil: {option} is not supported with an external flight controller")
+        if self.link_faults is not None and self.link_faults.active:
+            raise ValueError(
+                "--hil: --link-loss/--link-latency-ms are not supported with an external flight controller"
+            )
 
     def _check_ports(self) -> None:
         """Every port the fleet opens or sends to in 1..65535, named by its option."""
@@ -98,6 +115,8 @@ class FleetConfig:
                   ("GCS local port base", self.gcs_local_base)]  # fmt: skip
         if self.tcp_base is not None:
             ranges.append(("--tcp", self.tcp_base))
+        if self.hil:
+            ranges.append(("simulator port base", self.hil_base))
         for option, base in ranges:
             if not (isinstance(base, int) and base + self.first_instance >= 1 and base + last <= 65535):
                 raise ValueError(f"{option} {base}: the fleet's ports {base + self.first_instance}..{base + last} "
@@ -169,6 +188,22 @@ def state_dir(cfg: FleetConfig, instance: int) -> Path:
     return (base if cfg.state_dir else base / "mavfleet") / f"instance{instance}"
 
 
+def _notify(reports: mp.Queue, worker: int, sysid: int):
+    def note(severity: int, text: str) -> None:
+        reports.put(WorkerReport(worker, [sysid], 0, 0, 0, 0, 0, 0, 0, 0, notes=[f"vehicle {sysid}: {text}"]))
+
+    return note
+
+
+def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None) -> HilVehicle:
+    """A vehicle for an external flight controller (sitl.hil): physics and sensors on TCP hil_base + i."""
+    setup = cfg.setup(instance)
+    sim = QuadrotorSim(setup.airframe, cfg.vehicle_home(instance), setup.wind, setup.noise,
+                       cfg.seed * 1000 + cfg.sysid(instance), mass_scale=setup.mass_scale)  # fmt: skip
+    link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
+    return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event)
+
+
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
     seed = cfg.seed * 1000 + cfg.sysid(instance)  # as lockstep runs seed vehicle id i: same noise
     # each vehicle's 50 Hz loop on its own tick: a worker's ticks then cost the same, not 5x every fifth
@@ -202,6 +237,7 @@ class WorkerReport:
     ready: bool = False  # the worker's vehicles are built and their ports open
     faults: list[str] = field(default_factory=list)  # vehicles stopped on an internal error: the others fly on
     flying: int = 0  # vehicles armed and off the ground at the report
+    notes: list[str] = field(default_factory=list)  # what the vehicles said (a simulator's controller lost)
 
 
 def run_worker(
@@ -221,7 +257,10 @@ def run_worker(
     batch: list = []
     try:
         for i in instances:
-            vehicles.append(build_vehicle(cfg, i, batch.append if records is not None else None))
+            if cfg.hil:
+                vehicles.append(build_hil_vehicle(cfg, i, _notify(reports, worker, cfg.sysid(i))))
+            else:
+                vehicles.append(build_vehicle(cfg, i, batch.append if records is not None else None))
     except (LinkError, ValueError, RuntimeError) as exc:
         for v in vehicles:
             v.close()
@@ -231,7 +270,7 @@ def run_worker(
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
     poller = ReadinessPoller([link for v in vehicles for link in _udp_links(v)])
-    rate = int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
+    rate = SENSOR_RATE_HZ if cfg.hil else int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
     tick_wall = 1.0 / rate / cfg.speed
     faults = {sysid: round(t_s * rate) for sysid, t_s in cfg.inject_faults}
     failed: list[MavlinkVehicle] = []
@@ -250,7 +289,7 @@ def run_worker(
                     _take_off_when_ready(v, cfg.takeoff_m)
             for v in vehicles:
                 if faults.get(v.sysid) == k:
-                    v.vehicle.sim.inject_divergence()
+                    (v.sim if isinstance(v, HilVehicle) else v.vehicle.sim).inject_divergence()
                 try:
                     v.tick()
                 except Exception as exc:  # one vehicle's fault stops it alone; the worker flies the others on
@@ -294,8 +333,10 @@ def run_worker(
             records.put(None)  # this worker is done
 
 
-def _take_off_when_ready(v: MavlinkVehicle, height_m: float) -> None:
+def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> None:
     """Arm and take off once the vehicle allows it (its estimator converged); a flying one is left alone."""
+    if isinstance(v, HilVehicle):
+        return  # its controller decides
     sim = v.vehicle
     if sim.armed:
         return
@@ -306,8 +347,10 @@ def _take_off_when_ready(v: MavlinkVehicle, height_m: float) -> None:
         pass  # not ready yet: asked again in a second
 
 
-def _udp_links(v: MavlinkVehicle) -> list[UdpLink]:
+def _udp_links(v: MavlinkVehicle | HilVehicle) -> list[UdpLink]:
     """The vehicle's UDP sockets, under any fault injection wrapped around them."""
+    if isinstance(v, HilVehicle):
+        return []
     links = [getattr(link, "link", link) for link in v.endpoint.links]
     return [link for link in links if isinstance(link, UdpLink)]
 
@@ -325,10 +368,22 @@ def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> Worke
         ordered[-1] * 1e3,
         p99 * 1e3,
         tick_wall * 1e3,
-        sum(v.endpoint.stats.dropped for v in vehicles),
-        sum(v.endpoint.stats.refused for v in vehicles),
-        flying=sum(1 for v in vehicles if v.vehicle.armed and not v.vehicle.landed),
+        sum(_dropped(v) for v in vehicles),
+        sum(0 if isinstance(v, HilVehicle) else v.endpoint.stats.refused for v in vehicles),
+        flying=sum(1 for v in vehicles if _flying(v)),
     )
+
+
+def _dropped(v: MavlinkVehicle | HilVehicle) -> int:
+    if isinstance(v, HilVehicle):
+        return v.stats.bad_frames + v.stats.foreign + v.stats.bad_controls
+    return v.endpoint.stats.dropped
+
+
+def _flying(v: MavlinkVehicle | HilVehicle) -> bool:
+    if isinstance(v, HilVehicle):
+        return v.armed and not v.sim.truth().on_ground
+    return v.vehicle.armed and not v.vehicle.landed
 
 
 RECORDER_WRITE_FAILED = 1
@@ -389,6 +444,16 @@ def run_recorder(
 def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
     airframes = sorted({cfg.setup(i).airframe for i in cfg.instances()})
     print(f"mavfleet sitl: {cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time", file=out)
+    if cfg.hil:
+        print(f"{'inst':>4} {'sysid':>5} {'simulator (PX4 protocol)':>26}  home lat, lon, alt", file=out)
+        for i in cfg.instances():
+            h = cfg.vehicle_home(i)
+            port = f"tcp {cfg.host}:{cfg.hil_base + i}"
+            print(f"{i:>4} {cfg.sysid(i):>5} {port:>26}  {h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}", file=out)
+        first = cfg.first_instance
+        print(f"connect the flight controller to tcp {cfg.host}:{cfg.hil_base + first} (PX4 SITL: "
+              f"PX4_SIM_MODEL=none_iris ... px4 -i {first}); Ctrl-C stops", file=out, flush=True)  # fmt: skip
+        return
     print(f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt", file=out)
     for i in cfg.instances():
         a_local, a_remote = cfg.api_ports(i)
@@ -463,6 +528,10 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
                 print(f"mavfleet sitl: error: {r.error}", file=sys.stderr, flush=True)
                 status = 2
                 stop.set()
+                continue
+            if r.notes:
+                for line in r.notes:
+                    print(f"mavfleet sitl: {line}", file=out, flush=True)
                 continue
             if r.faults:
                 for line in r.faults:

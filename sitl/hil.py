@@ -1,0 +1,276 @@
+"""The gray-box port: a simulated vehicle flown by an external flight controller over PX4's simulator protocol.
+
+Section 3.1 of Benini et al. (2012): the simulator sends the vehicle's state to an external control
+system and gets rotor commands back. This is how PX4 SITL meets its simulators (Gazebo, jMAVSim): the
+simulator listens on TCP 4560+i, the controller connects, and they trade HIL messages in lockstep.
+What is sent and how it is read follows PX4's src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp:
+
+- the simulator waits for the controller's HEARTBEAT, then sends HIL_SENSOR at the sensor rate
+  (250 Hz; `fields_updated`: accel 0b111, gyro 0b111000, mag 0b111000000 when the magnetometer has a
+  new sample, baro 0b1101000000000 when the barometer has; pressure in hPa, field in gauss, id 0),
+  HIL_GPS when the receiver delivers a fix (degE7, mm, cm/s, cdeg, eph/epv in cm), HIL_STATE_QUATERNION
+  (the ground truth) at the interval the controller asks with MAV_CMD_SET_MESSAGE_INTERVAL (PX4 asks
+  for 5000 us), and HEARTBEAT at 1 Hz;
+- the controller answers each HIL_SENSOR with HIL_ACTUATOR_CONTROLS: `mode` bit 128 = armed,
+  `controls[0..3]` the motor outputs 0..1 in PX4's quad-X order (1 front right, 2 rear left,
+  3 front left, 4 rear right: the airframes' rotor-1..4);
+- lockstep: the physics steps only once the controls for the last sensor time have come (the
+  controller's clock is HIL_SENSOR's time_usec). A controller silent for `controller_timeout_s` of
+  wall time is lost: a STATUSTEXT-worthy event, the motors cut, the physics runs on (the vehicle falls
+  and lands: it never hangs the fleet); its next controls resume the lockstep.
+
+Bad input is dropped and counted (`HilStats`): frames that do not parse, frames from another system
+than the controller's first HEARTBEAT, controls that are NaN or outside [-1, 1].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as M
+
+from mavfleet.autopilot.events import Severity
+from mavfleet.autopilot.hal import SensorFrame, pressure_altitude_m
+from mavfleet.autopilot.mathutil import quat_from_euler
+from mavfleet.autopilot.mavlink import Link
+from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
+
+HIL_PORT_BASE = 4560
+SENSOR_RATE_HZ = 250
+ACCEL, GYRO, MAG, BARO = 0b111, 0b111000, 0b111000000, 0b1101000000000
+MODE_FLAG_ARMED = 128
+HEARTBEAT_PERIOD_US = 1_000_000
+CONTROLLER_TIMEOUT_S = 2.0
+COMPID_SIMULATOR = 51  # what PX4's Gazebo bridge uses; PX4's simulator_mavlink does not check it
+
+
+@dataclass(frozen=True, slots=True)
+class HilConfig:
+    """controller_timeout_s: wall seconds without HIL_ACTUATOR_CONTROLS (while the simulator waits for
+    them) after which the controller counts as lost and the motors are cut."""
+
+    controller_timeout_s: float = CONTROLLER_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.controller_timeout_s) and self.controller_timeout_s > 0):
+            raise ValueError(f"controller_timeout_s must be > 0, got {self.controller_timeout_s!r}")
+
+
+@dataclass
+class HilStats:
+    frames_in: int = 0
+    controls: int = 0  # HIL_ACTUATOR_CONTROLS accepted
+    bad_frames: int = 0  # did not parse (CRC, length, garbage)
+    foreign: int = 0  # from another system than the controller's
+    bad_controls: int = 0  # NaN or outside [-1, 1]: dropped whole
+    steps: int = 0  # control periods simulated
+    sensors_out: int = 0  # HIL_SENSOR sent
+    lost: int = 0  # times the controller was lost
+    events: list[tuple[int, int, str]] = field(default_factory=list)  # (time_us, severity, text)
+
+
+class HilVehicle:
+    """One vehicle's physics and sensors behind PX4's simulator protocol, on a link (a TCP server)."""
+
+    def __init__(
+        self,
+        sim: QuadrotorSim,
+        sysid: int,
+        link: Link,
+        config: HilConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        on_event: Callable[[int, str], None] | None = None,
+    ) -> None:
+        if sim.physics_rate_hz % SENSOR_RATE_HZ:
+            raise ValueError(f"the physics rate {sim.physics_rate_hz} Hz is not a multiple of {SENSOR_RATE_HZ} Hz")
+        self.sim = sim
+        self.sysid = sysid
+        self.link = link
+        self.config = config or HilConfig()
+        self.stats = HilStats()
+        self._clock = clock
+        self._on_event = on_event
+        self._steps = sim.physics_rate_hz // SENSOR_RATE_HZ
+        self._parser = M.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._out = M.MAVLink(None, srcSystem=sysid, srcComponent=COMPID_SIMULATOR)
+        self.controller_sysid: int | None = None
+        self.armed = False
+        self.commands = [0.0] * len(sim.airframe.rotors)
+        self._awaiting = False  # a HIL_SENSOR went out and its controls have not come
+        self._primed = False  # the first HIL_SENSOR went out
+        self._heard_wall = clock()
+        self.lost = False
+        self._state_interval_us: int | None = None  # HIL_STATE_QUATERNION, when the controller asks
+        self._next_state_us = 0
+        self._next_heartbeat_us = 0
+        self._mag = (0.0, 0.0, 0.0)
+        self._baro = (101325.0, 15.0)
+
+    @property
+    def started(self) -> bool:
+        """The controller's HEARTBEAT came: the simulator serves it."""
+        return self.controller_sysid is not None
+
+    def tick(self) -> bool:
+        """Read the link; step one sensor period if the lockstep allows. True if the physics stepped."""
+        self._read()
+        if not self.started:
+            return False
+        if not self._primed:  # the first sensor sample starts the controller's clock
+            self._primed = True
+            self._send_sensors(self.sim.sensors(), self.sim.truth())
+            self._awaiting = True
+            self._heard_wall = self._clock()
+            return False
+        if self._awaiting and not self.lost:
+            if self._clock() - self._heard_wall < self.config.controller_timeout_s:
+                return False
+            self._lose()
+        commands = self.commands if (self.armed and not self.lost) else [0.0] * len(self.commands)
+        truth = self.sim.step_n(commands, self._steps)
+        self.stats.steps += 1
+        self._send_sensors(self.sim.sensors(), truth)
+        self._awaiting = True
+        return True
+
+    def fail(self, error: BaseException) -> str:
+        """The vehicle stops for good (an internal error, a diverged physics): an event, and the line for
+        the terminal. Its controller sees the connection close."""
+        text = f"Simulator stopped: internal error: {type(error).__name__}: {error}"
+        self._event(Severity.EMERGENCY, text)
+        return f"vehicle {self.sysid} stopped at t={self.sim.time_us / 1e6:.3f} s: {text}"
+
+    def close(self) -> None:
+        self.link.close()
+
+    # -- receiving --------------------------------------------------------------------------------
+    def _read(self) -> None:
+        for data in self.link.receive():
+            try:
+                messages = self._parser.parse_buffer(data) or []
+            except Exception:  # pymavlink raises bare MAVError on some garbage
+                self.stats.bad_frames += 1
+                continue
+            for msg in messages:
+                self._handle(msg)
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats.bad_frames += 1
+            return
+        self.stats.frames_in += 1
+        src = msg.get_srcSystem()
+        if self.controller_sysid is None:
+            if kind != "HEARTBEAT":
+                return  # nothing is served before the controller says who it is
+            self.controller_sysid = src
+            self._event(Severity.INFO, f"Simulator: controller (system {src}) connected")
+        if src != self.controller_sysid:
+            self.stats.foreign += 1
+            return
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            self._controls(msg)
+        elif kind == "COMMAND_LONG" and msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and _is_state(msg.param1):
+            interval = msg.param2  # us; 0: the default (PX4's 5000), -1: stop
+            self._state_interval_us = None if interval < 0 else max(1, round(interval)) if interval else 5000
+
+    def _controls(self, msg) -> None:
+        values = msg.controls[: len(self.commands)]
+        if not all(math.isfinite(c) and -1.0 <= c <= 1.0 for c in values):
+            self.stats.bad_controls += 1
+            return
+        self.stats.controls += 1
+        self.armed = bool(msg.mode & MODE_FLAG_ARMED)
+        self.commands = [min(1.0, max(0.0, c)) for c in values]  # a motor does not reverse
+        self._awaiting = False
+        self._heard_wall = self._clock()
+        if self.lost:
+            self.lost = False
+            self._event(Severity.INFO, "Simulator: controller regained, lockstep resumes")
+
+    def _lose(self) -> None:
+        self.lost = True
+        self.stats.lost += 1
+        timeout = self.config.controller_timeout_s
+        self._event(
+            Severity.CRITICAL, f"Simulator: controller lost (no actuator controls for {timeout:g} s), motors cut"
+        )
+
+    def _event(self, severity: Severity, text: str) -> None:
+        self.stats.events.append((self.sim.time_us, int(severity), text))
+        if self._on_event is not None:
+            self._on_event(int(severity), text)
+
+    # -- sending ----------------------------------------------------------------------------------
+    def _send(self, msg) -> None:
+        data = msg.pack(self._out)
+        self._out.seq = (self._out.seq + 1) % 256
+        self.link.send(data)
+
+    def _send_sensors(self, frame: SensorFrame, truth: TruthState) -> None:
+        t = truth.time_us
+        if t >= self._next_heartbeat_us:
+            self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
+            self._send(self._out.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        self._send(self._hil_sensor(frame))
+        self.stats.sensors_out += 1
+        if frame.gps is not None:
+            self._send(self._hil_gps(frame))
+        if self._state_interval_us is not None and t >= self._next_state_us:
+            self._next_state_us = t + self._state_interval_us
+            self._send(self._hil_state(truth))
+
+    def _hil_sensor(self, frame: SensorFrame):
+        fields = ACCEL | GYRO
+        if frame.mag is not None:
+            self._mag = frame.mag.field_gauss
+            fields |= MAG
+        if frame.baro is not None:
+            self._baro = (frame.baro.pressure_pa, frame.baro.temperature_c)
+            fields |= BARO
+        (ax, ay, az), (gx, gy, gz) = frame.imu.accel_m_s2, frame.imu.gyro_rad_s
+        pressure_pa, temperature_c = self._baro
+        return self._out.hil_sensor_encode(
+            frame.imu.time_us, ax, ay, az, gx, gy, gz, *self._mag,
+            pressure_pa / 100.0, 0.0, pressure_altitude_m(pressure_pa), temperature_c, fields, 0,
+        )  # fmt: skip
+
+    def _hil_gps(self, frame: SensorFrame):
+        g = frame.gps
+        vn, ve, vd = g.vel_ned_m_s
+        ground = math.hypot(vn, ve)
+        cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) if ground > 0.1 else 65535
+        return self._out.hil_gps_encode(
+            g.time_us, g.fix_type, round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000),
+            _u16(g.eph_m * 100), _u16(g.epv_m * 100), _u16(ground * 100),
+            round(vn * 100), round(ve * 100), round(vd * 100), cog, g.satellites, 0, 0,
+        )  # fmt: skip
+
+    def _hil_state(self, truth: TruthState):
+        q = quat_from_euler(*truth.euler_rad)
+        p, qr, r = truth.rates_frd_rad_s
+        vn, ve, vd = truth.velocity_ned_m_s
+        speed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        ax, ay, az = (_i16(a / 9.80665 * 1000) for a in truth.accel_frd_m_s2)
+        return self._out.hil_state_quaternion_encode(
+            truth.time_us, q, p, qr, r, round(truth.lat_deg * 1e7), round(truth.lon_deg * 1e7),
+            round(truth.alt_m * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
+            _u16(speed * 100), _u16(speed * 100), ax, ay, az,
+        )  # fmt: skip
+
+
+def _is_state(msg_id: float) -> bool:
+    return math.isfinite(msg_id) and int(msg_id) == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+
+
+def _u16(x: float) -> int:
+    return max(0, min(65535, round(x)))
+
+
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, round(x)))

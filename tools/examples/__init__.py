@@ -1,0 +1,1 @@
+"""External controllers for the gray-box port (mavfleet.sitl.hil), in plain Python on pymavlink."""
