@@ -29,7 +29,7 @@ from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
-from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, SENSOR_RATE_HZ, HilConfig, HilVehicle
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim
@@ -69,7 +69,7 @@ class FleetConfig:
     state_dir: str | None = None  # where each instance keeps what persists (the signing key); None: the default
     link_faults: LinkFaults | None = None  # --link-loss/-latency-ms/-jitter-ms: frames lost and delayed, seeded
     takeoff_m: float | None = None  # arm and take off to this height as soon as each vehicle can (benchmarks)
-    hil: bool = False  # --hil: no autopilot; instance i serves PX4's simulator protocol on TCP hil_base + i
+    hil: str | None = None  # --hil px4|table1: no autopilot; instance i serves that protocol on TCP hil_base + i
     hil_base: int = HIL_PORT_BASE
     hil_timeout_s: float = CONTROLLER_TIMEOUT_S  # --hil-timeout: a silent controller is lost after this
 
@@ -99,6 +99,8 @@ class FleetConfig:
 
     def _check_hil(self) -> None:
         """--hil serves the simulator protocol alone: what belongs to our autopilot's MAVLink is refused."""
+        if self.hil not in PROTOCOLS:
+            raise ValueError(f"--hil {self.hil!r}: expected one of {', '.join(PROTOCOLS)}")
         for option, value in (("--record", self.record), ("--signing-key", self.signing_key),
                               ("--tcp", self.tcp_base), ("--param", self.params or None)):  # fmt: skip
             if value is not None:
@@ -201,7 +203,8 @@ def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None) -> HilVehi
     sim = QuadrotorSim(setup.airframe, cfg.vehicle_home(instance), setup.wind, setup.noise,
                        cfg.seed * 1000 + cfg.sysid(instance), mass_scale=setup.mass_scale)  # fmt: skip
     link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
-    return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event)
+    return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,
+                      protocol=cfg.hil)  # fmt: skip
 
 
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:

@@ -19,6 +19,16 @@ What is sent and how it is read follows PX4's src/modules/simulation/simulator_m
   wall time is lost: a STATUSTEXT-worthy event, the motors cut, the physics runs on (the vehicle falls
   and lands: it never hangs the fleet); its next controls resume the lockstep.
 
+**The paper's Table 1 flavour** (`protocol="table1"`, `mavfleet sitl --hil table1`): the same port,
+start and lockstep, for a controller of a few lines. Each step the simulator sends DEBUG_FLOAT_ARRAY
+named "table1" whose data[0..11] are Table 1's twelve outputs in its order and in SI units: position
+x, y, z (m, NED from the vehicle's home), linear speed x, y, z (m/s, NED), pitch, roll, yaw (rad),
+the angular speeds about pitch, roll and yaw (rad/s, body FRD: q, p, r). The controller answers
+with DEBUG_FLOAT_ARRAY named "table1in", data[0..3] = Table 1's four inputs (rpm): for altitude,
+pitch, roll and yaw, which `table1_rotor_rpm` mixes into the rotor speeds (rotor i = altitude
++- pitch +- roll +- yaw, the signs of the quad X; a positive term pitches nose up, rolls right,
+yaws right). Any rotor speed above zero arms; all at zero stop.
+
 Bad input is dropped and counted (`HilStats`): frames that do not parse, frames from another system
 than the controller's first HEARTBEAT, controls that are NaN or outside [-1, 1].
 """
@@ -72,8 +82,30 @@ class HilStats:
     events: list[tuple[int, int, str]] = field(default_factory=list)  # (time_us, severity, text)
 
 
+PROTOCOLS = ("px4", "table1")
+TABLE1_OUT, TABLE1_IN = b"table1", b"table1in"
+
+
+def table1_outputs(truth: TruthState) -> list[float]:
+    """Table 1's twelve outputs, in its order (SI; NED position and velocity, rad, body rad/s)."""
+    roll, pitch, yaw = truth.euler_rad
+    p, q, r = truth.rates_frd_rad_s
+    return [*truth.position_ned_m, *truth.velocity_ned_m_s, pitch, roll, yaw, q, p, r]
+
+
+def table1_rotor_rpm(altitude: float, pitch: float, roll: float, yaw: float) -> list[float]:
+    """Table 1's four inputs (rpm) as the four rotor speeds (rpm) of the quad X, rotor-1..4: front right
+    and rear left turn counter-clockwise (they yaw the vehicle right), front left and rear right clockwise."""
+    return [
+        altitude + pitch - roll + yaw,  # 1 front right
+        altitude - pitch + roll + yaw,  # 2 rear left
+        altitude + pitch + roll - yaw,  # 3 front left
+        altitude - pitch - roll - yaw,  # 4 rear right
+    ]
+
+
 class HilVehicle:
-    """One vehicle's physics and sensors behind PX4's simulator protocol, on a link (a TCP server)."""
+    """One vehicle's physics and sensors behind PX4's simulator protocol (or Table 1's), on a link (a TCP server)."""
 
     def __init__(
         self,
@@ -83,7 +115,11 @@ class HilVehicle:
         config: HilConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_event: Callable[[int, str], None] | None = None,
+        protocol: str = "px4",
     ) -> None:
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+        self.protocol = protocol
         if sim.physics_rate_hz % SENSOR_RATE_HZ:
             raise ValueError(f"the physics rate {sim.physics_rate_hz} Hz is not a multiple of {SENSOR_RATE_HZ} Hz")
         self.sim = sim
@@ -173,8 +209,10 @@ class HilVehicle:
         if src != self.controller_sysid:
             self.stats.foreign += 1
             return
-        if kind == "HIL_ACTUATOR_CONTROLS":
+        if kind == "HIL_ACTUATOR_CONTROLS" and self.protocol == "px4":
             self._controls(msg)
+        elif kind == "DEBUG_FLOAT_ARRAY" and self.protocol == "table1" and _name(msg.name) == TABLE1_IN:
+            self._table1_inputs(msg)
         elif kind == "COMMAND_LONG" and msg.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and _is_state(msg.param1):
             interval = msg.param2  # us; 0: the default (PX4's 5000), -1: stop
             self._state_interval_us = None if interval < 0 else max(1, round(interval)) if interval else 5000
@@ -184,14 +222,29 @@ class HilVehicle:
         if not all(math.isfinite(c) and -1.0 <= c <= 1.0 for c in values):
             self.stats.bad_controls += 1
             return
+        self._accept([min(1.0, max(0.0, c)) for c in values], bool(msg.mode & MODE_FLAG_ARMED))  # no reversing
+
+    def _accept(self, commands: list[float], armed: bool) -> None:
+        """Rotor commands (0..1) for the last sensor time: the lockstep may step."""
         self.stats.controls += 1
-        self.armed = bool(msg.mode & MODE_FLAG_ARMED)
-        self.commands = [min(1.0, max(0.0, c)) for c in values]  # a motor does not reverse
+        self.armed = armed
+        self.commands = commands
         self._awaiting = False
         self._heard_wall = self._clock()
         if self.lost:
             self.lost = False
             self._event(Severity.INFO, "Simulator: controller regained, lockstep resumes")
+
+    def _table1_inputs(self, msg) -> None:
+        rpm_max = [r.rpm_max for r in self.sim.airframe.rotors]
+        inputs = msg.data[:4]
+        if not all(math.isfinite(x) and abs(x) <= 2 * max(rpm_max) for x in inputs):
+            self.stats.bad_controls += 1
+            return
+        rpm = table1_rotor_rpm(*inputs)
+        self._accept(
+            [min(1.0, max(0.0, w / top)) for w, top in zip(rpm, rpm_max, strict=True)], any(w > 0 for w in rpm)
+        )
 
     def _lose(self) -> None:
         self.lost = True
@@ -217,6 +270,10 @@ class HilVehicle:
         if t >= self._next_heartbeat_us:
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
             self._send(self._out.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        if self.protocol == "table1":
+            self._send(self._out.debug_float_array_encode(t, TABLE1_OUT, 0, table1_outputs(truth) + [0.0] * 46))
+            self.stats.sensors_out += 1
+            return
         self._send(self._hil_sensor(frame))
         self.stats.sensors_out += 1
         if frame.gps is not None:
@@ -262,6 +319,12 @@ class HilVehicle:
             round(truth.alt_m * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
             _u16(speed * 100), _u16(speed * 100), ax, ay, az,
         )  # fmt: skip
+
+
+def _name(raw) -> bytes:
+    """A MAVLink char[] field as bytes without its NUL padding."""
+    data = raw.encode() if isinstance(raw, str) else bytes(raw)
+    return data.split(b"\0", 1)[0]
 
 
 def _is_state(msg_id: float) -> bool:

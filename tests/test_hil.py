@@ -12,7 +12,8 @@ from pymavlink.dialects.v20 import common as M
 from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.sitl.hil import ACCEL, BARO, GYRO, MAG, HilConfig, HilVehicle
 from mavfleet.sitl.quadrotor import QuadrotorSim
-from mavfleet.tools.examples.px4_protocol_hover import HoverController, SimulatorConnection
+from mavfleet.tools.examples.connection import SimulatorConnection
+from mavfleet.tools.examples.px4_protocol_hover import HoverController
 
 
 class FakeClock:
@@ -158,3 +159,34 @@ def test_a_controller_that_never_connects_leaves_the_port_open_and_costs_nothing
         probe.close()
     finally:
         hil.close()
+
+
+def test_the_paper_table1_controller_flies_the_5_m_square_on_the_twelve_outputs() -> None:
+    """Table 1 flavour: DEBUG_FLOAT_ARRAY "table1" out (12 outputs), "table1in" in (4 rpm terms), lockstep."""
+    from mavfleet.sitl.hil import table1_outputs
+    from mavfleet.tools.examples.table1_square import SQUARE_M, Table1Controller
+
+    link = TcpServerLink(("127.0.0.1", 0), name="hil")
+    hil = HilVehicle(QuadrotorSim("quad_x", seed=5), 1, link, clock=FakeClock(), protocol="table1")
+    conn = SimulatorConnection("127.0.0.1", link._server.getsockname()[1])
+    ctl = Table1Controller()
+    conn.hello()
+    errors, last_us = [], None
+    try:
+        for corner, (n, e) in enumerate(SQUARE_M):
+            ctl.target = (n, e, -2.0)
+            for _ in range(round((8.0 if corner == 0 else 5.0) * 250)):
+                sent = hil.stats.sensors_out
+                while hil.stats.sensors_out == sent:
+                    hil.tick()
+                m = conn.next_message("DEBUG_FLOAT_ARRAY", timeout_s=2.0)
+                assert m.name == "table1" and list(m.data[:12]) == pytest.approx(table1_outputs(hil.sim.truth()))
+                dt = 0.004 if last_us is None else (m.time_usec - last_us) * 1e-6
+                last_us = m.time_usec
+                conn.table1(m.time_usec, ctl.step(list(m.data[:12]), dt))
+            errors.append(math.dist((n, e, -2.0), hil.sim.truth().position_ned_m))
+    finally:
+        conn.close()
+        hil.close()
+    assert max(errors) < 0.3, errors  # each corner reached and held
+    assert hil.stats.bad_controls == 0 and hil.stats.steps > 25 * 250 - 5

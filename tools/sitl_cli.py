@@ -12,7 +12,7 @@ from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
-from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.tools.scenario_world import link_faults, vehicle_setup
@@ -26,9 +26,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--home", type=GeodeticPoint.parse, default=DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
     ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
     ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
-    ap.add_argument("--hil", action="store_true",
-                    help="no autopilot of ours: instance i serves PX4's simulator protocol on TCP 4560+i for an "
-                    "external flight controller (PX4 SITL, or tools/examples)")  # fmt: skip
+    ap.add_argument("--hil", nargs="?", const="px4", default=None, choices=PROTOCOLS,
+                    help="no autopilot of ours: instance i serves PX4's simulator protocol (or with 'table1' "
+                    "the paper's Table 1) on TCP 4560+i for an external flight controller (PX4 SITL, "
+                    "tools/examples)")  # fmt: skip
     ap.add_argument("--hil-timeout", type=float, default=CONTROLLER_TIMEOUT_S, metavar="S",
                     help="with --hil: a controller silent this long (wall s) is lost and the motors cut")  # fmt: skip
     ap.add_argument("--seed", type=int, default=None, help="noise seed (default 0, or the scenario's sim.seed)")

@@ -35,3 +35,19 @@ def test_hil_refuses_what_belongs_to_our_autopilot() -> None:
     done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "--param", "MPC_XY_P=1"],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2 and "--hil: --param is not supported" in done.stderr
+
+
+def test_the_table1_example_flies_its_square_on_a_fleet_vehicle() -> None:
+    from mavfleet.tools.examples.table1_square import fly as fly_square
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "table1", "--first-instance", str(FIRST + 5),
+         "--speed", "8"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        misses = fly_square("127.0.0.1", 4560 + FIRST + 5, hold_s=6.0)
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=20)
+    assert len(misses) == 5 and max(misses) < 0.5, misses

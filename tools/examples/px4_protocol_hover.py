@@ -18,11 +18,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import socket
-import time
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as M
+from mavfleet.tools.examples.connection import SimulatorConnection
 
 GRAVITY = 9.80665
 
@@ -95,61 +93,6 @@ def mix(thrust: float, roll: float, pitch: float, yaw: float) -> list[float]:
         thrust - roll - pitch - yaw,  # 4 rear right, clockwise
     ]
     return [math.sqrt(min(1.0, max(0.0, x))) for x in t]
-
-
-class SimulatorConnection:
-    """The controller's side of the simulator port: a TCP client, retried until the simulator listens."""
-
-    def __init__(self, host: str, port: int, sysid: int = 1, timeout_s: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                self.sock = socket.create_connection((host, port), timeout=1.0)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise ConnectionError(f"no simulator on tcp {host}:{port} after {timeout_s:g} s") from None
-                time.sleep(0.2)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
-        self.mav.robust_parsing = True
-        self._pending: list = []
-        self.last: dict[str, object] = {}  # the latest of every other message type (HIL_GPS, HIL_STATE_QUATERNION)
-
-    def send(self, msg) -> None:
-        self.sock.sendall(msg.pack(self.mav))
-        self.mav.seq = (self.mav.seq + 1) % 256
-
-    def hello(self) -> None:
-        """HEARTBEAT, then the HIL_STATE_QUATERNION request PX4 sends (200 Hz)."""
-        self.send(self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, M.MAV_STATE_ACTIVE))
-        self.send(self.mav.command_long_encode(0, 0, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                               M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 5000, 0, 0, 0, 0, 0))  # fmt: skip
-
-    def next_sensor(self, timeout_s: float = 5.0):
-        """The next HIL_SENSOR (other messages are kept in `last`), or None when the simulator went away."""
-        self.sock.settimeout(timeout_s)
-        while True:
-            while self._pending:
-                msg = self._pending.pop(0)
-                if msg.get_type() == "HIL_SENSOR":
-                    return msg
-                self.last[msg.get_type()] = msg
-            try:
-                data = self.sock.recv(65536)
-            except (TimeoutError, OSError):
-                return None
-            if not data:
-                return None
-            self._pending.extend(self.mav.parse_buffer(data) or [])
-
-    def actuators(self, time_usec: int, outputs: list[float], armed: bool = True) -> None:
-        controls = list(outputs) + [0.0] * (16 - len(outputs))
-        mode = (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0) | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        self.send(self.mav.hil_actuator_controls_encode(time_usec, controls, mode, 1))  # flags bit 0: lockstep
-
-    def close(self) -> None:
-        self.sock.close()
 
 
 def fly(host: str = "127.0.0.1", port: int = 4560, seconds: float = 20.0, gains: HoverGains | None = None) -> float:
