@@ -71,6 +71,9 @@ class FleetConfig:
     takeoff_m: float | None = None  # arm and take off to this height as soon as each vehicle can (benchmarks)
     hil: str | None = None  # --hil px4|table1: no autopilot; instance i serves that protocol on TCP hil_base + i
     hil_base: int = HIL_PORT_BASE
+    hil_sysids: tuple[
+        int, ...
+    ] = ()  # --hil-sysid: which vehicles serve --hil (the others fly our autopilot); all if empty
     hil_timeout_s: float = CONTROLLER_TIMEOUT_S  # --hil-timeout: a silent controller is lost after this
 
     def __post_init__(self) -> None:
@@ -101,14 +104,29 @@ class FleetConfig:
         """--hil serves the simulator protocol alone: what belongs to our autopilot's MAVLink is refused."""
         if self.hil not in PROTOCOLS:
             raise ValueError(f"--hil {self.hil!r}: expected one of {', '.join(PROTOCOLS)}")
+        sysids = [self.sysid(i) for i in self.instances()]
+        unknown = sorted(set(self.hil_sysids) - set(sysids))
+        if unknown:
+            raise ValueError(
+                f"--hil-sysid {unknown[0]}: not a vehicle of this fleet (sysids {sysids[0]}..{sysids[-1]})"
+            )
+        everyone = all(self.is_hil(i) for i in self.instances())
+        params = self.params or None if everyone else None  # parameters are for the autopilots a mixed fleet has
         for option, value in (("--record", self.record), ("--signing-key", self.signing_key),
-                              ("--tcp", self.tcp_base), ("--param", self.params or None)):  # fmt: skip
+                              ("--tcp", self.tcp_base), ("--param", params)):  # fmt: skip
             if value is not None:
                 raise ValueError(f"--hil: {option} is not supported with an external flight controller")
+        if int(self.params.get("IMU_GYRO_RATEMAX", SENSOR_RATE_HZ)) != SENSOR_RATE_HZ:
+            raise ValueError(f"--hil: the fleet's autopilots must run at IMU_GYRO_RATEMAX={SENSOR_RATE_HZ}, the "
+                             "simulator port's sensor rate")  # fmt: skip
         if self.link_faults is not None and self.link_faults.active:
             raise ValueError(
                 "--hil: --link-loss/--link-latency-ms are not supported with an external flight controller"
             )
+
+    def is_hil(self, instance: int) -> bool:
+        """This instance serves the simulator port (--hil) rather than flying our autopilot."""
+        return self.hil is not None and (not self.hil_sysids or self.sysid(instance) in self.hil_sysids)
 
     def _check_ports(self) -> None:
         """Every port the fleet opens or sends to in 1..65535, named by its option."""
@@ -260,7 +278,7 @@ def run_worker(
     batch: list = []
     try:
         for i in instances:
-            if cfg.hil:
+            if cfg.is_hil(i):
                 vehicles.append(build_hil_vehicle(cfg, i, _notify(reports, worker, cfg.sysid(i))))
             else:
                 vehicles.append(build_vehicle(cfg, i, batch.append if records is not None else None))
@@ -273,7 +291,8 @@ def run_worker(
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
     poller = ReadinessPoller([link for v in vehicles for link in _udp_links(v)])
-    rate = SENSOR_RATE_HZ if cfg.hil else int(vehicles[0].vehicle.params["IMU_GYRO_RATEMAX"])
+    first = vehicles[0]
+    rate = SENSOR_RATE_HZ if isinstance(first, HilVehicle) else int(first.vehicle.params["IMU_GYRO_RATEMAX"])
     tick_wall = 1.0 / rate / cfg.speed
     faults = {sysid: round(t_s * rate) for sysid, t_s in cfg.inject_faults}
     failed: list[MavlinkVehicle] = []
@@ -447,18 +466,13 @@ def run_recorder(
 def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
     airframes = sorted({cfg.setup(i).airframe for i in cfg.instances()})
     print(f"mavfleet sitl: {cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time", file=out)
-    if cfg.hil:
-        print(f"{'inst':>4} {'sysid':>5} {'simulator (PX4 protocol)':>26}  home lat, lon, alt", file=out)
-        for i in cfg.instances():
-            h = cfg.vehicle_home(i)
-            port = f"tcp {cfg.host}:{cfg.hil_base + i}"
-            print(f"{i:>4} {cfg.sysid(i):>5} {port:>26}  {h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}", file=out)
-        first = cfg.first_instance
-        print(f"connect the flight controller to tcp {cfg.host}:{cfg.hil_base + first} (PX4 SITL: "
-              f"PX4_SIM_MODEL=none_iris ... px4 -i {first}); Ctrl-C stops", file=out, flush=True)  # fmt: skip
-        return
     print(f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt", file=out)
     for i in cfg.instances():
+        if cfg.is_hil(i):
+            h = cfg.vehicle_home(i)
+            port = f"simulator ({cfg.hil}) on tcp {cfg.host}:{cfg.hil_base + i}"
+            print(f"{i:>4} {cfg.sysid(i):>5} {port:>45}  {h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}", file=out)
+            continue
         a_local, a_remote = cfg.api_ports(i)
         g_local, g_remote = cfg.gcs_ports(i)
         h = cfg.vehicle_home(i)
@@ -471,8 +485,14 @@ def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
             f"{i:>4} {cfg.sysid(i):>5} {api:>22} {gcs:>22}  {h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}{tcp}",
             file=out,
         )
-    print(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "
-          f"QGroundControl/MAVProxy to udp 14550; Ctrl-C stops", file=out, flush=True)  # fmt: skip
+    hil = [i for i in cfg.instances() if cfg.is_hil(i)]
+    if hil:
+        print(f"connect each flight controller to its simulator port (PX4 SITL: PX4_SIM_MODEL=none_iris ... "
+              f"px4 -i {hil[0]} for tcp {cfg.hil_base + hil[0]})", file=out)  # fmt: skip
+    if len(hil) < cfg.count:
+        print(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "
+              f"QGroundControl/MAVProxy to udp 14550", file=out)  # fmt: skip
+    print("Ctrl-C stops", file=out, flush=True)
 
 
 def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout) -> int:

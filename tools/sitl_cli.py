@@ -30,6 +30,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="no autopilot of ours: instance i serves PX4's simulator protocol (or with 'table1' "
                     "the paper's Table 1) on TCP 4560+i for an external flight controller (PX4 SITL, "
                     "tools/examples)")  # fmt: skip
+    ap.add_argument("--hil-sysid", type=_ids, default=(), metavar="ID,ID",
+                    help="with --hil: only these vehicles serve the simulator port; the others fly our "
+                    "autopilot")  # fmt: skip
     ap.add_argument("--hil-timeout", type=float, default=CONTROLLER_TIMEOUT_S, metavar="S",
                     help="with --hil: a controller silent this long (wall s) is lost and the motors cut")  # fmt: skip
     ap.add_argument("--seed", type=int, default=None, help="noise seed (default 0, or the scenario's sim.seed)")
@@ -72,6 +75,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     )
 
 
+def _ids(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected sysids like 1,2, got {text!r}") from None
+
+
 def _fault(text: str) -> tuple[int, float]:
     sysid, sep, t = text.partition("@")
     try:
@@ -105,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
         first_instance=args.first_instance,
         tcp_base=args.tcp,
         hil=args.hil,
+        hil_sysids=args.hil_sysid,
         hil_timeout_s=args.hil_timeout,
         workers=args.workers,
         record=args.record,

@@ -3,6 +3,7 @@ real TCP client) flies one vehicle while the other instance waits for its own co
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import time
@@ -51,3 +52,46 @@ def test_the_table1_example_flies_its_square_on_a_fleet_vehicle() -> None:
         proc.terminate()
         proc.communicate(timeout=20)
     assert len(misses) == 5 and max(misses) < 0.5, misses
+
+
+def test_two_hil_vehicles_and_two_of_our_autopilots_fly_side_by_side_in_one_fleet() -> None:
+    from pymavlink import mavutil
+
+    first = FIRST + 10  # sysids 51..54; 51 and 52 serve the simulator port, 53 and 54 fly our autopilot
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "--hil-sysid", "51,52", "--count", "4",
+         "--first-instance", str(first), "--speed", "4"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    ours = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + first + 2}", source_system=255)
+    try:
+        assert ours.wait_heartbeat(timeout=30).get_srcSystem() == 53  # an autopilot of ours, on its API port
+        armed = False
+        for _ in range(60):  # its estimator converges, then it arms and climbs
+            ours.mav.command_long_send(53, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            ack = ours.recv_match(type="COMMAND_ACK", blocking=True, timeout=1)
+            if ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED:
+                armed = True
+                break
+        assert armed
+        ours.mav.command_long_send(53, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
+                                   math.nan, math.nan)  # fmt: skip
+        heights = [fly("127.0.0.1", 4560 + first + k, seconds=6.0) for k in (0, 1)]  # both HIL vehicles, in turn
+        climbed = _climbed(ours, -1.0, timeout_s=15.0)
+    finally:
+        ours.close()
+        proc.terminate()
+        out, _ = proc.communicate(timeout=20)
+    assert all(1.6 < h < 2.4 for h in heights), heights
+    assert climbed  # ours took off meanwhile
+    assert f"tcp 127.0.0.1:{4560 + first}" in out and f"{14580 + first + 2} -> {14540 + first + 2}" in out
+
+
+def _climbed(conn, below_z: float, timeout_s: float) -> bool:
+    """A LOCAL_POSITION_NED above the given height (z below below_z) arrives in time (the queue drains)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        m = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1)
+        if m is not None and m.z < below_z:
+            return True
+    return False
