@@ -28,6 +28,7 @@ from mavfleet.autopilot.land_detector import LandDetector
 from mavfleet.autopilot.mathutil import quat_from_euler, yaw_from_quat
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.params import ParameterError, ParameterStore
+from mavfleet.autopilot.plugins import Plugins
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
 from mavfleet.logs.geodesy import GeodeticPoint
 
@@ -59,9 +60,11 @@ class Autopilot:
         declination_rad: float = 0.0,
         estimator_name: str = "ekf",
         outer_loop_phase: int = 0,
+        plugins: dict[str, str] | None = None,
     ) -> None:
         """outer_loop_phase: control ticks by which the MPC_LOOP_HZ loop is offset, so that a fleet's vehicles
-        stepped together do not all run it on the same tick."""
+        stepped together do not all run it on the same tick. plugins: level -> "module:Class", user
+        controllers in place of the built-in ones (mavfleet.autopilot.plugins)."""
         self.params = params or ParameterStore()
         p = self.params
         if p["IMU_GYRO_RATEMAX"] % p["MPC_LOOP_HZ"]:
@@ -76,6 +79,7 @@ class Autopilot:
         self.mixer = Mixer(p)
         self.rotor_count = self.mixer.rotor_count
         self.hover_thrust = HoverThrustEstimator(p)
+        self.plugins = Plugins(plugins or {}, p, lambda text: self.commander.report(Severity.CRITICAL, text))
         self.land_detector = LandDetector(self.hover_thrust.hover_thrust)
         self._descending = False  # the last setpoint asked the vehicle down
         self.estimate: Estimate | None = None
@@ -143,11 +147,10 @@ class Autopilot:
             att = sp if isinstance(sp, AttitudeSetpoint) else self._att_sp
             if att is None:
                 att = AttitudeSetpoint(quat_from_euler(0.0, 0.0, yaw_from_quat(est.quaternion)), 0.0)
-            rates_sp = self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
+            rates_sp = self._attitude(att, est)
             thrust = att.thrust
-        torque = self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed,
-                                          self.mixer.saturated)  # fmt: skip
-        commands = self.mixer.mix(thrust, torque)
+        torque = self._rate(rates_sp, est)
+        commands = self._mix(thrust, torque, est)
         return self._output(att if not isinstance(sp, RateSetpoint) else None, rates_sp, thrust, commands)
 
     def _outer_loop(self, est: Estimate) -> None:
@@ -170,9 +173,33 @@ class Autopilot:
             traj = task.update(est, cmd.time_s) if task is not None else None
         self._traj_sp = traj
         if traj is not None:
-            self._att_sp = self.position_control.update(traj, est, dt)
+            plugged = self.plugins.call("position", traj, est, dt) if "position" in self.plugins else None
+            self._att_sp = plugged or self.position_control.update(traj, est, dt)
         elif not isinstance(sp, AttitudeSetpoint | RateSetpoint | RotorSetpoint):
             self._att_sp = None
+
+    # -- the inner levels, each a plug-in's when one is set (autopilot.plugins) ----------------------
+    def _attitude(self, att: AttitudeSetpoint, est: Estimate):
+        if "attitude" in self.plugins:
+            out = self.plugins.call("attitude", att, est, self._dt)
+            if out is not None:
+                return (float(out[0]), float(out[1]), float(out[2]))
+        return self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
+
+    def _rate(self, rates_sp, est: Estimate):
+        if "rate" in self.plugins:
+            out = self.plugins.call("rate", rates_sp, est, self._dt)
+            if out is not None:
+                return (float(out[0]), float(out[1]), float(out[2]))
+        return self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed,
+                                        self.mixer.saturated)  # fmt: skip
+
+    def _mix(self, thrust: float, torque, est: Estimate) -> list[float]:
+        if "mixer" in self.plugins:
+            out = self.plugins.call("mixer", (thrust, torque), est, self._dt, self.rotor_count)
+            if out is not None:
+                return [float(x) for x in out]
+        return self.mixer.mix(thrust, torque)
 
     def _estimate_hover_thrust(self, est: Estimate, dt: float) -> None:
         """Feed the hover thrust estimator in the air, and give its figure to the loops that use it."""

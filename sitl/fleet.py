@@ -20,12 +20,14 @@ import queue
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
 from mavfleet.autopilot.mavlink.signing import SigningStore
+from mavfleet.autopilot.params import ParameterStore
+from mavfleet.autopilot.plugins import load as load_plugin
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
@@ -69,6 +71,7 @@ class FleetConfig:
     state_dir: str | None = None  # where each instance keeps what persists (the signing key); None: the default
     link_faults: LinkFaults | None = None  # --link-loss/-latency-ms/-jitter-ms: frames lost and delayed, seeded
     takeoff_m: float | None = None  # arm and take off to this height as soon as each vehicle can (benchmarks)
+    plugins: tuple[tuple[str, str], ...] = ()  # --plugin LEVEL=module:Class on every vehicle (autopilot.plugins)
     hil: str | None = None  # --hil px4|table1: no autopilot; instance i serves that protocol on TCP hil_base + i
     hil_base: int = HIL_PORT_BASE
     hil_sysids: tuple[
@@ -95,6 +98,8 @@ class FleetConfig:
             if sysid not in sysids or not (math.isfinite(t_s) and t_s >= 0):
                 raise ValueError(f"--inject-fault {sysid}@{t_s:g}: needs a sysid of this fleet and a time >= 0 s")
         load_airframe(self.airframe)  # fail early on a bad airframe name
+        for level, spec in self.plugins:  # and on a plug-in that cannot load, before anything flies
+            load_plugin(level, spec, ParameterStore(self.params))
         if self.hil:
             self._check_hil()
         if self.record is not None:
@@ -158,9 +163,10 @@ class FleetConfig:
 
     def setup(self, instance: int) -> VehicleSetup:
         """How the instance's vehicle is built: its own setup, or the fleet's airframe in still air."""
-        if self.setups:
-            return self.setups[instance - self.first_instance]
-        return VehicleSetup(self.airframe)
+        setup = self.setups[instance - self.first_instance] if self.setups else VehicleSetup(self.airframe)
+        if self.plugins:
+            setup = replace(setup, plugins=tuple(sorted({**dict(setup.plugins), **dict(self.plugins)}.items())))
+        return setup
 
     def api_ports(self, instance: int) -> tuple[int, int]:
         return self.api_local_base + instance, self.api_remote_base + instance

@@ -95,11 +95,13 @@ class SimVehicle:
         mass_scale: float = 1.0,
         motor_scale: tuple[float, ...] | None = None,
         outer_loop_phase: int = 0,
+        plugins: dict[str, str] | None = None,
         disturbances: Sequence[Disturbance] = (),
     ) -> None:
         """mass_scale: the true mass as a multiple of the airframe's, unknown to the autopilot; motor_scale:
         each rotor's full thrust as a multiple of the airframe's, unknown too (QuadrotorSim); outer_loop_phase:
-        the Autopilot's (a live fleet spreads its vehicles' 50 Hz loops over the control ticks);
+        the Autopilot's (a live fleet spreads its vehicles' 50 Hz loops over the control ticks); plugins: level ->
+        "module:Class", user controllers in place of built-in ones (mavfleet.autopilot.plugins);
         disturbances: forces on the vehicle, timed from when it armed (mavfleet.sitl.disturbance)."""
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
@@ -129,7 +131,8 @@ class SimVehicle:
         self._home = home
         self._physics_rate_hz = physics_rate_hz
         self._outer_loop_phase = outer_loop_phase
-        self.autopilot = Autopilot(self.params, declination, estimator, outer_loop_phase)
+        self._plugins = dict(plugins or {})
+        self.autopilot = Autopilot(self.params, declination, estimator, outer_loop_phase, self._plugins)
         self.estimator_name = estimator
         self._use_truth = estimator == "truth"
         if estimator == "truth":
@@ -154,7 +157,8 @@ class SimVehicle:
             raise ValueError(f"IMU_GYRO_RATEMAX={rate} Hz does not divide the physics rate {self._physics_rate_hz} Hz")
         self.params.unsubscribe_all()
         self.sim.set_sensor_rate(rate)
-        self.autopilot = Autopilot(self.params, self._declination, self.estimator_name, self._outer_loop_phase)
+        self.autopilot = Autopilot(self.params, self._declination, self.estimator_name, self._outer_loop_phase,
+                                   self._plugins)  # fmt: skip
         if self.estimator_name == "truth":
             self.autopilot.set_truth_origin(self._home)
         self._steps_per_tick = self._physics_rate_hz // rate

@@ -19,13 +19,15 @@ from mavfleet.sitl.wind import WindConfig
 @dataclass(frozen=True)
 class VehicleSetup:
     """airframe: a shipped name or a folder; mass_scale: the true mass over the airframe's (> 0);
-    disturbances: forces timed from arming (mavfleet.sitl.disturbance)."""
+    disturbances: forces timed from arming (mavfleet.sitl.disturbance); plugins: controllers of the
+    user's in place of levels of the cascade."""
 
     airframe: str = "quad_x"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     wind: WindConfig = field(default_factory=WindConfig)
     mass_scale: float = 1.0
     disturbances: tuple[Disturbance, ...] = ()
+    plugins: tuple[tuple[str, str], ...] = ()  # (level, "module:Class"): user controllers (autopilot.plugins)
 
     def __post_init__(self) -> None:
         load_airframe(self.airframe)  # a bad name fails here, naming the file
@@ -46,4 +48,5 @@ class VehicleSetup:
             mass_scale=self.mass_scale,
             disturbances=self.disturbances,
             outer_loop_phase=outer_loop_phase,
+            plugins=dict(self.plugins),
         )

@@ -21,7 +21,8 @@ def vehicle_setup(scenario: Scenario, vehicle: VehicleSpec) -> VehicleSetup:
     disturbances = tuple(
         Disturbance(d.start_s, d.duration_s, d.force_ned_n) for d in scenario.disturbances if d.vehicle == vehicle.id
     )
-    return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances)
+    plugins = tuple(sorted((vehicle.plugins or {}).items()))
+    return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances, plugins)
 
 
 def vehicle_seed(scenario: Scenario, vehicle: VehicleSpec) -> int:

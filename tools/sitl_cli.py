@@ -73,6 +73,16 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
     )
+    ap.add_argument("--plugin", action="append", default=[], type=_plugin, metavar="LEVEL=module:Class",
+                    help="fly a level of the cascade (position, attitude, rate, mixer) with your own class on "
+                    "every vehicle; a plug-in that fails hands the level back to the built-in")  # fmt: skip
+
+
+def _plugin(text: str) -> tuple[str, str]:
+    level, sep, spec = text.partition("=")
+    if not sep or not spec:
+        raise argparse.ArgumentTypeError(f"expected LEVEL=module:Class, got {text!r}")
+    return level, spec
 
 
 def _ids(text: str) -> tuple[int, ...]:
@@ -114,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         spacing_m=args.spacing,
         first_instance=args.first_instance,
         tcp_base=args.tcp,
+        plugins=tuple(args.plugin),
         hil=args.hil,
         hil_sysids=args.hil_sysid,
         hil_timeout_s=args.hil_timeout,

@@ -1,0 +1,107 @@
+"""Controller plug-ins: a user class flies one level of the cascade; a broken one hands it back to the built-in."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mavfleet.autopilot.plugins import PluginError
+from mavfleet.sitl import flight_checks as fc
+from mavfleet.sitl.vehicle import SimVehicle
+
+GEOMETRIC = "mavfleet.tools.examples.geometric_attitude:GeometricAttitude"
+
+BROKEN = """
+import math, time
+
+class Raises:
+    def update(self, setpoint, estimate, dt):
+        raise RuntimeError("singular matrix")
+
+class Nan:
+    def __init__(self, params):
+        self.n = 0
+    def update(self, setpoint, estimate, dt):
+        self.n += 1
+        return (0.0, 0.0, math.nan) if self.n > 10 else (0.0, 0.0, 0.0)
+
+class Slow:
+    def update(self, setpoint, estimate, dt):
+        time.sleep(0.03)
+        return (0.0, 0.0, 0.0)
+
+class Short:
+    def update(self, setpoint, estimate, dt):
+        return [0.5, 0.5]
+
+class NoUpdate:
+    pass
+"""
+
+
+@pytest.fixture()
+def broken(tmp_path, monkeypatch) -> str:
+    (tmp_path / "broken_plugins.py").write_text(BROKEN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return "broken_plugins"
+
+
+def test_a_geometric_attitude_plugin_flies_the_square_within_the_tolerances() -> None:
+    m = fc.square_mission("quad_x", plugins={"attitude": GEOMETRIC})
+    assert m.reached == [0, 1, 2, 3]
+    assert max(m.speeds_m_s) < 0.1 and max(m.errors_m) < 0.4, (m.speeds_m_s, m.errors_m)
+
+
+@pytest.mark.parametrize(
+    ("level", "cls", "why"),
+    [
+        ("attitude", "Raises", "raised RuntimeError: singular matrix"),
+        ("rate", "Nan", "returned a NaN"),
+        ("attitude", "Slow", "over its 4.0 ms period"),
+        ("mixer", "Short", "returned 2 values, not 4"),
+    ],
+)
+def test_a_broken_plugin_is_dropped_with_a_critical_event_and_the_built_in_flies_on(broken, level, cls, why) -> None:
+    v = fc.hovering("quad_x", seed=2, plugins={level: f"{broken}:{cls}"})
+    v.run(3.0)
+    texts = [e.text for e in v.autopilot.drain_events()]
+    named = [t for t in texts if t.startswith(f"Plug-in {level} ({broken}:{cls}) ")]
+    assert len(named) == 1 and why in named[0] and f"built-in {level} control takes over" in named[0], texts
+    assert -v.truth_local()[2] == pytest.approx(5.0, abs=0.3)  # still hovering where it was
+    assert all(math.isfinite(x) for x in v.truth_local())
+
+
+@pytest.mark.parametrize(
+    ("plugins", "message"),
+    [
+        ({"velocity": GEOMETRIC}, "plug-in level 'velocity': expected one of position, attitude, rate, mixer"),
+        ({"attitude": "no_colon"}, "expected module:Class"),
+        ({"attitude": "no_such_module_anywhere:X"}, "cannot import no_such_module_anywhere"),
+        ({"attitude": "mavfleet.tools.examples.geometric_attitude:Missing"}, "has no class Missing with update()"),
+    ],
+)
+def test_a_plugin_that_cannot_load_is_refused_at_start_naming_it(plugins, message) -> None:
+    with pytest.raises(PluginError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        SimVehicle("quad_x", plugins=plugins)
+
+
+def test_a_scenario_names_a_vehicles_plugins_and_lockstep_and_live_fleets_both_fly_them() -> None:
+    import tomllib
+
+    from mavfleet.formation.scenario import ScenarioError, bundled_scenarios, parse_scenario
+    from mavfleet.tools.formation_run import lockstep_fleet
+    from mavfleet.tools.sitl_cli import scenario_fleet
+
+    data = tomllib.loads(bundled_scenarios()["paper"].read_text())
+    data["vehicle"][1]["plugins"] = {"attitude": GEOMETRIC}
+    scenario = parse_scenario(data, "plugins.toml")
+    fleet = lockstep_fleet(scenario)
+    try:
+        assert "attitude" in fleet.vehicle(2).autopilot.plugins and "attitude" not in fleet.vehicle(1).autopilot.plugins
+    finally:
+        fleet.close()
+    assert scenario_fleet(scenario)["setups"][1].plugins == (("attitude", GEOMETRIC),)
+    data["vehicle"][1]["plugins"] = {"velocity": GEOMETRIC}
+    with pytest.raises(ScenarioError, match=r"vehicle 2: plugins.velocity: not a level"):
+        parse_scenario(data, "plugins.toml")
