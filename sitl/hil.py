@@ -261,11 +261,16 @@ class HilVehicle:
 
     # -- sending ----------------------------------------------------------------------------------
     def _send(self, msg) -> None:
-        data = msg.pack(self._out)
+        self._batch.append(msg.pack(self._out))
         self._out.seq = (self._out.seq + 1) % 256
-        self.link.send(data)
 
     def _send_sensors(self, frame: SensorFrame, truth: TruthState) -> None:
+        """One step's messages, in one write: on loopback TCP each write costs a wake-up of the controller."""
+        self._batch: list[bytes] = []
+        self._queue_step(frame, truth)
+        self.link.send(b"".join(self._batch))
+
+    def _queue_step(self, frame: SensorFrame, truth: TruthState) -> None:
         t = truth.time_us
         if t >= self._next_heartbeat_us:
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
