@@ -18,7 +18,6 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from mavfleet.autopilot.plugins import LEVELS as PLUGIN_LEVELS
 from mavfleet.formation.mpc_config import MpcConfig, is_number
 from mavfleet.formation.reference import Leg, Reference
 from mavfleet.logs.geodesy import GeodeticPoint
@@ -63,13 +62,11 @@ class VehicleSpec:
         w = self.wind_ned_m_s
         if w is not None and (len(w) != 3 or not all(is_number(c) for c in w)):
             raise ValueError(f"vehicle {self.id}: wind_ned_m_s = {w!r}: must be three finite numbers [N, E, D] m/s")
-        plugins = self.plugins
-        if plugins is not None:
-            if not isinstance(plugins, dict) or not all(isinstance(v, str) for v in plugins.values()):
-                raise ValueError(f'vehicle {self.id}: plugins = {plugins!r}: must be a table of level = "module:Class"')
-            bad = sorted(set(plugins) - set(PLUGIN_LEVELS))
-            if bad:
-                raise ValueError(f"vehicle {self.id}: plugins.{bad[0]}: not a level ({', '.join(PLUGIN_LEVELS)})")
+        plugins = self.plugins  # levels and classes are checked where the vehicle is built (autopilot.plugins)
+        if plugins is not None and (
+            not isinstance(plugins, dict) or not all(isinstance(v, str) for v in plugins.values())
+        ):
+            raise ValueError(f'vehicle {self.id}: plugins = {plugins!r}: must be a table of level = "module:Class"')
 
     @property
     def connection_url(self) -> str:

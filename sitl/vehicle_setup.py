@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from mavfleet.autopilot.plugins import LEVELS as PLUGIN_LEVELS
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.disturbance import Disturbance
@@ -33,6 +34,9 @@ class VehicleSetup:
         load_airframe(self.airframe)  # a bad name fails here, naming the file
         if not self.mass_scale > 0:
             raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
+        for level, _spec in self.plugins:
+            if level not in PLUGIN_LEVELS:
+                raise ValueError(f"plugins.{level}: not a level ({', '.join(PLUGIN_LEVELS)})")
 
     def build(
         self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None, outer_loop_phase: int = 0

@@ -103,5 +103,8 @@ def test_a_scenario_names_a_vehicles_plugins_and_lockstep_and_live_fleets_both_f
         fleet.close()
     assert scenario_fleet(scenario)["setups"][1].plugins == (("attitude", GEOMETRIC),)
     data["vehicle"][1]["plugins"] = {"velocity": GEOMETRIC}
-    with pytest.raises(ScenarioError, match=r"vehicle 2: plugins.velocity: not a level"):
+    with pytest.raises(ValueError, match=r"vehicle 2: plugins.velocity: not a level"):
+        scenario_fleet(parse_scenario(data, "plugins.toml"))
+    data["vehicle"][1]["plugins"] = {"attitude": 3}
+    with pytest.raises(ScenarioError, match=r"vehicle 2: plugins = \{'attitude': 3\}: must be a table"):
         parse_scenario(data, "plugins.toml")

@@ -22,7 +22,10 @@ def vehicle_setup(scenario: Scenario, vehicle: VehicleSpec) -> VehicleSetup:
         Disturbance(d.start_s, d.duration_s, d.force_ned_n) for d in scenario.disturbances if d.vehicle == vehicle.id
     )
     plugins = tuple(sorted((vehicle.plugins or {}).items()))
-    return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances, plugins)
+    try:
+        return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances, plugins)
+    except ValueError as exc:
+        raise ValueError(f"vehicle {vehicle.id}: {exc}") from None
 
 
 def vehicle_seed(scenario: Scenario, vehicle: VehicleSpec) -> int:

@@ -10,7 +10,7 @@ import time
 
 from mavfleet.tools.examples.px4_protocol_hover import fly
 
-FIRST = 40  # simulator ports 4600.., clear of a PX4 SITL a developer may run on 4560
+FIRST = 100  # simulator ports 4660.., clear of a PX4 SITL a developer may run on 4560 and of the other tests
 
 
 def test_the_example_flies_a_fleet_vehicle_on_the_simulator_port_and_a_silent_one_is_reported() -> None:
@@ -26,10 +26,10 @@ def test_the_example_flies_a_fleet_vehicle_on_the_simulator_port_and_a_silent_on
     finally:
         proc.terminate()
         out, _ = proc.communicate(timeout=20)
-    assert "tcp 127.0.0.1:4600" in out and "tcp 127.0.0.1:4601" in out
-    assert "vehicle 41: Simulator: controller (system 1) connected" in out
-    assert "vehicle 41: Simulator: controller lost" in out, out
-    assert "vehicle 42" not in out.split("Ctrl-C stops", 1)[1]  # nobody connected to it: nothing to say
+    assert f"tcp 127.0.0.1:{4560 + FIRST}" in out and f"tcp 127.0.0.1:{4561 + FIRST}" in out
+    assert f"vehicle {FIRST + 1}: Simulator: controller (system 1) connected" in out
+    assert f"vehicle {FIRST + 1}: Simulator: controller lost" in out, out
+    assert f"vehicle {FIRST + 2}" not in out.split("Ctrl-C stops", 1)[1]  # nobody connected to it: nothing to say
 
 
 def test_hil_refuses_what_belongs_to_our_autopilot() -> None:
@@ -57,24 +57,27 @@ def test_the_table1_example_flies_its_square_on_a_fleet_vehicle() -> None:
 def test_two_hil_vehicles_and_two_of_our_autopilots_fly_side_by_side_in_one_fleet() -> None:
     from pymavlink import mavutil
 
-    first = FIRST + 10  # sysids 51..54; 51 and 52 serve the simulator port, 53 and 54 fly our autopilot
+    first = FIRST + 10  # sysids first+1..first+4: the first two serve the simulator port, the others fly ours
+    ours_id = first + 3
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "--hil-sysid", "51,52", "--count", "4",
+        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "--hil-sysid", f"{first + 1},{first + 2}",
+         "--count", "4",
          "--first-instance", str(first), "--speed", "4"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     ours = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + first + 2}", source_system=255)
     try:
-        assert ours.wait_heartbeat(timeout=30).get_srcSystem() == 53  # an autopilot of ours, on its API port
+        assert ours.wait_heartbeat(timeout=30).get_srcSystem() == ours_id  # an autopilot of ours, on its API port
         armed = False
-        for _ in range(60):  # its estimator converges, then it arms and climbs
-            ours.mav.command_long_send(53, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        for _ in range(120):  # its estimator converges, then it arms and climbs
+            ours.mav.command_long_send(ours_id, 1, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
             ack = ours.recv_match(type="COMMAND_ACK", blocking=True, timeout=1)
             if ack is not None and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED:
                 armed = True
                 break
+            time.sleep(0.25)  # a refusal comes at once: ask again a quarter of a second later
         assert armed
-        ours.mav.command_long_send(53, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
+        ours.mav.command_long_send(ours_id, 1, mavutil.mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan,
                                    math.nan, math.nan)  # fmt: skip
         heights = [fly("127.0.0.1", 4560 + first + k, seconds=6.0) for k in (0, 1)]  # both HIL vehicles, in turn
         climbed = _climbed(ours, -1.0, timeout_s=15.0)
