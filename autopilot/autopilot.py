@@ -11,7 +11,7 @@ level of the cascade (trajectory, attitude, rates, rotors).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from mavfleet.autopilot.commander import Commander, OffboardSetpoint
 from mavfleet.autopilot.control import (
@@ -173,12 +173,24 @@ class Autopilot:
             traj = task.update(est, cmd.time_s) if task is not None else None
         self._traj_sp = traj
         if traj is not None:
-            plugged = self.plugins.call("position", traj, est, dt) if "position" in self.plugins else None
-            self._att_sp = plugged or self.position_control.update(traj, est, dt)
+            self._att_sp = self._position(traj, est, dt)
         elif not isinstance(sp, AttitudeSetpoint | RateSetpoint | RotorSetpoint):
             self._att_sp = None
 
-    # -- the inner levels, each a plug-in's when one is set (autopilot.plugins) ----------------------
+    # -- the levels of the cascade, each a plug-in's when one is set (autopilot.plugins) ------------
+    def _position(self, traj: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
+        pc = self.position_control
+        if "position" not in self.plugins and "velocity" not in self.plugins:
+            return pc.update(traj, est, dt)
+        out = self.plugins.call("position", traj, est, dt) if "position" in self.plugins else None
+        vsp = [float(v) for v in out] if out is not None else pc.velocity_setpoint(traj, est)
+        if "velocity" in self.plugins:
+            velocity_only = replace(traj, position_ned_m=(math.nan,) * 3, velocity_ned_m_s=tuple(vsp))
+            att = self.plugins.call("velocity", velocity_only, est, dt)
+            if att is not None:
+                return att
+        return pc.attitude_setpoint(vsp, traj, est, dt)
+
     def _attitude(self, att: AttitudeSetpoint, est: Estimate):
         if "attitude" in self.plugins:
             out = self.plugins.call("attitude", att, est, self._dt)

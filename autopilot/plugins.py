@@ -4,14 +4,17 @@ A plug-in is named `module:Class` per level (`SimVehicle(plugins={"attitude": "m
 `mavfleet sitl --plugin attitude=mypkg.ctl:Geometric`). The class is built with the vehicle's
 ParameterStore (or with no argument) and has one method, `update(setpoint, estimate, dt)`:
 
-- `position`: TrajectorySetpoint (NED m, m/s, m/s^2; NaN on a free axis) -> AttitudeSetpoint
-  (quaternion body FRD to NED, collective thrust 0..1);
+- `position`: TrajectorySetpoint (NED m, m/s, m/s^2; NaN on a free axis) -> velocity setpoint
+  (NED m/s), three floats;
+- `velocity`: TrajectorySetpoint with the velocity to fly (position NaN; the acceleration
+  feed-forward and yaw of the trajectory) -> AttitudeSetpoint (quaternion body FRD to NED,
+  collective thrust 0..1, yaw-rate feed-forward rad/s);
 - `attitude`: AttitudeSetpoint -> body rate setpoint (rad/s, FRD), three floats;
 - `rate`: body rate setpoint (rad/s, FRD) -> torque, PX4-normalised (FRD), three floats;
 - `mixer`: (thrust 0..1, torque) -> one motor output (0..1) per rotor.
 
-`estimate` is the estimator's Estimate (NED from the local origin, body FRD), `dt` the level's period (s).
-Our position level is the position and velocity loops together, as PX4's PositionControl is one module.
+`estimate` is the estimator's Estimate (NED from the local origin, body FRD), `dt` the level's period (s):
+the MPC_LOOP_HZ period for position and velocity, the IMU_GYRO_RATEMAX period for the others.
 
 A plug-in that raises, returns something else (a wrong length, a NaN, an output outside its range) or
 takes longer than its level's period (wall time) is dropped for good: a CRITICAL event (STATUSTEXT)
@@ -30,7 +33,7 @@ from dataclasses import dataclass
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint
 
-LEVELS = ("position", "attitude", "rate", "mixer")
+LEVELS = ("position", "velocity", "attitude", "rate", "mixer")
 
 
 class PluginError(ValueError):
@@ -102,7 +105,7 @@ def load(level: str, spec: str, params: ParameterStore):
 
 def _check(level: str, out, rotors: int) -> str | None:
     """Why the output is not what the level must return, or None."""
-    if level == "position":
+    if level == "velocity":
         if not isinstance(out, AttitudeSetpoint):
             return f"returned {type(out).__name__}, not an AttitudeSetpoint"
         values = [*out.quaternion, out.thrust]

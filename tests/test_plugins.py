@@ -37,6 +37,24 @@ class Short:
 
 class NoUpdate:
     pass
+
+
+class VelocityP:
+    # a user's velocity loop: P on the velocity error, thrust through the hover thrust
+
+    def __init__(self, params):
+        self.hover = params["MPC_THR_HOVER"]
+
+    def update(self, setpoint, estimate, dt):
+        from mavfleet.autopilot.mathutil import quat_from_body_z_yaw, yaw_from_quat
+        from mavfleet.autopilot.setpoints import AttitudeSetpoint
+
+        g = 9.80665
+        acc = [2.5 * (s - v) for s, v in zip(setpoint.velocity_ned_m_s, estimate.velocity_ned_m_s)]
+        f = [self.hover / g * acc[0], self.hover / g * acc[1], self.hover / g * (acc[2] - g)]
+        n = math.sqrt(sum(x * x for x in f))
+        yaw = setpoint.yaw_rad if setpoint.yaw_rad == setpoint.yaw_rad else yaw_from_quat(estimate.quaternion)
+        return AttitudeSetpoint(quat_from_body_z_yaw((-f[0] / n, -f[1] / n, -f[2] / n), yaw), min(1.0, n))
 """
 
 
@@ -49,6 +67,12 @@ def broken(tmp_path, monkeypatch) -> str:
 
 def test_a_geometric_attitude_plugin_flies_the_square_within_the_tolerances() -> None:
     m = fc.square_mission("quad_x", plugins={"attitude": GEOMETRIC})
+    assert m.reached == [0, 1, 2, 3]
+    assert max(m.speeds_m_s) < 0.1 and max(m.errors_m) < 0.4, (m.speeds_m_s, m.errors_m)
+
+
+def test_a_users_velocity_loop_flies_the_square_under_our_position_loop(broken) -> None:
+    m = fc.square_mission("quad_x", plugins={"velocity": f"{broken}:VelocityP"})
     assert m.reached == [0, 1, 2, 3]
     assert max(m.speeds_m_s) < 0.1 and max(m.errors_m) < 0.4, (m.speeds_m_s, m.errors_m)
 
@@ -75,7 +99,7 @@ def test_a_broken_plugin_is_dropped_with_a_critical_event_and_the_built_in_flies
 @pytest.mark.parametrize(
     ("plugins", "message"),
     [
-        ({"velocity": GEOMETRIC}, "plug-in level 'velocity': expected one of position, attitude, rate, mixer"),
+        ({"speed": GEOMETRIC}, "plug-in level 'speed': expected one of position, velocity, attitude, rate, mixer"),
         ({"attitude": "no_colon"}, "expected module:Class"),
         ({"attitude": "no_such_module_anywhere:X"}, "cannot import no_such_module_anywhere"),
         ({"attitude": "mavfleet.tools.examples.geometric_attitude:Missing"}, "has no class Missing with update()"),
@@ -102,8 +126,8 @@ def test_a_scenario_names_a_vehicles_plugins_and_lockstep_and_live_fleets_both_f
     finally:
         fleet.close()
     assert scenario_fleet(scenario)["setups"][1].plugins == (("attitude", GEOMETRIC),)
-    data["vehicle"][1]["plugins"] = {"velocity": GEOMETRIC}
-    with pytest.raises(ValueError, match=r"vehicle 2: plugins.velocity: not a level"):
+    data["vehicle"][1]["plugins"] = {"speed": GEOMETRIC}
+    with pytest.raises(ValueError, match=r"vehicle 2: plugins.speed: not a level"):
         scenario_fleet(parse_scenario(data, "plugins.toml"))
     data["vehicle"][1]["plugins"] = {"attitude": 3}
     with pytest.raises(ScenarioError, match=r"vehicle 2: plugins = \{'attitude': 3\}: must be a table"):

@@ -49,8 +49,14 @@ class PositionController:
         self._prev_vel = None
 
     def update(self, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
-        pos, vel = est.position_ned_m, est.velocity_ned_m_s
-        psp, vsp_ff, asp_ff = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
+        """Both loops: the trajectory setpoint to an attitude and collective thrust."""
+        return self.attitude_setpoint(self.velocity_setpoint(sp, est), sp, est, dt)
+
+    def velocity_setpoint(self, sp: TrajectorySetpoint, est: Estimate) -> list[float]:
+        """The position loop: velocity setpoint (NED m/s) from the position error and the feed-forward,
+        limited to MPC_XY_VEL_MAX horizontally and MPC_Z_VEL_MAX_UP/DN vertically."""
+        pos = est.position_ned_m
+        psp, vsp_ff = sp.position_ned_m, sp.velocity_ned_m_s
         vsp = [0.0, 0.0, 0.0]
         for i in range(3):
             ff = vsp_ff[i]
@@ -65,7 +71,13 @@ class PositionController:
             vsp[0] *= k
             vsp[1] *= k
         vsp[2] = max(-self.vel_max_up, min(self.vel_max_dn, vsp[2]))
+        return vsp
 
+    def attitude_setpoint(self, vsp, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
+        """The velocity loop: attitude and collective thrust for the velocity setpoint vsp (NED m/s), with
+        the trajectory's acceleration feed-forward and yaw."""
+        vel = est.velocity_ned_m_s
+        asp_ff = sp.acceleration_ned_m_s2
         prev = self._prev_vel or vel
         self._prev_vel = vel
         acc = [0.0, 0.0, 0.0]
