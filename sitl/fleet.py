@@ -117,8 +117,8 @@ class FleetConfig:
             )
         everyone = all(self.is_hil(i) for i in self.instances())
         params = self.params or None if everyone else None  # parameters are for the autopilots a mixed fleet has
-        for option, value in (("--record", self.record), ("--signing-key", self.signing_key),
-                              ("--tcp", self.tcp_base), ("--param", params)):  # fmt: skip
+        for option, value in (("--signing-key", self.signing_key), ("--tcp", self.tcp_base),
+                              ("--param", params)):  # fmt: skip
             if value is not None:
                 raise ValueError(f"--hil: {option} is not supported with an external flight controller")
         if int(self.params.get("IMU_GYRO_RATEMAX", SENSOR_RATE_HZ)) != SENSOR_RATE_HZ:
@@ -221,14 +221,14 @@ def _notify(reports: mp.Queue, worker: int, sysid: int):
     return note
 
 
-def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None) -> HilVehicle:
+def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=None) -> HilVehicle:
     """A vehicle for an external flight controller (sitl.hil): physics and sensors on TCP hil_base + i."""
     setup = cfg.setup(instance)
     sim = QuadrotorSim(setup.airframe, cfg.vehicle_home(instance), setup.wind, setup.noise,
                        cfg.seed * 1000 + cfg.sysid(instance), mass_scale=setup.mass_scale)  # fmt: skip
     link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
     return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,
-                      protocol=cfg.hil)  # fmt: skip
+                      protocol=cfg.hil, record=record)  # fmt: skip
 
 
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
@@ -285,7 +285,8 @@ def run_worker(
     try:
         for i in instances:
             if cfg.is_hil(i):
-                vehicles.append(build_hil_vehicle(cfg, i, _notify(reports, worker, cfg.sysid(i))))
+                record = batch.append if records is not None else None
+                vehicles.append(build_hil_vehicle(cfg, i, _notify(reports, worker, cfg.sysid(i)), record))
             else:
                 vehicles.append(build_vehicle(cfg, i, batch.append if records is not None else None))
     except (LinkError, ValueError, RuntimeError) as exc:

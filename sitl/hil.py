@@ -46,6 +46,7 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.hal import SensorFrame, pressure_altitude_m
 from mavfleet.autopilot.mathutil import quat_from_euler
 from mavfleet.autopilot.mavlink import Link
+from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 
 HIL_PORT_BASE = 4560
@@ -116,10 +117,14 @@ class HilVehicle:
         clock: Callable[[], float] = time.monotonic,
         on_event: Callable[[int, str], None] | None = None,
         protocol: str = "px4",
+        record: Callable[[tuple], None] | None = None,
     ) -> None:
+        """record: as MavlinkVehicle's (sitl.mavlink_vehicle.Record): the state at every step, the frames
+        on the port ("hil", in and out) and the events, for a fleet's MCAP log."""
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
+        self.record = record
         if sim.physics_rate_hz % SENSOR_RATE_HZ:
             raise ValueError(f"the physics rate {sim.physics_rate_hz} Hz is not a multiple of {SENSOR_RATE_HZ} Hz")
         self.sim = sim
@@ -171,7 +176,16 @@ class HilVehicle:
         self.stats.steps += 1
         self._send_sensors(self.sim.sensors(), truth)
         self._awaiting = True
+        if self.record is not None:
+            self.record(("state", truth.time_us, self.sysid, self._state_record(truth, commands)))
         return True
+
+    def _state_record(self, t: TruthState, commands: list[float]) -> bytes:
+        """The log's state record (logs.state_codec): the truth and the commands; no setpoints of ours."""
+        mode = "HIL (controller lost)" if self.lost else "HIL"
+        return encode_fields(t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s,
+                             t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, commands, t.on_ground, self.armed, mode,
+                             None, None, None)  # fmt: skip
 
     def fail(self, error: BaseException) -> str:
         """The vehicle stops for good (an internal error, a diverged physics): an event, and the line for
@@ -186,6 +200,8 @@ class HilVehicle:
     # -- receiving --------------------------------------------------------------------------------
     def _read(self) -> None:
         for data in self.link.receive():
+            if self.record is not None:
+                self.record(("frame", self.sim.time_us, self.sysid, self.link.name, "in", bytes(data)))
             try:
                 messages = self._parser.parse_buffer(data) or []
             except Exception:  # pymavlink raises bare MAVError on some garbage
@@ -256,6 +272,8 @@ class HilVehicle:
 
     def _event(self, severity: Severity, text: str) -> None:
         self.stats.events.append((self.sim.time_us, int(severity), text))
+        if self.record is not None:
+            self.record(("event", self.sim.time_us, self.sysid, int(severity), text))
         if self._on_event is not None:
             self._on_event(int(severity), text)
 
@@ -268,7 +286,10 @@ class HilVehicle:
         """One step's messages, in one write: on loopback TCP each write costs a wake-up of the controller."""
         self._batch: list[bytes] = []
         self._queue_step(frame, truth)
-        self.link.send(b"".join(self._batch))
+        data = b"".join(self._batch)
+        self.link.send(data)
+        if self.record is not None:
+            self.record(("frame", truth.time_us, self.sysid, self.link.name, "out", data))
 
     def _queue_step(self, frame: SensorFrame, truth: TruthState) -> None:
         t = truth.time_us

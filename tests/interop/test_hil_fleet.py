@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 import time
+from itertools import pairwise
 
 from mavfleet.tools.examples.px4_protocol_hover import fly
 
@@ -98,3 +99,29 @@ def _climbed(conn, below_z: float, timeout_s: float) -> bool:
         if m is not None and m.z < below_z:
             return True
     return False
+
+
+def test_a_hil_fleet_is_recorded_state_frames_and_events(tmp_path) -> None:
+    from mavfleet.logs import LogReader
+
+    log = tmp_path / "hil.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "--first-instance", str(FIRST + 20),
+         "--speed", "4", "--record", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        fly("127.0.0.1", 4560 + FIRST + 20, seconds=5.0)
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+    sysid = FIRST + 21
+    messages = list(LogReader(log).messages())
+    states = [m.decode() for m in messages if m.topic == f"/vehicle{sysid}/state"]
+    assert len(states) >= 5 * 250 and states[-1]["mode"] == "HIL" and states[-1]["armed"]
+    assert min(s["position_ned_m"][2] for s in states) < -1.5  # it climbed to the example's 2 m
+    assert {s["time_us"] - r["time_us"] for r, s in pairwise(states)} == {4000}  # every step, lockstep
+    topics = {m.topic for m in messages}
+    assert {f"/vehicle{sysid}/mavlink/hil/in", f"/vehicle{sysid}/mavlink/hil/out", f"/vehicle{sysid}/events"} <= topics
+    events = [m.decode()["message"] for m in messages if m.topic == f"/vehicle{sysid}/events"]
+    assert any("controller (system 1) connected" in e for e in events)
