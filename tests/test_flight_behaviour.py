@@ -43,6 +43,15 @@ def hover(c: Client, alt: float = 5.0) -> None:
     assert c.vehicle.truth_local()[2] < -alt + 0.3
 
 
+def inject_in_hover(c: Client, unit: int, kind: int, instance: int = 0, alt: float = 5.0) -> np.ndarray:
+    """SYS_FAILURE_EN on, hover, then MAV_CMD_INJECT_FAILURE (accepted); where it hovered (NED m)."""
+    c.vehicle.params.set("SYS_FAILURE_EN", 1)
+    hover(c, alt)
+    start = np.asarray(c.vehicle.truth_local())
+    assert command(c, M.MAV_CMD_INJECT_FAILURE, unit, kind, instance) == M.MAV_RESULT_ACCEPTED
+    return start
+
+
 def test_landing_in_offboard_is_detected_and_disarms_after_com_disarm_land(client: Client) -> None:
     hover(client)
     ap = client.vehicle.autopilot
@@ -139,12 +148,7 @@ def test_failure_injection_needs_sys_failure_en(client: Client) -> None:
 
 
 def test_gps_off_in_flight_is_detected_and_the_vehicle_descends_level_instead_of_drifting_away(client: Client) -> None:
-    client.vehicle.params.set("SYS_FAILURE_EN", 1)
-    hover(client)
-    start = np.asarray(client.vehicle.truth_local())
-    assert command(client, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF) == (
-        M.MAV_RESULT_ACCEPTED
-    )
+    start = inject_in_hover(client, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_OFF)
     fixes = []
     for _ in range(250 * 40):
         fixes += [m.fix_type for m in client.run() if m.get_type() == "GPS_RAW_INT"]
@@ -158,23 +162,14 @@ def test_gps_off_in_flight_is_detected_and_the_vehicle_descends_level_instead_of
 
 
 def test_a_gps_that_jumps_is_rejected_by_the_gate(client: Client) -> None:
-    client.vehicle.params.set("SYS_FAILURE_EN", 1)
-    hover(client)
-    start = np.asarray(client.vehicle.truth_local())
-    assert command(client, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_WRONG) == (
-        M.MAV_RESULT_ACCEPTED
-    )
+    start = inject_in_hover(client, M.FAILURE_UNIT_SENSOR_GPS, M.FAILURE_TYPE_WRONG)
     client.run(250 * 3)
     assert np.hypot(*(np.asarray(client.vehicle.truth_local()) - start)[:2]) < 1.0  # not chasing 100 m
     assert client.vehicle.autopilot.estimator.position.gps_rejected > 10
 
 
 def test_a_motor_off_ends_in_a_detected_failure_not_in_nan(client: Client) -> None:
-    client.vehicle.params.set("SYS_FAILURE_EN", 1)
-    hover(client, 8.0)
-    assert command(client, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 1) == (
-        M.MAV_RESULT_ACCEPTED
-    )
+    inject_in_hover(client, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 1, alt=8.0)
     for _ in range(250 * 6):
         client.run()
     assert not client.vehicle.armed
