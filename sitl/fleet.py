@@ -297,9 +297,8 @@ def run_worker(
             records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
-    poller = ReadinessPoller([link for v in vehicles for link in _udp_links(v)])
-    first = vehicles[0]
-    rate = SENSOR_RATE_HZ if isinstance(first, HilVehicle) else int(first.vehicle.params["IMU_GYRO_RATEMAX"])
+    poller = ReadinessPoller([link for v in vehicles for link in v.udp_links()])
+    rate = vehicles[0].control_rate_hz
     tick_wall = 1.0 / rate / cfg.speed
     faults = {sysid: round(t_s * rate) for sysid, t_s in cfg.inject_faults}
     failed: list[MavlinkVehicle] = []
@@ -318,7 +317,7 @@ def run_worker(
                     _take_off_when_ready(v, cfg.takeoff_m)
             for v in vehicles:
                 if faults.get(v.sysid) == k:
-                    (v.sim if isinstance(v, HilVehicle) else v.vehicle.sim).inject_divergence()
+                    v.physics.inject_divergence()
                 try:
                     v.tick()
                 except Exception as exc:  # one vehicle's fault stops it alone; the worker flies the others on
@@ -364,8 +363,8 @@ def run_worker(
 
 def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> None:
     """Arm and take off once the vehicle allows it (its estimator converged); a flying one is left alone."""
-    if isinstance(v, HilVehicle):
-        return  # its controller decides
+    if not isinstance(v, MavlinkVehicle):
+        return  # a simulator port's controller decides
     sim = v.vehicle
     if sim.armed:
         return
@@ -374,14 +373,6 @@ def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> Non
         sim.takeoff(height_m)
     except CommandRefused:
         pass  # not ready yet: asked again in a second
-
-
-def _udp_links(v: MavlinkVehicle | HilVehicle) -> list[UdpLink]:
-    """The vehicle's UDP sockets, under any fault injection wrapped around them."""
-    if isinstance(v, HilVehicle):
-        return []
-    links = [getattr(link, "link", link) for link in v.endpoint.links]
-    return [link for link in links if isinstance(link, UdpLink)]
 
 
 def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:
@@ -397,22 +388,10 @@ def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> Worke
         ordered[-1] * 1e3,
         p99 * 1e3,
         tick_wall * 1e3,
-        sum(_dropped(v) for v in vehicles),
-        sum(0 if isinstance(v, HilVehicle) else v.endpoint.stats.refused for v in vehicles),
-        flying=sum(1 for v in vehicles if _flying(v)),
+        sum(v.dropped for v in vehicles),
+        sum(v.refused for v in vehicles),
+        flying=sum(1 for v in vehicles if v.flying),
     )
-
-
-def _dropped(v: MavlinkVehicle | HilVehicle) -> int:
-    if isinstance(v, HilVehicle):
-        return v.stats.bad_frames + v.stats.foreign + v.stats.bad_controls
-    return v.endpoint.stats.dropped
-
-
-def _flying(v: MavlinkVehicle | HilVehicle) -> bool:
-    if isinstance(v, HilVehicle):
-        return v.armed and not v.sim.truth().on_ground
-    return v.vehicle.armed and not v.vehicle.landed
 
 
 RECORDER_WRITE_FAILED = 1

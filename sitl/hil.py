@@ -187,6 +187,27 @@ class HilVehicle:
                              t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, commands, t.on_ground, self.armed, mode,
                              None, None, None)  # fmt: skip
 
+    # -- what a fleet worker asks of any vehicle it steps (as sitl.mavlink_vehicle.MavlinkVehicle) ---
+    @property
+    def physics(self) -> QuadrotorSim:
+        return self.sim
+
+    control_rate_hz = SENSOR_RATE_HZ
+
+    @property
+    def dropped(self) -> int:
+        """Frames and controls received and dropped (malformed, foreign, NaN or out of range)."""
+        return self.stats.bad_frames + self.stats.foreign + self.stats.bad_controls
+
+    refused = 0  # there is no command to refuse on the simulator port
+
+    @property
+    def flying(self) -> bool:
+        return self.armed and not self.sim.truth().on_ground
+
+    def udp_links(self) -> list:
+        return []  # one TCP port
+
     def fail(self, error: BaseException) -> str:
         """The vehicle stops for good (an internal error, a diverged physics): an event, and the line for
         the terminal. Its controller sees the connection close."""

@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
-from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
+from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint, UdpLink
 from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.vehicle import SimVehicle
@@ -109,6 +109,33 @@ class MavlinkVehicle:
 
     def _on_text(self, severity: int, text: str) -> None:
         self.record(("event", self.vehicle.sim.time_us, self.sysid, severity, text))
+
+    # -- what a fleet worker asks of any vehicle it steps (sitl.hil.HilVehicle answers the same) ---
+    @property
+    def physics(self):  # sitl.quadrotor.QuadrotorSim
+        return self.vehicle.sim
+
+    @property
+    def control_rate_hz(self) -> int:
+        return int(self.vehicle.params["IMU_GYRO_RATEMAX"])
+
+    @property
+    def dropped(self) -> int:
+        """Frames received and dropped (malformed, foreign, unsigned)."""
+        return self.endpoint.stats.dropped
+
+    @property
+    def refused(self) -> int:
+        return self.endpoint.stats.refused
+
+    @property
+    def flying(self) -> bool:
+        return self.vehicle.armed and not self.vehicle.landed
+
+    def udp_links(self) -> list:
+        """The vehicle's UDP sockets (links.UdpLink), under any fault injection wrapped around them."""
+        links = [getattr(link, "link", link) for link in self.endpoint.links]
+        return [link for link in links if isinstance(link, UdpLink)]
 
     def close(self) -> None:
         self.endpoint.signing.close()  # the signing timestamp persists
