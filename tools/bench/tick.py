@@ -1,0 +1,115 @@
+"""Benchmark: where one fleet vehicle's control tick goes, in a worker of many flying vehicles.
+
+    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4]
+
+Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
+benchmark's own), flies them to a 5 m hover, then steps them all for --seconds of simulated time in
+one process, unpaced: the microseconds per vehicle-tick in all, then in each part (the JSBSim
+steps, sensors, autopilot, its 50 Hz loop, the MAVLink endpoint), beside bare JSBSim stepping the
+same vehicles' models in the same run. The parts are timed by wrapping them, which adds a little.
+Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
+vehicle-tick; exit 1 if missed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import time
+from collections import defaultdict
+
+from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.tools.bench.fleet import gcs_sink
+
+TARGET_US = 50.0
+FIRST_INSTANCE = 120
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--vehicles", type=int, default=32)
+    ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds measured")
+    args = ap.parse_args(argv)
+    sink = gcs_sink()
+    cfg = FleetConfig(count=args.vehicles, first_instance=FIRST_INSTANCE, gcs_remote_port=sink.getsockname()[1])
+    fleet = [build_vehicle(cfg, i) for i in cfg.instances()]
+    try:
+        run(fleet, 12.0)
+        for v in fleet:
+            v.vehicle.arm()
+            v.vehicle.takeoff(5.0)
+        run(fleet, 8.0)
+        flying = sum(v.flying for v in fleet)
+        gc.collect()
+        gc.freeze()
+        plain = run(fleet, args.seconds)
+        parts = timed_parts(fleet, args.seconds)
+        bare = bare_jsbsim(fleet, args.seconds)
+    finally:
+        for v in fleet:
+            v.close()
+        sink.close()
+    n = len(fleet)
+    print(f"tick benchmark: {n} vehicles ({flying} flying), {args.seconds:g} s simulated, one process")
+    print(f"  per vehicle-tick: {plain:6.1f} us   (bare JSBSim, the same models: {bare:5.1f} us)")
+    for name, us in sorted(parts.items(), key=lambda kv: -kv[1]):
+        print(f"    {name:24s} {us:6.1f} us")
+    met = plain <= TARGET_US
+    print(f"target <= {TARGET_US:g} us per vehicle-tick: {'met' if met else 'MISSED'}")
+    return 0 if met else 1
+
+
+def run(fleet, seconds: float) -> float:
+    """Step every vehicle for `seconds` of simulated time; microseconds per vehicle-tick."""
+    ticks = round(seconds * fleet[0].control_rate_hz)
+    t0 = time.perf_counter_ns()
+    for _ in range(ticks):
+        for v in fleet:
+            v.tick()
+    return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
+
+
+def timed_parts(fleet, seconds: float) -> dict[str, float]:
+    """The same run with the parts wrapped in timers; microseconds per vehicle-tick each."""
+    spent: dict[str, int] = defaultdict(int)
+    clock = time.perf_counter_ns
+
+    def wrap(obj, attr: str, label: str) -> None:
+        inner = getattr(obj, attr)
+
+        def timed(*a, **k):
+            t0 = clock()
+            try:
+                return inner(*a, **k)
+            finally:
+                spent[label] += clock() - t0
+
+        setattr(obj, attr, timed)
+
+    for v in fleet:
+        sv = v.vehicle
+        wrap(sv.sim, "step_n", "JSBSim steps + truth")
+        wrap(sv.sim, "sensors", "sensors")
+        wrap(sv.autopilot, "update", "autopilot (all)")
+        wrap(sv.autopilot, "_outer_loop", "  of which the 50 Hz loop")
+        wrap(v.endpoint, "update", "MAVLink endpoint")
+    ticks = round(seconds * fleet[0].control_rate_hz)
+    run(fleet, seconds)
+    return {k: x / ticks / len(fleet) / 1000 for k, x in spent.items()}
+
+
+def bare_jsbsim(fleet, seconds: float) -> float:
+    """Microseconds per vehicle-tick of the same JSBSim models stepped alone (4 physics steps a tick)."""
+    fdms = [v.physics.fdm for v in fleet]
+    steps = fleet[0].physics.physics_rate_hz // fleet[0].control_rate_hz
+    ticks = round(seconds * fleet[0].control_rate_hz)
+    t0 = time.perf_counter_ns()
+    for _ in range(ticks):
+        for fdm in fdms:
+            for _ in range(steps):
+                fdm.run()
+    return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
