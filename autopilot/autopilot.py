@@ -102,7 +102,7 @@ class Autopilot:
     def _on_param(self, name: str, value: float) -> None:
         if name in ("IMU_GYRO_RATEMAX", "MPC_LOOP_HZ"):
             return  # loop rates take effect at the next boot, as in PX4
-        if name == "CA_ROTOR_COUNT" or name.startswith(("CA_ROTOR", "THR_MDL_FAC")):
+        if name.startswith(("CA_ROTOR", "THR_MDL_FAC")):
             self.mixer.apply_params(self.params)
         if name.startswith(("HTE_", "MPC_THR_HOVER", "MPC_USE_HTE")):
             self.hover_thrust.apply_params(self.params)
@@ -192,14 +192,14 @@ class Autopilot:
         return pc.attitude_setpoint(vsp, traj, est, dt)
 
     def _attitude(self, att: AttitudeSetpoint, est: Estimate):
-        if "attitude" in self.plugins:
+        if self.plugins and "attitude" in self.plugins:
             out = self.plugins.call("attitude", att, est, self._dt)
             if out is not None:
                 return (float(out[0]), float(out[1]), float(out[2]))
         return self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
 
     def _rate(self, rates_sp, est: Estimate):
-        if "rate" in self.plugins:
+        if self.plugins and "rate" in self.plugins:
             out = self.plugins.call("rate", rates_sp, est, self._dt)
             if out is not None:
                 return (float(out[0]), float(out[1]), float(out[2]))
@@ -207,7 +207,7 @@ class Autopilot:
                                         self.mixer.saturated)  # fmt: skip
 
     def _mix(self, thrust: float, torque, est: Estimate) -> list[float]:
-        if "mixer" in self.plugins:
+        if self.plugins and "mixer" in self.plugins:
             out = self.plugins.call("mixer", (thrust, torque), est, self._dt, self.rotor_count)
             if out is not None:
                 return [float(x) for x in out]
