@@ -80,6 +80,7 @@ class Autopilot:
         self.rotor_count = self.mixer.rotor_count
         self.hover_thrust = HoverThrustEstimator(p)
         self.plugins = Plugins(plugins or {}, p, lambda text: self.commander.report(Severity.CRITICAL, text))
+        self._plugged = bool(plugins)  # without plug-ins the control tick never looks for one
         self.land_detector = LandDetector(self.hover_thrust.hover_thrust)
         self._descending = False  # the last setpoint asked the vehicle down
         self.estimate: Estimate | None = None
@@ -192,14 +193,14 @@ class Autopilot:
         return pc.attitude_setpoint(vsp, traj, est, dt)
 
     def _attitude(self, att: AttitudeSetpoint, est: Estimate):
-        if self.plugins and "attitude" in self.plugins:
+        if self._plugged and "attitude" in self.plugins:
             out = self.plugins.call("attitude", att, est, self._dt)
             if out is not None:
                 return (float(out[0]), float(out[1]), float(out[2]))
         return self.attitude_control.update(est.quaternion, att.quaternion, att.yawspeed_ff_rad_s)
 
     def _rate(self, rates_sp, est: Estimate):
-        if self.plugins and "rate" in self.plugins:
+        if self._plugged and "rate" in self.plugins:
             out = self.plugins.call("rate", rates_sp, est, self._dt)
             if out is not None:
                 return (float(out[0]), float(out[1]), float(out[2]))
@@ -207,7 +208,7 @@ class Autopilot:
                                         self.mixer.saturated)  # fmt: skip
 
     def _mix(self, thrust: float, torque, est: Estimate) -> list[float]:
-        if self.plugins and "mixer" in self.plugins:
+        if self._plugged and "mixer" in self.plugins:
             out = self.plugins.call("mixer", (thrust, torque), est, self._dt, self.rotor_count)
             if out is not None:
                 return [float(x) for x in out]

@@ -58,10 +58,6 @@ class Plugins:
     def __contains__(self, level: str) -> bool:
         return level in self._active
 
-    def __bool__(self) -> bool:
-        """Any level still flown by a plug-in (the control loop skips the plug-in path when none is)."""
-        return bool(self._active)
-
     def call(self, level: str, setpoint, estimate, dt: float, rotors: int = 4):
         """The plug-in's output, checked; None if the level has none (any more): the built-in flies it."""
         plugin = self._active.get(level)
