@@ -44,6 +44,8 @@ class VehicleSpec:
     mass_scale: float = 1.0  # simulated vehicles: true mass / the airframe's (the autopilot knows the airframe's)
     wind_ned_m_s: tuple[float, float, float] | None = None  # simulated vehicles: this vehicle's wind, else sim's
     plugins: dict[str, str] | None = None  # simulated vehicles: level -> "module:Class" (mavfleet.autopilot.plugins)
+    hil: str = ""  # simulated vehicles: "px4": no autopilot of ours; an external one flies it (mavfleet.sitl.hil)
+    hil_port: int = 0  # with hil: the simulator's TCP port; 0: 4560 + id - 1, as PX4 SITL instance id - 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, int) or isinstance(self.id, bool) or not 1 <= self.id <= 254:
@@ -67,6 +69,17 @@ class VehicleSpec:
             not isinstance(plugins, dict) or not all(isinstance(v, str) for v in plugins.values())
         ):
             raise ValueError(f'vehicle {self.id}: plugins = {plugins!r}: must be a table of level = "module:Class"')
+        self._check_hil()
+
+    def _check_hil(self) -> None:
+        if self.hil not in ("", "px4"):
+            why = " (a Table 1 controller has no MAVLink API to command)" if self.hil == "table1" else ""
+            raise ValueError(f'vehicle {self.id}: hil = {self.hil!r}: must be "px4" (PX4\'s simulator protocol){why}')
+        port = self.hil_port
+        if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+            raise ValueError(f"vehicle {self.id}: hil_port = {port!r}: must be a TCP port (0: 4560 + id - 1)")
+        if self.hil and self.plugins:
+            raise ValueError(f"vehicle {self.id}: plugins: an external flight controller (hil) has no levels of ours")
 
     @property
     def connection_url(self) -> str:
@@ -169,9 +182,13 @@ class Scenario:
         if not (is_number(g) and 0 < g <= 1):
             raise ValueError(f"daemon.leader_filter_gain = {g!r}: must be in (0, 1] (1: the measurement as it is)")
         ids = {v.id for v in self.vehicles}
+        hil = {v.id for v in self.vehicles if v.hil}
         for d in self.disturbances:
             if d.vehicle not in ids:
                 raise ValueError(f"disturbance: vehicle = {d.vehicle!r}: no such vehicle (have {sorted(ids)})")
+            if d.vehicle in hil:
+                raise ValueError(f"disturbance: vehicle = {d.vehicle}: its flight controller is external (hil), and "
+                                 "disturbances are timed from an arming only our autopilot reports")  # fmt: skip
         check_tree(self.vehicles)
         check_feasible(self)
 

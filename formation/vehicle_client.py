@@ -40,7 +40,7 @@ class MavutilLink:
     """A pymavlink mavutil connection (UDP, TCP, serial) as a byte link."""
 
     def __init__(self, url: str) -> None:
-        self.url = url
+        self.url = self.name = url
         self.conn = mavutil.mavlink_connection(mavutil_address(url), source_system=DAEMON_SYSID)
 
     def receive(self) -> list[bytes]:

@@ -34,7 +34,7 @@ from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
-from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim
+from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 
@@ -223,9 +223,7 @@ def _notify(reports: mp.Queue, worker: int, sysid: int):
 
 def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=None) -> HilVehicle:
     """A vehicle for an external flight controller (sitl.hil): physics and sensors on TCP hil_base + i."""
-    setup = cfg.setup(instance)
-    sim = QuadrotorSim(setup.airframe, cfg.vehicle_home(instance), setup.wind, setup.noise,
-                       cfg.seed * 1000 + cfg.sysid(instance), mass_scale=setup.mass_scale)  # fmt: skip
+    sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), cfg.seed * 1000 + cfg.sysid(instance))
     link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
     return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,
                       protocol=cfg.hil, record=record)  # fmt: skip

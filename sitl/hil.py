@@ -118,9 +118,15 @@ class HilVehicle:
         on_event: Callable[[int, str], None] | None = None,
         protocol: str = "px4",
         record: Callable[[tuple], None] | None = None,
+        defer_samples: bool = False,
     ) -> None:
         """record: as MavlinkVehicle's (sitl.mavlink_vehicle.Record): the state at every step, the frames
-        on the port ("hil", in and out) and the events, for a fleet's MCAP log."""
+        on the port ("hil", in and out) and the events, for a fleet's MCAP log.
+
+        defer_samples: send each step's sensor sample at the start of the next tick rather than at once.
+        A live fleet sends at once (the controller computes while the worker steps the other vehicles);
+        a lockstep run defers, so that what its other peers (a formation daemon) send to the controller
+        between two steps reaches it before the sample it answers: the run is then reproducible."""
         if protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
@@ -142,7 +148,8 @@ class HilVehicle:
         self.armed = False
         self.commands = [0.0] * len(sim.airframe.rotors)
         self._awaiting = False  # a HIL_SENSOR went out and its controls have not come
-        self._primed = False  # the first HIL_SENSOR went out
+        self._sample_due = True  # the sample of now has not gone out yet
+        self.defer_samples = defer_samples
         self._heard_wall = clock()
         self.lost = False
         self._state_interval_us: int | None = None  # HIL_STATE_QUATERNION, when the controller asks
@@ -161,12 +168,9 @@ class HilVehicle:
         self._read()
         if not self.started:
             return False
-        if not self._primed:  # the first sensor sample starts the controller's clock
-            self._primed = True
-            self._send_sensors(self.sim.sensors(), self.sim.truth())
-            self._awaiting = True
-            self._heard_wall = self._clock()
-            return False
+        if self._sample_due:  # the first sample starts the controller's clock
+            self._serve_sample()
+            self._read()
         if self._awaiting and not self.lost:
             if self._clock() - self._heard_wall < self.config.controller_timeout_s:
                 return False
@@ -174,11 +178,19 @@ class HilVehicle:
         commands = self.commands if (self.armed and not self.lost) else [0.0] * len(self.commands)
         truth = self.sim.step_n(commands, self._steps)
         self.stats.steps += 1
-        self._send_sensors(self.sim.sensors(), truth)
-        self._awaiting = True
         if self.record is not None:
             self.record(("state", truth.time_us, self.sysid, self._state_record(truth, commands)))
+        self._sample_due = True
+        if not self.defer_samples:
+            self._serve_sample()
         return True
+
+    def _serve_sample(self) -> None:
+        """The sensor sample of now to the controller, whose controls the lockstep then waits for."""
+        self._sample_due = False
+        self._send_sensors(self.sim.sensors(), self.sim.truth())
+        self._awaiting = True
+        self._heard_wall = self._clock()
 
     def _state_record(self, t: TruthState, commands: list[float]) -> bytes:
         """The log's state record (logs.state_codec): the truth and the commands; no setpoints of ours."""

@@ -16,11 +16,15 @@ stream, and `stream_sha256` is its fingerprint (every byte the peers send and re
 from __future__ import annotations
 
 import hashlib
+import select
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from mavfleet.autopilot.mavlink import Link, MemoryLink
+from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record
 from mavfleet.sitl.quadrotor import TruthState
@@ -30,12 +34,16 @@ from mavfleet.sitl.vehicle_setup import VehicleSetup
 
 @dataclass(frozen=True)
 class LockstepVehicle:
-    """One vehicle of a lockstep fleet: its system id, home (where it boots), noise seed and setup."""
+    """One vehicle of a lockstep fleet: its system id, home (where it boots), noise seed and setup.
+
+    hil_port: no autopilot of ours; the vehicle serves PX4's simulator protocol on this TCP port
+    (mavfleet.sitl.hil) and the fleet steps it in lockstep with the external flight controller."""
 
     sysid: int
     home: GeodeticPoint
     seed: int
     setup: VehicleSetup = field(default_factory=VehicleSetup)
+    hil_port: int | None = None
 
 
 class StreamTap(Link):
@@ -66,11 +74,21 @@ def _clock(sim: SimVehicle) -> Callable[[], int]:
     return lambda: sim.sim.time_us
 
 
+HIL_CONNECT_TIMEOUT_S = 60.0  # wall seconds a simulator port waits for its flight controller
+
+
 class LockstepFleet:
     """Vehicles (physics + autopilot + endpoint) on in-memory links, stepped together on simulation time.
 
     With `record` set, every vehicle's frames, events and control-rate state go to record(...)
     (see mavfleet.sitl.mavlink_vehicle.write_record for an MCAP recorder).
+
+    A vehicle with a hil_port is flown by an external flight controller (PX4 SITL, `mavfleet
+    autopilot`): each step waits for its actuator controls, as PX4's lockstep simulators do, so the
+    fleet's clock stays one. Its MAVLink API is the controller's (the caller connects to it and may
+    pass that link through tap() into the stream's fingerprint). A controller that never connects
+    stops the run after HIL_CONNECT_TIMEOUT_S; one that goes silent is lost (mavfleet.sitl.hil) and
+    its vehicle steps on with the motors cut.
     """
 
     def __init__(
@@ -78,14 +96,22 @@ class LockstepFleet:
         vehicles: list[LockstepVehicle],
         record: Callable[[Record], None] | None = None,
         link_faults: LinkFaults | None = None,
+        hil_timeout_s: float = CONTROLLER_TIMEOUT_S,
+        hil_connect_timeout_s: float = HIL_CONNECT_TIMEOUT_S,
     ) -> None:
-        """`link_faults` loses and delays the frames of every vehicle's link, seeded by its noise seed."""
+        """`link_faults` loses and delays the frames of every vehicle's link, seeded by its noise seed;
+        hil_timeout_s: a silent external controller is lost after this (wall s); hil_connect_timeout_s:
+        the run stops if one has not connected after this (wall s)."""
+        self._connect_timeout_s = hil_connect_timeout_s
         if not vehicles:
             raise ValueError("a lockstep fleet needs at least one vehicle")
         self._digest = hashlib.sha256()
-        self.vehicles: list[MavlinkVehicle] = []
+        self.vehicles: list[MavlinkVehicle | HilVehicle] = []
         self._peers: dict[int, StreamTap] = {}
         for spec in vehicles:
+            if spec.hil_port is not None:
+                self.vehicles.append(self._hil_vehicle(spec, record, hil_timeout_s))
+                continue
             sim = spec.setup.build(spec.home, spec.seed)
             vehicle_end, peer_end = MemoryLink.pair("api", "daemon")
             link: Link = vehicle_end
@@ -95,31 +121,61 @@ class LockstepFleet:
             self._peers[spec.sysid] = StreamTap(peer_end, self._digest)
         self._by_sysid = {v.sysid: v for v in self.vehicles}
 
+    @staticmethod
+    def _hil_vehicle(spec: LockstepVehicle, record, timeout_s: float) -> HilVehicle:
+        link = TcpServerLink(("127.0.0.1", spec.hil_port), name="hil")
+        return HilVehicle(spec.setup.physics(spec.home, spec.seed), spec.sysid, link, HilConfig(timeout_s),
+                          record=record, defer_samples=True)  # fmt: skip
+
     def peer_link(self, sysid: int) -> Link:
         """The other end of vehicle sysid's link, for the client that talks to it."""
+        if sysid not in self._peers:
+            raise KeyError(f"vehicle {sysid} is flown by an external controller: connect to its MAVLink API")
         return self._peers[sysid]
+
+    def tap(self, link: Link) -> Link:
+        """A link of the caller's (an external flight controller's API) whose bytes join stream_sha256."""
+        return StreamTap(link, self._digest)
+
+    def is_hil(self, sysid: int) -> bool:
+        return isinstance(self._by_sysid[sysid], HilVehicle)
 
     def step(self) -> float:
         """Advance every vehicle one control period; returns the simulation time, s."""
         for v in self.vehicles:
-            v.tick()
+            if isinstance(v, HilVehicle):
+                self._step_hil(v)
+            else:
+                v.tick()
         return self.time_s
+
+    def _step_hil(self, v: HilVehicle) -> None:
+        """Until the vehicle has stepped: its controller's controls came, or it was lost (it steps unflown)."""
+        started = time.monotonic()
+        while not v.tick():
+            if not v.started and time.monotonic() - started > self._connect_timeout_s:
+                host, port = v.link.local
+                raise TimeoutError(f"vehicle {v.sysid}: no flight controller connected to the simulator port "
+                                   f"tcp {host}:{port} within {self._connect_timeout_s:g} s")  # fmt: skip
+            select.select(v.link.sockets(), [], [], 0.002)
 
     @property
     def time_us(self) -> int:
         """Simulation time, integer microseconds since boot (every vehicle's clock)."""
-        return self.vehicles[0].vehicle.sim.time_us
+        return self.vehicles[0].physics.time_us
 
     @property
     def time_s(self) -> float:
         return self.time_us * 1e-6
 
     def truth(self, sysid: int) -> TruthState:
-        return self._by_sysid[sysid].vehicle.sim.truth()
+        return self._by_sysid[sysid].physics.truth()
 
-    def vehicle(self, sysid: int) -> SimVehicle:
-        """The vehicle's physics and flight software (its estimate, parameters, trace)."""
-        return self._by_sysid[sysid].vehicle
+    def vehicle(self, sysid: int) -> SimVehicle | None:
+        """The vehicle's physics and flight software (its estimate, parameters, trace); None for a vehicle
+        flown by an external controller."""
+        v = self._by_sysid[sysid]
+        return None if isinstance(v, HilVehicle) else v.vehicle
 
     @property
     def stream_sha256(self) -> str:

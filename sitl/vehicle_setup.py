@@ -12,6 +12,7 @@ from mavfleet.autopilot.plugins import LEVELS as PLUGIN_LEVELS
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.disturbance import Disturbance
+from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.wind import WindConfig
@@ -37,6 +38,11 @@ class VehicleSetup:
         for level, _spec in self.plugins:
             if level not in PLUGIN_LEVELS:
                 raise ValueError(f"plugins.{level}: not a level ({', '.join(PLUGIN_LEVELS)})")
+
+    def physics(self, home: GeodeticPoint, seed: int) -> QuadrotorSim:
+        """The vehicle's physics and sensors alone, for an external flight controller (mavfleet.sitl.hil):
+        the plug-ins and disturbances, which need our autopilot, are not part of it."""
+        return QuadrotorSim(self.airframe, home, self.wind, self.noise, seed, mass_scale=self.mass_scale)
 
     def build(
         self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None, outer_loop_phase: int = 0

@@ -190,3 +190,31 @@ def test_the_paper_table1_controller_flies_the_5_m_square_on_the_twelve_outputs(
         hil.close()
     assert max(errors) < 0.3, errors  # each corner reached and held
     assert hil.stats.bad_controls == 0 and hil.stats.steps > 25 * 250 - 5
+
+
+def test_our_autopilots_simulator_side_drops_garbage_and_nan_samples_and_still_answers_each_sample() -> None:
+    from mavfleet.autopilot import Autopilot, ParameterStore
+    from mavfleet.autopilot.simulator_mavlink import LOCKSTEP_FLAG, SimulatorLink
+    from mavfleet.sitl.airframe import autopilot_defaults, load_airframe
+
+    defaults = autopilot_defaults(load_airframe("quad_x"))
+    ours, simulator = socket.socketpair()
+    client = SimulatorLink(ours, lambda: Autopilot(ParameterStore(None, defaults)), 7, [])
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=51)
+
+    def sensor(t_us: int, az: float) -> bytes:
+        return mav.hil_sensor_encode(t_us, 0.0, 0.0, az, 0.0, 0.0, 0.0, 0.2, 0.0, 0.4, 1013.25, 0.0, 0.0, 15.0,
+                                     ACCEL | GYRO | MAG | BARO, 0).pack(mav)  # fmt: skip
+
+    simulator.sendall(b"garbage, not mavlink" + sensor(4000, math.nan) + sensor(8000, -9.81))
+    simulator.shutdown(socket.SHUT_WR)  # the simulator is done: run() returns at the end of the stream
+    client.run(idle_timeout_s=5.0)
+    answers = M.MAVLink(None)
+    answers.robust_parsing = True
+    back = [m for m in answers.parse_buffer(simulator.recv(65536)) or [] if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+    client.close()
+    simulator.close()
+    assert client.stats.bad_sensors == 1 and client.stats.sensors == 1 and client.stats.bad_frames >= 1
+    assert [m.time_usec for m in back] == [4000, 8000]  # the NaN sample is answered (the lockstep goes on), not flown
+    assert all(m.flags & LOCKSTEP_FLAG and m.mode & 128 == 0 and max(m.controls) == 0.0 for m in back)  # disarmed
+    assert client.autopilot.estimate is not None and math.isfinite(client.autopilot.estimate.quaternion[0])

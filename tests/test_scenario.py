@@ -75,6 +75,21 @@ def _refused(edit, match: str) -> None:
         (lambda d: d["reference"]["leg"][2].update(depart_s=40.0), r"leg 2 departs at 40.0 s, before leg 1 arrives"),
         (lambda d: d["mpc"].update(model="bicycle"), r"mpc.model = 'bicycle'"),
         (lambda d: d["sim"].update(noise="loud"), r"sim.noise = 'loud'"),
+        (lambda d: d["vehicle"][1].update(hil="table1"), r"vehicle 2: hil = 'table1': .* has no MAVLink API"),
+        (lambda d: d["vehicle"][1].update(hil="gazebo"), r"vehicle 2: hil = 'gazebo': must be \"px4\""),
+        (lambda d: d["vehicle"][1].update(hil="px4", hil_port=70000), r"vehicle 2: hil_port = 70000: must be a TCP"),
+        (lambda d: d["vehicle"][1].update(hil="px4", plugins={"attitude": "m:C"}), r"vehicle 2: plugins: an external"),
+        (
+            lambda d: (
+                d.update(
+                    disturbance=[
+                        {"vehicle": 2, "kind": "force", "start_s": 1.0, "duration_s": 1.0, "force_ned_n": [1, 0, 0]}
+                    ]
+                )
+                or d["vehicle"][1].update(hil="px4")
+            ),
+            r"disturbance: vehicle = 2: its flight controller is external",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key(edit, match: str) -> None:

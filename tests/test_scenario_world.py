@@ -180,3 +180,22 @@ def test_the_shipped_disturbed_scenario_parses_with_its_world() -> None:
     s = load_scenario(bundled_scenarios()["paper_disturbed"])
     assert s.vehicle(2).airframe == "quad_250" and s.sim.wind_ned_m_s == (0.0, 4.0, 0.0)
     assert s.sim.turbulence_m_s > 0 and s.disturbances[0].vehicle == 1 and s.disturbances[0].kind == "impulse"
+
+
+def test_a_vehicle_an_external_controller_flies_serves_the_simulator_port_in_both_fleets() -> None:
+    data = short_data()
+    data["vehicle"][1]["hil"] = "px4"
+    scenario = parse_scenario(data, "hil.toml")
+    fleet = lockstep_fleet(scenario)
+    try:
+        assert fleet.is_hil(2) and not fleet.is_hil(1)
+        assert fleet.vehicle(2) is None and fleet.truth(2).time_us == 0  # physics only: no autopilot of ours
+        assert fleet.vehicles[1].link.local == ("127.0.0.1", 4561)  # PX4 SITL instance 1's simulator port
+        with pytest.raises(KeyError, match="vehicle 2 is flown by an external controller"):
+            fleet.peer_link(2)
+    finally:
+        fleet.close()
+    assert scenario_fleet(scenario)["hil_sysids"] == (2,)
+    data["vehicle"][1]["hil_port"] = 5000
+    with pytest.raises(ValueError, match="vehicle 2: hil_port = 5000: a live fleet serves vehicle i's simulator port"):
+        scenario_fleet(parse_scenario(data, "hil.toml"))

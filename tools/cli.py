@@ -8,7 +8,7 @@ import sys
 
 from mavfleet.formation.daemon import FormationError
 from mavfleet.formation.scenario import ScenarioError
-from mavfleet.tools import demo, formation_cli, logs_cli, sitl_cli
+from mavfleet.tools import autopilot_cli, demo, formation_cli, logs_cli, sitl_cli
 
 INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT
 
@@ -24,6 +24,10 @@ def build_parser() -> argparse.ArgumentParser:
     sitl_parser = sub.add_parser("sitl", help="run a fleet of SITL vehicles behind MAVLink endpoints")
     sitl_cli.add_arguments(sitl_parser)
     sitl_parser.set_defaults(run=sitl_cli.run)
+    autopilot_parser = sub.add_parser("autopilot", help="our autopilot as the flight controller of a "
+                                      "PX4-protocol simulator (like px4 -i N)")  # fmt: skip
+    autopilot_cli.add_arguments(autopilot_parser)
+    autopilot_parser.set_defaults(run=autopilot_cli.run)
     formation_cli.register(sub)
     logs_cli.register(sub)
     return parser

@@ -20,9 +20,9 @@ import numpy as np
 
 from mavfleet.formation.daemon import FormationDaemon, TickRecord
 from mavfleet.formation.plans import LocalPlanBus
-from mavfleet.formation.scenario import Scenario
+from mavfleet.formation.scenario import Scenario, VehicleSpec
 from mavfleet.formation.scene import FormationScene
-from mavfleet.formation.vehicle_client import VehicleClient
+from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 from mavfleet.logs.analysis import (
     SAMPLE_PERIOD_S,
     FollowerResult,
@@ -36,6 +36,7 @@ from mavfleet.logs.analysis import (
     truth_tracks,
 )
 from mavfleet.logs.geodesy import LocalTangentPlane
+from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
@@ -89,10 +90,31 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> Lockst
             frame.to_geodetic(v.start_ned_m[0], v.start_ned_m[1], 0.0),
             vehicle_seed(scenario, v),
             vehicle_setup(scenario, v),
+            hil_port(v),
         )
         for v in scenario.vehicles
     ]
     return LockstepFleet(specs, record, link_faults(scenario))
+
+
+def hil_port(v: VehicleSpec) -> int | None:
+    """Where a vehicle flown by an external controller serves the simulator port: PX4 SITL instance id - 1's."""
+    if not v.hil:
+        return None
+    return v.hil_port or HIL_PORT_BASE + v.id - 1
+
+
+def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleClient]:
+    """The daemon's client per vehicle: the in-memory link to ours, the controller's MAVLink API (the
+    scenario's url, PX4 SITL's 14540 + id - 1 by default) for a vehicle an external controller flies."""
+    clients = {}
+    for v in scenario.vehicles:
+        if fleet.is_hil(v.id):
+            link, url = fleet.tap(MavutilLink(v.connection_url)), v.connection_url
+        else:
+            link, url = fleet.peer_link(v.id), f"memory://vehicle{v.id}"
+        clients[v.id] = VehicleClient(link, v.id, url=url)
+    return clients
 
 
 def run_lockstep(
@@ -114,9 +136,7 @@ def run_lockstep(
 
     record = (lambda r: write_record(recorder, r)) if recorder is not None else None
     fleet = lockstep_fleet(scenario, record)
-    clients = {
-        v.id: VehicleClient(fleet.peer_link(v.id), v.id, url=f"memory://vehicle{v.id}") for v in scenario.vehicles
-    }
+    clients = open_clients(scenario, fleet)
     ticks: list[TickRecord] = []
     scene = FormationScene(scenario)
 
@@ -172,9 +192,10 @@ def record_tick(recorder, scene: FormationScene, tick: TickRecord) -> None:  # r
         recorder.scene(tick.time_us, update)
 
 
-def _estimate_error(vehicle: SimVehicle) -> tuple[float, float]:
-    """The vehicle's position estimate minus its true position, north and east (m), in its own local frame."""
-    est = vehicle.estimate
+def _estimate_error(vehicle: SimVehicle | None) -> tuple[float, float]:
+    """The vehicle's position estimate minus its true position, north and east (m), in its own local frame
+    (NaN when an external controller flies it: its estimate is not ours to read)."""
+    est = vehicle.estimate if vehicle is not None else None
     if est is None or not est.position_valid:
         return (np.nan, np.nan)
     truth = vehicle.truth_local()

@@ -12,7 +12,7 @@ from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
-from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, PROTOCOLS
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.tools.scenario_world import link_faults, vehicle_setup
@@ -102,13 +102,20 @@ def _fault(text: str) -> tuple[int, float]:
         raise argparse.ArgumentTypeError(f"expected SYSID@SECONDS like 2@5, got {text!r}") from None
 
 
-def run(args: argparse.Namespace) -> int:
+def parse_params(items: list[str]) -> dict[str, float]:
+    """--param NAME=VALUE options as a dict; a malformed one raises naming it."""
     params = {}
-    for item in args.param:
+    for item in items:
         name, sep, value = item.partition("=")
-        if not sep:
-            raise ValueError(f"--param must be NAME=VALUE, got {item!r}")
-        params[name] = float(value)
+        try:
+            params[name] = float(value) if sep and name else float("x")
+        except ValueError:
+            raise ValueError(f"--param must be NAME=VALUE with a number, got {item!r}") from None
+    return params
+
+
+def run(args: argparse.Namespace) -> int:
+    params = parse_params(args.param)
     placed = {"count": args.count, "home": args.home, "seed": args.seed or 0}
     faults = LinkFaults()
     if args.scenario:
@@ -117,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
         placed["seed"] = placed["seed"] if args.seed is None else args.seed
         placed["record_metadata"] = scenario_metadata(scenario)
         faults = link_faults(scenario)
+    hil, hil_sysids = args.hil, tuple(args.hil_sysid)
+    scenario_hil = placed.pop("hil_sysids", ())
+    if scenario_hil and not (args.hil and not hil_sysids):  # --hil alone already serves every vehicle
+        hil = hil or "px4"
+        hil_sysids = tuple(sorted({*hil_sysids, *scenario_hil}))
     cfg = FleetConfig(
         **placed,
         airframe=args.airframe,
@@ -125,8 +137,8 @@ def run(args: argparse.Namespace) -> int:
         first_instance=args.first_instance,
         tcp_base=args.tcp,
         plugins=tuple(args.plugin),
-        hil=args.hil,
-        hil_sysids=args.hil_sysid,
+        hil=hil,
+        hil_sysids=hil_sysids,
         hil_timeout_s=args.hil_timeout,
         workers=args.workers,
         record=args.record,
@@ -147,12 +159,17 @@ def run(args: argparse.Namespace) -> int:
 def scenario_fleet(scenario: Scenario) -> dict:
     """FleetConfig fields that stand and build a formation scenario's vehicles as lockstep runs do
     (ids must be 1..N): count, home, layout, seed and each vehicle's setup (airframe, mass, wind,
-    turbulence, noise and GPS preset, disturbances)."""
+    turbulence, noise and GPS preset, disturbances) and which an external controller flies (hil)."""
     ids = sorted(v.id for v in scenario.vehicles)
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"--scenario {scenario.source}: vehicle ids must be 1..N to map onto instances, got {ids}")
     vehicles = [scenario.vehicle(i) for i in ids]
+    for v in vehicles:
+        if v.hil and v.hil_port not in (0, HIL_PORT_BASE + v.id - 1):
+            raise ValueError(f"--scenario {scenario.source}: vehicle {v.id}: hil_port = {v.hil_port}: a live fleet "
+                             f"serves vehicle i's simulator port on {HIL_PORT_BASE} + i - 1")  # fmt: skip
     return {
+        "hil_sysids": tuple(v.id for v in vehicles if v.hil),
         "count": len(ids),
         "home": scenario.origin,
         "layout_ned_m": tuple(v.start_ned_m for v in vehicles),

@@ -208,6 +208,10 @@ class TcpServerLink(Link):
             except OSError:
                 self._drop(client)
 
+    def sockets(self) -> list[socket.socket]:
+        """The listening socket and every client's, for select()."""
+        return [self._server, *(c.sock for c in self._clients)]
+
     def _accept(self) -> None:
         while True:
             try:

@@ -1,0 +1,122 @@
+"""Our autopilot as an external flight controller (`mavfleet autopilot`, PX4's simulator protocol over real
+TCP), and lockstep scenario runs with a vehicle it flies from another process, commanded by the formation
+daemon over its UDP MAVLink API as a PX4 SITL instance would be."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from mavfleet.autopilot.mavlink.links import TcpServerLink
+from mavfleet.formation.scenario import bundled_scenarios, load_scenario
+from mavfleet.sitl.hil import HilVehicle
+from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
+from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim
+from mavfleet.tools.formation_run import run_lockstep
+
+INSTANCE = 37  # simulator port 4597, API 14577 <- 14617, GCS 18607: clear of PX4 SITL and the other tests
+
+
+def autopilot(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "-i", str(INSTANCE), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+
+
+def test_our_autopilot_flies_the_simulator_port_and_takes_commands_on_px4_sitls_api_port() -> None:
+    link = TcpServerLink(("127.0.0.1", 0), name="hil")
+    port = link._server.getsockname()[1]
+    hil = HilVehicle(QuadrotorSim("quad_x", seed=4), 38, link)
+    api = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + INSTANCE}", source_system=245)
+    proc = autopilot("--simulator", f"127.0.0.1:{port}")
+    texts, acks = [], {}
+    try:
+        while proc.poll() is None and hil.sim.time_us < 30_000_000:
+            hil.tick()
+            while (m := api.recv_match(blocking=False)) is not None:
+                if m.get_type() == "STATUSTEXT":
+                    texts.append(m.text)
+                elif m.get_type() == "COMMAND_ACK":
+                    acks[m.command] = m.result
+            t = hil.sim.time_us
+            if t == 12_000_000:
+                api.mav.command_long_send(38, 1, M_ARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            if t == 13_000_000:
+                amsl = hil.sim.truth().alt_m + 5.0
+                api.mav.command_long_send(38, 1, M_TAKEOFF, 0, 0, 0, 0, 0, float("nan"), float("nan"), amsl)
+    finally:
+        hil.close()  # the controller sees the simulator go and ends
+        out, _ = proc.communicate(timeout=30)
+        api.close()
+    assert acks == {M_ARM: 0, M_TAKEOFF: 0}, (acks, texts, out)
+    assert -5.3 < hil.sim.truth().position_ned_m[2] < -4.7  # the climb our autopilot flew over the port
+    s = hil.stats
+    assert s.steps > 7000 and s.steps <= s.controls <= s.steps + 1  # one answer per sample: lockstep
+    assert hil.dropped == 0 and s.lost == 0
+    assert "connected; MAVLink as sysid 38" in out and "0 bad frames" in out
+
+
+M_ARM, M_TAKEOFF = 400, 22
+
+
+def hil_scenario(tmp_path: Path) -> Path:
+    """The paper mission with V2 flown by an external controller on this test's ports."""
+    text = bundled_scenarios()["paper"].read_text()
+    marker = "start_ned_m = [-2.0, -2.0]"
+    assert marker in text
+    port, api = 4560 + INSTANCE, 14540 + INSTANCE
+    text = text.replace(marker, f'hil = "px4"\nhil_port = {port}\nurl = "udpin://127.0.0.1:{api}"\n{marker}')
+    path = tmp_path / "paper_hil.toml"
+    path.write_text(text)
+    return path
+
+
+def fly_paper_with_an_external_follower(tmp_path: Path):
+    proc = autopilot("--sysid", "2")
+    try:
+        result = run_lockstep(load_scenario(hil_scenario(tmp_path)))
+    finally:
+        out, _ = proc.communicate(timeout=30)
+    return result, out
+
+
+def test_the_paper_mission_with_v2_flown_from_another_process_over_the_simulator_port(tmp_path: Path) -> None:
+    result, out = fly_paper_with_an_external_follower(tmp_path)
+    v1, v2 = result.followers
+    # the same autopilot as in process, but fed float32 HIL_SENSOR and degE7/mm/cm-quantised HIL_GPS, no battery:
+    # the follower keeps its slot as the all-in-process run does (Table 2 of `mavfleet run paper`: RMS 0.03 m)
+    assert v2.whole.rms_x_m < 0.05 and v2.whole.rms_y_m < 0.05, v2.whole
+    assert v2.whole.max_x_m < 0.2 and v2.whole.max_y_m < 0.2, v2.whole
+    assert v1.whole.rms_x_m < 0.05 and result.solver_failures == 0
+    assert "landed and disarmed" in result.log[-1] and " 0 bad frames" in out, (result.log, out)
+
+
+@pytest.mark.slow
+def test_a_run_with_an_external_controller_is_reproducible(tmp_path: Path) -> None:
+    """The lockstep defers each sensor sample to the next step, so what the daemon sends reaches the controller
+    before the sample it answers: two runs give one message stream."""
+    first, _ = fly_paper_with_an_external_follower(tmp_path)
+    second, _ = fly_paper_with_an_external_follower(tmp_path)
+    assert first.stream_sha256 == second.stream_sha256
+
+
+def test_a_controller_that_never_connects_stops_the_run_naming_the_port() -> None:
+    fleet = LockstepFleet([LockstepVehicle(1, DEFAULT_HOME, 1, hil_port=4560 + INSTANCE)], hil_connect_timeout_s=0.5)
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(TimeoutError, match=f"vehicle 1: no flight controller .* tcp 127.0.0.1:{4560 + INSTANCE}"):
+            fleet.step()
+    finally:
+        fleet.close()
+    assert time.monotonic() - t0 < 5
+
+
+def test_no_simulator_is_a_clear_error_within_the_connect_timeout() -> None:
+    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "-i", str(INSTANCE),
+                           "--connect-timeout", "1"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 2
+    assert f"error: no simulator on tcp 127.0.0.1:{4560 + INSTANCE} after 1 s" in done.stderr
