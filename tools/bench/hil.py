@@ -5,18 +5,24 @@
 (a) a SimVehicle hovering: physics, sensors and our autopilot in one process;
 (b) a HilVehicle (physics and sensors) serving PX4's simulator protocol on loopback TCP, flown by
     the example controller (tools/examples/px4_protocol_hover) in a process of its own, in lockstep:
-    every sensor sample waits for its actuator controls.
-Prints the wall time per simulated second of each (median of the repeats) and their ratio.
+    every sensor sample waits for its actuator controls;
+(c) the same port answered by a controller that computes nothing (fixed controls, sent back as soon as
+    a sample arrives, with no parsing): the cost of the port and the round trip alone, the floor (b)
+    could reach with a controller that costs nothing (PX4's C++ modules come close).
+Prints the wall time per simulated second of each (median of the repeats) and the ratios to (a).
 Target (the gray-box issue's): (b)/(a) <= 2; exit 1 if missed.
 """
 
 from __future__ import annotations
 
 import argparse
+import socket
 import statistics
 import subprocess
 import sys
 import time
+
+from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.sitl.hil import HilVehicle
@@ -38,24 +44,38 @@ def in_process(seconds: float) -> float:
     return (time.perf_counter() - t0) / seconds
 
 
-def over_tcp(seconds: float) -> float:
-    """Wall s per simulated s of the lockstep loop with the example controller in another process."""
+def answer_at_once(port: int) -> None:
+    """(c)'s controller: a HEARTBEAT, then one fixed HIL_ACTUATOR_CONTROLS for whatever arrives, until the end."""
+    sock = socket.create_connection(("127.0.0.1", port))
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    sock.sendall(mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, M.MAV_STATE_ACTIVE).pack(mav))
+    controls = mav.hil_actuator_controls_encode(0, [0.41] * 4 + [0.0] * 12, 128, 1).pack(mav)
+    while sock.recv(65536):
+        sock.sendall(controls)
+
+
+def over_tcp(seconds: float, null: bool = False) -> float:
+    """Wall s per simulated s of the lockstep loop with the example controller (or (c)'s) in another process."""
     link = TcpServerLink(("127.0.0.1", 0), name="hil")
     port = link._server.getsockname()[1]
     hil = HilVehicle(QuadrotorSim("quad_x", seed=1), 1, link)
-    controller = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.examples.px4_protocol_hover", "--port", str(port),
-         "--seconds", str(seconds + 6.0)], stdout=subprocess.DEVNULL,
-    )  # fmt: skip
+    command = (
+        ["-m", "mavfleet.tools.bench.hil", "--answer", str(port)]
+        if null
+        else ["-m", "mavfleet.tools.examples.px4_protocol_hover", "--port", str(port), "--seconds", str(seconds + 6)]
+    )
+    controller = subprocess.Popen([sys.executable, *command], stdout=subprocess.DEVNULL)  # fmt: skip
     try:
         warm, total = 5 * 250, round((seconds + 5) * 250)
-        t0 = None
+        t0, k = None, 0
         while hil.stats.steps < total:
             hil.tick()
             if hil.stats.steps == warm and t0 is None:
                 t0 = time.perf_counter()
-            if controller.poll() is not None:
-                raise RuntimeError("the example controller ended early")
+            k += 1
+            if k % 1000 == 0 and controller.poll() is not None:  # a syscall: not on every tick
+                raise RuntimeError("the controller ended early")
         return (time.perf_counter() - t0) / seconds
     finally:
         controller.terminate()
@@ -67,14 +87,21 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds measured per run")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--answer", type=int, default=None, metavar="PORT", help=argparse.SUPPRESS)  # (c)'s controller
     args = ap.parse_args(argv)
+    if args.answer is not None:
+        answer_at_once(args.answer)
+        return 0
     a_runs = [in_process(args.seconds) for _ in range(args.repeats)]
     b_runs = [over_tcp(args.seconds) for _ in range(args.repeats)]
-    a, b = statistics.median(a_runs), statistics.median(b_runs)
+    c_runs = [over_tcp(args.seconds, null=True) for _ in range(args.repeats)]
+    a, b, c = (statistics.median(runs) for runs in (a_runs, b_runs, c_runs))
     met = b / a <= TARGET_RATIO
     print(f"gray-box benchmark: quad_x hovering, {args.seconds:g} s simulated, median of {args.repeats}")
     print(f"(a) our autopilot, in process          : {a * 1e3:6.1f} ms wall per simulated s ({1 / a:.0f}x)")
     print(f"(b) external controller, lockstep TCP  : {b * 1e3:6.1f} ms wall per simulated s ({1 / b:.0f}x)")
+    print(f"(c) a controller that computes nothing : {c * 1e3:6.1f} ms wall per simulated s ({1 / c:.0f}x), "
+          f"(c)/(a) = {c / a:.2f}: the port and the round trip alone")  # fmt: skip
     print(f"(b)/(a) = {b / a:.2f}, target <= {TARGET_RATIO}: {'met' if met else 'MISSED'}")
     return 0 if met else 1
 
