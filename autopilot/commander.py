@@ -240,6 +240,14 @@ class Commander:
             self._event(Severity.EMERGENCY, "Critical failure detected: attitude failure, motors stopped")
             self._disarm("Disarmed by the failure detector")
 
+    def crash(self, what: str) -> None:
+        """The failure detector's verdict on an impact (in SITL the world reports it; a real vehicle's IMU
+        would): motors stopped and disarmed at once, as PX4's failure detector does on a critical failure."""
+        if not self.armed:
+            return
+        self._event(Severity.CRITICAL, f"Critical failure detected: crash ({what}), motors stopped")
+        self._disarm("Disarmed by the failure detector")
+
     def gcs_heartbeat(self) -> None:
         """A ground station's HEARTBEAT arrived (the data-link failsafe watches only once one has)."""
         self._gcs_seen_s = self.time_s

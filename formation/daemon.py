@@ -217,6 +217,14 @@ class FormationDaemon:
             r.status = LOST
             self._enter(r, "lost", now_s)
             return
+        if r.phase in ("flying", "holding") and not c.armed:
+            # the vehicle stopped its motors during the mission: a crash (the failure detector), a failsafe
+            # that landed it, a pilot: it is out of the formation, and its followers hold
+            self.log(f"vehicle {r.spec.id}: disarmed during the mission ({c.last_alarm or 'no alarm from it'}); "
+                     "out of the formation, its followers hold position")  # fmt: skip
+            r.status = LOST
+            self._enter(r, "lost", now_s)
+            return
         if r.phase == "offboard":
             if c.offboard:
                 self._enter(r, "arming", now_s)

@@ -172,6 +172,10 @@ class Scenario:
     source: str = "<scenario>"
     disturbances: tuple[DisturbanceSpec, ...] = ()
     overrides: tuple[str, ...] = ()  # the --set strings applied to the file
+    # simulated runs: [[actor]] tables and the [world] contact model, read by mavfleet.sitl.world (the daemon
+    # flies real vehicles too and knows nothing of a simulated world; `mavfleet run` checks them on load)
+    actors: tuple[dict, ...] = ()
+    world: dict = field(default_factory=dict)
     toml_text: str = field(default="", repr=False, compare=False)  # the file as read, for the log's metadata
 
     def __post_init__(self) -> None:
@@ -260,7 +264,7 @@ def check_feasible(s: Scenario) -> None:
 
 # -- parsing -------------------------------------------------------------------------------------
 
-TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon", "disturbance"}
+TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon", "disturbance", "actor", "world"}
 DISTURBANCE_KEYS = {"vehicle", "kind", "start_s", "duration_s", "impulse_ned_n_s", "force_ned_n"}
 DAEMON_KEYS = {"leader_timeout_s", "leader_filter_gain"}
 VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
@@ -325,6 +329,12 @@ def _vehicles(rows: list[dict]) -> tuple[VehicleSpec, ...]:
             raise ValueError(f"vehicle[{i}]: needs id and leader")
         out.append(VehicleSpec(**row))
     return tuple(out)
+
+
+def _tables(rows: Any, key: str) -> tuple[dict, ...]:
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise ValueError(f"{key}: must be {'[[actor]] tables' if key == 'actor' else 'a table'}")
+    return tuple(rows)
 
 
 def _disturbances(rows: list[dict]) -> tuple[DisturbanceSpec, ...]:
@@ -401,6 +411,8 @@ def parse_scenario(
             source=source,
             disturbances=_disturbances(data.get("disturbance", [])),
             overrides=tuple(overrides),
+            actors=_tables(data.get("actor", []), "actor"),
+            world=_tables([data.get("world", {})], "world")[0],
             toml_text=text,
             **daemon,
         )

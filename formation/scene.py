@@ -16,12 +16,11 @@ import numpy as np
 
 from mavfleet.formation.daemon import TickRecord
 from mavfleet.formation.scenario import Scenario
-from mavfleet.logs.schemas import SHARED_FRAME, stamp
+from mavfleet.logs.schemas import scene_entity
 
 PATH_STEP_S = 0.5
 SLOT_SIZE_M = 0.3
 IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
-FOREVER = {"sec": 0, "nsec": 0}  # a lifetime of 0: until replaced or deleted
 
 
 class FormationScene:
@@ -45,7 +44,7 @@ class FormationScene:
     def _path(self, time_us: int) -> dict:
         ref = self.scenario.reference
         points = [ref.sample(t)[0] for t in np.arange(0.0, ref.duration_s + PATH_STEP_S, PATH_STEP_S)]
-        return _entity(time_us, "reference", lines=[{
+        return scene_entity(time_us, "reference", lines=[{
             "type": 0, "pose": IDENTITY, "thickness": 0.05, "scale_invariant": False,
             "points": [dict(zip("xyz", map(float, p), strict=True)) for p in points],
             "color": {"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0}, "colors": [], "indices": [],
@@ -62,12 +61,4 @@ class FormationScene:
             "size": {"x": SLOT_SIZE_M, "y": SLOT_SIZE_M, "z": SLOT_SIZE_M},
             "color": {"r": 1.0, "g": 0.6, "b": 0.1, "a": 0.6},
         } for _, p in sorted(slots.items())]  # fmt: skip
-        return _entity(tick.time_us, "slots", spheres=spheres)
-
-
-def _entity(time_us: int, entity_id: str, **primitives: list) -> dict:
-    entity = {"timestamp": stamp(time_us), "frame_id": SHARED_FRAME, "id": entity_id, "lifetime": FOREVER,
-              "frame_locked": False, "metadata": []}  # fmt: skip
-    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
-        entity[kind] = primitives.get(kind, [])
-    return entity
+        return scene_entity(tick.time_us, "slots", spheres=spheres)

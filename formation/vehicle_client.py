@@ -129,6 +129,7 @@ class VehicleClient:
     local: LocalState = field(default_factory=LocalState)
     acks: dict[int, CommandAck] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)
+    last_alarm: str = ""  # the latest STATUSTEXT of severity CRITICAL or worse
     received: int = 0
     bad_frames: int = 0
     from_others: int = 0  # messages from other systems or components on this link, ignored
@@ -184,6 +185,9 @@ class VehicleClient:
             self.acks[m.command] = CommandAck(m.command, m.result, now_s)
         elif kind == M.MAVLINK_MSG_ID_STATUSTEXT:
             self.texts.append(m.text)
+            if m.severity <= M.MAV_SEVERITY_CRITICAL:  # the latest alarm, its 50-character chunks joined
+                chunk = m.text.rstrip("\0")
+                self.last_alarm = self.last_alarm + chunk if getattr(m, "chunk_seq", 0) else chunk
 
     @property
     def offboard(self) -> bool:

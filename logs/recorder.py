@@ -192,9 +192,10 @@ class McapRecorder:
         cid = self._channel(schemas.TRANSFORMS_TOPIC, "json", "foxglove.FrameTransform")
         self._write(cid, time_us, json.dumps(transform).encode())
 
-    def scene(self, time_us: int, update: dict) -> None:
-        """A foxglove.SceneUpdate in the shared frame (the reference path, the slots)."""
-        cid = self._channel(schemas.SCENE_TOPIC, "json", "foxglove.SceneUpdate")
+    def scene(self, time_us: int, update: dict, topic: str = schemas.SCENE_TOPIC) -> None:
+        """A foxglove.SceneUpdate in the shared frame (the reference path and the slots; on WORLD_SCENE_TOPIC
+        the world's actors)."""
+        cid = self._channel(topic, "json", "foxglove.SceneUpdate")
         self._write(cid, time_us, json.dumps(update, allow_nan=False, default=_finite).encode())
 
     def event(self, time_us: int, sysid: int, severity: int, text: str) -> None:

@@ -245,8 +245,19 @@ def home_frame(sysid: int) -> str:
 
 TRANSFORMS_TOPIC = "/tf"  # foxglove.FrameTransform: the shared frame to each vehicle's home frame, 1 Hz
 SCENE_TOPIC = "/formation/scene"  # foxglove.SceneUpdate: the reference path and the slots
+WORLD_SCENE_TOPIC = "/world/scene"  # foxglove.SceneUpdate: the actors (mavfleet.sitl.world)
+FOREVER = {"sec": 0, "nsec": 0}  # a SceneEntity lifetime of 0: until replaced or deleted
 
 
 def stamp(time_us: int) -> dict[str, int]:
     """Foxglove's JSON time, {sec, nsec}, from integer microseconds."""
     return {"sec": time_us // 1_000_000, "nsec": (time_us % 1_000_000) * 1000}
+
+
+def scene_entity(time_us: int, entity_id: str, **primitives: list) -> dict:
+    """A foxglove.SceneEntity in the shared frame, kept until replaced: primitives by kind (cubes=[...], ...)."""
+    entity = {"timestamp": stamp(time_us), "frame_id": SHARED_FRAME, "id": entity_id, "lifetime": FOREVER,
+              "frame_locked": False, "metadata": []}  # fmt: skip
+    for kind in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
+        entity[kind] = primitives.get(kind, [])
+    return entity

@@ -91,6 +91,14 @@ class Airframe:
     autopilot_params: dict[str, float]  # autopilot.toml's [params]
 
     @property
+    def collision_radii_m(self) -> tuple[float, float, float]:
+        """The vehicle's collision shape (mavfleet.sitl.world): an ellipsoid about the CG, body FRD semi-axes
+        through the rotor tips (the farthest hub plus half a propeller) and down to the feet (gear_depth_m).
+        quad_x: 0.345, 0.345, 0.10 m; quad_250: 0.189, 0.189, 0.05 m."""
+        reach = max(math.hypot(r.position_m[0], r.position_m[1]) + r.diameter_m / 2 for r in self.rotors)
+        return (reach, reach, self.gear_depth_m)
+
+    @property
     def max_thrust_n(self) -> float:
         return sum(r.max_thrust_n for r in self.rotors)
 

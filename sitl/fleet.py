@@ -37,6 +37,8 @@ from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
+from mavfleet.sitl.world import World, WorldSpec
+from mavfleet.sitl.world.scene import WorldScene
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
@@ -78,6 +80,7 @@ class FleetConfig:
         int, ...
     ] = ()  # --hil-sysid: which vehicles serve --hil (the others fly our autopilot); all if empty
     hil_timeout_s: float = CONTROLLER_TIMEOUT_S  # --hil-timeout: a silent controller is lost after this
+    world: WorldSpec | None = None  # actors the vehicles can touch (a scenario's); then one worker flies all
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -175,6 +178,8 @@ class FleetConfig:
         return self.gcs_local_base + instance, self.gcs_remote_port
 
     def worker_count(self) -> int:
+        if self.world is not None:
+            return 1  # the vehicles touch one another only within one process's world
         n = self.workers or (os.cpu_count() or 1)
         return max(1, min(n, self.count))
 
@@ -295,6 +300,8 @@ def run_worker(
             records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
+    world = _world(cfg, vehicles, batch.append if records is not None else None)
+    scene = WorldScene(world) if world is not None and records is not None else None
     poller = ReadinessPoller([link for v in vehicles for link in v.udp_links()])
     rate = vehicles[0].control_rate_hz
     tick_wall = 1.0 / rate / cfg.speed
@@ -310,6 +317,10 @@ def run_worker(
     try:
         while not stop.is_set():
             poller.poll()
+            if world is not None:
+                world.step(vehicles[0].physics.time_us)
+                if scene is not None:
+                    scene.record(batch.append)
             if cfg.takeoff_m is not None and k % rate == 0:
                 for v in vehicles:
                     _take_off_when_ready(v, cfg.takeoff_m)
@@ -357,6 +368,16 @@ def run_worker(
         if records is not None:
             records.put(batch[:])
             records.put(None)  # this worker is done
+
+
+def _world(cfg: FleetConfig, vehicles: list, record) -> World | None:
+    """The fleet's world, with every vehicle in it; its actors' scene goes to the log with the records."""
+    if cfg.world is None:
+        return None
+    world = World.from_spec(cfg.world, vehicles[0].physics.airframe.gear_depth_m, record)
+    for v in vehicles:
+        world.add_vehicle(v.sysid, v.physics, v.crash)
+    return world
 
 
 def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> None:
@@ -476,6 +497,9 @@ def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
     if len(hil) < cfg.count:
         print(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "
               f"QGroundControl/MAVProxy to udp 14550", file=out)  # fmt: skip
+    if cfg.world is not None:
+        print(f"world: {len(cfg.world.actors)} actors; one worker flies every vehicle, so that they can touch",
+              file=out)  # fmt: skip
     print("Ctrl-C stops", file=out, flush=True)
 
 

@@ -152,6 +152,7 @@ class HilVehicle:
         self.defer_samples = defer_samples
         self._heard_wall = clock()
         self.lost = False
+        self.crashed = False
         self._state_interval_us: int | None = None  # HIL_STATE_QUATERNION, when the controller asks
         self._next_state_us = 0
         self._next_heartbeat_us = 0
@@ -175,7 +176,8 @@ class HilVehicle:
             if self._clock() - self._heard_wall < self.config.controller_timeout_s:
                 return False
             self._lose()
-        commands = self.commands if (self.armed and not self.lost) else [0.0] * len(self.commands)
+        flown = self.armed and not self.lost and not self.crashed
+        commands = self.commands if flown else [0.0] * len(self.commands)
         truth = self.sim.step_n(commands, self._steps)
         self.stats.steps += 1
         if self.record is not None:
@@ -219,6 +221,13 @@ class HilVehicle:
 
     def udp_links(self) -> list:
         return []  # one TCP port
+
+    def crash(self, what: str) -> None:
+        """An impact the world detected: the motors stop for good, whatever the controller sends (its own
+        failure detector, if it has one, sees the impact in HIL_SENSOR)."""
+        if not self.crashed:
+            self.crashed = True
+            self._event(Severity.CRITICAL, f"Simulator: crash ({what}), motors stopped")
 
     def fail(self, error: BaseException) -> str:
         """The vehicle stops for good (an internal error, a diverged physics): an event, and the line for

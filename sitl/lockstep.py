@@ -30,6 +30,7 @@ from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record
 from mavfleet.sitl.quadrotor import TruthState
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.vehicle_setup import VehicleSetup
+from mavfleet.sitl.world import World, WorldSpec
 
 
 @dataclass(frozen=True)
@@ -98,10 +99,12 @@ class LockstepFleet:
         link_faults: LinkFaults | None = None,
         hil_timeout_s: float = CONTROLLER_TIMEOUT_S,
         hil_connect_timeout_s: float = HIL_CONNECT_TIMEOUT_S,
+        world: WorldSpec | None = None,
     ) -> None:
         """`link_faults` loses and delays the frames of every vehicle's link, seeded by its noise seed;
         hil_timeout_s: a silent external controller is lost after this (wall s); hil_connect_timeout_s:
-        the run stops if one has not connected after this (wall s)."""
+        the run stops if one has not connected after this (wall s); world: actors the vehicles can touch
+        (mavfleet.sitl.world), its ground where the first vehicle's JSBSim ground lies."""
         self._connect_timeout_s = hil_connect_timeout_s
         if not vehicles:
             raise ValueError("a lockstep fleet needs at least one vehicle")
@@ -120,6 +123,12 @@ class LockstepFleet:
             self.vehicles.append(MavlinkVehicle(sim, spec.sysid, [link], record=record))
             self._peers[spec.sysid] = StreamTap(peer_end, self._digest)
         self._by_sysid = {v.sysid: v for v in self.vehicles}
+        self.world: World | None = None
+        if world is not None:
+            ground = self.vehicles[0].physics.airframe.gear_depth_m  # the CG boots at down 0 in the shared frame
+            self.world = World.from_spec(world, ground, record)
+            for v in self.vehicles:
+                self.world.add_vehicle(v.sysid, v.physics, v.crash)
 
     @staticmethod
     def _hil_vehicle(spec: LockstepVehicle, record, timeout_s: float) -> HilVehicle:
@@ -142,6 +151,8 @@ class LockstepFleet:
 
     def step(self) -> float:
         """Advance every vehicle one control period; returns the simulation time, s."""
+        if self.world is not None:
+            self.world.step(self.time_us)
         for v in self.vehicles:
             if isinstance(v, HilVehicle):
                 self._step_hil(v)

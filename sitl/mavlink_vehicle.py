@@ -9,10 +9,12 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint, UdpLink
 from mavfleet.autopilot.mavlink.signing import SigningStore
+from mavfleet.logs.schemas import WORLD_SCENE_TOPIC
 from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.vehicle import SimVehicle
 
 Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, bytes) | ("event", ...)
+# | ("scene", t_us, foxglove.SceneUpdate dict): the world's actors
 
 
 class MavlinkVehicle:
@@ -115,6 +117,10 @@ class MavlinkVehicle:
     def physics(self):  # sitl.quadrotor.QuadrotorSim
         return self.vehicle.sim
 
+    def crash(self, what: str) -> None:
+        """An impact the world detected: the autopilot's failure detector stops the motors."""
+        self.vehicle.crash(what)
+
     @property
     def control_rate_hz(self) -> int:
         return int(self.vehicle.params["IMU_GYRO_RATEMAX"])
@@ -156,3 +162,5 @@ def write_record(recorder, record: Record) -> None:  # a mavfleet.logs.McapRecor
         recorder.state(*record[1:])
     elif kind == "event":
         recorder.event(*record[1:])
+    elif kind == "scene":  # the world's actors (mavfleet.sitl.world.scene)
+        recorder.scene(record[1], record[2], WORLD_SCENE_TOPIC)

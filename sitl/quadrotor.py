@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, load_airframe
 from mavfleet.sitl.battery import Battery
 from mavfleet.sitl.sensors import NoiseConfig, SensorSuite
-from mavfleet.sitl.units import FT_TO_M, M_TO_FT, N_TO_LBF, STANDARD_GRAVITY
+from mavfleet.sitl.units import FT_TO_M, M_TO_FT, N_TO_LBF, NM_TO_LBF_FT, STANDARD_GRAVITY
 from mavfleet.sitl.wind import WindConfig
 
 log = logging.getLogger(__name__)
@@ -245,7 +246,14 @@ class QuadrotorSim:
             pm.get_node(f"external_reactions/disturbance-{axis}/magnitude").set_double_value
             for axis in ("north", "east", "down")
         ]
+        self._set_contact_moment = [
+            pm.get_node(f"external_reactions/contact-{axis}/magnitude-lbsft").set_double_value
+            for axis in ("roll", "pitch", "yaw")
+        ]
         self.disturbance_ned_n: Vec3 = (0.0, 0.0, 0.0)
+        self.contact_ned_n: Vec3 = (0.0, 0.0, 0.0)
+        # called before every physics step while something may touch the vehicle (mavfleet.sitl.world)
+        self.contact_hook: Callable[[], None] | None = None
 
     def air_velocity_ned_m_s(self) -> Vec3:
         """The air's velocity at the vehicle (NED m/s): the mean wind plus the turbulence."""
@@ -257,8 +265,26 @@ class QuadrotorSim:
         if not all(math.isfinite(f) for f in force_ned_n):
             raise ValueError(f"disturbance force must be finite, got {force_ned_n!r}")
         self.disturbance_ned_n = tuple(force_ned_n)  # type: ignore[assignment]
-        for setter, f in zip(self._set_disturbance, force_ned_n, strict=True):
-            setter(f * N_TO_LBF)
+        self._write_external_force()
+
+    def set_contact(self, force_ned_n: Vec3, moment_frd_nm: Vec3) -> None:
+        """The world's contact force at the CG (local NED, N) and its moment about the CG (body FRD, N m),
+        held until changed: mavfleet.sitl.world writes them before each physics step of a contact."""
+        self.contact_ned_n = force_ned_n
+        self._write_external_force()
+        for setter, m in zip(self._set_contact_moment, moment_frd_nm, strict=True):
+            setter(m * NM_TO_LBF_FT)
+
+    def _write_external_force(self) -> None:
+        for setter, d, c in zip(self._set_disturbance, self.disturbance_ned_n, self.contact_ned_n, strict=True):
+            setter((d + c) * N_TO_LBF)
+
+    def state_now(self) -> tuple[float, float, float, Vec3, Vec3, Vec3]:
+        """The state after the last physics step, read from JSBSim (not the last control tick's truth): lat,
+        lon (deg), alt (m AMSL), velocity (NED m/s), roll, pitch, yaw (rad), body rates (FRD rad/s)."""
+        g = self._get
+        return (g[0](), g[1](), g[2](), (g[3]() * FT_TO_M, g[4]() * FT_TO_M, g[5]() * FT_TO_M),
+                (g[6](), g[7](), g[8]()), (g[9](), g[10](), g[11]()))  # fmt: skip
 
     def set_sensor_rate(self, sensor_rate_hz: int) -> None:
         """Sample the sensors at another rate from now on (a rebooted autopilot's IMU_GYRO_RATEMAX)."""
@@ -293,7 +319,10 @@ class QuadrotorSim:
         run = self._fdm.run
         gp, gq, gr, gx, gy, gz = self._get[9:15]
         sp = sq = sr = sx = sy = sz = 0.0
+        hook = self.contact_hook
         for _ in range(n):  # the IMU integrates over the period, as a real one's delta-angle and delta-velocity
+            if hook is not None:
+                hook()
             run()
             sp += gp()
             sq += gq()

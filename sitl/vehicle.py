@@ -214,6 +214,10 @@ class SimVehicle:
         """Run until arming checks pass (estimator converged, GPS origin set)."""
         return self.run_until(lambda: not self.autopilot.commander.preflight_failures(), timeout_s)
 
+    def crash(self, what: str) -> None:
+        """An impact the world detected (mavfleet.sitl.world): the autopilot's failure detector stops the motors."""
+        self.autopilot.commander.crash(what)
+
     # -- commands ------------------------------------------------------------------------------
     def _check(self, reply: Reply) -> Reply:
         if not reply.ok:

@@ -40,7 +40,8 @@ from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
-from mavfleet.tools.scenario_world import link_faults, vehicle_seed, vehicle_setup
+from mavfleet.sitl.world.scene import WorldScene
+from mavfleet.tools.scenario_world import link_faults, vehicle_seed, vehicle_setup, world_spec
 
 PLAN_SEED = 999  # the plan exchange's loss draws from its own generator
 SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
@@ -94,7 +95,7 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> Lockst
         )
         for v in scenario.vehicles
     ]
-    return LockstepFleet(specs, record, link_faults(scenario))
+    return LockstepFleet(specs, record, link_faults(scenario), world=world_spec(scenario))
 
 
 def hil_port(v: VehicleSpec) -> int | None:
@@ -139,6 +140,7 @@ def run_lockstep(
     clients = open_clients(scenario, fleet)
     ticks: list[TickRecord] = []
     scene = FormationScene(scenario)
+    world_scene = WorldScene(fleet.world) if fleet.world is not None and record is not None else None
 
     def on_tick(t: TickRecord) -> None:
         ticks.append(t)
@@ -159,6 +161,8 @@ def run_lockstep(
     k = 0
     while not daemon.done:
         now_s = fleet.step()
+        if world_scene is not None:
+            world_scene.record(record)
         if fault is not None:
             fault(now_s, clients, daemon)
         daemon.poll(now_s)

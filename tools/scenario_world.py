@@ -6,12 +6,13 @@ disturbances), so a scenario flies the same vehicles in lockstep and in a live f
 
 from __future__ import annotations
 
-from mavfleet.formation.scenario import Scenario, VehicleSpec
+from mavfleet.formation.scenario import Scenario, ScenarioError, VehicleSpec
 from mavfleet.sitl.disturbance import Disturbance
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.sitl.wind import WindConfig
+from mavfleet.sitl.world import WorldSpec, parse_world
 
 
 def vehicle_setup(scenario: Scenario, vehicle: VehicleSpec) -> VehicleSetup:
@@ -37,3 +38,13 @@ def link_faults(scenario: Scenario) -> LinkFaults:
     """The scenario's link loss and delay (sim.link_*), for lockstep and live fleets alike."""
     s = scenario.sim
     return LinkFaults(s.link_loss, s.link_latency_ms, s.link_jitter_ms)
+
+
+def world_spec(scenario: Scenario) -> WorldSpec | None:
+    """The scenario's actors and contact model ([[actor]], [world]), checked; None when it has no actors."""
+    if not scenario.actors and not scenario.world:
+        return None
+    try:
+        return parse_world(scenario.actors, scenario.world, scenario.origin)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"{scenario.source}: {exc}") from None

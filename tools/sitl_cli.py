@@ -15,7 +15,7 @@ from mavfleet.sitl.fleet import FleetConfig, run_fleet
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
-from mavfleet.tools.scenario_world import link_faults, vehicle_setup
+from mavfleet.tools.scenario_world import link_faults, vehicle_setup, world_spec
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -175,4 +175,5 @@ def scenario_fleet(scenario: Scenario) -> dict:
         "layout_ned_m": tuple(v.start_ned_m for v in vehicles),
         "seed": scenario.sim.seed,
         "setups": tuple(vehicle_setup(scenario, v) for v in vehicles),
+        "world": world_spec(scenario),
     }

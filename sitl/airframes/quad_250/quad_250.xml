@@ -111,6 +111,18 @@
       <location unit="M"><x>0</x><y>0</y><z>0</z></location>
       <direction><x>0</x><y>0</y><z>1</z></direction>
     </force>
+    <!-- Contacts with the world's actors and other vehicles (mavfleet.sitl.world): their force at the CG
+         rides on the disturbance forces above; their moment about the CG is these, body axes (lbf ft);
+         zero unless something touches the vehicle; mavfleet.sitl writes them every physics step. -->
+    <moment name="contact-roll" frame="BODY">
+      <direction><x>1</x><y>0</y><z>0</z></direction>
+    </moment>
+    <moment name="contact-pitch" frame="BODY">
+      <direction><x>0</x><y>1</y><z>0</z></direction>
+    </moment>
+    <moment name="contact-yaw" frame="BODY">
+      <direction><x>0</x><y>0</y><z>1</z></direction>
+    </moment>
   </external_reactions>
 
   <aerodynamics>
