@@ -8,7 +8,7 @@ import sys
 
 from mavfleet.formation.daemon import FormationError
 from mavfleet.formation.scenario import ScenarioError
-from mavfleet.tools import autopilot_cli, demo, formation_cli, logs_cli, sitl_cli
+from mavfleet.tools import autopilot_cli, demo, formation_cli, instruments_cli, logs_cli, sitl_cli
 
 INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT
 
@@ -28,6 +28,10 @@ def build_parser() -> argparse.ArgumentParser:
                                       "PX4-protocol simulator (like px4 -i N)")  # fmt: skip
     autopilot_cli.add_arguments(autopilot_parser)
     autopilot_parser.set_defaults(run=autopilot_cli.run)
+    instruments_parser = sub.add_parser("instruments", help="avionics in the browser: a panel per vehicle, "
+                                        "from MAVLink or a log")  # fmt: skip
+    instruments_cli.add_arguments(instruments_parser)
+    instruments_parser.set_defaults(run=instruments_cli.run)
     formation_cli.register(sub)
     logs_cli.register(sub)
     return parser
