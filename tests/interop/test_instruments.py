@@ -13,16 +13,14 @@ from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from selenium import webdriver
-from selenium.webdriver.chrome.service import Service
 
 from mavfleet.autopilot.mathutil import quat_from_euler
 from mavfleet.autopilot.mavlink import UdpLink
 from mavfleet.autopilot.setpoints import AttitudeSetpoint
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle
 from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.tools.instruments.browser import CHROMEDRIVER, CHROMIUM, headless_chromium, installed
 
-CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"  # Debian's; .ci/run installs them
 MAVLINK_PORT, HTTP_PORT = 14697, 18097  # the server's, clear of a ground station and the other tests
 SYSID = 7
 
@@ -56,18 +54,11 @@ def server():
 
 @pytest.fixture
 def browser():
-    if not (Path(CHROMIUM).exists() and Path(CHROMEDRIVER).exists()):
+    if not installed():
         if os.environ.get("MAVFLEET_REQUIRE_BROWSER"):  # .ci/run installs them: missing there is a failure
             pytest.fail(f"{CHROMIUM} or {CHROMEDRIVER} missing: apt-get install chromium chromium-driver")
         pytest.skip("no Chromium: apt-get install chromium chromium-driver (Debian) to run the browser tests")
-    opts = webdriver.ChromeOptions()
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--window-size=1000,760"):  # fmt: skip
-        opts.add_argument(arg)
-    opts.binary_location = CHROMIUM
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    driver = headless_chromium(console=True)
     yield driver
     driver.quit()
 

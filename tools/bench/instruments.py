@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
+from mavfleet.tools.instruments.browser import headless_chromium
 from mavfleet.tools.instruments.server import PERIOD_S, Fleet, feed_from_connection, serve
 
 TARGET_HZ = 20.0
@@ -42,22 +43,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicles", type=int, default=8)
     ap.add_argument("--seconds", type=float, default=20.0, help="wall seconds measured, after the warm-up")
     args = ap.parse_args(argv)
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
     fleet, stop = Fleet(), threading.Event()
     server = serve(fleet, HTTP_PORT, stop)
     threading.Thread(target=feed_from_connection, args=(fleet, f"udpin://127.0.0.1:{MAVLINK_PORT}", stop),
                      daemon=True).start()  # fmt: skip
     flight = mp.get_context("spawn").Process(target=fly, args=(args.vehicles, WARM_UP_S + args.seconds + 10))
     flight.start()
-    opts = webdriver.ChromeOptions()
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--window-size=1800,2000"):  # fmt: skip
-        opts.add_argument(arg)
-    opts.binary_location = "/usr/bin/chromium"
-    browser = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=opts)
+    browser = headless_chromium(1800, 2000)
     try:
         browser.get(f"http://127.0.0.1:{HTTP_PORT}/")
         time.sleep(WARM_UP_S)
