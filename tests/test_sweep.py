@@ -8,8 +8,8 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from mavfleet.formation.scenario import bundled_scenarios, load_scenario
-from mavfleet.tools.sweep import run_grid
+from mavfleet.formation.scenario import bundled_scenarios
+from mavfleet.tools.sweep import PAPER_GRID, plan, run_campaign
 
 PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 FLOOR_M = 0.002  # below this, RMS differences are sensor noise, not the controller
@@ -23,10 +23,10 @@ SEEDS = [1, 2, 3]
 def test_paper_grid_trends_hold_in_closed_loop_over_seeds() -> None:
     """Tables 2-3: the error falls with rho, rises with mu, falls from h = 10 to 20 (median over three seeds)."""
     runs: dict[tuple[float, float, int], list[float]] = {}
-    grid = run_grid(load_scenario(PAPER), [0.5, 1.5, 3.5, 3.8], [0.1, 0.5], [10, 20], os.cpu_count() or 1, SEEDS)
-    for _, m, _seed, rows in grid:
-        w = rows[0].whole
-        runs.setdefault((m.rho_x, m.mu, m.horizon), []).append(max(w.rms_x_m, w.rms_y_m))
+    for row in run_campaign(plan(str(PAPER), [], PAPER_GRID, SEEDS), os.cpu_count() or 1):
+        assert row["status"] == "ok", row
+        point = (float(row["mpc.rho_x+mpc.rho_y"]), float(row["mpc.mu"]), int(row["mpc.horizon"]))
+        runs.setdefault(point, []).append(max(row["V2_rms_x_m"], row["V2_rms_y_m"]))
     assert all(len(v) == len(SEEDS) for v in runs.values())
     rms = {k: float(np.median(v)) for k, v in runs.items()}
     for mu in (0.1, 0.5):
@@ -55,7 +55,7 @@ def test_sweep_flies_every_point_for_every_seed_and_prints_median_and_p95() -> N
     args = ["sweep", str(short), "--rho", "3.8", "--mu", "0.1", "--horizon", "10", "--seeds", "1-2", "--jobs", "2"]
     done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", *args], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    rows = [line.split() for line in done.stdout.splitlines()[1:]]
+    rows = [line.split() for line in done.stdout.splitlines() if line.split()[:1] == ["1"] and " V2 " in line]
     assert [r[4] for r in rows] == ["1", "2", "med", "p95"]  # both seeds, then their statistics
     first, second, median = (np.asarray(r[6:], dtype=float) for r in rows[:3])
     assert np.allclose(median, (first + second) / 2, atol=1e-3)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import os
-
-import numpy as np
+import sys
+import time
+from pathlib import Path
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.daemon import TickRecord
@@ -20,8 +21,20 @@ from mavfleet.formation.scenario import (
 )
 from mavfleet.formation.scene import FormationScene
 from mavfleet.logs.recorder import McapRecorder, run_metadata
+from mavfleet.tools import sweep_plot, sweep_results
 from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
-from mavfleet.tools.sweep import run_grid
+from mavfleet.tools.sweep import (
+    FIGURES,
+    PAPER_GRID,
+    Axis,
+    default_jobs,
+    fingerprint,
+    parse_axis,
+    parse_seeds,
+    plan,
+    results_path,
+    run_campaign,
+)
 
 
 def int_list(text: str) -> list[int]:
@@ -128,66 +141,162 @@ def formation(args: argparse.Namespace) -> int:
 
 # -- mavfleet sweep -----------------------------------------------------------------------------
 def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("scenario")
-    ap.add_argument("--rho", type=_floats, default=[0.5, 1.5, 3.5, 3.8], help="rho_x = rho_y values")
-    ap.add_argument("--mu", type=_floats, default=[0.1, 0.5])
-    ap.add_argument("--horizon", type=int_list, default=[10, 20])
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs in parallel")
-    ap.add_argument(
-        "--seeds",
-        type=_seeds,
-        default=None,
-        metavar="1-10",
-        help="fly every point for every seed, then print the median and 95th percentile of each figure",
-    )
+    ap.add_argument("scenario", help="scenario TOML file, or a shipped scenario's name")
+    ap.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="sweep a --set key (keys that move together joined by +, e.g. mpc.rho_x+mpc.rho_y=0.5,3.8); "
+                    "several form their product; none: the paper's grid (h, rho, mu)")  # fmt: skip
+    ap.add_argument("--rho", default=None, metavar="V1,V2", help="short for --grid mpc.rho_x+mpc.rho_y=V1,V2")
+    ap.add_argument("--mu", default=None, metavar="V1,V2", help="short for --grid mpc.mu=V1,V2")
+    ap.add_argument("--horizon", default=None, metavar="H1,H2", help="short for --grid mpc.horizon=H1,H2")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a setting of every run")
+    ap.add_argument("--seeds", default=None, metavar="1-10", help="fly every point for every seed (sim.seed)")
+    ap.add_argument("--jobs", type=int, default=None, help="runs at once in local processes (default: the cores)")
+    ap.add_argument("--out", default=None, metavar="results.csv|.json", help="one row per run, then the aggregate")
+    ap.add_argument("--resume", action="store_true", help="skip the runs --out already holds")
+    ap.add_argument("--scheduler", default=os.environ.get("DASK_SCHEDULER_ADDRESS"), metavar="tcp://HOST:8786",
+                    help="send the runs to this Dask cluster (default: $DASK_SCHEDULER_ADDRESS)")  # fmt: skip
+    ap.add_argument("--plot", default=None, metavar="DIR", help="Table 3 as heat maps into DIR (the plot extra)")
 
 
-def _seeds(text: str) -> list[int]:
-    try:
-        out: list[int] = []
-        for part in text.split(","):
-            a, sep, b = part.partition("-")
-            out.extend(range(int(a), int(b) + 1) if sep else [int(a)])
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seeds like 1-10 or 1,4,7, got {text!r}") from None
-    if not out:
-        raise argparse.ArgumentTypeError(f"no seeds in {text!r}")
-    return out
+RHO_AXIS = "mpc.rho_x+mpc.rho_y"
+
+
+def _axes(args: argparse.Namespace) -> tuple[Axis, ...]:
+    given = [parse_axis(g) for g in args.grid]
+    for key, value in ((RHO_AXIS, args.rho), ("mpc.mu", args.mu), ("mpc.horizon", args.horizon)):
+        if value is not None:
+            given.append(parse_axis(f"{key}={value}"))
+    names = [a.name for a in given]
+    if len(set(names)) != len(names):
+        raise ValueError(f"--grid: a key is swept twice ({', '.join(names)})")
+    return tuple(given) or PAPER_GRID
 
 
 def sweep(args: argparse.Namespace) -> int:
+    axes = _axes(args)
     base = load_scenario(args.scenario, args.set)
-    print(f"{'#':>3} {'rho':>5} {'mu':>5} {'h':>3} {'seed':>5} {'veh':>4} {'max|err x|':>10} {'RMS x':>7} "
-          f"{'max|err y|':>10} {'RMS y':>7}   (m, ground truth, eq. 24)", flush=True)  # fmt: skip
-    seeds = args.seeds or [base.sim.seed]
-    collected: dict[tuple[int, int], list] = {}
-    for number, m, seed, rows in run_grid(base, args.rho, args.mu, args.horizon, args.jobs, seeds):
-        for f in rows:
-            w = f.whole
-            figures = (w.max_x_m, w.rms_x_m, w.max_y_m, w.rms_y_m)
-            print(
-                f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {seed:5d} {'V' + str(f.vehicle):>4} "
-                + " ".join(f"{x:{10 if i % 2 == 0 else 7}.3f}" for i, x in enumerate(figures)),
-                flush=True,
-            )
-            point = collected.setdefault((number, f.vehicle), [m, []])
-            point[1].append(figures)
-            if len(point[1]) == len(seeds) and len(seeds) > 1:
-                a = np.asarray(point[1])
-                for label, values in (("med", np.median(a, axis=0)), ("p95", np.percentile(a, 95, axis=0))):
-                    print(
-                        f"{number:3d} {m.rho_x:5.2f} {m.mu:5.2f} {m.horizon:3d} {label:>5} {'V' + str(f.vehicle):>4} "
-                        + " ".join(f"{x:{10 if i % 2 == 0 else 7}.3f}" for i, x in enumerate(values)),
-                        flush=True,
-                    )
-    return 0
+    seeds = parse_seeds(args.seeds) if args.seeds else [base.sim.seed]
+    jobs = args.jobs if args.jobs is not None else default_jobs()
+    if jobs < 1:
+        raise ValueError(f"--jobs {jobs}: must be >= 1")
+    if args.resume and not args.out:
+        raise ValueError("--resume needs --out (the file whose runs it skips)")
+    specs = plan(args.scenario, args.set, axes, seeds)
+    names = [a.name for a in axes]
+    out = results_path(args.out) if args.out else None
+    mark = fingerprint(args.scenario, args.set, axes)
+    rows: list[dict] = []
+    if out is not None and args.resume:
+        rows = [r for r in sweep_results.read(out, mark, base.source) if r.get("status") == "ok"]
+        todo = sweep_results.pending(specs, sweep_results.done_keys(rows, names))
+    elif out is not None and out.exists():
+        raise ValueError(f"--out {out}: exists; --resume to go on with it, or give another file")
+    else:
+        todo = specs
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{min(jobs, len(todo) or 1)} process(es)"
+    print(f"mavfleet sweep: {len(specs)} runs ({len(specs) // len(seeds)} points x {len(seeds)} seeds) of "
+          f"{base.source}" + (f", {len(specs) - len(todo)} already in {out}" if len(todo) < len(specs) else "")
+          + f", on {where}", flush=True)  # fmt: skip
+    progress = Progress(len(todo), sys.stdout.isatty())
+    failed = 0
+    try:
+        for row in run_campaign(todo, jobs, args.scheduler):
+            rows.append(row)
+            failed += row["status"] != "ok"
+            progress.update(row)
+            if out is not None:
+                sweep_results.write(out, mark, base.source, names, rows)
+    except KeyboardInterrupt:
+        progress.finish()
+        print(f"mavfleet sweep: interrupted; {len(rows)} runs saved" + (f" in {out} (--resume goes on)" if out else ""),
+              file=sys.stderr)  # fmt: skip
+        raise
+    progress.finish()
+    print_table(rows, names)
+    if args.plot:
+        for path in sweep_plot.plot(rows, names, Path(args.plot)):
+            print(f"mavfleet sweep: wrote {path}")
+    if failed:
+        print(f"mavfleet sweep: {failed} of {len(todo)} runs failed (their rows hold the error)", file=sys.stderr)
+    return min(failed, 125)
+
+
+class Progress:
+    """Runs done / total, the time to go and the last run's headline: a bar on a terminal, lines elsewhere."""
+
+    def __init__(self, total: int, tty: bool) -> None:
+        self.total, self.tty, self.done = total, tty, 0
+        self.start = time.monotonic()
+
+    def update(self, row: dict) -> None:
+        self.done += 1
+        elapsed = time.monotonic() - self.start
+        eta = elapsed / self.done * (self.total - self.done)
+        line = f"{self.done}/{self.total} runs, ETA {_clock(eta)}: {headline(row)}"
+        if self.tty:
+            filled = round(30 * self.done / max(self.total, 1))
+            print(f"\r[{'#' * filled}{'.' * (30 - filled)}] {line}"[:160].ljust(160), end="", flush=True)
+        else:
+            print(f"run {line}", flush=True)
+
+    def finish(self) -> None:
+        if self.tty and self.done:
+            print()
+
+
+def headline(row: dict) -> str:
+    """The run's point and seed, and its last vehicle's Table 2 RMS (or its error)."""
+    point = " ".join(f"{k}={v}" for k, v in row.items() if "." in k)
+    if row["status"] != "ok":
+        return f"#{row['number']} {point} seed {row['seed']}: FAILED {row['error']}"
+    last = max((k for k in row if k.endswith("_rms_x_m")), key=lambda k: int(k[1:].split("_")[0]))
+    v = last.split("_")[0]
+    return (f"#{row['number']} {point} seed {row['seed']}: {v} RMS x {row[f'{v}_rms_x_m']:.3f} "
+            f"y {row[f'{v}_rms_y_m']:.3f} m, {row['wall_s']:.1f} s")  # fmt: skip
+
+
+def _clock(seconds: float) -> str:
+    m, s = divmod(round(seconds), 60)
+    return f"{m}:{s:02d}"
+
+
+def print_table(rows: list[dict], axes: list[str]) -> None:
+    """Every run's Table 2 rows, then per point the median and 95th percentile when it has several seeds."""
+    width = [max(len(a), 6) for a in axes]
+    print(f"{'#':>3} " + " ".join(f"{a:>{w}}" for a, w in zip(axes, width, strict=True)) +
+          f" {'seed':>5} {'veh':>4} {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}   "
+          "(m, ground truth, eq. 24)")  # fmt: skip
+    runs = sorted(rows, key=lambda r: (int(r["number"]), int(r["seed"])))
+    stats = {(r["number"], r["kind"]): r for r in sweep_results.aggregate(runs, axes)}
+    several = len({r["seed"] for r in runs}) > 1
+    for number in sorted({int(r["number"]) for r in runs}):
+        group = [r for r in runs if int(r["number"]) == number]
+        lines = [(str(r["seed"]), r) for r in group]
+        if several:
+            lines += [(kind[:3] if kind == "median" else kind, stats[(number, kind)])
+                      for kind in ("median", "p95") if (number, kind) in stats]  # fmt: skip
+        for label, r in lines:
+            if r.get("status", "ok") != "ok":
+                print(f"{number:3d} " + " ".join(f"{str(r[a]):>{w}}" for a, w in zip(axes, width, strict=True))
+                      + f" {label:>5} FAILED: {r['error']}")  # fmt: skip
+                continue
+            for v in sorted({int(k[1:].split("_")[0]) for k in r if k.endswith("_rms_x_m")}):
+                figures = [float(r[f"V{v}_{n}"]) for n in FIGURES]
+                print(f"{number:3d} " + " ".join(f"{str(r[a]):>{w}}" for a, w in zip(axes, width, strict=True))
+                      + f" {label:>5} {'V' + str(v):>4} "
+                      + " ".join(f"{x:{10 if i % 2 == 0 else 7}.3f}" for i, x in enumerate(figures)))  # fmt: skip
 
 
 COMMANDS = (
     ("run", "fly a formation scenario in lockstep (one process, simulation time)", add_run_arguments, run),
     ("formation", "fly a formation scenario on live MAVLink vehicles", add_formation_arguments, formation),
-    ("sweep", "the paper's Table 2/3 grid of rho, mu and horizon, in lockstep", add_sweep_arguments, sweep),
+    (
+        "sweep",
+        "a scenario over a grid of settings and seeds (default: the paper's Table 2/3 grid), on every "
+        "core or a Dask cluster",
+        add_sweep_arguments,
+        sweep,
+    ),
 )
 
 
