@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from mavfleet.tools.formation_cli import Progress
-from mavfleet.tools.sweep import Axis, parse_axis, parse_seeds, plan, run_campaign
+from mavfleet.tools.sweep import Axis, parse_axis, parse_seeds, plan, run_campaign, solver_verdict
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"  # a 30 s mission: a run takes about 2 s
 
@@ -96,6 +96,11 @@ def test_a_failing_run_is_a_failed_row_and_the_campaign_goes_on(tmp_path: Path) 
     runs = json.loads(out.read_text())["runs"]
     assert [r["status"] for r in runs] == ["failed", "failed"]
     assert all("no_such_module" in r["error"] for r in runs)
+
+
+def test_a_run_whose_solver_keeps_failing_counts_as_failed() -> None:
+    assert solver_verdict(0, 3600) == "" and solver_verdict(360, 3600) == ""
+    assert solver_verdict(361, 3600) == "the MPC failed on 361 of 3600 ticks (more than 10%)"
 
 
 def test_a_dask_cluster_flies_the_same_runs_as_local_processes() -> None:

@@ -7,8 +7,9 @@
 A grid axis is one or more `--set` keys moved together and their values (`mpc.rho_x+mpc.rho_y=0.5,3.8`);
 several axes form their Cartesian product, in the order given (the paper's: h, then rho, then mu). A
 run's row holds the point, the seed, each Table 2 figure per vehicle, the wall time, the solver
-failures and the message stream's SHA-256; a run that raises is a failed row with its error, and the
-campaign goes on. Seeds set `sim.seed`, so a point's runs are the formation issue's Monte Carlo.
+failures and the message stream's SHA-256; a run that raises, or whose MPC kept failing (on more than
+SOLVER_FAILURE_SHARE of its ticks), is a failed row with its error, and the campaign goes on. Seeds
+set `sim.seed`, so a point's runs are the formation issue's Monte Carlo.
 """
 
 from __future__ import annotations
@@ -122,6 +123,7 @@ def fingerprint(scenario: str, overrides: list[str], axes: tuple[Axis, ...]) -> 
 
 
 FIGURES = ("max_x_m", "rms_x_m", "max_y_m", "rms_y_m")
+SOLVER_FAILURE_SHARE = 0.1  # a run whose MPC failed on more of its ticks than this is a failed run
 
 
 def fly(spec: RunSpec) -> dict:
@@ -135,12 +137,20 @@ def fly(spec: RunSpec) -> dict:
     except Exception as exc:  # noqa: BLE001 - a failed run is a row, and the campaign goes on
         return {**row, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": round(time.perf_counter() - t0, 3)}  # fmt: skip
-    row.update(status="ok", error="", wall_s=round(time.perf_counter() - t0, 3),
+    error = solver_verdict(result.solver_failures, len(result.solve_ms))
+    row.update(status="failed" if error else "ok", error=error, wall_s=round(time.perf_counter() - t0, 3),
                solver_failures=result.solver_failures, sha256=result.stream_sha256)  # fmt: skip
     for f in result.followers:
         for name in FIGURES:
             row[f"V{f.vehicle}_{name}"] = round(getattr(f.whole, name), 6)
     return row
+
+
+def solver_verdict(failures: int, ticks: int) -> str:
+    """Why a run that finished counts as failed all the same (its MPC kept failing), or "" if it does not."""
+    if failures > SOLVER_FAILURE_SHARE * max(ticks, 1):
+        return f"the MPC failed on {failures} of {ticks} ticks (more than {SOLVER_FAILURE_SHARE:.0%})"
+    return ""
 
 
 def ignore_sigint() -> None:
