@@ -45,7 +45,9 @@ def plot(rows: list[dict], axes: list[str], folder: Path) -> list[Path]:
                 fig.colorbar(image, ax=ax, label="m (larger of x, y)")
                 for i in range(len(mus)):
                     for j in range(len(rhos)):
-                        ax.text(j, i, spread[i][j], ha="center", va="center", fontsize=8, color="white")
+                        light = np.isfinite(grid[i, j]) and image.norm(grid[i, j]) < 0.5  # yellow end of viridis_r
+                        ax.text(j, i, spread[i][j], ha="center", va="center", fontsize=8,
+                                color="black" if light else "white")  # fmt: skip
                 ax.set_xticks(range(len(rhos)), rhos)
                 ax.set_yticks(range(len(mus)), mus)
                 ax.set_xlabel("rho")
