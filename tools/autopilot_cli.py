@@ -20,7 +20,7 @@ from mavfleet.sitl.airframe import autopilot_defaults, load_airframe
 from mavfleet.sitl.fleet import FleetConfig, open_links
 from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
-from mavfleet.tools.sitl_cli import parse_params
+from mavfleet.tools.sitl_cli import parse_params, plugin_option
 
 # the magnetic declination of mavfleet's simulated world; another simulator's world may need --declination
 WORLD_DECLINATION_DEG = math.degrees(math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0]))
@@ -34,6 +34,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--sysid", type=int, default=None, help="MAVLink system id (default N+1, as PX4's MAV_SYS_ID)")
     ap.add_argument("--airframe", default="quad_x", help="the airframe whose parameters the autopilot flies with")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at boot")
+    ap.add_argument("--plugin", action="append", default=[], type=plugin_option, metavar="LEVEL=module:Class",
+                    help="a level of the cascade flown by a class of yours (mavfleet.autopilot.plugins)")  # fmt: skip
     ap.add_argument("--declination", type=float, default=WORLD_DECLINATION_DEG, metavar="DEG",
                     help="magnetic declination of the simulator's world (default: mavfleet's, "
                     f"{WORLD_DECLINATION_DEG:.2f} deg)")  # fmt: skip
@@ -56,8 +58,11 @@ def run(args: argparse.Namespace) -> int:
     declination = math.radians(args.declination)
     ParameterStore(params, defaults)  # a bad name or value stops here, before anything connects
 
+    plugins = dict(args.plugin)
+    Autopilot(ParameterStore(params, defaults), declination, plugins=plugins)  # a plug-in that cannot load stops here
+
     def boot() -> Autopilot:
-        return Autopilot(ParameterStore(params, defaults), declination)
+        return Autopilot(ParameterStore(params, defaults), declination, plugins=plugins)
 
     cfg = FleetConfig(count=1, first_instance=args.instance, airframe=args.airframe)
     links = open_links(cfg, args.instance)

@@ -73,12 +73,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter on every vehicle"
     )
-    ap.add_argument("--plugin", action="append", default=[], type=_plugin, metavar="LEVEL=module:Class",
+    ap.add_argument("--plugin", action="append", default=[], type=plugin_option, metavar="LEVEL=module:Class",
                     help="fly a level of the cascade (position, attitude, rate, mixer) with your own class on "
                     "every vehicle; a plug-in that fails hands the level back to the built-in")  # fmt: skip
 
 
-def _plugin(text: str) -> tuple[str, str]:
+def plugin_option(text: str) -> tuple[str, str]:
+    """--plugin LEVEL=module:Class as (level, "module:Class")."""
     level, sep, spec = text.partition("=")
     if not sep or not spec:
         raise argparse.ArgumentTypeError(f"expected LEVEL=module:Class, got {text!r}")

@@ -120,3 +120,6 @@ def test_no_simulator_is_a_clear_error_within_the_connect_timeout() -> None:
                            "--connect-timeout", "1"], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2
     assert f"error: no simulator on tcp 127.0.0.1:{4560 + INSTANCE} after 1 s" in done.stderr
+    bad = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "-i", str(INSTANCE), "--plugin",
+                          "attitude=no_such_module:Attitude"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert bad.returncode == 2 and "plug-in attitude=no_such_module:Attitude: cannot import" in bad.stderr
