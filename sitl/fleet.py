@@ -300,7 +300,7 @@ def run_worker(
             records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
-    world = _world(cfg, vehicles, batch.append if records is not None else None)
+    world = World.for_fleet(cfg.world, vehicles, batch.append if records is not None else None) if cfg.world else None
     scene = WorldScene(world) if world is not None and records is not None else None
     poller = ReadinessPoller([link for v in vehicles for link in v.udp_links()])
     rate = vehicles[0].control_rate_hz
@@ -368,16 +368,6 @@ def run_worker(
         if records is not None:
             records.put(batch[:])
             records.put(None)  # this worker is done
-
-
-def _world(cfg: FleetConfig, vehicles: list, record) -> World | None:
-    """The fleet's world, with every vehicle in it; its actors' scene goes to the log with the records."""
-    if cfg.world is None:
-        return None
-    world = World.from_spec(cfg.world, vehicles[0].physics.airframe.gear_depth_m, record)
-    for v in vehicles:
-        world.add_vehicle(v.sysid, v.physics, v.crash)
-    return world
 
 
 def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> None:

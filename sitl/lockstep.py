@@ -123,12 +123,7 @@ class LockstepFleet:
             self.vehicles.append(MavlinkVehicle(sim, spec.sysid, [link], record=record))
             self._peers[spec.sysid] = StreamTap(peer_end, self._digest)
         self._by_sysid = {v.sysid: v for v in self.vehicles}
-        self.world: World | None = None
-        if world is not None:
-            ground = self.vehicles[0].physics.airframe.gear_depth_m  # the CG boots at down 0 in the shared frame
-            self.world = World.from_spec(world, ground, record)
-            for v in self.vehicles:
-                self.world.add_vehicle(v.sysid, v.physics, v.crash)
+        self.world = World.for_fleet(world, self.vehicles, record) if world is not None else None
 
     @staticmethod
     def _hil_vehicle(spec: LockstepVehicle, record, timeout_s: float) -> HilVehicle:

@@ -38,6 +38,7 @@ from mavfleet.sitl.world.actors import ActorSpec, BodyState, kinematic_state, pa
 from mavfleet.sitl.world.shapes import SHAPES, Shape, rotation_from_euler
 
 REFRESH_US = 100_000  # the broad phase's period
+MIN_TICK_S = 0.004  # the first call's horizon for the close set (later calls use the period since the last)
 MARGIN_SPEED_M_S = 3.0  # beyond a body's own speed: what it could gain within a refresh (30 m/s^2, 3 g)
 DOWN = np.array([0.0, 0.0, 1.0])
 SLEEP_SPEED = 0.01  # m/s and rad/s: below both, a grounded dynamic actor with nothing near it sleeps
@@ -103,6 +104,7 @@ def parse_world(actors: Sequence[dict], table: dict, origin: GeodeticPoint) -> W
     return WorldSpec(specs, origin, ContactParams(**table))
 
 
+CONTACT_REQUEST = fcl.CollisionRequest(num_max_contacts=1, enable_contact=True)  # the deepest contact, with its point
 CONTACT_QUIET_US = 500_000  # a contact that resumes within this of its end is the same contact (one event)
 
 
@@ -223,8 +225,13 @@ class World:
         self._next_refresh_us = 0
 
     @classmethod
-    def from_spec(cls, spec: WorldSpec, ground_down_m: float, record=None) -> World:
-        return cls(spec.actors, spec.origin, ground_down_m, spec.contact, record)
+    def for_fleet(cls, spec: WorldSpec, vehicles: Sequence, record=None) -> World:
+        """The world of a fleet's vehicles (anything with sysid, physics and crash: MavlinkVehicle, HilVehicle),
+        its ground where the first one's JSBSim ground lies (each vehicle's CG boots at down 0)."""
+        world = cls(spec.actors, spec.origin, vehicles[0].physics.airframe.gear_depth_m, spec.contact, record)
+        for v in vehicles:
+            world.add_vehicle(v.sysid, v.physics, v.crash)
+        return world
 
     def add_vehicle(self, sysid: int, sim: QuadrotorSim, on_crash: Callable[[str], None] | None = None) -> None:
         """A vehicle that can touch the actors and the other vehicles; on_crash(text) when it crashes."""
@@ -244,7 +251,7 @@ class World:
         if time_us >= self._next_refresh_us:
             self._next_refresh_us = time_us + REFRESH_US
             self._broad_phase(time_us)
-        tick_s = 1.0 / 250.0  # the control period, and more: the close set is rebuilt every call
+        tick_s = max(dt_s, MIN_TICK_S)  # the coming period, taken to be the last one: the close set lasts it
         placed: dict[int, BodyState] = {}
         for v in self.vehicles:
             close: list[Body] = []
@@ -284,9 +291,8 @@ class World:
         p = self.params
         force, moment = np.zeros(3), np.zeros(3)
         for other in v.close:
-            request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=True)
             result = fcl.CollisionResult()
-            if not fcl.collide(v.fcl, other.fcl, request, result):
+            if not fcl.collide(v.fcl, other.fcl, CONTACT_REQUEST, result):
                 v.touching.discard(other.name)
                 continue
             c = result.contacts[0]
