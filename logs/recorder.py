@@ -23,18 +23,22 @@ import math
 import platform
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from importlib import metadata as package_metadata
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
+from mcap.records import Channel, Schema
 
 from mavfleet.logs import schemas, state_codec
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.state_codec import decode_state, encode_state
+from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, FinishedChunk, McapFile
+from mavfleet.logs.state_codec import encode_state, pose_fields
 
 FLUSH_PERIOD_NS = 1_000_000_000
 POSE_PERIOD_US = 20_000  # pose and location at 50 Hz; the full state goes at the control rate
 TRANSFORM_PERIOD_US = 1_000_000
+SHARED_TOPICS = {schemas.TRANSFORMS_TOPIC: "foxglove.FrameTransform"}  # topics of all vehicles, one channel each
 VERSIONED = ("mavfleet", "jsbsim", "pymavlink", "casadi", "mcap", "numpy")
 
 
@@ -62,65 +66,171 @@ def check_new_log(path: Path, overwrite: bool) -> None:
         raise ValueError(f"--record {path}: the file exists (another run's log?); give a new name, or --force")
 
 
+SCHEMA_IDS: dict[str, int] = {
+    name: i for i, name in enumerate((*(t for t in schemas.SCHEMAS if t != state_codec.SCHEMA_NAME),
+                                      state_codec.SCHEMA_NAME), 1)
+}  # fmt: skip  # the same in every process writing chunks for one file
+CHANNEL_ID_MAX = 65535  # MCAP channel ids are uint16
+
+
+@dataclass(slots=True)
+class _VehicleChannels:
+    """A vehicle's state, location and pose channels, and when its next pose and transform are due (us)."""
+
+    state: int
+    location: int
+    pose: int
+    next_pose_us: int = 0
+    next_transform_us: int = 0
+
+
+# foxglove.LocationFix and foxglove.PoseInFrame as json.dumps spells them (a test holds them to it), filled in
+# with a format string: at 50 Hz per vehicle, json.dumps of the nested dicts cost more than the state record
+_LOCATION = (
+    '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d", "latitude": %s, "longitude": %s, '
+    '"altitude": %s, "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], '
+    '"position_covariance_type": 0}'
+)
+_POSE = (
+    '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d_home_ned", "pose": {"position": '
+    '{"x": %s, "y": %s, "z": %s}, "orientation": {"x": %s, "y": %s, "z": %s, "w": %s}}}'
+)
+
+
+def _num(x: float) -> str:
+    """A float as json.dumps writes it (repr, and NaN or Infinity where it is not finite)."""
+    return repr(x) if x - x == 0.0 else json.dumps(x)
+
+
+def channel_block(index: int, writers: int) -> range:
+    """The channel ids of recorder `index` of a file written by `writers` worker recorders and the file's own
+    (index 0): disjoint blocks of the uint16 ids, so chunks built in different processes never clash."""
+    size = CHANNEL_ID_MAX // (writers + 1)
+    return range(1 + index * size, 1 + (index + 1) * size)
+
+
+@dataclass(slots=True)
+class WorkerChunk:
+    """What a recorder without a file (a fleet worker's) hands the one with the file: a finished chunk,
+    and the messages on topics every worker shares (the transforms), for the file's own channel."""
+
+    chunk: FinishedChunk | None
+    shared: list[tuple[str, int, bytes]]  # topic, log time (us), JSON data
+
+    @property
+    def end_us(self) -> int:
+        times = [t for _, t, _ in self.shared] + ([self.chunk.end_ns // 1000] if self.chunk else [])
+        return max(times, default=0)
+
+
 class McapRecorder:
     def __init__(
         self,
-        path: str | Path,
+        path: str | Path | None,
         metadata: dict[str, str] | None = None,
         frame_origin: GeodeticPoint | None = None,
         overwrite: bool = False,
+        send: Callable[[WorkerChunk], None] | None = None,
+        channel_ids: range = range(1, CHANNEL_ID_MAX + 1),
     ) -> None:
         """`frame_origin`: the shared frame's origin (lat, lon deg, alt m AMSL); without it no transforms.
 
         A file that exists is never truncated unless `overwrite` (the CLI's --force): it may be
-        another fleet's log.
+        another fleet's log. With `path` None the recorder has no file: it hands every finished chunk
+        to `send` (a fleet worker's, to the recording process's `add_chunk`), numbering its channels
+        from `channel_ids`, a range no other recorder of the file uses.
         """
-        self.path = Path(path)
-        check_new_log(self.path, overwrite)
-        try:
-            self._file = self.path.open("wb")
-        except OSError as exc:
-            raise OSError(exc.errno, f"cannot write the log {self.path}: {exc.strerror}") from None
-        self._writer = Writer(self._file, chunk_size=512 * 1024, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library="mavfleet")
-        self._schema_ids = {
-            t: self._writer.register_schema(t, "jsonschema", schemas.schema_bytes(t))
-            for t in schemas.SCHEMAS
-            if t != state_codec.SCHEMA_NAME
-        }
-        self._schema_ids[state_codec.SCHEMA_NAME] = self._writer.register_schema(
-            state_codec.SCHEMA_NAME, state_codec.ENCODING, state_codec.SCHEMA_DATA
-        )
+        if (path is None) == (send is None):
+            raise ValueError("a recorder writes a file (path) or hands its chunks on (send), not both")
+        self._chunks = ChunkBuilder()
+        self._send = send
+        self._file: McapFile | None = None
+        if path is not None:
+            self.path = Path(path)
+            check_new_log(self.path, overwrite)
+            try:
+                self._stream = self.path.open("wb")
+            except OSError as exc:
+                raise OSError(exc.errno, f"cannot write the log {self.path}: {exc.strerror}") from None
+            try:
+                self._file = McapFile(self._stream, library="mavfleet")
+                for name, sid in SCHEMA_IDS.items():
+                    if name == state_codec.SCHEMA_NAME:
+                        self._file.add_schema(
+                            Schema(id=sid, name=name, encoding=state_codec.ENCODING, data=state_codec.SCHEMA_DATA)
+                        )
+                    else:
+                        self._file.add_schema(
+                            Schema(id=sid, name=name, encoding="jsonschema", data=schemas.schema_bytes(name))
+                        )
+            except OSError:
+                with contextlib.suppress(OSError):  # what could not be written cannot be flushed either
+                    self._stream.close()
+                raise
+        self._channel_ids = iter(channel_ids)
         self._channels: dict[str, int] = {}
+        self._vehicles: dict[int, _VehicleChannels] = {}
+        self._frame_channels: dict[tuple[int, str, str], int] = {}
         self._seq: dict[int, int] = {}
+        self._shared_out: list[tuple[str, int, bytes]] = []
         self._last_flush_ns = 0
-        self._last_pose_us: dict[int, int] = {}
-        self._last_transform_us: dict[int, int] = {}
         self._homes: dict[int, tuple[float, float, float]] = {}  # shared-frame NED of each vehicle's home (m)
         self._shared = LocalTangentPlane(frame_origin) if frame_origin is not None else None
         self.messages = 0
         meta = {k: str(v) for k, v in (metadata or {}).items()}
         if frame_origin is not None:
             meta["frame_origin"] = ",".join(repr(x) for x in frame_origin.astuple())
-        if meta:
-            self._writer.add_metadata("mavfleet", meta)
+        if meta and self._file is not None:
+            self._file.add_metadata("mavfleet", meta)
 
     def _channel(self, topic: str, encoding: str, schema: str | None) -> int:
         cid = self._channels.get(topic)
         if cid is None:
-            sid = self._schema_ids[schema] if schema else 0
-            cid = self._channels[topic] = self._writer.register_channel(topic, encoding, sid)
+            cid = next(self._channel_ids, None)
+            if cid is None:
+                raise ValueError(f"the log has no channel id left for {topic}")
+            self._channels[topic] = cid
+            sid = SCHEMA_IDS[schema] if schema else 0
+            self._chunks.add_channel(Channel(id=cid, schema_id=sid, topic=topic, message_encoding=encoding,
+                                             metadata={}))  # fmt: skip
         return cid
 
     def _write(self, channel: int, time_us: int, data: bytes) -> None:
         t_ns = time_us * 1000
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
-        self._writer.add_message(channel, log_time=t_ns, data=data, publish_time=t_ns, sequence=seq)
+        self._chunks.add_message(channel, t_ns, data, seq)
         self.messages += 1
         if t_ns - self._last_flush_ns >= FLUSH_PERIOD_NS:
             self._last_flush_ns = t_ns
-            self._writer.flush()
+            self.flush()
+        elif self._chunks.size > CHUNK_SIZE:
+            self._finish_chunk()
+
+    def _finish_chunk(self) -> None:
+        chunk = self._chunks.finish()
+        if self._file is not None:
+            if chunk is not None:
+                self._file.add_chunk(chunk)
+        elif chunk is not None or self._shared_out:
+            self._send(WorkerChunk(chunk, self._shared_out))
+            self._shared_out = []
+
+    def flush(self) -> None:
+        """Finish the chunk in progress and hand it on (to the file, flushed to the disk, or to `send`)."""
+        self._finish_chunk()
+        if self._file is not None:
+            self._file.flush()
+
+    def add_chunk(self, item: WorkerChunk) -> None:
+        """A worker recorder's chunk, and its messages on shared topics, into this recorder's file."""
+        if self._file is None:
+            raise ValueError("add_chunk needs the recorder that writes the file")
+        if item.chunk is not None:
+            self._file.add_chunk(item.chunk)
+            self._file.flush()  # a worker's chunk holds up to a second of its log: on the disk at once
+        for topic, time_us, data in item.shared:
+            self._write(self._channel(topic, "json", SHARED_TOPICS[topic]), time_us, data)
 
     # -- what is recorded ---------------------------------------------------------------------
     def raw(self, topic: str, encoding: str, time_us: int, data: bytes) -> None:
@@ -129,59 +239,51 @@ class McapRecorder:
 
     def frame(self, time_us: int, sysid: int, link: str, direction: str, data: bytes) -> None:
         """One raw MAVLink datagram (or TCP chunk) in or out of a vehicle's link."""
-        cid = self._channel(schemas.frame_topic(sysid, link, direction), schemas.FRAME_ENCODING, None)
+        key = (sysid, link, direction)
+        cid = self._frame_channels.get(key)
+        if cid is None:
+            topic = schemas.frame_topic(sysid, link, direction)
+            cid = self._frame_channels[key] = self._channel(topic, schemas.FRAME_ENCODING, None)
         self._write(cid, time_us, data)
 
     def state(self, time_us: int, sysid: int, state: bytes | dict) -> None:
         """Ground truth and rotor commands (logs.state_codec: protobuf bytes, or the dict); also pose and
         location at 50 Hz."""
         data = state if isinstance(state, bytes) else encode_state(state)
-        cid = self._channel(schemas.state_topic(sysid), state_codec.ENCODING, state_codec.SCHEMA_NAME)
-        self._write(cid, time_us, data)
-        transform_due = self._shared is not None and (
-            time_us - self._last_transform_us.get(sysid, -TRANSFORM_PERIOD_US) >= TRANSFORM_PERIOD_US
-        )
-        pose_due = time_us - self._last_pose_us.get(sysid, -POSE_PERIOD_US) >= POSE_PERIOD_US
+        v = self._vehicles.get(sysid) or self._add_vehicle(sysid)
+        self._write(v.state, time_us, data)
+        pose_due = time_us >= v.next_pose_us
+        transform_due = time_us >= v.next_transform_us and self._shared is not None
         if not (transform_due or pose_due):
             return
-        state = decode_state(data) if isinstance(state, bytes) else state
+        position, euler, lat, lon, alt = pose_fields(data)
         if transform_due:
-            self._transform(time_us, sysid, state)
+            v.next_transform_us = time_us + TRANSFORM_PERIOD_US
+            self._transform(time_us, sysid, position, lat, lon, alt)
         if not pose_due:
             return
-        self._last_pose_us[sysid] = time_us
-        stamp = schemas.stamp(time_us)
-        location = {
-            "timestamp": stamp,
-            "frame_id": f"vehicle{sysid}",
-            "latitude": state["lat_deg"],
-            "longitude": state["lon_deg"],
-            "altitude": state["alt_m"],
-            "position_covariance": [0.0] * 9,
-            "position_covariance_type": 0,
-        }
-        cid = self._channel(schemas.location_topic(sysid), "json", "foxglove.LocationFix")
-        self._write(cid, time_us, json.dumps(location).encode())
-        roll, pitch, yaw = state["euler_rad"]
-        w, x, y, z = _quat(roll, pitch, yaw)
-        n, e, d = state["position_ned_m"]
-        pose = {
-            "timestamp": stamp,
-            "frame_id": schemas.home_frame(sysid),
-            "pose": {"position": {"x": n, "y": e, "z": d}, "orientation": {"x": x, "y": y, "z": z, "w": w}},
-        }
-        cid = self._channel(schemas.pose_topic(sysid), "json", "foxglove.PoseInFrame")
-        self._write(cid, time_us, json.dumps(pose).encode())
+        v.next_pose_us = time_us + POSE_PERIOD_US
+        sec, nsec = time_us // 1_000_000, (time_us % 1_000_000) * 1000
+        self._write(v.location, time_us, (_LOCATION % (sec, nsec, sysid, _num(lat), _num(lon), _num(alt))).encode())
+        w, x, y, z = _quat(*euler)
+        n, e, d = position
+        pose = _POSE % (sec, nsec, sysid, _num(n), _num(e), _num(d), _num(x), _num(y), _num(z), _num(w))
+        self._write(v.pose, time_us, pose.encode())
 
-    def _transform(self, time_us: int, sysid: int, state: dict) -> None:
+    def _add_vehicle(self, sysid: int) -> _VehicleChannels:
+        v = self._vehicles[sysid] = _VehicleChannels(
+            self._channel(schemas.state_topic(sysid), state_codec.ENCODING, state_codec.SCHEMA_NAME),
+            self._channel(schemas.location_topic(sysid), "json", "foxglove.LocationFix"),
+            self._channel(schemas.pose_topic(sysid), "json", "foxglove.PoseInFrame"),
+        )
+        return v
+
+    def _transform(self, time_us: int, sysid: int, position, lat: float, lon: float, alt: float) -> None:
         """The shared frame to this vehicle's home frame: where its home lies in the shared frame."""
-        if time_us - self._last_transform_us.get(sysid, -TRANSFORM_PERIOD_US) < TRANSFORM_PERIOD_US:
-            return
-        self._last_transform_us[sysid] = time_us
         home = self._homes.get(sysid)
         if home is None:  # where it is in the shared frame, less where it is from its home
-            here = self._shared.to_ned(state["lat_deg"], state["lon_deg"], state["alt_m"])
-            home = self._homes[sysid] = tuple(a - b for a, b in zip(here, state["position_ned_m"], strict=True))
+            here = self._shared.to_ned(lat, lon, alt)
+            home = self._homes[sysid] = tuple(a - b for a, b in zip(here, position, strict=True))
         transform = {
             "timestamp": schemas.stamp(time_us),
             "parent_frame_id": schemas.SHARED_FRAME,
@@ -189,8 +291,12 @@ class McapRecorder:
             "translation": dict(zip("xyz", home, strict=True)),
             "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
         }
-        cid = self._channel(schemas.TRANSFORMS_TOPIC, "json", "foxglove.FrameTransform")
-        self._write(cid, time_us, json.dumps(transform).encode())
+        data = json.dumps(transform).encode()
+        if self._file is None:  # a topic every worker writes: the file's recorder gives it one channel
+            self._shared_out.append((schemas.TRANSFORMS_TOPIC, time_us, data))
+        else:
+            self._write(self._channel(schemas.TRANSFORMS_TOPIC, "json", SHARED_TOPICS[schemas.TRANSFORMS_TOPIC]),
+                        time_us, data)  # fmt: skip
 
     def scene(self, time_us: int, update: dict, topic: str = schemas.SCENE_TOPIC) -> None:
         """A foxglove.SceneUpdate in the shared frame (the reference path and the slots; on WORLD_SCENE_TOPIC
@@ -217,13 +323,17 @@ class McapRecorder:
         self._write(cid, time_us, json.dumps(tick, allow_nan=False, default=_finite).encode())
 
     def close(self) -> None:
-        self._writer.finish()
-        self._file.close()
+        """Finish the file (its last chunk and the summary), or hand a worker's last chunk on."""
+        self._finish_chunk()
+        if self._file is not None:
+            self._file.finish()
+            self._stream.close()
 
     def abandon(self) -> None:
         """Stop after a write error: close the file as it is (readable up to its last whole chunk)."""
-        with contextlib.suppress(OSError):
-            self._file.close()
+        if self._file is not None:
+            with contextlib.suppress(OSError):
+                self._stream.close()
 
 
 def _finite(value):

@@ -167,6 +167,22 @@ class _Setpoint:
 _EULER_SP, _RATES_SP, _VELOCITY_SP = _Setpoint(14), _Setpoint(15), _Setpoint(16)
 
 
+# the tag and length bytes of fields 1-12 as _QUAD unpacks them, with None where a value stands
+_QUAD_KEYS = (9, None, 0x12, 24, None, None, None, 0x1A, 24, None, None, None, 0x22, 24, None, None, None,
+              0x2A, 24, None, None, None, 0x31, None, 0x39, None, 0x41, None)  # fmt: skip
+
+
+def pose_fields(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float], float, float, float]:
+    """Position (NED m), euler angles (rad), lat, lon (deg) and alt (m) of a record, without decoding it all:
+    a quad's record read at its fixed offsets, any other through decode_state."""
+    if len(data) >= _QUAD.size:
+        v = _QUAD.unpack_from(data)
+        if all(k is None or k == x for k, x in zip(_QUAD_KEYS, v, strict=False)):
+            return (v[4], v[5], v[6]), (v[14], v[15], v[16]), v[23], v[25], v[27]
+    s = decode_state(data)
+    return tuple(s["position_ned_m"]), tuple(s["euler_rad"]), s["lat_deg"], s["lon_deg"], s["alt_m"]  # type: ignore[return-value]
+
+
 def decode_state(data: bytes) -> dict:
     """Protobuf bytes as the state dict the JSON records gave (None for a missing setpoint or a free axis)."""
     m = VehicleState.FromString(data)

@@ -11,6 +11,7 @@ worst control-loop lateness.
 from __future__ import annotations
 
 import contextlib
+import functools
 import gc
 import logging
 import math
@@ -29,7 +30,7 @@ from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.plugins import load as load_plugin
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.recorder import McapRecorder, check_new_log, run_metadata
+from mavfleet.logs.recorder import McapRecorder, channel_block, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
@@ -42,7 +43,6 @@ from mavfleet.sitl.world.scene import WorldScene
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
-RECORD_BATCH_TICKS = 25  # records travel to the recorder process in batches of this many ticks
 
 
 @dataclass(frozen=True)
@@ -284,14 +284,18 @@ def run_worker(
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
     parent = os.getppid()
     vehicles: list[MavlinkVehicle] = []
-    batch: list = []
+    # the worker builds and compresses its own chunks; the recording process only appends them to the file
+    recorder = None
+    if records is not None:
+        ids = channel_block(worker + 1, cfg.worker_count())
+        recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids)
+    record = None if recorder is None else functools.partial(write_record, recorder)
     try:
         for i in instances:
             if cfg.is_hil(i):
-                record = batch.append if records is not None else None
                 vehicles.append(build_hil_vehicle(cfg, i, _notify(reports, worker, cfg.sysid(i)), record))
             else:
-                vehicles.append(build_vehicle(cfg, i, batch.append if records is not None else None))
+                vehicles.append(build_vehicle(cfg, i, record))
     except (LinkError, ValueError, RuntimeError) as exc:
         for v in vehicles:
             v.close()
@@ -300,8 +304,8 @@ def run_worker(
             records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
-    world = World.for_fleet(cfg.world, vehicles, batch.append if records is not None else None) if cfg.world else None
-    scene = WorldScene(world) if world is not None and records is not None else None
+    world = World.for_fleet(cfg.world, vehicles, record) if cfg.world else None
+    scene = WorldScene(world) if world is not None and record is not None else None
     poller = ReadinessPoller([link for v in vehicles for link in v.udp_links()])
     rate = vehicles[0].control_rate_hz
     tick_wall = 1.0 / rate / cfg.speed
@@ -320,7 +324,7 @@ def run_worker(
             if world is not None:
                 world.step(vehicles[0].physics.time_us)
                 if scene is not None:
-                    scene.record(batch.append)
+                    scene.record(record)
             if cfg.takeoff_m is not None and k % rate == 0:
                 for v in vehicles:
                     _take_off_when_ready(v, cfg.takeoff_m)
@@ -354,9 +358,6 @@ def run_worker(
                 )
                 last_report_wall, last_report_k = now, k
                 latenesses = []
-            if records is not None and k % RECORD_BATCH_TICKS == 0:
-                records.put(batch[:])
-                batch.clear()
             if k % rate == 0 and os.getppid() != parent:
                 break  # the fleet's parent died (killed): do not run on as an orphan
             if duration_s is not None and k >= duration_s * rate:
@@ -365,8 +366,8 @@ def run_worker(
         poller.close()
         for v in vehicles + failed:
             v.close()
-        if records is not None:
-            records.put(batch[:])
+        if recorder is not None:
+            recorder.close()  # its last chunk
             records.put(None)  # this worker is done
 
 
@@ -415,7 +416,7 @@ def run_recorder(
     origin: GeodeticPoint | None = None,
     overwrite: bool = False,
 ) -> None:
-    """Write every worker's records into one MCAP file until each worker said it is done.
+    """Append every worker's chunks (logs.recorder.WorkerChunk) to one MCAP file until each worker said it is done.
 
     `origin` is the shared frame's: the fleet's home, where the vehicles' layout is measured from.
     A write error (a full disk) stops the recording with one line on stderr and exit status 1, but
@@ -423,29 +424,37 @@ def run_recorder(
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = os.getppid()
-    recorder: McapRecorder | None = McapRecorder(path, metadata, origin, overwrite=overwrite)
     failed = False
     done = 0
     last_us = 0
+
+    def stop_recording(exc: OSError) -> None:
+        print(f"mavfleet sitl: error: recording stopped at log time {last_us / 1e6:.1f} s: cannot write {path}: "
+              f"{exc.strerror or exc}; the fleet flies on unrecorded", file=sys.stderr, flush=True)  # fmt: skip
+
+    recorder: McapRecorder | None = None
+    try:
+        recorder = McapRecorder(path, metadata, origin, overwrite=overwrite, channel_ids=channel_block(0, writers))
+    except OSError as exc:
+        stop_recording(exc)
+        failed = True
     while done < writers:
         try:
-            batch = records.get(timeout=0.5)
+            item = records.get(timeout=0.5)
         except queue.Empty:
             if os.getppid() != parent:
                 break
             continue
-        if batch is None:
+        if item is None:
             done += 1
             continue
         if recorder is None:
             continue  # recording stopped: drain only
         try:
-            for record in batch:
-                write_record(recorder, record)
-                last_us = record[1]
+            recorder.add_chunk(item)
+            last_us = max(last_us, item.end_us)
         except OSError as exc:
-            print(f"mavfleet sitl: error: recording stopped at log time {last_us / 1e6:.1f} s: cannot write {path}: "
-                  f"{exc.strerror or exc}; the fleet flies on unrecorded", file=sys.stderr, flush=True)  # fmt: skip
+            stop_recording(exc)
             recorder.abandon()
             recorder, failed = None, True
     if recorder is not None:
@@ -571,7 +580,7 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     finally:
         stop.set()
         if records is not None and (recorder is None or recorder.pid is None):
-            _drain_until_exit(records, procs)  # no recorder started: the workers' batches must not block their exit
+            _drain_until_exit(records, procs)  # no recorder started: the workers' chunks must not block their exit
         for p in procs:
             p.join(timeout=10)
             if p.is_alive():
