@@ -19,20 +19,9 @@ class FlightMode(Enum):
     AUTO_RTL = (PX4_MAIN_AUTO, 5)
     AUTO_LAND = (PX4_MAIN_AUTO, 6)
 
-    @property
-    def main_mode(self) -> int:
-        return self.value[0]
-
-    @property
-    def sub_mode(self) -> int:
-        return self.value[1]
-
-    @property
-    def custom_mode(self) -> int:
-        """HEARTBEAT custom_mode: main mode in bits 16-23, sub mode in bits 24-31."""
-        return (self.main_mode << 16) | (self.sub_mode << 24)
-
-    @property
-    def label(self) -> str:
-        """PX4's name, e.g. AUTO.LOITER."""
-        return self.name.replace("_", ".", 1)
+    def __init__(self, main_mode: int, sub_mode: int) -> None:
+        # plain attributes, not properties: the state record reads the label every control tick
+        self.main_mode = main_mode
+        self.sub_mode = sub_mode
+        self.custom_mode = (main_mode << 16) | (sub_mode << 24)  # HEARTBEAT: main mode in bits 16-23, sub 24-31
+        self.label = self._name_.replace("_", ".", 1)  # PX4's name, e.g. AUTO.LOITER

@@ -93,8 +93,9 @@ class ChunkBuilder:
         self._records += builder.end()
         self._channels.append(channel)
 
-    def add_message(self, channel_id: int, log_time_ns: int, data: bytes, sequence: int) -> None:
-        """One message (log and publish time the same, ns) on a channel this chunk or an earlier one defined."""
+    def add_message(self, channel_id: int, log_time_ns: int, data: bytes, sequence: int) -> int:
+        """One message (log and publish time the same, ns) on a channel this chunk or an earlier one defined;
+        returns the chunk's uncompressed size (bytes)."""
         records = self._records
         entries = self._index.get(channel_id)
         if entries is None:
@@ -111,6 +112,7 @@ class ChunkBuilder:
         records += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time_ns,
                                  log_time_ns)  # fmt: skip
         records += data
+        return len(records)
 
     def finish(self) -> FinishedChunk | None:
         """The chunk, compressed, and a fresh builder; None while it holds no message (channel definitions

@@ -87,13 +87,13 @@ class _VehicleChannels:
 # foxglove.LocationFix and foxglove.PoseInFrame as json.dumps spells them (a test holds them to it), filled in
 # with a format string: at 50 Hz per vehicle, json.dumps of the nested dicts cost more than the state record
 _LOCATION = (
-    '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d", "latitude": %s, "longitude": %s, '
-    '"altitude": %s, "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], '
+    '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d", "latitude": %r, "longitude": %r, '
+    '"altitude": %r, "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], '
     '"position_covariance_type": 0}'
 )
 _POSE = (
     '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d_home_ned", "pose": {"position": '
-    '{"x": %s, "y": %s, "z": %s}, "orientation": {"x": %s, "y": %s, "z": %s, "w": %s}}}'
+    '{"x": %r, "y": %r, "z": %r}, "orientation": {"x": %r, "y": %r, "z": %r, "w": %r}}}'
 )
 
 
@@ -199,12 +199,12 @@ class McapRecorder:
         t_ns = time_us * 1000
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
-        self._chunks.add_message(channel, t_ns, data, seq)
+        size = self._chunks.add_message(channel, t_ns, data, seq)
         self.messages += 1
         if t_ns - self._last_flush_ns >= FLUSH_PERIOD_NS:
             self._last_flush_ns = t_ns
             self.flush()
-        elif self._chunks.size > CHUNK_SIZE:
+        elif size > CHUNK_SIZE:
             self._finish_chunk()
 
     def _finish_chunk(self) -> None:
@@ -264,10 +264,15 @@ class McapRecorder:
             return
         v.next_pose_us = time_us + POSE_PERIOD_US
         sec, nsec = time_us // 1_000_000, (time_us % 1_000_000) * 1000
-        self._write(v.location, time_us, (_LOCATION % (sec, nsec, sysid, _num(lat), _num(lon), _num(alt))).encode())
         w, x, y, z = _quat(*euler)
         n, e, d = position
-        pose = _POSE % (sec, nsec, sysid, _num(n), _num(e), _num(d), _num(x), _num(y), _num(z), _num(w))
+        if math.isfinite(lat + lon + alt + n + e + d + w + x + y + z):  # %r spells a finite float as json.dumps does
+            location = _LOCATION % (sec, nsec, sysid, lat, lon, alt)
+            pose = _POSE % (sec, nsec, sysid, n, e, d, x, y, z, w)
+        else:
+            location = _LOCATION.replace("%r", "%s") % (sec, nsec, sysid, *map(_num, (lat, lon, alt)))
+            pose = _POSE.replace("%r", "%s") % (sec, nsec, sysid, *map(_num, (n, e, d, x, y, z, w)))
+        self._write(v.location, time_us, location.encode())
         self._write(v.pose, time_us, pose.encode())
 
     def _add_vehicle(self, sysid: int) -> _VehicleChannels:

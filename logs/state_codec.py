@@ -19,6 +19,7 @@ gives the same dict the JSON records gave, None included.
 from __future__ import annotations
 
 import math
+import operator
 import struct
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
@@ -84,59 +85,17 @@ def encode_fields(time_us, position, velocity, euler, rates, lat, lon, alt, rpm,
                             rotor_commands=commands, on_ground=on_ground, armed=armed, mode=mode,
                             euler_sp_rad=euler_sp or [], rates_sp_frd_rad_s=rates_sp or [],
                             velocity_sp_ned_m_s=velocity_sp or []).SerializeToString()  # fmt: skip
-    parts = [
-        _QUAD.pack(
-            9,
-            time_us,  # field 1, fixed64
-            0x12,
-            24,
-            position[0],
-            position[1],
-            position[2],  # fields 2-5: packed doubles, 24 bytes each
-            0x1A,
-            24,
-            velocity[0],
-            velocity[1],
-            velocity[2],
-            0x22,
-            24,
-            euler[0],
-            euler[1],
-            euler[2],
-            0x2A,
-            24,
-            rates[0],
-            rates[1],
-            rates[2],
-            0x31,
-            lat,
-            0x39,
-            lon,
-            0x41,
-            alt,  # fields 6-8: doubles
-            0x4A,
-            32,
-            rpm[0],
-            rpm[1],
-            rpm[2],
-            rpm[3],  # fields 9-10: four packed doubles
-            0x52,
-            32,
-            commands[0],
-            commands[1],
-            commands[2],
-            commands[3],
-            0x58,
-            on_ground,
-            0x60,
-            armed,  # fields 11-12: varint booleans
-        ),  # fmt: skip
-        _MODES.get(mode) or _mode_field(mode),  # field 13
-    ]
-    for tag, sp in ((_EULER_SP, euler_sp), (_RATES_SP, rates_sp), (_VELOCITY_SP, velocity_sp)):  # fields 14-16
-        if sp is not None:
-            parts.append(tag.pack(sp[0], sp[1], sp[2]))
-    return b"".join(parts)
+    data = _QUAD.pack(9, time_us, 0x12, 24, *position, 0x1A, 24, *velocity, 0x22, 24, *euler, 0x2A, 24, *rates,
+                      0x31, lat, 0x39, lon, 0x41, alt, 0x4A, 32, *rpm, 0x52, 32, *commands, 0x58, on_ground, 0x60,
+                      armed)  # fmt: skip  # fields 1-12: fixed64, packed doubles, doubles, varint booleans
+    data += _MODES.get(mode) or _mode_field(mode)  # field 13
+    if euler_sp is not None:  # fields 14-16: three packed doubles each
+        data += _SETPOINT.pack(0x72, 24, *euler_sp)
+    if rates_sp is not None:
+        data += _SETPOINT.pack(0x7A, 24, *rates_sp)
+    if velocity_sp is not None:
+        data += _SETPOINT_16.pack(0x82, 0x01, 24, *velocity_sp)  # a field number over 15: a two-byte key
+    return data
 
 
 # the wire layout of fields 1-12 of a quad's record: little-endian, no padding
@@ -151,34 +110,24 @@ def _mode_field(mode: str) -> bytes:
     return field
 
 
-class _Setpoint:
-    """A packed field of three doubles with a constant key (tag bytes and length 24)."""
-
-    def __init__(self, number: int) -> None:
-        key = (number << 3) | 2
-        tag = bytes([key]) if key < 128 else bytes([(key & 0x7F) | 0x80, key >> 7])
-        self._struct = struct.Struct("<3d")
-        self._head = tag + bytes([24])
-
-    def pack(self, x: float, y: float, z: float) -> bytes:
-        return self._head + self._struct.pack(x, y, z)
+# a setpoint field: its key (field number << 3 | 2, length-delimited), the length 24, three doubles
+_SETPOINT = struct.Struct("<BB3d")
+_SETPOINT_16 = struct.Struct("<BBB3d")
 
 
-_EULER_SP, _RATES_SP, _VELOCITY_SP = _Setpoint(14), _Setpoint(15), _Setpoint(16)
-
-
-# the tag and length bytes of fields 1-12 as _QUAD unpacks them, with None where a value stands
-_QUAD_KEYS = (9, None, 0x12, 24, None, None, None, 0x1A, 24, None, None, None, 0x22, 24, None, None, None,
-              0x2A, 24, None, None, None, 0x31, None, 0x39, None, 0x41, None)  # fmt: skip
+# fields 2, 4 and 6-8 of a quad's record (position, euler angles, lat, lon, alt) at their offsets, and the keys
+# and lengths that say the record has that layout: what the recorder's 50 Hz pose and location are made of
+_POSE = struct.Struct("<11x3d28x3d27xdxdxd")
+_POSE_KEYS = operator.itemgetter(0, 9, 10, 35, 36, 61, 62, 87, 88, 113, 122, 131)
+_POSE_LAYOUT = (0x09, 0x12, 24, 0x1A, 24, 0x22, 24, 0x2A, 24, 0x31, 0x39, 0x41)
 
 
 def pose_fields(data: bytes) -> tuple[tuple[float, float, float], tuple[float, float, float], float, float, float]:
     """Position (NED m), euler angles (rad), lat, lon (deg) and alt (m) of a record, without decoding it all:
-    a quad's record read at its fixed offsets, any other through decode_state."""
-    if len(data) >= _QUAD.size:
-        v = _QUAD.unpack_from(data)
-        if all(k is None or k == x for k, x in zip(_QUAD_KEYS, v, strict=False)):
-            return (v[4], v[5], v[6]), (v[14], v[15], v[16]), v[23], v[25], v[27]
+    read at their offsets when the record has encode_fields' layout, else through decode_state."""
+    if len(data) >= _POSE.size and _POSE_KEYS(data) == _POSE_LAYOUT:
+        n, e, d, roll, pitch, yaw, lat, lon, alt = _POSE.unpack_from(data)
+        return (n, e, d), (roll, pitch, yaw), lat, lon, alt
     s = decode_state(data)
     return tuple(s["position_ned_m"]), tuple(s["euler_rad"]), s["lat_deg"], s["lon_deg"], s["alt_m"]  # type: ignore[return-value]
 

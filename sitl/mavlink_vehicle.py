@@ -35,6 +35,7 @@ class MavlinkVehicle:
         self.vehicle = vehicle
         self.record = record
         self._signing = (signing_store, signing_key)
+        self._euler_sp: tuple = (None, None)  # the last attitude setpoint and its euler angles (state_record)
         self.endpoint = self._endpoint(sysid, links)
         self.endpoint.update(vehicle.sim.time_us)
 
@@ -101,9 +102,11 @@ class MavlinkVehicle:
         t = v.sim.truth()
         status = v.autopilot.status
         att, traj = status.attitude, status.trajectory
+        if att is not self._euler_sp[0]:  # the attitude setpoint changes at the outer loop's rate, not every tick
+            self._euler_sp = (att, euler_from_quat(att.quaternion) if att else None)
         return encode_fields(t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s,
                              t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, status.commands, t.on_ground, v.armed,
-                             v.mode.label, euler_from_quat(att.quaternion) if att else None, status.rates_sp,
+                             v.mode.label, self._euler_sp[1], status.rates_sp,
                              traj.velocity_ned_m_s if traj else None)  # fmt: skip
 
     def _on_frame(self, direction: str, link: Link, data: bytes) -> None:
@@ -156,10 +159,10 @@ def _finite(values) -> list[float | None]:
 
 def write_record(recorder, record: Record) -> None:  # a mavfleet.logs.McapRecorder
     kind = record[0]
-    if kind == "frame":
-        recorder.frame(*record[1:])
-    elif kind == "state":
-        recorder.state(*record[1:])
+    if kind == "state":  # every vehicle, every control tick: first
+        recorder.state(record[1], record[2], record[3])
+    elif kind == "frame":
+        recorder.frame(record[1], record[2], record[3], record[4], record[5])
     elif kind == "event":
         recorder.event(*record[1:])
     elif kind == "scene":  # the world's actors (mavfleet.sitl.world.scene)
