@@ -28,7 +28,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Metadata, Schema
 
-from mavfleet.logs import state_codec
+from mavfleet.logs import foxglove_codec, state_codec
 from mavfleet.logs.state_codec import decode_state
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -50,13 +50,17 @@ class RecordedMessage:
     log_time_ns: int
     data: bytes
     encoding: str
+    schema: str = ""  # the channel's schema name
 
     def json(self) -> dict:
         return json.loads(self.data)
 
     def decode(self) -> dict:
-        """The message as a dict: JSON as it is, the protobuf vehicle state as logs.state_codec spells it."""
+        """The message as a dict: JSON as it is; protobuf as the JSON records were (the vehicle state as
+        logs.state_codec spells it, foxglove.LocationFix and PoseInFrame as logs.foxglove_codec does)."""
         if self.encoding == state_codec.ENCODING:
+            if self.schema in foxglove_codec.SCHEMA_DATA:
+                return foxglove_codec.decode(self.schema, self.data)
             return decode_state(self.data)
         return json.loads(self.data)
 
@@ -146,7 +150,9 @@ class LogReader:
         for record in self.records(topics):
             if isinstance(record, Message):
                 ch = self.channels[record.channel_id]
-                yield RecordedMessage(ch.topic, record.log_time, record.data, ch.message_encoding)
+                schema = self.schemas.get(ch.schema_id)
+                yield RecordedMessage(ch.topic, record.log_time, record.data, ch.message_encoding,
+                                      schema.name if schema else "")  # fmt: skip
 
     def records(self, topics: Callable[[str], bool] | None = None) -> Iterator[object]:
         """Every readable record, chunks opened; Schema, Channel and Metadata are also kept on self.

@@ -30,7 +30,8 @@ from pathlib import Path
 
 from mcap.records import Channel, Schema
 
-from mavfleet.logs import schemas, state_codec
+from mavfleet.logs import foxglove_codec, schemas, state_codec
+from mavfleet.logs.foxglove_codec import encode_location, encode_pose, timestamp
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, FinishedChunk, McapFile
 from mavfleet.logs.state_codec import encode_state, pose_fields
@@ -66,10 +67,15 @@ def check_new_log(path: Path, overwrite: bool) -> None:
         raise ValueError(f"--record {path}: the file exists (another run's log?); give a new name, or --force")
 
 
+# protobuf schemas by name: (encoding, FileDescriptorSet); the rest are logs.schemas' JSON schemas
+PROTOBUF_SCHEMAS = {
+    state_codec.SCHEMA_NAME: state_codec.SCHEMA_DATA,
+    foxglove_codec.LOCATION_FIX: foxglove_codec.SCHEMA_DATA[foxglove_codec.LOCATION_FIX],
+    foxglove_codec.POSE_IN_FRAME: foxglove_codec.SCHEMA_DATA[foxglove_codec.POSE_IN_FRAME],
+}
 SCHEMA_IDS: dict[str, int] = {
-    name: i for i, name in enumerate((*(t for t in schemas.SCHEMAS if t != state_codec.SCHEMA_NAME),
-                                      state_codec.SCHEMA_NAME), 1)
-}  # fmt: skip  # the same in every process writing chunks for one file
+    name: i for i, name in enumerate((*(t for t in schemas.SCHEMAS if t not in PROTOBUF_SCHEMAS), *PROTOBUF_SCHEMAS), 1)
+}  # the same in every process writing chunks for one file
 CHANNEL_ID_MAX = 65535  # MCAP channel ids are uint16
 
 
@@ -80,26 +86,10 @@ class _VehicleChannels:
     state: int
     location: int
     pose: int
+    frame_id: bytes  # the location's frame
+    home_frame: bytes  # the pose's frame
     next_pose_us: int = 0
     next_transform_us: int = 0
-
-
-# foxglove.LocationFix and foxglove.PoseInFrame as json.dumps spells them (a test holds them to it), filled in
-# with a format string: at 50 Hz per vehicle, json.dumps of the nested dicts cost more than the state record
-_LOCATION = (
-    '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d", "latitude": %r, "longitude": %r, '
-    '"altitude": %r, "position_covariance": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], '
-    '"position_covariance_type": 0}'
-)
-_POSE = (
-    '{"timestamp": {"sec": %d, "nsec": %d}, "frame_id": "vehicle%d_home_ned", "pose": {"position": '
-    '{"x": %r, "y": %r, "z": %r}, "orientation": {"x": %r, "y": %r, "z": %r, "w": %r}}}'
-)
-
-
-def _num(x: float) -> str:
-    """A float as json.dumps writes it (repr, and NaN or Infinity where it is not finite)."""
-    return repr(x) if x - x == 0.0 else json.dumps(x)
 
 
 def channel_block(index: int, writers: int) -> range:
@@ -155,14 +145,11 @@ class McapRecorder:
             try:
                 self._file = McapFile(self._stream, library="mavfleet")
                 for name, sid in SCHEMA_IDS.items():
-                    if name == state_codec.SCHEMA_NAME:
-                        self._file.add_schema(
-                            Schema(id=sid, name=name, encoding=state_codec.ENCODING, data=state_codec.SCHEMA_DATA)
-                        )
+                    if name in PROTOBUF_SCHEMAS:
+                        schema = Schema(id=sid, name=name, encoding="protobuf", data=PROTOBUF_SCHEMAS[name])
                     else:
-                        self._file.add_schema(
-                            Schema(id=sid, name=name, encoding="jsonschema", data=schemas.schema_bytes(name))
-                        )
+                        schema = Schema(id=sid, name=name, encoding="jsonschema", data=schemas.schema_bytes(name))
+                    self._file.add_schema(schema)
             except OSError:
                 with contextlib.suppress(OSError):  # what could not be written cannot be flushed either
                     self._stream.close()
@@ -263,23 +250,18 @@ class McapRecorder:
         if not pose_due:
             return
         v.next_pose_us = time_us + POSE_PERIOD_US
-        sec, nsec = time_us // 1_000_000, (time_us % 1_000_000) * 1000
+        stamp = timestamp(time_us)
+        self._write(v.location, time_us, encode_location(stamp, v.frame_id, lat, lon, alt))
         w, x, y, z = _quat(*euler)
-        n, e, d = position
-        if math.isfinite(lat + lon + alt + n + e + d + w + x + y + z):  # %r spells a finite float as json.dumps does
-            location = _LOCATION % (sec, nsec, sysid, lat, lon, alt)
-            pose = _POSE % (sec, nsec, sysid, n, e, d, x, y, z, w)
-        else:
-            location = _LOCATION.replace("%r", "%s") % (sec, nsec, sysid, *map(_num, (lat, lon, alt)))
-            pose = _POSE.replace("%r", "%s") % (sec, nsec, sysid, *map(_num, (n, e, d, x, y, z, w)))
-        self._write(v.location, time_us, location.encode())
-        self._write(v.pose, time_us, pose.encode())
+        self._write(v.pose, time_us, encode_pose(stamp, v.home_frame, position, (x, y, z, w)))
 
     def _add_vehicle(self, sysid: int) -> _VehicleChannels:
         v = self._vehicles[sysid] = _VehicleChannels(
             self._channel(schemas.state_topic(sysid), state_codec.ENCODING, state_codec.SCHEMA_NAME),
-            self._channel(schemas.location_topic(sysid), "json", "foxglove.LocationFix"),
-            self._channel(schemas.pose_topic(sysid), "json", "foxglove.PoseInFrame"),
+            self._channel(schemas.location_topic(sysid), foxglove_codec.ENCODING, foxglove_codec.LOCATION_FIX),
+            self._channel(schemas.pose_topic(sysid), foxglove_codec.ENCODING, foxglove_codec.POSE_IN_FRAME),
+            f"vehicle{sysid}".encode(),
+            schemas.home_frame(sysid).encode(),
         )
         return v
 

@@ -34,35 +34,6 @@ def _primitive(**fields: dict) -> dict:
     return {"type": "object", "properties": {"pose": POSE, **fields, "color": COLOR}}
 
 
-LOCATION_FIX = {
-    "title": "foxglove.LocationFix",
-    "type": "object",
-    "properties": {
-        "timestamp": TIME,
-        "frame_id": {"type": "string"},
-        "latitude": {"type": "number", "description": "degrees"},
-        "longitude": {"type": "number", "description": "degrees"},
-        "altitude": {"type": "number", "description": "metres above mean sea level"},
-        "position_covariance": {"type": "array", "items": {"type": "number"}, "minItems": 9, "maxItems": 9},
-        "position_covariance_type": {
-            "type": "integer",
-            "description": "0 unknown, 1 approximated, 2 diagonal, 3 known",
-        },
-        "heading": {"type": "number", "description": "degrees clockwise from north"},
-        "velocity": VEC3,
-        "color": COLOR,
-        "metadata": KEY_VALUES,
-    },
-}
-POSE_IN_FRAME = {
-    "title": "foxglove.PoseInFrame",
-    "type": "object",
-    "properties": {
-        "timestamp": TIME,
-        "frame_id": {"type": "string"},
-        "pose": POSE,
-    },
-}
 FRAME_TRANSFORM = {
     "title": "foxglove.FrameTransform",
     "type": "object",
@@ -199,10 +170,7 @@ FORMATION_TICK = {
         "status": {"type": "integer"},
     },
 }
-SCHEMAS = {
-    s["title"]: s
-    for s in (LOCATION_FIX, POSE_IN_FRAME, LOG, FRAME_TRANSFORM, SCENE_UPDATE, VEHICLE_STATE, FORMATION_TICK)
-}
+SCHEMAS = {s["title"]: s for s in (LOG, FRAME_TRANSFORM, SCENE_UPDATE, VEHICLE_STATE, FORMATION_TICK)}
 SHARED_FRAME = "shared_ned"  # the scenario's (or the fleet's) origin, NED
 FRAME_ENCODING = "mavlink2"
 

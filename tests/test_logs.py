@@ -353,24 +353,41 @@ def test_replay_keeps_the_recorded_schedule_at_a_speed_up(run_log) -> None:
 # -- Foxglove -----------------------------------------------------------------------------------
 def test_foxglove_channels_validate_against_foxglove_sdks_schemas(run_log) -> None:
     fox = pytest.importorskip("foxglove.messages")
-    from google.protobuf import descriptor_pb2
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
     log = LogReader(run_log)
     firsts = {}
     for m in log.messages():
         firsts.setdefault(m.topic, m)
-    stored = {ch.topic: log.schemas[ch.schema_id].name for ch in log.channels.values() if ch.schema_id}
+    stored = {ch.topic: log.schemas[ch.schema_id] for ch in log.channels.values() if ch.schema_id}
     checked = set()
-    for topic, name in stored.items():
+    for topic, schema in stored.items():
+        name = schema.name
         if not name.startswith("foxglove."):
             continue
         cls = getattr(fox, name.split(".", 1)[1])
         fds = descriptor_pb2.FileDescriptorSet.FromString(cls.get_schema().data)
         messages = {f".{f.package}.{m.name}": m for f in fds.file for m in f.message_type}
-        root = messages[f".foxglove.{name.split('.', 1)[1]}"]
-        _check(firsts[topic].json(), root, messages, f"{topic}")
-        declared = json.loads(log.schemas[next(c.schema_id for c in log.channels.values() if c.topic == topic)].data)
-        assert set(declared["properties"]) == {f.name for f in root.field}, f"{name}: field set differs"
+        root = messages[f".{name}"]
+        if schema.encoding == "protobuf":  # what Foxglove does: the message type from the schema in the file
+            ours = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+            pool = descriptor_pool.DescriptorPool()
+            for f in ours.file:
+                pool.Add(f)
+            for f in ours.file:  # the published definitions, field for field
+                for m in f.message_type:
+                    theirs = messages[f".{f.package}.{m.name}"]
+                    fields = [(x.name, x.number, x.type, x.label, x.type_name) for x in m.field]
+                    published = [(x.name, x.number, x.type, x.label, x.type_name) for x in theirs.field]
+                    assert fields == published, f"{name}: {m.name}"
+            decoded = message_factory.GetMessageClass(pool.FindMessageTypeByName(name)).FromString(firsts[topic].data)
+            assert decoded.timestamp.seconds * 10**9 + decoded.timestamp.nanos == firsts[topic].log_time_ns, topic
+            _check(firsts[topic].decode(), root, messages, f"{topic}")
+        else:
+            _check(firsts[topic].json(), root, messages, f"{topic}")
+            assert set(json.loads(schema.data)["properties"]) == {f.name for f in root.field}, (
+                f"{name}: field set differs"
+            )
         checked.add(name)
     assert checked == {"foxglove.LocationFix", "foxglove.PoseInFrame", "foxglove.Log", "foxglove.FrameTransform",
                        "foxglove.SceneUpdate"}  # fmt: skip

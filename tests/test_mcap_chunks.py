@@ -1,9 +1,8 @@
 """The MCAP writer: files mcap's own reader takes whole (CRCs, summary, indexes), chunks built in other
-processes appended to one file, and the recorder's 50 Hz JSON as json.dumps spells it."""
+processes appended to one file, and the recorder's 50 Hz pose and location in protobuf."""
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing as mp
 
@@ -109,17 +108,18 @@ def test_chunks_from_two_worker_processes_make_one_file_with_one_transform_chann
     assert log.metadata["mavfleet"]["count"] == "2"
 
 
-def test_the_50_hz_pose_and_location_are_what_json_dumps_writes(tmp_path) -> None:
+def test_the_50_hz_pose_and_location_decode_as_their_json_records_did(tmp_path) -> None:
     rec = McapRecorder(tmp_path / "p.mcap")
     data = _state(1_234_567, 0.125)
     rec.state(1_234_567, 3, data)
     rec.close()
-    got = {m.topic: m.data for m in LogReader(tmp_path / "p.mcap").messages()}
+    got = {m.topic: m for m in LogReader(tmp_path / "p.mcap").messages()}
+    assert got["/vehicle3/pose"].encoding == "protobuf" and got["/vehicle3/pose"].schema == "foxglove.PoseInFrame"
     s = decode_state(data)
     stamp = {"sec": 1, "nsec": 234_567_000}
     location = {"timestamp": stamp, "frame_id": "vehicle3", "latitude": s["lat_deg"], "longitude": s["lon_deg"],
                 "altitude": s["alt_m"], "position_covariance": [0.0] * 9, "position_covariance_type": 0}  # fmt: skip
-    assert got["/vehicle3/location"] == json.dumps(location).encode()
+    assert got["/vehicle3/location"].decode() == location
     roll, pitch, yaw = s["euler_rad"]
     cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2),
                               math.cos(yaw / 2), math.sin(yaw / 2))  # fmt: skip
@@ -131,7 +131,7 @@ def test_the_50_hz_pose_and_location_are_what_json_dumps_writes(tmp_path) -> Non
         "frame_id": home_frame(3),
         "pose": {"position": {"x": n, "y": e, "z": d}, "orientation": q},
     }
-    assert got["/vehicle3/pose"] == json.dumps(pose).encode()
+    assert got["/vehicle3/pose"].decode() == pose
 
 
 @pytest.mark.parametrize("rotors", [4, 6])
