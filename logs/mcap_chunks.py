@@ -77,15 +77,6 @@ class ChunkBuilder:
         self._messages = 0
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
 
-    @property
-    def size(self) -> int:
-        """Uncompressed bytes so far."""
-        return len(self._records)
-
-    @property
-    def messages(self) -> int:
-        return self._messages
-
     def add_channel(self, channel: Channel) -> None:
         """Define a channel in this chunk (before its first message, as readers of the data section need)."""
         builder = RecordBuilder()

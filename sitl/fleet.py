@@ -378,9 +378,8 @@ def run_worker(
 def _write_batch(recorder: McapRecorder, batch: list) -> None:
     """The records of the last ticks into the worker's chunk. Written together, not as each vehicle makes
     them: the recorder's code then runs warm, which made recording cost 30 % less per vehicle-tick."""
-    write = write_record
     for record in batch:
-        write(recorder, record)
+        write_record(recorder, record)
     batch.clear()
 
 
