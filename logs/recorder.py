@@ -163,7 +163,6 @@ class McapRecorder:
         self._last_flush_ns = 0
         self._homes: dict[int, tuple[float, float, float]] = {}  # shared-frame NED of each vehicle's home (m)
         self._shared = LocalTangentPlane(frame_origin) if frame_origin is not None else None
-        self.messages = 0
         meta = {k: str(v) for k, v in (metadata or {}).items()}
         if frame_origin is not None:
             meta["frame_origin"] = ",".join(repr(x) for x in frame_origin.astuple())
@@ -187,7 +186,6 @@ class McapRecorder:
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
         size = self._chunks.add_message(channel, t_ns, data, seq)
-        self.messages += 1
         if t_ns - self._last_flush_ns >= FLUSH_PERIOD_NS:
             self._last_flush_ns = t_ns
             self.flush()
