@@ -85,34 +85,31 @@ def encode_fields(time_us, position, velocity, euler, rates, lat, lon, alt, rpm,
                             rotor_commands=commands, on_ground=on_ground, armed=armed, mode=mode,
                             euler_sp_rad=euler_sp or [], rates_sp_frd_rad_s=rates_sp or [],
                             velocity_sp_ned_m_s=velocity_sp or []).SerializeToString()  # fmt: skip
-    data = _QUAD.pack(9, time_us, 0x12, 24, *position, 0x1A, 24, *velocity, 0x22, 24, *euler, 0x2A, 24, *rates,
-                      0x31, lat, 0x39, lon, 0x41, alt, 0x4A, 32, *rpm, 0x52, 32, *commands, 0x58, on_ground, 0x60,
-                      armed)  # fmt: skip  # fields 1-12: fixed64, packed doubles, doubles, varint booleans
-    data += _MODES.get(mode) or _mode_field(mode)  # field 13
-    if euler_sp is not None:  # fields 14-16: three packed doubles each
-        data += _SETPOINT.pack(0x72, 24, *euler_sp)
-    if rates_sp is not None:
-        data += _SETPOINT.pack(0x7A, 24, *rates_sp)
-    if velocity_sp is not None:
-        data += _SETPOINT_16.pack(0x82, 0x01, 24, *velocity_sp)  # a field number over 15: a two-byte key
-    return data
+    key = (mode, euler_sp is not None, rates_sp is not None, velocity_sp is not None)
+    layout, mode_field = _LAYOUTS.get(key) or _layout(key)
+    return layout.pack(9, time_us, 0x12, 24, *position, 0x1A, 24, *velocity, 0x22, 24, *euler, 0x2A, 24, *rates,
+                       0x31, lat, 0x39, lon, 0x41, alt, 0x4A, 32, *rpm, 0x52, 32, *commands, 0x58, on_ground, 0x60,
+                       armed, mode_field, *((0x72, 24, *euler_sp) if key[1] else ()),
+                       *((0x7A, 24, *rates_sp) if key[2] else ()),
+                       *((0x82, 0x01, 24, *velocity_sp) if key[3] else ()))  # fmt: skip
 
 
-# the wire layout of fields 1-12 of a quad's record: little-endian, no padding
-_QUAD = struct.Struct("<Bq" + "BB3d" * 4 + "BdBdBd" + "BB4d" * 2 + "B?B?")
-_MODES: dict[str, bytes] = {}
+# the wire layout of fields 1-12 of a quad's record, little-endian, no padding: fixed64, packed doubles,
+# doubles, varint booleans; field 13 and the setpoints (fields 14-16, three packed doubles each, field 16
+# with a two-byte key) follow as _layout gives them
+_QUAD = "<Bq" + "BB3d" * 4 + "BdBdBd" + "BB4d" * 2 + "B?B?"
+_LAYOUTS: dict[tuple[str, bool, bool, bool], tuple[struct.Struct, bytes]] = {}
 
 
-def _mode_field(mode: str) -> bytes:
-    """Field 13 (a string, length-delimited) of a mode, cached: a vehicle has a handful of modes."""
-    data = mode.encode()[:127]  # a one-byte length
-    _MODES[mode] = field = bytes([0x6A, len(data)]) + data
-    return field
-
-
-# a setpoint field: its key (field number << 3 | 2, length-delimited), the length 24, three doubles
-_SETPOINT = struct.Struct("<BB3d")
-_SETPOINT_16 = struct.Struct("<BBB3d")
+def _layout(key: tuple[str, bool, bool, bool]) -> tuple[struct.Struct, bytes]:
+    """The struct of a quad's record with this mode and these setpoints (each present or not), and its
+    field 13 (the mode, a string: key, a one-byte length, the text); a vehicle has a handful of each."""
+    mode, euler_sp, rates_sp, velocity_sp = key
+    text = mode.encode()[:127]
+    mode_field = bytes([0x6A, len(text)]) + text
+    setpoints = ("BB3d" if euler_sp else "") + ("BB3d" if rates_sp else "") + ("BBB3d" if velocity_sp else "")
+    _LAYOUTS[key] = found = (struct.Struct(f"{_QUAD}{len(mode_field)}s{setpoints}"), mode_field)
+    return found
 
 
 # fields 2, 4 and 6-8 of a quad's record (position, euler angles, lat, lon, alt) at their offsets, and the keys

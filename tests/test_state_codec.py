@@ -41,6 +41,16 @@ def test_the_hand_written_wire_format_is_what_the_protobuf_library_reads() -> No
     assert decode_state(m.SerializeToString()) == STATE
 
 
+@pytest.mark.parametrize("present", range(8))
+def test_every_combination_of_setpoints_round_trips(present: int) -> None:
+    """Each setpoint present or not gives its own record layout: all eight read back as written."""
+    state = dict(STATE)
+    for bit, (name, value) in enumerate({"euler_sp_rad": [0.1, -0.2, 0.3], "rates_sp_frd_rad_s": [1.0, 2.0, 3.0],
+                                         "velocity_sp_ned_m_s": [4.0, None, 6.0]}.items()):  # fmt: skip
+        state[name] = value if present >> bit & 1 else None
+    assert decode_state(encode_state(state)) == state
+
+
 def test_a_vehicle_with_other_than_four_rotors_is_encoded_by_the_library() -> None:
     six = {**STATE, "rotor_rpm": [5600.0] * 6, "rotor_commands": [0.6] * 6}
     assert decode_state(encode_state(six)) == six
