@@ -279,18 +279,15 @@ def run_worker(
     reports: mp.Queue,
     duration_s: float | None = None,
     records: mp.Queue | None = None,
+    recorder_died: mp.synchronize.Event | None = None,
 ) -> None:
-    """Build this worker's vehicles and step them in real time until `stop` (or duration_s)."""
+    """Build this worker's vehicles and step them in real time until `stop` (or duration_s); with `records`,
+    hand their log's chunks to the recording process there until `recorder_died`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
     parent = os.getppid()
     vehicles: list[MavlinkVehicle] = []
-    # the worker builds and compresses its own chunks; the recording process only appends them to the file
-    recorder = None
-    if records is not None:
-        ids = channel_block(worker + 1, cfg.worker_count())
-        recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids)
-    batch: list = []
-    record = None if recorder is None else batch.append
+    recording = None if records is None else WorkerRecording(worker, cfg, records, recorder_died)
+    record = None if recording is None else recording.batch.append
     try:
         for i in instances:
             if cfg.is_hil(i):
@@ -346,8 +343,8 @@ def run_worker(
                 if not vehicles:
                     break
             k += 1
-            if recorder is not None and k % RECORD_BATCH_TICKS == 0:
-                _write_batch(recorder, batch)
+            if recording is not None and k % RECORD_BATCH_TICKS == 0:
+                recording.write()
             target = start_wall + k * tick_wall
             now = time.monotonic()
             latenesses.append(max(0.0, now - target))
@@ -369,18 +366,47 @@ def run_worker(
         poller.close()
         for v in vehicles + failed:
             v.close()
-        if recorder is not None:
-            _write_batch(recorder, batch)
-            recorder.close()  # its last chunk
-            records.put(None)  # this worker is done
+        if recording is not None:
+            recording.close()
 
 
-def _write_batch(recorder: McapRecorder, batch: list) -> None:
-    """The records of the last ticks into the worker's chunk. Written together, not as each vehicle makes
-    them: the recorder's code then runs warm, which made recording cost 30 % less per vehicle-tick."""
-    for record in batch:
-        write_record(recorder, record)
-    batch.clear()
+class WorkerRecording:
+    """A fleet worker's part of the log: it builds and compresses its own chunks, and the recording process
+    only appends them to the file (run_recorder).
+
+    The vehicles' records gather in `batch` and are written every RECORD_BATCH_TICKS ticks, not as each
+    vehicle makes them: the recorder's code then runs warm, which made recording cost 30 % less per
+    vehicle-tick. If the recording process dies (`died`, set by the fleet's parent), they are discarded
+    from then on and the worker exits without waiting on chunks nobody will read.
+    """
+
+    def __init__(self, worker: int, cfg: FleetConfig, records: mp.Queue, died: mp.synchronize.Event | None) -> None:
+        self.batch: list = []
+        self._records = records
+        self._died = died
+        self._lost = False
+        ids = channel_block(worker + 1, cfg.worker_count())
+        self._recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids)
+
+    def write(self) -> None:
+        """The records of the last ticks into the worker's chunk (handed on when full or a second old)."""
+        if not self._lost and self._died is not None and self._died.is_set():
+            self._lost = True
+            # a process killed while reading a queue may hold its lock for good: what the queue holds is lost
+            self._records.cancel_join_thread()
+        if self._lost:
+            self.batch.clear()
+            return
+        for record in self.batch:
+            write_record(self._recorder, record)
+        self.batch.clear()
+
+    def close(self) -> None:
+        """The last records and chunk, and the end of this worker's part."""
+        self.write()
+        if not self._lost:
+            self._recorder.close()
+            self._records.put(None)
 
 
 def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> None:
@@ -524,10 +550,11 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     groups = [instances[w::n] for w in range(n)]
     start_wall = time.monotonic() + 2.0  # time for the workers to import and build
     records = ctx.Queue() if cfg.record else None
+    recorder_died = ctx.Event() if cfg.record else None
     procs = [
         ctx.Process(
             target=run_worker,
-            args=(w, cfg, g, start_wall, stop, reports, duration_s, records),
+            args=(w, cfg, g, start_wall, stop, reports, duration_s, records, recorder_died),
             name=f"fleet-worker-{w}",
         )
         for w, g in enumerate(groups)
@@ -551,12 +578,15 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
     ready = 0  # the recorder opens its file only once every worker has its ports: a port in use touches no file
+    dead: set[str] = set()  # the workers that died
+    vehicle_failed = log_failed = False
     try:
         for p in procs:
             p.start()
-        dead: set[str] = set()
         while any(p.is_alive() for p in procs):
             status = _report_dead_workers(cfg, procs, groups, dead) or status
+            if _recorder_died(cfg, recorder, recorder_died, procs):
+                status, log_failed = status or 1, True
             try:
                 r: WorkerReport = reports.get(timeout=0.2)
             except queue.Empty:
@@ -578,7 +608,7 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
             if r.faults:
                 for line in r.faults:
                     print(f"mavfleet sitl: error: {line}; the other vehicles fly on", file=sys.stderr, flush=True)
-                status = status or 1
+                status, vehicle_failed = status or 1, True
                 continue
             print(
                 f"[worker {r.worker}] sysid {','.join(map(str, r.sysids))}: {r.speed:.2f}x real time "
@@ -590,6 +620,8 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
             )
         status = _report_dead_workers(cfg, procs, groups, dead) or status
     finally:
+        if _recorder_died(cfg, recorder, recorder_died, procs):
+            status, log_failed = status or 1, True
         stop.set()
         if records is not None and (recorder is None or recorder.pid is None):
             _drain_until_exit(records, procs)  # no recorder started: the workers' chunks must not block their exit
@@ -604,18 +636,37 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
                 recorder.join()
             if recorder.exitcode == 0:
                 print(f"mavfleet sitl: log written to {cfg.record}", file=out, flush=True)
-            else:
+            elif not recorder_died.is_set():
                 print(f"mavfleet sitl: error: the log {cfg.record} is incomplete (the recorder ended with "
                       f"exit code {recorder.exitcode})", file=sys.stderr, flush=True)  # fmt: skip
                 status = status or 1
+            log_failed = recorder.exitcode != 0
         for s, h in old.items():
             signal.signal(s, h)
     if status != 2:
         why = f" ({signal.Signals(stopping['signal']).name})" if stopping["signal"] else ""
-        print(f"mavfleet sitl: stopped{why}" + (": a vehicle ended in error" if status else ""), file=out, flush=True)
+        failures = [what for what, failed in (("a vehicle ended in error", vehicle_failed or dead),
+                                              ("the log is incomplete", log_failed)) if failed]  # fmt: skip
+        print(f"mavfleet sitl: stopped{why}" + (": " + " and ".join(failures) if failures else ""), file=out,
+              flush=True)  # fmt: skip
     if status == 0 and stopping["signal"] == signal.SIGINT:
         return INTERRUPTED
     return status
+
+
+def _recorder_died(cfg: FleetConfig, recorder, died: mp.synchronize.Event | None, procs) -> bool:
+    """True the first time the recording process is seen to have ended while a worker flies (killed, crashed:
+    it ends by itself only once every worker is done): it is said on stderr, and `died` tells the workers to
+    drop their chunks and fly on unrecorded."""
+    if recorder is None or recorder.pid is None or recorder.exitcode is None or died.is_set():
+        return False
+    if not any(p.is_alive() for p in procs):
+        return False
+    died.set()
+    print(f"mavfleet sitl: error: the recorder died (exit code {recorder.exitcode}); {cfg.record} ends where it "
+          f"stopped (`mavfleet logs recover` indexes it); the fleet flies on unrecorded", file=sys.stderr,
+          flush=True)  # fmt: skip
+    return True
 
 
 def _drain_until_exit(records: mp.Queue, procs, limit_s: float = 10.0) -> None:

@@ -2,11 +2,13 @@
 
 Real `mavfleet sitl` processes on loopback: one vehicle's physics made to diverge while its worker
 flies another; a log that exists; a port in use with --record; a full disk (/dev/full, which
-fails every write with ENOSPC, as a full file system does); bad ports; Ctrl-C.
+fails every write with ENOSPC, as a full file system does); the recording process killed (as the
+OOM killer would); bad ports; Ctrl-C.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -95,6 +97,48 @@ def test_a_full_disk_stops_the_recording_not_the_fleet_and_signals_still_stop_it
     assert "recording stopped" in err and "No space left on device" in err, err
     assert "log written" not in out
     assert proc.returncode == 1, out + err
+
+
+def youngest_child(pid: int) -> int:
+    """The child process of pid started last (the fleet starts its recorder after its workers)."""
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:  # ppid; fields[19] is the start time
+            children.append((int(fields[19]), int(stat.parent.name)))
+    return max(children)[1]
+
+
+def test_a_killed_recorder_is_said_at_once_and_the_fleet_flies_on_and_still_stops(tmp_path: Path) -> None:
+    log = tmp_path / "k.mcap"
+    proc = subprocess.Popen([*CLI, "sitl", "--first-instance", "57", "--count", "2", "--record", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    m = mavutil_connection("udpin:127.0.0.1:14597")
+    try:
+        assert m.wait_heartbeat(timeout=20) is not None
+        deadline = time.monotonic() + 20
+        while not (log.exists() and log.stat().st_size > 100_000) and time.monotonic() < deadline:
+            time.sleep(0.2)  # its first chunks are in the file
+        os.kill(youngest_child(proc.pid), signal.SIGKILL)
+        time.sleep(4.0)  # a worker's second of chunks fills a pipe nobody reads any more
+        assert m.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None  # flying on
+    finally:
+        m.close()
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    out, err = proc.communicate(timeout=60)
+    took = time.monotonic() - t0
+    assert "the recorder died (exit code -9)" in err and "logs recover" in err, err
+    assert proc.returncode == 1 and "the log is incomplete" in out and "vehicle ended" not in out, out + err
+    assert took < 8, f"{took:.1f} s to stop: a worker waited on its chunks"
+    from mavfleet.logs.reader import LogReader
+
+    reader = LogReader(log)
+    readable = sum(1 for _ in reader.messages())
+    assert not reader.report.complete and readable > 1000  # readable up to where the recorder stopped
 
 
 def test_bad_ports_are_one_line_naming_the_option() -> None:
