@@ -3,10 +3,11 @@
     python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4]
 
 Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
-benchmark's own), flies them to a 5 m hover, then steps them all for --seconds of simulated time in
-one process, unpaced: the microseconds per vehicle-tick in all, then in each part (the JSBSim
-steps, sensors, autopilot, its 50 Hz loop, the MAVLink endpoint), beside bare JSBSim stepping the
-same vehicles' models in the same run. The parts are timed by wrapping them, which adds a little.
+benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds
+of simulated time in one process, unpaced, as the worker does (one poll, then each vehicle's tick):
+the microseconds per vehicle-tick in all, then in each part (the JSBSim steps, sensors, autopilot,
+its 50 Hz loop, the MAVLink endpoint), beside bare JSBSim stepping the same vehicles' models in the
+same run. The parts are timed by wrapping them, which adds a little.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -18,6 +19,7 @@ import gc
 import time
 from collections import defaultdict
 
+from mavfleet.autopilot.mavlink.links import ReadinessPoller
 from mavfleet.sitl.fleet import FleetConfig, build_vehicle
 from mavfleet.tools.bench.fleet import gcs_sink
 
@@ -33,19 +35,21 @@ def main(argv: list[str] | None = None) -> int:
     sink = gcs_sink()
     cfg = FleetConfig(count=args.vehicles, first_instance=FIRST_INSTANCE, gcs_remote_port=sink.getsockname()[1])
     fleet = [build_vehicle(cfg, i) for i in cfg.instances()]
+    poller = ReadinessPoller([link for v in fleet for link in v.udp_links()])
     try:
-        run(fleet, 12.0)
+        run(fleet, poller, 12.0)
         for v in fleet:
             v.vehicle.arm()
             v.vehicle.takeoff(5.0)
-        run(fleet, 8.0)
+        run(fleet, poller, 8.0)
         flying = sum(v.flying for v in fleet)
         gc.collect()
         gc.freeze()
-        plain = run(fleet, args.seconds)
-        parts = timed_parts(fleet, args.seconds)
+        plain = run(fleet, poller, args.seconds)
+        parts = timed_parts(fleet, poller, args.seconds)
         bare = bare_jsbsim(fleet, args.seconds)
     finally:
+        poller.close()
         for v in fleet:
             v.close()
         sink.close()
@@ -59,17 +63,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if met else 1
 
 
-def run(fleet, seconds: float) -> float:
-    """Step every vehicle for `seconds` of simulated time; microseconds per vehicle-tick."""
+def run(fleet, poller: ReadinessPoller, seconds: float) -> float:
+    """Step every vehicle for `seconds` of simulated time, as sitl.fleet.run_worker does (one poll, then each
+    vehicle's tick); microseconds per vehicle-tick."""
     ticks = round(seconds * fleet[0].control_rate_hz)
     t0 = time.perf_counter_ns()
     for _ in range(ticks):
+        poller.poll()
         for v in fleet:
             v.tick()
     return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
 
 
-def timed_parts(fleet, seconds: float) -> dict[str, float]:
+def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, float]:
     """The same run with the parts wrapped in timers; microseconds per vehicle-tick each."""
     spent: dict[str, int] = defaultdict(int)
     clock = time.perf_counter_ns
@@ -94,7 +100,7 @@ def timed_parts(fleet, seconds: float) -> dict[str, float]:
         wrap(sv.autopilot, "_outer_loop", "  of which the 50 Hz loop")
         wrap(v.endpoint, "update", "MAVLink endpoint")
     ticks = round(seconds * fleet[0].control_rate_hz)
-    run(fleet, seconds)
+    run(fleet, poller, seconds)
     return {k: x / ticks / len(fleet) / 1000 for k, x in spent.items()}
 
 
