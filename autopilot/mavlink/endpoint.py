@@ -25,6 +25,7 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
+from mavfleet.autopilot.mavlink.frames import pack_frame
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_service import MissionService
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
@@ -226,10 +227,11 @@ class MavlinkEndpoint:
 
     # -- the service context -------------------------------------------------------------------------
     def send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
-        """Pack on the link's own encoder and advance its sequence number, as MAVLink.send() does
-        (pack() alone leaves it at 0, and a GCS then counts every frame lost)."""
+        """Pack on the link's own encoder (frames.pack_frame: pymavlink's bytes, faster) and advance its
+        sequence number, as MAVLink.send() does (pack() alone leaves it at 0, and a GCS then counts every
+        frame lost)."""
         encoder = self._state(link).encoder
-        data = msg.pack(encoder)
+        data = pack_frame(msg, encoder)
         encoder.seq = (encoder.seq + 1) % 256
         link.send(data)
         self.stats.frames_out += 1
