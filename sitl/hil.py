@@ -46,6 +46,7 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.hal import SensorFrame, pressure_altitude_m
 from mavfleet.autopilot.mathutil import quat_from_euler
 from mavfleet.autopilot.mavlink import Link
+from mavfleet.autopilot.mavlink.frames import pack_frame
 from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 
@@ -321,7 +322,7 @@ class HilVehicle:
 
     # -- sending ----------------------------------------------------------------------------------
     def _send(self, msg) -> None:
-        self._batch.append(msg.pack(self._out))
+        self._batch.append(pack_frame(msg, self._out))
         self._out.seq = (self._out.seq + 1) % 256
 
     def _send_sensors(self, frame: SensorFrame, truth: TruthState) -> None:
