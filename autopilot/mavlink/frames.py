@@ -3,15 +3,16 @@
     data = pack_frame(msg, encoder)     # == msg.pack(encoder); the caller advances encoder.seq
 
 pymavlink's `MAVLink_message.pack` builds a header object, a bytearray and a CRC object for every
-frame and strips the payload's trailing zeros in a Python loop: 2.9 us a frame warm, and a fleet
-vehicle's telemetry cost about 3 us a control tick more than the frames below (`python -m
-mavfleet.tools.bench.tick`). Here an unsigned frame is the message's own payload Struct (pymavlink's,
-its fields in wire order), one header pack and the CRC pymavlink itself uses (fastcrc's
-CRC-16/MCRF4XX), as the MAVLink spec lays a frame out ("Packet Serialization", mavlink.io/en/guide/
-serialization.html): magic 0xFD, payload length, incompat and compat flags, sequence, system and
-component id, a 24-bit message id, the payload without its trailing zero bytes (at least one), then
-the checksum over all but the magic, with the message's CRC_EXTRA. Signed frames, and messages with
-array or text fields, are packed by pymavlink itself. The tests compare every message of the dialect.
+frame and strips the payload's trailing zeros in a Python loop: 2.96 us an ATTITUDE frame warm
+against 0.84 here (timeit), and 2-4 us more per vehicle-tick in `python -m mavfleet.tools.bench.tick`
+run with pymavlink's pack swapped back in (three pairs of runs). Here an unsigned frame is the
+message's own payload Struct (pymavlink's, its fields in wire order), one header pack and the CRC
+pymavlink itself uses (fastcrc's CRC-16/MCRF4XX), as the MAVLink spec lays a frame out ("Packet
+Serialization", mavlink.io/en/guide/serialization.html): magic 0xFD, payload length, incompat and
+compat flags, sequence, system and component id, a 24-bit message id, the payload without its
+trailing zero bytes (at least one), then the checksum over all but the magic, with the message's
+CRC_EXTRA. Signed frames, and messages with array or text fields, are packed by pymavlink itself.
+The tests compare every message of the dialect.
 """
 
 from __future__ import annotations
