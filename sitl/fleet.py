@@ -33,7 +33,7 @@ from mavfleet.logs.recorder import McapRecorder, channel_block, check_new_log, r
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
-from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, write_record
+from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
 from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
@@ -329,12 +329,10 @@ def run_worker(
             for v in vehicles:
                 if faults.get(v.sysid) == k:
                     v.physics.inject_divergence()
-                try:
-                    v.tick()
-                except Exception as exc:  # one vehicle's fault stops it alone; the worker flies the others on
-                    line = v.fail(exc)
-                    failed.append(v)
-                    reports.put(WorkerReport(worker, [v.sysid], 0, 0, 0, 0, 0, 0, 0, 0, faults=[line]))
+            for v, exc in tick_all(vehicles).items():  # one vehicle's fault stops it alone; the others fly on
+                line = v.fail(exc)
+                failed.append(v)
+                reports.put(WorkerReport(worker, [v.sysid], 0, 0, 0, 0, 0, 0, 0, 0, faults=[line]))
             if failed:
                 vehicles = [v for v in vehicles if v not in failed]
                 for v in failed:

@@ -26,7 +26,7 @@ from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
-from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record
+from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record, tick_all
 from mavfleet.sitl.quadrotor import TruthState
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.vehicle_setup import VehicleSetup
@@ -148,11 +148,9 @@ class LockstepFleet:
         """Advance every vehicle one control period; returns the simulation time, s."""
         if self.world is not None:
             self.world.step(self.time_us)
-        for v in self.vehicles:
-            if isinstance(v, HilVehicle):
-                self._step_hil(v)
-            else:
-                v.tick()
+        failed = tick_all(self.vehicles, self._step_hil)
+        if failed:
+            raise next(iter(failed.values()))
         return self.time_s
 
     def _step_hil(self, v: HilVehicle) -> None:

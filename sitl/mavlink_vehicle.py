@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
@@ -52,7 +52,13 @@ class MavlinkVehicle:
         return self.endpoint.sysid
 
     def tick(self) -> None:
-        self.vehicle.tick()
+        self.vehicle.control()
+        self.vehicle.step_physics()
+        self.end_tick()
+
+    def end_tick(self) -> None:
+        """After the physics (SimVehicle.end_tick): the endpoint reads and answers its links, the state is recorded."""
+        self.vehicle.end_tick()
         if self.vehicle.autopilot is not self.endpoint.autopilot:  # it rebooted: a fresh endpoint, the same links
             self.endpoint = self._endpoint(self.endpoint.sysid, self.endpoint.links)
         self.endpoint.update(self.vehicle.sim.time_us)
@@ -150,6 +156,42 @@ class MavlinkVehicle:
         self.endpoint.signing.close()  # the signing timestamp persists
         for link in self.endpoint.links:
             link.close()
+
+
+def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda v: v.tick()) -> dict:
+    """One control period of every vehicle, part by part: the flight software of all the MavlinkVehicles, then
+    their physics, then each vehicle's end of tick (endpoint and record) in the order given. A vehicle of
+    another kind (sitl.hil.HilVehicle, whose controls come over its link) runs whole, as tick_other(v), in
+    that last pass; so the frames leave in the order of `vehicles`, as if each had ticked whole in turn.
+
+    Each vehicle's own parts run in its order and nothing in one vehicle's flight software reads another's
+    state, so every vehicle flies as it would ticked whole. Running each part for the whole worker keeps
+    JSBSim's code and ours each in the CPU caches: 10-14 % less per vehicle-tick with 32 and 64 vehicles in
+    one process (same-run medians of five against ticking each whole, on the 2-core development machine).
+
+    Returns the vehicles that raised, with their exception; each is left out of the rest of the tick, the
+    others tick on (a fleet worker flies them on; a lockstep run raises).
+    """
+    failed: dict = {}
+    ours = [v for v in vehicles if isinstance(v, MavlinkVehicle)]
+    for v in ours:
+        try:
+            v.vehicle.control()
+        except Exception as exc:  # noqa: BLE001 - the caller decides what a vehicle's fault does
+            failed[v] = exc
+    for v in ours:
+        if v not in failed:
+            try:
+                v.vehicle.step_physics()
+            except Exception as exc:  # noqa: BLE001
+                failed[v] = exc
+    for v in vehicles:
+        if v not in failed:
+            try:
+                v.end_tick() if isinstance(v, MavlinkVehicle) else tick_other(v)
+            except Exception as exc:  # noqa: BLE001
+                failed[v] = exc
+    return failed
 
 
 def _finite(values) -> list[float | None]:

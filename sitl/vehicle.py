@@ -169,13 +169,28 @@ class SimVehicle:
     # -- stepping ----------------------------------------------------------------------------
     def tick(self) -> TruthState:
         """One control period: sensors -> autopilot -> physics."""
+        self.control()
+        self.step_physics()
+        return self.end_tick()
+
+    # A control period in three parts, so that a fleet worker can run each part for all its vehicles in turn
+    # (sitl.mavlink_vehicle.tick_all); one vehicle's parts must run in this order.
+    def control(self) -> None:
+        """Sample the sensors and run the flight software: the rotor commands for this period."""
         failures = self.autopilot.commander.injected_failures
         frame = self._failures.sensors(self.sim.sensors(), failures)
         given = estimate_from_truth(self.sim.truth()) if self._use_truth else None
         self._commands = self._failures.motors(self.autopilot.update(frame, given), failures)
         if self.disturbances:
             self._disturb()
-        truth = self.sim.step_n(self._commands, self._steps_per_tick)
+
+    def step_physics(self) -> None:
+        """Hold the commands for one control period of physics steps."""
+        self.sim.step_n(self._commands, self._steps_per_tick)
+
+    def end_tick(self) -> TruthState:
+        """The trace sample, and the reboot the flight software asked for; the truth now."""
+        truth = self.sim.truth()
         if self.trace is not None and self._tick % self._trace_every == 0:
             self._record(truth)
         self._tick += 1

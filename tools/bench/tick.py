@@ -4,10 +4,11 @@
 
 Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
 benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds
-of simulated time in one process, unpaced, as the worker does (one poll, then each vehicle's tick):
-the microseconds per vehicle-tick in all, then in each part (the JSBSim steps, sensors, autopilot,
-its 50 Hz loop, the MAVLink endpoint), beside bare JSBSim stepping the same vehicles' models in the
-same run. The parts are timed by wrapping them, which adds a little.
+of simulated time in one process, unpaced, as the worker does (one poll, then each part of the tick
+for all the vehicles in turn, sitl.mavlink_vehicle.tick_all): the microseconds per vehicle-tick in all,
+then in each part (the JSBSim steps, sensors, autopilot, its 50 Hz loop, the MAVLink endpoint), beside
+bare JSBSim stepping the same vehicles' models in the same run. The parts are timed by wrapping them,
+which adds a little.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -21,6 +22,7 @@ from collections import defaultdict
 
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
 from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.sitl.mavlink_vehicle import tick_all
 from mavfleet.tools.bench.fleet import gcs_sink
 
 TARGET_US = 50.0
@@ -64,14 +66,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run(fleet, poller: ReadinessPoller, seconds: float) -> float:
-    """Step every vehicle for `seconds` of simulated time, as sitl.fleet.run_worker does (one poll, then each
-    vehicle's tick); microseconds per vehicle-tick."""
+    """Step every vehicle for `seconds` of simulated time, as sitl.fleet.run_worker does (one poll, then
+    sitl.mavlink_vehicle.tick_all); microseconds per vehicle-tick."""
     ticks = round(seconds * fleet[0].control_rate_hz)
     t0 = time.perf_counter_ns()
     for _ in range(ticks):
         poller.poll()
-        for v in fleet:
-            v.tick()
+        if tick_all(fleet):
+            raise RuntimeError("a vehicle failed in the benchmark")
     return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
 
 
