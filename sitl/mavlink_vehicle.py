@@ -174,24 +174,26 @@ def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda
     """
     failed: dict = {}
     ours = [v for v in vehicles if isinstance(v, MavlinkVehicle)]
-    for v in ours:
-        try:
-            v.vehicle.control()
-        except Exception as exc:  # noqa: BLE001 - the caller decides what a vehicle's fault does
-            failed[v] = exc
-    for v in ours:
-        if v not in failed:
-            try:
-                v.vehicle.step_physics()
-            except Exception as exc:  # noqa: BLE001
-                failed[v] = exc
-    for v in vehicles:
-        if v not in failed:
-            try:
-                v.end_tick() if isinstance(v, MavlinkVehicle) else tick_other(v)
-            except Exception as exc:  # noqa: BLE001
-                failed[v] = exc
+    for group, part in ((ours, _control), (ours, _step_physics), (vehicles, lambda v: _end_tick(v, tick_other))):
+        for v in group:
+            if v not in failed:
+                try:
+                    part(v)
+                except Exception as exc:  # noqa: BLE001 - the caller decides what a vehicle's fault does
+                    failed[v] = exc
     return failed
+
+
+def _control(v: MavlinkVehicle) -> None:
+    v.vehicle.control()
+
+
+def _step_physics(v: MavlinkVehicle) -> None:
+    v.vehicle.step_physics()
+
+
+def _end_tick(v, tick_other: Callable[[object], object]) -> None:
+    v.end_tick() if isinstance(v, MavlinkVehicle) else tick_other(v)
 
 
 def _finite(values) -> list[float | None]:

@@ -72,8 +72,9 @@ def run(fleet, poller: ReadinessPoller, seconds: float) -> float:
     t0 = time.perf_counter_ns()
     for _ in range(ticks):
         poller.poll()
-        if tick_all(fleet):
-            raise RuntimeError("a vehicle failed in the benchmark")
+        failed = tick_all(fleet)
+        if failed:
+            raise next(iter(failed.values()))
     return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
 
 
