@@ -9,7 +9,6 @@ at that time and applied now, as PX4's EKF2 does with its delayed horizon.
 from __future__ import annotations
 
 import math
-from collections import deque
 
 from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
 from mavfleet.autopilot.jit import jit
@@ -22,6 +21,7 @@ ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin
 
 GPS_GATE_SIGMAS = 5.0  # PX4's EKF2_GPS_P_GATE: a fix this many sigmas from the prediction is rejected
 GPS_GATE_MIN_M = 5.0  # never a gate tighter than this (the prediction drifts between fixes)
+HISTORY = 400  # predicted states kept for the delayed fusion (1.6 s at 250 Hz)
 
 
 class PositionEstimator:
@@ -43,7 +43,12 @@ class PositionEstimator:
         self.frame: LocalTangentPlane | None = None
         self.valid = False
         self.kinematic_acc: Vec3 = (0.0, 0.0, 0.0)  # low-passed GPS velocity derivative
-        self._history: deque[tuple[int, float, float, float, float, float, float]] = deque(maxlen=400)
+        # the last HISTORY predicted states, (time us, p, v) seven values each, in a ring of plain numbers: a
+        # tuple per state lived in the garbage collector's youngest generation, and a fleet worker's
+        # histories made each of its passes traverse thousands of them
+        self._history: list[float] = [0.0] * (7 * HISTORY)
+        self._history_len = 0
+        self._history_next = 0  # the slot the next state goes in
         self._pending: list[GpsSample] = []
         self._baro_ref_m: float | None = None
         self._baro_samples: list[float] = []
@@ -56,7 +61,10 @@ class PositionEstimator:
             return
         p, v = self.p, self.v
         p[0], p[1], p[2], v[0], v[1], v[2] = predict_state(tuple(p), tuple(v), tuple(self.b), q, accel, dt)
-        self._history.append((time_us, p[0], p[1], p[2], v[0], v[1], v[2]))
+        j = 7 * self._history_next
+        self._history[j : j + 7] = (time_us, p[0], p[1], p[2], v[0], v[1], v[2])
+        self._history_next = (self._history_next + 1) % HISTORY
+        self._history_len = min(self._history_len + 1, HISTORY)
 
     def fuse_baro(self, baro: BaroSample, dt: float) -> None:
         alt = pressure_altitude_m(baro.pressure_pa)
@@ -92,18 +100,22 @@ class PositionEstimator:
         n, e, _d = self.frame.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
         self.p[0], self.p[1] = n, e
         self.v[0], self.v[1] = gps.vel_ned_m_s[0], gps.vel_ned_m_s[1]
-        self._history.clear()
+        self._history_len = 0
 
     def _correct(self, i: int, innovation: float, gains: tuple[float, float, float], dt: float) -> None:
         self.p[i] += gains[0] * innovation * dt
         self.v[i] += gains[1] * innovation * dt
         self.b[i] -= gains[2] * innovation * dt
 
-    def _state_at(self, time_us: int) -> tuple[int, float, float, float, float, float, float]:
-        for entry in reversed(self._history):
-            if entry[0] <= time_us:
-                return entry
-        return self._history[0] if self._history else (time_us, *self.p, *self.v)
+    def _state_at(self, time_us: int) -> list[float]:
+        """The newest stored state at or before time_us (time, p, v), else the oldest, else the state now."""
+        h = self._history
+        j = 0
+        for back in range(1, self._history_len + 1):
+            j = 7 * ((self._history_next - back) % HISTORY)
+            if h[j] <= time_us:
+                break
+        return h[j : j + 7] if self._history_len else [time_us, *self.p, *self.v]
 
     def _collect_origin(self, gps: GpsSample) -> None:
         self._pending.append(gps)
