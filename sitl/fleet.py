@@ -41,7 +41,6 @@ from mavfleet.sitl.world import World, WorldSpec
 from mavfleet.sitl.world.scene import WorldScene
 
 log = logging.getLogger(__name__)
-RECORD_BATCH_TICKS = 25  # a worker writes its vehicles' records into its chunk every this many ticks
 REPORT_PERIOD_S = 10.0
 
 
@@ -341,7 +340,7 @@ def run_worker(
                 if not vehicles:
                     break
             k += 1
-            if recording is not None and k % RECORD_BATCH_TICKS == 0:
+            if recording is not None:
                 recording.write()
             target = start_wall + k * tick_wall
             now = time.monotonic()
@@ -372,10 +371,13 @@ class WorkerRecording:
     """A fleet worker's part of the log: it builds and compresses its own chunks, and the recording process
     only appends them to the file (run_recorder).
 
-    The vehicles' records gather in `batch` and are written every RECORD_BATCH_TICKS ticks, not as each
-    vehicle makes them: the recorder's code then runs warm, which made recording cost 30 % less per
-    vehicle-tick. If the recording process dies (`died`, set by the fleet's parent), they are discarded
-    from then on and the worker exits without waiting on chunks nobody will read.
+    The vehicles' records gather in `batch` during a tick and are written after it, all of them together,
+    not as each vehicle makes them: the recorder's code then runs warm, which made recording cost 30 %
+    less per vehicle-tick. Every tick, not every 25 as before: 25 ticks of a 64-vehicle worker's records
+    were one 10 ms write, two and a half control periods late, and writing each tick's costs no more
+    (83.2 against 83.0 us a recorded vehicle-tick, 32 vehicles in one process, medians of five).
+    If the recording process dies (`died`, set by the fleet's parent), they are discarded from then on
+    and the worker exits without waiting on chunks nobody will read.
     """
 
     def __init__(self, worker: int, cfg: FleetConfig, records: mp.Queue, died: mp.synchronize.Event | None) -> None:
