@@ -21,6 +21,7 @@ from mavfleet.autopilot.control import (
     PositionController,
     RateController,
 )
+from mavfleet.autopilot.control.inner_loop import attitude_to_motors
 from mavfleet.autopilot.estimator import Estimate, Estimator
 from mavfleet.autopilot.events import Event, Severity
 from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
@@ -148,6 +149,8 @@ class Autopilot:
             att = sp if isinstance(sp, AttitudeSetpoint) else self._att_sp
             if att is None:
                 att = AttitudeSetpoint(quat_from_euler(0.0, 0.0, yaw_from_quat(est.quaternion)), 0.0)
+            if not self._plugged:
+                return self._attitude_to_motors(att, est)
             rates_sp = self._attitude(att, est)
             thrust = att.thrust
         torque = self._rate(rates_sp, est)
@@ -213,6 +216,18 @@ class Autopilot:
             if out is not None:
                 return [float(x) for x in out]
         return self.mixer.mix(thrust, torque)
+
+    def _attitude_to_motors(self, att: AttitudeSetpoint, est: Estimate) -> list[float]:
+        """Attitude, rate and mixer in one compiled call (control.inner_loop): the same laws as _attitude,
+        _rate and _mix, for a tick no plug-in takes part in."""
+        ac, rc, mixer = self.attitude_control, self.rate_control, self.mixer
+        rates_sp, c0, c1, c2, c3, rp_cut, yaw_cut = attitude_to_motors(
+            est.quaternion, est.rates_frd_rad_s, att.quaternion, float(att.yawspeed_ff_rad_s), att.thrust, ac.gain,
+            ac.yaw_weight, ac.rate_max, rc.state, rc._gains, self._dt, self.land_detector.landed, mixer.saturated,
+            mixer._mix, mixer._thrust_model)  # fmt: skip
+        mixer.saturated = (rp_cut, rp_cut, False)
+        mixer.yaw_cut = yaw_cut
+        return self._output(att, rates_sp, att.thrust, [c0, c1, c2, c3])
 
     def _estimate_hover_thrust(self, est: Estimate, dt: float) -> None:
         """Feed the hover thrust estimator in the air, and give its figure to the loops that use it."""

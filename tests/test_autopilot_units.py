@@ -240,3 +240,32 @@ def test_a_fleet_spreads_its_vehicles_outer_loops_over_the_control_ticks() -> No
         for count[0] in range(10):
             v.tick()
     assert ticks[0] == [0, 5] and ticks[1] == [4, 9] and ticks[2] == [3, 8]
+
+
+def test_the_estimators_one_call_step_is_the_attitude_step_then_the_prediction_to_the_bit() -> None:
+    """In flight the pipeline runs both filters' IMU steps in one compiled call (pipeline.imu_step); it must
+    leave both filters, and the delayed-fusion history, exactly as their own steps called in turn do."""
+    from mavfleet.autopilot.estimator import Estimator
+    from mavfleet.autopilot.estimator.pipeline import imu_step
+
+    a, b = Estimator(0.03), Estimator(0.03)
+    for est in (a, b):
+        est.attitude.initialized = True
+        est.attitude.q = quat_from_euler(0.1, -0.05, 1.2)
+        est.attitude.set_kinematic_acceleration((0.2, -0.1, 0.05))
+        est.position.valid = True
+        est.position.v[:] = (1.0, -0.5, 0.2)
+        est.position.b[:] = (0.01, -0.02, 0.03)
+    mag = (0.2, 0.05, 0.4)
+    for k in range(60):  # past a gravity correction (every 20 ms) and the magnetometer's steps
+        gyro, accel = (0.01 * k, -0.02, 0.005), (0.3, -0.2, -9.7 + 0.01 * k)
+        m = mag if k % 5 == 0 else None
+        a.attitude.update(gyro, accel, m, 0.004)
+        a.position.predict(4000 * k, a.attitude.q, accel, 0.004)
+        att, pos = b.attitude, b.position
+        att.q, att.rates = imu_step(*att.step_args(gyro, accel, m, 0.004), pos.state, pos.history, 4000 * k)
+    assert (a.attitude.q, a.attitude.rates) == (b.attitude.q, b.attitude.rates)
+    assert a.attitude._state.tolist() == b.attitude._state.tolist()
+    assert a.position.state.tolist() == b.position.state.tolist()
+    assert a.position.history.tolist() == b.position.history.tolist()
+    assert a.position._state_at(4000 * 30) == [120000, *a.position.history[30, 1:].tolist()]

@@ -132,3 +132,25 @@ def test_a_scenario_names_a_vehicles_plugins_and_lockstep_and_live_fleets_both_f
     data["vehicle"][1]["plugins"] = {"attitude": 3}
     with pytest.raises(ScenarioError, match=r"vehicle 2: plugins = \{'attitude': 3\}: must be a table"):
         parse_scenario(data, "plugins.toml")
+
+
+def test_the_cascade_in_one_compiled_call_flies_bit_for_bit_as_its_levels_called_one_by_one(broken) -> None:
+    """Without plug-ins a tick runs attitude, rate and mixer in one compiled call (control.inner_loop); with one,
+    each level in turn. A plug-in dropped at its first call leaves the built-ins to fly every level in turn: the
+    two vehicles must fly and command their rotors to the last bit alike, in a turbulent wind, moving."""
+    from mavfleet.sitl.wind import WindConfig
+
+    wind = WindConfig(mean_ned_m_s=(2.0, 3.4, 0.0), turbulence_m_s=5.0)
+    one_call = SimVehicle("quad_250", seed=7, wind=wind, trace=False)
+    level_by_level = SimVehicle("quad_250", seed=7, wind=wind, trace=False, plugins={"attitude": f"{broken}:Raises"})
+    for v in (one_call, level_by_level):
+        v.wait_ready()
+        v.arm()
+        v.takeoff(3.0)
+        v.run(8.0)
+        for _ in range(150):
+            v.set_position_ned(3.0, -2.0, -4.0, yaw_rad=0.7)
+            v.run(0.02)
+    assert one_call.truth == level_by_level.truth
+    assert one_call.autopilot.status == level_by_level.autopilot.status
+    assert one_call.truth_local()[0] > 1.0  # it flew toward the setpoint

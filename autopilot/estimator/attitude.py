@@ -73,10 +73,12 @@ class AttitudeEstimator:
         if not self.initialized:
             self._accumulate(gyro, accel, mag)
             return
-        self.q, self.rates = mahony_step(
-            self._state, self.q, gyro, accel, mag if mag is not None else NO_MAG, mag is not None, dt,
-            self._kin_acc_ned, self.kp_acc, self.kp_mag, self.ki, self.declination_rad,
-        )  # fmt: skip
+        self.q, self.rates = mahony_step(*self.step_args(gyro, accel, mag, dt))
+
+    def step_args(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None, dt: float) -> tuple:
+        """mahony_step's arguments for one IMU sample (an initialised filter)."""
+        return (self._state, self.q, gyro, accel, mag if mag is not None else NO_MAG, mag is not None, dt,
+                self._kin_acc_ned, self.kp_acc, self.kp_mag, self.ki, self.declination_rad)  # fmt: skip
 
     @property
     def gyro_bias(self) -> list[float]:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from mavfleet.autopilot.estimator.attitude import AttitudeEstimator
+from mavfleet.autopilot.estimator.attitude import AttitudeEstimator, mahony_step
 from mavfleet.autopilot.estimator.estimate import Estimate
-from mavfleet.autopilot.estimator.position import PositionEstimator
+from mavfleet.autopilot.estimator.position import PositionEstimator, predict_into
 from mavfleet.autopilot.hal import SensorFrame
+from mavfleet.autopilot.jit import jit
 from mavfleet.logs.geodesy import GeodeticPoint
 
 ATTITUDE_SETTLE_S = 0.5
@@ -41,9 +42,13 @@ class Estimator:
         self._last_imu_us = imu.time_us
         att, pos = self.attitude, self.position
         if dt > 0:
-            att.set_kinematic_acceleration(pos.kinematic_acc)
-            att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss if frame.mag else None, dt)
-            pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
+            mag = frame.mag.field_gauss if frame.mag else None
+            if att.initialized and pos.valid:  # in flight: both steps in one compiled call
+                att.q, att.rates = imu_step(*att.step_args(imu.gyro_rad_s, imu.accel_m_s2, mag, dt), pos.state,
+                                            pos.history, imu.time_us)  # fmt: skip
+            else:
+                att.update(imu.gyro_rad_s, imu.accel_m_s2, mag, dt)
+                pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
         elif frame.mag is not None:
             att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss, 0.0)
         if frame.baro is not None:
@@ -59,11 +64,14 @@ class Estimator:
                 self._last_fused_gps_us = frame.gps.time_us
             if pos.valid and fused:  # the bias only changes when GPS or baro correct it
                 self._tilt_from_bias(gps_dt)
-        p, v = pos.p, pos.v
+            # the filter's own acceleration changes with the GPS velocity only: the attitude filter takes it
+            # from its next step on
+            att.set_kinematic_acceleration(pos.kinematic_acc)
+        pv = pos.position_velocity()
         return Estimate(
             imu.time_us,
-            (p[0], p[1], p[2]),
-            (v[0], v[1], v[2]),
+            (pv[0], pv[1], pv[2]),
+            (pv[3], pv[4], pv[5]),
             att.q,
             att.rates,
             att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
@@ -88,3 +96,15 @@ def _interval_s(last_us: int | None, now_us: int, default_s: float) -> float:
     if last_us is None or now_us <= last_us:
         return default_s
     return min((now_us - last_us) * 1e-6, 0.5)
+
+
+@jit
+def imu_step(att_state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki, declination_rad, pos_state,
+             history, time_us):  # fmt: skip
+    """The attitude filter's step (mahony_step), then the position prediction with the new attitude
+    (predict_into), as AttitudeEstimator.update and PositionEstimator.predict run them: the attitude
+    (body FRD to NED) and the bias-corrected rates (rad/s, FRD)."""
+    q, rates = mahony_step(att_state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki,
+                           declination_rad)  # fmt: skip
+    predict_into(pos_state, history, time_us, q, accel, dt)
+    return q, rates

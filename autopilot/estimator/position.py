@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
 from mavfleet.autopilot.jit import jit
 from mavfleet.autopilot.mathutil import Quat, Vec3, rotate
@@ -22,6 +24,9 @@ ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin
 GPS_GATE_SIGMAS = 5.0  # PX4's EKF2_GPS_P_GATE: a fix this many sigmas from the prediction is rejected
 GPS_GATE_MIN_M = 5.0  # never a gate tighter than this (the prediction drifts between fixes)
 HISTORY = 400  # predicted states kept for the delayed fusion (1.6 s at 250 Hz)
+# the filter's state array: position (m), velocity (m/s), accelerometer bias (m/s^2), all NED; then the
+# history's next slot and its length (whole numbers)
+P, V, B, NEXT, LENGTH = slice(0, 3), slice(3, 6), slice(6, 9), 9, 10
 
 
 class PositionEstimator:
@@ -37,18 +42,15 @@ class PositionEstimator:
     BARO_GAINS = (1.5, 0.8, 0.1)
 
     def __init__(self) -> None:
-        self.p = [0.0, 0.0, 0.0]
-        self.v = [0.0, 0.0, 0.0]
-        self.b = [0.0, 0.0, 0.0]  # accelerometer bias in NED
+        self.state = np.zeros(11)  # see the slices above; p, v and b are views of it
+        self.p, self.v, self.b = self.state[P], self.state[V], self.state[B]
         self.frame: LocalTangentPlane | None = None
         self.valid = False
         self.kinematic_acc: Vec3 = (0.0, 0.0, 0.0)  # low-passed GPS velocity derivative
-        # the last HISTORY predicted states, (time us, p, v) seven values each, in a ring of plain numbers: a
-        # tuple per state lived in the garbage collector's youngest generation, and a fleet worker's
-        # histories made each of its passes traverse thousands of them
-        self._history: list[float] = [0.0] * (7 * HISTORY)
-        self._history_len = 0
-        self._history_next = 0  # the slot the next state goes in
+        # the last HISTORY predicted states, one row each (time us, p, v), a ring: one array, not a tuple
+        # per state, which lived in the garbage collector's youngest generation (a fleet worker's histories
+        # made each of its passes traverse thousands of them)
+        self.history = np.zeros((HISTORY, 7))
         self._pending: list[GpsSample] = []
         self._baro_ref_m: float | None = None
         self._baro_samples: list[float] = []
@@ -57,14 +59,12 @@ class PositionEstimator:
         self.gps_rejected = 0  # fixes the innovation gate turned away
 
     def predict(self, time_us: int, q: Quat, accel: Vec3, dt: float) -> None:
-        if not self.valid:
-            return
-        p, v = self.p, self.v
-        p[0], p[1], p[2], v[0], v[1], v[2] = predict_state(tuple(p), tuple(v), tuple(self.b), q, accel, dt)
-        j = 7 * self._history_next
-        self._history[j : j + 7] = (time_us, p[0], p[1], p[2], v[0], v[1], v[2])
-        self._history_next = (self._history_next + 1) % HISTORY
-        self._history_len = min(self._history_len + 1, HISTORY)
+        if self.valid:
+            predict_into(self.state, self.history, time_us, q, accel, dt)
+
+    def position_velocity(self) -> list[float]:
+        """North, east, down (m) and their rates (m/s): the state now, as plain floats."""
+        return self.state[0:6].tolist()
 
     def fuse_baro(self, baro: BaroSample, dt: float) -> None:
         alt = pressure_altitude_m(baro.pressure_pa)
@@ -100,7 +100,7 @@ class PositionEstimator:
         n, e, _d = self.frame.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
         self.p[0], self.p[1] = n, e
         self.v[0], self.v[1] = gps.vel_ned_m_s[0], gps.vel_ned_m_s[1]
-        self._history_len = 0
+        self.state[LENGTH] = 0
 
     def _correct(self, i: int, innovation: float, gains: tuple[float, float, float], dt: float) -> None:
         self.p[i] += gains[0] * innovation * dt
@@ -109,13 +109,15 @@ class PositionEstimator:
 
     def _state_at(self, time_us: int) -> list[float]:
         """The newest stored state at or before time_us (time, p, v), else the oldest, else the state now."""
-        h = self._history
+        h, length, next_slot = self.history, int(self.state[LENGTH]), int(self.state[NEXT])
+        if not length:
+            return [time_us, *self.position_velocity()]
         j = 0
-        for back in range(1, self._history_len + 1):
-            j = 7 * ((self._history_next - back) % HISTORY)
-            if h[j] <= time_us:
+        for back in range(1, length + 1):
+            j = (next_slot - back) % HISTORY
+            if h[j, 0] <= time_us:
                 break
-        return h[j : j + 7] if self._history_len else [time_us, *self.p, *self.v]
+        return h[j].tolist()
 
     def _collect_origin(self, gps: GpsSample) -> None:
         self._pending.append(gps)
@@ -127,8 +129,8 @@ class PositionEstimator:
         alt = sum(g.alt_m for g in self._pending) / k
         self.frame = LocalTangentPlane(GeodeticPoint(lat, lon, alt))
         self._baro_ref_m = sum(self._baro_samples) / len(self._baro_samples)
-        self.p = [0.0, 0.0, 0.0]
-        self.v = list(gps.vel_ned_m_s)
+        self.p[:] = 0.0
+        self.v[:] = gps.vel_ned_m_s
         self._pending.clear()
         self._baro_samples.clear()
         self.valid = True
@@ -153,13 +155,20 @@ class PositionEstimator:
 
 
 @jit
-def predict_state(p, v, b, q, accel, dt):
+def predict_into(state, history, time_us, q, accel, dt):
     """Position (m) and velocity (m/s), NED, after dt (s) of the rotated specific force accel (m/s^2,
-    body FRD) less the bias b (NED), plus gravity."""
+    body FRD) less the bias (NED), plus gravity: written into the state array (see its slices), and
+    stored with time_us in the history's next row."""
     a = rotate(q, (accel[0], accel[1], accel[2]))
     out = [0.0] * 6
     for i in range(3):
-        acc = a[i] - b[i] + (GRAVITY if i == 2 else 0.0)
-        out[i] = p[i] + (v[i] + 0.5 * acc * dt) * dt
-        out[3 + i] = v[i] + acc * dt
-    return out[0], out[1], out[2], out[3], out[4], out[5]
+        acc = a[i] - state[6 + i] + (GRAVITY if i == 2 else 0.0)
+        out[i] = state[i] + (state[3 + i] + 0.5 * acc * dt) * dt
+        out[3 + i] = state[3 + i] + acc * dt
+    j = int(state[NEXT])
+    history[j, 0] = time_us
+    for i in range(6):
+        state[i] = out[i]
+        history[j, 1 + i] = out[i]
+    state[NEXT] = (j + 1) % HISTORY
+    state[LENGTH] = min(state[LENGTH] + 1.0, HISTORY)

@@ -263,5 +263,7 @@ class MavlinkEndpoint:
         self.stats.refused += 1
 
     def _send_events(self) -> None:
+        if not self.autopilot.commander.events:  # most control ticks have none
+            return
         for event in self.autopilot.drain_events():
             self.statustext(event.severity, event.text)

@@ -57,6 +57,8 @@ class ParamService:
             self.ctx.refuse(f"Parameter {_name(msg.param_id) or msg.param_index} not found")
 
     def update(self) -> None:
+        if not self._queue:  # nothing being listed: every control tick but a few
+            return
         for _ in range(min(LIST_BURST, len(self._queue))):
             link, i = self._queue.popleft()
             self._send(link, i)
