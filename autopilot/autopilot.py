@@ -95,6 +95,7 @@ class Autopilot:
         self._att_sp: AttitudeSetpoint | None = None
         self._last_accel: tuple[float, float, float] | None = None
         self._traj_sp: TrajectorySetpoint | None = None
+        self._inner_loop_constants = self._inner_loop_arguments()
         p.subscribe(self._on_param)
         self.estimator_name = estimator_name
         self._truth_origin: GeodeticPoint | None = None
@@ -112,6 +113,12 @@ class Autopilot:
                 self.hover_thrust.reset()
         for c in (self.position_control, self.attitude_control, self.rate_control):
             c.apply_params(self.params)
+        self._inner_loop_constants = self._inner_loop_arguments()
+
+    def _inner_loop_arguments(self) -> tuple:
+        """control.inner_loop's arguments that only parameters change: the period, the gains, the allocation."""
+        ac, rc, mixer = self.attitude_control, self.rate_control, self.mixer
+        return (self._dt, ac.gain, ac.yaw_weight, ac.rate_max, rc.state, rc._gains, mixer._mix, mixer._thrust_model)
 
     # -- the loop ---------------------------------------------------------------------------
     def update(self, frame: SensorFrame, estimate: Estimate | None = None) -> list[float]:
@@ -136,11 +143,13 @@ class Autopilot:
         if not cmd.armed:
             test = cmd.motor_test_command(self.rotor_count)
             return self._output(None, (0.0, 0.0, 0.0), 0.0, test or [0.0] * self.rotor_count)
-        if self._idle_on_ground():
+        if self.land_detector.landed and self._idle_on_ground():
             self._reset_integrators()
             idle = self.params["MOT_SPIN_IDLE"]
             return self._output(None, (0.0, 0.0, 0.0), 0.0, [idle] * self.rotor_count)
         sp = cmd.offboard_setpoint if cmd.mode is FlightMode.OFFBOARD else None
+        if sp is None and not self._plugged and self._att_sp is not None:  # the outer loop's attitude: most ticks
+            return self._attitude_to_motors(self._att_sp, est)
         if isinstance(sp, RotorSetpoint):
             return self._output(None, (0.0, 0.0, 0.0), 0.0, list(sp.commands))
         if isinstance(sp, RateSetpoint):
@@ -220,11 +229,10 @@ class Autopilot:
     def _attitude_to_motors(self, att: AttitudeSetpoint, est: Estimate) -> list[float]:
         """Attitude, rate and mixer in one compiled call (control.inner_loop): the same laws as _attitude,
         _rate and _mix, for a tick no plug-in takes part in."""
-        ac, rc, mixer = self.attitude_control, self.rate_control, self.mixer
+        mixer = self.mixer
         rates_sp, c0, c1, c2, c3, rp_cut, yaw_cut = attitude_to_motors(
-            est.quaternion, est.rates_frd_rad_s, att.quaternion, float(att.yawspeed_ff_rad_s), att.thrust, ac.gain,
-            ac.yaw_weight, ac.rate_max, rc.state, rc._gains, self._dt, self.land_detector.landed, mixer.saturated,
-            mixer._mix, mixer._thrust_model)  # fmt: skip
+            est.quaternion, est.rates_frd_rad_s, att.quaternion, float(att.yawspeed_ff_rad_s), att.thrust,
+            self.land_detector.landed, mixer.saturated, *self._inner_loop_constants)  # fmt: skip
         mixer.saturated = (rp_cut, rp_cut, False)
         mixer.yaw_cut = yaw_cut
         return self._output(att, rates_sp, att.thrust, [c0, c1, c2, c3])

@@ -14,6 +14,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from operator import call
 from pathlib import Path
 
 import jsbsim
@@ -340,6 +341,11 @@ class QuadrotorSim:
     def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
             raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
+        # all in [0, 1] and none NaN (which min and max may pass over, but not the sum): each written as it is
+        if min(commands) >= 0.0 and max(commands) <= 1.0 and not math.isnan(sum(commands)):
+            for setter, c in zip(self._set_cmd, commands, strict=True):
+                setter(c)
+            return
         for setter, c in zip(self._set_cmd, commands, strict=True):
             if not 0.0 <= c <= 1.0:  # also catches NaN
                 self._report_clamp(c)
@@ -383,7 +389,7 @@ class QuadrotorSim:
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            rotor_rpm=tuple([r() for r in self._get_rpm]),
+            rotor_rpm=tuple(map(call, self._get_rpm)),
             on_ground=g[15]() != 0.0,
         )
 

@@ -180,6 +180,7 @@ class SensorSuite:
         self._next_mag_us = int(phase_rng.integers(0, self._mag_period_us // ms)) * ms
         self._next_gps_us = int(phase_rng.integers(0, self._gps_period_us // ms)) * ms
         self._gps_queue: deque[GpsSample] = deque()
+        self._gps_out_us = math.inf  # when the oldest queued fix is delivered (us); none queued: never
         self._walk: np.ndarray | None = None  # the GPS walk (N, E, D m), drawn apart so default noise is unchanged
         if noise.gps_walk_h_m > 0 or noise.gps_walk_v_m > 0:
             (self._walk_rng,) = rng.spawn(1)
@@ -193,7 +194,7 @@ class SensorSuite:
             self._imu(truth),
             self._baro(truth) if t >= self._next_baro_us else None,
             self._mag(truth) if t >= self._next_mag_us else None,
-            self._gps(truth) if self._gps_queue or t >= self._next_gps_us else None,
+            self._gps(truth) if t >= self._next_gps_us or t >= self._gps_out_us else None,
         )
 
     def _imu(self, truth) -> ImuSample:
@@ -220,12 +221,13 @@ class SensorSuite:
 
     def _gps(self, truth) -> GpsSample | None:
         t = truth.time_us
+        queue = self._gps_queue
         if t >= self._next_gps_us:
             self._next_gps_us += self._gps_period_us
-            self._gps_queue.append(self._gps_measure(truth))
-        if self._gps_queue and self._gps_queue[0].time_us + self._gps_latency_us <= t:
-            return self._gps_queue.popleft()
-        return None
+            queue.append(self._gps_measure(truth))
+        fix = queue.popleft() if queue[0].time_us + self._gps_latency_us <= t else None
+        self._gps_out_us = queue[0].time_us + self._gps_latency_us if queue else math.inf
+        return fix
 
     def _gps_measure(self, truth) -> GpsSample:
         nz = self.noise

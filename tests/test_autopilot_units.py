@@ -269,3 +269,26 @@ def test_the_estimators_one_call_step_is_the_attitude_step_then_the_prediction_t
     assert a.position.state.tolist() == b.position.state.tolist()
     assert a.position.history.tolist() == b.position.history.tolist()
     assert a.position._state_at(4000 * 30) == [120000, *a.position.history[30, 1:].tolist()]
+
+
+@pytest.mark.parametrize(("name", "value"), [("MC_ROLL_P", 9.0), ("MC_PITCHRATE_P", 0.25), ("CA_ROTOR0_KM", 0.08)])
+def test_a_gain_set_in_flight_is_what_the_control_tick_flies_with_from_then_on(name, value) -> None:
+    """The compiled control tick takes its gains and allocation as prepared arguments: a parameter set in the air
+    must reach them, so the vehicle flies as one that had the value from the start."""
+    from mavfleet.sitl.vehicle import SimVehicle
+
+    set_late = SimVehicle("quad_x", seed=5, trace=False)
+    from_start = SimVehicle("quad_x", seed=5, trace=False, params={name: value})
+    set_late.params.set(name, value)
+    for v in (set_late, from_start):
+        v.wait_ready()
+        v.arm()
+        v.takeoff(3.0)
+        v.run(6.0)
+    assert set_late.truth == from_start.truth
+    default = SimVehicle("quad_x", seed=5, trace=False)
+    default.wait_ready()
+    default.arm()
+    default.takeoff(3.0)
+    default.run(6.0)
+    assert default.truth != set_late.truth  # the value changed the flight

@@ -94,6 +94,9 @@ def test_nan_and_out_of_range_rotor_commands_are_clamped_counted_reported(caplog
     assert "outside [0, 1] clamped" in caplog.text
     assert math.isfinite(t.position_ned_m[2])
     assert sim.fdm["rotors/rotor-1/cmd-norm"] == 0.0 and sim.fdm["rotors/rotor-2/cmd-norm"] == 1.0
+    sim.step([0.5, math.nan, 0.4, 0.6], 0.004)  # a NaN between valid commands, which min and max pass over
+    assert sim.stats.rotor_commands_clamped == 4
+    assert [sim.fdm[f"rotors/rotor-{i}/cmd-norm"] for i in range(1, 5)] == [0.5, 0.0, 0.4, 0.6]
 
 
 def test_non_finite_state_stops_with_time_and_quantity() -> None:
