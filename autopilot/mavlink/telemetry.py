@@ -7,9 +7,10 @@ streams them per link on simulation time; SET_MESSAGE_INTERVAL changes a link's 
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -373,12 +374,21 @@ BUILDERS: dict[int, Builder] = {
 
 @dataclass
 class _Schedule:
-    """One link's streams: msg id -> interval (absent: not streamed) and when each is next due, us."""
+    """One link's streams: msg id -> interval (absent: not streamed) and when each is next due, us; `queue`
+    holds the same dues as a heap of (due, place in intervals_us, msg id), so a tick finds what is due
+    without looking at every stream."""
 
     link: Link
     intervals_us: dict[int, int]
     next_due_us: dict[int, int]
     earliest_due_us: int = 0
+    queue: list[tuple[int, int, int]] = field(default_factory=list)
+
+    def requeue(self) -> None:
+        """The heap anew from intervals_us and next_due_us (after a change of the streams)."""
+        due = self.next_due_us
+        self.queue = [(due.get(mid, 0), place, mid) for place, mid in enumerate(self.intervals_us)]
+        heapq.heapify(self.queue)
 
 
 class TelemetryService:
@@ -401,7 +411,9 @@ class TelemetryService:
     def add_link(self, link: Link) -> None:
         # each vehicle's streams start at their own phase, so a fleet's 1 Hz messages do not all fall on one tick
         phase = {mid: (self.ctx.sysid * STREAM_PHASE_STEP_US) % interval for mid, interval in self._defaults.items()}
-        self._schedules.append(_Schedule(link, dict(self._defaults), phase))
+        schedule = _Schedule(link, dict(self._defaults), phase)
+        schedule.requeue()
+        self._schedules.append(schedule)
 
     def can_stream(self, msg_id: int) -> bool:
         return msg_id in self._builders
@@ -417,6 +429,7 @@ class TelemetryService:
         elif s.intervals_us.get(msg_id) != interval_us:  # the same interval again changes nothing (nor the phase)
             s.intervals_us[msg_id] = interval_us
             s.next_due_us[msg_id] = now
+        s.requeue()
         s.earliest_due_us = now
 
     def interval_us(self, link: Link, msg_id: int) -> int:
@@ -435,26 +448,32 @@ class TelemetryService:
         return True
 
     def update(self) -> None:
+        now = self.ctx.time_us
         built: dict[int, object] = {}  # a message due on several links this tick is built once
         for s in self._schedules:
-            self._stream(s, built)
+            if now >= s.earliest_due_us:  # on most ticks nothing is due on a link
+                self._stream(s, built, now)
 
-    def _stream(self, s: _Schedule, built: dict[int, object]) -> None:
-        now = self.ctx.time_us
-        if now < s.earliest_due_us:
-            return
-        due = s.next_due_us
-        for msg_id, interval in s.intervals_us.items():
-            if now < due.get(msg_id, 0):
-                continue
-            due[msg_id] = max(due.get(msg_id, 0) + interval, now)
+    def _stream(self, s: _Schedule, built: dict[int, object], now: int) -> None:
+        queue, due = s.queue, s.next_due_us
+        ready = []
+        while queue and queue[0][0] <= now:
+            ready.append(heapq.heappop(queue))
+        ready.sort(key=_place)  # in the order of intervals_us, as the link has always sent them
+        for last, place, msg_id in ready:
+            due[msg_id] = next_due = max(last + s.intervals_us[msg_id], now)
+            heapq.heappush(queue, (next_due, place, msg_id))
             msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, self._builders[msg_id](self.ctx))
             if msg is not None:
                 self.ctx.send(s.link, msg)
-        s.earliest_due_us = min(due.get(m, now) for m in s.intervals_us) if s.intervals_us else now + 10**6
+        s.earliest_due_us = queue[0][0] if queue else now + 10**6
 
     def _schedule(self, link: Link) -> _Schedule:
         for s in self._schedules:
             if s.link is link:
                 return s
         raise KeyError(link.name)
+
+
+def _place(entry: tuple[int, int, int]) -> int:
+    return entry[1]
