@@ -132,8 +132,7 @@ class Autopilot:
         if frame.battery is not None:
             self.last_battery = frame.battery
             self.commander.observe_battery(frame.battery.remaining)
-        p, v, q = est.position_ned_m, est.velocity_ned_m_s, est.quaternion
-        if not math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + q[0] + q[1] + q[2] + q[3]):
+        if not math.isfinite(sum(est.position_ned_m) + sum(est.velocity_ned_m_s) + sum(est.quaternion)):
             raise AutopilotFault(f"t={est.time_us / 1e6:.3f} s: estimate became non-finite: {est}")
         self.estimate = est
         cmd = self.commander

@@ -262,10 +262,11 @@ def test_the_estimators_one_call_step_is_the_attitude_step_then_the_prediction_t
         m = mag if k % 5 == 0 else None
         a.attitude.update(gyro, accel, m, 0.004)
         a.position.predict(4000 * k, a.attitude.q, accel, 0.004)
-        att, pos = b.attitude, b.position
-        att.q, att.rates = imu_step(*att.step_args(gyro, accel, m, 0.004), pos.state, pos.history, 4000 * k)
+        att = b.attitude
+        att.q, att.rates = imu_step(att.q, gyro, accel, m or (0.0, 0.0, 0.0), m is not None, 0.004,
+                                    att.kinematic_acc_ned, 4000 * k, *b._imu_step_constants)  # fmt: skip
     assert (a.attitude.q, a.attitude.rates) == (b.attitude.q, b.attitude.rates)
-    assert a.attitude._state.tolist() == b.attitude._state.tolist()
+    assert a.attitude.state.tolist() == b.attitude.state.tolist()
     assert a.position.state.tolist() == b.position.state.tolist()
     assert a.position.history.tolist() == b.position.history.tolist()
     assert a.position._state_at(4000 * 30) == [120000, *a.position.history[30, 1:].tolist()]

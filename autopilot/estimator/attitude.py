@@ -45,6 +45,7 @@ class AttitudeEstimator:
         declination_rad: float = 0.0,
         init_samples: int = 250,
     ) -> None:
+        """The gains (kp_acc, kp_mag: 1/s, ki: 1/s^2) and the declination (rad) stay as built."""
         self.kp_acc = kp_acc
         self.kp_mag = kp_mag
         self.ki = ki
@@ -52,9 +53,9 @@ class AttitudeEstimator:
         self.q: Quat = (1.0, 0.0, 0.0, 0.0)
         self.rates: Vec3 = (0.0, 0.0, 0.0)
         self.initialized = False
-        self._state = np.zeros(7)  # gyro bias, time since gravity correction, tilt error lp, converged, imu dt
-        self._state[IMU_DT] = 0.004
-        self._kin_acc_ned: Vec3 = (0.0, 0.0, 0.0)
+        self.state = np.zeros(7)  # gyro bias, time since gravity correction, tilt error lp, converged, imu dt
+        self.state[IMU_DT] = 0.004
+        self.kinematic_acc_ned: Vec3 = (0.0, 0.0, 0.0)
         self._init_samples = init_samples
         self._sums = [0.0] * 9  # gyro, accel, mag
         self._count = 0
@@ -62,7 +63,7 @@ class AttitudeEstimator:
 
     def set_kinematic_acceleration(self, acc_ned: Vec3) -> None:
         """The vehicle's own acceleration (NED, m/s^2), removed from the accelerometer's gravity."""
-        self._kin_acc_ned = (float(acc_ned[0]), float(acc_ned[1]), float(acc_ned[2]))
+        self.kinematic_acc_ned = (float(acc_ned[0]), float(acc_ned[1]), float(acc_ned[2]))
 
     def correct_tilt(self, delta_ned_rad: Vec3) -> None:
         """Rotate the estimate by a small rotation vector given in NED (rad)."""
@@ -73,26 +74,23 @@ class AttitudeEstimator:
         if not self.initialized:
             self._accumulate(gyro, accel, mag)
             return
-        self.q, self.rates = mahony_step(*self.step_args(gyro, accel, mag, dt))
-
-    def step_args(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None, dt: float) -> tuple:
-        """mahony_step's arguments for one IMU sample (an initialised filter)."""
-        return (self._state, self.q, gyro, accel, mag if mag is not None else NO_MAG, mag is not None, dt,
-                self._kin_acc_ned, self.kp_acc, self.kp_mag, self.ki, self.declination_rad)  # fmt: skip
+        self.q, self.rates = mahony_step(self.state, self.q, gyro, accel, mag if mag is not None else NO_MAG,
+                                         mag is not None, dt, self.kinematic_acc_ned, self.kp_acc, self.kp_mag,
+                                         self.ki, self.declination_rad)  # fmt: skip
 
     @property
     def gyro_bias(self) -> list[float]:
         """Estimated gyro bias (rad/s, FRD)."""
-        return self._state[BIAS].tolist()
+        return self.state[BIAS].tolist()
 
     @property
     def converged_s(self) -> float:
         """Time (s) since the low-passed tilt error went below 0.02 rad."""
-        return float(self._state[CONVERGED])
+        return float(self.state[CONVERGED])
 
     @property
     def tilt_error_lp(self) -> float:
-        return float(self._state[TILT_LP])
+        return float(self.state[TILT_LP])
 
     def _accumulate(self, gyro: Vec3, accel: Vec3, mag: Vec3 | None) -> None:
         s = self._sums
@@ -106,7 +104,7 @@ class AttitudeEstimator:
             self._mag_count += 1
         if self._count >= self._init_samples and self._mag_count:
             n, nm = self._count, self._mag_count
-            self._state[BIAS] = [s[i] / n for i in range(3)]
+            self.state[BIAS] = [s[i] / n for i in range(3)]
             self._initialize((s[3] / n, s[4] / n, s[5] / n), (s[6] / nm, s[7] / nm, s[8] / nm))
 
     def _initialize(self, accel: Vec3, mag: Vec3) -> None:

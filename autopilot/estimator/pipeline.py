@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mavfleet.autopilot.estimator.attitude import AttitudeEstimator, mahony_step
+from mavfleet.autopilot.estimator.attitude import NO_MAG, AttitudeEstimator, mahony_step
 from mavfleet.autopilot.estimator.estimate import Estimate
 from mavfleet.autopilot.estimator.position import PositionEstimator, predict_into
 from mavfleet.autopilot.hal import SensorFrame
@@ -29,6 +29,8 @@ class Estimator:
         self._last_baro_us: int | None = None
         self._last_gps_us: int | None = None
         self._last_fused_gps_us: int | None = None
+        a, p = self.attitude, self.position
+        self._imu_step_constants = (a.state, a.kp_acc, a.kp_mag, a.ki, a.declination_rad, p.state, p.history)
 
     @property
     def gps_lost(self) -> bool:
@@ -44,8 +46,8 @@ class Estimator:
         if dt > 0:
             mag = frame.mag.field_gauss if frame.mag else None
             if att.initialized and pos.valid:  # in flight: both steps in one compiled call
-                att.q, att.rates = imu_step(*att.step_args(imu.gyro_rad_s, imu.accel_m_s2, mag, dt), pos.state,
-                                            pos.history, imu.time_us)  # fmt: skip
+                att.q, att.rates = imu_step(att.q, imu.gyro_rad_s, imu.accel_m_s2, mag or NO_MAG, mag is not None, dt,
+                                            att.kinematic_acc_ned, imu.time_us, *self._imu_step_constants)  # fmt: skip
             else:
                 att.update(imu.gyro_rad_s, imu.accel_m_s2, mag, dt)
                 pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
@@ -99,11 +101,12 @@ def _interval_s(last_us: int | None, now_us: int, default_s: float) -> float:
 
 
 @jit
-def imu_step(att_state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki, declination_rad, pos_state,
-             history, time_us):  # fmt: skip
+def imu_step(q, gyro, accel, mag, has_mag, dt, kin_acc_ned, time_us, att_state, kp_acc, kp_mag, ki, declination_rad,
+             pos_state, history):  # fmt: skip
     """The attitude filter's step (mahony_step), then the position prediction with the new attitude
     (predict_into), as AttitudeEstimator.update and PositionEstimator.predict run them: the attitude
-    (body FRD to NED) and the bias-corrected rates (rad/s, FRD)."""
+    (body FRD to NED) and the bias-corrected rates (rad/s, FRD). After time_us come the two filters'
+    arrays and the attitude filter's gains, which stay as they were built."""
     q, rates = mahony_step(att_state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki,
                            declination_rad)  # fmt: skip
     predict_into(pos_state, history, time_us, q, accel, dt)
