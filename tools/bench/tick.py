@@ -1,6 +1,6 @@
 """Benchmark: where one fleet vehicle's control tick goes, in a worker of many flying vehicles.
 
-    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4]
+    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4] [--bytecodes]
 
 Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
 benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds
@@ -8,7 +8,9 @@ of simulated time in one process, unpaced, as the worker does (one poll, then ea
 for all the vehicles in turn, sitl.mavlink_vehicle.tick_all): the microseconds per vehicle-tick in all,
 then in each part (the JSBSim steps, sensors, autopilot, its 50 Hz loop, the MAVLink endpoint), beside
 bare JSBSim stepping the same vehicles' models in the same run. The parts are timed by wrapping them,
-which adds a little.
+which adds a little. With --bytecodes, also the Python bytecodes and calls per vehicle-tick and the
+files they run in (counted with sys.settrace over 0.2 s simulated): on a noisy machine a figure that
+does not move from run to run, and in a worker each bytecode costs about 18 ns.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import sys
 import time
 from collections import defaultdict
 
@@ -33,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--vehicles", type=int, default=32)
     ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds measured")
+    ap.add_argument("--bytecodes", action="store_true", help="count the Python bytecodes of a vehicle-tick too")
     args = ap.parse_args(argv)
     sink = gcs_sink()
     cfg = FleetConfig(count=args.vehicles, first_instance=FIRST_INSTANCE, gcs_remote_port=sink.getsockname()[1])
@@ -48,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         gc.collect()
         gc.freeze()
         plain = run(fleet, poller, args.seconds)
+        counted = count_bytecodes(fleet, poller, 0.2) if args.bytecodes else None  # before the timers go in
         parts = timed_parts(fleet, poller, args.seconds)
         bare = bare_jsbsim(fleet, args.seconds)
     finally:
@@ -60,6 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  per vehicle-tick: {plain:6.1f} us   (bare JSBSim, the same models: {bare:5.1f} us)")
     for name, us in sorted(parts.items(), key=lambda kv: -kv[1]):
         print(f"    {name:24s} {us:6.1f} us")
+    if counted is not None:
+        ops, calls, by_module = counted
+        print(f"  Python per vehicle-tick: {ops:.0f} bytecodes in {calls:.0f} calls; by module:")
+        for name, n in by_module[:10]:
+            print(f"    {n:6.0f}  {name}")
     met = plain <= TARGET_US
     print(f"target <= {TARGET_US:g} us per vehicle-tick: {'met' if met else 'MISSED'}")
     return 0 if met else 1
@@ -105,6 +115,32 @@ def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, flo
     ticks = round(seconds * fleet[0].control_rate_hz)
     run(fleet, poller, seconds)
     return {k: x / ticks / len(fleet) / 1000 for k, x in spent.items()}
+
+
+def count_bytecodes(fleet, poller: ReadinessPoller, seconds: float) -> tuple[float, float, list[tuple[str, float]]]:
+    """Bytecodes and Python calls per vehicle-tick over `seconds` of simulated time, and the bytecodes per
+    vehicle-tick of each module they ran in, most first (sys.settrace opcode events)."""
+    ops: dict[str, int] = defaultdict(int)
+    calls = 0
+
+    def trace(frame, event, arg):
+        nonlocal calls
+        if event == "call":
+            frame.f_trace_opcodes = True
+            calls += 1
+        elif event == "opcode":
+            ops[frame.f_globals.get("__name__", "?")] += 1
+        return trace
+
+    ticks = round(seconds * fleet[0].control_rate_hz)
+    sys.settrace(trace)
+    try:
+        run(fleet, poller, seconds)
+    finally:
+        sys.settrace(None)
+    per = ticks * len(fleet)
+    by_module = sorted(((name, n / per) for name, n in ops.items()), key=lambda kv: -kv[1])
+    return sum(ops.values()) / per, calls / per, by_module
 
 
 def bare_jsbsim(fleet, seconds: float) -> float:

@@ -1,0 +1,32 @@
+"""The tick bench's bytecode count: what it counts is one vehicle-tick's Python, split by module."""
+
+import sys
+
+import pytest
+
+from mavfleet.autopilot.mavlink.links import ReadinessPoller
+from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.tools.bench.fleet import gcs_sink
+from mavfleet.tools.bench.tick import count_bytecodes, run
+
+
+def test_the_bytecode_count_is_a_vehicle_ticks_python_split_by_module_and_leaves_no_trace_behind() -> None:
+    sink = gcs_sink()
+    cfg = FleetConfig(count=2, first_instance=230, gcs_remote_port=sink.getsockname()[1])
+    fleet = [build_vehicle(cfg, i) for i in cfg.instances()]
+    poller = ReadinessPoller([link for v in fleet for link in v.udp_links()])
+    try:
+        run(fleet, poller, 0.2)
+        ops, calls, by_module = count_bytecodes(fleet, poller, 0.1)
+        again, _, _ = count_bytecodes(fleet, poller, 0.1)
+    finally:
+        poller.close()
+        for v in fleet:
+            v.close()
+        sink.close()
+    assert sys.gettrace() is None
+    names = [name for name, _ in by_module]
+    assert {"mavfleet.sitl.quadrotor", "mavfleet.autopilot.autopilot", "mavfleet.sitl.sensors"} <= set(names[:8])
+    assert sum(n for _, n in by_module) == pytest.approx(ops)
+    assert 500 < ops < 20_000 and 10 < calls < ops / 5
+    assert again == pytest.approx(ops, rel=0.2)  # the same vehicles a moment later: about the same count
