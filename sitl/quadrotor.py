@@ -240,6 +240,7 @@ class QuadrotorSim:
                 "forces/fbz-gear-lbs",
             )
         ]
+        self._get_imu = tuple(self._get[9:15])  # body rates and specific force, summed over each physics step
         n_rotors = len(self.airframe.rotors)
         self._get_rpm = [getter(f"rotors/rotor-{i + 1}/rpm") for i in range(n_rotors)]
         self._set_cmd = [pm.get_node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
@@ -318,7 +319,7 @@ class QuadrotorSim:
             raise SimulationDiverged(self._diverged)
         self._write_commands(rotor_commands)
         run = self._fdm.run
-        gp, gq, gr, gx, gy, gz = self._get[9:15]
+        gp, gq, gr, gx, gy, gz = self._get_imu
         sp = sq = sr = sx = sy = sz = 0.0
         hook = self.contact_hook
         for _ in range(n):  # the IMU integrates over the period, as a real one's delta-angle and delta-velocity
@@ -369,14 +370,12 @@ class QuadrotorSim:
         phase of it only. Sampled, a landed quad_250 in a 4 m/s wind read 0.9 m/s^2 of false sideways
         acceleration and -0.01 rad/s of roll rate, and its attitude estimate ended 4-10 deg off in flight.
         """
-        g = self._get
-        lat, lon, alt = g[0](), g[1](), g[2]()
-        roll, pitch, yaw = g[6](), g[7](), g[8]()
-        vel = (g[3]() * FT_TO_M, g[4]() * FT_TO_M, g[5]() * FT_TO_M)
+        lat, lon, alt, vn, ve, vd, roll, pitch, yaw, p, q, r, ax, ay, az, gear = map(call, self._get)
+        vel = (vn * FT_TO_M, ve * FT_TO_M, vd * FT_TO_M)
         if rates is None:
-            rates = (g[9](), g[10](), g[11]())
+            rates = (p, q, r)
         if acc is None:
-            acc = (g[12]() * FT_TO_M, g[13]() * FT_TO_M, g[14]() * FT_TO_M)
+            acc = (ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M)
         if not math.isfinite(lat + lon + alt + roll + pitch + yaw + sum(vel) + sum(rates) + sum(acc)):
             self._fail(lat, lon, alt, roll, pitch, yaw, vel, rates, acc)
         return TruthState(
@@ -390,7 +389,7 @@ class QuadrotorSim:
             lon_deg=lon,
             alt_m=alt,
             rotor_rpm=tuple(map(call, self._get_rpm)),
-            on_ground=g[15]() != 0.0,
+            on_ground=gear != 0.0,
         )
 
     def _fail(self, lat, lon, alt, roll, pitch, yaw, vel, rates, acc) -> None:

@@ -190,21 +190,14 @@ class SensorSuite:
 
     def sample(self, truth) -> SensorFrame:  # sitl.quadrotor.TruthState
         t = truth.time_us
-        return SensorFrame(
-            self._imu(truth),
-            self._baro(truth) if t >= self._next_baro_us else None,
-            self._mag(truth) if t >= self._next_mag_us else None,
-            self._gps(truth) if t >= self._next_gps_us or t >= self._gps_out_us else None,
-        )
-
-    def _imu(self, truth) -> ImuSample:
         e = self._imu_errors()
         p, q, r = truth.rates_frd_rad_s
         ax, ay, az = truth.accel_frd_m_s2
-        return ImuSample(
-            truth.time_us,
-            (p + e[0], q + e[1], r + e[2]),
-            (ax + e[3], ay + e[4], az + e[5]),
+        return SensorFrame(
+            ImuSample(t, (p + e[0], q + e[1], r + e[2]), (ax + e[3], ay + e[4], az + e[5])),
+            self._baro(truth) if t >= self._next_baro_us else None,
+            self._mag(truth) if t >= self._next_mag_us else None,
+            self._gps(truth) if t >= self._next_gps_us or t >= self._gps_out_us else None,
         )
 
     def _baro(self, truth) -> BaroSample:
