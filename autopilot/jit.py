@@ -34,6 +34,12 @@ def jit(fn):
     return numba.njit(cache=True, nogil=True)(fn)
 
 
+def jit_inline(fn):
+    """jit, and inlined into jitted callers at numba's own level: a caller then compiles it as part of itself,
+    not as a function of its own beside (one compile less on a cold cache for each such call)."""
+    return numba.njit(cache=True, nogil=True, inline="always")(fn)
+
+
 def jittable(fn):
     """Leave fn plain Python for Python callers, and let jitted code call it (compiled, inlined by LLVM)."""
 

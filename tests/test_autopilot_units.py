@@ -263,8 +263,8 @@ def test_the_estimators_one_call_step_is_the_attitude_step_then_the_prediction_t
         a.attitude.update(gyro, accel, m, 0.004)
         a.position.predict(4000 * k, a.attitude.q, accel, 0.004)
         att = b.attitude
-        att.q, att.rates = imu_step(att.q, gyro, accel, m or (0.0, 0.0, 0.0), m is not None, 0.004,
-                                    att.kinematic_acc_ned, 4000 * k, *b._imu_step_constants)  # fmt: skip
+        att.q, att.rates = imu_step(att.q, att.rates, gyro, accel, m or (0.0, 0.0, 0.0), m is not None, 0.004,
+                                    att.kinematic_acc_ned, 4000 * k, True, True, *b._imu_step_constants)  # fmt: skip
     assert (a.attitude.q, a.attitude.rates) == (b.attitude.q, b.attitude.rates)
     assert a.attitude.state.tolist() == b.attitude.state.tolist()
     assert a.position.state.tolist() == b.position.state.tolist()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from mavfleet.autopilot.jit import jit
+from mavfleet.autopilot.jit import jit_inline
 from mavfleet.autopilot.mathutil import Quat, Vec3, body_z, clamp, quat_between, quat_conj, quat_mul, rotate_inv
 from mavfleet.autopilot.params import ParameterStore
 
@@ -29,7 +29,7 @@ class AttitudeController:
         return attitude_rate_setpoint(q, q_sp, float(yawspeed_ff), self.gain, self.yaw_weight, self.rate_max)
 
 
-@jit
+@jit_inline
 def attitude_rate_setpoint(q: Quat, q_sp: Quat, yawspeed_ff: float, gain: Vec3, yaw_weight: float,
                            rate_max: Vec3) -> Vec3:  # fmt: skip
     """Body rate setpoint (rad/s, FRD): the attitude error (q, q_sp: body FRD to NED) times the gains

@@ -18,7 +18,7 @@ from math import sqrt
 
 import numpy as np
 
-from mavfleet.autopilot.jit import jit, jittable
+from mavfleet.autopilot.jit import jit_inline, jittable
 from mavfleet.autopilot.mathutil import Vec3
 from mavfleet.autopilot.params import ParameterStore
 
@@ -90,7 +90,7 @@ class Mixer:
         return [c0, c1, c2, c3]
 
 
-@jit
+@jit_inline
 def allocate(mix, thrust_model: float, thrust: float, torque: Vec3):
     """Four motor outputs (0..1), then whether roll/pitch and yaw were cut, for a collective thrust (0..1)
     and a normalised torque (FRD); mix: normalised_allocation's columns (roll, pitch, yaw, thrust).

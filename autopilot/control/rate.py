@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from mavfleet.autopilot.jit import jit
+from mavfleet.autopilot.jit import jit_inline
 from mavfleet.autopilot.mathutil import Vec3
 from mavfleet.autopilot.params import ParameterStore
 
@@ -55,7 +55,7 @@ class RateController:
         return rate_torque(self.state, self._gains, rates_sp, rates, dt, freeze_integral, saturated)
 
 
-@jit
+@jit_inline
 def rate_torque(state, gains, rates_sp, rates, dt, freeze_integral, saturated):
     """One step of the rate PID. state: the controller's array (see the slices above); gains: kp, ki, kd,
     kff, integrator limits (3 each) and the D cutoff (Hz); rates_sp, rates: rad/s FRD; dt: s.

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from mavfleet.autopilot.jit import jit, jittable
+from mavfleet.autopilot.jit import jit_inline, jittable
 from mavfleet.autopilot.mathutil import (
     Quat,
     Vec3,
@@ -118,7 +118,7 @@ class AttitudeEstimator:
         self.initialized = True
 
 
-@jit
+@jit_inline
 def mahony_step(state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki, declination_rad):
     """One IMU step of the filter (state: the array above, updated): the attitude q (body FRD to NED)
     and the bias-corrected rates (rad/s, FRD). gyro (rad/s), accel (specific force, m/s^2), mag (gauss)

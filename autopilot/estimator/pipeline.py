@@ -45,12 +45,13 @@ class Estimator:
         att, pos = self.attitude, self.position
         if dt > 0:
             mag = frame.mag.field_gauss if frame.mag else None
-            if att.initialized and pos.valid:  # in flight: both steps in one compiled call
-                att.q, att.rates = imu_step(att.q, imu.gyro_rad_s, imu.accel_m_s2, mag or NO_MAG, mag is not None, dt,
-                                            att.kinematic_acc_ned, imu.time_us, *self._imu_step_constants)  # fmt: skip
-            else:
+            filtering = att.initialized  # else the sample goes to the filter's initial average, as its update does
+            if not filtering:
                 att.update(imu.gyro_rad_s, imu.accel_m_s2, mag, dt)
-                pos.predict(imu.time_us, att.q, imu.accel_m_s2, dt)
+            if filtering or pos.valid:  # both steps, or the one that runs, in one compiled call
+                att.q, att.rates = imu_step(att.q, att.rates, imu.gyro_rad_s, imu.accel_m_s2, mag or NO_MAG,
+                                            mag is not None, dt, att.kinematic_acc_ned, imu.time_us, filtering,
+                                            pos.valid, *self._imu_step_constants)  # fmt: skip
         elif frame.mag is not None:
             att.update(imu.gyro_rad_s, imu.accel_m_s2, frame.mag.field_gauss, 0.0)
         if frame.baro is not None:
@@ -101,13 +102,16 @@ def _interval_s(last_us: int | None, now_us: int, default_s: float) -> float:
 
 
 @jit
-def imu_step(q, gyro, accel, mag, has_mag, dt, kin_acc_ned, time_us, att_state, kp_acc, kp_mag, ki, declination_rad,
-             pos_state, history):  # fmt: skip
-    """The attitude filter's step (mahony_step), then the position prediction with the new attitude
-    (predict_into), as AttitudeEstimator.update and PositionEstimator.predict run them: the attitude
-    (body FRD to NED) and the bias-corrected rates (rad/s, FRD). After time_us come the two filters'
-    arrays and the attitude filter's gains, which stay as they were built."""
-    q, rates = mahony_step(att_state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki,
-                           declination_rad)  # fmt: skip
-    predict_into(pos_state, history, time_us, q, accel, dt)
+def imu_step(q, rates, gyro, accel, mag, has_mag, dt, kin_acc_ned, time_us, filtering, predicting, att_state, kp_acc,
+             kp_mag, ki, declination_rad, pos_state, history):  # fmt: skip
+    """The attitude filter's step (mahony_step) if `filtering`, then the position prediction with the attitude
+    (predict_into) if `predicting`, as AttitudeEstimator.update and PositionEstimator.predict run them: the
+    attitude (body FRD to NED) and the bias-corrected rates (rad/s, FRD), q and rates as given if not filtering.
+    After the flags come the two filters' arrays and the attitude filter's gains, which stay as they were built.
+    One compiled function for every IMU sample of a flight, so a cold start compiles the two steps once."""
+    if filtering:
+        q, rates = mahony_step(att_state, q, gyro, accel, mag, has_mag, dt, kin_acc_ned, kp_acc, kp_mag, ki,
+                               declination_rad)  # fmt: skip
+    if predicting:
+        predict_into(pos_state, history, time_us, q, accel, dt)
     return q, rates

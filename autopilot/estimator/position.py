@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
-from mavfleet.autopilot.jit import jit
+from mavfleet.autopilot.jit import jit_inline
 from mavfleet.autopilot.mathutil import Quat, Vec3, rotate
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
@@ -154,7 +154,7 @@ class PositionEstimator:
         return self.frame.origin if self.frame else None
 
 
-@jit
+@jit_inline
 def predict_into(state, history, time_us, q, accel, dt):
     """Position (m) and velocity (m/s), NED, after dt (s) of the rotated specific force accel (m/s^2,
     body FRD) less the bias (NED), plus gravity: written into the state array (see its slices), and
