@@ -2,14 +2,35 @@
 
 The jitted functions are the only implementation: plain Python that numba compiles (NUMBA_DISABLE_JIT=1
 runs them as Python, for a debugger or coverage). Compiled code is cached per user (XDG_CACHE_HOME,
-~/.cache/mavfleet/numba), never in site-packages; MAVFLEET_NUMBA_CACHE overrides the folder.
+~/.cache/mavfleet/numba/<stamp>), never in site-packages; MAVFLEET_NUMBA_CACHE overrides the folder.
+
+numba drops a cached function when its own file changes, not when a function it calls from another file
+does ("Cache invalidation fails to recognize changes in symbols defined in a different file", numba's
+notes on caching): the cascade in control/inner_loop.py would fly an edited rate law from rate.py as it
+was before the edit. So the folder is named by a hash of every source that jitted code is built from
+(`source_stamp`): an edit anywhere there compiles afresh, once. Folders of older sources stay behind
+(a few MB each); deleting ~/.cache/mavfleet/numba is always safe.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
+from collections.abc import Iterable
 from pathlib import Path
+
+# the packages whose functions jitted code is compiled from: the autopilot, and the world's rigid bodies
+JIT_SOURCES = (Path(__file__).parent, Path(__file__).parent.parent / "sitl" / "world")
+
+
+def source_stamp(folders: Iterable[Path]) -> str:
+    """A short hash of the names and contents of the Python files under these folders."""
+    digest = hashlib.sha256()
+    for folder in folders:
+        for path in sorted(folder.rglob("*.py")):
+            digest.update(path.relative_to(folder).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _cache_dir() -> str:
@@ -17,7 +38,7 @@ def _cache_dir() -> str:
     if explicit:
         return explicit
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return str(base / "mavfleet" / "numba")
+    return str(base / "mavfleet" / "numba" / source_stamp(JIT_SOURCES))
 
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
