@@ -147,8 +147,6 @@ class Autopilot:
             idle = self.params["MOT_SPIN_IDLE"]
             return self._output(None, (0.0, 0.0, 0.0), 0.0, [idle] * self.rotor_count)
         sp = cmd.offboard_setpoint if cmd.mode is FlightMode.OFFBOARD else None
-        if sp is None and not self._plugged and self._att_sp is not None:  # the outer loop's attitude: most ticks
-            return self._attitude_to_motors(self._att_sp, est)
         if isinstance(sp, RotorSetpoint):
             return self._output(None, (0.0, 0.0, 0.0), 0.0, list(sp.commands))
         if isinstance(sp, RateSetpoint):

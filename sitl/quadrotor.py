@@ -342,16 +342,18 @@ class QuadrotorSim:
     def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
             raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
-        # all in [0, 1] and none NaN (which min and max may pass over, but not the sum): each written as it is
-        if min(commands) >= 0.0 and max(commands) <= 1.0 and not math.isnan(sum(commands)):
-            for setter, c in zip(self._set_cmd, commands, strict=True):
-                setter(c)
-            return
+        # one check for all: none below 0 or above 1, and none NaN (which min and max may pass over, the sum not)
+        if not (min(commands) >= 0.0 and max(commands) <= 1.0 and not math.isnan(sum(commands))):
+            commands = [self._clamp(c) for c in commands]
         for setter, c in zip(self._set_cmd, commands, strict=True):
-            if not 0.0 <= c <= 1.0:  # also catches NaN
-                self._report_clamp(c)
-                c = 0.0 if c != c else min(1.0, max(0.0, c))
             setter(c)
+
+    def _clamp(self, c: float) -> float:
+        """A command in [0, 1] as it is; outside, or NaN, clamped (NaN to 0) and counted."""
+        if 0.0 <= c <= 1.0:  # also fails for NaN
+            return c
+        self._report_clamp(c)
+        return 0.0 if c != c else min(1.0, max(0.0, c))
 
     def _report_clamp(self, value: float) -> None:
         self.stats.rotor_commands_clamped += 1

@@ -177,11 +177,10 @@ class SimVehicle:
     # (sitl.mavlink_vehicle.tick_all); one vehicle's parts must run in this order.
     def control(self) -> None:
         """Sample the sensors and run the flight software: the rotor commands for this period."""
-        failures = self.autopilot.commander.injected_failures  # none on most ticks of most flights
-        frame = self._failures.sensors(self.sim.sensors(), failures) if failures else self.sim.sensors()
+        failures = self.autopilot.commander.injected_failures
+        frame = self._failures.sensors(self.sim.sensors(), failures)
         given = estimate_from_truth(self.sim.truth()) if self._use_truth else None
-        commands = self.autopilot.update(frame, given)
-        self._commands = self._failures.motors(commands, failures) if failures else commands
+        self._commands = self._failures.motors(self.autopilot.update(frame, given), failures)
         if self.disturbances:
             self._disturb()
 
