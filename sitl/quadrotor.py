@@ -168,7 +168,8 @@ class QuadrotorSim:
         self._undrained_us = 0
         self._fdm = self._build_fdm(start_ned_m, start_yaw_rad)
         self._bind_properties()
-        self._truth = self._read_truth()
+        p, q, r, ax, ay, az = map(call, self._get_imu)
+        self._truth = self._read_truth((p, q, r), (ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M))
 
     # -- construction -------------------------------------------------------------------
     def _build_fdm(self, start_ned_m: Vec3, start_yaw_rad: float) -> jsbsim.FGFDMExec:
@@ -241,6 +242,7 @@ class QuadrotorSim:
             )
         ]
         self._get_imu = tuple(self._get[9:15])  # body rates and specific force, summed over each physics step
+        self._get_state = (*self._get[:9], self._get[15])  # the rest of the truth, read once a control period
         n_rotors = len(self.airframe.rotors)
         self._get_rpm = [getter(f"rotors/rotor-{i + 1}/rpm") for i in range(n_rotors)]
         self._set_cmd = [pm.get_node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
@@ -345,7 +347,7 @@ class QuadrotorSim:
         # one check for all: none below 0 or above 1, and none NaN (which min and max may pass over, the sum not)
         if not (min(commands) >= 0.0 and max(commands) <= 1.0 and not math.isnan(sum(commands))):
             commands = [self._clamp(c) for c in commands]
-        for setter, c in zip(self._set_cmd, commands, strict=True):
+        for setter, c in zip(self._set_cmd, commands):  # not strict: the lengths are checked above (strict costs 35 %)
             setter(c)
 
     def _clamp(self, c: float) -> float:
@@ -363,35 +365,32 @@ class QuadrotorSim:
             log.warning(msg)
             self.stats.notes.append(msg)
 
-    def _read_truth(self, rates: Vec3 | None = None, acc: Vec3 | None = None) -> TruthState:
-        """The state now; rates (rad/s) and acc, the specific force (m/s^2), body FRD, are the averages over
-        the last step (what an IMU integrates), else read now.
+    def _read_truth(self, rates: Vec3, acc: Vec3) -> TruthState:
+        """The state now, with rates (rad/s) and acc, the specific force (m/s^2), body FRD, as the IMU gives them:
+        step_n passes their averages over the last step (what an IMU integrates).
 
         The average matters: the airframe chatters from one physics step to the next (JSBSim's gear
         friction on the ground, the rate loop in the air), and a sample taken every few steps catches one
         phase of it only. Sampled, a landed quad_250 in a 4 m/s wind read 0.9 m/s^2 of false sideways
         acceleration and -0.01 rad/s of roll rate, and its attitude estimate ended 4-10 deg off in flight.
         """
-        lat, lon, alt, vn, ve, vd, roll, pitch, yaw, p, q, r, ax, ay, az, gear = map(call, self._get)
+        lat, lon, alt, vn, ve, vd, roll, pitch, yaw, gear = map(call, self._get_state)
         vel = (vn * FT_TO_M, ve * FT_TO_M, vd * FT_TO_M)
-        if rates is None:
-            rates = (p, q, r)
-        if acc is None:
-            acc = (ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M)
         if not math.isfinite(lat + lon + alt + roll + pitch + yaw + sum(vel) + sum(rates) + sum(acc)):
             self._fail(lat, lon, alt, roll, pitch, yaw, vel, rates, acc)
+        # positional, in the order of the fields: built every tick, and keywords cost 2.7 times as much (0.62 us)
         return TruthState(
-            time_us=self.time_us,
-            position_ned_m=self.plane.to_ned(lat, lon, alt),
-            velocity_ned_m_s=vel,
-            euler_rad=(roll, pitch, yaw),
-            rates_frd_rad_s=rates,
-            accel_frd_m_s2=acc,
-            lat_deg=lat,
-            lon_deg=lon,
-            alt_m=alt,
-            rotor_rpm=tuple(map(call, self._get_rpm)),
-            on_ground=gear != 0.0,
+            self.time_us,
+            self.plane.to_ned(lat, lon, alt),  # position_ned_m
+            vel,
+            (roll, pitch, yaw),  # euler_rad
+            rates,
+            acc,
+            lat,
+            lon,
+            alt,
+            tuple(map(call, self._get_rpm)),  # rotor_rpm
+            gear != 0.0,  # on_ground
         )
 
     def _fail(self, lat, lon, alt, roll, pitch, yaw, vel, rates, acc) -> None:

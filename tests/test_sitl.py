@@ -46,6 +46,26 @@ def test_rotor_force_follows_paper_model_k_rpm2() -> None:
     assert thrust_n == pytest.approx(k * rpm**2, rel=1e-6)
 
 
+def test_truth_fields_are_what_jsbsim_reports() -> None:
+    """Each TruthState field holds its own quantity, read by name here (the sim reads them in bulk)."""
+    sim = QuadrotorSim("quad_x", noise=NoiseConfig.zero(), start_yaw_rad=0.4)
+    sim.step([0.85, 0.8, 0.83, 0.81], 0.3)  # off the ground, rolling, pitching and yawing
+    sim.step_n([0.85, 0.8, 0.83, 0.81], 1)  # over one physics step the IMU's averages are the values now
+    t, f = sim.truth(), sim.fdm
+    assert not t.on_ground and f["position/h-agl-ft"] > 0.5
+    assert (t.lat_deg, t.lon_deg, t.alt_m) == (f["position/lat-geod-deg"], f["position/long-gc-deg"],
+                                               f["position/h-sl-meters"])  # fmt: skip
+    assert t.position_ned_m == sim.plane.to_ned(t.lat_deg, t.lon_deg, t.alt_m)
+    assert t.position_ned_m[2] < -0.1
+    ft = 0.3048
+    assert t.velocity_ned_m_s == tuple(f[f"velocities/v-{a}-fps"] * ft for a in ("north", "east", "down"))
+    assert t.euler_rad == (f["attitude/phi-rad"], f["attitude/theta-rad"], f["attitude/psi-rad"])
+    assert t.rates_frd_rad_s == tuple(f[f"velocities/{a}-rad_sec"] for a in "pqr")
+    assert t.accel_frd_m_s2 == tuple(f[f"accelerations/a-pilot-{a}-ft_sec2"] * ft for a in "xyz")
+    assert t.rotor_rpm == tuple(f[f"rotors/rotor-{i}/rpm"] for i in range(1, 5))
+    assert len(set(t.rotor_rpm)) == 4 and min(abs(x) for x in t.euler_rad + t.rates_frd_rad_s) > 0
+
+
 def test_reaction_torque_yaws_the_body() -> None:
     sim = QuadrotorSim("quad_x", noise=NoiseConfig.zero())
     hover = sim.airframe.hover_command
