@@ -347,7 +347,8 @@ class QuadrotorSim:
         # one check for all: none below 0 or above 1, and none NaN (which min and max may pass over, the sum not)
         if not (min(commands) >= 0.0 and max(commands) <= 1.0 and not math.isnan(sum(commands))):
             commands = [self._clamp(c) for c in commands]
-        for setter, c in zip(self._set_cmd, commands):  # not strict: the lengths are checked above (strict costs 35 %)
+        # not strict: the lengths are checked above, and the keyword made this loop cost 1.5 times as much
+        for setter, c in zip(self._set_cmd, commands):  # noqa: B905
             setter(c)
 
     def _clamp(self, c: float) -> float:
