@@ -56,10 +56,10 @@ class HoldTask(Task):
     """Hold a point (AUTO.LOITER, POSCTL without sticks)."""
 
     def __init__(self, point: Vec3, yaw: float) -> None:
-        self.point, self.yaw = point, yaw
+        self.setpoint = TrajectorySetpoint.hold(point, yaw)  # frozen, the same every tick: built once (1.8 us)
 
     def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
-        return TrajectorySetpoint.hold(self.point, self.yaw)
+        return self.setpoint
 
 
 class LineTask(Task):

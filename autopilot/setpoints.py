@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from mavfleet.autopilot.mathutil import NAN, Quat, Vec3
 
 NAN3: Vec3 = (NAN, NAN, NAN)
+_INFINITIES = frozenset((math.inf, -math.inf))
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,6 +28,14 @@ class TrajectorySetpoint:
     yawspeed_rad_s: float = NAN
 
     def __post_init__(self) -> None:
+        p, v, a = self.position_ned_m, self.velocity_ned_m_s, self.acceleration_ned_m_s2
+        # the common case in one pass (a setpoint is built every outer-loop tick: 1.8 us with the loops below
+        # alone); sum() refuses what is not a number, as math.isinf does; the loops name what is wrong
+        if len(p) == len(v) == len(a) == 3:
+            values = (*p, *v, *a, self.yaw_rad, self.yawspeed_rad_s)
+            sum(values)
+            if _INFINITIES.isdisjoint(values):
+                return
         for name in ("position_ned_m", "velocity_ned_m_s", "acceleration_ned_m_s2"):
             v = getattr(self, name)
             if len(v) != 3 or any(math.isinf(c) for c in v):

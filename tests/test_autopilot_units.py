@@ -11,6 +11,8 @@ from mavfleet.autopilot.control.hover_thrust import HoverThrustEstimator
 from mavfleet.autopilot.control.mixer import Mixer, normalised_allocation, rotors_from_params
 from mavfleet.autopilot.estimator.attitude import AttitudeEstimator
 from mavfleet.autopilot.mathutil import euler_from_quat, quat_from_body_z_yaw, quat_from_euler, rotate, yaw_from_quat
+from mavfleet.autopilot.navigator import HoldTask
+from mavfleet.autopilot.setpoints import TrajectorySetpoint
 from mavfleet.autopilot.trajectory import LineTrajectory
 from mavfleet.sitl import load_airframe
 from mavfleet.sitl.airframe import AirframeError, autopilot_defaults
@@ -293,3 +295,33 @@ def test_a_gain_set_in_flight_is_what_the_control_tick_flies_with_from_then_on(n
     default.takeoff(3.0)
     default.run(6.0)
     assert default.truth != set_late.truth  # the value changed the flight
+
+
+@pytest.mark.parametrize(
+    ("fields", "error"),
+    [
+        ({"position_ned_m": (1.0, math.inf, 0.0)}, "position_ned_m must be 3 components, each finite or NaN"),
+        ({"velocity_ned_m_s": (1.0, 2.0)}, "velocity_ned_m_s must be 3 components"),
+        ({"acceleration_ned_m_s2": (math.nan, -math.inf, 0.0)}, "acceleration_ned_m_s2 must be 3 components"),
+        ({"position_ned_m": (math.nan, math.inf, 1.0)}, "position_ned_m must be"),
+        ({"yaw_rad": math.inf}, "yaw_rad must be finite or NaN, got inf"),
+        ({"yawspeed_rad_s": -math.inf}, "yawspeed_rad_s must be finite or NaN, got -inf"),
+    ],
+)
+def test_trajectory_setpoint_refuses_infinities_and_wrong_lengths(fields, error) -> None:
+    with pytest.raises(ValueError, match=error):
+        TrajectorySetpoint(**fields)
+
+
+def test_trajectory_setpoint_takes_nan_as_free_and_refuses_non_numbers() -> None:
+    sp = TrajectorySetpoint((math.nan, 2.0, -5.0), (0.5, math.nan, 0.0), yaw_rad=math.nan, yawspeed_rad_s=0.1)
+    assert sp.velocity_ned_m_s[0] == 0.5 and math.isnan(sp.position_ned_m[0])
+    with pytest.raises(TypeError):
+        TrajectorySetpoint((1.0, None, 0.0))  # type: ignore[arg-type]
+
+
+def test_hold_task_holds_its_point_and_yaw() -> None:
+    task = HoldTask((1.0, 2.0, -5.0), 0.3)
+    sp = task.update(None, 0.0)  # type: ignore[arg-type]
+    assert sp == TrajectorySetpoint((1.0, 2.0, -5.0), (0.0, 0.0, 0.0), yaw_rad=0.3)
+    assert task.update(None, 9.0) == sp
