@@ -17,6 +17,7 @@ from typing import Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavfleet.autopilot.mavlink.frames import decode_frame
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.logs.mavlink_frames import signing_timestamp_now
 
@@ -152,7 +153,8 @@ class VehicleClient:
             if _unused_single_frame(data):
                 self.skipped += 1
                 continue
-            for m in self._mav.parse_buffer(data) or []:
+            one = decode_frame(data, self._mav)  # pymavlink's message, faster; None: the parser's to take
+            for m in (one,) if one is not None else self._mav.parse_buffer(data) or ():
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
                     continue

@@ -1,4 +1,4 @@
-"""MAVLink frames packed by mavfleet are pymavlink's, byte for byte, for every message of the dialect."""
+"""MAVLink frames packed and decoded by mavfleet are pymavlink's, byte for byte, for every message of the dialect."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.autopilot.mavlink.frames import decode_frame, pack_frame
 
 RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
           "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
@@ -55,3 +55,73 @@ def test_a_signed_link_is_packed_by_pymavlink_with_its_signature() -> None:
     msg = mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
     first = pack_frame(msg, encoder)
     assert first[2] & mavlink.MAVLINK_IFLAG_SIGNED and len(first) == 10 + first[1] + 2 + 13  # the signature
+
+
+def parser() -> mavlink.MAVLink:
+    p = mavlink.MAVLink(None)
+    p.robust_parsing = True  # as the formation daemon's
+    return p
+
+
+def same_message(ours, theirs) -> bool:
+    """The same type, fields, header, checksum and buffers (fields compared as packed, so NaN equals NaN)."""
+    return (type(ours) is type(theirs) and ours.pack(parser()) == theirs.pack(parser())
+            and vars(ours._header) == vars(theirs._header) and ours._crc == theirs._crc
+            and ours._payload == theirs._payload and ours._msgbuf == theirs._msgbuf
+            and ours._signed is theirs._signed is False and ours.get_srcSystem() == theirs.get_srcSystem())  # fmt: skip
+
+
+@pytest.mark.parametrize("zeros", ["none", "all", "tail"])
+def test_every_scalar_message_decodes_as_pymavlink_decodes_it(zeros: str) -> None:
+    rng = np.random.default_rng(11)
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    ours, theirs = parser(), parser()
+    fast = 0
+    for cls in mavlink.mavlink_map.values():
+        encoder.seq, encoder.srcSystem, encoder.srcComponent = (int(x) for x in rng.integers(0, 256, 3))
+        data = message(cls, rng, zeros).pack(encoder)
+        expected = theirs.parse_buffer(data)
+        assert expected is not None and len(expected) == 1, cls.msgname
+        decoded = decode_frame(data, ours)
+        if decoded is None:  # arrays, text, single-field messages: the parser's
+            assert any(cls.array_lengths) or len(cls.fieldnames) < 2, cls.msgname
+            ours.parse_buffer(data)
+            continue
+        fast += 1
+        assert same_message(decoded, expected[0]), cls.msgname
+    assert fast > 100
+    assert (ours.total_packets_received, ours.total_bytes_received) == (
+        theirs.total_packets_received, theirs.total_bytes_received)  # fmt: skip
+
+
+def test_frames_that_are_not_one_good_frame_are_left_to_pymavlink() -> None:
+    encoder = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+    good = pack_frame(mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), encoder)
+    assert decode_frame(good, parser()) is not None
+    bad_crc = good[:-1] + bytes((good[-1] ^ 1,))
+    flipped = good[:12] + bytes((good[12] ^ 4,)) + good[13:]
+    unknown = bytearray(good)
+    unknown[7:10] = (0xFF, 0xFF, 0x0F)
+    signer = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+    signer.signing.secret_key, signer.signing.sign_outgoing = bytes(range(32)), True
+    signed = mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(signer)
+    # a bad checksum, a flipped payload bit, an unknown id, two frames, a cut one, a trailing byte, a signed frame,
+    # MAVLink 1's magic
+    for data in (
+        bad_crc,
+        flipped,
+        bytes(unknown),
+        good + good,
+        good[:-3],
+        good + b"\0",
+        signed,
+        b"\xfe" + good[1:],
+    ):
+        assert decode_frame(data, parser()) is None, data
+    assert parser().parse_buffer(bad_crc)[0].get_type() == "BAD_DATA"  # and pymavlink says what is wrong
+    holding = parser()
+    holding.parse_buffer(good[:7])  # part of a frame waits in the parser: the next bytes belong to it
+    assert decode_frame(good, holding) is None
+    keyed = parser()
+    keyed.signing.secret_key = bytes(range(32))  # a parser that checks signatures refuses unsigned frames itself
+    assert decode_frame(good, keyed) is None

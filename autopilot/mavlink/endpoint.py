@@ -25,7 +25,7 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
-from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.autopilot.mavlink.frames import decode_frame, pack_frame
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_service import MissionService
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
@@ -172,7 +172,8 @@ class MavlinkEndpoint:
         if self.on_frame is not None:
             self.on_frame("in", state.link, data)
         try:
-            messages = state.parser.parse_buffer(data) or []
+            one = decode_frame(data, state.parser)  # pymavlink's message, faster; None: the parser's to take
+            messages = [one] if one is not None else state.parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises bare MAVError on some garbage
             self.stats.bad_frames += 1
             return
