@@ -10,7 +10,8 @@ then in each part (the JSBSim steps, sensors, autopilot, its 50 Hz loop, the MAV
 bare JSBSim stepping the same vehicles' models in the same run. The parts are timed by wrapping them,
 which adds a little. With --bytecodes, also the Python bytecodes and calls per vehicle-tick and the
 files they run in (counted with sys.settrace over 0.2 s simulated): on a noisy machine a figure that
-does not move from run to run, and in a worker each bytecode costs about 18 ns.
+does not move from run to run. The tick less bare JSBSim comes to about 17 ns a bytecode in a worker, an
+average only: a keyword call or zip(strict=True) costs far more than its bytecodes say, so time a change itself.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
