@@ -17,7 +17,7 @@ from typing import Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.mavlink.frames import decode_frame
+from mavfleet.logs.frame_decoder import decode_frame
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.logs.mavlink_frames import signing_timestamp_now
 

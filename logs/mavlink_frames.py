@@ -9,6 +9,7 @@ STX 0xFE, len, seq, sysid, compid, msgid, payload, CRC (2).
 
 from __future__ import annotations
 
+import struct
 import time
 from dataclasses import dataclass
 
@@ -16,6 +17,8 @@ STX_V2 = 0xFD
 STX_V1 = 0xFE
 SIGNED = 0x01
 SIGNATURE_LEN = 13
+# a v2 header: magic, length, incompat, compat, seq, sysid, compid, msgid (low 16 bits, high 8)
+HEADER_V2 = struct.Struct("<BBBBBBBHB")
 SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC: https://mavlink.io/en/guide/message_signing.html
 
 

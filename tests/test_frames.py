@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.mavlink.frames import decode_frame, pack_frame
+from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.logs.frame_decoder import decode_frame
 
 RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
           "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),

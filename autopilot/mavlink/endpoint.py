@@ -25,7 +25,7 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
-from mavfleet.autopilot.mavlink.frames import decode_frame, pack_frame
+from mavfleet.autopilot.mavlink.frames import pack_frame
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_service import MissionService
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
@@ -34,6 +34,7 @@ from mavfleet.autopilot.mavlink.param_service import ParamService
 from mavfleet.autopilot.mavlink.ping import PingService
 from mavfleet.autopilot.mavlink.signing import INVALID_SIGNATURE, SigningService, SigningStore, allow_unsigned
 from mavfleet.autopilot.mavlink.telemetry import TelemetryService
+from mavfleet.logs.frame_decoder import decode_frame
 
 log = logging.getLogger(__name__)
 M = mavlink
