@@ -8,7 +8,7 @@ read back as pymavlink's `MAVLink.decode` reads it: the payload zero-filled to t
 (pymavlink's `orders`), the checksum over all but the magic with the message's CRC_EXTRA (fastcrc's
 CRC-16/MCRF4XX, as pymavlink). A frame with a bad checksum, a signature, other incompat flags, MAVLink 1,
 an unknown id, array or text fields, trailing bytes, or a parser holding part of an earlier frame is left
-to pymavlink, which says what is wrong. A telemetry frame: 2.5 us here, 6.2 in pymavlink warm and 13 inside
+to pymavlink, which says what is wrong. A telemetry frame: 2.8 us here, 6.2 in pymavlink warm and 13 inside
 the paper run. Both the vehicles' endpoints and the formation daemon's clients read with it, so it lives
 on the shared floor; it takes the dialect from the parser, so it loads no pymavlink of its own. The tests
 compare every message of the dialect.
