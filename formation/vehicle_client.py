@@ -17,7 +17,7 @@ from typing import Protocol
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.logs.frame_decoder import decode_frame
+from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.logs.mavlink_frames import signing_timestamp_now
 
@@ -153,8 +153,7 @@ class VehicleClient:
             if _unused_single_frame(data):
                 self.skipped += 1
                 continue
-            one = decode_frame(data, self._mav)  # pymavlink's message, faster; None: the parser's to take
-            for m in (one,) if one is not None else self._mav.parse_buffer(data) or ():
+            for m in parse_buffer(data, self._mav):
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
                     continue

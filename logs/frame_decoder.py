@@ -1,6 +1,7 @@
 """MAVLink 2 frames decoded as pymavlink decodes them, in under half its time.
 
-    msg = decode_frame(data, parser)    # == parser.parse_buffer(data)[0] for one whole good frame, else None
+    messages = parse_buffer(data, parser)   # == parser.parse_buffer(data) or [], faster for one whole good frame
+    msg = decode_frame(data, parser)        # that frame's message, or None: the parser must take data
 
 The frame layout of the MAVLink spec ("Packet Serialization", mavlink.io/en/guide/serialization.html),
 read back as pymavlink's `MAVLink.decode` reads it: the payload zero-filled to the message's full length
@@ -26,9 +27,16 @@ from mavfleet.logs.mavlink_frames import HEADER_V2
 if TYPE_CHECKING:
     from pymavlink.dialects.v20.common import MAVLink, MAVLink_message
 
-# per parser class (a dialect's MAVLink), per message id: its class and a getter of its constructor arguments
-# from its wire values, or None where pymavlink must decode
-_plans: dict[type, dict[int, tuple[type, Callable] | None]] = {}
+# per parser class (a dialect's MAVLink): its checksum and header class, and per message id the message class
+# and a getter of its constructor arguments from its wire values, or None where pymavlink must decode
+_dialects: dict[type, tuple[Callable | None, type, dict[int, tuple[type, Callable] | None]]] = {}
+
+
+def parse_buffer(data: bytes, parser: MAVLink) -> list[MAVLink_message]:
+    """What `parser.parse_buffer(data)` returns, as a list (empty for none): one whole good frame through
+    decode_frame, anything else through the parser."""
+    one = decode_frame(data, parser)
+    return [one] if one is not None else parser.parse_buffer(data) or []
 
 
 def decode_frame(data: bytes, parser: MAVLink) -> MAVLink_message | None:
@@ -39,14 +47,13 @@ def decode_frame(data: bytes, parser: MAVLink) -> MAVLink_message | None:
         return None
     _, size, incompat, compat, seq, sysid, compid, low, high = HEADER_V2.unpack_from(data)
     msg_id = low | high << 16
-    plans = _plans.get(type(parser)) or _plans.setdefault(type(parser), {})
+    crc16, header, plans = _dialects.get(type(parser)) or _dialect(type(parser))
     plan = plans[msg_id] if msg_id in plans else _plan(plans, type(parser), msg_id)
-    if plan is None or parser.signing.secret_key is not None:
+    if plan is None or crc16 is None or parser.signing.secret_key is not None:
         return None
     cls, order = plan
-    dialect = sys.modules[type(parser).__module__]
     crc = data[-2] | data[-1] << 8
-    if dialect.mcrf4xx(data[1:-2] + bytes((cls.crc_extra,)), 0xFFFF) != crc:
+    if crc16(data[1:-2] + bytes((cls.crc_extra,)), 0xFFFF) != crc:
         return None
     full = cls.unpacker.size
     payload = data[10:-2]
@@ -56,19 +63,25 @@ def decode_frame(data: bytes, parser: MAVLink) -> MAVLink_message | None:
     msg._msgbuf = bytearray(data)
     msg._payload = bytearray(data[6:-2])  # as pymavlink keeps it
     msg._crc = crc
-    msg._header = dialect.MAVLink_header(msg_id, incompat, compat, size, seq, sysid, compid)
+    msg._header = header(msg_id, incompat, compat, size, seq, sysid, compid)
     parser.total_bytes_received += len(data)
     parser.total_packets_received += 1
     return msg
 
 
+def _dialect(parser_class: type) -> tuple[Callable | None, type, dict]:
+    """The parser's dialect module's fastcrc CRC-16/MCRF4XX (None without fastcrc: pymavlink decodes every
+    frame then) and header class, and an empty table of message plans."""
+    dialect = sys.modules[parser_class.__module__]
+    _dialects[parser_class] = entry = (getattr(dialect, "mcrf4xx", None), dialect.MAVLink_header, {})
+    return entry
+
+
 def _plan(plans: dict, parser_class: type, msg_id: int) -> tuple[type, Callable] | None:
     """The message's class and a getter of its constructor arguments from its wire values (pymavlink's `orders`),
-    if its fields are all scalars and there are two or more, and the dialect has fastcrc's CRC; else None."""
-    dialect = sys.modules[parser_class.__module__]
-    cls = dialect.mavlink_map.get(msg_id)
+    if its fields are all scalars and there are two or more; else None."""
+    cls = sys.modules[parser_class.__module__].mavlink_map.get(msg_id)
     lengths = getattr(cls, "lengths", None)
     scalar = cls is not None and lengths is not None and len(lengths) > 1 and sum(lengths) == len(lengths)
-    fast = scalar and getattr(dialect, "mcrf4xx", None) is not None
-    plans[msg_id] = plan = (cls, operator.itemgetter(*cls.orders)) if fast else None
+    plans[msg_id] = plan = (cls, operator.itemgetter(*cls.orders)) if scalar else None
     return plan

@@ -7,7 +7,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.mavlink.frames import pack_frame
-from mavfleet.logs.frame_decoder import decode_frame
+from mavfleet.logs.frame_decoder import decode_frame, parse_buffer
 
 RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
           "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
@@ -126,3 +126,14 @@ def test_frames_that_are_not_one_good_frame_are_left_to_pymavlink() -> None:
     keyed = parser()
     keyed.signing.secret_key = bytes(range(32))  # a parser that checks signatures refuses unsigned frames itself
     assert decode_frame(good, keyed) is None
+
+
+def test_parse_buffer_gives_what_pymavlink_gives_for_any_datagram() -> None:
+    encoder = mavlink.MAVLink(None, srcSystem=4, srcComponent=1)
+    att = pack_frame(mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), encoder)
+    text = mavlink.MAVLink_statustext_message(4, b"hello").pack(encoder)
+    ours, theirs = parser(), parser()
+    for data in (att, att + text, text, att[:-1] + bytes((att[-1] ^ 1,)), b"", att[:5], att[5:]):
+        mine, expected = parse_buffer(data, ours), theirs.parse_buffer(data) or []
+        assert [m.get_type() for m in mine] == [m.get_type() for m in expected], data
+        assert [m.get_msgbuf() for m in mine] == [m.get_msgbuf() for m in expected], data

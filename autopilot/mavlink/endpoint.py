@@ -34,7 +34,7 @@ from mavfleet.autopilot.mavlink.param_service import ParamService
 from mavfleet.autopilot.mavlink.ping import PingService
 from mavfleet.autopilot.mavlink.signing import INVALID_SIGNATURE, SigningService, SigningStore, allow_unsigned
 from mavfleet.autopilot.mavlink.telemetry import TelemetryService
-from mavfleet.logs.frame_decoder import decode_frame
+from mavfleet.logs.frame_decoder import parse_buffer
 
 log = logging.getLogger(__name__)
 M = mavlink
@@ -173,8 +173,7 @@ class MavlinkEndpoint:
         if self.on_frame is not None:
             self.on_frame("in", state.link, data)
         try:
-            one = decode_frame(data, state.parser)  # pymavlink's message, faster; None: the parser's to take
-            messages = [one] if one is not None else state.parser.parse_buffer(data) or []
+            messages = parse_buffer(data, state.parser)
         except Exception:  # pymavlink raises bare MAVError on some garbage
             self.stats.bad_frames += 1
             return
