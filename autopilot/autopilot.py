@@ -122,7 +122,9 @@ class Autopilot:
 
     # -- the loop ---------------------------------------------------------------------------
     def update(self, frame: SensorFrame, estimate: Estimate | None = None) -> list[float]:
-        """One control tick. `estimate` replaces the estimator's output (ground-truth runs)."""
+        """One control tick. `estimate`: this tick's estimate when the caller has it (the estimator's own output
+        for this frame, as sitl.vehicle.SimVehicle.run_estimator gives it, or ground truth); None: the estimator
+        runs here."""
         est = self.estimator.update(frame) if estimate is None else estimate
         self._last_accel = frame.imu.accel_m_s2
         if frame.gps is not None:

@@ -159,22 +159,27 @@ class MavlinkVehicle:
 
 
 def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda v: v.tick()) -> dict:
-    """One control period of every vehicle, part by part: the flight software of all the MavlinkVehicles, then
-    their physics, then each vehicle's end of tick (endpoint and record) in the order given. A vehicle of
-    another kind (sitl.hil.HilVehicle, whose controls come over its link) runs whole, as tick_other(v), in
-    that last pass; so the frames leave in the order of `vehicles`, as if each had ticked whole in turn.
+    """One control period of every vehicle, part by part: the sensors of all the MavlinkVehicles, then their
+    estimators, then the rest of their flight software, then their physics, then each vehicle's end of tick
+    (endpoint and record) in the order given. A vehicle of another kind (sitl.hil.HilVehicle, whose controls
+    come over its link) runs whole, as tick_other(v), in that last pass; so the frames leave in the order of
+    `vehicles`, as if each had ticked whole in turn.
 
     Each vehicle's own parts run in its order and nothing in one vehicle's flight software reads another's
     state, so every vehicle flies as it would ticked whole. Running each part for the whole worker keeps
     JSBSim's code and ours each in the CPU caches: 10-14 % less per vehicle-tick with 32 and 64 vehicles in
-    one process (same-run medians of five against ticking each whole, on the 2-core development machine).
+    one process (same-run medians of five against ticking each whole, on the 2-core development machine);
+    the sensors and the estimator in passes of their own, not inside the flight software's, took about
+    2 us (3 %) more off a vehicle-tick with 64 vehicles (medians of ten alternating runs).
 
     Returns the vehicles that raised, with their exception; each is left out of the rest of the tick, the
     others tick on (a fleet worker flies them on; a lockstep run raises).
     """
     failed: dict = {}
     ours = [v for v in vehicles if isinstance(v, MavlinkVehicle)]
-    for group, part in ((ours, _control), (ours, _step_physics), (vehicles, lambda v: _end_tick(v, tick_other))):
+    parts = ((ours, _sense), (ours, _run_estimator), (ours, _fly), (ours, _step_physics),
+             (vehicles, lambda v: _end_tick(v, tick_other)))  # fmt: skip
+    for group, part in parts:
         for v in group:
             if v not in failed:
                 try:
@@ -184,8 +189,16 @@ def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda
     return failed
 
 
-def _control(v: MavlinkVehicle) -> None:
-    v.vehicle.control()
+def _sense(v: MavlinkVehicle) -> None:
+    v.vehicle.sense()
+
+
+def _run_estimator(v: MavlinkVehicle) -> None:
+    v.vehicle.run_estimator()
+
+
+def _fly(v: MavlinkVehicle) -> None:
+    v.vehicle.fly()
 
 
 def _step_physics(v: MavlinkVehicle) -> None:

@@ -35,6 +35,7 @@ from mavfleet.autopilot import (
     TrajectorySetpoint,
 )
 from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.hal import SensorFrame
 from mavfleet.autopilot.mathutil import NAN, Vec3
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, autopilot_defaults, load_airframe
@@ -139,6 +140,8 @@ class SimVehicle:
             self.autopilot.set_truth_origin(home)
         self._steps_per_tick = physics_rate_hz // rate
         self._commands: list[float] = [0.0] * len(self.airframe.rotors)
+        self._frame: SensorFrame | None = None  # this period's samples and estimate, between control's parts
+        self._estimate: Estimate | None = None
         self._truth_frame = LocalTangentPlane(home)
         self._boot_down_m = self.sim.truth().position_ned_m[2]
         self._failures = FailureModel()
@@ -173,14 +176,30 @@ class SimVehicle:
         self.step_physics()
         return self.end_tick()
 
-    # A control period in three parts, so that a fleet worker can run each part for all its vehicles in turn
-    # (sitl.mavlink_vehicle.tick_all); one vehicle's parts must run in this order.
+    # A control period in parts, so that a fleet worker can run each part for all its vehicles in turn
+    # (sitl.mavlink_vehicle.tick_all): sense, run_estimator and fly (together, control), step_physics, end_tick.
+    # One vehicle's parts must run in this order.
     def control(self) -> None:
         """Sample the sensors and run the flight software: the rotor commands for this period."""
-        failures = self.autopilot.commander.injected_failures
-        frame = self._failures.sensors(self.sim.sensors(), failures)
-        given = estimate_from_truth(self.sim.truth()) if self._use_truth else None
-        self._commands = self._failures.motors(self.autopilot.update(frame, given), failures)
+        self.sense()
+        self.run_estimator()
+        self.fly()
+
+    def sense(self) -> None:
+        """This period's sensor samples, with any failure the flight software was asked to inject."""
+        self._frame = self._failures.sensors(self.sim.sensors(), self.autopilot.commander.injected_failures)
+
+    def run_estimator(self) -> None:
+        """The state estimate from this period's samples (the autopilot's estimator), or the ground truth."""
+        if self._use_truth:
+            self._estimate = estimate_from_truth(self.sim.truth())
+        else:
+            self._estimate = self.autopilot.estimator.update(self._frame)
+
+    def fly(self) -> None:
+        """The flight software on this period's samples and estimate: the rotor commands."""
+        commands = self.autopilot.update(self._frame, self._estimate)
+        self._commands = self._failures.motors(commands, self.autopilot.commander.injected_failures)
         if self.disturbances:
             self._disturb()
 

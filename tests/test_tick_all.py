@@ -9,13 +9,15 @@ from mavfleet.sitl.vehicle import SimVehicle
 
 
 def _fleet(n: int, record=None) -> tuple[list[MavlinkVehicle], list[MemoryLink]]:
-    """Vehicles unlike each other: the two airframes, calm air and a turbulent wind, their own seeds."""
+    """Vehicles unlike each other: the two airframes, calm air and a turbulent wind, their own seeds, and from
+    the third on every third flying on the ground truth instead of its estimator."""
     vehicles, peers = [], []
     for i in range(n):
         link, peer = MemoryLink.pair("vehicle", "gcs")
         wind = WindConfig.steady(east_m_s=4.0, gusts_m_s=1.0) if i % 2 else None
         sim = SimVehicle(("quad_x", "quad_250")[i % 2], seed=7 * i + 1, wind=wind, trace=False,
-                         start_ned_m=(3.0 * i, 0.0, 0.0), outer_loop_phase=i)  # fmt: skip
+                         start_ned_m=(3.0 * i, 0.0, 0.0), outer_loop_phase=i,
+                         estimator="truth" if i % 3 == 2 else "ekf")  # fmt: skip
         vehicles.append(MavlinkVehicle(sim, i + 1, [link], record=record))
         peers.append(peer)
     return vehicles, peers

@@ -6,12 +6,13 @@ Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to 
 benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds
 of simulated time in one process, unpaced, as the worker does (one poll, then each part of the tick
 for all the vehicles in turn, sitl.mavlink_vehicle.tick_all): the microseconds per vehicle-tick in all,
-then in each part (the JSBSim steps, sensors, autopilot, its 50 Hz loop, the MAVLink endpoint), beside
-bare JSBSim stepping the same vehicles' models in the same run. The parts are timed by wrapping them,
-which adds a little. With --bytecodes, also the Python bytecodes and calls per vehicle-tick and the
-files they run in (counted with sys.settrace over 0.2 s simulated): on a noisy machine a figure that
-does not move from run to run. The tick less bare JSBSim comes to about 17 ns a bytecode in a worker, an
-average only: a keyword call or zip(strict=True) costs far more than its bytecodes say, so time a change itself.
+then in each part (the JSBSim steps, sensors, estimator, the rest of the autopilot and its 50 Hz loop,
+the MAVLink endpoint), beside bare JSBSim stepping the same vehicles' models in the same run. The parts
+are timed by wrapping them, which adds a little. With --bytecodes, also the Python bytecodes and calls
+per vehicle-tick and the files they run in (counted with sys.settrace over 0.2 s simulated): on a noisy
+machine a figure that does not move from run to run. The tick less bare JSBSim comes to about 17 ns a
+bytecode in a worker, an average only: a keyword call or zip(strict=True) costs far more than its
+bytecodes say, so time a change itself.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -64,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     n = len(fleet)
     print(f"tick benchmark: {n} vehicles ({flying} flying), {args.seconds:g} s simulated, one process")
     print(f"  per vehicle-tick: {plain:6.1f} us   (bare JSBSim, the same models: {bare:5.1f} us)")
-    for name, us in sorted(parts.items(), key=lambda kv: -kv[1]):
+    for name, us in parts.items():  # in the order of the tick
         print(f"    {name:24s} {us:6.1f} us")
     if counted is not None:
         ops, calls, by_module = counted
@@ -110,12 +111,15 @@ def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, flo
         sv = v.vehicle
         wrap(sv.sim, "step_n", "JSBSim steps + truth")
         wrap(sv.sim, "sensors", "sensors")
-        wrap(sv.autopilot, "update", "autopilot (all)")
+        wrap(sv.autopilot.estimator, "update", "estimator")
+        wrap(sv.autopilot, "update", "autopilot after it")
         wrap(sv.autopilot, "_outer_loop", "  of which the 50 Hz loop")
         wrap(v.endpoint, "update", "MAVLink endpoint")
     ticks = round(seconds * fleet[0].control_rate_hz)
     run(fleet, poller, seconds)
-    return {k: x / ticks / len(fleet) / 1000 for k, x in spent.items()}
+    order = ["sensors", "estimator", "autopilot after it", "  of which the 50 Hz loop", "JSBSim steps + truth",
+             "MAVLink endpoint"]  # fmt: skip
+    return {k: spent[k] / ticks / len(fleet) / 1000 for k in order}
 
 
 def count_bytecodes(fleet, poller: ReadinessPoller, seconds: float) -> tuple[float, float, list[tuple[str, float]]]:
