@@ -50,6 +50,7 @@ MAGIC = b"\x89MCAP0\r\n"
 CHUNK_SIZE = 512 * 1024  # uncompressed bytes at which a chunk is finished
 COMPRESSION_LEVEL = 1  # zstd's; see the module's docstring
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+_OPCODE_MESSAGE = int(Opcode.MESSAGE)  # read for every message: an IntEnum member takes 70 ns to read, a global 15
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start, end, uncompressed size, uncompressed CRC
 
@@ -93,7 +94,7 @@ class ChunkBuilder:
             entries = self._index[channel_id] = []
         entries.append(log_time_ns)
         entries.append(len(records))
-        records += _MESSAGE.pack(Opcode.MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time_ns,
+        records += _MESSAGE.pack(_OPCODE_MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time_ns,
                                  log_time_ns)  # fmt: skip
         records += data
         return len(records)

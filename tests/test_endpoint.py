@@ -246,3 +246,48 @@ def test_a_polled_udp_link_reads_only_what_the_poll_saw_and_loses_nothing() -> N
         sender.close()
         link.close()
     assert not link.gated
+
+
+def test_an_endpoint_on_a_polled_link_answers_at_the_poll_after_its_command_arrived() -> None:
+    """The endpoint skips a polled link the poll saw nothing on; what arrives later waits for the next poll."""
+    import socket
+    import time
+
+    from mavfleet.autopilot.mavlink.links import ReadinessPoller, UdpLink
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.setblocking(False)
+    vehicle = SimVehicle("quad_x", seed=1, trace=False)
+    link = UdpLink(("127.0.0.1", 0), gcs.getsockname(), name="gcs")
+    ep = MavlinkEndpoint(vehicle.autopilot, 1, [link], truth=vehicle.sim.truth, rates_hz={})  # no streams
+    poller = ReadinessPoller([link])
+    enc, parser = M.MAVLink(None, srcSystem=255, srcComponent=190), M.MAVLink(None)
+
+    def tick_and_hear() -> list:
+        vehicle.tick()
+        ep.update(vehicle.sim.time_us)
+        heard = []
+        while True:
+            try:
+                heard.extend(parser.parse_buffer(gcs.recv(65535)) or [])
+            except BlockingIOError:
+                return [m.get_type() for m in heard]
+
+    try:
+        poller.poll()
+        assert "STATUSTEXT" in tick_and_hear()  # the boot's events; the link is read once until a poll sees data
+        assert tick_and_hear() == []
+        gcs.sendto(enc.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                           0, 0, 0, 0, 0, 0).pack(enc), link._sock.getsockname())  # fmt: skip
+        time.sleep(0.05)
+        assert tick_and_hear() == []  # it came after this tick's poll
+        poller.poll()
+        assert tick_and_hear() == ["AUTOPILOT_VERSION", "COMMAND_ACK"]
+        assert ep.stats.frames_in == 1
+        poller.poll()
+        assert tick_and_hear() == []
+    finally:
+        poller.close()
+        link.close()
+        gcs.close()

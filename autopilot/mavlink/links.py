@@ -37,6 +37,7 @@ def _bound(kind: int, local: tuple[str, int], name: str) -> socket.socket:
 class Link:
     name = "link"
     datagrams = True  # each receive() item holds whole frames (UDP); False for byte streams (TCP)
+    readable = True  # False only while a ReadinessPoller watches the link and saw nothing arrive (UdpLink)
 
     def receive(self) -> list[bytes]:
         raise NotImplementedError

@@ -138,8 +138,7 @@ class MissionService:
     def update(self) -> None:
         """Retries of a stalled upload, MISSION_ITEM_REACHED and MISSION_CURRENT on change."""
         up = self._upload
-        now = self.ctx.time_s
-        if up is not None and now - up.last_request_s > RETRY_S:
+        if up is not None and self.ctx.time_s - up.last_request_s > RETRY_S:
             if up.retries >= MAX_RETRIES:
                 self._upload = None
                 self._ack(up.link, None, up.mission_type, M.MAV_MISSION_OPERATION_CANCELLED, "upload timed out",

@@ -41,13 +41,13 @@ class ParamService:
         self.ctx = ctx
         self.store = store
         self._index = {d.name: i for i, d in enumerate(PARAMS)}
-        self._queue: deque[tuple[Link, int]] = deque()
+        self.pending: deque[tuple[Link, int]] = deque()  # (link, index) of the PARAM_VALUEs a list still owes
 
     def handlers(self) -> dict[str, Handler]:
         return {"PARAM_REQUEST_LIST": self._list, "PARAM_REQUEST_READ": self._read, "PARAM_SET": self._set}
 
     def _list(self, link: Link, msg) -> None:  # a pymavlink message
-        self._queue.extend((link, i) for i in range(len(PARAMS)))
+        self.pending.extend((link, i) for i in range(len(PARAMS)))
 
     def _read(self, link: Link, msg) -> None:
         i = msg.param_index if msg.param_index >= 0 else self._index.get(_name(msg.param_id), -1)
@@ -57,10 +57,9 @@ class ParamService:
             self.ctx.refuse(f"Parameter {_name(msg.param_id) or msg.param_index} not found")
 
     def update(self) -> None:
-        if not self._queue:  # nothing being listed: every control tick but a few
-            return
-        for _ in range(min(LIST_BURST, len(self._queue))):
-            link, i = self._queue.popleft()
+        """The next LIST_BURST values of a list being sent (the endpoint calls it while `pending`)."""
+        for _ in range(min(LIST_BURST, len(self.pending))):
+            link, i = self.pending.popleft()
             self._send(link, i)
 
     def _set(self, link: Link, msg) -> None:
