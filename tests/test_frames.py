@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder, pack_frame
 from mavfleet.logs.frame_decoder import decode_frame, parse_buffer
 
 RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
@@ -23,16 +25,21 @@ def value(rng: np.random.Generator, kind: str, length: int, zero: bool):
     return [one() for _ in range(length)] if length else one()
 
 
-def message(cls, rng: np.random.Generator, zeros: str):
-    """An instance with random fields; `zeros`: "none", "all", or "tail" (the last fields on the wire zero,
-    which MAVLink 2 strips)."""
+def field_values(cls, rng: np.random.Generator, zeros: str) -> list:
+    """Random fields in the order of the message's constructor; `zeros`: "none", "all", or "tail" (the last
+    fields on the wire zero, which MAVLink 2 strips)."""
     wire = cls.ordered_fieldnames
     tail = set(wire[len(wire) // 2 :]) if zeros == "tail" else set()
     args = []
     for name, kind in zip(cls.fieldnames, cls.fieldtypes, strict=True):
         length = cls.array_lengths[wire.index(name)]
         args.append(value(rng, kind, length, zeros == "all" or name in tail))
-    return cls(*args)
+    return args
+
+
+def message(cls, rng: np.random.Generator, zeros: str):
+    """An instance with random fields (field_values)."""
+    return cls(*field_values(cls, rng, zeros))
 
 
 @pytest.mark.parametrize("zeros", ["none", "all", "tail"])
@@ -56,6 +63,52 @@ def test_a_signed_link_is_packed_by_pymavlink_with_its_signature() -> None:
     msg = mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
     first = pack_frame(msg, encoder)
     assert first[2] & mavlink.MAVLINK_IFLAG_SIGNED and len(first) == 10 + first[1] + 2 + 13  # the signature
+
+
+@pytest.mark.parametrize("zeros", ["none", "all", "tail"])
+def test_every_message_the_payload_encoder_builds_packs_as_pymavlinks_own(zeros: str) -> None:
+    """What an endpoint sends is built by PayloadEncoder: the frame must be the one pymavlink's x_encode gives,
+    with every value given, and with some or all of the extensions left to their defaults."""
+    rng = np.random.default_rng(5)
+    theirs = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    ours = PayloadEncoder(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))
+    encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    payloads = shortened = 0
+    for cls in mavlink.mavlink_map.values():
+        name = f"{cls.msgname.lower()}_encode"
+        args = field_values(cls, rng, zeros)
+        required = len(_required(name))
+        for given in {len(args), required, (len(args) + required) // 2}:  # all, none or some of the defaults
+            encoder.seq = int(rng.integers(0, 256))
+            built = getattr(ours, name)(*args[:given])
+            assert pack_frame(built, encoder) == getattr(theirs, name)(*args[:given]).pack(encoder), (name, given)
+            payloads += isinstance(built, Payload)
+            shortened += isinstance(built, Payload) and given < len(args)
+    assert payloads > 150 and shortened > 5  # most messages are payloads; some leave extensions to defaults
+
+
+def _required(name: str) -> set[str]:
+    """The arguments of pymavlink's x_encode that have no default."""
+    parameters = list(inspect.signature(getattr(mavlink.MAVLink, name)).parameters.values())[1:]
+    return {p.name for p in parameters if p.default is inspect.Parameter.empty}
+
+
+def test_a_payload_on_a_signed_link_is_pymavlinks_signed_frame_and_a_wrong_count_is_refused() -> None:
+    def signed() -> mavlink.MAVLink:
+        encoder = mavlink.MAVLink(None, srcSystem=3, srcComponent=1)
+        encoder.signing.secret_key = bytes(range(32))
+        encoder.signing.sign_outgoing = True
+        encoder.signing.timestamp = 123456
+        return encoder
+
+    values = (1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+    payload = PayloadEncoder(mavlink.MAVLink(None)).attitude_encode(*values)
+    assert isinstance(payload, Payload) and payload.get_type() == "ATTITUDE"
+    assert pack_frame(payload, signed()) == mavlink.MAVLink_attitude_message(*values).pack(signed())
+    with pytest.raises(TypeError, match="attitude_encode"):
+        PayloadEncoder(mavlink.MAVLink(None)).attitude_encode(*values[:-1])
+    text = PayloadEncoder(mavlink.MAVLink(None)).statustext_encode(4, b"hello")  # text: pymavlink's own
+    assert isinstance(text, mavlink.MAVLink_statustext_message)
 
 
 def parser() -> mavlink.MAVLink:

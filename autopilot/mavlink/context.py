@@ -18,6 +18,7 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.hal import BatterySample, GpsSample
+from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
@@ -141,7 +142,7 @@ class ServiceContext(Protocol):
     sysid: int
     stats: EndpointStats
     vehicle: VehicleView
-    msg: mavlink.MAVLink  # builds messages (msg.heartbeat_encode(...)); sending packs them per link
+    msg: PayloadEncoder  # builds messages to send (msg.heartbeat_encode(...)); sending packs them per link
 
     @property
     def time_us(self) -> int: ...
@@ -155,10 +156,10 @@ class ServiceContext(Protocol):
     @property
     def links(self) -> list[Link]: ...
 
-    def send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
+    def send(self, link: Link, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on one link."""
 
-    def broadcast(self, msg: mavlink.MAVLink_message) -> None:
+    def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on every link."""
 
     def statustext(self, severity: Severity, text: str) -> None:

@@ -25,7 +25,7 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
-from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder, pack_frame
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_service import MissionService
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
@@ -75,7 +75,8 @@ class MavlinkEndpoint:
         self.sysid = sysid
         self.stats = EndpointStats()
         self.vehicle = VehicleView(autopilot, truth)
-        self.msg = M.MAVLink(None, srcSystem=sysid, srcComponent=COMPID_AUTOPILOT)  # builds, never sends
+        # builds what the services send (frames.PayloadEncoder: pymavlink's x_encode methods); never sends itself
+        self.msg = PayloadEncoder(M.MAVLink(None, srcSystem=sysid, srcComponent=COMPID_AUTOPILOT))
         self.time_us = 0
         self.on_frame = on_frame  # recorder hook: ("in"|"out", link, raw bytes)
         self.on_text = on_text  # recorder hook: every STATUSTEXT (severity, text)
@@ -234,7 +235,7 @@ class MavlinkEndpoint:
         return target in (0, self.sysid) and component in (0, COMPID_AUTOPILOT)
 
     # -- the service context -------------------------------------------------------------------------
-    def send(self, link: Link, msg: mavlink.MAVLink_message) -> None:
+    def send(self, link: Link, msg: mavlink.MAVLink_message | Payload) -> None:
         """Pack on the link's own encoder (frames.pack_frame: pymavlink's bytes, faster) and advance its
         sequence number, as MAVLink.send() does (pack() alone leaves it at 0, and a GCS then counts every
         frame lost)."""
@@ -246,7 +247,7 @@ class MavlinkEndpoint:
         if self.on_frame is not None:
             self.on_frame("out", link, data)
 
-    def broadcast(self, msg: mavlink.MAVLink_message) -> None:
+    def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         for state in self._links:
             self.send(state.link, msg)
 

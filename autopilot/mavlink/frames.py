@@ -13,10 +13,19 @@ compat flags, sequence, system and component id, a 24-bit message id, the payloa
 trailing zero bytes (at least one), then the checksum over all but the magic, with the message's
 CRC_EXTRA. Signed frames, and messages with array or text fields, are packed by pymavlink itself.
 The tests compare every message of the dialect (mavfleet.logs.frame_decoder reads them back).
+
+    out = PayloadEncoder(mav)           # mav: a pymavlink MAVLink
+    msg = out.attitude_encode(...)      # pymavlink's x_encode methods, each with pymavlink's arguments
+    data = pack_frame(msg, encoder)     # the same frame as pymavlink's message packed
+
+An endpoint builds what it sends with a PayloadEncoder: a message of scalar fields comes back as a Payload,
+its fields packed once (0.4 us) for all the links it goes to, where pymavlink builds a message object
+(0.76 us) that pack_frame then packs again for every link (0.96 us each). Any other message is pymavlink's.
 """
 
 from __future__ import annotations
 
+import inspect
 import operator
 import struct
 from collections.abc import Callable
@@ -30,13 +39,73 @@ _mcrf4xx = getattr(mavlink, "mcrf4xx", None)  # None without fastcrc: then pymav
 _fields: dict[type, Callable | None] = {}  # message class -> its payload fields in wire order, or None
 
 
-def pack_frame(msg: mavlink.MAVLink_message, encoder: mavlink.MAVLink) -> bytes:
+class Payload:
+    """A message of scalar fields as it goes on the wire, for any number of links: its pymavlink class, its
+    payload (the fields in wire order, packed, without the trailing zero bytes) and the values it was built
+    from, in the order of the class's x_encode method (all of them, its extensions' defaults included)."""
+
+    __slots__ = ("cls", "payload", "values")
+
+    def __init__(self, cls: type, payload: bytes, values: tuple) -> None:
+        self.cls, self.payload, self.values = cls, payload, values
+
+    def message(self) -> mavlink.MAVLink_message:
+        """pymavlink's message of the same values."""
+        return self.cls(*self.values)
+
+    def get_type(self) -> str:
+        return self.cls.msgname
+
+
+class PayloadEncoder:
+    """pymavlink's x_encode methods (MAVLink.heartbeat_encode and the rest), giving a Payload for a message
+    of scalar fields and pymavlink's message for any other; pack_frame packs either."""
+
+    def __init__(self, mav: mavlink.MAVLink) -> None:
+        self._mav = mav
+
+    def __getattr__(self, name: str) -> Callable:  # the first call of each x_encode only: kept on the instance
+        build = _payload_builder(name) or getattr(self._mav, name)
+        setattr(self, name, build)
+        return build
+
+
+def _payload_builder(name: str) -> Callable | None:
+    """x_encode for a message of scalar fields, as a function that packs its payload; None for any other."""
+    cls = getattr(mavlink, f"MAVLink_{name.removesuffix('_encode')}_message", None)
+    if not name.endswith("_encode") or cls is None or _wire_fields(cls) is None:
+        return None
+    parameters = list(inspect.signature(getattr(mavlink.MAVLink, name)).parameters.values())[1:]  # after self
+    if [p.name for p in parameters] != cls.fieldnames:
+        return None
+    defaults = tuple(p.default for p in parameters if p.default is not inspect.Parameter.empty)
+    required = len(parameters) - len(defaults)
+    wire_order = operator.itemgetter(*(cls.fieldnames.index(f) for f in cls.ordered_fieldnames))
+    pack = cls.unpacker.pack
+
+    def build(*values) -> Payload:
+        if len(values) != len(parameters):
+            if not required <= len(values) <= len(parameters):
+                raise TypeError(f"{name}() takes {required} to {len(parameters)} values, got {len(values)}")
+            values += defaults[len(values) - required :]
+        return Payload(cls, pack(*wire_order(values)).rstrip(b"\0") or b"\0", values)
+
+    build.__name__ = name
+    return build
+
+
+def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink) -> bytes:
     """The frame msg.pack(encoder) gives (encoder's sequence number, system and component id)."""
     cls = type(msg)
-    fields = _fields[cls] if cls in _fields else _wire_fields(cls)
-    if fields is None or encoder.signing.sign_outgoing:
-        return msg.pack(encoder)
-    payload = cls.unpacker.pack(*fields(msg)).rstrip(b"\0") or b"\0"
+    if cls is Payload:
+        if encoder.signing.sign_outgoing:
+            return msg.message().pack(encoder)
+        cls, payload = msg.cls, msg.payload
+    else:
+        fields = _fields[cls] if cls in _fields else _wire_fields(cls)
+        if fields is None or encoder.signing.sign_outgoing:
+            return msg.pack(encoder)
+        payload = cls.unpacker.pack(*fields(msg)).rstrip(b"\0") or b"\0"
     mid = cls.id
     frame = HEADER_V2.pack(0xFD, len(payload), 0, 0, encoder.seq, encoder.srcSystem, encoder.srcComponent,
                          mid & 0xFFFF, mid >> 16) + payload  # fmt: skip
