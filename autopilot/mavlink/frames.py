@@ -6,19 +6,20 @@ pymavlink's `MAVLink_message.pack` builds a header object, a bytearray and a CRC
 frame and strips the payload's trailing zeros in a Python loop: 2.96 us an ATTITUDE frame warm
 against 0.84 here (timeit), and 2-4 us more per vehicle-tick in `python -m mavfleet.tools.bench.tick`
 run with pymavlink's pack swapped back in (three pairs of runs). Here an unsigned frame is the
-message's own payload Struct (pymavlink's, its fields in wire order), one header pack and the CRC
+message's own payload Struct (pymavlink's, its fields in wire order, an array's elements one by one),
+one header pack and the CRC
 pymavlink itself uses (fastcrc's CRC-16/MCRF4XX), as the MAVLink spec lays a frame out ("Packet
 Serialization", mavlink.io/en/guide/serialization.html): magic 0xFD, payload length, incompat and
 compat flags, sequence, system and component id, a 24-bit message id, the payload without its
 trailing zero bytes (at least one), then the checksum over all but the magic, with the message's
-CRC_EXTRA. Signed frames, and messages with array or text fields, are packed by pymavlink itself.
+CRC_EXTRA. Signed frames, and messages with text fields, are packed by pymavlink itself.
 The tests compare every message of the dialect (mavfleet.logs.frame_decoder reads them back).
 
     out = PayloadEncoder(mav)           # mav: a pymavlink MAVLink
     msg = out.attitude_encode(...)      # pymavlink's x_encode methods, each with pymavlink's arguments
     data = pack_frame(msg, encoder)     # the same frame as pymavlink's message packed
 
-An endpoint builds what it sends with a PayloadEncoder: a message of scalar fields comes back as a Payload,
+An endpoint builds what it sends with a PayloadEncoder: a message without text comes back as a Payload,
 its fields packed once (0.4 us) for all the links it goes to, where pymavlink builds a message object
 (0.76 us) that pack_frame then packs again for every link (0.96 us each). Any other message is pymavlink's.
 """
@@ -40,7 +41,7 @@ _fields: dict[type, Callable | None] = {}  # message class -> its payload fields
 
 
 class Payload:
-    """A message of scalar fields as it goes on the wire, for any number of links: its pymavlink class, its
+    """A message without text as it goes on the wire, for any number of links: its pymavlink class, its
     payload (the fields in wire order, packed, without the trailing zero bytes) and the values it was built
     from, in the order of the class's x_encode method (all of them, its extensions' defaults included)."""
 
@@ -59,7 +60,7 @@ class Payload:
 
 class PayloadEncoder:
     """pymavlink's x_encode methods (MAVLink.heartbeat_encode and the rest), giving a Payload for a message
-    of scalar fields and pymavlink's message for any other; pack_frame packs either."""
+    without text and pymavlink's message for any other; pack_frame packs either."""
 
     def __init__(self, mav: mavlink.MAVLink) -> None:
         self._mav = mav
@@ -71,7 +72,7 @@ class PayloadEncoder:
 
 
 def _payload_builder(name: str) -> Callable | None:
-    """x_encode for a message of scalar fields, as a function that packs its payload; None for any other."""
+    """x_encode for a message without text, as a function that packs its payload; None for any other."""
     cls = getattr(mavlink, f"MAVLink_{name.removesuffix('_encode')}_message", None)
     if not name.endswith("_encode") or cls is None or _wire_fields(cls) is None:
         return None
@@ -80,7 +81,7 @@ def _payload_builder(name: str) -> Callable | None:
         return None
     defaults = tuple(p.default for p in parameters if p.default is not inspect.Parameter.empty)
     required = len(parameters) - len(defaults)
-    wire_order = operator.itemgetter(*(cls.fieldnames.index(f) for f in cls.ordered_fieldnames))
+    wire_values = _wire_values([cls.fieldnames.index(f) for f in cls.ordered_fieldnames], cls.array_lengths)
     pack = cls.unpacker.pack
 
     def build(*values) -> Payload:
@@ -88,7 +89,7 @@ def _payload_builder(name: str) -> Callable | None:
             if not required <= len(values) <= len(parameters):
                 raise TypeError(f"{name}() takes {required} to {len(parameters)} values, got {len(values)}")
             values += defaults[len(values) - required :]
-        return Payload(cls, pack(*wire_order(values)).rstrip(b"\0") or b"\0", values)
+        return Payload(cls, pack(*wire_values(values)).rstrip(b"\0") or b"\0", values)
 
     build.__name__ = name
     return build
@@ -113,10 +114,36 @@ def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink)
 
 
 def _wire_fields(cls: type) -> Callable | None:
-    """A getter of the message's fields in wire order, if they are all scalars (pymavlink's generated pack
-    passes exactly these attributes to its Struct then); None for the rest."""
+    """A getter of the values the message's Struct packs, in wire order, if it has no text (pymavlink's generated
+    pack passes exactly these attributes, arrays element by element); None for the rest."""
     names = getattr(cls, "ordered_fieldnames", None)
     lengths = getattr(cls, "array_lengths", None)
-    scalar = names and lengths is not None and len(names) > 1 and not any(lengths) and hasattr(cls, "unpacker")
-    _fields[cls] = getter = operator.attrgetter(*names) if scalar and _mcrf4xx is not None else None
+    packable = names and lengths is not None and len(names) > 1 and hasattr(cls, "unpacker") and _mcrf4xx is not None
+    getter = None
+    if packable and "char" not in cls.fieldtypes:
+        get = operator.attrgetter(*names)
+        spread = _wire_values(range(len(names)), lengths)
+        getter = get if not any(lengths) else lambda msg: spread(get(msg))
+    _fields[cls] = getter
     return getter
+
+
+def _wire_values(positions, lengths: list[int]) -> Callable[[tuple], tuple | list]:
+    """The values a message's Struct packs from its fields' values (field i in wire order at positions[i]), an
+    array field's elements one by one, as pymavlink's pack indexes them (v[0] ... v[n - 1])."""
+    positions = list(positions)
+    if not any(lengths):
+        return operator.itemgetter(*positions)
+    plan = list(zip(positions, lengths, strict=True))
+
+    def spread(values: tuple) -> list:
+        out = []
+        for i, n in plan:
+            if n:
+                v = values[i]
+                out.extend([v[k] for k in range(n)])
+            else:
+                out.append(values[i])
+        return out
+
+    return spread
