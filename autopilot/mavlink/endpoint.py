@@ -81,6 +81,7 @@ class MavlinkEndpoint:
         self.on_frame = on_frame  # recorder hook: ("in"|"out", link, raw bytes)
         self.on_text = on_text  # recorder hook: every STATUSTEXT (severity, text)
         self._links: list[_LinkState] = []
+        self._by_link: dict[Link, _LinkState] = {}  # the same, by link (every frame sent looks its link up)
         self._signing_key: bytes | None = None
         self._signing_timestamp = 0
         self._next_signing_tick_us = 0
@@ -118,6 +119,7 @@ class MavlinkEndpoint:
         encoder = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPID_AUTOPILOT)
         state = _LinkState(link, parser, encoder)
         self._links.append(state)
+        self._by_link[link] = state
         self._configure_signing(state, len(self._links) - 1)
         self.telemetry.add_link(link)
 
@@ -142,10 +144,10 @@ class MavlinkEndpoint:
         return [s.link for s in self._links]
 
     def _state(self, link: Link) -> _LinkState:
-        for s in self._links:
-            if s.link is link:
-                return s
-        raise KeyError(link.name)
+        state = self._by_link.get(link)
+        if state is None:
+            raise KeyError(link.name)
+        return state
 
     # -- the loop ----------------------------------------------------------------------------------
     def update(self, time_us: int) -> None:
