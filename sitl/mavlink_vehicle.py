@@ -170,7 +170,7 @@ def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda
     JSBSim's code and ours each in the CPU caches: 10-14 % less per vehicle-tick with 32 and 64 vehicles in
     one process (same-run medians of five against ticking each whole, on the 2-core development machine);
     the sensors and the estimator in passes of their own, not inside the flight software's, took about
-    2 us (3 %) more off a vehicle-tick with 64 vehicles (medians of ten alternating runs).
+    2 us (3 %) more off a vehicle-tick with 64 vehicles (the median difference of ten alternating pairs).
 
     Returns the vehicles that raised, with their exception; each is left out of the rest of the tick, the
     others tick on (a fleet worker flies them on; a lockstep run raises).

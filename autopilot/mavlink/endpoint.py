@@ -158,7 +158,7 @@ class MavlinkEndpoint:
                 for data in state.link.receive():
                     self._receive(state, data)
         # what a service has to send; on most ticks of a flight only the telemetry has something, so the
-        # others are asked only when they do: 1-1.5 us less a vehicle-tick in a 64-vehicle worker
+        # others are asked only when they do: with the link check, up to 1.35 us less a vehicle-tick (64 vehicles)
         if self.params.pending:
             self.params.update()
         self._mission_service.update()
