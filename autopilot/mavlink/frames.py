@@ -7,12 +7,11 @@ frame and strips the payload's trailing zeros in a Python loop: 2.96 us an ATTIT
 against 0.84 here (timeit), and 2-4 us more per vehicle-tick in `python -m mavfleet.tools.bench.tick`
 run with pymavlink's pack swapped back in (three pairs of runs). Here an unsigned frame is the
 message's own payload Struct (pymavlink's, its fields in wire order, an array's elements one by one),
-one header pack and the CRC
-pymavlink itself uses (fastcrc's CRC-16/MCRF4XX), as the MAVLink spec lays a frame out ("Packet
-Serialization", mavlink.io/en/guide/serialization.html): magic 0xFD, payload length, incompat and
-compat flags, sequence, system and component id, a 24-bit message id, the payload without its
-trailing zero bytes (at least one), then the checksum over all but the magic, with the message's
-CRC_EXTRA. Signed frames, and messages with text fields, are packed by pymavlink itself.
+one header pack and the CRC pymavlink itself uses (fastcrc's CRC-16/MCRF4XX), as the MAVLink spec
+lays a frame out ("Packet Serialization", mavlink.io/en/guide/serialization.html): magic 0xFD,
+payload length, incompat and compat flags, sequence, system and component id, a 24-bit message id,
+the payload without its trailing zero bytes (at least one), then the checksum over all but the magic,
+with the message's CRC_EXTRA. Signed frames, and messages with text fields, are packed by pymavlink itself.
 The tests compare every message of the dialect (mavfleet.logs.frame_decoder reads them back).
 
     out = PayloadEncoder(mav)           # mav: a pymavlink MAVLink
@@ -37,7 +36,7 @@ from mavfleet.logs.mavlink_frames import HEADER_V2
 
 _CRC = struct.Struct("<H")
 _mcrf4xx = getattr(mavlink, "mcrf4xx", None)  # None without fastcrc: then pymavlink packs every frame
-_fields: dict[type, Callable | None] = {}  # message class -> its payload fields in wire order, or None
+_fields: dict[type, Callable | None] = {}  # message class -> the getter of its payload's values, or None
 
 
 class Payload:
