@@ -91,12 +91,13 @@ def run(fleet, poller: ReadinessPoller, seconds: float) -> float:
 
 
 def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, float]:
-    """The same run with the parts wrapped in timers; microseconds per vehicle-tick each."""
-    spent: dict[str, int] = defaultdict(int)
+    """The same run with the parts wrapped in timers; microseconds per vehicle-tick each, in the order wrapped."""
+    spent: dict[str, int] = {}
     clock = time.perf_counter_ns
 
     def wrap(obj, attr: str, label: str) -> None:
         inner = getattr(obj, attr)
+        spent.setdefault(label, 0)
 
         def timed(*a, **k):
             t0 = clock()
@@ -107,19 +108,17 @@ def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, flo
 
         setattr(obj, attr, timed)
 
-    for v in fleet:
+    for v in fleet:  # in the order of the tick
         sv = v.vehicle
-        wrap(sv.sim, "step_n", "JSBSim steps + truth")
         wrap(sv.sim, "sensors", "sensors")
         wrap(sv.autopilot.estimator, "update", "estimator")
         wrap(sv.autopilot, "update", "autopilot after it")
         wrap(sv.autopilot, "_outer_loop", "  of which the 50 Hz loop")
+        wrap(sv.sim, "step_n", "JSBSim steps + truth")
         wrap(v.endpoint, "update", "MAVLink endpoint")
     ticks = round(seconds * fleet[0].control_rate_hz)
     run(fleet, poller, seconds)
-    order = ["sensors", "estimator", "autopilot after it", "  of which the 50 Hz loop", "JSBSim steps + truth",
-             "MAVLink endpoint"]  # fmt: skip
-    return {k: spent[k] / ticks / len(fleet) / 1000 for k in order}
+    return {k: x / ticks / len(fleet) / 1000 for k, x in spent.items()}
 
 
 def count_bytecodes(fleet, poller: ReadinessPoller, seconds: float) -> tuple[float, float, list[tuple[str, float]]]:
