@@ -15,11 +15,19 @@ chunks and the recording process only appends them (`McapFile.add_chunk`) and ke
 
 The records are the MCAP spec's ("Records": Message, Chunk, Message Index; the summary section's
 Chunk Index, Statistics and Summary Offset records as mcap's own Writer writes them, with mcap's
-record classes for everything outside the hot path). Chunks are zstd-compressed at level 1 and carry
-the CRC of their records; message indexes give offsets within the uncompressed records, so a chunk
-can be built before anyone knows where in the file it will land. Level 1 because, on a fleet's
-records (measured), it takes 55 % of level 3's time (2.4 against 4.3 ns a byte) for a file 2 %
-larger (2.31 against 2.35 times smaller than the records).
+record classes for everything outside the hot path). Chunks are zstd-compressed at level -1 (zstd's
+first "fast" level; any zstd reader takes it) and carry the CRC of their records; message indexes give
+offsets within the uncompressed records, so a chunk can be built before anyone knows where in the file
+it will land. Measured on a 4 MiB chunk of a flying fleet's records: level -1 compresses at 1.30 ns a
+byte against level 1's 1.81 and level 3's 3.62, for a file 1 % larger than level 1's (1.83 against
+1.85 times smaller than the records; level 3, 1.90), and decompresses in 40 % of level 1's time.
+
+A chunk holds up to 4 MiB (mcap's Python Writer defaults to 1 MiB); it is finished sooner at every
+second of log time (recorder.FLUSH_PERIOD_NS), so a crash loses no more than that. In a 32-vehicle
+fleet worker, chunks of 4 MiB rather than 512 KiB made recording cost 0.7 us less a vehicle-tick
+(9.46 against 8.78 us, medians of 14 alternating blocks of 500 ticks in one process). What a chunk
+costs is mostly its hand-over to the recording process: 128 KiB chunks cost 1.9 us a vehicle-tick
+more than 512 KiB ones through the fleet's multiprocessing queue, and 0.3 us more into a list.
 """
 
 from __future__ import annotations
@@ -47,8 +55,8 @@ from mcap.records import (
 )
 
 MAGIC = b"\x89MCAP0\r\n"
-CHUNK_SIZE = 512 * 1024  # uncompressed bytes at which a chunk is finished
-COMPRESSION_LEVEL = 1  # zstd's; see the module's docstring
+CHUNK_SIZE = 4 * 1024 * 1024  # uncompressed bytes at which a chunk is finished; see the docstring
+COMPRESSION_LEVEL = -1  # zstd's; see the module's docstring
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _OPCODE_MESSAGE = int(Opcode.MESSAGE)  # read for every message: an IntEnum member takes 70 ns to read, a global 15
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
