@@ -12,7 +12,7 @@ from mcap.records import Channel, Schema
 
 from mavfleet.logs import LogReader
 from mavfleet.logs.geodesy import GeodeticPoint
-from mavfleet.logs.mcap_chunks import ChunkBuilder, McapFile
+from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, McapFile
 from mavfleet.logs.recorder import McapRecorder, WorkerChunk, channel_block
 from mavfleet.logs.schemas import home_frame
 from mavfleet.logs.state_codec import decode_state, encode_fields, pose_fields
@@ -106,6 +106,29 @@ def test_chunks_from_two_worker_processes_make_one_file_with_one_transform_chann
     states = [m.decode() for m in log.messages(lambda t: t == "/vehicle11/state")]
     assert [s["time_us"] for s in states] == [k * 4000 for k in range(600)]
     assert log.metadata["mavfleet"]["count"] == "2"
+
+
+def test_a_worker_hands_on_a_chunk_when_it_is_full_before_its_second_is_up(tmp_path) -> None:
+    """A large fleet makes more than CHUNK_SIZE of records within a second of log time: its chunks are
+    handed on at that size, so a worker's memory stays bounded, and every message reaches the file."""
+    sent: list[WorkerChunk] = []
+    rec = McapRecorder(None, send=sent.append, channel_ids=channel_block(1, 1))
+    data = bytes(range(256)) * 20  # 5120 bytes a message
+    count = 3 * CHUNK_SIZE // len(data)
+    for k in range(count):  # all within 0.3 s of log time, less than a flush period
+        rec.raw("/bulk", "raw", 1000 + k * 300_000 // count, data)
+    full = list(sent)
+    rec.close()
+    assert len(full) >= 2, "no chunk was handed on before the flush period"
+    assert all(c.chunk.uncompressed_size <= CHUNK_SIZE + len(data) + 64 for c in full)
+    out = McapRecorder(tmp_path / "bulk.mcap", channel_ids=channel_block(0, 1))
+    for item in sent:
+        out.add_chunk(item)
+    out.close()
+    with (tmp_path / "bulk.mcap").open("rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        got = [m.data for _, _, m in reader.iter_messages()]
+    assert len(got) == count and all(d == data for d in got)
 
 
 def test_the_50_hz_pose_and_location_decode_as_their_json_records_did(tmp_path) -> None:
