@@ -1,11 +1,12 @@
 """Airframe files: a JSBSim aircraft definition plus the rotor table it includes.
 
 An airframe is a folder `airframes/<name>/` holding `<name>.xml` (JSBSim: mass, inertia,
-legs, drag, one external force per rotor), `rotors.xml` (a JSBSim system that integrates
-the motor lag and sets each rotor's force F = k*rpm^2, k = MassLift*g/RPMLift^2, and the
-reaction torque) and, optionally, `autopilot.toml`: the autopilot's parameters for this frame,
-as a PX4 airframe file sets them (`[params]`, e.g. MPC_THR_HOVER and the rate gains). This module
-reads them into SI, body-FRD dataclasses.
+legs, drag, one external force per rotor with its magnitude F = k*rpm^2, k = MassLift*g/RPMLift^2,
+and the rotors' reaction torque), `rotors.xml` (the rotor table: a JSBSim system that declares
+each rotor's parameters and integrates its motor lag to the rpm) and, optionally,
+`autopilot.toml`: the autopilot's parameters for this frame, as a PX4 airframe file sets them
+(`[params]`, e.g. MPC_THR_HOVER and the rate gains). This module reads them into SI, body-FRD
+dataclasses.
 
 What the autopilot knows of the frame is only parameters (`autopilot_defaults`): the rotor
 layout measured from the frame (CA_ROTOR*, the thrust curve THR_MDL_FAC = 1 of F ~ rpm^2), then

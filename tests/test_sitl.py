@@ -41,9 +41,11 @@ def test_rotor_force_follows_paper_model_k_rpm2() -> None:
     sim.step([cmd] * 4, 0.2)
     rpm = sim.truth().rotor_rpm[0]
     assert rpm == pytest.approx(cmd * rotor.rpm_max, rel=1e-3)
-    thrust_n = sim.fdm["external_reactions/rotor-1/magnitude"] * LBF_TO_N
     k = rotor.mass_lift_kg * 9.80665 / rotor.rpm_lift**2
-    assert thrust_n == pytest.approx(k * rpm**2, rel=1e-6)
+    # the force JSBSim applies: the four rotors' thrusts along -z body, nothing else pushing
+    applied_n = -sim.fdm["forces/fbz-external-lbs"] * LBF_TO_N
+    assert applied_n == pytest.approx(4 * k * rpm**2, rel=1e-6)
+    assert sim.fdm["rotors/rotor-1/thrust-lbs"] * LBF_TO_N == pytest.approx(k * rpm**2, rel=1e-6)
 
 
 def test_truth_fields_are_what_jsbsim_reports() -> None:

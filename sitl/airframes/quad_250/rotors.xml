@@ -1,7 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  Rotor table of the quad_250 airframe, read by JSBSim (which integrates the motor lag and
-  applies the forces) and by mavfleet's sitl.airframe (which reports it to the autopilot).
+  Rotor table of the quad_250 airframe, read by JSBSim (which integrates the motor lag here; the
+  rotor forces in quad_250.xml take their rpm) and by mavfleet's sitl.airframe (which reports it to
+  the autopilot).
   - mass 0.5 kg and inertia (Ixx = Iyy = 0.0015, Izz = 0.0028 kg m^2): typical 250-class racer
     with a 3S battery (point-mass estimate of motors on 125 mm arms plus a central body).
   - rotors: 2205 2300 KV motors with 5x4.5 in props, about 500 g maximum thrust each;
@@ -55,7 +56,7 @@
   <property value="0.127">rotors/rotor-4/diameter-m</property>
   <property value="0.0">rotors/rotor-4/cmd-norm</property>
 
-  <channel name="rotor speed and forces">
+  <channel name="rotor speed">
     <fcs_function name="rotors/rotor-1/lag-c1">
       <function><quotient><value>1</value><property>rotors/rotor-1/tau-s</property></quotient></function>
     </fcs_function>
@@ -79,30 +80,6 @@
       <input>rotors/rotor-1/rpm-cmd</input>
       <c1>rotors/rotor-1/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-1/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-1/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-1/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-1/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-1/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-1/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-1/spin</property>
-        <property>rotors/rotor-1/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-1/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-1/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
     <fcs_function name="rotors/rotor-2/rpm-cmd">
       <function><product>
         <property>rotors/rotor-2/cmd-norm</property>
@@ -114,30 +91,6 @@
       <input>rotors/rotor-2/rpm-cmd</input>
       <c1>rotors/rotor-2/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-2/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-2/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-2/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-2/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-2/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-2/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-2/spin</property>
-        <property>rotors/rotor-2/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-2/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-2/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
     <fcs_function name="rotors/rotor-3/rpm-cmd">
       <function><product>
         <property>rotors/rotor-3/cmd-norm</property>
@@ -149,30 +102,6 @@
       <input>rotors/rotor-3/rpm-cmd</input>
       <c1>rotors/rotor-3/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-3/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-3/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-3/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-3/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-3/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-3/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-3/spin</property>
-        <property>rotors/rotor-3/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-3/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-3/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
     <fcs_function name="rotors/rotor-4/rpm-cmd">
       <function><product>
         <property>rotors/rotor-4/cmd-norm</property>
@@ -184,38 +113,5 @@
       <input>rotors/rotor-4/rpm-cmd</input>
       <c1>rotors/rotor-4/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-4/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-4/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-4/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-4/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-4/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-4/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-4/spin</property>
-        <property>rotors/rotor-4/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-4/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-4/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
-    <fcs_function name="rotors/yaw-torque-lbsft">
-      <function><sum>
-        <property>rotors/rotor-1/torque-lbsft</property>
-        <property>rotors/rotor-2/torque-lbsft</property>
-        <property>rotors/rotor-3/torque-lbsft</property>
-        <property>rotors/rotor-4/torque-lbsft</property>
-      </sum></function>
-      <output>external_reactions/rotors-yaw/magnitude-lbsft</output>
-    </fcs_function>
   </channel>
 </system>

@@ -1,7 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  Rotor table of the quad_x airframe, read by JSBSim (which integrates the motor lag and
-  applies the forces) and by mavfleet's sitl.airframe (which reports it to the autopilot).
+  Rotor table of the quad_x airframe, read by JSBSim (which integrates the motor lag here; the
+  rotor forces in quad_x.xml take their rpm) and by mavfleet's sitl.airframe (which reports it to
+  the autopilot).
   - mass and inertia: JSBSim's F450 example airframe (1.4 kg, Ixx = Iyy = 0.019, Izz = 0.0252 kg m^2).
   - rotors: DJI E305 (2312E 960 KV, 9450 props) published figures: 400 g recommended lift per
     rotor, 850 g maximum; RPMLift 5600 rpm at 350 g and rpm-max 8700 rpm follow F = k rpm^2.
@@ -57,7 +58,7 @@
   <property value="0.239">rotors/rotor-4/diameter-m</property>
   <property value="0.0">rotors/rotor-4/cmd-norm</property>
 
-  <channel name="rotor speed and forces">
+  <channel name="rotor speed">
     <fcs_function name="rotors/rotor-1/lag-c1">
       <function><quotient><value>1</value><property>rotors/rotor-1/tau-s</property></quotient></function>
     </fcs_function>
@@ -81,30 +82,6 @@
       <input>rotors/rotor-1/rpm-cmd</input>
       <c1>rotors/rotor-1/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-1/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-1/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-1/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-1/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-1/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-1/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-1/spin</property>
-        <property>rotors/rotor-1/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-1/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-1/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
     <fcs_function name="rotors/rotor-2/rpm-cmd">
       <function><product>
         <property>rotors/rotor-2/cmd-norm</property>
@@ -116,30 +93,6 @@
       <input>rotors/rotor-2/rpm-cmd</input>
       <c1>rotors/rotor-2/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-2/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-2/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-2/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-2/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-2/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-2/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-2/spin</property>
-        <property>rotors/rotor-2/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-2/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-2/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
     <fcs_function name="rotors/rotor-3/rpm-cmd">
       <function><product>
         <property>rotors/rotor-3/cmd-norm</property>
@@ -151,30 +104,6 @@
       <input>rotors/rotor-3/rpm-cmd</input>
       <c1>rotors/rotor-3/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-3/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-3/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-3/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-3/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-3/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-3/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-3/spin</property>
-        <property>rotors/rotor-3/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-3/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-3/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
     <fcs_function name="rotors/rotor-4/rpm-cmd">
       <function><product>
         <property>rotors/rotor-4/cmd-norm</property>
@@ -186,38 +115,5 @@
       <input>rotors/rotor-4/rpm-cmd</input>
       <c1>rotors/rotor-4/lag-c1</c1>
     </lag_filter>
-    <!-- F = k * rpm^2 with k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf for JSBSim -->
-    <fcs_function name="rotors/rotor-4/thrust-lbs">
-      <function><product>
-        <property>rotors/rotor-4/mass-lift-kg</property>
-        <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-        <quotient>
-          <pow><property>rotors/rotor-4/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-4/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-      <output>external_reactions/rotor-4/magnitude</output>
-    </fcs_function>
-    <!-- reaction torque about body z (FRD, positive yaw right): -spin * k_m * rpm^2, k_m = torque_lift / RPMLift^2 -->
-    <fcs_function name="rotors/rotor-4/torque-lbsft">
-      <function><product>
-        <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-        <property>rotors/rotor-4/spin</property>
-        <property>rotors/rotor-4/torque-lift-nm</property>
-        <quotient>
-          <pow><property>rotors/rotor-4/rpm</property><value>2</value></pow>
-          <pow><property>rotors/rotor-4/rpm-lift</property><value>2</value></pow>
-        </quotient>
-      </product></function>
-    </fcs_function>
-    <fcs_function name="rotors/yaw-torque-lbsft">
-      <function><sum>
-        <property>rotors/rotor-1/torque-lbsft</property>
-        <property>rotors/rotor-2/torque-lbsft</property>
-        <property>rotors/rotor-3/torque-lbsft</property>
-        <property>rotors/rotor-4/torque-lbsft</property>
-      </sum></function>
-      <output>external_reactions/rotors-yaw/magnitude-lbsft</output>
-    </fcs_function>
   </channel>
 </system>
