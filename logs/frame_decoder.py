@@ -33,10 +33,24 @@ _dialects: dict[type, tuple[Callable | None, type, dict[int, tuple[type, Callabl
 
 
 def parse_buffer(data: bytes, parser: MAVLink) -> list[MAVLink_message]:
-    """What `parser.parse_buffer(data)` returns, as a list (empty for none): one whole good frame through
-    decode_frame, anything else through the parser."""
+    """What `parser.parse_buffer(data)` returns, as a list (empty for none): whole good frames back to back
+    (one, or a datagram of several as ArduPilot, MAVProxy and mavfleet's UDP links send them) through
+    decode_frame, the rest from the first other frame on through the parser."""
     one = decode_frame(data, parser)
-    return [one] if one is not None else parser.parse_buffer(data) or []
+    if one is not None:
+        return [one]
+    out: list[MAVLink_message] = []
+    start, n = 0, len(data)
+    while start + 1 < n:  # the length byte of the frame that starts here
+        end = start + data[start + 1] + 12
+        msg = decode_frame(data[start:end], parser) if end < n or (start and end == n) else None
+        if msg is None:
+            break
+        out.append(msg)
+        start = end
+    if start < n:
+        out.extend(parser.parse_buffer(data[start:] if start else data) or [])
+    return out
 
 
 def decode_frame(data: bytes, parser: MAVLink) -> MAVLink_message | None:

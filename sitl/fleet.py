@@ -58,6 +58,7 @@ class FleetConfig:
     gcs_remote_port: int = 14550
     gcs_local_base: int = 18570
     tcp_base: int | None = None  # also serve tcpin on tcp_base + i
+    frame_per_datagram: bool = False  # --frame-per-datagram: every UDP frame a datagram alone, as PX4 sends them
     seed: int = 0
     workers: int = 0  # 0: one per core, at most one per vehicle
     record: str | None = None
@@ -198,9 +199,12 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
     links: list[Link] = []
     try:
         api_local, api_remote = cfg.api_ports(instance)
-        links.append(UdpLink((cfg.host, api_local), (cfg.host, api_remote), name="api"))
+        coalesce = not cfg.frame_per_datagram
+        links.append(UdpLink((cfg.host, api_local), (cfg.host, api_remote), name="api", coalesce=coalesce))
         gcs_local, gcs_remote = cfg.gcs_ports(instance)
-        links.append(UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name="gcs", follow_sender=True))
+        links.append(
+            UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name="gcs", follow_sender=True, coalesce=coalesce)
+        )
         if cfg.tcp_base is not None:
             links.append(TcpServerLink((cfg.host, cfg.tcp_base + instance), name="tcp"))
     except LinkError:

@@ -291,3 +291,85 @@ def test_an_endpoint_on_a_polled_link_answers_at_the_poll_after_its_command_arri
         poller.close()
         link.close()
         gcs.close()
+
+
+def _udp_stream(coalesce: bool, ticks: int) -> list[bytes]:
+    """The datagrams a GCS socket receives from a vehicle's UDP link over `ticks` control ticks, with the
+    default streams and a parameter list asked for."""
+    import socket
+
+    from mavfleet.autopilot.mavlink.links import UdpLink
+
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.setblocking(False)
+    gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+    vehicle = SimVehicle("quad_x", seed=3, trace=False)
+    link = UdpLink(("127.0.0.1", 0), gcs.getsockname(), name="gcs", coalesce=coalesce)
+    ep = MavlinkEndpoint(vehicle.autopilot, 1, [link], truth=vehicle.sim.truth)
+    enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    datagrams = []
+    try:
+        for tick in range(ticks):
+            if tick == 10:
+                gcs.sendto(enc.param_request_list_encode(1, 1).pack(enc), link._sock.getsockname())
+            vehicle.tick()
+            ep.update(vehicle.sim.time_us)
+            while True:
+                try:
+                    datagrams.append(gcs.recv(65535))
+                except BlockingIOError:
+                    break
+    finally:
+        link.close()
+        gcs.close()
+    return datagrams
+
+
+def test_a_udp_link_sends_a_ticks_frames_in_few_datagrams_of_whole_frames() -> None:
+    """The frames of one endpoint update share datagrams of at most MAX_DATAGRAM_BYTES, each holding whole
+    frames: the bytes a GCS reads are those of a frame per datagram (PX4's way), in the same order."""
+    from mavfleet.autopilot.mavlink.links import MAX_DATAGRAM_BYTES
+
+    packed, single = _udp_stream(True, 500), _udp_stream(False, 500)
+    assert b"".join(packed) == b"".join(single)  # the same frames, sequence numbers and order
+    parser = M.MAVLink(None)
+    frames = [m for d in single for m in parser.parse_buffer(d) or []]
+    assert len(frames) == len(single) > 200 and {m.get_type() for m in frames} >= {"HEARTBEAT", "PARAM_VALUE"}
+    assert all(m.get_type() != "BAD_DATA" for m in frames)
+    assert len(packed) < len(single) / 2  # the default streams fall due together
+    assert max(map(len, packed)) <= MAX_DATAGRAM_BYTES
+    for d in packed:  # each datagram whole frames: a parser that starts afresh on it takes them all
+        fresh = M.MAVLink(None)
+        assert all(m.get_type() != "BAD_DATA" for m in fresh.parse_buffer(d) or []) and fresh.buf_len() == 0
+
+
+def test_a_udp_link_packs_frames_into_datagrams_of_at_most_max_datagram_bytes() -> None:
+    """Whole frames, in order, each datagram as full as the next frame allows."""
+    import socket
+
+    from mavfleet.autopilot.mavlink.links import MAX_DATAGRAM_BYTES, UdpLink
+
+    frames = [bytes([i]) * (20 + 37 * i % 261) for i in range(40)]  # 20 to 280 bytes, a frame's range
+    expected, batch = [], b""
+    for f in frames:
+        if len(batch) + len(f) > MAX_DATAGRAM_BYTES:
+            expected.append(batch)
+            batch = b""
+        batch += f
+    expected.append(batch)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(1.0)
+    link = UdpLink(("127.0.0.1", 0), rx.getsockname(), name="gcs")
+    try:
+        link.send_frames(frames)
+        received = [rx.recv(65535) for _ in expected]
+        rx.settimeout(0.05)
+        with pytest.raises(TimeoutError):
+            rx.recv(65535)
+    finally:
+        link.close()
+        rx.close()
+    assert received == expected and len(expected) == 5  # 6170 bytes
+    assert all(len(d) <= MAX_DATAGRAM_BYTES for d in received)

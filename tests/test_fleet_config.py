@@ -36,3 +36,23 @@ def test_ports_sysids_and_homes_follow_px4_sitl(tmp_path: Path) -> None:
     first, second = cfg.vehicle_home(2), cfg.vehicle_home(3)
     assert first == GeodeticPoint(47.0, 8.0, 400.0)
     assert second.lat_deg == pytest.approx(47.0) and second.lon_deg > 8.0  # 4 m east
+
+
+@pytest.mark.parametrize(("argv", "coalesce"), [([], True), (["--frame-per-datagram"], False)])
+def test_frame_per_datagram_gives_udp_links_that_send_each_frame_alone(argv: list[str], coalesce: bool) -> None:
+    """`mavfleet sitl --frame-per-datagram`: every UDP frame its own datagram, as PX4 sends them."""
+    import argparse
+
+    from mavfleet.sitl.fleet import open_links
+    from mavfleet.tools.sitl_cli import add_arguments
+
+    ap = argparse.ArgumentParser()
+    add_arguments(ap)
+    args = ap.parse_args(argv)
+    cfg = FleetConfig(count=1, first_instance=231, frame_per_datagram=args.frame_per_datagram)
+    links = open_links(cfg, 231)
+    try:
+        assert [(link.name, link.coalesce) for link in links] == [("api", coalesce), ("gcs", coalesce)]
+    finally:
+        for link in links:
+            link.close()

@@ -185,8 +185,18 @@ def test_parse_buffer_gives_what_pymavlink_gives_for_any_datagram() -> None:
     encoder = mavlink.MAVLink(None, srcSystem=4, srcComponent=1)
     att = pack_frame(mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0), encoder)
     text = mavlink.MAVLink_statustext_message(4, b"hello").pack(encoder)
+    heartbeat = pack_frame(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3), encoder)
+    bad = att[:-1] + bytes((att[-1] ^ 1,))
     ours, theirs = parser(), parser()
-    for data in (att, att + text, text, att[:-1] + bytes((att[-1] ^ 1,)), b"", att[:5], att[5:]):
+    # one frame, whole frames back to back (a coalescing UDP link's datagram), one the fast path leaves to
+    # pymavlink among them, a bad one among them, cut ones, nothing
+    several = (att + heartbeat + att, att + heartbeat + text, text + att + heartbeat, att + bad + heartbeat,
+               heartbeat + att[:7], att + b"\0" + heartbeat)  # fmt: skip
+    datagrams = (att, att + text, text, bad, b"", att[:5], att[5:], *several)
+    for data in datagrams:
         mine, expected = parse_buffer(data, ours), theirs.parse_buffer(data) or []
         assert [m.get_type() for m in mine] == [m.get_type() for m in expected], data
         assert [m.get_msgbuf() for m in mine] == [m.get_msgbuf() for m in expected], data
+        assert [m.to_dict() for m in mine] == [m.to_dict() for m in expected], data
+        assert (ours.total_packets_received, ours.total_bytes_received, ours.buf_len()) == (
+            theirs.total_packets_received, theirs.total_bytes_received, theirs.buf_len()), data  # fmt: skip

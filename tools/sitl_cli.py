@@ -26,6 +26,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--home", type=GeodeticPoint.parse, default=DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
     ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
     ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
+    ap.add_argument("--frame-per-datagram", action="store_true",
+                    help="send every UDP frame in a datagram of its own, as PX4 does (default: the frames of a "
+                    "tick share datagrams of up to 1472 bytes, as ArduPilot and MAVProxy send them)")  # fmt: skip
     ap.add_argument("--hil", nargs="?", const="px4", default=None, choices=PROTOCOLS,
                     help="no autopilot of ours: instance i serves PX4's simulator protocol (or with 'table1' "
                     "the paper's Table 1) on TCP 4560+i for an external flight controller (PX4 SITL, "
@@ -137,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
         spacing_m=args.spacing,
         first_instance=args.first_instance,
         tcp_base=args.tcp,
+        frame_per_datagram=args.frame_per_datagram,
         plugins=tuple(args.plugin),
         hil=hil,
         hil_sysids=hil_sysids,

@@ -52,6 +52,7 @@ class _LinkState:
     link: Link
     parser: mavlink.MAVLink
     encoder: mavlink.MAVLink
+    outbox: list[bytes] | None = None  # a coalescing link's frames of this update, sent together at its end
 
 
 class MavlinkEndpoint:
@@ -82,6 +83,7 @@ class MavlinkEndpoint:
         self.on_text = on_text  # recorder hook: every STATUSTEXT (severity, text)
         self._links: list[_LinkState] = []
         self._by_link: dict[Link, _LinkState] = {}  # the same, by link (every frame sent looks its link up)
+        self._updating = False  # in update(): a coalescing link's frames wait in its outbox
         self._signing_key: bytes | None = None
         self._signing_timestamp = 0
         self._next_signing_tick_us = 0
@@ -117,7 +119,7 @@ class MavlinkEndpoint:
         parser = M.MAVLink(None)
         parser.robust_parsing = True
         encoder = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPID_AUTOPILOT)
-        state = _LinkState(link, parser, encoder)
+        state = _LinkState(link, parser, encoder, [] if link.coalesce else None)
         self._links.append(state)
         self._by_link[link] = state
         self._configure_signing(state, len(self._links) - 1)
@@ -151,8 +153,21 @@ class MavlinkEndpoint:
 
     # -- the loop ----------------------------------------------------------------------------------
     def update(self, time_us: int) -> None:
-        """Handle everything received, then send what is due at this simulation time."""
+        """Handle everything received, then send what is due at this simulation time. A coalescing link
+        (links.UdpLink) is handed the update's frames together at its end, to pack into few datagrams."""
         self.time_us = time_us
+        self._updating = True
+        try:
+            self._update()
+        finally:
+            self._updating = False
+            for state in self._links:
+                if state.outbox:
+                    state.link.send_frames(state.outbox)
+                    state.outbox.clear()
+
+    def _update(self) -> None:
+        time_us = self.time_us
         for state in self._links:
             if state.link.readable:  # False: a fleet worker's poller saw nothing arrive on it
                 for data in state.link.receive():
@@ -240,11 +255,15 @@ class MavlinkEndpoint:
     def send(self, link: Link, msg: mavlink.MAVLink_message | Payload) -> None:
         """Pack on the link's own encoder (frames.pack_frame: pymavlink's bytes, faster) and advance its
         sequence number, as MAVLink.send() does (pack() alone leaves it at 0, and a GCS then counts every
-        frame lost)."""
-        encoder = self._state(link).encoder
+        frame lost). Sent in update() on a coalescing link, the frame waits for the update's end (update)."""
+        state = self._state(link)
+        encoder = state.encoder
         data = pack_frame(msg, encoder)
         encoder.seq = (encoder.seq + 1) % 256
-        link.send(data)
+        if self._updating and state.outbox is not None:
+            state.outbox.append(data)
+        else:
+            link.send(data)
         self.stats.frames_out += 1
         if self.on_frame is not None:
             self.on_frame("out", link, data)

@@ -1,7 +1,8 @@
 """Byte links a MAVLink endpoint talks over: UDP, TCP server, in-memory.
 
 A link moves opaque bytes: `receive()` returns what arrived since the last call (a list of
-datagrams or stream chunks), `send(data)` sends one frame. Addresses are (host, port).
+datagrams or stream chunks), `send(data)` sends one frame, `send_frames(frames)` several in order
+(a UDP link packs them into few datagrams). Addresses are (host, port).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import socket
 from collections import deque
 
 TCP_CLIENT_BUFFER_BYTES = 256 * 1024  # a client this far behind loses its newest frames
+MAX_DATAGRAM_BYTES = 1472  # an Ethernet frame's UDP payload (1500 - 20 IPv4 - 8 UDP): never fragmented
 
 
 class LinkError(OSError):
@@ -38,12 +40,18 @@ class Link:
     name = "link"
     datagrams = True  # each receive() item holds whole frames (UDP); False for byte streams (TCP)
     readable = True  # False only while a ReadinessPoller watches the link and saw nothing arrive (UdpLink)
+    coalesce = False  # True: an endpoint hands it a tick's frames together, to send_frames (UdpLink)
 
     def receive(self) -> list[bytes]:
         raise NotImplementedError
 
     def send(self, data: bytes) -> None:
         raise NotImplementedError
+
+    def send_frames(self, frames: list[bytes]) -> None:
+        """Send whole frames in their order."""
+        for data in frames:
+            self.send(data)
 
     def close(self) -> None:
         pass
@@ -54,10 +62,25 @@ class UdpLink(Link):
 
     Replies go to the remote given; if `follow_sender` is set the remote becomes the source
     of the last datagram received (how a GCS on another port is answered).
+
+    With `coalesce` (the default) the frames an endpoint sends in one tick share datagrams of whole frames,
+    up to MAX_DATAGRAM_BYTES each, as ArduPilot, MAVProxy and mavlink-router send them and as every MAVLink
+    parser reads them (a byte stream: pymavlink, MAVSDK's mavlink_receiver, QGroundControl). Each datagram
+    costs a system call, 2-5 us on loopback, and a vehicle's streams fall due together: 3.7 frames a
+    datagram on the default streams. Without it each frame is a datagram of its own, as PX4 sends them
+    (src/modules/mavlink/mavlink_main.cpp, Mavlink::send_bytes: its buffer holds one frame).
     """
 
-    def __init__(self, local: tuple[str, int], remote: tuple[str, int], name: str = "udp", follow_sender: bool = False):
+    def __init__(
+        self,
+        local: tuple[str, int],
+        remote: tuple[str, int],
+        name: str = "udp",
+        follow_sender: bool = False,
+        coalesce: bool = True,
+    ):
         self.name = name
+        self.coalesce = coalesce
         self.local = local
         self.remote = remote
         self.follow_sender = follow_sender
@@ -88,6 +111,20 @@ class UdpLink(Link):
             self._sock.sendto(data, self.remote)
         except (BlockingIOError, ConnectionRefusedError, InterruptedError):
             pass  # nobody listening yet, or a full buffer: MAVLink tolerates loss
+
+    def send_frames(self, frames: list[bytes]) -> None:
+        """The frames in order, in as few datagrams of whole frames as MAX_DATAGRAM_BYTES allows (a frame is
+        at most 280 bytes)."""
+        batch: list[bytes] = []
+        size = 0
+        for data in frames:
+            if size + len(data) > MAX_DATAGRAM_BYTES and batch:
+                self.send(b"".join(batch))
+                batch, size = [], 0
+            batch.append(data)
+            size += len(data)
+        if batch:
+            self.send(batch[0] if len(batch) == 1 else b"".join(batch))
 
     def close(self) -> None:
         self._sock.close()
