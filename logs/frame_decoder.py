@@ -1,6 +1,6 @@
 """MAVLink 2 frames decoded as pymavlink decodes them, in under half its time.
 
-    messages = parse_buffer(data, parser)   # == parser.parse_buffer(data) or [], faster for one whole good frame
+    messages = parse_buffer(data, parser)   # == parser.parse_buffer(data) or [], faster for whole good frames
     msg = decode_frame(data, parser)        # that frame's message, or None: the parser must take data
 
 The frame layout of the MAVLink spec ("Packet Serialization", mavlink.io/en/guide/serialization.html),
@@ -33,24 +33,46 @@ _dialects: dict[type, tuple[Callable | None, type, dict[int, tuple[type, Callabl
 
 
 def parse_buffer(data: bytes, parser: MAVLink) -> list[MAVLink_message]:
-    """What `parser.parse_buffer(data)` returns, as a list (empty for none): whole good frames back to back
-    (one, or a datagram of several as ArduPilot, MAVProxy and mavfleet's UDP links send them) through
-    decode_frame, the rest from the first other frame on through the parser."""
+    """What `parser.parse_buffer(data)` returns, as a list (empty for none). The frames of a datagram of several
+    (as ArduPilot, MAVProxy and mavfleet's UDP links send them) are taken one by one: a whole good one through
+    decode_frame, or, if that leaves it (arrays, text), through the parser alone, which ends it as it would in
+    the stream; from the first frame that is not whole and good on, the rest goes to the parser."""
     one = decode_frame(data, parser)
     if one is not None:
         return [one]
+    n = len(data)
+    end = data[1] + 12 if n > 1 else n
+    if end >= n or parser.buf_len():  # one frame decode_frame left, or part of an earlier one waits
+        return parser.parse_buffer(data) or []
     out: list[MAVLink_message] = []
-    start, n = 0, len(data)
-    while start + 1 < n:  # the length byte of the frame that starts here
-        end = start + data[start + 1] + 12
-        msg = decode_frame(data[start:end], parser) if end < n or (start and end == n) else None
-        if msg is None:
-            break
-        out.append(msg)
+    start = 0
+    while start < n:
+        piece = data[start:end]
+        msg = decode_frame(piece, parser)
+        if msg is not None:
+            out.append(msg)
+        elif end <= n and _good_frame(piece, parser):
+            out.extend(parser.parse_buffer(piece) or [])
+        else:
+            out.extend(parser.parse_buffer(data[start:]) or [])
+            return out
         start = end
-    if start < n:
-        out.extend(parser.parse_buffer(data[start:] if start else data) or [])
+        end = start + data[start + 1] + 12 if start + 1 < n else n
     return out
+
+
+def _good_frame(data: bytes, parser: MAVLink) -> bool:
+    """data is one whole unsigned MAVLink 2 frame of a message of the parser's dialect, with a good checksum:
+    the parser decodes it whole, and holds nothing after it."""
+    if data[0] != 0xFD or data[2] or len(data) != data[1] + 12:
+        return False
+    crc16 = (_dialects.get(type(parser)) or _dialect(type(parser)))[0]
+    cls = sys.modules[type(parser).__module__].mavlink_map.get(data[7] | data[8] << 8 | data[9] << 16)
+    return (
+        crc16 is not None
+        and cls is not None
+        and crc16(data[1:-2] + bytes((cls.crc_extra,)), 0xFFFF) == (data[-2] | data[-1] << 8)
+    )
 
 
 def decode_frame(data: bytes, parser: MAVLink) -> MAVLink_message | None:

@@ -187,11 +187,12 @@ def test_parse_buffer_gives_what_pymavlink_gives_for_any_datagram() -> None:
     text = mavlink.MAVLink_statustext_message(4, b"hello").pack(encoder)
     heartbeat = pack_frame(mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3), encoder)
     bad = att[:-1] + bytes((att[-1] ^ 1,))
+    overlong = att[:1] + bytes((att[1] + 6,)) + att[2:]  # its length byte reaches into the next frame
     ours, theirs = parser(), parser()
     # one frame, whole frames back to back (a coalescing UDP link's datagram), one the fast path leaves to
     # pymavlink among them, a bad one among them, cut ones, nothing
     several = (att + heartbeat + att, att + heartbeat + text, text + att + heartbeat, att + bad + heartbeat,
-               heartbeat + att[:7], att + b"\0" + heartbeat)  # fmt: skip
+               heartbeat + att[:7], att + b"\0" + heartbeat, att + overlong + heartbeat)  # fmt: skip
     datagrams = (att, att + text, text, bad, b"", att[:5], att[5:], *several)
     for data in datagrams:
         mine, expected = parse_buffer(data, ours), theirs.parse_buffer(data) or []
