@@ -85,16 +85,28 @@ USED_MESSAGES = frozenset(
 )
 
 
-def _unused_single_frame(data: bytes) -> bool:
-    """True for a datagram that is exactly one MAVLink 2 frame of a message the client never reads.
+def _without_unused_frames(data: bytes) -> tuple[bytes, int]:
+    """The datagram less its whole MAVLink 2 frames of messages the client never reads, and how many it left out.
 
-    Decoding (and checking the CRC of) the telemetry a daemon ignores is most of its MAVLink cost;
-    anything else (several frames, MAVLink 1, a partial frame) goes to the parser as it is.
+    Decoding (and checking the CRC of) the telemetry a daemon ignores is most of its MAVLink cost, and a
+    vehicle's datagram holds several frames (sitl UdpLink, ArduPilot, MAVProxy). A datagram that is not whole
+    MAVLink 2 frames end to end (MAVLink 1, a cut frame, bytes between) comes back whole, for the parser.
     """
-    if len(data) < 12 or data[0] != 0xFD:
-        return False
-    size = 12 + data[1] + (13 if data[2] & 1 else 0)
-    return len(data) == size and (data[7] | data[8] << 8 | data[9] << 16) not in USED_MESSAGES
+    kept: list[bytes] = []
+    skipped = 0
+    i, n = 0, len(data)
+    while i < n:
+        if data[i] != 0xFD or i + 12 > n:
+            return data, 0
+        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        if i + size > n:
+            return data, 0
+        if (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in USED_MESSAGES:
+            kept.append(data[i : i + size])
+        else:
+            skipped += 1
+        i += size
+    return (b"".join(kept), skipped) if skipped else (data, 0)
 
 
 @dataclass
@@ -150,10 +162,9 @@ class VehicleClient:
         """Parse what arrived; returns how many messages from the vehicle's autopilot."""
         n = 0
         for data in self.link.receive():
-            if _unused_single_frame(data):
-                self.skipped += 1
-                continue
-            for m in parse_buffer(data, self._mav):
+            data, skipped = _without_unused_frames(data)
+            self.skipped += skipped
+            for m in parse_buffer(data, self._mav) if data else ():
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
                     continue

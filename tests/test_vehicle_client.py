@@ -4,17 +4,21 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.formation.vehicle_client import _unused_single_frame, mavutil_address
+from mavfleet.formation.vehicle_client import _without_unused_frames, mavutil_address
 
 
 def test_the_daemon_client_skips_only_whole_frames_it_never_reads() -> None:
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     vfr = mavlink.MAVLink_vfr_hud_message(1.0, 1.0, 90, 50, 5.0, 0.0).pack(mav)
     lpn = mavlink.MAVLink_local_position_ned_message(10, 1.0, 2.0, -3.0, 0.0, 0.0, 0.0).pack(mav)
-    assert _unused_single_frame(vfr)  # VFR_HUD: the daemon does not use it
-    assert not _unused_single_frame(lpn)
-    assert not _unused_single_frame(vfr + lpn)  # two frames in one datagram go to the parser
-    assert not _unused_single_frame(vfr[:-3])  # a cut frame goes to the parser (and is counted there)
+    signer = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    signer.signing.secret_key, signer.signing.sign_outgoing = bytes(range(32)), True
+    signed_vfr = mavlink.MAVLink_vfr_hud_message(1.0, 1.0, 90, 50, 5.0, 0.0).pack(signer)
+    assert _without_unused_frames(vfr) == (b"", 1)  # VFR_HUD: the daemon does not use it
+    assert _without_unused_frames(lpn) == (lpn, 0)
+    assert _without_unused_frames(vfr + lpn + signed_vfr + lpn) == (lpn + lpn, 2)  # a datagram of several
+    for whole in (vfr[:-3], vfr + lpn[:-3], vfr + b"\0" + lpn, b"\xfe" + vfr[1:]):  # cut, bytes between, MAVLink 1
+        assert _without_unused_frames(whole) == (whole, 0)  # for the parser, which counts what is wrong
 
 
 def test_mavsdk_style_urls_become_mavutil_addresses() -> None:
