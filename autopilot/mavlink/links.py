@@ -13,7 +13,7 @@ import socket
 from collections import deque
 
 TCP_CLIENT_BUFFER_BYTES = 256 * 1024  # a client this far behind loses its newest frames
-MAX_DATAGRAM_BYTES = 1472  # an Ethernet frame's UDP payload (1500 - 20 IPv4 - 8 UDP): never fragmented
+MAX_DATAGRAM_BYTES = 1472  # the UDP payload of one Ethernet frame (1500 - 20 IPv4 - 8 UDP): not fragmented there
 
 
 class LinkError(OSError):
