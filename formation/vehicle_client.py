@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.geodesy import GeodeticPoint
-from mavfleet.logs.mavlink_frames import signing_timestamp_now
+from mavfleet.logs.mavlink_frames import signing_timestamp_now, v2_frame_size
 
 M = mavlink
 DAEMON_SYSID = 250
@@ -98,7 +98,7 @@ def _without_unused_frames(data: bytes) -> tuple[bytes, int]:
     while i < n:
         if data[i] != 0xFD or i + 12 > n:
             return data, 0
-        size = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        size = v2_frame_size(data, i)
         if i + size > n:
             return data, 0
         if (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in USED_MESSAGES:

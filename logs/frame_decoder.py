@@ -22,7 +22,7 @@ import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from mavfleet.logs.mavlink_frames import HEADER_V2
+from mavfleet.logs.mavlink_frames import HEADER_V2, v2_frame_size
 
 if TYPE_CHECKING:
     from pymavlink.dialects.v20.common import MAVLink, MAVLink_message
@@ -41,7 +41,7 @@ def parse_buffer(data: bytes, parser: MAVLink) -> list[MAVLink_message]:
     if one is not None:
         return [one]
     n = len(data)
-    end = data[1] + 12 if n > 1 else n
+    end = v2_frame_size(data, 0) if n > 2 else n
     if end >= n or parser.buf_len():  # one frame decode_frame left, or part of an earlier one waits
         return parser.parse_buffer(data) or []
     out: list[MAVLink_message] = []
@@ -57,7 +57,7 @@ def parse_buffer(data: bytes, parser: MAVLink) -> list[MAVLink_message]:
             out.extend(parser.parse_buffer(data[start:]) or [])
             return out
         start = end
-        end = start + data[start + 1] + 12 if start + 1 < n else n
+        end = start + v2_frame_size(data, start) if start + 2 < n else n
     return out
 
 

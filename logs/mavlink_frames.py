@@ -35,6 +35,12 @@ class Frame:
     msgid: int
 
 
+def v2_frame_size(data: bytes, i: int) -> int:
+    """The size of the MAVLink 2 frame whose magic is at data[i], as its header gives it: the payload and the
+    12 bytes around it, and the signature if the frame is signed (data[i + 2] must exist)."""
+    return 12 + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & SIGNED else 0)
+
+
 def split_frames(data: bytes) -> list[Frame]:
     """Every whole frame in `data`, in order; bytes that start no frame and a cut last frame are skipped."""
     frames = []
@@ -42,7 +48,7 @@ def split_frames(data: bytes) -> list[Frame]:
     while i < n:
         stx = data[i]
         if stx == STX_V2 and i + 10 <= n:
-            size = 12 + data[i + 1] + (SIGNATURE_LEN if data[i + 2] & SIGNED else 0)
+            size = v2_frame_size(data, i)
             if i + size > n:
                 break
             msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16

@@ -124,7 +124,7 @@ class UdpLink(Link):
             batch.append(data)
             size += len(data)
         if batch:
-            self.send(batch[0] if len(batch) == 1 else b"".join(batch))
+            self.send(b"".join(batch))  # one frame: join returns it, uncopied
 
     def close(self) -> None:
         self._sock.close()
