@@ -50,23 +50,32 @@ if not numba.config.CACHE_DIR:  # numba was imported before us: point it at our 
     numba.config.CACHE_DIR = _cache_dir()
 
 
+# What a cold cache compiles is what `mavfleet run paper` waits for (the performance issue allows it 2 s). No
+# compiled function here is passed around as a first-class function, so none needs numba's C-callable wrapper;
+# without it and the two below, a cold paper run compiled in 1.76 and 1.57 s against 1.94 and 1.81 s (medians
+# of three, in alternation).
+
+
 def jit(fn):
     """Compile fn in nopython mode on its first call (cached across runs); errors stay Python errors."""
-    return numba.njit(cache=True, nogil=True)(fn)
+    return numba.njit(cache=True, nogil=True, no_cfunc_wrapper=True)(fn)
 
 
 def jit_inline(fn):
     """jit, and inlined into jitted callers at numba's own level: a caller then compiles it as part of itself,
     not as a function of its own beside (one compile less on a cold cache for each such call)."""
-    return numba.njit(cache=True, nogil=True, inline="always")(fn)
+    return numba.njit(cache=True, nogil=True, inline="always", no_cfunc_wrapper=True)(fn)
 
 
 def jittable(fn):
-    """Leave fn plain Python for Python callers, and let jitted code call it (compiled, inlined by LLVM)."""
+    """Leave fn plain Python for Python callers, and let jitted code call it (compiled, inlined by LLVM).
+
+    Compiled, fn is only ever called from compiled code: it gets no Python wrapper, and no cache entry of its
+    own, since the jitted callers it is linked into are cached whole (a warm run compiles nothing)."""
 
     @functools.wraps(fn)
     def typer(*args):
         return fn
 
-    numba.extending.overload(fn, jit_options={"cache": True})(typer)
+    numba.extending.overload(fn, jit_options={"no_cpython_wrapper": True, "no_cfunc_wrapper": True})(typer)
     return fn
