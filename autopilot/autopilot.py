@@ -25,6 +25,7 @@ from mavfleet.autopilot.control.inner_loop import attitude_to_motors
 from mavfleet.autopilot.estimator import Estimate, Estimator
 from mavfleet.autopilot.events import Event, Severity
 from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
+from mavfleet.autopilot.jit import direct
 from mavfleet.autopilot.land_detector import LandDetector
 from mavfleet.autopilot.mathutil import quat_from_euler, yaw_from_quat
 from mavfleet.autopilot.modes import FlightMode
@@ -41,6 +42,7 @@ class AutopilotFault(RuntimeError):
 GRAVITY = 9.80665
 DESCEND_SP_M_S = 0.1  # a velocity setpoint this far down (m/s, NED) asks for a descent
 DESCEND_SP_BELOW_M = 0.3  # a position setpoint this far below the vehicle (m) asks for one too
+_attitude_to_motors = direct(attitude_to_motors)  # every control tick: past numba's dispatcher
 
 
 @dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
@@ -229,7 +231,7 @@ class Autopilot:
         """Attitude, rate and mixer in one compiled call (control.inner_loop): the same laws as _attitude,
         _rate and _mix, for a tick no plug-in takes part in."""
         mixer = self.mixer
-        rates_sp, c0, c1, c2, c3, rp_cut, yaw_cut = attitude_to_motors(
+        rates_sp, c0, c1, c2, c3, rp_cut, yaw_cut = _attitude_to_motors(
             est.quaternion, est.rates_frd_rad_s, att.quaternion, float(att.yawspeed_ff_rad_s), att.thrust,
             self.land_detector.landed, mixer.saturated, *self._inner_loop_constants)  # fmt: skip
         mixer.saturated = (rp_cut, rp_cut, False)

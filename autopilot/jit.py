@@ -67,6 +67,34 @@ def jit_inline(fn):
     return numba.njit(cache=True, nogil=True, inline="always", no_cfunc_wrapper=True)(fn)
 
 
+def direct(fn):
+    """fn, a jitted function, called past numba's dispatcher once it has been compiled for one signature only:
+    numba then types each call's arguments no more, which costs about 37 ns an argument (0.55 us of a 1.1 us
+    call of control.inner_loop's 15). Arguments of other types than those of the first call fail to unbox
+    before any compiled code runs (TypeError); such a call goes through the dispatcher, which compiles fn
+    for them, and fn is called through it from then on. Plain Python (NUMBA_DISABLE_JIT=1) is called as it is.
+    The arrays passed must keep their dtype and layout: unboxing does not check those."""
+    call = fn
+
+    @functools.wraps(fn)
+    def direct_call(*args):
+        nonlocal call
+        try:
+            out = call(*args)
+        except TypeError:
+            if call is fn:
+                raise
+            call = fn
+            return fn(*args)
+        if call is fn:
+            overloads = getattr(fn, "overloads", None)
+            if overloads is not None and len(overloads) == 1:
+                call = next(iter(overloads.values())).entry_point
+        return out
+
+    return direct_call
+
+
 def jittable(fn):
     """Leave fn plain Python for Python callers, and let jitted code call it (compiled, inlined by LLVM).
 

@@ -6,7 +6,7 @@ from mavfleet.autopilot.estimator.attitude import NO_MAG, AttitudeEstimator, mah
 from mavfleet.autopilot.estimator.estimate import Estimate
 from mavfleet.autopilot.estimator.position import PositionEstimator, predict_into
 from mavfleet.autopilot.hal import SensorFrame
-from mavfleet.autopilot.jit import jit
+from mavfleet.autopilot.jit import direct, jit
 from mavfleet.logs.geodesy import GeodeticPoint
 
 ATTITUDE_SETTLE_S = 0.5
@@ -49,7 +49,7 @@ class Estimator:
             if not filtering:
                 att.update(imu.gyro_rad_s, imu.accel_m_s2, mag, dt)
             if filtering or pos.valid:  # both steps, or the one that runs, in one compiled call
-                att.q, att.rates = imu_step(att.q, att.rates, imu.gyro_rad_s, imu.accel_m_s2, mag or NO_MAG,
+                att.q, att.rates = _imu_step(att.q, att.rates, imu.gyro_rad_s, imu.accel_m_s2, mag or NO_MAG,
                                             mag is not None, dt, att.kinematic_acc_ned, imu.time_us, filtering,
                                             pos.valid, *self._imu_step_constants)  # fmt: skip
         elif frame.mag is not None:
@@ -115,3 +115,6 @@ def imu_step(q, rates, gyro, accel, mag, has_mag, dt, kin_acc_ned, time_us, filt
     if predicting:
         predict_into(pos_state, history, time_us, q, accel, dt)
     return q, rates
+
+
+_imu_step = direct(imu_step)  # every IMU sample: past numba's dispatcher
