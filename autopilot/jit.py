@@ -68,31 +68,62 @@ def jit_inline(fn):
 
 
 def direct(fn):
-    """fn, a jitted function, called past numba's dispatcher once it has been compiled for one signature only:
-    numba then types each call's arguments no more, which costs about 37 ns an argument (0.55 us of a 1.1 us
-    call of control.inner_loop's 15). Arguments of other types than those of the first call fail to unbox
-    before any compiled code runs (TypeError); such a call goes through the dispatcher, which compiles fn
-    for them, and fn is called through it from then on. Plain Python (NUMBA_DISABLE_JIT=1) is called as it is.
-    The arrays passed must keep their dtype and layout: unboxing does not check those."""
-    call = fn
+    """fn, a jitted function, called past numba's dispatcher while it has been compiled for one signature
+    only: numba then types each call's arguments no more, which costs about 37 ns an argument (0.55 us of a
+    1.1 us call of control.inner_loop's 15).
+
+    Past the dispatcher an argument is unboxed as the signature says. A float (or a tuple of floats) takes
+    an int as the float it equals, which is what the dispatcher's compile for the int computes too; a list,
+    or a tuple of another length, fails to unbox before any compiled code runs (TypeError). An int would take
+    a float truncated: so a call with anything but an int where the signature has one goes through the
+    dispatcher, and a signature with an int inside a tuple is not called past it. After such a call fn is
+    called through the dispatcher, which compiles fn for each new set of types. The arrays passed must keep
+    their dtype and layout, which unboxing does not check: our own state arrays. Plain Python
+    (NUMBA_DISABLE_JIT=1) is called as it is."""
+    entry = None  # the compiled code, once fn has been compiled and may be called past the dispatcher
+    int_args: tuple[int, ...] = ()  # the positions the signature has an int at
+    first = True
 
     @functools.wraps(fn)
     def direct_call(*args):
-        nonlocal call
-        try:
-            out = call(*args)
-        except TypeError:
-            if call is fn:
-                raise
-            call = fn
+        nonlocal entry, int_args, first
+        if entry is not None:
+            for i in int_args:
+                if type(args[i]) is not int:
+                    break
+            else:
+                try:
+                    return entry(*args)
+                except TypeError:  # an argument did not unbox
+                    pass
+            entry = None
             return fn(*args)
-        if call is fn:
-            overloads = getattr(fn, "overloads", None)
-            if overloads is not None and len(overloads) == 1:
-                call = next(iter(overloads.values())).entry_point
+        out = fn(*args)
+        if first:
+            first = False
+            entry, int_args = _entry_point(fn)
         return out
 
     return direct_call
+
+
+def _entry_point(fn) -> tuple:
+    """fn's compiled code and the positions of its int arguments, when fn has one signature and it has no int
+    inside a tuple; else (None, ())."""
+    overloads = getattr(fn, "overloads", None)
+    if not overloads or len(overloads) != 1:
+        return None, ()
+    ((signature, compiled),) = overloads.items()
+    int_args = tuple(i for i, t in enumerate(signature) if isinstance(t, numba.types.Integer))
+    if any(isinstance(t, numba.types.BaseTuple) and _has_int(t) for t in signature):
+        return None, ()
+    return compiled.entry_point, int_args
+
+
+def _has_int(t) -> bool:
+    if isinstance(t, numba.types.BaseTuple):
+        return any(_has_int(e) for e in t)
+    return isinstance(t, numba.types.Integer)
 
 
 def jittable(fn):

@@ -1,6 +1,9 @@
 """jit.direct: the control loops' compiled calls skip numba's argument typing once compiled, and calls with
 arguments of other types still get a compiled function of their own, as through numba's dispatcher."""
 
+import subprocess
+import sys
+
 import numba
 import numpy as np
 import pytest
@@ -54,3 +57,54 @@ def test_plain_python_is_called_as_it_is() -> None:
     call = direct(clamp)  # a jittable helper: plain Python for Python callers
     assert call(5.0, 0.0, 1.0) == 1.0
     assert call(-1, 0, 1) == 0
+
+
+def test_a_float_where_the_signature_has_an_int_is_never_truncated() -> None:
+    @numba.njit
+    def total(t, x):
+        return t[0] + t[1] + x
+
+    call = direct(total)
+    assert call((1.0, 2.0), 1) == 4.0  # compiled with an int x
+    assert call((1.0, 2.0), 2) == 5.0
+    assert call((1.5, 2.5), 0.25) == 4.25  # past the dispatcher, 0.25 would have been taken as 0
+    assert call((1.5, 2.5), 0.5) == 4.5
+
+
+def test_a_signature_with_ints_in_a_tuple_is_called_through_the_dispatcher() -> None:
+    @numba.njit
+    def total(t, x):
+        return t[0] + t[1] + x
+
+    call = direct(total)
+    assert call((1, 2), 1.0) == 4.0  # the first setpoint of a script, in ints
+    assert call((1.5, 2.5), 0.25) == 4.25
+    assert call((1, 2), 1.0) == 4.0
+
+
+_FLY_AND_REPORT = """
+from mavfleet.autopilot import autopilot
+from mavfleet.autopilot.estimator import pipeline
+from mavfleet.sitl.vehicle import SimVehicle
+
+def pinned(call):
+    cells = dict(zip(call.__code__.co_freevars, (c.cell_contents for c in call.__closure__), strict=True))
+    return cells["entry"] is not None
+
+v = SimVehicle()
+v.run(3.0)
+v.arm()
+v.takeoff(3.0)
+v.run(4.0)
+print(v.truth.position_ned_m[2] < -2.0, pinned(pipeline._imu_step), pinned(autopilot._attitude_to_motors))
+"""
+
+
+def test_a_flying_vehicles_compiled_calls_go_past_the_dispatcher() -> None:
+    """The arguments the estimator and the cascade pass keep one signature in flight, with no int in a tuple:
+    else every tick would pay the dispatcher again. In a process of its own: the first call decides."""
+    out = subprocess.run([sys.executable, "-c", _FLY_AND_REPORT], capture_output=True, text=True, check=True)
+    flying, estimator, cascade = out.stdout.split()
+    assert flying == "True"
+    assert estimator == "True"
+    assert cascade == "True"
