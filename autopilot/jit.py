@@ -17,6 +17,9 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import subprocess
+import sys
+import time
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -105,6 +108,40 @@ def direct(fn):
         return out
 
     return direct_call
+
+
+# a helper whose lock is older than this is taken for dead (killed before it could remove it)
+STALE_LOCK_S = 120.0
+
+
+def compile_ahead(warm_up: str) -> None:
+    """Have a helper process run `warm_up` ("package.module:function", a function that calls jitted functions
+    with the argument types of a flight) unless this cache folder has had it run; return at once.
+
+    On a cold cache the helper compiles on another core what this process needs only later, and caches it:
+    the process loads it then instead of compiling (numba writes a cache entry to a temporary file and renames
+    it, so a half-written one is never read). Called before the helper is done, the function compiles here as
+    without a helper. One helper a folder at a time (a lock file); a marker file says it has run."""
+    if numba.config.DISABLE_JIT:
+        return
+    folder = Path(numba.config.CACHE_DIR)
+    name = warm_up.replace(":", ".")
+    if (folder / f"{name}.done").exists():
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = folder / f"{name}.lock"
+    try:
+        if time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+            lock.unlink(missing_ok=True)
+    except FileNotFoundError:
+        pass
+    try:
+        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return  # another process's helper is at it
+    subprocess.Popen([sys.executable, "-m", "mavfleet.autopilot.compile_ahead", warm_up, str(folder)],
+                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                     start_new_session=True)  # fmt: skip
 
 
 def _entry_point(fn) -> tuple:

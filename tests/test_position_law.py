@@ -1,13 +1,56 @@
-"""mathutil.hypot: CPython 3.11's math.hypot, compiled or not, to the bit."""
+"""The compiled position loop computes what its Python reads, to the bit, and its hypot is CPython 3.11's."""
 
+import json
 import math
+import os
 import random
+import subprocess
 import sys
 
 import numba
 import pytest
 
 from mavfleet.autopilot.mathutil import hypot
+
+_CASES = """
+import json, math, random, sys
+from mavfleet.autopilot.control.position import PositionController
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.params import ParameterStore
+from mavfleet.autopilot.setpoints import TrajectorySetpoint
+
+rng = random.Random(7)
+pc = PositionController(ParameterStore())
+out = []
+for i in range(3000):
+    g = lambda s=1.0: rng.gauss(0.0, s)
+    free = lambda x: math.nan if rng.random() < 0.25 else x
+    q = [g(), g(), g(), g()]
+    n = math.sqrt(sum(c * c for c in q))
+    est = Estimate(i, (g(5), g(5), g(5)), (g(2), g(2), g(2)), tuple(c / n for c in q), (g(), g(), g()), True,
+                   rng.random() > 0.1)
+    scale = 30.0 if rng.random() < 0.2 else 2.0  # now and then far off: speed, tilt and thrust limits
+    sp = TrajectorySetpoint(tuple(free(g(scale)) for _ in range(3)), tuple(free(g()) for _ in range(3)),
+                            tuple(free(g()) for _ in range(3)), free(g()), free(g()))
+    if rng.random() < 0.02:
+        pc.reset()
+    pc.hover_thrust = 0.3 + 0.4 * rng.random()
+    att = pc.update(sp, est, 0.02)
+    out.append([*att.quaternion, att.thrust, att.yawspeed_ff_rad_s, *pc.integral.tolist()])
+print(json.dumps([[x.hex() for x in row] for row in out]))
+"""
+
+
+def _run(env: dict) -> list:
+    out = subprocess.run([sys.executable, "-c", _CASES], env={**os.environ, **env}, capture_output=True, text=True,
+                         check=True)  # fmt: skip
+    return json.loads(out.stdout)
+
+
+def test_the_compiled_position_loop_is_its_python_to_the_bit() -> None:
+    compiled, python = _run({}), _run({"NUMBA_DISABLE_JIT": "1"})
+    assert len(compiled) == 3000
+    assert compiled == python  # float.hex: every bit, NaN and the sign of zero included
 
 
 def _pairs(n: int) -> list[tuple[float, float]]:

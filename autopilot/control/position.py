@@ -6,14 +6,20 @@ acceleration and gravity give a thrust vector, tilt-limited with vertical priori
 direction and the yaw setpoint give the attitude. The thrust is normalised through the hover
 thrust (PX4's PositionControl::_accelerationControl: hover thrust gives 1 g), so the loop knows
 no mass: `hover_thrust` is set by the autopilot from its hover thrust estimator.
+The laws are `velocity_setpoint_ned` and `velocity_to_attitude`, compiled (mavfleet.autopilot.jit) and
+called together as `position_to_attitude` once an outer-loop tick. On a cold cache a helper process compiles
+it (jit.compile_ahead) while the vehicle boots and compiles its estimator and attitude loops itself.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from mavfleet.autopilot.estimator import Estimate
-from mavfleet.autopilot.mathutil import Vec3, quat_from_body_z_yaw, yaw_from_quat
+from mavfleet.autopilot.jit import compile_ahead, direct, jit, jit_inline, jittable
+from mavfleet.autopilot.mathutil import Vec3, hypot, norm3, quat_from_body_z_yaw, yaw_from_quat
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
 
@@ -26,10 +32,10 @@ XY_INTEGRATION_BAND_M_S = 0.6
 class PositionController:
     def __init__(self, params: ParameterStore) -> None:
         self.hover_thrust = params["MPC_THR_HOVER"]  # normalised collective thrust that gives 1 g
-        self.integral = [0.0, 0.0, 0.0]  # m/s^2
+        self.integral = np.zeros(3)  # the velocity integrator (NED m/s^2), updated in place by the law
         self._prev_vel: Vec3 | None = None
-        self.last_acceleration_sp: Vec3 = (0.0, 0.0, 0.0)
         self.apply_params(params)
+        compile_ahead("mavfleet.autopilot.control.position:compile_for_flight")
 
     def apply_params(self, p: ParameterStore) -> None:
         self.kp = (p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"])
@@ -43,98 +49,157 @@ class PositionController:
         self.acc_max_xy = p["MPC_ACC_HOR_MAX"]
         self.thr_min = p["MPC_THR_MIN"]
         self.thr_max = p["MPC_THR_MAX"]
+        # the laws' arguments that only parameters change, as velocity_setpoint_ned and velocity_to_attitude
+        # take them (the tilt limit as its tangent, the thrust limit also squared)
+        self._limits = (self.kp, self.vel_max_xy, self.vel_max_up, self.vel_max_dn)
+        self._gains = (self.kv, self.ki, self.kd, self.acc_max_xy, self.thr_min, self.thr_max, self.thr_max**2,
+                       math.tan(self.tilt_max))  # fmt: skip
 
     def reset(self) -> None:
-        self.integral = [0.0, 0.0, 0.0]
+        self.integral[:] = 0.0
         self._prev_vel = None
 
     def update(self, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
-        """Both loops: the trajectory setpoint to an attitude and collective thrust."""
-        return self.attitude_setpoint(self.velocity_setpoint(sp, est), sp, est, dt)
-
-    def velocity_setpoint(self, sp: TrajectorySetpoint, est: Estimate) -> list[float]:
-        """The position loop: velocity setpoint (NED m/s) from the position error and the feed-forward,
-        limited to MPC_XY_VEL_MAX horizontally and MPC_Z_VEL_MAX_UP/DN vertically."""
-        pos = est.position_ned_m
-        psp, vsp_ff = sp.position_ned_m, sp.velocity_ned_m_s
-        vsp = [0.0, 0.0, 0.0]
-        for i in range(3):
-            ff = vsp_ff[i]
-            v = 0.0 if ff != ff else ff
-            if psp[i] == psp[i]:
-                v += self.kp[i] * (psp[i] - pos[i])
-            vsp[i] = v
-        # speed limits: horizontal magnitude, then climb/descent
-        h = math.hypot(vsp[0], vsp[1])
-        if h > self.vel_max_xy:
-            k = self.vel_max_xy / h
-            vsp[0] *= k
-            vsp[1] *= k
-        vsp[2] = max(-self.vel_max_up, min(self.vel_max_dn, vsp[2]))
-        return vsp
-
-    def attitude_setpoint(self, vsp, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
-        """The velocity loop: attitude and collective thrust for the velocity setpoint vsp (NED m/s), with
-        the trajectory's acceleration feed-forward and yaw."""
+        """Both loops: the trajectory setpoint to an attitude and collective thrust, in one compiled call."""
         vel = est.velocity_ned_m_s
-        asp_ff = sp.acceleration_ned_m_s2
         prev = self._prev_vel or vel
         self._prev_vel = vel
-        acc = [0.0, 0.0, 0.0]
-        for i in range(3):
-            ff = asp_ff[i]
-            d = (vel[i] - prev[i]) / dt if dt > 0 else 0.0
-            acc[i] = self.kv[i] * (vsp[i] - vel[i]) + self.integral[i] - self.kd[i] * d + (0.0 if ff != ff else ff)
+        q, thrust, yawspeed = _position_to_attitude(
+            est.position_ned_m, vel, prev, est.quaternion, est.position_valid, sp.position_ned_m,
+            sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yawspeed_rad_s, dt, self.hover_thrust,
+            self.integral, *self._limits, *self._gains)  # fmt: skip
+        return AttitudeSetpoint(q, thrust, yawspeed)
 
-        if not est.position_valid:  # no horizontal aiding: fly level (PX4's Descend), never chase a drift
-            acc[0] = acc[1] = 0.0
-        a_xy = math.hypot(acc[0], acc[1])
-        limited_xy = a_xy > self.acc_max_xy
-        if limited_xy:
-            acc[0] *= self.acc_max_xy / a_xy
-            acc[1] *= self.acc_max_xy / a_xy
-        thrust, saturated_xy, saturated_z = self._thrust_vector(acc)
-        saturated_xy = saturated_xy or limited_xy
-        # integrate unless the output is saturated in the direction the error pushes; horizontally
-        # only near the setpoint, so transients (steps, trajectory lag) do not wind it up
-        for i in range(3):
-            err = vsp[i] - vel[i]
-            if (saturated_xy and i < 2) or (saturated_z and i == 2 and err * self.integral[i] > 0):
-                continue
-            if i < 2 and (abs(err) > XY_INTEGRATION_BAND_M_S or not est.position_valid):
-                continue
-            self.integral[i] += self.ki[i] * err * dt
-        self.integral[2] = max(-GRAVITY, min(GRAVITY, self.integral[2]))
-        self.last_acceleration_sp = (acc[0], acc[1], acc[2])
+    def velocity_setpoint(self, sp: TrajectorySetpoint, est: Estimate) -> Vec3:
+        """The position loop alone: the velocity setpoint (NED m/s)."""
+        return velocity_setpoint_ned(est.position_ned_m, sp.position_ned_m, sp.velocity_ned_m_s, *self._limits)
 
-        f_norm = math.sqrt(thrust[0] ** 2 + thrust[1] ** 2 + thrust[2] ** 2)
-        z_b = (-thrust[0] / f_norm, -thrust[1] / f_norm, -thrust[2] / f_norm)
-        yaw = sp.yaw_rad
-        if yaw != yaw:
-            yaw = yaw_from_quat(est.quaternion)
-        yawspeed = sp.yawspeed_rad_s
-        return AttitudeSetpoint(
-            quat_from_body_z_yaw(z_b, yaw),
-            f_norm,
-            0.0 if yawspeed != yawspeed else yawspeed,
-        )
+    def attitude_setpoint(self, vsp, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
+        """The velocity loop alone: attitude and collective thrust for the velocity setpoint vsp (NED m/s), with
+        the trajectory's acceleration feed-forward and yaw."""
+        vel = est.velocity_ned_m_s
+        prev = self._prev_vel or vel
+        self._prev_vel = vel
+        q, thrust, yawspeed = velocity_to_attitude(
+            (float(vsp[0]), float(vsp[1]), float(vsp[2])), vel, prev, est.quaternion, est.position_valid,
+            sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yawspeed_rad_s, dt, self.hover_thrust, self.integral,
+            *self._gains)  # fmt: skip
+        return AttitudeSetpoint(q, thrust, yawspeed)
 
-    def _thrust_vector(self, acc: list[float]) -> tuple[Vec3, bool, bool]:
-        """Normalised thrust (NED) for an acceleration setpoint, tilt- and thrust-limited, vertical first."""
-        m = self.hover_thrust / GRAVITY  # normalised thrust per m/s^2
-        fz = m * (acc[2] - GRAVITY)  # negative: upward thrust
-        fz_min, fz_max = -self.thr_max, -self.thr_min
-        saturated_z = not fz_min <= fz <= fz_max
-        fz = max(fz_min, min(fz_max, fz))
-        fx, fy = m * acc[0], m * acc[1]
-        fxy = math.hypot(fx, fy)
-        # tilt limit, and what thrust remains after the vertical component
-        fxy_max = min(
-            abs(fz) * math.tan(self.tilt_max),
-            math.sqrt(max(0.0, self.thr_max**2 - fz * fz)),
-        )
-        saturated_xy = fxy > fxy_max
-        if saturated_xy:
-            k = fxy_max / fxy
-            fx, fy = fx * k, fy * k
-        return (fx, fy, fz), saturated_xy, saturated_z
+
+@jit
+def position_to_attitude(pos, vel, prev_vel, q, position_valid, pos_sp, vel_ff, acc_ff, yaw_sp, yawspeed_sp, dt,
+                         hover_thrust, integral, kp, vel_max_xy, vel_max_up, vel_max_dn, kv, ki, kd, acc_max_xy,
+                         thr_min, thr_max, thr_max_sq, tan_tilt_max):  # fmt: skip
+    """velocity_setpoint_ned, then velocity_to_attitude on its output: the attitude setpoint (body FRD to
+    NED), collective thrust (0..1) and yaw rate (rad/s) for a trajectory setpoint, in one compiled call."""
+    vsp = velocity_setpoint_ned(pos, pos_sp, vel_ff, kp, vel_max_xy, vel_max_up, vel_max_dn)
+    return velocity_to_attitude(vsp, vel, prev_vel, q, position_valid, acc_ff, yaw_sp, yawspeed_sp, dt,
+                                hover_thrust, integral, kv, ki, kd, acc_max_xy, thr_min, thr_max, thr_max_sq,
+                                tan_tilt_max)  # fmt: skip
+
+
+_position_to_attitude = direct(position_to_attitude)
+
+
+def compile_for_flight() -> None:
+    """Compile position_to_attitude for the argument types PositionController.update passes in flight (what
+    jit.compile_ahead has a helper process run)."""
+    est = Estimate(0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, True)
+    PositionController(ParameterStore()).update(TrajectorySetpoint.hold((0.0, 0.0, -2.0), 0.0), est, 0.02)
+
+
+@jit_inline
+def velocity_setpoint_ned(pos, pos_sp, vel_ff, kp, vel_max_xy, vel_max_up, vel_max_dn):
+    """The position loop: velocity setpoint (NED m/s) from the position error (pos_sp - pos, NED m, a NaN
+    axis free) times kp (1/s) plus the feed-forward vel_ff (NED m/s, NaN: none), limited to vel_max_xy
+    horizontally and to vel_max_up / vel_max_dn vertically (m/s)."""
+    vx = _axis_velocity(pos[0], pos_sp[0], vel_ff[0], kp[0])
+    vy = _axis_velocity(pos[1], pos_sp[1], vel_ff[1], kp[1])
+    vz = _axis_velocity(pos[2], pos_sp[2], vel_ff[2], kp[2])
+    # speed limits: horizontal magnitude, then climb/descent
+    h = hypot(vx, vy)
+    if h > vel_max_xy:
+        k = vel_max_xy / h
+        vx *= k
+        vy *= k
+    return (vx, vy, max(-vel_max_up, min(vel_max_dn, vz)))
+
+
+@jittable
+def _axis_velocity(p: float, p_sp: float, v_ff: float, kp: float) -> float:
+    v = 0.0 if v_ff != v_ff else v_ff
+    if p_sp == p_sp:
+        v += kp * (p_sp - p)
+    return v
+
+
+@jit_inline
+def velocity_to_attitude(vsp, vel, prev_vel, q, position_valid, acc_ff, yaw_sp, yawspeed_sp, dt, hover_thrust,
+                         integral, kv, ki, kd, acc_max_xy, thr_min, thr_max, thr_max_sq, tan_tilt_max):  # fmt: skip
+    """The velocity loop: the attitude setpoint (body FRD to NED), collective thrust (0..1) and yaw rate (rad/s)
+    for the velocity setpoint vsp (NED m/s), from the velocity vel and the last tick's prev_vel (NED m/s), with
+    the acceleration feed-forward acc_ff (NED m/s^2, NaN: none) and the yaw setpoint yaw_sp (rad, NaN: hold
+    the heading of q) and yawspeed_sp (rad/s, NaN: none); dt: the loop's period (s). integral (NED m/s^2)
+    is updated in place. After it, the gains (kv, ki, kd) and limits as PositionController.apply_params
+    gives them."""
+    ax = _axis_acceleration(vsp[0], vel[0], prev_vel[0], acc_ff[0], integral[0], kv[0], kd[0], dt)
+    ay = _axis_acceleration(vsp[1], vel[1], prev_vel[1], acc_ff[1], integral[1], kv[1], kd[1], dt)
+    az = _axis_acceleration(vsp[2], vel[2], prev_vel[2], acc_ff[2], integral[2], kv[2], kd[2], dt)
+    if not position_valid:  # no horizontal aiding: fly level (PX4's Descend), never chase a drift
+        ax = ay = 0.0
+    a_xy = hypot(ax, ay)
+    limited_xy = a_xy > acc_max_xy
+    if limited_xy:
+        ax *= acc_max_xy / a_xy
+        ay *= acc_max_xy / a_xy
+    thrust, saturated_xy, saturated_z = thrust_vector(ax, ay, az, hover_thrust, thr_min, thr_max, thr_max_sq,
+                                                      tan_tilt_max)  # fmt: skip
+    saturated_xy = saturated_xy or limited_xy
+    # integrate unless the output is saturated in the direction the error pushes; horizontally
+    # only near the setpoint, so transients (steps, trajectory lag) do not wind it up
+    horizontal = not saturated_xy and position_valid
+    err = vsp[0] - vel[0]
+    if horizontal and not abs(err) > XY_INTEGRATION_BAND_M_S:
+        integral[0] += ki[0] * err * dt
+    err = vsp[1] - vel[1]
+    if horizontal and not abs(err) > XY_INTEGRATION_BAND_M_S:
+        integral[1] += ki[1] * err * dt
+    err = vsp[2] - vel[2]
+    if not (saturated_z and err * integral[2] > 0):
+        integral[2] += ki[2] * err * dt
+    integral[2] = max(-GRAVITY, min(GRAVITY, integral[2]))
+
+    f_norm = norm3(thrust)
+    z_b = (-thrust[0] / f_norm, -thrust[1] / f_norm, -thrust[2] / f_norm)
+    yaw = yaw_sp
+    if yaw != yaw:
+        yaw = yaw_from_quat(q)
+    return quat_from_body_z_yaw(z_b, yaw), f_norm, 0.0 if yawspeed_sp != yawspeed_sp else yawspeed_sp
+
+
+@jittable
+def _axis_acceleration(v_sp, v, v_prev, a_ff, integral, kv, kd, dt):
+    """One axis of the velocity PID: P on the error, the integral, D on the measured velocity (m/s^2)."""
+    d = (v - v_prev) / dt if dt > 0 else 0.0
+    return kv * (v_sp - v) + integral - kd * d + (0.0 if a_ff != a_ff else a_ff)
+
+
+@jittable
+def thrust_vector(ax, ay, az, hover_thrust, thr_min, thr_max, thr_max_sq, tan_tilt_max):
+    """Normalised thrust (NED) for an acceleration setpoint (NED m/s^2), tilt- and thrust-limited, vertical
+    first; and whether it was cut horizontally and vertically."""
+    m = hover_thrust / GRAVITY  # normalised thrust per m/s^2
+    fz = m * (az - GRAVITY)  # negative: upward thrust
+    fz_min, fz_max = -thr_max, -thr_min
+    saturated_z = not fz_min <= fz <= fz_max
+    fz = max(fz_min, min(fz_max, fz))
+    fx, fy = m * ax, m * ay
+    fxy = hypot(fx, fy)
+    # tilt limit, and what thrust remains after the vertical component
+    fxy_max = min(abs(fz) * tan_tilt_max, math.sqrt(max(0.0, thr_max_sq - fz * fz)))
+    saturated_xy = fxy > fxy_max
+    if saturated_xy:
+        k = fxy_max / fxy
+        fx, fy = fx * k, fy * k
+    return (fx, fy, fz), saturated_xy, saturated_z

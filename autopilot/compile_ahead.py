@@ -1,0 +1,27 @@
+"""The helper process of jit.compile_ahead: python -m mavfleet.autopilot.compile_ahead MODULE:FUNCTION FOLDER.
+
+Runs the function (which compiles jitted functions into the cache folder the parent's environment names),
+then leaves a marker that it has run, and removes the parent's lock either way.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str]) -> int:
+    warm_up, folder = argv
+    name = warm_up.replace(":", ".")
+    try:
+        module, function = warm_up.split(":")
+        getattr(importlib.import_module(module), function)()
+        (Path(folder) / f"{name}.done").touch()
+        return 0
+    finally:
+        (Path(folder) / f"{name}.lock").unlink(missing_ok=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

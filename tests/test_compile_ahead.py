@@ -1,0 +1,92 @@
+"""jit.compile_ahead: on a cold cache a helper process compiles the position loop while the vehicle boots, so
+`mavfleet run paper` does not wait for it; a later process loads it from the cache."""
+
+import os
+import subprocess
+import sys
+import time
+
+WARM_UP = "mavfleet.autopilot.control.position:compile_for_flight"
+NAME = WARM_UP.replace(":", ".")  # of the lock and marker files
+
+_COUNT_COMPILES = """
+import sys
+from numba.core import event
+
+compiled = []
+
+class Record(event.Listener):
+    def on_start(self, ev):
+        compiled.append(getattr(ev.data["dispatcher"].py_func, "__name__", "?"))
+
+    def on_end(self, ev):
+        pass
+
+event.register("numba:compile", Record())
+if sys.argv[1] == "fly":
+    from mavfleet.sitl.vehicle import SimVehicle
+
+    v = SimVehicle()
+    v.run(2.0)
+    v.arm()
+    v.takeoff(3.0)
+    v.run(4.0)
+    assert v.truth.position_ned_m[2] < -2.0
+else:
+    from mavfleet.autopilot.control.position import compile_for_flight
+
+    compile_for_flight()
+print(compiled.count("position_to_attitude"))
+"""
+
+
+def _env(cache) -> dict:
+    return {**os.environ, "MAVFLEET_NUMBA_CACHE": str(cache), "NUMBA_CACHE_DIR": str(cache)}
+
+
+def _compiles_of_the_position_loop(cache, what: str) -> int:
+    out = subprocess.run([sys.executable, "-c", _COUNT_COMPILES, what], env=_env(cache), capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    return int(out.stdout.split()[-1])
+
+
+def _wait_for(path, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path.name} did not appear in {timeout_s:g} s"
+        time.sleep(0.1)
+
+
+def test_a_cold_cache_has_a_helper_compile_the_position_loop_for_later_processes(tmp_path) -> None:
+    build = "from mavfleet.autopilot.control.position import PositionController\n" \
+            "from mavfleet.autopilot.params import ParameterStore\nPositionController(ParameterStore())"  # fmt: skip
+    subprocess.run([sys.executable, "-c", build], env=_env(tmp_path), check=True)  # returns at once
+    _wait_for(tmp_path / f"{NAME}.done")
+    assert not (tmp_path / f"{NAME}.lock").exists()
+    assert _compiles_of_the_position_loop(tmp_path, "warm up") == 0  # loaded, not compiled
+
+
+def test_a_flight_calls_the_position_loop_with_the_types_the_helper_compiles_for(tmp_path) -> None:
+    assert _compiles_of_the_position_loop(tmp_path, "warm up") == 1  # compiled for compile_for_flight's types
+    assert _compiles_of_the_position_loop(tmp_path, "fly") == 0
+
+
+def test_a_helpers_lock_keeps_others_out_until_it_is_stale(tmp_path) -> None:
+    from mavfleet.autopilot import jit
+
+    lock = tmp_path / f"{NAME}.lock"
+    lock.touch()
+    code = f"from mavfleet.autopilot.jit import compile_ahead\ncompile_ahead({WARM_UP!r})"
+    subprocess.run([sys.executable, "-c", code], env=_env(tmp_path), check=True)
+    assert lock.exists()  # another helper's: left alone, and none started
+    old = time.time() - jit.STALE_LOCK_S - 1
+    os.utime(lock, (old, old))
+    subprocess.run([sys.executable, "-c", code], env=_env(tmp_path), check=True)
+    _wait_for(tmp_path / f"{NAME}.done")
+    assert not lock.exists()
+
+
+def test_no_helper_runs_without_the_jit(tmp_path) -> None:
+    code = "from mavfleet.autopilot.control.position import compile_for_flight\ncompile_for_flight()"
+    subprocess.run([sys.executable, "-c", code], env={**_env(tmp_path), "NUMBA_DISABLE_JIT": "1"}, check=True)
+    assert not any(tmp_path.iterdir())
