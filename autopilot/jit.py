@@ -126,22 +126,24 @@ def compile_ahead(warm_up: str) -> None:
         return
     folder = Path(numba.config.CACHE_DIR)
     name = warm_up.replace(":", ".")
-    if (folder / f"{name}.done").exists():
-        return
-    folder.mkdir(parents=True, exist_ok=True)
     lock = folder / f"{name}.lock"
     try:
-        if time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+        if (folder / f"{name}.done").exists():
+            return
+        folder.mkdir(parents=True, exist_ok=True)
+        if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
             lock.unlink(missing_ok=True)
-    except FileNotFoundError:
-        pass
-    try:
         os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
     except FileExistsError:
         return  # another process's helper is at it
-    subprocess.Popen([sys.executable, "-m", "mavfleet.autopilot.compile_ahead", warm_up, str(folder)],
-                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                     start_new_session=True)  # fmt: skip
+    except OSError:
+        return  # no cache folder to write to: numba compiles here, uncached, as it would without a helper
+    try:
+        subprocess.Popen([sys.executable, "-m", "mavfleet.autopilot.compile_ahead", warm_up, str(folder)],
+                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True)  # fmt: skip
+    except OSError:
+        lock.unlink(missing_ok=True)
 
 
 def _entry_point(fn) -> tuple:

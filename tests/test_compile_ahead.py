@@ -90,3 +90,11 @@ def test_no_helper_runs_without_the_jit(tmp_path) -> None:
     code = "from mavfleet.autopilot.control.position import compile_for_flight\ncompile_for_flight()"
     subprocess.run([sys.executable, "-c", code], env={**_env(tmp_path), "NUMBA_DISABLE_JIT": "1"}, check=True)
     assert not any(tmp_path.iterdir())
+
+
+def test_a_cache_folder_that_cannot_be_made_starts_no_helper_and_flies_on(tmp_path) -> None:
+    blocker = tmp_path / "a file"
+    blocker.write_text("")
+    code = "from mavfleet.autopilot.control.position import compile_for_flight\ncompile_for_flight()"
+    subprocess.run([sys.executable, "-c", code], env=_env(blocker / "cache"), check=True, capture_output=True)
+    assert list(tmp_path.iterdir()) == [blocker]

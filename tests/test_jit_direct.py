@@ -33,6 +33,7 @@ def test_direct_calls_the_compiled_code_once_the_function_has_one_signature() ->
     assert len(total.overloads) == 2
 
 
+@pytest.mark.filterwarnings("ignore::numba.NumbaPendingDeprecationWarning")  # the list, reflected
 def test_arguments_that_do_not_unbox_go_through_the_dispatcher_which_compiles_for_them() -> None:
     total = _jitted_sum()
     call = direct(total)
