@@ -62,12 +62,10 @@ class PositionController:
     def update(self, sp: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
         """Both loops: the trajectory setpoint to an attitude and collective thrust, in one compiled call."""
         vel = est.velocity_ned_m_s
-        prev = self._prev_vel or vel
-        self._prev_vel = vel
         q, thrust, yawspeed = _position_to_attitude(
-            est.position_ned_m, vel, prev, est.quaternion, est.position_valid, sp.position_ned_m,
-            sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yawspeed_rad_s, dt, self.hover_thrust,
-            self.integral, *self._limits, *self._gains)  # fmt: skip
+            est.position_ned_m, vel, self._previous_velocity(vel), est.quaternion, est.position_valid,
+            sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yawspeed_rad_s, dt,
+            self.hover_thrust, self.integral, *self._limits, *self._gains)  # fmt: skip
         return AttitudeSetpoint(q, thrust, yawspeed)
 
     def velocity_setpoint(self, sp: TrajectorySetpoint, est: Estimate) -> Vec3:
@@ -78,13 +76,17 @@ class PositionController:
         """The velocity loop alone: attitude and collective thrust for the velocity setpoint vsp (NED m/s), with
         the trajectory's acceleration feed-forward and yaw."""
         vel = est.velocity_ned_m_s
+        q, thrust, yawspeed = velocity_to_attitude(
+            (float(vsp[0]), float(vsp[1]), float(vsp[2])), vel, self._previous_velocity(vel), est.quaternion,
+            est.position_valid, sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yawspeed_rad_s, dt, self.hover_thrust,
+            self.integral, *self._gains)  # fmt: skip
+        return AttitudeSetpoint(q, thrust, yawspeed)
+
+    def _previous_velocity(self, vel: Vec3) -> Vec3:
+        """The last tick's velocity (NED m/s) for the D term, vel itself on the first tick; vel is kept."""
         prev = self._prev_vel or vel
         self._prev_vel = vel
-        q, thrust, yawspeed = velocity_to_attitude(
-            (float(vsp[0]), float(vsp[1]), float(vsp[2])), vel, prev, est.quaternion, est.position_valid,
-            sp.acceleration_ned_m_s2, sp.yaw_rad, sp.yawspeed_rad_s, dt, self.hover_thrust, self.integral,
-            *self._gains)  # fmt: skip
-        return AttitudeSetpoint(q, thrust, yawspeed)
+        return prev
 
 
 @jit
