@@ -47,7 +47,7 @@ def _cache_dir() -> str:
 os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
 
 import numba  # noqa: E402 - the cache folder must be set before numba reads its configuration
-import numba.extending  # noqa: E402
+import numba.core.typing.templates  # noqa: E402
 
 if not numba.config.CACHE_DIR:  # numba was imported before us: point it at our folder all the same
     numba.config.CACHE_DIR = _cache_dir()
@@ -55,8 +55,8 @@ if not numba.config.CACHE_DIR:  # numba was imported before us: point it at our 
 
 # What a cold cache compiles is what `mavfleet run paper` waits for (the performance issue allows it 2 s). No
 # compiled function here is passed around as a first-class function, so none needs numba's C-callable wrapper;
-# without it and the two below, a cold paper run compiled in 1.76 and 1.57 s against 1.94 and 1.81 s (medians
-# of three, in alternation).
+# without it and without the jittable helpers' Python wrappers and cache entries, a cold paper run compiled in
+# 1.76 and 1.57 s against 1.94 and 1.81 s (medians of three, in alternation).
 
 
 def jit(fn):
@@ -166,14 +166,14 @@ def _has_int(t) -> bool:
 
 
 def jittable(fn):
-    """Leave fn plain Python for Python callers, and let jitted code call it (compiled, inlined by LLVM).
+    """Leave fn plain Python for Python callers, and let jitted code call it compiled (inlined by LLVM).
 
-    Compiled, fn is only ever called from compiled code: it gets no Python wrapper, and no cache entry of its
-    own, since the jitted callers it is linked into are cached whole (a warm run compiles nothing)."""
-
-    @functools.wraps(fn)
-    def typer(*args):
-        return fn
-
-    numba.extending.overload(fn, jit_options={"no_cpython_wrapper": True, "no_cfunc_wrapper": True})(typer)
+    Jitted code types fn as `fn.compiled`, a jitted function of its own, so each signature is compiled once
+    for all its callers: as a numba overload it was compiled again for each caller that called it (hypot
+    twice in the position loop): a cold paper run's compile went from 1.65-2.62 s (5 runs of the paper
+    benchmark's median of three) to 1.63 and 1.65 s.
+    It has no Python wrapper (only compiled code calls it) and no cache entry of its own: the jitted callers
+    it is linked into are cached whole, so a warm run compiles nothing."""
+    fn.compiled = numba.njit(nogil=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)  # typed by a weakref
+    numba.core.typing.templates.infer_global(fn, numba.types.Dispatcher(fn.compiled))
     return fn
