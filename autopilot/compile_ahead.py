@@ -10,17 +10,19 @@ import importlib
 import sys
 from pathlib import Path
 
+from mavfleet.autopilot.jit import helper_files
+
 
 def main(argv: list[str]) -> int:
     warm_up, folder = argv
-    name = warm_up.replace(":", ".")
+    lock, done = helper_files(Path(folder), warm_up)
     try:
         module, function = warm_up.split(":")
         getattr(importlib.import_module(module), function)()
-        (Path(folder) / f"{name}.done").touch()
+        done.touch()
         return 0
     finally:
-        (Path(folder) / f"{name}.lock").unlink(missing_ok=True)
+        lock.unlink(missing_ok=True)
 
 
 if __name__ == "__main__":

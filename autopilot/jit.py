@@ -19,6 +19,7 @@ import hashlib
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -125,10 +126,9 @@ def compile_ahead(warm_up: str) -> None:
     if numba.config.DISABLE_JIT:
         return
     folder = Path(numba.config.CACHE_DIR)
-    name = warm_up.replace(":", ".")
-    lock = folder / f"{name}.lock"
+    lock, done = helper_files(folder, warm_up)
     try:
-        if (folder / f"{name}.done").exists():
+        if done.exists():
             return
         folder.mkdir(parents=True, exist_ok=True)
         if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
@@ -139,11 +139,20 @@ def compile_ahead(warm_up: str) -> None:
     except OSError:
         return  # no cache folder to write to: numba compiles here, uncached, as it would without a helper
     try:
-        subprocess.Popen([sys.executable, "-m", "mavfleet.autopilot.compile_ahead", warm_up, str(folder)],
-                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                         start_new_session=True)  # fmt: skip
+        helper = subprocess.Popen([sys.executable, "-m", "mavfleet.autopilot.compile_ahead", warm_up, str(folder)],
+                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                  start_new_session=True)  # fmt: skip
     except OSError:
         lock.unlink(missing_ok=True)
+        return
+    # reaped when it exits, not left a zombie until this process's next subprocess (the thread waits in waitpid)
+    threading.Thread(target=helper.wait, name="compile-ahead reaper", daemon=True).start()
+
+
+def helper_files(folder: Path, warm_up: str) -> tuple[Path, Path]:
+    """The lock a compile_ahead helper holds while it runs `warm_up`, and the marker it leaves when done."""
+    name = warm_up.replace(":", ".")
+    return folder / f"{name}.lock", folder / f"{name}.done"
 
 
 def _entry_point(fn) -> tuple:

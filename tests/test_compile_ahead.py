@@ -6,6 +6,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 WARM_UP = "mavfleet.autopilot.control.position:compile_for_flight"
 NAME = WARM_UP.replace(":", ".")  # of the lock and marker files
 
@@ -98,3 +100,33 @@ def test_a_cache_folder_that_cannot_be_made_starts_no_helper_and_flies_on(tmp_pa
     code = "from mavfleet.autopilot.control.position import compile_for_flight\ncompile_for_flight()"
     subprocess.run([sys.executable, "-c", code], env=_env(blocker / "cache"), check=True, capture_output=True)
     assert list(tmp_path.iterdir()) == [blocker]
+
+
+_ZOMBIES_AFTER_THE_HELPER = """
+import os, sys, time
+from pathlib import Path
+from mavfleet.autopilot.control.position import PositionController
+from mavfleet.autopilot.params import ParameterStore
+
+PositionController(ParameterStore())
+done = Path(sys.argv[1]) / "mavfleet.autopilot.control.position.compile_for_flight.done"
+deadline = time.monotonic() + 60
+while not done.exists() and time.monotonic() < deadline:
+    time.sleep(0.1)
+time.sleep(1.0)  # the helper exits after it leaves the marker
+zombies = 0
+for pid in filter(str.isdigit, os.listdir("/proc")):
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        continue
+    zombies += int(fields[1]) == os.getpid() and fields[0] == "Z"
+print(done.exists(), zombies)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_the_helper_is_reaped_when_it_exits(tmp_path) -> None:
+    out = subprocess.run([sys.executable, "-c", _ZOMBIES_AFTER_THE_HELPER, str(tmp_path)], env=_env(tmp_path),
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    assert out.stdout.split() == ["True", "0"]
