@@ -10,9 +10,12 @@ truth sampled at 50 Hz (mavfleet.logs.analysis).
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -127,7 +130,40 @@ def run_lockstep(
     """Fly the scenario to the end; the errors come from ground truth sampled at 50 Hz.
 
     `fault(sim_time_s, clients, daemon)` runs every control period, to break links or state on purpose.
+    Ctrl-C raises KeyboardInterrupt between two control periods (sigint_between_ticks).
     """
+    with sigint_between_ticks() as check_interrupt:
+        return _run_lockstep(scenario, recorder, log, fault, check_interrupt)
+
+
+@contextlib.contextmanager
+def sigint_between_ticks() -> Iterator[Callable[[], None]]:
+    """Within it, SIGINT raises KeyboardInterrupt at the next call of the function it gives, not wherever Python
+    is: raised inside a callback from C (numpy asking CasADi's DM.__array__ for an array) it came out as a
+    SystemError, a traceback and exit code 1, not the CLI's one line and 130. A second SIGINT before that call
+    raises at once. Off the main thread, where signals cannot be handled, SIGINT is left as it is."""
+    pending: list[int] = []
+
+    def check() -> None:
+        if pending:
+            raise KeyboardInterrupt
+
+    def on_sigint(signum, frame) -> None:
+        if pending:
+            raise KeyboardInterrupt
+        pending.append(signum)
+
+    if threading.current_thread() is not threading.main_thread():
+        yield check
+        return
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield check
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], None]) -> RunResult:
     messages: list[str] = []
 
     def say(text: str) -> None:
@@ -160,6 +196,7 @@ def run_lockstep(
     wall0 = time.perf_counter()
     k = 0
     while not daemon.done:
+        check_interrupt()
         now_s = fleet.step()
         if world_scene is not None:
             world_scene.record(record)
