@@ -20,12 +20,13 @@ from mavfleet.autopilot.control import (
     Mixer,
     PositionController,
     RateController,
+    outer_loop,
 )
 from mavfleet.autopilot.control.inner_loop import attitude_to_motors
 from mavfleet.autopilot.estimator import Estimate, Estimator
 from mavfleet.autopilot.events import Event, Severity
 from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
-from mavfleet.autopilot.jit import direct
+from mavfleet.autopilot.jit import compile_ahead, direct
 from mavfleet.autopilot.land_detector import LandDetector
 from mavfleet.autopilot.mathutil import quat_from_euler, yaw_from_quat
 from mavfleet.autopilot.modes import FlightMode
@@ -74,6 +75,7 @@ class Autopilot:
             raise ParameterError(
                 f"IMU_GYRO_RATEMAX ({p['IMU_GYRO_RATEMAX']}) must be a multiple of MPC_LOOP_HZ ({p['MPC_LOOP_HZ']})"
             )
+        compile_ahead(outer_loop.WARM_UP)  # first: the helper compiles while this process boots
         self.estimator = Estimator(declination_rad)
         self.commander = Commander(p)
         self.position_control = PositionController(p)

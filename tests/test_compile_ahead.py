@@ -1,5 +1,6 @@
-"""jit.compile_ahead: on a cold cache a helper process compiles the position loop while the vehicle boots, so
-`mavfleet run paper` does not wait for it; a later process loads it from the cache."""
+"""jit.compile_ahead: on a cold cache a helper process compiles the outer loop's laws (the position loop and the
+hover thrust step, control.outer_loop) while the vehicle boots, so `mavfleet run paper` does not wait for them;
+a later process loads them from the cache."""
 
 import os
 import subprocess
@@ -8,7 +9,7 @@ import time
 
 import pytest
 
-WARM_UP = "mavfleet.autopilot.control.position:compile_for_flight"
+WARM_UP = "mavfleet.autopilot.control.outer_loop:compile_for_flight"
 NAME = WARM_UP.replace(":", ".")  # of the lock and marker files
 
 _COUNT_COMPILES = """
@@ -35,10 +36,11 @@ if sys.argv[1] == "fly":
     v.run(4.0)
     assert v.truth.position_ned_m[2] < -2.0
 else:
-    from mavfleet.autopilot.control.position import compile_for_flight
+    from mavfleet.autopilot.control.outer_loop import compile_for_flight
 
+    compiled.clear()
     compile_for_flight()
-print(compiled.count("position_to_attitude"))
+print(compiled.count("position_to_attitude"), compiled.count("hover_thrust_step"))
 """
 
 
@@ -46,10 +48,11 @@ def _env(cache) -> dict:
     return {**os.environ, "MAVFLEET_NUMBA_CACHE": str(cache), "NUMBA_CACHE_DIR": str(cache)}
 
 
-def _compiles_of_the_position_loop(cache, what: str) -> int:
+def _compiles_of_the_laws(cache, what: str) -> list[int]:
+    """How often the position loop and the hover thrust step were compiled in a process that did `what`."""
     out = subprocess.run([sys.executable, "-c", _COUNT_COMPILES, what], env=_env(cache), capture_output=True,
                          text=True, check=True)  # fmt: skip
-    return int(out.stdout.split()[-1])
+    return [int(n) for n in out.stdout.split()[-2:]]
 
 
 def _wait_for(path, timeout_s: float = 60.0) -> None:
@@ -59,18 +62,17 @@ def _wait_for(path, timeout_s: float = 60.0) -> None:
         time.sleep(0.1)
 
 
-def test_a_cold_cache_has_a_helper_compile_the_position_loop_for_later_processes(tmp_path) -> None:
-    build = "from mavfleet.autopilot.control.position import PositionController\n" \
-            "from mavfleet.autopilot.params import ParameterStore\nPositionController(ParameterStore())"  # fmt: skip
+def test_a_booting_autopilot_has_a_helper_compile_the_outer_loop_for_later_processes(tmp_path) -> None:
+    build = "from mavfleet.autopilot.autopilot import Autopilot\nAutopilot()"
     subprocess.run([sys.executable, "-c", build], env=_env(tmp_path), check=True)  # returns at once
     _wait_for(tmp_path / f"{NAME}.done")
     assert not (tmp_path / f"{NAME}.lock").exists()
-    assert _compiles_of_the_position_loop(tmp_path, "warm up") == 0  # loaded, not compiled
+    assert _compiles_of_the_laws(tmp_path, "warm up") == [0, 0]  # loaded, not compiled
 
 
-def test_a_flight_calls_the_position_loop_with_the_types_the_helper_compiles_for(tmp_path) -> None:
-    assert _compiles_of_the_position_loop(tmp_path, "warm up") == 1  # compiled for compile_for_flight's types
-    assert _compiles_of_the_position_loop(tmp_path, "fly") == 0
+def test_a_flight_calls_the_outer_loop_with_the_types_the_helper_compiles_for(tmp_path) -> None:
+    assert _compiles_of_the_laws(tmp_path, "warm up") == [1, 1]  # compiled for compile_for_flight's types
+    assert _compiles_of_the_laws(tmp_path, "fly") == [0, 0]
 
 
 def test_a_helpers_lock_keeps_others_out_until_it_is_stale(tmp_path) -> None:
@@ -89,7 +91,7 @@ def test_a_helpers_lock_keeps_others_out_until_it_is_stale(tmp_path) -> None:
 
 
 def test_no_helper_runs_without_the_jit(tmp_path) -> None:
-    code = "from mavfleet.autopilot.control.position import compile_for_flight\ncompile_for_flight()"
+    code = "from mavfleet.autopilot.control.outer_loop import compile_for_flight\ncompile_for_flight()"
     subprocess.run([sys.executable, "-c", code], env={**_env(tmp_path), "NUMBA_DISABLE_JIT": "1"}, check=True)
     assert not any(tmp_path.iterdir())
 
@@ -97,7 +99,7 @@ def test_no_helper_runs_without_the_jit(tmp_path) -> None:
 def test_a_cache_folder_that_cannot_be_made_starts_no_helper_and_flies_on(tmp_path) -> None:
     blocker = tmp_path / "a file"
     blocker.write_text("")
-    code = "from mavfleet.autopilot.control.position import compile_for_flight\ncompile_for_flight()"
+    code = "from mavfleet.autopilot.control.outer_loop import compile_for_flight\ncompile_for_flight()"
     subprocess.run([sys.executable, "-c", code], env=_env(blocker / "cache"), check=True, capture_output=True)
     assert list(tmp_path.iterdir()) == [blocker]
 
@@ -105,11 +107,10 @@ def test_a_cache_folder_that_cannot_be_made_starts_no_helper_and_flies_on(tmp_pa
 _ZOMBIES_AFTER_THE_HELPER = """
 import os, sys, time
 from pathlib import Path
-from mavfleet.autopilot.control.position import PositionController
-from mavfleet.autopilot.params import ParameterStore
+from mavfleet.autopilot.autopilot import Autopilot
 
-PositionController(ParameterStore())
-done = Path(sys.argv[1]) / "mavfleet.autopilot.control.position.compile_for_flight.done"
+Autopilot()
+done = Path(sys.argv[1]) / "mavfleet.autopilot.control.outer_loop.compile_for_flight.done"
 deadline = time.monotonic() + 60
 while not done.exists() and time.monotonic() < deadline:
     time.sleep(0.1)

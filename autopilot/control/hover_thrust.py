@@ -14,6 +14,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from mavfleet.autopilot.jit import direct, jit
+from mavfleet.autopilot.mathutil import hypot
 from mavfleet.autopilot.params import ParameterStore
 
 GRAVITY = 9.80665
@@ -23,60 +27,87 @@ LPF_TIME_CONSTANT_S = 1.0
 NOISE_LEARNING_TIME_CONSTANT_S = 2.0
 LARGE_OFFSET_RATIO = 0.2
 
+# the filter's state, indices into HoverThrustEstimator._state
+ESTIMATE, VARIANCE, ACC_VAR, RESIDUAL_LPF, RATIO_LPF = range(5)
+STATE_SIZE = 5
+
 
 class HoverThrustEstimator:
-    """Hover thrust (normalised collective, 0..1) from thrust and vertical acceleration."""
+    """Hover thrust (normalised collective, 0..1) from thrust and vertical acceleration; the filter's step is the
+    compiled law `hover_thrust_step`, on the filter's state kept in one array."""
 
     def __init__(self, params: ParameterStore) -> None:
+        self._state = np.zeros(STATE_SIZE)
         self.apply_params(params)
         self.reset()
 
     def apply_params(self, p: ParameterStore) -> None:
         self.nominal = p["MPC_THR_HOVER"]
         self.enabled = bool(p["MPC_USE_HTE"])
-        self._process_var = p["HTE_HT_NOISE"] ** 2
-        self._gate = p["HTE_ACC_GATE"]
         self._init_var = p["HTE_HT_ERR_INIT"] ** 2
-        self._vxy_max, self._vz_max = p["HTE_VXY_THR"], p["HTE_VZ_THR"]
-        self._range = p["HTE_THR_RANGE"]
+        # hover_thrust_step's arguments that only parameters change
+        self._constants = (self.nominal, p["HTE_HT_NOISE"] ** 2, p["HTE_ACC_GATE"], p["HTE_VXY_THR"], p["HTE_VZ_THR"],
+                           p["HTE_THR_RANGE"])  # fmt: skip
 
     def reset(self) -> None:
-        self.estimate = self.nominal
-        self.variance = self._init_var
-        self._acc_var = ACC_VAR_INIT
-        self._residual_lpf = 0.0
-        self._ratio_lpf = 0.0
+        self._state[:] = (self.nominal, self._init_var, ACC_VAR_INIT, 0.0, 0.0)
+
+    @property
+    def estimate(self) -> float:
+        """The hover thrust estimate (normalised collective thrust, 0..1)."""
+        return float(self._state[ESTIMATE])
+
+    @property
+    def variance(self) -> float:
+        return float(self._state[VARIANCE])
 
     @property
     def hover_thrust(self) -> float:
         """What the position loop uses: the estimate, or MPC_THR_HOVER with MPC_USE_HTE = 0."""
-        return self.estimate if self.enabled else self.nominal
+        return float(self._state[ESTIMATE]) if self.enabled else self.nominal
 
     def update(self, thrust_up: float, acc_up_m_s2: float, vel_ned_m_s: tuple[float, float, float], dt: float) -> None:
         """One step in the air: thrust_up (normalised, vertical part), acc_up (m/s^2, measured, up positive)."""
-        self.variance += self._process_var * dt * dt
-        if thrust_up <= 0.0 or math.hypot(vel_ned_m_s[0], vel_ned_m_s[1]) > self._vxy_max:
-            return
-        if abs(vel_ned_m_s[2]) > self._vz_max:
-            return
-        h = self.estimate
-        jac = -GRAVITY * thrust_up / (h * h)
-        innov_var = max(jac * self.variance * jac + self._acc_var, self._acc_var)
-        innov = acc_up_m_s2 - (GRAVITY * thrust_up / h - GRAVITY)
-        gain = self.variance * jac / innov_var
-        ratio = innov * innov / (self._gate * self._gate * innov_var)
-        residual = innov
-        if ratio < 1.0:
-            lo, hi = max(0.1, self.nominal - self._range), min(0.9, self.nominal + self._range)
-            self.estimate = min(hi, max(lo, h + gain * innov))
-            self.variance = min(1.0, max(1e-10, (1.0 - gain * jac) * self.variance))
-            residual = acc_up_m_s2 - (GRAVITY * thrust_up / self.estimate - GRAVITY)
-        elif abs(self._ratio_lpf) > LARGE_OFFSET_RATIO:  # biased for a while: the hover thrust really changed
-            self.variance += 1e3 * self._process_var * dt
-        a = dt / (LPF_TIME_CONSTANT_S + dt)
-        self._residual_lpf += a * (residual - self._residual_lpf)
-        self._ratio_lpf += a * (math.copysign(min(1.0, ratio), innov) - self._ratio_lpf)
-        b = dt / (NOISE_LEARNING_TIME_CONSTANT_S + dt)
-        unbiased = residual - self._residual_lpf
-        acc_var = (1.0 - b) * self._acc_var + b * (unbiased * unbiased + jac * self.variance * jac)
-        self._acc_var = min(ACC_VAR_MAX, max(ACC_VAR_MIN, acc_var))
+        _hover_thrust_step(self._state, thrust_up, acc_up_m_s2, vel_ned_m_s, dt, *self._constants)
+
+
+@jit
+def hover_thrust_step(state, thrust_up, acc_up_m_s2, vel_ned_m_s, dt, nominal, process_var, gate, vxy_max, vz_max,
+                      thr_range):  # fmt: skip
+    """One step of the filter in the air, on `state` (ESTIMATE ... RATIO_LPF) in place: thrust_up (normalised,
+    vertical part), acc_up (m/s^2, measured, up positive), the velocity (NED m/s), dt (s); then the parameters
+    (MPC_THR_HOVER, HTE_HT_NOISE squared, HTE_ACC_GATE, HTE_VXY_THR, HTE_VZ_THR, HTE_THR_RANGE)."""
+    state[VARIANCE] += process_var * dt * dt
+    if thrust_up <= 0.0 or hypot(vel_ned_m_s[0], vel_ned_m_s[1]) > vxy_max:
+        return
+    if abs(vel_ned_m_s[2]) > vz_max:
+        return
+    h = state[ESTIMATE]
+    jac = -GRAVITY * thrust_up / (h * h)
+    innov_var = max(jac * state[VARIANCE] * jac + state[ACC_VAR], state[ACC_VAR])
+    innov = acc_up_m_s2 - (GRAVITY * thrust_up / h - GRAVITY)
+    gain = state[VARIANCE] * jac / innov_var
+    ratio = innov * innov / (gate * gate * innov_var)
+    residual = innov
+    if ratio < 1.0:
+        lo, hi = max(0.1, nominal - thr_range), min(0.9, nominal + thr_range)
+        state[ESTIMATE] = min(hi, max(lo, h + gain * innov))
+        state[VARIANCE] = min(1.0, max(1e-10, (1.0 - gain * jac) * state[VARIANCE]))
+        residual = acc_up_m_s2 - (GRAVITY * thrust_up / state[ESTIMATE] - GRAVITY)
+    elif abs(state[RATIO_LPF]) > LARGE_OFFSET_RATIO:  # biased for a while: the hover thrust really changed
+        state[VARIANCE] += 1e3 * process_var * dt
+    a = dt / (LPF_TIME_CONSTANT_S + dt)
+    state[RESIDUAL_LPF] += a * (residual - state[RESIDUAL_LPF])
+    state[RATIO_LPF] += a * (math.copysign(min(1.0, ratio), innov) - state[RATIO_LPF])
+    b = dt / (NOISE_LEARNING_TIME_CONSTANT_S + dt)
+    unbiased = residual - state[RESIDUAL_LPF]
+    acc_var = (1.0 - b) * state[ACC_VAR] + b * (unbiased * unbiased + jac * state[VARIANCE] * jac)
+    state[ACC_VAR] = min(ACC_VAR_MAX, max(ACC_VAR_MIN, acc_var))
+
+
+_hover_thrust_step = direct(hover_thrust_step)
+
+
+def compile_for_flight() -> None:
+    """Compile hover_thrust_step for the argument types Autopilot passes in flight (control.outer_loop)."""
+    HoverThrustEstimator(ParameterStore()).update(0.5, 0.0, (0.0, 0.0, 0.0), 0.02)

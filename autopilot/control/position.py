@@ -8,7 +8,7 @@ thrust (PX4's PositionControl::_accelerationControl: hover thrust gives 1 g), so
 no mass: `hover_thrust` is set by the autopilot from its hover thrust estimator.
 The laws are `velocity_setpoint_ned` and `velocity_to_attitude`, compiled (mavfleet.autopilot.jit) and
 called together as `position_to_attitude` once an outer-loop tick. On a cold cache a helper process compiles
-it (jit.compile_ahead) while the vehicle boots and compiles its estimator and attitude loops itself.
+it while the vehicle boots (control.outer_loop).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from mavfleet.autopilot.estimator import Estimate
-from mavfleet.autopilot.jit import compile_ahead, direct, jit, jit_inline, jittable
+from mavfleet.autopilot.jit import direct, jit, jit_inline, jittable
 from mavfleet.autopilot.mathutil import Vec3, hypot, norm3, quat_from_body_z_yaw, yaw_from_quat
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
@@ -35,7 +35,6 @@ class PositionController:
         self.integral = np.zeros(3)  # the velocity integrator (NED m/s^2), updated in place by the law
         self._prev_vel: Vec3 | None = None
         self.apply_params(params)
-        compile_ahead("mavfleet.autopilot.control.position:compile_for_flight")
 
     def apply_params(self, p: ParameterStore) -> None:
         self.kp = (p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"])
@@ -105,8 +104,8 @@ _position_to_attitude = direct(position_to_attitude)
 
 
 def compile_for_flight() -> None:
-    """Compile position_to_attitude for the argument types PositionController.update passes in flight (what
-    jit.compile_ahead has a helper process run)."""
+    """Compile position_to_attitude for the argument types PositionController.update passes in flight
+    (control.outer_loop)."""
     est = Estimate(0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, True)
     PositionController(ParameterStore()).update(TrajectorySetpoint.hold((0.0, 0.0, -2.0), 0.0), est, 0.02)
 
