@@ -135,6 +135,7 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
     rotor_file = folder / "rotors.xml"
     rotor_root = _parse(rotor_file)
     rotor_props = _rotor_properties(rotor_root, rotor_file)
+    _check_motor_lags(rotor_root, rotor_file, rotor_props)
     battery = _battery(rotor_root, rotor_file)
 
     mass_el = _child(main, "mass_balance", main_file)
@@ -289,6 +290,25 @@ def _rotor_properties(root: ET.Element, path: Path) -> dict[str, dict[str, float
         if values["spin"] not in (1.0, -1.0):
             raise AirframeError(f"{path}: rotors/{rotor}/spin must be 1 or -1, got {values['spin']!r}")
     return out
+
+
+def _check_motor_lags(root: ET.Element, path: Path, rotor_props: dict[str, dict[str, float]]) -> None:
+    """A rotor's lag filter (rotors/rotor-N/rpm) given its c1 as a number must have it 1 / tau-s, the motor time
+    constant the table gives the autopilot. (A c1 given as a property is JSBSim's to compute.)"""
+    for lag in root.iter("lag_filter"):
+        parts = lag.get("name", "").split("/")
+        c1 = lag.find("c1")
+        if len(parts) != 3 or parts[0] != "rotors" or parts[2] != "rpm" or c1 is None:
+            continue
+        text = (c1.text or "").strip()
+        try:
+            value = float(text)
+        except ValueError:
+            continue  # a property
+        tau = rotor_props.get(parts[1], {}).get("tau-s")
+        if tau is not None and not math.isclose(value, 1.0 / tau, rel_tol=1e-12):
+            raise AirframeError(f"{path}: the lag filter {lag.get('name')} has c1 {text}, which must be 1 / tau-s = "
+                                f"{1.0 / tau!r} (rotors/{parts[1]}/tau-s is {tau!r})")  # fmt: skip
 
 
 def _battery(root: ET.Element, path: Path) -> BatterySpec:

@@ -169,8 +169,13 @@ def _drop_emptywt(text: str) -> str:
             lambda t: t.replace('value="1">rotors/rotor-3/spin', 'value="2">rotors/rotor-3/spin'),
             r"rotors/rotor-3/spin must be 1 or -1, got 2",
         ),
+        (
+            "rotors.xml",
+            lambda t: t.replace('value="0.02">rotors/rotor-2/tau-s', 'value="0.03">rotors/rotor-2/tau-s'),
+            r"lag filter rotors/rotor-2/rpm has c1 50.0, which must be 1 / tau-s = 33.33",
+        ),
     ],
-    ids=["malformed-xml", "missing-element", "bad-rotor-value"],
+    ids=["malformed-xml", "missing-element", "bad-rotor-value", "motor-lag-not-tau"],
 )
 def test_bad_airframe_file_names_file_and_element(tmp_path: Path, file: str, edit, message: str) -> None:
     folder = _copy_airframe(tmp_path)

@@ -57,18 +57,9 @@
   <property value="0.0">rotors/rotor-4/cmd-norm</property>
 
   <channel name="rotor speed">
-    <fcs_function name="rotors/rotor-1/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-1/tau-s</property></quotient></function>
-    </fcs_function>
-    <fcs_function name="rotors/rotor-2/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-2/tau-s</property></quotient></function>
-    </fcs_function>
-    <fcs_function name="rotors/rotor-3/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-3/tau-s</property></quotient></function>
-    </fcs_function>
-    <fcs_function name="rotors/rotor-4/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-4/tau-s</property></quotient></function>
-    </fcs_function>
+    <!-- Each lag filter's c1 is 1 / tau-s (0.015 s), written as a number: given as a property, JSBSim would
+         compute the filter's coefficients again every step, and with the four functions for 1 / tau-s a physics
+         step cost 5 % more, 0.2-0.3 us (sitl.airframe checks that c1 is 1 / tau-s). -->
     <fcs_function name="rotors/rotor-1/rpm-cmd">
       <function><product>
         <property>rotors/rotor-1/cmd-norm</property>
@@ -78,7 +69,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-1/rpm">
       <input>rotors/rotor-1/rpm-cmd</input>
-      <c1>rotors/rotor-1/lag-c1</c1>
+      <c1>66.66666666666667</c1> <!-- 1 / tau-s -->
     </lag_filter>
     <fcs_function name="rotors/rotor-2/rpm-cmd">
       <function><product>
@@ -89,7 +80,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-2/rpm">
       <input>rotors/rotor-2/rpm-cmd</input>
-      <c1>rotors/rotor-2/lag-c1</c1>
+      <c1>66.66666666666667</c1> <!-- 1 / tau-s -->
     </lag_filter>
     <fcs_function name="rotors/rotor-3/rpm-cmd">
       <function><product>
@@ -100,7 +91,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-3/rpm">
       <input>rotors/rotor-3/rpm-cmd</input>
-      <c1>rotors/rotor-3/lag-c1</c1>
+      <c1>66.66666666666667</c1> <!-- 1 / tau-s -->
     </lag_filter>
     <fcs_function name="rotors/rotor-4/rpm-cmd">
       <function><product>
@@ -111,7 +102,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-4/rpm">
       <input>rotors/rotor-4/rpm-cmd</input>
-      <c1>rotors/rotor-4/lag-c1</c1>
+      <c1>66.66666666666667</c1> <!-- 1 / tau-s -->
     </lag_filter>
   </channel>
 </system>

@@ -59,18 +59,9 @@
   <property value="0.0">rotors/rotor-4/cmd-norm</property>
 
   <channel name="rotor speed">
-    <fcs_function name="rotors/rotor-1/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-1/tau-s</property></quotient></function>
-    </fcs_function>
-    <fcs_function name="rotors/rotor-2/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-2/tau-s</property></quotient></function>
-    </fcs_function>
-    <fcs_function name="rotors/rotor-3/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-3/tau-s</property></quotient></function>
-    </fcs_function>
-    <fcs_function name="rotors/rotor-4/lag-c1">
-      <function><quotient><value>1</value><property>rotors/rotor-4/tau-s</property></quotient></function>
-    </fcs_function>
+    <!-- Each lag filter's c1 is 1 / tau-s (0.02 s), written as a number: given as a property, JSBSim would
+         compute the filter's coefficients again every step, and with the four functions for 1 / tau-s a physics
+         step cost 5 % more, 0.2-0.3 us (sitl.airframe checks that c1 is 1 / tau-s). -->
     <fcs_function name="rotors/rotor-1/rpm-cmd">
       <function><product>
         <property>rotors/rotor-1/cmd-norm</property>
@@ -80,7 +71,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-1/rpm">
       <input>rotors/rotor-1/rpm-cmd</input>
-      <c1>rotors/rotor-1/lag-c1</c1>
+      <c1>50.0</c1> <!-- 1 / tau-s -->
     </lag_filter>
     <fcs_function name="rotors/rotor-2/rpm-cmd">
       <function><product>
@@ -91,7 +82,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-2/rpm">
       <input>rotors/rotor-2/rpm-cmd</input>
-      <c1>rotors/rotor-2/lag-c1</c1>
+      <c1>50.0</c1> <!-- 1 / tau-s -->
     </lag_filter>
     <fcs_function name="rotors/rotor-3/rpm-cmd">
       <function><product>
@@ -102,7 +93,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-3/rpm">
       <input>rotors/rotor-3/rpm-cmd</input>
-      <c1>rotors/rotor-3/lag-c1</c1>
+      <c1>50.0</c1> <!-- 1 / tau-s -->
     </lag_filter>
     <fcs_function name="rotors/rotor-4/rpm-cmd">
       <function><product>
@@ -113,7 +104,7 @@
     </fcs_function>
     <lag_filter name="rotors/rotor-4/rpm">
       <input>rotors/rotor-4/rpm-cmd</input>
-      <c1>rotors/rotor-4/lag-c1</c1>
+      <c1>50.0</c1> <!-- 1 / tau-s -->
     </lag_filter>
   </channel>
 </system>
