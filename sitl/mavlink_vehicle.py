@@ -176,37 +176,25 @@ def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda
     others tick on (a fleet worker flies them on; a lockstep run raises).
     """
     failed: dict = {}
-    ours = [v for v in vehicles if isinstance(v, MavlinkVehicle)]
-    parts = ((ours, _sense), (ours, _run_estimator), (ours, _fly), (ours, _step_physics),
-             (vehicles, lambda v: _end_tick(v, tick_other)))  # fmt: skip
-    for group, part in parts:
-        for v in group:
-            if v not in failed:
+    ours = [(v, v.vehicle) for v in vehicles if isinstance(v, MavlinkVehicle)]
+    for part in _SIM_PARTS:  # called as SimVehicle's functions: a wrapper each called them 0.3-0.7 us slower
+        for v, sim in ours:
+            if not failed or v not in failed:
                 try:
-                    part(v)
+                    part(sim)
                 except Exception as exc:  # noqa: BLE001 - the caller decides what a vehicle's fault does
                     failed[v] = exc
+    for v in vehicles:
+        if not failed or v not in failed:
+            try:
+                v.end_tick() if isinstance(v, MavlinkVehicle) else tick_other(v)
+            except Exception as exc:  # noqa: BLE001
+                failed[v] = exc
     return failed
 
 
-def _sense(v: MavlinkVehicle) -> None:
-    v.vehicle.sense()
-
-
-def _run_estimator(v: MavlinkVehicle) -> None:
-    v.vehicle.run_estimator()
-
-
-def _fly(v: MavlinkVehicle) -> None:
-    v.vehicle.fly()
-
-
-def _step_physics(v: MavlinkVehicle) -> None:
-    v.vehicle.step_physics()
-
-
-def _end_tick(v, tick_other: Callable[[object], object]) -> None:
-    v.end_tick() if isinstance(v, MavlinkVehicle) else tick_other(v)
+# a control period's parts of a SimVehicle, in order; MavlinkVehicle.end_tick follows
+_SIM_PARTS = (SimVehicle.sense, SimVehicle.run_estimator, SimVehicle.fly, SimVehicle.step_physics)
 
 
 def _finite(values) -> list[float | None]:
