@@ -1,20 +1,17 @@
 """The compiled hover thrust step computes what its Python reads, to the bit, and the filter learns a hover
 thrust that differs from MPC_THR_HOVER."""
 
-import json
-import os
-import subprocess
-import sys
-
 import pytest
 
 from mavfleet.autopilot.control.hover_thrust import HoverThrustEstimator
 from mavfleet.autopilot.params import ParameterStore
+from tests.jit_cases import compiled_and_python
 
 _CASES = """
 import json, math, random
 from mavfleet.autopilot.control.hover_thrust import HoverThrustEstimator
 from mavfleet.autopilot.params import ParameterStore
+from tests.jit_cases import compiled_and_python
 
 rng = random.Random(11)
 params = ParameterStore()
@@ -39,14 +36,8 @@ print(json.dumps(out))
 """
 
 
-def _run(env: dict) -> list:
-    out = subprocess.run([sys.executable, "-c", _CASES], env={**os.environ, **env}, capture_output=True, text=True,
-                         check=True)  # fmt: skip
-    return json.loads(out.stdout)
-
-
 def test_the_compiled_hover_thrust_step_is_its_python_to_the_bit() -> None:
-    compiled, python = _run({}), _run({"NUMBA_DISABLE_JIT": "1"})
+    compiled, python = compiled_and_python(_CASES)
     assert len(compiled) == 4000
     assert len({row[0] for row in compiled}) > 100  # the estimate moved: the cases fuse, not only gate
     assert compiled == python  # float.hex: every bit, NaN included

@@ -1,16 +1,14 @@
 """The compiled position loop computes what its Python reads, to the bit, and its hypot is CPython 3.11's."""
 
-import json
 import math
-import os
 import random
-import subprocess
 import sys
 
 import numba
 import pytest
 
 from mavfleet.autopilot.mathutil import hypot
+from tests.jit_cases import compiled_and_python
 
 _CASES = """
 import json, math, random, sys
@@ -41,14 +39,8 @@ print(json.dumps([[x.hex() for x in row] for row in out]))
 """
 
 
-def _run(env: dict) -> list:
-    out = subprocess.run([sys.executable, "-c", _CASES], env={**os.environ, **env}, capture_output=True, text=True,
-                         check=True)  # fmt: skip
-    return json.loads(out.stdout)
-
-
 def test_the_compiled_position_loop_is_its_python_to_the_bit() -> None:
-    compiled, python = _run({}), _run({"NUMBA_DISABLE_JIT": "1"})
+    compiled, python = compiled_and_python(_CASES)
     assert len(compiled) == 3000
     assert compiled == python  # float.hex: every bit, NaN and the sign of zero included
 
