@@ -196,7 +196,7 @@ class Autopilot:
     # -- the levels of the cascade, each a plug-in's when one is set (autopilot.plugins) ------------
     def _position(self, traj: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
         pc = self.position_control
-        if "position" not in self.plugins and "velocity" not in self.plugins:
+        if not self._plugged or ("position" not in self.plugins and "velocity" not in self.plugins):
             return pc.update(traj, est, dt)
         out = self.plugins.call("position", traj, est, dt) if "position" in self.plugins else None
         vsp = [float(v) for v in out] if out is not None else pc.velocity_setpoint(traj, est)
