@@ -11,7 +11,6 @@ _CASES = """
 import json, math, random
 from mavfleet.autopilot.control.hover_thrust import HoverThrustEstimator
 from mavfleet.autopilot.params import ParameterStore
-from tests.jit_cases import compiled_and_python
 
 rng = random.Random(11)
 params = ParameterStore()
