@@ -150,8 +150,11 @@ def compile_ahead(warm_up: str) -> None:
 
 
 def helper_files(folder: Path, warm_up: str) -> tuple[Path, Path]:
-    """The lock a compile_ahead helper holds while it runs `warm_up`, and the marker it leaves when done."""
-    name = warm_up.replace(":", ".")
+    """The lock a compile_ahead helper holds while it runs `warm_up`, and the marker it leaves when done. Both are
+    named by where this package is too: numba keeps its entries per source file path, so another install of the
+    same sources, which shares the cache folder, has compiled nothing for this one."""
+    where = hashlib.sha256(str(Path(__file__).resolve().parent).encode()).hexdigest()[:12]
+    name = f"{warm_up.replace(':', '.')}.{where}"
     return folder / f"{name}.lock", folder / f"{name}.done"
 
 

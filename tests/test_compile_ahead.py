@@ -3,14 +3,17 @@ hover thrust step, control.outer_loop) while the vehicle boots, so `mavfleet run
 a later process loads them from the cache."""
 
 import os
+import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
+from mavfleet.autopilot.jit import JIT_SOURCES, helper_files
+
 WARM_UP = "mavfleet.autopilot.control.outer_loop:compile_for_flight"
-NAME = WARM_UP.replace(":", ".")  # of the lock and marker files
 
 _COUNT_COMPILES = """
 import sys
@@ -65,8 +68,9 @@ def _wait_for(path, timeout_s: float = 60.0) -> None:
 def test_a_booting_autopilot_has_a_helper_compile_the_outer_loop_for_later_processes(tmp_path) -> None:
     build = "from mavfleet.autopilot.autopilot import Autopilot\nAutopilot()"
     subprocess.run([sys.executable, "-c", build], env=_env(tmp_path), check=True)  # returns at once
-    _wait_for(tmp_path / f"{NAME}.done")
-    assert not (tmp_path / f"{NAME}.lock").exists()
+    lock, done = helper_files(tmp_path, WARM_UP)
+    _wait_for(done)
+    assert not lock.exists()
     assert _compiles_of_the_laws(tmp_path, "warm up") == [0, 0]  # loaded, not compiled
 
 
@@ -75,10 +79,39 @@ def test_a_flight_calls_the_outer_loop_with_the_types_the_helper_compiles_for(tm
     assert _compiles_of_the_laws(tmp_path, "fly") == [0, 0]
 
 
+_MARKER_OF_THIS_INSTALL = """
+import sys
+from pathlib import Path
+import mavfleet.autopilot.jit as jit
+from mavfleet.autopilot.control.outer_loop import WARM_UP
+print(jit.__file__, jit.helper_files(Path(sys.argv[1]), WARM_UP)[1])
+"""
+
+
+def test_another_install_of_the_same_sources_has_a_helper_of_its_own(tmp_path) -> None:
+    """numba keeps its entries per source path: what one install's helper compiled is nothing to another install
+    of the same sources, though the two share a cache folder (named by the sources' contents)."""
+    cache, other = tmp_path / "cache", tmp_path / "other"
+    source_root = JIT_SOURCES[0].parent  # the mavfleet package: autopilot, logs, sitl
+    for part in ("autopilot", "logs", "sitl/world"):  # what Autopilot imports, and what the cache folder's name reads
+        shutil.copytree(source_root / part, other / "mavfleet" / part, ignore=shutil.ignore_patterns("__pycache__"))
+    boot = "from mavfleet.autopilot.autopilot import Autopilot\nAutopilot()"
+    subprocess.run([sys.executable, "-c", boot], env=_env(cache), check=True)
+    _wait_for(helper_files(cache, WARM_UP)[1])
+    entries = len(list(cache.rglob("*.nbi")))
+    env = {**_env(cache), "PYTHONPATH": str(other)}
+    out = subprocess.run([sys.executable, "-c", _MARKER_OF_THIS_INSTALL, str(cache)], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()  # fmt: skip
+    assert out[0].startswith(str(other))  # that process runs the copy
+    subprocess.run([sys.executable, "-c", boot], env=env, check=True)
+    _wait_for(Path(out[1]))
+    assert len(list(cache.rglob("*.nbi"))) > entries  # the copy's helper compiled for the copy's paths
+
+
 def test_a_helpers_lock_keeps_others_out_until_it_is_stale(tmp_path) -> None:
     from mavfleet.autopilot import jit
 
-    lock = tmp_path / f"{NAME}.lock"
+    lock, done = helper_files(tmp_path, WARM_UP)
     lock.touch()
     code = f"from mavfleet.autopilot.jit import compile_ahead\ncompile_ahead({WARM_UP!r})"
     subprocess.run([sys.executable, "-c", code], env=_env(tmp_path), check=True)
@@ -86,7 +119,7 @@ def test_a_helpers_lock_keeps_others_out_until_it_is_stale(tmp_path) -> None:
     old = time.time() - jit.STALE_LOCK_S - 1
     os.utime(lock, (old, old))
     subprocess.run([sys.executable, "-c", code], env=_env(tmp_path), check=True)
-    _wait_for(tmp_path / f"{NAME}.done")
+    _wait_for(done)
     assert not lock.exists()
 
 
@@ -110,7 +143,9 @@ from pathlib import Path
 from mavfleet.autopilot.autopilot import Autopilot
 
 Autopilot()
-done = Path(sys.argv[1]) / "mavfleet.autopilot.control.outer_loop.compile_for_flight.done"
+from mavfleet.autopilot.control.outer_loop import WARM_UP
+from mavfleet.autopilot.jit import helper_files
+lock, done = helper_files(Path(sys.argv[1]), WARM_UP)
 deadline = time.monotonic() + 60
 while not done.exists() and time.monotonic() < deadline:
     time.sleep(0.1)
