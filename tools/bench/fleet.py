@@ -11,7 +11,10 @@ run at. Workers: one per core. The frames go to ports of the benchmark's own (AP
 a GCS socket it binds on an ephemeral port), never into a ground station a user has open.
 
 The target (the performance issue's): --target vehicles hold 1x real time with the p99 lateness
-under one control period; exit 1 if missed.
+under one control period; exit 1 if missed. The same-run baseline: bare JSBSim stepping one vehicle's
+model on constant commands (tools.bench.vehicle.bare_jsbsim, median of 5, before the fleets and after),
+as the number of vehicles of bare physics the cores could step at 1x; on a shared host its speed moves
+by 10 % and more within an hour, and the fleet's figures with it.
 
 With --signing: the unpaced speed of the same fleet with MAVLink 2 signing on (every frame signed,
 SHA-256) against off, alternating, median over --runs; the overhead target is <= 10 % (exit 1 if
@@ -109,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         return signing_overhead([int(x) for x in (args.sizes if args.sizes != "64,96,128" else "16").split(",")],
                                 args.seconds, args.runs)  # fmt: skip
     print(f"fleet benchmark: {mp.cpu_count()} cores, default streams on two links per vehicle")
+    cores = mp.cpu_count()
+    before = bare_capacity(cores)
+    print(f"same-run baseline: bare JSBSim steps one vehicle at {before / cores:.0f}x real time, so {cores} cores "
+          f"could step {before:.0f} vehicles of bare physics at 1x", flush=True)  # fmt: skip
     print(
         f"{'N':>4} {'flying':>7} {'1x: achieved':>13} {'p99 late (ms)':>14} {'worst (ms)':>11} {'period (ms)':>12} "
         f"{'max speed':>10}"
@@ -129,13 +136,24 @@ def main(argv: list[str] | None = None) -> int:
         held[n] = achieved >= 0.99 and p99 < period and flying == n
         print(f"{n:>4} {flying:>7} {achieved:>12.2f}x {p99:>14.2f} {worst:>11.2f} {period:>12.2f} {top:>9.1f}x",
               flush=True)  # fmt: skip
+    after = bare_capacity(cores)
+    print(f"bare JSBSim after the fleets: {after / cores:.0f}x real time ({after:.0f} vehicles of bare physics)")
     if not args.target:
         return 0
     met = held[args.target]
     largest = max((n for n in held if held[n]), default=0)
     print(f"target: {args.target} vehicles at 1x with p99 lateness under one control period: "
-          f"{'met' if met else 'MISSED'} (largest size that held: {largest})")  # fmt: skip
+          f"{'met' if met else 'MISSED'} (largest size that held: {largest}, "
+          f"{largest / statistics.median([before, after]):.2f} of bare JSBSim's)")  # fmt: skip
     return 0 if met else 1
+
+
+def bare_capacity(cores: int, runs: int = 5) -> float:
+    """How many vehicles' bare JSBSim models `cores` cores could step at 1x real time: the median speed of one
+    model alone (tools.bench.vehicle.bare_jsbsim, 30 simulated seconds a run), times the cores."""
+    from mavfleet.tools.bench.vehicle import bare_jsbsim  # here: tools.bench.vehicle imports this module
+
+    return cores * statistics.median(bare_jsbsim(FleetConfig().airframe, 30.0) for _ in range(runs))
 
 
 def signing_overhead(sizes: list[int], seconds: float, runs: int) -> int:
