@@ -105,5 +105,10 @@ class HolonomicMpc:
 
     def predicted_moves(self, plan: np.ndarray, v0: np.ndarray, bias: np.ndarray = ZERO2) -> np.ndarray:
         """The vehicle's moves (p x 2, m per Ts) under a command plan from velocity v0: what it publishes."""
-        effective = [c + np.asarray(bias) * self.cfg.ts_s for c in np.asarray(plan)]
-        return np.asarray(self.cfg.predicted_moves(effective, np.asarray(v0, dtype=float)))
+        # axis by axis on Python floats: the same operations as on the 2-vectors, bit for bit, and a tenth of
+        # their time (numpy costs about 1 us an operation on so small an array: 85 us a call at p = 20)
+        ts = self.cfg.ts_s
+        plan = np.asarray(plan, dtype=float)
+        bias, v0 = np.asarray(bias, dtype=float).tolist(), np.asarray(v0, dtype=float).tolist()
+        axes = zip(plan.T.tolist(), bias, v0, strict=True)
+        return np.column_stack([self.cfg.predicted_moves([c + b * ts for c in cs], v) for cs, b, v in axes])

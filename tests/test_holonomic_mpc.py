@@ -83,3 +83,18 @@ def test_an_unusable_solution_falls_back_to_the_shifted_plan() -> None:
         plan = keeper.accept(bad, np.zeros(2))  # NaN, beyond eq. (16), a jump beyond eq. (17)
     assert keeper.failures == 3
     assert np.allclose(plan[:, 0], [0.3, 0.3, 0.3])  # shifted three times, last move repeated
+
+
+@pytest.mark.parametrize("lag_s", [0.0, 0.5])
+def test_the_published_moves_are_the_lag_model_of_the_plan_bit_for_bit(lag_s: float) -> None:
+    """predicted_moves runs the model axis by axis on floats; it must give what the model gives on the 2-vectors
+    (the QP's own prediction, and what a follower reads as its leader's plan), to the last bit."""
+    cfg = MpcConfig(velocity_lag_s=lag_s)
+    mpc = HolonomicMpc(cfg)
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        plan, v0, bias = rng.normal(0, 0.3, (cfg.horizon, 2)), rng.normal(0, 2, 2), rng.normal(0, 0.2, 2)
+        on_vectors = np.asarray(cfg.predicted_moves([c + bias * cfg.ts_s for c in plan], v0))
+        moves = mpc.predicted_moves(plan, v0, bias)
+        assert moves.shape == (cfg.horizon, 2)
+        assert moves.tobytes() == on_vectors.tobytes()
