@@ -12,7 +12,7 @@ a GCS socket it binds on an ephemeral port), never into a ground station a user 
 
 The target (the performance issue's): --target vehicles hold 1x real time with the p99 lateness
 under one control period; exit 1 if missed. The same-run baseline: bare JSBSim stepping one vehicle's
-model on constant commands (tools.bench.vehicle.bare_jsbsim, median of 5, before the fleets and after),
+model on constant commands (tools.bench.bare.bare_jsbsim, median of 5, before the fleets and after),
 as the number of vehicles of bare physics the cores could step at 1x; on a shared host its speed moves
 by 10 % and more within an hour, and the fleet's figures with it.
 
@@ -32,6 +32,7 @@ import tempfile
 import time
 
 from mavfleet.sitl.fleet import FleetConfig, WorkerReport, run_recorder, run_worker
+from mavfleet.tools.bench.bare import bare_jsbsim
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
 
@@ -150,9 +151,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def bare_capacity(cores: int, runs: int = 5) -> float:
     """How many vehicles' bare JSBSim models `cores` cores could step at 1x real time: the median speed of one
-    model alone (tools.bench.vehicle.bare_jsbsim, 30 simulated seconds a run), times the cores."""
-    from mavfleet.tools.bench.vehicle import bare_jsbsim  # here: tools.bench.vehicle imports this module
-
+    model alone (tools.bench.bare.bare_jsbsim, 30 simulated seconds a run), times the cores."""
     return cores * statistics.median(bare_jsbsim(FleetConfig().airframe, 30.0) for _ in range(runs))
 
 

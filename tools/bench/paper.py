@@ -23,7 +23,7 @@ import tempfile
 import time
 
 from mavfleet.formation.scenario import bundled_scenarios, load_scenario
-from mavfleet.tools.bench.vehicle import bare_jsbsim
+from mavfleet.tools.bench.bare import bare_jsbsim
 from mavfleet.tools.formation_run import run_lockstep
 
 TARGET_RATIO = 2.5

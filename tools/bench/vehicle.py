@@ -18,37 +18,12 @@ import argparse
 import statistics
 import time
 
-import jsbsim
-
-from mavfleet.sitl import load_airframe
 from mavfleet.sitl.fleet import FleetConfig, build_vehicle
-from mavfleet.sitl.quadrotor import _silence_jsbsim
+from mavfleet.tools.bench.bare import PHYSICS_RATE_HZ, bare_jsbsim
 from mavfleet.tools.bench.fleet import gcs_sink
 from mavfleet.tools.demo import fly_square
 
-PHYSICS_RATE_HZ = 1000
 TARGET_RATIO = 0.5
-
-
-def bare_jsbsim(airframe: str, sim_seconds: float) -> float:
-    """Simulated seconds per wall second of JSBSim alone, hovering on constant commands."""
-    af = load_airframe(airframe)
-    _silence_jsbsim()
-    folder = af.folder
-    fdm = jsbsim.FGFDMExec(str(folder.parent))
-    fdm.set_debug_level(0)
-    fdm.set_dt(1.0 / PHYSICS_RATE_HZ)
-    fdm.load_model_with_paths(folder.name, str(folder.parent), str(folder.parent), str(folder))
-    fdm["ic/h-agl-ft"] = 10.0
-    fdm.run_ic()
-    for i in range(len(af.rotors)):
-        fdm[f"rotors/rotor-{i + 1}/cmd-norm"] = af.hover_command
-    steps = round(sim_seconds * PHYSICS_RATE_HZ)
-    run = fdm.run
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        run()
-    return sim_seconds / (time.perf_counter() - t0)
 
 
 def full_vehicle(airframe: str) -> tuple[float, float]:
