@@ -3,16 +3,16 @@
     python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4] [--bytecodes]
 
 Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
-benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds
-of simulated time in one process, unpaced, as the worker does (one poll, then each part of the tick
-for all the vehicles in turn, sitl.mavlink_vehicle.tick_all): the microseconds per vehicle-tick in all,
-then in each part (the JSBSim steps, sensors, estimator, the rest of the autopilot and its 50 Hz loop,
-the MAVLink endpoint), beside bare JSBSim stepping the same vehicles' models in the same run. The parts
-are timed by wrapping them, which adds a little. With --bytecodes, also the Python bytecodes and calls
-per vehicle-tick and the files they run in (counted with sys.settrace over 0.2 s simulated): on a noisy
-machine a figure that does not move from run to run. The tick less bare JSBSim comes to about 17 ns a
-bytecode in a worker, an average only: a keyword call or zip(strict=True) costs far more than its
-bytecodes say, so time a change itself.
+benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds of
+simulated time in one process, unpaced, as the worker does (one poll, then each part of the tick for all
+the vehicles in turn, sitl.mavlink_vehicle.tick_all): the microseconds per vehicle-tick in all (the
+median of five blocks), then in each part (the JSBSim steps, sensors, estimator, the rest of the
+autopilot and its 50 Hz loop, the MAVLink endpoint), beside bare JSBSim stepping the same vehicles'
+models in the same run (also the median of five blocks). The parts are timed by wrapping them, which
+adds a little. With --bytecodes, also the Python bytecodes and calls per vehicle-tick and the files they
+run in (counted with sys.settrace over 0.2 s simulated): on a noisy machine a figure that does not move
+from run to run. The tick less bare JSBSim comes to about 17 ns a bytecode in a worker, an average only:
+a keyword call or zip(strict=True) costs far more than its bytecodes say, so time a change itself.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import statistics
 import sys
 import time
 from collections import defaultdict
@@ -31,6 +32,7 @@ from mavfleet.sitl.mavlink_vehicle import tick_all
 from mavfleet.tools.bench.fleet import gcs_sink
 
 TARGET_US = 50.0
+BLOCKS = 5
 FIRST_INSTANCE = 120
 
 
@@ -53,10 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         flying = sum(v.flying for v in fleet)
         gc.collect()
         gc.freeze()
-        plain = run(fleet, poller, args.seconds)
+        block = args.seconds / BLOCKS  # medians of blocks: a burst of the host's other load moves one block only
+        plain = statistics.median(run(fleet, poller, block) for _ in range(BLOCKS))
         counted = count_bytecodes(fleet, poller, 0.2) if args.bytecodes else None  # before the timers go in
         parts = timed_parts(fleet, poller, args.seconds)
-        bare = bare_jsbsim(fleet, args.seconds)
+        bare = statistics.median(bare_jsbsim(fleet, block) for _ in range(BLOCKS))
     finally:
         poller.close()
         for v in fleet:
@@ -64,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
         sink.close()
     n = len(fleet)
     print(f"tick benchmark: {n} vehicles ({flying} flying), {args.seconds:g} s simulated, one process")
-    print(f"  per vehicle-tick: {plain:6.1f} us   (bare JSBSim, the same models: {bare:5.1f} us)")
+    print(f"  per vehicle-tick: {plain:6.1f} us   (bare JSBSim, the same models: {bare:5.1f} us), "
+          f"medians of {BLOCKS} blocks")  # fmt: skip
     for name, us in parts.items():  # in the order of the tick
         print(f"    {name:24s} {us:6.1f} us")
     if counted is not None:
