@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import signal
 import subprocess
 import sys
 import threading
@@ -51,7 +52,9 @@ class MavProxy:
         raise AssertionError(f"MAVProxy never printed {text!r}; console:\n" + "\n".join(self.lines[-40:]))
 
     def close(self) -> None:
-        self.proc.terminate()
+        """Ctrl-C, as at its console: MAVProxy ends on SIGINT in a fraction of a second, where it let SIGTERM and
+        `exit` on its stdin pass for 10 s and more (the test's teardown waited them out, then killed it)."""
+        self.proc.send_signal(signal.SIGINT)
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
