@@ -27,3 +27,13 @@ def pytest_configure(config: pytest.Config) -> None:
 @pytest.fixture(params=["quad_x", "quad_250"])
 def airframe(request: pytest.FixtureRequest) -> str:
     return request.param
+
+
+@pytest.fixture(scope="session")
+def paper_run():
+    """The paper mission as `mavfleet run paper` flies it (the shipped paper.toml, in lockstep), flown once for
+    the tests that read its result: about 13 s of flight each time it was flown again."""
+    from mavfleet.formation.scenario import bundled_scenarios, load_scenario
+    from mavfleet.tools.formation_run import run_lockstep
+
+    return run_lockstep(load_scenario(bundled_scenarios()["paper"]))

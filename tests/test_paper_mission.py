@@ -12,17 +12,15 @@ from __future__ import annotations
 
 import math
 
-from mavfleet.formation.scenario import bundled_scenarios, load_scenario
-from mavfleet.tools.formation_run import format_table, run_lockstep
+from mavfleet.tools.formation_run import format_table
 
-PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 CONTROL_RMS_M = 0.025  # what the loop may add to the estimate floor (in quadrature), per axis
 MAX_M = 0.16  # about five times the RMS: the corners of the rectangle and the take-off
 
 
-def test_paper_mission_closes_the_loop_down_to_the_estimate_floor() -> None:
-    scenario = load_scenario(PAPER)
-    result = run_lockstep(scenario)
+def test_paper_mission_closes_the_loop_down_to_the_estimate_floor(paper_run) -> None:
+    result = paper_run  # the shipped paper.toml, flown in lockstep (conftest)
+    scenario = result.scenario
     v1, v2 = result.followers
     assert (v1.vehicle, v1.leader, v2.vehicle, v2.leader) == (1, 0, 2, 1)
     w = v2.whole  # Table 3 #15

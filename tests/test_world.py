@@ -181,10 +181,9 @@ def test_the_misconfigured_follower_hits_the_pillar_and_the_rest_of_the_fleet_la
     assert len(moved) > 100 and max(moved) > 14.0  # the box's pose over time, at 10 Hz
 
 
-def test_obstacles_without_contact_fly_the_paper_mission_bit_for_bit() -> None:
+def test_obstacles_without_contact_fly_the_paper_mission_bit_for_bit(paper_run) -> None:
     """The world costs nothing to a flight it does not touch: the same message stream as paper.toml."""
     from mavfleet.formation.scenario import load_scenario
 
     with_world = run_lockstep(load_scenario("obstacles"))
-    without = run_lockstep(load_scenario("paper"))
-    assert with_world.stream_sha256 == without.stream_sha256
+    assert with_world.stream_sha256 == paper_run.stream_sha256
