@@ -112,8 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.signing:
         return signing_overhead([int(x) for x in (args.sizes if args.sizes != "64,96,128" else "16").split(",")],
                                 args.seconds, args.runs)  # fmt: skip
-    print(f"fleet benchmark: {mp.cpu_count()} cores, default streams on two links per vehicle")
     cores = mp.cpu_count()
+    print(f"fleet benchmark: {cores} cores, default streams on two links per vehicle")
     before = bare_capacity(cores)
     print(f"same-run baseline: bare JSBSim steps one vehicle at {before / cores:.0f}x real time, so {cores} cores "
           f"could step {before:.0f} vehicles of bare physics at 1x", flush=True)  # fmt: skip
