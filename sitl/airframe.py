@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from mavfleet.sitl.units import FT_TO_M, STANDARD_GRAVITY
+from mavfleet.sitl.units import FT_TO_M, N_TO_LBF, NM_TO_LBF_FT, STANDARD_GRAVITY
 
 _LENGTH_TO_M = {"M": 1.0, "FT": FT_TO_M, "IN": 0.0254}
 _MASS_TO_KG = {"KG": 1.0, "LBS": 0.45359237}
@@ -170,6 +170,7 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
         raise AirframeError(
             f"{main_file}: <external_reactions> must define 4 <force name='rotor-N'>, found {len(rotors)}"
         )
+    _check_rotor_coefficients(reactions, main_file, {r.name: r for r in rotors}, rotor_file)
     contacts = _child(main, "ground_reactions", main_file).findall("contact")
     if len(contacts) < 3:
         raise AirframeError(f"{main_file}: <ground_reactions> needs at least 3 <contact>, found {len(contacts)}")
@@ -309,6 +310,40 @@ def _check_motor_lags(root: ET.Element, path: Path, rotor_props: dict[str, dict[
         if tau is not None and not math.isclose(value, 1.0 / tau, rel_tol=1e-12):
             raise AirframeError(f"{path}: the lag filter {lag.get('name')} has c1 {text}, which must be 1 / tau-s = "
                                 f"{1.0 / tau!r} (rotors/{parts[1]}/tau-s is {tau!r})")  # fmt: skip
+
+
+def _check_rotor_coefficients(reactions: ET.Element, path: Path, rotors: dict[str, RotorSpec], table: Path) -> None:
+    """A rotor's thrust (its force's function) or reaction torque (a term of the rotors-yaw moment) written as a
+    number times rpm times rpm must have the number the rotor table gives: k * N_TO_LBF (lbf/rpm^2) for the
+    thrust, -spin * k_m * NM_TO_LBF_FT (lbf ft/rpm^2) for the torque, as the autopilot's CA_ROTOR* are computed
+    from the table. (A function of another form is JSBSim's to compute.)"""
+    for force in reactions.findall("force"):
+        rotor = rotors.get(force.get("name", ""))
+        if rotor is not None:
+            for product in force.iterfind("function/product"):
+                _check_rpm2_coefficient(product, rotor, rotor.k_n_per_rpm2 * N_TO_LBF, "thrust (lbf)", path, table)
+    for moment in reactions.findall("moment"):
+        for product in moment.iterfind("function/sum/product"):
+            for rotor in rotors.values():
+                expected = -rotor.spin * rotor.km_nm_per_rpm2 * NM_TO_LBF_FT
+                _check_rpm2_coefficient(product, rotor, expected, "reaction torque (lbf ft)", path, table)
+
+
+def _check_rpm2_coefficient(product: ET.Element, rotor: RotorSpec, expected: float, what: str, path: Path,
+                            table: Path) -> None:  # fmt: skip
+    values = product.findall("value")
+    properties = [(p.text or "").strip() for p in product.findall("property")]
+    if len(product) != 3 or len(values) != 1 or properties != [f"rotors/{rotor.name}/rpm"] * 2:
+        return
+    text = (values[0].text or "").strip()
+    try:
+        value = float(text)
+    except ValueError:
+        raise AirframeError(f"{path}: the {what} of {rotor.name} has a <value> {text!r}, not a number") from None
+    if not math.isclose(value, expected, rel_tol=1e-9):
+        raise AirframeError(f"{path}: the {what} of {rotor.name} is {text} * rpm^2, which must be {expected!r} * "
+                            f"rpm^2 from the rotor table {table.name} (mass-lift-kg, rpm-lift, torque-lift-nm, "
+                            "spin)")  # fmt: skip
 
 
 def _battery(root: ET.Element, path: Path) -> BatterySpec:

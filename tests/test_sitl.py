@@ -124,7 +124,7 @@ def test_nan_and_out_of_range_rotor_commands_are_clamped_counted_reported(caplog
 def test_non_finite_state_stops_with_time_and_quantity() -> None:
     sim = QuadrotorSim("quad_x")
     sim.step([0.5] * 4, 0.1)
-    sim.fdm["rotors/rotor-1/mass-lift-kg"] = math.nan  # corrupt the rotor model mid-run
+    sim.fdm["rotors/rotor-1/rpm-max"] = math.nan  # corrupt the rotor model mid-run
     with pytest.raises(SimulationDiverged, match=r"t=0\.10[0-9] s: .*(velocity|acceleration|roll|pitch)"):
         sim.step([0.5] * 4, 0.004)
     with pytest.raises(SimulationDiverged):
@@ -174,8 +174,25 @@ def _drop_emptywt(text: str) -> str:
             lambda t: t.replace('value="0.02">rotors/rotor-2/tau-s', 'value="0.03">rotors/rotor-2/tau-s'),
             r"lag filter rotors/rotor-2/rpm has c1 50.0, which must be 1 / tau-s = 33.33",
         ),
+        (
+            "rotors.xml",
+            lambda t: t.replace('value="5600">rotors/rotor-2/rpm-lift', 'value="5000">rotors/rotor-2/rpm-lift'),
+            r"the thrust \(lbf\) of rotor-2 is 2.46051[0-9]+e-08 \* rpm\^2, which must be 3.08647[0-9]+e-08",
+        ),
+        (
+            "rotors.xml",
+            lambda t: t.replace('value="1">rotors/rotor-3/spin', 'value="-1">rotors/rotor-3/spin'),
+            r"the reaction torque \(lbf ft\) of rotor-3 is -1.27003[0-9]+e-09 \* rpm\^2, which must be 1.27003",
+        ),
     ],
-    ids=["malformed-xml", "missing-element", "bad-rotor-value", "motor-lag-not-tau"],
+    ids=[
+        "malformed-xml",
+        "missing-element",
+        "bad-rotor-value",
+        "motor-lag-not-tau",
+        "thrust-not-table",
+        "torque-not-table",
+    ],
 )
 def test_bad_airframe_file_names_file_and_element(tmp_path: Path, file: str, edit, message: str) -> None:
     folder = _copy_airframe(tmp_path)

@@ -84,16 +84,16 @@
          k = MassLift * g / RPMLift^2 (Benini et al. 2012, sec. 2.2), in lbf. Reaction torque about body z
          (FRD, positive yaw right), the sum over the rotors of -spin * k_m * rpm^2, k_m = torque_lift /
          RPMLift^2, in lbf ft. As the functions of the forces, JSBSim computes them where it applies them: as
-         FCS components writing the magnitudes, a physics step took 4 % more instructions. -->
+         FCS components writing the magnitudes, a physics step took 4 % more instructions. Each rotor's k and k_m
+         are written as numbers from its entries in rotors.xml (sitl.airframe checks that they are): computed from
+         the table's properties, JSBSim squared rpm and RPMLift with pow() every step, 7.5 % of a step's
+         instructions (callgrind, quad_x climbing). -->
     <force name="rotor-1" frame="BODY">
       <function name="rotors/rotor-1/thrust-lbs">
         <product>
-          <property>rotors/rotor-1/mass-lift-kg</property>
-          <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-          <quotient>
-            <pow><property>rotors/rotor-1/rpm</property><value>2</value></pow>
-            <pow><property>rotors/rotor-1/rpm-lift</property><value>2</value></pow>
-          </quotient>
+          <value>2.4605163190276515e-08</value> <!-- mass-lift-kg * 2.204622621848776 / rpm-lift^2 -->
+          <property>rotors/rotor-1/rpm</property>
+          <property>rotors/rotor-1/rpm</property>
         </product>
       </function>
       <location unit="M"><x>-0.15909902576697318</x><y>0.15909902576697318</y><z>0.0</z></location>
@@ -102,12 +102,9 @@
     <force name="rotor-2" frame="BODY">
       <function name="rotors/rotor-2/thrust-lbs">
         <product>
-          <property>rotors/rotor-2/mass-lift-kg</property>
-          <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-          <quotient>
-            <pow><property>rotors/rotor-2/rpm</property><value>2</value></pow>
-            <pow><property>rotors/rotor-2/rpm-lift</property><value>2</value></pow>
-          </quotient>
+          <value>2.4605163190276515e-08</value> <!-- mass-lift-kg * 2.204622621848776 / rpm-lift^2 -->
+          <property>rotors/rotor-2/rpm</property>
+          <property>rotors/rotor-2/rpm</property>
         </product>
       </function>
       <location unit="M"><x>0.15909902576697318</x><y>-0.15909902576697318</y><z>0.0</z></location>
@@ -116,12 +113,9 @@
     <force name="rotor-3" frame="BODY">
       <function name="rotors/rotor-3/thrust-lbs">
         <product>
-          <property>rotors/rotor-3/mass-lift-kg</property>
-          <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-          <quotient>
-            <pow><property>rotors/rotor-3/rpm</property><value>2</value></pow>
-            <pow><property>rotors/rotor-3/rpm-lift</property><value>2</value></pow>
-          </quotient>
+          <value>2.4605163190276515e-08</value> <!-- mass-lift-kg * 2.204622621848776 / rpm-lift^2 -->
+          <property>rotors/rotor-3/rpm</property>
+          <property>rotors/rotor-3/rpm</property>
         </product>
       </function>
       <location unit="M"><x>-0.15909902576697318</x><y>-0.15909902576697318</y><z>0.0</z></location>
@@ -130,12 +124,9 @@
     <force name="rotor-4" frame="BODY">
       <function name="rotors/rotor-4/thrust-lbs">
         <product>
-          <property>rotors/rotor-4/mass-lift-kg</property>
-          <value>2.204622621848776</value> <!-- kgf to lbf: g / 4.44822 N/lbf -->
-          <quotient>
-            <pow><property>rotors/rotor-4/rpm</property><value>2</value></pow>
-            <pow><property>rotors/rotor-4/rpm-lift</property><value>2</value></pow>
-          </quotient>
+          <value>2.4605163190276515e-08</value> <!-- mass-lift-kg * 2.204622621848776 / rpm-lift^2 -->
+          <property>rotors/rotor-4/rpm</property>
+          <property>rotors/rotor-4/rpm</property>
         </product>
       </function>
       <location unit="M"><x>0.15909902576697318</x><y>0.15909902576697318</y><z>0.0</z></location>
@@ -145,40 +136,24 @@
       <function name="rotors/yaw-torque-lbsft">
         <sum>
           <product>
-            <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-            <property>rotors/rotor-1/spin</property>
-            <property>rotors/rotor-1/torque-lift-nm</property>
-            <quotient>
-              <pow><property>rotors/rotor-1/rpm</property><value>2</value></pow>
-              <pow><property>rotors/rotor-1/rpm-lift</property><value>2</value></pow>
-            </quotient>
+            <value>1.2700368641891691e-09</value> <!-- -0.7375621492772656 * spin * torque-lift-nm / rpm-lift^2 -->
+            <property>rotors/rotor-1/rpm</property>
+            <property>rotors/rotor-1/rpm</property>
           </product>
           <product>
-            <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-            <property>rotors/rotor-2/spin</property>
-            <property>rotors/rotor-2/torque-lift-nm</property>
-            <quotient>
-              <pow><property>rotors/rotor-2/rpm</property><value>2</value></pow>
-              <pow><property>rotors/rotor-2/rpm-lift</property><value>2</value></pow>
-            </quotient>
+            <value>1.2700368641891691e-09</value> <!-- -0.7375621492772656 * spin * torque-lift-nm / rpm-lift^2 -->
+            <property>rotors/rotor-2/rpm</property>
+            <property>rotors/rotor-2/rpm</property>
           </product>
           <product>
-            <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-            <property>rotors/rotor-3/spin</property>
-            <property>rotors/rotor-3/torque-lift-nm</property>
-            <quotient>
-              <pow><property>rotors/rotor-3/rpm</property><value>2</value></pow>
-              <pow><property>rotors/rotor-3/rpm-lift</property><value>2</value></pow>
-            </quotient>
+            <value>-1.2700368641891691e-09</value> <!-- -0.7375621492772656 * spin * torque-lift-nm / rpm-lift^2 -->
+            <property>rotors/rotor-3/rpm</property>
+            <property>rotors/rotor-3/rpm</property>
           </product>
           <product>
-            <value>-0.7375621492772656</value> <!-- N*m to lbf*ft, with the sign of the reaction -->
-            <property>rotors/rotor-4/spin</property>
-            <property>rotors/rotor-4/torque-lift-nm</property>
-            <quotient>
-              <pow><property>rotors/rotor-4/rpm</property><value>2</value></pow>
-              <pow><property>rotors/rotor-4/rpm-lift</property><value>2</value></pow>
-            </quotient>
+            <value>-1.2700368641891691e-09</value> <!-- -0.7375621492772656 * spin * torque-lift-nm / rpm-lift^2 -->
+            <property>rotors/rotor-4/rpm</property>
+            <property>rotors/rotor-4/rpm</property>
           </product>
         </sum>
       </function>
