@@ -214,11 +214,14 @@ class QuadrotorSim:
     def _bind_properties(self) -> None:
         pm = self._fdm.get_property_manager()
 
-        def getter(name: str):
-            node = pm.get_node(name)
-            if node is None:
+        def node(name: str):
+            found = pm.get_node(name)
+            if found is None:
                 raise RuntimeError(f"JSBSim property {name} missing in airframe {self.airframe.folder}")
-            return node.get_double_value
+            return found
+
+        def getter(name: str):
+            return node(name).get_double_value
 
         self._get = [
             getter(n)
@@ -245,15 +248,15 @@ class QuadrotorSim:
         self._get_state = (*self._get[:9], self._get[15])  # the rest of the truth, read once a control period
         n_rotors = len(self.airframe.rotors)
         self._get_rpm = [getter(f"rotors/rotor-{i + 1}/rpm") for i in range(n_rotors)]
-        self._set_cmd = [pm.get_node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
-        self._set_disturbance = [
-            pm.get_node(f"external_reactions/disturbance-{axis}/magnitude").set_double_value
-            for axis in ("north", "east", "down")
-        ]
-        self._set_contact_moment = [
-            pm.get_node(f"external_reactions/contact-{axis}/magnitude-lbsft").set_double_value
-            for axis in ("roll", "pitch", "yaw")
-        ]
+        self._set_cmd = [node(f"rotors/rotor-{i + 1}/cmd-norm").set_double_value for i in range(n_rotors)]
+        # the airframe's one disturbance force (LOCAL) and one contact moment (BODY) are their direction vectors,
+        # north, east, down (lbf) and roll, pitch, yaw (lbf ft), at a magnitude of 1
+        node("external_reactions/disturbance/magnitude").set_double_value(1.0)
+        node("external_reactions/contact/magnitude-lbsft").set_double_value(1.0)
+        self._set_disturbance = [node(f"external_reactions/disturbance/{c}").set_double_value for c in "xyz"]
+        self._set_contact_moment = [node(f"external_reactions/contact/{c}").set_double_value for c in "lmn"]
+        for setter in self._set_disturbance + self._set_contact_moment:
+            setter(0.0)
         self.disturbance_ned_n: Vec3 = (0.0, 0.0, 0.0)
         self.contact_ned_n: Vec3 = (0.0, 0.0, 0.0)
         # called before every physics step while something may touch the vehicle (mavfleet.sitl.world)

@@ -157,31 +157,19 @@
       </function>
       <direction><x>0</x><y>0</y><z>1</z></direction>
     </moment>
-    <!-- Disturbances (a push, a kick, a tether): forces at the CG along local north, east, down (N),
-         zero unless a scenario sets them; mavfleet.sitl writes their magnitudes. -->
-    <force name="disturbance-north" frame="LOCAL">
+    <!-- Disturbances (a push, a kick, a tether): a force at the CG in local NED, zero unless a scenario sets one.
+         mavfleet.sitl sets its magnitude to 1 and writes the force (lbf) as its direction, x, y, z: one force for
+         the three axes (three forces of their own cost 3.5 % of a physics step's instructions, though zero). -->
+    <force name="disturbance" frame="LOCAL">
       <location unit="M"><x>0</x><y>0</y><z>0</z></location>
       <direction><x>1</x><y>0</y><z>0</z></direction>
-    </force>
-    <force name="disturbance-east" frame="LOCAL">
-      <location unit="M"><x>0</x><y>0</y><z>0</z></location>
-      <direction><x>0</x><y>1</y><z>0</z></direction>
-    </force>
-    <force name="disturbance-down" frame="LOCAL">
-      <location unit="M"><x>0</x><y>0</y><z>0</z></location>
-      <direction><x>0</x><y>0</y><z>1</z></direction>
     </force>
     <!-- Contacts with the world's actors and other vehicles (mavfleet.sitl.world): their force at the CG
-         rides on the disturbance forces above; their moment about the CG is these, body axes (lbf ft);
-         zero unless something touches the vehicle; mavfleet.sitl writes them every physics step. -->
-    <moment name="contact-roll" frame="BODY">
+         rides on the disturbance force above; their moment about the CG is this one, body axes, zero unless
+         something touches the vehicle: mavfleet.sitl sets its magnitude to 1 and writes the moment (lbf ft) as
+         its direction, l, m, n, every physics step of a contact. -->
+    <moment name="contact" frame="BODY">
       <direction><x>1</x><y>0</y><z>0</z></direction>
-    </moment>
-    <moment name="contact-pitch" frame="BODY">
-      <direction><x>0</x><y>1</y><z>0</z></direction>
-    </moment>
-    <moment name="contact-yaw" frame="BODY">
-      <direction><x>0</x><y>0</y><z>1</z></direction>
     </moment>
   </external_reactions>
 
