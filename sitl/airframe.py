@@ -171,6 +171,7 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
             f"{main_file}: <external_reactions> must define 4 <force name='rotor-N'>, found {len(rotors)}"
         )
     _check_rotor_coefficients(reactions, main_file, {r.name: r for r in rotors}, rotor_file)
+    _check_external_reactions(reactions, main_file)
     contacts = _child(main, "ground_reactions", main_file).findall("contact")
     if len(contacts) < 3:
         raise AirframeError(f"{main_file}: <ground_reactions> needs at least 3 <contact>, found {len(contacts)}")
@@ -310,6 +311,21 @@ def _check_motor_lags(root: ET.Element, path: Path, rotor_props: dict[str, dict[
         if tau is not None and not math.isclose(value, 1.0 / tau, rel_tol=1e-12):
             raise AirframeError(f"{path}: the lag filter {lag.get('name')} has c1 {text}, which must be 1 / tau-s = "
                                 f"{1.0 / tau!r} (rotors/{parts[1]}/tau-s is {tau!r})")  # fmt: skip
+
+
+# what mavfleet.sitl.quadrotor writes, besides the rotors: the disturbance force (local NED) and the contact moment
+_WRITTEN_REACTIONS = (("force", "disturbance", "LOCAL"), ("moment", "contact", "BODY"))
+
+
+def _check_external_reactions(reactions: ET.Element, path: Path) -> None:
+    """The external reactions the simulation writes are there, in their frames."""
+    for tag, name, frame in _WRITTEN_REACTIONS:
+        found = [el for el in reactions.findall(tag) if el.get("name") == name]
+        if len(found) != 1 or found[0].get("frame") != frame:
+            raise AirframeError(
+                f"{path}: <external_reactions> needs one <{tag} name='{name}' frame='{frame}'> (mavfleet.sitl writes "
+                f"it as its direction vector at a magnitude of 1; see the shipped quad_x.xml)"
+            )
 
 
 def _check_rotor_coefficients(reactions: ET.Element, path: Path, rotors: dict[str, RotorSpec], table: Path) -> None:

@@ -184,6 +184,13 @@ def _drop_emptywt(text: str) -> str:
             lambda t: t.replace('value="1">rotors/rotor-3/spin', 'value="-1">rotors/rotor-3/spin'),
             r"the reaction torque \(lbf ft\) of rotor-3 is -1.27003[0-9]+e-09 \* rpm\^2, which must be 1.27003",
         ),
+        (
+            "quad_x.xml",
+            lambda t: t.replace(
+                '<force name="disturbance" frame="LOCAL">', '<force name="disturbance-north" frame="LOCAL">'
+            ),
+            r"needs one <force name='disturbance' frame='LOCAL'>",
+        ),
     ],
     ids=[
         "malformed-xml",
@@ -192,6 +199,7 @@ def _drop_emptywt(text: str) -> str:
         "motor-lag-not-tau",
         "thrust-not-table",
         "torque-not-table",
+        "old-disturbance-forces",
     ],
 )
 def test_bad_airframe_file_names_file_and_element(tmp_path: Path, file: str, edit, message: str) -> None:
