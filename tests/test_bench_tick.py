@@ -1,5 +1,6 @@
-"""The tick bench's bytecode count: what it counts is one vehicle-tick's Python, split by module."""
+"""The tick bench's counts: one vehicle-tick's Python bytecodes split by module, and its machine instructions."""
 
+import shutil
 import sys
 
 import pytest
@@ -7,6 +8,7 @@ import pytest
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
 from mavfleet.sitl.fleet import FleetConfig, build_vehicle
 from mavfleet.tools.bench.fleet import gcs_sink
+from mavfleet.tools.bench.instructions import count_instructions
 from mavfleet.tools.bench.tick import count_bytecodes, run
 
 
@@ -30,3 +32,15 @@ def test_the_bytecode_count_is_a_vehicle_ticks_python_split_by_module_and_leaves
     assert sum(n for _, n in by_module) == pytest.approx(ops)
     assert 500 < ops < 20_000 and 10 < calls < ops / 5
     assert again == pytest.approx(ops, rel=0.2)  # the same vehicles a moment later: about the same count
+
+
+@pytest.mark.slow  # two runs under callgrind, about 2 minutes
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="needs valgrind")
+def test_the_instruction_count_repeats_and_holds_the_physics_steps() -> None:
+    first = count_instructions(vehicles=1, ticks=50)
+    again = count_instructions(vehicles=1, ticks=50)
+    assert first is not None and again is not None and first.vehicle_ticks == 50
+    assert again.per_vehicle_tick == pytest.approx(first.per_vehicle_tick, rel=1e-3)
+    # four physics steps of 20-80k instructions each, and the flight software and the endpoint on top
+    assert 80e3 < first.jsbsim_per_vehicle_tick < 320e3
+    assert 1.3 < first.over_jsbsim < 4.0

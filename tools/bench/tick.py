@@ -1,6 +1,6 @@
 """Benchmark: where one fleet vehicle's control tick goes, in a worker of many flying vehicles.
 
-    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4] [--bytecodes]
+    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4] [--bytecodes] [--instructions]
 
 Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
 benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds of
@@ -12,7 +12,9 @@ models in the same run (also the median of five blocks). The parts are timed by 
 adds a little. With --bytecodes, also the Python bytecodes and calls per vehicle-tick and the files they
 run in (counted with sys.settrace over 0.2 s simulated): on a noisy machine a figure that does not move
 from run to run. The tick less bare JSBSim comes to about 17 ns a bytecode in a worker, an average only:
-a keyword call or zip(strict=True) costs far more than its bytecodes say, so time a change itself.
+a keyword call or zip(strict=True) costs far more than its bytecodes say, so time a change itself. With
+--instructions, also the machine instructions of a vehicle-tick and of its JSBSim steps, counted by valgrind's
+callgrind in a child process (tools.bench.instructions, about 2 minutes): the same count run after run.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -20,16 +22,14 @@ vehicle-tick; exit 1 if missed.
 from __future__ import annotations
 
 import argparse
-import gc
 import statistics
 import sys
 import time
 from collections import defaultdict
 
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
-from mavfleet.sitl.fleet import FleetConfig, build_vehicle
-from mavfleet.sitl.mavlink_vehicle import tick_all
-from mavfleet.tools.bench.fleet import gcs_sink
+from mavfleet.tools.bench.hover import hovering_fleet, run
+from mavfleet.tools.bench.instructions import count_instructions
 
 TARGET_US = 50.0
 BLOCKS = 5
@@ -41,30 +41,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicles", type=int, default=32)
     ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds measured")
     ap.add_argument("--bytecodes", action="store_true", help="count the Python bytecodes of a vehicle-tick too")
+    ap.add_argument("--instructions", action="store_true", help="count its machine instructions too, under valgrind")
     args = ap.parse_args(argv)
-    sink = gcs_sink()
-    cfg = FleetConfig(count=args.vehicles, first_instance=FIRST_INSTANCE, gcs_remote_port=sink.getsockname()[1])
-    fleet = [build_vehicle(cfg, i) for i in cfg.instances()]
-    poller = ReadinessPoller([link for v in fleet for link in v.udp_links()])
+    fleet, poller, close = hovering_fleet(args.vehicles, FIRST_INSTANCE)
     try:
-        run(fleet, poller, 12.0)
-        for v in fleet:
-            v.vehicle.arm()
-            v.vehicle.takeoff(5.0)
-        run(fleet, poller, 8.0)
         flying = sum(v.flying for v in fleet)
-        gc.collect()
-        gc.freeze()
         block = args.seconds / BLOCKS  # medians of blocks: a burst of the host's other load moves one block only
         plain = statistics.median(run(fleet, poller, block) for _ in range(BLOCKS))
         counted = count_bytecodes(fleet, poller, 0.2) if args.bytecodes else None  # before the timers go in
         parts = timed_parts(fleet, poller, args.seconds)
         bare = statistics.median(bare_jsbsim(fleet, block) for _ in range(BLOCKS))
     finally:
-        poller.close()
-        for v in fleet:
-            v.close()
-        sink.close()
+        close()
     n = len(fleet)
     print(f"tick benchmark: {n} vehicles ({flying} flying), {args.seconds:g} s simulated, one process")
     print(f"  per vehicle-tick: {plain:6.1f} us   (bare JSBSim, the same models: {bare:5.1f} us), "
@@ -76,22 +64,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  Python per vehicle-tick: {ops:.0f} bytecodes in {calls:.0f} calls; by module:")
         for name, n in by_module[:10]:
             print(f"    {n:6.0f}  {name}")
+    if args.instructions:
+        print_instructions()
     met = plain <= TARGET_US
     print(f"target <= {TARGET_US:g} us per vehicle-tick: {'met' if met else 'MISSED'}")
     return 0 if met else 1
 
 
-def run(fleet, poller: ReadinessPoller, seconds: float) -> float:
-    """Step every vehicle for `seconds` of simulated time, as sitl.fleet.run_worker does (one poll, then
-    sitl.mavlink_vehicle.tick_all); microseconds per vehicle-tick."""
-    ticks = round(seconds * fleet[0].control_rate_hz)
-    t0 = time.perf_counter_ns()
-    for _ in range(ticks):
-        poller.poll()
-        failed = tick_all(fleet)
-        if failed:
-            raise next(iter(failed.values()))
-    return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
+def print_instructions() -> None:
+    counted = count_instructions()
+    if counted is None:
+        print("  machine instructions: valgrind is not installed")
+        return
+    all_k, jsbsim_k = counted.per_vehicle_tick / 1e3, counted.jsbsim_per_vehicle_tick / 1e3
+    print(f"  machine instructions per vehicle-tick (callgrind, {counted.vehicle_ticks} vehicle-ticks): {all_k:.1f}k,"
+          f" of which JSBSim's steps {jsbsim_k:.1f}k; {counted.over_jsbsim:.2f}x JSBSim's own")  # fmt: skip
 
 
 def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, float]:
