@@ -63,11 +63,25 @@ def test_our_autopilot_flies_the_simulator_port_and_takes_commands_on_px4_sitls_
 M_ARM, M_TAKEOFF = 400, 22
 
 
-def hil_scenario(tmp_path: Path) -> Path:
-    """The paper mission with V2 flown by an external controller on this test's ports."""
+# the paper's take-off, hold at WP1, transit to WP2 and its hold, then the landing: 89 s simulated, not 189
+SHORT_LEGS = """leg = [
+    { to = "WP1", depart_s = 0.0, arrive_s = 20.0 },
+    { to = "WP2", depart_s = 30.0, arrive_s = 50.0 },
+    { to = "GROUND", depart_s = 60.0, arrive_s = 75.0 },
+]
+end_s = 80.0
+"""
+
+
+def hil_scenario(tmp_path: Path, short: bool = False) -> Path:
+    """The paper mission with V2 flown by an external controller on this test's ports; `short`: its first two
+    legs, then the landing (SHORT_LEGS)."""
     text = bundled_scenarios()["paper"].read_text()
     marker = "start_ned_m = [-2.0, -2.0]"
     assert marker in text
+    if short:
+        start, end = text.index("leg = ["), text.index("end_s = 180.0")
+        text = text[:start] + SHORT_LEGS + text[text.index("\n", end) + 1 :]
     port, api = 4560 + INSTANCE, 14540 + INSTANCE
     text = text.replace(marker, f'hil = "px4"\nhil_port = {port}\nurl = "udpin://127.0.0.1:{api}"\n{marker}')
     path = tmp_path / "paper_hil.toml"
@@ -75,17 +89,29 @@ def hil_scenario(tmp_path: Path) -> Path:
     return path
 
 
-def fly_paper_with_an_external_follower(tmp_path: Path):
+def fly_paper_with_an_external_follower(tmp_path: Path, short: bool = False):
     proc = autopilot("--sysid", "2")
     try:
-        result = run_lockstep(load_scenario(hil_scenario(tmp_path)))
+        result = run_lockstep(load_scenario(hil_scenario(tmp_path, short)))
     finally:
         out, _ = proc.communicate(timeout=30)
     return result, out
 
 
+def test_the_paper_missions_first_legs_with_v2_flown_from_another_process_over_the_simulator_port(
+    tmp_path: Path,
+) -> None:
+    """Take-off, WP1, the transit to WP2 and the landing: the whole mission takes 45 s of the suite (the slow test
+    below)."""
+    check_follower_keeps_its_slot(*fly_paper_with_an_external_follower(tmp_path, short=True))
+
+
+@pytest.mark.slow
 def test_the_paper_mission_with_v2_flown_from_another_process_over_the_simulator_port(tmp_path: Path) -> None:
-    result, out = fly_paper_with_an_external_follower(tmp_path)
+    check_follower_keeps_its_slot(*fly_paper_with_an_external_follower(tmp_path))
+
+
+def check_follower_keeps_its_slot(result, out: str) -> None:
     v1, v2 = result.followers
     # the same autopilot as in process, but fed float32 HIL_SENSOR and degE7/mm/cm-quantised HIL_GPS, no battery:
     # the follower keeps its slot as the all-in-process run does (Table 2 of `mavfleet run paper`: RMS 0.03 m)
