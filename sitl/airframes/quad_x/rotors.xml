@@ -15,7 +15,9 @@
   rpm-max (speed at full command), spin (+1 clockwise seen from above, -1 counter-clockwise),
   tau-s (first-order motor time constant on rotor speed), torque-lift-nm (reaction torque at
   RPMLift, so k_m = torque_lift / RPMLift^2), diameter-m (propeller diameter, for the power draw). cmd-norm is the command in [0, 1] (rpm = cmd * rpm-max),
-  written by the simulation every control step.
+  written by the simulation every control step. The rotor forces in the main file carry each rotor's k
+  (mass-lift-kg, rpm-lift) and k_m (torque-lift-nm, spin, rpm-lift) as numbers: mavfleet.sitl.airframe refuses
+  the airframe when they are not this table's, and names the numbers to write there after an edit here.
 -->
 <system name="rotors">
   <!-- flight battery: LiPo cells in series and capacity; drained by the rotors' electric power -->
