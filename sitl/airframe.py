@@ -330,36 +330,40 @@ def _check_external_reactions(reactions: ET.Element, path: Path) -> None:
 
 def _check_rotor_coefficients(reactions: ET.Element, path: Path, rotors: dict[str, RotorSpec], table: Path) -> None:
     """A rotor's thrust (its force's function) or reaction torque (a term of the rotors-yaw moment) written as a
-    number times rpm times rpm must have the number the rotor table gives: k * N_TO_LBF (lbf/rpm^2) for the
-    thrust, -spin * k_m * NM_TO_LBF_FT (lbf ft/rpm^2) for the torque, as the autopilot's CA_ROTOR* are computed
-    from the table. (A function of another form is JSBSim's to compute.)"""
-    for force in reactions.findall("force"):
-        rotor = rotors.get(force.get("name", ""))
-        if rotor is not None:
-            for product in force.iterfind("function/product"):
-                _check_rpm2_coefficient(product, rotor, rotor.k_n_per_rpm2 * N_TO_LBF, "thrust (lbf)", path, table)
-    for moment in reactions.findall("moment"):
-        for product in moment.iterfind("function/sum/product"):
-            for rotor in rotors.values():
-                expected = -rotor.spin * rotor.km_nm_per_rpm2 * NM_TO_LBF_FT
-                _check_rpm2_coefficient(product, rotor, expected, "reaction torque (lbf ft)", path, table)
+    number times the rotor's rpm times its rpm must have the number the rotor table gives: k * N_TO_LBF
+    (lbf/rpm^2) for the thrust, -spin * k_m * NM_TO_LBF_FT (lbf ft/rpm^2) for the torque, as the autopilot's
+    CA_ROTOR* are computed from the table. (A function of another form is JSBSim's to compute.)"""
+    terms = [
+        (f.get("name"), "thrust (lbf)", p) for f in reactions.findall("force") for p in f.iterfind("function/product")
+    ]
+    terms += [(None, "reaction torque (lbf ft)", p) for m in reactions.findall("moment")
+              for p in m.iterfind("function/sum/product")]  # fmt: skip
+    for owner, what, product in terms:
+        found = _rpm2_term(product)
+        if found is None or found[0] not in rotors or owner not in (None, found[0]):
+            continue
+        rotor, text = rotors[found[0]], found[1]
+        expected = rotor.k_n_per_rpm2 * N_TO_LBF if owner else -rotor.spin * rotor.km_nm_per_rpm2 * NM_TO_LBF_FT
+        try:
+            value = float(text)
+        except ValueError:
+            raise AirframeError(f"{path}: the {what} of {rotor.name} has a <value> {text!r}, not a number") from None
+        if not math.isclose(value, expected, rel_tol=1e-9):
+            raise AirframeError(f"{path}: the {what} of {rotor.name} is {text} * rpm^2, which must be {expected!r} * "
+                                f"rpm^2 from the rotor table {table.name} (mass-lift-kg, rpm-lift, torque-lift-nm, "
+                                "spin)")  # fmt: skip
 
 
-def _check_rpm2_coefficient(product: ET.Element, rotor: RotorSpec, expected: float, what: str, path: Path,
-                            table: Path) -> None:  # fmt: skip
+def _rpm2_term(product: ET.Element) -> tuple[str, str] | None:
+    """(rotor name, the number's text) of a <product> of one <value> and one rotor's rpm twice; None otherwise."""
     values = product.findall("value")
-    properties = [(p.text or "").strip() for p in product.findall("property")]
-    if len(product) != 3 or len(values) != 1 or properties != [f"rotors/{rotor.name}/rpm"] * 2:
-        return
-    text = (values[0].text or "").strip()
-    try:
-        value = float(text)
-    except ValueError:
-        raise AirframeError(f"{path}: the {what} of {rotor.name} has a <value> {text!r}, not a number") from None
-    if not math.isclose(value, expected, rel_tol=1e-9):
-        raise AirframeError(f"{path}: the {what} of {rotor.name} is {text} * rpm^2, which must be {expected!r} * "
-                            f"rpm^2 from the rotor table {table.name} (mass-lift-kg, rpm-lift, torque-lift-nm, "
-                            "spin)")  # fmt: skip
+    names = {(p.text or "").strip() for p in product.findall("property")}
+    if len(product) != 3 or len(values) != 1 or len(names) != 1:
+        return None
+    parts = names.pop().split("/")
+    if len(parts) != 3 or parts[0] != "rotors" or parts[2] != "rpm":
+        return None
+    return parts[1], (values[0].text or "").strip()
 
 
 def _battery(root: ET.Element, path: Path) -> BatterySpec:

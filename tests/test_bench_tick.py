@@ -8,8 +8,9 @@ import pytest
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
 from mavfleet.sitl.fleet import FleetConfig, build_vehicle
 from mavfleet.tools.bench.fleet import gcs_sink
+from mavfleet.tools.bench.hover import run
 from mavfleet.tools.bench.instructions import count_instructions
-from mavfleet.tools.bench.tick import count_bytecodes, run
+from mavfleet.tools.bench.tick import count_bytecodes
 
 
 def test_the_bytecode_count_is_a_vehicle_ticks_python_split_by_module_and_leaves_no_trace_behind() -> None:
