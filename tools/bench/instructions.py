@@ -5,19 +5,20 @@
 
 A child process builds `vehicles` fleet vehicles as the tick bench does (tools.bench.hover: MAVLink endpoints on
 UDP, flying at 5 m), then runs `ticks` control ticks of the worker's loop (one poll, then tick_all) inside
-functools.reduce, the only place callgrind collects (--toggle-collect=functools_reduce: nothing in a tick calls
-it). From callgrind's totals: the instructions per vehicle-tick in all, and those inside JSBSim's FGFDMExec::Run
-(the physics steps themselves, what bare JSBSim would execute for the same states). On this project's noisy
-2-core host the timed tick moves by 10-20 % within an hour; these counts repeat to the instruction (hashes and
-noise are seeded), so a change's effect can be read from one run before and one after. An instruction is not a
-microsecond: the interpreter's code runs at fewer instructions a cycle than JSBSim's, so time a change as well.
+sys.call_tracing, the only place callgrind collects (--toggle-collect=sys_call_tracing: nothing else calls it; the
+functools.reduce used before also toggled collection wherever else it ran, as typing's evaluation of `X | Y`
+annotations does). From callgrind's totals: the instructions per vehicle-tick in all, and those inside JSBSim's
+FGFDMExec::Run (the physics steps themselves, what bare JSBSim would execute for the same states). On this
+project's noisy 2-core host the timed tick moves by 10-20 % within an hour; these counts repeat to the instruction
+(hashes and noise are seeded), so a change's effect can be read from one run before and one after. An instruction
+is not a microsecond: the interpreter's code runs at fewer instructions a cycle than JSBSim's, so time a change as
+well.
 Needs `valgrind` (and a libpython with its symbols, so that callgrind finds the marker); about 2 minutes.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import re
 import shutil
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 from mavfleet.tools.bench.hover import hovering_fleet, run
 
 JSBSIM_RUN = "JSBSim::FGFDMExec::Run()"
+MARKER = "sys_call_tracing"  # the C function of sys.call_tracing, inside which the child runs the ticks
 FIRST_INSTANCE = 200  # ports of its own, clear of the tick bench's and of the tests'
 
 
@@ -52,14 +54,14 @@ def count_instructions(vehicles: int = 2, ticks: int = 250) -> InstructionCount 
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "callgrind.out")
         child = [sys.executable, "-m", "mavfleet.tools.bench.instructions", "--child", str(vehicles), str(ticks)]
-        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", "--toggle-collect=functools_reduce"]
+        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", f"--toggle-collect={MARKER}"]
         done = subprocess.run(cmd + child, capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
         if done.returncode != 0:
             raise RuntimeError(f"the callgrind child failed ({done.returncode}): {done.stderr[-2000:]}")
         annotated = subprocess.run(["callgrind_annotate", "--inclusive=yes", out], capture_output=True, text=True)
     total, jsbsim = _totals(annotated.stdout)
     if total == 0:
-        raise RuntimeError("callgrind collected nothing: this libpython has no symbol functools_reduce to toggle on")
+        raise RuntimeError(f"callgrind collected nothing: this libpython has no symbol {MARKER} to toggle on")
     n = vehicles * ticks
     return InstructionCount(n, total / n, jsbsim / n)
 
@@ -82,7 +84,7 @@ def _child(vehicles: int, ticks: int) -> None:
     fleet, poller, close = hovering_fleet(vehicles, FIRST_INSTANCE)
     try:
         seconds = ticks / fleet[0].control_rate_hz
-        functools.reduce(lambda _, s: run(fleet, poller, s), [seconds], None)  # callgrind collects inside this only
+        sys.call_tracing(run, (fleet, poller, seconds))  # callgrind collects inside this only (no tracer is set)
     finally:
         close()
 
