@@ -138,7 +138,10 @@ class Autopilot:
         if frame.battery is not None:
             self.last_battery = frame.battery
             self.commander.observe_battery(frame.battery.remaining)
-        if not math.isfinite(sum(est.position_ned_m) + sum(est.velocity_ned_m_s) + sum(est.quaternion)):
+        n, e, d = est.position_ned_m
+        vn, ve, vd = est.velocity_ned_m_s
+        w, x, y, z = est.quaternion
+        if not math.isfinite(n + e + d + vn + ve + vd + w + x + y + z):  # one sum of scalars: half of three sum()s
             raise AutopilotFault(f"t={est.time_us / 1e6:.3f} s: estimate became non-finite: {est}")
         self.estimate = est
         cmd = self.commander

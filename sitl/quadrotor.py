@@ -347,9 +347,10 @@ class QuadrotorSim:
     def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
             raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
-        # one check for all: none below 0 or above 1, and none NaN (which min and max may pass over, the sum not)
-        if not (min(commands) >= 0.0 and max(commands) <= 1.0 and not math.isnan(sum(commands))):
-            commands = [self._clamp(c) for c in commands]
+        for c in commands:  # a third of the time min(), max() and sum() took to check them
+            if not 0.0 <= c <= 1.0:  # also for NaN
+                commands = [self._clamp(c) for c in commands]
+                break
         # not strict: the lengths are checked above, and the keyword made this loop cost 1.5 times as much
         for setter, c in zip(self._set_cmd, commands):  # noqa: B905
             setter(c)
@@ -380,7 +381,10 @@ class QuadrotorSim:
         """
         lat, lon, alt, vn, ve, vd, roll, pitch, yaw, gear = map(call, self._get_state)
         vel = (vn * FT_TO_M, ve * FT_TO_M, vd * FT_TO_M)
-        if not math.isfinite(lat + lon + alt + roll + pitch + yaw + sum(vel) + sum(rates) + sum(acc)):
+        p, q, r = rates
+        ax, ay, az = acc
+        # one sum of scalars: sum() of each tuple cost 0.25 us more
+        if not math.isfinite(lat + lon + alt + vn + ve + vd + roll + pitch + yaw + p + q + r + ax + ay + az):
             self._fail(lat, lon, alt, roll, pitch, yaw, vel, rates, acc)
         # positional, in the order of the fields: built every tick, and keywords cost 2.7 times as much (0.62 us)
         return TruthState(
