@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -124,7 +125,8 @@ class ImuErrorStream:
 
     A block is one flat list of floats, not a tuple per row: tuples live in the garbage collector's
     youngest generation until its next pass, and a fleet worker's blocks (256 rows per vehicle) made
-    every such pass traverse thousands of them, a 4 ms pause in a 32-vehicle worker.
+    every such pass traverse thousands of them, a 4 ms pause in a 32-vehicle worker. A row's tuple is
+    made when it is asked for (zip over one iterator of the list, six at a time), and freed when let go.
     """
 
     def __init__(self, noise: NoiseConfig, rng: np.random.Generator, rate_hz: float, block: int = 256) -> None:
@@ -135,24 +137,26 @@ class ImuErrorStream:
         self._white = np.array([noise.gyro_noise_density] * 3 + [noise.accel_noise_density] * 3) * math.sqrt(rate_hz)
         turn_on = np.array([noise.gyro_bias_sigma] * 3 + [noise.accel_bias_sigma] * 3)
         self.bias = turn_on * rng.standard_normal(6)
-        self._values: list[float] = []  # the block's rows end to end, six values each
+        self._rows: Iterator[tuple[float, ...]] = iter(())  # the block's rows still to hand out
         self._refill()
         # start at a seeded row, so the vehicles of a fleet do not all refill on the same tick
-        self._i = int(rng.integers(0, block))
+        for _ in range(int(rng.integers(0, block))):
+            next(self._rows)
 
-    def __call__(self) -> list[float]:
-        if self._i >= self._block:
+    def __call__(self) -> tuple[float, ...]:
+        # a tuple from an iterator: 0.15-0.3 us less a call than the list slice at a counted index it replaces
+        row = next(self._rows, None)
+        if row is None:
             self._refill()
-        j = 6 * self._i
-        self._i += 1
-        return self._values[j : j + 6]
+            row = next(self._rows)
+        return row
 
     def _refill(self) -> None:
         draws = self._rng.standard_normal((self._block, 12))
         biases = self.bias + np.cumsum(draws[:, :6] * self._walk, axis=0)
         self.bias = biases[-1].copy()
-        self._values = (biases + draws[:, 6:] * self._white).ravel().tolist()
-        self._i = 0
+        values = (biases + draws[:, 6:] * self._white).ravel().tolist()  # the rows end to end, six values each
+        self._rows = zip(*[iter(values)] * 6)  # noqa: B905 - 6 x block values: the rows come out whole
 
 
 class SensorSuite:
@@ -190,11 +194,11 @@ class SensorSuite:
 
     def sample(self, truth) -> SensorFrame:  # sitl.quadrotor.TruthState
         t = truth.time_us
-        e = self._imu_errors()
+        ep, eq, er, ex, ey, ez = self._imu_errors()
         p, q, r = truth.rates_frd_rad_s
         ax, ay, az = truth.accel_frd_m_s2
         return SensorFrame(
-            ImuSample(t, (p + e[0], q + e[1], r + e[2]), (ax + e[3], ay + e[4], az + e[5])),
+            ImuSample(t, (p + ep, q + eq, r + er), (ax + ex, ay + ey, az + ez)),
             self._baro(truth) if t >= self._next_baro_us else None,
             self._mag(truth) if t >= self._next_mag_us else None,
             self._gps(truth) if t >= self._next_gps_us or t >= self._gps_out_us else None,

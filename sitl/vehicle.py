@@ -187,7 +187,9 @@ class SimVehicle:
 
     def sense(self) -> None:
         """This period's sensor samples, with any failure the flight software was asked to inject."""
-        self._frame = self._failures.sensors(self.sim.sensors(), self.autopilot.commander.injected_failures)
+        frame = self.sim.sensors()
+        failures = self.autopilot.commander.injected_failures
+        self._frame = self._failures.sensors(frame, failures) if failures else frame  # on most ticks, none
 
     def run_estimator(self) -> None:
         """The state estimate from this period's samples (the autopilot's estimator), or the ground truth."""
@@ -199,7 +201,8 @@ class SimVehicle:
     def fly(self) -> None:
         """The flight software on this period's samples and estimate: the rotor commands."""
         commands = self.autopilot.update(self._frame, self._estimate)
-        self._commands = self._failures.motors(commands, self.autopilot.commander.injected_failures)
+        failures = self.autopilot.commander.injected_failures
+        self._commands = self._failures.motors(commands, failures) if failures else commands
         if self.disturbances:
             self._disturb()
 
