@@ -10,9 +10,11 @@ functools.reduce used before also toggled collection wherever else it ran, as ty
 annotations does). From callgrind's totals: the instructions per vehicle-tick in all, and those inside JSBSim's
 FGFDMExec::Run (the physics steps themselves, what bare JSBSim would execute for the same states). On this
 project's noisy 2-core host the timed tick moves by 10-20 % within an hour; these counts repeat to the instruction
-(hashes and noise are seeded), so a change's effect can be read from one run before and one after. An instruction
-is not a microsecond: the interpreter's code runs at fewer instructions a cycle than JSBSim's, so time a change as
-well.
+run after run (hashes and noise are seeded), so a change's effect can be read from one run before and one after.
+Started another way (from the tick bench rather than alone, or after another edit), the same flight has counted up
+to 0.3 % more or less, nearly all of it in the strncmp of JSBSim's property lookups by name, whose count follows
+where the heap put the strings: compare counts taken the same way. An instruction is not a microsecond: the
+interpreter's code runs at fewer instructions a cycle than JSBSim's, so time a change as well.
 Needs `valgrind` (and a libpython with its symbols, so that callgrind finds the marker); about 2 minutes.
 """
 
