@@ -23,10 +23,14 @@ class FailureModel:
     """Applies the commander's injected failures to one vehicle's sensor frames and rotor commands."""
 
     def __init__(self) -> None:
-        self._last: dict[str, object] = {}  # the last good sample of each sensor, for "stuck"
+        # each stuck sensor's sample from the tick it stuck, repeated from then on with the time of now
+        self.frozen: dict[str, object] = {}
 
     def sensors(self, frame: SensorFrame, failures: dict[int, tuple[int, int]]) -> SensorFrame:
+        """The frame as the flight software gets it. A caller may skip this while neither `failures` nor `frozen`
+        holds anything: the frame is then the same."""
         if not failures:
+            self.frozen.clear()
             return frame
         gps = self._sensor(frame.gps, "gps", failures.get(M.FAILURE_UNIT_SENSOR_GPS))
         baro = self._sensor(frame.baro, "baro", failures.get(M.FAILURE_UNIT_SENSOR_BARO))
@@ -34,17 +38,15 @@ class FailureModel:
         return SensorFrame(frame.imu, baro, mag, gps, frame.battery)
 
     def _sensor(self, sample, name: str, failure: tuple[int, int] | None):
-        if sample is None:
-            return None
         kind = failure[0] if failure else M.FAILURE_TYPE_OK
-        if kind == M.FAILURE_TYPE_OK:
-            self._last[name] = sample
+        if kind != M.FAILURE_TYPE_STUCK:
+            self.frozen.pop(name, None)
+        if sample is None or kind == M.FAILURE_TYPE_OK:
             return sample
         if kind == M.FAILURE_TYPE_OFF:
             return None
         if kind == M.FAILURE_TYPE_STUCK:
-            last = self._last.get(name)
-            return replace(last, time_us=sample.time_us) if last is not None else None
+            return replace(self.frozen.setdefault(name, sample), time_us=sample.time_us)
         if kind == M.FAILURE_TYPE_WRONG and isinstance(sample, GpsSample):
             return replace(sample, lat_deg=sample.lat_deg + WRONG_GPS_OFFSET_DEG)
         return sample

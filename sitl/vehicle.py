@@ -189,7 +189,8 @@ class SimVehicle:
         """This period's sensor samples, with any failure the flight software was asked to inject."""
         frame = self.sim.sensors()
         failures = self.autopilot.commander.injected_failures
-        self._frame = self._failures.sensors(frame, failures) if failures else frame  # on most ticks, none
+        model = self._failures
+        self._frame = model.sensors(frame, failures) if failures or model.frozen else frame  # on most ticks, neither
 
     def run_estimator(self) -> None:
         """The state estimate from this period's samples (the autopilot's estimator), or the ground truth."""

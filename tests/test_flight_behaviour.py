@@ -168,6 +168,34 @@ def test_a_gps_that_jumps_is_rejected_by_the_gate(client: Client) -> None:
     assert client.vehicle.autopilot.estimator.position.gps_rejected > 10
 
 
+def test_a_stuck_barometer_repeats_the_reading_it_stuck_at_until_cleared(client: Client) -> None:
+    """PX4's FAILURE_TYPE_STUCK: the sensor goes on reporting, at its rate, the value it had when it stuck (it
+    reported nothing at all when no other failure had been injected before it)."""
+    ap = client.vehicle.autopilot
+
+    def pressures(seconds: float) -> list[float]:
+        seen = []
+        for _ in range(round(250 * seconds)):
+            client.run()
+            if not seen or ap.last_baro.time_us != seen[-1][0]:
+                seen.append((ap.last_baro.time_us, ap.last_baro.pressure_pa))
+        return [p for _, p in seen[1:]]
+
+    inject_in_hover(client, M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_STUCK)
+    stuck = pressures(2.0)
+    assert len(stuck) >= 95 and len(set(stuck)) == 1  # 50 Hz, one value
+    assert command(client, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_OK) == (
+        M.MAV_RESULT_ACCEPTED
+    )
+    live = pressures(1.0)
+    assert len(set(live)) > 40  # the noise is back
+    assert command(client, M.MAV_CMD_INJECT_FAILURE, M.FAILURE_UNIT_SENSOR_BARO, M.FAILURE_TYPE_STUCK) == (
+        M.MAV_RESULT_ACCEPTED
+    )
+    again = pressures(1.0)
+    assert len(set(again)) == 1 and again[0] != stuck[0]  # stuck anew, at the reading of now
+
+
 def test_a_motor_off_ends_in_a_detected_failure_not_in_nan(client: Client) -> None:
     inject_in_hover(client, M.FAILURE_UNIT_SYSTEM_MOTOR, M.FAILURE_TYPE_OFF, 1, alt=8.0)
     for _ in range(250 * 6):
