@@ -35,6 +35,7 @@ from pymavlink.dialects.v20 import common as M
 from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.hal import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint
+from mavfleet.logs.frame_decoder import parse_buffer
 
 MAG, BARO = 0b111000000, 0b1101000000000
 MODE_FLAG_ARMED = 128
@@ -137,7 +138,7 @@ class SimulatorLink:
 
     def _parse(self, data: bytes) -> list:
         try:
-            messages = self._mav.parse_buffer(data) or []
+            messages = parse_buffer(data, self._mav)
         except Exception:  # pymavlink raises bare MAVError on some garbage
             self.stats.bad_frames += 1
             return []

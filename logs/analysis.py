@@ -25,6 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from mavfleet.logs.formation_errors import ErrorStats, error_stats, formation_error, formation_error_in_follower_frame
+from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.logs.mavlink_frames import split_frames
 from mavfleet.logs.reader import read_messages
@@ -160,7 +161,7 @@ def mission_start_from_setpoints(fleet_log: str | Path, root: int) -> int:
         for frame in split_frames(m.data):
             if frame.msgid != SET_POSITION_TARGET_LOCAL_NED:
                 continue
-            for msg in parser.parse_buffer(frame.data) or []:
+            for msg in parse_buffer(frame.data, parser):
                 if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.type_mask & IGNORE_X_Y == IGNORE_X_Y:
                     return int(msg.time_boot_ms) * 1000
     raise ValueError(

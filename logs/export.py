@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.mavlink_frames import Frame, split_frames
 from mavfleet.logs.reader import LogReader, ReadReport
 
@@ -200,7 +201,7 @@ def write_csv(
     for tf in frames:
         parser = parsers.setdefault(tf.sysid, _parser(mavlink))
         try:
-            msgs = parser.parse_buffer(tf.frame.data) or []
+            msgs = parse_buffer(tf.frame.data, parser)
         except mavlink.MAVError:
             continue
         for msg in msgs:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mavfleet.logs.export import ExportError, TimedFrame
+from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.mavlink_frames import signing_timestamp_now
 
 POLL_PERIOD_S = 0.05  # how often targets are read (to accept TCP clients, learn UDP peers)
@@ -75,7 +76,7 @@ def sign_frames(frames: list[TimedFrame], key: bytes) -> list[TimedFrame]:
     start = signing_timestamp_now()
     out = []
     for f in frames:
-        msgs = [m for m in parser.parse_buffer(f.frame.data) or [] if m.get_type() != "BAD_DATA"]
+        msgs = [m for m in parse_buffer(f.frame.data, parser) if m.get_type() != "BAD_DATA"]
         if not msgs:
             continue
         msg = msgs[0]

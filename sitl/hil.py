@@ -47,6 +47,7 @@ from mavfleet.autopilot.hal import SensorFrame, pressure_altitude_m
 from mavfleet.autopilot.mathutil import quat_from_euler
 from mavfleet.autopilot.mavlink import Link
 from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 
@@ -246,7 +247,7 @@ class HilVehicle:
             if self.record is not None:
                 self.record(("frame", self.sim.time_us, self.sysid, self.link.name, "in", bytes(data)))
             try:
-                messages = self._parser.parse_buffer(data) or []
+                messages = parse_buffer(data, self._parser)
             except Exception:  # pymavlink raises bare MAVError on some garbage
                 self.stats.bad_frames += 1
                 continue

@@ -126,24 +126,28 @@ def same_message(ours, theirs) -> bool:
 
 
 @pytest.mark.parametrize("zeros", ["none", "all", "tail"])
-def test_every_scalar_message_decodes_as_pymavlink_decodes_it(zeros: str) -> None:
+def test_every_message_without_text_decodes_as_pymavlink_decodes_it(zeros: str) -> None:
     rng = np.random.default_rng(11)
     encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     ours, theirs = parser(), parser()
-    fast = 0
+    fast = arrays = 0
     for cls in mavlink.mavlink_map.values():
         encoder.seq, encoder.srcSystem, encoder.srcComponent = (int(x) for x in rng.integers(0, 256, 3))
         data = message(cls, rng, zeros).pack(encoder)
         expected = theirs.parse_buffer(data)
         assert expected is not None and len(expected) == 1, cls.msgname
         decoded = decode_frame(data, ours)
-        if decoded is None:  # arrays, text, single-field messages: the parser's
-            assert any(cls.array_lengths) or len(cls.fieldnames) < 2, cls.msgname
+        if decoded is None:  # text, single-field messages: the parser's
+            assert "char" in cls.fieldtypes or len(cls.fieldnames) < 2, cls.msgname
             ours.parse_buffer(data)
             continue
         fast += 1
+        arrays += any(cls.array_lengths)
         assert same_message(decoded, expected[0]), cls.msgname
-    assert fast > 100
+        # each field as pymavlink gives it: a number, or an array's elements as a list
+        mine, theirs_ = (tuple(getattr(m, f) for f in cls.fieldnames) for m in (decoded, expected[0]))
+        assert mine == theirs_ and [type(v) for v in mine] == [type(v) for v in theirs_], cls.msgname
+    assert fast > 150 and arrays > 30  # HIL_ACTUATOR_CONTROLS, SET_ATTITUDE_TARGET, ATTITUDE_QUATERNION among them
     assert (ours.total_packets_received, ours.total_bytes_received) == (
         theirs.total_packets_received, theirs.total_bytes_received)  # fmt: skip
 

@@ -25,6 +25,7 @@ from importlib import resources
 
 from pymavlink.dialects.v20 import common as M
 
+from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.tools.instruments.gauges import INSTRUMENTS
 from mavfleet.tools.instruments.panel import STALE_S, VehicleTelemetry
 
@@ -135,7 +136,7 @@ def _feed_udp(fleet: Fleet, where: str, stop: threading.Event) -> None:
                 parser = parsers[peer] = M.MAVLink(None)
                 parser.robust_parsing = True
             try:
-                messages = parser.parse_buffer(data) or []
+                messages = parse_buffer(data, parser)
             except Exception:  # pymavlink raises bare MAVError on some garbage
                 fleet.bad_frames += 1
                 continue
@@ -178,7 +179,7 @@ class _Feed:
         self.parser.robust_parsing = True
 
     def write(self, data: bytes) -> None:
-        for msg in self.parser.parse_buffer(data) or []:
+        for msg in parse_buffer(data, self.parser):
             self.fleet.take(msg)
 
     def recv(self) -> bytes:
