@@ -1,13 +1,19 @@
 """The same-run baseline of the benchmarks: bare JSBSim stepping one of our airframes, nothing else.
 
-    speed = bare_jsbsim("quad_x", 30.0)   # simulated seconds per wall second
+    speed = bare_jsbsim("quad_x", 30.0)                  # simulated seconds per wall second
+    speed = bare_jsbsim_in_turn("quad_x", 64, 2.0)       # of each of 64 models stepped in turn
 
 The airframe's model as the vehicles load it, at the physics rate they run (1 kHz), hovering on constant
 rotor commands in a Python loop of fdm.run() alone: what JSBSim itself allows on this machine at this moment.
+One model alone runs from the CPU's caches. A fleet worker steps its vehicles in turn, a control period of
+physics each, and 64 models do not fit in a core's caches: each of 64 stepped so ran 31 % slower than one
+alone (21.9 against 15.1 us a control period, on the development machine), so a fleet's bare limit is the
+second figure's.
 """
 
 from __future__ import annotations
 
+import statistics
 import time
 
 import jsbsim
@@ -16,10 +22,39 @@ from mavfleet.sitl import load_airframe
 from mavfleet.sitl.quadrotor import _silence_jsbsim
 
 PHYSICS_RATE_HZ = 1000
+CONTROL_RATE_HZ = 250  # a fleet vehicle's control rate: it steps its physics this often
 
 
 def bare_jsbsim(airframe: str, sim_seconds: float) -> float:
     """Simulated seconds per wall second of JSBSim alone, hovering on constant commands."""
+    run = _hovering_model(airframe).run
+    steps = round(sim_seconds * PHYSICS_RATE_HZ)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        run()
+    return sim_seconds / (time.perf_counter() - t0)
+
+
+def bare_jsbsim_in_turn(airframe: str, models: int, sim_seconds: float, blocks: int = 5) -> float:
+    """Simulated seconds per wall second of each of `models` JSBSim models, hovering on constant commands, stepped
+    in turn a control period each (4 physics steps, as sitl.quadrotor.QuadrotorSim.step_n at 250 Hz): the median
+    of `blocks` blocks of sim_seconds."""
+    runs = [_hovering_model(airframe).run for _ in range(models)]
+    turns = round(sim_seconds * CONTROL_RATE_HZ)
+    steps = PHYSICS_RATE_HZ // CONTROL_RATE_HZ
+    speeds = []
+    for _ in range(blocks):
+        t0 = time.perf_counter()
+        for _ in range(turns):
+            for run in runs:
+                for _ in range(steps):
+                    run()
+        speeds.append(sim_seconds / (time.perf_counter() - t0))
+    return statistics.median(speeds)
+
+
+def _hovering_model(airframe: str) -> jsbsim.FGFDMExec:
+    """The airframe's model 10 ft above the ground, its rotors at the hover command."""
     af = load_airframe(airframe)
     _silence_jsbsim()
     folder = af.folder
@@ -31,9 +66,4 @@ def bare_jsbsim(airframe: str, sim_seconds: float) -> float:
     fdm.run_ic()
     for i in range(len(af.rotors)):
         fdm[f"rotors/rotor-{i + 1}/cmd-norm"] = af.hover_command
-    steps = round(sim_seconds * PHYSICS_RATE_HZ)
-    run = fdm.run
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        run()
-    return sim_seconds / (time.perf_counter() - t0)
+    return fdm

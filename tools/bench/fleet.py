@@ -11,10 +11,12 @@ run at. Workers: one per core. The frames go to ports of the benchmark's own (AP
 a GCS socket it binds on an ephemeral port), never into a ground station a user has open.
 
 The target (the performance issue's): --target vehicles hold 1x real time with the p99 lateness
-under one control period; exit 1 if missed. The same-run baseline: bare JSBSim stepping one vehicle's
-model on constant commands (tools.bench.bare.bare_jsbsim, median of 5, before the fleets and after),
-as the number of vehicles of bare physics the cores could step at 1x; on a shared host its speed moves
-by 10 % and more within an hour, and the fleet's figures with it.
+under one control period; exit 1 if missed. The same-run baseline: bare JSBSim stepping our model on
+constant commands (tools.bench.bare, medians of 5, before the fleets and after), as the number of
+vehicles of bare physics the cores could step at 1x: one model stepped alone, from the CPU's caches, and
+a worker's share of the target's models (64 on 2 cores) stepped in turn, a control period each, as a
+worker steps its vehicles; the second is the bare limit of a fleet. On a shared host their speed moves by
+10 % and more within an hour, and the fleet's figures with it.
 
 With --signing: the unpaced speed of the same fleet with MAVLink 2 signing on (every frame signed,
 SHA-256) against off, alternating, median over --runs; the overhead target is <= 10 % (exit 1 if
@@ -30,9 +32,10 @@ import socket
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 
 from mavfleet.sitl.fleet import FleetConfig, WorkerReport, run_recorder, run_worker
-from mavfleet.tools.bench.bare import bare_jsbsim
+from mavfleet.tools.bench.bare import bare_jsbsim, bare_jsbsim_in_turn
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
 
@@ -114,9 +117,9 @@ def main(argv: list[str] | None = None) -> int:
                                 args.seconds, args.runs)  # fmt: skip
     cores = mp.cpu_count()
     print(f"fleet benchmark: {cores} cores, default streams on two links per vehicle")
-    before = bare_capacity(cores)
-    print(f"same-run baseline: bare JSBSim steps one vehicle at {before / cores:.0f}x real time, so {cores} cores "
-          f"could step {before:.0f} vehicles of bare physics at 1x", flush=True)  # fmt: skip
+    per_worker = max(1, (args.target or TARGET_VEHICLES) // cores)
+    before = bare_capacity(cores, per_worker)
+    print(f"same-run baseline, {before.line(cores, per_worker)}", flush=True)
     print(
         f"{'N':>4} {'flying':>7} {'1x: achieved':>13} {'p99 late (ms)':>14} {'worst (ms)':>11} {'period (ms)':>12} "
         f"{'max speed':>10}"
@@ -137,22 +140,38 @@ def main(argv: list[str] | None = None) -> int:
         held[n] = achieved >= 0.99 and p99 < period and flying == n
         print(f"{n:>4} {flying:>7} {achieved:>12.2f}x {p99:>14.2f} {worst:>11.2f} {period:>12.2f} {top:>9.1f}x",
               flush=True)  # fmt: skip
-    after = bare_capacity(cores)
-    print(f"bare JSBSim after the fleets: {after / cores:.0f}x real time ({after:.0f} vehicles of bare physics)")
+    after = bare_capacity(cores, per_worker)
+    print(f"after the fleets, {after.line(cores, per_worker)}")
     if not args.target:
         return 0
     met = held[args.target]
     largest = max((n for n in held if held[n]), default=0)
     print(f"target: {args.target} vehicles at 1x with p99 lateness under one control period: "
           f"{'met' if met else 'MISSED'} (largest size that held: {largest}, "
-          f"{largest / statistics.median([before, after]):.2f} of bare JSBSim's)")  # fmt: skip
+          f"{largest / statistics.median([before.in_turn, after.in_turn]):.2f} of bare JSBSim's in turn)")  # fmt: skip
     return 0 if met else 1
 
 
-def bare_capacity(cores: int, runs: int = 5) -> float:
-    """How many vehicles' bare JSBSim models `cores` cores could step at 1x real time: the median speed of one
-    model alone (tools.bench.bare.bare_jsbsim, 30 simulated seconds a run), times the cores."""
-    return cores * statistics.median(bare_jsbsim(FleetConfig().airframe, 30.0) for _ in range(runs))
+@dataclass(frozen=True)
+class BareCapacity:
+    """How many vehicles' bare JSBSim models the cores could step at 1x real time."""
+
+    alone: float  # each as fast as one model stepped alone (from the CPU's caches)
+    in_turn: float  # stepped as a worker steps its vehicles: per_worker models in turn on each core
+
+    def line(self, cores: int, per_worker: int) -> str:
+        return (f"bare JSBSim: one model alone at {self.alone / cores:.0f}x real time ({self.alone:.0f} vehicles of "
+                f"bare physics on {cores} cores at 1x); {per_worker} models stepped in turn, as a worker steps its "
+                f"vehicles: {self.in_turn:.0f} vehicles at 1x")  # fmt: skip
+
+
+def bare_capacity(cores: int, per_worker: int, runs: int = 5) -> BareCapacity:
+    """The median speed of one model alone (tools.bench.bare.bare_jsbsim, 30 simulated seconds a run) and of each of
+    per_worker models stepped in turn (bare_jsbsim_in_turn, 2 simulated seconds a run), as vehicles on `cores`."""
+    airframe = FleetConfig().airframe
+    alone = statistics.median(bare_jsbsim(airframe, 30.0) for _ in range(runs))
+    each = bare_jsbsim_in_turn(airframe, per_worker, 2.0, runs)
+    return BareCapacity(cores * alone, cores * per_worker * each)
 
 
 def signing_overhead(sizes: list[int], seconds: float, runs: int) -> int:
