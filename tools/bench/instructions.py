@@ -27,6 +27,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from mavfleet.tools.bench.hover import hovering_fleet, run
@@ -91,15 +92,21 @@ def _child(vehicles: int, ticks: int) -> None:
         close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def child_main(argv: list[str] | None, doc: str, child: Callable[[int, int], None], tick_flag: str) -> int:
+    """A counter's command line: `--child VEHICLES TICKS` runs child(vehicles, ticks) (the process valgrind
+    runs); without it, it says which flag of the tick bench runs the counter."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--child", nargs=2, type=int, metavar=("VEHICLES", "TICKS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
-        _child(*args.child)
+        child(*args.child)
         return 0
-    ap.error("run it through the tick bench: python -m mavfleet.tools.bench.tick --instructions")
+    ap.error(f"run it through the tick bench: python -m mavfleet.tools.bench.tick {tick_flag}")
     return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    return child_main(argv, __doc__, _child, "--instructions")
 
 
 if __name__ == "__main__":

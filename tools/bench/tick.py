@@ -1,6 +1,6 @@
 """Benchmark: where one fleet vehicle's control tick goes, in a worker of many flying vehicles.
 
-    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4] [--bytecodes] [--instructions]
+    python -m mavfleet.tools.bench.tick [--vehicles 32] [--seconds 4] [--bytecodes] [--instructions] [--cache-misses]
 
 Builds --vehicles vehicles as a fleet worker does (MAVLink endpoints on UDP, to sockets of the
 benchmark's own, watched by one epoll), flies them to a 5 m hover, then steps them all for --seconds of
@@ -15,6 +15,9 @@ from run to run. The tick less bare JSBSim comes to about 17 ns a bytecode in a 
 a keyword call or zip(strict=True) costs far more than its bytecodes say, so time a change itself. With
 --instructions, also the machine instructions of a vehicle-tick and of its JSBSim steps, counted by valgrind's
 callgrind in a child process (tools.bench.instructions, about 2 minutes): the same count run after run.
+With --cache-misses, also the last-level cache misses of a vehicle-tick with 64 vehicles in the worker, from
+callgrind's simulation of this host's caches (tools.bench.cache_misses, about 5 minutes): what the instruction
+count does not see, the memory traffic of a worker's vehicles.
 Target (the performance issue's, 128 vehicles on 2 cores with a p99 margin): <= 50 us per
 vehicle-tick; exit 1 if missed.
 """
@@ -28,6 +31,7 @@ import time
 from collections import defaultdict
 
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
+from mavfleet.tools.bench.cache_misses import count_cache_misses
 from mavfleet.tools.bench.hover import hovering_fleet, run
 from mavfleet.tools.bench.instructions import count_instructions
 
@@ -42,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds measured")
     ap.add_argument("--bytecodes", action="store_true", help="count the Python bytecodes of a vehicle-tick too")
     ap.add_argument("--instructions", action="store_true", help="count its machine instructions too, under valgrind")
+    ap.add_argument("--cache-misses", action="store_true", help="and its last-level cache misses with 64 vehicles")
     args = ap.parse_args(argv)
     fleet, poller, close = hovering_fleet(args.vehicles, FIRST_INSTANCE)
     try:
@@ -66,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"    {n:6.0f}  {name}")
     if args.instructions:
         print_instructions()
+    if args.cache_misses:
+        print_cache_misses()
     met = plain <= TARGET_US
     print(f"target <= {TARGET_US:g} us per vehicle-tick: {'met' if met else 'MISSED'}")
     return 0 if met else 1
@@ -79,6 +86,17 @@ def print_instructions() -> None:
     all_k, jsbsim_k = counted.per_vehicle_tick / 1e3, counted.jsbsim_per_vehicle_tick / 1e3
     print(f"  machine instructions per vehicle-tick (callgrind, {counted.vehicle_ticks} vehicle-ticks): {all_k:.1f}k,"
           f" of which JSBSim's steps {jsbsim_k:.1f}k; {counted.over_jsbsim:.2f}x JSBSim's own")  # fmt: skip
+
+
+def print_cache_misses() -> None:
+    counted = count_cache_misses()
+    if counted is None:
+        print("  cache misses: valgrind is not installed")
+        return
+    print(f"  last-level cache misses per vehicle-tick with {counted.vehicles} vehicles (callgrind's simulation of "
+          f"this host's caches, {counted.vehicle_ticks} vehicle-ticks): {counted.reads:.0f} reads and "
+          f"{counted.writes:.0f} writes, of which JSBSim's steps {counted.jsbsim_reads:.0f} and "
+          f"{counted.jsbsim_writes:.0f} ({counted.jsbsim_share:.0%})")  # fmt: skip
 
 
 def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, float]:
