@@ -39,18 +39,22 @@ def bare_jsbsim_in_turn(airframe: str, models: int, sim_seconds: float, blocks: 
     """Simulated seconds per wall second of each of `models` JSBSim models, hovering on constant commands, stepped
     in turn a control period each (4 physics steps, as sitl.quadrotor.QuadrotorSim.step_n at 250 Hz): the median
     of `blocks` blocks of sim_seconds."""
-    runs = [_hovering_model(airframe).run for _ in range(models)]
+    fdms = [_hovering_model(airframe) for _ in range(models)]
     turns = round(sim_seconds * CONTROL_RATE_HZ)
     steps = PHYSICS_RATE_HZ // CONTROL_RATE_HZ
-    speeds = []
-    for _ in range(blocks):
-        t0 = time.perf_counter()
-        for _ in range(turns):
-            for run in runs:
-                for _ in range(steps):
-                    run()
-        speeds.append(sim_seconds / (time.perf_counter() - t0))
-    return statistics.median(speeds)
+    return statistics.median(sim_seconds / step_in_turn(fdms, turns, steps) for _ in range(blocks))
+
+
+def step_in_turn(fdms: list[jsbsim.FGFDMExec], turns: int, steps: int) -> float:
+    """Wall seconds taken to step each model `steps` physics steps in turn, `turns` times over: as a fleet worker
+    steps its vehicles, a control period each."""
+    runs = [fdm.run for fdm in fdms]
+    t0 = time.perf_counter()
+    for _ in range(turns):
+        for run in runs:
+            for _ in range(steps):
+                run()
+    return time.perf_counter() - t0
 
 
 def _hovering_model(airframe: str) -> jsbsim.FGFDMExec:

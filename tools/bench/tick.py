@@ -31,6 +31,7 @@ import time
 from collections import defaultdict
 
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
+from mavfleet.tools.bench.bare import step_in_turn
 from mavfleet.tools.bench.cache_misses import count_cache_misses
 from mavfleet.tools.bench.hover import hovering_fleet, run
 from mavfleet.tools.bench.instructions import count_instructions
@@ -158,15 +159,9 @@ def count_bytecodes(fleet, poller: ReadinessPoller, seconds: float) -> tuple[flo
 
 def bare_jsbsim(fleet, seconds: float) -> float:
     """Microseconds per vehicle-tick of the same JSBSim models stepped alone (4 physics steps a tick)."""
-    fdms = [v.physics.fdm for v in fleet]
     steps = fleet[0].physics.physics_rate_hz // fleet[0].control_rate_hz
     ticks = round(seconds * fleet[0].control_rate_hz)
-    t0 = time.perf_counter_ns()
-    for _ in range(ticks):
-        for fdm in fdms:
-            for _ in range(steps):
-                fdm.run()
-    return (time.perf_counter_ns() - t0) / ticks / len(fleet) / 1000
+    return step_in_turn([v.physics.fdm for v in fleet], ticks, steps) * 1e6 / ticks / len(fleet)
 
 
 if __name__ == "__main__":
