@@ -36,6 +36,7 @@ than the controller's first HEARTBEAT, controls that are NaN or outside [-1, 1].
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -57,6 +58,12 @@ ACCEL, GYRO, MAG, BARO = 0b111, 0b111000, 0b111000000, 0b1101000000000
 MODE_FLAG_ARMED = 128
 HEARTBEAT_PERIOD_US = 1_000_000
 CONTROLLER_TIMEOUT_S = 2.0
+# Waiting in lockstep for a controller's answer, the link is polled without sleeping for this long after the
+# sample goes out (wall s), then select sleeps until something arrives. Waking a process that sleeps costs tens
+# of microseconds on a virtual machine (an interrupt to another CPU): on the 2-core development machine a loopback
+# TCP ping-pong took 83-90 us with both ends sleeping and 24-32 us with one polling, and the example controller's
+# lockstep ran 88 ms per simulated s with select alone, 55 ms with the poll first (tools.bench.hil).
+LOCKSTEP_POLL_S = 0.0002
 COMPID_SIMULATOR = 51  # what PX4's Gazebo bridge uses; PX4's simulator_mavlink does not check it
 
 
@@ -188,6 +195,21 @@ class HilVehicle:
         if not self.defer_samples:
             self._serve_sample()
         return True
+
+    def step_in_lockstep(self, connect_timeout_s: float) -> None:
+        """Tick until the physics has stepped: the controller's controls came, or it was lost (the vehicle then steps
+        unflown). The link is polled for LOCKSTEP_POLL_S, then read as select wakes (every 2 ms at the latest).
+        Raises TimeoutError if no controller has connected within connect_timeout_s (wall s)."""
+        started = time.monotonic()
+        poll_until = time.perf_counter() + LOCKSTEP_POLL_S
+        while not self.tick():
+            if time.perf_counter() < poll_until:
+                continue
+            if not self.started and time.monotonic() - started > connect_timeout_s:
+                host, port = self.link.local
+                raise TimeoutError(f"vehicle {self.sysid}: no flight controller connected to the simulator port "
+                                   f"tcp {host}:{port} within {connect_timeout_s:g} s")  # fmt: skip
+            select.select(self.link.sockets(), [], [], 0.002)
 
     def _serve_sample(self) -> None:
         """The sensor sample of now to the controller, whose controls the lockstep then waits for."""

@@ -16,8 +16,6 @@ stream, and `stream_sha256` is its fingerprint (every byte the peers send and re
 from __future__ import annotations
 
 import hashlib
-import select
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -154,14 +152,7 @@ class LockstepFleet:
         return self.time_s
 
     def _step_hil(self, v: HilVehicle) -> None:
-        """Until the vehicle has stepped: its controller's controls came, or it was lost (it steps unflown)."""
-        started = time.monotonic()
-        while not v.tick():
-            if not v.started and time.monotonic() - started > self._connect_timeout_s:
-                host, port = v.link.local
-                raise TimeoutError(f"vehicle {v.sysid}: no flight controller connected to the simulator port "
-                                   f"tcp {host}:{port} within {self._connect_timeout_s:g} s")  # fmt: skip
-            select.select(v.link.sockets(), [], [], 0.002)
+        v.step_in_lockstep(self._connect_timeout_s)
 
     @property
     def time_us(self) -> int:

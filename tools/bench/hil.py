@@ -5,7 +5,8 @@
 (a) a SimVehicle hovering: physics, sensors and our autopilot in one process;
 (b) a HilVehicle (physics and sensors) serving PX4's simulator protocol on loopback TCP, flown by
     the example controller (tools/examples/px4_protocol_hover) in a process of its own, in lockstep:
-    every sensor sample waits for its actuator controls;
+    every sensor sample waits for its actuator controls, as a lockstep fleet waits for them
+    (HilVehicle.step_in_lockstep: the link polled for 0.2 ms, then select);
 (c) the same port answered by a controller that computes nothing (fixed controls, sent back as soon as
     a sample arrives, with no parsing): the cost of the port and the round trip alone, the floor (b)
     could reach with a controller that costs nothing (PX4's C++ modules come close).
@@ -30,6 +31,7 @@ from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.sitl.vehicle import SimVehicle
 
 TARGET_RATIO = 2.0
+CONNECT_TIMEOUT_S = 30.0  # the controller's process starting
 
 
 def in_process(seconds: float) -> float:
@@ -68,13 +70,12 @@ def over_tcp(seconds: float, null: bool = False) -> float:
     controller = subprocess.Popen([sys.executable, *command], stdout=subprocess.DEVNULL)  # fmt: skip
     try:
         warm, total = 5 * 250, round((seconds + 5) * 250)
-        t0, k = None, 0
+        t0 = None
         while hil.stats.steps < total:
-            hil.tick()
-            if hil.stats.steps == warm and t0 is None:
+            hil.step_in_lockstep(CONNECT_TIMEOUT_S)  # as a lockstep fleet steps it
+            if hil.stats.steps == warm:
                 t0 = time.perf_counter()
-            k += 1
-            if k % 1000 == 0 and controller.poll() is not None:  # a syscall: not on every tick
+            if hil.stats.steps % 1000 == 0 and controller.poll() is not None:  # a syscall: not on every step
                 raise RuntimeError("the controller ended early")
         return (time.perf_counter() - t0) / seconds
     finally:
