@@ -47,7 +47,7 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.hal import SensorFrame, pressure_altitude_m
 from mavfleet.autopilot.mathutil import quat_from_euler
 from mavfleet.autopilot.mavlink import Link
-from mavfleet.autopilot.mavlink.frames import pack_frame
+from mavfleet.autopilot.mavlink.frames import PayloadEncoder, pack_frame
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
@@ -153,6 +153,7 @@ class HilVehicle:
         self._parser = M.MAVLink(None)
         self._parser.robust_parsing = True
         self._out = M.MAVLink(None, srcSystem=sysid, srcComponent=COMPID_SIMULATOR)
+        self._encode = PayloadEncoder(self._out)  # messages without text packed once, as the endpoint builds them
         self.controller_sysid: int | None = None
         self.armed = False
         self.commands = [0.0] * len(sim.airframe.rotors)
@@ -361,9 +362,9 @@ class HilVehicle:
         t = truth.time_us
         if t >= self._next_heartbeat_us:
             self._next_heartbeat_us = t + HEARTBEAT_PERIOD_US
-            self._send(self._out.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            self._send(self._encode.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
         if self.protocol == "table1":
-            self._send(self._out.debug_float_array_encode(t, TABLE1_OUT, 0, table1_outputs(truth) + [0.0] * 46))
+            self._send(self._encode.debug_float_array_encode(t, TABLE1_OUT, 0, table1_outputs(truth) + [0.0] * 46))
             self.stats.sensors_out += 1
             return
         self._send(self._hil_sensor(frame))
@@ -384,7 +385,7 @@ class HilVehicle:
             fields |= BARO
         (ax, ay, az), (gx, gy, gz) = frame.imu.accel_m_s2, frame.imu.gyro_rad_s
         pressure_pa, temperature_c = self._baro
-        return self._out.hil_sensor_encode(
+        return self._encode.hil_sensor_encode(
             frame.imu.time_us, ax, ay, az, gx, gy, gz, *self._mag,
             pressure_pa / 100.0, 0.0, pressure_altitude_m(pressure_pa), temperature_c, fields, 0,
         )  # fmt: skip
@@ -394,7 +395,7 @@ class HilVehicle:
         vn, ve, vd = g.vel_ned_m_s
         ground = math.hypot(vn, ve)
         cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) if ground > 0.1 else 65535
-        return self._out.hil_gps_encode(
+        return self._encode.hil_gps_encode(
             g.time_us, g.fix_type, round(g.lat_deg * 1e7), round(g.lon_deg * 1e7), round(g.alt_m * 1000),
             _u16(g.eph_m * 100), _u16(g.epv_m * 100), _u16(ground * 100),
             round(vn * 100), round(ve * 100), round(vd * 100), cog, g.satellites, 0, 0,
@@ -406,7 +407,7 @@ class HilVehicle:
         vn, ve, vd = truth.velocity_ned_m_s
         speed = math.sqrt(vn * vn + ve * ve + vd * vd)
         ax, ay, az = (_i16(a / 9.80665 * 1000) for a in truth.accel_frd_m_s2)
-        return self._out.hil_state_quaternion_encode(
+        return self._encode.hil_state_quaternion_encode(
             truth.time_us, q, p, qr, r, round(truth.lat_deg * 1e7), round(truth.lon_deg * 1e7),
             round(truth.alt_m * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),
             _u16(speed * 100), _u16(speed * 100), ax, ay, az,
