@@ -10,9 +10,13 @@ from __future__ import annotations
 import errno
 import select
 import socket
+import time
 from collections import deque
 
 TCP_CLIENT_BUFFER_BYTES = 256 * 1024  # a client this far behind loses its newest frames
+# While a TCP server link has a client, another is looked for this often (wall s), not on every read: a lockstep
+# simulator port is read thousands of times a second while it waits for controls, each failed accept() a system call
+ACCEPT_PERIOD_S = 0.05
 MAX_DATAGRAM_BYTES = 1472  # the UDP payload of one Ethernet frame (1500 - 20 IPv4 - 8 UDP): not fragmented there
 
 
@@ -211,13 +215,16 @@ class TcpServerLink(Link):
         self._server.listen(4)
         self._server.setblocking(False)
         self._clients: list[_TcpClient] = []
+        self._next_accept_s = 0.0  # time.monotonic() from which another client is accepted
 
     @property
     def dropped_frames(self) -> int:
         return sum(c.dropped_frames for c in self._clients)
 
     def receive(self) -> list[bytes]:
-        self._accept()
+        if not self._clients or time.monotonic() >= self._next_accept_s:
+            self._next_accept_s = time.monotonic() + ACCEPT_PERIOD_S
+            self._accept()
         out = []
         for client in list(self._clients):
             try:

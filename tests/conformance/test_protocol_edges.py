@@ -138,6 +138,30 @@ def test_a_slow_tcp_client_gets_whole_frames_and_the_overflow_is_counted() -> No
     server.close()
 
 
+def test_a_second_tcp_client_is_accepted_while_the_first_stays_and_both_get_every_frame() -> None:
+    server = TcpServerLink(("127.0.0.1", 0))
+    port = server._server.getsockname()[1]
+    clients = []
+    for _ in range(2):  # the second connects while the first is being served
+        clients.append(socket.create_connection(("127.0.0.1", port)))
+        deadline = time.monotonic() + 2.0
+        while len(server._clients) < len(clients) and time.monotonic() < deadline:
+            server.receive()
+            time.sleep(0.001)
+    assert len(server._clients) == 2
+    enc = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    for i in range(5):
+        server.send(M.MAVLink_heartbeat_message(2, 12, 0, i, 4, 3).pack(enc))
+    for client in clients:
+        client.settimeout(1.0)
+        got = b""
+        while len(got) < 5 * 21:  # five heartbeats of 21 bytes each
+            got += client.recv(65536)
+        assert [m.custom_mode for m in M.MAVLink(None).parse_buffer(got)] == [0, 1, 2, 3, 4]
+        client.close()
+    server.close()
+
+
 def _mission(with_speed_item: bool) -> list:
     wp = M.MAV_CMD_NAV_WAYPOINT
     rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
