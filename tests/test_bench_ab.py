@@ -29,7 +29,7 @@ def test_the_rounds_swap_cores_so_a_faster_core_cancels_out() -> None:
 @needs_two_cpus_and_git
 def test_both_trees_fly_side_by_side_and_the_same_code_compares_about_equal(capsys) -> None:
     code = main(["--base", "HEAD", "--repo", str(REPO), "--vehicles", "2", "--blocks", "8", "--block-seconds", "0.2",
-                 "--max-ratio", "100"])  # fmt: skip
+                 "--rounds", "2", "--max-ratio", "100"])  # fmt: skip
     out = capsys.readouterr().out
     assert code == 0, out
     rounds = re.findall(r"round \d: base on CPU (\d) +([\d.]+) us per vehicle-tick, current on CPU (\d)", out)
@@ -44,8 +44,12 @@ def test_a_revision_that_is_not_one_is_named_in_the_error(capsys) -> None:
     assert "'no-such-revision-here'" in capsys.readouterr().err
 
 
-def test_a_fleet_size_beyond_the_two_instance_ranges_is_refused(capsys) -> None:
+@pytest.mark.parametrize(
+    ("option", "said"),
+    [(["--vehicles", "67"], "--vehicles must be 1-66"), (["--rounds", "3"], "--rounds must be an even number")],
+)
+def test_a_fleet_beyond_the_two_instance_ranges_or_rounds_that_favour_a_core_are_refused(option, said, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
-        main(["--vehicles", "67"])
+        main(option)
     assert exc.value.code == 2
-    assert "--vehicles must be 1-66" in capsys.readouterr().err
+    assert said in capsys.readouterr().err

@@ -1,6 +1,6 @@
 """Benchmark: this tree's fleet vehicle-tick against another revision's, side by side on two cores.
 
-    python -m mavfleet.tools.bench.ab [--base HEAD] [--vehicles 64] [--blocks 40] [--max-ratio 1.02]
+    python -m mavfleet.tools.bench.ab [--base HEAD] [--vehicles 64] [--blocks 40] [--rounds 4] [--max-ratio 1.02]
 
 A change that moves a vehicle-tick by 1-3 % cannot be seen by timing one tree after the other here: a
 shared host's speed moves by 10-20 % within an hour, and by a few percent from one minute to the next.
@@ -9,12 +9,13 @@ the base revision exported from git to a folder of its own) builds --vehicles ho
 fleet worker does (tools.bench.hover), each pinned to a core of its own; when both are ready they step
 their fleets together in --blocks blocks of --block-seconds simulated, so that block i of one runs
 beside block i of the other, under the same load from the rest of the host. The ratio of each pair of
-blocks, current over base, has its median taken; then the two trees swap cores and run again, and the
-figure is the geometric mean of the two rounds' medians (a core can be a little faster than the other; the
-trees swap their vehicles' instances too, whose sysids, ports and seeds make their flights a little different).
-The same tree against itself came to 0.988 and 0.998 in the two rounds on the 2-core development
-machine, 64 vehicles each; the CPU's shared cache and memory are loaded by both, as in a fleet of two
-workers.
+blocks, current over base, has its median taken; the next round swaps the trees' cores (a core can be a little
+faster than the other, for a while) and their vehicles' instances (whose sysids, ports and seeds make their
+flights a little different), and the figure is the geometric mean of the --rounds rounds' medians.
+The same tree against itself, 64 vehicles each, on the 2-core development machine: rounds of 1.001 and 0.995
+in a quiet hour, of 0.951 and 1.004 in a noisy one (a vCPU slowed for a while, which the pairing does not
+cancel: more rounds do); four rounds in that hour, 0.986, 0.983, 0.982 and 1.027: 0.994, in 3 minutes. The
+CPU's shared cache and memory are loaded by both, as in a fleet of two workers.
 
 Target: current / base <= --max-ratio (a regression check; 1.02 by default); exit 1 if missed.
 """
@@ -158,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repo", type=Path, default=None, help="its repository (default: this checkout, else .)")
     ap.add_argument("--vehicles", type=int, default=64, help=f"vehicles in each tree's worker (1-{MAX_VEHICLES})")
     ap.add_argument("--blocks", type=int, default=40, help="paired blocks per round")
+    ap.add_argument("--rounds", type=int, default=4, help="rounds, an even number: each swaps cores and instances")
     ap.add_argument("--block-seconds", type=float, default=0.4, help="simulated seconds per block")
     ap.add_argument("--max-ratio", type=float, default=1.02, help="the check: current / base at most this")
     args = ap.parse_args(argv)
@@ -165,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--vehicles must be 1-{MAX_VEHICLES}, got {args.vehicles}")
     if args.blocks < 1 or not args.block_seconds > 0 or not args.max_ratio > 0:
         ap.error("--blocks must be >= 1, --block-seconds and --max-ratio > 0")
+    if args.rounds < 2 or args.rounds % 2:
+        ap.error(f"--rounds must be an even number >= 2 (each tree as often on each core), got {args.rounds}")
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
         print("ab: needs two CPUs, one for each tree; this process may use one", file=sys.stderr)
@@ -173,8 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="mavfleet-ab-") as tmp:
         try:
             base_path, commit = export_revision(repo, args.base, Path(tmp))
-            rounds = [run_round(base_path, args.vehicles, args.blocks, args.block_seconds, pair, swap)
-                      for pair, swap in (((cpus[0], cpus[1]), False), ((cpus[1], cpus[0]), True))]  # fmt: skip
+            rounds = []
+            for k in range(args.rounds):  # odd rounds: the cores and the instances swapped
+                pair = (cpus[k % 2], cpus[1 - k % 2])
+                rounds.append(run_round(base_path, args.vehicles, args.blocks, args.block_seconds, pair, k % 2 == 1))
         except AbError as exc:
             print(f"ab: {exc}", file=sys.stderr)
             return 2
