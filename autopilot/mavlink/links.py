@@ -222,8 +222,9 @@ class TcpServerLink(Link):
         return sum(c.dropped_frames for c in self._clients)
 
     def receive(self) -> list[bytes]:
-        if not self._clients or time.monotonic() >= self._next_accept_s:
-            self._next_accept_s = time.monotonic() + ACCEPT_PERIOD_S
+        now = time.monotonic()
+        if not self._clients or now >= self._next_accept_s:
+            self._next_accept_s = now + ACCEPT_PERIOD_S
             self._accept()
         out = []
         for client in list(self._clients):

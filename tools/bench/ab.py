@@ -37,7 +37,6 @@ from pathlib import Path
 
 FIRST_INSTANCES = (120, 186)  # the two fleets' first instance: ports and sysids of their own (sysids <= 255)
 MAX_VEHICLES = FIRST_INSTANCES[1] - FIRST_INSTANCES[0]
-READY_TIMEOUT_S = 600.0
 
 
 class AbError(RuntimeError):
@@ -147,9 +146,14 @@ def _git(repo: Path, *args: str) -> str:
     return done.stdout
 
 
+def _package_folder() -> Path:
+    """The folder of the mavfleet this process imports: a checkout (an editable install) or site-packages'."""
+    return Path(__file__).resolve().parents[2]
+
+
 def _default_repo() -> Path:
-    """The checkout this package runs from (an editable install), else the current folder."""
-    here = Path(__file__).resolve().parents[2]
+    """The checkout this package runs from, else the current folder."""
+    here = _package_folder()
     return here if (here / ".git").exists() else Path.cwd()
 
 
@@ -186,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     print(f"A/B benchmark: {args.vehicles} hovering vehicles in each tree's worker, {args.blocks} blocks of "
           f"{args.block_seconds:g} s simulated, side by side")  # fmt: skip
-    print(f"  base: {args.base} ({commit}); current: the mavfleet in {_current()}")
+    print(f"  base: {args.base} ({commit}); current: the mavfleet in {_package_folder()}")
     for k, r in enumerate(rounds, 1):
         print(f"  round {k}: base on CPU {r.base_cpu} {statistics.median(r.base_us):6.2f} us per vehicle-tick, "
               f"current on CPU {r.current_cpu} {statistics.median(r.current_us):6.2f} us; "
@@ -196,12 +200,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"current / base: {ratio:.3f} (geometric mean of the rounds), target <= {args.max_ratio:g}: "
           f"{'met' if met else 'MISSED'}")  # fmt: skip
     return 0 if met else 1
-
-
-def _current() -> str:
-    import mavfleet.tools.bench as bench
-
-    return str(Path(bench.__file__).resolve().parents[2])
 
 
 if __name__ == "__main__":
