@@ -169,7 +169,9 @@ class QuadrotorSim:
         self._fdm = self._build_fdm(start_ned_m, start_yaw_rad)
         self._bind_properties()
         p, q, r, ax, ay, az = map(call, self._get_imu)
-        self._truth = self._read_truth((p, q, r), (ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M))
+        self._imu: tuple[Vec3, Vec3] = ((p, q, r), (ax * FT_TO_M, ay * FT_TO_M, az * FT_TO_M))
+        self._truth: TruthState | None = None
+        self.truth()  # a model that starts diverged fails here
 
     # -- construction -------------------------------------------------------------------
     def _build_fdm(self, start_ned_m: Vec3, start_yaw_rad: float) -> jsbsim.FGFDMExec:
@@ -320,6 +322,18 @@ class QuadrotorSim:
 
     def step_n(self, rotor_commands, n: int) -> TruthState:
         """Hold rotor commands for n physics periods; return the truth."""
+        self.advance(rotor_commands, n)
+        return self.truth()
+
+    def advance(self, rotor_commands, n: int) -> None:
+        """Hold rotor commands for n physics periods, as step_n, without reading the truth: truth() reads it
+        from JSBSim when it is first asked for, before the next step. On most control ticks only the IMU is
+        sampled, which needs the rates and specific force summed here, not the 14 other properties (read on
+        42 % of a hovering fleet vehicle's ticks). Not reading them saved about 1 % of its tick (tools.bench.ab:
+        0.998 and 0.989, four rounds each).
+
+        The rates and specific force are checked here on every step; the rest of the state wherever the truth
+        is read (the barometer's 50 Hz at least): a state that diverges makes the accelerations NaN too."""
         if self._diverged:
             raise SimulationDiverged(self._diverged)
         self._write_commands(rotor_commands)
@@ -340,9 +354,11 @@ class QuadrotorSim:
         self.time_us += n * self.physics_dt_us
         self.stats.physics_steps += n
         k = FT_TO_M / n
-        self._truth = self._read_truth((sp / n, sq / n, sr / n), (sx * k, sy * k, sz * k))
+        self._imu = (sp / n, sq / n, sr / n), (sx * k, sy * k, sz * k)
+        self._truth = None
+        if not math.isfinite(sp + sq + sr + sx + sy + sz):
+            self.truth()  # names every value that is not finite
         self._undrained_us += n * self.physics_dt_us
-        return self._truth
 
     def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
@@ -426,16 +442,21 @@ class QuadrotorSim:
 
     def _drain_battery(self) -> None:
         """Charge drawn since the last sample, at the rotor speeds now (they change slowly against 20 ms)."""
-        self.battery.drain(self._truth.rotor_rpm, self._undrained_us * 1e-6)
+        self.battery.drain(self.truth().rotor_rpm, self._undrained_us * 1e-6)
         self._undrained_us = 0
 
     # -- outputs --------------------------------------------------------------------------
     def truth(self) -> TruthState:
-        return self._truth
+        """The ground truth after the last physics step."""
+        truth = self._truth
+        if truth is None:
+            truth = self._truth = self._read_truth(*self._imu)
+        return truth
 
     def sensors(self) -> SensorFrame:
         """Sensor samples at the current time: IMU always, the others when due."""
-        frame = self._sensors.sample(self._truth)
+        rates, acc = self._imu
+        frame = self._sensors.sample(self.time_us, rates, acc, self.truth)
         if frame.baro is not None:  # the power monitor is sampled with the barometer (50 Hz)
             self._drain_battery()
             frame.battery = self.battery.sample(self.time_us)

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from mavfleet.autopilot.hal import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame
+from mavfleet.autopilot.hal import BaroSample, GpsSample, ImuSample, MagSample, SensorFrame, Vec3
 from mavfleet.logs.geodesy import LocalTangentPlane
 
 # Earth magnetic field in NED (gauss), roughly Zurich (WMM): 48 uT horizontal, 43 uT down.
@@ -192,16 +192,18 @@ class SensorSuite:
             self._walk_pole = math.exp(-1.0 / noise.gps_rate_hz / noise.gps_walk_tau_s)
             self._walk = self._walk_sigma * self._walk_rng.standard_normal(3)
 
-    def sample(self, truth) -> SensorFrame:  # sitl.quadrotor.TruthState
-        t = truth.time_us
+    def sample(self, t: int, rates: Vec3, accel: Vec3, truth: Callable) -> SensorFrame:
+        """The samples at time t (us): the IMU's from the body rates (rad/s) and specific force (m/s^2, FRD)
+        the physics averaged over the period, the others from truth() (a sitl.quadrotor.TruthState) when due:
+        most ticks need no more."""
         ep, eq, er, ex, ey, ez = self._imu_errors()
-        p, q, r = truth.rates_frd_rad_s
-        ax, ay, az = truth.accel_frd_m_s2
+        p, q, r = rates
+        ax, ay, az = accel
         return SensorFrame(
             ImuSample(t, (p + ep, q + eq, r + er), (ax + ex, ay + ey, az + ez)),
-            self._baro(truth) if t >= self._next_baro_us else None,
-            self._mag(truth) if t >= self._next_mag_us else None,
-            self._gps(truth) if t >= self._next_gps_us or t >= self._gps_out_us else None,
+            self._baro(truth()) if t >= self._next_baro_us else None,
+            self._mag(truth()) if t >= self._next_mag_us else None,
+            self._gps(truth()) if t >= self._next_gps_us or t >= self._gps_out_us else None,
         )
 
     def _baro(self, truth) -> BaroSample:

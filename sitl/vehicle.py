@@ -174,7 +174,8 @@ class SimVehicle:
         """One control period: sensors -> autopilot -> physics."""
         self.control()
         self.step_physics()
-        return self.end_tick()
+        self.end_tick()
+        return self.sim.truth()
 
     # A control period in parts, so that a fleet worker can run each part for all its vehicles in turn
     # (sitl.mavlink_vehicle.tick_all): sense, run_estimator and fly (together, control), step_physics, end_tick.
@@ -209,17 +210,15 @@ class SimVehicle:
 
     def step_physics(self) -> None:
         """Hold the commands for one control period of physics steps."""
-        self.sim.step_n(self._commands, self._steps_per_tick)
+        self.sim.advance(self._commands, self._steps_per_tick)
 
-    def end_tick(self) -> TruthState:
-        """The trace sample, and the reboot the flight software asked for; the truth now."""
-        truth = self.sim.truth()
+    def end_tick(self) -> None:
+        """The trace sample, and the reboot the flight software asked for."""
         if self.trace is not None and self._tick % self._trace_every == 0:
-            self._record(truth)
+            self._record(self.sim.truth())
         self._tick += 1
         if self.autopilot.commander.reboot_requested:
             self.reboot()
-        return truth
 
     def _disturb(self) -> None:
         if self._armed_at_us is None:

@@ -37,7 +37,7 @@ def bare_jsbsim(airframe: str, sim_seconds: float) -> float:
 
 def bare_jsbsim_in_turn(airframe: str, models: int, sim_seconds: float, blocks: int = 5) -> float:
     """Simulated seconds per wall second of each of `models` JSBSim models, hovering on constant commands, stepped
-    in turn a control period each (4 physics steps, as sitl.quadrotor.QuadrotorSim.step_n at 250 Hz): the median
+    in turn a control period each (4 physics steps, as sitl.quadrotor.QuadrotorSim.advance at 250 Hz): the median
     of `blocks` blocks of sim_seconds."""
     fdms = [_hovering_model(airframe) for _ in range(models)]
     turns = round(sim_seconds * CONTROL_RATE_HZ)

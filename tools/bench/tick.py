@@ -124,7 +124,7 @@ def timed_parts(fleet, poller: ReadinessPoller, seconds: float) -> dict[str, flo
         wrap(sv.autopilot.estimator, "update", "estimator")
         wrap(sv.autopilot, "update", "autopilot after it")
         wrap(sv.autopilot, "_outer_loop", "  of which the 50 Hz loop")
-        wrap(sv.sim, "step_n", "JSBSim steps + truth")
+        wrap(sv.sim, "advance", "JSBSim steps")  # the truth: where it is read (sensors, the endpoint)
         wrap(v.endpoint, "update", "MAVLink endpoint")
     ticks = round(seconds * fleet[0].control_rate_hz)
     run(fleet, poller, seconds)
