@@ -1,11 +1,11 @@
 """A live SITL fleet: simulated vehicles, each behind its own MAVLink endpoint, paced by the wall clock.
 
 Instance i has sysid i+1 and, as PX4 SITL, an API link from UDP 14580+i to 127.0.0.1:14540+i
-(MAVSDK `udpin://0.0.0.0:14540+i`) and a GCS link from 18570+i to 127.0.0.1:14550
-(QGroundControl, MAVProxy). Vehicles run in worker processes (one per core by default),
-each paced by the wall clock at `speed` times real time on a shared start instant, so the
-workers do not drift apart. Every 10 s each worker reports the speed it achieved and its
-worst control-loop lateness.
+(MAVSDK `udpin://0.0.0.0:14540+i`; from 24580+i in a fleet that also holds instance i+40, see
+FleetConfig.api_ports) and a GCS link from 18570+i to 127.0.0.1:14550 (QGroundControl, MAVProxy).
+Vehicles run in worker processes (one per core by default), each paced by the wall clock at `speed`
+times real time on a shared start instant, so the workers do not drift apart. Every 10 s each worker
+reports the speed it achieved and its worst control-loop lateness.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from mavfleet.sitl.world.scene import WorldScene
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
+API_MOVED_LOCAL_BASE = 24580  # an API link's local port when 14580+i is another vehicle's API port
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,7 @@ class FleetConfig:
     host: str = "127.0.0.1"
     api_remote_base: int = 14540
     api_local_base: int = 14580
+    api_moved_local_base: int = API_MOVED_LOCAL_BASE
     gcs_remote_port: int = 14550
     gcs_local_base: int = 18570
     tcp_base: int | None = None  # also serve tcpin on tcp_base + i
@@ -141,6 +143,8 @@ class FleetConfig:
         last = self.first_instance + self.count - 1
         ranges = [("API local port base", self.api_local_base), ("API remote port base", self.api_remote_base),
                   ("GCS local port base", self.gcs_local_base)]  # fmt: skip
+        if any(self.api_ports(i)[0] != self.api_local_base + i for i in self.instances()):
+            ranges.append(("moved API local port base", self.api_moved_local_base))
         if self.tcp_base is not None:
             ranges.append(("--tcp", self.tcp_base))
         if self.hil:
@@ -172,7 +176,18 @@ class FleetConfig:
         return setup
 
     def api_ports(self, instance: int) -> tuple[int, int]:
-        return self.api_local_base + instance, self.api_remote_base + instance
+        """(local, remote) UDP ports of the instance's API link: from api_local_base + i to api_remote_base + i.
+
+        With the default bases the local port of instance i is the API port of instance i + 40, so in a fleet
+        of more than 40 vehicles instance i's link took instance i + 40's telemetry (parsing it cost the
+        receiving vehicles of a 64-vehicle worker 7 us a tick), and neither a MAVSDK nor the formation daemon
+        could listen on i + 40's port. PX4 SITL avoids the overlap by sending every instance from 10 on to 14549
+        (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink); we keep a port per vehicle, as the daemon's one client
+        per link needs, and such an instance sends from api_moved_local_base + i instead."""
+        local = self.api_local_base + instance
+        if self.first_instance <= local - self.api_remote_base < self.first_instance + self.count:
+            local = self.api_moved_local_base + instance
+        return local, self.api_remote_base + instance
 
     def gcs_ports(self, instance: int) -> tuple[int, int]:
         return self.gcs_local_base + instance, self.gcs_remote_port

@@ -46,7 +46,7 @@ def test_a_revision_that_is_not_one_is_named_in_the_error(capsys) -> None:
 
 @pytest.mark.parametrize(
     ("option", "said"),
-    [(["--vehicles", "67"], "--vehicles must be 1-66"), (["--rounds", "3"], "--rounds must be an even number")],
+    [(["--vehicles", "65"], "--vehicles must be 1-64"), (["--rounds", "3"], "--rounds must be an even number")],
 )
 def test_a_fleet_beyond_the_two_instance_ranges_or_rounds_that_favour_a_core_are_refused(option, said, capsys) -> None:
     with pytest.raises(SystemExit) as exc:

@@ -56,3 +56,38 @@ def test_frame_per_datagram_gives_udp_links_that_send_each_frame_alone(argv: lis
     finally:
         for link in links:
             link.close()
+
+
+def test_past_40_vehicles_no_api_link_sends_from_another_vehicles_api_port() -> None:
+    """With PX4's bases, instance i's API link would bind 14580+i, the API port 14540+(i+40) of instance i+40: in a
+    fleet of 41 or more that link would take i+40's telemetry, and a MAVSDK for i+40 could not listen there."""
+    cfg = FleetConfig(count=128)
+    local = {cfg.api_ports(i)[0] for i in cfg.instances()}
+    remote = {cfg.api_ports(i)[1] for i in cfg.instances()}
+    assert len(local) == len(remote) == 128 and not local & remote
+    assert cfg.api_ports(0) == (24580, 14540) and cfg.api_ports(88) == (14668, 14628)  # 128 has no instance 88+40
+    assert all(cfg.api_ports(i) == (14580 + i, 14540 + i) for i in range(40) for cfg in [FleetConfig(count=40)])
+
+
+def test_a_listener_on_the_api_port_of_instance_i_plus_40_gets_its_frames_and_instance_i_none() -> None:
+    """Real sockets: the fleet's links for instances 180 and 220 of a 41-vehicle fleet, and a MAVSDK-style listener
+    on 0.0.0.0 at 220's API port (14760, which 180 would have bound as 14580+180)."""
+    import socket
+    import time
+
+    from mavfleet.sitl.fleet import open_links
+
+    cfg = FleetConfig(count=41, first_instance=180)
+    low, high = open_links(cfg, 180), open_links(cfg, 220)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        listener.bind(("0.0.0.0", 14540 + 220))
+        listener.settimeout(2.0)
+        high[0].send(b"frames of instance 220")
+        assert listener.recvfrom(100) == (b"frames of instance 220", ("127.0.0.1", 14580 + 220))
+        time.sleep(0.05)
+        assert low[0].receive() == [] and low[0].local == ("127.0.0.1", 24580 + 180)
+    finally:
+        listener.close()
+        for link in low + high:
+            link.close()

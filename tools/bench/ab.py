@@ -35,8 +35,11 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-FIRST_INSTANCES = (120, 186)  # the two fleets' first instance: ports and sysids of their own (sysids <= 255)
-MAX_VEHICLES = FIRST_INSTANCES[1] - FIRST_INSTANCES[0]
+# The two fleets' first instance: ports and sysids of their own (sysids <= 254). Instance i's API link sends to
+# 14540+i, where instance i-40's API link is bound (14580+i-40) unless both are in one fleet
+# (sitl.fleet.FleetConfig.api_ports): the second fleet starts more than 40 past the first's last instance.
+FIRST_INSTANCES = (86, 190)
+MAX_VEHICLES = min(FIRST_INSTANCES[1] - FIRST_INSTANCES[0] - 40, 254 - FIRST_INSTANCES[1])
 
 
 class AbError(RuntimeError):

@@ -128,7 +128,7 @@ def _sender(port: str, cfg, instance: int):
         s = socket.create_connection(("127.0.0.1", TCP_BASE + instance))
         s.setblocking(True)
         return s.sendall
-    target = ("127.0.0.1", (cfg.api_local_base if port == "api" else cfg.gcs_local_base) + instance)
+    target = ("127.0.0.1", cfg.api_ports(instance)[0] if port == "api" else cfg.gcs_local_base + instance)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     return lambda data: s.sendto(data, target)
 
