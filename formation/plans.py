@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavfleet.logs.frame_decoder import parse_buffer
+
 COMPANION_COMPID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 FLOATS_PER_MESSAGE = 58
 HEADER = 13
@@ -134,7 +136,7 @@ class _Bus:
     def _take(self, data: bytes, now_s: float) -> list[PlanMessage]:
         out = []
         try:
-            messages = self._parser.parse_buffer(data) or []
+            messages = parse_buffer(data, self._parser)
         except mavlink.MAVError:
             self.bad_frames += 1
             return out

@@ -7,12 +7,12 @@ The frame layout of the MAVLink spec ("Packet Serialization", mavlink.io/en/guid
 read back as pymavlink's `MAVLink.decode` reads it: the payload zero-filled to the message's full length
 (MAVLink 2 strips trailing zeros), unpacked by the message's Struct and put in the order of its constructor
 (pymavlink's `orders`), the checksum over all but the magic with the message's CRC_EXTRA (fastcrc's
-CRC-16/MCRF4XX, as pymavlink). A frame with a bad checksum, a signature, other incompat flags, MAVLink 1,
-an unknown id, text fields, trailing bytes, or a parser holding part of an earlier frame is left
-to pymavlink, which says what is wrong. A telemetry frame: 2.8 us here, 6.2 in pymavlink warm and 13 inside
-the paper run. Both the vehicles' endpoints and the formation daemon's clients read with it, so it lives
-on the shared floor; it takes the dialect from the parser, so it loads no pymavlink of its own. The tests
-compare every message of the dialect.
+CRC-16/MCRF4XX, as pymavlink), a text field's bytes without their trailing NULs, as pymavlink hands them to the
+constructor. A frame with a bad checksum, a signature, other incompat flags, MAVLink 1, an unknown id, trailing
+bytes, or a parser holding part of an earlier frame is left to pymavlink, which says what is wrong. A telemetry
+frame: 2.8 us here, 6.2 in pymavlink warm and 13 inside the paper run. The vehicles' endpoints, the formation
+daemon's clients and its plan buses read with it, so it lives on the shared floor; it takes the dialect from
+the parser, so it loads no pymavlink of its own. The tests compare every message of the dialect.
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ _dialects: dict[type, tuple[Callable | None, type, dict[int, tuple[type, Callabl
 def parse_buffer(data: bytes, parser: MAVLink) -> list[MAVLink_message]:
     """What `parser.parse_buffer(data)` returns, as a list (empty for none). The frames of a datagram of several
     (as ArduPilot, MAVProxy and mavfleet's UDP links send them) are taken one by one: a whole good one through
-    decode_frame, or, if that leaves it (text), through the parser alone, which ends it as it would in
-    the stream; from the first frame that is not whole and good on, the rest goes to the parser."""
+    decode_frame, or, if that leaves it (a message of one field), through the parser alone, which ends it as it
+    would in the stream; from the first frame that is not whole and good on, the rest goes to the parser."""
     one = decode_frame(data, parser)
     if one is not None:
         return [one]
@@ -77,9 +77,8 @@ def _good_frame(data: bytes, parser: MAVLink) -> bool:
 
 def decode_frame(data: bytes, parser: MAVLink) -> MAVLink_message | None:
     """The message `parser.parse_buffer(data)` would return if data is exactly one whole unsigned MAVLink 2 frame
-    of a message without text (numbers, and arrays of them) and a good checksum, and the parser holds nothing of an
-    earlier frame (its byte and packet counts advance as pymavlink's would); None for anything else, which the
-    parser must take."""
+    of a message of two fields or more and a good checksum, and the parser holds nothing of an earlier frame (its
+    byte and packet counts advance as pymavlink's would); None for anything else, which the parser must take."""
     if len(data) < 12 or data[0] != 0xFD or data[2] or len(data) != data[1] + 12 or parser.buf_len():
         return None
     _, size, incompat, compat, seq, sysid, compid, low, high = HEADER_V2.unpack_from(data)
@@ -116,23 +115,35 @@ def _dialect(parser_class: type) -> tuple[Callable | None, type, dict]:
 
 def _plan(plans: dict, parser_class: type, msg_id: int) -> tuple[type, Callable] | None:
     """The message's class and a getter of its constructor arguments from its wire values (pymavlink's `orders`),
-    if it has two or more fields and none of text; else None."""
+    if it has two or more fields; else None."""
     cls = sys.modules[parser_class.__module__].mavlink_map.get(msg_id)
     lengths = getattr(cls, "lengths", None)
-    usable = cls is not None and lengths is not None and len(lengths) > 1 and "char" not in cls.fieldtypes
-    plans[msg_id] = plan = (cls, _arguments(cls.orders, lengths)) if usable else None
+    usable = cls is not None and lengths is not None and len(lengths) > 1
+    text = [i for i, kind in enumerate(cls.fieldtypes) if kind == "char"] if usable else []
+    plans[msg_id] = plan = (cls, _arguments(cls.orders, lengths, text)) if usable else None
     return plan
 
 
-def _arguments(orders: list[int], lengths: list[int]) -> Callable[[tuple], tuple | list]:
+def _arguments(orders: list[int], lengths: list[int], text: list[int]) -> Callable[[tuple], tuple | list]:
     """A getter of a message's constructor arguments from its wire values, as pymavlink's decode takes them: field
-    i is wire field orders[i], one value, or, for an array (lengths > 1), a list of its elements."""
+    i is wire field orders[i], one value, or, for an array (lengths > 1), a list of its elements; a text field (at
+    the positions `text`, one value of bytes on the wire) without its trailing NULs."""
     if sum(lengths) == len(lengths):
-        return operator.itemgetter(*orders)
-    starts = [sum(lengths[:k]) for k in range(len(lengths))]  # each wire field's first value
-    plan = [(starts[k], lengths[k]) for k in orders]
+        get = operator.itemgetter(*orders)
+    else:
+        starts = [sum(lengths[:k]) for k in range(len(lengths))]  # each wire field's first value
+        plan = [(starts[k], lengths[k]) for k in orders]
 
-    def arguments(values: tuple) -> list:
-        return [values[start] if n == 1 else list(values[start : start + n]) for start, n in plan]
+        def get(values: tuple) -> list:
+            return [values[start] if n == 1 else list(values[start : start + n]) for start, n in plan]
 
-    return arguments
+    if not text:
+        return get
+
+    def with_text(values: tuple) -> list:
+        arguments = list(get(values))
+        for i in text:
+            arguments[i] = arguments[i].rstrip(b"\0")
+        return arguments
+
+    return with_text

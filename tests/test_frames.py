@@ -126,30 +126,48 @@ def same_message(ours, theirs) -> bool:
 
 
 @pytest.mark.parametrize("zeros", ["none", "all", "tail"])
-def test_every_message_without_text_decodes_as_pymavlink_decodes_it(zeros: str) -> None:
+def test_every_message_decodes_as_pymavlink_decodes_it(zeros: str) -> None:
     rng = np.random.default_rng(11)
     encoder = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     ours, theirs = parser(), parser()
-    fast = arrays = 0
+    fast = arrays = texts = 0
     for cls in mavlink.mavlink_map.values():
         encoder.seq, encoder.srcSystem, encoder.srcComponent = (int(x) for x in rng.integers(0, 256, 3))
         data = message(cls, rng, zeros).pack(encoder)
         expected = theirs.parse_buffer(data)
         assert expected is not None and len(expected) == 1, cls.msgname
         decoded = decode_frame(data, ours)
-        if decoded is None:  # text, single-field messages: the parser's
-            assert "char" in cls.fieldtypes or len(cls.fieldnames) < 2, cls.msgname
+        if decoded is None:  # single-field messages: the parser's
+            assert len(cls.fieldnames) < 2, cls.msgname
             ours.parse_buffer(data)
             continue
         fast += 1
         arrays += any(cls.array_lengths)
+        texts += "char" in cls.fieldtypes
         assert same_message(decoded, expected[0]), cls.msgname
         # each field as pymavlink gives it: a number, or an array's elements as a list
         mine, theirs_ = (tuple(getattr(m, f) for f in cls.fieldnames) for m in (decoded, expected[0]))
         assert mine == theirs_ and [type(v) for v in mine] == [type(v) for v in theirs_], cls.msgname
-    assert fast > 150 and arrays > 30  # HIL_ACTUATOR_CONTROLS, SET_ATTITUDE_TARGET, ATTITUDE_QUATERNION among them
+    # HIL_ACTUATOR_CONTROLS, SET_ATTITUDE_TARGET, ATTITUDE_QUATERNION among the arrays, STATUSTEXT, PARAM_VALUE and
+    # DEBUG_FLOAT_ARRAY (the formation's plans) among the texts
+    assert fast > 200 and arrays > 30 and texts > 25
     assert (ours.total_packets_received, ours.total_bytes_received) == (
         theirs.total_packets_received, theirs.total_bytes_received)  # fmt: skip
+
+
+@pytest.mark.parametrize("text", [b"", b"x", b"fplan0", b"ab\0cd", b"\xff\xfe\x00\x01", b"p" * 10, b"q" * 50])
+def test_any_text_decodes_as_pymavlink_decodes_it(text: bytes) -> None:
+    """A NUL inside, bytes that are not ASCII, a field filled to its last byte (no NUL at all)."""
+    encoder = mavlink.MAVLink(None, srcSystem=3, srcComponent=191)
+    for msg in (mavlink.MAVLink_debug_float_array_message(7, text[:10], 3, [1.5] * 58),
+                mavlink.MAVLink_statustext_message(2, text[:50], 9, 1),
+                mavlink.MAVLink_param_value_message(text[:16], 0.25, 9, 2, 1)):  # fmt: skip
+        data = msg.pack(encoder)
+        ours, (theirs,) = decode_frame(data, parser()), parser().parse_buffer(data)
+        assert ours is not None and same_message(ours, theirs), (msg.get_type(), text)
+        assert ours.to_dict() == theirs.to_dict(), (msg.get_type(), text)
+        raw = [f"_{name}_raw" for name, kind in zip(msg.fieldnames, msg.fieldtypes, strict=True) if kind == "char"]
+        assert [getattr(ours, r) for r in raw] == [getattr(theirs, r) for r in raw], (msg.get_type(), text)
 
 
 def test_frames_that_are_not_one_good_frame_are_left_to_pymavlink() -> None:
