@@ -26,3 +26,20 @@ def test_second_fleet_with_first_instance_does_not_collide_and_tcp_serves(tmp_pa
             assert pv is not None and abs(pv.param_value - 12.0) < 1e-6
         finally:
             tcp.close()
+
+
+def test_in_a_fleet_of_41_a_client_listens_on_the_api_port_of_the_41st_and_is_answered(tmp_path: Path) -> None:
+    """Instance 190's API port, 14540+190, is where instance 150 would have bound its API link (14580+150): a
+    MAVSDK-style listener on 0.0.0.0 there gets 190's heartbeat and its answer to a parameter request, and the
+    table says where 150 sends from instead."""
+    with fleet_process(tmp_path, "--count", "41", "--first-instance", "150", speed=1.0) as fleet:
+        m = mavutil_connection("udpin:0.0.0.0:14730")
+        try:
+            hb = m.wait_heartbeat(timeout=15)
+            assert hb is not None and hb.get_srcSystem() == 191
+            m.mav.param_request_read_send(191, 1, b"MPC_XY_VEL_MAX", -1)
+            pv = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
+            assert pv is not None and pv.get_srcSystem() == 191 and abs(pv.param_value - 12.0) < 1e-6
+        finally:
+            m.close()
+        assert "24730 -> 14690" in fleet.output() and "14770 -> 14730" in fleet.output()
