@@ -332,8 +332,9 @@ class QuadrotorSim:
         42 % of a hovering fleet vehicle's ticks). Not reading them saved about 1 % of its tick (tools.bench.ab:
         0.998 and 0.989, four rounds each).
 
-        The rates and specific force are checked here on every step; the rest of the state wherever the truth
-        is read (the barometer's 50 Hz at least): a state that diverges makes the accelerations NaN too."""
+        The rates and specific force are checked for NaN here on every control period (a NaN force shows in the
+        specific force at once: tests/test_tick_all.py); the rest of the state wherever the truth is read, at the
+        barometer's rate at least (50 Hz by default)."""
         if self._diverged:
             raise SimulationDiverged(self._diverged)
         self._write_commands(rotor_commands)
