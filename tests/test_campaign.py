@@ -39,6 +39,7 @@ def runs_of(path: Path) -> list[dict]:
         (["--out", "results.txt"], "--out results.txt: must end in .csv or .json"),
         (["--resume"], "--resume needs --out"),
         (["--grid", "mpc.mu=0.1", "--mu", "0.5"], "--grid: a key is swept twice"),
+        (["--scheduler-timeout", "0"], "--scheduler-timeout 0: must be a positive number of seconds"),
     ],
 )
 def test_bad_campaigns_are_refused_before_anything_flies(args: list[str], message: str) -> None:
@@ -115,11 +116,11 @@ def test_a_dask_cluster_flies_the_same_runs_as_local_processes() -> None:
     assert len(local) == 4 and remote == local  # the same message stream, run for run
 
 
-def test_an_unreachable_scheduler_is_a_clear_error_within_10_s() -> None:
+def test_an_unreachable_scheduler_is_a_clear_error_within_its_timeout() -> None:
     t0 = time.monotonic()
-    done = sweep(str(SHORT), "--grid", "mpc.mu=0.1", "--scheduler", "tcp://127.0.0.1:9")
-    assert done.returncode == 2 and "no Dask scheduler answered within 10 s" in done.stderr, done.stderr
-    assert time.monotonic() - t0 < 25  # 10 s of waiting, plus the start of Python and the scenario check
+    done = sweep(str(SHORT), "--grid", "mpc.mu=0.1", "--scheduler", "tcp://127.0.0.1:9", "--scheduler-timeout", "2")
+    assert done.returncode == 2 and "no Dask scheduler answered within 2 s" in done.stderr, done.stderr
+    assert 2 <= time.monotonic() - t0 < 17  # 2 s of waiting, plus the start of Python and the scenario check
 
 
 def test_table3_heat_maps_per_horizon(tmp_path: Path) -> None:

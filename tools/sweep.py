@@ -158,11 +158,13 @@ def ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def run_campaign(specs: list[RunSpec], jobs: int = 1, scheduler: str | None = None) -> Iterator[dict]:
+def run_campaign(
+    specs: list[RunSpec], jobs: int = 1, scheduler: str | None = None, scheduler_timeout_s: float = 10.0
+) -> Iterator[dict]:
     """Every run's row, as each ends: in this process (jobs 1), in `jobs` local processes, or on the Dask
     cluster at `scheduler` (Client.map with pure=False, as_completed)."""
     if scheduler:
-        yield from _on_dask(specs, scheduler)
+        yield from _on_dask(specs, scheduler, scheduler_timeout_s)
     elif jobs <= 1:
         for spec in specs:
             yield fly(spec)
@@ -181,26 +183,23 @@ def run_campaign(specs: list[RunSpec], jobs: int = 1, scheduler: str | None = No
                     f.cancel()
 
 
-SCHEDULER_TIMEOUT_S = 10
-
-
-def connect_scheduler(address: str):
-    """A Dask distributed Client of the cluster at address; a clear error within SCHEDULER_TIMEOUT_S if none."""
+def connect_scheduler(address: str, timeout_s: float = 10.0):
+    """A Dask distributed Client of the cluster at address; a clear error within timeout_s (s) if none answers."""
     try:
         from distributed import Client
     except ImportError:
         raise RuntimeError("--scheduler needs Dask: pip install 'mavfleet[cluster]'") from None
     try:
-        return Client(address, timeout=f"{SCHEDULER_TIMEOUT_S}s")
+        return Client(address, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError) as exc:
-        raise RuntimeError(f"--scheduler {address}: no Dask scheduler answered within {SCHEDULER_TIMEOUT_S} s "
+        raise RuntimeError(f"--scheduler {address}: no Dask scheduler answered within {timeout_s:g} s "
                            f"({type(exc).__name__})") from None  # fmt: skip
 
 
-def _on_dask(specs: list[RunSpec], address: str) -> Iterator[dict]:
+def _on_dask(specs: list[RunSpec], address: str, timeout_s: float) -> Iterator[dict]:
     from distributed import as_completed
 
-    client = connect_scheduler(address)
+    client = connect_scheduler(address, timeout_s)
     try:
         futures = client.map(fly, specs, pure=False)  # every run its own task, even with equal arguments
         try:
