@@ -140,8 +140,11 @@ class FormationDaemon:
         bus: LocalPlanBus | UdpPlanBus | None = None,
         log: Callable[[str], None] = print,
         record: Callable[[TickRecord], None] | None = None,
+        connect_timeout_s: float = CONNECT_TIMEOUT_S,
     ) -> None:
+        """connect_timeout_s: how long (s) a vehicle may stay without a HEARTBEAT before the daemon gives up on it."""
         self.scenario = scenario
+        self.connect_timeout_s = connect_timeout_s
         self.bus = bus if bus is not None else LocalPlanBus()
         self.log = log
         self.record = record
@@ -204,7 +207,7 @@ class FormationDaemon:
                 self._enter(r, "offboard", now_s)
             elif now_s - c.heartbeat_at_s < 3.0 and c.origin is None and self._retry_due(r, now_s):
                 c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # PX4 sends it on change only
-            if r.phase == "connecting" and now_s - r.phase_since_s > CONNECT_TIMEOUT_S:
+            if r.phase == "connecting" and now_s - r.phase_since_s > self.connect_timeout_s:
                 self._check_connecting(r, now_s)
             return
         if r.phase in ("done", "lost"):
@@ -264,7 +267,7 @@ class FormationDaemon:
                 r.client.set_message_interval(msg_id, hz)  # heading matters to the unicycle model only
 
     def _check_connecting(self, r: AgentRunner, now_s: float) -> None:
-        """No heartbeat within 10 s is an error; a vehicle that answers may take a minute to get its GPS origin."""
+        """No heartbeat within connect_timeout_s is an error; one that answers may take a minute for its GPS origin."""
         c = r.client
         missing = [
             what
@@ -277,8 +280,8 @@ class FormationDaemon:
         ]
         waited = now_s - r.phase_since_s
         if "HEARTBEAT" in missing or waited > ORIGIN_TIMEOUT_S:
-            limit = CONNECT_TIMEOUT_S if "HEARTBEAT" in missing else ORIGIN_TIMEOUT_S
-            raise FormationError(f"vehicle {r.spec.id} ({c.url}): no answer within {limit:.0f} s "
+            limit = self.connect_timeout_s if "HEARTBEAT" in missing else ORIGIN_TIMEOUT_S
+            raise FormationError(f"vehicle {r.spec.id} ({c.url}): no answer within {limit:g} s "
                                  f"(missing {', '.join(missing)})")  # fmt: skip
         if not r.warned_waiting:
             r.warned_waiting = True

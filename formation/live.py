@@ -13,7 +13,7 @@ import signal
 import time
 from collections.abc import Callable
 
-from mavfleet.formation.daemon import FormationDaemon, FormationError, TickRecord
+from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, FormationDaemon, FormationError, TickRecord
 from mavfleet.formation.plans import LocalPlanBus, UdpPlanBus
 from mavfleet.formation.scenario import Scenario
 from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
@@ -46,8 +46,10 @@ def run_live(
     record: Callable[[TickRecord], None] | None = None,
     log: Callable[[str], None] = print,
     signing_key: bytes | None = None,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> FormationDaemon:
-    """Fly the scenario's agents `agents` (all by default) until they are landed and disarmed."""
+    """Fly the scenario's agents `agents` (all by default) until they are landed and disarmed; connect_timeout_s:
+    FormationDaemon's."""
     everyone = [v.id for v in scenario.vehicles]
     agents = agents or everyone
     for a in agents:
@@ -55,7 +57,7 @@ def run_live(
             raise FormationError(f"--agents: no vehicle {a} in {scenario.source} (ids {everyone})")
     clients = open_clients(scenario, agents, urls, signing_key)
     bus = LocalPlanBus() if set(agents) == set(everyone) else UdpPlanBus(agents, everyone, base_port=plan_port)
-    daemon = FormationDaemon(scenario, clients, bus=bus, log=log, record=record)
+    daemon = FormationDaemon(scenario, clients, bus=bus, log=log, record=record, connect_timeout_s=connect_timeout_s)
     stop = {"signal": None}
 
     def on_signal(signum, frame) -> None:

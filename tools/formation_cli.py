@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
 from pathlib import Path
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
-from mavfleet.formation.daemon import TickRecord
+from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, TickRecord
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
 from mavfleet.formation.scenario import (
@@ -98,6 +99,8 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
                     "in the order of --agents (default udpin://0.0.0.0:14540+id-1)")  # fmt: skip
     ap.add_argument("--agents", type=int_list, default=None, help="fly only these vehicle ids (others run elsewhere)")
     ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
+    ap.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
+                    help=f"give up on a vehicle silent for S seconds (default {CONNECT_TIMEOUT_S:g})")  # fmt: skip
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record every agent tick")
     ap.add_argument(
@@ -110,6 +113,8 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
 
 
 def formation(args: argparse.Namespace) -> int:
+    if not 0 < args.connect_timeout < math.inf:
+        raise ValueError(f"--connect-timeout {args.connect_timeout:g}: must be a positive number of seconds")
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "formation", args.force)
     scene = FormationScene(scenario)
@@ -127,7 +132,7 @@ def formation(args: argparse.Namespace) -> int:
     try:
         key = read_key_file(args.signing_key) if args.signing_key else None
         daemon = run_live(scenario, args.agents, urls, args.plan_port, record, log=lambda s: print(s, flush=True),
-                          signing_key=key)  # fmt: skip
+                          signing_key=key, connect_timeout_s=args.connect_timeout)  # fmt: skip
     finally:
         if recorder is not None:
             recorder.close()
@@ -155,6 +160,8 @@ def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--resume", action="store_true", help="skip the runs --out already holds")
     ap.add_argument("--scheduler", default=os.environ.get("DASK_SCHEDULER_ADDRESS"), metavar="tcp://HOST:8786",
                     help="send the runs to this Dask cluster (default: $DASK_SCHEDULER_ADDRESS)")  # fmt: skip
+    ap.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
+                    help="seconds to wait for the --scheduler to answer (default: 10)")  # fmt: skip
     ap.add_argument("--plot", default=None, metavar="DIR", help="Table 3 as heat maps into DIR (the plot extra)")
 
 
@@ -179,6 +186,8 @@ def sweep(args: argparse.Namespace) -> int:
     jobs = args.jobs if args.jobs is not None else default_jobs()
     if jobs < 1:
         raise ValueError(f"--jobs {jobs}: must be >= 1")
+    if not 0 < args.scheduler_timeout < math.inf:
+        raise ValueError(f"--scheduler-timeout {args.scheduler_timeout:g}: must be a positive number of seconds")
     if args.resume and not args.out:
         raise ValueError("--resume needs --out (the file whose runs it skips)")
     specs = plan(args.scenario, args.set, axes, seeds)
@@ -200,7 +209,7 @@ def sweep(args: argparse.Namespace) -> int:
     progress = Progress(len(todo), sys.stdout.isatty())
     failed = 0
     try:
-        for row in run_campaign(todo, jobs, args.scheduler):
+        for row in run_campaign(todo, jobs, args.scheduler, args.scheduler_timeout):
             rows.append(row)
             failed += row["status"] != "ok"
             progress.update(row)

@@ -71,11 +71,15 @@ def test_one_process_per_agent_exchanging_plans_over_udp(tmp_path: Path) -> None
 
 def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
     t0 = time.monotonic()
-    proc = daemon(str(SHORT), "--vehicles", "udpin://127.0.0.1:15998,udpin://127.0.0.1:15999")
+    urls = "udpin://127.0.0.1:15998,udpin://127.0.0.1:15999"
+    proc = daemon(str(SHORT), "--vehicles", urls, "--connect-timeout", "2")
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 2, out
-    assert "vehicle 1 (udpin://127.0.0.1:15998): no answer within 10 s (missing HEARTBEAT" in out
-    assert time.monotonic() - t0 < 20
+    assert "vehicle 1 (udpin://127.0.0.1:15998): no answer within 2 s (missing HEARTBEAT" in out
+    assert 2 <= time.monotonic() - t0 < 12
+    bad = daemon(str(SHORT), "--vehicles", urls, "--connect-timeout", "nan")
+    out, _ = bad.communicate(timeout=30)
+    assert bad.returncode == 2 and "--connect-timeout nan: must be a positive number of seconds" in out, out
 
 
 @pytest.mark.slow
