@@ -9,6 +9,7 @@ OOM killer would); bad ports; Ctrl-C.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -148,11 +149,18 @@ def test_bad_ports_are_one_line_naming_the_option() -> None:
 
 
 def test_ctrl_c_ends_every_command_with_one_line_and_130(tmp_path: Path) -> None:
-    for args, ready in ((["sitl", "--first-instance", "56"], "Ctrl-C stops"), (["run", "paper"], "")):
-        proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(6.0)
+    # each is interrupted once it is flying: the fleet once it says how to stop it, the run once its mission starts
+    for args, ready in ((["sitl", "--first-instance", "56"], "Ctrl-C stops"), (["run", "paper"], "mission starts")):
+        proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
+        seen = b""  # unbuffered, byte by byte: select() then sees all that is unread
+        deadline = time.monotonic() + 30
+        while ready.encode() not in seen:
+            assert select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))[0], (args, seen)
+            byte = proc.stdout.read(1)
+            assert byte, (args, seen, proc.stderr.read())
+            seen += byte
+        time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        out, err = (b.decode() for b in proc.communicate(timeout=30))
         assert proc.returncode == 130, (args, out, err)
         assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
-        assert ready in out
