@@ -101,8 +101,17 @@ def test_mavsdk_uploads_a_geofence_and_a_flight_across_it_holds(tmp_path: Path) 
             wait(lambda: drone.telemetry.position().relative_altitude_m > 4.0, 30, "takeoff")
             lat, lon = offset(home.latitude_deg, home.longitude_deg, 60.0, 0.0)
             drone.action.goto_location(lat, lon, home.absolute_altitude_m + 5.0, 0.0)
-            time.sleep(40 / 4)
-            north = (drone.telemetry.position().latitude_deg - home.latitude_deg) * 111_320.0
+
+            def north_m() -> float:
+                return (drone.telemetry.position().latitude_deg - home.latitude_deg) * 111_320.0
+
+            def stopped_past_15_m() -> bool:  # the fence is at 20 m; unfenced, the goto would stop at 60
+                v = drone.telemetry.position_velocity_ned().velocity
+                return north_m() > 15.0 and math.hypot(v.north_m_s, v.east_m_s) < 0.2
+
+            wait(stopped_past_15_m, 40 / 4, "the vehicle stopped past 15 m north")
+            time.sleep(1.0)  # a second more at the 4x speed: still there
+            north = north_m()
             assert 18.0 < north < 26.0, f"at {north:.1f} m north: the 20 m fence did not stop it"
         finally:
             drone.close()
