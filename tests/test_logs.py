@@ -8,13 +8,19 @@ over real loopback sockets.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import io
 import json
+import multiprocessing
 import random
 import shutil
 import socket
 import subprocess
 import sys
 import threading
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -71,31 +77,69 @@ def test_info_names_vehicles_channels_rates_metadata_and_completeness(run_log, c
 
 
 # -- cut and damaged files ----------------------------------------------------------------------
-def test_every_subcommand_reads_a_file_cut_anywhere_up_to_its_last_good_record(run_log, tmp_path, capsys) -> None:
+@dataclass
+class CutOutcome:
+    """What the reader and each subcommand made of one cut copy: (exit code, stdout, stderr) per subcommand."""
+
+    size: int
+    messages: int
+    digest: str  # of the messages read, in order (messages_digest)
+    complete: bool
+    runs: dict[str, tuple[int, str, str]]
+
+
+def messages_digest(messages: list[tuple[str, int, bytes]]) -> str:
+    h = hashlib.sha256()
+    for topic, time_ns, data in messages:
+        h.update(f"{topic}\0{time_ns}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+def read_cut(src: Path, size: int, work: Path) -> CutOutcome:
+    """Cut src at size bytes, read it, and run every `mavfleet logs` subcommand on it (in a pool's process)."""
+    cut = cut_copy(src, work / f"cut{size}.mcap", size)
+    log = LogReader(cut)
+    got = [(m.topic, m.log_time_ns, m.data) for m in log.messages()]
+    commands = {
+        "info": ["info", str(cut)],
+        "export": ["export", str(cut), "--tlog", str(work / f"cut{size}.tlog")],
+        "recover": ["recover", str(cut), str(work / f"rec{size}.mcap")],
+        "analyze": ["analyze", str(cut)],
+    }
+    runs = {}
+    for name, args in commands.items():
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(["logs", *args])
+        runs[name] = (code, out.getvalue(), err.getvalue())
+    return CutOutcome(size, len(got), messages_digest(got), log.report.complete, runs)
+
+
+def test_every_subcommand_reads_a_file_cut_anywhere_up_to_its_last_good_record(run_log, tmp_path) -> None:
     data_len = run_log.stat().st_size
     full = whole_messages(run_log)
     rng = random.Random(7)
     offsets = sorted({9, 40, 200, data_len - 1, data_len - 30, *rng.sample(range(8, data_len), 40)})
+    spawn = multiprocessing.get_context("spawn")  # two cores: the cuts in two processes, each its own files
+    with ProcessPoolExecutor(2, mp_context=spawn) as pool:
+        outcomes = list(pool.map(read_cut, [run_log] * len(offsets), offsets, [tmp_path] * len(offsets)))
     previous = -1
-    for size in offsets:
-        cut = cut_copy(run_log, tmp_path / "cut.mcap", size)
-        got = whole_messages(cut)
-        assert got == full[: len(got)], f"cut at {size}: the messages read are not the file's first ones"
-        assert len(got) >= previous, f"cut at {size}: fewer messages than a shorter cut gave"
-        previous = len(got)
-        report = LogReader(cut)
-        for _ in report.messages():
-            pass
-        assert not report.report.complete
-        code, out, err = cli(capsys, "logs", "info", str(cut))
+    for cut in outcomes:
+        size, got = cut.size, cut.messages
+        assert cut.digest == messages_digest(full[:got]), f"cut at {size}: the messages read are not the file's first"
+        assert got >= previous, f"cut at {size}: fewer messages than a shorter cut gave"
+        previous = got
+        assert not cut.complete
+        code, out, err = cut.runs["info"]
         assert code in (0, 3) and "Traceback" not in err
         assert "cut off" in out
-        code, out, err = cli(capsys, "logs", "export", str(cut), "--tlog", str(tmp_path / "cut.tlog"))
+        code, out, err = cut.runs["export"]
         assert code == (0 if got else 3), err
         assert err.count("warning:") == 1, err  # said once
-        code, out, err = cli(capsys, "logs", "recover", str(cut), str(tmp_path / "rec.mcap"))
+        code, out, err = cut.runs["recover"]
         assert code == (0 if got else 3)
-        code, out, err = cli(capsys, "logs", "analyze", str(cut))
+        code, out, err = cut.runs["analyze"]
         assert code in (0, 2, 3) and "Traceback" not in err, err
         if code == 0:
             assert "V2     V1" in out
