@@ -364,13 +364,9 @@ class QuadrotorSim:
     def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
             raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
-        for c in commands:  # a third of the time min(), max() and sum() took to check them
-            if not 0.0 <= c <= 1.0:  # also for NaN
-                commands = [self._clamp(c) for c in commands]
-                break
         # not strict: the lengths are checked above, and the keyword made this loop cost 1.5 times as much
         for setter, c in zip(self._set_cmd, commands):  # noqa: B905
-            setter(c)
+            setter(c if 0.0 <= c <= 1.0 else self._clamp(c))  # the test fails for NaN too
 
     def _clamp(self, c: float) -> float:
         """A command in [0, 1] as it is; outside, or NaN, clamped (NaN to 0) and counted."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from mavfleet.autopilot.estimator.attitude import NO_MAG, AttitudeEstimator, mahony_step
 from mavfleet.autopilot.estimator.estimate import Estimate
 from mavfleet.autopilot.estimator.position import PositionEstimator, predict_into
@@ -28,15 +30,14 @@ class Estimator:
         self._last_imu_us: int | None = None
         self._last_baro_us: int | None = None
         self._last_gps_us: int | None = None
-        self._last_fused_gps_us: int | None = None
+        self._gps_lost_after_us = math.inf  # the last fused fix's time + GPS_TIMEOUT_US; none fused: never
         a, p = self.attitude, self.position
         self._imu_step_constants = (a.state, a.kp_acc, a.kp_mag, a.ki, a.declination_rad, p.state, p.history)
 
     @property
     def gps_lost(self) -> bool:
         """No GPS fix fused (none came, or the gate rejected them) for GPS_TIMEOUT_US."""
-        t = self._last_fused_gps_us
-        return t is not None and self._last_imu_us is not None and self._last_imu_us - t > GPS_TIMEOUT_US
+        return self._last_imu_us is not None and self._last_imu_us > self._gps_lost_after_us
 
     def update(self, frame: SensorFrame) -> Estimate:
         imu = frame.imu
@@ -64,7 +65,7 @@ class Estimator:
             fused = pos.fuse_gps(frame.gps, gps_dt)
             self._last_gps_us = frame.gps.time_us
             if fused:
-                self._last_fused_gps_us = frame.gps.time_us
+                self._gps_lost_after_us = frame.gps.time_us + GPS_TIMEOUT_US
             if pos.valid and fused:  # the bias only changes when GPS or baro correct it
                 self._tilt_from_bias(gps_dt)
             # the filter's own acceleration changes with the GPS velocity only: the attitude filter takes it
@@ -78,7 +79,7 @@ class Estimator:
             att.q,
             att.rates,
             att.initialized and att.converged_s >= ATTITUDE_SETTLE_S,
-            pos.valid and not self.gps_lost,
+            pos.valid and imu.time_us <= self._gps_lost_after_us,  # not gps_lost, at this sample
         )
 
     def _tilt_from_bias(self, dt: float) -> None:

@@ -404,6 +404,7 @@ class TelemetryService:
         self._builders = {**BUILDERS, **builders}
         self._defaults = {mid: round(1e6 / hz) for mid, hz in (rates_hz or DEFAULT_RATES_HZ).items()}
         self._schedules: list[_Schedule] = []
+        self._next_due_us = 0  # the earliest earliest_due_us of the links (us): before it, update has nothing to do
 
     def handlers(self) -> dict[str, Handler]:
         return {}
@@ -414,6 +415,7 @@ class TelemetryService:
         schedule = _Schedule(link, dict(self._defaults), phase)
         schedule.requeue()
         self._schedules.append(schedule)
+        self._next_due_us = 0
 
     def can_stream(self, msg_id: int) -> bool:
         return msg_id in self._builders
@@ -430,7 +432,7 @@ class TelemetryService:
             s.intervals_us[msg_id] = interval_us
             s.next_due_us[msg_id] = now
         s.requeue()
-        s.earliest_due_us = now
+        s.earliest_due_us = self._next_due_us = now
 
     def interval_us(self, link: Link, msg_id: int) -> int:
         """As MESSAGE_INTERVAL reports it: the interval (us), -1 if not streamed here, 0 if there is no such message."""
@@ -449,10 +451,13 @@ class TelemetryService:
 
     def update(self) -> None:
         now = self.ctx.time_us
+        if now < self._next_due_us:  # on most ticks nothing is due on any link
+            return
         built: dict[int, object] = {}  # a message due on several links this tick is built once
         for s in self._schedules:
-            if now >= s.earliest_due_us:  # on most ticks nothing is due on a link
+            if now >= s.earliest_due_us:
                 self._stream(s, built, now)
+        self._next_due_us = min(s.earliest_due_us for s in self._schedules) if self._schedules else now + 10**6
 
     def _stream(self, s: _Schedule, built: dict[int, object], now: int) -> None:
         queue, due = s.queue, s.next_due_us
