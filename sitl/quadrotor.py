@@ -369,9 +369,7 @@ class QuadrotorSim:
             setter(c if 0.0 <= c <= 1.0 else self._clamp(c))  # the test fails for NaN too
 
     def _clamp(self, c: float) -> float:
-        """A command in [0, 1] as it is; outside, or NaN, clamped (NaN to 0) and counted."""
-        if 0.0 <= c <= 1.0:  # also fails for NaN
-            return c
+        """A command outside [0, 1], or NaN, clamped (NaN to 0) and counted (_write_commands checks the range)."""
         self._report_clamp(c)
         return 0.0 if c != c else min(1.0, max(0.0, c))
 

@@ -112,9 +112,14 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
 
 
+def _check_seconds(option: str, value: float) -> None:
+    """A timeout option's value (s): refused unless a positive, finite number."""
+    if not 0 < value < math.inf:
+        raise ValueError(f"{option} {value:g}: must be a positive number of seconds")
+
+
 def formation(args: argparse.Namespace) -> int:
-    if not 0 < args.connect_timeout < math.inf:
-        raise ValueError(f"--connect-timeout {args.connect_timeout:g}: must be a positive number of seconds")
+    _check_seconds("--connect-timeout", args.connect_timeout)
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "formation", args.force)
     scene = FormationScene(scenario)
@@ -186,8 +191,7 @@ def sweep(args: argparse.Namespace) -> int:
     jobs = args.jobs if args.jobs is not None else default_jobs()
     if jobs < 1:
         raise ValueError(f"--jobs {jobs}: must be >= 1")
-    if not 0 < args.scheduler_timeout < math.inf:
-        raise ValueError(f"--scheduler-timeout {args.scheduler_timeout:g}: must be a positive number of seconds")
+    _check_seconds("--scheduler-timeout", args.scheduler_timeout)
     if args.resume and not args.out:
         raise ValueError("--resume needs --out (the file whose runs it skips)")
     specs = plan(args.scenario, args.set, axes, seeds)
