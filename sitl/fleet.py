@@ -4,8 +4,9 @@ Instance i has sysid i+1 and, as PX4 SITL, an API link from UDP 14580+i to 127.0
 (MAVSDK `udpin://0.0.0.0:14540+i`; from 24580+i in a fleet that also holds instance i+40, see
 FleetConfig.api_ports) and a GCS link from 18570+i to 127.0.0.1:14550 (QGroundControl, MAVProxy).
 Vehicles run in worker processes (one per core by default), each paced by the wall clock at `speed`
-times real time on a shared start instant, so the workers do not drift apart. Every 10 s each worker
-reports the speed it achieved and its worst control-loop lateness.
+times real time on a shared start instant (FleetStart: set once every worker has built its vehicles), so
+the workers do not drift apart. Every 10 s each worker reports the speed it achieved and its worst
+control-loop lateness.
 """
 
 from __future__ import annotations
@@ -269,6 +270,33 @@ def _sim_clock(sim):
     return lambda: sim.sim.time_us
 
 
+START_MARGIN_S = 0.05  # from the last worker's ready to the first tick: time for every worker to wake
+
+
+class FleetStart:
+    """The fleet's first tick, in time.monotonic() seconds (one clock for every process on the host): set once,
+    by the parent, when every worker has built its vehicles and opened their ports. The workers then start
+    together and as soon as the slowest of them can, not after a fixed delay a slow host may overrun."""
+
+    def __init__(self, ctx) -> None:
+        self._at = ctx.Value("d", 0.0, lock=False)
+        self._set = ctx.Event()
+
+    def is_set(self) -> bool:
+        return self._set.is_set()
+
+    def set(self, at_s: float) -> None:
+        self._at.value = at_s
+        self._set.set()
+
+    def wait(self, stop: mp.synchronize.Event, parent_pid: int) -> float | None:
+        """The start instant once it is set; None if `stop` is set first or the parent died."""
+        while not self._set.wait(0.1):
+            if stop.is_set() or os.getppid() != parent_pid:
+                return None
+        return self._at.value
+
+
 @dataclass
 class WorkerReport:
     worker: int
@@ -292,15 +320,16 @@ def run_worker(
     worker: int,
     cfg: FleetConfig,
     instances: list[int],
-    start_wall: float,
+    start: FleetStart,
     stop: mp.synchronize.Event,
     reports: mp.Queue,
     duration_s: float | None = None,
     records: mp.Queue | None = None,
     recorder_died: mp.synchronize.Event | None = None,
 ) -> None:
-    """Build this worker's vehicles and step them in real time until `stop` (or duration_s); with `records`,
-    hand their log's chunks to the recording process there until `recorder_died`."""
+    """Build this worker's vehicles, say they are ready and step them in real time from `start` until `stop`
+    (or duration_s); with `records`, hand their log's chunks to the recording process there until
+    `recorder_died`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
     parent = os.getppid()
     vehicles: list[MavlinkVehicle] = []
@@ -331,10 +360,13 @@ def run_worker(
     gc.freeze()  # the vehicles live as long as the worker: keep them out of the collector's full passes
     latenesses: list[float] = []
     k = 0
-    last_report_wall, last_report_k = start_wall, 0
-    while time.monotonic() < start_wall:
-        time.sleep(0.001)
     try:
+        start_wall = start.wait(stop, parent)
+        if start_wall is None:
+            return
+        last_report_wall, last_report_k = start_wall, 0
+        while time.monotonic() < start_wall:
+            time.sleep(0.001)
         while not stop.is_set():
             poller.poll()
             if world is not None:
@@ -567,13 +599,13 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     instances = cfg.instances()
     n = cfg.worker_count()
     groups = [instances[w::n] for w in range(n)]
-    start_wall = time.monotonic() + 2.0  # time for the workers to import and build
+    start = FleetStart(ctx)
     records = ctx.Queue() if cfg.record else None
     recorder_died = ctx.Event() if cfg.record else None
     procs = [
         ctx.Process(
             target=run_worker,
-            args=(w, cfg, g, start_wall, stop, reports, duration_s, records, recorder_died),
+            args=(w, cfg, g, start, stop, reports, duration_s, records, recorder_died),
             name=f"fleet-worker-{w}",
         )
         for w, g in enumerate(groups)
@@ -596,7 +628,9 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
-    ready = 0  # the recorder opens its file only once every worker has its ports: a port in use touches no file
+    ready: dict[int, int] = {}  # worker: its vehicles; the recorder opens its file only once every worker has
+    # its ports (a port in use touches no file)
+    running_at: float | None = None  # when the fleet's first tick is due, until it has been said
     dead: set[str] = set()  # the workers that died
     vehicle_failed = log_failed = False
     try:
@@ -606,13 +640,22 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
             status = _report_dead_workers(cfg, procs, groups, dead) or status
             if _recorder_died(cfg, recorder, recorder_died, procs):
                 status, log_failed = status or 1, True
+            # a worker that ended with 0 before its ready said why (an error): the fleet does not start
+            if not start.is_set() and status != 2 and all(w in ready or p.exitcode not in (None, 0)
+                                                          for w, p in enumerate(procs)):  # fmt: skip
+                running_at = time.monotonic() + START_MARGIN_S
+                start.set(running_at)
+            if running_at is not None and time.monotonic() >= running_at and status != 2 and ready:
+                print(f"mavfleet sitl: {sum(ready.values())} vehicles running", file=out, flush=True)
+                running_at = None
             try:
-                r: WorkerReport = reports.get(timeout=0.2)
+                wait_s = 0.2 if running_at is None else min(0.2, max(0.001, running_at - time.monotonic()))
+                r: WorkerReport = reports.get(timeout=wait_s)
             except queue.Empty:
                 continue
             if r.ready:
-                ready += 1
-                if ready == len(procs) and recorder is not None and status != 2:
+                ready[r.worker] = len(r.sysids)
+                if len(ready) == len(procs) and recorder is not None and status != 2:
                     recorder.start()
                 continue
             if r.error:

@@ -40,11 +40,10 @@ def fleet_process(tmp_path: Path, *args: str, speed: float = 1.0) -> Iterator[Fl
     fleet = Fleet(proc, log_path, speed)
     try:
         deadline = time.monotonic() + 30
-        while "Ctrl-C stops" not in fleet.output():
+        while " vehicles running" not in fleet.output():  # every worker built its vehicles and started them
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"fleet did not start:\n{fleet.output()}")
-            time.sleep(0.1)
-        time.sleep(2.5)  # workers build their vehicles and open their ports
+            time.sleep(0.05)
         yield fleet
     finally:
         if proc.poll() is None:

@@ -79,7 +79,7 @@ def test_a_port_in_use_fails_fast_and_touches_no_log(tmp_path: Path) -> None:
     finally:
         busy.close()
     assert done.returncode == 2 and "14634" in done.stderr, done.stderr
-    assert not log.exists()
+    assert not log.exists() and "vehicles running" not in done.stdout, done.stdout
     assert took < 20, f"{took:.0f} s to report a port in use"
 
 
@@ -149,8 +149,8 @@ def test_bad_ports_are_one_line_naming_the_option() -> None:
 
 
 def test_ctrl_c_ends_every_command_with_one_line_and_130(tmp_path: Path) -> None:
-    # each is interrupted once it is flying: the fleet once it says how to stop it, the run once its mission starts
-    for args, ready in ((["sitl", "--first-instance", "56"], "Ctrl-C stops"), (["run", "paper"], "mission starts")):
+    # each is interrupted once it is flying: the fleet once it says its vehicles run, the run once its mission starts
+    for args, ready in ((["sitl", "--first-instance", "56"], "vehicles running"), (["run", "paper"], "mission starts")):
         proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
         seen = b""  # unbuffered, byte by byte: select() then sees all that is unread
         deadline = time.monotonic() + 30

@@ -7,6 +7,22 @@ from pathlib import Path
 from tests.interop.conftest import fleet_process, mavutil_connection
 
 
+def test_the_fleet_says_when_its_vehicles_run_and_they_answer_at_once(tmp_path: Path) -> None:
+    """The line a user (or a script) waits for: printed after the table, once every worker has built its vehicles
+    and their clocks run; a client listening then hears each vehicle without waiting for it to start."""
+    listeners = [mavutil_connection(f"udpin:127.0.0.1:{14540 + i}") for i in (36, 37)]
+    try:
+        with fleet_process(tmp_path, "--count", "2", "--first-instance", "36") as fleet:
+            table, running = fleet.output().split("Ctrl-C stops", 1)
+            assert "mavfleet sitl: 2 vehicles running" in running and "  36    37" in table, fleet.output()
+            for m, sysid in zip(listeners, (37, 38), strict=True):
+                hb = m.wait_heartbeat(timeout=2)  # heartbeats are 1 Hz from boot: the first is due at once
+                assert hb is not None and hb.get_srcSystem() == sysid
+    finally:
+        for m in listeners:
+            m.close()
+
+
 def test_second_fleet_with_first_instance_does_not_collide_and_tcp_serves(tmp_path: Path) -> None:
     with (
         fleet_process(tmp_path / "a", "--count", "1", "--first-instance", "30", "--tcp", "5790", speed=2.0),

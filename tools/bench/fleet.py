@@ -34,7 +34,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 
-from mavfleet.sitl.fleet import FleetConfig, WorkerReport, run_recorder, run_worker
+from mavfleet.sitl.fleet import FleetConfig, FleetStart, WorkerReport, run_recorder, run_worker
 from mavfleet.tools.bench.bare import bare_jsbsim, bare_jsbsim_in_turn
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
@@ -74,7 +74,9 @@ def _measure(n, speed, seconds, signing_key, gcs_port, record) -> list[WorkerRep
     reports: mp.Queue = ctx.Queue()
     workers = cfg.worker_count()
     instances = cfg.instances()
-    start = time.monotonic() + 3.0 + 0.1 * n
+    start_s = time.monotonic() + 3.0 + 0.1 * n
+    start = FleetStart(ctx)
+    start.set(start_s)  # a fixed instant, so that the measurement's end is known
     records = ctx.Queue() if record else None
     procs = [
         ctx.Process(target=run_worker, args=(w, cfg, instances[w::workers], start, stop, reports, None, records))
@@ -85,7 +87,7 @@ def _measure(n, speed, seconds, signing_key, gcs_port, record) -> list[WorkerRep
     for p in procs:
         p.start()
     last: dict[int, WorkerReport] = {}
-    deadline = start + WARM_UP_S + seconds  # booted, converged, armed and climbed: then measured
+    deadline = start_s + WARM_UP_S + seconds  # booted, converged, armed and climbed: then measured
     while time.monotonic() < deadline + 1.0:
         try:
             r = reports.get(timeout=0.5)
