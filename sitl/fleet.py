@@ -628,8 +628,9 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     status = 0
-    ready: dict[int, int] = {}  # worker: its vehicles; the recorder opens its file only once every worker has
-    # its ports (a port in use touches no file)
+    # worker: its vehicle count; the recorder opens its file only once every worker has its ports (a port in use
+    # touches no file)
+    ready: dict[int, int] = {}
     running_at: float | None = None  # when the fleet's first tick is due, until it has been said
     dead: set[str] = set()  # the workers that died
     vehicle_failed = log_failed = False
@@ -645,9 +646,10 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
                                                           for w, p in enumerate(procs)):  # fmt: skip
                 running_at = time.monotonic() + START_MARGIN_S
                 start.set(running_at)
-            if running_at is not None and time.monotonic() >= running_at and status != 2 and ready:
-                print(f"mavfleet sitl: {sum(ready.values())} vehicles running", file=out, flush=True)
-                running_at = None
+            if running_at is not None and time.monotonic() >= running_at:
+                if status != 2 and ready:
+                    print(f"mavfleet sitl: {sum(ready.values())} vehicles running", file=out, flush=True)
+                running_at = None  # said, or not to be said: the loop goes back to its 0.2 s wait
             try:
                 wait_s = 0.2 if running_at is None else min(0.2, max(0.001, running_at - time.monotonic()))
                 r: WorkerReport = reports.get(timeout=wait_s)
