@@ -108,6 +108,7 @@ class SimSpec:
     link_loss: float = 0.0  # each link (setpoints, telemetry) and the plan exchange: probability a frame is lost
     link_latency_ms: float = 0.0  # each vehicle link, both ways
     link_jitter_ms: float = 0.0  # extra delay, uniform in [0, jitter]
+    physics_rate_hz: int = 1000  # JSBSim steps per second (mavfleet.sitl's default); fewer: cheaper, coarser
 
     def __post_init__(self) -> None:
         for name, high in (("link_loss", 0.99), ("link_latency_ms", 10_000.0), ("link_jitter_ms", 10_000.0)):
@@ -121,6 +122,11 @@ class SimSpec:
             raise ValueError(f"sim.turbulence_m_s = {t!r}: must be a number in [0, 30] m/s")
         if not isinstance(self.seed, int) or isinstance(self.seed, bool):
             raise ValueError(f"sim.seed = {self.seed!r}: must be an integer")
+        r = self.physics_rate_hz
+        if not (isinstance(r, int) and not isinstance(r, bool) and 250 <= r <= 10000 and r % 250 == 0
+                and 1_000_000 % r == 0):  # fmt: skip
+            raise ValueError(f"sim.physics_rate_hz = {r!r}: must be a multiple of the control rate (250 Hz) up "
+                             "to 10000 Hz with a period of whole microseconds: 250, 500, 1000, 2000, ...")  # fmt: skip
         if self.noise not in ("default", "none"):
             raise ValueError(f"sim.noise = {self.noise!r}: must be 'default' or 'none'")
         if len(self.wind_ned_m_s) != 3 or not all(is_number(c) for c in self.wind_ned_m_s):

@@ -35,7 +35,7 @@ from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
-from mavfleet.sitl.quadrotor import DEFAULT_HOME
+from mavfleet.sitl.quadrotor import DEFAULT_HOME, DEFAULT_PHYSICS_RATE_HZ, physics_rate_problem
 from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.sitl.world import World, WorldSpec
@@ -84,6 +84,7 @@ class FleetConfig:
     ] = ()  # --hil-sysid: which vehicles serve --hil (the others fly our autopilot); all if empty
     hil_timeout_s: float = CONTROLLER_TIMEOUT_S  # --hil-timeout: a silent controller is lost after this
     world: WorldSpec | None = None  # actors the vehicles can touch (a scenario's); then one worker flies all
+    physics_rate_hz: int | None = None  # --physics-rate: every vehicle's JSBSim steps per second; None: its setup's
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -104,6 +105,8 @@ class FleetConfig:
             if sysid not in sysids or not (math.isfinite(t_s) and t_s >= 0):
                 raise ValueError(f"--inject-fault {sysid}@{t_s:g}: needs a sysid of this fleet and a time >= 0 s")
         load_airframe(self.airframe)  # fail early on a bad airframe name
+        if self.physics_rate_hz is not None:
+            self._check_physics_rate()
         for level, spec in self.plugins:  # and on a plug-in that cannot load, before anything flies
             load_plugin(level, spec, ParameterStore(self.params))
         if self.hil:
@@ -134,6 +137,15 @@ class FleetConfig:
             raise ValueError(
                 "--hil: --link-loss/--link-latency-ms are not supported with an external flight controller"
             )
+
+    def _check_physics_rate(self) -> None:
+        rate = self.physics_rate_hz
+        control = int(ParameterStore(self.params)["IMU_GYRO_RATEMAX"])
+        bad = physics_rate_problem(rate)
+        if bad is None and rate % control:
+            bad = f"must be a multiple of the control rate, IMU_GYRO_RATEMAX={control} Hz"
+        if bad:
+            raise ValueError(f"--physics-rate {rate!r}: {bad}")
 
     def is_hil(self, instance: int) -> bool:
         """This instance serves the simulator port (--hil) rather than flying our autopilot."""
@@ -174,6 +186,8 @@ class FleetConfig:
         setup = self.setups[instance - self.first_instance] if self.setups else VehicleSetup(self.airframe)
         if self.plugins:
             setup = replace(setup, plugins=tuple(sorted({**dict(setup.plugins), **dict(self.plugins)}.items())))
+        if self.physics_rate_hz is not None:
+            setup = replace(setup, physics_rate_hz=self.physics_rate_hz)
         return setup
 
     def api_ports(self, instance: int) -> tuple[int, int]:
@@ -558,7 +572,9 @@ def run_recorder(
 
 def print_table(cfg: FleetConfig, out=sys.stdout) -> None:
     airframes = sorted({cfg.setup(i).airframe for i in cfg.instances()})
-    print(f"mavfleet sitl: {cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time", file=out)
+    rates = sorted({cfg.setup(i).physics_rate_hz for i in cfg.instances()})
+    physics = "" if rates == [DEFAULT_PHYSICS_RATE_HZ] else f", physics at {'/'.join(map(str, rates))} Hz"
+    print(f"mavfleet sitl: {cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time{physics}", file=out)
     print(f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt", file=out)
     for i in cfg.instances():
         if cfg.is_hil(i):
@@ -613,7 +629,8 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     recorder = None
     if cfg.record:
         meta = run_metadata("mavfleet sitl", {**cfg.record_metadata, "count": cfg.count, "airframe": cfg.airframe,
-                            "speed": cfg.speed, "seed": cfg.seed, "first_instance": cfg.first_instance})  # fmt: skip
+                            "speed": cfg.speed, "seed": cfg.seed, "first_instance": cfg.first_instance,
+                            "physics_rate_hz": cfg.physics_rate_hz})  # fmt: skip
         recorder = ctx.Process(
             target=run_recorder,
             args=(cfg.record, records, n, meta, cfg.home, cfg.record_overwrite),

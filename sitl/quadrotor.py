@@ -31,6 +31,7 @@ from mavfleet.sitl.wind import WindConfig
 log = logging.getLogger(__name__)
 
 DEFAULT_HOME = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+DEFAULT_PHYSICS_RATE_HZ = 1000  # JSBSim steps per second: four a control period at the default 250 Hz
 SETTLE_S = 0.3  # physics run before boot so the legs rest on the ground at t = 0
 
 
@@ -114,6 +115,16 @@ def _motor_scale(scale: tuple[float, ...] | None, n_rotors: int) -> tuple[float,
     return tuple(float(k) for k in values)
 
 
+def physics_rate_problem(rate_hz: object) -> str | None:
+    """What is wrong with a physics rate (JSBSim steps per second), or None: an integer in [100, 10000] whose
+    period is a whole number of microseconds, the simulation clock's unit."""
+    if not isinstance(rate_hz, int) or isinstance(rate_hz, bool) or not 100 <= rate_hz <= 10000:
+        return "must be an integer in [100, 10000] Hz"
+    if 1_000_000 % rate_hz:
+        return "must divide 1e6: its period must be a whole number of microseconds"
+    return None
+
+
 def _silence_jsbsim() -> None:
     jsbsim.FGJSBBase().debug_lvl = 0
 
@@ -128,7 +139,7 @@ class QuadrotorSim:
         wind: WindConfig | None = None,
         noise: NoiseConfig | None = None,
         seed: int = 0,
-        physics_rate_hz: int = 1000,
+        physics_rate_hz: int = DEFAULT_PHYSICS_RATE_HZ,
         sensor_rate_hz: int = 250,
         start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         start_yaw_rad: float = 0.0,
@@ -148,10 +159,9 @@ class QuadrotorSim:
         self.wind = wind or WindConfig()
         self.noise = noise or NoiseConfig()
         self.seed = seed
-        if not isinstance(physics_rate_hz, int) or not 100 <= physics_rate_hz <= 10000:
-            raise ValueError(f"physics_rate_hz must be an integer in [100, 10000], got {physics_rate_hz!r}")
-        if 1_000_000 % physics_rate_hz:
-            raise ValueError(f"physics_rate_hz must divide 1e6 us exactly, got {physics_rate_hz}")
+        bad = physics_rate_problem(physics_rate_hz)
+        if bad:
+            raise ValueError(f"physics_rate_hz {physics_rate_hz!r}: {bad}")
         if not isinstance(sensor_rate_hz, int) or sensor_rate_hz <= 0 or physics_rate_hz % sensor_rate_hz:
             raise ValueError(
                 f"physics_rate_hz ({physics_rate_hz}) must be a multiple of sensor_rate_hz ({sensor_rate_hz})"

@@ -41,7 +41,7 @@ from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, autopilot_defaults, load_airframe
 from mavfleet.sitl.disturbance import Disturbance, force_at
 from mavfleet.sitl.failures import FailureModel
-from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim, TruthState
+from mavfleet.sitl.quadrotor import DEFAULT_HOME, DEFAULT_PHYSICS_RATE_HZ, QuadrotorSim, TruthState
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
 
@@ -90,7 +90,7 @@ class SimVehicle:
         seed: int = 0,
         params: dict[str, float] | None = None,
         estimator: str = "ekf",
-        physics_rate_hz: int = 1000,
+        physics_rate_hz: int = DEFAULT_PHYSICS_RATE_HZ,
         start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         trace: bool = True,
         mass_scale: float = 1.0,

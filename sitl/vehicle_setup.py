@@ -12,7 +12,7 @@ from mavfleet.autopilot.plugins import LEVELS as PLUGIN_LEVELS
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.disturbance import Disturbance
-from mavfleet.sitl.quadrotor import QuadrotorSim
+from mavfleet.sitl.quadrotor import DEFAULT_PHYSICS_RATE_HZ, QuadrotorSim, physics_rate_problem
 from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.wind import WindConfig
@@ -22,7 +22,8 @@ from mavfleet.sitl.wind import WindConfig
 class VehicleSetup:
     """airframe: a shipped name or a folder; mass_scale: the true mass over the airframe's (> 0);
     disturbances: forces timed from arming (mavfleet.sitl.disturbance); plugins: controllers of the
-    user's in place of levels of the cascade."""
+    user's in place of levels of the cascade; physics_rate_hz: JSBSim steps per second, a multiple of the
+    autopilot's control rate (IMU_GYRO_RATEMAX, 250 Hz by default)."""
 
     airframe: str = "quad_x"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -30,11 +31,15 @@ class VehicleSetup:
     mass_scale: float = 1.0
     disturbances: tuple[Disturbance, ...] = ()
     plugins: tuple[tuple[str, str], ...] = ()  # (level, "module:Class"): user controllers (autopilot.plugins)
+    physics_rate_hz: int = DEFAULT_PHYSICS_RATE_HZ
 
     def __post_init__(self) -> None:
         load_airframe(self.airframe)  # a bad name fails here, naming the file
         if not self.mass_scale > 0:
             raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
+        bad = physics_rate_problem(self.physics_rate_hz)
+        if bad:
+            raise ValueError(f"physics_rate_hz = {self.physics_rate_hz!r}: {bad}")
         for level, _spec in self.plugins:
             if level not in PLUGIN_LEVELS:
                 raise ValueError(f"plugins.{level}: not a level ({', '.join(PLUGIN_LEVELS)})")
@@ -42,7 +47,8 @@ class VehicleSetup:
     def physics(self, home: GeodeticPoint, seed: int) -> QuadrotorSim:
         """The vehicle's physics and sensors alone, for an external flight controller (mavfleet.sitl.hil):
         the plug-ins and disturbances, which need our autopilot, are not part of it."""
-        return QuadrotorSim(self.airframe, home, self.wind, self.noise, seed, mass_scale=self.mass_scale)
+        return QuadrotorSim(self.airframe, home, self.wind, self.noise, seed, self.physics_rate_hz,
+                            mass_scale=self.mass_scale)  # fmt: skip
 
     def build(
         self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None, outer_loop_phase: int = 0
@@ -59,4 +65,5 @@ class VehicleSetup:
             disturbances=self.disturbances,
             outer_loop_phase=outer_loop_phase,
             plugins=dict(self.plugins),
+            physics_rate_hz=self.physics_rate_hz,
         )

@@ -1,7 +1,7 @@
 """A formation scenario's simulated world, per vehicle: what `mavfleet run` and `mavfleet sitl --scenario` build.
 
 Both read the same keys through here (airframe, mass_scale, wind, turbulence, GPS preset, noise,
-disturbances), so a scenario flies the same vehicles in lockstep and in a live fleet.
+disturbances, physics rate), so a scenario flies the same vehicles in lockstep and in a live fleet.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ def vehicle_setup(scenario: Scenario, vehicle: VehicleSpec) -> VehicleSetup:
     )
     plugins = tuple(sorted((vehicle.plugins or {}).items()))
     try:
-        return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances, plugins)
+        return VehicleSetup(vehicle.airframe, noise, wind, vehicle.mass_scale, disturbances, plugins,
+                            sim.physics_rate_hz)  # fmt: skip
     except ValueError as exc:
         raise ValueError(f"vehicle {vehicle.id}: {exc}") from None
 

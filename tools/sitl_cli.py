@@ -39,6 +39,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--hil-timeout", type=float, default=CONTROLLER_TIMEOUT_S, metavar="S",
                     help="with --hil: a controller silent this long (wall s) is lost and the motors cut")  # fmt: skip
     ap.add_argument("--seed", type=int, default=None, help="noise seed (default 0, or the scenario's sim.seed)")
+    ap.add_argument("--physics-rate", type=int, default=None, metavar="HZ",
+                    help="JSBSim steps per second, a multiple of the control rate (250 Hz): default 1000, or the "
+                    "scenario's sim.physics_rate_hz; 500 steps each vehicle for about two thirds of the cost, "
+                    "for larger fleets")  # fmt: skip
     ap.add_argument(
         "--scenario",
         default=None,
@@ -157,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
             faults.jitter_ms if args.link_jitter_ms is None else args.link_jitter_ms,
         ),
         params=params,
+        physics_rate_hz=args.physics_rate,
     )
     return run_fleet(cfg, args.duration)
 

@@ -25,23 +25,25 @@ PHYSICS_RATE_HZ = 1000
 CONTROL_RATE_HZ = 250  # a fleet vehicle's control rate: it steps its physics this often
 
 
-def bare_jsbsim(airframe: str, sim_seconds: float) -> float:
+def bare_jsbsim(airframe: str, sim_seconds: float, physics_rate_hz: int = PHYSICS_RATE_HZ) -> float:
     """Simulated seconds per wall second of JSBSim alone, hovering on constant commands."""
-    run = _hovering_model(airframe).run
-    steps = round(sim_seconds * PHYSICS_RATE_HZ)
+    run = _hovering_model(airframe, physics_rate_hz).run
+    steps = round(sim_seconds * physics_rate_hz)
     t0 = time.perf_counter()
     for _ in range(steps):
         run()
     return sim_seconds / (time.perf_counter() - t0)
 
 
-def bare_jsbsim_in_turn(airframe: str, models: int, sim_seconds: float, blocks: int = 5) -> float:
+def bare_jsbsim_in_turn(
+    airframe: str, models: int, sim_seconds: float, blocks: int = 5, physics_rate_hz: int = PHYSICS_RATE_HZ
+) -> float:
     """Simulated seconds per wall second of each of `models` JSBSim models, hovering on constant commands, stepped
     in turn a control period each (4 physics steps, as sitl.quadrotor.QuadrotorSim.advance at 250 Hz): the median
     of `blocks` blocks of sim_seconds."""
-    fdms = [_hovering_model(airframe) for _ in range(models)]
+    fdms = [_hovering_model(airframe, physics_rate_hz) for _ in range(models)]
     turns = round(sim_seconds * CONTROL_RATE_HZ)
-    steps = PHYSICS_RATE_HZ // CONTROL_RATE_HZ
+    steps = physics_rate_hz // CONTROL_RATE_HZ
     return statistics.median(sim_seconds / step_in_turn(fdms, turns, steps) for _ in range(blocks))
 
 
@@ -57,14 +59,14 @@ def step_in_turn(fdms: list[jsbsim.FGFDMExec], turns: int, steps: int) -> float:
     return time.perf_counter() - t0
 
 
-def _hovering_model(airframe: str) -> jsbsim.FGFDMExec:
+def _hovering_model(airframe: str, physics_rate_hz: int) -> jsbsim.FGFDMExec:
     """The airframe's model 10 ft above the ground, its rotors at the hover command."""
     af = load_airframe(airframe)
     _silence_jsbsim()
     folder = af.folder
     fdm = jsbsim.FGFDMExec(str(folder.parent))
     fdm.set_debug_level(0)
-    fdm.set_dt(1.0 / PHYSICS_RATE_HZ)
+    fdm.set_dt(1.0 / physics_rate_hz)
     fdm.load_model_with_paths(folder.name, str(folder.parent), str(folder.parent), str(folder))
     fdm["ic/h-agl-ft"] = 10.0
     fdm.run_ic()

@@ -1,6 +1,6 @@
 """Benchmark: how fast a fleet runs on this machine, and how late its control loops are.
 
-    python -m mavfleet.tools.bench.fleet [--sizes 64,96,128] [--seconds 8] [--target 128]
+    python -m mavfleet.tools.bench.fleet [--sizes 64,96,128] [--seconds 8] [--target 128] [--physics-rate 1000]
     python -m mavfleet.tools.bench.fleet --signing [--sizes 16] [--runs 3]
 
 For each fleet size N, every vehicle flying (armed, hovering at 5 m), all default MAVLink streams
@@ -17,6 +17,10 @@ vehicles of bare physics the cores could step at 1x: one model stepped alone, fr
 a worker's share of the target's models (64 on 2 cores) stepped in turn, a control period each, as a
 worker steps its vehicles; the second is the bare limit of a fleet. On a shared host their speed moves by
 10 % and more within an hour, and the fleet's figures with it.
+
+With --physics-rate: the vehicles and the bare baseline step JSBSim that often instead of 1000 times a second
+(`mavfleet sitl --physics-rate`); the figures are printed, but the target is for the default 1 kHz and is
+checked only there.
 
 With --signing: the unpaced speed of the same fleet with MAVLink 2 signing on (every frame signed,
 SHA-256) against off, alternating, median over --runs; the overhead target is <= 10 % (exit 1 if
@@ -35,7 +39,7 @@ import time
 from dataclasses import dataclass
 
 from mavfleet.sitl.fleet import FleetConfig, FleetStart, WorkerReport, run_recorder, run_worker
-from mavfleet.tools.bench.bare import bare_jsbsim, bare_jsbsim_in_turn
+from mavfleet.tools.bench.bare import PHYSICS_RATE_HZ, bare_jsbsim, bare_jsbsim_in_turn
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
 
@@ -54,21 +58,28 @@ def gcs_sink() -> socket.socket:
 
 
 def measure(
-    n: int, speed: float, seconds: float, signing_key: bytes | None = None, record: str | None = None
+    n: int,
+    speed: float,
+    seconds: float,
+    signing_key: bytes | None = None,
+    record: str | None = None,
+    physics_rate_hz: int | None = None,
 ) -> list[WorkerReport]:
     """Fly n vehicles (armed, hovering at 5 m) at `speed` for `seconds` of wall time after their takeoff;
-    the workers' last reports. record: an MCAP path to record to, as `mavfleet sitl --record` does."""
+    the workers' last reports. record: an MCAP path to record to, as `mavfleet sitl --record` does;
+    physics_rate_hz: as --physics-rate (None: the default)."""
     sink = gcs_sink()
     try:
-        return _measure(n, speed, seconds, signing_key, sink.getsockname()[1], record)
+        return _measure(n, speed, seconds, signing_key, sink.getsockname()[1], record, physics_rate_hz)
     finally:
         sink.close()
 
 
-def _measure(n, speed, seconds, signing_key, gcs_port, record) -> list[WorkerReport]:
+def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) -> list[WorkerReport]:
     cfg = FleetConfig(count=n, speed=speed, first_instance=FIRST_INSTANCE, report_period_s=seconds / 2,
                       signing_key=signing_key, state_dir=tempfile.mkdtemp(prefix="mavfleet-bench-"),
-                      gcs_remote_port=gcs_port, takeoff_m=TAKEOFF_M, record=record)  # fmt: skip
+                      gcs_remote_port=gcs_port, takeoff_m=TAKEOFF_M, record=record,
+                      physics_rate_hz=physics_rate_hz)  # fmt: skip
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
     reports: mp.Queue = ctx.Queue()
@@ -113,14 +124,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=8.0, help="wall seconds per measurement")
     ap.add_argument("--signing", action="store_true", help="signing on against off (default size 16)")
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--physics-rate", type=int, default=PHYSICS_RATE_HZ, metavar="HZ",
+                    help="JSBSim steps per second (the target is checked at the default only)")  # fmt: skip
     args = ap.parse_args(argv)
     if args.signing:
         return signing_overhead([int(x) for x in (args.sizes if args.sizes != "64,96,128" else "16").split(",")],
                                 args.seconds, args.runs)  # fmt: skip
     cores = mp.cpu_count()
-    print(f"fleet benchmark: {cores} cores, default streams on two links per vehicle")
+    rate = args.physics_rate
+    print(f"fleet benchmark: {cores} cores, default streams on two links per vehicle, physics at {rate} Hz")
     per_worker = max(1, (args.target or TARGET_VEHICLES) // cores)
-    before = bare_capacity(cores, per_worker)
+    before = bare_capacity(cores, per_worker, rate)
     print(f"same-run baseline, {before.line(cores, per_worker)}", flush=True)
     print(
         f"{'N':>4} {'flying':>7} {'1x: achieved':>13} {'p99 late (ms)':>14} {'worst (ms)':>11} {'period (ms)':>12} "
@@ -131,26 +145,29 @@ def main(argv: list[str] | None = None) -> int:
         sizes.append(args.target)
     held: dict[int, bool] = {}
     for n in sizes:
-        paced = measure(n, 1.0, args.seconds)
+        paced = measure(n, 1.0, args.seconds, physics_rate_hz=rate)
         achieved = min(r.speed for r in paced)
         p99 = max(r.p99_lateness_ms for r in paced)
         worst = max(r.worst_lateness_ms for r in paced)
         period = paced[0].control_period_ms
-        unpaced = measure(n, 100.0, args.seconds)
+        unpaced = measure(n, 100.0, args.seconds, physics_rate_hz=rate)
         top = min(r.speed for r in unpaced)  # the slowest worker sets the fleet's pace
         flying = min(sum(r.flying for r in paced), sum(r.flying for r in unpaced))
         held[n] = achieved >= 0.99 and p99 < period and flying == n
         print(f"{n:>4} {flying:>7} {achieved:>12.2f}x {p99:>14.2f} {worst:>11.2f} {period:>12.2f} {top:>9.1f}x",
               flush=True)  # fmt: skip
-    after = bare_capacity(cores, per_worker)
+    after = bare_capacity(cores, per_worker, rate)
     print(f"after the fleets, {after.line(cores, per_worker)}")
-    if not args.target:
+    largest = max((n for n in held if held[n]), default=0)
+    of_bare = largest / statistics.median([before.in_turn, after.in_turn])
+    if not args.target or rate != PHYSICS_RATE_HZ:
+        print(f"largest size that held 1x: {largest} ({of_bare:.2f} of bare JSBSim's in turn at {rate} Hz)"
+              + ("; the target is for 1000 Hz physics: not checked" if args.target else ""))  # fmt: skip
         return 0
     met = held[args.target]
-    largest = max((n for n in held if held[n]), default=0)
     print(f"target: {args.target} vehicles at 1x with p99 lateness under one control period: "
           f"{'met' if met else 'MISSED'} (largest size that held: {largest}, "
-          f"{largest / statistics.median([before.in_turn, after.in_turn]):.2f} of bare JSBSim's in turn)")  # fmt: skip
+          f"{of_bare:.2f} of bare JSBSim's in turn)")  # fmt: skip
     return 0 if met else 1
 
 
@@ -167,12 +184,12 @@ class BareCapacity:
                 f"vehicles: {self.in_turn:.0f} vehicles at 1x")  # fmt: skip
 
 
-def bare_capacity(cores: int, per_worker: int, runs: int = 5) -> BareCapacity:
+def bare_capacity(cores: int, per_worker: int, physics_rate_hz: int = PHYSICS_RATE_HZ, runs: int = 5) -> BareCapacity:
     """The median speed of one model alone (tools.bench.bare.bare_jsbsim, 30 simulated seconds a run) and of each of
     per_worker models stepped in turn (bare_jsbsim_in_turn, 2 simulated seconds a run), as vehicles on `cores`."""
     airframe = FleetConfig().airframe
-    alone = statistics.median(bare_jsbsim(airframe, 30.0) for _ in range(runs))
-    each = bare_jsbsim_in_turn(airframe, per_worker, 2.0, runs)
+    alone = statistics.median(bare_jsbsim(airframe, 30.0, physics_rate_hz) for _ in range(runs))
+    each = bare_jsbsim_in_turn(airframe, per_worker, 2.0, runs, physics_rate_hz)
     return BareCapacity(cores * alone, cores * per_worker * each)
 
 
