@@ -254,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicles", type=int, default=64)
     ap.add_argument("--pairs", type=int, default=10)
     args = ap.parse_args(argv)
-    fleet, poller, close = hovering_fleet(args.vehicles, FIRST_INSTANCE)
+    fleet, poller, close = hovering_fleet(args.vehicles, min(FIRST_INSTANCE, 254 - args.vehicles))
     try:
         state = share_state([v.vehicle for v in fleet])
         ceiling_ticks(fleet, poller, state, 10)  # compiles step_all (cached)
