@@ -24,6 +24,7 @@ from mavfleet.autopilot.control import (
 )
 from mavfleet.autopilot.control.inner_loop import attitude_to_motors
 from mavfleet.autopilot.estimator import Estimate, Estimator
+from mavfleet.autopilot.estimator import pipeline as estimator_pipeline
 from mavfleet.autopilot.events import Event, Severity
 from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
 from mavfleet.autopilot.jit import compile_ahead, direct
@@ -44,6 +45,17 @@ GRAVITY = 9.80665
 DESCEND_SP_M_S = 0.1  # a velocity setpoint this far down (m/s, NED) asks for a descent
 DESCEND_SP_BELOW_M = 0.3  # a position setpoint this far below the vehicle (m) asks for one too
 _attitude_to_motors = direct(attitude_to_motors)  # every control tick: past numba's dispatcher
+
+
+def compile_for_flight() -> None:
+    """Load every compiled law a flight calls, for a flight's argument types (compile them on a cold cache): the
+    estimator's IMU step, the attitude-to-motors cascade and the outer loop's laws. A vehicle otherwise loads each
+    when it first needs it, and the first load sets numba up: 0.2 s, a second after boot (the estimator's first
+    step), which a live fleet's clock cannot wait for. A fleet worker calls this before it says it is ready."""
+    estimator_pipeline.compile_for_flight()
+    outer_loop.compile_for_flight()
+    est = Estimate(0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, True)
+    Autopilot(ParameterStore())._attitude_to_motors(AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5), est)
 
 
 @dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct

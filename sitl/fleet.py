@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from mavfleet.autopilot.autopilot import compile_for_flight
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
 from mavfleet.autopilot.mavlink.signing import SigningStore
@@ -362,6 +363,8 @@ def run_worker(
         if records is not None:
             records.put(None)  # a recorder, if one ever starts, must not wait for this worker
         return
+    if any(isinstance(v, MavlinkVehicle) for v in vehicles):
+        compile_for_flight()  # now, not a second into the flight with the clock running (a 0.2 s stall)
     reports.put(WorkerReport(worker, [v.sysid for v in vehicles], 0, 0, 0, 0, 0, 0, 0, 0, ready=True))
     world = World.for_fleet(cfg.world, vehicles, record) if cfg.world else None
     scene = WorldScene(world) if world is not None and record is not None else None

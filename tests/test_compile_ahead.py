@@ -166,3 +166,29 @@ def test_the_helper_is_reaped_when_it_exits(tmp_path) -> None:
     out = subprocess.run([sys.executable, "-c", _ZOMBIES_AFTER_THE_HELPER, str(tmp_path)], env=_env(tmp_path),
                          capture_output=True, text=True, check=True)  # fmt: skip
     assert out.stdout.split() == ["True", "0"]
+
+
+_WARM_UP_THEN_FLY = """
+from mavfleet.autopilot.autopilot import compile_for_flight
+from mavfleet.autopilot.control.hover_thrust import hover_thrust_step
+from mavfleet.autopilot.control.inner_loop import attitude_to_motors
+from mavfleet.autopilot.control.position import position_to_attitude
+from mavfleet.autopilot.estimator.pipeline import imu_step
+from mavfleet.sitl.flight_checks import hovering
+
+laws = (imu_step, attitude_to_motors, position_to_attitude, hover_thrust_step)
+compile_for_flight()
+print(*[len(law.overloads) for law in laws])
+hovering("quad_x", settle_s=2.0, trace=False)
+print(*[len(law.overloads) for law in laws])
+"""
+
+
+def test_the_flight_warm_up_loads_every_law_a_flight_calls_with_the_flights_types() -> None:
+    """What a fleet worker runs before it says it is ready: afterwards no law is loaded or compiled in flight (the
+    first load, a second after boot, held a live worker's clock 0.2 s), and each has the one signature that lets
+    jit.direct call it past numba's dispatcher."""
+    out = subprocess.run([sys.executable, "-c", _WARM_UP_THEN_FLY], capture_output=True, text=True, check=True)
+    warmed, flown = out.stdout.split("\n")[:2]
+    assert warmed == "1 1 1 1"
+    assert flown == "1 1 1 1"  # the flight found each law ready, with its own types

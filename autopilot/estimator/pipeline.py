@@ -119,3 +119,12 @@ def imu_step(q, rates, gyro, accel, mag, has_mag, dt, kin_acc_ned, time_us, filt
 
 
 _imu_step = direct(imu_step)  # every IMU sample: past numba's dispatcher
+
+
+def compile_for_flight() -> None:
+    """Compile imu_step for the argument types Estimator.update passes in flight (the autopilot's
+    compile_for_flight), on a throwaway estimator's state."""
+    e = Estimator()
+    a = e.attitude
+    _imu_step(a.q, a.rates, (0.0, 0.0, 0.0), (0.0, 0.0, -GRAVITY), NO_MAG, False, 0.004, a.kinematic_acc_ned, 4000,
+              True, True, *e._imu_step_constants)  # fmt: skip
