@@ -44,6 +44,7 @@ from mavfleet.sitl.world.scene import WorldScene
 
 log = logging.getLogger(__name__)
 REPORT_PERIOD_S = 10.0
+BEHIND = 0.98  # a worker whose report window ran slower than this share of --speed cannot keep up
 API_MOVED_LOCAL_BASE = 24580  # an API link's local port when 14580+i is another vehicle's API port
 
 
@@ -491,6 +492,14 @@ def _take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> Non
         pass  # not ready yet: asked again in a second
 
 
+def behind_schedule(r: WorkerReport, speed: float) -> str:
+    """What the fleet says, once, when a worker ran slower than `speed` over a report window (a worker that only
+    catches up after a stall runs faster): its core cannot step that many vehicles at that speed."""
+    return (f"mavfleet sitl: worker {r.worker} runs behind its schedule ({r.speed:.2f}x real time, {speed:g}x asked; "
+            f"p99 lateness {r.p99_lateness_ms:.0f} ms): its vehicles fly slower than --speed asks; fewer vehicles a "
+            "core, a lower --speed or a lower --physics-rate (500) lets it keep up")  # fmt: skip
+
+
 def _report(worker, vehicles, k, k0, rate, wall, latenesses, tick_wall) -> WorkerReport:
     sim = (k - k0) / rate
     ordered = sorted(latenesses) or [0.0]
@@ -654,6 +663,7 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     running_at: float | None = None  # when the fleet's first tick is due, until it has been said
     dead: set[str] = set()  # the workers that died
     vehicle_failed = log_failed = False
+    behind_said = False  # a worker's ticks ran late: said once
     try:
         for p in procs:
             p.start()
@@ -702,6 +712,9 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
                 file=out,
                 flush=True,
             )
+            if not behind_said and r.speed < BEHIND * cfg.speed:
+                behind_said = True
+                print(behind_schedule(r, cfg.speed), file=out, flush=True)
         status = _report_dead_workers(cfg, procs, groups, dead) or status
     finally:
         if _recorder_died(cfg, recorder, recorder_died, procs):

@@ -1,0 +1,36 @@
+"""What a running fleet says of its pace: a worker that falls behind its schedule is named once, with what helps."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+from mavfleet.sitl.fleet import FleetConfig, run_fleet
+from mavfleet.tools.bench.fleet import gcs_sink
+
+
+def _fly(tmp_path: Path, speed: float, duration_s: float) -> str:
+    sink = gcs_sink()
+    try:
+        cfg = FleetConfig(count=2, speed=speed, first_instance=210, gcs_remote_port=sink.getsockname()[1],
+                          report_period_s=0.5, state_dir=str(tmp_path))  # fmt: skip
+        out = io.StringIO()
+        assert run_fleet(cfg, duration_s, out) == 0
+        return out.getvalue()
+    finally:
+        sink.close()
+
+
+def test_a_fleet_asked_for_more_speed_than_its_cores_give_says_once_that_it_runs_behind(tmp_path: Path) -> None:
+    said = _fly(tmp_path, speed=100.0, duration_s=60.0)  # one vehicle a worker runs at some 50x, not 100x
+    reports = [line for line in said.splitlines() if line.startswith("[worker ")]
+    assert len(reports) >= 2
+    behind = [line for line in said.splitlines() if "runs behind its schedule" in line]
+    assert len(behind) == 1, said
+    assert "100x asked" in behind[0] and "--physics-rate" in behind[0]
+
+
+def test_a_fleet_that_keeps_its_schedule_says_nothing_of_it(tmp_path: Path) -> None:
+    said = _fly(tmp_path, speed=1.0, duration_s=2.0)
+    assert sum(line.startswith("[worker ") for line in said.splitlines()) >= 2
+    assert "behind" not in said, said
