@@ -663,7 +663,7 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, out=sys.stdout)
     running_at: float | None = None  # when the fleet's first tick is due, until it has been said
     dead: set[str] = set()  # the workers that died
     vehicle_failed = log_failed = False
-    behind_said = False  # a worker's ticks ran late: said once
+    behind_said = False  # a worker ran slower than --speed: said once
     try:
         for p in procs:
             p.start()

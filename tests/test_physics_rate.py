@@ -3,6 +3,7 @@ vehicles step JSBSim that often and fly as they do at the default 1 kHz; bad rat
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import tomllib
@@ -22,6 +23,7 @@ SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 HOME = GeodeticPoint(47.397742, 8.545594, 488.0)
 
 
+@functools.cache  # the 1 kHz flight serves both parametrisations
 def _hold_error_m(rate_hz: int) -> tuple[float, float]:
     """A 5 m hover's RMS distance from the setpoint over 4 s after a 5 m step north, and the physics steps a tick."""
     v = hovering("quad_x", seed=3, trace=False, physics_rate_hz=rate_hz)

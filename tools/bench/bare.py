@@ -19,9 +19,9 @@ import time
 import jsbsim
 
 from mavfleet.sitl import load_airframe
-from mavfleet.sitl.quadrotor import _silence_jsbsim
+from mavfleet.sitl.quadrotor import DEFAULT_PHYSICS_RATE_HZ, _silence_jsbsim
 
-PHYSICS_RATE_HZ = 1000
+PHYSICS_RATE_HZ = DEFAULT_PHYSICS_RATE_HZ  # the vehicles' own default
 CONTROL_RATE_HZ = 250  # a fleet vehicle's control rate: it steps its physics this often
 
 
@@ -39,7 +39,7 @@ def bare_jsbsim_in_turn(
     airframe: str, models: int, sim_seconds: float, blocks: int = 5, physics_rate_hz: int = PHYSICS_RATE_HZ
 ) -> float:
     """Simulated seconds per wall second of each of `models` JSBSim models, hovering on constant commands, stepped
-    in turn a control period each (4 physics steps, as sitl.quadrotor.QuadrotorSim.advance at 250 Hz): the median
+    in turn a control period each (physics_rate_hz / 250 steps, as sitl.quadrotor.QuadrotorSim.advance): the median
     of `blocks` blocks of sim_seconds."""
     fdms = [_hovering_model(airframe, physics_rate_hz) for _ in range(models)]
     turns = round(sim_seconds * CONTROL_RATE_HZ)

@@ -41,8 +41,8 @@ from dataclasses import dataclass
 from mavfleet.sitl.fleet import FleetConfig, FleetStart, WorkerReport, run_recorder, run_worker
 from mavfleet.tools.bench.bare import PHYSICS_RATE_HZ, bare_jsbsim, bare_jsbsim_in_turn
 
-FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running; lower for a fleet of more
-SYSIDS = 254  # than 154 vehicles, which must fit sysids 1..255 (FleetConfig)
+FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
+LAST_INSTANCE = 254  # a fleet of more than 154 starts lower, so that its sysids fit 1..255 (FleetConfig)
 
 
 SIGNING_OVERHEAD_TARGET = 0.10
@@ -77,7 +77,7 @@ def measure(
 
 
 def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) -> list[WorkerReport]:
-    first = min(FIRST_INSTANCE, SYSIDS - n)
+    first = min(FIRST_INSTANCE, LAST_INSTANCE - n)
     cfg = FleetConfig(count=n, speed=speed, first_instance=first, report_period_s=seconds / 2,
                       signing_key=signing_key, state_dir=tempfile.mkdtemp(prefix="mavfleet-bench-"),
                       gcs_remote_port=gcs_port, takeoff_m=TAKEOFF_M, record=record,
