@@ -26,7 +26,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.formation.agent import FollowerAgent, LeaderObserver, MeasuredState, Move, VirtualLeader, advance
+from mavfleet.formation.agent import LeaderObserver, VirtualLeader
+from mavfleet.formation.law import FormationLaw, MeasuredState, Move
+from mavfleet.formation.laws import build_law
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
 from mavfleet.formation.scenario import Scenario, VehicleSpec
 from mavfleet.formation.vehicle_client import VehicleClient
@@ -69,6 +71,11 @@ class TickRecord:
     status: int
 
 
+def spec_offset(spec: VehicleSpec) -> tuple[float, float]:
+    """The offset d = q_leader - q_self a vehicle's law keeps (N, E m): none from V0, the reference itself."""
+    return (0.0, 0.0) if spec.leader == 0 else spec.offset_m
+
+
 def _offboard_failsafe(c: VehicleClient) -> bool:
     """The vehicle left OFFBOARD for its offboard-loss failsafe (its STATUSTEXT says so), not for a geofence,
     a battery failsafe or a pilot: only that one the daemon undoes."""
@@ -86,7 +93,7 @@ class AgentRunner:
 
     spec: VehicleSpec
     client: VehicleClient
-    agent: FollowerAgent
+    law: FormationLaw
     virtual: VirtualLeader  # the reference: V1's leader, and everyone's altitude
     leader_seen: LeaderObserver | None = None  # the leader's state, measured and predicted (followers)
     phase: str = "connecting"
@@ -153,11 +160,10 @@ class FormationDaemon:
         for spec in scenario.order():
             if spec.id not in clients:
                 continue
-            offset = (0.0, 0.0) if spec.leader == 0 else spec.offset_m
-            agent = FollowerAgent(offset, scenario.mpc)
-            virtual = VirtualLeader(scenario.reference, scenario.mpc)
-            seen = LeaderObserver(scenario.leader_filter_gain, scenario.mpc) if spec.leader else None
-            self.runners.append(AgentRunner(spec, clients[spec.id], agent, virtual, seen))
+            law = build_law(scenario.mpc, spec_offset(spec))
+            virtual = VirtualLeader(scenario.reference, law)
+            seen = LeaderObserver(scenario.leader_filter_gain, law) if spec.leader else None
+            self.runners.append(AgentRunner(spec, clients[spec.id], law, virtual, seen))
         if not self.runners:
             raise FormationError("none of the scenario's vehicles is run by this daemon")
         self.ts_ms = round(scenario.mpc.ts_s * 1000)
@@ -263,8 +269,8 @@ class FormationDaemon:
     def _request_streams(self, r: AgentRunner, now_s: float) -> None:
         r.streams_requested_s = now_s
         for msg_id, hz in STREAMS_HZ.items():
-            if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or self.scenario.mpc.model == "unicycle":
-                r.client.set_message_interval(msg_id, hz)  # heading matters to the unicycle model only
+            if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or r.law.needs_heading:
+                r.client.set_message_interval(msg_id, hz)
 
     def _check_connecting(self, r: AgentRunner, now_s: float) -> None:
         """No heartbeat within connect_timeout_s is an error; one that answers may take a minute for its GPS origin."""
@@ -335,7 +341,7 @@ class FormationDaemon:
             r.hold_ned_m = (s[0], s[1], s[3])
         if r.phase != "landing":
             r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
-        self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
+        self._publish(r, np.zeros((r.law.horizon, 2)), now_s)
 
     def _status(self, vehicle_id: int) -> int:
         for r in self.runners:
@@ -365,7 +371,7 @@ class FormationDaemon:
             self._land(r, now_s)
         if r.phase != "flying":
             r.ticks += 1
-            self._publish(r, np.zeros((self.scenario.mpc.horizon, 2)), now_s)
+            self._publish(r, np.zeros((r.law.horizon, 2)), now_s)
             return
         v0 = r.virtual
         self._fly(r, v0.state(t), v0.plan(t), t, now_s)
@@ -391,21 +397,20 @@ class FormationDaemon:
         A plan from another process arrives a tick or so late; the leader has moved on by the moves
         it predicted for that time. Returns (x, y, theta), the remaining plan and the delay (s).
         """
-        ts = self.scenario.mpc.ts_s
         late_s = max(0.0, (r.time_us - leader.time_us) * 1e-6)
-        steps = min(round(late_s / ts), len(leader.plan))
+        steps = min(round(late_s / r.law.ts_s), len(leader.plan))
         state = tuple(leader.state[:3])
         for move in leader.plan[:steps]:
-            state = advance(state, move, self.scenario.mpc.model)
+            state = r.law.advance(state, move)
         return state, np.asarray(leader.plan)[steps:], late_s
 
     def _fly(self, r: AgentRunner, leader: tuple, leader_plan: np.ndarray, t: float, now_s: float) -> None:
         """Solve from the vehicle's measured state, command the first velocity at the formation's altitude."""
         own = r.measured()
-        move: Move = r.agent.step(own, leader[:3], leader_plan)
+        move: Move = r.law.step(own, leader[:3], leader_plan)
         if move.failed:
             r.solve_failures += 1
-            self.log(f"vehicle {r.spec.id}: tick {r.agent.ticks} (mission {t:.1f} s): "
+            self.log(f"vehicle {r.spec.id}: tick {r.law.ticks} (mission {t:.1f} s): "
                      f"solver failed, flying the shifted previous plan")  # fmt: skip
         vn, ve = move.velocity_ne_m_s
         down, vz = r.virtual.altitude(t)
@@ -413,7 +418,7 @@ class FormationDaemon:
         r.status = READY | FLYING
         r.ticks += 1
         r.solve_ms.append(move.solve_ms)
-        offset = r.agent.offset
+        offset = spec_offset(r.spec)
         error = (leader[0] - own.x_m - offset[0], leader[1] - own.y_m - offset[1])
         self._log_tick(r, error, move.velocity_ne_m_s, move.solve_ms)
         self._publish(r, move.plan, now_s)
@@ -424,7 +429,7 @@ class FormationDaemon:
         r.hold_mission_time_s = r.mission_time_s if math.isfinite(r.mission_time_s) else 0.0
         r.hold_since_ms = r.client.local.time_boot_ms
         r.status = READY | HOLDING
-        r.agent.hold()
+        r.law.hold()
         if r.leader_seen is not None:
             r.leader_seen.reset()
         self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")

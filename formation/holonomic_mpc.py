@@ -7,7 +7,7 @@ u = the displacement each vehicle makes in one sample time Ts (m), eq. (13) read
 
 The decision variables are the velocity commands, as per-Ts displacements c_k Ts (m). With
 mpc.velocity_lag_s = tau > 0 the vehicle's move u_i,k follows them through a first-order
-velocity response from its measured velocity (MpcConfig.predicted_moves); with tau = 0 the move
+velocity response from its measured velocity (MpcSettings.predicted_moves); with tau = 0 the move
 is the command itself, the paper's eq. (13) exactly. The agent starts every solve from its
 measured formation vector and velocity, so the loop is closed on what the vehicles did.
 
@@ -28,7 +28,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.mpc_settings import MpcSettings
 from mavfleet.formation.plan_keeper import PlanKeeper
 
 N_PAR = 10  # d, d_ref, u_prev, v0, velocity bias; then the leader plan (2p)
@@ -41,10 +41,10 @@ class HolonomicMpc:
     The packed parameter vector is [d (2), d_ref (2), u_prev (2), v0 (2), bias (2), leader plan (2p)]:
     the measured formation vector (m), its reference, the last command (m per Ts), the vehicle's
     measured horizontal velocity (m/s), the velocity it gets beyond its command (m/s, see
-    MpcConfig.bias_gain) and the leader's predicted moves.
+    MpcSettings.bias_gain) and the leader's predicted moves.
     """
 
-    def __init__(self, cfg: MpcConfig) -> None:
+    def __init__(self, cfg: MpcSettings) -> None:
         self.cfg = cfg
         p = cfg.horizon
         u = ca.SX.sym("u", 2 * p)  # [cx_0, cy_0, cx_1, cy_1, ...] commands, displacements per Ts
@@ -80,6 +80,7 @@ class HolonomicMpc:
             ubg=du,
         )
         self.function = ca.Function("holonomic_mpc", [packed], [sol["x"], sol["f"]], ["packed"], ["u", "cost"])
+        self.packed: np.ndarray | None = None  # the last packed input solve() passed to the Function
         self.plans = PlanKeeper(p, (umax, umax), (du, du))
 
     @property
@@ -101,6 +102,7 @@ class HolonomicMpc:
         failed or non-finite solve falls back to the previous plan shifted by one step.
         """
         packed = np.concatenate([d, d_ref, u_prev, v0, bias, np.asarray(leader_plan).reshape(-1), self.plans.warm])
+        self.packed = packed  # the last input, for benchmarks timing the bare Function
         return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)
 
     def predicted_moves(self, plan: np.ndarray, v0: np.ndarray, bias: np.ndarray = ZERO2) -> np.ndarray:

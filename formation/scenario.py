@@ -18,9 +18,11 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from mavfleet.formation.mpc_config import MpcConfig, is_number
+from mavfleet.formation.laws import law_settings
+from mavfleet.formation.mpc_settings import MpcSettings
 from mavfleet.formation.reference import Leg, Reference
 from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.logs.numbers import is_number
 
 DEFAULT_ORIGIN = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 MIN_SEPARATION_M = 1.0
@@ -169,7 +171,7 @@ class DisturbanceSpec:
 class Scenario:
     name: str
     vehicles: tuple[VehicleSpec, ...]
-    mpc: MpcConfig
+    mpc: MpcSettings
     reference: Reference
     sim: SimSpec
     origin: GeodeticPoint = DEFAULT_ORIGIN
@@ -274,7 +276,6 @@ TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon", "di
 DISTURBANCE_KEYS = {"vehicle", "kind", "start_s", "duration_s", "impulse_ned_n_s", "force_ned_n"}
 DAEMON_KEYS = {"leader_timeout_s", "leader_filter_gain"}
 VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
-MPC_KEYS = {f.name for f in fields(MpcConfig)}
 SIM_KEYS = {f.name for f in fields(SimSpec)}
 REFERENCE_KEYS = {"start_ned_m", "waypoints", "leg", "end_s", "blend_s"}
 LEG_KEYS = {"to", "depart_s", "arrive_s", "name"}
@@ -392,8 +393,6 @@ def parse_scenario(
         for o in overrides:
             _set(data, o)
         _unknown(data, TOP_KEYS, "")
-        mpc_table = data.get("mpc", {})
-        _unknown(mpc_table, MPC_KEYS, "mpc.")
         if "wind_ned_m_s" in data.get("sim", {}):
             data["sim"]["wind_ned_m_s"] = tuple(data["sim"]["wind_ned_m_s"])
         _unknown(data.get("sim", {}), SIM_KEYS, "sim.")
@@ -410,7 +409,7 @@ def parse_scenario(
         scenario = Scenario(
             name=str(data.get("name", Path(source).stem)),
             vehicles=_vehicles(data.get("vehicle", [])),
-            mpc=MpcConfig(**mpc_table),
+            mpc=law_settings(data.get("mpc", {})),
             reference=_reference(data.get("reference", {})),
             sim=SimSpec(**data.get("sim", {})),
             origin=origin,

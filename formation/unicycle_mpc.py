@@ -11,7 +11,7 @@ eq. (21) with the heading term of eq. (19):
 subject to eqs. (16)-(17) on v, omega and their increments. The leader is predicted over the
 horizon with its previous optimal plan. With mpc.velocity_lag_s = tau > 0 the follower's forward
 move follows its speed command through a first-order response from its measured speed
-(MpcConfig.predicted_moves); tau = 0 is eq. (4) exactly. Each tick runs one Gauss-Newton real-time iteration
+(MpcSettings.predicted_moves); tau = 0 is eq. (4) exactly. Each tick runs one Gauss-Newton real-time iteration
 (RTI): the residuals are linearised at the shifted previous plan and the resulting QP is solved
 by a CasADi `conic` (DAQP), all wrapped in one Function with a single packed input.
 """
@@ -21,7 +21,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.mpc_settings import UnicycleMpcSettings
 from mavfleet.formation.plan_keeper import PlanKeeper
 
 N_PAR = 3 + 3 + 3 + 2 + 1  # own q, leader q, d_ref, u_prev, own forward speed; then the leader plan (2p)
@@ -39,7 +39,7 @@ def step(q, u):  # eq. (4): q_{k+1} = q_k + H(q_k) u_k
 class UnicycleMpc:
     """One agent's RTI solver: build once, then solve(own, leader, d_ref, leader_plan, u_prev) each tick."""
 
-    def __init__(self, cfg: MpcConfig) -> None:
+    def __init__(self, cfg: UnicycleMpcSettings) -> None:
         self.cfg = cfg
         p = cfg.horizon
         u = ca.SX.sym("u", 2 * p)
@@ -76,6 +76,7 @@ class UnicycleMpc:
         u_new = u0 + sol["x"]
         _, _, cost = gn(u_new, mx_par)
         self.function = ca.Function("unicycle_rti", [packed], [u_new, cost], ["packed"], ["u", "cost"])
+        self.packed: np.ndarray | None = None  # the last packed input solve() passed to the Function
         self.plans = PlanKeeper(
             p, (cfg.u_max_m, cfg.w_max_rad_s * cfg.ts_s), (cfg.du_max_m, cfg.alpha_max_rad_s2 * cfg.ts_s**2)
         )
@@ -89,6 +90,7 @@ class UnicycleMpc:
         speed (m/s); a failed solve falls back to the shifted previous plan."""
         lead = np.asarray(leader_plan, dtype=float).reshape(-1)
         packed = np.concatenate([own, leader, d_ref, u_prev, [speed0], lead, self.plans.warm])
+        self.packed = packed  # the last input, for benchmarks timing the bare Function
         return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)
 
     def predicted_moves(self, plan: np.ndarray, speed0: float) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The velocity-lag model of the formation MPC: identified on the real autopilot, and what it buys.
 
-The vehicle answers a velocity command as a first-order lag (time constant MpcConfig.velocity_lag_s);
+The vehicle answers a velocity command as a first-order lag (time constant HolonomicMpcSettings.velocity_lag_s);
 the MPC predicts with it from the measured velocity, and learns a velocity bias (offset-free MPC).
 """
 
@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from mavfleet.formation.agent import FollowerAgent, MeasuredState
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.law import MeasuredState
+from mavfleet.formation.laws import build_law
+from mavfleet.formation.mpc_settings import HolonomicMpcSettings
 from mavfleet.sitl.flight_checks import hovering
 
 TS = 0.1
@@ -30,7 +31,7 @@ def test_the_velocity_loop_answers_like_the_first_order_lag_the_mpc_assumes(airf
     t, s = np.asarray(times), np.asarray(speeds)
     taus = np.arange(0.1, 1.5, 0.005)
     fit = taus[np.argmin([np.sum((s - (1 - np.exp(-t / tau))) ** 2) for tau in taus])]
-    assert abs(fit - MpcConfig().velocity_lag_s) <= 0.1, f"{airframe}: tau {fit:.3f} s"
+    assert abs(fit - HolonomicMpcSettings().velocity_lag_s) <= 0.1, f"{airframe}: tau {fit:.3f} s"
     assert s.max() < 1.05  # no overshoot: first order, not an underdamped second order
 
 
@@ -49,22 +50,22 @@ class LaggingVehicle:
         self.v = self.a * self.v + (1 - self.a) * c
 
 
-def fly(cfg: MpcConfig, vehicle: LaggingVehicle, seconds: float = 20.0) -> np.ndarray:
+def fly(cfg: HolonomicMpcSettings, vehicle: LaggingVehicle, seconds: float = 20.0) -> np.ndarray:
     """The follower keeps d = (2, 0) behind a leader hovering at (2, 0): its error each tick."""
-    agent = FollowerAgent((2.0, 0.0), cfg)
+    law = build_law(cfg, (2.0, 0.0))
     leader, plan = (2.0, 0.0, 0.0), np.zeros((cfg.horizon, 2))
     vehicle.p = np.array([-2.0, 0.0])  # starts 2 m short of its place
     errors = []
     for _ in range(round(seconds / TS)):
-        move = agent.step(MeasuredState(*vehicle.p, 0.0, *vehicle.v), leader, plan)
+        move = law.step(MeasuredState(*vehicle.p, 0.0, *vehicle.v), leader, plan)
         vehicle.step(np.asarray(move.velocity_ne_m_s))
-        errors.append(np.asarray(leader[:2]) - vehicle.p - agent.offset)
+        errors.append(np.asarray(leader[:2]) - vehicle.p - np.array([2.0, 0.0]))
     return np.asarray(errors)
 
 
 def test_the_lag_model_settles_a_lagging_vehicle_the_instant_model_overshoots() -> None:
-    lagged = fly(MpcConfig(velocity_lag_s=0.5), LaggingVehicle(0.5))
-    instant = fly(MpcConfig(velocity_lag_s=0.0), LaggingVehicle(0.5))
+    lagged = fly(HolonomicMpcSettings(velocity_lag_s=0.5), LaggingVehicle(0.5))
+    instant = fly(HolonomicMpcSettings(velocity_lag_s=0.0), LaggingVehicle(0.5))
     overshoot = {name: max(0.0, -e[:, 0].min()) for name, e in (("lag", lagged), ("instant", instant))}
     # 6 % of the 2 m step with the lag model (1.8 % without eq. 17's bound on the increments);
     # 69 % when the MPC believes every move happens at once
@@ -75,26 +76,27 @@ def test_the_lag_model_settles_a_lagging_vehicle_the_instant_model_overshoots() 
 
 def test_the_bias_observer_removes_the_offset_a_steady_drift_leaves() -> None:
     drift = (0.0, 0.3)  # m/s the vehicle gets beyond its command, as a velocity loop in wind may
-    learning = fly(MpcConfig(velocity_lag_s=0.5), LaggingVehicle(0.5, drift), seconds=40.0)
-    blind = fly(MpcConfig(velocity_lag_s=0.5, bias_gain=0.0), LaggingVehicle(0.5, drift), seconds=40.0)
+    learning = fly(HolonomicMpcSettings(velocity_lag_s=0.5), LaggingVehicle(0.5, drift), seconds=40.0)
+    blind = fly(HolonomicMpcSettings(velocity_lag_s=0.5, bias_gain=0.0), LaggingVehicle(0.5, drift), seconds=40.0)
     assert np.abs(learning[-50:, 1]).max() < 0.01
     assert np.abs(blind[-50:, 1]).min() > 0.03  # without it the drift holds a steady offset
 
 
 def test_bad_lag_settings_name_the_key() -> None:
     with pytest.raises(ValueError, match="mpc.velocity_lag_s = -0.1"):
-        MpcConfig(velocity_lag_s=-0.1)
+        HolonomicMpcSettings(velocity_lag_s=-0.1)
     with pytest.raises(ValueError, match="mpc.bias_gain = 2"):
-        MpcConfig(bias_gain=2)
+        HolonomicMpcSettings(bias_gain=2)
 
 
 def test_the_leader_observer_trusts_the_plan_for_what_it_said_and_the_measurement_for_the_rest() -> None:
     from mavfleet.formation.agent import LeaderObserver
 
-    cfg = MpcConfig(horizon=5)
+    cfg = HolonomicMpcSettings(horizon=5)
     plan = np.tile([0.1, 0.0], (5, 1))  # the leader says it flies north at 1 m/s
     rng = np.random.default_rng(1)
-    raw, seen = LeaderObserver(1.0, cfg), LeaderObserver(0.2, cfg)
+    law = build_law(cfg, (0.0, 0.0))
+    raw, seen = LeaderObserver(1.0, law), LeaderObserver(0.2, law)
     errors_raw, errors_seen, kick_seen = [], [], []
     for k in range(300):
         true = (0.1 * k + (0.5 if k >= 200 else 0.0), 0.0, 0.0)  # a 0.5 m jump it did not plan, at k = 200

@@ -79,9 +79,9 @@ def test_followers_hold_when_their_leader_is_lost() -> None:
 
 def test_a_solver_failure_is_logged_with_its_tick_and_the_flight_goes_on() -> None:
     def corrupt_previous_move(now_s: float, clients, daemon) -> None:
-        agent = daemon.runners[1].agent
-        if agent.ticks in (100, 101, 102):  # a previous move far outside eq. (16): the QP has no solution
-            agent.u_prev = np.array([5.0, 5.0])
+        law = daemon.runners[1].law
+        if law.ticks in (100, 101, 102):  # a previous move far outside eq. (16): the QP has no solution
+            law.u_prev = np.array([5.0, 5.0])
 
     result = run_lockstep(load_scenario(HERE / "short.toml"), fault=corrupt_previous_move)
     failed = [line for line in result.log if "solver failed, flying the shifted previous plan" in line]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mavfleet.formation.holonomic_mpc import HolonomicMpc
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.mpc_settings import HolonomicMpcSettings
 from mavfleet.formation.plan_keeper import shift
 
 
@@ -24,7 +24,7 @@ def test_sign_convention_of_eq13() -> None:
 
 @pytest.mark.parametrize("solver", ["qpoases", "daqp"])
 def test_follower_closes_on_the_formation_within_its_bounds(solver: str) -> None:
-    cfg = MpcConfig(horizon=20, ts_s=0.1, v_max_m_s=3.0, a_max_m_s2=3.0, solver=solver, velocity_lag_s=0.0)
+    cfg = HolonomicMpcSettings(horizon=20, ts_s=0.1, v_max_m_s=3.0, a_max_m_s2=3.0, solver=solver, velocity_lag_s=0.0)
     mpc = HolonomicMpc(cfg)
     d_ref = np.array([2.0, 2.0])
     d = np.array([6.0, -1.0])  # far from the formation
@@ -45,7 +45,7 @@ def test_higher_rho_tracks_tighter_and_higher_mu_looser() -> None:
     """The paper's trends (Table 3): error falls as rho rises and rises with mu."""
 
     def rms_error(rho: float, mu: float) -> float:
-        cfg = MpcConfig(horizon=10, rho_x=rho, rho_y=rho, mu=mu, a_max_m_s2=50.0, velocity_lag_s=0.0)
+        cfg = HolonomicMpcSettings(horizon=10, rho_x=rho, rho_y=rho, mu=mu, a_max_m_s2=50.0, velocity_lag_s=0.0)
         mpc = HolonomicMpc(cfg)
         d, d_ref, u_prev = np.array([2.0, 2.0]), np.array([2.0, 2.0]), np.zeros(2)
         errors = []
@@ -68,9 +68,9 @@ def test_warm_start_is_the_shifted_plan() -> None:
 
 def test_bad_settings_name_the_key() -> None:
     with pytest.raises(ValueError, match="mpc.horizon = 0: must be an integer >= 1"):
-        MpcConfig(horizon=0)
+        HolonomicMpcSettings(horizon=0)
     with pytest.raises(ValueError, match="mpc.v_max_m_s"):
-        MpcConfig(v_max_m_s=-1.0)
+        HolonomicMpcSettings(v_max_m_s=-1.0)
 
 
 def test_an_unusable_solution_falls_back_to_the_shifted_plan() -> None:
@@ -89,7 +89,7 @@ def test_an_unusable_solution_falls_back_to_the_shifted_plan() -> None:
 def test_the_published_moves_are_the_lag_model_of_the_plan_bit_for_bit(lag_s: float) -> None:
     """predicted_moves runs the model axis by axis on floats; it must give what the model gives on the 2-vectors
     (the QP's own prediction, and what a follower reads as its leader's plan), to the last bit."""
-    cfg = MpcConfig(velocity_lag_s=lag_s)
+    cfg = HolonomicMpcSettings(velocity_lag_s=lag_s)
     mpc = HolonomicMpc(cfg)
     rng = np.random.default_rng(4)
     for _ in range(200):

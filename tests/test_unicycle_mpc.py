@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.mpc_settings import UnicycleMpcSettings
 from mavfleet.formation.unicycle_mpc import UnicycleMpc
 
 
@@ -20,7 +20,7 @@ def follower_frame(own: np.ndarray, lead: np.ndarray) -> np.ndarray:
 
 
 def test_follower_takes_its_place_behind_a_turning_leader_within_the_bounds() -> None:
-    cfg = MpcConfig(model="unicycle", horizon=20, velocity_lag_s=0.0)  # eq. (4): the test integrates it
+    cfg = UnicycleMpcSettings(horizon=20, velocity_lag_s=0.0)  # eq. (4): the test integrates it
     mpc = UnicycleMpc(cfg)
     own, lead, u_prev = np.array([0.0, 0.0, 0.0]), np.array([4.0, 1.0, 0.0]), np.zeros(2)
     lead_plan = np.tile([1.0 * cfg.ts_s, 0.2 * cfg.ts_s], (cfg.horizon, 1))  # 1 m/s, turning at 0.2 rad/s
@@ -41,10 +41,10 @@ def test_follower_takes_its_place_behind_a_turning_leader_within_the_bounds() ->
 
 
 def test_sign_convention_a_leader_ahead_pulls_the_follower_forward() -> None:
-    mpc = UnicycleMpc(MpcConfig(model="unicycle", horizon=10))
+    mpc = UnicycleMpc(UnicycleMpcSettings(horizon=10))
     plan = mpc.solve([0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [2.0, 0.0, 0.0], np.zeros((10, 2)), np.zeros(2))
     assert plan[0, 0] > 0  # drives forward, towards the leader 3 m too far ahead
-    plan = UnicycleMpc(MpcConfig(model="unicycle", horizon=10)).solve(
+    plan = UnicycleMpc(UnicycleMpcSettings(horizon=10)).solve(
         [0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], np.zeros((10, 2)), np.zeros(2)
     )
     assert plan[0, 0] < 0  # too close: backs off

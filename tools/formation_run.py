@@ -257,7 +257,7 @@ def table2(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -
         tracks,
         reference,
         scenario.duration_s,
-        follower_frame=scenario.mpc.model == "unicycle",  # d is set in the follower's frame, eq. (7)
+        follower_frame=scenario.mpc.follower_frame,
     )
 
 
@@ -285,7 +285,7 @@ def errors_from_logs(
 
 def settings(scenario: Scenario) -> Table2Settings:
     m = scenario.mpc
-    return Table2Settings(m.rho_x, m.rho_y, m.mu, m.horizon, follower_frame=m.model == "unicycle")
+    return Table2Settings(m.rho_x, m.rho_y, m.mu, m.horizon, follower_frame=m.follower_frame)
 
 
 def format_table(result: RunResult, phases: bool = True) -> str:

@@ -2,9 +2,10 @@
 
     python -m mavfleet.tools.bench.mpc [--runs 3]
 
-Per model and horizon: the median and p99 of our solve() (packing, the CasADi Function, the
-bounds check and warm start) over warm solves closing a formation error behind a moving leader,
-and of the bare CasADi Function call on the same inputs, with their ratio. Then the paper
+Per law and horizon: the median and p99 of the law's tick (FormationLaw.step: the velocity bias,
+packing, the CasADi Function, the bounds check and warm start, the predicted moves) over warm
+solves closing a formation error behind a moving leader, and of the bare CasADi Function call on
+the same packed input, with their ratio. Then the paper
 mission in lockstep (vehicles + MAVLink + daemon) against the same two vehicles flown by
 SimVehicle alone for as long (no MAVLink, no daemon): wall time, speed, and the ratio.
 """
@@ -18,43 +19,31 @@ import time
 
 import numpy as np
 
-from mavfleet.formation.holonomic_mpc import HolonomicMpc
-from mavfleet.formation.mpc_config import MpcConfig
+from mavfleet.formation.law import MeasuredState
+from mavfleet.formation.laws import LAWS, build_law, law_settings
 from mavfleet.formation.scenario import load_scenario
-from mavfleet.formation.unicycle_mpc import UnicycleMpc
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.tools.formation_run import run_lockstep
 
 
 def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
-    """(our solve() ms, bare CasADi Function call ms) per tick."""
-    cfg = MpcConfig(model=model, horizon=horizon)
-    solver = HolonomicMpc(cfg) if model == "holonomic" else UnicycleMpc(cfg)
+    """(the law's tick ms, the bare CasADi Function call on the same packed input ms) per tick."""
+    law = build_law(law_settings({"model": model, "horizon": horizon}), (2.0, 2.0))
     ours, bare = [], []
-    own, lead, u_prev = np.array([0.0, 0.0, 0.0]), np.array([4.0, 1.0, 0.0]), np.zeros(2)
+    own, lead = (0.0, 0.0, 0.0), (4.0, 1.0, 0.0)
+    velocity = (0.0, 0.0)
     plan = np.tile([0.1, 0.0], (horizon, 1))
     for _ in range(n):
-        v0, bias = u_prev / cfg.ts_s, np.array([0.0, 0.1])  # measured velocity, learned bias (m/s)
-        if model == "holonomic":
-            args = (lead[:2] - own[:2], np.array([2.0, 2.0]), plan, u_prev, v0, bias)
-            packed = np.concatenate([args[0], args[1], u_prev, v0, bias, plan.reshape(-1), solver.plans.warm])
-        else:
-            speed0 = float(v0[0])
-            args = (own.copy(), lead.copy(), [2.0, 0.0, 0.0], plan, u_prev, speed0)
-            packed = np.concatenate([own, lead, [2.0, 0.0, 0.0], u_prev, [speed0], plan.reshape(-1), solver.plans.warm])
         t0 = time.perf_counter()
-        solver.function(packed)
+        move = law.step(MeasuredState(*own, *velocity), lead, plan)
         t1 = time.perf_counter()
-        p = solver.solve(*args)
+        law.solver.function(law.solver.packed)
         t2 = time.perf_counter()
-        bare.append(t1 - t0)
-        ours.append(t2 - t1)
-        if model == "holonomic":
-            own[:2] += p[0]
-        else:
-            own += [np.cos(own[2]) * p[0, 0], np.sin(own[2]) * p[0, 0], p[0, 1]]
-        lead[0] += 0.1
-        u_prev = p[0]
+        ours.append(t1 - t0)
+        bare.append(t2 - t1)
+        own = law.advance(own, move.plan[0])
+        velocity = move.velocity_ne_m_s
+        lead = (lead[0] + 0.1, lead[1], lead[2])
     return np.asarray(ours[20:]) * 1e3, np.asarray(bare[20:]) * 1e3
 
 
@@ -84,7 +73,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3, help="lockstep paper runs (medians)")
     args = ap.parse_args()
     ok = True
-    for model in ("holonomic", "unicycle"):
+    for model in LAWS:
         for h in (10, 20):
             ours, bare = solve_times(model, h)
             verdict = ""
@@ -93,7 +82,7 @@ def main() -> int:
                 ok &= met
                 verdict = f"  | target <= {TARGET_MS[model]} ms: {'met' if met else 'MISSED'}"
             print(
-                f"{model:9s} p={h:2d}: solve median {np.median(ours):.3f} ms  p99 {np.percentile(ours, 99):.3f} ms"
+                f"{model:9s} p={h:2d}: tick median {np.median(ours):.3f} ms  p99 {np.percentile(ours, 99):.3f} ms"
                 f"  | bare CasADi call median {np.median(bare):.3f} ms  | ratio {np.median(ours) / np.median(bare):.2f}"
                 + verdict
             )

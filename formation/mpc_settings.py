@@ -1,76 +1,73 @@
-"""The agents' MPC settings (eq. 21 weights, horizon, eqs. 16-17 bounds), shared by both models."""
+"""The ND-MPC laws' settings (eq. 21 weights, horizon, eqs. 16-17 bounds): one class per law, shared fields first."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
-MODELS = ("holonomic", "unicycle")
+from mavfleet.logs.numbers import is_number
+
 INPUT_PENALTIES = ("absolute", "leader_relative")
-
-
-def is_number(value: object) -> bool:
-    """A finite int or float, and not a bool (TOML's `true` is no number here)."""
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+SOLVERS = ("qpoases", "daqp", "osqp")
 
 
 @dataclass(frozen=True)
-class MpcConfig:
-    """Weights, horizon and bounds. Speeds in m/s, accelerations in m/s^2, angles in rad, Ts in s.
+class MpcSettings:
+    """What both ND-MPC laws share. Speeds in m/s, accelerations in m/s^2, Ts in s.
 
-    model: "holonomic" (eq. 13, the quadrotor in the horizontal plane, a QP) or "unicycle"
-    (eqs. 3-12, configuration [x, y, theta], inputs [v, omega], a nonlinear problem solved by
-    one Gauss-Newton real-time iteration per tick). input_penalty: "absolute" is eq. (21)'s
-    mu ||u_i||^2; "leader_relative" penalises mu ||u_i - u_j||^2, the follower's move relative
-    to its leader's plan, which removes the steady lag that mu causes in transits.
+    horizon: p, the samples of Ts the prediction looks ahead. rho_x, rho_y: eq. (21)'s weights on
+    the formation error (1/m^2). mu: eq. (21)'s weight on the command, taken as a velocity (s^2/m^2),
+    so a weight means the same at any Ts. input_penalty: "absolute" is eq. (21)'s mu ||u_i||^2;
+    "leader_relative" penalises mu ||u_i - u_j||^2, the follower's move relative to its leader's
+    plan, which removes the steady lag that mu causes in transits. ts_s: the agent's period.
+    v_max_m_s: eq. (16)'s bound on the commanded speed per axis. a_max_m_s2: eq. (17)'s bound on
+    its change per axis.
 
     velocity_lag_s: the time constant tau (s) of the vehicle's response to a velocity command,
     modelled as first order in the prediction: v_{k+1} = a v_k + (1 - a) c_k, a = exp(-Ts / tau),
     starting from the vehicle's measured velocity. 0 is the paper's pure model (eq. 13 / eq. 4:
-    every move happens at once). 0.5 s is identified on this project's autopilot: velocity steps
-    of 0.5, 1 and 2 m/s in OFFBOARD fit a first-order response with tau 0.49-0.56 s on quad_x and
-    0.51-0.57 s on quad_250 (no overshoot); see tests/test_formation_lag.py. Set it to what your
-    vehicle does (a PX4 vehicle: MPC_XY_VEL_P_ACC and the jerk limit set it).
+    every move happens at once). tests/test_formation_lag.py identifies it on this project's
+    autopilot; set it to what your vehicle does (a PX4 vehicle: MPC_XY_VEL_P_ACC and the jerk
+    limit set it).
 
     bias_gain: offset-free MPC. Each tick the agent compares the velocity its vehicle reports
     with the one its model predicted and moves a velocity bias b (m/s, shared frame) by this
     share of the difference; the prediction then carries b (wind, a heavier vehicle, a velocity
     loop that does not quite reach its setpoint), so a steady disturbance leaves no steady
     formation error. 0 turns it off (the paper's model).
+
+    solver: the QP solver CasADi calls (qpOASES prints its licence banner whenever one is built).
     """
 
-    model: str = "holonomic"
+    model: ClassVar[str]  # the law's name in a scenario's mpc.model (mavfleet.formation.laws)
+    follower_frame: ClassVar[bool] = False  # whether the offset d is set in the follower's frame (eq. 7)
+
     horizon: int = 20
     rho_x: float = 3.8
     rho_y: float = 3.8
-    rho_theta: float = 0.5  # unicycle only: weight of the sin(theta/2) heading term of eq. (19)
     mu: float = 0.1
     input_penalty: str = "absolute"
     ts_s: float = 0.1
     v_max_m_s: float = 3.0
     a_max_m_s2: float = 2.0
-    w_max_rad_s: float = 1.5  # unicycle only: turn rate bound
-    alpha_max_rad_s2: float = 3.0  # unicycle only: turn acceleration bound
-    velocity_lag_s: float = 0.5  # tau of the vehicle's velocity response; 0: the paper's instant moves
-    bias_gain: float = 0.1  # per tick: how fast the agent learns the velocity its vehicle gets beyond its command
-    solver: str = "daqp"  # qpOASES works too but prints its licence banner whenever a solver is built
+    velocity_lag_s: float = 0.5
+    bias_gain: float = 0.1
+    solver: str = "daqp"
 
     def __post_init__(self) -> None:
-        if self.model not in MODELS:
-            raise ValueError(f"mpc.model = {self.model!r}: must be one of {', '.join(MODELS)}")
         if self.input_penalty not in INPUT_PENALTIES:
             raise ValueError(f"mpc.input_penalty = {self.input_penalty!r}: must be one of {', '.join(INPUT_PENALTIES)}")
         if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or self.horizon < 1:
             raise ValueError(f"mpc.horizon = {self.horizon!r}: must be an integer >= 1")
-        for name in ("rho_x", "rho_y", "rho_theta", "mu"):
+        for name in self._weights():
             v = getattr(self, name)
             if not (is_number(v) and v >= 0):
                 raise ValueError(f"mpc.{name} = {v!r}: must be a finite number >= 0")
         if self.rho_x + self.rho_y + self.mu <= 0:
             raise ValueError("mpc.rho_x, mpc.rho_y, mpc.mu: cannot all be 0")
-        for name in ("ts_s", "v_max_m_s", "a_max_m_s2", "w_max_rad_s", "alpha_max_rad_s2"):
+        for name in self._bounds():
             v = getattr(self, name)
             if not (is_number(v) and v > 0):
                 raise ValueError(f"mpc.{name} = {v!r}: must be a finite number > 0 (a bound with min > max)")
@@ -80,13 +77,26 @@ class MpcConfig:
         gain = self.bias_gain
         if not (is_number(gain) and 0 <= gain <= 1):
             raise ValueError(f"mpc.bias_gain = {gain!r}: must be a number in [0, 1]")
-        if self.solver not in ("qpoases", "daqp", "osqp"):
-            raise ValueError(f"mpc.solver = {self.solver!r}: must be qpoases, daqp or osqp")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"mpc.solver = {self.solver!r}: must be {', '.join(SOLVERS[:-1])} or {SOLVERS[-1]}")
+
+    def _weights(self) -> tuple[str, ...]:
+        """The fields that are weights (>= 0)."""
+        return ("rho_x", "rho_y", "mu")
+
+    def _bounds(self) -> tuple[str, ...]:
+        """The fields that are bounds or periods (> 0)."""
+        return ("ts_s", "v_max_m_s", "a_max_m_s2")
 
     @property
     def du_max_m(self) -> float:
         """Eq. (17): the largest change of a per-Ts displacement between two steps (m)."""
         return self.a_max_m_s2 * self.ts_s**2
+
+    @property
+    def u_max_m(self) -> float:
+        """Eq. (16): the largest displacement in one Ts along an axis (m)."""
+        return self.v_max_m_s * self.ts_s
 
     @property
     def lag_pole(self) -> float:
@@ -108,7 +118,32 @@ class MpcConfig:
             v = a * v + (1 - a) * c_v
         return out
 
-    @property
-    def u_max_m(self) -> float:
-        """Eq. (16): the largest displacement in one Ts along an axis (m)."""
-        return self.v_max_m_s * self.ts_s
+
+@dataclass(frozen=True)
+class HolonomicMpcSettings(MpcSettings):
+    """The holonomic law (eq. 13: the quadrotor in the horizontal plane, a QP): the shared fields only."""
+
+    model: ClassVar[str] = "holonomic"
+
+
+@dataclass(frozen=True)
+class UnicycleMpcSettings(MpcSettings):
+    """The unicycle law (eqs. 3-12: configuration [x, y, theta], inputs [v, omega], one Gauss-Newton
+    real-time iteration per tick). The offset d is set in the follower's frame (eq. 7).
+
+    rho_theta: the weight of eq. (19)'s sin(theta/2) heading term. w_max_rad_s: the turn-rate bound
+    (rad/s). alpha_max_rad_s2: the turn-acceleration bound (rad/s^2).
+    """
+
+    model: ClassVar[str] = "unicycle"
+    follower_frame: ClassVar[bool] = True
+
+    rho_theta: float = 0.5
+    w_max_rad_s: float = 1.5
+    alpha_max_rad_s2: float = 3.0
+
+    def _weights(self) -> tuple[str, ...]:
+        return (*super()._weights(), "rho_theta")
+
+    def _bounds(self) -> tuple[str, ...]:
+        return (*super()._bounds(), "w_max_rad_s", "alpha_max_rad_s2")

@@ -1,0 +1,128 @@
+"""The ND-MPC formation laws of section 4.5: holonomic (eq. 13) and unicycle (eqs. 3-12).
+
+Each solves eq. (21) every tick from its vehicle's measured state (position, velocity, heading from
+its telemetry, in the shared frame), its leader's state and its leader's predicted moves, and
+publishes its own predicted moves from there: the loop is closed on what the vehicles did. Both
+learn the velocity their vehicle gets beyond its command (MpcSettings.bias_gain, offset-free MPC).
+They implement mavfleet.formation.law.FormationLaw.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from itertools import pairwise
+
+import numpy as np
+
+from mavfleet.formation.holonomic_mpc import HolonomicMpc
+from mavfleet.formation.law import Configuration, MeasuredState, Move, pad_plan
+from mavfleet.formation.mpc_settings import MpcSettings, UnicycleMpcSettings
+from mavfleet.formation.reference import Reference
+from mavfleet.formation.unicycle_mpc import UnicycleMpc
+
+
+class MpcLaw:
+    """What both laws share: the leader plan's padding, the velocity bias, the solve's timing and failures."""
+
+    needs_heading = False
+
+    def __init__(self, offset_m: tuple[float, float], settings: MpcSettings) -> None:
+        self.settings = settings
+        self.horizon = settings.horizon
+        self.ts_s = settings.ts_s
+        self.offset = np.array(offset_m, dtype=float)
+        self.u_prev = np.zeros(2)  # the last command applied, in the solver's units
+        self.bias = np.zeros(2)  # velocity (NED m/s) the vehicle gets beyond its command
+        self._predicted_v: np.ndarray | None = None  # the velocity the model expects at the next tick
+        self.ticks = 0
+        self.solver = self._build_solver()
+
+    def _build_solver(self) -> HolonomicMpc | UnicycleMpc:
+        raise NotImplementedError
+
+    def _solve(self, own: MeasuredState, leader: Configuration, lead: np.ndarray, v0: np.ndarray):
+        """(commands, plan, velocity NE m/s, yaw rad, the velocity predicted for the next tick)."""
+        raise NotImplementedError
+
+    def step(self, own: MeasuredState, leader: Configuration, leader_plan: np.ndarray) -> Move:
+        lead = pad_plan(leader_plan, self.horizon)
+        failures = self.solver.failures
+        t0 = time.perf_counter()
+        v0 = np.array([own.vx_m_s, own.vy_m_s])
+        self._learn_bias(v0)
+        commands, plan, velocity, yaw, self._predicted_v = self._solve(own, leader, lead, v0)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        self.u_prev = commands[0].copy()
+        self.ticks += 1
+        failed = self.solver.failures > failures
+        return Move((float(velocity[0]), float(velocity[1])), float(yaw), plan, commands, solve_ms, failed)
+
+    def _learn_bias(self, v_measured: np.ndarray) -> None:
+        """Offset-free MPC: move the bias by bias_gain of what the model missed since the last tick."""
+        if self._predicted_v is not None:
+            self.bias = self.bias + self.settings.bias_gain * (v_measured - self._predicted_v)
+
+    def hold(self) -> None:
+        self.u_prev = np.zeros(2)
+        self._predicted_v = None
+
+
+class HolonomicMpcLaw(MpcLaw):
+    """Eq. (13): moves are displacements (N, E m per Ts); the command is a velocity, heading kept."""
+
+    def _build_solver(self) -> HolonomicMpc:
+        return HolonomicMpc(self.settings)
+
+    def _solve(self, own, leader, lead, v0):
+        a, ts = self.settings.lag_pole, self.ts_s
+        d = np.array([leader[0] - own.x_m, leader[1] - own.y_m])
+        commands = self.solver.solve(d, self.offset, lead, self.u_prev, v0, self.bias)
+        plan = self.solver.predicted_moves(commands, v0, self.bias)
+        velocity = (commands[0, 0] / ts, commands[0, 1] / ts)
+        predicted_v = a * v0 + (1 - a) * (np.asarray(velocity) + self.bias)
+        return commands, plan, velocity, float("nan"), predicted_v
+
+    def advance(self, config: Configuration, move: np.ndarray) -> Configuration:
+        x, y, theta = config[:3]
+        return (x + move[0], y + move[1], theta, *config[3:])
+
+    def reference_plan(self, reference: Reference, t_s: float) -> np.ndarray:
+        return np.asarray(reference.plan(t_s, self.horizon, self.ts_s))
+
+
+class UnicycleMpcLaw(MpcLaw):
+    """Eqs. (3)-(12): moves are (forward v Ts m, turn omega Ts rad); the command is a velocity along the
+    heading and the heading it turns to."""
+
+    needs_heading = True
+
+    def __init__(
+        self, offset_m: tuple[float, float], settings: UnicycleMpcSettings, offset_theta_rad: float = 0.0
+    ) -> None:
+        super().__init__(offset_m, settings)
+        self.offset_theta = offset_theta_rad
+
+    def _build_solver(self) -> UnicycleMpc:
+        return UnicycleMpc(self.settings)
+
+    def _solve(self, own, leader, lead, v0):
+        a, ts = self.settings.lag_pole, self.ts_s
+        c, s = math.cos(own.theta_rad), math.sin(own.theta_rad)
+        speed0 = own.vx_m_s * c + own.vy_m_s * s  # measured speed along the heading
+        offset = (*self.offset, self.offset_theta)
+        commands = self.solver.solve(own.configuration, leader, offset, lead, self.u_prev, speed0)
+        plan = self.solver.predicted_moves(commands, speed0)
+        v, w = commands[0] / ts
+        predicted_v = (a * speed0 + (1 - a) * v) * np.array([c, s])
+        return commands, plan, (v * c, v * s), own.theta_rad + w * ts, predicted_v
+
+    def advance(self, config: Configuration, move: np.ndarray) -> Configuration:
+        x, y, theta = config[:3]
+        return (x + math.cos(theta) * move[0], y + math.sin(theta) * move[0], theta + move[1], *config[3:])
+
+    def reference_plan(self, reference: Reference, t_s: float) -> np.ndarray:
+        moves = reference.plan(t_s, self.horizon, self.ts_s)
+        headings = [reference.heading(t_s + h * self.ts_s) for h in range(self.horizon + 1)]
+        turns = [float(np.angle(np.exp(1j * (b - a)))) for a, b in pairwise(headings)]
+        return np.asarray([(np.hypot(*m), w) for m, w in zip(moves, turns, strict=True)])
