@@ -43,6 +43,7 @@ class GeodeticPoint:
         return cls(lat, lon, alt)
 
 
+PX4_DEFAULT_HOME = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 DEG_TO_RAD = math.pi / 180.0
 
 

@@ -30,13 +30,13 @@ from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
 from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.plugins import load as load_plugin
-from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.recorder import McapRecorder, channel_block, check_new_log, run_metadata
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
-from mavfleet.sitl.quadrotor import DEFAULT_HOME, DEFAULT_PHYSICS_RATE_HZ, physics_rate_problem
+from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, physics_rate_problem
 from mavfleet.sitl.vehicle import CommandRefused
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.sitl.world import World, WorldSpec
@@ -54,7 +54,7 @@ class FleetConfig:
     airframe: str = "quad_x"
     speed: float = 1.0
     spacing_m: float = 3.0
-    home: GeodeticPoint = DEFAULT_HOME
+    home: GeodeticPoint = PX4_DEFAULT_HOME
     first_instance: int = 0
     host: str = "127.0.0.1"
     api_remote_base: int = 14540
@@ -143,9 +143,7 @@ class FleetConfig:
     def _check_physics_rate(self) -> None:
         rate = self.physics_rate_hz
         control = int(ParameterStore(self.params)["IMU_GYRO_RATEMAX"])
-        bad = physics_rate_problem(rate)
-        if bad is None and rate % control:
-            bad = f"must be a multiple of the control rate, IMU_GYRO_RATEMAX={control} Hz"
+        bad = physics_rate_problem(rate, control)
         if bad:
             raise ValueError(f"--physics-rate {rate!r}: {bad}")
 

@@ -50,6 +50,7 @@ from mavfleet.autopilot.mavlink import Link
 from mavfleet.autopilot.mavlink.frames import PayloadEncoder, pack_frame
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.state_codec import encode_fields
+from mavfleet.sitl.physics_rate import check_physics_rate
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 
 HIL_PORT_BASE = 4560
@@ -140,8 +141,7 @@ class HilVehicle:
             raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
         self.protocol = protocol
         self.record = record
-        if sim.physics_rate_hz % SENSOR_RATE_HZ:
-            raise ValueError(f"the physics rate {sim.physics_rate_hz} Hz is not a multiple of {SENSOR_RATE_HZ} Hz")
+        check_physics_rate(sim.physics_rate_hz, SENSOR_RATE_HZ, tick_name="the simulator port's sensor rate")
         self.sim = sim
         self.sysid = sysid
         self.link = link

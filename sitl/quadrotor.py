@@ -21,17 +21,16 @@ import jsbsim
 import numpy as np
 
 from mavfleet.autopilot.hal import SensorFrame, Vec3
-from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, load_airframe
 from mavfleet.sitl.battery import Battery
+from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, check_physics_rate
 from mavfleet.sitl.sensors import NoiseConfig, SensorSuite
 from mavfleet.sitl.units import FT_TO_M, M_TO_FT, N_TO_LBF, NM_TO_LBF_FT, STANDARD_GRAVITY
 from mavfleet.sitl.wind import WindConfig
 
 log = logging.getLogger(__name__)
 
-DEFAULT_HOME = GeodeticPoint(47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
-DEFAULT_PHYSICS_RATE_HZ = 1000  # JSBSim steps per second: four a control period at the default 250 Hz
 SETTLE_S = 0.3  # physics run before boot so the legs rest on the ground at t = 0
 
 
@@ -115,16 +114,6 @@ def _motor_scale(scale: tuple[float, ...] | None, n_rotors: int) -> tuple[float,
     return tuple(float(k) for k in values)
 
 
-def physics_rate_problem(rate_hz: object) -> str | None:
-    """What is wrong with a physics rate (JSBSim steps per second), or None: an integer in [100, 10000] whose
-    period is a whole number of microseconds, the simulation clock's unit."""
-    if not isinstance(rate_hz, int) or isinstance(rate_hz, bool) or not 100 <= rate_hz <= 10000:
-        return "must be an integer in [100, 10000] Hz"
-    if 1_000_000 % rate_hz:
-        return "must divide 1e6: its period must be a whole number of microseconds"
-    return None
-
-
 def _silence_jsbsim() -> None:
     jsbsim.FGJSBBase().debug_lvl = 0
 
@@ -135,7 +124,7 @@ class QuadrotorSim:
     def __init__(
         self,
         airframe: str | Path | Airframe = "quad_x",
-        home: GeodeticPoint = DEFAULT_HOME,
+        home: GeodeticPoint = PX4_DEFAULT_HOME,
         wind: WindConfig | None = None,
         noise: NoiseConfig | None = None,
         seed: int = 0,
@@ -159,13 +148,9 @@ class QuadrotorSim:
         self.wind = wind or WindConfig()
         self.noise = noise or NoiseConfig()
         self.seed = seed
-        bad = physics_rate_problem(physics_rate_hz)
-        if bad:
-            raise ValueError(f"physics_rate_hz {physics_rate_hz!r}: {bad}")
-        if not isinstance(sensor_rate_hz, int) or sensor_rate_hz <= 0 or physics_rate_hz % sensor_rate_hz:
-            raise ValueError(
-                f"physics_rate_hz ({physics_rate_hz}) must be a multiple of sensor_rate_hz ({sensor_rate_hz})"
-            )
+        if not isinstance(sensor_rate_hz, int) or sensor_rate_hz <= 0:
+            raise ValueError(f"sensor_rate_hz = {sensor_rate_hz!r}: must be an integer > 0 (Hz)")
+        check_physics_rate(physics_rate_hz, sensor_rate_hz, tick_name="sensor_rate_hz")
         self.physics_rate_hz = physics_rate_hz
         self.physics_dt_us = 1_000_000 // physics_rate_hz
         self.plane = LocalTangentPlane(home)
@@ -307,8 +292,7 @@ class QuadrotorSim:
 
     def set_sensor_rate(self, sensor_rate_hz: int) -> None:
         """Sample the sensors at another rate from now on (a rebooted autopilot's IMU_GYRO_RATEMAX)."""
-        if sensor_rate_hz <= 0 or self.physics_rate_hz % sensor_rate_hz:
-            raise ValueError(f"physics_rate_hz ({self.physics_rate_hz}) must be a multiple of {sensor_rate_hz}")
+        check_physics_rate(self.physics_rate_hz, sensor_rate_hz, tick_name="sensor_rate_hz")
         self._sensors = SensorSuite(self.noise, self._rng, sensor_rate_hz, self.plane)
 
     def inject_divergence(self) -> None:

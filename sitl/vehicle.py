@@ -37,11 +37,12 @@ from mavfleet.autopilot import (
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.hal import SensorFrame
 from mavfleet.autopilot.mathutil import NAN, Vec3
-from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, autopilot_defaults, load_airframe
 from mavfleet.sitl.disturbance import Disturbance, force_at
 from mavfleet.sitl.failures import FailureModel
-from mavfleet.sitl.quadrotor import DEFAULT_HOME, DEFAULT_PHYSICS_RATE_HZ, QuadrotorSim, TruthState
+from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, check_physics_rate
+from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
 
@@ -84,7 +85,7 @@ class SimVehicle:
     def __init__(
         self,
         airframe: str | Path | Airframe = "quad_x",
-        home: GeodeticPoint = DEFAULT_HOME,
+        home: GeodeticPoint = PX4_DEFAULT_HOME,
         wind: WindConfig | None = None,
         noise: NoiseConfig | None = None,
         seed: int = 0,
@@ -109,10 +110,7 @@ class SimVehicle:
         self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
         self.params = ParameterStore(params, autopilot_defaults(self.airframe))
         rate = int(self.params["IMU_GYRO_RATEMAX"])
-        if physics_rate_hz % rate:
-            raise ValueError(
-                f"physics rate {physics_rate_hz} Hz is not a multiple of the control rate IMU_GYRO_RATEMAX={rate} Hz"
-            )
+        check_physics_rate(physics_rate_hz, rate)
         self.sim = QuadrotorSim(
             self.airframe,
             home,
@@ -156,8 +154,7 @@ class SimVehicle:
         at boot apply now: IMU_GYRO_RATEMAX (the control and sensor rate) and MPC_LOOP_HZ. The
         physics, the world and the simulation clock go on: the vehicle stands where it stood."""
         rate = int(self.params["IMU_GYRO_RATEMAX"])
-        if self._physics_rate_hz % rate:
-            raise ValueError(f"IMU_GYRO_RATEMAX={rate} Hz does not divide the physics rate {self._physics_rate_hz} Hz")
+        check_physics_rate(self._physics_rate_hz, rate)
         self.params.unsubscribe_all()
         self.sim.set_sensor_rate(rate)
         self.autopilot = Autopilot(self.params, self._declination, self.estimator_name, self._outer_loop_phase,

@@ -12,7 +12,8 @@ from mavfleet.autopilot.plugins import LEVELS as PLUGIN_LEVELS
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.disturbance import Disturbance
-from mavfleet.sitl.quadrotor import DEFAULT_PHYSICS_RATE_HZ, QuadrotorSim, physics_rate_problem
+from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, check_physics_rate
+from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.wind import WindConfig
@@ -37,9 +38,7 @@ class VehicleSetup:
         load_airframe(self.airframe)  # a bad name fails here, naming the file
         if not self.mass_scale > 0:
             raise ValueError(f"mass_scale must be > 0, got {self.mass_scale!r}")
-        bad = physics_rate_problem(self.physics_rate_hz)
-        if bad:
-            raise ValueError(f"physics_rate_hz = {self.physics_rate_hz!r}: {bad}")
+        check_physics_rate(self.physics_rate_hz)
         for level, _spec in self.plugins:
             if level not in PLUGIN_LEVELS:
                 raise ValueError(f"plugins.{level}: not a level ({', '.join(PLUGIN_LEVELS)})")

@@ -73,10 +73,13 @@ def test_a_scenarios_physics_rate_flies_its_lockstep_formation_within_the_same_b
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"physics_rate_hz": 300}, "--physics-rate 300: must divide 1e6"),
+        (
+            {"physics_rate_hz": 300},
+            "--physics-rate 300: must be a multiple of the control rate, IMU_GYRO_RATEMAX=250 Hz",
+        ),
         ({"physics_rate_hz": 400}, "--physics-rate 400: must be a multiple of the control rate, IMU_GYRO_RATEMAX=250"),
         ({"physics_rate_hz": 500, "params": {"IMU_GYRO_RATEMAX": 400.0}}, "--physics-rate 500: must be a multiple"),
-        ({"physics_rate_hz": 50}, "--physics-rate 50: must be an integer in"),
+        ({"physics_rate_hz": 50}, "--physics-rate 50: must be a multiple"),
     ],
 )
 def test_a_fleet_with_a_bad_physics_rate_is_refused_before_anything_starts(kwargs: dict, message: str) -> None:

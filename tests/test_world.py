@@ -10,10 +10,10 @@ import pytest
 
 from mavfleet.autopilot import FlightMode
 from mavfleet.formation.scenario import ScenarioError, bundled_scenarios, parse_scenario
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
 from mavfleet.logs.reader import read_messages
 from mavfleet.logs.recorder import McapRecorder
 from mavfleet.logs.schemas import WORLD_SCENE_TOPIC
-from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.world import ContactParams, Shape, World, parse_actor, parse_world
 from mavfleet.sitl.world.actors import BodyState
@@ -41,7 +41,7 @@ def fly(world: World, v: SimVehicle, seconds: float, velocity=None) -> None:
 def wall(x_m: float = 3.0) -> World:
     actor = parse_actor({"name": "wall", "shape": "box", "size_m": [0.4, 6.0, 8.0], "position_ned_m": [x_m, 0.0, -3.0]},
                         "actor[0].")  # fmt: skip
-    return World([actor], DEFAULT_HOME, ground_down_m=0.1)
+    return World([actor], PX4_DEFAULT_HOME, ground_down_m=0.1)
 
 
 def test_fcl_penetration_matches_the_closed_form_for_a_sphere_and_a_box() -> None:
@@ -109,7 +109,7 @@ def test_bad_world_tables_in_a_scenario_name_the_file_and_key() -> None:
     with pytest.raises(ScenarioError, match=r"actor\[1\].name = 'pillar': another actor has that name"):
         world_spec(parse_scenario(data, "bad.toml"))
     with pytest.raises(ValueError, match=r"world.stiffness: unknown key"):
-        parse_world([], {"stiffness": 1.0}, DEFAULT_HOME)
+        parse_world([], {"stiffness": 1.0}, PX4_DEFAULT_HOME)
 
 
 def test_a_vehicle_pressed_against_a_wall_is_held_off_it_and_does_not_crash() -> None:
@@ -140,7 +140,7 @@ def test_a_dynamic_box_is_pushed_by_a_vehicle_and_rests_on_the_ground() -> None:
     v = hovering(0.6)
     box = parse_actor({"name": "crate", "shape": "box", "size_m": [0.6, 0.6, 1.2], "position_ned_m": [3.0, 0.0, -0.55],
                        "kind": "dynamic", "mass_kg": 1.0}, "actor[0].")  # fmt: skip
-    world = World([box], DEFAULT_HOME, ground_down_m=0.1)
+    world = World([box], PX4_DEFAULT_HOME, ground_down_m=0.1)
     world.add_vehicle(1, v.sim, v.crash)
     fly(world, v, 1.0)
     crate = world.actors[0]

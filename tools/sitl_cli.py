@@ -10,11 +10,10 @@ import argparse
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
-from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
-from mavfleet.sitl.quadrotor import DEFAULT_HOME
 from mavfleet.tools.scenario_world import link_faults, vehicle_setup, world_spec
 
 
@@ -23,7 +22,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--airframe", default="quad_x")
     ap.add_argument("--speed", type=float, default=1.0, help="simulation speed, times real time")
     ap.add_argument("--spacing", type=float, default=3.0, help="distance between vehicles in the row (m)")
-    ap.add_argument("--home", type=GeodeticPoint.parse, default=DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
+    ap.add_argument("--home", type=GeodeticPoint.parse, default=PX4_DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
     ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
     ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
     ap.add_argument("--frame-per-datagram", action="store_true",

@@ -14,9 +14,10 @@ from pymavlink import mavutil
 
 from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.formation.scenario import bundled_scenarios, load_scenario
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
 from mavfleet.sitl.hil import HilVehicle
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
-from mavfleet.sitl.quadrotor import DEFAULT_HOME, QuadrotorSim
+from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.tools.formation_run import run_lockstep
 
 INSTANCE = 37  # simulator port 4597, API 14577 <- 14617, GCS 18607: clear of PX4 SITL and the other tests
@@ -131,7 +132,9 @@ def test_a_run_with_an_external_controller_is_reproducible(tmp_path: Path) -> No
 
 
 def test_a_controller_that_never_connects_stops_the_run_naming_the_port() -> None:
-    fleet = LockstepFleet([LockstepVehicle(1, DEFAULT_HOME, 1, hil_port=4560 + INSTANCE)], hil_connect_timeout_s=0.5)
+    fleet = LockstepFleet(
+        [LockstepVehicle(1, PX4_DEFAULT_HOME, 1, hil_port=4560 + INSTANCE)], hil_connect_timeout_s=0.5
+    )
     t0 = time.monotonic()
     try:
         with pytest.raises(TimeoutError, match=f"vehicle 1: no flight controller .* tcp 127.0.0.1:{4560 + INSTANCE}"):

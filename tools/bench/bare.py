@@ -19,7 +19,8 @@ import time
 import jsbsim
 
 from mavfleet.sitl import load_airframe
-from mavfleet.sitl.quadrotor import DEFAULT_PHYSICS_RATE_HZ, _silence_jsbsim
+from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
+from mavfleet.sitl.quadrotor import _silence_jsbsim
 
 PHYSICS_RATE_HZ = DEFAULT_PHYSICS_RATE_HZ  # the vehicles' own default
 CONTROL_RATE_HZ = 250  # a fleet vehicle's control rate: it steps its physics this often

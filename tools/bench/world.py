@@ -18,8 +18,7 @@ import gc
 import statistics
 import time
 
-from mavfleet.logs.geodesy import LocalTangentPlane
-from mavfleet.sitl.quadrotor import DEFAULT_HOME
+from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, LocalTangentPlane
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.world import World, parse_actor
 
@@ -44,7 +43,7 @@ def actors() -> list:
 
 
 def fleet(n: int) -> list[SimVehicle]:
-    frame = LocalTangentPlane(DEFAULT_HOME)
+    frame = LocalTangentPlane(PX4_DEFAULT_HOME)
     vehicles = [SimVehicle("quad_x", frame.to_geodetic(0.0, 3.0 * k, 0.0), seed=k + 1, trace=False) for k in range(n)]
     for v in vehicles:
         v.wait_ready()
@@ -73,7 +72,7 @@ def contact_us(seconds: float) -> float:
     v = fleet(1)[0]
     wall = parse_actor({"name": "wall", "shape": "box", "size_m": [0.4, 4.0, 6.0], "position_ned_m": [1.0, 0.0, -3.0]},
                        "actor[0].")  # fmt: skip
-    world = World([wall], DEFAULT_HOME, v.sim.airframe.gear_depth_m)
+    world = World([wall], PX4_DEFAULT_HOME, v.sim.airframe.gear_depth_m)
     world.add_vehicle(1, v.sim, v.crash)
     for _ in range(round(4.0 * 250)):  # pressed on at 0.3 m/s: below the crash speed
         world.step(v.sim.time_us)
@@ -97,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
     bare, placed = fleet(args.vehicles), fleet(args.vehicles)
-    world = World(actors(), DEFAULT_HOME, placed[0].sim.airframe.gear_depth_m)
+    world = World(actors(), PX4_DEFAULT_HOME, placed[0].sim.airframe.gear_depth_m)
     for k, v in enumerate(placed):
         world.add_vehicle(k + 1, v.sim, v.crash)
     a_runs, b_runs = [], []
