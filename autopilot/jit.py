@@ -8,8 +8,10 @@ numba drops a cached function when its own file changes, not when a function it 
 does ("Cache invalidation fails to recognize changes in symbols defined in a different file", numba's
 notes on caching): the cascade in control/inner_loop.py would fly an edited rate law from rate.py as it
 was before the edit. So the folder is named by a hash of every source that jitted code is built from
-(`source_stamp`): an edit anywhere there compiles afresh, once. Folders of older sources stay behind
-(a few MB each); deleting ~/.cache/mavfleet/numba is always safe.
+(`source_stamp`): the autopilot's, and for a package of a higher floor that registers jitted code of its
+own (`register_jit_sources`: the world's rigid bodies) the autopilot's and that package's. An edit
+anywhere there compiles afresh, once. Folders of older sources stay behind (a few MB each); deleting
+~/.cache/mavfleet/numba is always safe.
 """
 
 from __future__ import annotations
@@ -21,14 +23,26 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterable
 from pathlib import Path
 
-# the packages whose functions jitted code is compiled from: the autopilot, and the world's rigid bodies
-JIT_SOURCES = (Path(__file__).parent, Path(__file__).parent.parent / "sitl" / "world")
+import numba
+import numba.core.typing.templates
+
+AUTOPILOT = Path(__file__).resolve().parent
+_sources: list[Path] = [AUTOPILOT]  # the autopilot, then each package that registered jitted code of its own
 
 
-def source_stamp(folders: Iterable[Path]) -> str:
+def register_jit_sources(folder: Path) -> None:
+    """Say that jitted functions under `folder` (a package of a higher floor: the world's rigid bodies) are
+    built from its sources and the autopilot's: their cache folder is then named by both (cache_dir). Call it
+    before the package's first jitted function is defined."""
+    folder = Path(folder).resolve()
+    if folder not in _sources:
+        _sources.append(folder)
+
+
+@functools.cache
+def source_stamp(folders: tuple[Path, ...]) -> str:
     """A short hash of the names and contents of the Python files under these folders."""
     digest = hashlib.sha256()
     for folder in folders:
@@ -37,38 +51,39 @@ def source_stamp(folders: Iterable[Path]) -> str:
     return digest.hexdigest()[:16]
 
 
-def _cache_dir() -> str:
-    explicit = os.environ.get("MAVFLEET_NUMBA_CACHE")
+def jit_sources(source_file: str | Path) -> tuple[Path, ...]:
+    """The folders a jitted function defined in `source_file` is built from: the autopilot's, and the registered
+    package it lies in."""
+    where = Path(source_file).resolve()
+    own = [f for f in _sources[1:] if where.is_relative_to(f)]
+    return (AUTOPILOT, *own[:1])
+
+
+def cache_dir(source_file: str | Path = __file__) -> str:
+    """The cache folder of jitted functions defined in `source_file`: MAVFLEET_NUMBA_CACHE or NUMBA_CACHE_DIR when
+    set, else ~/.cache/mavfleet/numba/<the stamp of jit_sources(source_file)>."""
+    explicit = os.environ.get("MAVFLEET_NUMBA_CACHE") or os.environ.get("NUMBA_CACHE_DIR")
     if explicit:
         return explicit
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return str(base / "mavfleet" / "numba" / source_stamp(JIT_SOURCES))
+    return str(base / "mavfleet" / "numba" / source_stamp(jit_sources(source_file)))
 
 
-os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
-
-import numba  # noqa: E402 - the cache folder must be set before numba reads its configuration
-import numba.core.typing.templates  # noqa: E402
-
-if not numba.config.CACHE_DIR:  # numba was imported before us: point it at our folder all the same
-    numba.config.CACHE_DIR = _cache_dir()
-
-
-# What a cold cache compiles is what `mavfleet run paper` waits for (the performance issue allows it 2 s). No
-# compiled function here is passed around as a first-class function, so none needs numba's C-callable wrapper;
-# without it and without the jittable helpers' Python wrappers and cache entries, a cold paper run compiled in
-# 1.76 and 1.57 s against 1.94 and 1.81 s (medians of three, in alternation).
+def _cached_njit(fn, **options):
+    """numba.njit(cache=True) with fn's cache in cache_dir(fn's file): numba reads the folder when it decorates."""
+    numba.config.CACHE_DIR = cache_dir(fn.__code__.co_filename)
+    return numba.njit(cache=True, nogil=True, no_cfunc_wrapper=True, **options)(fn)
 
 
 def jit(fn):
     """Compile fn in nopython mode on its first call (cached across runs); errors stay Python errors."""
-    return numba.njit(cache=True, nogil=True, no_cfunc_wrapper=True)(fn)
+    return _cached_njit(fn)
 
 
 def jit_inline(fn):
     """jit, and inlined into jitted callers at numba's own level: a caller then compiles it as part of itself,
     not as a function of its own beside (one compile less on a cold cache for each such call)."""
-    return numba.njit(cache=True, nogil=True, inline="always", no_cfunc_wrapper=True)(fn)
+    return _cached_njit(fn, inline="always")
 
 
 def direct(fn):
@@ -125,7 +140,7 @@ def compile_ahead(warm_up: str) -> None:
     without a helper. One helper a folder at a time (a lock file); a marker file says it has run."""
     if numba.config.DISABLE_JIT:
         return
-    folder = Path(numba.config.CACHE_DIR)
+    folder = Path(cache_dir())  # the autopilot's laws, which a warm-up compiles
     lock, done = helper_files(folder, warm_up)
     try:
         if done.exists():

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.autopilot.jit import JIT_SOURCES, helper_files
+from mavfleet.autopilot.jit import AUTOPILOT, helper_files
 
 WARM_UP = "mavfleet.autopilot.control.outer_loop:compile_for_flight"
 
@@ -92,7 +92,7 @@ def test_another_install_of_the_same_sources_has_a_helper_of_its_own(tmp_path) -
     """numba keeps its entries per source path: what one install's helper compiled is nothing to another install
     of the same sources, though the two share a cache folder (named by the sources' contents)."""
     cache, other = tmp_path / "cache", tmp_path / "other"
-    source_root = JIT_SOURCES[0].parent  # the mavfleet package: autopilot, logs, sitl
+    source_root = AUTOPILOT.parent  # the mavfleet package: autopilot, logs, sitl
     for part in ("autopilot", "logs", "sitl/world"):  # what Autopilot imports, and what the cache folder's name reads
         shutil.copytree(source_root / part, other / "mavfleet" / part, ignore=shutil.ignore_patterns("__pycache__"))
     boot = "from mavfleet.autopilot.autopilot import Autopilot\nAutopilot()"

@@ -6,6 +6,7 @@ gain scaled by 1.5 changed nothing until the cache was deleted).
 """
 
 import os
+from pathlib import Path
 
 from mavfleet.autopilot import jit
 
@@ -17,23 +18,34 @@ def test_the_stamp_changes_with_any_source_under_the_folders_and_only_with_them(
     (a / "law.py").write_text("K = 1.0\n")
     (b / "sub").mkdir()
     (b / "sub" / "other.py").write_text("X = 2\n")
-    first = jit.source_stamp([a, b])
-    assert jit.source_stamp([a, b]) == first
+    stamp = jit.source_stamp.__wrapped__  # unmemoised: the files change under it here
+    first = stamp((a, b))
+    assert stamp((a, b)) == first
     (a / "notes.txt").write_text("not a source")
-    assert jit.source_stamp([a, b]) == first
+    assert stamp((a, b)) == first
     (a / "law.py").write_text("K = 1.5\n")  # an edited law
-    edited = jit.source_stamp([a, b])
+    edited = stamp((a, b))
     assert edited != first
     (b / "sub" / "new.py").write_text("")  # a new module, empty
-    assert jit.source_stamp([a, b]) not in (first, edited)
+    assert stamp((a, b)) not in (first, edited)
 
 
-def test_the_default_cache_folder_is_named_by_the_autopilots_and_worlds_sources(monkeypatch, tmp_path) -> None:
+def test_the_autopilots_laws_cache_by_its_sources_and_the_worlds_bodies_by_both(monkeypatch, tmp_path) -> None:
+    import mavfleet.sitl.world.world as world
+    from mavfleet.autopilot.control import rate
+
+    # what numba uses: the folder its dispatchers were given when they were defined, in this environment
+    assert world.rigid_body_steps._cache._cache_path.startswith(jit.cache_dir(world.__file__))
+    if not (os.environ.get("MAVFLEET_NUMBA_CACHE") or os.environ.get("NUMBA_CACHE_DIR")):  # one folder for all
+        assert not world.rigid_body_steps._cache._cache_path.startswith(jit.cache_dir(rate.__file__) + os.sep)
     monkeypatch.delenv("MAVFLEET_NUMBA_CACHE", raising=False)
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    folder = jit._cache_dir()
-    assert folder == os.path.join(tmp_path, "mavfleet", "numba", jit.source_stamp(jit.JIT_SOURCES))
-    assert {p.name for p in jit.JIT_SOURCES} == {"autopilot", "world"}
-    assert all((p / "__init__.py").exists() for p in jit.JIT_SOURCES)
+    base = os.path.join(tmp_path, "mavfleet", "numba")
+    world_folder = Path(world.__file__).resolve().parent  # registered by mavfleet.sitl.world, not named by jit.py
+    assert jit.jit_sources(rate.__file__) == (jit.AUTOPILOT,)
+    assert jit.jit_sources(world.__file__) == (jit.AUTOPILOT, world_folder)
+    assert jit.cache_dir(rate.__file__) == os.path.join(base, jit.source_stamp((jit.AUTOPILOT,)))
+    assert jit.cache_dir(world.__file__) == os.path.join(base, jit.source_stamp((jit.AUTOPILOT, world_folder)))
     monkeypatch.setenv("MAVFLEET_NUMBA_CACHE", str(tmp_path / "mine"))
-    assert jit._cache_dir() == str(tmp_path / "mine")
+    assert jit.cache_dir(world.__file__) == str(tmp_path / "mine")
