@@ -94,7 +94,14 @@ class SimulatorLink:
     boot() builds the flight software, at start and again when a command reboots it (the parameters
     it was built with persist in it, as PX4's do)."""
 
-    def __init__(self, sock: socket.socket, boot: Callable[[], Autopilot], sysid: int, links: list[Link]) -> None:
+    def __init__(
+        self,
+        sock: socket.socket,
+        boot: Callable[[], Autopilot],
+        sysid: int,
+        links: list[Link],
+        strict_handlers: bool = False,
+    ) -> None:
         self.sock = sock
         self.sysid = sysid
         self._boot = boot
@@ -102,11 +109,12 @@ class SimulatorLink:
         self._mav = M.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self._mav.robust_parsing = True
         self._gps: GpsSample | None = None
+        self.strict_handlers = strict_handlers  # MavlinkEndpoint's
         self._start(links)
 
     def _start(self, links: list[Link]) -> None:
         self.autopilot = self._boot()
-        self.endpoint = MavlinkEndpoint(self.autopilot, self.sysid, links)
+        self.endpoint = MavlinkEndpoint(self.autopilot, self.sysid, links, strict_handlers=self.strict_handlers)
         self._commands = [0.0] * self.autopilot.rotor_count
 
     def hello(self) -> None:

@@ -1,9 +1,9 @@
-"""The formation daemon: flies a scenario with one agent per vehicle, over standard MAVLink.
+"""The formation daemon: flies a formation (FormationSpec) with one agent per vehicle, over standard MAVLink.
 
 For each vehicle it runs in this process, the daemon waits for heartbeat, GPS_GLOBAL_ORIGIN and
 LOCAL_POSITION_NED, asks for the telemetry it needs, streams a hold setpoint, switches to
 OFFBOARD and arms (as PX4 requires: setpoints first), then reports READY on the plan bus. The
-agent of V1 (leader 0) starts the mission when every agent of the scenario is READY and ticks
+agent of V1 (leader 0) starts the mission when every agent of the formation is READY and ticks
 at Ts on its vehicle's clock; every other agent ticks when its leader's plan arrives, so the
 tree runs leaders first in one process and with one message of latency across processes.
 At the end every vehicle lands (NAV_LAND) and is done when disarmed.
@@ -30,7 +30,7 @@ from mavfleet.formation.agent import LeaderObserver, VirtualLeader
 from mavfleet.formation.law import FormationLaw, MeasuredState, Move
 from mavfleet.formation.laws import build_law
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
-from mavfleet.formation.scenario import Scenario, VehicleSpec
+from mavfleet.formation.spec import FormationSpec, VehicleSpec
 from mavfleet.formation.vehicle_client import VehicleClient
 from mavfleet.logs.geodesy import LocalTangentPlane
 
@@ -142,7 +142,7 @@ class AgentRunner:
 class FormationDaemon:
     def __init__(
         self,
-        scenario: Scenario,
+        spec: FormationSpec,
         clients: dict[int, VehicleClient],
         bus: LocalPlanBus | UdpPlanBus | None = None,
         log: Callable[[str], None] = print,
@@ -150,23 +150,23 @@ class FormationDaemon:
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
     ) -> None:
         """connect_timeout_s: how long (s) a vehicle may stay without a HEARTBEAT before the daemon gives up on it."""
-        self.scenario = scenario
+        self.spec = spec
         self.connect_timeout_s = connect_timeout_s
         self.bus = bus if bus is not None else LocalPlanBus()
         self.log = log
         self.record = record
-        self.frame = LocalTangentPlane(scenario.origin)
+        self.frame = LocalTangentPlane(spec.origin)
         self.runners: list[AgentRunner] = []
-        for spec in scenario.order():
-            if spec.id not in clients:
+        for vehicle in spec.order():
+            if vehicle.id not in clients:
                 continue
-            law = build_law(scenario.mpc, spec_offset(spec))
-            virtual = VirtualLeader(scenario.reference, law)
-            seen = LeaderObserver(scenario.leader_filter_gain, law) if spec.leader else None
-            self.runners.append(AgentRunner(spec, clients[spec.id], law, virtual, seen))
+            law = build_law(spec.law, spec_offset(vehicle))
+            virtual = VirtualLeader(spec.reference, law)
+            seen = LeaderObserver(spec.daemon.leader_filter_gain, law) if vehicle.leader else None
+            self.runners.append(AgentRunner(vehicle, clients[vehicle.id], law, virtual, seen))
         if not self.runners:
-            raise FormationError("none of the scenario's vehicles is run by this daemon")
-        self.ts_ms = round(scenario.mpc.ts_s * 1000)
+            raise FormationError("none of the formation's vehicles is run by this daemon")
+        self.ts_ms = round(spec.law.ts_s * 1000)
         self.started_s: float | None = None
         self.done = False
 
@@ -304,7 +304,7 @@ class FormationDaemon:
             return
         leader = self.bus.latest.get(r.spec.leader)
         fresh = leader is not None and leader.time_us != r.last_leader_time_us
-        silent = now_s - self.bus.received_at.get(r.spec.leader, -math.inf) > self.scenario.leader_timeout_s
+        silent = now_s - self.bus.received_at.get(r.spec.leader, -math.inf) > self.spec.daemon.leader_timeout_s
         if r.started and r.phase == "flying" and (silent or (leader is not None and leader.status & (LOST | HOLDING))):
             self._hold(r, now_s, "lost" if silent or leader.status & LOST else "holding")
         now_ms = r.client.local.time_boot_ms
@@ -351,7 +351,7 @@ class FormationDaemon:
         return m.status if m is not None else 0
 
     def _everyone_ready(self) -> bool:
-        statuses = [self._status(v.id) for v in self.scenario.vehicles]
+        statuses = [self._status(v.id) for v in self.spec.vehicles]
         return all(s & READY and not s & (LOST | DONE) for s in statuses)
 
     def _tick_reference(self, r: AgentRunner, now_s: float) -> None:
@@ -360,14 +360,14 @@ class FormationDaemon:
             if r.phase == "ready" and self._everyone_ready():
                 r.t0_ms = r.client.local.time_boot_ms
                 r.started = True
-                self.log(f"vehicle {r.spec.id}: all {len(self.scenario.vehicles)} vehicles ready, mission starts")
+                self.log(f"vehicle {r.spec.id}: all {len(self.spec.vehicles)} vehicles ready, mission starts")
                 self._enter(r, "flying", now_s)
             else:
                 self._stream_hold(r, now_s)
                 return
         t = (r.client.local.time_boot_ms - r.t0_ms) / 1000.0
         r.mission_time_s = t
-        if r.phase == "flying" and t >= self.scenario.duration_s:
+        if r.phase == "flying" and t >= self.spec.duration_s:
             self._land(r, now_s)
         if r.phase != "flying":
             r.ticks += 1
@@ -438,7 +438,7 @@ class FormationDaemon:
     def _hold_over(self, r: AgentRunner) -> bool:
         """A follower holding for a lost leader lands when the mission would have ended (vehicle time)."""
         held_s = (r.client.local.time_boot_ms - r.hold_since_ms) / 1000.0
-        return held_s >= self.scenario.duration_s - r.hold_mission_time_s
+        return held_s >= self.spec.duration_s - r.hold_mission_time_s
 
     def _land(self, r: AgentRunner, now_s: float) -> None:
         self.log(f"vehicle {r.spec.id}: mission over, landing")

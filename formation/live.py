@@ -15,22 +15,21 @@ from collections.abc import Callable
 
 from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, FormationDaemon, FormationError, TickRecord
 from mavfleet.formation.plans import LocalPlanBus, UdpPlanBus
-from mavfleet.formation.scenario import Scenario
+from mavfleet.formation.spec import FormationSpec
 from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 
 POLL_PERIOD_S = 0.001
 
 
 def open_clients(
-    scenario: Scenario, agents: list[int], urls: list[str] | None, signing_key: bytes | None = None
+    spec: FormationSpec, agents: list[int], urls: list[str] | None, signing_key: bytes | None = None
 ) -> dict[int, VehicleClient]:
-    """One client per vehicle flown here; urls (in the order of `agents`) override the scenario's."""
+    """One client per vehicle flown here; urls (in the order of `agents`) override the vehicles' own."""
     if urls is not None and len(urls) != len(agents):
-        raise FormationError(f"--vehicles gives {len(urls)} URLs for {len(agents)} agents ({agents})")
+        raise FormationError(f"urls: {len(urls)} URLs for {len(agents)} agents ({agents})")
     clients = {}
     for k, vid in enumerate(agents):
-        spec = scenario.vehicle(vid)
-        url = urls[k] if urls is not None else spec.connection_url
+        url = urls[k] if urls is not None else spec.vehicle(vid).connection_url
         try:
             clients[vid] = VehicleClient(MavutilLink(url), vid, url=url, signing_key=signing_key)
         except OSError as exc:
@@ -39,7 +38,7 @@ def open_clients(
 
 
 def run_live(
-    scenario: Scenario,
+    spec: FormationSpec,
     agents: list[int] | None = None,
     urls: list[str] | None = None,
     plan_port: int = 14900,
@@ -48,16 +47,16 @@ def run_live(
     signing_key: bytes | None = None,
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> FormationDaemon:
-    """Fly the scenario's agents `agents` (all by default) until they are landed and disarmed; connect_timeout_s:
+    """Fly the formation's agents `agents` (all by default) until they are landed and disarmed; connect_timeout_s:
     FormationDaemon's."""
-    everyone = [v.id for v in scenario.vehicles]
+    everyone = [v.id for v in spec.vehicles]
     agents = agents or everyone
     for a in agents:
         if a not in everyone:
-            raise FormationError(f"--agents: no vehicle {a} in {scenario.source} (ids {everyone})")
-    clients = open_clients(scenario, agents, urls, signing_key)
+            raise FormationError(f"agents: no vehicle {a} in the formation (ids {everyone})")
+    clients = open_clients(spec, agents, urls, signing_key)
     bus = LocalPlanBus() if set(agents) == set(everyone) else UdpPlanBus(agents, everyone, base_port=plan_port)
-    daemon = FormationDaemon(scenario, clients, bus=bus, log=log, record=record, connect_timeout_s=connect_timeout_s)
+    daemon = FormationDaemon(spec, clients, bus=bus, log=log, record=record, connect_timeout_s=connect_timeout_s)
     stop = {"signal": None}
 
     def on_signal(signum, frame) -> None:

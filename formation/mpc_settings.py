@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from mavfleet.logs.numbers import is_number
+from mavfleet.logs.spec_checks import is_number
 
 INPUT_PENALTIES = ("absolute", "leader_relative")
 SOLVERS = ("qpoases", "daqp", "osqp")

@@ -1,6 +1,6 @@
 """The mission for Foxglove's 3D panel: the reference path and the formation's slots, as foxglove.SceneUpdate.
 
-    scene = FormationScene(scenario)
+    scene = FormationScene(scenario.formation)
     for tick in ticks:                      # TickRecords as the daemon emits them
         update = scene.on_tick(tick)
         if update: recorder.scene(tick.time_us, update)
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from mavfleet.formation.daemon import TickRecord
-from mavfleet.formation.scenario import Scenario
+from mavfleet.formation.spec import FormationSpec
 from mavfleet.logs.schemas import scene_entity
 
 PATH_STEP_S = 0.5
@@ -24,9 +24,9 @@ IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0
 
 
 class FormationScene:
-    def __init__(self, scenario: Scenario) -> None:
-        self.scenario = scenario
-        self.root = next(v.id for v in scenario.vehicles if v.leader == 0)
+    def __init__(self, spec: FormationSpec) -> None:
+        self.spec = spec
+        self.root = next(v.id for v in spec.vehicles if v.leader == 0)
         self._positions: dict[int, tuple[float, float, float]] = {}
         self._path_sent = False
 
@@ -42,7 +42,7 @@ class FormationScene:
         return {"deletions": [], "entities": entities}
 
     def _path(self, time_us: int) -> dict:
-        ref = self.scenario.reference
+        ref = self.spec.reference
         points = [ref.sample(t)[0] for t in np.arange(0.0, ref.duration_s + PATH_STEP_S, PATH_STEP_S)]
         return scene_entity(time_us, "reference", lines=[{
             "type": 0, "pose": IDENTITY, "thickness": 0.05, "scale_invariant": False,
@@ -51,8 +51,8 @@ class FormationScene:
         }])  # fmt: skip
 
     def _slots(self, tick: TickRecord) -> dict:
-        slots = {self.root: self.scenario.reference.sample(max(tick.mission_time_s, 0.0))[0]}
-        for v in self.scenario.vehicles:
+        slots = {self.root: self.spec.reference.sample(max(tick.mission_time_s, 0.0))[0]}
+        for v in self.spec.vehicles:
             leader = self._positions.get(v.leader)
             if v.leader and leader is not None:
                 slots[v.id] = (leader[0] - v.offset_m[0], leader[1] - v.offset_m[1], leader[2])

@@ -38,7 +38,7 @@ from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, physics_rate_problem
 from mavfleet.sitl.vehicle import CommandRefused
-from mavfleet.sitl.vehicle_setup import VehicleSetup
+from mavfleet.sitl.vehicle_setup import VehicleSetup, vehicle_seed
 from mavfleet.sitl.world import World, WorldSpec
 from mavfleet.sitl.world.scene import WorldScene
 
@@ -87,6 +87,7 @@ class FleetConfig:
     hil_timeout_s: float = CONTROLLER_TIMEOUT_S  # --hil-timeout: a silent controller is lost after this
     world: WorldSpec | None = None  # actors the vehicles can touch (a scenario's); then one worker flies all
     physics_rate_hz: int | None = None  # --physics-rate: every vehicle's JSBSim steps per second; None: its setup's
+    strict_handlers: bool = False  # an exception in a vehicle's MAVLink handlers stops it (MavlinkEndpoint)
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -261,14 +262,14 @@ def _notify(reports: mp.Queue, worker: int, sysid: int):
 
 def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=None) -> HilVehicle:
     """A vehicle for an external flight controller (sitl.hil): physics and sensors on TCP hil_base + i."""
-    sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), cfg.seed * 1000 + cfg.sysid(instance))
+    sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), vehicle_seed(cfg.seed, cfg.sysid(instance)))
     link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
     return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,
                       protocol=cfg.hil, record=record)  # fmt: skip
 
 
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
-    seed = cfg.seed * 1000 + cfg.sysid(instance)  # as lockstep runs seed vehicle id i: same noise
+    seed = vehicle_seed(cfg.seed, cfg.sysid(instance))
     # each vehicle's 50 Hz loop on its own tick: a worker's ticks then cost the same, not 5x every fifth
     sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None, outer_loop_phase=instance)
     store = SigningStore(state_dir(cfg, instance) / "mavlink-signing-key.bin")
@@ -277,7 +278,7 @@ def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicl
         links = [ImpairedLink(link, cfg.link_faults, seed + 7919 * (k + 1), _sim_clock(sim))
                  for k, link in enumerate(links)]  # fmt: skip
     return MavlinkVehicle(sim, cfg.sysid(instance), links, record=record, signing_store=store,
-                          signing_key=cfg.signing_key)  # fmt: skip
+                          signing_key=cfg.signing_key, strict_handlers=cfg.strict_handlers)  # fmt: skip
 
 
 def _sim_clock(sim):

@@ -98,11 +98,13 @@ class LockstepFleet:
         hil_timeout_s: float = CONTROLLER_TIMEOUT_S,
         hil_connect_timeout_s: float = HIL_CONNECT_TIMEOUT_S,
         world: WorldSpec | None = None,
+        strict_handlers: bool = False,
     ) -> None:
         """`link_faults` loses and delays the frames of every vehicle's link, seeded by its noise seed;
         hil_timeout_s: a silent external controller is lost after this (wall s); hil_connect_timeout_s:
         the run stops if one has not connected after this (wall s); world: actors the vehicles can touch
-        (mavfleet.sitl.world), its ground where the first vehicle's JSBSim ground lies."""
+        (mavfleet.sitl.world), its ground where the first vehicle's JSBSim ground lies; strict_handlers: an
+        exception in a vehicle's MAVLink handlers propagates (MavlinkEndpoint)."""
         self._connect_timeout_s = hil_connect_timeout_s
         if not vehicles:
             raise ValueError("a lockstep fleet needs at least one vehicle")
@@ -118,7 +120,9 @@ class LockstepFleet:
             link: Link = vehicle_end
             if link_faults is not None and link_faults.active:
                 link = ImpairedLink(vehicle_end, link_faults, spec.seed + LINK_SEED_OFFSET, _clock(sim))
-            self.vehicles.append(MavlinkVehicle(sim, spec.sysid, [link], record=record))
+            self.vehicles.append(
+                MavlinkVehicle(sim, spec.sysid, [link], record=record, strict_handlers=strict_handlers)
+            )
             self._peers[spec.sysid] = StreamTap(peer_end, self._digest)
         self._by_sysid = {v.sysid: v for v in self.vehicles}
         self.world = World.for_fleet(world, self.vehicles, record) if world is not None else None

@@ -31,8 +31,11 @@ class MavlinkVehicle:
         record: Callable[[Record], None] | None = None,
         signing_store: SigningStore | None = None,
         signing_key: bytes | None = None,
+        strict_handlers: bool = False,
     ):
+        """strict_handlers: an exception in the endpoint's message handlers propagates (MavlinkEndpoint)."""
         self.vehicle = vehicle
+        self.strict_handlers = strict_handlers
         self.record = record
         self._signing = (signing_store, signing_key)
         self._euler_sp: tuple = (None, None)  # the last attitude setpoint and its euler angles (state_record)
@@ -45,7 +48,8 @@ class MavlinkVehicle:
         return MavlinkEndpoint(v.autopilot, sysid, links, truth=v.sim.truth,
                                on_frame=self._on_frame if self.record else None,
                                on_text=self._on_text if self.record else None,
-                               signing_store=store, signing_key=key)  # fmt: skip
+                               signing_store=store, signing_key=key,
+                               strict_handlers=self.strict_handlers)  # fmt: skip
 
     @property
     def sysid(self) -> int:

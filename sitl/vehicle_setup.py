@@ -18,6 +18,14 @@ from mavfleet.sitl.sensors import NoiseConfig
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.wind import WindConfig
 
+SEEDS_PER_RUN = 1000  # vehicle sysids and the run's other generators stay below it
+
+
+def vehicle_seed(run_seed: int, sysid: int) -> int:
+    """The seed of vehicle `sysid`'s generators in a run seeded `run_seed`, in lockstep and live fleets alike:
+    run_seed * 1000 + sysid, so the same run seed gives every vehicle the same noise wherever it flies."""
+    return run_seed * SEEDS_PER_RUN + sysid
+
 
 @dataclass(frozen=True)
 class VehicleSetup:

@@ -11,10 +11,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Handlers run strict: an exception in a MAVLink handler propagates (in a live fleet it stops the
-    vehicle, and the fleet exits 1) instead of being answered FAILED and counted, as in production.
-    In CI (MAVFLEET_TEST_INSTALLED=1) the tests must import the installed wheel, not this source tree."""
-    os.environ["MAVFLEET_STRICT_HANDLERS"] = "1"  # inherited by every fleet the tests start
+    """In CI (MAVFLEET_TEST_INSTALLED=1) the tests must import the installed wheel, not this source tree."""
     if os.environ.get("MAVFLEET_TEST_INSTALLED") != "1":
         return
     import mavfleet.sitl
@@ -33,7 +30,7 @@ def airframe(request: pytest.FixtureRequest) -> str:
 def paper_run():
     """The paper mission as `mavfleet run paper` flies it (the shipped paper.toml, in lockstep), flown once for
     the tests that read its result: about 13 s of flight each time it was flown again."""
-    from mavfleet.formation.scenario import bundled_scenarios, load_scenario
     from mavfleet.tools.formation_run import run_lockstep
+    from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 
-    return run_lockstep(load_scenario(bundled_scenarios()["paper"]))
+    return run_lockstep(load_scenario(bundled_scenarios()["paper"]), strict_handlers=True)

@@ -54,7 +54,7 @@ def test_control_rate_must_divide_into_outer_rate() -> None:
 def test_physics_rate_must_be_multiple_of_control_rate() -> None:
     from mavfleet.sitl.vehicle import SimVehicle
 
-    with pytest.raises(ValueError, match="not a multiple of the control rate"):
+    with pytest.raises(ValueError, match="must be a multiple of the control rate"):
         SimVehicle("quad_x", physics_rate_hz=1000, params={"IMU_GYRO_RATEMAX": 300, "MPC_LOOP_HZ": 50})
 
 

@@ -20,7 +20,9 @@ class Client:
     def __init__(self, seed: int = 1) -> None:
         self.vehicle = SimVehicle("quad_x", seed=seed, trace=False)
         self.link, self.peer = MemoryLink.pair("vehicle", "client")
-        self.ep = MavlinkEndpoint(self.vehicle.autopilot, 1, [self.link], truth=self.vehicle.sim.truth)
+        self.ep = MavlinkEndpoint(
+            self.vehicle.autopilot, 1, [self.link], truth=self.vehicle.sim.truth, strict_handlers=True
+        )
         self.enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self.parser = M.MAVLink(None)
         self.inbox: list = []

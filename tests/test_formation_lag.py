@@ -117,7 +117,7 @@ def test_a_bad_leader_filter_gain_names_the_key() -> None:
     import tomllib
     from pathlib import Path
 
-    from mavfleet.formation.scenario import ScenarioError, parse_scenario
+    from mavfleet.tools.scenario import ScenarioError, parse_scenario
 
     data = tomllib.loads((Path(__file__).parent / "scenarios" / "short.toml").read_text())
     for bad in (0.0, 1.5):

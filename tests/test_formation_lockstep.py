@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavfleet.formation.scenario import load_scenario
 from mavfleet.tools.formation_run import format_table, run_lockstep
+from mavfleet.tools.scenario import load_scenario
 
 HERE = Path(__file__).parent / "scenarios"
 
@@ -31,7 +31,7 @@ def test_two_vehicles_keep_formation_through_takeoff_transit_and_landing(short_r
 
 
 def test_every_solved_plan_respects_the_bounds(short_run) -> None:
-    mpc = short_run.scenario.mpc
+    mpc = short_run.scenario.formation.law
     ticks = [t for t in short_run.ticks if t.vehicle == 2 and t.status & 2]
     v = np.array([t.command_ne_m_s for t in ticks])
     assert len(v) > 150

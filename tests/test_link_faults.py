@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from mavfleet.autopilot.mavlink import MemoryLink
-from mavfleet.formation.scenario import ScenarioError, load_scenario
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.tools.formation_run import run_lockstep
+from mavfleet.tools.scenario import ScenarioError, load_scenario
 from tests.interop.conftest import fleet_process, mavutil_connection
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
@@ -72,7 +72,8 @@ def test_bad_link_fault_values_name_the_key() -> None:
         LinkFaults(loss=1.5)
     with pytest.raises(ScenarioError, match=r"sim.link_latency_ms = -1"):
         load_scenario(SHORT, ["sim.link_latency_ms=-1"])
-    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--link-loss", "2", "--duration", "1"],
+    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+                           "--link-loss", "2", "--duration", "1"],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2 and "link_loss = 2" in done.stderr and "Traceback" not in done.stderr
 

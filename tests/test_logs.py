@@ -466,7 +466,7 @@ def _check(value, message, messages, where: str) -> None:
 
 
 def test_transforms_place_each_home_in_the_shared_frame_and_the_scene_shows_path_and_slots(run_log) -> None:
-    from mavfleet.formation.scenario import load_scenario
+    from mavfleet.tools.scenario import load_scenario
 
     scenario = load_scenario(SHORT)
     tf, scenes = {}, []
@@ -476,7 +476,7 @@ def test_transforms_place_each_home_in_the_shared_frame_and_the_scene_shows_path
             tf[t["child_frame_id"]] = t
         else:
             scenes.append(m.json())
-    for v in scenario.vehicles:
+    for v in scenario.formation.vehicles:
         t = tf[f"vehicle{v.id}_home_ned"]
         assert t["parent_frame_id"] == "shared_ned"
         assert t["translation"]["x"] == pytest.approx(v.start_ned_m[0], abs=0.05)
@@ -484,7 +484,7 @@ def test_transforms_place_each_home_in_the_shared_frame_and_the_scene_shows_path
     path = scenes[0]["entities"][0]
     assert path["id"] == "reference" and len(path["lines"][0]["points"]) > 10
     slots = [e for s in scenes for e in s["entities"] if e["id"] == "slots"]
-    assert len(slots) > 100 and len(slots[-1]["spheres"]) == len(scenario.vehicles)
+    assert len(slots) > 100 and len(slots[-1]["spheres"]) == len(scenario.formation.vehicles)
 
 
 # -- plot ---------------------------------------------------------------------------------------

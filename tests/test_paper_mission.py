@@ -34,7 +34,7 @@ def test_paper_mission_closes_the_loop_down_to_the_estimate_floor(paper_run) -> 
         assert control_x <= CONTROL_RMS_M and control_y <= CONTROL_RMS_M, (floor_x, floor_y, format_table(result))
         assert w.max_x_m <= MAX_M and w.max_y_m <= MAX_M, format_table(result)
     for phase in v2.phases:
-        airborne = scenario.reference.sample(phase.start_s)[0][2] < -0.5
+        airborne = scenario.formation.reference.sample(phase.start_s)[0][2] < -0.5
         if phase.name.split()[1] == "hold" and airborne:  # holds in the air must be near the floor
             assert phase.rms_x_m < 0.045 and phase.rms_y_m < 0.045, phase
     assert result.solver_failures == 0

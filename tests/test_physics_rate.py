@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import ScenarioError, load_scenario, parse_scenario
 from mavfleet.sitl import GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, build_hil_vehicle, build_vehicle, print_table
 from mavfleet.sitl.flight_checks import hovering
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.tools.bench.fleet import gcs_sink
 from mavfleet.tools.formation_run import format_table, lockstep_fleet, run_lockstep
+from mavfleet.tools.scenario import ScenarioError, load_scenario, parse_scenario
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
 HOME = GeodeticPoint(47.397742, 8.545594, 488.0)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import load_scenario
 from mavfleet.tools.cli import build_parser
+from mavfleet.tools.scenario import load_scenario
 from tests.interop.conftest import fleet_process
 
 README = Path(__file__).resolve().parents[1] / "README.md"

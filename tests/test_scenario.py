@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
+from mavfleet.tools.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 
 PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 
@@ -18,10 +18,11 @@ def paper_data() -> dict:
 
 def test_paper_scenario_is_the_papers_mission() -> None:
     s = load_scenario(PAPER)
-    assert s.duration_s == 180.0
-    assert [(v.id, v.leader, v.offset_m) for v in s.vehicles] == [(1, 0, (0.0, 0.0)), (2, 1, (2.0, 2.0))]
-    assert (s.mpc.rho_x, s.mpc.mu, s.mpc.horizon, s.mpc.v_max_m_s) == (3.8, 0.1, 20, 3.0)
-    windows = [(p.start_s, p.end_s) for p in s.reference.phases()]
+    f = s.formation
+    assert f.duration_s == 180.0
+    assert [(v.id, v.leader, v.offset_m) for v in f.vehicles] == [(1, 0, (0.0, 0.0)), (2, 1, (2.0, 2.0))]
+    assert (f.law.rho_x, f.law.mu, f.law.horizon, f.law.v_max_m_s) == (3.8, 0.1, 20, 3.0)
+    windows = [(p.start_s, p.end_s) for p in f.reference.phases()]
     assert windows[:9] == [
         (0, 20),
         (20, 30),
@@ -34,13 +35,13 @@ def test_paper_scenario_is_the_papers_mission() -> None:
         (135, 145),
     ]
     assert (160.0, 175.0) in windows
-    assert s.reference.sample(40.0)[0] == (10.0, 0.0, -5.0)  # halfway WP1 -> WP2 at 1 m/s
+    assert s.formation.reference.sample(40.0)[0] == (10.0, 0.0, -5.0)  # halfway WP1 -> WP2 at 1 m/s
     assert load_scenario("paper").source.endswith("paper.toml")  # bundled name
 
 
 def test_overrides_apply_and_are_checked() -> None:
     s = load_scenario(PAPER, ["mpc.horizon=10", "mpc.rho_x=1.5", 'mpc.model="unicycle"'])
-    assert (s.mpc.horizon, s.mpc.rho_x, s.mpc.model) == (10, 1.5, "unicycle")
+    assert (s.formation.law.horizon, s.formation.law.rho_x, s.formation.law.model) == (10, 1.5, "unicycle")
     with pytest.raises(ScenarioError, match="mpc.horizon = 0: must be an integer >= 1"):
         load_scenario(PAPER, ["mpc.horizon=0"])
 

@@ -10,14 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavfleet.formation import scenario as formation_scenario
-from mavfleet.formation.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.sitl.disturbance import Disturbance
 from mavfleet.sitl.flight_checks import hovering
 from mavfleet.sitl.sensors import GPS_PRESETS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
 from mavfleet.tools.formation_run import lockstep_fleet, run_lockstep
+from mavfleet.tools.scenario import Scenario, ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 from mavfleet.tools.sitl_cli import scenario_fleet
 
 SHORT = Path(__file__).parent / "scenarios" / "short.toml"
@@ -52,8 +51,12 @@ def test_bad_world_keys_are_refused_naming_key_and_value(edit, message: str) -> 
         parse_scenario(data, "short.toml")
 
 
-def test_the_gps_presets_a_scenario_may_name_are_the_simulators() -> None:
-    assert set(formation_scenario.GPS_PRESETS) == set(GPS_PRESETS)
+def test_every_gps_preset_of_the_simulator_can_be_named_by_a_scenario() -> None:
+    for name in GPS_PRESETS:
+        data = short_data()
+        data["sim"] = {"gps": name}
+        setup = parse_scenario(data, "short.toml").simulation.setup(1)
+        assert setup.noise == NoiseConfig.with_gps(name)
 
 
 # -- each kind, measured on the vehicle ------------------------------------------------------------------
@@ -137,7 +140,7 @@ def test_a_gps_preset_adds_a_slow_walk_to_the_white_noise(preset: str, low: floa
 
 
 # -- one world for lockstep and live --------------------------------------------------------------------
-def mixed() -> formation_scenario.Scenario:
+def mixed() -> Scenario:
     data = short_data()
     data["vehicle"][1].update(airframe="quad_250", mass_scale=1.2, wind_ned_m_s=[0.0, 2.0, 0.0])
     data["sim"] = {"wind_ned_m_s": [1.0, 0.0, 0.0], "turbulence_m_s": 5.0, "gps": "rtk"}
@@ -177,7 +180,7 @@ def test_a_follower_follows_a_kick_on_its_leader() -> None:
 
 
 def test_the_shipped_disturbed_scenario_parses_with_its_world() -> None:
-    s = load_scenario(bundled_scenarios()["paper_disturbed"])
+    s = load_scenario(bundled_scenarios()["paper_disturbed"]).simulation
     assert s.vehicle(2).airframe == "quad_250" and s.sim.wind_ned_m_s == (0.0, 4.0, 0.0)
     assert s.sim.turbulence_m_s > 0 and s.disturbances[0].vehicle == 1 and s.disturbances[0].kind == "impulse"
 

@@ -8,7 +8,7 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from mavfleet.formation.scenario import bundled_scenarios
+from mavfleet.tools.scenario import bundled_scenarios
 from mavfleet.tools.sweep import PAPER_GRID, plan, run_campaign
 
 PAPER = bundled_scenarios()["paper"]  # the installed, shipped file

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from mavfleet.autopilot import FlightMode
-from mavfleet.formation.scenario import ScenarioError, bundled_scenarios, parse_scenario
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
 from mavfleet.logs.reader import read_messages
 from mavfleet.logs.recorder import McapRecorder
@@ -19,6 +18,7 @@ from mavfleet.sitl.world import ContactParams, Shape, World, parse_actor, parse_
 from mavfleet.sitl.world.actors import BodyState
 from mavfleet.sitl.world.world import Body, contact_force
 from mavfleet.tools.formation_run import run_lockstep
+from mavfleet.tools.scenario import ScenarioError, bundled_scenarios, parse_scenario
 
 
 def hovering(height_m: float = 2.0, seed: int = 1) -> SimVehicle:
@@ -98,16 +98,14 @@ def test_bad_actors_are_refused_naming_the_key(table: dict, match: str) -> None:
 
 
 def test_bad_world_tables_in_a_scenario_name_the_file_and_key() -> None:
-    from mavfleet.tools.scenario_world import world_spec
-
     data = tomllib.loads(bundled_scenarios()["obstacles"].read_text())
     data["world"]["crash_speed_m_s"] = -1.0
     with pytest.raises(ScenarioError, match=r"bad.toml: world.crash_speed_m_s = -1.0: must be a number > 0"):
-        world_spec(parse_scenario(data, "bad.toml"))
+        parse_scenario(data, "bad.toml")
     data = tomllib.loads(bundled_scenarios()["obstacles"].read_text())
     data["actor"][1]["name"] = "pillar"
     with pytest.raises(ScenarioError, match=r"actor\[1\].name = 'pillar': another actor has that name"):
-        world_spec(parse_scenario(data, "bad.toml"))
+        parse_scenario(data, "bad.toml")
     with pytest.raises(ValueError, match=r"world.stiffness: unknown key"):
         parse_world([], {"stiffness": 1.0}, PX4_DEFAULT_HOME)
 
@@ -161,7 +159,7 @@ def test_the_misconfigured_follower_hits_the_pillar_and_the_rest_of_the_fleet_la
     data["vehicle"][1]["start_ned_m"] = [-2.0, -4.0]
     scenario = parse_scenario(data, "obstacles_wrong.toml")
     path = tmp_path / "crash.mcap"
-    recorder = McapRecorder(path, frame_origin=scenario.origin)
+    recorder = McapRecorder(path, frame_origin=scenario.formation.origin)
     try:
         result = run_lockstep(scenario, recorder)
     finally:
@@ -183,7 +181,7 @@ def test_the_misconfigured_follower_hits_the_pillar_and_the_rest_of_the_fleet_la
 
 def test_obstacles_without_contact_fly_the_paper_mission_bit_for_bit(paper_run) -> None:
     """The world costs nothing to a flight it does not touch: the same message stream as paper.toml."""
-    from mavfleet.formation.scenario import load_scenario
+    from mavfleet.tools.scenario import load_scenario
 
     with_world = run_lockstep(load_scenario("obstacles"))
     assert with_world.stream_sha256 == paper_run.stream_sha256

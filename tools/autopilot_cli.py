@@ -20,7 +20,7 @@ from mavfleet.sitl.airframe import autopilot_defaults, load_airframe
 from mavfleet.sitl.fleet import FleetConfig, open_links
 from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
-from mavfleet.tools.sitl_cli import parse_params, plugin_option
+from mavfleet.tools.sitl_cli import add_strict_handlers_option, parse_params, plugin_option
 
 # the magnetic declination of mavfleet's simulated world; another simulator's world may need --declination
 WORLD_DECLINATION_DEG = math.degrees(math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0]))
@@ -41,6 +41,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     f"{WORLD_DECLINATION_DEG:.2f} deg)")  # fmt: skip
     ap.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
                     help="give up if no simulator listens within this many wall seconds")  # fmt: skip
+    add_strict_handlers_option(ap)
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="stop after this many simulated seconds (default: until the simulator closes)")  # fmt: skip
 
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         for link in links:
             link.close()
         raise
-    client = SimulatorLink(sock, boot, sysid, links)
+    client = SimulatorLink(sock, boot, sysid, links, strict_handlers=args.strict_handlers)
     print(f"mavfleet autopilot {args.instance}: connected; MAVLink as sysid {client.sysid}", flush=True)
     try:
         client.hello()

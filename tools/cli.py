@@ -7,8 +7,8 @@ import logging
 import sys
 
 from mavfleet.formation.daemon import FormationError
-from mavfleet.formation.scenario import ScenarioError
 from mavfleet.tools import autopilot_cli, demo, formation_cli, instruments_cli, logs_cli, sitl_cli
+from mavfleet.tools.scenario import ScenarioError
 
 INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT
 

@@ -10,20 +10,21 @@ import time
 from pathlib import Path
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
-from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, TickRecord
+from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, FormationError, TickRecord
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
-from mavfleet.formation.scenario import (
+from mavfleet.formation.scene import FormationScene
+from mavfleet.logs.recorder import McapRecorder, run_metadata
+from mavfleet.tools import sweep_plot, sweep_results
+from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
+from mavfleet.tools.scenario import (
     Scenario,
     bundled_scenarios,
     load_scenario,
     scenario_metadata,
     scenario_summary,
 )
-from mavfleet.formation.scene import FormationScene
-from mavfleet.logs.recorder import McapRecorder, run_metadata
-from mavfleet.tools import sweep_plot, sweep_results
-from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
+from mavfleet.tools.sitl_cli import add_strict_handlers_option
 from mavfleet.tools.sweep import (
     FIGURES,
     PAPER_GRID,
@@ -56,7 +57,7 @@ def _recorder(path: str | None, scenario: Scenario, command: str, force: bool = 
     if path is None:
         return None
     meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
-    return McapRecorder(path, meta, scenario.origin, overwrite=force)
+    return McapRecorder(path, meta, scenario.formation.origin, overwrite=force)
 
 
 # -- mavfleet run --------------------------------------------------------------------------------
@@ -67,6 +68,7 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth, agents and events")
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
     ap.add_argument("--quiet", action="store_true", help="print only the results")
+    add_strict_handlers_option(ap)
 
 
 def list_scenarios() -> str:
@@ -83,7 +85,9 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "run", args.force)
     try:
-        result = run_lockstep(scenario, recorder, log=None if args.quiet else print)
+        result = run_lockstep(
+            scenario, recorder, log=None if args.quiet else print, strict_handlers=args.strict_handlers
+        )
     finally:
         if recorder is not None:
             recorder.close()
@@ -118,11 +122,22 @@ def _check_seconds(option: str, value: float) -> None:
         raise ValueError(f"{option} {value:g}: must be a positive number of seconds")
 
 
+def _check_agents(scenario: Scenario, agents: list[int] | None, urls: list[str] | None) -> None:
+    """--agents names vehicles of the scenario; --vehicles gives one URL for each of them."""
+    everyone = [v.id for v in scenario.formation.vehicles]
+    for a in agents or ():
+        if a not in everyone:
+            raise FormationError(f"--agents: no vehicle {a} in {scenario.source} (ids {everyone})")
+    count = len(agents or everyone)
+    if urls is not None and len(urls) != count:
+        raise FormationError(f"--vehicles gives {len(urls)} URLs for {count} agents ({agents or everyone})")
+
+
 def formation(args: argparse.Namespace) -> int:
     _check_seconds("--connect-timeout", args.connect_timeout)
     scenario = load_scenario(args.scenario, args.set)
     recorder = _recorder(args.record, scenario, "formation", args.force)
-    scene = FormationScene(scenario)
+    scene = FormationScene(scenario.formation)
     worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 
     def record(t: TickRecord) -> None:
@@ -134,10 +149,12 @@ def formation(args: argparse.Namespace) -> int:
             w[1], w[2] = max(w[1], abs(t.estimated_error_m[0])), max(w[2], abs(t.estimated_error_m[1]))
 
     urls = args.vehicles.split(",") if args.vehicles else None
+    _check_agents(scenario, args.agents, urls)
     try:
         key = read_key_file(args.signing_key) if args.signing_key else None
-        daemon = run_live(scenario, args.agents, urls, args.plan_port, record, log=lambda s: print(s, flush=True),
-                          signing_key=key, connect_timeout_s=args.connect_timeout)  # fmt: skip
+        daemon = run_live(scenario.formation, args.agents, urls, args.plan_port, record,
+                          log=lambda s: print(s, flush=True), signing_key=key,
+                          connect_timeout_s=args.connect_timeout)  # fmt: skip
     finally:
         if recorder is not None:
             recorder.close()

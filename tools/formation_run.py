@@ -23,8 +23,8 @@ import numpy as np
 
 from mavfleet.formation.daemon import FormationDaemon, TickRecord
 from mavfleet.formation.plans import LocalPlanBus
-from mavfleet.formation.scenario import Scenario, VehicleSpec
 from mavfleet.formation.scene import FormationScene
+from mavfleet.formation.spec import FormationSpec
 from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 from mavfleet.logs.analysis import (
     SAMPLE_PERIOD_S,
@@ -39,14 +39,14 @@ from mavfleet.logs.analysis import (
     truth_tracks,
 )
 from mavfleet.logs.geodesy import LocalTangentPlane
-from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
+from mavfleet.sitl.vehicle_setup import vehicle_seed
 from mavfleet.sitl.world.scene import WorldScene
-from mavfleet.tools.scenario_world import link_faults, vehicle_seed, vehicle_setup, world_spec
+from mavfleet.tools.scenario import Scenario
 
-PLAN_SEED = 999  # the plan exchange's loss draws from its own generator
+PLAN_SEED = 999  # the plan exchange's loss draws from its own generator, seeded as a vehicle of this id
 SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
 END_MARGIN_S = 60.0  # the run fails if the vehicles are not down this long after the mission
 
@@ -74,7 +74,7 @@ class RunResult:
         """RMS (x, y, m) of the error no controller acting on estimates can remove: the difference of the
         two vehicles' position-estimate errors (the leader's alone against V0), over the mission."""
         t = follower.t_s
-        keep = (t >= 0) & (t <= self.scenario.duration_s)
+        keep = (t >= 0) & (t <= self.scenario.formation.duration_s)
         e = self.estimate_errors[follower.vehicle][keep]
         if follower.leader:
             e = self.estimate_errors[follower.leader][keep] - e
@@ -85,34 +85,20 @@ class RunResult:
         return self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
 
 
-def lockstep_fleet(scenario: Scenario, record: Callable | None = None) -> LockstepFleet:
-    """The scenario's vehicles, each booted where it starts, seeded seed*1000 + id (as `mavfleet sitl`)."""
-    frame = LocalTangentPlane(scenario.origin)
+def lockstep_fleet(scenario: Scenario, record: Callable | None = None, strict_handlers: bool = False) -> LockstepFleet:
+    """The scenario's simulated vehicles, each booted where it starts and seeded as in `mavfleet sitl`."""
+    sim = scenario.simulation
     specs = [
-        LockstepVehicle(
-            v.id,
-            frame.to_geodetic(v.start_ned_m[0], v.start_ned_m[1], 0.0),
-            vehicle_seed(scenario, v),
-            vehicle_setup(scenario, v),
-            hil_port(v),
-        )
-        for v in scenario.vehicles
+        LockstepVehicle(v.id, sim.home(v.id), sim.seed(v.id), sim.setup(v.id), v.simulator_port) for v in sim.vehicles
     ]
-    return LockstepFleet(specs, record, link_faults(scenario), world=world_spec(scenario))
-
-
-def hil_port(v: VehicleSpec) -> int | None:
-    """Where a vehicle flown by an external controller serves the simulator port: PX4 SITL instance id - 1's."""
-    if not v.hil:
-        return None
-    return v.hil_port or HIL_PORT_BASE + v.id - 1
+    return LockstepFleet(specs, record, sim.sim.link_faults, world=sim.world, strict_handlers=strict_handlers)
 
 
 def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleClient]:
     """The daemon's client per vehicle: the in-memory link to ours, the controller's MAVLink API (the
     scenario's url, PX4 SITL's 14540 + id - 1 by default) for a vehicle an external controller flies."""
     clients = {}
-    for v in scenario.vehicles:
+    for v in scenario.formation.vehicles:
         if fleet.is_hil(v.id):
             link, url = fleet.tap(MavutilLink(v.connection_url)), v.connection_url
         else:
@@ -126,14 +112,16 @@ def run_lockstep(
     recorder=None,  # a mavfleet.logs.McapRecorder
     log: Callable[[str], None] | None = None,
     fault: Callable[[float, dict[int, VehicleClient], FormationDaemon], None] | None = None,
+    strict_handlers: bool = False,
 ) -> RunResult:
     """Fly the scenario to the end; the errors come from ground truth sampled at 50 Hz.
 
     `fault(sim_time_s, clients, daemon)` runs every control period, to break links or state on purpose.
-    Ctrl-C raises KeyboardInterrupt between two control periods (sigint_between_ticks).
+    Ctrl-C raises KeyboardInterrupt between two control periods (sigint_between_ticks). strict_handlers: an
+    exception in a vehicle's MAVLink handlers propagates (MavlinkEndpoint).
     """
     with sigint_between_ticks() as check_interrupt:
-        return _run_lockstep(scenario, recorder, log, fault, check_interrupt)
+        return _run_lockstep(scenario, recorder, log, fault, check_interrupt, strict_handlers)
 
 
 @contextlib.contextmanager
@@ -163,7 +151,7 @@ def sigint_between_ticks() -> Iterator[Callable[[], None]]:
         signal.signal(signal.SIGINT, old)
 
 
-def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], None]) -> RunResult:
+def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], None], strict_handlers) -> RunResult:
     messages: list[str] = []
 
     def say(text: str) -> None:
@@ -172,10 +160,10 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
             log(text)
 
     record = (lambda r: write_record(recorder, r)) if recorder is not None else None
-    fleet = lockstep_fleet(scenario, record)
+    fleet = lockstep_fleet(scenario, record, strict_handlers)
     clients = open_clients(scenario, fleet)
     ticks: list[TickRecord] = []
-    scene = FormationScene(scenario)
+    scene = FormationScene(scenario.formation)
     world_scene = WorldScene(fleet.world) if fleet.world is not None and record is not None else None
 
     def on_tick(t: TickRecord) -> None:
@@ -183,14 +171,15 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
         if recorder is not None:
             record_tick(recorder, scene, t)
 
-    bus = LocalPlanBus(scenario.sim.link_loss, scenario.sim.seed * 1000 + PLAN_SEED)
-    daemon = FormationDaemon(scenario, clients, bus=bus, log=say, record=on_tick)
-    frame = LocalTangentPlane(scenario.origin)
+    formation, sim = scenario.formation, scenario.simulation.sim
+    bus = LocalPlanBus(sim.link_loss, vehicle_seed(sim.seed, PLAN_SEED))
+    daemon = FormationDaemon(formation, clients, bus=bus, log=say, record=on_tick)
+    frame = LocalTangentPlane(formation.origin)
     root = next(r for r in daemon.runners if r.spec.leader == 0)
     t_us: list[int] = []
-    tracks: dict[int, list[tuple[float, float, float]]] = {v.id: [] for v in scenario.vehicles}  # N, E m, yaw rad
-    estimate_errors: dict[int, list[tuple[float, float]]] = {v.id: [] for v in scenario.vehicles}
-    limit_s = scenario.duration_s + END_MARGIN_S + 60.0
+    tracks: dict[int, list[tuple[float, float, float]]] = {v.id: [] for v in formation.vehicles}  # N, E m, yaw rad
+    estimate_errors: dict[int, list[tuple[float, float]]] = {v.id: [] for v in formation.vehicles}
+    limit_s = formation.duration_s + END_MARGIN_S + 60.0
     gc.collect()
     gc.freeze()  # the models and solvers built above stay: keep the collector off them
     wall0 = time.perf_counter()
@@ -216,7 +205,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
     wall = time.perf_counter() - wall0
     t_mission = (np.asarray(t_us) - root.t0_ms * 1000) * 1e-6
     track_arrays = {i: np.asarray(tr) for i, tr in tracks.items()}
-    results = table2(scenario, t_mission, track_arrays)
+    results = table2(formation, t_mission, track_arrays)
     solve = [ms for r in daemon.runners for ms in r.solve_ms]
     return RunResult(
         scenario, results, fleet.time_s, wall, fleet.stream_sha256, solve,
@@ -243,21 +232,21 @@ def _estimate_error(vehicle: SimVehicle | None) -> tuple[float, float]:
     return (est.position_ned_m[0] - truth[0], est.position_ned_m[1] - truth[1])
 
 
-def table2(scenario: Scenario, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> list[FollowerResult]:
-    """Table 2 rows for every vehicle of the scenario, over the mission and per phase; V1 against V0.
+def table2(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> list[FollowerResult]:
+    """Table 2 rows for every vehicle of the formation, over the mission and per phase; V1 against V0.
 
     tracks: per vehicle, true (north m, east m, yaw rad) at each t_s.
     """
-    pairs = [Pair(v.id, v.leader, v.offset_m) for v in scenario.order()]
-    reference = np.asarray([scenario.reference.sample(t)[0][:2] for t in t_s])
+    pairs = [Pair(v.id, v.leader, v.offset_m) for v in formation.order()]
+    reference = np.asarray([formation.reference.sample(t)[0][:2] for t in t_s])
     return follower_errors(
         pairs,
-        scenario.reference.phases(),
+        formation.reference.phases(),
         t_s,
         tracks,
         reference,
-        scenario.duration_s,
-        follower_frame=scenario.mpc.follower_frame,
+        formation.duration_s,
+        follower_frame=formation.law.follower_frame,
     )
 
 
@@ -271,20 +260,21 @@ def errors_from_logs(
     A list as `report` receives the ReadReport of the fleet's log (what a cut file lost); a log that
     ends before the mission does gives the table over the part it holds.
     """
-    root = next(v.id for v in scenario.vehicles if v.leader == 0)
+    formation = scenario.formation
+    root = next(v.id for v in formation.vehicles if v.leader == 0)
     if formation_log is not None and has_ticks(formation_log, root):
         t0_us = mission_start_us(formation_log, root)
     else:
         t0_us = mission_start_from_setpoints(fleet_log, root)
-    t = np.arange(0.0, scenario.duration_s + 1e-9, SAMPLE_PERIOD_S)
-    frame = LocalTangentPlane(scenario.origin)
-    tracks = truth_tracks(fleet_log, frame, [v.id for v in scenario.vehicles], t0_us, t, report)
+    t = np.arange(0.0, formation.duration_s + 1e-9, SAMPLE_PERIOD_S)
+    frame = LocalTangentPlane(formation.origin)
+    tracks = truth_tracks(fleet_log, frame, [v.id for v in formation.vehicles], t0_us, t, report)
     covered = np.all([np.isfinite(tr[:, 0]) for tr in tracks.values()], axis=0)  # a cut log ends early
-    return table2(scenario, t[covered], {i: tr[covered] for i, tr in tracks.items()})
+    return table2(formation, t[covered], {i: tr[covered] for i, tr in tracks.items()})
 
 
 def settings(scenario: Scenario) -> Table2Settings:
-    m = scenario.mpc
+    m = scenario.formation.law
     return Table2Settings(m.rho_x, m.rho_y, m.mu, m.horizon, follower_frame=m.follower_frame)
 
 

@@ -139,7 +139,7 @@ def plot_log(
             plt.close(fig)
         written.append(target)
 
-    origin = scenario.origin if scenario is not None else _origin(log, arrays)
+    origin = scenario.formation.origin if scenario is not None else _origin(log, arrays)
     frame = LocalTangentPlane(origin) if origin is not None else None
     save(_xy(plt, arrays, frame, scenario, path), "xy.png")
     if scenario is not None:
@@ -168,7 +168,7 @@ TIME_PLOTS = (  # file, unit, values, setpoints (or None), one label per row, ti
 
 
 def _scenario(log: LogReader, path, scenario_arg, overrides):
-    from mavfleet.formation.scenario import ScenarioError, load_scenario, scenario_from_metadata, with_overrides
+    from mavfleet.tools.scenario import ScenarioError, load_scenario, scenario_from_metadata, with_overrides
 
     if scenario_arg:
         return load_scenario(scenario_arg, overrides)
@@ -189,7 +189,7 @@ def _origin(log: LogReader, arrays) -> GeodeticPoint | None:
 def _xy(plt, arrays, frame, scenario, path):
     fig, ax = plt.subplots(figsize=(8, 7))
     if scenario is not None:
-        ref = scenario.reference
+        ref = scenario.formation.reference
         pts = np.asarray([ref.sample(t)[0] for t in np.arange(0.0, ref.duration_s, 0.5)])
         ax.plot(pts[:, 1], pts[:, 0], "k--", lw=1, label="reference (V0)")
     tracks = {}
@@ -200,7 +200,7 @@ def _xy(plt, arrays, frame, scenario, path):
         tracks[vid] = (n, e)
         ax.plot(e, n, lw=1.2, label=f"V{vid}")
     if scenario is not None:
-        for v in scenario.vehicles:
+        for v in scenario.formation.vehicles:
             if v.leader and v.leader in tracks and v.id in tracks:
                 n, e = tracks[v.leader]
                 ax.plot(e - v.offset_m[1], n - v.offset_m[0], ":", lw=0.8, label=f"V{v.id}'s slot")
@@ -223,7 +223,7 @@ def _formation_error(plt, scenario, path):
         return None  # no mission in this log (a fleet flown without the daemon)
     fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.6 * len(rows)), sharex=True, squeeze=False)
     for ax, r in zip(axes[:, 0], rows, strict=True):
-        for k, p in enumerate(scenario.reference.phases()):
+        for k, p in enumerate(scenario.formation.reference.phases()):
             if k % 2 == 0:
                 ax.axvspan(p.start_s, p.end_s, color="0.93", lw=0)
             ax.text((p.start_s + p.end_s) / 2, 1.0, p.name.split()[0], transform=ax.get_xaxis_transform(),

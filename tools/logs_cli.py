@@ -164,9 +164,9 @@ def recover(args: argparse.Namespace) -> int:
 
 # -- analyze ------------------------------------------------------------------------------------
 def analyze(args: argparse.Namespace) -> int:
-    from mavfleet.formation.scenario import load_scenario, scenario_from_metadata, with_overrides
     from mavfleet.logs.analysis import format_rows
     from mavfleet.tools.formation_run import errors_from_logs, settings
+    from mavfleet.tools.scenario import load_scenario, scenario_from_metadata, with_overrides
 
     if args.fleet:  # the pair form: mavfleet logs analyze SCENARIO --fleet F --formation G
         scenario = load_scenario(args.path, args.set)
@@ -196,8 +196,8 @@ def analyze(args: argparse.Namespace) -> int:
     else:
         print(format_rows(rows, settings(scenario)))
     covered = max((float(r.t_s[-1]) for r in rows if r.t_s is not None and len(r.t_s)), default=0.0)
-    if covered < scenario.duration_s - 0.1:
-        print(f"warning: the log covers mission time 0-{covered:.1f} s of {scenario.duration_s:.0f} s: "
+    if covered < scenario.formation.duration_s - 0.1:
+        print(f"warning: the log covers mission time 0-{covered:.1f} s of {scenario.formation.duration_s:.0f} s: "
               "the figures are over that part", file=sys.stderr)  # fmt: skip
     return _warn(reports[0]) if reports else 0
 

@@ -9,12 +9,11 @@ from __future__ import annotations
 import argparse
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
-from mavfleet.formation.scenario import Scenario, load_scenario, scenario_metadata
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
 from mavfleet.sitl.fleet import FleetConfig, run_fleet
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
-from mavfleet.tools.scenario_world import link_faults, vehicle_setup, world_spec
+from mavfleet.tools.scenario import Scenario, load_scenario, scenario_metadata
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -38,6 +37,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--hil-timeout", type=float, default=CONTROLLER_TIMEOUT_S, metavar="S",
                     help="with --hil: a controller silent this long (wall s) is lost and the motors cut")  # fmt: skip
     ap.add_argument("--seed", type=int, default=None, help="noise seed (default 0, or the scenario's sim.seed)")
+    add_strict_handlers_option(ap)
     ap.add_argument("--physics-rate", type=int, default=None, metavar="HZ",
                     help="JSBSim steps per second, a multiple of the control rate (250 Hz): default 1000, or the "
                     "scenario's sim.physics_rate_hz; 500 steps each vehicle for about two thirds of the cost, "
@@ -82,6 +82,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--plugin", action="append", default=[], type=plugin_option, metavar="LEVEL=module:Class",
                     help="fly a level of the cascade (position, attitude, rate, mixer) with your own class on "
                     "every vehicle; a plug-in that fails hands the level back to the built-in")  # fmt: skip
+
+
+def add_strict_handlers_option(ap: argparse.ArgumentParser) -> None:
+    """--strict-handlers, for every command that builds vehicles of ours."""
+    ap.add_argument("--strict-handlers", action="store_true",
+                    help="an exception in a MAVLink handler stops the vehicle with its traceback instead of a "
+                    "FAILED ack (for developing handlers; the test suite flies so)")  # fmt: skip
 
 
 def plugin_option(text: str) -> tuple[str, str]:
@@ -130,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         placed = scenario_fleet(scenario)
         placed["seed"] = placed["seed"] if args.seed is None else args.seed
         placed["record_metadata"] = scenario_metadata(scenario)
-        faults = link_faults(scenario)
+        faults = scenario.simulation.sim.link_faults
     hil, hil_sysids = args.hil, tuple(args.hil_sysid)
     scenario_hil = placed.pop("hil_sysids", ())
     if scenario_hil and not (args.hil and not hil_sysids):  # --hil alone already serves every vehicle
@@ -161,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
         ),
         params=params,
         physics_rate_hz=args.physics_rate,
+        strict_handlers=args.strict_handlers,
     )
     return run_fleet(cfg, args.duration)
 
@@ -169,20 +177,21 @@ def scenario_fleet(scenario: Scenario) -> dict:
     """FleetConfig fields that stand and build a formation scenario's vehicles as lockstep runs do
     (ids must be 1..N): count, home, layout, seed and each vehicle's setup (airframe, mass, wind,
     turbulence, noise and GPS preset, disturbances) and which an external controller flies (hil)."""
-    ids = sorted(v.id for v in scenario.vehicles)
+    sim = scenario.simulation
+    ids = sorted(v.id for v in sim.vehicles)
     if ids != list(range(1, len(ids) + 1)):
         raise ValueError(f"--scenario {scenario.source}: vehicle ids must be 1..N to map onto instances, got {ids}")
-    vehicles = [scenario.vehicle(i) for i in ids]
+    vehicles = [sim.vehicle(i) for i in ids]
     for v in vehicles:
-        if v.hil and v.hil_port not in (0, HIL_PORT_BASE + v.id - 1):
+        if v.hil and v.simulator_port != HIL_PORT_BASE + v.id - 1:
             raise ValueError(f"--scenario {scenario.source}: vehicle {v.id}: hil_port = {v.hil_port}: a live fleet "
                              f"serves vehicle i's simulator port on {HIL_PORT_BASE} + i - 1")  # fmt: skip
     return {
         "hil_sysids": tuple(v.id for v in vehicles if v.hil),
         "count": len(ids),
-        "home": scenario.origin,
+        "home": sim.origin,
         "layout_ned_m": tuple(v.start_ned_m for v in vehicles),
-        "seed": scenario.sim.seed,
-        "setups": tuple(vehicle_setup(scenario, v) for v in vehicles),
-        "world": world_spec(scenario),
+        "seed": sim.sim.seed,
+        "setups": tuple(sim.setup(i) for i in ids),
+        "world": sim.world,
     }

@@ -22,7 +22,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from mavfleet.formation.scenario import ScenarioError, load_scenario
+from mavfleet.tools.scenario import ScenarioError, load_scenario
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,6 @@ reported by STATUSTEXT.
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -39,12 +38,7 @@ from mavfleet.logs.frame_decoder import parse_buffer
 log = logging.getLogger(__name__)
 M = mavlink
 COMPID_AUTOPILOT = 1
-STRICT_ENV = "MAVFLEET_STRICT_HANDLERS"  # "1": a handler exception propagates (the test suite sets it)
 COMMANDS = ("COMMAND_LONG", "COMMAND_INT")
-
-
-def strict_handlers() -> bool:
-    return os.environ.get(STRICT_ENV) == "1"
 
 
 @dataclass
@@ -67,9 +61,12 @@ class MavlinkEndpoint:
         on_text: Callable[[int, str], None] | None = None,
         signing_store: SigningStore | None = None,
         signing_key: bytes | None = None,
+        strict_handlers: bool = False,
     ) -> None:
         """`signing_key` (32 bytes) turns MAVLink 2 signing on from boot; `signing_store` keeps the key
-        and timestamp across restarts (a key set by SETUP_SIGNING persists there)."""
+        and timestamp across restarts (a key set by SETUP_SIGNING persists there); strict_handlers: an
+        exception in a message handler propagates (a developer's mode: the test suite's), instead of being
+        answered FAILED and counted."""
         if not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be in [1, 255], got {sysid}")
         self.autopilot = autopilot
@@ -88,7 +85,7 @@ class MavlinkEndpoint:
         self._signing_timestamp = 0
         self._next_signing_tick_us = 0
         self._statustext_id = 0
-        self.strict = strict_handlers()
+        self.strict = strict_handlers
         self.missions = MissionStore(autopilot.commander)
         mission_service = MissionService(self, autopilot.commander, self.missions)
         self.telemetry = TelemetryService(self, mission_service.builders(), rates_hz)

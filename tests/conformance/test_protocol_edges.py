@@ -189,12 +189,10 @@ def test_a_mission_upload_refused_in_flight_leaves_the_flown_missions_numbering(
     assert current[0] == before
 
 
-def test_an_endpoint_built_in_strict_mode_by_the_environment(monkeypatch) -> None:
-    monkeypatch.setenv("MAVFLEET_STRICT_HANDLERS", "1")
+def test_an_endpoint_is_strict_only_when_built_so() -> None:
     c = Client()
-    assert c.ep.strict
-    monkeypatch.setenv("MAVFLEET_STRICT_HANDLERS", "0")
-    assert not MavlinkEndpoint(c.vehicle.autopilot, 2, [], truth=c.vehicle.sim.truth).strict
+    assert c.ep.strict  # the tests' client asks for it
+    assert not MavlinkEndpoint(c.vehicle.autopilot, 2, [], truth=c.vehicle.sim.truth).strict  # production's default
 
 
 def test_asking_again_for_the_same_interval_keeps_the_streams_phase(client: Client) -> None:

@@ -30,7 +30,8 @@ def acks(client: Client, ticks: int = 50) -> list:
 def keyed_client(tmp_path, key: bytes | None = KEY) -> Client:
     c = Client()
     c.ep = MavlinkEndpoint(c.vehicle.autopilot, 1, [c.link], truth=c.vehicle.sim.truth,
-                           signing_store=SigningStore(tmp_path / "key.bin"), signing_key=key)  # fmt: skip
+                           signing_store=SigningStore(tmp_path / "key.bin"), signing_key=key,
+                           strict_handlers=True)  # fmt: skip
     return c.ready()
 
 

@@ -35,7 +35,7 @@ def fleet_process(tmp_path: Path, *args: str, speed: float = 1.0) -> Iterator[Fl
     tmp_path.mkdir(parents=True, exist_ok=True)
     log_path = tmp_path / "fleet.log"
     log = log_path.open("w")
-    cmd = [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--speed", str(speed), *args]
+    cmd = [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers", "--speed", str(speed), *args]
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     fleet = Fleet(proc, log_path, speed)
     try:

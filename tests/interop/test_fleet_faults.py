@@ -25,12 +25,13 @@ CLI = [sys.executable, "-m", "mavfleet.tools.cli"]
 
 
 def sitl(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, "sitl", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([*CLI, "sitl", "--strict-handlers", *args], capture_output=True, text=True, timeout=timeout)
 
 
 def test_a_vehicle_whose_physics_diverges_stops_alone_and_the_fleet_exits_1(tmp_path: Path) -> None:
     # instances 50 and 51 in one worker: API links send to 14590 and 14591
-    proc = subprocess.Popen([*CLI, "sitl", "--count", "2", "--first-instance", "50", "--workers", "1",
+    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers",
+                             "--count", "2", "--first-instance", "50", "--workers", "1",
                              "--inject-fault", "52@4", "--duration", "10", "--record", str(tmp_path / "f.mcap")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     healthy = mavutil_connection("udpin:127.0.0.1:14590")
@@ -84,7 +85,8 @@ def test_a_port_in_use_fails_fast_and_touches_no_log(tmp_path: Path) -> None:
 
 
 def test_a_full_disk_stops_the_recording_not_the_fleet_and_signals_still_stop_it() -> None:
-    proc = subprocess.Popen([*CLI, "sitl", "--first-instance", "55", "--record", "/dev/full", "--force"],
+    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers",
+                             "--first-instance", "55", "--record", "/dev/full", "--force"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     m = mavutil_connection("udpin:127.0.0.1:14595")
     try:
@@ -115,7 +117,8 @@ def youngest_child(pid: int) -> int:
 
 def test_a_killed_recorder_is_said_at_once_and_the_fleet_flies_on_and_still_stops(tmp_path: Path) -> None:
     log = tmp_path / "k.mcap"
-    proc = subprocess.Popen([*CLI, "sitl", "--first-instance", "57", "--count", "2", "--record", str(log)],
+    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers",
+                             "--first-instance", "57", "--count", "2", "--record", str(log)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     m = mavutil_connection("udpin:127.0.0.1:14597")
     try:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.formation.scenario import bundled_scenarios, load_scenario
 from mavfleet.tools.formation_run import errors_from_logs, run_lockstep
+from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 from tests.interop.conftest import fleet_process
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"

@@ -13,18 +13,19 @@ import pytest
 from pymavlink import mavutil
 
 from mavfleet.autopilot.mavlink.links import TcpServerLink
-from mavfleet.formation.scenario import bundled_scenarios, load_scenario
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
 from mavfleet.sitl.hil import HilVehicle
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.tools.formation_run import run_lockstep
+from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 
 INSTANCE = 37  # simulator port 4597, API 14577 <- 14617, GCS 18607: clear of PX4 SITL and the other tests
 
 
 def autopilot(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "-i", str(INSTANCE), *args],
+    return subprocess.Popen([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "--strict-handlers",
+                             "-i", str(INSTANCE), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
 
 
@@ -145,10 +146,12 @@ def test_a_controller_that_never_connects_stops_the_run_naming_the_port() -> Non
 
 
 def test_no_simulator_is_a_clear_error_within_the_connect_timeout() -> None:
-    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "-i", str(INSTANCE),
+    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "--strict-handlers",
+                           "-i", str(INSTANCE),
                            "--connect-timeout", "1"], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2
     assert f"error: no simulator on tcp 127.0.0.1:{4560 + INSTANCE} after 1 s" in done.stderr
-    bad = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "-i", str(INSTANCE), "--plugin",
+    bad = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "autopilot", "--strict-handlers",
+                          "-i", str(INSTANCE), "--plugin",
                           "attitude=no_such_module:Attitude"], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert bad.returncode == 2 and "plug-in attitude=no_such_module:Attitude: cannot import" in bad.stderr

@@ -197,6 +197,7 @@ def test_port_in_use_is_named(tmp_path: Path) -> None:
                 "-m",
                 "mavfleet.tools.cli",
                 "sitl",
+                "--strict-handlers",
                 "--count",
                 "1",
                 "--first-instance",

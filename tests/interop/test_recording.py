@@ -68,6 +68,7 @@ def test_record_survives_sigkill_up_to_its_last_second(tmp_path: Path) -> None:
             "-m",
             "mavfleet.tools.cli",
             "sitl",
+            "--strict-handlers",
             "--count",
             "1",
             "--first-instance",

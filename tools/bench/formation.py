@@ -27,8 +27,8 @@ import sys
 
 import numpy as np
 
-from mavfleet.formation.scenario import load_scenario
 from mavfleet.tools.formation_run import RunResult, run_lockstep
+from mavfleet.tools.scenario import load_scenario
 from mavfleet.tools.sweep import ignore_sigint
 
 TARGETS = {"paper": (0.12, 0.03), "paper_disturbed": (0.25, 0.05)}  # V2 (max, RMS) m, 95th percentile
@@ -56,7 +56,7 @@ def fly(job: tuple[str, list[str], int]) -> tuple[int, dict[int, dict[str, float
         fx, fy = result.estimate_floor(f)
         w = f.whole
         rows[f.vehicle] = dict(zip(FIGURES, (w.max_x_m, w.max_y_m, w.rms_x_m, w.rms_y_m, fx, fy), strict=True))
-    kicks = [d for d in scenario.disturbances if d.vehicle == 1]
+    kicks = [d for d in scenario.simulation.disturbances if d.vehicle == 1]
     if kicks:
         rows[0] = kick_figures(result, kicks[0].start_s)
     return seed, rows
@@ -74,12 +74,12 @@ def kick_figures(result: RunResult, armed_after_s: float) -> dict[str, float]:
     dev1 = float(np.linalg.norm(v1.error_ne_m[window], axis=1).max())
     err2 = float(np.linalg.norm(v2.error_ne_m[window], axis=1).max())
     # where V2 would be had V1 not moved: V0 less both offsets; how far the kick took V2 from there
-    reference = np.asarray([result.scenario.reference.sample(s)[0][:2] for s in t[window]])
-    nominal = reference - np.asarray(result.scenario.vehicle(2).offset_m)
+    reference = np.asarray([result.scenario.formation.reference.sample(s)[0][:2] for s in t[window]])
+    nominal = reference - np.asarray(result.scenario.formation.vehicle(2).offset_m)
     dev2 = float(np.linalg.norm(nominal - result.tracks[2][window, :2], axis=1).max())
-    rest = ~window & (t >= 0) & (t <= result.scenario.duration_s)  # the mission without the kick's window
+    rest = ~window & (t >= 0) & (t <= result.scenario.formation.duration_s)  # the mission without the kick's window
     rms_rest = np.sqrt(np.mean(v2.error_ne_m[rest] ** 2, axis=0))
-    mpc = result.scenario.mpc
+    mpc = result.scenario.formation.law
     bound = reach_bound(t[window], v1.error_ne_m[window], mpc.a_max_m_s2, mpc.ts_s)
     return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1, "v2_followed": dev2 / dev1,
             "v2_rms_rest": float(rms_rest.max()), "bound_peak": bound, "bound_ratio": bound / dev1}  # fmt: skip

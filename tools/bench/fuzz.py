@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import socket
 import sys
 import tempfile
@@ -59,13 +58,14 @@ class FuzzResult:
 
 def fuzz_vehicle_port(port: str, frames: int, seed: int = 1, instance: int | None = None) -> FuzzResult:
     """Fuzz one of a hovering vehicle's ports ("api", "gcs", "tcp") with `frames` inputs (instance: its ports)."""
-    os.environ["MAVFLEET_STRICT_HANDLERS"] = "1"
     from pymavlink.dialects.v20 import common as M
 
     from mavfleet.sitl.fleet import FleetConfig, build_vehicle
 
     instance = INSTANCE[port] if instance is None else instance
-    cfg = FleetConfig(count=1, first_instance=instance, tcp_base=TCP_BASE, state_dir=tempfile.mkdtemp())
+    cfg = FleetConfig(
+        count=1, first_instance=instance, tcp_base=TCP_BASE, state_dir=tempfile.mkdtemp(), strict_handlers=True
+    )  # a handler exception is a finding, not a FAILED ack
     observer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     observer.bind(("127.0.0.1", cfg.api_remote_base + instance))
     observer.setblocking(False)

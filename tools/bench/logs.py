@@ -46,9 +46,9 @@ def bench_analyze(path: Path, runs: int) -> tuple[float, float]:
     """(median s of our analyze, median s of a bare mcap read of every message)."""
     from mcap.reader import make_reader
 
-    from mavfleet.formation.scenario import scenario_from_metadata
     from mavfleet.logs.reader import LogReader
     from mavfleet.tools.formation_run import errors_from_logs
+    from mavfleet.tools.scenario import scenario_from_metadata
 
     ours, bare = [], []
     for _ in range(runs):

@@ -21,9 +21,9 @@ import numpy as np
 
 from mavfleet.formation.law import MeasuredState
 from mavfleet.formation.laws import LAWS, build_law, law_settings
-from mavfleet.formation.scenario import load_scenario
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.tools.formation_run import run_lockstep
+from mavfleet.tools.scenario import load_scenario
 
 
 def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
@@ -49,7 +49,8 @@ def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.
 
 def bare_vehicles(scenario, sim_s: float) -> float:
     """Wall seconds for the scenario's vehicles, flown by SimVehicle alone, to hover for sim_s."""
-    vehicles = [SimVehicle(v.airframe, seed=scenario.sim.seed * 1000 + v.id, trace=False) for v in scenario.vehicles]
+    sim = scenario.simulation
+    vehicles = [SimVehicle(v.airframe, seed=sim.seed(v.id), trace=False) for v in sim.vehicles]
     for v in vehicles:
         v.wait_ready()
         v.set_position_ned(0.0, 0.0, -5.0)

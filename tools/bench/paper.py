@@ -22,9 +22,9 @@ import sys
 import tempfile
 import time
 
-from mavfleet.formation.scenario import bundled_scenarios, load_scenario
 from mavfleet.tools.bench.bare import bare_jsbsim
 from mavfleet.tools.formation_run import run_lockstep
+from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 
 TARGET_RATIO = 2.5
 TARGET_COLD_COMPILE_S = 2.0
