@@ -7,7 +7,8 @@ import sys
 import pytest
 
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
-from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_vehicles import build_vehicle
 from mavfleet.tools.bench.cache_misses import _misses, cache_options
 from mavfleet.tools.bench.fleet import gcs_sink
 from mavfleet.tools.bench.hover import run

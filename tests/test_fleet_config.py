@@ -2,29 +2,46 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from mavfleet.sitl import GeodeticPoint
-from mavfleet.sitl.fleet import FleetConfig
+from mavfleet.sitl.fleet_config import FleetConfig
 
 
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"count": 0}, "--count must be in"),
-        ({"speed": 0.0}, "--speed must be in"),
-        ({"speed": float("nan")}, "--speed must be in"),
-        ({"spacing_m": -1.0}, "--spacing must be in"),
-        ({"count": 10, "first_instance": 250}, "--first-instance"),
+        ({"count": 0}, "count must be in"),
+        ({"speed": 0.0}, "speed must be in"),
+        ({"speed": float("nan")}, "speed must be in"),
+        ({"spacing_m": -1.0}, "spacing_m must be in"),
+        ({"count": 10, "first_instance": 250}, "first_instance must leave"),
         ({"airframe": "no_such_frame"}, "airframe 'no_such_frame' not found"),
-        ({"record": "/nonexistent/folder/x.mcap"}, "--record /nonexistent/folder/x.mcap"),
+        ({"record": "/nonexistent/folder/x.mcap"}, "record /nonexistent/folder/x.mcap"),
     ],
 )
 def test_bad_fleet_options_are_named(kwargs: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         FleetConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (["--count", "0"], "--count must be in [1, 254], got 0"),
+        (["--physics-rate", "300"], "--physics-rate 300: must be a multiple of the control rate"),
+        (["--hil", "--tcp", "5760"], "--hil: --tcp is not supported with an external flight controller"),
+    ],
+)
+def test_the_command_line_names_its_own_options_in_the_fleets_errors(options: list[str], message: str) -> None:
+    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", *options], capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert "Traceback" not in done.stderr
 
 
 def test_ports_sysids_and_homes_follow_px4_sitl(tmp_path: Path) -> None:
@@ -43,7 +60,7 @@ def test_frame_per_datagram_gives_udp_links_that_send_each_frame_alone(argv: lis
     """`mavfleet sitl --frame-per-datagram`: every UDP frame its own datagram, as PX4 sends them."""
     import argparse
 
-    from mavfleet.sitl.fleet import open_links
+    from mavfleet.sitl.fleet_vehicles import open_links
     from mavfleet.tools.sitl_cli import add_arguments
 
     ap = argparse.ArgumentParser()
@@ -75,7 +92,7 @@ def test_a_listener_on_the_api_port_of_instance_i_plus_40_gets_its_frames_and_in
     import socket
     import time
 
-    from mavfleet.sitl.fleet import open_links
+    from mavfleet.sitl.fleet_vehicles import open_links
 
     cfg = FleetConfig(count=41, first_instance=180)
     low, high = open_links(cfg, 180), open_links(cfg, 220)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-from mavfleet.sitl.fleet import FleetConfig, run_fleet
+from mavfleet.sitl.fleet import FleetOutput, run_fleet
+from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.tools.bench.fleet import gcs_sink
 
 
@@ -15,7 +16,7 @@ def _fly(tmp_path: Path, speed: float, duration_s: float) -> str:
         cfg = FleetConfig(count=2, speed=speed, first_instance=210, gcs_remote_port=sink.getsockname()[1],
                           report_period_s=0.5, state_dir=str(tmp_path))  # fmt: skip
         out = io.StringIO()
-        assert run_fleet(cfg, duration_s, out) == 0
+        assert run_fleet(cfg, duration_s, FleetOutput.to_streams("mavfleet sitl", out, out)) == 0
         return out.getvalue()
     finally:
         sink.close()
@@ -27,7 +28,7 @@ def test_a_fleet_asked_for_more_speed_than_its_cores_give_says_once_that_it_runs
     assert len(reports) >= 2
     behind = [line for line in said.splitlines() if "runs behind its schedule" in line]
     assert len(behind) == 1, said
-    assert "100x asked" in behind[0] and "--physics-rate" in behind[0]
+    assert "100x asked" in behind[0] and "a lower physics rate (500 Hz)" in behind[0]
 
 
 def test_a_fleet_that_keeps_its_schedule_says_nothing_of_it(tmp_path: Path) -> None:

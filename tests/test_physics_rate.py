@@ -4,7 +4,6 @@ vehicles step JSBSim that often and fly as they do at the default 1 kHz; bad rat
 from __future__ import annotations
 
 import functools
-import io
 import math
 import tomllib
 from pathlib import Path
@@ -12,7 +11,9 @@ from pathlib import Path
 import pytest
 
 from mavfleet.sitl import GeodeticPoint
-from mavfleet.sitl.fleet import FleetConfig, build_hil_vehicle, build_vehicle, print_table
+from mavfleet.sitl.fleet import fleet_table
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_vehicles import build_hil_vehicle, build_vehicle
 from mavfleet.sitl.flight_checks import hovering
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.tools.bench.fleet import gcs_sink
@@ -75,11 +76,11 @@ def test_a_scenarios_physics_rate_flies_its_lockstep_formation_within_the_same_b
     [
         (
             {"physics_rate_hz": 300},
-            "--physics-rate 300: must be a multiple of the control rate, IMU_GYRO_RATEMAX=250 Hz",
+            "physics_rate_hz 300: must be a multiple of the control rate, IMU_GYRO_RATEMAX=250 Hz",
         ),
-        ({"physics_rate_hz": 400}, "--physics-rate 400: must be a multiple of the control rate, IMU_GYRO_RATEMAX=250"),
-        ({"physics_rate_hz": 500, "params": {"IMU_GYRO_RATEMAX": 400.0}}, "--physics-rate 500: must be a multiple"),
-        ({"physics_rate_hz": 50}, "--physics-rate 50: must be a multiple"),
+        ({"physics_rate_hz": 400}, "physics_rate_hz 400: must be a multiple of the control rate, IMU_GYRO_RATEMAX=250"),
+        ({"physics_rate_hz": 500, "params": {"IMU_GYRO_RATEMAX": 400.0}}, "physics_rate_hz 500: must be a multiple"),
+        ({"physics_rate_hz": 50}, "physics_rate_hz 50: must be a multiple"),
     ],
 )
 def test_a_fleet_with_a_bad_physics_rate_is_refused_before_anything_starts(kwargs: dict, message: str) -> None:
@@ -98,9 +99,6 @@ def test_the_fleets_physics_rate_reaches_every_vehicle_ours_and_the_simulator_po
         ours.close()
         theirs.close()
         sink.close()
-    table = io.StringIO()
-    print_table(cfg, table)
-    assert table.getvalue().startswith("mavfleet sitl: 2 x quad_x at 1x real time, physics at 500 Hz\n")
-    print_table(FleetConfig(count=1), table := io.StringIO())
-    assert "physics" not in table.getvalue().splitlines()[0]  # the default goes unsaid
+    assert fleet_table(cfg).startswith("2 x quad_x at 1x real time, physics at 500 Hz\n")
+    assert "physics" not in fleet_table(FleetConfig(count=1)).splitlines()[0]  # the default goes unsaid
     assert VehicleSetup().physics_rate_hz == 1000

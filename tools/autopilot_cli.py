@@ -17,7 +17,8 @@ import sys
 from mavfleet.autopilot import Autopilot, ParameterStore
 from mavfleet.autopilot.simulator_mavlink import SimulatorLink, connect
 from mavfleet.sitl.airframe import autopilot_defaults, load_airframe
-from mavfleet.sitl.fleet import FleetConfig, open_links
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_vehicles import open_links
 from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
 from mavfleet.tools.sitl_cli import add_strict_handlers_option, parse_params, plugin_option

@@ -204,7 +204,7 @@ def _axes(args: argparse.Namespace) -> tuple[Axis, ...]:
 def sweep(args: argparse.Namespace) -> int:
     axes = _axes(args)
     base = load_scenario(args.scenario, args.set)
-    seeds = parse_seeds(args.seeds) if args.seeds else [base.sim.seed]
+    seeds = parse_seeds(args.seeds) if args.seeds else [base.simulation.sim.seed]
     jobs = args.jobs if args.jobs is not None else default_jobs()
     if jobs < 1:
         raise ValueError(f"--jobs {jobs}: must be >= 1")

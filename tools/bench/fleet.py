@@ -38,7 +38,10 @@ import tempfile
 import time
 from dataclasses import dataclass
 
-from mavfleet.sitl.fleet import FleetConfig, FleetStart, WorkerReport, run_recorder, run_worker
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_recorder import run_recorder
+from mavfleet.sitl.fleet_reports import WorkerFailed, WorkerProgress
+from mavfleet.sitl.fleet_worker import FleetStart, run_worker
 from mavfleet.tools.bench.bare import PHYSICS_RATE_HZ, bare_jsbsim, bare_jsbsim_in_turn
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
@@ -65,7 +68,7 @@ def measure(
     signing_key: bytes | None = None,
     record: str | None = None,
     physics_rate_hz: int | None = None,
-) -> list[WorkerReport]:
+) -> list[WorkerProgress]:
     """Fly n vehicles (armed, hovering at 5 m) at `speed` for `seconds` of wall time after their takeoff;
     the workers' last reports. record: an MCAP path to record to, as `mavfleet sitl --record` does;
     physics_rate_hz: as --physics-rate (None: the default)."""
@@ -76,7 +79,7 @@ def measure(
         sink.close()
 
 
-def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) -> list[WorkerReport]:
+def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) -> list[WorkerProgress]:
     first = min(FIRST_INSTANCE, LAST_INSTANCE - n)
     cfg = FleetConfig(count=n, speed=speed, first_instance=first, report_period_s=seconds / 2,
                       signing_key=signing_key, state_dir=tempfile.mkdtemp(prefix="mavfleet-bench-"),
@@ -99,18 +102,17 @@ def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) 
         procs.append(ctx.Process(target=run_recorder, args=(record, records, workers, {}, cfg.home)))
     for p in procs:
         p.start()
-    last: dict[int, WorkerReport] = {}
+    last: dict[int, WorkerProgress] = {}
     deadline = start_s + WARM_UP_S + seconds  # booted, converged, armed and climbed: then measured
     while time.monotonic() < deadline + 1.0:
         try:
             r = reports.get(timeout=0.5)
         except queue.Empty:
             continue
-        if r.error:
+        if isinstance(r, WorkerFailed):
             raise RuntimeError(r.error)
-        if r.ready or r.faults:
-            continue
-        last[r.worker] = r
+        if isinstance(r, WorkerProgress):
+            last[r.worker] = r
     stop.set()
     for p in procs:
         p.join(timeout=20)

@@ -60,7 +60,8 @@ def fuzz_vehicle_port(port: str, frames: int, seed: int = 1, instance: int | Non
     """Fuzz one of a hovering vehicle's ports ("api", "gcs", "tcp") with `frames` inputs (instance: its ports)."""
     from pymavlink.dialects.v20 import common as M
 
-    from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+    from mavfleet.sitl.fleet_config import FleetConfig
+    from mavfleet.sitl.fleet_vehicles import build_vehicle
 
     instance = INSTANCE[port] if instance is None else instance
     cfg = FleetConfig(

@@ -14,7 +14,8 @@ import time
 from collections.abc import Callable
 
 from mavfleet.autopilot.mavlink.links import ReadinessPoller
-from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_vehicles import build_vehicle
 from mavfleet.sitl.mavlink_vehicle import tick_all
 from mavfleet.tools.bench.fleet import gcs_sink
 

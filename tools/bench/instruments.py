@@ -21,7 +21,8 @@ import time
 
 import numpy as np
 
-from mavfleet.sitl.fleet import FleetConfig, run_fleet
+from mavfleet.sitl.fleet import FleetOutput, run_fleet
+from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.tools.instruments.browser import headless_chromium
 from mavfleet.tools.instruments.server import PERIOD_S, Fleet, feed_from_connection, serve
 
@@ -35,7 +36,7 @@ def fly(n: int, seconds: float) -> None:
     cfg = FleetConfig(count=n, first_instance=FIRST_INSTANCE, gcs_remote_port=MAVLINK_PORT, takeoff_m=5.0,
                       state_dir=tempfile.mkdtemp(prefix="mavfleet-bench-"))  # fmt: skip
     with open("/dev/null", "w") as quiet:
-        run_fleet(cfg, seconds, out=quiet)
+        run_fleet(cfg, seconds, FleetOutput.to_streams("fleet", quiet, quiet))
 
 
 def main(argv: list[str] | None = None) -> int:

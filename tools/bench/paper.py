@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     for _ in range(args.repeats):
         wall, sim_s, sha = paper_run()
         runs.append(wall)
-        vehicles = load_scenario(bundled_scenarios()["paper"]).vehicles
+        vehicles = load_scenario(bundled_scenarios()["paper"]).simulation.vehicles
         bares.append(sum(sim_s / bare_jsbsim(v.airframe, 20.0) for v in vehicles))  # one after the other, one core
     a, b = statistics.median(bares), statistics.median(runs)
     cold = cold_compile_s()

@@ -22,7 +22,8 @@ from pathlib import Path
 
 from mavfleet.logs.recorder import McapRecorder
 from mavfleet.logs.state_codec import decode_state, encode_state
-from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_vehicles import build_vehicle
 from mavfleet.tools.bench.fleet import gcs_sink, measure
 
 TARGET_RATIO = 0.85

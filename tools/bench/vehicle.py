@@ -18,7 +18,8 @@ import argparse
 import statistics
 import time
 
-from mavfleet.sitl.fleet import FleetConfig, build_vehicle
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_vehicles import build_vehicle
 from mavfleet.tools.bench.bare import PHYSICS_RATE_HZ, bare_jsbsim
 from mavfleet.tools.bench.fleet import gcs_sink
 from mavfleet.tools.demo import fly_square

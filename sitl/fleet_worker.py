@@ -1,0 +1,237 @@
+"""A live fleet's worker process: it builds its share of the vehicles, says it is ready, and steps them on the wall
+clock from the fleet's start instant, reporting its pace; with a recording, it writes its own part of the log."""
+
+from __future__ import annotations
+
+import gc
+import multiprocessing as mp
+import os
+import signal
+import time
+
+from mavfleet.autopilot.autopilot import compile_for_flight
+from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
+from mavfleet.logs.recorder import McapRecorder, channel_block
+from mavfleet.sitl.fleet_config import FleetConfig
+from mavfleet.sitl.fleet_reports import VehicleFault, VehicleNote, WorkerFailed, WorkerProgress, WorkerReady
+from mavfleet.sitl.fleet_vehicles import build_hil_vehicle, build_vehicle, take_off_when_ready
+from mavfleet.sitl.hil import HilVehicle
+from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
+from mavfleet.sitl.world import World
+from mavfleet.sitl.world.scene import WorldScene
+
+RESCHEDULE_AFTER_S = 1.0  # a worker this far behind its schedule (suspended?) starts its schedule again
+
+
+class FleetStart:
+    """The fleet's first tick, in time.monotonic() seconds (one clock for every process on the host): set once,
+    by the parent, when every worker has built its vehicles and opened their ports. The workers then start
+    together and as soon as the slowest of them can, not after a fixed delay a slow host may overrun."""
+
+    def __init__(self, ctx) -> None:
+        self._at = ctx.Value("d", 0.0, lock=False)
+        self._set = ctx.Event()
+
+    def is_set(self) -> bool:
+        return self._set.is_set()
+
+    def set(self, at_s: float) -> None:
+        self._at.value = at_s
+        self._set.set()
+
+    def wait(self, stop: mp.synchronize.Event, parent_pid: int) -> float | None:
+        """The start instant once it is set; None if `stop` is set first or the parent died."""
+        while not self._set.wait(0.1):
+            if stop.is_set() or os.getppid() != parent_pid:
+                return None
+        return self._at.value
+
+
+class WorkerRecording:
+    """A fleet worker's part of the log: it builds and compresses its own chunks, and the recording process
+    only appends them to the file (fleet_recorder.run_recorder).
+
+    The vehicles' records gather in `batch` during a tick and are written after it, all together, so the
+    recorder's code runs warm. If the recording process dies (`died`, set by the fleet's parent), they are
+    discarded from then on and the worker exits without waiting on chunks nobody will read.
+    """
+
+    def __init__(self, worker: int, cfg: FleetConfig, records: mp.Queue, died: mp.synchronize.Event | None) -> None:
+        self.batch: list = []
+        self._records = records
+        self._died = died
+        self._lost = False
+        ids = channel_block(worker + 1, cfg.worker_count())
+        self._recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids)
+
+    def write(self) -> None:
+        """The records of the last ticks into the worker's chunk (handed on when full or a second old)."""
+        if not self._lost and self._died is not None and self._died.is_set():
+            self._lost = True
+            # a process killed while reading a queue may hold its lock for good: what the queue holds is lost
+            self._records.cancel_join_thread()
+        if self._lost:
+            self.batch.clear()
+            return
+        for record in self.batch:
+            write_record(self._recorder, record)
+        self.batch.clear()
+
+    def close(self) -> None:
+        """The last records and chunk, and the end of this worker's part."""
+        self.write()
+        if not self._lost:
+            self._recorder.close()
+            self._records.put(None)
+
+
+def run_worker(
+    worker: int,
+    cfg: FleetConfig,
+    instances: list[int],
+    start: FleetStart,
+    stop: mp.synchronize.Event,
+    reports: mp.Queue,
+    duration_s: float | None = None,
+    records: mp.Queue | None = None,
+    recorder_died: mp.synchronize.Event | None = None,
+) -> None:
+    """Build this worker's vehicles, say they are ready and step them in real time from `start` until `stop`
+    (or duration_s); with `records`, hand their log's chunks to the recording process there until
+    `recorder_died`."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
+    recording = None if records is None else WorkerRecording(worker, cfg, records, recorder_died)
+    vehicles = _build_vehicles(worker, cfg, instances, reports, recording)
+    if vehicles is None:
+        if records is not None:
+            records.put(None)  # a recorder, if one ever starts, must not wait for this worker
+        return
+    if any(isinstance(v, MavlinkVehicle) for v in vehicles):
+        compile_for_flight()  # now, not a second into the flight with the clock running
+    reports.put(WorkerReady(worker, tuple(v.sysid for v in vehicles)))
+    loop = WorkerLoop(worker, cfg, vehicles, reports, recording)
+    gc.collect()
+    gc.freeze()  # the vehicles live as long as the worker: keep them out of the collector's full passes
+    try:
+        start_s = start.wait(stop, loop.parent)
+        if start_s is not None:
+            loop.run(start_s, stop, duration_s)
+    finally:
+        loop.close()
+
+
+def _build_vehicles(worker, cfg, instances, reports, recording) -> list[MavlinkVehicle | HilVehicle] | None:
+    """The worker's vehicles, or None after a WorkerFailed report when one cannot be built."""
+    record = None if recording is None else recording.batch.append
+    vehicles: list[MavlinkVehicle | HilVehicle] = []
+    try:
+        for i in instances:
+            sysid = cfg.sysid(i)
+            if cfg.is_hil(i):
+                note = _note(reports, worker, sysid)
+                vehicles.append(build_hil_vehicle(cfg, i, note, record))
+            else:
+                vehicles.append(build_vehicle(cfg, i, record))
+    except (LinkError, ValueError, RuntimeError) as exc:
+        for v in vehicles:
+            v.close()
+        reports.put(WorkerFailed(worker, str(exc)))
+        return None
+    return vehicles
+
+
+def _note(reports: mp.Queue, worker: int, sysid: int):
+    def note(severity: int, text: str) -> None:
+        reports.put(VehicleNote(worker, sysid, text))
+
+    return note
+
+
+class WorkerLoop:
+    """The worker's vehicles stepped at `speed` times real time, each tick on a schedule from the start instant."""
+
+    def __init__(self, worker, cfg: FleetConfig, vehicles: list, reports: mp.Queue, recording) -> None:
+        self.worker, self.cfg, self.vehicles, self.reports, self.recording = worker, cfg, vehicles, reports, recording
+        self.parent = os.getppid()
+        self.record = None if recording is None else recording.batch.append
+        self.world = World.for_fleet(cfg.world, vehicles, self.record) if cfg.world else None
+        self.scene = WorldScene(self.world) if self.world is not None and self.record is not None else None
+        self.poller = ReadinessPoller([link for v in vehicles for link in v.udp_links()])
+        self.rate = vehicles[0].control_rate_hz
+        self.tick_wall_s = 1.0 / self.rate / cfg.speed
+        self.faults = {sysid: round(t_s * self.rate) for sysid, t_s in cfg.inject_faults}
+        self.failed: list = []
+        self.latenesses: list[float] = []
+        self.k = 0
+
+    def run(self, start_s: float, stop: mp.synchronize.Event, duration_s: float | None) -> None:
+        """Tick until `stop`, duration_s of simulated time, every vehicle failed, or the parent died."""
+        self.start_s = start_s
+        self.window = (start_s, 0)  # the report window's start: wall s, tick
+        while time.monotonic() < start_s:
+            time.sleep(0.001)
+        while not stop.is_set():
+            if not self.tick():
+                break
+            self.pace()
+            if self.k % self.rate == 0 and os.getppid() != self.parent:
+                break  # the fleet's parent died (killed): do not run on as an orphan
+            if duration_s is not None and self.k >= duration_s * self.rate:
+                break
+
+    def tick(self) -> bool:
+        """One control period of every vehicle; False when none is left flying."""
+        self.poller.poll()
+        if self.world is not None:
+            self.world.step(self.vehicles[0].physics.time_us)
+            if self.scene is not None:
+                self.scene.record(self.record)
+        if self.cfg.takeoff_m is not None and self.k % self.rate == 0:
+            for v in self.vehicles:
+                take_off_when_ready(v, self.cfg.takeoff_m)
+        for v in self.vehicles:
+            if self.faults.get(v.sysid) == self.k:
+                v.physics.inject_divergence()
+        for v, exc in tick_all(self.vehicles).items():  # one vehicle's fault stops it alone; the others fly on
+            self.failed.append(v)
+            self.reports.put(VehicleFault(self.worker, v.sysid, v.fail(exc)))
+        if self.failed:
+            self.vehicles = [v for v in self.vehicles if v not in self.failed]
+            for v in self.failed:
+                v.close()
+            self.failed.clear()
+        self.k += 1
+        if self.recording is not None:
+            self.recording.write()
+        return bool(self.vehicles)
+
+    def pace(self) -> None:
+        """Sleep until the next tick is due; report the window's pace when it is over."""
+        target = self.start_s + self.k * self.tick_wall_s
+        now = time.monotonic()
+        self.latenesses.append(max(0.0, now - target))
+        if now < target:
+            time.sleep(target - now)
+        elif now - target > RESCHEDULE_AFTER_S:
+            self.start_s = now - self.k * self.tick_wall_s
+        if now - self.window[0] >= self.cfg.report_period_s:
+            self.reports.put(self.progress(now))
+            self.window, self.latenesses = (now, self.k), []
+
+    def progress(self, now_s: float) -> WorkerProgress:
+        """The pace of the window that ends at now_s (wall)."""
+        wall = now_s - self.window[0]
+        sim = (self.k - self.window[1]) / self.rate
+        ordered = sorted(self.latenesses) or [0.0]
+        p99 = ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+        vs = self.vehicles
+        return WorkerProgress(self.worker, tuple(v.sysid for v in vs), sim, wall, sim / wall if wall > 0 else 0.0,
+                              ordered[-1] * 1e3, p99 * 1e3, self.tick_wall_s * 1e3, sum(v.dropped for v in vs),
+                              sum(v.refused for v in vs), sum(1 for v in vs if v.flying))  # fmt: skip
+
+    def close(self) -> None:
+        self.poller.close()
+        for v in self.vehicles + self.failed:
+            v.close()
+        if self.recording is not None:
+            self.recording.close()
