@@ -58,7 +58,7 @@ def compile_for_flight() -> None:
     Autopilot(ParameterStore())._attitude_to_motors(AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5), est)
 
 
-@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
+@dataclass(slots=True)  # built every tick: not frozen, which is slower to construct
 class ControlStatus:
     """The cascade's last setpoints, for logs and analysis."""
 

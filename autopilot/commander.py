@@ -10,11 +10,13 @@ import math
 from collections import deque
 
 from mavfleet.autopilot import navigator as nav
+from mavfleet.autopilot.arming_checks import preflight_failures
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
+from mavfleet.autopilot.failsafes import Failsafes
 from mavfleet.autopilot.failure_injection import INJECTABLE
 from mavfleet.autopilot.geofence import Geofence
-from mavfleet.autopilot.mathutil import NAN, Vec3, euler_from_quat, yaw_from_quat
+from mavfleet.autopilot.mathutil import NAN, Vec3, yaw_from_quat
 from mavfleet.autopilot.mission import MissionItem
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.params import ParameterStore
@@ -37,7 +39,6 @@ class Commander:
         self.mission_task: nav.MissionTask | None = None
         self.offboard_setpoint: OffboardSetpoint | None = None
         self.offboard_time_s = -math.inf
-        self._offboard_lost_at_s: float | None = None
         self.failsafe: str | None = None  # the failsafe in effect, until a command takes over or disarm
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
         self.events: deque[Event] = deque(maxlen=1000)
@@ -48,16 +49,10 @@ class Commander:
         self._flew = False
         self._takeoff_alt = NAN
         self._mission_start = 0
-        self._position_lost = False
-        self._tilt_since_s: float | None = None
-        self.battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency: each announced once
-        self.geofence = Geofence()
-        self._breached = False
         self.rally_points: list[Vec3] = []  # local NED: RTL goes to the nearest of these and home
         self.sticks: nav.Sticks | None = None  # the last MANUAL_CONTROL
         self.reboot_requested = False  # PREFLIGHT_REBOOT_SHUTDOWN: the vehicle restarts its flight software
-        self._gcs_seen_s: float | None = None  # the last ground-station heartbeat
-        self._link_lost = False
+        self.failsafes = Failsafes(self)
 
     # -- inputs from the autopilot each tick ------------------------------------------------
     def observe(self, est: Estimate, landed: bool) -> None:
@@ -79,24 +74,7 @@ class Commander:
                 self._disarm("Disarmed by landing" if self._flew else "Disarmed: no takeoff after arming")
         if self.armed and self.mode is FlightMode.AUTO_TAKEOFF and self.task is not None and self.task.done:
             self._switch(FlightMode.AUTO_LOITER, "takeoff complete")
-        self._check_position(est, landed)
-        self._check_attitude(est, landed, t)
-        self._check_geofence(est, landed)
-        self._check_data_link(landed, t)
-        self._check_manual_loss(landed)
-        offboard_lost = t - self.offboard_time_s > self.params["COM_OF_LOSS_T"]
-        if self.armed and self.mode is FlightMode.OFFBOARD and offboard_lost:
-            self._event(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
-            self._switch(FlightMode.AUTO_LOITER, "offboard loss")
-            self._offboard_lost_at_s = t
-            self.failsafe = "offboard loss"
-        if self._offboard_lost_at_s is not None:
-            if self.mode is not FlightMode.AUTO_LOITER or not self.armed:
-                self._offboard_lost_at_s = None  # someone took over
-            elif t - self._offboard_lost_at_s >= self.params["MF_OBL_LAND_T"]:
-                self._offboard_lost_at_s = None
-                self._event(Severity.WARNING, "Failsafe: offboard still lost, landing")
-                self._switch(FlightMode.AUTO_LAND, "offboard loss")
+        self.failsafes.check(est, landed, t)
 
     @property
     def time_s(self) -> float:
@@ -126,21 +104,8 @@ class Commander:
         return ACCEPTED
 
     def preflight_failures(self) -> list[str]:
-        """Reasons arming is unsafe now (empty when it is safe)."""
-        est = self._est
-        out = []
-        if est is None or not est.attitude_valid:
-            out.append("attitude estimate not ready")
-        if est is None or not est.position_valid:
-            out.append("position estimate not ready (waiting for GPS)")
-        if est is not None and est.attitude_valid:
-            w, x, y, _z = est.quaternion
-            tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y)))))
-            if tilt > self.params["COM_ARM_TILT_MAX"]:
-                out.append(f"vehicle not level (tilt {tilt:.0f} deg > COM_ARM_TILT_MAX)")
-        if not self._landed:
-            out.append("vehicle not landed")
-        return out
+        """Reasons arming is unsafe now (empty when it is safe): autopilot.arming_checks."""
+        return preflight_failures(self._est, self._landed, self.params)
 
     def disarm(self, force: bool = False) -> Reply:
         if not self.armed:
@@ -166,7 +131,7 @@ class Commander:
             return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
         if mode is FlightMode.AUTO_TAKEOFF:
             return self.takeoff()
-        if mode is FlightMode.POSCTL and not self._sticks_fresh():
+        if mode is FlightMode.POSCTL and not self.sticks_fresh():
             return self._refuse(CommandResult.DENIED, "POSCTL denied: no manual control input (MANUAL_CONTROL)")
         self._switch(mode, "requested")
         return ACCEPTED
@@ -176,18 +141,8 @@ class Commander:
         clamp = lambda v, lo: max(lo, min(1.0, v if math.isfinite(v) else 0.0))  # noqa: E731
         self.sticks = nav.Sticks(clamp(x, -1.0), clamp(y, -1.0), clamp(z, 0.0), clamp(r, -1.0), self.time_s)
 
-    def _sticks_fresh(self) -> bool:
+    def sticks_fresh(self) -> bool:
         return self.sticks is not None and self.time_s - self.sticks.time_s <= self.params["COM_RC_LOSS_T"]
-
-    def _check_manual_loss(self, landed: bool) -> None:
-        """PX4's RC loss in a manual mode: no MANUAL_CONTROL for COM_RC_LOSS_T -> NAV_RCL_ACT, said once."""
-        if self.mode is not FlightMode.POSCTL or not self.armed or self._sticks_fresh():
-            return
-        action = 0 if landed else int(self.params["NAV_RCL_ACT"])
-        self._event(Severity.CRITICAL, "Manual control lost")
-        # 0 (or on the ground): hold, since without sticks POSCTL cannot go on
-        mode = {0: FlightMode.AUTO_LOITER, 1: FlightMode.AUTO_LOITER, 2: FlightMode.AUTO_RTL, 3: FlightMode.AUTO_LAND}
-        self._failsafe_mode(mode[action], "manual control loss")
 
     def takeoff(self, altitude_m: float = NAN) -> Reply:
         """AUTO.TAKEOFF to altitude_m above home (NaN: MIS_TAKEOFF_ALT)."""
@@ -207,39 +162,6 @@ class Commander:
         self._switch(FlightMode.AUTO_TAKEOFF, f"to {altitude_m:g} m")
         return ACCEPTED
 
-    def _check_position(self, est: Estimate, landed: bool) -> None:
-        """No local position in the air: descend level (PX4's Descend), said once; back when it returns."""
-        if est.position_valid or not self.armed or landed:
-            if self._position_lost and est.position_valid:
-                self._position_lost = False
-                self._event(Severity.NOTICE, "Local position regained")
-            return
-        if not self._position_lost:
-            self._position_lost = True
-            self._event(Severity.CRITICAL, "Failsafe: no local position, descending")
-            self.failsafe = "position loss"
-            if self.mode is not FlightMode.AUTO_LAND:
-                self._switch(FlightMode.AUTO_LAND, "position loss")
-
-    def _check_attitude(self, est: Estimate, landed: bool, t: float) -> None:
-        """PX4's failure detector: roll or pitch beyond FD_FAIL_R/P for FD_FAIL_*_TTRI stops the motors."""
-        if not self.armed or landed:
-            self._tilt_since_s = None
-            return
-        roll, pitch, _ = euler_from_quat(est.quaternion)
-        p = self.params
-        over_r, over_p = abs(math.degrees(roll)) > p["FD_FAIL_R"], abs(math.degrees(pitch)) > p["FD_FAIL_P"]
-        if not (over_r or over_p):
-            self._tilt_since_s = None
-            return
-        if self._tilt_since_s is None:
-            self._tilt_since_s = t
-        if t - self._tilt_since_s >= min(
-            p["FD_FAIL_R_TTRI"] if over_r else 99.0, p["FD_FAIL_P_TTRI"] if over_p else 99.0
-        ):
-            self._event(Severity.EMERGENCY, "Critical failure detected: attitude failure, motors stopped")
-            self._disarm("Disarmed by the failure detector")
-
     def crash(self, what: str) -> None:
         """The failure detector's verdict on an impact (in SITL the world reports it; a real vehicle's IMU
         would): motors stopped and disarmed at once, as PX4's failure detector does on a critical failure."""
@@ -250,86 +172,23 @@ class Commander:
 
     def gcs_heartbeat(self) -> None:
         """A ground station's HEARTBEAT arrived (the data-link failsafe watches only once one has)."""
-        self._gcs_seen_s = self.time_s
-        if self._link_lost:
-            self._link_lost = False
-            self._event(Severity.INFO, "Data link regained")
-
-    def _check_data_link(self, landed: bool, t: float) -> None:
-        """PX4's data-link loss: no GCS heartbeat for COM_DL_LOSS_T in the air -> NAV_DLL_ACT, said once."""
-        action = int(self.params["NAV_DLL_ACT"])
-        if self._gcs_seen_s is None or self._link_lost or action == 0 or not self.armed or landed:
-            return
-        if t - self._gcs_seen_s <= self.params["COM_DL_LOSS_T"]:
-            return
-        self._link_lost = True
-        self._event(Severity.CRITICAL, "Connection to ground station lost")
-        mode = {1: FlightMode.AUTO_LOITER, 2: FlightMode.AUTO_RTL, 3: FlightMode.AUTO_LAND}[action]
-        self._failsafe_mode(mode, "data link loss")
+        self.failsafes.gcs_heartbeat(self.time_s)
 
     def set_geofence(self, fence: Geofence) -> None:
-        self.geofence = fence
-        self._breached = False
-
-    def _check_geofence(self, est: Estimate, landed: bool) -> None:
-        """A breach of the fence or of GF_MAX_HOR/VER_DIST triggers GF_ACTION once, until back inside."""
-        if not self.armed or landed or not est.position_valid:
-            return
-        n, e, d = est.position_ned_m
-        why = self.geofence.breach((n, e))
-        home = self.home or (0.0, 0.0, 0.0)
-        p = self.params
-        if why is None and p["GF_MAX_HOR_DIST"] > 0 and math.hypot(n - home[0], e - home[1]) > p["GF_MAX_HOR_DIST"]:
-            why = f"more than GF_MAX_HOR_DIST {p['GF_MAX_HOR_DIST']:g} m from home"
-        if why is None and p["GF_MAX_VER_DIST"] > 0 and home[2] - d > p["GF_MAX_VER_DIST"]:
-            why = f"higher than GF_MAX_VER_DIST {p['GF_MAX_VER_DIST']:g} m above home"
-        if why is None:
-            self._breached = False
-            return
-        if self._breached:
-            return
-        self._breached = True
-        action = int(p["GF_ACTION"])
-        if action == 0:
-            return
-        self._event(Severity.CRITICAL, f"Geofence violated: {why}")
-        if action == 2:
-            self._failsafe_mode(FlightMode.AUTO_LOITER, "geofence")
-        elif action == 3:
-            self._failsafe_mode(FlightMode.AUTO_RTL, "geofence")
-        elif action == 4:
-            self._event(Severity.EMERGENCY, "Flight termination: geofence")
-            self._disarm("Disarmed: flight termination")
-        elif action == 5:
-            self._failsafe_mode(FlightMode.AUTO_LAND, "geofence")
+        self.failsafes.set_geofence(fence)
 
     def observe_battery(self, remaining: float) -> None:
-        """Low, critical and emergency battery (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR), each announced
-        once with PX4's words; at critical COM_LOW_BAT_ACT acts (0 warn, 2 land, 3 return, then land)."""
-        p = self.params
-        level = 3 if remaining <= p["BAT_EMERGEN_THR"] else 2 if remaining <= p["BAT_CRIT_THR"] else (
-            1 if remaining <= p["BAT_LOW_THR"] else 0)  # fmt: skip
-        if level <= self.battery_level:
-            return
-        self.battery_level = level
-        action = int(p["COM_LOW_BAT_ACT"])
-        flying = self.armed and not self._landed
-        if level == 1:
-            self._event(Severity.WARNING, "Low battery level! Return advised")
-        elif level == 2:
-            self._event(Severity.CRITICAL, "Critical battery level!" + {2: " Landing", 3: " Returning"}.get(action, ""))
-            if flying and action == 2:
-                self._failsafe_mode(FlightMode.AUTO_LAND, "battery critical")
-            elif flying and action == 3:
-                self._failsafe_mode(FlightMode.AUTO_RTL, "battery critical")
-        else:
-            self._event(Severity.EMERGENCY, "Emergency battery level! Landing immediately")
-            if flying and action in (2, 3):
-                self._failsafe_mode(FlightMode.AUTO_LAND, "battery emergency")
+        """The battery's remaining charge (0..1): its failsafe (Failsafes.observe_battery)."""
+        self.failsafes.observe_battery(remaining)
 
-    def _failsafe_mode(self, mode: FlightMode, why: str) -> None:
-        """Into `mode` with a fresh task, even if already in it: a hold holds here, not at a reposition's target."""
+    def failsafe_to(self, mode: FlightMode, why: str) -> None:
+        """A failsafe's mode change: into `mode` with a fresh task, even if already in it (a hold holds here, not
+        at a reposition's target), and `why` is the failsafe in effect until a command takes over."""
         self.failsafe = why
+        self._switch(mode, why)
+
+    def switch_mode(self, mode: FlightMode, why: str) -> None:
+        """Into `mode` with a fresh task, the failsafe in effect unchanged."""
         self._switch(mode, why)
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Reply:
@@ -401,8 +260,7 @@ class Commander:
             return self._refuse(CommandResult.DENIED, "Reposition denied: landed (take off first)")
         yaw = yaw_from_quat(est.quaternion)
         traj = nav.line(self.params, est.position_ned_m, target_ned_m, self.time_s, speed_m_s or self.cruise_speed_m_s)
-        self.mode = FlightMode.AUTO_LOITER
-        self.task = nav.LineTask(traj, yaw, self.params)
+        self._switch(FlightMode.AUTO_LOITER, "reposition", nav.LineTask(traj, yaw, self.params))
         self.failsafe = None
         self._event(Severity.INFO, "Reposition")
         return ACCEPTED
@@ -425,12 +283,14 @@ class Commander:
         return self.set_mode(FlightMode.AUTO_MISSION)
 
     # -- internals -----------------------------------------------------------------------------
-    def _switch(self, mode: FlightMode, why: str) -> None:
+    def _switch(self, mode: FlightMode, why: str, task: nav.Task | None = None) -> None:
+        """The one place the mode changes: into `mode` with its task (`task`, else the mode's own), said when the
+        mode is another."""
         est = self._est
         previous = self.mode
         self.mode = mode
         if est is not None and self.armed:
-            self.task = self._task_for(mode, est)
+            self.task = task if task is not None else self._task_for(mode, est)
         if mode is not previous:
             self._event(Severity.INFO, f"Mode {mode.label} ({why})")
 
@@ -454,8 +314,12 @@ class Commander:
         if mode is FlightMode.OFFBOARD:
             return None
         if mode is FlightMode.POSCTL:
-            return nav.ManualPositionTask(est, p, lambda: self.sticks if self._sticks_fresh() else None)
+            return nav.ManualPositionTask(est, p, lambda: self.sticks if self.sticks_fresh() else None)
         return nav.HoldTask(nav.stop_point(est, p["MPC_ACC_HOR"]), yaw)
+
+    def disarm_now(self, text: str) -> None:
+        """Motors off at once, saying `text` (a failsafe's, the failure detector's)."""
+        self._disarm(text)
 
     def _disarm(self, text: str) -> None:
         self.armed = False

@@ -17,7 +17,7 @@ Vec3 = tuple[float, float, float]
 RotorCommands = list[float]  # one normalised command (0 = stopped, 1 = full thrust) per rotor, in airframe order
 
 
-@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
+@dataclass(slots=True)  # built every tick: not frozen, which is slower to construct
 class ImuSample:
     time_us: int
     gyro_rad_s: Vec3  # body FRD angular rate

@@ -88,8 +88,7 @@ def jit_inline(fn):
 
 def direct(fn):
     """fn, a jitted function, called past numba's dispatcher while it has been compiled for one signature
-    only: numba then types each call's arguments no more, which costs about 37 ns an argument (0.55 us of a
-    1.1 us call of control.inner_loop's 15).
+    only: numba then types each call's arguments no more, which is much of a small law's call.
 
     Past the dispatcher an argument is unboxed as the signature says. A float (or a tuple of floats) takes
     an int as the float it equals, which is what the dispatcher's compile for the int computes too; a list,
@@ -196,9 +195,8 @@ def jittable(fn):
     """Leave fn plain Python for Python callers, and let jitted code call it compiled (inlined by LLVM).
 
     Jitted code types fn as `fn.compiled`, a jitted function of its own, so each signature is compiled once
-    for all its callers: as a numba overload it was compiled again for each caller that called it (hypot
-    twice in the position loop): a cold paper run's compile went from 1.65-2.62 s (5 runs of the paper
-    benchmark's median of three) to 1.63 and 1.65 s.
+    for all its callers (a numba overload is compiled again for each caller that calls it), which keeps a cold
+    cache's compile short (`python -m mavfleet.tools.bench.paper` measures it).
     It has no Python wrapper (only compiled code calls it) and no cache entry of its own: the jitted callers
     it is linked into are cached whole, so a warm run compiles nothing."""
     fn.compiled = numba.njit(nogil=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)  # typed by a weakref

@@ -56,7 +56,7 @@ class HoldTask(Task):
     """Hold a point (AUTO.LOITER, POSCTL without sticks)."""
 
     def __init__(self, point: Vec3, yaw: float) -> None:
-        self.setpoint = TrajectorySetpoint.hold(point, yaw)  # frozen, the same every tick: built once (1.8 us)
+        self.setpoint = TrajectorySetpoint.hold(point, yaw)  # frozen, the same every tick: built once
 
     def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
         return self.setpoint

@@ -29,8 +29,8 @@ class TrajectorySetpoint:
 
     def __post_init__(self) -> None:
         p, v, a = self.position_ned_m, self.velocity_ned_m_s, self.acceleration_ned_m_s2
-        # the common case in one pass (a setpoint is built every outer-loop tick: 1.8 us with the loops below
-        # alone); sum() refuses what is not a number, as math.isinf does; the loops name what is wrong
+        # the common case in one pass (a setpoint is built every outer-loop tick); sum() refuses what is not a
+        # number, as math.isinf does; the loops below name what is wrong
         if len(p) == len(v) == len(a) == 3:
             values = (*p, *v, *a, self.yaw_rad, self.yawspeed_rad_s)
             sum(values)

@@ -200,40 +200,19 @@ class FormationDaemon:
         return False
 
     def _advance(self, r: AgentRunner, now_s: float) -> None:
-        c = r.client
+        """The vehicle's flight one step on: connect, OFFBOARD, arm, watch it fly, land."""
         if math.isnan(r.phase_since_s):
             r.phase_since_s = now_s
         if r.phase == "connecting":
-            if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
-                r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
-                self._request_streams(r, now_s)
-                self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
-                         f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
-                r.next_tick_ms = c.local.time_boot_ms
-                self._enter(r, "offboard", now_s)
-            elif now_s - c.heartbeat_at_s < 3.0 and c.origin is None and self._retry_due(r, now_s):
-                c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # PX4 sends it on change only
-            if r.phase == "connecting" and now_s - r.phase_since_s > self.connect_timeout_s:
-                self._check_connecting(r, now_s)
+            self._connect(r, now_s)
             return
         if r.phase in ("done", "lost"):
             return
         if now_s - r.streams_requested_s >= STREAMS_REFRESH_S:
             self._request_streams(r, now_s)  # again: a request lost on the link would leave the rate low
-        if now_s - c.telemetry_at_s > TELEMETRY_TIMEOUT_S:
-            self.log(f"vehicle {r.spec.id} ({c.url}): lost, no telemetry for {TELEMETRY_TIMEOUT_S:.0f} s; "
-                     f"its followers hold position")  # fmt: skip
-            r.status = LOST
-            self._enter(r, "lost", now_s)
+        if self._lost(r, now_s):
             return
-        if r.phase in ("flying", "holding") and not c.armed:
-            # the vehicle stopped its motors during the mission: a crash (the failure detector), a failsafe
-            # that landed it, a pilot: it is out of the formation, and its followers hold
-            self.log(f"vehicle {r.spec.id}: disarmed during the mission ({c.last_alarm or 'no alarm from it'}); "
-                     "out of the formation, its followers hold position")  # fmt: skip
-            r.status = LOST
-            self._enter(r, "lost", now_s)
-            return
+        c = r.client
         if r.phase == "offboard":
             if c.offboard:
                 self._enter(r, "arming", now_s)
@@ -247,24 +226,65 @@ class FormationDaemon:
             elif self._retry_due(r, now_s):
                 c.arm()
         elif r.phase in ("ready", "flying", "holding") and c.armed and not c.offboard and _offboard_failsafe(c):
-            # the vehicle left OFFBOARD (its failsafe: the setpoint stream paused over a lossy link, or a
-            # pilot switched): the setpoints still stream, so ask for OFFBOARD again, as a MAVSDK client would
-            if now_s - r.last_reengage_s >= RETRY_S:
-                if r.last_reengage_s == -math.inf or now_s - r.last_reengage_s > 5.0:
-                    self.log(f"vehicle {r.spec.id}: left OFFBOARD (mode {c.custom_mode:#x}), asking for it again")
-                r.last_reengage_s = now_s
-                r.reengaged += 1
-                c.set_offboard()
+            self._reengage(r, now_s)
         elif r.phase == "landing":
-            if not c.armed:
-                self.log(f"vehicle {r.spec.id}: landed and disarmed")
-                r.status = DONE
-                self._enter(r, "done", now_s)
-            elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not _accepted(c.acks.get(M.MAV_CMD_NAV_LAND)):
-                ack = c.acks.get(M.MAV_CMD_NAV_LAND)
-                if ack is not None:  # refused (DENIED, TEMPORARILY_REJECTED...): say so, and ask again
-                    self.log(f"vehicle {r.spec.id}: NAV_LAND refused (result {ack.result}), asking again")
-                c.land()
+            self._landing(r, now_s)
+
+    def _connect(self, r: AgentRunner, now_s: float) -> None:
+        """Connected once the vehicle has a heartbeat, its GPS origin and a position: its frame is then known."""
+        c = r.client
+        if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
+            r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
+            self._request_streams(r, now_s)
+            self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
+                     f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
+            r.next_tick_ms = c.local.time_boot_ms
+            self._enter(r, "offboard", now_s)
+        elif now_s - c.heartbeat_at_s < 3.0 and c.origin is None and self._retry_due(r, now_s):
+            c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # PX4 sends it on change only
+        if r.phase == "connecting" and now_s - r.phase_since_s > self.connect_timeout_s:
+            self._check_connecting(r, now_s)
+
+    def _lost(self, r: AgentRunner, now_s: float) -> bool:
+        """Out of the formation: silent, or disarmed during the mission; its followers hold."""
+        c = r.client
+        if now_s - c.telemetry_at_s > TELEMETRY_TIMEOUT_S:
+            self.log(f"vehicle {r.spec.id} ({c.url}): lost, no telemetry for {TELEMETRY_TIMEOUT_S:.0f} s; "
+                     f"its followers hold position")  # fmt: skip
+        elif r.phase in ("flying", "holding") and not c.armed:
+            # the vehicle stopped its motors during the mission: a crash (the failure detector), a failsafe
+            # that landed it, a pilot: it is out of the formation, and its followers hold
+            self.log(f"vehicle {r.spec.id}: disarmed during the mission ({c.last_alarm or 'no alarm from it'}); "
+                     "out of the formation, its followers hold position")  # fmt: skip
+        else:
+            return False
+        r.status = LOST
+        self._enter(r, "lost", now_s)
+        return True
+
+    def _reengage(self, r: AgentRunner, now_s: float) -> None:
+        """The vehicle left OFFBOARD (its failsafe: the setpoint stream paused over a lossy link, or a pilot
+        switched): the setpoints still stream, so ask for OFFBOARD again, as a MAVSDK client would."""
+        if now_s - r.last_reengage_s < RETRY_S:
+            return
+        if r.last_reengage_s == -math.inf or now_s - r.last_reengage_s > 5.0:
+            self.log(f"vehicle {r.spec.id}: left OFFBOARD (mode {r.client.custom_mode:#x}), asking for it again")
+        r.last_reengage_s = now_s
+        r.reengaged += 1
+        r.client.set_offboard()
+
+    def _landing(self, r: AgentRunner, now_s: float) -> None:
+        """Done once disarmed; NAV_LAND asked again while it is not accepted."""
+        c = r.client
+        if not c.armed:
+            self.log(f"vehicle {r.spec.id}: landed and disarmed")
+            r.status = DONE
+            self._enter(r, "done", now_s)
+        elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not _accepted(c.acks.get(M.MAV_CMD_NAV_LAND)):
+            ack = c.acks.get(M.MAV_CMD_NAV_LAND)
+            if ack is not None:  # refused (DENIED, TEMPORARILY_REJECTED...): say so, and ask again
+                self.log(f"vehicle {r.spec.id}: NAV_LAND refused (result {ack.result}), asking again")
+            c.land()
 
     def _request_streams(self, r: AgentRunner, now_s: float) -> None:
         r.streams_requested_s = now_s

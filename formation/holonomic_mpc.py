@@ -107,8 +107,8 @@ class HolonomicMpc:
 
     def predicted_moves(self, plan: np.ndarray, v0: np.ndarray, bias: np.ndarray = ZERO2) -> np.ndarray:
         """The vehicle's moves (p x 2, m per Ts) under a command plan from velocity v0: what it publishes."""
-        # axis by axis on Python floats: the same operations as on the 2-vectors, bit for bit, and a tenth of
-        # their time (numpy costs about 1 us an operation on so small an array: 85 us a call at p = 20)
+        # axis by axis on Python floats: the same operations as on the 2-vectors, bit for bit, and much faster
+        # (numpy's cost per operation dominates on so small an array)
         ts = self.cfg.ts_s
         plan = np.asarray(plan, dtype=float)
         bias, v0 = np.asarray(bias, dtype=float).tolist(), np.asarray(v0, dtype=float).tolist()

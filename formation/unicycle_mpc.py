@@ -96,5 +96,5 @@ class UnicycleMpc:
     def predicted_moves(self, plan: np.ndarray, speed0: float) -> np.ndarray:
         """The moves (p x 2: forward m, turn rad per Ts) the vehicle makes under a command plan: what it publishes."""
         plan = np.asarray(plan)
-        forward = self.cfg.predicted_moves(plan[:, 0].tolist(), float(speed0))  # floats: numpy scalars cost 3x
+        forward = self.cfg.predicted_moves(plan[:, 0].tolist(), float(speed0))  # floats: numpy scalars are slower
         return np.column_stack([forward, plan[:, 1]])

@@ -18,16 +18,12 @@ Chunk Index, Statistics and Summary Offset records as mcap's own Writer writes t
 record classes for everything outside the hot path). Chunks are zstd-compressed at level -1 (zstd's
 first "fast" level; any zstd reader takes it) and carry the CRC of their records; message indexes give
 offsets within the uncompressed records, so a chunk can be built before anyone knows where in the file
-it will land. Measured on a 4 MiB chunk of a flying fleet's records: level -1 compresses at 1.30 ns a
-byte against level 1's 1.81 and level 3's 3.62, for a file 1 % larger than level 1's (1.83 against
-1.85 times smaller than the records; level 3, 1.90), and decompresses in 40 % of level 1's time.
+it will land. Level -1 compresses a flying fleet's records fastest for a file barely larger than
+level 1's, and decompresses faster too (`python -m mavfleet.tools.bench.recording` measures recording).
 
 A chunk holds up to 4 MiB (mcap's Python Writer defaults to 1 MiB); it is finished sooner at every
-second of log time (recorder.FLUSH_PERIOD_NS), so a crash loses no more than that. In a 32-vehicle
-fleet worker, chunks of 4 MiB rather than 512 KiB made recording cost 0.7 us less a vehicle-tick
-(9.46 against 8.78 us, medians of 14 alternating blocks of 500 ticks in one process). What a chunk
-costs is mostly its hand-over to the recording process: 128 KiB chunks cost 1.9 us a vehicle-tick
-more than 512 KiB ones through the fleet's multiprocessing queue, and 0.3 us more into a list.
+second of log time (recorder.FLUSH_PERIOD_NS), so a crash loses no more than that. Large chunks keep
+recording cheap: what a chunk costs is mostly its hand-over to the recording process, once a chunk.
 """
 
 from __future__ import annotations

@@ -9,8 +9,8 @@ The reader walks the records itself (the MCAP spec, "Records"), so damage costs 
 touched: a record cut off at the end of the file yields every whole record before the cut, even
 inside a zstd chunk (zstd decompresses a truncated frame up to where it stops); a chunk whose
 CRC does not match is skipped and the reader goes on with the next record. `report` says what
-was lost (log-time range and bytes), once. mcap's own StreamReader raises at the first damaged
-byte, which is what `logs analyze` used to print as a traceback.
+was lost (log-time range and bytes), once. (mcap's own StreamReader raises at the first damaged
+byte.)
 """
 
 from __future__ import annotations

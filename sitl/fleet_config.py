@@ -216,12 +216,12 @@ class FleetConfig:
     def api_ports(self, instance: int) -> tuple[int, int]:
         """(local, remote) UDP ports of the instance's API link: from api_local_base + i to api_remote_base + i.
 
-        With the default bases the local port of instance i is the API port of instance i + 40, so in a fleet
-        of more than 40 vehicles instance i's link took instance i + 40's telemetry (parsing it cost the
-        receiving vehicles of a 64-vehicle worker 7 us a tick), and neither a MAVSDK nor the formation daemon
-        could listen on i + 40's port. PX4 SITL avoids the overlap by sending every instance from 10 on to 14549
-        (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink); we keep a port per vehicle, as the daemon's one client
-        per link needs, and such an instance sends from api_moved_local_base + i instead."""
+        With the default bases the local port of instance i is the API port of instance i + 40: in a fleet of
+        more than 40 vehicles instance i's link would take instance i + 40's telemetry, and neither a MAVSDK
+        nor the formation daemon could listen on i + 40's port. PX4 SITL avoids the overlap by sending every
+        instance from 10 on to 14549 (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink); we keep a port per
+        vehicle, as the daemon's one client per link needs, and such an instance sends from
+        api_moved_local_base + i instead."""
         local = self.api_local_base + instance
         if self.first_instance <= local - self.api_remote_base < self.first_instance + self.count:
             local = self.api_moved_local_base + instance

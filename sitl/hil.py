@@ -60,10 +60,8 @@ MODE_FLAG_ARMED = 128
 HEARTBEAT_PERIOD_US = 1_000_000
 CONTROLLER_TIMEOUT_S = 2.0
 # Waiting in lockstep for a controller's answer, the link is polled without sleeping for this long after the
-# sample goes out (wall s), then select sleeps until something arrives. Waking a process that sleeps costs tens
-# of microseconds on a virtual machine (an interrupt to another CPU): on the 2-core development machine a loopback
-# TCP ping-pong took 83-90 us with both ends sleeping and 24-32 us with one polling, and the example controller's
-# lockstep ran 88 ms per simulated s with select alone, 55 ms with the poll first (tools.bench.hil's loop, ad hoc).
+# sample goes out (wall s), then select sleeps until something arrives: waking a process that sleeps costs tens
+# of microseconds on a virtual machine (an interrupt to another CPU), more than a controller takes to answer.
 LOCKSTEP_POLL_S = 0.0002
 COMPID_SIMULATOR = 51  # what PX4's Gazebo bridge uses; PX4's simulator_mavlink does not check it
 

@@ -171,17 +171,15 @@ def tick_all(vehicles: Sequence, tick_other: Callable[[object], object] = lambda
 
     Each vehicle's own parts run in its order and nothing in one vehicle's flight software reads another's
     state, so every vehicle flies as it would ticked whole. Running each part for the whole worker keeps
-    JSBSim's code and ours each in the CPU caches: 10-14 % less per vehicle-tick with 32 and 64 vehicles in
-    one process (same-run medians of five against ticking each whole, on the 2-core development machine);
-    the sensors and the estimator in passes of their own, not inside the flight software's, took about
-    2 us (3 %) more off a vehicle-tick with 64 vehicles (the median difference of ten alternating pairs).
+    JSBSim's code and ours each in the CPU caches, and so do the sensors and the estimator in passes of their
+    own, not inside the flight software's (`python -m mavfleet.tools.bench.tick` measures a vehicle-tick).
 
     Returns the vehicles that raised, with their exception; each is left out of the rest of the tick, the
     others tick on (a fleet worker flies them on; a lockstep run raises).
     """
     failed: dict = {}
     ours = [(v, v.vehicle) for v in vehicles if isinstance(v, MavlinkVehicle)]
-    for part in _SIM_PARTS:  # called as SimVehicle's functions: a wrapper each called them 0.3-0.7 us slower
+    for part in _SIM_PARTS:  # called as SimVehicle's functions, without a wrapper each
         for v, sim in ours:
             if not failed or v not in failed:
                 try:

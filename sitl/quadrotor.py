@@ -38,7 +38,7 @@ class SimulationDiverged(RuntimeError):
     """The physics produced a non-finite state; the message says when and which quantity."""
 
 
-@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
+@dataclass(slots=True)  # built every tick: not frozen, which is slower to construct
 class TruthState:
     """Ground truth at one instant."""
 
@@ -358,7 +358,7 @@ class QuadrotorSim:
     def _write_commands(self, commands) -> None:
         if len(commands) != len(self._set_cmd):
             raise ValueError(f"expected {len(self._set_cmd)} rotor commands, got {len(commands)}")
-        # not strict: the lengths are checked above, and the keyword made this loop cost 1.5 times as much
+        # not strict: the lengths are checked above, and the keyword slows this loop
         for setter, c in zip(self._set_cmd, commands):  # noqa: B905
             setter(c if 0.0 <= c <= 1.0 else self._clamp(c))  # the test fails for NaN too
 
@@ -381,17 +381,17 @@ class QuadrotorSim:
 
         The average matters: the airframe chatters from one physics step to the next (JSBSim's gear
         friction on the ground, the rate loop in the air), and a sample taken every few steps catches one
-        phase of it only. Sampled, a landed quad_250 in a 4 m/s wind read 0.9 m/s^2 of false sideways
-        acceleration and -0.01 rad/s of roll rate, and its attitude estimate ended 4-10 deg off in flight.
+        phase of it only, which the IMU would read as a false acceleration and rate and the attitude estimate
+        would integrate.
         """
         lat, lon, alt, vn, ve, vd, roll, pitch, yaw, gear = map(call, self._get_state)
         vel = (vn * FT_TO_M, ve * FT_TO_M, vd * FT_TO_M)
         p, q, r = rates
         ax, ay, az = acc
-        # one sum of scalars: sum() of each tuple cost 0.25 us more
+        # one sum of scalars: cheaper than sum() of each tuple
         if not math.isfinite(lat + lon + alt + vn + ve + vd + roll + pitch + yaw + p + q + r + ax + ay + az):
             self._fail(lat, lon, alt, roll, pitch, yaw, vel, rates, acc)
-        # positional, in the order of the fields: built every tick, and keywords cost 2.7 times as much (0.62 us)
+        # positional, in the order of the fields: built every tick, and keywords are slower
         return TruthState(
             self.time_us,
             self.plane.to_ned(lat, lon, alt),  # position_ned_m

@@ -144,7 +144,7 @@ class ImuErrorStream:
             next(self._rows)
 
     def __call__(self) -> tuple[float, ...]:
-        # a tuple from an iterator: 0.15-0.3 us less a call than the list slice at a counted index it replaces
+        # a tuple from an iterator: cheaper than a list slice at a counted index
         row = next(self._rows, None)
         if row is None:
             self._refill()

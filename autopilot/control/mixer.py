@@ -83,8 +83,8 @@ class Mixer:
     def mix(self, thrust: float, torque: Vec3) -> list[float]:
         """Motor outputs (0..1) for a collective thrust (0..1) and a body torque (normalised, FRD)."""
         c0, c1, c2, c3, rp_cut, yaw_cut = allocate(self._mix, self._thrust_model, thrust, torque)
-        # yaw, the axis allocation serves last, is cut in every sharp turn; stopping its integrator then
-        # made the 90 deg yaw step settle 40 % slower (1.64 -> 2.32 s, quad_x), so only roll and pitch are flagged
+        # yaw, the axis allocation serves last, is cut in every sharp turn; stopping its integrator then slows
+        # a yaw step's settling, so only roll and pitch are flagged
         self.saturated = (rp_cut, rp_cut, False)
         self.yaw_cut = yaw_cut
         return [c0, c1, c2, c3]

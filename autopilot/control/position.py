@@ -24,8 +24,8 @@ from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
 
 GRAVITY = 9.80665
-# 0.6 m/s: a 4 m/s wind on the 0.5 kg quad_250 leaves 0.37 m/s of velocity error before the integrator
-# has taken it (0.95 m/s^2 of drag over MPC_XY_VEL_P_ACC); at 0.3 m/s the integrator never started
+# the band is wider than the velocity error a steady wind leaves on the lightest airframe before the
+# integrator has taken it (the drag over MPC_XY_VEL_P_ACC), so that the integrator starts in wind
 XY_INTEGRATION_BAND_M_S = 0.6
 
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from mavfleet.autopilot.mathutil import Quat, Vec3
 
 
-@dataclass(slots=True)  # built every tick: not frozen, which costs 3x to construct
+@dataclass(slots=True)  # built every tick: not frozen, which is slower to construct
 class Estimate:
     """Vehicle state in the autopilot's local NED frame (origin: see LocalFrame)."""
 

@@ -170,7 +170,7 @@ class MavlinkEndpoint:
                 for data in state.link.receive():
                     self._receive(state, data)
         # what a service has to send; on most ticks of a flight only the telemetry has something, so the
-        # others are asked only when they do: with the link check, up to 1.35 us less a vehicle-tick (64 vehicles)
+        # others are asked only when they do
         if self.params.pending:
             self.params.update()
         self._mission_service.update()

@@ -1,11 +1,10 @@
-"""MAVLink 2 frames packed byte for byte as pymavlink packs them, in under a third of its time.
+"""MAVLink 2 frames packed byte for byte as pymavlink packs them, faster.
 
     data = pack_frame(msg, encoder)     # == msg.pack(encoder); the caller advances encoder.seq
 
 pymavlink's `MAVLink_message.pack` builds a header object, a bytearray and a CRC object for every
-frame and strips the payload's trailing zeros in a Python loop: 2.96 us an ATTITUDE frame warm
-against 0.84 here (timeit), and 2-4 us more per vehicle-tick in `python -m mavfleet.tools.bench.tick`
-run with pymavlink's pack swapped back in (three pairs of runs). Here an unsigned frame is the
+frame and strips the payload's trailing zeros in a Python loop, on every frame a vehicle sends. Here an
+unsigned frame is the
 message's own payload Struct (pymavlink's, its fields in wire order, an array's elements one by one),
 one header pack and the CRC pymavlink itself uses (fastcrc's CRC-16/MCRF4XX), as the MAVLink spec
 lays a frame out ("Packet Serialization", mavlink.io/en/guide/serialization.html): magic 0xFD,

@@ -414,7 +414,7 @@ def rigid_body_steps(position, velocity, rotation, omega, inertia, mass, push, t
 
 @jittable
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for 3-vectors (numpy's np.cross costs 10 us a call on these)."""
+    """a x b for 3-vectors (numpy's np.cross is slow on arrays this small)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 

@@ -1,0 +1,192 @@
+"""The commander's failsafes, each after PX4's: position loss, the attitude failure detector, the geofence, data
+link loss, manual control loss, offboard loss and the battery. Each watches the vehicle every tick, says once
+what it saw (PX4's words), and acts through the commander's one mode switch (Commander.failsafe_to).
+
+The actions are PX4's parameter values (autopilot.failsafe_actions, after PX4's
+src/modules/commander/failsafe/failsafe.h).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from mavfleet.autopilot.estimator import Estimate
+from mavfleet.autopilot.events import Severity
+from mavfleet.autopilot.failsafe_actions import GeofenceAction, LinkLossAction, LowBatteryAction
+from mavfleet.autopilot.geofence import Geofence
+from mavfleet.autopilot.mathutil import euler_from_quat
+from mavfleet.autopilot.modes import FlightMode
+
+if TYPE_CHECKING:
+    from mavfleet.autopilot.commander import Commander
+
+# the mode each link-loss action flies (NAV_DLL_ACT, NAV_RCL_ACT)
+LINK_LOSS_MODE = {LinkLossAction.HOLD: FlightMode.AUTO_LOITER, LinkLossAction.RETURN: FlightMode.AUTO_RTL,
+                  LinkLossAction.LAND: FlightMode.AUTO_LAND}  # fmt: skip
+GEOFENCE_MODE = {GeofenceAction.HOLD: FlightMode.AUTO_LOITER, GeofenceAction.RETURN: FlightMode.AUTO_RTL,
+                 GeofenceAction.LAND: FlightMode.AUTO_LAND}  # fmt: skip
+
+
+class Failsafes:
+    """The failsafes of one commander and what each has seen."""
+
+    def __init__(self, commander: Commander) -> None:
+        self.commander = commander
+        self.params = commander.params
+        self.geofence = Geofence()
+        self.battery_level = 0  # 0 fine, 1 low, 2 critical, 3 emergency: each announced once
+        self._breached = False
+        self._position_lost = False
+        self._tilt_since_s: float | None = None
+        self._gcs_seen_s: float | None = None  # the last ground-station heartbeat
+        self._link_lost = False
+        self._offboard_lost_at_s: float | None = None
+
+    def check(self, est: Estimate, landed: bool, t: float) -> None:
+        """Every failsafe that watches the vehicle each tick, at simulation time t (s)."""
+        self._check_position(est, landed)
+        self._check_attitude(est, landed, t)
+        self._check_geofence(est, landed)
+        self._check_data_link(landed, t)
+        self._check_manual_loss(landed)
+        self._check_offboard(t)
+
+    def _check_position(self, est: Estimate, landed: bool) -> None:
+        """No local position in the air: descend level (PX4's Descend), said once; back when it returns."""
+        c = self.commander
+        if est.position_valid or not c.armed or landed:
+            if self._position_lost and est.position_valid:
+                self._position_lost = False
+                c.report(Severity.NOTICE, "Local position regained")
+            return
+        if not self._position_lost:
+            self._position_lost = True
+            c.report(Severity.CRITICAL, "Failsafe: no local position, descending")
+            if c.mode is FlightMode.AUTO_LAND:
+                c.failsafe = "position loss"
+            else:
+                c.failsafe_to(FlightMode.AUTO_LAND, "position loss")
+
+    def _check_attitude(self, est: Estimate, landed: bool, t: float) -> None:
+        """PX4's failure detector: roll or pitch beyond FD_FAIL_R/P for FD_FAIL_*_TTRI stops the motors."""
+        c = self.commander
+        if not c.armed or landed:
+            self._tilt_since_s = None
+            return
+        roll, pitch, _ = euler_from_quat(est.quaternion)
+        p = self.params
+        over_r, over_p = abs(math.degrees(roll)) > p["FD_FAIL_R"], abs(math.degrees(pitch)) > p["FD_FAIL_P"]
+        if not (over_r or over_p):
+            self._tilt_since_s = None
+            return
+        if self._tilt_since_s is None:
+            self._tilt_since_s = t
+        if t - self._tilt_since_s >= min(
+            p["FD_FAIL_R_TTRI"] if over_r else 99.0, p["FD_FAIL_P_TTRI"] if over_p else 99.0
+        ):
+            c.report(Severity.EMERGENCY, "Critical failure detected: attitude failure, motors stopped")
+            c.disarm_now("Disarmed by the failure detector")
+
+    def set_geofence(self, fence: Geofence) -> None:
+        self.geofence = fence
+        self._breached = False
+
+    def _check_geofence(self, est: Estimate, landed: bool) -> None:
+        """A breach of the fence or of GF_MAX_HOR/VER_DIST triggers GF_ACTION once, until back inside."""
+        c = self.commander
+        if not c.armed or landed or not est.position_valid:
+            return
+        n, e, d = est.position_ned_m
+        why = self.geofence.breach((n, e))
+        home = c.home or (0.0, 0.0, 0.0)
+        p = self.params
+        if why is None and p["GF_MAX_HOR_DIST"] > 0 and math.hypot(n - home[0], e - home[1]) > p["GF_MAX_HOR_DIST"]:
+            why = f"more than GF_MAX_HOR_DIST {p['GF_MAX_HOR_DIST']:g} m from home"
+        if why is None and p["GF_MAX_VER_DIST"] > 0 and home[2] - d > p["GF_MAX_VER_DIST"]:
+            why = f"higher than GF_MAX_VER_DIST {p['GF_MAX_VER_DIST']:g} m above home"
+        if why is None:
+            self._breached = False
+            return
+        if self._breached:
+            return
+        self._breached = True
+        action = GeofenceAction(int(p["GF_ACTION"]))
+        if action is GeofenceAction.NONE:
+            return
+        c.report(Severity.CRITICAL, f"Geofence violated: {why}")
+        if action in GEOFENCE_MODE:
+            c.failsafe_to(GEOFENCE_MODE[action], "geofence")
+        elif action is GeofenceAction.TERMINATE:
+            c.report(Severity.EMERGENCY, "Flight termination: geofence")
+            c.disarm_now("Disarmed: flight termination")
+
+    def gcs_heartbeat(self, t: float) -> None:
+        """A ground station's HEARTBEAT arrived at t (s): the data-link failsafe watches only once one has."""
+        self._gcs_seen_s = t
+        if self._link_lost:
+            self._link_lost = False
+            self.commander.report(Severity.INFO, "Data link regained")
+
+    def _check_data_link(self, landed: bool, t: float) -> None:
+        """PX4's data-link loss: no GCS heartbeat for COM_DL_LOSS_T in the air -> NAV_DLL_ACT, said once."""
+        c = self.commander
+        action = LinkLossAction(int(self.params["NAV_DLL_ACT"]))
+        if self._gcs_seen_s is None or self._link_lost or action is LinkLossAction.DISABLED or not c.armed or landed:
+            return
+        if t - self._gcs_seen_s <= self.params["COM_DL_LOSS_T"]:
+            return
+        self._link_lost = True
+        c.report(Severity.CRITICAL, "Connection to ground station lost")
+        c.failsafe_to(LINK_LOSS_MODE[action], "data link loss")
+
+    def _check_manual_loss(self, landed: bool) -> None:
+        """PX4's RC loss in a manual mode: no MANUAL_CONTROL for COM_RC_LOSS_T -> NAV_RCL_ACT, said once."""
+        c = self.commander
+        if c.mode is not FlightMode.POSCTL or not c.armed or c.sticks_fresh():
+            return
+        action = LinkLossAction.DISABLED if landed else LinkLossAction(int(self.params["NAV_RCL_ACT"]))
+        c.report(Severity.CRITICAL, "Manual control lost")
+        # disabled (or on the ground): hold, since without sticks POSCTL cannot go on
+        c.failsafe_to(LINK_LOSS_MODE.get(action, FlightMode.AUTO_LOITER), "manual control loss")
+
+    def _check_offboard(self, t: float) -> None:
+        """PX4's offboard loss: no setpoint for COM_OF_LOSS_T holds position; still none after MF_OBL_LAND_T lands."""
+        c = self.commander
+        offboard_lost = t - c.offboard_time_s > self.params["COM_OF_LOSS_T"]
+        if c.armed and c.mode is FlightMode.OFFBOARD and offboard_lost:
+            c.report(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
+            c.failsafe_to(FlightMode.AUTO_LOITER, "offboard loss")
+            self._offboard_lost_at_s = t
+        if self._offboard_lost_at_s is not None:
+            if c.mode is not FlightMode.AUTO_LOITER or not c.armed:
+                self._offboard_lost_at_s = None  # someone took over
+            elif t - self._offboard_lost_at_s >= self.params["MF_OBL_LAND_T"]:
+                self._offboard_lost_at_s = None
+                c.report(Severity.WARNING, "Failsafe: offboard still lost, landing")
+                c.switch_mode(FlightMode.AUTO_LAND, "offboard loss")
+
+    def observe_battery(self, remaining: float) -> None:
+        """Low, critical and emergency battery (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR), each announced
+        once with PX4's words; at critical COM_LOW_BAT_ACT acts."""
+        c, p = self.commander, self.params
+        level = 3 if remaining <= p["BAT_EMERGEN_THR"] else 2 if remaining <= p["BAT_CRIT_THR"] else (
+            1 if remaining <= p["BAT_LOW_THR"] else 0)  # fmt: skip
+        if level <= self.battery_level:
+            return
+        self.battery_level = level
+        action = LowBatteryAction(int(p["COM_LOW_BAT_ACT"]))
+        flying = c.armed and not c.landed
+        if level == 1:
+            c.report(Severity.WARNING, "Low battery level! Return advised")
+        elif level == 2:
+            then = {LowBatteryAction.LAND: " Landing", LowBatteryAction.RETURN_OR_LAND: " Returning"}.get(action, "")
+            c.report(Severity.CRITICAL, "Critical battery level!" + then)
+            if flying and action is LowBatteryAction.LAND:
+                c.failsafe_to(FlightMode.AUTO_LAND, "battery critical")
+            elif flying and action is LowBatteryAction.RETURN_OR_LAND:
+                c.failsafe_to(FlightMode.AUTO_RTL, "battery critical")
+        else:
+            c.report(Severity.EMERGENCY, "Emergency battery level! Landing immediately")
+            if flying and action in (LowBatteryAction.LAND, LowBatteryAction.RETURN_OR_LAND):
+                c.failsafe_to(FlightMode.AUTO_LAND, "battery emergency")
