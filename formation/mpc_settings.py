@@ -28,7 +28,7 @@ class MpcSettings:
     velocity_lag_s: the time constant tau (s) of the vehicle's response to a velocity command,
     modelled as first order in the prediction: v_{k+1} = a v_k + (1 - a) c_k, a = exp(-Ts / tau),
     starting from the vehicle's measured velocity. 0 is the paper's pure model (eq. 13 / eq. 4:
-    every move happens at once). tests/test_formation_lag.py identifies it on this project's
+    every move happens at once). tests/formation/test_formation_lag.py identifies it on this project's
     autopilot; set it to what your vehicle does (a PX4 vehicle: MPC_XY_VEL_P_ACC and the jerk
     limit set it).
 

@@ -327,7 +327,7 @@ class QuadrotorSim:
         0.998 and 0.989, four rounds each).
 
         The rates and specific force are checked for NaN here on every control period (a NaN force shows in the
-        specific force at once: tests/test_tick_all.py); the rest of the state wherever the truth is read, at the
+        specific force at once: tests/sitl/test_tick_all.py); the rest of the state wherever the truth is read, at the
         barometer's rate at least (50 Hz by default)."""
         if self._diverged:
             raise SimulationDiverged(self._diverged)

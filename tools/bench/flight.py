@@ -1,4 +1,4 @@
-"""Print the vehicle core's closed-loop figures for both airframes (what tests/test_flight.py asserts).
+"""Print the vehicle core's closed-loop figures for both airframes (what tests/sitl/test_flight.py asserts).
 
 python -m mavfleet.tools.bench.flight
 """

@@ -10,7 +10,7 @@ second (wall), the worst gap between heartbeats (simulation time; target < 1.5 x
 the hover drift (ground truth; target < 0.5 m), and the drops SYS_STATUS reports. The plan port is
 a formation agent's UdpPlanBus: it must count what it drops and still take a good plan after.
 
-The test suite runs the same with 10^4 frames per port (tests/conformance/test_fuzz.py); 10^6 is
+The test suite runs the same with 10^4 frames per port (tests/autopilot/mavlink/test_fuzz.py); 10^6 is
 this soak. Exits 1 when a target is missed or anything raised.
 """
 

@@ -12,8 +12,8 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot import FlightMode
 from mavfleet.autopilot.geofence import inside_polygon, self_intersects
+from tests.autopilot.test_endpoint import Client, upload
 from tests.interop.conftest import fleet_process
-from tests.test_endpoint import Client, upload
 
 LAT, LON = 473977420, 85455940
 DEG_PER_M = 1e7 / 111_320.0  # 1e-7 degrees of latitude per metre

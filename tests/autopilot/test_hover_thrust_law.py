@@ -5,7 +5,7 @@ import pytest
 
 from mavfleet.autopilot.control.hover_thrust import HoverThrustEstimator
 from mavfleet.autopilot.params import ParameterStore
-from tests.jit_cases import compiled_and_python
+from tests.autopilot.jit_cases import compiled_and_python
 
 _CASES = """
 import json, math, random

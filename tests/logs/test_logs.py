@@ -31,7 +31,7 @@ from mavfleet.logs.export import Selection, recorded_frames
 from mavfleet.logs.reader import LogReader
 from mavfleet.tools.cli import main
 
-SHORT = Path(__file__).parent / "scenarios" / "short.toml"
+SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 
 
 @pytest.fixture(scope="module")

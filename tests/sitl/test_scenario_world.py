@@ -19,7 +19,7 @@ from mavfleet.tools.formation_run import lockstep_fleet, run_lockstep
 from mavfleet.tools.scenario import Scenario, ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 from mavfleet.tools.sitl_cli import scenario_fleet
 
-SHORT = Path(__file__).parent / "scenarios" / "short.toml"
+SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 
 
 def short_data() -> dict:

@@ -15,7 +15,7 @@ import pytest
 from mavfleet.tools.formation_cli import Progress
 from mavfleet.tools.sweep import Axis, parse_axis, parse_seeds, plan, run_campaign, solver_verdict
 
-SHORT = Path(__file__).parent / "scenarios" / "short.toml"  # a 30 s mission: a run takes about 2 s
+SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"  # a 30 s mission: a run takes about 2 s
 
 
 def sweep(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from tests.test_endpoint import Client, upload
+from tests.autopilot.test_endpoint import Client, upload
 
 LAT, LON = 473977420, 85455940
 DEG_PER_M = 1e7 / 111_320.0

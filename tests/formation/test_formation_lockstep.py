@@ -11,7 +11,7 @@ import pytest
 from mavfleet.tools.formation_run import format_table, run_lockstep
 from mavfleet.tools.scenario import load_scenario
 
-HERE = Path(__file__).parent / "scenarios"
+HERE = Path(__file__).parents[1] / "scenarios"
 
 
 @pytest.fixture(scope="module")

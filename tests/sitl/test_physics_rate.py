@@ -20,7 +20,7 @@ from mavfleet.tools.bench.fleet import gcs_sink
 from mavfleet.tools.formation_run import format_table, lockstep_fleet, run_lockstep
 from mavfleet.tools.scenario import ScenarioError, load_scenario, parse_scenario
 
-SHORT = Path(__file__).parent / "scenarios" / "short.toml"
+SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 HOME = GeodeticPoint(47.397742, 8.545594, 488.0)
 
 

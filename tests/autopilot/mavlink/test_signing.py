@@ -8,7 +8,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.mavlink import MavlinkEndpoint
 from mavfleet.autopilot.mavlink.signing import SigningStore, read_key_file, timestamp_now
-from tests.test_endpoint import Client
+from tests.autopilot.test_endpoint import Client
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

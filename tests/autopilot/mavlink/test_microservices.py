@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.params import PARAMS
 from mavfleet.logs.mavlink_frames import split_frames
-from tests.test_endpoint import Client, upload
+from tests.autopilot.test_endpoint import Client, upload
 
 LAT, LON = 473977420, 85455940
 WP = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, (0, 0, 0, 0), LAT + 100, LON, 5.0)

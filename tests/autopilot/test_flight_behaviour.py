@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot import FlightMode
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
-from tests.test_endpoint import Client
+from tests.autopilot.test_endpoint import Client
 
 NAN = math.nan
 

@@ -119,7 +119,7 @@ def test_a_bad_leader_filter_gain_names_the_key() -> None:
 
     from mavfleet.tools.scenario import ScenarioError, parse_scenario
 
-    data = tomllib.loads((Path(__file__).parent / "scenarios" / "short.toml").read_text())
+    data = tomllib.loads((Path(__file__).parents[1] / "scenarios" / "short.toml").read_text())
     for bad in (0.0, 1.5):
         data["daemon"] = {"leader_filter_gain": bad}
         with pytest.raises(ScenarioError, match=f"daemon.leader_filter_gain = {bad}"):

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.mavlink import MavlinkEndpoint, MemoryLink
 from mavfleet.autopilot.mavlink.links import TCP_CLIENT_BUFFER_BYTES, TcpServerLink
-from tests.test_endpoint import Client, upload
+from tests.autopilot.test_endpoint import Client, upload
 
 LAT, LON = 473977420, 85455940
 

@@ -16,7 +16,7 @@ from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import ScenarioError, load_scenario
 from tests.interop.conftest import fleet_process, mavutil_connection
 
-SHORT = Path(__file__).parent / "scenarios" / "short.toml"
+SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 
 
 class Clock:

@@ -8,7 +8,7 @@ import numba
 import pytest
 
 from mavfleet.autopilot.mathutil import hypot
-from tests.jit_cases import compiled_and_python
+from tests.autopilot.jit_cases import compiled_and_python
 
 _CASES = """
 import json, math, random, sys

@@ -1,8 +1,9 @@
-"""Every code block of the README is run, so the README cannot rot.
+"""Every code block of every README (the front page and each package's) is run, so no README can rot.
 
 Python blocks run as they are written (the MAVSDK one against a real fleet, on ports of the
-test's own). Shell blocks: every `mavfleet` command is parsed by the real command line and its
-scenario loaded; the quick start's main job runs for real; other programs must be known ones.
+test's own; the log-reading one on a recording it makes). Shell blocks: every `mavfleet` command is
+parsed by the real command line and its scenario loaded; the quick start's main job runs for real;
+other programs must be known ones.
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from mavfleet.tools.cli import build_parser
 from mavfleet.tools.scenario import load_scenario
 from tests.interop.conftest import fleet_process
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+REPO = Path(__file__).resolve().parents[2]
+READMES = [REPO / "README.md", *(REPO / package / "README.md" for package in ("logs", "autopilot", "formation",
+                                                                              "sitl", "tools"))]  # fmt: skip
 BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 # programs a shell block may start besides mavfleet: set-up steps and third-party clients
 OTHER_PROGRAMS = {"python3.11", "pip", "mavproxy.py"}
@@ -28,7 +31,8 @@ TEST_INSTANCE = 12  # the README's MAVSDK snippet is pointed at instance 12's AP
 
 
 def blocks(language: str) -> list[str]:
-    return [body for lang, body in BLOCK.findall(README.read_text()) if lang == language]
+    """The blocks of that language in every README, the front page's first."""
+    return [body for readme in READMES for lang, body in BLOCK.findall(readme.read_text()) if lang == language]
 
 
 def shell_commands() -> list[list[str]]:
@@ -43,8 +47,9 @@ def shell_commands() -> list[list[str]]:
     return out
 
 
-def test_the_readme_has_the_blocks_this_test_runs() -> None:
-    assert len(blocks("python")) == 2 and len(blocks("sh")) >= 3
+def test_the_readmes_have_the_blocks_this_test_runs() -> None:
+    assert all(readme.exists() for readme in READMES)
+    assert len(blocks("python")) == 3 and len(blocks("sh")) >= 6
 
 
 @pytest.mark.parametrize("words", shell_commands(), ids=lambda w: " ".join(w)[:60])
@@ -97,3 +102,16 @@ print("armed", telemetry.armed(), "in_air", telemetry.in_air())
         done = subprocess.run([sys.executable, "-c", code + check], capture_output=True, text=True, timeout=90)
     assert done.returncode == 0, done.stderr
     assert "armed True in_air True" in done.stdout, done.stdout + done.stderr
+
+
+def test_the_log_reading_example_reads_a_recording(tmp_path: Path) -> None:
+    code = next(b for b in blocks("python") if "read_messages" in b)
+    short = REPO / "tests" / "scenarios" / "short.toml"
+    recorded = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "run", str(short), "--record",
+                               "fleet.mcap", "--quiet"], cwd=tmp_path, capture_output=True, text=True)  # fmt: skip
+    assert recorded.returncode == 0, recorded.stderr
+    done = subprocess.run([sys.executable, "-c", code + "\nprint('state', state['time_us'] > 0)"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert "state True" in lines and any(line.endswith(" HEARTBEAT") for line in lines), done.stdout[-500:]

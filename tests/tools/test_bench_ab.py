@@ -9,7 +9,7 @@ import pytest
 
 from mavfleet.tools.bench.ab import Round, combined_ratio, main
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 needs_two_cpus_and_git = pytest.mark.skipif(
     len(os.sched_getaffinity(0)) < 2 or shutil.which("git") is None or not (REPO / ".git").exists(),
