@@ -29,7 +29,7 @@ from mavfleet.autopilot.events import Event, Severity
 from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
 from mavfleet.autopilot.jit import compile_ahead, direct
 from mavfleet.autopilot.land_detector import LandDetector
-from mavfleet.autopilot.mathutil import quat_from_euler, yaw_from_quat
+from mavfleet.autopilot.mathutil import GRAVITY, quat_from_euler, yaw_from_quat
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.params import ParameterError, ParameterStore
 from mavfleet.autopilot.plugins import Plugins
@@ -41,7 +41,6 @@ class AutopilotFault(RuntimeError):
     """The flight software met a state it cannot fly with (non-finite estimate)."""
 
 
-GRAVITY = 9.80665
 DESCEND_SP_M_S = 0.1  # a velocity setpoint this far down (m/s, NED) asks for a descent
 DESCEND_SP_BELOW_M = 0.3  # a position setpoint this far below the vehicle (m) asks for one too
 _attitude_to_motors = direct(attitude_to_motors)  # every control tick: past numba's dispatcher

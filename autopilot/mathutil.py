@@ -15,6 +15,7 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 NAN = float("nan")
+GRAVITY = 9.80665  # m/s^2, standard gravity: the one definition every floor uses
 
 
 @jittable

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from mavfleet.sitl.units import FT_TO_M, N_TO_LBF, NM_TO_LBF_FT, STANDARD_GRAVITY
+from mavfleet.autopilot.mathutil import GRAVITY
+from mavfleet.sitl.units import FT_TO_M, N_TO_LBF, NM_TO_LBF_FT
 
 _LENGTH_TO_M = {"M": 1.0, "FT": FT_TO_M, "IN": 0.0254}
 _MASS_TO_KG = {"KG": 1.0, "LBS": 0.45359237}
@@ -55,7 +56,7 @@ class RotorSpec:
 
     @property
     def k_n_per_rpm2(self) -> float:
-        return self.mass_lift_kg * STANDARD_GRAVITY / self.rpm_lift**2
+        return self.mass_lift_kg * GRAVITY / self.rpm_lift**2
 
     @property
     def km_nm_per_rpm2(self) -> float:
@@ -106,7 +107,7 @@ class Airframe:
     @property
     def hover_command(self) -> float:
         """Normalised rotor command that hovers with all rotors equal (thrust ~ cmd^2)."""
-        return math.sqrt(self.mass_kg * STANDARD_GRAVITY / self.max_thrust_n)
+        return math.sqrt(self.mass_kg * GRAVITY / self.max_thrust_n)
 
 
 def airframes_root() -> Path:

@@ -45,7 +45,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.hal import SensorFrame, pressure_altitude_m
-from mavfleet.autopilot.mathutil import quat_from_euler
+from mavfleet.autopilot.mathutil import GRAVITY, quat_from_euler
 from mavfleet.autopilot.mavlink import Link
 from mavfleet.autopilot.mavlink.frames import PayloadEncoder, pack_frame
 from mavfleet.logs.frame_decoder import parse_buffer
@@ -404,7 +404,7 @@ class HilVehicle:
         p, qr, r = truth.rates_frd_rad_s
         vn, ve, vd = truth.velocity_ned_m_s
         speed = math.sqrt(vn * vn + ve * ve + vd * vd)
-        ax, ay, az = (_i16(a / 9.80665 * 1000) for a in truth.accel_frd_m_s2)
+        ax, ay, az = (_i16(a / GRAVITY * 1000) for a in truth.accel_frd_m_s2)
         return self._encode.hil_state_quaternion_encode(
             truth.time_us, q, p, qr, r, round(truth.lat_deg * 1e7), round(truth.lon_deg * 1e7),
             round(truth.alt_m * 1000), _i16(vn * 100), _i16(ve * 100), _i16(vd * 100),

@@ -21,12 +21,13 @@ import jsbsim
 import numpy as np
 
 from mavfleet.autopilot.hal import SensorFrame, Vec3
+from mavfleet.autopilot.mathutil import GRAVITY, quat_from_euler
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, load_airframe
 from mavfleet.sitl.battery import Battery
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, check_physics_rate
 from mavfleet.sitl.sensors import NoiseConfig, SensorSuite
-from mavfleet.sitl.units import FT_TO_M, M_TO_FT, N_TO_LBF, NM_TO_LBF_FT, STANDARD_GRAVITY
+from mavfleet.sitl.units import FT_TO_M, M_TO_FT, N_TO_LBF, NM_TO_LBF_FT
 from mavfleet.sitl.wind import WindConfig
 
 log = logging.getLogger(__name__)
@@ -57,7 +58,7 @@ class TruthState:
     @property
     def quaternion(self) -> tuple[float, float, float, float]:
         """[w, x, y, z], body FRD to NED."""
-        return quaternion_from_euler(*self.euler_rad)
+        return quat_from_euler(*self.euler_rad)
 
     @property
     def tilt_rad(self) -> float:
@@ -71,7 +72,7 @@ class TruthState:
 
     def ned_to_frd(self, v: Vec3) -> Vec3:
         """Rotate a NED vector into the body FRD frame."""
-        w, x, y, z = quaternion_from_euler(*self.euler_rad)
+        w, x, y, z = quat_from_euler(*self.euler_rad)
         vx, vy, vz = v
         # R^T v for the body-to-NED rotation R of the quaternion
         return (
@@ -88,18 +89,6 @@ class SimStats:
     rotor_commands_clamped: int = 0
     physics_steps: int = 0
     notes: list[str] = field(default_factory=list)
-
-
-def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
-    cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
-    cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
 
 
 def _motor_scale(scale: tuple[float, ...] | None, n_rotors: int) -> tuple[float, ...]:
@@ -184,7 +173,7 @@ class QuadrotorSim:
                 fdm[f"rotors/rotor-{i + 1}/rpm-max"] = rotor.rpm_max * math.sqrt(k)
         if self.mass_scale != 1.0:
             payload_kg = (self.mass_scale - 1.0) * self.airframe.mass_kg
-            fdm["inertia/pointmass-weight-lbs[0]"] = payload_kg * STANDARD_GRAVITY * N_TO_LBF
+            fdm["inertia/pointmass-weight-lbs[0]"] = payload_kg * GRAVITY * N_TO_LBF
         start = self.plane.to_geodetic(*start_ned_m)
         fdm["ic/lat-geod-deg"] = start.lat_deg
         fdm["ic/long-gc-deg"] = start.lon_deg

@@ -17,10 +17,9 @@ import math
 import numpy as np
 
 from mavfleet.autopilot.jit import direct, jit
-from mavfleet.autopilot.mathutil import hypot
+from mavfleet.autopilot.mathutil import GRAVITY, hypot
 from mavfleet.autopilot.params import ParameterStore
 
-GRAVITY = 9.80665
 ACC_VAR_INIT = 5.0  # (m/s^2)^2, PX4's initial measurement noise
 ACC_VAR_MIN, ACC_VAR_MAX = 1.0, 400.0
 LPF_TIME_CONSTANT_S = 1.0

@@ -19,11 +19,10 @@ import numpy as np
 
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.jit import direct, jit, jit_inline, jittable
-from mavfleet.autopilot.mathutil import Vec3, hypot, norm3, quat_from_body_z_yaw, yaw_from_quat
+from mavfleet.autopilot.mathutil import GRAVITY, Vec3, hypot, norm3, quat_from_body_z_yaw, yaw_from_quat
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, TrajectorySetpoint
 
-GRAVITY = 9.80665
 # the band is wider than the velocity error a steady wind leaves on the lightest airframe before the
 # integrator has taken it (the drag over MPC_XY_VEL_P_ACC), so that the integrator starts in wind
 XY_INTEGRATION_BAND_M_S = 0.6

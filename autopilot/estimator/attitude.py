@@ -15,6 +15,7 @@ import numpy as np
 
 from mavfleet.autopilot.jit import jit_inline, jittable
 from mavfleet.autopilot.mathutil import (
+    GRAVITY,
     Quat,
     Vec3,
     cross,
@@ -26,7 +27,6 @@ from mavfleet.autopilot.mathutil import (
     rotate_inv,
 )
 
-GRAVITY = 9.80665
 GRAVITY_CORRECTION_PERIOD_S = 0.02  # the gravity correction is slow (20 s); 50 Hz is plenty
 NO_MAG = (0.0, 0.0, 0.0)
 # the filter's state array: gyro bias (rad/s), time since the last gravity correction (s), low-passed

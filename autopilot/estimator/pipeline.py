@@ -9,10 +9,10 @@ from mavfleet.autopilot.estimator.estimate import Estimate
 from mavfleet.autopilot.estimator.position import PositionEstimator, predict_into
 from mavfleet.autopilot.hal import SensorFrame
 from mavfleet.autopilot.jit import direct, jit
+from mavfleet.autopilot.mathutil import GRAVITY
 from mavfleet.logs.geodesy import GeodeticPoint
 
 ATTITUDE_SETTLE_S = 0.5
-GRAVITY = 9.80665
 # rate (1/s) at which a horizontal accelerometer bias seen by the position filter is
 # handed to the attitude filter as tilt error (the two are indistinguishable in hover)
 TILT_FROM_BIAS_GAIN = 0.5

@@ -14,10 +14,9 @@ import numpy as np
 
 from mavfleet.autopilot.hal import BaroSample, GpsSample, pressure_altitude_m
 from mavfleet.autopilot.jit import jit_inline
-from mavfleet.autopilot.mathutil import Quat, Vec3, rotate
+from mavfleet.autopilot.mathutil import GRAVITY, Quat, Vec3, rotate
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
-GRAVITY = 9.80665
 ORIGIN_FIXES = 10  # GPS fixes averaged to set the local origin
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.mathutil import euler_from_quat, quat_from_euler
+from mavfleet.autopilot.mathutil import GRAVITY, euler_from_quat, quat_from_euler
 from mavfleet.autopilot.mavlink import px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.links import Link
@@ -310,9 +310,9 @@ def hil_state_quaternion(ctx: ServiceContext):
         round(vd * 100),
         speed_cm,
         speed_cm,
-        round(ax / 9.80665 * 1000),
-        round(ay / 9.80665 * 1000),
-        round(az / 9.80665 * 1000),
+        round(ax / GRAVITY * 1000),
+        round(ay / GRAVITY * 1000),
+        round(az / GRAVITY * 1000),
     )
 
 

@@ -31,9 +31,9 @@ import numpy as np
 
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.jit import jit, jittable
+from mavfleet.autopilot.mathutil import GRAVITY
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.sitl.quadrotor import QuadrotorSim
-from mavfleet.sitl.units import STANDARD_GRAVITY
 from mavfleet.sitl.world.actors import ActorSpec, BodyState, kinematic_state, parse_actor
 from mavfleet.sitl.world.shapes import SHAPES, Shape, rotation_from_euler
 
@@ -394,7 +394,7 @@ def rigid_body_steps(position, velocity, rotation, omega, inertia, mass, push, t
     from outside; gravity and the ground (spring-damper and friction at its ground points)."""
     down = np.array([0.0, 0.0, 1.0])
     for _ in range(n):
-        force = push + mass * STANDARD_GRAVITY * down
+        force = push + mass * GRAVITY * down
         torque = twist.copy()
         for r in ground_points(kind, size, rotation):
             depth = position[2] + r[2] - ground_down

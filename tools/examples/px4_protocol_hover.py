@@ -20,9 +20,8 @@ import argparse
 import math
 from dataclasses import dataclass
 
+from mavfleet.autopilot.mathutil import GRAVITY
 from mavfleet.tools.examples.connection import SimulatorConnection
-
-GRAVITY = 9.80665
 
 
 @dataclass

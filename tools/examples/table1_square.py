@@ -16,9 +16,9 @@ import argparse
 import math
 from dataclasses import dataclass
 
+from mavfleet.autopilot.mathutil import GRAVITY
 from mavfleet.tools.examples.connection import SimulatorConnection
 
-GRAVITY = 9.80665
 SQUARE_M = ((0.0, 0.0), (5.0, 0.0), (5.0, 5.0), (0.0, 5.0), (0.0, 0.0))  # north, east (m)
 
 
