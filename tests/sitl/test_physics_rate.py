@@ -102,3 +102,51 @@ def test_the_fleets_physics_rate_reaches_every_vehicle_ours_and_the_simulator_po
     assert fleet_table(cfg).startswith("2 x quad_x at 1x real time, physics at 500 Hz\n")
     assert "physics" not in fleet_table(FleetConfig(count=1)).splitlines()[0]  # the default goes unsaid
     assert VehicleSetup().physics_rate_hz == 1000
+
+
+RATES = [50, 100, 125, 200, 250, 300, 400, 500, 750, 1000, 1250, 2000, 3000, 5000, 10000, 12500, 20000, True, "fast"]
+
+
+@pytest.mark.parametrize("rate", RATES, ids=repr)
+def test_every_way_in_takes_and_refuses_the_same_physics_rates(rate) -> None:
+    """One rule (sitl.physics_rate) behind the scenario key, the fleet, a vehicle's setup and its physics."""
+    from mavfleet.sitl.physics_rate import physics_rate_problem
+    from mavfleet.sitl.quadrotor import QuadrotorSim
+
+    data = tomllib.loads(SHORT.read_text())
+    data.setdefault("sim", {})["physics_rate_hz"] = rate
+    ways = {
+        "scenario": lambda: parse_scenario(data, "short.toml"),
+        "fleet": lambda: FleetConfig(physics_rate_hz=rate),
+        "setup": lambda: VehicleSetup(physics_rate_hz=rate),
+        "physics": lambda: QuadrotorSim("quad_x", physics_rate_hz=rate),
+    }
+    valid = physics_rate_problem(rate) is None
+    assert valid == (rate in (250, 500, 1000, 1250, 2000, 5000, 10000))
+    for way, build in ways.items():
+        if valid:
+            build()
+        else:
+            with pytest.raises(ValueError, match="must be a multiple of"):
+                build()
+                pytest.fail(f"{way} took physics rate {rate!r}")
+
+
+def test_no_module_writes_a_physics_rate_rule_of_its_own() -> None:
+    """A `%` on a physics rate anywhere but sitl/physics_rate.py is a second rule (as seven were once)."""
+    import ast
+    import importlib
+
+    floors = [Path(importlib.import_module(f"mavfleet.{f}").__file__).parent
+              for f in ("logs", "autopilot", "formation", "sitl", "tools")]  # fmt: skip
+    found, read = [], 0
+    for path in (p for floor in floors for p in floor.rglob("*.py")):
+        if path.name == "physics_rate.py":
+            continue
+        read += 1
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Mod):
+                text = ast.unparse(node)
+                if "physics_rate" in text or text.startswith("1000000 %"):
+                    found.append(f"{path.name}:{node.lineno}: {text}")
+    assert read > 100 and not found, found
