@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from mavfleet.autopilot.commander import Commander, OffboardSetpoint
+from mavfleet.autopilot.commander import Commander, CommanderStatus, OffboardSetpoint
 from mavfleet.autopilot.control import (
     AttitudeController,
     HoverThrustEstimator,
@@ -68,7 +68,7 @@ class ControlStatus:
     commands: tuple[float, ...]
 
 
-class Autopilot:
+class Autopilot(CommanderStatus):
     def __init__(
         self,
         params: ParameterStore | None = None,
@@ -299,14 +299,6 @@ class Autopilot:
         events = list(self.commander.events)
         self.commander.events.clear()
         return events
-
-    @property
-    def mode(self) -> FlightMode:
-        return self.commander.mode
-
-    @property
-    def armed(self) -> bool:
-        return self.commander.armed
 
     def set_offboard(self, sp: OffboardSetpoint) -> None:
         self.commander.set_offboard_setpoint(sp)

@@ -26,6 +26,21 @@ OffboardSetpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorS
 OFFBOARD_MIN_PERIOD_S = 0.5
 
 
+class CommanderStatus:
+    """`mode` and `armed`, read from the `commander` an object flies by: the one definition of both for the
+    autopilot, the MAVLink endpoint's view of it and the simulated vehicle."""
+
+    commander: Commander
+
+    @property
+    def mode(self) -> FlightMode:
+        return self.commander.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+
 class Commander:
     def __init__(self, params: ParameterStore) -> None:
         self.params = params

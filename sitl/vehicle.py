@@ -34,6 +34,7 @@ from mavfleet.autopilot import (
     RotorSetpoint,
     TrajectorySetpoint,
 )
+from mavfleet.autopilot.commander import Commander, CommanderStatus
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.hal import SensorFrame
 from mavfleet.autopilot.mathutil import NAN, Vec3
@@ -81,7 +82,7 @@ class Trace:
         return {k: np.asarray(getattr(self, k)) for k in ("t", "pos", "vel", "est_pos", "euler", "tilt", "sp_pos")}
 
 
-class SimVehicle:
+class SimVehicle(CommanderStatus):
     def __init__(
         self,
         airframe: str | Path | Airframe = "quad_x",
@@ -324,12 +325,8 @@ class SimVehicle:
         return self.sim.time_us * 1e-6
 
     @property
-    def mode(self) -> FlightMode:
-        return self.autopilot.mode
-
-    @property
-    def armed(self) -> bool:
-        return self.autopilot.armed
+    def commander(self) -> Commander:
+        return self.autopilot.commander  # a reboot builds another autopilot
 
     @property
     def landed(self) -> bool:

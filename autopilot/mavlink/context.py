@@ -15,12 +15,12 @@ from typing import Protocol
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.autopilot import Autopilot
+from mavfleet.autopilot.commander import Commander, CommanderStatus
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.hal import BatterySample, GpsSample
 from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder
 from mavfleet.autopilot.mavlink.links import Link
-from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 
@@ -45,7 +45,7 @@ class EndpointStats:
         return self.bad_frames + self.mavlink1_frames + self.bad_signature
 
 
-class VehicleView:
+class VehicleView(CommanderStatus):
     """The vehicle as the MAVLink services read it: state, never a way to change it.
 
     Positions are in the autopilot's local frame (NED m from its GPS origin), times in
@@ -62,12 +62,8 @@ class VehicleView:
         return self._ap.rotor_count
 
     @property
-    def armed(self) -> bool:
-        return self._ap.armed
-
-    @property
-    def mode(self) -> FlightMode:
-        return self._ap.mode
+    def commander(self) -> Commander:
+        return self._ap.commander
 
     @property
     def in_failsafe(self) -> bool:
