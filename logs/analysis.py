@@ -30,6 +30,7 @@ from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.logs.mavlink_frames import split_frames
 from mavfleet.logs.reader import read_messages
 from mavfleet.logs.schemas import formation_topic, location_topic, pose_topic, state_topic
+from mavfleet.logs.spec_checks import Setting, SettingError
 
 SAMPLE_PERIOD_S = 0.02  # tracks resampled from a log at 50 Hz, as lockstep runs sample them
 
@@ -164,9 +165,11 @@ def mission_start_from_setpoints(fleet_log: str | Path, root: int) -> int:
             for msg in parse_buffer(frame.data, parser):
                 if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.type_mask & IGNORE_X_Y == IGNORE_X_Y:
                     return int(msg.time_boot_ms) * 1000
-    raise ValueError(
+    raise SettingError(
         f"{fleet_log}: vehicle {root} received no velocity setpoint from a formation daemon, so the log does "
-        "not say when the mission started: give the daemon's log too (--formation)"
+        "not say when the mission started: give the daemon's log too (",
+        Setting("formation_log"),
+        ")",
     )
 
 

@@ -29,6 +29,8 @@ from pathlib import Path
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.mavlink_frames import Frame, split_frames
 from mavfleet.logs.reader import LogReader, ReadReport
+from mavfleet.logs.spec_checks import Setting as S
+from mavfleet.logs.spec_checks import SettingError
 
 FRAME_TOPIC = re.compile(r"^/vehicle(\d+)/mavlink/([^/]+)/(in|out)$")
 VEHICLE_OF = re.compile(r"^/(?:formation/)?vehicle(\d+)(?:/|$)")
@@ -36,8 +38,8 @@ LINK_PREFERENCE = ("gcs", "api", "tcp")  # the link a ground station would have 
 JSON_KINDS = {"state": "/state", "location": "/location", "pose": "/pose", "events": "/events"}
 
 
-class ExportError(ValueError):
-    """Bad input to an export or a replay: the message names what and why."""
+class ExportError(SettingError):
+    """Bad input to an export or a replay: the message names the setting (a parameter) and why."""
 
 
 @dataclass(frozen=True)
@@ -50,7 +52,7 @@ class Selection:
 
     def __post_init__(self) -> None:
         if self.start_s is not None and self.end_s is not None and self.start_s > self.end_s:
-            raise ExportError(f"--start {self.start_s:g} s is after --end {self.end_s:g} s")
+            raise ExportError(S("start_s"), f" {self.start_s:g} s is after ", S("end_s"), f" {self.end_s:g} s")
         for name in ("start_s", "end_s"):
             v = getattr(self, name)
             if v is not None and v < 0:
@@ -164,7 +166,9 @@ def write_tlog(
     names = _message_names() if types else {}
     unknown = sorted(t for t in types or () if t not in set(names.values()))
     if unknown:
-        raise ExportError(f"--types: no MAVLink message {', '.join(unknown)} (names as in the spec, e.g. ATTITUDE)")
+        raise ExportError(
+            S("types"), f": no MAVLink message {', '.join(unknown)} (names as in the spec, e.g. ATTITUDE)"
+        )
     frames, report = recorded_frames(src, sel, ("out", "in") if with_incoming else ("out",), link)
     offset_ns = epoch_offset_ns(LogReader(src).read_metadata(), Path(src)) if epoch else 0
     pack = struct.Struct(">Q").pack

@@ -59,12 +59,24 @@ def run_metadata(command: str, extra: dict[str, object] | None = None) -> dict[s
     return meta
 
 
+class LogExistsError(ValueError):
+    """Writing the log would destroy a file that exists; `path` names it."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        super().__init__(self.advice("let it be overwritten"))
+
+    def advice(self, overwrite: str) -> str:
+        """What to do, `overwrite` naming how to allow overwriting (a command line's option)."""
+        return f"{self.path}: the file exists (another run's log?); give a new name, or {overwrite}"
+
+
 def check_new_log(path: Path, overwrite: bool) -> None:
-    """A ValueError naming the file if writing it would destroy one that exists (or it is no file)."""
+    """A ValueError naming the file if it is no file, a LogExistsError if writing it would destroy one."""
     if path.is_dir():
-        raise ValueError(f"--record {path}: is a folder, not a file")
+        raise ValueError(f"{path}: is a folder, not a file")
     if path.exists() and not overwrite:
-        raise ValueError(f"--record {path}: the file exists (another run's log?); give a new name, or --force")
+        raise LogExistsError(path)
 
 
 # protobuf schemas by name: (encoding, FileDescriptorSet); the rest are logs.schemas' JSON schemas

@@ -26,6 +26,7 @@ import numpy as np
 from mavfleet.logs.export import ExportError, TimedFrame
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.mavlink_frames import signing_timestamp_now
+from mavfleet.logs.spec_checks import Setting as S
 
 POLL_PERIOD_S = 0.05  # how often targets are read (to accept TCP clients, learn UDP peers)
 SPIN_S = 0.002  # the last stretch before a frame is due is spun, not slept: sleep() overshoots
@@ -51,14 +52,16 @@ def open_targets(urls: list[str]) -> list:
     for url in urls:
         kind = url.split(":", 1)[0]
         if kind not in ("udpout", "udpin", "udp", "tcpin", "tcp"):
-            raise ExportError(f"--to {url}: give udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT or tcp:HOST:PORT")
+            raise ExportError(
+                S("urls"), f" {url}: give udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT or tcp:HOST:PORT"
+            )
         try:
             conn = mavutil.mavlink_connection(url, source_system=255, autoreconnect=False)
         except OSError as exc:
             for t in targets:
                 t.close()
             reason = "port in use" if getattr(exc, "errno", None) == 98 else exc.strerror or str(exc)
-            raise ExportError(f"--to {url}: cannot open it: {reason}") from None
+            raise ExportError(S("urls"), f" {url}: cannot open it: {reason}") from None
         targets.append(conn)
     return targets
 
@@ -104,7 +107,7 @@ def replay(
     `progress(log_time_s, duration_s, stats)` is called about four times a second.
     """
     if speed < 0:
-        raise ExportError(f"--speed {speed:g}: must be >= 0 (0: as fast as possible)")
+        raise ExportError(S("speed"), f" {speed:g}: must be >= 0 (0: as fast as possible)")
     stats = ReplayStats()
     if not frames:
         return stats

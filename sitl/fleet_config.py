@@ -1,6 +1,6 @@
 """A live fleet's configuration: how many vehicles, their ports and identities, how each is built, what is
 recorded. Checked on construction: a FleetConfigError names the setting (the field) and the value, and a
-front end names its own options in their place (FleetConfigError.worded)."""
+front end names its own options in their place (SettingError.worded)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from pathlib import Path
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.plugins import load as load_plugin
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.recorder import check_new_log
+from mavfleet.logs.recorder import LogExistsError, check_new_log
+from mavfleet.logs.spec_checks import Setting as S
+from mavfleet.logs.spec_checks import SettingError
 from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ
 from mavfleet.sitl.link_faults import LinkFaults
@@ -24,24 +26,8 @@ REPORT_PERIOD_S = 10.0
 API_MOVED_LOCAL_BASE = 24580  # an API link's local port when 14580+i is another vehicle's API port
 
 
-class S(str):
-    """A setting's name (a FleetConfig field) within a FleetConfigError's message."""
-
-
-class FleetConfigError(ValueError):
-    """A fleet setting that cannot work: its message names the settings (FleetConfig's fields) and the value.
-    worded(names) gives the message with a front end's own names (a command line's options) for settings."""
-
-    def __init__(self, *parts: str) -> None:
-        self.parts = parts
-        super().__init__(self.worded({}))
-
-    @property
-    def settings(self) -> tuple[str, ...]:
-        return tuple(p for p in self.parts if isinstance(p, S))
-
-    def worded(self, names: dict[str, str]) -> str:
-        return "".join(names.get(p, p) if isinstance(p, S) else p for p in self.parts)
+class FleetConfigError(SettingError):
+    """A fleet setting that cannot work; its message names FleetConfig's fields (SettingError)."""
 
 
 @dataclass(frozen=True)
@@ -240,7 +226,12 @@ class FleetConfig:
 def _check_writable(path: str, overwrite: bool = False) -> None:
     """Fail before anything starts if the log cannot be written, or would overwrite a file it should not."""
     target = Path(path)
-    check_new_log(target, overwrite)
+    try:
+        check_new_log(target, overwrite)
+    except LogExistsError as exc:
+        raise FleetConfigError(S("record"), " " + exc.advice(""), S("record_overwrite")) from None
+    except ValueError as exc:
+        raise FleetConfigError(S("record"), f" {exc}") from None
     if not target.parent.is_dir():
         raise FleetConfigError(S("record"), f" {path}: not a file in an existing folder")
     if not os.access(target.parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):

@@ -7,10 +7,22 @@ import logging
 import sys
 
 from mavfleet.formation.daemon import FormationError
+from mavfleet.logs.spec_checks import SettingError
 from mavfleet.tools import autopilot_cli, demo, formation_cli, instruments_cli, logs_cli, sitl_cli
 from mavfleet.tools.scenario import ScenarioError
 
 INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT
+# the option that sets each setting a library's SettingError names (its field or parameter)
+OPTIONS = {
+    "count": "--count", "first_instance": "--first-instance", "speed": "--speed", "spacing_m": "--spacing",
+    "inject_faults": "--inject-fault", "physics_rate_hz": "--physics-rate", "hil": "--hil",
+    "hil_sysids": "--hil-sysid", "signing_key": "--signing-key", "tcp_base": "--tcp", "params": "--param",
+    "link_faults": "--link-loss/--link-latency-ms", "record": "--record", "record_overwrite": "--force",
+    "api_local_base": "API local port base", "api_remote_base": "API remote port base",
+    "gcs_local_base": "GCS local port base", "api_moved_local_base": "moved API local port base",
+    "hil_base": "simulator port base", "gcs_remote_port": "GCS port", "start_s": "--start", "end_s": "--end",
+    "types": "--types", "urls": "--to", "formation_log": "--formation",
+}  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -45,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"mavfleet {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
         return INTERRUPTED
+    except SettingError as exc:
+        print(f"mavfleet {args.command}: error: {exc.worded(OPTIONS)}", file=sys.stderr)
+        return 2
     except (ScenarioError, FormationError, ValueError, RuntimeError, TimeoutError, OSError) as exc:
         print(f"mavfleet {args.command}: error: {exc}", file=sys.stderr)
         return 2

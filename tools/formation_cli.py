@@ -14,7 +14,7 @@ from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, FormationError, TickRec
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
 from mavfleet.formation.scene import FormationScene
-from mavfleet.logs.recorder import McapRecorder, run_metadata
+from mavfleet.logs.recorder import LogExistsError, McapRecorder, run_metadata
 from mavfleet.tools import sweep_plot, sweep_results
 from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
 from mavfleet.tools.scenario import (
@@ -57,7 +57,12 @@ def _recorder(path: str | None, scenario: Scenario, command: str, force: bool = 
     if path is None:
         return None
     meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
-    return McapRecorder(path, meta, scenario.formation.origin, overwrite=force)
+    try:
+        return McapRecorder(path, meta, scenario.formation.origin, overwrite=force)
+    except LogExistsError as exc:
+        raise ValueError(f"--record {exc.advice('--force')}") from None
+    except ValueError as exc:
+        raise ValueError(f"--record {exc}") from None
 
 
 # -- mavfleet run --------------------------------------------------------------------------------

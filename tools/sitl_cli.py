@@ -11,7 +11,7 @@ import argparse
 from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
 from mavfleet.sitl.fleet import FleetOutput, fleet_table, run_fleet
-from mavfleet.sitl.fleet_config import FleetConfig, FleetConfigError
+from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.tools.scenario import Scenario, load_scenario, scenario_metadata
@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
     if scenario_hil and not (args.hil and not hil_sysids):  # --hil alone already serves every vehicle
         hil = hil or "px4"
         hil_sysids = tuple(sorted({*hil_sysids, *scenario_hil}))
-    cfg = fleet_config(
+    cfg = FleetConfig(
         **placed,
         airframe=args.airframe,
         speed=args.speed,
@@ -174,26 +174,6 @@ def run(args: argparse.Namespace) -> int:
     first, *rest = fleet_table(cfg).split("\n")
     print("\n".join([f"mavfleet sitl: {first}", *rest, "Ctrl-C stops"]), flush=True)
     return run_fleet(cfg, args.duration, FleetOutput.to_streams("mavfleet sitl"))
-
-
-# the options that set FleetConfig's fields, for its errors
-FLEET_OPTIONS = {
-    "count": "--count", "first_instance": "--first-instance", "speed": "--speed", "spacing_m": "--spacing",
-    "inject_faults": "--inject-fault", "physics_rate_hz": "--physics-rate", "hil": "--hil",
-    "hil_sysids": "--hil-sysid", "signing_key": "--signing-key", "tcp_base": "--tcp", "params": "--param",
-    "link_faults": "--link-loss/--link-latency-ms", "record": "--record", "api_local_base": "API local port base",
-    "api_remote_base": "API remote port base", "gcs_local_base": "GCS local port base",
-    "api_moved_local_base": "moved API local port base", "hil_base": "simulator port base",
-    "gcs_remote_port": "GCS port",
-}  # fmt: skip
-
-
-def fleet_config(**fields) -> FleetConfig:
-    """FleetConfig(**fields), its errors worded with this command's options (FLEET_OPTIONS)."""
-    try:
-        return FleetConfig(**fields)
-    except FleetConfigError as exc:
-        raise ValueError(exc.worded(FLEET_OPTIONS)) from None
 
 
 def scenario_fleet(scenario: Scenario) -> dict:

@@ -24,6 +24,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.events import Severity
 from mavfleet.logs.mavlink_frames import signing_timestamp_now
+from mavfleet.logs.spec_checks import Setting as S
+from mavfleet.logs.spec_checks import SettingError
 
 M = mavlink
 KEY_LEN = 32
@@ -39,7 +41,7 @@ def read_key_file(path: str | Path) -> bytes:
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
-        raise ValueError(f"--signing-key {path}: cannot read it: {exc.strerror}") from None
+        raise SettingError(S("signing_key"), f" {path}: cannot read it: {exc.strerror}") from None
     text = raw.strip()
     if len(text) == 2 * KEY_LEN:
         try:
@@ -48,7 +50,7 @@ def read_key_file(path: str | Path) -> bytes:
             pass
     if len(raw) == KEY_LEN:
         return raw
-    raise ValueError(f"--signing-key {path}: must hold a 32-byte key, as 32 raw bytes or 64 hex characters")
+    raise SettingError(S("signing_key"), f" {path}: must hold a 32-byte key, as 32 raw bytes or 64 hex characters")
 
 
 def allow_unsigned(mav: mavlink.MAVLink, msg_id: int) -> bool:
