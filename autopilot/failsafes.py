@@ -9,17 +9,40 @@ src/modules/commander/failsafe/failsafe.h).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.failsafe_actions import GeofenceAction, LinkLossAction, LowBatteryAction
 from mavfleet.autopilot.geofence import Geofence
-from mavfleet.autopilot.mathutil import euler_from_quat
+from mavfleet.autopilot.mathutil import Vec3, euler_from_quat
 from mavfleet.autopilot.modes import FlightMode
+from mavfleet.autopilot.params import ParameterStore
 
-if TYPE_CHECKING:
-    from mavfleet.autopilot.commander import Commander
+
+class FailsafeHost(Protocol):
+    """What the failsafes read of their commander and how they act through it (Commander implements it)."""
+
+    params: ParameterStore
+    armed: bool
+    mode: FlightMode
+    home: Vec3 | None
+    offboard_time_s: float  # when the last offboard setpoint came (s)
+    failsafe: str | None  # the failsafe in effect
+
+    @property
+    def landed(self) -> bool: ...
+
+    def report(self, severity: Severity, text: str) -> None: ...
+
+    def failsafe_to(self, mode: FlightMode, why: str) -> None: ...
+
+    def switch_mode(self, mode: FlightMode, why: str) -> None: ...
+
+    def disarm_now(self, text: str) -> None: ...
+
+    def sticks_fresh(self) -> bool: ...
+
 
 # the mode each link-loss action flies (NAV_DLL_ACT, NAV_RCL_ACT)
 LINK_LOSS_MODE = {LinkLossAction.HOLD: FlightMode.AUTO_LOITER, LinkLossAction.RETURN: FlightMode.AUTO_RTL,
@@ -31,7 +54,7 @@ GEOFENCE_MODE = {GeofenceAction.HOLD: FlightMode.AUTO_LOITER, GeofenceAction.RET
 class Failsafes:
     """The failsafes of one commander and what each has seen."""
 
-    def __init__(self, commander: Commander) -> None:
+    def __init__(self, commander: FailsafeHost) -> None:
         self.commander = commander
         self.params = commander.params
         self.geofence = Geofence()
