@@ -163,11 +163,13 @@ class WorkerLoop:
         self.failed: list = []
         self.latenesses: list[float] = []
         self.k = 0
+        self.start_s = 0.0  # the schedule's start (time.monotonic() s), set by run()
+        self.window = (0.0, 0)  # the report window's start: wall s, tick
 
     def run(self, start_s: float, stop: mp.synchronize.Event, duration_s: float | None) -> None:
         """Tick until `stop`, duration_s of simulated time, every vehicle failed, or the parent died."""
         self.start_s = start_s
-        self.window = (start_s, 0)  # the report window's start: wall s, tick
+        self.window = (start_s, 0)
         while time.monotonic() < start_s:
             time.sleep(0.001)
         while not stop.is_set():

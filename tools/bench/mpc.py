@@ -2,10 +2,10 @@
 
     python -m mavfleet.tools.bench.mpc [--runs 3]
 
-Per law and horizon: the median and p99 of the law's tick (FormationLaw.step: the velocity bias,
-packing, the CasADi Function, the bounds check and warm start, the predicted moves) over warm
-solves closing a formation error behind a moving leader, and of the bare CasADi Function call on
-the same packed input, with their ratio. Then the paper
+Per law and horizon, over warm solves closing a formation error behind a moving leader: the median
+and p99 of the law's solver call (packing, the CasADi Function, the bounds check and warm start:
+what the targets are for), of the bare CasADi Function call on the same packed input, and of the
+law's whole tick (FormationLaw.step: the solve, the velocity bias, the predicted moves). Then the paper
 mission in lockstep (vehicles + MAVLink + daemon) against the same two vehicles flown by
 SimVehicle alone for as long (no MAVLink, no daemon): wall time, speed, and the ratio.
 """
@@ -26,10 +26,19 @@ from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import load_scenario
 
 
-def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray]:
-    """(the law's tick ms, the bare CasADi Function call on the same packed input ms) per tick."""
+def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the solver call ms, the bare CasADi Function call on the same packed input ms, the law's tick ms) per tick."""
     law = build_law(law_settings({"model": model, "horizon": horizon}), (2.0, 2.0))
-    ours, bare = [], []
+    ours, bare, ticks = [], [], []
+    solve = law.solver.solve
+
+    def timed_solve(*args):
+        t0 = time.perf_counter()
+        out = solve(*args)
+        ours.append(time.perf_counter() - t0)
+        return out
+
+    law.solver.solve = timed_solve  # the law calls its solver as it always does, timed
     own, lead = (0.0, 0.0, 0.0), (4.0, 1.0, 0.0)
     velocity = (0.0, 0.0)
     plan = np.tile([0.1, 0.0], (horizon, 1))
@@ -38,13 +47,12 @@ def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.
         move = law.step(MeasuredState(*own, *velocity), lead, plan)
         t1 = time.perf_counter()
         law.solver.function(law.solver.packed)
-        t2 = time.perf_counter()
-        ours.append(t1 - t0)
-        bare.append(t2 - t1)
+        bare.append(time.perf_counter() - t1)
+        ticks.append(t1 - t0)
         own = law.advance(own, move.plan[0])
         velocity = move.velocity_ne_m_s
         lead = (lead[0] + 0.1, lead[1], lead[2])
-    return np.asarray(ours[20:]) * 1e3, np.asarray(bare[20:]) * 1e3
+    return tuple(np.asarray(x[20:]) * 1e3 for x in (ours, bare, ticks))  # type: ignore[return-value]
 
 
 def bare_vehicles(scenario, sim_s: float) -> float:
@@ -76,16 +84,16 @@ def main() -> int:
     ok = True
     for model in LAWS:
         for h in (10, 20):
-            ours, bare = solve_times(model, h)
+            ours, bare, ticks = solve_times(model, h)
             verdict = ""
             if h == 20:
                 met = np.median(ours) <= TARGET_MS[model]
                 ok &= met
                 verdict = f"  | target <= {TARGET_MS[model]} ms: {'met' if met else 'MISSED'}"
             print(
-                f"{model:9s} p={h:2d}: tick median {np.median(ours):.3f} ms  p99 {np.percentile(ours, 99):.3f} ms"
+                f"{model:9s} p={h:2d}: solve median {np.median(ours):.3f} ms  p99 {np.percentile(ours, 99):.3f} ms"
                 f"  | bare CasADi call median {np.median(bare):.3f} ms  | ratio {np.median(ours) / np.median(bare):.2f}"
-                + verdict
+                f"  | law tick median {np.median(ticks):.3f} ms" + verdict
             )
     scenario = load_scenario("paper")
     walls, bares, sim_s = [], [], 0.0
