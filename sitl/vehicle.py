@@ -20,6 +20,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,14 +39,13 @@ from mavfleet.autopilot.commander import Commander, CommanderStatus
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.hal import SensorFrame
 from mavfleet.autopilot.mathutil import NAN, Vec3
-from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.sitl.airframe import Airframe, autopilot_defaults, load_airframe
 from mavfleet.sitl.disturbance import Disturbance, force_at
 from mavfleet.sitl.failures import FailureModel
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, check_physics_rate
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
-from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS, NoiseConfig
-from mavfleet.sitl.wind import WindConfig
+from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
 
 
 class CommandRefused(RuntimeError):
@@ -86,44 +86,33 @@ class SimVehicle(CommanderStatus):
     def __init__(
         self,
         airframe: str | Path | Airframe = "quad_x",
-        home: GeodeticPoint = PX4_DEFAULT_HOME,
-        wind: WindConfig | None = None,
-        noise: NoiseConfig | None = None,
-        seed: int = 0,
+        *,
         params: dict[str, float] | None = None,
         estimator: str = "ekf",
-        physics_rate_hz: int = DEFAULT_PHYSICS_RATE_HZ,
-        start_ned_m: Vec3 = (0.0, 0.0, 0.0),
         trace: bool = True,
-        mass_scale: float = 1.0,
-        motor_scale: tuple[float, ...] | None = None,
         outer_loop_phase: int = 0,
         plugins: dict[str, str] | None = None,
         disturbances: Sequence[Disturbance] = (),
+        **physics: Any,
     ) -> None:
-        """mass_scale: the true mass as a multiple of the airframe's, unknown to the autopilot; motor_scale:
-        each rotor's full thrust as a multiple of the airframe's, unknown too (QuadrotorSim); outer_loop_phase:
-        the Autopilot's (a live fleet spreads its vehicles' 50 Hz loops over the control ticks); plugins: level ->
+        """params: the autopilot's parameters at boot (over the airframe's autopilot.toml); estimator: "ekf", or
+        "truth" to fly on ground truth; trace: keep a trace of the flight (Trace); outer_loop_phase: the
+        Autopilot's (a live fleet spreads its vehicles' 50 Hz loops over the control ticks); plugins: level ->
         "module:Class", user controllers in place of built-in ones (mavfleet.autopilot.plugins);
-        disturbances: forces on the vehicle, timed from when it armed (mavfleet.sitl.disturbance)."""
+        disturbances: forces on the vehicle, timed from when it armed (mavfleet.sitl.disturbance).
+
+        physics: QuadrotorSim's keywords, the physical vehicle the autopilot does not know: home, wind, noise,
+        seed, physics_rate_hz, start_ned_m, start_yaw_rad, mass_scale (the true mass as a multiple of the
+        airframe's) and motor_scale (each rotor's full thrust as a multiple of the airframe's). Its sensors
+        sample at the autopilot's control rate, IMU_GYRO_RATEMAX."""
         if estimator not in ("ekf", "truth"):
             raise ValueError(f"estimator must be 'ekf' or 'truth', got {estimator!r}")
         self.airframe = airframe if isinstance(airframe, Airframe) else load_airframe(airframe)
         self.params = ParameterStore(params, autopilot_defaults(self.airframe))
         rate = int(self.params["IMU_GYRO_RATEMAX"])
-        check_physics_rate(physics_rate_hz, rate)
-        self.sim = QuadrotorSim(
-            self.airframe,
-            home,
-            wind,
-            noise,
-            seed,
-            physics_rate_hz,
-            rate,
-            start_ned_m=start_ned_m,
-            mass_scale=mass_scale,
-            motor_scale=motor_scale,
-        )
+        check_physics_rate(physics.get("physics_rate_hz", DEFAULT_PHYSICS_RATE_HZ), rate)
+        self.sim = QuadrotorSim(self.airframe, sensor_rate_hz=rate, **physics)
+        home, physics_rate_hz = self.sim.home, self.sim.physics_rate_hz
         self.disturbances = tuple(disturbances)
         self._armed_at_us: int | None = None
         declination = math.atan2(EARTH_FIELD_NED_GAUSS[1], EARTH_FIELD_NED_GAUSS[0])

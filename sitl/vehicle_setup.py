@@ -7,6 +7,7 @@ mismatch and disturbances fly the same way in both.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from mavfleet.autopilot.plugins import LEVELS as PLUGIN_LEVELS
 from mavfleet.logs.geodesy import GeodeticPoint
@@ -51,26 +52,20 @@ class VehicleSetup:
             if level not in PLUGIN_LEVELS:
                 raise ValueError(f"plugins.{level}: not a level ({', '.join(PLUGIN_LEVELS)})")
 
+    def _physics(self, home: GeodeticPoint, seed: int) -> dict[str, Any]:
+        """QuadrotorSim's keywords for this vehicle at `home`, seeded `seed`: what its physics and sensors are."""
+        return {"home": home, "wind": self.wind, "noise": self.noise, "seed": seed,
+                "physics_rate_hz": self.physics_rate_hz, "mass_scale": self.mass_scale}  # fmt: skip
+
     def physics(self, home: GeodeticPoint, seed: int) -> QuadrotorSim:
         """The vehicle's physics and sensors alone, for an external flight controller (mavfleet.sitl.hil):
         the plug-ins and disturbances, which need our autopilot, are not part of it."""
-        return QuadrotorSim(self.airframe, home, self.wind, self.noise, seed, self.physics_rate_hz,
-                            mass_scale=self.mass_scale)  # fmt: skip
+        return QuadrotorSim(self.airframe, **self._physics(home, seed))
 
     def build(
         self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None, outer_loop_phase: int = 0
     ) -> SimVehicle:
-        return SimVehicle(
-            self.airframe,
-            home=home,
-            wind=self.wind,
-            noise=self.noise,
-            seed=seed,
-            params=params,
-            trace=False,
-            mass_scale=self.mass_scale,
-            disturbances=self.disturbances,
-            outer_loop_phase=outer_loop_phase,
-            plugins=dict(self.plugins),
-            physics_rate_hz=self.physics_rate_hz,
-        )
+        """The vehicle with our autopilot: the same physics, and the autopilot's parameters, plug-ins, phase."""
+        return SimVehicle(self.airframe, params=params, trace=False, disturbances=self.disturbances,
+                          outer_loop_phase=outer_loop_phase, plugins=dict(self.plugins),
+                          **self._physics(home, seed))  # fmt: skip

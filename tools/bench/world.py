@@ -44,7 +44,9 @@ def actors() -> list:
 
 def fleet(n: int) -> list[SimVehicle]:
     frame = LocalTangentPlane(PX4_DEFAULT_HOME)
-    vehicles = [SimVehicle("quad_x", frame.to_geodetic(0.0, 3.0 * k, 0.0), seed=k + 1, trace=False) for k in range(n)]
+    vehicles = [
+        SimVehicle("quad_x", home=frame.to_geodetic(0.0, 3.0 * k, 0.0), seed=k + 1, trace=False) for k in range(n)
+    ]
     for v in vehicles:
         v.wait_ready()
         v.arm()
