@@ -30,7 +30,7 @@ def airframe(request: pytest.FixtureRequest) -> str:
 def paper_run():
     """The paper mission as `mavfleet run paper` flies it (the shipped paper.toml, in lockstep), flown once for
     the tests that read its result: about 13 s of flight each time it was flown again."""
-    from mavfleet.tools.formation_run import run_lockstep
     from mavfleet.tools.scenario import bundled_scenarios, load_scenario
+    from tests.strict import run_lockstep
 
-    return run_lockstep(load_scenario(bundled_scenarios()["paper"]), strict_handlers=True)
+    return run_lockstep(load_scenario(bundled_scenarios()["paper"]))

@@ -21,7 +21,7 @@ TICKS = 500  # 2 s at 250 Hz: past a refill of every sensor block, and past a fu
 
 def test_a_flying_vehicle_leaves_no_tracked_objects_behind_tick_after_tick() -> None:
     link, peer = MemoryLink.pair("vehicle", "gcs")
-    v = MavlinkVehicle(SimVehicle("quad_x", seed=3, trace=False), 1, [link])
+    v = MavlinkVehicle(SimVehicle("quad_x", seed=3, trace=False), 1, [link], strict_handlers=True)
     for _ in range(250 * 10):
         v.tick()
     v.vehicle.arm()

@@ -242,7 +242,7 @@ def test_reboot_keeps_the_parameters_restarts_the_rest_and_applies_the_control_r
 
     sim = SimVehicle("quad_x", seed=3, trace=False)
     link, peer = MemoryLink.pair("vehicle", "gcs")
-    mv = MavlinkVehicle(sim, 1, [link])
+    mv = MavlinkVehicle(sim, 1, [link], strict_handlers=True)
     enc, parser = M.MAVLink(None, srcSystem=255, srcComponent=190), M.MAVLink(None)
 
     def run(ticks: int) -> list:

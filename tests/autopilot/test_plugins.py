@@ -113,9 +113,9 @@ def test_a_plugin_that_cannot_load_is_refused_at_start_naming_it(plugins, messag
 def test_a_scenario_names_a_vehicles_plugins_and_lockstep_and_live_fleets_both_fly_them() -> None:
     import tomllib
 
-    from mavfleet.tools.formation_run import lockstep_fleet
     from mavfleet.tools.scenario import ScenarioError, bundled_scenarios, parse_scenario
     from mavfleet.tools.sitl_cli import scenario_fleet
+    from tests.strict import lockstep_fleet
 
     data = tomllib.loads(bundled_scenarios()["paper"].read_text())
     data["vehicle"][1]["plugins"] = {"attitude": GEOMETRIC}

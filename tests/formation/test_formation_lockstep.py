@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mavfleet.tools.formation_run import format_table, run_lockstep
+from mavfleet.tools.formation_run import format_table
 from mavfleet.tools.scenario import load_scenario
+from tests.strict import run_lockstep
 
 HERE = Path(__file__).parents[1] / "scenarios"
 

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.tools.formation_run import errors_from_logs, run_lockstep
+from mavfleet.tools.formation_run import errors_from_logs
 from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 from tests.interop.conftest import fleet_process
+from tests.strict import run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 PAPER = bundled_scenarios()["paper"]  # the installed, shipped file

@@ -17,8 +17,8 @@ from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
 from mavfleet.sitl.hil import HilVehicle
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.quadrotor import QuadrotorSim
-from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import bundled_scenarios, load_scenario
+from tests.strict import run_lockstep
 
 INSTANCE = 37  # simulator port 4597, API 14577 <- 14617, GCS 18607: clear of PX4 SITL and the other tests
 

@@ -67,7 +67,7 @@ def rolled_vehicle(roll_deg: float) -> tuple[MavlinkVehicle, SimVehicle]:
     """A vehicle at 5 m, then held at roll_deg in OFFBOARD attitude; its GCS link on the server's port."""
     v = SimVehicle("quad_x", seed=3, trace=False, estimator="truth")
     link = UdpLink(("127.0.0.1", 0), ("127.0.0.1", MAVLINK_PORT), name="gcs", follow_sender=True)
-    mv = MavlinkVehicle(v, SYSID, [link])
+    mv = MavlinkVehicle(v, SYSID, [link], strict_handlers=True)
     return mv, v
 
 
@@ -147,7 +147,7 @@ def test_a_recorded_flight_replays_into_the_page_and_bad_options_are_refused(tmp
     recorder = McapRecorder(log)
     v = SimVehicle("quad_x", seed=5, trace=False)
     link = UdpLink(("127.0.0.1", 0), ("127.0.0.1", 9), name="gcs")  # nobody listens: only the recording counts
-    mv = MavlinkVehicle(v, 4, [link], record=lambda r: write_record(recorder, r))
+    mv = MavlinkVehicle(v, 4, [link], record=lambda r: write_record(recorder, r), strict_handlers=True)
     step(mv, 6.0, pace=False)
     mv.close()
     recorder.close()

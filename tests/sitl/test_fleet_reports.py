@@ -14,7 +14,7 @@ def _fly(tmp_path: Path, speed: float, duration_s: float) -> str:
     sink = gcs_sink()
     try:
         cfg = FleetConfig(count=2, speed=speed, first_instance=210, gcs_remote_port=sink.getsockname()[1],
-                          report_period_s=0.5, state_dir=str(tmp_path))  # fmt: skip
+                          report_period_s=0.5, state_dir=str(tmp_path), strict_handlers=True)  # fmt: skip
         out = io.StringIO()
         assert run_fleet(cfg, duration_s, FleetOutput.to_streams("mavfleet sitl", out, out)) == 0
         return out.getvalue()

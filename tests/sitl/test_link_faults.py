@@ -12,9 +12,9 @@ import pytest
 
 from mavfleet.autopilot.mavlink import MemoryLink
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
-from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import ScenarioError, load_scenario
 from tests.interop.conftest import fleet_process, mavutil_connection
+from tests.strict import run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 

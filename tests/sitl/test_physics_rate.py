@@ -17,8 +17,9 @@ from mavfleet.sitl.fleet_vehicles import build_hil_vehicle, build_vehicle
 from mavfleet.sitl.flight_checks import hovering
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.tools.bench.fleet import gcs_sink
-from mavfleet.tools.formation_run import format_table, lockstep_fleet, run_lockstep
+from mavfleet.tools.formation_run import format_table
 from mavfleet.tools.scenario import ScenarioError, load_scenario, parse_scenario
+from tests.strict import lockstep_fleet, run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 HOME = GeodeticPoint(47.397742, 8.545594, 488.0)

@@ -15,9 +15,9 @@ from mavfleet.sitl.disturbance import Disturbance
 from mavfleet.sitl.flight_checks import hovering
 from mavfleet.sitl.sensors import GPS_PRESETS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
-from mavfleet.tools.formation_run import lockstep_fleet, run_lockstep
 from mavfleet.tools.scenario import Scenario, ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 from mavfleet.tools.sitl_cli import scenario_fleet
+from tests.strict import lockstep_fleet, run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 

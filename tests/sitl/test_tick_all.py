@@ -18,7 +18,7 @@ def _fleet(n: int, record=None) -> tuple[list[MavlinkVehicle], list[MemoryLink]]
         sim = SimVehicle(("quad_x", "quad_250")[i % 2], seed=7 * i + 1, wind=wind, trace=False,
                          start_ned_m=(3.0 * i, 0.0, 0.0), outer_loop_phase=i,
                          estimator="truth" if i % 3 == 2 else "ekf")  # fmt: skip
-        vehicles.append(MavlinkVehicle(sim, i + 1, [link], record=record))
+        vehicles.append(MavlinkVehicle(sim, i + 1, [link], record=record, strict_handlers=True))
         peers.append(peer)
     return vehicles, peers
 

@@ -17,8 +17,8 @@ from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.world import ContactParams, Shape, World, parse_actor, parse_world
 from mavfleet.sitl.world.actors import BodyState
 from mavfleet.sitl.world.world import Body, contact_force
-from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import ScenarioError, bundled_scenarios, parse_scenario
+from tests.strict import run_lockstep
 
 
 def hovering(height_m: float = 2.0, seed: int = 1) -> SimVehicle:

@@ -18,7 +18,7 @@ from mavfleet.tools.bench.tick import count_bytecodes
 
 def test_the_bytecode_count_is_a_vehicle_ticks_python_split_by_module_and_leaves_no_trace_behind() -> None:
     sink = gcs_sink()
-    cfg = FleetConfig(count=2, first_instance=230, gcs_remote_port=sink.getsockname()[1])
+    cfg = FleetConfig(count=2, first_instance=230, gcs_remote_port=sink.getsockname()[1], strict_handlers=True)
     fleet = [build_vehicle(cfg, i) for i in cfg.instances()]
     poller = ReadinessPoller([link for v in fleet for link in v.udp_links()])
     try:
