@@ -1,22 +1,34 @@
-"""What an agent knows of its leader: the virtual leader V0 (the reference) and the observer of a real one.
+"""What an ND-MPC agent knows of its leader: the virtual leader V0 (the reference) and the observer of a real one.
 
-Every vehicle's law follows a leader: V1's is the virtual V0 (`VirtualLeader`), whose state is the
+Every ND-MPC agent follows a leader: V1's is the virtual V0 (`VirtualLeader`), whose state is the
 reference and whose plan is the reference's next moves; every other vehicle's is a vehicle, seen
 through `LeaderObserver`. States are in the shared frame: x north, y east (m), theta heading (rad).
 """
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
-from mavfleet.formation.law import Configuration, FormationLaw
+from mavfleet.formation.law import Configuration
 from mavfleet.formation.reference import Reference
+
+
+class MoveModel(Protocol):
+    """How a law's plans move a configuration (the ND-MPC laws, formation.mpc_laws)."""
+
+    ts_s: float
+
+    def advance(self, config: Configuration, move: np.ndarray) -> Configuration: ...
+
+    def reference_plan(self, reference: Reference, t_s: float) -> np.ndarray: ...
 
 
 class VirtualLeader:
     """V0, the virtual leader of V1: the reference's state, plan and altitude at mission time."""
 
-    def __init__(self, reference: Reference, law: FormationLaw) -> None:
+    def __init__(self, reference: Reference, law: MoveModel) -> None:
         self.reference = reference
         self.law = law
 
@@ -45,7 +57,7 @@ class LeaderObserver:
     -Ts / ln(1 - gain). Positions m, heading rad (taken as measured).
     """
 
-    def __init__(self, gain: float, law: FormationLaw) -> None:
+    def __init__(self, gain: float, law: MoveModel) -> None:
         self.gain = gain
         self.law = law
         self._last: tuple[Configuration, np.ndarray, int] | None = None

@@ -3,15 +3,19 @@
 For each vehicle it runs in this process, the daemon waits for heartbeat, GPS_GLOBAL_ORIGIN and
 LOCAL_POSITION_NED, asks for the telemetry it needs, streams a hold setpoint, switches to
 OFFBOARD and arms (as PX4 requires: setpoints first), then reports READY on the plan bus. The
-agent of V1 (leader 0) starts the mission when every agent of the formation is READY and ticks
-at Ts on its vehicle's clock; every other agent ticks when its leader's plan arrives, so the
-tree runs leaders first in one process and with one message of latency across processes.
-At the end every vehicle lands (NAV_LAND) and is done when disarmed.
+root's agent (the first vehicle whose leader is V0) starts the mission when every agent of the
+formation is READY; every agent whose leader is V0 ticks at its law's period on its vehicle's clock,
+and every other agent ticks when its leader's plan arrives, so a tree runs leaders first in one
+process and with one message of latency across processes. At the end every vehicle lands
+(NAV_LAND) and is done when disarmed.
 
-Every tick starts from what the vehicle reports (LOCAL_POSITION_NED, ATTITUDE), mapped into the
-shared frame: the MPC's initial state is the measured one, an agent publishes its measured state
-and its predicted moves, and V1 runs the same MPC against the virtual V0 (the reference). The
-command is a horizontal velocity with the formation's altitude (the reference's, at mission time).
+Every tick calls the vehicle's formation law (formation.law) with what the vehicle reports
+(LOCAL_POSITION_NED, ATTITUDE) mapped into the shared frame, what it hears of its neighbours on the
+plan bus (their published states and plans, with their age) and the reference when its leader is V0;
+the agent publishes its measured state and the law's plan. The command is a horizontal velocity with
+the law's altitude (by default the reference's, at mission time). A law that raises, returns a bad
+command or (`live`) overruns its period OVERRUN_TICKS times in a row makes its vehicle hold; its
+followers hold with it and everyone else flies on.
 
 `poll(now_s)` never blocks: `now_s` is the daemon's clock for timeouts and retries (the wall
 clock in live runs, simulation time in lockstep runs). Vehicle time comes from the vehicles.
@@ -20,15 +24,14 @@ clock in live runs, simulation time in lockstep runs). Vehicle time comes from t
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.formation.agent import LeaderObserver, VirtualLeader
-from mavfleet.formation.law import FormationLaw, MeasuredState, Move
-from mavfleet.formation.laws import build_law
+from mavfleet.formation.law import Agent, Command, FormationLaw, MeasuredState, Neighbour
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
 from mavfleet.formation.spec import FormationSpec, VehicleSpec
 from mavfleet.formation.vehicle_client import VehicleClient
@@ -42,6 +45,8 @@ RETRY_S = 1.0
 SETUP_TIMEOUT_S = 30.0
 LANDING_TIMEOUT_S = 300.0  # from any height the fleet flies at
 STREAMS_REFRESH_S = 5.0  # the stream rates are asked for again this often (idempotent)
+OVERRUN_TICKS = 3  # a law over its period this many ticks in a row (live runs) is stopped
+MAV_SEVERITY_CRITICAL = 2
 STREAMS_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
@@ -71,11 +76,6 @@ class TickRecord:
     status: int
 
 
-def spec_offset(spec: VehicleSpec) -> tuple[float, float]:
-    """The offset d = q_leader - q_self a vehicle's law keeps (N, E m): none from V0, the reference itself."""
-    return (0.0, 0.0) if spec.leader == 0 else spec.offset_m
-
-
 def _offboard_failsafe(c: VehicleClient) -> bool:
     """The vehicle left OFFBOARD for its offboard-loss failsafe (its STATUSTEXT says so), not for a geofence,
     a battery failsafe or a pilot: only that one the daemon undoes."""
@@ -94,8 +94,9 @@ class AgentRunner:
     spec: VehicleSpec
     client: VehicleClient
     law: FormationLaw
-    virtual: VirtualLeader  # the reference: V1's leader, and everyone's altitude
-    leader_seen: LeaderObserver | None = None  # the leader's state, measured and predicted (followers)
+    agent: Agent
+    law_name: str
+    ts_ms: int  # the law's period (ms)
     phase: str = "connecting"
     offset_ned_m: tuple[float, float, float] | None = None  # shared = local + offset
     next_tick_ms: int | None = None
@@ -106,7 +107,7 @@ class AgentRunner:
     hold_since_ms: int = 0
     warned_waiting: bool = False
     status: int = 0
-    t0_ms: int | None = None  # vehicle time of mission start (V1's agents only)
+    t0_ms: int | None = None  # vehicle time of mission start (agents whose leader is V0)
     mission_time_s: float = math.nan
     last_leader_time_us: int = -1
     streams_requested_s: float = -math.inf
@@ -119,6 +120,8 @@ class AgentRunner:
     ticks: int = 0
     solve_failures: int = 0
     solve_ms: list[float] = field(default_factory=list)
+    overruns: int = 0  # ticks in a row the law ran over its period
+    law_fault: str = ""  # why its law was stopped
 
     # -- frames ---------------------------------------------------------------------------------
     def shared(self) -> tuple[float, float, float, float, float, float, float, float, float, float]:
@@ -128,7 +131,7 @@ class AgentRunner:
 
     def measured(self) -> MeasuredState:
         s = self.shared()
-        return MeasuredState(s[0], s[1], s[2], s[4], s[5])
+        return MeasuredState(s[0], s[1], s[2], s[4], s[5], s[3], self.time_us)
 
     def to_local(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         o = self.offset_ned_m
@@ -148,25 +151,31 @@ class FormationDaemon:
         log: Callable[[str], None] = print,
         record: Callable[[TickRecord], None] | None = None,
         connect_timeout_s: float = CONNECT_TIMEOUT_S,
+        event: Callable[[int, int, int, str], None] | None = None,
+        live: bool = False,
     ) -> None:
-        """connect_timeout_s: how long (s) a vehicle may stay without a HEARTBEAT before the daemon gives up on it."""
+        """connect_timeout_s: how long (s) a vehicle may stay without a HEARTBEAT before the daemon gives up on it.
+        event(time_us, sysid, severity, text): where a law's failure is recorded (McapRecorder.event). live: the
+        wall clock paces the run, so a law that overruns its period is stopped (in lockstep its time costs speed
+        only, and judging it would make a seed's flight depend on the machine)."""
         self.spec = spec
         self.connect_timeout_s = connect_timeout_s
         self.bus = bus if bus is not None else LocalPlanBus()
         self.log = log
         self.record = record
+        self.event = event
+        self.live = live
         self.frame = LocalTangentPlane(spec.origin)
         self.runners: list[AgentRunner] = []
         for vehicle in spec.order():
             if vehicle.id not in clients:
                 continue
-            law = build_law(spec.law, spec_offset(vehicle))
-            virtual = VirtualLeader(spec.reference, law)
-            seen = LeaderObserver(spec.daemon.leader_filter_gain, law) if vehicle.leader else None
-            self.runners.append(AgentRunner(vehicle, clients[vehicle.id], law, virtual, seen))
+            choice, agent = spec.law_of(vehicle.id), spec.agent(vehicle.id)
+            law = choice.build(agent)
+            ts_ms = round(choice.period_s * 1000)
+            self.runners.append(AgentRunner(vehicle, clients[vehicle.id], law, agent, choice.name, ts_ms))
         if not self.runners:
             raise FormationError("none of the formation's vehicles is run by this daemon")
-        self.ts_ms = round(spec.law.ts_s * 1000)
         self.started_s: float | None = None
         self.done = False
 
@@ -319,7 +328,7 @@ class FormationDaemon:
             return
         if r.spec.leader == 0:
             if r.client.local.time_boot_ms >= r.next_tick_ms:
-                r.next_tick_ms += self.ts_ms * max(1, 1 + (r.client.local.time_boot_ms - r.next_tick_ms) // self.ts_ms)
+                r.next_tick_ms += r.ts_ms * max(1, 1 + (r.client.local.time_boot_ms - r.next_tick_ms) // r.ts_ms)
                 self._tick_reference(r, now_s)
             return
         leader = self.bus.latest.get(r.spec.leader)
@@ -328,30 +337,34 @@ class FormationDaemon:
         if r.started and r.phase == "flying" and (silent or (leader is not None and leader.status & (LOST | HOLDING))):
             self._hold(r, now_s, "lost" if silent or leader.status & LOST else "holding")
         now_ms = r.client.local.time_boot_ms
-        spaced = now_ms >= r.last_tick_ms + self.ts_ms // 2  # never two ticks within half a period
+        spaced = now_ms >= r.last_tick_ms + r.ts_ms // 2  # never two ticks within half a period
         if fresh and spaced:
             r.last_leader_time_us = leader.time_us
             r.last_tick_ms = now_ms
-            r.coast_due_ms = now_ms + self.ts_ms + self.ts_ms // 5
+            r.coast_due_ms = now_ms + r.ts_ms + r.ts_ms // 5
             self._tick_follower(r, leader, now_s)
         elif r.phase == "flying" and leader is not None and r.coast_due_ms is not None and now_ms >= r.coast_due_ms:
             # the leader's plan for this tick was lost (or is late): fly on its latest one, brought to now
             # along its own predicted moves, rather than skip the tick (ND-MPC's use of the neighbour's plan)
             r.last_leader_time_us = leader.time_us
             r.last_tick_ms = now_ms
-            r.coast_due_ms += self.ts_ms
+            r.coast_due_ms += r.ts_ms
             r.coasted += 1
             self._tick_follower(r, leader, now_s)
         if r.phase != "flying" and r.client.local.time_boot_ms >= r.next_tick_ms:  # before, holding, landing
-            r.next_tick_ms = r.client.local.time_boot_ms + self.ts_ms
+            r.next_tick_ms = r.client.local.time_boot_ms + r.ts_ms
             self._stream_hold(r, now_s)
             if r.phase == "holding" and self._hold_over(r):
                 self._land(r, now_s)
 
     def _publish(self, r: AgentRunner, plan: np.ndarray, now_s: float) -> None:
-        """The agent's measured state and its predicted moves: what ND-MPC exchanges."""
+        """The agent's measured state and its law's plan: what the agents exchange."""
         msg = PlanMessage(r.spec.id, r.time_us, r.status, r.mission_time_s, r.shared(), plan)
         self.bus.publish(msg, now_s)
+
+    def _no_plan(self, r: AgentRunner) -> np.ndarray:
+        """What an agent publishes while it does not fly its law: a plan of zero moves."""
+        return np.zeros((getattr(r.law, "horizon", 0), 2))
 
     def _stream_hold(self, r: AgentRunner, now_s: float) -> None:
         """Before the mission, a setpoint where the vehicle stands (it stays down, armed); when its
@@ -361,7 +374,7 @@ class FormationDaemon:
             r.hold_ned_m = (s[0], s[1], s[3])
         if r.phase != "landing":
             r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
-        self._publish(r, np.zeros((r.law.horizon, 2)), now_s)
+        self._publish(r, self._no_plan(r), now_s)
 
     def _status(self, vehicle_id: int) -> int:
         for r in self.runners:
@@ -374,30 +387,47 @@ class FormationDaemon:
         statuses = [self._status(v.id) for v in self.spec.vehicles]
         return all(s & READY and not s & (LOST | DONE) for s in statuses)
 
+    def _mission_start_ms(self, r: AgentRunner) -> int | None:
+        """Vehicle time (ms) the mission started at for an agent whose leader is V0, once it has: the root
+        starts it when everyone is ready; the others join it from the root's messages (its mission time,
+        brought to now by their age)."""
+        now_ms = r.client.local.time_boot_ms
+        if r.spec.id == self.spec.root:
+            return now_ms if self._everyone_ready() else None
+        root = self.bus.latest.get(self.spec.root)
+        if root is None or not root.status & FLYING or not math.isfinite(root.mission_time_s):
+            return None
+        t = root.mission_time_s + max(0.0, (r.time_us - root.time_us) * 1e-6)
+        return now_ms - round(t * 1000)
+
     def _tick_reference(self, r: AgentRunner, now_s: float) -> None:
-        """V1's tick on its own clock: the MPC against V0, the reference at mission time."""
+        """A tick on the vehicle's own clock, for an agent whose leader is V0 (the reference at mission time)."""
         if r.t0_ms is None:
-            if r.phase == "ready" and self._everyone_ready():
-                r.t0_ms = r.client.local.time_boot_ms
-                r.started = True
-                self.log(f"vehicle {r.spec.id}: all {len(self.spec.vehicles)} vehicles ready, mission starts")
-                self._enter(r, "flying", now_s)
-            else:
+            start_ms = self._mission_start_ms(r) if r.phase == "ready" else None
+            if start_ms is None:
                 self._stream_hold(r, now_s)
                 return
+            r.t0_ms = start_ms
+            r.started = True
+            if r.spec.id == self.spec.root:
+                self.log(f"vehicle {r.spec.id}: all {len(self.spec.vehicles)} vehicles ready, mission starts")
+            self._enter(r, "flying", now_s)
         t = (r.client.local.time_boot_ms - r.t0_ms) / 1000.0
         r.mission_time_s = t
         if r.phase == "flying" and t >= self.spec.duration_s:
             self._land(r, now_s)
         if r.phase != "flying":
             r.ticks += 1
-            self._publish(r, np.zeros((r.law.horizon, 2)), now_s)
+            if r.phase == "holding" and self._hold_over(r):
+                self._land(r, now_s)
+            elif r.phase == "holding":
+                r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
+            self._publish(r, self._no_plan(r), now_s)
             return
-        v0 = r.virtual
-        self._fly(r, v0.state(t), v0.plan(t), t, now_s)
+        self._fly(r, t, self.spec.reference, now_s)
 
     def _tick_follower(self, r: AgentRunner, leader: PlanMessage, now_s: float) -> None:
-        """One MPC tick on the leader's fresh plan; outside the flight the own-clock hold stream speaks for it."""
+        """One tick on the leader's fresh plan; outside the flight the own-clock hold stream speaks for it."""
         r.mission_time_s = leader.mission_time_s
         if not r.started and leader.status & FLYING and r.phase == "ready":
             r.started = True
@@ -407,52 +437,84 @@ class FormationDaemon:
         if not leader.status & FLYING:
             self._land(r, now_s)
             return
-        state, plan, late_s = self._leader_now(r, leader)
-        state = r.leader_seen.update(state, plan, r.time_us)
-        self._fly(r, state, plan, leader.mission_time_s + late_s, now_s)
-
-    def _leader_now(self, r: AgentRunner, leader: PlanMessage) -> tuple[tuple, np.ndarray, float]:
-        """The leader's state and plan brought to this vehicle's time along the leader's own plan.
-
-        A plan from another process arrives a tick or so late; the leader has moved on by the moves
-        it predicted for that time. Returns (x, y, theta), the remaining plan and the delay (s).
-        """
         late_s = max(0.0, (r.time_us - leader.time_us) * 1e-6)
-        steps = min(round(late_s / r.law.ts_s), len(leader.plan))
-        state = tuple(leader.state[:3])
-        for move in leader.plan[:steps]:
-            state = r.law.advance(state, move)
-        return state, np.asarray(leader.plan)[steps:], late_s
+        self._fly(r, leader.mission_time_s + late_s, None, now_s)
 
-    def _fly(self, r: AgentRunner, leader: tuple, leader_plan: np.ndarray, t: float, now_s: float) -> None:
-        """Solve from the vehicle's measured state, command the first velocity at the formation's altitude."""
+    def _neighbours(self, r: AgentRunner, own: MeasuredState, now_s: float) -> dict[int, Neighbour]:
+        """Who the agent hears, as they last published: its leader, its `neighbours` and those within
+        comm_range_m; a vehicle silent for leader_timeout_s, lost or done is not heard."""
+        spec = self.spec
+        wanted = set(r.spec.neighbours) | ({r.spec.leader} if r.spec.leader else set())
+        heard = {}
+        for vid, m in self.bus.latest.items():
+            if vid == r.spec.id or m.status & (LOST | DONE):
+                continue
+            if now_s - self.bus.received_at.get(vid, -math.inf) > spec.daemon.leader_timeout_s:
+                continue
+            st = m.state
+            near = spec.comm_range_m and math.hypot(st[0] - own.x_m, st[1] - own.y_m) <= spec.comm_range_m
+            if vid not in wanted and not near:
+                continue
+            state = MeasuredState(st[0], st[1], st[2], st[4], st[5], st[3], m.time_us)
+            age_s = (own.time_us - m.time_us) * 1e-6
+            heard[vid] = Neighbour(vid, state, m.plan, age_s, r.agent.slots.get(vid, (0.0, 0.0)))
+        return heard
+
+    def _fly(self, r: AgentRunner, t: float, reference, now_s: float) -> None:
+        """The law's command from the vehicle's measured state and what it hears, flown at the law's altitude."""
         own = r.measured()
-        move: Move = r.law.step(own, leader[:3], leader_plan)
-        if move.failed:
+        t0 = time.perf_counter()
+        try:
+            command = r.law.step(t, own, self._neighbours(r, own, now_s), reference)
+            problem = command_problem(command)
+        except Exception as exc:  # noqa: BLE001 - whatever a user's law raises, the formation flies on
+            command, problem = None, f"raised {type(exc).__name__}: {exc}"
+        elapsed_s = time.perf_counter() - t0
+        r.overruns = r.overruns + 1 if self.live and elapsed_s > r.law.period_s else 0
+        if problem is None and r.overruns >= OVERRUN_TICKS:
+            problem = f"ran over its {r.law.period_s * 1e3:.0f} ms period {OVERRUN_TICKS} ticks in a row " \
+                      f"(last {elapsed_s * 1e3:.0f} ms)"  # fmt: skip
+        if problem is not None:
+            self._law_failed(r, problem, now_s)
+            return
+        if command.failed:
             r.solve_failures += 1
-            self.log(f"vehicle {r.spec.id}: tick {r.law.ticks} (mission {t:.1f} s): "
+            self.log(f"vehicle {r.spec.id}: tick {r.ticks + 1} (mission {t:.1f} s): "
                      f"solver failed, flying the shifted previous plan")  # fmt: skip
-        vn, ve = move.velocity_ne_m_s
-        down, vz = r.virtual.altitude(t)
-        r.client.velocity_altitude((vn, ve, vz), r.to_local((0.0, 0.0, down))[2], move.yaw_rad)
+        vn, ve = command.velocity_ne_m_s
+        pos, vel = self.spec.reference.sample(t)
+        down, vz = (pos[2] if command.down_m is None else command.down_m), vel[2]
+        r.client.velocity_altitude((vn, ve, vz), r.to_local((0.0, 0.0, down))[2], command.yaw_rad)
         r.status = READY | FLYING
         r.ticks += 1
-        r.solve_ms.append(move.solve_ms)
-        offset = spec_offset(r.spec)
-        error = (leader[0] - own.x_m - offset[0], leader[1] - own.y_m - offset[1])
-        self._log_tick(r, error, move.velocity_ne_m_s, move.solve_ms)
-        self._publish(r, move.plan, now_s)
+        r.solve_ms.append(command.solve_ms)
+        error = command.estimated_error_m
+        if error is None:  # the slot in the formation frame, where the reference is now
+            slot = r.agent.slot_m
+            error = (pos[0] + slot[0] - own.x_m, pos[1] + slot[1] - own.y_m)
+        self._log_tick(r, error, command.velocity_ne_m_s, command.solve_ms)
+        self._publish(r, command.plan if command.plan is not None else np.zeros((0, 2)), now_s)
 
-    def _hold(self, r: AgentRunner, now_s: float, why: str) -> None:
+    def _law_failed(self, r: AgentRunner, problem: str, now_s: float) -> None:
+        """The law is stopped for good: its vehicle holds where it is (its followers with it), the event
+        is recorded, the rest flies on."""
+        r.law_fault = f"law {r.law_name} {problem}"
+        text = f"vehicle {r.spec.id}: {r.law_fault}: holding position"
+        self.log(text)
+        if self.event is not None:
+            self.event(r.time_us, r.spec.id, MAV_SEVERITY_CRITICAL, f"Formation law {r.law_name} {problem}: holding")
+        self._hold(r, now_s, None)
+
+    def _hold(self, r: AgentRunner, now_s: float, why: str | None) -> None:
+        """Hold where the vehicle is: its leader is `why` (lost, holding), or (None) its law was stopped."""
         s = r.shared()
         r.hold_ned_m = (s[0], s[1], s[3])
         r.hold_mission_time_s = r.mission_time_s if math.isfinite(r.mission_time_s) else 0.0
         r.hold_since_ms = r.client.local.time_boot_ms
         r.status = READY | HOLDING
-        r.law.hold()
-        if r.leader_seen is not None:
-            r.leader_seen.reset()
-        self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")
+        if why is not None:
+            r.law.hold()
+            self.log(f"vehicle {r.spec.id}: leader {r.spec.leader} {why}, holding position")
         self._enter(r, "holding", now_s)
 
     def _hold_over(self, r: AgentRunner) -> bool:
@@ -475,3 +537,23 @@ class FormationDaemon:
                            (float(error[0]), float(error[1])), (float(command[0]), float(command[1])),
                            solve_ms, r.status)
             )  # fmt: skip
+
+
+def command_problem(command: object) -> str | None:
+    """Why a law's return is not a command the daemon can fly, or None."""
+    if not isinstance(command, Command):
+        return f"returned {type(command).__name__}, not a Command"
+    try:
+        values = [float(v) for v in command.velocity_ne_m_s]
+    except (TypeError, ValueError):
+        return "returned a velocity that is not two numbers"
+    if len(values) != 2:
+        return f"returned a velocity of {len(values)} numbers, not 2 (north, east m/s)"
+    extra = [] if command.down_m is None else [command.down_m]
+    if not all(math.isfinite(v) for v in values + extra):
+        return "returned a NaN or an infinity"
+    if command.plan is not None:
+        plan = np.asarray(command.plan, dtype=float)
+        if plan.ndim != 2 or plan.shape[1] != 2 or not np.all(np.isfinite(plan)):
+            return f"returned a plan of shape {plan.shape}, not rows x 2 finite numbers"
+    return None

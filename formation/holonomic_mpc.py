@@ -44,12 +44,16 @@ class HolonomicMpc:
     MpcSettings.bias_gain) and the leader's predicted moves.
     """
 
-    def __init__(self, cfg: MpcSettings) -> None:
+    def __init__(self, cfg: MpcSettings, extra_par: int = 0, extra_x: int = 0) -> None:
+        """extra_par, extra_x: the parameters and decision variables a subclass's `_extend` adds after these."""
         self.cfg = cfg
+        self.extra_x = extra_x
         p = cfg.horizon
-        u = ca.SX.sym("u", 2 * p)  # [cx_0, cy_0, cx_1, cy_1, ...] commands, displacements per Ts
-        par = ca.SX.sym("par", N_PAR + 2 * p)
-        d0, d_ref, u_prev, v0, bias, u_lead = par[0:2], par[2:4], par[4:6], par[6:8], par[8:10], par[N_PAR:]
+        x = ca.SX.sym("u", 2 * p + extra_x)  # [cx_0, cy_0, cx_1, cy_1, ...] commands, displacements per Ts
+        u = x[: 2 * p] if extra_x else x
+        par = ca.SX.sym("par", N_PAR + 2 * p + extra_par)
+        d0, d_ref, u_prev, v0, bias = par[0:2], par[2:4], par[4:6], par[6:8], par[8:10]
+        u_lead = par[N_PAR : N_PAR + 2 * p] if extra_par else par[N_PAR:]
         relative = cfg.input_penalty == "leader_relative"
         commands = [u[2 * h : 2 * h + 2] for h in range(p)]
         moves = cfg.predicted_moves([c + bias * cfg.ts_s for c in commands], v0)
@@ -63,25 +67,27 @@ class HolonomicMpc:
             cost += cfg.rho_x * e[0] ** 2 + cfg.rho_y * e[1] ** 2 + cfg.mu * ca.sumsqr(move) / cfg.ts_s**2
         # increments: u_0 - u_prev, u_h - u_{h-1}
         incr = ca.vertcat(u[0:2] - u_prev, *(u[2 * h : 2 * h + 2] - u[2 * h - 2 : 2 * h] for h in range(1, p)))
-        qp = {"x": u, "p": par, "f": cost, "g": incr}
+        du, umax = cfg.du_max_m, cfg.u_max_m
+        cost, g, lbg, ubg, lbx, ubx = self._extend(x, par[N_PAR + 2 * p :], moves, cost, incr)
+        qp = {"x": x, "p": par, "f": cost, "g": g}
         opts = {"printLevel": "none", "print_time": False} if cfg.solver == "qpoases" else {"print_time": False}
         if cfg.solver == "osqp":
             opts = {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9}, "print_time": False}
         opts["error_on_fail"] = False
         self._qp = ca.qpsol(f"mpc_{cfg.solver}", cfg.solver, qp, opts)
-        du, umax = cfg.du_max_m, cfg.u_max_m
-        packed = ca.MX.sym("packed", N_PAR + 2 * p + 2 * p)  # parameters, then the warm start
-        sol = self._qp(
-            x0=packed[N_PAR + 2 * p :],
-            p=packed[: N_PAR + 2 * p],
-            lbx=-umax,
-            ubx=umax,
-            lbg=-du,
-            ubg=du,
-        )
-        self.function = ca.Function("holonomic_mpc", [packed], [sol["x"], sol["f"]], ["packed"], ["u", "cost"])
+        n_par = N_PAR + 2 * p + extra_par
+        packed = ca.MX.sym("packed", n_par + 2 * p + extra_x)  # parameters, then the warm start
+        sol = self._qp(x0=packed[n_par:], p=packed[:n_par], lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        commands_out = sol["x"][: 2 * p] if extra_x else sol["x"]
+        self.function = ca.Function("holonomic_mpc", [packed], [commands_out, sol["f"]], ["packed"], ["u", "cost"])
         self.packed: np.ndarray | None = None  # the last packed input solve() passed to the Function
         self.plans = PlanKeeper(p, (umax, umax), (du, du))
+
+    def _extend(self, x, extra_par, moves, cost, incr):
+        """The QP's cost, constraints g (bounds lbg, ubg) and bounds on x: eq. (17) on the increments and
+        eq. (16) on the commands here; a subclass adds its own (formation.separation_mpc)."""
+        du, umax = self.cfg.du_max_m, self.cfg.u_max_m
+        return cost, incr, -du, du, -umax, umax
 
     @property
     def failures(self) -> int:
@@ -95,13 +101,20 @@ class HolonomicMpc:
         u_prev: np.ndarray,
         v0: np.ndarray = ZERO2,
         bias: np.ndarray = ZERO2,
+        extra: np.ndarray | None = None,
     ) -> np.ndarray:
         """The optimal command plan (p x 2, m per Ts); its first command is what the agent applies.
 
         v0 is the vehicle's measured horizontal velocity (m/s), the lag model's initial state. A
-        failed or non-finite solve falls back to the previous plan shifted by one step.
+        failed or non-finite solve falls back to the previous plan shifted by one step. `extra`: the
+        parameters a subclass's constraints take.
         """
-        packed = np.concatenate([d, d_ref, u_prev, v0, bias, np.asarray(leader_plan).reshape(-1), self.plans.warm])
+        parts = [d, d_ref, u_prev, v0, bias, np.asarray(leader_plan).reshape(-1)]
+        if extra is not None:
+            parts += [extra, self.plans.warm, np.zeros(self.extra_x)]
+        else:
+            parts.append(self.plans.warm)
+        packed = np.concatenate(parts)
         self.packed = packed  # the last input, for benchmarks timing the bare Function
         return self.plans.accept(np.asarray(self.function(packed)[0]), u_prev)
 

@@ -1,16 +1,37 @@
-"""The formation-law contract: what an agent's law is given each tick and what it returns.
+"""The formation-law contract: what an agent's law is given each period and what it returns.
 
-A formation law turns one vehicle's measured state, its leader's state and its leader's plan into
-the next command and the vehicle's own plan, which it publishes to its followers. The daemon
-(mavfleet.formation.daemon) calls it once per tick and knows nothing else of it: the ND-MPC laws
-(mavfleet.formation.mpc_laws) are two implementations, selected by name in
-mavfleet.formation.laws. States are in the shared frame: x north, y east (m), theta heading (rad).
+A formation law is a class, named `module:Class` in a scenario (`[formation] law = "mypkg.laws:Flock"`,
+or per vehicle) or by a shipped name (mavfleet.formation.laws). The daemon builds one instance per
+vehicle it flies, `Law(agent, settings)`: `agent` says who the vehicle is in the formation (Agent) and
+`settings` is the law's `Settings` dataclass, built from the law's table in the scenario (its fields
+are the table's keys, each documented with its unit; an unknown key is refused before anything flies).
+
+Once per agent period (`period_s`) the daemon calls
+
+    command = law.step(t_s, own, neighbours, reference)
+
+- t_s: mission time (s; 0 = the mission starts);
+- own: the vehicle's measured state (MeasuredState, shared frame);
+- neighbours: {vehicle id: Neighbour} for every vehicle this agent hears (its leader, its
+  `neighbours`, those within `comm_range_m`), each with its state and plan as it published them and
+  the age of that information;
+- reference: the formation's reference (V0, mavfleet.formation.reference.Reference) when the agent
+  has it (its leader is V0), else None;
+
+and returns a Command: the horizontal velocity (NED m/s), optionally a heading, an altitude and a plan
+to publish to its neighbours. A law that raises, returns a non-finite or wrong-shaped command or (live)
+runs over its period makes its vehicle hold; the rest of the formation flies on (formation.daemon).
+
+Frames: the shared frame is NED metres from the scenario's origin (x north, y east, down), headings
+in radians from north. `hold()` is called when the agent stops flying the law (its leader is lost):
+the next step starts from rest.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -21,67 +42,111 @@ Configuration = tuple[float, float, float]  # x north (m), y east (m), theta hea
 
 @dataclass(frozen=True)
 class MeasuredState:
-    """An agent's vehicle as its telemetry says: shared-frame position (m), heading (rad), velocity (m/s)."""
+    """A vehicle as its telemetry says: shared-frame position (m), heading (rad), velocity (NED m/s),
+    height as down (m) and the vehicle's clock (us) at the measurement."""
 
     x_m: float
     y_m: float
     theta_rad: float
     vx_m_s: float = 0.0
     vy_m_s: float = 0.0
+    down_m: float = 0.0
+    time_us: int = 0
 
     @property
     def configuration(self) -> Configuration:
         return (self.x_m, self.y_m, self.theta_rad)
 
 
-@dataclass
-class Move:
-    """What the law commands for the next tick: horizontal velocity (NED m/s) and heading (rad, NaN = keep).
+@dataclass(frozen=True)
+class Neighbour:
+    """What an agent hears of another: its state and plan as it published them, `age_s` old (s, on the
+    listener's clock); `slot_m` is its slot in the formation frame (N, E m from V0)."""
 
-    `plan` holds the moves the law predicts its vehicle makes (horizon x 2, in the law's move
-    coordinates: what it publishes to its followers); `commands` the command plan behind them.
+    id: int
+    state: MeasuredState
+    plan: np.ndarray
+    age_s: float
+    slot_m: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Agent:
+    """Who a law flies: vehicle `id`, its `leader` (0: V0, the reference) and the offset it keeps from
+    it, d = q_leader - q_self (N, E m); `slot_m` its place in the formation frame (N, E m from V0);
+    `slots` every vehicle's slot, by id (for laws on relative positions)."""
+
+    id: int
+    leader: int
+    offset_m: tuple[float, float]
+    slot_m: tuple[float, float]
+    slots: dict[int, tuple[float, float]] = field(default_factory=dict)
+
+
+@dataclass
+class Command:
+    """What a law commands for the next period.
+
+    velocity_ne_m_s: horizontal velocity (NED m/s). yaw_rad: heading (rad; NaN keeps the vehicle's).
+    down_m: altitude as down in the shared frame (m; None: the reference's, at mission time).
+    plan: what it publishes to its neighbours (rows x 2 floats in the law's own coordinates; None:
+    nothing). estimated_error_m: the formation error the law acts on (N, E m, for the log; None:
+    the daemon's slot error). solve_ms: the law's own solver time (ms). failed: its solver failed and
+    it flies a fallback (counted; the agent goes on).
     """
 
     velocity_ne_m_s: tuple[float, float]
-    yaw_rad: float
-    plan: np.ndarray
-    commands: np.ndarray
+    yaw_rad: float = math.nan
+    down_m: float | None = None
+    plan: np.ndarray | None = None
+    estimated_error_m: tuple[float, float] | None = None
     solve_ms: float = 0.0
     failed: bool = False
 
 
 class FormationLaw(Protocol):
-    """One vehicle's formation law. Built once per vehicle with its offset d = q_leader - q_self (N, E m).
+    """One vehicle's formation law (the module docstring has the contract).
 
-    horizon: the rows of a plan it publishes and reads; ts_s: its tick period (s); needs_heading:
-    whether it reads its vehicle's heading (the daemon asks for ATTITUDE only then); ticks: the
-    ticks it has run.
+    Settings: the dataclass its settings table builds. table: the scenario table its settings come
+    from. period_s: its period (s). needs_heading: whether it reads its vehicle's heading (the daemon
+    asks for ATTITUDE only then).
     """
 
-    horizon: int
-    ts_s: float
+    Settings: ClassVar[type]
+    table: ClassVar[str]
+    period_s: float
     needs_heading: bool
-    ticks: int
 
-    def step(self, own: MeasuredState, leader: Configuration, leader_plan: np.ndarray) -> Move:
-        """One tick from the vehicle's measured state, its leader's configuration and plan (horizon x 2)."""
-        ...
+    def step(
+        self, t_s: float, own: MeasuredState, neighbours: dict[int, Neighbour], reference: Reference | None
+    ) -> Command: ...
+
+    def hold(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class NoSettings:
+    """A law without settings: its table must be empty."""
+
+
+class Law:
+    """A base for laws: no settings, a 10 Hz period, no heading, nothing to reset on hold."""
+
+    Settings: ClassVar[type] = NoSettings
+    table: ClassVar[str] = "law"
+    needs_heading: ClassVar[bool] = False
+    period_s: float = 0.1
+
+    def __init__(self, agent: Agent, settings: Any) -> None:
+        self.agent = agent
+        self.settings = settings
 
     def hold(self) -> None:
-        """The vehicle stopped (its leader is lost): the next step starts from rest."""
-        ...
-
-    def advance(self, config: Configuration, move: np.ndarray) -> Configuration:
-        """A configuration after one move of a plan of this law (how a late plan is brought to now)."""
-        ...
-
-    def reference_plan(self, reference: Reference, t_s: float) -> np.ndarray:
-        """The virtual leader V0's plan at mission time t_s: the reference's next moves in this law's coordinates."""
-        ...
+        pass
 
 
 def pad_plan(plan: np.ndarray, horizon: int) -> np.ndarray:
-    """A leader plan of exactly `horizon` rows: cut, or extended by repeating its last move (zeros if empty)."""
+    """A plan of exactly `horizon` rows: cut, or extended by repeating its last move (zeros if empty)."""
     plan = np.asarray(plan, dtype=float).reshape(-1, 2)
     if len(plan) >= horizon:
         return plan[:horizon]

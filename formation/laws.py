@@ -1,44 +1,91 @@
-"""The one place a formation law is chosen by name: `mpc.model` in a scenario selects its settings and its law.
+"""Formation laws by name: the shipped ones, or any class a user names as `module:Class`.
 
-    settings = law_settings({"model": "unicycle", "horizon": 10})   # names a bad key as mpc.KEY
-    law = build_law(settings, offset_m=(2.0, 2.0))                  # a FormationLaw (formation.law)
+    choice = law_choice("consensus", {"gain_1_s": 0.8})          # a LawError names a bad key or value
+    law = choice.build(Agent(2, 1, (2.0, 2.0), (-2.0, -2.0)))    # a FormationLaw (formation.law)
 
-A law is registered here with its settings class (a frozen dataclass whose fields are the
-scenario's keys, each documented with its unit) and its implementation of FormationLaw.
+A law is a class with the FormationLaw contract (formation/law.py): its `Settings` dataclass is
+built from its settings table (`table`: "mpc" for the ND-MPC laws, "consensus", "law" for a user's).
+Shipped laws:
+
+- holonomic: the paper's ND-MPC on eq. (13) (formation.mpc_laws);
+- unicycle: the paper's ND-MPC on eqs. (3)-(12);
+- separation: the holonomic ND-MPC with keep-out constraints between vehicles (formation.separation_mpc);
+- consensus: first-order consensus on slot offsets (formation.consensus).
 """
 
 from __future__ import annotations
 
-from dataclasses import fields
+import importlib
+from dataclasses import dataclass, fields, is_dataclass
 from typing import Any
 
-from mavfleet.formation.law import FormationLaw
-from mavfleet.formation.mpc_laws import HolonomicMpcLaw, UnicycleMpcLaw
-from mavfleet.formation.mpc_settings import HolonomicMpcSettings, MpcSettings, UnicycleMpcSettings
+from mavfleet.formation.law import Agent, FormationLaw
 
-LAWS: dict[str, tuple[type[MpcSettings], type]] = {
-    HolonomicMpcSettings.model: (HolonomicMpcSettings, HolonomicMpcLaw),
-    UnicycleMpcSettings.model: (UnicycleMpcSettings, UnicycleMpcLaw),
+SHIPPED = {
+    "holonomic": "mavfleet.formation.mpc_laws:HolonomicMpcLaw",
+    "unicycle": "mavfleet.formation.mpc_laws:UnicycleMpcLaw",
+    "separation": "mavfleet.formation.separation_mpc:SeparationMpcLaw",
+    "consensus": "mavfleet.formation.consensus:ConsensusLaw",
 }
-DEFAULT_LAW = HolonomicMpcSettings.model
+DEFAULT_LAW = "holonomic"
 
 
-def law_settings(table: dict[str, Any]) -> MpcSettings:
-    """The settings of the law a scenario's [mpc] table names (`model`, default holonomic), from its other keys."""
-    table = dict(table)
-    model = table.pop("model", DEFAULT_LAW)
-    if model not in LAWS:
-        raise ValueError(f"mpc.model = {model!r}: must be one of {', '.join(LAWS)}")
-    settings_class = LAWS[model][0]
-    known = {f.name for f in fields(settings_class)}
+class LawError(ValueError):
+    """A law that cannot be loaded or configured: the message names it, the key and why."""
+
+
+@dataclass(frozen=True)
+class LawChoice:
+    """A law and its settings, as a scenario chose them: `name` as written, the class and its Settings."""
+
+    name: str
+    cls: type
+    settings: Any
+
+    def build(self, agent: Agent) -> FormationLaw:
+        """The law for one agent; what its constructor raises becomes a LawError naming the law."""
+        try:
+            return self.cls(agent, self.settings)
+        except Exception as exc:  # noqa: BLE001 - a user's constructor may raise anything: it names the law
+            raise LawError(f"law {self.name}: building it for vehicle {agent.id} raised "
+                           f"{type(exc).__name__}: {exc}") from None  # fmt: skip
+
+    @property
+    def period_s(self) -> float:
+        """The law's period (s): its settings' ts_s, else the class's period_s."""
+        return float(getattr(self.settings, "ts_s", getattr(self.cls, "period_s", 0.1)))
+
+
+def law_class(name: str, key: str = "law") -> type:
+    """The class a law's name gives: a shipped name, or `module:Class` imported (errors name `key`)."""
+    spec = SHIPPED.get(name, name)
+    module_name, sep, class_name = str(spec).partition(":")
+    if not sep or not module_name or not class_name:
+        raise LawError(f"{key} = {name!r}: not a shipped law ({', '.join(SHIPPED)}) nor module:Class")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - an import error in the user's module is theirs to read
+        raise LawError(f"{key} = {name!r}: cannot import {module_name}: {type(exc).__name__}: {exc}") from None
+    cls = getattr(module, class_name, None)
+    if not isinstance(cls, type) or not callable(getattr(cls, "step", None)):
+        raise LawError(f"{key} = {name!r}: {module_name} has no class {class_name} with step()")
+    if not is_dataclass(getattr(cls, "Settings", None)):
+        raise LawError(f"{key} = {name!r}: {class_name}.Settings must be a dataclass (its settings table's keys)")
+    return cls
+
+
+def law_choice(name: str, table: dict[str, Any], where: str | None = None, key: str = "law") -> LawChoice:
+    """The law `name` (named `key` in errors) with its settings from `table` (keys named `where.KEY`, by
+    default the law's table)."""
+    cls = law_class(name, key)
+    where = where or cls.table
+    known = {f.name for f in fields(cls.Settings) if f.init}
     for key in table:
         if key not in known:
-            raise ValueError(
-                f"mpc.{key}: unknown key for model {model!r} (known: {', '.join(sorted(known | {'model'}))})"
-            )
-    return settings_class(**table)
-
-
-def build_law(settings: MpcSettings, offset_m: tuple[float, float]) -> FormationLaw:
-    """The law its settings belong to, for a vehicle whose offset is d = q_leader - q_self (N, E m)."""
-    return LAWS[settings.model][1](offset_m, settings)
+            raise LawError(f"{where}.{key}: unknown key for law {name!r} (known: {', '.join(sorted(known)) or 'none'})")
+    try:
+        settings = cls.Settings(**table)
+    except (TypeError, ValueError) as exc:
+        text = str(exc)
+        raise LawError(text if text.startswith(f"{where}.") or cls.table == where else f"{where}: {text}") from None
+    return LawChoice(name, cls, settings)

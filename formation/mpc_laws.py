@@ -4,7 +4,12 @@ Each solves eq. (21) every tick from its vehicle's measured state (position, vel
 its telemetry, in the shared frame), its leader's state and its leader's predicted moves, and
 publishes its own predicted moves from there: the loop is closed on what the vehicles did. Both
 learn the velocity their vehicle gets beyond its command (MpcSettings.bias_gain, offset-free MPC).
-They implement mavfleet.formation.law.FormationLaw.
+They implement mavfleet.formation.law.FormationLaw, with their settings from the scenario's [mpc] table.
+
+An agent whose leader is V0 tracks the reference (with its offset: a slot in the formation frame);
+any other tracks its leader as it hears it: the leader's published state brought to now along the
+leader's own plan (the information is `age_s` old), blended with where that plan said it would be
+(LeaderObserver, DaemonSettings.leader_filter_gain).
 """
 
 from __future__ import annotations
@@ -12,26 +17,31 @@ from __future__ import annotations
 import math
 import time
 from itertools import pairwise
+from typing import ClassVar
 
 import numpy as np
 
+from mavfleet.formation.agent import LeaderObserver, VirtualLeader
 from mavfleet.formation.holonomic_mpc import HolonomicMpc
-from mavfleet.formation.law import Configuration, MeasuredState, Move, pad_plan
-from mavfleet.formation.mpc_settings import MpcSettings, UnicycleMpcSettings
+from mavfleet.formation.law import Agent, Command, Configuration, Law, MeasuredState, Neighbour, pad_plan
+from mavfleet.formation.mpc_settings import HolonomicMpcSettings, MpcSettings, UnicycleMpcSettings
 from mavfleet.formation.reference import Reference
 from mavfleet.formation.unicycle_mpc import UnicycleMpc
 
 
-class MpcLaw:
-    """What both laws share: the leader plan's padding, the velocity bias, the solve's timing and failures."""
+class MpcLaw(Law):
+    """What both laws share: the leader as heard, the plan's padding, the velocity bias, the solve's timing
+    and failures."""
 
-    needs_heading = False
+    Settings: ClassVar[type[MpcSettings]] = MpcSettings
+    table: ClassVar[str] = "mpc"
 
-    def __init__(self, offset_m: tuple[float, float], settings: MpcSettings) -> None:
-        self.settings = settings
+    def __init__(self, agent: Agent, settings: MpcSettings) -> None:
+        super().__init__(agent, settings)
         self.horizon = settings.horizon
-        self.ts_s = settings.ts_s
-        self.offset = np.array(offset_m, dtype=float)
+        self.ts_s = self.period_s = settings.ts_s
+        self.offset = np.array(agent.offset_m, dtype=float)
+        self.leader_seen = LeaderObserver(settings.leader_filter_gain, self) if agent.leader else None
         self.u_prev = np.zeros(2)  # the last command applied, in the solver's units
         self.bias = np.zeros(2)  # velocity (NED m/s) the vehicle gets beyond its command
         self._predicted_v: np.ndarray | None = None  # the velocity the model expects at the next tick
@@ -45,7 +55,26 @@ class MpcLaw:
         """(commands, plan, velocity NE m/s, yaw rad, the velocity predicted for the next tick)."""
         raise NotImplementedError
 
-    def step(self, own: MeasuredState, leader: Configuration, leader_plan: np.ndarray) -> Move:
+    def step(
+        self, t_s: float, own: MeasuredState, neighbours: dict[int, Neighbour], reference: Reference | None
+    ) -> Command:
+        if self.agent.leader == 0:
+            v0 = VirtualLeader(reference, self)
+            return self.track(own, v0.state(t_s), v0.plan(t_s))
+        state, plan = self._leader_now(neighbours[self.agent.leader])
+        return self.track(own, self.leader_seen.update(state, plan, own.time_us), plan)
+
+    def _leader_now(self, leader: Neighbour) -> tuple[Configuration, np.ndarray]:
+        """The leader's state and plan brought to now along the leader's own plan: a plan from another
+        process arrives a tick or so late, and the leader has moved on by the moves it predicted."""
+        steps = min(round(max(0.0, leader.age_s) / self.ts_s), len(leader.plan))
+        state = leader.state.configuration
+        for move in leader.plan[:steps]:
+            state = self.advance(state, move)
+        return state, np.asarray(leader.plan)[steps:]
+
+    def track(self, own: MeasuredState, leader: Configuration, leader_plan: np.ndarray) -> Command:
+        """One solve of eq. (21) against the leader's configuration and plan (horizon x 2, padded if short)."""
         lead = pad_plan(leader_plan, self.horizon)
         failures = self.solver.failures
         t0 = time.perf_counter()
@@ -56,7 +85,8 @@ class MpcLaw:
         self.u_prev = commands[0].copy()
         self.ticks += 1
         failed = self.solver.failures > failures
-        return Move((float(velocity[0]), float(velocity[1])), float(yaw), plan, commands, solve_ms, failed)
+        error = (leader[0] - own.x_m - self.offset[0], leader[1] - own.y_m - self.offset[1])
+        return Command((float(velocity[0]), float(velocity[1])), float(yaw), None, plan, error, solve_ms, failed)
 
     def _learn_bias(self, v_measured: np.ndarray) -> None:
         """Offset-free MPC: move the bias by bias_gain of what the model missed since the last tick."""
@@ -66,10 +96,22 @@ class MpcLaw:
     def hold(self) -> None:
         self.u_prev = np.zeros(2)
         self._predicted_v = None
+        if self.leader_seen is not None:
+            self.leader_seen.reset()
+
+    def advance(self, config: Configuration, move: np.ndarray) -> Configuration:
+        """A configuration after one move of a plan of this law."""
+        raise NotImplementedError
+
+    def reference_plan(self, reference: Reference, t_s: float) -> np.ndarray:
+        """V0's plan at mission time t_s: the reference's next moves in this law's move coordinates."""
+        raise NotImplementedError
 
 
 class HolonomicMpcLaw(MpcLaw):
     """Eq. (13): moves are displacements (N, E m per Ts); the command is a velocity, heading kept."""
+
+    Settings = HolonomicMpcSettings
 
     def _build_solver(self) -> HolonomicMpc:
         return HolonomicMpc(self.settings)
@@ -77,11 +119,15 @@ class HolonomicMpcLaw(MpcLaw):
     def _solve(self, own, leader, lead, v0):
         a, ts = self.settings.lag_pole, self.ts_s
         d = np.array([leader[0] - own.x_m, leader[1] - own.y_m])
-        commands = self.solver.solve(d, self.offset, lead, self.u_prev, v0, self.bias)
+        commands = self.solver.solve(d, self.offset, lead, self.u_prev, v0, self.bias, self._extra(own))
         plan = self.solver.predicted_moves(commands, v0, self.bias)
         velocity = (commands[0, 0] / ts, commands[0, 1] / ts)
         predicted_v = a * v0 + (1 - a) * (np.asarray(velocity) + self.bias)
         return commands, plan, velocity, float("nan"), predicted_v
+
+    def _extra(self, own: MeasuredState) -> np.ndarray | None:
+        """The parameters of a subclass's added constraints (none here)."""
+        return None
 
     def advance(self, config: Configuration, move: np.ndarray) -> Configuration:
         x, y, theta = config[:3]
@@ -95,13 +141,12 @@ class UnicycleMpcLaw(MpcLaw):
     """Eqs. (3)-(12): moves are (forward v Ts m, turn omega Ts rad); the command is a velocity along the
     heading and the heading it turns to."""
 
+    Settings = UnicycleMpcSettings
     needs_heading = True
 
-    def __init__(
-        self, offset_m: tuple[float, float], settings: UnicycleMpcSettings, offset_theta_rad: float = 0.0
-    ) -> None:
-        super().__init__(offset_m, settings)
-        self.offset_theta = offset_theta_rad
+    def __init__(self, agent: Agent, settings: UnicycleMpcSettings) -> None:
+        super().__init__(agent, settings)
+        self.offset_theta = 0.0  # the heading offset to the leader (rad): the formation flies one heading
 
     def _build_solver(self) -> UnicycleMpc:
         return UnicycleMpc(self.settings)

@@ -38,6 +38,12 @@ class MpcSettings:
     loop that does not quite reach its setpoint), so a steady disturbance leaves no steady
     formation error. 0 turns it off (the paper's model).
 
+    min_separation_m: the distance (m) vehicles must keep from each other: the separation law keeps it
+    (formation.separation_mpc) and the analysis of every flight counts the pairs that came closer.
+
+    leader_filter_gain: the share of a leader's measured state a follower blends into where the
+    leader's plan took it, each message (1: the measurement as it is; formation.agent.LeaderObserver).
+
     solver: the QP solver CasADi calls (qpOASES prints its licence banner whenever one is built).
     """
 
@@ -54,6 +60,8 @@ class MpcSettings:
     a_max_m_s2: float = 2.0
     velocity_lag_s: float = 0.5
     bias_gain: float = 0.1
+    leader_filter_gain: float = 0.2
+    min_separation_m: float = 1.0
     solver: str = "daqp"
 
     def __post_init__(self) -> None:
@@ -77,6 +85,9 @@ class MpcSettings:
         gain = self.bias_gain
         if not (is_number(gain) and 0 <= gain <= 1):
             raise ValueError(f"mpc.bias_gain = {gain!r}: must be a number in [0, 1]")
+        g = self.leader_filter_gain
+        if not (is_number(g) and 0 < g <= 1):
+            raise ValueError(f"mpc.leader_filter_gain = {g!r}: must be in (0, 1] (1: the measurement as it is)")
         if self.solver not in SOLVERS:
             raise ValueError(f"mpc.solver = {self.solver!r}: must be {', '.join(SOLVERS[:-1])} or {SOLVERS[-1]}")
 
@@ -86,7 +97,7 @@ class MpcSettings:
 
     def _bounds(self) -> tuple[str, ...]:
         """The fields that are bounds or periods (> 0)."""
-        return ("ts_s", "v_max_m_s", "a_max_m_s2")
+        return ("ts_s", "v_max_m_s", "a_max_m_s2", "min_separation_m")
 
     @property
     def du_max_m(self) -> float:

@@ -1,11 +1,16 @@
-"""What the formation daemon flies: the vehicles and their leader tree, the law and its settings, the
-reference and the daemon's own settings.
+"""What the formation daemon flies: the vehicles, their leader tree and who hears whom, the laws and their
+settings, the reference and the daemon's own settings.
 
-    spec = formation_spec(vehicle_rows, mpc_table, reference_table, daemon_table, origin)
+    spec = formation_spec(vehicle_rows, tables, origin)    # tables: the scenario's, by name
 
 Built from a scenario's tables (mavfleet.tools.scenario reads the file) and checked on construction,
-each error naming the key and the value: the leader tree (no cycle, no missing leader), the law's
-settings, and whether the reference and the starting positions can be flown within its bounds.
+each error naming the key and the value: the leader tree (no cycle, no missing leader), the laws
+(`[formation] law`, or a vehicle's `law`, with the law's settings table) and whether the reference and
+the starting positions can be flown within their bounds.
+
+A vehicle's slot is given relative to its leader (`leader`, `offset_m`: d = q_leader - q_self) or in
+the formation's frame (`slot_m`: q_self - q_V0, N E m, the leader then being V0). It hears its leader,
+the vehicles it names (`neighbours`) and those within `[formation] comm_range_m`.
 Positions are NED metres in the scenario's shared frame, whose origin is `origin`; times are seconds
 of mission time (0 = take-off starts). Nothing here knows of a simulator: the same spec flies real
 PX4 or ArduPilot vehicles.
@@ -17,8 +22,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from mavfleet.formation.laws import law_settings
-from mavfleet.formation.mpc_settings import MpcSettings
+from mavfleet.formation.law import Agent
+from mavfleet.formation.laws import DEFAULT_LAW, LawChoice, law_choice, law_class
 from mavfleet.formation.reference import Leg, Reference
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
 from mavfleet.logs.spec_checks import check_known_keys, is_number
@@ -32,7 +37,8 @@ class VehicleSpec:
     """One vehicle of the formation. `offset_m` is the desired d = q_leader - q_self (N, E m); leader 0 is V0.
 
     start_ned_m: where it stands before take-off (N, E m, shared frame); url: where the daemon listens for
-    it (a pymavlink URL; empty: PX4 SITL's API port 14540 + id - 1).
+    it (a pymavlink URL; empty: PX4 SITL's API port 14540 + id - 1); neighbours: the vehicles it hears
+    besides its leader (ids).
     """
 
     id: int
@@ -40,6 +46,7 @@ class VehicleSpec:
     offset_m: tuple[float, float]
     start_ned_m: tuple[float, float]
     url: str = ""
+    neighbours: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if not isinstance(self.id, int) or isinstance(self.id, bool) or not 1 <= self.id <= 254:
@@ -52,6 +59,11 @@ class VehicleSpec:
             value = getattr(self, name)
             if len(value) != 2 or not all(is_number(c) for c in value):
                 raise ValueError(f"vehicle {self.id}: {name} = {value!r}: must be two finite numbers [N, E] in m")
+        for n in self.neighbours:
+            if not isinstance(n, int) or isinstance(n, bool) or n == self.id:
+                raise ValueError(
+                    f"vehicle {self.id}: neighbours = {list(self.neighbours)!r}: must be other vehicles' ids"
+                )
 
     @property
     def connection_url(self) -> str:
@@ -61,36 +73,61 @@ class VehicleSpec:
 
 @dataclass(frozen=True)
 class DaemonSettings:
-    """leader_timeout_s: a leader silent this long (s) is lost, and its followers hold position.
-    leader_filter_gain: the share of a leader's measured state a follower blends into the leader's plan
-    each message (1: the measurement as it is; mavfleet.formation.agent.LeaderObserver)."""
+    """leader_timeout_s: a leader (or a neighbour) silent this long (s) is lost: a vehicle's followers hold
+    position, and a neighbour is no longer heard."""
 
     leader_timeout_s: float = 1.0
-    leader_filter_gain: float = 0.2
 
     def __post_init__(self) -> None:
         t = self.leader_timeout_s
         if not (is_number(t) and t > 0):
             raise ValueError(f"daemon.leader_timeout_s = {t!r}: must be a number of seconds > 0")
-        g = self.leader_filter_gain
-        if not (is_number(g) and 0 < g <= 1):
-            raise ValueError(f"daemon.leader_filter_gain = {g!r}: must be in (0, 1] (1: the measurement as it is)")
 
 
 @dataclass(frozen=True)
 class FormationSpec:
-    """The formation: vehicles, the law's settings (mpc.model chooses the law), the reference V0 flies,
-    the shared frame's geodetic origin and the daemon's settings."""
+    """The formation: vehicles, the law every vehicle flies (`vehicle_laws`: those that fly another), the
+    reference V0 flies, the shared frame's geodetic origin, the daemon's settings and the range (m) within
+    which vehicles hear each other besides their leader and their `neighbours` (0: none)."""
 
     vehicles: tuple[VehicleSpec, ...]
-    law: MpcSettings
+    law: LawChoice
     reference: Reference
     origin: GeodeticPoint = PX4_DEFAULT_HOME
     daemon: DaemonSettings = field(default_factory=DaemonSettings)
+    vehicle_laws: dict[int, LawChoice] = field(default_factory=dict)
+    comm_range_m: float = 0.0
 
     def __post_init__(self) -> None:
         check_tree(self.vehicles)
+        ids = {v.id for v in self.vehicles}
+        for v in self.vehicles:
+            for n in v.neighbours:
+                if n not in ids:
+                    raise ValueError(f"vehicle {v.id}: neighbours: no vehicle {n} (ids {sorted(ids)})")
+        if not (is_number(self.comm_range_m) and self.comm_range_m >= 0):
+            raise ValueError(f"formation.comm_range_m = {self.comm_range_m!r}: must be a distance >= 0 (m)")
         check_feasible(self)
+
+    def law_of(self, vehicle_id: int) -> LawChoice:
+        return self.vehicle_laws.get(vehicle_id, self.law)
+
+    @property
+    def root(self) -> int:
+        """The vehicle that starts the mission: the first that follows V0."""
+        return min(v.id for v in self.vehicles if v.leader == 0)
+
+    def slot(self, vehicle_id: int) -> tuple[float, float]:
+        """A vehicle's slot in the formation's frame: q - q_V0 (N, E m), down its leader tree."""
+        v = self.vehicle(vehicle_id)
+        base = (0.0, 0.0) if v.leader == 0 else self.slot(v.leader)
+        return (base[0] - v.offset_m[0], base[1] - v.offset_m[1])
+
+    def agent(self, vehicle_id: int) -> Agent:
+        """Who vehicle `vehicle_id` is to its law."""
+        v = self.vehicle(vehicle_id)
+        slots = {u.id: self.slot(u.id) for u in self.vehicles}
+        return Agent(v.id, v.leader, v.offset_m, slots[v.id], slots)
 
     @property
     def duration_s(self) -> float:
@@ -141,13 +178,16 @@ def check_tree(vehicles: tuple[VehicleSpec, ...]) -> None:
 def check_feasible(s: FormationSpec) -> None:
     """The reference within the speed bound; vehicles apart at the start."""
     ref = s.reference
+    bounds = [(c.cls.table, c.settings.v_max_m_s) for c in (s.law, *s.vehicle_laws.values())
+              if hasattr(c.settings, "v_max_m_s")]  # fmt: skip
     for i, leg in enumerate(ref.legs):
         start = ref.start if i == 0 else ref.legs[i - 1].to_ned_m
         speed = math.dist(start, leg.to_ned_m) / (leg.arrive_s - leg.depart_s - ref.blend_s)
-        if speed > s.law.v_max_m_s:
-            raise ValueError(
-                f"reference.leg[{i}]: speed {speed:.2f} m/s exceeds mpc.v_max_m_s = {s.law.v_max_m_s}: infeasible"
-            )
+        for table, v_max in bounds:
+            if speed > v_max:
+                raise ValueError(
+                    f"reference.leg[{i}]: speed {speed:.2f} m/s exceeds {table}.v_max_m_s = {v_max}: infeasible"
+                )
     starts = [(v.id, v.start_ned_m) for v in s.vehicles]
     for a in range(len(starts)):
         for b in range(a + 1, len(starts)):
@@ -160,25 +200,54 @@ def check_feasible(s: FormationSpec) -> None:
 
 # -- the scenario's tables -------------------------------------------------------------------------
 
-VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)}
+VEHICLE_KEYS = {f.name for f in fields(VehicleSpec)} | {"slot_m", "law", "law_settings"}
 DAEMON_KEYS = {f.name for f in fields(DaemonSettings)}
+FORMATION_KEYS = {"law", "comm_range_m"}
 REFERENCE_KEYS = {"start_ned_m", "waypoints", "leg", "end_s", "blend_s"}
 LEG_KEYS = {"to", "depart_s", "arrive_s", "name"}
+MOVED = {"daemon.leader_filter_gain": "mpc.leader_filter_gain (the ND-MPC law's observer of its leader)"}
 
 
 def formation_spec(
-    vehicle_rows: list[dict],
-    mpc: dict[str, Any],
-    reference: dict[str, Any],
-    daemon: dict[str, Any],
-    origin: GeodeticPoint = PX4_DEFAULT_HOME,
+    vehicle_rows: list[dict], tables: dict[str, Any], origin: GeodeticPoint = PX4_DEFAULT_HOME
 ) -> FormationSpec:
-    """The formation from a scenario's tables: [[vehicle]] rows (this floor's keys only, VEHICLE_KEYS), [mpc],
-    [reference] and [daemon]. A ValueError names the key and the value."""
+    """The formation from a scenario: [[vehicle]] rows (this floor's keys only, VEHICLE_KEYS) and its tables
+    by name ([formation], [reference], [daemon] and the laws' settings tables). A ValueError names the key
+    and the value."""
+    daemon = dict(tables.get("daemon", {}))
+    for old, new in MOVED.items():
+        if old.split(".")[1] in daemon:
+            raise ValueError(f"{old}: moved to {new}")
     check_known_keys(daemon, DAEMON_KEYS, "daemon.")
+    formation = tables.get("formation", {})
+    check_known_keys(formation, FORMATION_KEYS, "formation.")
+    law = _scenario_law(formation, tables)
+    vehicles, vehicle_laws = _vehicles(vehicle_rows, law, tables)
     return FormationSpec(
-        _vehicles(vehicle_rows), law_settings(mpc), _reference(reference), origin, DaemonSettings(**daemon)
-    )
+        vehicles, law, _reference(tables.get("reference", {})), origin, DaemonSettings(**daemon), vehicle_laws,
+        formation.get("comm_range_m", 0.0),
+    )  # fmt: skip
+
+
+def law_tables(spec: FormationSpec) -> set[str]:
+    """The scenario tables the formation's laws read their settings from."""
+    return {c.cls.table for c in (spec.law, *spec.vehicle_laws.values())}
+
+
+def _scenario_law(formation: dict, tables: dict[str, Any]) -> LawChoice:
+    """[formation] law (or, without it, mpc.model: the ND-MPC law it names) with its settings table."""
+    mpc = dict(tables.get("mpc", {}))
+    model = mpc.pop("model", None)
+    name = formation.get("law", model or DEFAULT_LAW)
+    if not isinstance(name, str):
+        raise ValueError(f"formation.law = {name!r}: must be a law's name or module:Class")
+    key = "formation.law" if "law" in formation else "mpc.model"
+    cls = law_class(name, key)
+    if cls.table == "mpc":
+        if model is not None and model != name:
+            raise ValueError(f"mpc.model = {model!r}: formation.law = {name!r} names another law (drop mpc.model)")
+        return law_choice(name, mpc, key=key)
+    return law_choice(name, dict(tables.get(cls.table, {})), key=key)
 
 
 def _point3(value: Any, key: str) -> tuple[float, float, float]:
@@ -215,18 +284,43 @@ def _reference(table: dict) -> Reference:
         raise ValueError(f"reference.leg: {exc}") from None
 
 
-def _vehicles(rows: list[dict]) -> tuple[VehicleSpec, ...]:
-    out = []
+def _vehicles(rows: list[dict], law: LawChoice, tables: dict[str, Any]):
+    """The vehicles, and the laws of those that fly their own (`law`, `law_settings` over the law's table)."""
+    out, laws = [], {}
     for i, row in enumerate(rows):
         check_known_keys(row, VEHICLE_KEYS, f"vehicle[{i}].")
         row = dict(row)
-        for key in ("offset_m", "start_ned_m"):
+        name, own = row.pop("law", None), row.pop("law_settings", None)
+        for key in ("offset_m", "start_ned_m", "slot_m", "neighbours"):
             if key in row:
                 row[key] = tuple(row[key]) if isinstance(row[key], list) else row[key]
+        if "slot_m" in row:
+            slot = row.pop("slot_m")
+            if "offset_m" in row or row.get("leader", 0) != 0:
+                raise ValueError(f"vehicle[{i}].slot_m: a slot in the formation's frame has V0 as leader: "
+                                 "drop leader and offset_m (or give offset_m from the leader instead)")  # fmt: skip
+            if len(slot) != 2 or not all(is_number(c) for c in slot):
+                raise ValueError(f"vehicle[{i}].slot_m = {list(slot)!r}: must be two finite numbers [N, E] in m")
+            row["leader"], row["offset_m"] = 0, (-float(slot[0]), -float(slot[1]))
         row.setdefault("offset_m", (0.0, 0.0))
         if "start_ned_m" not in row:
             raise ValueError(f"vehicle[{i}].start_ned_m: missing (where the vehicle stands, [N, E] m)")
         if "id" not in row or "leader" not in row:
-            raise ValueError(f"vehicle[{i}]: needs id and leader")
-        out.append(VehicleSpec(**row))
-    return tuple(out)
+            raise ValueError(f"vehicle[{i}]: needs id and leader (or slot_m)")
+        vehicle = VehicleSpec(**row)
+        out.append(vehicle)
+        if name is not None or own is not None:
+            laws[vehicle.id] = _vehicle_law(i, name or law.name, own, law, tables)
+    return tuple(out), laws
+
+
+def _vehicle_law(i: int, name: str, own: Any, law: LawChoice, tables: dict[str, Any]) -> LawChoice:
+    """A vehicle's own law: its settings are the law's table with the vehicle's law_settings over it."""
+    if not isinstance(name, str):
+        raise ValueError(f"vehicle[{i}].law = {name!r}: must be a law's name or module:Class")
+    if own is not None and not isinstance(own, dict):
+        raise ValueError(f"vehicle[{i}].law_settings = {own!r}: must be a table of the law's settings")
+    table = dict(tables.get(law_class(name, f"vehicle[{i}].law").table, {}))
+    table.pop("model", None)
+    table.update(own or {})
+    return law_choice(name, table, f"vehicle[{i}].law_settings", f"vehicle[{i}].law")

@@ -106,6 +106,43 @@ def follower_errors(
     return out
 
 
+@dataclass(frozen=True)
+class Separation:
+    """The closest two vehicles came over the mission (true horizontal positions): `distance_m` between
+    `pair` at mission time `t_s`, and how many pairs came closer than `min_separation_m` at any time."""
+
+    distance_m: float
+    t_s: float
+    pair: tuple[int, int]
+    min_separation_m: float
+    pairs_below: int
+
+    def line(self) -> str:
+        a, b = self.pair
+        return (f"closest approach {self.distance_m:.3f} m, V{a} and V{b} at {self.t_s:.1f} s; "
+                f"{self.pairs_below} pairs closer than {self.min_separation_m:g} m")  # fmt: skip
+
+
+def closest_approach(
+    t_s: np.ndarray, tracks: dict[int, np.ndarray], duration_s: float, min_separation_m: float
+) -> Separation:
+    """The minimum pairwise horizontal distance over mission time [0, duration_s], when and between whom."""
+    keep = (t_s >= 0) & (t_s <= duration_s)
+    ids = sorted(tracks)
+    best, when, pair, below = math.inf, math.nan, (0, 0), 0
+    for i, a in enumerate(ids):
+        pa = tracks[a][keep, :2]
+        for b in ids[i + 1 :]:
+            d = np.hypot(*(pa - tracks[b][keep, :2]).T)
+            if not len(d) or not np.any(np.isfinite(d)):
+                continue
+            k = int(np.nanargmin(d))
+            below += bool(d[k] < min_separation_m)
+            if d[k] < best:
+                best, when, pair = float(d[k]), float(t_s[keep][k]), (a, b)
+    return Separation(best, when, pair, min_separation_m, below)
+
+
 def format_rows(followers: list[FollowerResult], settings: Table2Settings, phases: bool = True) -> str:
     """The paper's Table 2 row for each vehicle (rho, mu, h, max |error| and RMS along x and y), then per phase."""
     m = settings

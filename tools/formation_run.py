@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 import signal
 import threading
 import time
@@ -24,13 +25,15 @@ import numpy as np
 from mavfleet.formation.daemon import FormationDaemon, TickRecord
 from mavfleet.formation.plans import LocalPlanBus
 from mavfleet.formation.scene import FormationScene
-from mavfleet.formation.spec import FormationSpec
+from mavfleet.formation.spec import MIN_SEPARATION_M, FormationSpec
 from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 from mavfleet.logs.analysis import (
     SAMPLE_PERIOD_S,
     FollowerResult,
     Pair,
+    Separation,
     Table2Settings,
+    closest_approach,
     follower_errors,
     format_rows,
     has_ticks,
@@ -49,6 +52,7 @@ from mavfleet.tools.scenario import Scenario
 PLAN_SEED = 999  # the plan exchange's loss draws from its own generator, seeded as a vehicle of this id
 SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
 END_MARGIN_S = 60.0  # the run fails if the vehicles are not down this long after the mission
+PHASES_UP_TO = 4  # formations of more vehicles print the whole flight only
 
 
 class RunError(RuntimeError):
@@ -69,6 +73,8 @@ class RunResult:
     estimate_errors: dict[int, np.ndarray] = field(default_factory=dict)  # per vehicle: estimate - truth, N E m
     t_s: np.ndarray | None = None  # mission time of each truth sample (50 Hz)
     tracks: dict[int, np.ndarray] = field(default_factory=dict)  # per vehicle: true north, east (m), yaw (rad)
+    slots: list[FollowerResult] = field(default_factory=list)  # each vehicle against its slot (formation frame)
+    separation: Separation | None = None
 
     def estimate_floor(self, follower: FollowerResult) -> tuple[float, float]:
         """RMS (x, y, m) of the error no controller acting on estimates can remove: the difference of the
@@ -173,9 +179,10 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
 
     formation, sim = scenario.formation, scenario.simulation.sim
     bus = LocalPlanBus(sim.link_loss, vehicle_seed(sim.seed, PLAN_SEED))
-    daemon = FormationDaemon(formation, clients, bus=bus, log=say, record=on_tick)
+    event = recorder.event if recorder is not None else None
+    daemon = FormationDaemon(formation, clients, bus=bus, log=say, record=on_tick, event=event)
     frame = LocalTangentPlane(formation.origin)
-    root = next(r for r in daemon.runners if r.spec.leader == 0)
+    root = next(r for r in daemon.runners if r.spec.id == formation.root)
     t_us: list[int] = []
     tracks: dict[int, list[tuple[float, float, float]]] = {v.id: [] for v in formation.vehicles}  # N, E m, yaw rad
     estimate_errors: dict[int, list[tuple[float, float]]] = {v.id: [] for v in formation.vehicles}
@@ -211,6 +218,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
         scenario, results, fleet.time_s, wall, fleet.stream_sha256, solve,
         sum(r.solve_failures for r in daemon.runners), messages, ticks,
         {i: np.asarray(e) for i, e in estimate_errors.items()}, t_mission, track_arrays,
+        slot_table(formation, t_mission, track_arrays), separation(formation, t_mission, track_arrays),
     )  # fmt: skip
 
 
@@ -246,8 +254,21 @@ def table2(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.ndarr
         tracks,
         reference,
         formation.duration_s,
-        follower_frame=formation.law.follower_frame,
+        follower_frame=getattr(formation.law.settings, "follower_frame", False),
     )
+
+
+def slot_table(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> list[FollowerResult]:
+    """Every vehicle against its slot in the formation's frame (V0 + slot, eq. 24 with V0 as leader)."""
+    pairs = [Pair(v.id, 0, tuple(-c for c in formation.slot(v.id))) for v in formation.order()]
+    reference = np.asarray([formation.reference.sample(t)[0][:2] for t in t_s])
+    return follower_errors(pairs, formation.reference.phases(), t_s, tracks, reference, formation.duration_s)
+
+
+def separation(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> Separation:
+    """The closest approach of two vehicles, counted against the law's min_separation_m (else the starts' rule)."""
+    limit = getattr(formation.law.settings, "min_separation_m", MIN_SEPARATION_M)
+    return closest_approach(t_s, tracks, formation.duration_s, limit)
 
 
 def errors_from_logs(
@@ -261,7 +282,7 @@ def errors_from_logs(
     ends before the mission does gives the table over the part it holds.
     """
     formation = scenario.formation
-    root = next(v.id for v in formation.vehicles if v.leader == 0)
+    root = formation.root
     if formation_log is not None and has_ticks(formation_log, root):
         t0_us = mission_start_us(formation_log, root)
     else:
@@ -274,15 +295,32 @@ def errors_from_logs(
 
 
 def settings(scenario: Scenario) -> Table2Settings:
-    m = scenario.formation.law
-    return Table2Settings(m.rho_x, m.rho_y, m.mu, m.horizon, follower_frame=m.follower_frame)
+    """The columns a Table 2 row is printed with: the law's weights and horizon (NaN for a law without them)."""
+    m, nan = scenario.formation.law.settings, math.nan
+    return Table2Settings(getattr(m, "rho_x", nan), getattr(m, "rho_y", nan), getattr(m, "mu", nan),
+                          getattr(m, "horizon", 0), follower_frame=getattr(m, "follower_frame", False))  # fmt: skip
 
 
-def format_table(result: RunResult, phases: bool = True) -> str:
-    """Table 2 of a lockstep run, with its wall time and solver figures."""
+def format_table(result: RunResult, phases: bool | None = None) -> str:
+    """Table 2 of a lockstep run (per phase for formations of up to PHASES_UP_TO vehicles, unless `phases`
+    says), each vehicle against its slot, the closest approach, the wall time and solver figures."""
     solve = np.median(result.solve_ms) if result.solve_ms else 0.0
+    if phases is None:
+        phases = len(result.followers) <= PHASES_UP_TO
     return (
         format_rows(result.followers, settings(result.scenario), phases)
+        + "\n\n"
+        + format_slots(result.slots)
+        + ("\n" + result.separation.line() if result.separation is not None else "")
         + f"\n\n{result.sim_s:.0f} s simulated in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
         f"{len(result.solve_ms)} MPC solves, median {solve:.3f} ms, {result.solver_failures} solver failures"
     )
+
+
+def format_slots(slots: list[FollowerResult]) -> str:
+    """Each vehicle's error against its slot in the formation's frame, over the whole flight."""
+    lines = [f"{'vehicle':>7} {'max|err x|':>10} {'RMS x':>7} {'max|err y|':>10} {'RMS y':>7}   (m, against its slot)"]
+    for f in slots:
+        w = f.whole
+        lines.append(f"{'V' + str(f.vehicle):>7} {w.max_x_m:10.3f} {w.rms_x_m:7.3f} {w.max_y_m:10.3f} {w.rms_y_m:7.3f}")
+    return "\n".join(lines)

@@ -1,7 +1,7 @@
 """Scenario files: a TOML file read once and handed out by floor, each part checked by the floor that owns it.
 
     scenario = load_scenario("paper", overrides=["mpc.horizon=10"])
-    scenario.formation     # mavfleet.formation.spec.FormationSpec: vehicles, leader tree, law, reference, daemon
+    scenario.formation     # mavfleet.formation.spec.FormationSpec: vehicles, who hears whom, laws, reference, daemon
     scenario.simulation    # mavfleet.sitl.simulation_spec.SimulationSpec: the simulated vehicles and their world
 
 Every error names the file, the key and the value (`ScenarioError: paper.toml: mpc.horizon = 0: ...`),
@@ -18,13 +18,15 @@ from pathlib import Path
 
 from mavfleet.formation import scenarios as shipped
 from mavfleet.formation.spec import VEHICLE_KEYS as FORMATION_VEHICLE_KEYS
-from mavfleet.formation.spec import FormationSpec, formation_spec
+from mavfleet.formation.spec import FormationSpec, formation_spec, law_tables
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
 from mavfleet.logs.spec_checks import check_known_keys
 from mavfleet.sitl.simulation_spec import VEHICLE_KEYS as SIM_VEHICLE_KEYS
 from mavfleet.sitl.simulation_spec import SimulationSpec, simulation_spec
 
-TOP_KEYS = {"name", "frame", "vehicle", "mpc", "reference", "sim", "daemon", "disturbance", "actor", "world"}
+TOP_KEYS = {"name", "frame", "vehicle", "formation", "reference", "sim", "daemon", "disturbance", "actor", "world"}
+# the settings tables of the shipped laws and of a user's: a scenario may carry several, formation.law picks
+LAW_TABLES = {"mpc", "consensus", "law"}
 
 
 class ScenarioError(ValueError):
@@ -89,12 +91,10 @@ def parse_scenario(
     try:
         for o in overrides:
             _set(data, o)
-        check_known_keys(data, TOP_KEYS, "")
         origin = _origin(data.get("frame", {}))
         formation_rows, sim_rows = _vehicle_rows(data.get("vehicle", []))
-        formation = formation_spec(
-            formation_rows, data.get("mpc", {}), data.get("reference", {}), data.get("daemon", {}), origin
-        )
+        formation = formation_spec(formation_rows, data, origin)
+        check_known_keys(data, TOP_KEYS | LAW_TABLES | law_tables(formation), "")
         simulation = simulation_spec(
             sim_rows, data.get("sim", {}), data.get("disturbance", []), data.get("actor", []), data.get("world"), origin
         )

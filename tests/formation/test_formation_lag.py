@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from mavfleet.formation.law import MeasuredState
-from mavfleet.formation.laws import build_law
+from mavfleet.formation.law import Agent, MeasuredState
+from mavfleet.formation.mpc_laws import HolonomicMpcLaw
 from mavfleet.formation.mpc_settings import HolonomicMpcSettings
 from mavfleet.sitl.flight_checks import hovering
 
@@ -52,12 +52,12 @@ class LaggingVehicle:
 
 def fly(cfg: HolonomicMpcSettings, vehicle: LaggingVehicle, seconds: float = 20.0) -> np.ndarray:
     """The follower keeps d = (2, 0) behind a leader hovering at (2, 0): its error each tick."""
-    law = build_law(cfg, (2.0, 0.0))
+    law = HolonomicMpcLaw(Agent(2, 1, (2.0, 0.0), (-2.0, 0.0)), cfg)
     leader, plan = (2.0, 0.0, 0.0), np.zeros((cfg.horizon, 2))
     vehicle.p = np.array([-2.0, 0.0])  # starts 2 m short of its place
     errors = []
     for _ in range(round(seconds / TS)):
-        move = law.step(MeasuredState(*vehicle.p, 0.0, *vehicle.v), leader, plan)
+        move = law.track(MeasuredState(*vehicle.p, 0.0, *vehicle.v), leader, plan)
         vehicle.step(np.asarray(move.velocity_ne_m_s))
         errors.append(np.asarray(leader[:2]) - vehicle.p - np.array([2.0, 0.0]))
     return np.asarray(errors)
@@ -95,7 +95,7 @@ def test_the_leader_observer_trusts_the_plan_for_what_it_said_and_the_measuremen
     cfg = HolonomicMpcSettings(horizon=5)
     plan = np.tile([0.1, 0.0], (5, 1))  # the leader says it flies north at 1 m/s
     rng = np.random.default_rng(1)
-    law = build_law(cfg, (0.0, 0.0))
+    law = HolonomicMpcLaw(Agent(1, 0, (0.0, 0.0), (0.0, 0.0)), cfg)
     raw, seen = LeaderObserver(1.0, law), LeaderObserver(0.2, law)
     errors_raw, errors_seen, kick_seen = [], [], []
     for k in range(300):
@@ -121,6 +121,9 @@ def test_a_bad_leader_filter_gain_names_the_key() -> None:
 
     data = tomllib.loads((Path(__file__).parents[1] / "scenarios" / "short.toml").read_text())
     for bad in (0.0, 1.5):
-        data["daemon"] = {"leader_filter_gain": bad}
-        with pytest.raises(ScenarioError, match=f"daemon.leader_filter_gain = {bad}"):
+        data["mpc"] = {"leader_filter_gain": bad}
+        with pytest.raises(ScenarioError, match=f"mpc.leader_filter_gain = {bad}"):
             parse_scenario(dict(data), "short.toml")
+    data["mpc"], data["daemon"] = {}, {"leader_filter_gain": 0.2}  # where it was: the error says where it is
+    with pytest.raises(ScenarioError, match="daemon.leader_filter_gain: moved to mpc.leader_filter_gain"):
+        parse_scenario(dict(data), "short.toml")

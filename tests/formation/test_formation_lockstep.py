@@ -32,7 +32,7 @@ def test_two_vehicles_keep_formation_through_takeoff_transit_and_landing(short_r
 
 
 def test_every_solved_plan_respects_the_bounds(short_run) -> None:
-    mpc = short_run.scenario.formation.law
+    mpc = short_run.scenario.formation.law.settings
     ticks = [t for t in short_run.ticks if t.vehicle == 2 and t.status & 2]
     v = np.array([t.command_ne_m_s for t in ticks])
     assert len(v) > 150

@@ -21,7 +21,8 @@ def test_paper_scenario_is_the_papers_mission() -> None:
     f = s.formation
     assert f.duration_s == 180.0
     assert [(v.id, v.leader, v.offset_m) for v in f.vehicles] == [(1, 0, (0.0, 0.0)), (2, 1, (2.0, 2.0))]
-    assert (f.law.rho_x, f.law.mu, f.law.horizon, f.law.v_max_m_s) == (3.8, 0.1, 20, 3.0)
+    m = f.law.settings
+    assert (m.rho_x, m.mu, m.horizon, m.v_max_m_s) == (3.8, 0.1, 20, 3.0)
     windows = [(p.start_s, p.end_s) for p in f.reference.phases()]
     assert windows[:9] == [
         (0, 20),
@@ -41,7 +42,8 @@ def test_paper_scenario_is_the_papers_mission() -> None:
 
 def test_overrides_apply_and_are_checked() -> None:
     s = load_scenario(PAPER, ["mpc.horizon=10", "mpc.rho_x=1.5", 'mpc.model="unicycle"'])
-    assert (s.formation.law.horizon, s.formation.law.rho_x, s.formation.law.model) == (10, 1.5, "unicycle")
+    m = s.formation.law.settings
+    assert (m.horizon, m.rho_x, s.formation.law.name) == (10, 1.5, "unicycle")
     with pytest.raises(ScenarioError, match="mpc.horizon = 0: must be an integer >= 1"):
         load_scenario(PAPER, ["mpc.horizon=0"])
 

@@ -79,7 +79,7 @@ def kick_figures(result: RunResult, armed_after_s: float) -> dict[str, float]:
     dev2 = float(np.linalg.norm(nominal - result.tracks[2][window, :2], axis=1).max())
     rest = ~window & (t >= 0) & (t <= result.scenario.formation.duration_s)  # the mission without the kick's window
     rms_rest = np.sqrt(np.mean(v2.error_ne_m[rest] ** 2, axis=0))
-    mpc = result.scenario.formation.law
+    mpc = result.scenario.formation.law.settings
     bound = reach_bound(t[window], v1.error_ne_m[window], mpc.a_max_m_s2, mpc.ts_s)
     return {"v1_peak": dev1, "v2_peak": err2, "ratio": err2 / dev1, "v2_followed": dev2 / dev1,
             "v2_rms_rest": float(rms_rest.max()), "bound_peak": bound, "bound_ratio": bound / dev1}  # fmt: skip

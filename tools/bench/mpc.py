@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-from mavfleet.formation.law import MeasuredState
-from mavfleet.formation.laws import LAWS, build_law, law_settings
+from mavfleet.formation.law import Agent, MeasuredState
+from mavfleet.formation.laws import law_choice
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import load_scenario
@@ -28,7 +28,7 @@ from mavfleet.tools.scenario import load_scenario
 
 def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(the solver call ms, the bare CasADi Function call on the same packed input ms, the law's tick ms) per tick."""
-    law = build_law(law_settings({"model": model, "horizon": horizon}), (2.0, 2.0))
+    law = law_choice(model, {"horizon": horizon}).build(Agent(2, 1, (2.0, 2.0), (-2.0, -2.0)))
     ours, bare, ticks = [], [], []
     solve = law.solver.solve
 
@@ -44,7 +44,7 @@ def solve_times(model: str, horizon: int, n: int = 400) -> tuple[np.ndarray, np.
     plan = np.tile([0.1, 0.0], (horizon, 1))
     for _ in range(n):
         t0 = time.perf_counter()
-        move = law.step(MeasuredState(*own, *velocity), lead, plan)
+        move = law.track(MeasuredState(*own, *velocity), lead, plan)
         t1 = time.perf_counter()
         law.solver.function(law.solver.packed)
         bare.append(time.perf_counter() - t1)
@@ -74,7 +74,8 @@ def bare_vehicles(scenario, sim_s: float) -> float:
     return time.perf_counter() - t0
 
 
-TARGET_MS = {"holonomic": 0.3, "unicycle": 1.0}  # median solve per tick at p = 20
+# median solve per tick at p = 20, by law (separation: its keep-out rows for four neighbours, none near)
+TARGET_MS = {"holonomic": 0.3, "unicycle": 1.0, "separation": 1.0}
 
 
 def main() -> int:
@@ -82,7 +83,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3, help="lockstep paper runs (medians)")
     args = ap.parse_args()
     ok = True
-    for model in LAWS:
+    for model in TARGET_MS:
         for h in (10, 20):
             ours, bare, ticks = solve_times(model, h)
             verdict = ""
