@@ -8,13 +8,13 @@ in Multi-vehicle Cooperative Control", Springer 2008, ch. 3 and 7) on the offset
 
     v_i = v_ff - k_ref (xi_i - p_V0) - k mean_j (xi_i - xi_j)
 
-where v_ff is V0's velocity for an agent that has the reference (its leader is V0; k_ref pulls it
-to its slot) and the mean of its neighbours' velocities for one that has not (it follows the
-group). The consensus term is the mean over the neighbours heard (the row-normalised Laplacian), so
-the loop gain does not grow with the number of neighbours. A neighbour's position is brought to now
-by its published velocity times the age of the message. The command is then limited to v_max_m_s
-(its norm) and its change to a_max_m_s2 x Ts. It publishes no plan: the neighbours' states are all
-it uses.
+where v_ff is V0's velocity (taken preview_s ahead, for the vehicle's velocity lag) for an agent
+that has the reference (its leader is V0; k_ref pulls it to its slot) and the mean of its
+neighbours' velocities for one that has not (it follows the group). The consensus term is the mean
+over the neighbours heard (the row-normalised Laplacian), so the loop gain does not grow with the
+number of neighbours. A neighbour's position is brought to now by its published velocity times the
+age of the message. The command is then limited to v_max_m_s (its norm) and its change to
+a_max_m_s2 x Ts. It publishes no plan: the neighbours' states are all it uses.
 """
 
 from __future__ import annotations
@@ -34,23 +34,26 @@ from mavfleet.logs.spec_checks import is_number
 class ConsensusSettings:
     """ts_s: the agent's period (s). gain_1_s: k, the consensus gain on each neighbour's offset error (1/s).
     reference_gain_1_s: k_ref, the pull toward its slot about V0 for an agent that has the reference (1/s).
-    v_max_m_s: the bound on the commanded horizontal speed (m/s). a_max_m_s2: the bound on its change (m/s^2)."""
+    v_max_m_s: the bound on the commanded horizontal speed (m/s). a_max_m_s2: the bound on its change (m/s^2).
+    preview_s: V0's velocity is fed forward from this far ahead (s): a vehicle whose velocity lags its command
+    by a first-order tau flies V0's velocity of now when commanded the one tau ahead (0: no preview)."""
 
     ts_s: float = 0.1
     gain_1_s: float = 0.5
     reference_gain_1_s: float = 1.0
     v_max_m_s: float = 3.0
     a_max_m_s2: float = 3.0
+    preview_s: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("ts_s", "v_max_m_s", "a_max_m_s2"):
             v = getattr(self, name)
             if not (is_number(v) and v > 0):
                 raise ValueError(f"consensus.{name} = {v!r}: must be a finite number > 0")
-        for name in ("gain_1_s", "reference_gain_1_s"):
+        for name in ("gain_1_s", "reference_gain_1_s", "preview_s"):
             v = getattr(self, name)
             if not (is_number(v) and v >= 0):
-                raise ValueError(f"consensus.{name} = {v!r}: must be a finite number >= 0 (1/s)")
+                raise ValueError(f"consensus.{name} = {v!r}: must be a finite number >= 0")
         if self.gain_1_s * self.ts_s > 0.5 or self.reference_gain_1_s * self.ts_s > 0.5:
             raise ValueError(f"consensus.gain_1_s, consensus.reference_gain_1_s: at most {0.5 / self.ts_s:g} 1/s "
                              f"at ts_s = {self.ts_s:g} s (beyond it the sampled law oscillates)")  # fmt: skip
@@ -83,9 +86,10 @@ class ConsensusLaw(Law):
         command = -s.gain_1_s * pull / max(1, len(velocities))
         error = None
         if reference is not None:
-            pos, vel = reference.sample(t_s)
+            pos = reference.sample(t_s)[0]
+            ahead = reference.sample(t_s + s.preview_s)[1]
             to_slot = np.array(pos[:2]) - xi
-            command += np.array(vel[:2]) + s.reference_gain_1_s * to_slot
+            command += np.array(ahead[:2]) + s.reference_gain_1_s * to_slot
             error = (float(to_slot[0]), float(to_slot[1]))
         elif velocities:
             command += np.mean(velocities, axis=0)

@@ -524,6 +524,9 @@ class FormationDaemon:
 
     def _land(self, r: AgentRunner, now_s: float) -> None:
         self.log(f"vehicle {r.spec.id}: mission over, landing")
+        note = getattr(r.law, "note", lambda: None)()  # what the law learnt of its vehicle, if it says
+        if note:
+            self.log(f"vehicle {r.spec.id}: {note}")
         r.status = READY
         r.client.land()
         self._enter(r, "landing", now_s)

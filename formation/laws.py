@@ -16,6 +16,8 @@ Shipped laws:
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from dataclasses import dataclass, fields, is_dataclass
 from typing import Any
 
@@ -57,11 +59,15 @@ class LawChoice:
 
 
 def law_class(name: str, key: str = "law") -> type:
-    """The class a law's name gives: a shipped name, or `module:Class` imported (errors name `key`)."""
+    """The class a law's name gives: a shipped name, or `module:Class` imported from the current folder or
+    the installed packages (errors name `key`)."""
     spec = SHIPPED.get(name, name)
     module_name, sep, class_name = str(spec).partition(":")
     if not sep or not module_name or not class_name:
         raise LawError(f"{key} = {name!r}: not a shipped law ({', '.join(SHIPPED)}) nor module:Class")
+    here = os.getcwd()
+    if name not in SHIPPED and "" not in sys.path and here not in sys.path:
+        sys.path.insert(0, here)  # a law in the current folder imports as under `python -m`
     try:
         module = importlib.import_module(module_name)
     except Exception as exc:  # noqa: BLE001 - an import error in the user's module is theirs to read

@@ -46,9 +46,10 @@ def run_live(
     log: Callable[[str], None] = print,
     signing_key: bytes | None = None,
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
+    event: Callable[[int, int, int, str], None] | None = None,
 ) -> FormationDaemon:
-    """Fly the formation's agents `agents` (all by default) until they are landed and disarmed; connect_timeout_s:
-    FormationDaemon's."""
+    """Fly the formation's agents `agents` (all by default) until they are landed and disarmed; connect_timeout_s
+    and event: FormationDaemon's (the wall clock paces the run: a law that overruns its period is stopped)."""
     everyone = [v.id for v in spec.vehicles]
     agents = agents or everyone
     for a in agents:
@@ -56,7 +57,9 @@ def run_live(
             raise FormationError(f"agents: no vehicle {a} in the formation (ids {everyone})")
     clients = open_clients(spec, agents, urls, signing_key)
     bus = LocalPlanBus() if set(agents) == set(everyone) else UdpPlanBus(agents, everyone, base_port=plan_port)
-    daemon = FormationDaemon(spec, clients, bus=bus, log=log, record=record, connect_timeout_s=connect_timeout_s)
+    daemon = FormationDaemon(
+        spec, clients, bus=bus, log=log, record=record, connect_timeout_s=connect_timeout_s, event=event, live=True
+    )
     stop = {"signal": None}
 
     def on_signal(signum, frame) -> None:

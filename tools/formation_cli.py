@@ -159,15 +159,18 @@ def formation(args: argparse.Namespace) -> int:
         key = read_key_file(args.signing_key) if args.signing_key else None
         daemon = run_live(scenario.formation, args.agents, urls, args.plan_port, record,
                           log=lambda s: print(s, flush=True), signing_key=key,
-                          connect_timeout_s=args.connect_timeout)  # fmt: skip
+                          connect_timeout_s=args.connect_timeout,
+                          event=recorder.event if recorder is not None else None)  # fmt: skip
     finally:
         if recorder is not None:
             recorder.close()
     for r in daemon.runners:
-        if r.spec.leader and r.spec.id in worst:
+        if r.spec.id != scenario.formation.root and r.spec.id in worst:
             n, ex, ey = worst[r.spec.id]
             print(f"vehicle {r.spec.id}: {n} ticks, max |error on the estimates| x {ex:.3f} y {ey:.3f} m, "
                   f"{r.solve_failures} solver failures (ground-truth errors: record the fleet)")  # fmt: skip
+        if r.law_fault:
+            print(f"vehicle {r.spec.id}: {r.law_fault}")
     return 0
 
 
