@@ -74,7 +74,7 @@ class RunResult:
     t_s: np.ndarray | None = None  # mission time of each truth sample (50 Hz)
     tracks: dict[int, np.ndarray] = field(default_factory=dict)  # per vehicle: true north, east (m), yaw (rad)
     slots: list[FollowerResult] = field(default_factory=list)  # each vehicle against its slot (formation frame)
-    separation: Separation | None = None
+    separation: Separation | None = None  # the closest approach of two vehicles
 
     def estimate_floor(self, follower: FollowerResult) -> tuple[float, float]:
         """RMS (x, y, m) of the error no controller acting on estimates can remove: the difference of the
@@ -212,13 +212,13 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
     wall = time.perf_counter() - wall0
     t_mission = (np.asarray(t_us) - root.t0_ms * 1000) * 1e-6
     track_arrays = {i: np.asarray(tr) for i, tr in tracks.items()}
-    results = table2(formation, t_mission, track_arrays)
+    found = figures(formation, t_mission, track_arrays)
     solve = [ms for r in daemon.runners for ms in r.solve_ms]
     return RunResult(
-        scenario, results, fleet.time_s, wall, fleet.stream_sha256, solve,
+        scenario, found.followers, fleet.time_s, wall, fleet.stream_sha256, solve,
         sum(r.solve_failures for r in daemon.runners), messages, ticks,
         {i: np.asarray(e) for i, e in estimate_errors.items()}, t_mission, track_arrays,
-        slot_table(formation, t_mission, track_arrays), separation(formation, t_mission, track_arrays),
+        found.slots, found.separation,
     )  # fmt: skip
 
 
@@ -271,15 +271,38 @@ def separation(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.n
     return closest_approach(t_s, tracks, formation.duration_s, limit)
 
 
+@dataclass
+class Figures:
+    """A flight's figures from ground truth: Table 2 (each vehicle against its leader), each vehicle against
+    its slot in the formation's frame, and the closest approach of two vehicles."""
+
+    followers: list[FollowerResult]
+    slots: list[FollowerResult]
+    separation: Separation
+
+
+def figures(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> Figures:
+    return Figures(
+        table2(formation, t_s, tracks), slot_table(formation, t_s, tracks), separation(formation, t_s, tracks)
+    )
+
+
 def errors_from_logs(
     scenario: Scenario, fleet_log: str | Path, formation_log: str | Path | None = None, report: list | None = None
 ) -> list[FollowerResult]:
-    """Table 2 of a flight of the scenario from the fleet's recorded truth.
+    """Table 2 of a flight of the scenario from the fleet's recorded truth (figures_from_logs)."""
+    return figures_from_logs(scenario, fleet_log, formation_log, report).followers
+
+
+def figures_from_logs(
+    scenario: Scenario, fleet_log: str | Path, formation_log: str | Path | None = None, report: list | None = None
+) -> Figures:
+    """The figures of a flight of the scenario from the fleet's recorded truth.
 
     Mission time 0 comes from the daemon's ticks (`formation_log`, which may be the fleet's own file,
     as `mavfleet run --record` writes), or without them from the setpoints the root vehicle received.
     A list as `report` receives the ReadReport of the fleet's log (what a cut file lost); a log that
-    ends before the mission does gives the table over the part it holds.
+    ends before the mission does gives the figures over the part it holds.
     """
     formation = scenario.formation
     root = formation.root
@@ -291,7 +314,7 @@ def errors_from_logs(
     frame = LocalTangentPlane(formation.origin)
     tracks = truth_tracks(fleet_log, frame, [v.id for v in formation.vehicles], t0_us, t, report)
     covered = np.all([np.isfinite(tr[:, 0]) for tr in tracks.values()], axis=0)  # a cut log ends early
-    return table2(formation, t[covered], {i: tr[covered] for i, tr in tracks.items()})
+    return figures(formation, t[covered], {i: tr[covered] for i, tr in tracks.items()})
 
 
 def settings(scenario: Scenario) -> Table2Settings:
@@ -301,17 +324,23 @@ def settings(scenario: Scenario) -> Table2Settings:
                           getattr(m, "horizon", 0), follower_frame=getattr(m, "follower_frame", False))  # fmt: skip
 
 
-def format_table(result: RunResult, phases: bool | None = None) -> str:
-    """Table 2 of a lockstep run (per phase for formations of up to PHASES_UP_TO vehicles, unless `phases`
-    says), each vehicle against its slot, the closest approach, the wall time and solver figures."""
-    solve = np.median(result.solve_ms) if result.solve_ms else 0.0
+def format_figures(scenario: Scenario, found: Figures, phases: bool | None = None) -> str:
+    """Table 2 (per phase for formations of up to PHASES_UP_TO vehicles, unless `phases` says), each vehicle
+    against its slot and the closest approach."""
     if phases is None:
-        phases = len(result.followers) <= PHASES_UP_TO
+        phases = len(found.followers) <= PHASES_UP_TO
     return (
-        format_rows(result.followers, settings(result.scenario), phases)
-        + "\n\n"
-        + format_slots(result.slots)
-        + ("\n" + result.separation.line() if result.separation is not None else "")
+        format_rows(found.followers, settings(scenario), phases)
+        + "\n\n" + format_slots(found.slots) + "\n" + found.separation.line()
+    )  # fmt: skip
+
+
+def format_table(result: RunResult, phases: bool | None = None) -> str:
+    """A lockstep run's figures (format_figures), its wall time and solver figures."""
+    solve = np.median(result.solve_ms) if result.solve_ms else 0.0
+    found = Figures(result.followers, result.slots, result.separation)
+    return (
+        format_figures(result.scenario, found, phases)
         + f"\n\n{result.sim_s:.0f} s simulated in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
         f"{len(result.solve_ms)} MPC solves, median {solve:.3f} ms, {result.solver_failures} solver failures"
     )

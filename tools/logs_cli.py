@@ -164,8 +164,7 @@ def recover(args: argparse.Namespace) -> int:
 
 # -- analyze ------------------------------------------------------------------------------------
 def analyze(args: argparse.Namespace) -> int:
-    from mavfleet.logs.analysis import format_rows
-    from mavfleet.tools.formation_run import errors_from_logs, settings
+    from mavfleet.tools.formation_run import figures_from_logs, format_figures, settings
     from mavfleet.tools.scenario import load_scenario, scenario_from_metadata, with_overrides
 
     if args.fleet:  # the pair form: mavfleet logs analyze SCENARIO --fleet F --formation G
@@ -180,7 +179,8 @@ def analyze(args: argparse.Namespace) -> int:
             scenario = scenario_from_metadata(meta, fleet)
             scenario = with_overrides(scenario, args.set)
     reports: list[ReadReport] = []
-    rows = errors_from_logs(scenario, fleet, formation, reports)
+    found = figures_from_logs(scenario, fleet, formation, reports)
+    rows = found.followers
     if args.json:
         print(
             json.dumps(
@@ -189,12 +189,14 @@ def analyze(args: argparse.Namespace) -> int:
                     "source": scenario.source,
                     "settings": settings(scenario).__dict__,
                     "vehicles": [_row(r) for r in rows],
+                    "slots": [_row(r) for r in found.slots],
+                    "separation": found.separation.__dict__,
                 },
                 indent=2,
             )
         )
     else:
-        print(format_rows(rows, settings(scenario)))
+        print(format_figures(scenario, found))
     covered = max((float(r.t_s[-1]) for r in rows if r.t_s is not None and len(r.t_s)), default=0.0)
     if covered < scenario.formation.duration_s - 0.1:
         print(f"warning: the log covers mission time 0-{covered:.1f} s of {scenario.formation.duration_s:.0f} s: "

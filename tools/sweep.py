@@ -143,6 +143,12 @@ def fly(spec: RunSpec) -> dict:
     for f in result.followers:
         for name in FIGURES:
             row[f"V{f.vehicle}_{name}"] = round(getattr(f.whole, name), 6)
+    for f in result.slots:
+        for name in FIGURES:
+            row[f"V{f.vehicle}_slot_{name}"] = round(getattr(f.whole, name), 6)
+    sep = result.separation
+    row.update(min_distance_m=round(sep.distance_m, 6), min_distance_pair=f"V{sep.pair[0]}-V{sep.pair[1]}",
+               min_distance_t_s=round(sep.t_s, 2), pairs_below_min_separation=sep.pairs_below)  # fmt: skip
     return row
 
 

@@ -21,6 +21,8 @@ from mavfleet.tools.sweep import FIGURES, RunSpec
 
 FIRST_COLUMNS = ("kind", "number")
 RUN_COLUMNS = ("seed", "status", "error", "wall_s", "solver_failures", "sha256")
+RUN_COLUMNS += ("min_distance_pair", "min_distance_t_s", "pairs_below_min_separation")  # who came closest, when
+SEPARATION_FIGURES = ("min_distance_m",)  # a run's closest approach (m), aggregated as the others
 
 
 class ResultsError(ValueError):
@@ -28,8 +30,20 @@ class ResultsError(ValueError):
 
 
 def figure_columns(rows: list[dict]) -> list[str]:
-    names = {k for r in rows for k in r if k[:1] == "V" and k.split("_", 1)[-1] in FIGURES}
-    return sorted(names, key=lambda k: (int(k[1:].split("_")[0]), FIGURES.index(k.split("_", 1)[1])))
+    """Each vehicle's figures against its leader (V1_rms_x_m), then against its slot (V1_slot_rms_x_m), then
+    the closest approach's."""
+
+    def key(name: str) -> tuple[int, int, int] | None:
+        vehicle, _, figure = name.partition("_")
+        slot = figure.startswith("slot_")
+        figure = figure.removeprefix("slot_")
+        if vehicle[:1] != "V" or not vehicle[1:].isdigit() or figure not in FIGURES:
+            return None
+        return (slot, int(vehicle[1:]), FIGURES.index(figure))
+
+    names = {k for r in rows for k in r if key(k) is not None}
+    present = [f for f in SEPARATION_FIGURES if any(f in r for r in rows)]
+    return sorted(names, key=key) + present
 
 
 def aggregate(rows: list[dict], axes: list[str]) -> list[dict]:
