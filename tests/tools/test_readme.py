@@ -49,7 +49,7 @@ def shell_commands() -> list[list[str]]:
 
 def test_the_readmes_have_the_blocks_this_test_runs() -> None:
     assert all(readme.exists() for readme in READMES)
-    assert len(blocks("python")) == 3 and len(blocks("sh")) >= 6
+    assert len(blocks("python")) == 4 and len(blocks("sh")) >= 7
 
 
 @pytest.mark.parametrize("words", shell_commands(), ids=lambda w: " ".join(w)[:60])
@@ -115,3 +115,17 @@ def test_the_log_reading_example_reads_a_recording(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert "state True" in lines and any(line.endswith(" HEARTBEAT") for line in lines), done.stdout[-500:]
+
+
+def test_the_front_pages_law_is_the_shipped_example_and_flies_a_formation() -> None:
+    from mavfleet.tools.examples import slot_law
+    from mavfleet.tools.formation_run import run_lockstep
+
+    code = next(b for b in blocks("python") if "class SlotLaw" in b)
+    assert code == Path(slot_law.__file__).read_text(), "the README's law must be tools/examples/slot_law.py as is"
+    law = 'formation.law="mavfleet.tools.examples.slot_law:SlotLaw"'
+    result = run_lockstep(load_scenario(REPO / "tests" / "scenarios" / "short.toml", [law]), strict_handlers=True)
+    assert any(line == "vehicle 2: landed and disarmed" for line in result.log)
+    for row in result.followers:  # a P law without the MPC's model of the lag: it keeps the formation, each
+        w = row.whole  # vehicle well within the 2 m between them (0.11-0.14 m RMS, 0.41-0.50 m at worst, seed 1)
+        assert w.rms_x_m < 0.25 and w.rms_y_m < 0.25 and w.max_x_m < 1.0 and w.max_y_m < 1.0, (row.vehicle, w)
