@@ -27,6 +27,7 @@ from mavfleet.formation.law import Agent, Command, Configuration, Law, MeasuredS
 from mavfleet.formation.mpc_settings import HolonomicMpcSettings, MpcSettings, UnicycleMpcSettings
 from mavfleet.formation.reference import Reference
 from mavfleet.formation.unicycle_mpc import UnicycleMpc
+from mavfleet.formation.velocity_response import VelocityResponse
 
 
 class MpcLaw(Law):
@@ -113,17 +114,53 @@ class HolonomicMpcLaw(MpcLaw):
 
     Settings = HolonomicMpcSettings
 
+    def __init__(self, agent: Agent, settings: HolonomicMpcSettings) -> None:
+        super().__init__(agent, settings)
+        self.identifier = (
+            VelocityResponse(settings.ts_s, settings.velocity_lag_s, settings.identify_min_samples)
+            if settings.identify_response
+            else None
+        )
+
     def _build_solver(self) -> HolonomicMpc:
         return HolonomicMpc(self.settings)
+
+    def response(self) -> np.ndarray | None:
+        """The response the prediction uses when it is identified: (pole, tau s, gain) per axis (N, E)."""
+        if self.identifier is None:
+            return None
+        tau, gain = self.identifier.response()
+        pole = np.exp(-self.ts_s / tau)
+        return np.concatenate([pole, tau, gain])
 
     def _solve(self, own, leader, lead, v0):
         a, ts = self.settings.lag_pole, self.ts_s
         d = np.array([leader[0] - own.x_m, leader[1] - own.y_m])
-        commands = self.solver.solve(d, self.offset, lead, self.u_prev, v0, self.bias, self._extra(own))
-        plan = self.solver.predicted_moves(commands, v0, self.bias)
+        response = self.response()
+        commands = self.solver.solve(d, self.offset, lead, self.u_prev, v0, self.bias, self._extra(own), response)
+        plan = self.solver.predicted_moves(commands, v0, self.bias, response)
         velocity = (commands[0, 0] / ts, commands[0, 1] / ts)
-        predicted_v = a * v0 + (1 - a) * (np.asarray(velocity) + self.bias)
+        if response is None:
+            predicted_v = a * v0 + (1 - a) * (np.asarray(velocity) + self.bias)
+        else:
+            pole, gain = response[0:2], response[4:6]
+            predicted_v = pole * v0 + (1 - pole) * (gain * np.asarray(velocity) + self.bias)
+            self.identifier.update(own.time_us, v0, np.asarray(velocity))
         return commands, plan, velocity, float("nan"), predicted_v
+
+    def hold(self) -> None:
+        super().hold()
+        if self.identifier is not None:
+            self.identifier.reset()
+
+    def note(self) -> str | None:
+        """What it identified of its vehicle, for the run's report (None when it does not identify)."""
+        if self.identifier is None:
+            return None
+        tau, gain = self.identifier.response()
+        held = "identified" if self.identifier.ready else f"not identified (prior {self.settings.velocity_lag_s} s)"
+        return (f"velocity response {held}: tau {tau[0]:.2f}/{tau[1]:.2f} s, gain {gain[0]:.2f}/{gain[1]:.2f} "
+                f"(N/E, {self.identifier.samples[0]}/{self.identifier.samples[1]} informative ticks)")  # fmt: skip
 
     def _extra(self, own: MeasuredState) -> np.ndarray | None:
         """The parameters of a subclass's added constraints (none here)."""

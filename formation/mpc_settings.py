@@ -115,26 +115,50 @@ class MpcSettings:
         return math.exp(-self.ts_s / self.velocity_lag_s) if self.velocity_lag_s > 0 else 0.0
 
     def predicted_moves(self, commands_m: Sequence[Any], v0_m_s: Any) -> list[Any]:
-        """Displacements per Ts (m) that commands (per-Ts displacements c Ts, m) produce from velocity v0 (m/s).
+        """Displacements per Ts (m) that commands (per-Ts displacements c Ts, m) produce from velocity v0 (m/s),
+        with the settings' lag (lag_moves)."""
+        return lag_moves(commands_m, v0_m_s, self.lag_pole, self.velocity_lag_s, self.ts_s)
 
-        Exact for the first-order response: over one Ts the vehicle moves c Ts + (v - c) tau (1 - a).
-        Works on numbers, numpy arrays and CasADi symbols alike (one axis or a vector per step).
-        """
-        a, tau, ts = self.lag_pole, self.velocity_lag_s, self.ts_s
-        v = v0_m_s
-        out = []
-        for c in commands_m:
-            c_v = c / ts
-            out.append(c + (v - c_v) * tau * (1 - a))
-            v = a * v + (1 - a) * c_v
-        return out
+
+def lag_moves(commands_m: Sequence[Any], v0_m_s: Any, a: Any, tau_s: Any, ts_s: float) -> list[Any]:
+    """Displacements per Ts (m) that commands (per-Ts displacements c Ts, m) produce from velocity v0 (m/s)
+    through a first-order response of time constant tau_s and pole a = exp(-Ts / tau).
+
+    Exact for the first-order response: over one Ts the vehicle moves c Ts + (v - c) tau (1 - a).
+    Works on numbers, numpy arrays and CasADi symbols alike (one axis or a vector per step; a and tau
+    may be vectors, one per axis).
+    """
+    v = v0_m_s
+    out = []
+    for c in commands_m:
+        c_v = c / ts_s
+        out.append(c + (v - c_v) * tau_s * (1 - a))
+        v = a * v + (1 - a) * c_v
+    return out
 
 
 @dataclass(frozen=True)
 class HolonomicMpcSettings(MpcSettings):
-    """The holonomic law (eq. 13: the quadrotor in the horizontal plane, a QP): the shared fields only."""
+    """The holonomic law (eq. 13: the quadrotor in the horizontal plane, a QP).
+
+    identify_response: identify the vehicle's velocity response online (a first-order lag and a gain per
+    axis, from the commands sent and the velocities measured: formation.velocity_response) and predict
+    with it once the estimate holds; velocity_lag_s is the prior until then. identify_min_samples: the
+    informative ticks per axis before the estimate is used.
+    """
 
     model: ClassVar[str] = "holonomic"
+
+    identify_response: bool = False
+    identify_min_samples: int = 100
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.identify_response, bool):
+            raise ValueError(f"mpc.identify_response = {self.identify_response!r}: must be true or false")
+        n = self.identify_min_samples
+        if not isinstance(n, int) or isinstance(n, bool) or n < 10:
+            raise ValueError(f"mpc.identify_min_samples = {n!r}: must be an integer >= 10 (ticks)")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
     simulation = simulation_spec(vehicle_rows, sim_table, disturbance_rows, actor_rows, world_table, origin)
     setup, seed, home = simulation.setup(1), simulation.seed(1), simulation.home(1)
 
-Per vehicle: its airframe, true mass, wind, plug-in controllers, and whether an external flight
+Per vehicle: its airframe, true mass, wind, autopilot parameters, plug-in controllers, and whether an external flight
 controller flies it over the gray-box port (hil). For all: sensor noise and the GPS preset, wind and
 turbulence, link loss and delay, the physics rate, disturbances, and the world of actors and its
 contact model. A lockstep run (`mavfleet run`) and a live fleet (`mavfleet sitl --scenario`) build
@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from mavfleet.autopilot.params import ParameterError, ParameterStore
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.spec_checks import check_known_keys, is_number
 from mavfleet.sitl.disturbance import Disturbance
@@ -87,7 +88,8 @@ class SimVehicleSpec:
     airframe's); wind_ned_m_s: its own steady wind (m/s NED), else sim's; plugins: level -> "module:Class",
     controllers of the user's (mavfleet.autopilot.plugins); hil: "px4" when an external flight
     controller flies it over PX4's simulator protocol (mavfleet.sitl.hil), "" for our autopilot;
-    hil_port: that port (TCP; 0: 4560 + id - 1, as PX4 SITL instance id - 1).
+    hil_port: that port (TCP; 0: 4560 + id - 1, as PX4 SITL instance id - 1); params: its autopilot's
+    parameters (PX4 names, over the airframe's autopilot.toml), e.g. { MPC_XY_VEL_P_ACC = 1.25 }.
     """
 
     id: int
@@ -98,8 +100,16 @@ class SimVehicleSpec:
     plugins: dict[str, str] | None = None
     hil: str = ""
     hil_port: int = 0
+    params: dict[str, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.params is not None:
+            if not isinstance(self.params, dict):
+                raise ValueError(f"vehicle {self.id}: params = {self.params!r}: must be a table of NAME = value")
+            try:
+                ParameterStore(self.params)
+            except ParameterError as exc:
+                raise ValueError(f"vehicle {self.id}: params.{exc}") from None
         m = self.mass_scale
         if not (is_number(m) and m > 0):
             raise ValueError(f"vehicle {self.id}: mass_scale = {m!r}: must be a number > 0")
@@ -119,6 +129,9 @@ class SimVehicleSpec:
             raise ValueError(f"vehicle {self.id}: hil_port = {port!r}: must be a TCP port (0: 4560 + id - 1)")
         if self.hil and self.plugins:
             raise ValueError(f"vehicle {self.id}: plugins: an external flight controller (hil) has no levels of ours")
+        if self.hil and self.params:
+            raise ValueError(f"vehicle {self.id}: params: an external flight controller (hil) keeps its own parameters "
+                             "(set them there)")  # fmt: skip
 
     @property
     def simulator_port(self) -> int | None:
@@ -200,8 +213,11 @@ class SimulationSpec:
         wind = WindConfig(v.wind_ned_m_s or sim.wind_ned_m_s, sim.turbulence_m_s)
         disturbances = tuple(d.disturbance() for d in self.disturbances if d.vehicle == v.id)
         plugins = tuple(sorted((v.plugins or {}).items()))
+        params = tuple(sorted((v.params or {}).items()))
         try:
-            return VehicleSetup(v.airframe, noise, wind, v.mass_scale, disturbances, plugins, sim.physics_rate_hz)
+            return VehicleSetup(
+                v.airframe, noise, wind, v.mass_scale, disturbances, plugins, sim.physics_rate_hz, params
+            )
         except ValueError as exc:
             raise ValueError(f"vehicle {v.id}: {exc}") from None
 

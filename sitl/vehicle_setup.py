@@ -33,7 +33,8 @@ class VehicleSetup:
     """airframe: a shipped name or a folder; mass_scale: the true mass over the airframe's (> 0);
     disturbances: forces timed from arming (mavfleet.sitl.disturbance); plugins: controllers of the
     user's in place of levels of the cascade; physics_rate_hz: JSBSim steps per second, a multiple of the
-    autopilot's control rate (IMU_GYRO_RATEMAX, 250 Hz by default)."""
+    autopilot's control rate (IMU_GYRO_RATEMAX, 250 Hz by default); params: (name, value) of the autopilot's
+    parameters the scenario sets (over the airframe's)."""
 
     airframe: str = "quad_x"
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -42,6 +43,7 @@ class VehicleSetup:
     disturbances: tuple[Disturbance, ...] = ()
     plugins: tuple[tuple[str, str], ...] = ()  # (level, "module:Class"): user controllers (autopilot.plugins)
     physics_rate_hz: int = DEFAULT_PHYSICS_RATE_HZ
+    params: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         load_airframe(self.airframe)  # a bad name fails here, naming the file
@@ -65,7 +67,9 @@ class VehicleSetup:
     def build(
         self, home: GeodeticPoint, seed: int, params: dict[str, float] | None = None, outer_loop_phase: int = 0
     ) -> SimVehicle:
-        """The vehicle with our autopilot: the same physics, and the autopilot's parameters, plug-ins, phase."""
+        """The vehicle with our autopilot: the same physics, and the autopilot's parameters (the setup's, then
+        `params` over them), plug-ins, phase."""
+        params = {**dict(self.params), **(params or {})} or None
         return SimVehicle(self.airframe, params=params, trace=False, disturbances=self.disturbances,
                           outer_loop_phase=outer_loop_phase, plugins=dict(self.plugins),
                           **self._physics(home, seed))  # fmt: skip

@@ -1,6 +1,8 @@
 """Closed-loop formation figures over seeds, in lockstep: the paper mission and its disturbed twin.
 
     python -m mavfleet.tools.bench.formation [--seeds 1-10] [--jobs 2] [--scenario paper|paper_disturbed] [--set K=V]
+    python -m mavfleet.tools.bench.formation --laws holonomic,unicycle,separation,consensus
+    python -m mavfleet.tools.bench.formation --identification
 
 For every seed it flies the scenario and prints each vehicle's Table 2 figures (ground truth,
 eq. 24) beside its estimate floor: the RMS of the difference between the two vehicles'
@@ -14,6 +16,15 @@ scenario's a_max (eq. 17), reacting one agent period late, could keep (`reach_bo
     paper            95th percentile of V2's max <= 0.12 m and RMS <= 0.03 m per axis
     paper_disturbed  V2's max <= 0.25 m and RMS <= 0.05 m (95th percentile), and during the kick
                      V2's peak error against V1 <= half of V1's peak deviation from V0 (every seed)
+
+With --laws, each law flies the scenario over the seeds (`formation.law`), and each prints its
+Table 2 rows (median and 95th percentile over the seeds) beside the first law's; the target is that
+every law flies every seed to the end with no solver failure (and the first law's targets above).
+
+With --identification: the paper mission (the default vehicle: the baseline), then `paper_slow_v2`
+(V2's velocity loop about twice as slow) with the fixed lag and with each vehicle's response identified
+(mpc.identify_response); the target is V2's 95th-percentile RMS (the worse axis) with identification
+within IDENTIFIED_RATIO of the default vehicle's.
 
 Exits 1 when a target is missed.
 """
@@ -36,6 +47,7 @@ KICK_RATIO = 0.5
 KICK_WINDOW_S = 5.0
 KICK_ONSET_M_S2 = 10.0  # a 3 N s kick over 0.1 s gives the 1.4 kg V1 ~21 m/s^2; its own flight stays below 5
 FIGURES = ("max_x", "max_y", "rms_x", "rms_y", "floor_x", "floor_y")
+IDENTIFIED_RATIO = 1.25
 
 
 def seed_range(text: str) -> list[int]:
@@ -48,10 +60,11 @@ def seed_range(text: str) -> list[int]:
 
 
 def fly(job: tuple[str, list[str], int]) -> tuple[int, dict[int, dict[str, float]]]:
+    """One seed's figures per vehicle; key 0: the kick's figures, key -1: the run's solver failures."""
     scenario_name, overrides, seed = job
     scenario = load_scenario(scenario_name, [*overrides, f"sim.seed={seed}"])
     result = run_lockstep(scenario)
-    rows = {}
+    rows: dict[int, dict[str, float]] = {-1: {"solver_failures": float(result.solver_failures)}}
     for f in result.followers:
         fx, fy = result.estimate_floor(f)
         w = f.whole
@@ -103,23 +116,18 @@ def reach_bound(t_s: np.ndarray, deviation_ne_m: np.ndarray, a_max_m_s2: float, 
     return float(np.max(dev - reach))
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m mavfleet.tools.bench.formation", description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=seed_range, default=seed_range("1-10"))
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    args = ap.parse_args(argv)
-    jobs = [(args.scenario, args.set, s) for s in args.seeds]
+def campaign(scenario: str, overrides: list[str], seeds: list[int], jobs: int) -> dict[int, dict[int, dict]]:
+    """Every seed flown, its rows printed as they come: seed -> fly()'s rows."""
     results: dict[int, dict[int, dict[str, float]]] = {}
     head = "  ".join(f"{f:>7}" for f in FIGURES)
-    print(f"{args.scenario} {' '.join(args.set)}: {len(jobs)} seeds, errors in m (ground truth, eq. 24)")
+    print(f"{scenario} {' '.join(overrides)}: {len(seeds)} seeds, errors in m (ground truth, eq. 24)")
     print(f"{'seed':>4} {'veh':>4}  {head}", flush=True)
-    with mp.get_context("spawn").Pool(max(1, min(args.jobs, len(jobs))), initializer=ignore_sigint) as pool:
-        for seed, rows in pool.imap(fly, jobs):
+    work = [(scenario, overrides, s) for s in seeds]
+    with mp.get_context("spawn").Pool(max(1, min(jobs, len(work))), initializer=ignore_sigint) as pool:
+        for seed, rows in pool.imap(fly, work):
             results[seed] = rows
             for vid, r in rows.items():
-                if vid:
+                if vid > 0:
                     print(f"{seed:>4} {'V' + str(vid):>4}  " + "  ".join(f"{r[f]:7.3f}" for f in FIGURES), flush=True)
             if 0 in rows:
                 k = rows[0]
@@ -128,11 +136,79 @@ def main(argv: list[str] | None = None) -> int:
                       f"V2 RMS outside the kick's window {k['v2_rms_rest']:.3f} m; the best any follower "
                       f"at a_max could do: peak {k['bound_peak']:.3f} m, ratio {k['bound_ratio']:.2f}",
                       flush=True)  # fmt: skip
+    return results
+
+
+def seed_statistics(results: dict[int, dict[int, dict]], vid: int) -> tuple[np.ndarray, np.ndarray]:
+    """A vehicle's FIGURES over the seeds: (median, 95th percentile)."""
+    table = np.asarray([[results[s][vid][f] for f in FIGURES] for s in sorted(results)])
+    return np.median(table, axis=0), np.percentile(table, 95, axis=0)
+
+
+def compare_laws(args: argparse.Namespace) -> int:
+    """Each law over the seeds; its Table 2 rows beside the first law's."""
+    laws = args.laws.split(",")
+    by_law = {law: campaign(args.scenario, [*args.set, f'formation.law="{law}"'], args.seeds, args.jobs)
+              for law in laws}  # fmt: skip
+    ok = True
+    print(f"\n{args.scenario}, seeds {args.seeds[0]}-{args.seeds[-1]}: each law's Table 2 rows (m, ground truth)")
+    print(f"{'law':>11} {'veh':>4} {'stat':>4}  " + "  ".join(f"{f:>7}" for f in FIGURES[:4]) + "  solver failures")
+    vehicles = sorted(v for v in next(iter(by_law[laws[0]].values())) if v > 0)
+    for vid in vehicles:
+        for law in laws:
+            median, p95 = seed_statistics(by_law[law], vid)
+            failures = sum(rows[-1]["solver_failures"] for rows in by_law[law].values())
+            for name, row in (("med", median), ("p95", p95)):
+                print(f"{law:>11} {'V' + str(vid):>4} {name:>4}  " + "  ".join(f"{x:7.3f}" for x in row[:4])
+                      + (f"  {failures:.0f}" if name == "med" else ""))  # fmt: skip
+    for law in laws:
+        failures = sum(rows[-1]["solver_failures"] for rows in by_law[law].values())
+        met = failures == 0
+        ok &= met
+        print(f"{law}: {len(by_law[law])} of {len(args.seeds)} seeds flown to the end, {failures:.0f} solver "
+              f"failures, target 0: {'met' if met else 'MISSED'}")  # fmt: skip
+    return 0 if ok else 1
+
+
+def compare_identification(args: argparse.Namespace) -> int:
+    """V2's RMS: the default vehicle, then the slow one with the fixed lag and with its response identified."""
+    flights = {
+        "default vehicle (paper)": ("paper", []),
+        "slow V2, fixed lag": ("paper_slow_v2", ["mpc.identify_response=false"]),
+        "slow V2, identified": ("paper_slow_v2", ["mpc.identify_response=true"]),
+    }
+    p95_rms = {}
+    for name, (scenario, overrides) in flights.items():
+        results = campaign(scenario, [*args.set, *overrides], args.seeds, args.jobs)
+        median, p95 = seed_statistics(results, 2)
+        p95_rms[name] = max(p95[2], p95[3])
+        print(f"{name}: V2 RMS median x {median[2]:.4f} y {median[3]:.4f} m, p95 x {p95[2]:.4f} y {p95[3]:.4f} m")
+    base, fixed, identified = p95_rms.values()
+    met = identified <= IDENTIFIED_RATIO * base
+    print(f"V2 p95 RMS (worse axis): default vehicle {base:.4f} m (baseline); slow V2 with the fixed lag {fixed:.4f} m "
+          f"({fixed / base:.2f}x), identified {identified:.4f} m ({identified / base:.2f}x), target <= "
+          f"{IDENTIFIED_RATIO}x: {'met' if met else 'MISSED'}")  # fmt: skip
+    return 0 if met else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mavfleet.tools.bench.formation", description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=seed_range, default=seed_range("1-10"))
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--laws", default="", metavar="LAW,LAW", help="fly each law (formation.law) and compare them")
+    ap.add_argument("--identification", action="store_true", help="the slow V2 with and without identification")
+    args = ap.parse_args(argv)
+    if args.laws:
+        return compare_laws(args)
+    if args.identification:
+        return compare_identification(args)
+    results = campaign(args.scenario, args.set, args.seeds, args.jobs)
     ok = True
     target_max, target_rms = TARGETS.get(args.scenario, TARGETS["paper"])
-    for vid in sorted(v for v in next(iter(results.values())) if v):
-        table = np.asarray([[results[s][vid][f] for f in FIGURES] for s in sorted(results)])
-        median, p95 = np.median(table, axis=0), np.percentile(table, 95, axis=0)
+    for vid in sorted(v for v in next(iter(results.values())) if v > 0):
+        median, p95 = seed_statistics(results, vid)
         print(f"{'med':>4} {'V' + str(vid):>4}  " + "  ".join(f"{x:7.3f}" for x in median))
         print(f"{'p95':>4} {'V' + str(vid):>4}  " + "  ".join(f"{x:7.3f}" for x in p95))
         if vid == 2:

@@ -1,0 +1,199 @@
+"""Formations of many vehicles: separation in a head-on swap, and what a formation costs as it grows.
+
+    python -m mavfleet.tools.bench.swarm [--part swap|scale|live|all] [--seeds 1-10] [--jobs 2]
+
+swap (lockstep, seeds): `swap8` flown by the separation-aware ND-MPC and by plain holonomic ND-MPC
+on the same seeds. Targets for the separation law: no pair closer than 1.0 m (true positions) on
+any seed, and every vehicle within 0.3 m of its slot after the swap (SETTLED_S until the descent);
+plain ND-MPC's closest approach is printed beside it (the reason for the law).
+
+scale (lockstep): the paper run, `grid16` and `grid64`, each once, in this order and in one
+process; the cost of each is its wall time per vehicle per simulated second. Target: grid16's
+and grid64's within 1.2x of the paper run's (the daemon's cost grows linearly with the vehicles).
+
+live (wall clock, 1x): `mavfleet sitl --scenario S` and `mavfleet formation S` in two processes,
+for grid16 and for the first 32 vehicles of grid64, both recorded; the figures come from the
+recordings' ground truth (`mavfleet logs analyze`). Targets: every agent's period met at the 99th
+percentile (its ticks' lateness: the gap between two ticks beyond the period) and each vehicle's
+RMS against its slot within 1.5x of the same scenario flown in lockstep.
+
+Every part prints its figures beside its target and the same-run baseline; exit 1 on a miss.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from mavfleet.tools.bench.formation import seed_range
+from mavfleet.tools.formation_run import RunResult, run_lockstep
+from mavfleet.tools.scenario import bundled_scenarios, load_scenario
+from mavfleet.tools.sweep import ignore_sigint
+
+MIN_DISTANCE_M = 1.0
+SLOT_M = 0.3
+SETTLED_S = (20.0, 40.0)  # swap8: the swap is over 10 s after the climb, until the descent starts
+SCALE_RATIO = 1.2
+LIVE_RATIO = 1.5
+LIVE_VEHICLES = 32
+
+
+def swap_figures(job: tuple[str, int]) -> tuple[str, int, float, str, float]:
+    """One swap8 flight: (law, seed, closest approach m, between whom, the worst slot error after the swap m)."""
+    law, seed = job
+    r = run_lockstep(load_scenario("swap8", [f'formation.law="{law}"', f"sim.seed={seed}"]))
+    worst = 0.0
+    for row in r.slots:
+        settled = (row.t_s >= SETTLED_S[0]) & (row.t_s <= SETTLED_S[1])
+        worst = max(worst, float(np.abs(row.error_ne_m[settled]).max()))
+    pair = f"V{r.separation.pair[0]}-V{r.separation.pair[1]}"
+    return law, seed, r.separation.distance_m, pair, worst
+
+
+def swap(seeds: list[int], jobs: int) -> bool:
+    laws = ("separation", "holonomic")
+    work = [(law, s) for law in laws for s in seeds]
+    print(f"swap8, seeds {seeds[0]}-{seeds[-1]}: closest approach (true positions) and the worst slot error "
+          f"{SETTLED_S[0]:.0f}-{SETTLED_S[1]:.0f} s")  # fmt: skip
+    found: dict[str, list[tuple[float, float]]] = {law: [] for law in laws}
+    with mp.get_context("spawn").Pool(max(1, min(jobs, len(work))), initializer=ignore_sigint) as pool:
+        for law, seed, distance, pair, worst in pool.imap(swap_figures, work):
+            found[law].append((distance, worst))
+            print(f"  {law:>10} seed {seed:>2}: closest {distance:.3f} m ({pair}), slot error after the swap "
+                  f"{worst:.3f} m", flush=True)  # fmt: skip
+    kept, plain = np.asarray(found["separation"]), np.asarray(found["holonomic"])
+    ok_distance = kept[:, 0].min() > MIN_DISTANCE_M
+    ok_slot = kept[:, 1].max() <= SLOT_M
+    print(f"separation law: closest over the seeds {kept[:, 0].min():.3f} m (median {np.median(kept[:, 0]):.3f}), "
+          f"target > {MIN_DISTANCE_M} m: {'met' if ok_distance else 'MISSED'}; plain holonomic ND-MPC (baseline): "
+          f"closest {plain[:, 0].min():.3f} m (median {np.median(plain[:, 0]):.3f})")  # fmt: skip
+    print(f"separation law: worst slot error after the swap {kept[:, 1].max():.3f} m, target <= {SLOT_M} m: "
+          f"{'met' if ok_slot else 'MISSED'} (plain: {plain[:, 1].max():.3f} m)")  # fmt: skip
+    return bool(ok_distance and ok_slot)
+
+
+def cost(result: RunResult) -> float:
+    """Wall seconds per vehicle per simulated second."""
+    return result.wall_s / (len(result.scenario.formation.vehicles) * result.sim_s)
+
+
+def scale() -> bool:
+    base = run_lockstep(load_scenario("paper"))
+    print(f"paper (baseline): {len(base.scenario.formation.vehicles)} vehicles, {base.sim_s:.0f} s simulated in "
+          f"{base.wall_s:.1f} s: {cost(base) * 1e3:.2f} ms per vehicle per simulated s", flush=True)  # fmt: skip
+    ok = True
+    for name in ("grid16", "grid64"):
+        r = run_lockstep(load_scenario(name))
+        ratio = cost(r) / cost(base)
+        met = ratio <= SCALE_RATIO
+        ok &= met
+        worst = max(max(f.whole.rms_x_m, f.whole.rms_y_m) for f in r.slots)
+        print(f"{name}: {len(r.scenario.formation.vehicles)} vehicles, {r.sim_s:.0f} s simulated in {r.wall_s:.1f} s "
+              f"({r.speed:.2f}x): {cost(r) * 1e3:.2f} ms per vehicle per simulated s, {ratio:.2f}x the paper's, "
+              f"target <= {SCALE_RATIO}x: {'met' if met else 'MISSED'}; worst slot RMS {worst:.3f} m, "
+              f"{r.solver_failures} solver failures, {r.separation.line()}", flush=True)  # fmt: skip
+    return ok
+
+
+def first_vehicles(name: str, count: int, folder: Path) -> Path:
+    """A shipped scenario with only its first `count` vehicles, written to `folder`."""
+    text = bundled_scenarios()[name].read_text()
+    head, *rows = text.split("[[vehicle]]")
+    last = rows[-1].split("\n[", 1)
+    rows[-1] = last[0]
+    tail = "\n[" + last[1]
+    path = folder / f"{name}_first{count}.toml"
+    path.write_text(head + "".join("[[vehicle]]" + r for r in rows[:count]) + tail)
+    tomllib.loads(path.read_text())
+    return path
+
+
+def mavfleet(*args: str) -> list[str]:
+    return [sys.executable, "-m", "mavfleet.tools.cli", *args]
+
+
+def live_flight(scenario: str, folder: Path) -> tuple[float, float, float, dict[int, float], float]:
+    """Fly `scenario` live at 1x: (p50, p99, worst tick lateness ms, slot RMS per vehicle, wall s)."""
+    from mavfleet.logs.reader import read_messages
+    from mavfleet.logs.schemas import formation_topic
+    from mavfleet.tools.formation_run import figures_from_logs
+
+    fleet_log, formation_log = folder / "fleet.mcap", folder / "formation.mcap"
+    for f in (fleet_log, formation_log):
+        f.unlink(missing_ok=True)
+    t0 = time.perf_counter()
+    sitl = subprocess.Popen(mavfleet("sitl", "--scenario", scenario, "--record", str(fleet_log)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        done = subprocess.run(mavfleet("formation", scenario, "--record", str(formation_log)),
+                              capture_output=True, text=True, timeout=1800)  # fmt: skip
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=60)
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise RuntimeError(f"mavfleet formation {scenario} failed: {done.stdout[-2000:]} {done.stderr[-2000:]}")
+    loaded = load_scenario(scenario)
+    period_ms = loaded.formation.law.period_s * 1e3
+    ticks: dict[int, list[int]] = {}
+    topics = {formation_topic(v.id) for v in loaded.formation.vehicles}
+    for m in read_messages(formation_log, topics=lambda t: t in topics):
+        if m.topic in topics:
+            tick = m.decode()
+            if tick["status"] & 2:
+                ticks.setdefault(tick["vehicle"], []).append(tick["time_us"])
+    late = np.concatenate([np.diff(np.asarray(t)) / 1e3 - period_ms for t in ticks.values()])
+    found = figures_from_logs(loaded, fleet_log, formation_log)
+    rms = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in found.slots}
+    return float(np.median(late)), float(np.percentile(late, 99)), float(late.max()), rms, wall
+
+
+def live() -> bool:
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for scenario in (str(bundled_scenarios()["grid16"]), str(first_vehicles("grid64", LIVE_VEHICLES, folder))):
+            loaded = load_scenario(scenario)
+            n, period_ms = len(loaded.formation.vehicles), loaded.formation.law.period_s * 1e3
+            lockstep = run_lockstep(loaded)
+            base = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in lockstep.slots}
+            p50, p99, worst, rms, wall = live_flight(scenario, folder)
+            ratio = max(rms[v] / base[v] for v in base)
+            met_period, met_error = p99 < period_ms, ratio <= LIVE_RATIO
+            ok &= met_period and met_error
+            print(f"{loaded.name} live, {n} vehicles ({wall:.0f} s wall for {loaded.formation.duration_s:.0f} s of "
+                  f"mission): tick lateness p50 {p50:.1f} ms, p99 {p99:.1f} ms, worst {worst:.1f} ms; period "
+                  f"{period_ms:.0f} ms met at p99: {'met' if met_period else 'MISSED'}; slot RMS worst "
+                  f"{max(rms.values()):.3f} m live against {max(base.values()):.3f} m in lockstep (baseline), "
+                  f"worst vehicle {ratio:.2f}x, target <= {LIVE_RATIO}x: {'met' if met_error else 'MISSED'}",
+                  flush=True)  # fmt: skip
+    return ok
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mavfleet.tools.bench.swarm", description=__doc__.split("\n")[0])
+    ap.add_argument("--part", choices=("swap", "scale", "live", "all"), default="all")
+    ap.add_argument("--seeds", type=seed_range, default=seed_range("1-10"))
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    args = ap.parse_args(argv)
+    ok = True
+    if args.part in ("swap", "all"):
+        ok &= swap(args.seeds, args.jobs)
+    if args.part in ("scale", "all"):
+        ok &= scale()
+    if args.part in ("live", "all"):
+        ok &= live()
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
