@@ -109,7 +109,7 @@ class SimVehicleSpec:
             try:
                 ParameterStore(self.params)
             except ParameterError as exc:
-                raise ValueError(f"vehicle {self.id}: params.{exc}") from None
+                raise ValueError(f"vehicle {self.id}: params: {exc}") from None
         m = self.mass_scale
         if not (is_number(m) and m > 0):
             raise ValueError(f"vehicle {self.id}: mass_scale = {m!r}: must be a number > 0")

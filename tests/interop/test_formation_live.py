@@ -11,12 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from mavfleet.tools.formation_run import errors_from_logs
+from mavfleet.tools.formation_run import errors_from_logs, figures_from_logs
 from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 from tests.interop.conftest import fleet_process
 from tests.strict import run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
+BOX4 = Path(__file__).parents[1] / "scenarios" / "box4.toml"
 PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 SPEED = 4.0
 
@@ -68,6 +69,25 @@ def test_one_process_per_agent_exchanging_plans_over_udp(tmp_path: Path) -> None
     assert "vehicle 2: landed and disarmed" in out_follower
     v2 = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "f.mcap")[1]
     assert v2.whole.rms_x_m < 0.08 and v2.whole.rms_y_m < 0.08, v2.whole
+
+
+def test_a_users_law_flies_live_slots_in_the_formation_frame_across_two_processes(tmp_path: Path) -> None:
+    """box4: every vehicle's leader is V0, so each ticks on its own clock; vehicles 3 and 4 (another process)
+    join the mission from vehicle 1's messages. The law is the README's example, as in lockstep."""
+    law = 'formation.law="mavfleet.tools.examples.slot_law:SlotLaw"'
+    box = str(BOX4)
+    with fleet_process(tmp_path, "--scenario", box, "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
+        back = daemon(box, "--agents", "3,4", "--plan-port", "14960", "--set", law)
+        time.sleep(0.5)
+        front = daemon(box, "--agents", "1,2", "--plan-port", "14960", "--set", law,
+                       "--record", str(tmp_path / "f.mcap"))  # fmt: skip
+        out_front, out_back = finish(front, 90), finish(back, 90)
+    assert "vehicle 1: all 4 vehicles ready, mission starts" in out_front
+    assert "vehicle 3: landed and disarmed" in out_back and "vehicle 4: landed and disarmed" in out_back
+    found = figures_from_logs(load_scenario(box, [law]), tmp_path / "fleet.mcap", tmp_path / "f.mcap")
+    for row in found.slots:  # the example P law in lockstep: 0.1-0.15 m RMS against its slot
+        assert row.whole.rms_x_m < 0.25 and row.whole.rms_y_m < 0.25, (row.vehicle, row.whole)
+    assert found.separation.distance_m > 2.0
 
 
 def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
