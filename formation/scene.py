@@ -6,8 +6,9 @@
         if update: recorder.scene(tick.time_us, update)
 
 Everything is in the shared frame (`shared_ned`, NED m); the recorder's foxglove.FrameTransform
-places each vehicle's home frame in it. A vehicle's slot is where eq. (24) wants it: V0's
-reference for the root, its leader's measured position less the offset d for the others.
+places each vehicle's home frame in it. A vehicle's slot is where eq. (24) wants it: its leader's
+position less the offset d, the leader being V0's reference (a slot in the formation's frame) or a
+vehicle as it measured itself.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0}, "orientation": {"x": 0.0
 class FormationScene:
     def __init__(self, spec: FormationSpec) -> None:
         self.spec = spec
-        self.root = next(v.id for v in spec.vehicles if v.leader == 0)
+        self.root = spec.root
         self._positions: dict[int, tuple[float, float, float]] = {}
         self._path_sent = False
 
@@ -51,10 +52,11 @@ class FormationScene:
         }])  # fmt: skip
 
     def _slots(self, tick: TickRecord) -> dict:
-        slots = {self.root: self.spec.reference.sample(max(tick.mission_time_s, 0.0))[0]}
+        v0 = self.spec.reference.sample(max(tick.mission_time_s, 0.0))[0]
+        slots = {}
         for v in self.spec.vehicles:
-            leader = self._positions.get(v.leader)
-            if v.leader and leader is not None:
+            leader = v0 if v.leader == 0 else self._positions.get(v.leader)
+            if leader is not None:
                 slots[v.id] = (leader[0] - v.offset_m[0], leader[1] - v.offset_m[1], leader[2])
         spheres = [{
             "pose": {"position": dict(zip("xyz", map(float, p), strict=True)), "orientation": IDENTITY["orientation"]},

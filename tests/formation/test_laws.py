@@ -112,17 +112,14 @@ def test_bad_vehicle_rows_name_the_vehicle_and_the_key(tmp_path: Path) -> None:
 def test_an_agent_hears_its_leader_its_neighbours_and_those_in_range(user_laws: str, tmp_path: Path) -> None:
     import user_laws as laws  # noqa: PLC0415 - the module the fixture writes
 
-    law = f'formation.law="{user_laws}:Listening"'
-    run_lockstep(load_scenario(VEE, [law, "formation.comm_range_m=3.0", 'sim.noise="none"']))
-    heard = {vid: sorted(ids) for vid, ids in laws.HEARD.items()}
-    # V4 flies 2.83 m behind V2 (its leader), V1 is 5.7 m and V3 6.3 m away: only its leader is in range
-    assert heard[4] == [2], heard
-    assert heard[1] == [2, 3], heard  # V2 and V3 stand 2.83 m from V1
-    laws.HEARD.clear()
     named = tmp_path / "vee_neighbours.toml"
     named.write_text(VEE.read_text().replace("id = 4\n", "id = 4\nneighbours = [3]\n"))
-    run_lockstep(load_scenario(named, [law, 'sim.noise="none"']))
-    assert sorted(laws.HEARD[4]) == [2, 3] and sorted(laws.HEARD[1]) == [], laws.HEARD
+    law = f'formation.law="{user_laws}:Listening"'
+    run_lockstep(load_scenario(named, [law, "formation.comm_range_m=3.0", 'sim.noise="none"']))
+    heard = {vid: sorted(ids) for vid, ids in laws.HEARD.items()}
+    # the slots: V1 (0, 0), V2 (-2, -2) and V3 (-2, 2) behind it, V4 (-4, -4) behind V2. Within 3 m: V1-V2,
+    # V1-V3 and V2-V4 (2.83 m); V2-V3 are 4 m apart, V3-V4 6.3 m, but V4 names V3 (and only it hears so)
+    assert heard == {1: [2, 3], 2: [1, 4], 3: [1], 4: [2, 3]}, heard
 
 
 @pytest.mark.parametrize(

@@ -41,7 +41,7 @@ def test_paper_scenario_is_the_papers_mission() -> None:
 
 
 def test_overrides_apply_and_are_checked() -> None:
-    s = load_scenario(PAPER, ["mpc.horizon=10", "mpc.rho_x=1.5", 'mpc.model="unicycle"'])
+    s = load_scenario(PAPER, ["mpc.horizon=10", "mpc.rho_x=1.5", 'formation.law="unicycle"'])
     m = s.formation.law.settings
     assert (m.horizon, m.rho_x, s.formation.law.name) == (10, 1.5, "unicycle")
     with pytest.raises(ScenarioError, match="mpc.horizon = 0: must be an integer >= 1"):
