@@ -14,7 +14,8 @@ and grid64's within 1.2x of the paper run's (the daemon's cost grows linearly wi
 live (wall clock, 1x): `mavfleet sitl --scenario S` and `mavfleet formation S` in two processes,
 for grid16 and for the first 32 vehicles of grid64, both recorded; the figures come from the
 recordings' ground truth (`mavfleet logs analyze`). Targets: every agent's period met at the 99th
-percentile (its ticks' lateness: the gap between two ticks beyond the period) and each vehicle's
+percentile (its lateness: the age of each velocity setpoint when it reaches its vehicle, from the
+telemetry the agent ticked on to the command's arrival, on the vehicle's clock) and each vehicle's
 RMS against its slot within 1.5x of the same scenario flown in lockstep.
 
 Every part prints its figures beside its target and the same-run baseline; exit 1 on a miss.
@@ -34,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mavfleet.logs.analysis import IGNORE_X_Y, SET_POSITION_TARGET_LOCAL_NED
 from mavfleet.tools.bench.formation import seed_range
 from mavfleet.tools.formation_run import RunResult, run_lockstep
 from mavfleet.tools.scenario import bundled_scenarios, load_scenario
@@ -121,10 +123,35 @@ def mavfleet(*args: str) -> list[str]:
     return [sys.executable, "-m", "mavfleet.tools.cli", *args]
 
 
-def live_flight(scenario: str, folder: Path) -> tuple[float, float, float, dict[int, float], float]:
-    """Fly `scenario` live at 1x: (p50, p99, worst tick lateness ms, slot RMS per vehicle, wall s)."""
+def setpoint_latency_ms(fleet_log: Path, vehicles: list[int], t0_us: int, t1_us: int) -> np.ndarray:
+    """Each velocity setpoint's age when it reached its vehicle (ms) during the mission: its arrival on the
+    vehicle's clock less the vehicle time it carries, that of the telemetry the agent ticked on (the daemon
+    stamps its setpoints so). An agent meets its period when this stays below it."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from mavfleet.logs.frame_decoder import parse_buffer
+    from mavfleet.logs.mavlink_frames import split_frames
     from mavfleet.logs.reader import read_messages
-    from mavfleet.logs.schemas import formation_topic
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    prefixes = tuple(f"/vehicle{v}/mavlink/" for v in vehicles)
+    ages = []
+    for m in read_messages(fleet_log, topics=lambda t: t.startswith(prefixes) and t.endswith("/in")):
+        if not t0_us * 1000 <= m.log_time_ns <= t1_us * 1000:
+            continue
+        for frame in split_frames(m.data):
+            if frame.msgid != SET_POSITION_TARGET_LOCAL_NED:
+                continue
+            for msg in parse_buffer(frame.data, parser):
+                if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and msg.type_mask & IGNORE_X_Y == IGNORE_X_Y:
+                    ages.append(m.log_time_ns * 1e-6 - msg.time_boot_ms)
+    return np.asarray(ages)
+
+
+def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, float], float]:
+    """Fly `scenario` live at 1x: (every velocity setpoint's age at its vehicle ms, slot RMS per vehicle, wall s)."""
+    from mavfleet.logs.analysis import mission_start_us
     from mavfleet.tools.formation_run import figures_from_logs
 
     fleet_log, formation_log = folder / "fleet.mcap", folder / "formation.mcap"
@@ -143,18 +170,12 @@ def live_flight(scenario: str, folder: Path) -> tuple[float, float, float, dict[
     if done.returncode != 0:
         raise RuntimeError(f"mavfleet formation {scenario} failed: {done.stdout[-2000:]} {done.stderr[-2000:]}")
     loaded = load_scenario(scenario)
-    period_ms = loaded.formation.law.period_s * 1e3
-    ticks: dict[int, list[int]] = {}
-    topics = {formation_topic(v.id) for v in loaded.formation.vehicles}
-    for m in read_messages(formation_log, topics=lambda t: t in topics):
-        if m.topic in topics:
-            tick = m.decode()
-            if tick["status"] & 2:
-                ticks.setdefault(tick["vehicle"], []).append(tick["time_us"])
-    late = np.concatenate([np.diff(np.asarray(t)) / 1e3 - period_ms for t in ticks.values()])
+    start_us = mission_start_us(formation_log, loaded.formation.root)
+    end_us = start_us + round(loaded.formation.duration_s * 1e6)
+    ages = setpoint_latency_ms(fleet_log, [v.id for v in loaded.formation.vehicles], start_us, end_us)
     found = figures_from_logs(loaded, fleet_log, formation_log)
     rms = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in found.slots}
-    return float(np.median(late)), float(np.percentile(late, 99)), float(late.max()), rms, wall
+    return ages, rms, wall
 
 
 def live() -> bool:
@@ -166,12 +187,14 @@ def live() -> bool:
             n, period_ms = len(loaded.formation.vehicles), loaded.formation.law.period_s * 1e3
             lockstep = run_lockstep(loaded)
             base = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in lockstep.slots}
-            p50, p99, worst, rms, wall = live_flight(scenario, folder)
+            ages, rms, wall = live_flight(scenario, folder)
+            p50, p99, worst = np.median(ages), np.percentile(ages, 99), ages.max()
             ratio = max(rms[v] / base[v] for v in base)
             met_period, met_error = p99 < period_ms, ratio <= LIVE_RATIO
             ok &= met_period and met_error
             print(f"{loaded.name} live, {n} vehicles ({wall:.0f} s wall for {loaded.formation.duration_s:.0f} s of "
-                  f"mission): tick lateness p50 {p50:.1f} ms, p99 {p99:.1f} ms, worst {worst:.1f} ms; period "
+                  f"mission): {len(ages)} setpoints, their age at the vehicle (the agents' lateness) p50 {p50:.1f} "
+                  f"ms, p99 {p99:.1f} ms, worst {worst:.1f} ms; period "
                   f"{period_ms:.0f} ms met at p99: {'met' if met_period else 'MISSED'}; slot RMS worst "
                   f"{max(rms.values()):.3f} m live against {max(base.values()):.3f} m in lockstep (baseline), "
                   f"worst vehicle {ratio:.2f}x, target <= {LIVE_RATIO}x: {'met' if met_error else 'MISSED'}",
