@@ -52,6 +52,7 @@ STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
 }
+TICK_PHASE_STEP_MS = round(1000 / STREAMS_HZ[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED])  # a telemetry period
 
 
 class FormationError(RuntimeError):
@@ -247,7 +248,7 @@ class FormationDaemon:
             self._request_streams(r, now_s)
             self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
                      f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
-            r.next_tick_ms = c.local.time_boot_ms
+            r.next_tick_ms = c.local.time_boot_ms + self._phase_ms(r)
             self._enter(r, "offboard", now_s)
         elif now_s - c.heartbeat_at_s < 3.0 and c.origin is None and self._retry_due(r, now_s):
             c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # PX4 sends it on change only
@@ -300,6 +301,16 @@ class FormationDaemon:
         for msg_id, hz in STREAMS_HZ.items():
             if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or r.law.needs_heading:
                 r.client.set_message_interval(msg_id, hz)
+
+    def _phase_ms(self, r: AgentRunner) -> int:
+        """When in its period an agent on its own clock ticks: the root at 0, the others spread over the period
+        in steps of TICK_PHASE_STEP_MS (the telemetry's), so that a process flying many agents solves a few at a
+        time rather than all of them on the same telemetry sample."""
+        own_clock = [v.id for v in self.spec.order() if v.leader == 0 and v.id != self.spec.root]
+        if r.spec.id not in own_clock:
+            return 0
+        steps = max(1, r.ts_ms // TICK_PHASE_STEP_MS)
+        return (1 + own_clock.index(r.spec.id)) % steps * TICK_PHASE_STEP_MS
 
     def _check_connecting(self, r: AgentRunner, now_s: float) -> None:
         """No heartbeat within connect_timeout_s is an error; one that answers may take a minute for its GPS origin."""

@@ -3,12 +3,15 @@ when they misbehave; the shipped consensus and separation-aware laws fly real lo
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mavfleet.formation.consensus import ConsensusSettings
+from mavfleet.formation.daemon import command_problem
+from mavfleet.formation.law import Command
 from mavfleet.logs import McapRecorder
 from mavfleet.logs.reader import read_messages
 from mavfleet.logs.schemas import events_topic
@@ -46,11 +49,6 @@ class NanAt10s(SlotLaw):
         command = super().step(t_s, own, neighbours, reference)
         return Command((math.nan, 0.0)) if t_s > 10.0 else command
 
-
-class NotACommand(SlotLaw):
-    def step(self, t_s, own, neighbours, reference):
-        command = super().step(t_s, own, neighbours, reference)
-        return command.velocity_ne_m_s if t_s > 10.0 else command
 '''
 
 
@@ -125,9 +123,8 @@ def test_an_agent_hears_its_leader_its_neighbours_and_those_in_range(user_laws: 
 @pytest.mark.parametrize(
     ("law", "broken", "why"),
     [
-        ("RaisesAt10s", 2, "raised RuntimeError: the user's bug"),
-        ("NanAt10s", 1, "returned a NaN or an infinity"),
-        ("NotACommand", 2, "returned tuple, not a Command"),
+        ("RaisesAt10s", 2, "raised RuntimeError: the user's bug"),  # a follower: the leader flies on
+        ("NanAt10s", 1, "returned a NaN or an infinity"),  # the root: its follower holds with it
     ],
 )
 def test_a_law_that_misbehaves_holds_its_vehicle_and_the_flight_goes_on(
@@ -169,3 +166,18 @@ def test_the_separation_law_keeps_its_distance_where_plain_nd_mpc_flies_through(
     for row in kept.slots:  # and both are in their slots once past each other
         after = (row.t_s > 12.0) & (row.t_s < 20.0)
         assert np.abs(row.error_ne_m[after]).max() < 0.3, (row.vehicle, np.abs(row.error_ne_m[after]).max())
+
+
+def test_every_kind_of_bad_return_is_named() -> None:
+    cases = [
+        ((0.0, 0.0), "returned tuple, not a Command"),
+        (Command(("a", 0.0)), "returned a velocity that is not two numbers"),
+        (Command((0.0, 0.0, 0.0)), "returned a velocity of 3 numbers, not 2"),
+        (Command((0.0, math.inf)), "returned a NaN or an infinity"),
+        (Command((0.0, 0.0), down_m=math.nan), "returned a NaN or an infinity"),
+        (Command((0.0, 0.0), plan=np.zeros((3, 3))), "returned a plan of shape (3, 3)"),
+        (Command((0.0, 0.0), plan=np.full((2, 2), np.nan)), "returned a plan of shape (2, 2), not rows x 2 finite"),
+    ]
+    for command, why in cases:
+        assert command_problem(command).startswith(why), (command, command_problem(command))
+    assert command_problem(Command((1.0, -1.0), plan=np.zeros((20, 2)))) is None

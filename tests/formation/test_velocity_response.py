@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,8 @@ import pytest
 from mavfleet.formation.velocity_response import VelocityResponse
 from mavfleet.tools.scenario import ScenarioError, bundled_scenarios, load_scenario
 from tests.strict import run_lockstep
+
+SCENARIOS = Path(__file__).parents[1] / "scenarios"
 
 TS = 0.1
 
@@ -45,16 +48,22 @@ def test_a_vehicle_that_only_hovers_keeps_the_prior() -> None:
     assert tau.tolist() == [0.5, 0.5] and gain.tolist() == [1.0, 1.0]
 
 
-def test_a_slow_velocity_loop_is_identified_in_flight_on_the_real_autopilot() -> None:
-    result = run_lockstep(load_scenario("paper_slow_v2", ["mpc.identify_response=true"]))
-    notes = {
-        int(m.group(1)): float(m.group(2))
+def test_a_slow_velocity_loop_is_identified_in_flight_on_the_real_autopilot(tmp_path) -> None:
+    # vee with V2's MPC_XY_VEL_P_ACC halved (paper_slow_v2's change): from truth, a step response's time
+    # constant 0.99 s against 0.52 s; the four agents identify theirs from telemetry in a 26 s mission
+    path = tmp_path / "vee_slow_v2.toml"
+    slow = "id = 2\nleader = 1\nparams = { MPC_XY_VEL_P_ACC = 1.25 }\n"
+    path.write_text((SCENARIOS / "vee.toml").read_text().replace("id = 2\nleader = 1\n", slow, 1))
+    result = run_lockstep(load_scenario(path, ["mpc.identify_response=true"]))
+    found = {
+        int(m.group(1)): (float(m.group(2)), float(m.group(3)))
         for line in result.log
-        if (m := re.match(r"vehicle (\d): velocity response identified: tau ([\d.]+)/", line))
+        if (m := re.match(r"vehicle (\d): velocity response identified: tau ([\d.]+)/([\d.]+) s", line))
     }
-    # V2's MPC_XY_VEL_P_ACC is half V1's: a step response's time constant 0.99 s against 0.52 s from truth
-    assert set(notes) == {1, 2}, result.log
-    assert 1.6 < notes[2] / notes[1] < 2.4, notes
+    assert set(found) == {1, 2, 3, 4}, result.log
+    for axis in (0, 1):  # 0.85 and 0.91 s for V2, 0.41-0.48 s for the others
+        others = np.mean([found[v][axis] for v in (1, 3, 4)])
+        assert 1.6 < found[2][axis] / others < 2.4, found
     assert result.solver_failures == 0
 
 

@@ -57,35 +57,34 @@ def test_one_daemon_flies_the_live_fleet(tmp_path: Path) -> None:
     assert f"{v2.whole.rms_x_m:7.3f}" in table.splitlines()[2]  # the V2 row of Table 2
 
 
-def test_one_process_per_agent_exchanging_plans_over_udp(tmp_path: Path) -> None:
-    scenario = load_scenario(SHORT)
-    with fleet_process(tmp_path, "--scenario", str(SHORT), "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
-        follower = daemon(str(SHORT), "--agents", "2", "--plan-port", "14950")
-        time.sleep(0.5)
-        leader = daemon(str(SHORT), "--agents", "1", "--plan-port", "14950", "--record", str(tmp_path / "f.mcap"))
-        out_leader, out_follower = finish(leader, 60), finish(follower, 60)
-    assert "vehicle 1: all 2 vehicles ready, mission starts" in out_leader
-    assert "vehicle 2" not in out_leader.replace("all 2 vehicles", "")  # the other process flies vehicle 2
-    assert "vehicle 2: landed and disarmed" in out_follower
-    v2 = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "f.mcap")[1]
-    assert v2.whole.rms_x_m < 0.08 and v2.whole.rms_y_m < 0.08, v2.whole
+def mixed_box(tmp_path: Path) -> Path:
+    """box4 with V3 flying the README's law and V4 following V2 (d = 3 m north) instead of its slot_m."""
+    text = BOX4.read_text()
+    text = text.replace("id = 3\n", 'id = 3\nlaw = "mavfleet.tools.examples.slot_law:SlotLaw"\n', 1)
+    text = text.replace("id = 4\nslot_m = [-1.5, 1.5]\n", "id = 4\nleader = 2\noffset_m = [3.0, 0.0]\n", 1)
+    path = tmp_path / "box4_mixed.toml"
+    path.write_text(text)
+    return path
 
 
-def test_a_users_law_flies_live_slots_in_the_formation_frame_across_two_processes(tmp_path: Path) -> None:
-    """box4: every vehicle's leader is V0, so each ticks on its own clock; vehicles 3 and 4 (another process)
-    join the mission from vehicle 1's messages. The law is the README's example, as in lockstep."""
-    law = 'formation.law="mavfleet.tools.examples.slot_law:SlotLaw"'
-    box = str(BOX4)
+def test_agents_in_two_processes_exchange_plans_over_udp_whatever_law_each_flies(tmp_path: Path) -> None:
+    """Vehicles 1 and 2 fly the ND-MPC in one process; in another, vehicle 3 flies the README's law on its
+    own clock (it joins the mission from vehicle 1's messages) and vehicle 4 the ND-MPC behind vehicle 2,
+    whose plans come over UDP."""
+    box = str(mixed_box(tmp_path))
     with fleet_process(tmp_path, "--scenario", box, "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
-        back = daemon(box, "--agents", "3,4", "--plan-port", "14960", "--set", law)
+        back = daemon(box, "--agents", "3,4", "--plan-port", "14950")
         time.sleep(0.5)
-        front = daemon(box, "--agents", "1,2", "--plan-port", "14960", "--set", law,
-                       "--record", str(tmp_path / "f.mcap"))  # fmt: skip
+        front = daemon(box, "--agents", "1,2", "--plan-port", "14950", "--record", str(tmp_path / "f.mcap"))
         out_front, out_back = finish(front, 90), finish(back, 90)
     assert "vehicle 1: all 4 vehicles ready, mission starts" in out_front
+    rest = out_front.replace("all 4 vehicles", "")
+    assert "vehicle 3" not in rest and "vehicle 4" not in rest  # the other process flies them
     assert "vehicle 3: landed and disarmed" in out_back and "vehicle 4: landed and disarmed" in out_back
-    found = figures_from_logs(load_scenario(box, [law]), tmp_path / "fleet.mcap", tmp_path / "f.mcap")
-    for row in found.slots:  # the example P law in lockstep: 0.1-0.15 m RMS against its slot
+    found = figures_from_logs(load_scenario(box), tmp_path / "fleet.mcap", tmp_path / "f.mcap")
+    v4 = next(row for row in found.followers if row.vehicle == 4)  # against V2, over UDP
+    assert v4.whole.rms_x_m < 0.08 and v4.whole.rms_y_m < 0.08, v4.whole
+    for row in found.slots:  # in lockstep: 0.02-0.03 m RMS for the ND-MPC, 0.1-0.15 m for the README's law
         assert row.whole.rms_x_m < 0.25 and row.whole.rms_y_m < 0.25, (row.vehicle, row.whole)
     assert found.separation.distance_m > 2.0
 

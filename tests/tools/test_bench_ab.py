@@ -26,6 +26,7 @@ def test_the_rounds_swap_cores_so_a_faster_core_cancels_out() -> None:
     assert slower.paired_ratio == pytest.approx(1.06)
 
 
+@pytest.mark.slow  # a 14 s benchmark run whose speed ratio a loaded host moves past its bounds (2.06 seen)
 @needs_two_cpus_and_git
 def test_both_trees_fly_side_by_side_and_the_same_code_compares_about_equal(capsys) -> None:
     code = main(["--base", "HEAD", "--repo", str(REPO), "--vehicles", "2", "--blocks", "8", "--block-seconds", "0.2",

@@ -114,6 +114,7 @@ def first_vehicles(name: str, count: int, folder: Path) -> Path:
     rows[-1] = last[0]
     tail = "\n[" + last[1]
     path = folder / f"{name}_first{count}.toml"
+    head = head.replace(f'name = "{name}"', f'name = "{name}, its first {count}"', 1)
     path.write_text(head + "".join("[[vehicle]]" + r for r in rows[:count]) + tail)
     tomllib.loads(path.read_text())
     return path
