@@ -150,8 +150,9 @@ def setpoint_latency_ms(fleet_log: Path, vehicles: list[int], t0_us: int, t1_us:
     return np.asarray(ages)
 
 
-def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, float], float]:
-    """Fly `scenario` live at 1x: (every velocity setpoint's age at its vehicle ms, slot RMS per vehicle, wall s)."""
+def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, float], float, str]:
+    """Fly `scenario` live at 1x: (every velocity setpoint's age at its vehicle ms, slot RMS per vehicle, wall s,
+    what the daemon printed)."""
     from mavfleet.logs.analysis import mission_start_us
     from mavfleet.tools.formation_run import figures_from_logs
 
@@ -176,7 +177,10 @@ def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, floa
     ages = setpoint_latency_ms(fleet_log, [v.id for v in loaded.formation.vehicles], start_us, end_us)
     found = figures_from_logs(loaded, fleet_log, formation_log)
     rms = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in found.slots}
-    return ages, rms, wall
+    return ages, rms, wall, done.stdout
+
+
+EVENTS = ("lost", "left OFFBOARD", "holding", "law ", "disarmed during")  # what a failed flight's daemon said
 
 
 def live() -> bool:
@@ -188,7 +192,7 @@ def live() -> bool:
             n, period_ms = len(loaded.formation.vehicles), loaded.formation.law.period_s * 1e3
             lockstep = run_lockstep(loaded)
             base = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in lockstep.slots}
-            ages, rms, wall = live_flight(scenario, folder)
+            ages, rms, wall, said = live_flight(scenario, folder)
             p50, p99, worst = np.median(ages), np.percentile(ages, 99), ages.max()
             ratio = max(rms[v] / base[v] for v in base)
             met_period, met_error = p99 < period_ms, ratio <= LIVE_RATIO
@@ -200,6 +204,9 @@ def live() -> bool:
                   f"{max(rms.values()):.3f} m live against {max(base.values()):.3f} m in lockstep (baseline), "
                   f"worst vehicle {ratio:.2f}x, target <= {LIVE_RATIO}x: {'met' if met_error else 'MISSED'}",
                   flush=True)  # fmt: skip
+            if not (met_period and met_error):
+                events = [line for line in said.splitlines() if any(e in line for e in EVENTS)]
+                print("  the daemon said:", *events[:20], sep="\n    ")
     return ok
 
 
