@@ -173,7 +173,7 @@ class FormationDaemon:
                 continue
             choice, agent = spec.law_of(vehicle.id), spec.agent(vehicle.id)
             law = choice.build(agent)
-            ts_ms = round(choice.period_s * 1000)
+            ts_ms = round(law.period_s * 1000)
             self.runners.append(AgentRunner(vehicle, clients[vehicle.id], law, agent, choice.name, ts_ms))
         if not self.runners:
             raise FormationError("none of the formation's vehicles is run by this daemon")

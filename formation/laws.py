@@ -52,11 +52,6 @@ class LawChoice:
             raise LawError(f"law {self.name}: building it for vehicle {agent.id} raised "
                            f"{type(exc).__name__}: {exc}") from None  # fmt: skip
 
-    @property
-    def period_s(self) -> float:
-        """The law's period (s): its settings' ts_s, else the class's period_s."""
-        return float(getattr(self.settings, "ts_s", getattr(self.cls, "period_s", 0.1)))
-
 
 def law_class(name: str, key: str = "law") -> type:
     """The class a law's name gives: a shipped name, or `module:Class` imported from the current folder or

@@ -189,7 +189,7 @@ def live() -> bool:
         folder = Path(tmp)
         for scenario in (str(bundled_scenarios()["grid16"]), str(first_vehicles("grid64", LIVE_VEHICLES, folder))):
             loaded = load_scenario(scenario)
-            n, period_ms = len(loaded.formation.vehicles), loaded.formation.law.period_s * 1e3
+            n, period_ms = len(loaded.formation.vehicles), getattr(loaded.formation.law.settings, "ts_s", 0.1) * 1e3
             lockstep = run_lockstep(loaded)
             base = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in lockstep.slots}
             ages, rms, wall, said = live_flight(scenario, folder)
