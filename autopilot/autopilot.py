@@ -89,6 +89,7 @@ class Autopilot(CommanderStatus):
         compile_ahead(outer_loop.WARM_UP)  # first: the helper compiles while this process boots
         self.estimator = Estimator(declination_rad)
         self.commander = Commander(p)
+        self.commander.origin_alt_m = lambda: o.alt_m if (o := self.origin) is not None else None
         self.position_control = PositionController(p)
         self.attitude_control = AttitudeController(p)
         self.rate_control = RateController(p)

@@ -1,13 +1,18 @@
-"""Commander: arming, flight mode changes and failsafes, with PX4's rules and refusals.
+"""Commander: arming, flight mode changes and failsafes, with PX4's rules, results and texts.
 
-Every request answers with a Reply (a MAVLink MAV_RESULT and a reason); every change and
-refusal is also an Event for the log and for STATUSTEXT.
+It follows PX4's src/modules/commander: Commander.cpp (arm, disarm, handle_command's results: a refused
+arm, disarm or mode switch is TEMPORARILY_REJECTED), UserModeIntention.cpp (the user's intended mode apart
+from the mode a failsafe flies; any mode accepted while disarmed; the mode to return to on disarm) and
+HealthAndArmingChecks (what stops arming, said as "Preflight Fail: ..." and then "Arming denied: Resolve
+system health failures first"). Every request answers with a Reply (a MAVLink MAV_RESULT and a reason);
+every change and refusal is also an Event for the log and, unless internal, for STATUSTEXT.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 
 from mavfleet.autopilot import navigator as nav
 from mavfleet.autopilot.arming_checks import preflight_failures
@@ -18,12 +23,14 @@ from mavfleet.autopilot.failure_injection import INJECTABLE
 from mavfleet.autopilot.geofence import Geofence
 from mavfleet.autopilot.mathutil import NAN, Vec3, yaw_from_quat
 from mavfleet.autopilot.mission import MissionItem
-from mavfleet.autopilot.modes import FlightMode
+from mavfleet.autopilot.modes import NEEDS_MANUAL_CONTROL, NEEDS_POSITION, NOT_FLOWN, PREVENTS_ARMING, FlightMode
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.setpoints import AttitudeSetpoint, RateSetpoint, RotorSetpoint, TrajectorySetpoint
 
 OffboardSetpoint = TrajectorySetpoint | AttitudeSetpoint | RateSetpoint | RotorSetpoint
 OFFBOARD_MIN_PERIOD_S = 0.5
+DENIED_ARM = "Arming denied: Resolve system health failures first"  # Commander::arm, after the checks' texts
+REJECT_TEXT_PERIOD_S = 1.0  # PX4's printRejectMode says a refused switch at most once a second
 
 
 class CommanderStatus:
@@ -45,7 +52,10 @@ class Commander:
     def __init__(self, params: ParameterStore) -> None:
         self.params = params
         self.armed = False
-        self.mode = FlightMode.AUTO_LOITER
+        self.mode = FlightMode.AUTO_LOITER  # the mode flown: the user's, or a failsafe's (PX4's nav_state)
+        self.intended = FlightMode.AUTO_LOITER  # the user's intended mode (PX4's UserModeIntention)
+        self._after_disarm = FlightMode.AUTO_LOITER  # the last intended mode that allows arming
+        self._rejected_text_s = -math.inf
         self.task: nav.Task | None = None
         self.home: Vec3 | None = None  # local NED, set at arming
         self.motor_test_state: tuple[int, float, float] | None = None  # rotor, throttle 0..1, until (s)
@@ -68,6 +78,7 @@ class Commander:
         self.sticks: nav.Sticks | None = None  # the last MANUAL_CONTROL
         self.reboot_requested = False  # PREFLIGHT_REBOOT_SHUTDOWN: the vehicle restarts its flight software
         self.failsafes = Failsafes(self)
+        self.origin_alt_m: Callable[[], float | None] = lambda: None  # AMSL altitude of local z = 0, for texts
 
     # -- inputs from the autopilot each tick ------------------------------------------------
     def observe(self, est: Estimate, landed: bool) -> None:
@@ -76,8 +87,11 @@ class Commander:
         self._est = est
         t = self.time_s
         if landed and not self._landed:
-            self._event(Severity.INFO, "Landing detected")
+            if self.armed:  # as PX4's Commander::landDetectorUpdate, said only while armed
+                self._event(Severity.INFO, "Landing detected")
             self._landed_since_s = t
+        elif not landed and self._landed and self.armed:
+            self._event(Severity.INFO, "Takeoff detected")
         self._landed = landed
         if not landed:
             self._landed_since_s = None
@@ -86,9 +100,22 @@ class Commander:
         if self.armed and landed and self._landed_since_s is not None:
             timeout = self.params["COM_DISARM_LAND"] if self._flew else self.params["COM_DISARM_PRFLT"]
             if t - self._landed_since_s >= timeout:
-                self._disarm("Disarmed by landing" if self._flew else "Disarmed: no takeoff after arming")
+                self._disarm("Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming")
         if self.armed and self.mode is FlightMode.AUTO_TAKEOFF and self.task is not None and self.task.done:
+            self._intend(FlightMode.AUTO_LOITER)
             self._switch(FlightMode.AUTO_LOITER, "takeoff complete")
+        task = self.mission_task
+        if self.mode is FlightMode.AUTO_MISSION and task is not None and task.progress.finished and not task.said_end:
+            # PX4's MissionBase: the end of the mission is said, and commander's checkForMissionUpdate holds there
+            task.said_end = True
+            self._event(Severity.INFO, "Mission finished, landed" if landed else "Mission finished, loitering")
+            if self.armed and not landed:
+                self._intend(FlightMode.AUTO_LOITER)
+                self._switch(
+                    FlightMode.AUTO_LOITER,
+                    "mission finished",
+                    nav.HoldTask(nav.stop_point(est, self.params["MPC_ACC_HOR"]), yaw_from_quat(est.quaternion)),
+                )
         self.failsafes.check(est, landed, t)
 
     @property
@@ -100,56 +127,101 @@ class Commander:
         return self._landed
 
     # -- requests ----------------------------------------------------------------------------
-    def arm(self, force: bool = False, checks: list[str] | None = None) -> Reply:
+    def arm(self, force: bool = False, by: str = "external command") -> Reply:
+        """Arm in the mode selected, as PX4's Commander::arm: refused (TEMPORARILY_REJECTED) while a check fails,
+        each failure said as "Preflight Fail: ..."; `force` skips the checks (PX4 honours it only from inside the
+        autopilot: the MAVLink command service never forces)."""
         if self.armed:
             return ACCEPTED
-        if not force:
-            failed = checks if checks is not None else self.preflight_failures()
-            if failed:
-                return self._refuse(CommandResult.DENIED, f"Arming denied: {failed[0]}")
         est = self._est
+        if not force:
+            failed = self.arming_failures()
+            if failed:
+                for reason in failed:
+                    self._event(Severity.CRITICAL, f"Preflight Fail: {reason}")
+                self._event(Severity.CRITICAL, DENIED_ARM)
+                return Reply(CommandResult.TEMPORARILY_REJECTED, f"{DENIED_ARM} ({'; '.join(failed)})", reported=True)
         if est is None:
             return self._refuse(CommandResult.TEMPORARILY_REJECTED, "Arming denied: no estimate yet")
         self.armed = True
         self._flew = False
         self.home = est.position_ned_m
         self._landed_since_s = self.time_s  # the idle timeout also disarms a vehicle that never takes off
-        self._switch(FlightMode.AUTO_LOITER if self.mode is not FlightMode.OFFBOARD else self.mode, "armed")
-        self._event(Severity.INFO, "Armed")
+        self.task = self._task_for(self.mode, est)  # the mode selected flies on
+        self._event(Severity.INFO, f"Armed by {by}")
         return ACCEPTED
 
     def preflight_failures(self) -> list[str]:
-        """Reasons arming is unsafe now (empty when it is safe): autopilot.arming_checks."""
+        """Reasons arming is unsafe in any mode now (empty when it is safe): autopilot.arming_checks."""
         return preflight_failures(self._est, self._landed, self.params)
 
-    def disarm(self, force: bool = False) -> Reply:
+    def arming_failures(self) -> list[str]:
+        """Reasons arming is refused in the mode selected now, in PX4's words: the preflight checks, what the
+        mode needs (ModeChecks::checkAndReport) and whether it allows arming at all."""
+        out = self.preflight_failures()
+        mode = self.mode
+        if mode in PREVENTS_ARMING:
+            out.append("Mode not suitable for arming")
+        out.extend(r for r in self.cannot_run(mode) if r not in out)
+        if mode in NOT_FLOWN and not out:
+            out.append(f"{mode.px4_name} mode is not simulated (no stick-to-attitude flight)")
+        return out
+
+    def cannot_run(self, mode: FlightMode) -> list[str]:
+        """What `mode` needs and lacks now (empty: it can run), as PX4's ModeChecks clear its can_run bits."""
+        est, out = self._est, []
+        if mode in NEEDS_POSITION and (est is None or not est.position_valid):
+            out.append("No valid local position estimate")
+        if mode is FlightMode.AUTO_MISSION and not self.mission:
+            out.append("No mission available")
+        if mode is FlightMode.OFFBOARD and not self.offboard_stream_ok():
+            out.append("No offboard signal")
+        if mode in NEEDS_MANUAL_CONTROL and not self.sticks_fresh():
+            out.append("No manual control input")
+        if mode is FlightMode.AUTO_RTL and self.home is None:
+            out.append("Home position not set")
+        return out
+
+    def disarm(self, force: bool = False, by: str = "external command") -> Reply:
         if not self.armed:
             return ACCEPTED
         if not self._landed and not force:
-            return self._refuse(CommandResult.DENIED, "Disarming denied: not landed")
-        self._disarm("Disarmed" + (" (forced)" if force else ""))
+            return self._refuse(CommandResult.TEMPORARILY_REJECTED, "Disarming denied: not landed")
+        self._disarm(f"Disarmed by {by}")
         return ACCEPTED
 
-    def set_mode(self, mode: FlightMode) -> Reply:
-        reply = self._set_mode(mode)
-        if reply.ok:
-            self.failsafe = None
-        return reply
-
-    def _set_mode(self, mode: FlightMode) -> Reply:
-        est = self._est
-        if mode is not FlightMode.OFFBOARD and (est is None or not est.position_valid):
-            return self._refuse(CommandResult.TEMPORARILY_REJECTED, f"{mode.label} denied: no position estimate")
-        if mode is FlightMode.OFFBOARD and not self.offboard_stream_ok():
-            return self._refuse(CommandResult.DENIED, "OFFBOARD denied: no offboard setpoint stream (need > 2 Hz)")
-        if mode is FlightMode.AUTO_MISSION and not self.mission:
-            return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
+    def set_mode(self, mode: FlightMode, say_refusal: bool = True) -> Reply:
+        """A user's mode change, as PX4's UserModeIntention::change: always accepted while disarmed; in flight
+        refused (TEMPORARILY_REJECTED, "Switching to <mode> is currently not available") when the mode cannot
+        run or is not flown here. `say_refusal`: whether the refusal is said (PX4 says it for DO_SET_MODE only
+        when a ground station, component 190, asked)."""
         if mode is FlightMode.AUTO_TAKEOFF:
             return self.takeoff()
-        if mode is FlightMode.POSCTL and not self.sticks_fresh():
-            return self._refuse(CommandResult.DENIED, "POSCTL denied: no manual control input (MANUAL_CONTROL)")
+        if self.armed and (self.cannot_run(mode) or mode in NOT_FLOWN):
+            return self._reject_mode(mode, say_refusal)
+        if mode is FlightMode.AUTO_MISSION and self.mission_task is not None and self.mission_task.progress.finished:
+            self.mission_task = None
+        self._intend(mode)
         self._switch(mode, "requested")
+        self.failsafe = None
         return ACCEPTED
+
+    def _reject_mode(self, mode: FlightMode, say: bool = True) -> Reply:
+        """TEMPORARILY_REJECTED, said in PX4's words at most once a second; the Reply's reason adds what the
+        mode lacks (PX4 tells that in its events)."""
+        text = f"Switching to {mode.px4_name} is currently not available"
+        lacks = self.cannot_run(mode) or [f"{mode.px4_name} mode is not simulated (no stick-to-attitude flight)"]
+        if say and self.time_s - self._rejected_text_s > REJECT_TEXT_PERIOD_S:
+            self._rejected_text_s = self.time_s
+            self._event(Severity.CRITICAL, text)
+        return Reply(CommandResult.TEMPORARILY_REJECTED, f"{text} ({'; '.join(lacks)})", reported=True)
+
+    def _intend(self, mode: FlightMode) -> None:
+        """The user's intended mode is now `mode`; disarming returns to it unless it forbids arming (PX4's
+        _nav_state_after_disarming skips those and takeoff)."""
+        self.intended = mode
+        if mode not in PREVENTS_ARMING and mode is not FlightMode.AUTO_TAKEOFF:
+            self._after_disarm = mode
 
     def set_sticks(self, x: float, y: float, z: float, r: float) -> None:
         """MANUAL_CONTROL, normalised: x, y, r in [-1, 1], z in [0, 1]."""
@@ -160,12 +232,14 @@ class Commander:
         return self.sticks is not None and self.time_s - self.sticks.time_s <= self.params["COM_RC_LOSS_T"]
 
     def takeoff(self, altitude_m: float = NAN) -> Reply:
-        """AUTO.TAKEOFF to altitude_m above home (NaN: MIS_TAKEOFF_ALT)."""
-        if not self.armed:
-            return self._refuse(CommandResult.DENIED, "Takeoff denied: not armed")
-        if not self._landed and self.mode is not FlightMode.AUTO_TAKEOFF:
+        """AUTO.TAKEOFF to altitude_m above home (NaN: MIS_TAKEOFF_ALT, said as PX4's navigator says it). As PX4,
+        accepted while disarmed too: the vehicle is then in Takeoff mode and climbs once armed."""
+        if self.armed and not self._landed and self.mode is not FlightMode.AUTO_TAKEOFF:
             return self._refuse(CommandResult.DENIED, "Takeoff denied: already flying")
-        if math.isnan(altitude_m):
+        if self.armed and self.cannot_run(FlightMode.AUTO_TAKEOFF):
+            return self._reject_mode(FlightMode.AUTO_TAKEOFF)
+        default = math.isnan(altitude_m)
+        if default:
             altitude_m = self.params["MIS_TAKEOFF_ALT"]
         lo, hi = 0.5, 500.0
         if not lo <= altitude_m <= hi:
@@ -173,7 +247,11 @@ class Commander:
                 CommandResult.DENIED,
                 f"Takeoff denied: altitude {altitude_m:g} m outside [{lo:g}, {hi:g}]",
             )
+        if default:
+            self._event(Severity.INFO, f"Using default takeoff altitude: {altitude_m:.1f} m")
         self._takeoff_alt = altitude_m
+        self.intended = FlightMode.AUTO_TAKEOFF
+        self.failsafe = None
         self._switch(FlightMode.AUTO_TAKEOFF, f"to {altitude_m:g} m")
         return ACCEPTED
 
@@ -183,7 +261,7 @@ class Commander:
         if not self.armed:
             return
         self._event(Severity.CRITICAL, f"Critical failure detected: crash ({what}), motors stopped")
-        self._disarm("Disarmed by the failure detector")
+        self._disarm("Disarmed by failure detector")
 
     def gcs_heartbeat(self) -> None:
         """A ground station's HEARTBEAT arrived (the data-link failsafe watches only once one has)."""
@@ -205,6 +283,12 @@ class Commander:
     def switch_mode(self, mode: FlightMode, why: str) -> None:
         """Into `mode` with a fresh task, the failsafe in effect unchanged."""
         self._switch(mode, why)
+
+    def resume_intended(self, why: str) -> None:
+        """A failsafe's condition cleared: back to the user's intended mode, as PX4 does when a failsafe whose
+        clear condition is WhenConditionClears (the offboard mode fallback) clears."""
+        self.failsafe = None
+        self._switch(self.intended, why)
 
     def inject_failure(self, unit: int, kind: int, instance: int) -> Reply:
         """MAV_CMD_INJECT_FAILURE, as PX4: refused unless SYS_FAILURE_EN = 1; FAILURE_TYPE_OK clears it."""
@@ -275,6 +359,7 @@ class Commander:
             return self._refuse(CommandResult.DENIED, "Reposition denied: landed (take off first)")
         yaw = yaw_from_quat(est.quaternion)
         traj = nav.line(self.params, est.position_ned_m, target_ned_m, self.time_s, speed_m_s or self.cruise_speed_m_s)
+        self._intend(FlightMode.AUTO_LOITER)
         self._switch(FlightMode.AUTO_LOITER, "reposition", nav.LineTask(traj, yaw, self.params))
         self.failsafe = None
         self._event(Severity.INFO, "Reposition")
@@ -288,14 +373,14 @@ class Commander:
             self.task.cruise = speed_m_s
         return ACCEPTED
 
-    def start_mission(self, first_item: int = 0) -> Reply:
-        if not self.mission:
-            return self._refuse(CommandResult.DENIED, "Mission denied: no mission uploaded")
-        if not 0 <= first_item < len(self.mission):
+    def start_mission(self, first_item: int = 0, say_refusal: bool = True) -> Reply:
+        """Mission mode from item `first_item` (a mode change: with no mission it is refused in flight, accepted
+        on the ground as PX4 accepts any mode while disarmed)."""
+        if not 0 <= first_item < max(1, len(self.mission)):
             return self._refuse(CommandResult.DENIED, f"Mission denied: no item {first_item}")
         self.mission_task = None
         self._mission_start = first_item
-        return self.set_mode(FlightMode.AUTO_MISSION)
+        return self.set_mode(FlightMode.AUTO_MISSION, say_refusal)
 
     # -- internals -----------------------------------------------------------------------------
     def _switch(self, mode: FlightMode, why: str, task: nav.Task | None = None) -> None:
@@ -307,7 +392,7 @@ class Commander:
         if est is not None and self.armed:
             self.task = task if task is not None else self._task_for(mode, est)
         if mode is not previous:
-            self._event(Severity.INFO, f"Mode {mode.label} ({why})")
+            self._event(Severity.INFO, f"Mode {mode.label} ({why})", internal=True)
 
     def _task_for(self, mode: FlightMode, est: Estimate) -> nav.Task | None:
         t, p = self.time_s, self.params
@@ -319,6 +404,11 @@ class Commander:
             sp = nav.stop_point(est, p["MPC_ACC_HOR"])
             return nav.LandTask((sp[0], sp[1]), yaw, home[2], p)
         if mode is FlightMode.AUTO_RTL:
+            dest, return_z = nav.rtl_return(est.position_ned_m, p, home, self.rally_points)
+            origin_alt = self.origin_alt_m()
+            above = math.ceil(dest[2] - return_z)
+            at = f"{math.ceil(origin_alt - return_z)} m" if origin_alt is not None else f"{above} m"
+            self._event(Severity.INFO, f"RTL: start return at {at} ({above} m above destination)")
             return nav.rtl_task(est, t, p, home, self.rally_points)
         if mode is FlightMode.AUTO_MISSION:
             if self.mission_task is None or self.mission_task.progress.finished:
@@ -337,10 +427,14 @@ class Commander:
         self._disarm(text)
 
     def _disarm(self, text: str) -> None:
+        """Motors off; the mode returns to the last intended mode that allows arming (UserModeIntention::
+        onDisarm: after a Land-mode landing, Hold; after an offboard-loss landing, Offboard)."""
         self.armed = False
         self.failsafe = None
         self.task = None
         self._event(Severity.INFO, text)
+        self.intended = self._after_disarm
+        self._switch(self._after_disarm, "disarmed")
 
     def _refuse(self, result: CommandResult, reason: str) -> Reply:
         self._event(Severity.CRITICAL, reason)
@@ -350,5 +444,5 @@ class Commander:
         """Add an event from outside the commander (estimator, failsafes)."""
         self._event(severity, text)
 
-    def _event(self, severity: Severity, text: str) -> None:
-        self.events.append(Event(self.time_us, severity, text))
+    def _event(self, severity: Severity, text: str, internal: bool = False) -> None:
+        self.events.append(Event(self.time_us, severity, text, internal))

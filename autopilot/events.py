@@ -24,6 +24,7 @@ class Event:
     time_us: int
     severity: Severity
     text: str
+    internal: bool = False  # for the log only, not sent as STATUSTEXT (PX4's LogInternal: a mode change)
 
 
 class CommandResult(IntEnum):

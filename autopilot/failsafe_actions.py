@@ -1,8 +1,9 @@
 """PX4's values of the failsafe action parameters, as enums.
 
 They follow src/modules/commander/failsafe/failsafe.h of PX4-Autopilot: geofence_violation_action
-(GF_ACTION), gcs_connection_loss_failsafe_mode (NAV_DLL_ACT and NAV_RCL_ACT) and LowBatteryAction
-(COM_LOW_BAT_ACT). Our parameters take the values their ranges in autopilot/params.py allow.
+(GF_ACTION), gcs_connection_loss_failsafe_mode (NAV_DLL_ACT and NAV_RCL_ACT), offboard_loss_failsafe_mode
+(COM_OBL_RC_ACT) and LowBatteryAction (COM_LOW_BAT_ACT). Our parameters take the values their ranges in
+autopilot/params.py allow.
 """
 
 from __future__ import annotations
@@ -39,3 +40,17 @@ class LowBatteryAction(IntEnum):
     RETURN = 1  # deprecated in PX4
     LAND = 2
     RETURN_OR_LAND = 3
+
+
+class OffboardLossAction(IntEnum):
+    """COM_OBL_RC_ACT: what losing the offboard setpoint stream does (the first three need manual control; without
+    it NAV_RCL_ACT decides, as PX4's Failsafe::checkModeFallback)."""
+
+    POSITION = 0
+    ALTITUDE = 1
+    STABILIZED = 2
+    RETURN = 3
+    LAND = 4
+    HOLD = 5
+    TERMINATE = 6
+    DISARM = 7

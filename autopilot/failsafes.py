@@ -13,7 +13,7 @@ from typing import Protocol
 
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import Severity
-from mavfleet.autopilot.failsafe_actions import GeofenceAction, LinkLossAction, LowBatteryAction
+from mavfleet.autopilot.failsafe_actions import GeofenceAction, LinkLossAction, LowBatteryAction, OffboardLossAction
 from mavfleet.autopilot.geofence import Geofence
 from mavfleet.autopilot.mathutil import Vec3, euler_from_quat
 from mavfleet.autopilot.modes import FlightMode
@@ -29,6 +29,7 @@ class FailsafeHost(Protocol):
     home: Vec3 | None
     offboard_time_s: float  # when the last offboard setpoint came (s)
     failsafe: str | None  # the failsafe in effect
+    intended: FlightMode  # the user's intended mode
 
     @property
     def landed(self) -> bool: ...
@@ -41,12 +42,20 @@ class FailsafeHost(Protocol):
 
     def disarm_now(self, text: str) -> None: ...
 
+    def resume_intended(self, why: str) -> None: ...
+
     def sticks_fresh(self) -> bool: ...
 
 
 # the mode each link-loss action flies (NAV_DLL_ACT, NAV_RCL_ACT)
 LINK_LOSS_MODE = {LinkLossAction.HOLD: FlightMode.AUTO_LOITER, LinkLossAction.RETURN: FlightMode.AUTO_RTL,
                   LinkLossAction.LAND: FlightMode.AUTO_LAND}  # fmt: skip
+OFFBOARD_LOSS_MODE = {OffboardLossAction.POSITION: FlightMode.POSCTL, OffboardLossAction.RETURN: FlightMode.AUTO_RTL,
+                      OffboardLossAction.LAND: FlightMode.AUTO_LAND,
+                      OffboardLossAction.HOLD: FlightMode.AUTO_LOITER}  # fmt: skip
+RC_LOSS_AS_OFFBOARD_LOSS = {LinkLossAction.HOLD: OffboardLossAction.HOLD,
+                            LinkLossAction.RETURN: OffboardLossAction.RETURN,
+                            LinkLossAction.LAND: OffboardLossAction.LAND}  # fmt: skip
 GEOFENCE_MODE = {GeofenceAction.HOLD: FlightMode.AUTO_LOITER, GeofenceAction.RETURN: FlightMode.AUTO_RTL,
                  GeofenceAction.LAND: FlightMode.AUTO_LAND}  # fmt: skip
 
@@ -64,7 +73,7 @@ class Failsafes:
         self._tilt_since_s: float | None = None
         self._gcs_seen_s: float | None = None  # the last ground-station heartbeat
         self._link_lost = False
-        self._offboard_lost_at_s: float | None = None
+        self._offboard_fallback: OffboardLossAction | None = None  # the offboard-loss action in effect
 
     def check(self, est: Estimate, landed: bool, t: float) -> None:
         """Every failsafe that watches the vehicle each tick, at simulation time t (s)."""
@@ -174,20 +183,42 @@ class Failsafes:
         c.failsafe_to(LINK_LOSS_MODE.get(action, FlightMode.AUTO_LOITER), "manual control loss")
 
     def _check_offboard(self, t: float) -> None:
-        """PX4's offboard loss: no setpoint for COM_OF_LOSS_T holds position; still none after MF_OBL_LAND_T lands."""
+        """PX4's offboard loss (src/modules/commander/failsafe/failsafe.cpp, checkModeFallback, and framework.cpp):
+        no setpoint for COM_OF_LOSS_T while the user's mode is Offboard falls back as COM_OBL_RC_ACT says, saying
+        "Failsafe activated"; the fallback lasts while the stream is lost, and the vehicle flies Offboard again
+        when the setpoints come back (its clear condition is WhenConditionClears)."""
         c = self.commander
-        offboard_lost = t - c.offboard_time_s > self.params["COM_OF_LOSS_T"]
-        if c.armed and c.mode is FlightMode.OFFBOARD and offboard_lost:
-            c.report(Severity.WARNING, "Failsafe: offboard setpoints lost, holding position")
-            c.failsafe_to(FlightMode.AUTO_LOITER, "offboard loss")
-            self._offboard_lost_at_s = t
-        if self._offboard_lost_at_s is not None:
-            if c.mode is not FlightMode.AUTO_LOITER or not c.armed:
-                self._offboard_lost_at_s = None  # someone took over
-            elif t - self._offboard_lost_at_s >= self.params["MF_OBL_LAND_T"]:
-                self._offboard_lost_at_s = None
-                c.report(Severity.WARNING, "Failsafe: offboard still lost, landing")
-                c.switch_mode(FlightMode.AUTO_LAND, "offboard loss")
+        lost = t - c.offboard_time_s > self.params["COM_OF_LOSS_T"]
+        if not c.armed or c.intended is not FlightMode.OFFBOARD:
+            self._offboard_fallback = None
+            return
+        if lost and self._offboard_fallback is None:
+            action = self._offboard_loss_action()
+            self._offboard_fallback = action
+            c.report(Severity.CRITICAL, "Failsafe activated")
+            if action is OffboardLossAction.DISARM:
+                c.disarm_now("Disarmed by failsafe")
+            elif action is OffboardLossAction.TERMINATE:
+                c.report(Severity.EMERGENCY, "Flight termination: offboard loss")
+                c.disarm_now("Disarmed by lockdown")
+            else:
+                c.failsafe_to(OFFBOARD_LOSS_MODE[action], "offboard loss")
+        elif not lost and self._offboard_fallback is not None:
+            self._offboard_fallback = None
+            if c.failsafe == "offboard loss":
+                c.resume_intended("offboard setpoints back")
+
+    def _offboard_loss_action(self) -> OffboardLossAction:
+        """COM_OBL_RC_ACT resolved as PX4's checkModeFallback and getSelectedAction do: a manual-control fallback
+        without manual control becomes NAV_RCL_ACT's action (disabled: the intended mode cannot run, so Return);
+        Altitude and Stabilized, which this vehicle does not fly, fall through PX4's chain to Hold."""
+        p = self.params
+        action = OffboardLossAction(int(p["COM_OBL_RC_ACT"]))
+        if action > OffboardLossAction.STABILIZED:
+            return action
+        if not self.commander.sticks_fresh():
+            return RC_LOSS_AS_OFFBOARD_LOSS.get(LinkLossAction(int(p["NAV_RCL_ACT"])), OffboardLossAction.RETURN)
+        return OffboardLossAction.POSITION if action is OffboardLossAction.POSITION else OffboardLossAction.HOLD
 
     def observe_battery(self, remaining: float) -> None:
         """Low, critical and emergency battery (BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR), each announced

@@ -219,13 +219,32 @@ def takeoff_task(est: Estimate, t: float, params: ParameterStore, home_z: float,
     return LineTask(traj, yaw, params)  # holds the end point once there
 
 
+def return_height_m(params: ParameterStore, distance_m: float, height_m: float) -> float:
+    """The height above the destination RTL returns at, as PX4's RTL::computeReturnAltitude (src/modules/
+    navigator/rtl.cpp) for a multicopter: within RTL_MIN_DIST of the destination only as high as the cone of
+    RTL_CONE_ANG asks (at least 2 NAV_ACC_RAD, or 2 distances within NAV_ACC_RAD), else RTL_RETURN_ALT; never
+    below the height the vehicle is at (distance_m, height_m: where the vehicle is, m)."""
+    top = params["RTL_RETURN_ALT"]
+    cone = params["RTL_CONE_ANG"]
+    if cone <= 0:
+        return max(height_m, top)
+    acc = params["NAV_ACC_RAD"]
+    h = top
+    if distance_m <= acc:
+        h = 2.0 * distance_m
+    else:
+        if distance_m <= params["RTL_MIN_DIST"]:
+            h = min(distance_m / math.tan(math.radians(min(89.0, max(1.0, cone)))), h)
+        h = max(h, 2.0 * acc)
+    return height_m if h < height_m else min(h, top)  # PX4's constrain(h, height, top)
+
+
 def rtl_task(est: Estimate, t: float, params: ParameterStore, home: Vec3, rally: list[Vec3] | None = None) -> Task:
-    """PX4's RTL: climb to RTL_RETURN_ALT above home, fly to the nearest of home and the rally points,
-    descend to RTL_DESCEND_ALT above it, land there."""
+    """PX4's RTL (src/modules/navigator/rtl_direct.cpp): climb to the return height (return_height_m) above the
+    nearest of home and the rally points, fly there, descend to RTL_DESCEND_ALT above it, land."""
     p = est.position_ned_m
     yaw = yaw_from_quat(est.quaternion)
-    dest = min([home, *(rally or [])], key=lambda q: math.hypot(q[0] - p[0], q[1] - p[1]))
-    return_z = min(p[2], home[2] - params["RTL_RETURN_ALT"])
+    dest, return_z = rtl_return(p, params, home, rally)
     descend_z = max(return_z, dest[2] - params["RTL_DESCEND_ALT"])
     climb_end = (p[0], p[1], return_z)
     over_dest = (dest[0], dest[1], return_z)
@@ -238,6 +257,13 @@ def rtl_task(est: Estimate, t: float, params: ParameterStore, home: Vec3, rally:
             LandTask((dest[0], dest[1]), yaw, dest[2], params),
         ]
     )
+
+
+def rtl_return(p: Vec3, params: ParameterStore, home: Vec3, rally: list[Vec3] | None) -> tuple[Vec3, float]:
+    """Where RTL from p goes, the nearest of home and the rally points (PX4's RTL_TYPE 0), and the down
+    coordinate it returns at (m)."""
+    dest = min([home, *(rally or [])], key=lambda q: math.hypot(q[0] - p[0], q[1] - p[1]))
+    return dest, dest[2] - return_height_m(params, math.hypot(dest[0] - p[0], dest[1] - p[1]), dest[2] - p[2])
 
 
 def land_at_task(est: Estimate, t: float, params: ParameterStore, xy: tuple[float, float], yaw: float,
@@ -282,6 +308,7 @@ class MissionTask(Task):
         self.items, self.params, self.home, self.rally = items, params, home, rally or []
         self._jumps: dict[int, int] = {}  # JUMP item -> jumps made
         self.progress = MissionProgress(current=start_index)
+        self.said_end = False  # the commander has said the mission finished
         self.cruise: float | None = None
         self._task: Task | None = None
         self._hold_until: float | None = None

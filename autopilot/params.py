@@ -161,13 +161,24 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("NAV_ACC_RAD", 0.3, 0.05, 20.0, "m", "default waypoint acceptance radius"),
     _f("NAV_MC_ALT_RAD", 0.3, 0.05, 20.0, "m", "waypoint vertical acceptance"),
     _f("NAV_ACC_SPEED", 0.05, 0.01, 5.0, "m/s", "speed below which a waypoint counts as reached"),
-    _f("RTL_RETURN_ALT", 15.0, 0.0, 500.0, "m", "minimum height above home on the way back"),
-    _f("RTL_DESCEND_ALT", 10.0, 0.0, 500.0, "m", "height above the landing point to descend to before landing"),
+    # RTL: PX4's multicopter defaults (ROMFS/px4fmu_common/init.d/rc.mc_defaults over navigator/rtl_params.c)
+    _f("RTL_RETURN_ALT", 30.0, 0.0, 150.0, "m", "height above the destination of the way back (see RTL_CONE_ANG)"),
+    _f("RTL_DESCEND_ALT", 10.0, 0.0, 100.0, "m", "height above the landing point to descend to before landing"),
+    _f("RTL_MIN_DIST", 10.0, 0.5, 100.0, "m", "within this of the destination, the return height follows the cone"),
+    _i("RTL_CONE_ANG", 45, 0, 90, "deg", "half angle of the cone over the destination (0: always RTL_RETURN_ALT)"),
     _f("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s", "time after landing before automatic disarm"),
     _f("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "time after arming without takeoff before automatic disarm"),
     _f("COM_ARM_TILT_MAX", 10.0, 1.0, 90.0, "deg", "arming refused above this tilt"),
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "s", "offboard setpoint timeout before failsafe"),
-    _f("MF_OBL_LAND_T", 5.0, 0.0, 120.0, "s", "ours (MF_, not PX4): after an offboard loss, hold this long, then land"),
+    _i(
+        "COM_OBL_RC_ACT",
+        0,
+        0,
+        7,
+        "",
+        "on offboard loss: 0 position, 1 altitude, 2 stabilized (these need manual "
+        "control, else NAV_RCL_ACT), 3 return, 4 land, 5 hold, 6 terminate, 7 disarm",
+    ),
     _f("MOT_SPIN_IDLE", 0.15, 0.0, 0.4, "norm", "rotor command while armed on the ground"),
     # manual control (MANUAL_CONTROL, as QGroundControl's virtual joystick sends it)
     _f("MPC_VEL_MANUAL", 10.0, 1.0, 20.0, "m/s", "POSCTL: horizontal speed at full stick"),

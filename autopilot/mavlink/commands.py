@@ -25,6 +25,7 @@ M = mavlink
 COMMAND_RETRY_WINDOW_S = 3.0
 AUTOPILOT_VERSION = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 FORCE_MAGIC = 21196  # COMPONENT_ARM_DISARM param2 that forces the action
+MISSION_PLANNER = 190  # MAV_COMP_ID_MISSIONPLANNER: a ground station, whose refused DO_SET_MODE PX4 explains
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,7 +77,7 @@ class CommandService:
             M.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
             M.MAV_CMD_NAV_TAKEOFF: self.takeoff,
             M.MAV_CMD_NAV_LAND: self.land,
-            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda c, link: self.commander.set_mode(FlightMode.AUTO_RTL),
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: self.return_to_launch,
             M.MAV_CMD_DO_SET_MODE: self.set_mode,
             M.MAV_CMD_DO_REPOSITION: self.reposition,
             M.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
@@ -114,7 +115,7 @@ class CommandService:
         main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
         cmd = Command(M.MAV_CMD_DO_SET_MODE, (float(msg.base_mode), float(main), float(sub), 0.0), 0.0, 0.0, 0.0,
                       M.MAV_FRAME_GLOBAL, 0)  # fmt: skip
-        reply = self.set_mode(cmd, link)
+        reply = self.set_mode(cmd, link, msg.get_srcComponent())
         if not reply.ok:
             self.ctx.refused()
             if reply.reason and not reply.reported:
@@ -130,7 +131,7 @@ class CommandService:
         if cmd.confirmation > 0 and recent is not None and now - recent[0] < COMMAND_RETRY_WINDOW_S:
             result = recent[1]  # a retry of one already done: answer, do not do it twice
         else:
-            reply = self.execute(cmd, link)
+            reply = self.execute(cmd, link, msg.get_srcComponent())
             result = reply.result
             if not reply.ok and not reply.quiet:
                 self.ctx.refused()
@@ -142,22 +143,26 @@ class CommandService:
         self.ctx.send(link, self.ctx.msg.command_ack_encode(
             cmd.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
 
-    def execute(self, cmd: Command, link: Link) -> Reply:
+    def execute(self, cmd: Command, link: Link, source_component: int = MISSION_PLANNER) -> Reply:
         handler = self.by_command.get(cmd.command)
         if handler is None:
             return Reply(CommandResult.UNSUPPORTED, f"Command {cmd.command} not supported")
         if not all(math.isfinite(p) or math.isnan(p) for p in cmd.params):
             return denied(f"Command {cmd.command} denied: infinite parameter")
+        if cmd.command == M.MAV_CMD_DO_SET_MODE:
+            return self.set_mode(cmd, link, source_component)
         return handler(cmd, link)
 
     # -- handlers -------------------------------------------------------------------------------
     def arm_disarm(self, cmd: Command, link: Link) -> Reply:
+        """As PX4's Commander::handle_command: the checks run for every arm that comes over MAVLink, forced or
+        not; the magic param2 forces only a disarm in the air; a refusal is TEMPORARILY_REJECTED."""
         arm, force = cmd.params[0], cmd.params[1] == FORCE_MAGIC
         if arm == 1.0:
-            return self.commander.arm(force)
+            return self.commander.arm()
         if arm == 0.0:
             return self.commander.disarm(force)
-        return denied(f"Arming denied: param1 must be 0 or 1, got {arm!r}")
+        return denied(f"Unsupported ARM_DISARM param: {arm:.3f}")
 
     def takeoff(self, cmd: Command, link: Link) -> Reply:
         alt = cmd.alt_m
@@ -169,20 +174,31 @@ class CommandService:
         return self.commander.takeoff(relative)
 
     def land(self, cmd: Command, link: Link) -> Reply:
-        return self.commander.set_mode(FlightMode.AUTO_LAND)
+        """Land mode, said as PX4's handle_command says it."""
+        return self._said(self.commander.set_mode(FlightMode.AUTO_LAND), "Landing at current position")
 
-    def set_mode(self, cmd: Command, link: Link) -> Reply:
+    def return_to_launch(self, cmd: Command, link: Link) -> Reply:
+        return self._said(self.commander.set_mode(FlightMode.AUTO_RTL), "Returning to launch")
+
+    def _said(self, reply: Reply, text: str) -> Reply:
+        if reply.ok:
+            self.ctx.statustext(Severity.INFO, text)
+        return reply
+
+    def set_mode(self, cmd: Command, link: Link, source_component: int = MISSION_PLANNER) -> Reply:
+        """DO_SET_MODE with PX4's custom modes; a refused switch is said only to a ground station (component
+        190), as PX4's handle_command does."""
         base, main, sub = cmd.params[0], cmd.params[1], cmd.params[2]
         if math.isnan(base) or not int(base) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return denied("Mode change denied: only PX4 custom modes are supported")
         mode = px4.mode_from_custom(int(main) if math.isfinite(main) else 0, int(sub) if math.isfinite(sub) else 0)
         if mode is None:
-            return denied(f"Mode change denied: PX4 mode {main:g}/{sub:g} not available (no RC on this vehicle)")
+            return Reply(CommandResult.TEMPORARILY_REJECTED, f"Unsupported mode {main:g}/{sub:g}")
+        say = source_component == MISSION_PLANNER
         if mode is FlightMode.AUTO_MISSION:
-            return self.commander.start_mission(
-                self.commander.mission_task.progress.current if self._resumable() else 0
-            )
-        return self.commander.set_mode(mode)
+            first = self.commander.mission_task.progress.current if self._resumable() else 0
+            return self.commander.start_mission(first, say_refusal=say)
+        return self.commander.set_mode(mode, say_refusal=say)
 
     def reposition(self, cmd: Command, link: Link) -> Reply:
         frame = self.ctx.vehicle.frame()
@@ -213,9 +229,16 @@ class CommandService:
         return self.commander.change_speed(speed)
 
     def mission_start(self, cmd: Command, link: Link) -> Reply:
+        """As PX4's MISSION_START: DENIED without a valid mission; else Mission mode and arm, refused
+        (TEMPORARILY_REJECTED) when either is."""
         first = cmd.params[0]
+        if not self.commander.mission:
+            return denied("Mission start denied! No valid mission")
         index = self.missions.local_index(int(first)) if math.isfinite(first) and first > 0 else 0
-        return self.commander.start_mission(index)
+        reply = self.commander.start_mission(index)
+        if reply.ok:
+            reply = self.commander.arm(by="mission start")
+        return reply if reply.ok else Reply(CommandResult.TEMPORARILY_REJECTED, reply.reason, reported=True)
 
     def set_message_interval(self, cmd: Command, link: Link) -> Reply:
         msg_id, interval_us = cmd.params[0], cmd.params[1]

@@ -291,4 +291,7 @@ class MavlinkEndpoint:
 
     def _send_events(self) -> None:
         for event in self.autopilot.drain_events():
-            self.statustext(event.severity, event.text)
+            if not event.internal:
+                self.statustext(event.severity, event.text)
+            elif self.on_text is not None:
+                self.on_text(int(event.severity), event.text)

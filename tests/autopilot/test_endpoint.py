@@ -76,10 +76,10 @@ def test_takeoff_altitude_nan_uses_mis_takeoff_alt_and_amsl_otherwise(client: Cl
     assert client.vehicle.truth_local()[2] == pytest.approx(-4.0, abs=0.15)
 
 
-def test_set_mode_to_unavailable_mode_is_denied_with_text(client: Client) -> None:
-    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 1, 0, 0, 0, 0, 0))  # MANUAL
-    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
-    assert any("not available" in m.text for m in client.inbox if m.get_type() == "STATUSTEXT")
+def test_set_mode_to_a_mode_px4_does_not_have_is_temporarily_rejected(client: Client) -> None:
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 9, 0, 0, 0, 0, 0))  # main mode 9
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert client.vehicle.mode is FlightMode.AUTO_LOITER
 
 
 def upload(client: Client, items: list, mission_type: int = 0):
@@ -215,7 +215,7 @@ def test_heartbeat_reports_critical_during_a_failsafe() -> None:
     c.run(round(250 * (c.vehicle.params["COM_OF_LOSS_T"] + 0.3)))  # the setpoints stop
     c.inbox.clear()
     hb = c.expect("HEARTBEAT", 300)
-    assert hb.system_status == M.MAV_STATE_CRITICAL and c.vehicle.mode is FlightMode.AUTO_LOITER
+    assert hb.system_status == M.MAV_STATE_CRITICAL and c.vehicle.mode is FlightMode.AUTO_RTL
     c.vehicle.hold()  # an operator takes over
     c.inbox.clear()
     assert c.expect("HEARTBEAT", 300).system_status == M.MAV_STATE_ACTIVE

@@ -84,7 +84,7 @@ def test_the_set_mode_message_changes_modes_as_do_set_mode(client: Client) -> No
     assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
     assert client.vehicle.mode is FlightMode.AUTO_LOITER
     client.send(client.enc.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1 << 16))  # MANUAL: no RC
-    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_TEMPORARILY_REJECTED
 
 
 def test_get_message_interval_reports_streamed_unstreamed_and_unknown(client: Client) -> None:

@@ -72,7 +72,9 @@ def test_rtl_goes_to_the_nearest_rally_point_and_lands_there(client: Client) -> 
     t = track(client, 90)
     assert not client.vehicle.armed
     assert abs(t[-1, 0] - 40.0) < 1.0, f"landed {t[-1, 0]:.1f} m north: home is 0, the rally point 40"
-    assert t[:, 2].min() < -14.5  # RTL_RETURN_ALT 15 m on the way
+    # 5 m from the rally point, within RTL_MIN_DIST: the return height is the cone's (RTL_CONE_ANG 45 deg: 5 m),
+    # not RTL_RETURN_ALT, and never below where it was (PX4's RTL::computeReturnAltitude)
+    assert -5.6 < t[:, 2].min() < -4.5
 
 
 def test_do_jump_repeats_and_then_goes_on(client: Client) -> None:
@@ -106,9 +108,11 @@ def test_loiter_unlim_holds_until_told_otherwise(client: Client) -> None:
     assert abs(t[-1, 0]) < 0.5  # went on to the next item when told
 
 
-def test_posctl_is_refused_without_manual_control_input(client: Client) -> None:
+def test_posctl_is_selectable_on_the_ground_and_arming_in_it_needs_manual_control_input(client: Client) -> None:
     client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0))
-    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_ACCEPTED
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_TEMPORARILY_REJECTED
 
 
 def test_the_automatic_modes_keep_their_speed_limits_in_the_worst_case(client: Client) -> None:

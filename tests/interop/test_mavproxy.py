@@ -88,9 +88,9 @@ def test_mavproxy_sees_both_vehicles_arms_takes_off_and_lands_one(mavproxy) -> N
     # MAVProxy's `mode NAME` passes pymavlink's PX4 mode tuple where a float goes (a
     # MAVProxy/pymavlink bug with any PX4); DO_SET_MODE sent with `long` is what works
     mp.send("long DO_SET_MODE 1 4 2")  # PX4 AUTO.TAKEOFF
-    i = mp.expect("Mode AUTO.TAKEOFF", 10, i)
-    i = mp.expect("takeoff complete", fleet.wall(10), i)
+    i = mp.expect("Mode TAKEOFF", 10, i)  # MAVProxy's own line, from the HEARTBEAT
+    i = mp.expect("Mode LOITER", fleet.wall(10), i)  # the takeoff is complete: Hold
     mp.send("long DO_SET_MODE 1 4 6")  # PX4 AUTO.LAND
-    i = mp.expect("Mode AUTO.LAND", 10, i)
+    mp.expect("Mode LAND", 10, i)  # MAVProxy may print it after the landing's own texts
     i = mp.expect("Landing detected", fleet.wall(15), i)
     mp.expect("DISARMED", fleet.wall(5), i)

@@ -111,10 +111,10 @@ def test_commands_ack_to_sender_and_refuse_with_reason(fleet) -> None:
     ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
     assert ack.command == 31999 and ack.result == mavlink.MAV_RESULT_UNSUPPORTED
     assert ack.target_system == 250
-    m.mav.command_long_send(6, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    m.mav.command_long_send(6, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, 1e6)
     got = collect(m, {"COMMAND_ACK", "STATUSTEXT"})
     assert got["COMMAND_ACK"].result == mavlink.MAV_RESULT_DENIED
-    assert "not armed" in got["STATUSTEXT"].text
+    assert "Takeoff denied: altitude" in got["STATUSTEXT"].text
 
 
 def test_autopilot_version_and_message_interval(fleet) -> None:

@@ -50,7 +50,7 @@ def test_record_has_frames_truth_and_events(tmp_path: Path) -> None:
             assert topics[f"/vehicle{sysid}/{topic}"] > 0, topic
     assert topics["/vehicle1/mavlink/api/in"] > 0  # what our client sent
     events = [m.json()["message"] for m in read_messages(log) if m.topic == "/vehicle1/events"]
-    assert "Armed" in events and any("AUTO.TAKEOFF" in e for e in events)
+    assert "Armed by external command" in events and any("AUTO.TAKEOFF" in e for e in events)
     states = [m.decode() for m in read_messages(log) if m.topic == "/vehicle1/state"]
     assert states[-1]["armed"] and min(s["position_ned_m"][2] for s in states) < -1.0  # it climbed
     gaps = {b["time_us"] - a["time_us"] for a, b in pairwise(states)}

@@ -90,11 +90,13 @@ def test_arming_refused_with_reason_until_estimator_ready() -> None:
     assert v.armed
 
 
-def test_takeoff_refused_when_disarmed() -> None:
+def test_takeoff_while_disarmed_selects_takeoff_mode_and_waits_for_arming() -> None:
+    """As PX4: a takeoff asked while disarmed is a mode change (any is accepted on the ground)."""
     v = SimVehicle("quad_x", seed=14)
     v.wait_ready()
-    with pytest.raises(CommandRefused, match="not armed"):
-        v.takeoff(5.0)
+    v.takeoff(5.0)
+    v.run(1.0)
+    assert v.mode is FlightMode.AUTO_TAKEOFF and not v.armed and v.truth_local()[2] > -0.1
 
 
 def test_ground_truth_estimator_is_selectable_and_reported() -> None:
@@ -120,24 +122,23 @@ def test_rtl_returns_home_and_lands() -> None:
 def test_offboard_refused_without_setpoint_and_lost_setpoints_fail_safe() -> None:
     v = hovering("quad_x", seed=17, settle_s=1.0)
     reply = v.autopilot.commander.set_mode(FlightMode.OFFBOARD)
-    assert not reply.ok and "setpoint" in reply.reason
+    assert not reply.ok and "No offboard signal" in reply.reason
     for _ in range(10):
         v.set_velocity_ned(1.0, 0.0, 0.0, down_m=-5.0)
         v.run(0.05)
     assert v.mode is FlightMode.OFFBOARD
     v.run(v.params["COM_OF_LOSS_T"] + 0.5)
-    assert v.mode is FlightMode.AUTO_LOITER
-    assert any("offboard setpoints lost" in e.text for e in v.autopilot.drain_events())
-    v.run(v.params["MF_OBL_LAND_T"] + 0.5)
-    assert v.mode is FlightMode.AUTO_LAND
-    assert any("landing" in e.text for e in v.autopilot.drain_events())
+    assert v.mode is FlightMode.AUTO_RTL  # no manual control: NAV_RCL_ACT's Return (PX4's checkModeFallback)
+    assert any(e.text == "Failsafe activated" for e in v.autopilot.drain_events())
+    v.run_until(lambda: not v.armed, timeout_s=60.0)
+    assert v.mode is FlightMode.OFFBOARD  # the user's mode, once disarmed
 
 
 def test_offboard_needs_a_fresh_setpoint() -> None:
     v = hovering("quad_x", seed=18, settle_s=1.0)
     v.autopilot.commander.set_offboard_setpoint(TrajectorySetpoint.hold((0.0, 0.0, -5.0)))
     v.run(0.6)  # the last setpoint is 0.6 s old: slower than the 2 Hz a stream needs
-    with pytest.raises(CommandRefused, match="2 Hz"):
+    with pytest.raises(CommandRefused, match="No offboard signal"):
         v.start_offboard()
     v.set_position_ned(0.0, 0.0, -5.0)
     assert v.mode is FlightMode.OFFBOARD

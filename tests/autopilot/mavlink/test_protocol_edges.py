@@ -168,7 +168,7 @@ def _mission(with_speed_item: bool) -> list:
     items = [(rel, M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0), LAT, LON, 5.0)]
     if with_speed_item:  # a DO_CHANGE_SPEED without a speed makes no autopilot item: the seq map shifts
         items.append((rel, M.MAV_CMD_DO_CHANGE_SPEED, (1, -1, -1, 0), 0, 0, 0.0))
-    items += [(rel, wp, (0, 0, 0, 0), LAT + 900, LON, 5.0), (rel, wp, (0, 0, 0, 0), LAT + 900, LON + 900, 5.0)]
+    items += [(rel, wp, (0, 0, 0, 0), LAT + 9000, LON, 5.0), (rel, wp, (0, 0, 0, 0), LAT + 9000, LON + 9000, 5.0)]
     return items
 
 

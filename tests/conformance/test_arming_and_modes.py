@@ -1,0 +1,98 @@
+"""Arming, disarming and mode changes answered as PX4 v1.15 answers them, frame by frame.
+
+After PX4's src/modules/commander: Commander.cpp (arm, disarm and handle_command: a refusal is
+TEMPORARILY_REJECTED; "Armed by external command"; printRejectMode's "Switching to <mode> is currently not
+available", said for DO_SET_MODE only to component 190), UserModeIntention.cpp (any mode accepted while
+disarmed; the mode after disarming), ModeUtil/mode_requirements.cpp (mode_req_prevent_arming) and
+HealthAndArmingChecks/checks/modeCheck.cpp ("No offboard signal", "Mode not suitable for arming").
+"""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from mavfleet.autopilot.modes import FlightMode
+from tests.autopilot.test_endpoint import Client
+from tests.conformance.px4 import arm, command, heartbeat, hover, mode_of, set_mode, texts
+
+DENIED_ARM = "Arming denied: Resolve system health failures first"
+
+
+@pytest.fixture
+def client() -> Client:
+    return Client().ready()
+
+
+@pytest.mark.parametrize(("mode", "why"), [(FlightMode.AUTO_LAND, "Mode not suitable for arming"),
+                                           (FlightMode.AUTO_RTL, "Mode not suitable for arming"),
+                                           (FlightMode.OFFBOARD, "No offboard signal"),
+                                           (FlightMode.POSCTL, "No manual control input"),
+                                           (FlightMode.AUTO_MISSION, "No mission available")])  # fmt: skip
+def test_a_mode_is_selectable_on_the_ground_but_arming_in_it_is_refused_with_the_check_that_failed(
+    client: Client, mode: FlightMode, why: str
+) -> None:
+    assert set_mode(client, mode) == M.MAV_RESULT_ACCEPTED  # PX4 accepts any mode while disarmed
+    assert mode_of(heartbeat(client)) is mode
+    assert arm(client) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert arm(client, force=True) == M.MAV_RESULT_TEMPORARILY_REJECTED  # from MAVLink the checks always run
+    said = texts(client)
+    assert f"Preflight Fail: {why}" in said and DENIED_ARM in said
+    assert not client.vehicle.armed
+
+
+def test_arming_and_disarming_say_who_did_it_and_leave_the_mode_alone(client: Client) -> None:
+    assert arm(client) == M.MAV_RESULT_ACCEPTED
+    hb = heartbeat(client)
+    assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and mode_of(hb) is FlightMode.AUTO_LOITER
+    assert command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
+    assert texts(client)[-2:] == ["Armed by external command", "Disarmed by external command"]
+
+
+def test_disarming_in_the_air_is_temporarily_rejected(client: Client) -> None:
+    hover(client)
+    assert command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(client)[-1] == "Disarming denied: not landed" and client.vehicle.armed
+
+
+@pytest.mark.parametrize("mode", [FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL, FlightMode.STABILIZED,
+                                  FlightMode.OFFBOARD, FlightMode.AUTO_MISSION])  # fmt: skip
+def test_in_the_air_a_mode_that_cannot_run_is_temporarily_rejected_in_px4_words(client: Client, mode) -> None:
+    hover(client)
+    assert set_mode(client, mode) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(client)[-1] == f"Switching to {mode.px4_name} is currently not available"
+    assert client.vehicle.mode is FlightMode.AUTO_LOITER
+
+
+def test_a_refused_switch_is_explained_to_a_ground_station_only(client: Client) -> None:
+    hover(client)
+    before = len(texts(client))
+    assert set_mode(client, FlightMode.POSCTL, component=191) == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert texts(client)[before:] == []
+
+
+def test_land_mode_landing_ends_disarmed_in_hold_with_px4s_texts(client: Client) -> None:
+    hover(client)
+    assert command(client, M.MAV_CMD_NAV_LAND) == M.MAV_RESULT_ACCEPTED
+    client.run(250 * 12)
+    assert not client.vehicle.armed
+    assert mode_of(heartbeat(client)) is FlightMode.AUTO_LOITER  # UserModeIntention::onDisarm
+    said = texts(client)
+    assert said.index("Landing detected") < said.index("Disarmed by landing")
+    assert "Takeoff detected" in said and "Landing at current position" in said
+
+
+def test_a_default_takeoff_says_its_altitude(client: Client) -> None:
+    assert arm(client) == M.MAV_RESULT_ACCEPTED
+    assert command(client, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"),
+                   float("nan")) == M.MAV_RESULT_ACCEPTED  # fmt: skip
+    assert "Using default takeoff altitude: 2.5 m" in texts(client)
+
+
+def test_takeoff_while_disarmed_selects_takeoff_and_arming_then_climbs(client: Client) -> None:
+    nan = float("nan")
+    assert command(client, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == M.MAV_RESULT_ACCEPTED
+    assert mode_of(heartbeat(client)) is FlightMode.AUTO_TAKEOFF and not client.vehicle.armed
+    assert arm(client) == M.MAV_RESULT_ACCEPTED
+    client.run(250 * 12)
+    assert client.vehicle.mode is FlightMode.AUTO_LOITER and client.vehicle.truth_local()[2] < -2.2
