@@ -39,7 +39,8 @@ from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
 
 BEHIND = 0.98  # a worker whose report window ran slower than this share of the speed asked cannot keep up
 START_MARGIN_S = 0.05  # from the last worker's ready to the first tick: time for every worker to wake
-INTERRUPTED = 130  # Ctrl-C, as a shell reports a SIGINT; SIGTERM is a requested stop: 0
+INTERRUPTED = 130  # Ctrl-C, as a shell reports a SIGINT; SIGTERM and SIGHUP are requested stops: 0
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the parent's; its workers and recorder ignore them
 FAILED_TO_START = 2  # a worker could not start its vehicles
 WORKER_JOIN_S = 10.0
 RECORDER_JOIN_S = 30.0
@@ -112,22 +113,37 @@ def run_fleet(cfg: FleetConfig, duration_s: float | None = None, output: FleetOu
     return Supervisor(cfg, duration_s, output or FleetOutput.to_streams("fleet")).run()
 
 
+def _start_resource_tracker() -> None:
+    """multiprocessing's resource tracker, started now with SIGHUP ignored, which it inherits (it ignores SIGINT
+    and SIGTERM itself): a hang-up to the whole process group then stops the fleet, not its tracker."""
+    from multiprocessing import resource_tracker
+
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+
+
 class Supervisor:
     """The fleet's parent process: its workers and recorder, what they report, and how the fleet ended."""
 
     def __init__(self, cfg: FleetConfig, duration_s: float | None, output: FleetOutput) -> None:
         self.cfg, self.out = cfg, output
+        _start_resource_tracker()
         ctx = mp.get_context("spawn")
         self.stop = ctx.Event()
         self.reports: mp.Queue = ctx.Queue()
         n = cfg.worker_count()
         self.groups = [cfg.instances()[w::n] for w in range(n)]
         self.start = FleetStart(ctx)
-        self.records = ctx.Queue() if cfg.record else None
+        # one queue a worker: a worker killed while writing holds its queue's lock for good, and only its own
+        self.records = [ctx.Queue() for _ in range(n)] if cfg.record else None
+        self.gone = ctx.Array("b", n, lock=False) if cfg.record else None  # workers that died: nothing more comes
         self.recorder_died = ctx.Event() if cfg.record else None
         self.procs = [ctx.Process(target=run_worker, name=f"fleet-worker-{w}",
-                                  args=(w, cfg, g, self.start, self.stop, self.reports, duration_s, self.records,
-                                        self.recorder_died))
+                                  args=(w, cfg, g, self.start, self.stop, self.reports, duration_s,
+                                        self.records[w] if self.records else None, self.recorder_died))
                       for w, g in enumerate(self.groups)]  # fmt: skip
         self.recorder = None
         if cfg.record:
@@ -135,8 +151,8 @@ class Supervisor:
                                 "speed": cfg.speed, "seed": cfg.seed, "first_instance": cfg.first_instance,
                                 "physics_rate_hz": cfg.physics_rate_hz})  # fmt: skip
             self.recorder = ctx.Process(target=run_recorder, name="fleet-recorder",
-                                        args=(cfg.record, self.records, n, meta, cfg.home, cfg.record_overwrite,
-                                              self.reports))  # fmt: skip
+                                        args=(cfg.record, self.records, self.gone, meta, cfg.home,
+                                              cfg.record_overwrite, self.reports))  # fmt: skip
         self.status = 0
         self.signal: int | None = None
         self.ready: dict[int, int] = {}  # worker: its vehicle count
@@ -150,7 +166,7 @@ class Supervisor:
             self.signal = signum
             self.stop.set()
 
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        old = {s: signal.signal(s, on_signal) for s in STOP_SIGNALS}
         try:
             for p in self.procs:
                 p.start()
@@ -280,14 +296,17 @@ class Supervisor:
     def _drain_records(self, limit_s: float = 10.0) -> None:
         deadline = time.monotonic() + limit_s
         while any(p.is_alive() for p in self.procs) and time.monotonic() < deadline:
-            with contextlib.suppress(queue.Empty):
-                self.records.get(timeout=0.1)
+            for records in self.records:
+                with contextlib.suppress(queue.Empty):
+                    records.get(timeout=0.02)
 
     def _report_dead_workers(self) -> None:
         """Say once of each worker that died (killed, crashed) which vehicles went with it."""
-        for p, group in zip(self.procs, self.groups, strict=True):
+        for w, (p, group) in enumerate(zip(self.procs, self.groups, strict=True)):
             if p.exitcode not in (0, None) and p.name not in self.dead:
                 self.dead.add(p.name)
+                if self.gone is not None:
+                    self.gone[w] = 1  # the recorder waits no more for its end, and the survivors are recorded on
                 ids = ",".join(str(self.cfg.sysid(i)) for i in group)
                 self.out.warn(f"worker {p.name} (sysid {ids}) died with exit code {p.exitcode}")
                 self._fail()

@@ -7,33 +7,38 @@ import os
 import queue
 import signal
 import sys
+import time
 
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.logs.recorder import McapRecorder, channel_block
 from mavfleet.sitl.fleet_reports import RecordingFailed
 
 RECORDER_WRITE_FAILED = 1  # the recording process's exit status when it could not write the log
+POLL_S = 0.02  # the wait between passes over the workers' queues when none had anything
 
 
 def run_recorder(
     path: str,
-    records: mp.Queue,
-    writers: int,
+    records: list[mp.Queue],
+    gone,
     metadata: dict[str, str],
     origin: GeodeticPoint | None = None,
     overwrite: bool = False,
     reports: mp.Queue | None = None,
 ) -> None:
-    """Append every worker's chunks (logs.recorder.WorkerChunk) to one MCAP file until each worker said it is done.
+    """Append every worker's chunks (logs.recorder.WorkerChunk, one queue a worker) to one MCAP file until each
+    worker said it is done, or died (`gone[w]` set by the fleet's parent: its queue is read no more, since a
+    worker killed mid-write leaves a part of a message there), so the survivors are recorded to the end.
 
     `origin` is the shared frame's: the fleet's home, where the vehicles' layout is measured from.
     A write error (a full disk) stops the recording with a RecordingFailed on `reports` and exit status 1,
-    but the queue is still drained to the end, so the workers never block on it and the fleet flies on.
+    but the queues are still drained to the end, so the workers never block on them and the fleet flies on.
+    The stop signals are the parent's (it stops the workers, which end their parts): they are ignored here.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)
     parent = os.getppid()
     failed = False
-    done = 0
     last_us = 0
 
     def stop_recording(text: str) -> None:
@@ -48,28 +53,35 @@ def run_recorder(
 
     recorder: McapRecorder | None = None
     try:
-        recorder = McapRecorder(path, metadata, origin, overwrite=overwrite, channel_ids=channel_block(0, writers))
+        recorder = McapRecorder(path, metadata, origin, overwrite=overwrite, channel_ids=channel_block(0, len(records)))
     except OSError as exc:
         stop_recording(cannot_write(exc))
-    while done < writers:
-        try:
-            item = records.get(timeout=0.5)
-        except queue.Empty:
+    open_parts = set(range(len(records)))
+    while open_parts:
+        got = False
+        for w in sorted(open_parts):
+            if gone[w]:
+                open_parts.discard(w)
+                continue
+            try:
+                item = records[w].get_nowait()
+            except queue.Empty:
+                continue
+            got = True
+            if item is None:
+                open_parts.discard(w)
+            elif recorder is not None:  # else the recording stopped: drain only
+                try:
+                    recorder.add_chunk(item)
+                    last_us = max(last_us, item.end_us)
+                except OSError as exc:
+                    stop_recording(cannot_write(exc))
+                    recorder.abandon()
+                    recorder = None
+        if not got:
             if os.getppid() != parent:
                 break
-            continue
-        if item is None:
-            done += 1
-            continue
-        if recorder is None:
-            continue  # recording stopped: drain only
-        try:
-            recorder.add_chunk(item)
-            last_us = max(last_us, item.end_us)
-        except OSError as exc:
-            stop_recording(cannot_write(exc))
-            recorder.abandon()
-            recorder = None
+            time.sleep(POLL_S)
     if recorder is not None:
         try:
             recorder.close()

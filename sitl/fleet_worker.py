@@ -99,7 +99,8 @@ def run_worker(
     """Build this worker's vehicles, say they are ready and step them in real time from `start` until `stop`
     (or duration_s); with `records`, hand their log's chunks to the recording process there until
     `recorder_died`."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent owns Ctrl-C and shuts us down
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # the parent owns the stop signals and shuts us down
+        signal.signal(s, signal.SIG_IGN)  # (a SIGTERM to the process group, systemd's stop, is a requested stop)
     recording = None if records is None else WorkerRecording(worker, cfg, records, recorder_died)
     vehicles = _build_vehicles(worker, cfg, instances, reports, recording)
     if vehicles is None:

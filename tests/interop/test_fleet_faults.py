@@ -102,17 +102,75 @@ def test_a_full_disk_stops_the_recording_not_the_fleet_and_signals_still_stop_it
     assert proc.returncode == 1, out + err
 
 
-def youngest_child(pid: int) -> int:
-    """The child process of pid started last (the fleet starts its recorder after its workers)."""
+def spawned_children(pid: int) -> list[int]:
+    """pid's multiprocessing children (its workers, then its recorder: the fleet starts it after them), oldest
+    first; multiprocessing's resource tracker is not one of them."""
     children = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
         except OSError:
             continue
-        if int(fields[1]) == pid:  # ppid; fields[19] is the start time
+        if int(fields[1]) == pid and b"spawn_main" in cmdline:  # ppid; fields[19] is the start time
             children.append((int(fields[19]), int(stat.parent.name)))
-    return max(children)[1]
+    return [child for _, child in sorted(children)]
+
+
+def youngest_child(pid: int) -> int:
+    """The child process of pid started last (the fleet starts its recorder after its workers)."""
+    return spawned_children(pid)[-1]
+
+
+def recorded_fleet(log: Path, first: int, *more: str) -> subprocess.Popen:
+    """A 2-vehicle fleet, one vehicle a worker, recording to `log`, in a process group of its own; returns once
+    its first chunks are in the file."""
+    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers", "--first-instance", str(first), "--count", "2",
+                             "--workers", "2", "--record", str(log), *more],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 30
+    while not (log.exists() and log.stat().st_size > 100_000) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return proc
+
+
+def last_state_s(log: Path, sysid: int) -> float:
+    from mavfleet.logs.reader import read_messages
+
+    return max(m.log_time_ns for m in read_messages(log, topics=lambda t: t == f"/vehicle{sysid}/state")) * 1e-9
+
+
+def test_a_dead_worker_leaves_the_survivors_recorded_to_the_end_and_a_complete_log(tmp_path: Path) -> None:
+    log = tmp_path / "dead-worker.mcap"
+    proc = recorded_fleet(log, 61)
+    try:
+        first_worker = spawned_children(proc.pid)[0]  # vehicle 62's
+        os.kill(first_worker, signal.SIGKILL)
+        time.sleep(5.0)
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    assert "died with exit code -9" in err and proc.returncode == 1, out + err
+    assert f"log written to {log}" in out and "incomplete" not in out + err, out + err
+    from mavfleet.logs.reader import LogReader
+
+    reader = LogReader(log)
+    assert sum(1 for _ in reader.messages()) > 1000 and reader.report.complete  # a summary, every chunk indexed
+    assert last_state_s(log, 63) > last_state_s(log, 62) + 4.0  # the survivor was recorded to the end
+
+
+def test_sigterm_or_sighup_to_the_process_group_is_a_requested_stop_with_a_complete_log(tmp_path: Path) -> None:
+    for sig, first in ((signal.SIGTERM, 64), (signal.SIGHUP, 66)):
+        log = tmp_path / f"{sig.name}.mcap"
+        proc = recorded_fleet(log, first)
+        os.killpg(proc.pid, sig)  # as systemd's stop, or a closed terminal, signals every process of the group
+        out, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0 and f"stopped ({sig.name})" in out and "died" not in err, out + err
+        from mavfleet.logs.reader import LogReader
+
+        reader = LogReader(log)
+        assert sum(1 for _ in reader.messages()) > 1000 and reader.report.complete, (out, err)
 
 
 def test_a_killed_recorder_is_said_at_once_and_the_fleet_flies_on_and_still_stops(tmp_path: Path) -> None:
