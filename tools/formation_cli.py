@@ -231,6 +231,10 @@ def sweep(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out}: exists; --resume to go on with it, or give another file")
     else:
         todo = specs
+    if not todo:  # a resumed campaign whose file holds every run: its table, and nothing to fly
+        print(f"mavfleet sweep: nothing left to fly: all {len(specs)} runs of {base.source} are in {out}", flush=True)
+        print_table(rows, names)
+        return 0
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{min(jobs, len(todo) or 1)} process(es)"
     print(f"mavfleet sweep: {len(specs)} runs ({len(specs) // len(seeds)} points x {len(seeds)} seeds) of "
           f"{base.source}" + (f", {len(specs) - len(todo)} already in {out}" if len(todo) < len(specs) else "")

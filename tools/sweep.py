@@ -169,6 +169,8 @@ def run_campaign(
 ) -> Iterator[dict]:
     """Every run's row, as each ends: in this process (jobs 1), in `jobs` local processes, or on the Dask
     cluster at `scheduler` (Client.map with pure=False, as_completed)."""
+    if not specs:
+        return
     if scheduler:
         yield from _on_dask(specs, scheduler, scheduler_timeout_s)
     elif jobs <= 1:

@@ -81,6 +81,11 @@ def test_results_file_resumes_where_it_stopped_and_refuses_another_campaigns(tmp
     assert [r["seed"] for r in rows] == ["1", "2"] and rows[0] == one  # the first run kept as it was
     aggregate = [r for r in csv.DictReader(out.read_text().splitlines()[1:]) if r["kind"] in ("median", "p95")]
     assert [r["kind"] for r in aggregate] == ["median", "p95"] and aggregate[0]["seed"] == "2"  # over 2 runs
+    complete = sweep(str(SHORT), "--grid", "mpc.mu=0.1", "--seeds", "1-2", "--jobs", "2", "--out", str(out),
+                     "--resume")  # fmt: skip
+    assert complete.returncode == 0, complete.stderr  # every run is in the file: its table, nothing flown
+    assert "nothing left to fly: all 2 runs" in complete.stdout and "run 1/" not in complete.stdout
+    assert runs_of(out) == rows
     other = sweep(str(SHORT), "--grid", "mpc.mu=0.1", "--set", "mpc.horizon=12", "--out", str(out), "--resume")
     assert other.returncode == 2 and "holds a campaign of" in other.stderr and "other --set" in other.stderr
 
