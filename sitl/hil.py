@@ -5,7 +5,8 @@ system and gets rotor commands back. This is how PX4 SITL meets its simulators (
 simulator listens on TCP 4560+i, the controller connects, and they trade HIL messages in lockstep.
 What is sent and how it is read follows PX4's src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp:
 
-- the simulator waits for the controller's HEARTBEAT, then sends HIL_SENSOR at the sensor rate
+- the simulator waits for the controller's first frame (PX4 sends SET_MESSAGE_INTERVAL first, a
+  HEARTBEAT later), then sends HIL_SENSOR at the sensor rate
   (250 Hz; `fields_updated`: accel 0b111, gyro 0b111000, mag 0b111000000 when the magnetometer has a
   new sample, baro 0b1101000000000 when the barometer has; pressure in hPa, field in gauss, id 0),
   HIL_GPS when the receiver delivers a fix (degE7, mm, cm/s, cdeg, eph/epv in cm), HIL_STATE_QUATERNION
@@ -16,7 +17,8 @@ What is sent and how it is read follows PX4's src/modules/simulation/simulator_m
   3 front left, 4 rear right: the airframes' rotor-1..4);
 - lockstep: the physics steps only once the controls for the last sensor time have come (the
   controller's clock is HIL_SENSOR's time_usec). A controller silent for `controller_timeout_s` of
-  wall time is lost: a STATUSTEXT-worthy event, the motors cut, the physics runs on (the vehicle falls
+  wall time once its first controls came is lost (PX4 starts its modules after the TCP connection, so
+  the first controls may be late): a STATUSTEXT-worthy event, the motors cut, the physics runs on (the vehicle falls
   and lands: it never hangs the fleet); its next controls resume the lockstep.
 
 **The paper's Table 1 flavour** (`protocol="table1"`, `mavfleet sitl --hil table1`): the same port,
@@ -30,7 +32,7 @@ pitch, roll and yaw, which `table1_rotor_rpm` mixes into the rotor speeds (rotor
 yaws right). Any rotor speed above zero arms; all at zero stop.
 
 Bad input is dropped and counted (`HilStats`): frames that do not parse, frames from another system
-than the controller's first HEARTBEAT, controls that are NaN or outside [-1, 1].
+than the controller's first frame, controls that are NaN or outside [-1, 1].
 """
 
 from __future__ import annotations
@@ -159,6 +161,7 @@ class HilVehicle:
         self._sample_due = True  # the sample of now has not gone out yet
         self.defer_samples = defer_samples
         self._heard_wall = clock()
+        self._controls_came = False  # the timeout counts from the first controls: PX4 starts its modules late
         self.lost = False
         self.crashed = False
         self._state_interval_us: int | None = None  # HIL_STATE_QUATERNION, when the controller asks
@@ -169,7 +172,7 @@ class HilVehicle:
 
     @property
     def started(self) -> bool:
-        """The controller's HEARTBEAT came: the simulator serves it."""
+        """The controller's first frame came: the simulator serves it."""
         return self.controller_sysid is not None
 
     def tick(self) -> bool:
@@ -181,7 +184,7 @@ class HilVehicle:
             self._serve_sample()
             self._read()
         if self._awaiting and not self.lost:
-            if self._clock() - self._heard_wall < self.config.controller_timeout_s:
+            if not self._controls_came or self._clock() - self._heard_wall < self.config.controller_timeout_s:
                 return False
             self._lose()
         flown = self.armed and not self.lost and not self.crashed
@@ -213,6 +216,8 @@ class HilVehicle:
     def _serve_sample(self) -> None:
         """The sensor sample of now to the controller, whose controls the lockstep then waits for."""
         self._sample_due = False
+        if self.sim.time_us == 0:  # PX4's vehicle_imu refuses a sample stamped 0: the first is one step in
+            self.sim.step_n([0.0] * len(self.commands), self._steps)
         self._send_sensors(self.sim.sensors(), self.sim.truth())
         self._awaiting = True
         self._heard_wall = self._clock()
@@ -283,8 +288,8 @@ class HilVehicle:
         self.stats.frames_in += 1
         src = msg.get_srcSystem()
         if self.controller_sysid is None:
-            if kind != "HEARTBEAT":
-                return  # nothing is served before the controller says who it is
+            # its first frame of any kind says who the controller is: PX4's SimulatorMavlink sends its
+            # SET_MESSAGE_INTERVAL first and its HEARTBEAT only later, and waits on poll meanwhile
             self.controller_sysid = src
             self._event(Severity.INFO, f"Simulator: controller (system {src}) connected")
         if src != self.controller_sysid:
@@ -308,6 +313,7 @@ class HilVehicle:
     def _accept(self, commands: list[float], armed: bool) -> None:
         """Rotor commands (0..1) for the last sensor time: the lockstep may step."""
         self.stats.controls += 1
+        self._controls_came = True
         self.armed = armed
         self.commands = commands
         self._awaiting = False

@@ -69,7 +69,7 @@ def test_the_example_controller_hovers_at_2_m_in_lockstep_and_the_same_seed_flie
     assert again == track[: len(again)]  # lockstep: wall time plays no part
 
 
-def test_the_simulator_waits_for_the_heartbeat_and_speaks_px4s_units() -> None:
+def test_the_simulator_waits_for_the_controllers_first_frame_and_speaks_px4s_units() -> None:
     hil, conn = serve()
     try:
         for _ in range(10):
@@ -78,6 +78,7 @@ def test_the_simulator_waits_for_the_heartbeat_and_speaks_px4s_units() -> None:
         conn.hello()
         s = next_sensor(hil, conn)
         assert s.id == 0 and s.fields_updated & (ACCEL | GYRO) == ACCEL | GYRO
+        assert s.time_usec > 0  # PX4's vehicle_imu refuses a sample stamped 0
         assert s.zacc == pytest.approx(-9.81, abs=0.3) and 900 < s.abs_pressure < 1100  # m/s^2, hPa
         seen_mag = seen_baro = False
         for _ in range(300):  # 1.2 s: the 50 Hz sensors and the 10 Hz GPS come along
@@ -144,6 +145,28 @@ def test_a_silent_controller_is_lost_the_motors_cut_and_the_vehicle_runs_on() ->
         assert hil.lost and any("controller lost" in text for _, text in events)
         assert hil.stats.steps > steps + 700  # it ran on without the controller
         assert -hil.sim.truth().position_ned_m[2] < 0.2  # motors cut: it came down
+    finally:
+        conn.close()
+        hil.close()
+
+
+def test_the_timeout_counts_from_the_first_controls_so_a_late_starting_controller_is_not_lost() -> None:
+    """PX4 starts its modules once the TCP connection is up: its first HIL_ACTUATOR_CONTROLS may come seconds
+    after its HEARTBEAT, and that is no loss."""
+    clock = FakeClock()
+    hil, conn = serve(clock=clock)
+    events = []
+    hil._on_event = lambda severity, text: events.append((severity, text))
+    try:
+        conn.hello()
+        s = next_sensor(hil, conn)
+        clock.t += 3 * HilConfig().controller_timeout_s  # the first controls are late
+        for _ in range(20):
+            hil.tick()
+        assert not hil.lost and hil.stats.steps == 0
+        conn.actuators(s.time_usec, [0.0] * 4)
+        next_sensor(hil, conn)
+        assert hil.stats.steps == 1 and not any("lost" in text or "regained" in text for _, text in events)
     finally:
         conn.close()
         hil.close()
