@@ -212,7 +212,7 @@ class TcpServerLink(Link):
         self.name = name
         self.local = local
         self._server = _bound(socket.SOCK_STREAM, local, name)
-        self._server.listen(4)
+        self._server.listen(socket.SOMAXCONN)  # a burst of quick connections queues, not retransmits SYNs
         self._server.setblocking(False)
         self._clients: list[_TcpClient] = []
         self._next_accept_s = 0.0  # time.monotonic() from which another client is accepted

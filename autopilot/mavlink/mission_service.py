@@ -25,7 +25,7 @@ from mavfleet.autopilot.mission import ItemKind, MissionItem
 M = mavlink
 MAX_ITEMS = 500
 RETRY_S = 0.5  # resend a MISSION_REQUEST_INT after this long without an answer (sim time)
-MAX_RETRIES = 5
+MAX_RETRIES = 5  # requests again of one item (unanswered, or answered with another), as PX4's mavlink_mission.cpp
 
 NAV_COMMANDS = {
     M.MAV_CMD_NAV_LOITER_UNLIM,
@@ -188,8 +188,14 @@ class MissionService:
         up = self._upload
         if up is None or msg.mission_type != up.mission_type:
             return  # a late duplicate, or nothing under way
-        if msg.seq != len(up.items):
-            self._request(up)  # out of order: ask again for the one we need
+        if msg.seq != len(up.items):  # out of order: ask again for the one we need, a bounded number of times
+            up.retries += 1
+            if up.retries > MAX_RETRIES:
+                self._upload = None
+                why = f"item {msg.seq} sent for item {len(up.items)}, {up.retries} times: upload cancelled"
+                self._ack(link, msg, up.mission_type, M.MAV_MISSION_INVALID_SEQUENCE, why)
+                return
+            self._request(up)
             return
         item = RawItem(
             msg.frame,

@@ -110,6 +110,20 @@ def test_a_cancelled_upload_ends_quietly_and_keeps_the_old_plan(client: Client) 
     assert len(client.vehicle.autopilot.commander.mission) == 1
 
 
+def test_a_client_answering_with_wrong_items_is_asked_a_bounded_number_of_times_then_refused(client: Client) -> None:
+    client.send(client.enc.mission_count_encode(1, 1, 2, 0))
+    requests, acks = 0, []
+    for _ in range(250 * 2):
+        for m in client.run():
+            if m.get_type() == "MISSION_REQUEST_INT":
+                requests += 1
+                client.send(client.enc.mission_item_int_encode(1, 1, 1, WP[0], WP[1], 0, 1, *WP[2], WP[3], WP[4], WP[5],
+                                                               0))  # fmt: skip
+            elif m.get_type() == "MISSION_ACK":
+                acks.append(m.type)
+    assert requests == 6 and acks == [M.MAV_MISSION_INVALID_SEQUENCE]  # the first and five more, then no more
+
+
 def test_a_stalled_upload_is_asked_again_then_given_up_with_operation_cancelled(client: Client) -> None:
     client.send(client.enc.mission_count_encode(1, 1, 2, 0))
     msgs = client.run(250 * 5)
