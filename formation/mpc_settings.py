@@ -7,15 +7,20 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from mavfleet.logs.spec_checks import is_number
+from mavfleet.logs.spec_checks import check_range
 
 INPUT_PENALTIES = ("absolute", "leader_relative")
 SOLVERS = ("qpoases", "daqp", "osqp")
+MAX_HORIZON = 200  # samples: 20 s at the paper's Ts; beyond it the QP's memory grows past what a fleet can spend
+MAX_WEIGHT = 1e6  # the weights' range: wider only loses the QP's conditioning
 
 
 @dataclass(frozen=True)
 class MpcSettings:
     """What both ND-MPC laws share. Speeds in m/s, accelerations in m/s^2, Ts in s.
+
+    Ranges (checked at load): horizon 1..200; weights 0..1e6; ts_s (0, 5] s; v_max_m_s (0, 50]; a_max_m_s2
+    (0, 100]; velocity_lag_s 0..10 s; the gains as below.
 
     horizon: p, the samples of Ts the prediction looks ahead. rho_x, rho_y: eq. (21)'s weights on
     the formation error (1/m^2). mu: eq. (21)'s weight on the command, taken as a velocity (s^2/m^2),
@@ -67,27 +72,17 @@ class MpcSettings:
     def __post_init__(self) -> None:
         if self.input_penalty not in INPUT_PENALTIES:
             raise ValueError(f"mpc.input_penalty = {self.input_penalty!r}: must be one of {', '.join(INPUT_PENALTIES)}")
-        if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or self.horizon < 1:
-            raise ValueError(f"mpc.horizon = {self.horizon!r}: must be an integer >= 1")
+        check_range("mpc.horizon", self.horizon, 1, MAX_HORIZON, "samples", integer=True)
         for name in self._weights():
-            v = getattr(self, name)
-            if not (is_number(v) and v >= 0):
-                raise ValueError(f"mpc.{name} = {v!r}: must be a finite number >= 0")
+            check_range(f"mpc.{name}", getattr(self, name), 0, MAX_WEIGHT)
         if self.rho_x + self.rho_y + self.mu <= 0:
             raise ValueError("mpc.rho_x, mpc.rho_y, mpc.mu: cannot all be 0")
-        for name in self._bounds():
-            v = getattr(self, name)
-            if not (is_number(v) and v > 0):
-                raise ValueError(f"mpc.{name} = {v!r}: must be a finite number > 0 (a bound with min > max)")
-        lag = self.velocity_lag_s
-        if not (is_number(lag) and lag >= 0):
-            raise ValueError(f"mpc.velocity_lag_s = {lag!r}: must be a finite number >= 0 (s)")
-        gain = self.bias_gain
-        if not (is_number(gain) and 0 <= gain <= 1):
-            raise ValueError(f"mpc.bias_gain = {gain!r}: must be a number in [0, 1]")
-        g = self.leader_filter_gain
-        if not (is_number(g) and 0 < g <= 1):
-            raise ValueError(f"mpc.leader_filter_gain = {g!r}: must be in (0, 1] (1: the measurement as it is)")
+        for name, (hi, unit) in self._bounds().items():
+            check_range(f"mpc.{name}", getattr(self, name), 0, hi, unit, open_low=True)
+        check_range("mpc.velocity_lag_s", self.velocity_lag_s, 0, 10, "s")
+        check_range("mpc.bias_gain", self.bias_gain, 0, 1)
+        check_range("mpc.leader_filter_gain", self.leader_filter_gain, 0, 1, "(1: the measurement as it is)",
+                    open_low=True)  # fmt: skip
         if self.solver not in SOLVERS:
             raise ValueError(f"mpc.solver = {self.solver!r}: must be {', '.join(SOLVERS[:-1])} or {SOLVERS[-1]}")
 
@@ -95,9 +90,10 @@ class MpcSettings:
         """The fields that are weights (>= 0)."""
         return ("rho_x", "rho_y", "mu")
 
-    def _bounds(self) -> tuple[str, ...]:
-        """The fields that are bounds or periods (> 0)."""
-        return ("ts_s", "v_max_m_s", "a_max_m_s2", "min_separation_m")
+    def _bounds(self) -> dict[str, tuple[float, str]]:
+        """The fields that are bounds or periods (> 0): each one's largest value and unit."""
+        return {"ts_s": (5.0, "s"), "v_max_m_s": (50.0, "m/s"), "a_max_m_s2": (100.0, "m/s^2"),
+                "min_separation_m": (100.0, "m")}  # fmt: skip
 
     @property
     def du_max_m(self) -> float:
@@ -156,9 +152,7 @@ class HolonomicMpcSettings(MpcSettings):
         super().__post_init__()
         if not isinstance(self.identify_response, bool):
             raise ValueError(f"mpc.identify_response = {self.identify_response!r}: must be true or false")
-        n = self.identify_min_samples
-        if not isinstance(n, int) or isinstance(n, bool) or n < 10:
-            raise ValueError(f"mpc.identify_min_samples = {n!r}: must be an integer >= 10 (ticks)")
+        check_range("mpc.identify_min_samples", self.identify_min_samples, 10, 100_000, "ticks", integer=True)
 
 
 @dataclass(frozen=True)
@@ -180,5 +174,5 @@ class UnicycleMpcSettings(MpcSettings):
     def _weights(self) -> tuple[str, ...]:
         return (*super()._weights(), "rho_theta")
 
-    def _bounds(self) -> tuple[str, ...]:
-        return (*super()._bounds(), "w_max_rad_s", "alpha_max_rad_s2")
+    def _bounds(self) -> dict[str, tuple[float, str]]:
+        return {**super()._bounds(), "w_max_rad_s": (20.0, "rad/s"), "alpha_max_rad_s2": (100.0, "rad/s^2")}

@@ -12,6 +12,27 @@ def is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def check_range(
+    name: str, value: object, lo: float, hi: float, unit: str = "", integer: bool = False, open_low: bool = False
+) -> None:
+    """Raise ValueError naming `name` and `value` unless value is a number in [lo, hi] ((lo, hi] with open_low;
+    an integer with `integer`): every numeric setting has a range, so an absurd finite value (1e308 m/s of
+    wind, a horizon of 1e8 samples) is refused at load, not met in flight."""
+    ok = is_number(value) and (not integer or isinstance(value, int)) and (lo < value if open_low else lo <= value)
+    if not (ok and value <= hi):
+        kind = "an integer" if integer else "a number"
+        low, high = (f"{int(lo)}", f"{int(hi)}") if integer else (f"{lo:g}", f"{hi:g}")
+        bounds = f"({low}, {high}]" if open_low else f"[{low}, {high}]"
+        raise ValueError(f"{name} = {value!r}: must be {kind} in {bounds}" + (f" {unit}" if unit else ""))
+
+
+def check_vector(name: str, value: object, limit: float, unit: str) -> None:
+    """Raise ValueError naming `name` unless value is three numbers [N, E, D] each within +-limit."""
+    ok = isinstance(value, list | tuple) and len(value) == 3 and all(is_number(c) and abs(c) <= limit for c in value)
+    if not ok:
+        raise ValueError(f"{name} = {value!r}: must be three numbers [N, E, D], each in [-{limit:g}, {limit:g}] {unit}")
+
+
 class Setting(str):
     """A setting's name (a spec's field or a function's parameter) within a SettingError's message."""
 

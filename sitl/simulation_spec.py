@@ -17,7 +17,7 @@ from typing import Any
 
 from mavfleet.autopilot.params import ParameterError, ParameterStore
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.spec_checks import check_known_keys, is_number
+from mavfleet.logs.spec_checks import check_known_keys, check_range, check_vector, is_number
 from mavfleet.sitl.disturbance import Disturbance
 from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.link_faults import LinkFaults
@@ -30,15 +30,22 @@ from mavfleet.sitl.world import WorldSpec, parse_world
 NOISE_MODES = ("default", "none")
 DISTURBANCE_KINDS = ("impulse", "force")
 HIL_PROTOCOLS = ("px4",)
+# the ranges of the numeric settings without one of their own elsewhere
+MAX_SEED = 2**32 - 1
+MAX_WIND_M_S = 60.0  # per axis: beyond a hurricane, and beyond what any multicopter flies in
+MAX_MASS_SCALE = 5.0  # a vehicle five times its airframe's mass cannot leave the ground
+MAX_DISTURBANCE = 1000.0  # N (force) or N s (impulse) per axis: a collision, not a gust
+MAX_TIME_S = 86_400.0  # a day of simulated time
 
 
 @dataclass(frozen=True)
 class SimSettings:
     """The [sim] table: what every simulated vehicle shares.
 
-    seed: the run's seed (vehicle i's noise draws from seed * 1000 + i); noise: "default" sensor noise or
-    "none"; gps: a GPS error preset of mavfleet.sitl.sensors.GPS_PRESETS (a slow walk on top of the
-    white noise); wind_ned_m_s: the steady wind (m/s NED; a vehicle's own replaces it); turbulence_m_s:
+    seed: the run's seed, an integer in [0, 2^32 - 1] (vehicle i's noise draws from seed * 1000 + i); noise:
+    "default" sensor noise or "none"; gps: a GPS error preset of mavfleet.sitl.sensors.GPS_PRESETS (a slow walk
+    on top of the white noise); wind_ned_m_s: the steady wind (m/s NED, each axis within +-60; a vehicle's own
+    replaces it); turbulence_m_s:
     Dryden turbulence, the wind speed at 6 m that sets its intensity (m/s, 0: none); link_loss: the
     probability a frame is lost on each link (setpoints, telemetry, the plan exchange); link_latency_ms
     and link_jitter_ms: each vehicle link's delay both ways and its extra uniform delay (ms);
@@ -65,13 +72,11 @@ class SimSettings:
         t = self.turbulence_m_s
         if not (is_number(t) and 0 <= t <= 30):
             raise ValueError(f"sim.turbulence_m_s = {t!r}: must be a number in [0, 30] m/s")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool):
-            raise ValueError(f"sim.seed = {self.seed!r}: must be an integer")
+        check_range("sim.seed", self.seed, 0, MAX_SEED, "(vehicle i draws from seed * 1000 + i)", integer=True)
         check_physics_rate(self.physics_rate_hz, name="sim.physics_rate_hz")
         if self.noise not in NOISE_MODES:
             raise ValueError(f"sim.noise = {self.noise!r}: must be 'default' or 'none'")
-        if len(self.wind_ned_m_s) != 3 or not all(is_number(c) for c in self.wind_ned_m_s):
-            raise ValueError(f"sim.wind_ned_m_s = {self.wind_ned_m_s!r}: must be three finite numbers")
+        check_vector("sim.wind_ned_m_s", self.wind_ned_m_s, MAX_WIND_M_S, "m/s")
 
     @property
     def link_faults(self) -> LinkFaults:
@@ -84,9 +89,9 @@ class SimVehicleSpec:
     """One simulated vehicle ([[vehicle]]'s simulator keys).
 
     id: its sysid; start_ned_m: where it stands at boot (N, E m, shared frame); airframe: a shipped
-    airframe's name or a folder; mass_scale: its true mass over the airframe's (the autopilot knows the
-    airframe's); wind_ned_m_s: its own steady wind (m/s NED), else sim's; plugins: level -> "module:Class",
-    controllers of the user's (mavfleet.autopilot.plugins); hil: "px4" when an external flight
+    airframe's name or a folder; mass_scale: its true mass over the airframe's, in (0, 5] (the autopilot knows
+    the airframe's); wind_ned_m_s: its own steady wind (m/s NED, each axis within +-60), else sim's; plugins:
+    level -> "module:Class", controllers of the user's (mavfleet.autopilot.plugins); hil: "px4" when an external flight
     controller flies it over PX4's simulator protocol (mavfleet.sitl.hil), "" for our autopilot;
     hil_port: that port (TCP; 0: 4560 + id - 1, as PX4 SITL instance id - 1); params: its autopilot's
     parameters (PX4 names, over the airframe's autopilot.toml), e.g. { MPC_XY_VEL_P_ACC = 1.25 }.
@@ -110,12 +115,9 @@ class SimVehicleSpec:
                 ParameterStore(self.params)
             except ParameterError as exc:
                 raise ValueError(f"vehicle {self.id}: params: {exc}") from None
-        m = self.mass_scale
-        if not (is_number(m) and m > 0):
-            raise ValueError(f"vehicle {self.id}: mass_scale = {m!r}: must be a number > 0")
-        w = self.wind_ned_m_s
-        if w is not None and (len(w) != 3 or not all(is_number(c) for c in w)):
-            raise ValueError(f"vehicle {self.id}: wind_ned_m_s = {w!r}: must be three finite numbers [N, E, D] m/s")
+        check_range(f"vehicle {self.id}: mass_scale", self.mass_scale, 0, MAX_MASS_SCALE, open_low=True)
+        if self.wind_ned_m_s is not None:
+            check_vector(f"vehicle {self.id}: wind_ned_m_s", self.wind_ned_m_s, MAX_WIND_M_S, "m/s")
         plugins = self.plugins  # levels and classes are checked where the vehicle is built (autopilot.plugins)
         if plugins is not None and (
             not isinstance(plugins, dict) or not all(isinstance(v, str) for v in plugins.values())
@@ -156,13 +158,10 @@ class DisturbanceSpec:
         where = f"disturbance (vehicle {self.vehicle})"
         if self.kind not in DISTURBANCE_KINDS:
             raise ValueError(f"{where}: kind = {self.kind!r}: must be one of {', '.join(DISTURBANCE_KINDS)}")
-        if not (is_number(self.start_s) and self.start_s >= 0):
-            raise ValueError(f"{where}: start_s = {self.start_s!r}: must be a number >= 0 (s after arming)")
-        if not (is_number(self.duration_s) and self.duration_s > 0):
-            raise ValueError(f"{where}: duration_s = {self.duration_s!r}: must be a number > 0 (s)")
-        v = self.vector_ned
-        if len(v) != 3 or not all(is_number(c) for c in v):
-            raise ValueError(f"{where}: {self.vector_key} = {v!r}: must be three finite numbers [N, E, D]")
+        check_range(f"{where}: start_s", self.start_s, 0, MAX_TIME_S, "s after arming")
+        check_range(f"{where}: duration_s", self.duration_s, 0, MAX_TIME_S, "s", open_low=True)
+        check_vector(f"{where}: {self.vector_key}", self.vector_ned, MAX_DISTURBANCE,
+                     "N s" if self.kind == "impulse" else "N")  # fmt: skip
 
     @property
     def vector_key(self) -> str:

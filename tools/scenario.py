@@ -59,8 +59,13 @@ def _vehicle_rows(rows: object) -> tuple[list[dict], list[dict]]:
     """[[vehicle]] rows split into the formation's keys and the simulator's; a key neither knows is refused."""
     if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
         raise ValueError("vehicle: must be [[vehicle]] tables")
+    seen: dict[object, int] = {}
     for i, row in enumerate(rows):
         check_known_keys(row, FORMATION_VEHICLE_KEYS | SIM_VEHICLE_KEYS, f"vehicle[{i}].")
+        if "id" in row and row["id"] in seen:
+            raise ValueError(f"vehicle[{i}].id = {row['id']!r}: vehicle[{seen[row['id']]}] has that id already "
+                             "(each vehicle's id is its sysid)")  # fmt: skip
+        seen.setdefault(row.get("id"), i)
     formation = [{k: v for k, v in row.items() if k in FORMATION_VEHICLE_KEYS} for row in rows]
     sim = [{k: v for k, v in row.items() if k in SIM_VEHICLE_KEYS} for row in rows]
     return formation, sim
@@ -135,6 +140,10 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         raise ScenarioError(f"{path}: no such scenario file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a scenario file: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a folder, not a scenario file") from None
     return parse_scenario(data, str(path), overrides, text)
 
 

@@ -67,7 +67,7 @@ def test_warm_start_is_the_shifted_plan() -> None:
 
 
 def test_bad_settings_name_the_key() -> None:
-    with pytest.raises(ValueError, match="mpc.horizon = 0: must be an integer >= 1"):
+    with pytest.raises(ValueError, match="mpc.horizon = 0: must be an integer in \\[1, 200\\]"):
         HolonomicMpcSettings(horizon=0)
     with pytest.raises(ValueError, match="mpc.v_max_m_s"):
         HolonomicMpcSettings(v_max_m_s=-1.0)

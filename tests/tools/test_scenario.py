@@ -44,7 +44,7 @@ def test_overrides_apply_and_are_checked() -> None:
     s = load_scenario(PAPER, ["mpc.horizon=10", "mpc.rho_x=1.5", 'formation.law="unicycle"'])
     m = s.formation.law.settings
     assert (m.horizon, m.rho_x, s.formation.law.name) == (10, 1.5, "unicycle")
-    with pytest.raises(ScenarioError, match="mpc.horizon = 0: must be an integer >= 1"):
+    with pytest.raises(ScenarioError, match="mpc.horizon = 0: must be an integer in \\[1, 200\\]"):
         load_scenario(PAPER, ["mpc.horizon=0"])
 
 
@@ -62,16 +62,29 @@ def _refused(edit, match: str) -> None:
         (lambda d: d.update(speed=3), r"paper.toml: speed: unknown key"),
         (lambda d: d["vehicle"][1].update(leader=7), r"vehicle 2: leader = 7: no such vehicle"),
         (lambda d: d["vehicle"][0].update(leader=2), r"the tree has a cycle 1 -> 2 -> 1"),
-        (lambda d: d["mpc"].update(horizon=0), r"mpc.horizon = 0: must be an integer >= 1"),
-        (lambda d: d["mpc"].update(rho_x=True), r"mpc.rho_x = True: must be a finite number"),
-        (lambda d: d["mpc"].update(mu="0.1"), r"mpc.mu = '0.1': must be a finite number"),
-        (lambda d: d["sim"].update(wind_ned_m_s="abc"), r"sim.wind_ned_m_s = .*: must be three finite numbers"),
+        (lambda d: d["mpc"].update(horizon=0), r"mpc.horizon = 0: must be an integer in \[1, 200\]"),
+        (lambda d: d["mpc"].update(horizon=100000000), r"mpc.horizon = 100000000: must be an integer in \[1, 200\]"),
+        (lambda d: d["mpc"].update(rho_x=True), r"mpc.rho_x = True: must be a number in \[0, 1e\+06\]"),
+        (lambda d: d["mpc"].update(mu="0.1"), r"mpc.mu = '0.1': must be a number"),
+        (lambda d: d["sim"].update(wind_ned_m_s="abc"), r"sim.wind_ned_m_s = .*: must be three numbers"),
+        (lambda d: d["sim"].update(wind_ned_m_s=[1e308, 0, 0]), r"sim.wind_ned_m_s = .*each in \[-60, 60\] m/s"),
         (lambda d: d["sim"].update(seed=True), r"sim.seed = True: must be an integer"),
+        (lambda d: d["sim"].update(seed=-1), r"sim.seed = -1: must be an integer in \[0, 4294967295\]"),
+        (lambda d: d["vehicle"][1].update(mass_scale=1e9), r"vehicle 2: mass_scale = 1000000000.0: must be a number"),
+        (lambda d: d["vehicle"][1].update(id=1), r"vehicle\[1\].id = 1: vehicle\[0\] has that id already"),
+        (
+            lambda d: d.update(
+                disturbance=[
+                    {"vehicle": 2, "kind": "force", "start_s": 1.0, "duration_s": 1.0, "force_ned_n": [1e30, 0, 0]}
+                ]
+            ),
+            r"disturbance \(vehicle 2\): force_ned_n = .*each in \[-1000, 1000\] N",
+        ),  # fmt: skip
         (lambda d: d["daemon"].update(leader_timeout_s=-1.0), r"daemon.leader_timeout_s = -1.0: must be a number"),
         (lambda d: d["daemon"].update(leader_timeout_s="1"), r"daemon.leader_timeout_s = '1': must be a number"),
-        (lambda d: d["vehicle"][1].update(mass_scale=True), r"vehicle 2: mass_scale = True: must be a number > 0"),
+        (lambda d: d["vehicle"][1].update(mass_scale=True), r"vehicle 2: mass_scale = True: must be a number in"),
         (lambda d: d["vehicle"][0].update(id=True), r"vehicle.id = True: must be an integer sysid"),
-        (lambda d: d["mpc"].update(v_max_m_s=-3.0), r"mpc.v_max_m_s = -3.0: .*min > max"),
+        (lambda d: d["mpc"].update(v_max_m_s=-3.0), r"mpc.v_max_m_s = -3.0: must be a number in \(0, 50\] m/s"),
         (lambda d: d["mpc"].update(v_max_m_s=0.5), r"reference.leg\[1\]: speed 1.00 m/s exceeds mpc.v_max_m_s"),
         (lambda d: d["vehicle"][1].update(start_ned_m=[0.3, 0.2]), r"vehicle 2: start_ned_m .* infeasible start"),
         (lambda d: d["reference"]["leg"][1].update(to="WP9"), r"reference.leg\[1\].to = 'WP9': no such waypoint"),
@@ -106,3 +119,7 @@ def test_missing_and_broken_files(tmp_path: Path) -> None:
     bad.write_text("[mpc\nhorizon = 3")
     with pytest.raises(ScenarioError, match="bad.toml: not valid TOML"):
         load_scenario(bad)
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\x00\xff\xfe")
+    with pytest.raises(ScenarioError, match="binary.toml: not a scenario file: not UTF-8 text"):
+        load_scenario(binary)
