@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -72,7 +73,10 @@ class LogExistsError(ValueError):
 
 
 def check_new_log(path: Path, overwrite: bool) -> None:
-    """A ValueError naming the file if it is no file, a LogExistsError if writing it would destroy one."""
+    """A ValueError naming the file if it is no file or a symbolic link (dangling or not: a log goes where it is
+    named, not where a link leads), a LogExistsError if writing it would destroy one."""
+    if path.is_symlink():
+        raise ValueError(f"{path}: is a symbolic link (to {os.readlink(path)}): give the log's own path")
     if path.is_dir():
         raise ValueError(f"{path}: is a folder, not a file")
     if path.exists() and not overwrite:

@@ -56,6 +56,7 @@ def open_targets(urls: list[str]) -> list:
                 S("urls"), f" {url}: give udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT or tcp:HOST:PORT"
             )
         try:
+            _resolve(url)
             conn = mavutil.mavlink_connection(url, source_system=255, autoreconnect=False)
         except OSError as exc:
             for t in targets:
@@ -64,6 +65,29 @@ def open_targets(urls: list[str]) -> list:
             raise ExportError(S("urls"), f" {url}: cannot open it: {reason}") from None
         targets.append(conn)
     return targets
+
+
+RESOLVE_TIMEOUT_S = 5.0  # a host name that does not resolve within this fails the replay, naming it
+
+
+def _resolve(url: str) -> None:
+    """The URL's host resolved within RESOLVE_TIMEOUT_S, else OSError saying so (mavutil would send to a name
+    that never resolves without a word, and a system resolver can take long to give up)."""
+    import concurrent.futures
+    import socket
+
+    host, _, port = url.split(":", 1)[1].rpartition(":")
+    if not host or not port.isdigit():
+        raise OSError(f"give HOST:PORT after {url.split(':', 1)[0]}:")
+    pool = concurrent.futures.ThreadPoolExecutor(1)
+    try:
+        pool.submit(socket.getaddrinfo, host, int(port)).result(timeout=RESOLVE_TIMEOUT_S)
+    except concurrent.futures.TimeoutError:
+        raise OSError(f"host {host!r} did not resolve within {RESOLVE_TIMEOUT_S:g} s") from None
+    except socket.gaierror as exc:
+        raise OSError(f"host {host!r} does not resolve: {exc.strerror}") from None
+    finally:
+        pool.shutdown(wait=False)
 
 
 def sign_frames(frames: list[TimedFrame], key: bytes) -> list[TimedFrame]:

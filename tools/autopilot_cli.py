@@ -21,6 +21,7 @@ from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_vehicles import open_links
 from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.sensors import EARTH_FIELD_NED_GAUSS
+from mavfleet.tools.cli_types import positive_seconds
 from mavfleet.tools.sitl_cli import add_strict_handlers_option, parse_params, plugin_option
 
 # the magnetic declination of mavfleet's simulated world; another simulator's world may need --declination
@@ -43,7 +44,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--connect-timeout", type=float, default=60.0, metavar="S",
                     help="give up if no simulator listens within this many wall seconds")  # fmt: skip
     add_strict_handlers_option(ap)
-    ap.add_argument("--duration", type=float, default=None, metavar="S",
+    ap.add_argument("--duration", type=positive_seconds, default=None, metavar="S",
                     help="stop after this many simulated seconds (default: until the simulator closes)")  # fmt: skip
 
 

@@ -7,6 +7,7 @@ import threading
 import time
 from pathlib import Path
 
+from mavfleet.tools.cli_types import positive_seconds
 from mavfleet.tools.instruments.server import DEFAULT_CONNECT, Fleet, feed_from_connection, feed_from_log, serve
 
 
@@ -18,7 +19,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     source.add_argument("--replay", default=None, metavar="FILE.mcap", help="a recorded flight, on its schedule")
     ap.add_argument("--speed", type=float, default=1.0, help="with --replay: times the recorded pace")
     ap.add_argument("--port", type=int, default=8080, help="the page's HTTP port on 127.0.0.1")
-    ap.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this many wall seconds")
+    ap.add_argument(
+        "--duration", type=positive_seconds, default=None, metavar="S", help="stop after this many wall seconds"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -14,6 +14,7 @@ from mavfleet.sitl.fleet import FleetOutput, fleet_table, run_fleet
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
 from mavfleet.sitl.link_faults import LinkFaults
+from mavfleet.tools.cli_types import positive_seconds
 from mavfleet.tools.scenario import Scenario, load_scenario, scenario_metadata
 
 
@@ -50,7 +51,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
         help="stand the vehicles where a formation scenario starts them (count, home and layout from the file)",
     )
     ap.add_argument("--workers", type=int, default=0, help="worker processes (default: one per core)")
-    ap.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    ap.add_argument("--duration", type=positive_seconds, default=None, help="stop after this many simulated seconds")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
     ap.add_argument(

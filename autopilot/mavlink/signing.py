@@ -16,6 +16,7 @@ uint64, PX4's layout), so a restarted vehicle keeps both.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import struct
 from pathlib import Path
@@ -43,13 +44,17 @@ def read_key_file(path: str | Path) -> bytes:
     except OSError as exc:
         raise SettingError(S("signing_key"), f" {path}: cannot read it: {exc.strerror}") from None
     text = raw.strip()
+    key = None
     if len(text) == 2 * KEY_LEN:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if len(raw) == KEY_LEN:
-        return raw
+        with contextlib.suppress(UnicodeDecodeError, ValueError):
+            key = bytes.fromhex(text.decode("ascii"))
+    if key is None and len(raw) == KEY_LEN:
+        key = raw
+    if key == bytes(KEY_LEN):
+        raise SettingError(S("signing_key"), f" {path}: an all-zero key means no key in MAVLink (SETUP_SIGNING clears "
+                           "signing with it): give a random one, e.g. `head -c 32 /dev/urandom > key`")  # fmt: skip
+    if key is not None:
+        return key
     raise SettingError(S("signing_key"), f" {path}: must hold a 32-byte key, as 32 raw bytes or 64 hex characters")
 
 

@@ -564,3 +564,22 @@ def test_a_signed_replay_checks_out_with_the_key_and_keeps_ids_and_sequence(run_
                                                                           m.get_seq())  # fmt: skip
         assert s.get_payload() == m.get_payload()
     assert checker.signing.goodsig_count == len(frames) and checker.signing.badsig_count == 0
+
+
+def test_a_log_path_that_is_a_symbolic_link_is_refused_dangling_or_not(tmp_path: Path) -> None:
+    from mavfleet.logs.recorder import check_new_log
+
+    (tmp_path / "real.mcap").write_bytes(b"someone's log")
+    (tmp_path / "to-real.mcap").symlink_to(tmp_path / "real.mcap")
+    (tmp_path / "dangling.mcap").symlink_to(tmp_path / "nowhere.mcap")
+    for link in ("to-real.mcap", "dangling.mcap"):
+        with pytest.raises(ValueError, match="is a symbolic link"):
+            check_new_log(tmp_path / link, overwrite=True)
+    assert not (tmp_path / "nowhere.mcap").exists()
+
+
+def test_a_replay_to_a_host_that_does_not_resolve_fails_naming_it() -> None:
+    from mavfleet.logs.replay import open_targets
+
+    with pytest.raises(ValueError, match="nosuchhost.invalid.*resolve"):
+        open_targets(["udpout:nosuchhost.invalid:14550"])

@@ -129,3 +129,29 @@ def test_the_front_pages_law_is_the_shipped_example_and_flies_a_formation() -> N
     for row in result.followers:  # a P law without the MPC's model of the lag: it keeps the formation, each
         w = row.whole  # vehicle well within the 2 m between them (0.11-0.14 m RMS, 0.41-0.50 m at worst, seed 1)
         assert w.rms_x_m < 0.25 and w.rms_y_m < 0.25 and w.max_x_m < 1.0 and w.max_y_m < 1.0, (row.vehicle, w)
+
+
+INLINE_CALL = re.compile(r"`(mavfleet(?:\.\w+)+\([^`]*\))`")
+
+
+def inline_calls() -> list[str]:
+    """Every call a README writes inline with literal arguments (a signature with names is not a call)."""
+    import ast
+
+    out = []
+    for readme in READMES:
+        for text in INLINE_CALL.findall(readme.read_text()):
+            call = ast.parse(text, mode="eval").body
+            if all(isinstance(a, ast.Constant) for a in [*call.args, *(k.value for k in call.keywords)]):
+                out.append(text)
+    return out
+
+
+@pytest.mark.parametrize("text", inline_calls())
+def test_every_inline_call_runs_as_written(text: str) -> None:
+    import importlib
+
+    dotted, _, _ = text.partition("(")
+    module, _, name = dotted.rpartition(".")
+    namespace = {"target": getattr(importlib.import_module(module), name)}
+    eval("target(" + text.partition("(")[2], namespace)  # noqa: S307 (the README's own text)

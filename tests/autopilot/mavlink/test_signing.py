@@ -120,3 +120,6 @@ def test_key_files_are_32_bytes_or_64_hex_characters(tmp_path) -> None:
         read_key_file(tmp_path / "bad")
     with pytest.raises(ValueError, match="cannot read"):
         read_key_file(tmp_path / "none")
+    (tmp_path / "zeros").write_text("00" * 32)
+    with pytest.raises(ValueError, match="all-zero key means no key"):
+        read_key_file(tmp_path / "zeros")
