@@ -351,18 +351,24 @@ class Commander:
         return self.time_s - self.offboard_time_s <= OFFBOARD_MIN_PERIOD_S
 
     def reposition(self, target_ned_m: Vec3, speed_m_s: float | None = None) -> Reply:
-        """Fly to a local point and hold there (MAV_CMD_DO_REPOSITION, MAVSDK goto_location)."""
+        """Fly to a local point and hold there (MAV_CMD_DO_REPOSITION, MAVSDK goto_location). As PX4's navigator,
+        a target outside the geofence (or GF_MAX_HOR_DIST / GF_MAX_VER_DIST) is not flown to: the vehicle holds
+        where it is and says "Reposition is outside geofence" (the command is still ACCEPTED, by commander)."""
         est = self._est
         if not self.armed or est is None:
             return self._refuse(CommandResult.DENIED, "Reposition denied: not armed")
         if self._landed:
             return self._refuse(CommandResult.DENIED, "Reposition denied: landed (take off first)")
         yaw = yaw_from_quat(est.quaternion)
-        traj = nav.line(self.params, est.position_ned_m, target_ned_m, self.time_s, speed_m_s or self.cruise_speed_m_s)
         self._intend(FlightMode.AUTO_LOITER)
-        self._switch(FlightMode.AUTO_LOITER, "reposition", nav.LineTask(traj, yaw, self.params))
         self.failsafe = None
-        self._event(Severity.INFO, "Reposition")
+        if self.failsafes.outside(target_ned_m) is not None:
+            self._event(Severity.CRITICAL, "Reposition is outside geofence")
+            self._switch(FlightMode.AUTO_LOITER, "reposition outside geofence")
+            return ACCEPTED
+        traj = nav.line(self.params, est.position_ned_m, target_ned_m, self.time_s, speed_m_s or self.cruise_speed_m_s)
+        self._switch(FlightMode.AUTO_LOITER, "reposition", nav.LineTask(traj, yaw, self.params))
+        self._event(Severity.INFO, "Reposition", internal=True)
         return ACCEPTED
 
     def change_speed(self, speed_m_s: float) -> Reply:

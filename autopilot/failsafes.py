@@ -124,26 +124,32 @@ class Failsafes:
         self.geofence = fence
         self._breached = False
 
+    def outside(self, p: Vec3) -> str | None:
+        """Why the local point p (NED m) is outside the fence or PX4's GF_MAX_HOR_DIST / GF_MAX_VER_DIST from home
+        (src/modules/navigator/geofence.cpp), None inside."""
+        n, e, d = p
+        why = self.geofence.breach((n, e))
+        home = self.commander.home or (0.0, 0.0, 0.0)
+        hor, ver = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]
+        if why is None and hor > 0 and math.hypot(n - home[0], e - home[1]) > hor:
+            why = f"more than GF_MAX_HOR_DIST {hor:g} m from home"
+        if why is None and ver > 0 and home[2] - d > ver:
+            why = f"higher than GF_MAX_VER_DIST {ver:g} m above home"
+        return why
+
     def _check_geofence(self, est: Estimate, landed: bool) -> None:
         """A breach of the fence or of GF_MAX_HOR/VER_DIST triggers GF_ACTION once, until back inside."""
         c = self.commander
         if not c.armed or landed or not est.position_valid:
             return
-        n, e, d = est.position_ned_m
-        why = self.geofence.breach((n, e))
-        home = c.home or (0.0, 0.0, 0.0)
-        p = self.params
-        if why is None and p["GF_MAX_HOR_DIST"] > 0 and math.hypot(n - home[0], e - home[1]) > p["GF_MAX_HOR_DIST"]:
-            why = f"more than GF_MAX_HOR_DIST {p['GF_MAX_HOR_DIST']:g} m from home"
-        if why is None and p["GF_MAX_VER_DIST"] > 0 and home[2] - d > p["GF_MAX_VER_DIST"]:
-            why = f"higher than GF_MAX_VER_DIST {p['GF_MAX_VER_DIST']:g} m above home"
+        why = self.outside(est.position_ned_m)
         if why is None:
             self._breached = False
             return
         if self._breached:
             return
         self._breached = True
-        action = GeofenceAction(int(p["GF_ACTION"]))
+        action = GeofenceAction(int(self.params["GF_ACTION"]))
         if action is GeofenceAction.NONE:
             return
         c.report(Severity.CRITICAL, f"Geofence violated: {why}")

@@ -216,7 +216,7 @@ class CommandService:
         elif _relative(cmd.frame):
             down = self.ctx.vehicle.home_local()[2] - cmd.alt_m
         else:
-            down = frame.to_ned(cmd.lat_deg, cmd.lon_deg, cmd.alt_m)[2]
+            down = frame.origin.alt_m - cmd.alt_m  # AMSL to the local frame's down
         if not all(math.isfinite(c) for c in (north, east, down)) or math.hypot(north, east) > 10_000.0:
             return denied("Reposition denied: target invalid or more than 10 km away")
         speed = cmd.params[0]

@@ -80,7 +80,13 @@ class VehicleView(CommanderStatus):
 
     @property
     def preflight_ok(self) -> bool:
-        return not self._ap.commander.preflight_failures()
+        """Whether the vehicle could arm now, in the mode it is in (SYS_STATUS's PREARM_CHECK health, as PX4)."""
+        return not self._ap.commander.arming_failures()
+
+    @property
+    def manual_control_ok(self) -> bool:
+        """Whether manual control (MANUAL_CONTROL, as a joystick or RC) is coming in."""
+        return self._ap.commander.sticks_fresh()
 
     @property
     def estimate(self) -> Estimate | None:

@@ -54,7 +54,7 @@ class ParamService:
         if 0 <= i < len(PARAMS):
             self._send(link, i)
         else:
-            self.ctx.refuse(f"Parameter {_name(msg.param_id) or msg.param_index} not found")
+            self.ctx.refused()  # counted, and not said: PX4's mavlink_parameters.cpp stays silent on an unknown name
 
     def update(self) -> None:
         """The next LIST_BURST values of a list being sent (the endpoint calls it while `pending`)."""
@@ -66,7 +66,7 @@ class ParamService:
         name = _name(msg.param_id)
         i = self._index.get(name)
         if i is None:
-            self.ctx.refuse(f"Parameter {name} not found")
+            self.ctx.refused()  # as PX4: no answer, no text
             return
         d = PARAMS[i]
         try:

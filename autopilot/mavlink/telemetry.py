@@ -60,7 +60,9 @@ CONTROLS = (
     | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
     | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
 )
-PRESENT = SENSORS | CONTROLS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+# RC_RECEIVER: present and enabled, healthy only while manual control comes in (PX4's HealthFlags without RC)
+PRESENT = (SENSORS | CONTROLS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+           | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER)  # fmt: skip
 
 
 def heartbeat(ctx: ServiceContext):
@@ -84,7 +86,10 @@ def sys_status(ctx: ServiceContext):
         health |= M.MAV_SYS_STATUS_SENSOR_GPS
     if ap.preflight_ok:
         health |= M.MAV_SYS_STATUS_PREARM_CHECK
-    enabled = SENSORS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+    if ap.manual_control_ok:
+        health |= M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    enabled = (SENSORS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK
+               | M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER)  # fmt: skip
     if ap.armed:
         enabled |= CONTROLS
     bat = ap.last_battery

@@ -189,10 +189,12 @@ def test_body_frame_velocity_is_rotated_by_heading() -> None:
     assert v[0] == pytest.approx(math.cos(heading), abs=1e-3) and v[1] == pytest.approx(math.sin(heading), abs=1e-3)
 
 
-def test_unknown_parameter_read_is_reported(client: Client) -> None:
+def test_an_unknown_parameter_is_counted_and_not_answered_as_px4_does(client: Client) -> None:
+    """PX4's mavlink_parameters.cpp neither answers nor says anything of a name it does not have."""
     client.send(client.enc.param_request_read_encode(1, 1, b"NO_SUCH_PARAM", -1))
-    text = client.expect("STATUSTEXT")
-    assert "NO_SUCH_PARAM not found" in text.text
+    got = client.run(50)
+    assert not [m for m in got if m.get_type() == "PARAM_VALUE" or "PARAM" in getattr(m, "text", "")]
+    assert client.ep.stats.refused == 1
 
 
 def test_heartbeat_flags_follow_px4(client: Client) -> None:

@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot import FlightMode
 from mavfleet.autopilot.geofence import inside_polygon, self_intersects
+from mavfleet.autopilot.setpoints import TrajectorySetpoint
 from tests.autopilot.test_endpoint import Client, upload
 from tests.interop.conftest import fleet_process
 
@@ -70,10 +71,11 @@ def test_a_breach_triggers_gf_action_once(client: Client) -> None:
     v.takeoff(5.0)
     client.run(250 * 8)
     here = v.truth_local()
-    target = LAT + round(40 * DEG_PER_M)
-    client.send(client.enc.command_int_encode(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0,
-                                              0, -1, 0, 0, math.nan, target, LON, 5.0))  # fmt: skip
-    client.run(250 * 20)
+    v.set_velocity_ned(3.0, 0.0, 0.0, down_m=here[2])  # the first setpoint switches to OFFBOARD
+    north = TrajectorySetpoint((math.nan, math.nan, here[2]), (3.0, 0.0, 0.0))
+    for _ in range(250 * 15):  # north at 3 m/s, streamed on (a reposition across the fence is not flown, as PX4's)
+        v.autopilot.set_offboard(north)
+        client.run()
     texts = [m.text for m in client.inbox if m.get_type() == "STATUSTEXT"]
     assert sum("Geofence violated" in t for t in texts) == 1, texts
     assert v.mode is FlightMode.AUTO_LOITER  # GF_ACTION 2: hold
@@ -83,6 +85,7 @@ def test_a_breach_triggers_gf_action_once(client: Client) -> None:
 
 def test_mavsdk_uploads_a_geofence_and_a_flight_across_it_holds(tmp_path: Path) -> None:
     from mavsdk.plugins.geofence import FenceType, Geofence, GeofenceData, Point, Polygon
+    from mavsdk.plugins.offboard import VelocityNedYaw
 
     from tests.interop.test_mavsdk import Drone, offset, wait
 
@@ -99,13 +102,14 @@ def test_mavsdk_uploads_a_geofence_and_a_flight_across_it_holds(tmp_path: Path) 
             drone.action.set_takeoff_altitude(5.0)
             drone.action.takeoff()
             wait(lambda: drone.telemetry.position().relative_altitude_m > 4.0, 30, "takeoff")
-            lat, lon = offset(home.latitude_deg, home.longitude_deg, 60.0, 0.0)
-            drone.action.goto_location(lat, lon, home.absolute_altitude_m + 5.0, 0.0)
+            # north at 3 m/s in OFFBOARD, as a script does it (a goto across the fence is not flown, as PX4's)
+            drone.offboard.set_velocity_ned(VelocityNedYaw(3.0, 0.0, 0.0, 0.0))
+            drone.offboard.start()
 
             def north_m() -> float:
                 return (drone.telemetry.position().latitude_deg - home.latitude_deg) * 111_320.0
 
-            def stopped_past_15_m() -> bool:  # the fence is at 20 m; unfenced, the goto would stop at 60
+            def stopped_past_15_m() -> bool:  # the fence is at 20 m; unfenced, it would fly on north
                 v = drone.telemetry.position_velocity_ned().velocity
                 return north_m() > 15.0 and math.hypot(v.north_m_s, v.east_m_s) < 0.2
 

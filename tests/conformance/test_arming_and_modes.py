@@ -96,3 +96,16 @@ def test_takeoff_while_disarmed_selects_takeoff_and_arming_then_climbs(client: C
     assert arm(client) == M.MAV_RESULT_ACCEPTED
     client.run(250 * 12)
     assert client.vehicle.mode is FlightMode.AUTO_LOITER and client.vehicle.truth_local()[2] < -2.2
+
+
+def test_sys_status_says_rc_is_missing_and_whether_the_vehicle_can_arm_now(client: Client) -> None:
+    """PX4's SYS_STATUS: RC_RECEIVER present and enabled but not healthy without manual control; the PREARM_CHECK
+    health bit follows the arming checks of the mode selected."""
+    rc, prearm = M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER, M.MAV_SYS_STATUS_PREARM_CHECK
+    status = client.expect("SYS_STATUS", ticks=300)
+    assert status.onboard_control_sensors_present & rc and status.onboard_control_sensors_enabled & rc
+    assert not status.onboard_control_sensors_health & rc
+    assert status.onboard_control_sensors_health & prearm
+    assert set_mode(client, FlightMode.AUTO_LAND) == M.MAV_RESULT_ACCEPTED
+    client.inbox.clear()
+    assert not client.expect("SYS_STATUS", ticks=300).onboard_control_sensors_health & prearm

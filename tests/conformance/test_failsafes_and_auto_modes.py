@@ -104,3 +104,22 @@ def test_return_from_far_climbs_to_rtl_return_alt(client: Client) -> None:
     assert command(client, M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED
     said = [t for t in texts(client) if t.startswith("RTL: start return at")]
     assert said[-1].endswith("(30 m above destination)"), said
+
+
+def test_a_reposition_beyond_the_ceilings_is_accepted_and_not_flown(client: Client) -> None:
+    """PX4 1.15 accepts DO_REPOSITION to any altitude (commander ACKs it); its navigator flies only a target inside
+    the geofence and GF_MAX_HOR_DIST / GF_MAX_VER_DIST, which the shipped airframes set (500 m above home)."""
+    hover(client)
+    start = client.vehicle.truth_local()
+    assert command(client, M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, 1e9) == M.MAV_RESULT_ACCEPTED
+    client.run(250 * 5)
+    assert "Reposition is outside geofence" in texts(client)
+    assert abs(client.vehicle.truth_local()[2] - start[2]) < 0.5 and client.vehicle.mode is FlightMode.AUTO_LOITER
+
+
+def test_a_reposition_below_the_ground_ends_landed(client: Client) -> None:
+    """No fence bounds a target below home (PX4 has none either): the vehicle comes down, lands and disarms."""
+    hover(client)
+    assert command(client, M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, -1e9) == M.MAV_RESULT_ACCEPTED
+    client.run(250 * 20)
+    assert not client.vehicle.armed and "Disarmed by landing" in texts(client)
