@@ -153,6 +153,7 @@ def test_a_dynamic_box_is_pushed_by_a_vehicle_and_rests_on_the_ground() -> None:
     assert tilt < 2.0  # still on its face
 
 
+@pytest.mark.slow  # 24 s on 2 cores; the contact events and a crash are also checked by the faster tests above
 def test_the_misconfigured_follower_hits_the_pillar_and_the_rest_of_the_fleet_lands(tmp_path) -> None:
     data = tomllib.loads(bundled_scenarios()["obstacles"].read_text())
     data["vehicle"][1]["offset_m"] = [2.0, 4.0]  # d wrong by 2 m east: V2's slot runs through the pillar
