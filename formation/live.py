@@ -9,6 +9,8 @@ other processes over UDP (`formation.plans.UdpPlanBus`, port plan_port + vehicle
 
 from __future__ import annotations
 
+import contextlib
+import select
 import signal
 import time
 from collections.abc import Callable
@@ -18,7 +20,9 @@ from mavfleet.formation.plans import LocalPlanBus, UdpPlanBus
 from mavfleet.formation.spec import FormationSpec
 from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 
-POLL_PERIOD_S = 0.001
+# the daemon waits on its links until something arrives (its agents tick on telemetry and plans), at most this long,
+# so its retries and timeouts run even when nothing does; it never spins on empty sockets
+IDLE_WAIT_S = 0.02
 
 
 def open_clients(
@@ -66,6 +70,7 @@ def run_live(
         stop["signal"] = signum
 
     old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
+    waits = [c.link.fileno() for c in clients.values()] + (bus.filenos() if isinstance(bus, UdpPlanBus) else [])
     try:
         while not daemon.poll(time.monotonic()):
             if stop["signal"] is not None:
@@ -73,7 +78,8 @@ def run_live(
                 for c in clients.values():
                     c.land()
                 break
-            time.sleep(POLL_PERIOD_S)
+            with contextlib.suppress(InterruptedError):
+                select.select(waits, [], [], IDLE_WAIT_S)
     finally:
         signal.signal(signal.SIGINT, old[0])
         signal.signal(signal.SIGTERM, old[1])

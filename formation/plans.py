@@ -209,6 +209,10 @@ class UdpPlanBus(_Bus):
             self._socks.append(s)
         self._out = self._socks[0] if self._socks else socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 
+    def filenos(self) -> list[int]:
+        """The descriptors the other processes' plans arrive on (select)."""
+        return [s.fileno() for s in self._socks]
+
     def publish(self, msg: PlanMessage, now_s: float) -> list[PlanMessage]:
         frames = self._frames(msg)
         for peer in self.peers:

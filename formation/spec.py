@@ -26,10 +26,10 @@ from mavfleet.formation.law import Agent
 from mavfleet.formation.laws import DEFAULT_LAW, LawChoice, law_choice, law_class
 from mavfleet.formation.reference import Leg, Reference
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
+from mavfleet.logs.ports import api_remote_port
 from mavfleet.logs.spec_checks import check_known_keys, is_number
 
 MIN_SEPARATION_M = 1.0
-API_PORT = 14540  # PX4 SITL's API port for instance 0; instance i is API_PORT + i
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class VehicleSpec:
     """One vehicle of the formation. `offset_m` is the desired d = q_leader - q_self (N, E m); leader 0 is V0.
 
     start_ned_m: where it stands before take-off (N, E m, shared frame); url: where the daemon listens for
-    it (a pymavlink URL; empty: PX4 SITL's API port 14540 + id - 1); neighbours: the vehicles it hears
+    it (a pymavlink URL; empty: the fleet's API port of id - 1, logs.ports); neighbours: the vehicles it hears
     besides its leader (ids).
     """
 
@@ -67,8 +67,8 @@ class VehicleSpec:
 
     @property
     def connection_url(self) -> str:
-        """Where the daemon listens for this vehicle: PX4 SITL's API port 14540 + instance by default."""
-        return self.url or f"udpin://0.0.0.0:{API_PORT + self.id - 1}"
+        """Where the daemon listens for this vehicle: the fleet's API port of its instance (id - 1) by default."""
+        return self.url or f"udpin://0.0.0.0:{api_remote_port(self.id - 1)}"
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,10 @@ class MavutilLink:
         with contextlib.suppress(OSError):  # udpin before the vehicle's first datagram has no address yet
             self.conn.write(data)
 
+    def fileno(self) -> int:
+        """The descriptor to wait on for what the vehicle sends (select)."""
+        return self.conn.fd
+
     def close(self) -> None:
         self.conn.close()
 

@@ -1,8 +1,9 @@
 """A live SITL fleet: simulated vehicles, each behind its own MAVLink endpoint, paced by the wall clock.
 
 Instance i has sysid i+1 and, as PX4 SITL, an API link from UDP 14580+i to 127.0.0.1:14540+i
-(MAVSDK `udpin://0.0.0.0:14540+i`; from 24580+i in a fleet that also holds instance i+40, see
-FleetConfig.api_ports) and a GCS link from 18570+i to 127.0.0.1:14550 (QGroundControl, MAVProxy).
+(MAVSDK `udpin://0.0.0.0:14540+i`; from 24580+i in a fleet that also holds instance i+40, and to 24550
+for instance 10, whose 14550 is the GCS port: see FleetConfig.api_ports) and a GCS link from 18570+i to
+127.0.0.1:14550 (QGroundControl, MAVProxy).
 Vehicles run in worker processes (fleet_worker, one per core by default), each paced by the wall clock
 at `speed` times real time on a shared start instant (FleetStart: set once every worker has built its
 vehicles), so the workers do not drift apart; a recording process (fleet_recorder) writes the log.

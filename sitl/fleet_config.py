@@ -12,6 +12,7 @@ from pathlib import Path
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.plugins import load as load_plugin
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.ports import API_MOVED_REMOTE_BASE, API_REMOTE_BASE, GCS_PORT, api_remote_port
 from mavfleet.logs.recorder import LogExistsError, check_new_log
 from mavfleet.logs.spec_checks import Setting as S
 from mavfleet.logs.spec_checks import SettingError
@@ -39,7 +40,8 @@ class FleetConfig:
     `layout_ned_m` places each (N, E m from home); first_instance: the first vehicle's instance; host: the
     address every link binds and sends to. api_remote_base, api_local_base: instance i's API link sends
     from api_local_base + i to api_remote_base + i (UDP), or from api_moved_local_base + i when that
-    local port is another vehicle's API port; gcs_remote_port, gcs_local_base: its GCS link sends from
+    local port is another vehicle's API port, or to api_moved_remote_base + i when that remote port is the
+    GCS port (logs.ports.api_remote_port); gcs_remote_port, gcs_local_base: its GCS link sends from
     gcs_local_base + i to gcs_remote_port; tcp_base: also serve a TCP link on tcp_base + i (None: none);
     frame_per_datagram: send every UDP frame in a datagram of its own, as PX4 does. seed: the run's seed
     (vehicle_seed); workers: worker processes (0: one per core, at most one per vehicle); record: the MCAP
@@ -64,10 +66,11 @@ class FleetConfig:
     home: GeodeticPoint = PX4_DEFAULT_HOME
     first_instance: int = 0
     host: str = "127.0.0.1"
-    api_remote_base: int = 14540
+    api_remote_base: int = API_REMOTE_BASE
     api_local_base: int = 14580
     api_moved_local_base: int = API_MOVED_LOCAL_BASE
-    gcs_remote_port: int = 14550
+    api_moved_remote_base: int = API_MOVED_REMOTE_BASE
+    gcs_remote_port: int = GCS_PORT
     gcs_local_base: int = 18570
     tcp_base: int | None = None
     frame_per_datagram: bool = False
@@ -166,6 +169,8 @@ class FleetConfig:
         ranges = ["api_local_base", "api_remote_base", "gcs_local_base"]
         if any(self.api_ports(i)[0] != self.api_local_base + i for i in self.instances()):
             ranges.append("api_moved_local_base")
+        if any(self.api_ports(i)[1] != self.api_remote_base + i for i in self.instances()):
+            ranges.append("api_moved_remote_base")
         if self.tcp_base is not None:
             ranges.append("tcp_base")
         if self.hil:
@@ -207,11 +212,14 @@ class FleetConfig:
         nor the formation daemon could listen on i + 40's port. PX4 SITL avoids the overlap by sending every
         instance from 10 on to 14549 (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink); we keep a port per
         vehicle, as the daemon's one client per link needs, and such an instance sends from
-        api_moved_local_base + i instead."""
+        api_moved_local_base + i instead. The remote port that would be the GCS port moves too (api_remote_port)."""
         local = self.api_local_base + instance
-        if self.first_instance <= local - self.api_remote_base < self.first_instance + self.count:
+        if local in {self._api_remote(i) for i in self.instances()}:
             local = self.api_moved_local_base + instance
-        return local, self.api_remote_base + instance
+        return local, self._api_remote(instance)
+
+    def _api_remote(self, instance: int) -> int:
+        return api_remote_port(instance, self.api_remote_base, self.gcs_remote_port, self.api_moved_remote_base)
 
     def gcs_ports(self, instance: int) -> tuple[int, int]:
         return self.gcs_local_base + instance, self.gcs_remote_port

@@ -20,6 +20,7 @@ OPTIONS = {
     "link_faults": "--link-loss/--link-latency-ms", "record": "--record", "record_overwrite": "--force",
     "api_local_base": "API local port base", "api_remote_base": "API remote port base",
     "gcs_local_base": "GCS local port base", "api_moved_local_base": "moved API local port base",
+    "api_moved_remote_base": "moved API remote port base",
     "hil_base": "simulator port base", "gcs_remote_port": "GCS port", "start_s": "--start", "end_s": "--end",
     "types": "--types", "urls": "--to", "formation_log": "--formation",
 }  # fmt: skip

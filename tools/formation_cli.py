@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
 def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("scenario", help="scenario TOML file, or a shipped scenario's name (mavfleet run --list)")
     ap.add_argument("--vehicles", default=None, help="MAVLink URLs of the agents' vehicles, comma separated, "
-                    "in the order of --agents (default udpin://0.0.0.0:14540+id-1)")  # fmt: skip
+                    "in the order of --agents (default udpin://0.0.0.0:14540+id-1; 24550 for id 11)")  # fmt: skip
     ap.add_argument("--agents", type=int_list, default=None, help="fly only these vehicle ids (others run elsewhere)")
     ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
     ap.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",

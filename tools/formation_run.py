@@ -102,7 +102,7 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None, strict_ha
 
 def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleClient]:
     """The daemon's client per vehicle: the in-memory link to ours, the controller's MAVLink API (the
-    scenario's url, PX4 SITL's 14540 + id - 1 by default) for a vehicle an external controller flies."""
+    scenario's url, the fleet's API port of id - 1 by default) for a vehicle an external controller flies."""
     clients = {}
     for v in scenario.formation.vehicles:
         if fleet.is_hil(v.id):

@@ -83,7 +83,40 @@ def test_past_40_vehicles_no_api_link_sends_from_another_vehicles_api_port() -> 
     remote = {cfg.api_ports(i)[1] for i in cfg.instances()}
     assert len(local) == len(remote) == 128 and not local & remote
     assert cfg.api_ports(0) == (24580, 14540) and cfg.api_ports(88) == (14668, 14628)  # 128 has no instance 88+40
-    assert all(cfg.api_ports(i) == (14580 + i, 14540 + i) for i in range(40) for cfg in [FleetConfig(count=40)])
+    assert all(
+        cfg.api_ports(i) == (14580 + i, 14540 + i) for i in range(40) if i != 10 for cfg in [FleetConfig(count=40)]
+    )
+
+
+def test_instance_10_sends_its_api_link_to_24550_where_the_daemon_listens_and_no_gcs_frame_arrives() -> None:
+    """14540+10 is 14550, where every vehicle's GCS link sends: a client listening there for vehicle 11 took every
+    vehicle's GCS telemetry and answered the last sender. Real sockets: the links of instances 0 and 10, and a
+    listener where the formation daemon listens for vehicle 11 by default."""
+    import socket
+
+    from mavfleet.formation.spec import VehicleSpec
+    from mavfleet.sitl.fleet_vehicles import open_links
+
+    cfg = FleetConfig(count=12)
+    assert cfg.api_ports(10) == (14590, 24550) and cfg.api_ports(9) == (14589, 14549) and cfg.gcs_ports(10)[1] == 14550
+    url = VehicleSpec(id=11, leader=0, offset_m=(0.0, 0.0), start_ned_m=(0.0, 0.0)).connection_url
+    assert url == "udpin://0.0.0.0:24550"
+    links = open_links(cfg, 0) + open_links(cfg, 10)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        listener.bind(("0.0.0.0", int(url.rsplit(":", 1)[1])))
+        listener.settimeout(0.5)
+        for link in links:
+            if link.name == "gcs":
+                link.send(b"GCS telemetry")
+        links[2].send(b"frames of instance 10")
+        assert listener.recvfrom(100) == (b"frames of instance 10", ("127.0.0.1", 14590))
+        with pytest.raises(TimeoutError):
+            listener.recvfrom(100)
+    finally:
+        listener.close()
+        for link in links:
+            link.close()
 
 
 def test_a_listener_on_the_api_port_of_instance_i_plus_40_gets_its_frames_and_instance_i_none() -> None:

@@ -68,7 +68,7 @@ def fuzz_vehicle_port(port: str, frames: int, seed: int = 1, instance: int | Non
         count=1, first_instance=instance, tcp_base=TCP_BASE, state_dir=tempfile.mkdtemp(), strict_handlers=True
     )  # a handler exception is a finding, not a FAILED ack
     observer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    observer.bind(("127.0.0.1", cfg.api_remote_base + instance))
+    observer.bind(("127.0.0.1", cfg.api_ports(instance)[1]))
     observer.setblocking(False)
     v = build_vehicle(cfg, instance)
     sim = v.vehicle
