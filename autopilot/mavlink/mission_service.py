@@ -26,6 +26,10 @@ M = mavlink
 MAX_ITEMS = 500
 RETRY_S = 0.5  # resend a MISSION_REQUEST_INT after this long without an answer (sim time)
 MAX_RETRIES = 5  # requests again of one item (unanswered, or answered with another), as PX4's mavlink_mission.cpp
+# PX4's MavlinkMissionManager::send (src/modules/mavlink/mavlink_mission.cpp) sends MISSION_ITEM_REACHED once when an
+# item is reached, then "another 10 times" at its 1 Hz slow rate, so a client that lost one still hears it
+REACHED_RESENDS = 10
+REACHED_RESEND_PERIOD_S = 1.0
 
 NAV_COMMANDS = {
     M.MAV_CMD_NAV_LOITER_UNLIM,
@@ -78,6 +82,8 @@ class MissionService:
         self.store = store
         self._upload: Upload | None = None
         self._reached_sent = 0
+        self._reached_resends = REACHED_RESENDS  # of the last reached item; none before the first
+        self._reached_resend_at_s = 0.0
         self._last_current: tuple[int, int, int] | None = None
 
     def handlers(self) -> dict[str, Handler]:
@@ -136,7 +142,7 @@ class MissionService:
         self._ack(link, msg, mission_type, M.MAV_MISSION_ACCEPTED)
 
     def update(self) -> None:
-        """Retries of a stalled upload, MISSION_ITEM_REACHED and MISSION_CURRENT on change."""
+        """Retries of a stalled upload, MISSION_ITEM_REACHED (and its re-sends) and MISSION_CURRENT on change."""
         up = self._upload
         if up is not None and self.ctx.time_s - up.last_request_s > RETRY_S:
             if up.retries >= MAX_RETRIES:
@@ -153,6 +159,12 @@ class MissionService:
                 seq = self.store.mavlink_seq(reached[self._reached_sent].index)
                 self.ctx.broadcast(self.ctx.msg.mission_item_reached_encode(seq))
                 self._reached_sent += 1
+                self._reached_resends, self._reached_resend_at_s = 0, self.ctx.time_s + REACHED_RESEND_PERIOD_S
+            if reached and self._reached_resends < REACHED_RESENDS and self.ctx.time_s >= self._reached_resend_at_s:
+                seq = self.store.mavlink_seq(reached[-1].index)
+                self.ctx.broadcast(self.ctx.msg.mission_item_reached_encode(seq))
+                self._reached_resends += 1
+                self._reached_resend_at_s = self.ctx.time_s + REACHED_RESEND_PERIOD_S
         state = self.store.current_state()
         if state != self._last_current:
             self._last_current = state
@@ -349,7 +361,7 @@ class MissionService:
         """Hand the mission to the commander; the store's seq map changes only if it takes it."""
         reply = self.commander.set_mission(items)
         if reply.ok:
-            self._reached_sent = 0
+            self._reached_sent, self._reached_resends = 0, REACHED_RESENDS
             self.store.seq_map = seq_map or []
         return reply.ok
 

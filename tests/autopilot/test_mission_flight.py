@@ -88,7 +88,23 @@ def test_do_jump_repeats_and_then_goes_on(client: Client) -> None:
         reached += [m.seq for m in client.run() if m.get_type() == "MISSION_ITEM_REACHED"]
         if reached and reached[-1] == 4:
             break
-    assert reached == [0, 1, 2, 1, 2, 1, 2, 4], reached
+    order = [s for k, s in enumerate(reached) if k == 0 or s != reached[k - 1]]  # without PX4's re-sends
+    assert order == [0, 1, 2, 1, 2, 1, 2, 4], reached
+
+
+def test_a_reached_item_is_said_again_ten_times_a_second_apart(client: Client) -> None:
+    """PX4's mavlink_mission.cpp: MISSION_ITEM_REACHED once, then another 10 times at 1 Hz."""
+    plan = [item(M.MAV_CMD_NAV_TAKEOFF), item(M.MAV_CMD_NAV_LOITER_UNLIM, north_m=0.0)]
+    assert upload(client, plan).type == M.MAV_MISSION_ACCEPTED
+    start(client)
+    heard = []
+    for _ in range(250 * 30):
+        heard += [(client.vehicle.sim.time_us / 1e6, m.seq) for m in client.run()
+                  if m.get_type() == "MISSION_ITEM_REACHED"]  # fmt: skip
+    zero = [t for t, seq in heard if seq == 0]
+    assert len(zero) == 11, heard
+    gaps = [b - a for a, b in zip(zero, zero[1:], strict=False)]
+    assert all(abs(g - 1.0) < 0.05 for g in gaps), gaps
 
 
 def test_a_jump_to_nowhere_is_refused(client: Client) -> None:
