@@ -16,7 +16,8 @@ for grid16 and for the first 32 vehicles of grid64, both recorded; the figures c
 recordings' ground truth (`mavfleet logs analyze`). Targets: every agent's period met at the 99th
 percentile (its lateness: the age of each velocity setpoint when it reaches its vehicle, from the
 telemetry the agent ticked on to the command's arrival, on the vehicle's clock) and each vehicle's
-RMS against its slot within 1.5x of the same scenario flown in lockstep.
+RMS against its slot within 1.5x of the same scenario flown in lockstep. A missed flight's recordings
+are kept (the path is printed) with its three worst vehicles named.
 
 Every part prints its figures beside its target and the same-run baseline; exit 1 on a miss.
 """
@@ -183,6 +184,14 @@ def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, floa
 EVENTS = ("lost", "left OFFBOARD", "holding", "law ", "disarmed during")  # what a failed flight's daemon said
 
 
+def keep(folder: Path, name: str) -> Path:
+    """The missed flight's recordings (fleet.mcap, formation.mcap), moved out of the temporary folder to study."""
+    kept = Path(tempfile.mkdtemp(prefix=f"mavfleet-swarm-{name.split(',')[0]}-"))
+    for log in ("fleet.mcap", "formation.mcap"):
+        (folder / log).rename(kept / log)
+    return kept
+
+
 def live() -> bool:
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -207,6 +216,9 @@ def live() -> bool:
             if not (met_period and met_error):
                 events = [line for line in said.splitlines() if any(e in line for e in EVENTS)]
                 print("  the daemon said:", *events[:20], sep="\n    ")
+                worst3 = sorted(rms, key=lambda v: rms[v] / base[v], reverse=True)[:3]
+                print("  worst vehicles:", ", ".join(f"{v}: {rms[v]:.3f} m ({rms[v] / base[v]:.1f}x)" for v in worst3))
+                print(f"  its recordings are kept: {keep(folder, loaded.name)}", flush=True)
     return ok
 
 
