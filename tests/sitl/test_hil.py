@@ -32,6 +32,15 @@ def serve(seed: int = 3, clock=None) -> tuple[HilVehicle, SimulatorConnection]:
     return hil, conn
 
 
+def serve_on_a_clock() -> tuple[FakeClock, HilVehicle, SimulatorConnection, list[tuple[object, str]]]:
+    """serve() on a clock the test moves, with every event the simulator port raises collected."""
+    clock = FakeClock()
+    hil, conn = serve(clock=clock)
+    events: list[tuple[object, str]] = []
+    hil._on_event = lambda severity, text: events.append((severity, text))
+    return clock, hil, conn, events
+
+
 def next_sensor(hil: HilVehicle, conn: SimulatorConnection, budget: int = 200):
     """Tick the simulator until it sends a HIL_SENSOR, then read it on the controller's side."""
     sent = hil.stats.sensors_out
@@ -123,10 +132,7 @@ def test_bad_controls_and_foreign_systems_are_dropped_and_counted_and_nothing_go
 
 
 def test_a_silent_controller_is_lost_the_motors_cut_and_the_vehicle_runs_on() -> None:
-    clock = FakeClock()
-    hil, conn = serve(clock=clock)
-    events = []
-    hil._on_event = lambda severity, text: events.append((severity, text))
+    clock, hil, conn, events = serve_on_a_clock()
     try:
         conn.hello()
         ctl = HoverController()
@@ -153,10 +159,7 @@ def test_a_silent_controller_is_lost_the_motors_cut_and_the_vehicle_runs_on() ->
 def test_the_timeout_counts_from_the_first_controls_so_a_late_starting_controller_is_not_lost() -> None:
     """PX4 starts its modules once the TCP connection is up: its first HIL_ACTUATOR_CONTROLS may come seconds
     after its HEARTBEAT, and that is no loss."""
-    clock = FakeClock()
-    hil, conn = serve(clock=clock)
-    events = []
-    hil._on_event = lambda severity, text: events.append((severity, text))
+    clock, hil, conn, events = serve_on_a_clock()
     try:
         conn.hello()
         s = next_sensor(hil, conn)
