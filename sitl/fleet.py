@@ -5,8 +5,9 @@ Instance i has sysid i+1 and, as PX4 SITL, an API link from UDP 14580+i to 127.0
 for instance 10, whose 14550 is the GCS port: see FleetConfig.api_ports) and a GCS link from 18570+i to
 127.0.0.1:14550 (QGroundControl, MAVProxy).
 Vehicles run in worker processes (fleet_worker, one per core by default), each paced by the wall clock
-at `speed` times real time on a shared start instant (FleetStart: set once every worker has built its
-vehicles), so the workers do not drift apart; a recording process (fleet_recorder) writes the log.
+at `speed` times real time on one schedule (FleetSchedule: set once every worker has built its vehicles,
+moved later for all when one falls behind), so every vehicle's clock shows the same instant; a recording
+process (fleet_recorder) writes the log.
 This module is the supervisor: it starts them, reads their reports (fleet_reports), says what a user
 must know through a FleetOutput, stops them and gives the exit status.
 """
@@ -35,7 +36,7 @@ from mavfleet.sitl.fleet_reports import (
     WorkerReady,
     WorkerReport,
 )
-from mavfleet.sitl.fleet_worker import FleetStart, run_worker
+from mavfleet.sitl.fleet_worker import FleetSchedule, run_worker
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
 
 BEHIND = 0.98  # a worker whose report window ran slower than this share of the speed asked cannot keep up
@@ -137,13 +138,13 @@ class Supervisor:
         self.reports: mp.Queue = ctx.Queue()
         n = cfg.worker_count()
         self.groups = [cfg.instances()[w::n] for w in range(n)]
-        self.start = FleetStart(ctx)
+        self.schedule = FleetSchedule(ctx)
         # one queue a worker: a worker killed while writing holds its queue's lock for good, and only its own
         self.records = [ctx.Queue() for _ in range(n)] if cfg.record else None
         self.gone = ctx.Array("b", n, lock=False) if cfg.record else None  # workers that died: nothing more comes
         self.recorder_died = ctx.Event() if cfg.record else None
         self.procs = [ctx.Process(target=run_worker, name=f"fleet-worker-{w}",
-                                  args=(w, cfg, g, self.start, self.stop, self.reports, duration_s,
+                                  args=(w, cfg, g, self.schedule, self.stop, self.reports, duration_s,
                                         self.records[w] if self.records else None, self.recorder_died))
                       for w, g in enumerate(self.groups)]  # fmt: skip
         self.recorder = None
@@ -192,9 +193,9 @@ class Supervisor:
             self.log_failed = True
         # a worker that ended with 0 before its ready said why (an error): the fleet does not start
         everyone = all(w in self.ready or p.exitcode not in (None, 0) for w, p in enumerate(self.procs))
-        if not self.start.is_set() and self.status != FAILED_TO_START and everyone:
+        if not self.schedule.is_set() and self.status != FAILED_TO_START and everyone:
             self.running_at = time.monotonic() + START_MARGIN_S
-            self.start.set(self.running_at)
+            self.schedule.set(self.running_at)
         if self.running_at is not None and time.monotonic() >= self.running_at:
             if self.status != FAILED_TO_START and self.ready:
                 self.out.say(f"{sum(self.ready.values())} vehicles running")

@@ -20,16 +20,23 @@ from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
 from mavfleet.sitl.world import World
 from mavfleet.sitl.world.scene import WorldScene
 
-RESCHEDULE_AFTER_S = 1.0  # a worker this far behind its schedule (suspended?) starts its schedule again
+RESYNC_AFTER_S = 0.05  # a worker this far behind the fleet's schedule moves the schedule for every worker
 
 
-class FleetStart:
-    """The fleet's first tick, in time.monotonic() seconds (one clock for every process on the host): set once,
-    by the parent, when every worker has built its vehicles and opened their ports. The workers then start
-    together and as soon as the slowest of them can, not after a fixed delay a slow host may overrun."""
+class FleetSchedule:
+    """The fleet's one schedule: the instant of its first tick, in time.monotonic() seconds (one clock for every
+    process on the host), which tick k follows by k control periods.
+
+    The parent sets it once, when every worker has built its vehicles and opened their ports, so the workers
+    start together and as soon as the slowest of them can, not after a fixed delay a slow host may overrun.
+    A worker that falls more than RESYNC_AFTER_S behind it (a busy or suspended host) moves it later, for every
+    worker: the others wait, and every vehicle's simulated clock stays on the same instant. A worker that moved
+    only its own schedule would fly its vehicles on a clock that lags the others' for the rest of the run, and
+    a formation flown across two workers would be out of step by that lag (0.4 s: 0.8 m at 2 m/s)."""
 
     def __init__(self, ctx) -> None:
-        self._at = ctx.Value("d", 0.0, lock=False)
+        self._at = ctx.Value("d", 0.0, lock=False)  # read every tick without a lock: one aligned double
+        self._moving = ctx.Lock()
         self._set = ctx.Event()
 
     def is_set(self) -> bool:
@@ -45,6 +52,16 @@ class FleetStart:
             if stop.is_set() or os.getppid() != parent_pid:
                 return None
         return self._at.value
+
+    def start_s(self) -> float:
+        """The first tick's instant as it stands now (monotonic s)."""
+        return self._at.value
+
+    def move_to(self, at_s: float) -> None:
+        """Start the schedule at `at_s` (monotonic s) if that is later than it stands: a late worker's catch-up."""
+        with self._moving:
+            if at_s > self._at.value:
+                self._at.value = at_s
 
 
 class WorkerRecording:
@@ -89,15 +106,15 @@ def run_worker(
     worker: int,
     cfg: FleetConfig,
     instances: list[int],
-    start: FleetStart,
+    schedule: FleetSchedule,
     stop: mp.synchronize.Event,
     reports: mp.Queue,
     duration_s: float | None = None,
     records: mp.Queue | None = None,
     recorder_died: mp.synchronize.Event | None = None,
 ) -> None:
-    """Build this worker's vehicles, say they are ready and step them in real time from `start` until `stop`
-    (or duration_s); with `records`, hand their log's chunks to the recording process there until
+    """Build this worker's vehicles, say they are ready and step them in real time on the fleet's `schedule` until
+    `stop` (or duration_s); with `records`, hand their log's chunks to the recording process there until
     `recorder_died`."""
     for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # the parent owns the stop signals and shuts us down
         signal.signal(s, signal.SIG_IGN)  # (a SIGTERM to the process group, systemd's stop, is a requested stop)
@@ -114,9 +131,8 @@ def run_worker(
     gc.collect()
     gc.freeze()  # the vehicles live as long as the worker: keep them out of the collector's full passes
     try:
-        start_s = start.wait(stop, loop.parent)
-        if start_s is not None:
-            loop.run(start_s, stop, duration_s)
+        if schedule.wait(stop, loop.parent) is not None:
+            loop.run(schedule, stop, duration_s)
     finally:
         loop.close()
 
@@ -149,7 +165,7 @@ def _note(reports: mp.Queue, worker: int, sysid: int):
 
 
 class WorkerLoop:
-    """The worker's vehicles stepped at `speed` times real time, each tick on a schedule from the start instant."""
+    """The worker's vehicles stepped at `speed` times real time, each tick on the fleet's schedule."""
 
     def __init__(self, worker, cfg: FleetConfig, vehicles: list, reports: mp.Queue, recording) -> None:
         self.worker, self.cfg, self.vehicles, self.reports, self.recording = worker, cfg, vehicles, reports, recording
@@ -164,12 +180,13 @@ class WorkerLoop:
         self.failed: list = []
         self.latenesses: list[float] = []
         self.k = 0
-        self.start_s = 0.0  # the schedule's start (time.monotonic() s), set by run()
+        self.schedule: FleetSchedule | None = None  # the fleet's, from run()
         self.window = (0.0, 0)  # the report window's start: wall s, tick
 
-    def run(self, start_s: float, stop: mp.synchronize.Event, duration_s: float | None) -> None:
-        """Tick until `stop`, duration_s of simulated time, every vehicle failed, or the parent died."""
-        self.start_s = start_s
+    def run(self, schedule: FleetSchedule, stop: mp.synchronize.Event, duration_s: float | None) -> None:
+        """Tick on `schedule` until `stop`, duration_s of simulated time, every vehicle failed, or the parent died."""
+        self.schedule = schedule
+        start_s = schedule.start_s()
         self.window = (start_s, 0)
         while time.monotonic() < start_s:
             time.sleep(0.001)
@@ -209,14 +226,15 @@ class WorkerLoop:
         return bool(self.vehicles)
 
     def pace(self) -> None:
-        """Sleep until the next tick is due; report the window's pace when it is over."""
-        target = self.start_s + self.k * self.tick_wall_s
+        """Sleep until the next tick is due on the fleet's schedule, or move the schedule for every worker when this
+        one is more than RESYNC_AFTER_S late; report the window's pace when it is over."""
+        target = self.schedule.start_s() + self.k * self.tick_wall_s
         now = time.monotonic()
         self.latenesses.append(max(0.0, now - target))
         if now < target:
             time.sleep(target - now)
-        elif now - target > RESCHEDULE_AFTER_S:
-            self.start_s = now - self.k * self.tick_wall_s
+        elif now - target > RESYNC_AFTER_S:
+            self.schedule.move_to(now - self.k * self.tick_wall_s)
         if now - self.window[0] >= self.cfg.report_period_s:
             self.reports.put(self.progress(now))
             self.window, self.latenesses = (now, self.k), []

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_recorder import run_recorder
 from mavfleet.sitl.fleet_reports import WorkerFailed, WorkerProgress
-from mavfleet.sitl.fleet_worker import FleetStart, run_worker
+from mavfleet.sitl.fleet_worker import FleetSchedule, run_worker
 from mavfleet.tools.bench.bare import PHYSICS_RATE_HZ, bare_jsbsim, bare_jsbsim_in_turn
 
 FIRST_INSTANCE = 100  # ports 14640.., clear of a fleet a developer may be running
@@ -91,7 +91,7 @@ def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) 
     workers = cfg.worker_count()
     instances = cfg.instances()
     start_s = time.monotonic() + 3.0 + 0.1 * n
-    start = FleetStart(ctx)
+    start = FleetSchedule(ctx)
     start.set(start_s)  # a fixed instant, so that the measurement's end is known
     records = ctx.Queue() if record else None
     procs = [
