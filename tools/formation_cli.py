@@ -171,6 +171,11 @@ def formation(args: argparse.Namespace) -> int:
                   f"{r.solve_failures} solver failures (ground-truth errors: record the fleet)")  # fmt: skip
         if r.law_fault:
             print(f"vehicle {r.spec.id}: {r.law_fault}")
+    lost = [r.spec.id for r in daemon.runners if r.phase == "lost"]
+    if lost:
+        print(f"mavfleet formation: {len(lost)} of {len(daemon.runners)} vehicles lost during the flight "
+              f"({', '.join(map(str, lost))}): exit 1")  # fmt: skip
+        return 1
     return 0
 
 

@@ -89,6 +89,25 @@ def test_agents_in_two_processes_exchange_plans_over_udp_whatever_law_each_flies
     assert found.separation.distance_m > 2.0
 
 
+def test_a_daemon_that_loses_its_vehicles_mid_mission_says_which_and_exits_1(tmp_path: Path) -> None:
+    """The fleet stops once the mission has started: every vehicle falls silent, each is named lost, and the
+    daemon's exit status says the formation did not fly to its end (a script must not read it as a success)."""
+    with fleet_process(tmp_path, "--scenario", str(SHORT), speed=SPEED):
+        proc = daemon(str(SHORT))
+        said = []
+        for line in proc.stdout:
+            said.append(line)
+            if "mission starts" in line:
+                break
+        else:
+            raise AssertionError("".join(said))
+    out, _ = proc.communicate(timeout=30)
+    out = "".join(said) + out
+    assert proc.returncode == 1, out
+    assert "vehicle 1 (udpin://0.0.0.0:14540): lost, no telemetry for 1 s" in out, out
+    assert "mavfleet formation: 2 of 2 vehicles lost during the flight (1, 2): exit 1" in out, out
+
+
 def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
     t0 = time.monotonic()
     urls = "udpin://127.0.0.1:15998,udpin://127.0.0.1:15999"
