@@ -48,6 +48,7 @@ SETTLED_S = (20.0, 40.0)  # swap8: the swap is over 10 s after the climb, until 
 SCALE_RATIO = 1.2
 LIVE_RATIO = 1.5
 LIVE_VEHICLES = 32
+CONNECT_TIMEOUT_S = 120.0  # the daemon starts with the fleet, which builds its vehicles first (slower on a cold cache)
 
 
 def swap_figures(job: tuple[str, int]) -> tuple[str, int, float, str, float]:
@@ -153,7 +154,7 @@ def setpoint_latency_ms(fleet_log: Path, vehicles: list[int], t0_us: int, t1_us:
 
 def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, float], float, str]:
     """Fly `scenario` live at 1x: (every velocity setpoint's age at its vehicle ms, slot RMS per vehicle, wall s,
-    what the daemon printed)."""
+    what the daemon printed). What the fleet printed is kept in the folder (sitl.txt) beside the recordings."""
     from mavfleet.logs.analysis import mission_start_us
     from mavfleet.tools.formation_run import figures_from_logs
 
@@ -161,14 +162,16 @@ def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, floa
     for f in (fleet_log, formation_log):
         f.unlink(missing_ok=True)
     t0 = time.perf_counter()
-    sitl = subprocess.Popen(mavfleet("sitl", "--scenario", scenario, "--record", str(fleet_log)),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    try:
-        done = subprocess.run(mavfleet("formation", scenario, "--record", str(formation_log)),
-                              capture_output=True, text=True, timeout=1800)  # fmt: skip
-    finally:
-        sitl.terminate()
-        sitl.wait(timeout=60)
+    with open(folder / "sitl.txt", "w") as said_by_fleet:
+        sitl = subprocess.Popen(mavfleet("sitl", "--scenario", scenario, "--record", str(fleet_log)),
+                                stdout=said_by_fleet, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+        try:
+            done = subprocess.run(mavfleet("formation", scenario, "--record", str(formation_log),
+                                           "--connect-timeout", str(CONNECT_TIMEOUT_S)),
+                                  capture_output=True, text=True, timeout=1800)  # fmt: skip
+        finally:
+            sitl.terminate()
+            sitl.wait(timeout=60)
     wall = time.perf_counter() - t0
     if done.returncode != 0:
         raise RuntimeError(f"mavfleet formation {scenario} failed: {done.stdout[-2000:]} {done.stderr[-2000:]}")
@@ -185,9 +188,10 @@ EVENTS = ("lost", "left OFFBOARD", "holding", "law ", "disarmed during")  # what
 
 
 def keep(folder: Path, name: str) -> Path:
-    """The missed flight's recordings (fleet.mcap, formation.mcap), moved out of the temporary folder to study."""
+    """The missed flight's recordings (fleet.mcap, formation.mcap) and what the fleet said (sitl.txt), moved out
+    of the temporary folder to study."""
     kept = Path(tempfile.mkdtemp(prefix=f"mavfleet-swarm-{name.split(',')[0]}-"))
-    for log in ("fleet.mcap", "formation.mcap"):
+    for log in ("fleet.mcap", "formation.mcap", "sitl.txt"):
         (folder / log).rename(kept / log)
     return kept
 
