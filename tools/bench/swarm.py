@@ -205,7 +205,13 @@ def live() -> bool:
             n, period_ms = len(loaded.formation.vehicles), getattr(loaded.formation.law.settings, "ts_s", 0.1) * 1e3
             lockstep = run_lockstep(loaded)
             base = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in lockstep.slots}
-            ages, rms, wall, said = live_flight(scenario, folder)
+            try:
+                ages, rms, wall, said = live_flight(scenario, folder)
+            except RuntimeError as exc:  # the daemon lost vehicles, or failed: no figure, a miss
+                ok = False
+                print(f"{loaded.name} live, {n} vehicles: MISSED, {exc}")
+                print(f"  its recordings are kept: {keep(folder, loaded.name)}", flush=True)
+                continue
             p50, p99, worst = np.median(ages), np.percentile(ages, 99), ages.max()
             ratio = max(rms[v] / base[v] for v in base)
             met_period, met_error = p99 < period_ms, ratio <= LIVE_RATIO
