@@ -398,18 +398,24 @@ class FormationDaemon:
         statuses = [self._status(v.id) for v in self.spec.vehicles]
         return all(s & READY and not s & (LOST | DONE) for s in statuses)
 
+    def _heard_age_s(self, r: AgentRunner, sender: int) -> float:
+        """How old, at the agent's latest telemetry and on its vehicle's clock (s), what `sender` last published is
+        (negative: published after that telemetry). The sender's stamps count from its own vehicle's boot and
+        cannot be compared with the agent's: the age is the daemon-clock time between the two arrivals, at the
+        rate of the agent's vehicle clock."""
+        return (r.client.telemetry_at_s - self.bus.received_at[sender]) * r.client.clock.rate
+
     def _mission_start_ms(self, r: AgentRunner) -> int | None:
         """Vehicle time (ms) the mission started at for an agent whose leader is V0, once it has: the root
         starts it when everyone is ready; the others join it from the root's messages (its mission time,
-        brought to now by their age)."""
+        brought to the agent's latest telemetry by their age)."""
         now_ms = r.client.local.time_boot_ms
         if r.spec.id == self.spec.root:
             return now_ms if self._everyone_ready() else None
         root = self.bus.latest.get(self.spec.root)
         if root is None or not root.status & FLYING or not math.isfinite(root.mission_time_s):
             return None
-        t = root.mission_time_s + max(0.0, (r.time_us - root.time_us) * 1e-6)
-        return now_ms - round(t * 1000)
+        return now_ms - round((root.mission_time_s + self._heard_age_s(r, self.spec.root)) * 1000)
 
     def _tick_reference(self, r: AgentRunner, now_s: float) -> None:
         """A tick on the vehicle's own clock, for an agent whose leader is V0 (the reference at mission time)."""
@@ -448,7 +454,7 @@ class FormationDaemon:
         if not leader.status & FLYING:
             self._land(r, now_s)
             return
-        late_s = max(0.0, (r.time_us - leader.time_us) * 1e-6)
+        late_s = max(0.0, self._heard_age_s(r, r.spec.leader))
         self._fly(r, leader.mission_time_s + late_s, None, now_s)
 
     def _neighbours(self, r: AgentRunner, own: MeasuredState, now_s: float) -> dict[int, Neighbour]:
@@ -467,7 +473,7 @@ class FormationDaemon:
             if vid not in wanted and not near:
                 continue
             state = MeasuredState(st[0], st[1], st[2], st[4], st[5], st[3], m.time_us)
-            age_s = (own.time_us - m.time_us) * 1e-6
+            age_s = self._heard_age_s(r, vid)
             heard[vid] = Neighbour(vid, state, m.plan, age_s, r.agent.slots.get(vid, (0.0, 0.0)))
         return heard
 

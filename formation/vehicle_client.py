@@ -123,6 +123,28 @@ class LocalState:
     yaw_rad: float = 0.0
 
 
+CLOCK_WINDOW_S = 2.0  # daemon seconds over which the rate of a vehicle's clock is measured
+
+
+@dataclass
+class VehicleClock:
+    """A vehicle's clock (its time_boot_ms) seen from the daemon's: how fast it runs, in vehicle seconds per daemon
+    second (1 for a real vehicle, the speed of a SITL fleet, less when the fleet falls behind), measured from its
+    telemetry over CLOCK_WINDOW_S. Vehicles do not share a clock (each counts from its own boot), so what one agent
+    hears from another is aged on the daemon's clock and brought onto its own at this rate."""
+
+    rate: float = 1.0
+    _since: tuple[float, int] | None = None  # (daemon s, vehicle ms) where the window started
+
+    def observe(self, now_s: float, vehicle_ms: int) -> None:
+        """A telemetry stamp `vehicle_ms` read at daemon time now_s."""
+        if self._since is None or vehicle_ms < self._since[1]:  # the first stamp, or the vehicle rebooted
+            self._since = (now_s, vehicle_ms)
+        elif now_s - self._since[0] >= CLOCK_WINDOW_S:
+            self.rate = (vehicle_ms - self._since[1]) * 1e-3 / (now_s - self._since[0])
+            self._since = (now_s, vehicle_ms)
+
+
 @dataclass
 class CommandAck:
     command: int
@@ -152,6 +174,7 @@ class VehicleClient:
     from_others: int = 0  # messages from other systems or components on this link, ignored
     skipped: int = 0  # whole frames of telemetry the daemon does not use, left undecoded
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing: sign and check with it
+    clock: VehicleClock = field(default_factory=VehicleClock)
 
     def __post_init__(self) -> None:
         self._mav = M.MAVLink(None, srcSystem=DAEMON_SYSID, srcComponent=DAEMON_COMPID)
@@ -189,6 +212,7 @@ class VehicleClient:
         elif kind == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             self.telemetry_at_s = now_s
             self.local.time_boot_ms = m.time_boot_ms
+            self.clock.observe(now_s, m.time_boot_ms)
             self.local.position_ned_m = (m.x, m.y, m.z)
             self.local.velocity_ned_m_s = (m.vx, m.vy, m.vz)
         elif kind == M.MAVLINK_MSG_ID_ATTITUDE:

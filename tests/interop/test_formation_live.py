@@ -4,6 +4,7 @@ a vehicle that does not answer. Errors come from the fleet's recorded ground tru
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.tools.formation_run import errors_from_logs, figures_from_logs
 from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 from tests.interop.conftest import fleet_process
@@ -106,6 +108,24 @@ def test_a_daemon_that_loses_its_vehicles_mid_mission_says_which_and_exits_1(tmp
     assert proc.returncode == 1, out
     assert "vehicle 1 (udpin://0.0.0.0:14540): lost, no telemetry for 1 s" in out, out
     assert "mavfleet formation: 2 of 2 vehicles lost during the flight (1, 2): exit 1" in out, out
+
+
+def test_vehicles_whose_clocks_started_apart_fly_the_formation_in_step(tmp_path: Path) -> None:
+    """Each vehicle counts its time from its own boot, as real PX4 vehicles do: V2's fleet starts 3 s before
+    V1's, so V2's clock is 3 s ahead. The daemon must not compare the two clocks (V2 would fly V1's plan as if
+    it were 3 s old, some 6 m off at the transit's 1 m/s)."""
+    scenario = load_scenario(SHORT)
+    origin = scenario.formation.origin
+    v2_home = LocalTangentPlane(origin).to_geodetic(-2.0, -2.0, 0.0)
+    home = ",".join(f"{c:.7f}" for c in v2_home.astuple())
+    with fleet_process(tmp_path / "v2", "--count", "1", "--first-instance", "1", "--home", home, speed=SPEED):
+        time.sleep(3.0)
+        v1_home = ",".join(f"{c:.7f}" for c in origin.astuple())
+        with fleet_process(tmp_path / "v1", "--count", "1", "--home", v1_home, speed=SPEED):
+            out = finish(daemon(str(SHORT)), 90)
+    line = next(x for x in out.splitlines() if x.startswith("vehicle 2: ") and "error on the estimates" in x)
+    ex, ey = (float(v) for v in re.findall(r"[xy] (\d+\.\d+)", line))
+    assert ex < 0.3 and ey < 0.3, out  # with its clock compared to V1's: 1.4 m along x, then it landed early
 
 
 def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
