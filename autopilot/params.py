@@ -28,6 +28,7 @@ class ParamDef:
     unit: str
     description: str
     is_int: bool = False
+    acts: bool = True  # False: kept for the ground stations and scripts that read and set it; nothing here uses it
 
 
 def _f(name: str, default: float, lo: float, hi: float, unit: str, desc: str) -> ParamDef:
@@ -36,6 +37,117 @@ def _f(name: str, default: float, lo: float, hi: float, unit: str, desc: str) ->
 
 def _i(name: str, default: int, lo: int, hi: int, unit: str, desc: str) -> ParamDef:
     return ParamDef(name, default, lo, hi, unit, desc, is_int=True)
+
+
+def _kept_f(name: str, default: float, lo: float, hi: float, unit: str, desc: str) -> ParamDef:
+    """A float PX4 has and a ground station or script reads or sets, which this autopilot keeps and does not use."""
+    return ParamDef(name, default, lo, hi, unit, desc, acts=False)
+
+
+def _kept_i(name: str, default: int, lo: int, hi: int, unit: str, desc: str) -> ParamDef:
+    """An integer PX4 has and a ground station or script reads or sets, which this autopilot keeps and does not use."""
+    return ParamDef(name, default, lo, hi, unit, desc, is_int=True, acts=False)
+
+
+INT32_MAX = 2**31 - 1
+
+# PX4's parameters that QGroundControl's vehicle setup and MAVSDK's plugins read or set on a multicopter, kept
+# with PX4 v1.15's defaults (src/modules/commander/commander_params.c, src/lib/battery/module.yaml, the rc and
+# sensors modules' parameters) or, where PX4 SITL sets its own at boot, with that value
+# (ROMFS/px4fmu_common/init.d-posix/rcS: the simulated sensors' calibration ids, COM_RC_IN_MODE 1,
+# COM_CPU_MAX -1, BAT1_N_CELLS). Nothing here acts on them: a ground station that reads them finds the vehicle
+# set up as PX4 SITL's is (QGroundControl's setup page: airframe, sensors and radio done), a script that sets one
+# has it kept and read back, and the README says which they are.
+KEPT: tuple[ParamDef, ...] = (
+    # the airframe and the sensors' calibration: what QGroundControl's setup page and MAVSDK's Info and
+    # Calibration plugins read
+    _kept_i("SYS_AUTOSTART", 4001, 0, 9999999, "", "airframe id (4001: PX4's generic quadrotor X)"),
+    _kept_i("SYS_AUTOCONFIG", 0, 0, 2, "", "1: reset the parameters to the airframe's at the next boot"),
+    _kept_i("SYS_HITL", 0, -1, 2, "", "hardware in the loop: 0 off (this is software in the loop)"),
+    _kept_i("CAL_ACC0_ID", 1310988, 0, INT32_MAX, "", "accelerometer 0 device id (PX4 SITL's simulated IMU)"),
+    _kept_i("CAL_GYRO0_ID", 1310988, 0, INT32_MAX, "", "gyroscope 0 device id (PX4 SITL's simulated IMU)"),
+    _kept_i("CAL_MAG0_ID", 197388, 0, INT32_MAX, "", "magnetometer 0 device id (PX4 SITL's simulated compass)"),
+    _kept_i("SENS_BOARD_ROT", 0, -1, 40, "", "board orientation (0: none)"),
+    _kept_f("SENS_BOARD_X_OFF", 0.000001, -45.0, 45.0, "deg", "board roll trim (PX4 SITL's level calibration)"),
+    _kept_f("SENS_BOARD_Y_OFF", 0.0, -45.0, 45.0, "deg", "board pitch trim"),
+    _kept_f("SENS_BOARD_Z_OFF", 0.0, -45.0, 45.0, "deg", "board yaw trim"),
+    # the battery (QGroundControl's power page); the airframe sets the cells and the capacity of its pack
+    _kept_i("BAT1_N_CELLS", 4, 0, 16, "", "cells in series of battery 1 (the airframe's pack)"),
+    _kept_f("BAT1_CAPACITY", -1.0, -1.0, 100000.0, "mAh", "capacity of battery 1 (the airframe's pack; -1 unknown)"),
+    _kept_f("BAT1_V_CHARGED", 4.05, 0.0, 5.0, "V", "full cell voltage under a mild load"),
+    _kept_f("BAT1_V_EMPTY", 3.6, 0.0, 5.0, "V", "empty cell voltage under a 5C load"),
+    _kept_f("BAT1_V_LOAD_DROP", 0.3, 0.07, 0.5, "V", "cell voltage drop at full throttle"),
+    _kept_f("BAT1_R_INTERNAL", -1.0, -1.0, 0.2, "Ohm", "cell internal resistance (-1: from BAT1_V_LOAD_DROP)"),
+    _kept_i("BAT1_SOURCE", 0, -1, 2, "", "battery 1 data from: -1 disabled, 0 power module, 1 MAVLink, 2 ESCs"),
+    # manual control and flight modes (QGroundControl's radio and flight modes pages)
+    _kept_i("COM_RC_IN_MODE", 1, 0, 4, "", "stick input: 0 RC, 1 joystick (MANUAL_CONTROL), 2-3 either, 4 none"),
+    _kept_i("COM_RC_ARM_HYST", 1000, 100, 1500, "ms", "stick arm and disarm gesture duration"),
+    _kept_i("COM_RC_OVERRIDE", 1, 0, 3, "", "stick override of auto (bit 0) and offboard (bit 1) modes"),
+    _kept_f("COM_RC_STICK_OV", 30.0, 5.0, 80.0, "%", "stick deflection that overrides"),
+    _kept_i("COM_RCL_EXCEPT", 0, 0, 7, "", "modes that ignore manual control loss: bits Mission, Hold, Offboard"),
+    _kept_i("COM_DLL_EXCEPT", 0, 0, 7, "", "modes that ignore data link loss: bits Mission, Hold, Offboard"),
+    *(
+        _kept_i(f"RC_MAP_{axis}", 0, 0, 18, "", f"RC channel of the {axis.lower()} stick (0: none)")
+        for axis in ("ROLL", "PITCH", "YAW", "THROTTLE")
+    ),  # fmt: skip
+    _kept_i("RC_MAP_FLTMODE", 0, 0, 18, "", "RC channel of the flight mode switch (0: none)"),
+    *(
+        _kept_i(f"COM_FLTMODE{k}", -1, -1, 13, "", f"flight mode of switch position {k} (-1: unassigned)")
+        for k in range(1, 7)
+    ),  # fmt: skip
+    # arming and the commander's checks and actions (commander_params.c)
+    _kept_i("COM_ARM_WO_GPS", 1, 0, 2, "", "GPS check failing: 0 deny arming, 1 warn, 2 ignore"),
+    _kept_i("COM_ARM_SWISBTN", 0, 0, 1, "", "1: the arm switch is a momentary button"),
+    _kept_i("COM_DISARM_MAN", 1, 0, 1, "", "1: disarming by stick in flight in manual thrust modes"),
+    _kept_i("COM_ARM_MIS_REQ", 0, 0, 1, "", "1: arming needs a valid mission"),
+    _kept_i("COM_ARMABLE", 1, 0, 1, "", "0: arming is refused (maintenance)"),
+    _kept_f("COM_ARM_BAT_MIN", -1.0, -1.0, 0.9, "norm", "charge below which arming is refused (-1: BAT_CRIT_THR)"),
+    _kept_f("COM_ARM_IMU_ACC", 0.7, 0.1, 1.0, "m/s^2", "accelerometer inconsistency between IMUs that refuses arming"),
+    _kept_f("COM_ARM_IMU_GYR", 0.25, 0.02, 0.3, "rad/s", "gyroscope inconsistency between IMUs that refuses arming"),
+    _kept_i("COM_ARM_MAG_ANG", 60, -1, 180, "deg", "heading inconsistency between compasses that refuses arming"),
+    _kept_i("COM_ARM_MAG_STR", 2, 0, 2, "", "magnetic field strength check: 0 off, 1 deny arming, 2 warn"),
+    _kept_i("COM_ARM_CHK_ESCS", 0, 0, 1, "", "1: check the ESCs' telemetry before arming"),
+    _kept_i("COM_ARM_SDCARD", 1, 0, 2, "", "SD card check: 0 off, 1 warn, 2 deny arming"),
+    _kept_i("COM_ARM_HFLT_CHK", 1, 0, 1, "", "1: hard fault files on the SD card refuse arming"),
+    _kept_i("COM_ARM_ODID", 0, 0, 2, "", "Open Drone ID check: 0 off, 1 warn, 2 deny arming"),
+    _kept_i("COM_ARM_AUTH_REQ", 0, 0, 1, "", "1: arming needs an authorizer's answer"),
+    _kept_i("COM_ARM_AUTH_ID", 10, 0, 255, "", "system id of the arm authorizer"),
+    _kept_i("COM_ARM_AUTH_MET", 0, 0, 1, "", "arm authorization: 0 one step, 1 two steps"),
+    _kept_f("COM_ARM_AUTH_TO", 1.0, 0.0, 60.0, "s", "arm authorizer timeout"),
+    _kept_i("COM_PREARM_MODE", 0, 0, 2, "", "prearmed state: 0 disabled, 1 safety button, 2 always"),
+    _kept_i("COM_FORCE_SAFETY", 0, 0, 1, "", "1: safety on at disarm"),
+    _kept_i("COM_MOT_TEST_EN", 1, 0, 1, "", "1: ACTUATOR_TEST is accepted"),
+    _kept_f("COM_KILL_DISARM", 5.0, 0.0, 30.0, "s", "kill switch engaged this long: disarm"),
+    _kept_f("COM_CPU_MAX", -1.0, -1.0, 100.0, "%", "CPU load that refuses arming (-1: no check, as PX4 SITL)"),
+    _kept_f("COM_RAM_MAX", 95.0, -1.0, 100.0, "%", "memory use that refuses arming (-1: no check)"),
+    _kept_i("COM_POWER_COUNT", 1, 0, 4, "", "redundant power modules expected"),
+    _kept_i("COM_PARACHUTE", 0, 0, 1, "", "1: a MAVLink parachute is required"),
+    _kept_i("COM_FLT_PROFILE", 0, 0, 300, "", "user flight profile: 0 default, 100 pro, 200 tester, 300 developer"),
+    _kept_i("COM_FLIGHT_UUID", 0, 0, INT32_MAX, "", "next flight's id"),
+    _kept_i("COM_TAKEOFF_ACT", 0, 0, 1, "", "after a takeoff: 0 Hold, 1 Mission if valid"),
+    _kept_i("COM_HOME_EN", 1, 0, 1, "", "1: home is set automatically"),
+    _kept_i("COM_HOME_IN_AIR", 0, 0, 1, "", "1: home may be set after takeoff"),
+    _kept_i("COM_POSCTL_NAVL", 0, 0, 1, "", "Position mode without a position: 0 Altitude mode, 1 descend"),
+    _kept_f("COM_POS_FS_EPH", 5.0, -1.0, 400.0, "m", "horizontal position error that invalidates the position"),
+    _kept_f("COM_VEL_FS_EVH", 1.0, 0.0, 100.0, "m/s", "horizontal velocity error that invalidates the velocity"),
+    _kept_f("COM_POS_LOW_EPH", -1.0, -1.0, 1000.0, "m", "low position accuracy failsafe threshold (-1: off)"),
+    _kept_i("COM_POS_LOW_ACT", 3, 0, 5, "", "on low position accuracy: 0 none, 1 warn, 2 hold, 3 return, 5 land"),
+    _kept_f("COM_OBC_LOSS_T", 5.0, 0.0, 60.0, "s", "onboard computer silent this long: warning"),
+    _kept_i("COM_HLDL_LOSS_T", 120, 60, 3600, "s", "high latency data link loss time"),
+    _kept_i("COM_HLDL_REG_T", 0, 0, 60, "s", "high latency data link regain time"),
+    _kept_i("COM_QC_ACT", 0, -1, 2, "", "after a quadchute (VTOL): -1 warn, 0 return, 1 land, 2 hold"),
+    _kept_i("COM_IMB_PROP_ACT", 0, -1, 2, "", "on an imbalanced propeller: -1 off, 0 warn, 1 return, 2 land"),
+    _kept_i("COM_ACT_FAIL_ACT", 0, 0, 4, "", "on an actuator failure: 0 warn, 1 hold, 2 land, 3 return, 4 terminate"),
+    _kept_f("COM_WIND_WARN", -1.0, -1.0, 1000.0, "m/s", "wind speed that warns (-1: off)"),
+    _kept_f("COM_WIND_MAX", -1.0, -1.0, 1000.0, "m/s", "wind speed failsafe threshold (-1: off)"),
+    _kept_i("COM_WIND_MAX_ACT", 0, 0, 5, "", "on high wind: 0 none, 1 warn, 2 hold, 3 return, 4 terminate, 5 land"),
+    _kept_i("COM_FLT_TIME_MAX", -1, -1, INT32_MAX, "s", "flight time after which the vehicle returns (-1: off)"),
+    _kept_i("COM_FLTT_LOW_ACT", 3, 0, 3, "", "remaining flight time below the way home: 0 none, 1 warn, 3 return"),
+    _kept_f("COM_LKDOWN_TKO", 3.0, -1.0, 5.0, "s", "after takeoff, the failure detector may disarm within this"),
+    _kept_i("COM_THROW_EN", 0, 0, 1, "", "1: start by throwing the vehicle"),
+    _kept_f("COM_THROW_SPEED", 5.0, 0.0, 100.0, "m/s", "speed a throw must exceed"),
+    _kept_i("COM_MODE_ARM_CHK", 0, 0, 1, "", "1: external modes may register while armed"),
+)
 
 
 PARAMS: tuple[ParamDef, ...] = (
@@ -203,6 +315,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("BAT_CRIT_THR", 0.07, 0.05, 0.5, "norm", "remaining charge at which the battery is critical"),
     _i("COM_LOW_BAT_ACT", 0, 0, 3, "", "at critical: 0 warning, 2 land, 3 return at critical and land at emergency"),
     _f("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "norm", "remaining charge at which the battery is an emergency"),
+    *KEPT,
 )
 
 _BY_NAME = {p.name: p for p in PARAMS}

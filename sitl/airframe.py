@@ -191,11 +191,12 @@ def load_airframe(name_or_folder: str | Path) -> Airframe:
 
 def autopilot_defaults(airframe: Airframe | str | Path) -> dict[str, float]:
     """The autopilot's parameters for this frame (an Airframe, or a shipped name or folder): rotor layout
-    (CA_ROTOR*, measured from the JSBSim geometry to the millimetre), thrust curve, then the airframe's
-    autopilot.toml."""
+    (CA_ROTOR*, measured from the JSBSim geometry to the millimetre), thrust curve, battery pack (BAT1_N_CELLS,
+    BAT1_CAPACITY, as a PX4 airframe file sets them), then the airframe's autopilot.toml."""
     if not isinstance(airframe, Airframe):
         airframe = load_airframe(airframe)
     out: dict[str, float] = {"CA_ROTOR_COUNT": len(airframe.rotors), "THR_MDL_FAC": 1.0}
+    out.update(BAT1_N_CELLS=airframe.battery.cells, BAT1_CAPACITY=airframe.battery.capacity_mah)
     for i, r in enumerate(airframe.rotors):
         out[f"CA_ROTOR{i}_PX"] = round(r.position_m[0], 3)
         out[f"CA_ROTOR{i}_PY"] = round(r.position_m[1], 3)

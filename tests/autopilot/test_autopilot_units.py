@@ -40,6 +40,28 @@ def test_integer_parameter_must_be_whole() -> None:
         ParameterStore({"IMU_GYRO_RATEMAX": 250.5})
 
 
+def test_every_parameter_starts_within_its_range_and_the_readme_counts_them() -> None:
+    """The table a ground station downloads: each default is one the parameter accepts, and sitl/README.md's
+    count of the parameters used and kept is the table's."""
+    from pathlib import Path
+
+    from mavfleet.autopilot.params import PARAMS
+
+    for d in PARAMS:
+        assert d.min <= d.default <= d.max and (not d.is_int or d.default == int(d.default)), d
+        assert ParameterStore().set(d.name, d.default) == d.default
+    used, kept = sum(d.acts for d in PARAMS), sum(not d.acts for d in PARAMS)
+    readme = (Path(__file__).parents[2] / "sitl" / "README.md").read_text()
+    assert f"{len(PARAMS)} parameters: the {used} the autopilot uses" in readme and f"and {kept} more" in readme
+
+
+def test_the_airframe_sets_the_battery_parameters_of_its_pack() -> None:
+    for name in ("quad_x", "quad_250"):
+        frame = load_airframe(name)
+        store = ParameterStore(airframe_defaults=autopilot_defaults(frame))
+        assert store["BAT1_N_CELLS"] == frame.battery.cells and store["BAT1_CAPACITY"] == frame.battery.capacity_mah
+
+
 def test_parameter_change_reaches_the_controllers() -> None:
     ap = Autopilot(ParameterStore(None, autopilot_defaults(load_airframe("quad_x"))))
     ap.params.set("MPC_XY_P", 1.5)

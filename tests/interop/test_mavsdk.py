@@ -74,6 +74,14 @@ def fly_everything(fleet, drones: list[Drone]) -> None:
     with pytest.raises(ParamError):
         a.param.set_param_float("MPC_TILTMAX_AIR", 150.0)
     assert a.param.get_param_float("MPC_TILTMAX_AIR") == pytest.approx(45.0)
+    # what QGroundControl's setup page and MAVSDK's Info and Calibration plugins read: the vehicle is set up as
+    # PX4 SITL's is (get_param_int of a REAL32 parameter, or the other way round, fails with WrongType)
+    assert a.param.get_param_int("SYS_AUTOSTART") == 4001
+    assert [a.param.get_param_int(f"CAL_{s}0_ID") for s in ("ACC", "GYRO", "MAG")] == [1310988, 1310988, 197388]
+    assert a.param.get_param_int("COM_RC_IN_MODE") == 1 and a.param.get_param_int("BAT1_N_CELLS") == 4
+    assert a.param.get_param_float("BAT1_V_CHARGED") == pytest.approx(4.05)
+    a.param.set_param_int("COM_FLTMODE1", 2)  # kept and read back, as PX4 keeps it
+    assert a.param.get_param_int("COM_FLTMODE1") == 2
 
     # vehicle 2: arm, take off, land, disarm
     b.action.set_takeoff_altitude(3.0)
