@@ -47,6 +47,7 @@ LANDING_TIMEOUT_S = 300.0  # from any height the fleet flies at
 STREAMS_REFRESH_S = 5.0  # the stream rates are asked for again this often (idempotent)
 OVERRUN_TICKS = 3  # a law over its period this many ticks in a row (live runs) is stopped
 MAV_SEVERITY_CRITICAL = 2
+SAME_CLOCK_S = 0.25  # two vehicles whose stamps agree with the daemon-clock age this well keep one clock
 STREAMS_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
@@ -400,10 +401,15 @@ class FormationDaemon:
 
     def _heard_age_s(self, r: AgentRunner, sender: int) -> float:
         """How old, at the agent's latest telemetry and on its vehicle's clock (s), what `sender` last published is
-        (negative: published after that telemetry). The sender's stamps count from its own vehicle's boot and
-        cannot be compared with the agent's: the age is the daemon-clock time between the two arrivals, at the
-        rate of the agent's vehicle clock."""
-        return (r.client.telemetry_at_s - self.bus.received_at[sender]) * r.client.clock.rate
+        (negative: published after that telemetry).
+
+        Each vehicle counts from its own boot, so the two stamps compare only when the vehicles keep one clock
+        (one fleet's). Otherwise the age is bridged: the daemon-clock time between the two arrivals, at the rate of
+        the agent's vehicle clock. When the stamps' difference agrees with the bridged age within SAME_CLOCK_S the
+        vehicles keep one clock and the stamps, exact, are taken (arrivals jitter by tens of ms in a busy fleet)."""
+        stamped = (r.time_us - self.bus.latest[sender].time_us) * 1e-6
+        bridged = (r.client.telemetry_at_s - self.bus.received_at[sender]) * r.client.clock.rate
+        return stamped if abs(stamped - bridged) < SAME_CLOCK_S else bridged
 
     def _mission_start_ms(self, r: AgentRunner) -> int | None:
         """Vehicle time (ms) the mission started at for an agent whose leader is V0, once it has: the root
