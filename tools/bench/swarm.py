@@ -15,8 +15,10 @@ live (wall clock, 1x): `mavfleet sitl --scenario S` and `mavfleet formation S` i
 for grid16 and for the first 32 vehicles of grid64, both recorded; the figures come from the
 recordings' ground truth (`mavfleet logs analyze`). Targets: every agent's period met at the 99th
 percentile (its lateness: the age of each velocity setpoint when it reaches its vehicle, from the
-telemetry the agent ticked on to the command's arrival, on the vehicle's clock) and each vehicle's
-RMS against its slot within 1.5x of the same scenario flown in lockstep. A missed flight's recordings
+telemetry the agent ticked on to the command's arrival, on the vehicle's clock), each vehicle's
+RMS against its slot within 1.5x of the same scenario flown in lockstep, and the fleet holding 1x (the
+median of its workers' report windows at 0.95x real time or faster; a fleet the host cannot keep at 1x
+runs slower, every vehicle together, and says so). A missed flight's recordings
 are kept (the path is printed) with its three worst vehicles named.
 
 Every part prints its figures beside its target and the same-run baseline; exit 1 on a miss.
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -48,6 +51,7 @@ SETTLED_S = (20.0, 40.0)  # swap8: the swap is over 10 s after the climb, until 
 SCALE_RATIO = 1.2
 LIVE_RATIO = 1.5
 LIVE_VEHICLES = 32
+HOLDS_SPEED = 0.95  # a live fleet holds 1x when its workers' median report window ran at least this fast
 CONNECT_TIMEOUT_S = 120.0  # the daemon starts with the fleet, which builds its vehicles first (slower on a cold cache)
 
 
@@ -184,6 +188,11 @@ def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, floa
     return ages, rms, wall, done.stdout
 
 
+def fleet_speeds(said_by_fleet: str) -> np.ndarray:
+    """The speed (times real time) of every worker's report window, from what `mavfleet sitl` printed."""
+    return np.asarray([float(m) for m in re.findall(r"^\[worker \d+\] .*?: ([\d.]+)x real time", said_by_fleet, re.M)])
+
+
 EVENTS = ("lost", "left OFFBOARD", "holding", "law ", "disarmed during")  # what a failed flight's daemon said
 
 
@@ -214,8 +223,13 @@ def live() -> bool:
                 continue
             p50, p99, worst = np.median(ages), np.percentile(ages, 99), ages.max()
             ratio = max(rms[v] / base[v] for v in base)
-            met_period, met_error = p99 < period_ms, ratio <= LIVE_RATIO
-            ok &= met_period and met_error
+            speeds = fleet_speeds((folder / "sitl.txt").read_text())
+            speed = float(np.median(speeds)) if len(speeds) else 0.0
+            met_period, met_error, met_speed = p99 < period_ms, ratio <= LIVE_RATIO, speed >= HOLDS_SPEED
+            ok &= met_period and met_error and met_speed
+            print(f"{loaded.name} live: the fleet ran at {speed:.2f}x real time (median of {len(speeds)} worker "
+                  f"reports; slowest {speeds.min() if len(speeds) else 0.0:.2f}x), holds 1x (median >= "
+                  f"{HOLDS_SPEED}x): {'met' if met_speed else 'MISSED'}")  # fmt: skip
             print(f"{loaded.name} live, {n} vehicles ({wall:.0f} s wall for {loaded.formation.duration_s:.0f} s of "
                   f"mission): {len(ages)} setpoints, their age at the vehicle (the agents' lateness) p50 {p50:.1f} "
                   f"ms, p99 {p99:.1f} ms, worst {worst:.1f} ms; period "
@@ -223,7 +237,7 @@ def live() -> bool:
                   f"{max(rms.values()):.3f} m live against {max(base.values()):.3f} m in lockstep (baseline), "
                   f"worst vehicle {ratio:.2f}x, target <= {LIVE_RATIO}x: {'met' if met_error else 'MISSED'}",
                   flush=True)  # fmt: skip
-            if not (met_period and met_error):
+            if not (met_period and met_error and met_speed):
                 events = [line for line in said.splitlines() if any(e in line for e in EVENTS)]
                 print("  the daemon said:", *events[:20], sep="\n    ")
                 worst3 = sorted(rms, key=lambda v: rms[v] / base[v], reverse=True)[:3]
