@@ -18,8 +18,9 @@ percentile (its lateness: the age of each velocity setpoint when it reaches its 
 telemetry the agent ticked on to the command's arrival, on the vehicle's clock), each vehicle's
 RMS against its slot within 1.5x of the same scenario flown in lockstep, and the fleet holding 1x (the
 median of its workers' report windows at 0.95x real time or faster; a fleet the host cannot keep at 1x
-runs slower, every vehicle together, and says so). A missed flight's recordings
-are kept (the path is printed) with its three worst vehicles named.
+runs slower, every vehicle together, and says so). Each flight prints what 1x needs of the host: the CPU
+time the fleet and the daemon used per simulated second, in cores, with each vehicle's and each agent's
+share. A missed flight's recordings are kept (the path is printed) with its three worst vehicles named.
 
 Every part prints its figures beside its target and the same-run baseline; exit 1 on a miss.
 """
@@ -30,14 +31,17 @@ import argparse
 import multiprocessing as mp
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
 import time
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from mcap.reader import make_reader
 
 from mavfleet.logs.analysis import IGNORE_X_Y, SET_POSITION_TARGET_LOCAL_NED
 from mavfleet.tools.bench.formation import seed_range
@@ -156,16 +160,39 @@ def setpoint_latency_ms(fleet_log: Path, vehicles: list[int], t0_us: int, t1_us:
     return np.asarray(ages)
 
 
-def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, float], float, str]:
-    """Fly `scenario` live at 1x: (every velocity setpoint's age at its vehicle ms, slot RMS per vehicle, wall s,
-    what the daemon printed). What the fleet printed is kept in the folder (sitl.txt) beside the recordings."""
+@dataclass
+class LiveFlight:
+    """One live flight's figures, and what it cost the host."""
+
+    ages_ms: np.ndarray  # every velocity setpoint's age at its vehicle (ms)
+    rms_m: dict[int, float]  # each vehicle's slot RMS, the worse axis (m)
+    wall_s: float  # the whole flight, the fleet's start to its stop (s)
+    said: str  # what the daemon printed
+    fleet_cpu_s: float  # CPU time of `mavfleet sitl` and its workers and recorder (s)
+    daemon_cpu_s: float  # CPU time of `mavfleet formation`, its start-up included (s)
+    sim_s: float  # the simulated time the fleet ran (its recording's last message, s)
+
+    def cores_at_1x(self) -> float:
+        """The cores the fleet and the daemon together keep busy per simulated second: what 1x needs."""
+        return (self.fleet_cpu_s + self.daemon_cpu_s) / self.sim_s
+
+
+def children_cpu_s() -> float:
+    """User and system CPU time of this process's waited-for children and theirs (s)."""
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return used.ru_utime + used.ru_stime
+
+
+def live_flight(scenario: str, folder: Path) -> LiveFlight:
+    """Fly `scenario` live at 1x and measure what it cost. What the fleet printed is kept in the folder
+    (sitl.txt) beside the recordings."""
     from mavfleet.logs.analysis import mission_start_us
     from mavfleet.tools.formation_run import figures_from_logs
 
     fleet_log, formation_log = folder / "fleet.mcap", folder / "formation.mcap"
     for f in (fleet_log, formation_log):
         f.unlink(missing_ok=True)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), children_cpu_s()
     with open(folder / "sitl.txt", "w") as said_by_fleet:
         sitl = subprocess.Popen(mavfleet("sitl", "--scenario", scenario, "--record", str(fleet_log)),
                                 stdout=said_by_fleet, stderr=subprocess.STDOUT, text=True)  # fmt: skip
@@ -173,10 +200,11 @@ def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, floa
             done = subprocess.run(mavfleet("formation", scenario, "--record", str(formation_log),
                                            "--connect-timeout", str(CONNECT_TIMEOUT_S)),
                                   capture_output=True, text=True, timeout=1800)  # fmt: skip
+            cpu1 = children_cpu_s()  # the daemon's: the fleet is not waited for yet
         finally:
             sitl.terminate()
             sitl.wait(timeout=60)
-    wall = time.perf_counter() - t0
+    wall, cpu2 = time.perf_counter() - t0, children_cpu_s()
     if done.returncode != 0:
         raise RuntimeError(f"mavfleet formation {scenario} failed: {done.stdout[-2000:]} {done.stderr[-2000:]}")
     loaded = load_scenario(scenario)
@@ -185,7 +213,9 @@ def live_flight(scenario: str, folder: Path) -> tuple[np.ndarray, dict[int, floa
     ages = setpoint_latency_ms(fleet_log, [v.id for v in loaded.formation.vehicles], start_us, end_us)
     found = figures_from_logs(loaded, fleet_log, formation_log)
     rms = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in found.slots}
-    return ages, rms, wall, done.stdout
+    with open(fleet_log, "rb") as f:
+        sim_s = make_reader(f).get_summary().statistics.message_end_time * 1e-9
+    return LiveFlight(ages, rms, wall, done.stdout, cpu2 - cpu1, cpu1 - cpu0, sim_s)
 
 
 def fleet_speeds(said_by_fleet: str) -> np.ndarray:
@@ -215,12 +245,13 @@ def live() -> bool:
             lockstep = run_lockstep(loaded)
             base = {f.vehicle: max(f.whole.rms_x_m, f.whole.rms_y_m) for f in lockstep.slots}
             try:
-                ages, rms, wall, said = live_flight(scenario, folder)
+                flight = live_flight(scenario, folder)
             except RuntimeError as exc:  # the daemon lost vehicles, or failed: no figure, a miss
                 ok = False
                 print(f"{loaded.name} live, {n} vehicles: MISSED, {exc}")
                 print(f"  its recordings are kept: {keep(folder, loaded.name)}", flush=True)
                 continue
+            ages, rms, wall, said = flight.ages_ms, flight.rms_m, flight.wall_s, flight.said
             p50, p99, worst = np.median(ages), np.percentile(ages, 99), ages.max()
             ratio = max(rms[v] / base[v] for v in base)
             speeds = fleet_speeds((folder / "sitl.txt").read_text())
@@ -230,6 +261,11 @@ def live() -> bool:
             print(f"{loaded.name} live: the fleet ran at {speed:.2f}x real time (median of {len(speeds)} worker "
                   f"reports; slowest {speeds.min() if len(speeds) else 0.0:.2f}x), holds 1x (median >= "
                   f"{HOLDS_SPEED}x): {'met' if met_speed else 'MISSED'}")  # fmt: skip
+            cores, per_vehicle = flight.cores_at_1x(), flight.fleet_cpu_s / (n * flight.sim_s)
+            print(f"  what 1x needs: {cores:.2f} cores of this host's {os.cpu_count()} ({flight.fleet_cpu_s:.0f} s CPU "
+                  f"for the fleet, {flight.daemon_cpu_s:.0f} s for the daemon, over {flight.sim_s:.0f} s simulated): "
+                  f"{per_vehicle * 1e3:.0f} ms CPU per vehicle and {flight.daemon_cpu_s / (n * flight.sim_s) * 1e3:.0f}"
+                  f" ms per agent per simulated second")  # fmt: skip
             print(f"{loaded.name} live, {n} vehicles ({wall:.0f} s wall for {loaded.formation.duration_s:.0f} s of "
                   f"mission): {len(ages)} setpoints, their age at the vehicle (the agents' lateness) p50 {p50:.1f} "
                   f"ms, p99 {p99:.1f} ms, worst {worst:.1f} ms; period "
