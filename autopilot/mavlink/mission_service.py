@@ -1,13 +1,20 @@
-"""The MAVLink mission protocol (MISSION_ITEM_INT only) for missions, fences and rally points.
+"""The MAVLink mission protocol for missions, fences and rally points.
 
 Uploads are checked item by item and committed whole: a bad item ends the transfer with the
 MISSION_ACK error that names the problem, and the vehicle keeps its previous plan. Mission
 items become autopilot MissionItems in the local frame when the upload completes.
+
+Each link keeps PX4's int mode (MavlinkMissionManager::_int_mode, src/modules/mavlink/mavlink_mission.cpp):
+it starts in the legacy float mode, so an upload's first request is a MISSION_REQUEST; a MISSION_ITEM_INT or a
+MISSION_REQUEST_INT from the client switches the link to the int messages, a MISSION_ITEM or a MISSION_REQUEST
+back to the float ones, and a MISSION_ACK UNSUPPORTED during an upload (MAVSDK's answer to the legacy request)
+switches it over and asks for the same item again. Downloads answer in the form asked for.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -24,7 +31,7 @@ from mavfleet.autopilot.mission import ItemKind, MissionItem
 
 M = mavlink
 MAX_ITEMS = 500
-RETRY_S = 0.5  # resend a MISSION_REQUEST_INT after this long without an answer (sim time)
+RETRY_S = 0.5  # resend a MISSION_REQUEST(_INT) after this long without an answer (sim time)
 MAX_RETRIES = 5  # requests again of one item (unanswered, or answered with another), as PX4's mavlink_mission.cpp
 # PX4's MavlinkMissionManager::send (src/modules/mavlink/mavlink_mission.cpp) sends MISSION_ITEM_REACHED once when an
 # item is reached, then "another 10 times" at its 1 Hz slow rate, so a client that lost one still hears it
@@ -48,6 +55,7 @@ FENCE_COMMANDS = {
     M.MAV_CMD_NAV_FENCE_RETURN_POINT,
 }
 RALLY_COMMANDS = {M.MAV_CMD_NAV_RALLY_POINT}
+INT_FRAMES = {M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 GLOBAL_FRAMES = {
     M.MAV_FRAME_GLOBAL,
     M.MAV_FRAME_GLOBAL_INT,
@@ -85,6 +93,7 @@ class MissionService:
         self._reached_resends = REACHED_RESENDS  # of the last reached item; none before the first
         self._reached_resend_at_s = 0.0
         self._last_current: tuple[int, int, int] | None = None
+        self._int_links: set[int] = set()  # id() of the links in int mode; the others are in float mode
 
     def handlers(self) -> dict[str, Handler]:
         return {
@@ -92,20 +101,36 @@ class MissionService:
             "MISSION_ITEM_INT": self._item,
             "MISSION_ITEM": self._item_float,
             "MISSION_REQUEST_LIST": self._send_count,
-            "MISSION_REQUEST_INT": self._send_item,
-            "MISSION_REQUEST": self._send_item,
+            "MISSION_REQUEST_INT": lambda link, msg: self._send_item(link, msg, int_mode=True),
+            "MISSION_REQUEST": lambda link, msg: self._send_item(link, msg, int_mode=False),
             "MISSION_CLEAR_ALL": self._clear_all,
             "MISSION_SET_CURRENT": lambda link, msg: self._set_current(link, msg.seq),
             "MISSION_ACK": self._client_ack,
         }
 
     def _client_ack(self, link: Link, msg) -> None:
-        """The end of a download (nothing to do), or the client cancelling its upload: the upload ends and
-        the old plan stays (https://mavlink.io/en/services/mission.html, "Canceling Operations")."""
+        """The end of a download (nothing to do), or during an upload, as PX4's handle_mission_ack: UNSUPPORTED
+        switches the link's int mode and asks for the item again; OPERATION_CANCELLED ends the upload and the
+        old plan stays (https://mavlink.io/en/services/mission.html, "Canceling Operations"); others change
+        nothing."""
         up = self._upload
-        if (up is not None and up.link is link and msg.mission_type == up.mission_type
-                and (msg.get_srcSystem(), msg.get_srcComponent()) == (up.sysid, up.compid)):  # fmt: skip
+        if (up is None or up.link is not link or msg.mission_type != up.mission_type
+                or (msg.get_srcSystem(), msg.get_srcComponent()) != (up.sysid, up.compid)):  # fmt: skip
+            return
+        if msg.type == M.MAV_MISSION_UNSUPPORTED:
+            self._set_int_mode(link, not self._in_int_mode(link))
+            self._request(up)
+        elif msg.type == M.MAV_MISSION_OPERATION_CANCELLED:
             self._upload = None
+
+    def _in_int_mode(self, link: Link) -> bool:
+        return id(link) in self._int_links
+
+    def _set_int_mode(self, link: Link, int_mode: bool) -> None:
+        if int_mode:
+            self._int_links.add(id(link))
+        else:
+            self._int_links.discard(id(link))
 
     def builders(self) -> dict[int, Builder]:
         """Telemetry this service owns: MISSION_CURRENT (also sent on every change)."""
@@ -115,9 +140,15 @@ class MissionService:
 
     # -- protocol ---------------------------------------------------------------------------------
     def _item_float(self, link: Link, msg) -> None:
-        self._ack(
-            link, msg, msg.mission_type, M.MAV_MISSION_UNSUPPORTED, "MISSION_ITEM unsupported: use MISSION_ITEM_INT"
-        )
+        """A legacy MISSION_ITEM: the link goes to float mode and x, y are degrees, except in an int frame, whose
+        x, y carry int32 degE7 in the floats' bits and which puts the link in int mode (PX4's
+        parse_mavlink_mission_item reads them so)."""
+        self._set_int_mode(link, msg.frame in INT_FRAMES)
+        if msg.frame in INT_FRAMES:
+            x, y = (struct.unpack("<i", struct.pack("<f", v))[0] for v in (msg.x, msg.y))
+        else:
+            x, y = (round(v * 1e7) if math.isfinite(v) else 0 for v in (msg.x, msg.y))
+        self._take_item(link, msg, x, y)
 
     def _send_count(self, link: Link, msg) -> None:
         mission_type = msg.mission_type
@@ -193,10 +224,19 @@ class MissionService:
 
     def _request(self, up: Upload) -> None:
         up.last_request_s = self.ctx.time_s
-        msg = self.ctx.msg.mission_request_int_encode(up.sysid, up.compid, len(up.items), up.mission_type)
-        self.ctx.send(up.link, msg)
+        encode = (
+            self.ctx.msg.mission_request_int_encode
+            if self._in_int_mode(up.link)
+            else self.ctx.msg.mission_request_encode
+        )
+        self.ctx.send(up.link, encode(up.sysid, up.compid, len(up.items), up.mission_type))
 
     def _item(self, link: Link, msg) -> None:
+        self._set_int_mode(link, True)
+        self._take_item(link, msg, msg.x, msg.y)
+
+    def _take_item(self, link: Link, msg, x: int, y: int) -> None:
+        """The next item of the upload, MISSION_ITEM_INT or MISSION_ITEM, its position in degE7 (x, y)."""
         up = self._upload
         if up is None or msg.mission_type != up.mission_type:
             return  # a late duplicate, or nothing under way
@@ -214,8 +254,8 @@ class MissionService:
             msg.command,
             msg.autocontinue,
             (msg.param1, msg.param2, msg.param3, msg.param4),
-            msg.x,
-            msg.y,
+            x,
+            y,
             msg.z,
         )
         error = self._check(item, up.mission_type)
@@ -366,7 +406,10 @@ class MissionService:
         return reply.ok
 
     # -- download ---------------------------------------------------------------------------------
-    def _send_item(self, link: Link, msg) -> None:
+    def _send_item(self, link: Link, msg, int_mode: bool) -> None:
+        """An item of a download, in the form asked for (MISSION_REQUEST_INT: MISSION_ITEM_INT; MISSION_REQUEST:
+        MISSION_ITEM, x and y in degrees), which sets the link's int mode as PX4's handle_mission_request."""
+        self._set_int_mode(link, int_mode)
         mission_type = msg.mission_type
         plan = self.store.plan(mission_type)
         if not 0 <= msg.seq < len(plan):
@@ -374,9 +417,10 @@ class MissionService:
             return
         raw = plan[msg.seq]
         current = 1 if msg.seq == self.store.current_state()[0] else 0
-        self.ctx.send(link, self.ctx.msg.mission_item_int_encode(
-            msg.get_srcSystem(), msg.get_srcComponent(), msg.seq, raw.frame, raw.command, current,
-            raw.autocontinue, *raw.params, raw.x, raw.y, raw.z, mission_type))  # fmt: skip
+        encode, x, y = (self.ctx.msg.mission_item_int_encode, raw.x, raw.y) if int_mode else (
+            self.ctx.msg.mission_item_encode, raw.x / 1e7, raw.y / 1e7)  # fmt: skip
+        self.ctx.send(link, encode(msg.get_srcSystem(), msg.get_srcComponent(), msg.seq, raw.frame, raw.command,
+                                   current, raw.autocontinue, *raw.params, x, y, raw.z, mission_type))  # fmt: skip
 
     def _set_current(self, link: Link, seq: int) -> None:
         plan = self.store.plans[M.MAV_MISSION_TYPE_MISSION]

@@ -86,7 +86,7 @@ def upload(client: Client, items: list, mission_type: int = 0):
     client.send(client.enc.mission_count_encode(1, 1, len(items), mission_type))
     for _ in range(200):
         for msg in client.run():
-            if msg.get_type() == "MISSION_REQUEST_INT":
+            if msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):  # PX4 asks for item 0 in the old form
                 frame, cmd, params, x, y, z = items[msg.seq]
                 client.send(
                     client.enc.mission_item_int_encode(1, 1, msg.seq, frame, cmd, 0, 1, *params, x, y, z, mission_type)

@@ -95,18 +95,53 @@ def test_each_mission_type_uploads_downloads_and_clears(client: Client, mission_
 
 def test_an_out_of_order_item_is_not_taken_and_the_right_one_is_asked_again(client: Client) -> None:
     client.send(client.enc.mission_count_encode(1, 1, 2, 0))
-    assert client.expect("MISSION_REQUEST_INT").seq == 0
+    assert client.expect("MISSION_REQUEST").seq == 0  # PX4's link starts in float mode
     client.send(client.enc.mission_item_int_encode(1, 1, 1, WP[0], WP[1], 0, 1, *WP[2], WP[3], WP[4], WP[5], 0))
-    assert client.expect("MISSION_REQUEST_INT").seq == 0  # still item 0
+    assert client.expect("MISSION_REQUEST_INT").seq == 0  # still item 0, asked in the int form the client used
+
+
+def test_the_first_request_is_legacy_and_an_unsupported_answer_switches_to_int_as_px4_with_mavsdk(
+    client: Client,
+) -> None:
+    """PX4 asks for item 0 with MISSION_REQUEST; MAVSDK answers MISSION_ACK UNSUPPORTED, and PX4 asks for it
+    again with MISSION_REQUEST_INT (mavlink_mission.cpp handle_mission_ack); the link stays in int mode."""
+    client.send(client.enc.mission_count_encode(1, 1, 1, 0))
+    assert client.expect("MISSION_REQUEST").seq == 0
+    client.send(client.enc.mission_ack_encode(1, 1, M.MAV_MISSION_UNSUPPORTED, 0))
+    assert client.expect("MISSION_REQUEST_INT").seq == 0
+    client.send(client.enc.mission_item_int_encode(1, 1, 0, WP[0], WP[1], 0, 1, *WP[2], WP[3], WP[4], WP[5], 0))
+    assert client.expect("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    client.send(client.enc.mission_count_encode(1, 1, 1, 0))
+    assert client.expect("MISSION_REQUEST_INT").seq == 0  # the next upload starts in int mode
+
+
+def test_a_float_mission_item_upload_is_taken_and_downloads_answer_in_the_form_asked(client: Client) -> None:
+    """MISSION_ITEM (degrees in floats) as PX4 takes it: the link goes to float mode; a legacy MISSION_REQUEST
+    downloads a MISSION_ITEM, a MISSION_REQUEST_INT a MISSION_ITEM_INT of the same place."""
+    frame = M.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    client.send(client.enc.mission_count_encode(1, 1, 2, 0))
+    for seq in range(2):
+        assert client.expect("MISSION_REQUEST").seq == seq
+        client.send(client.enc.mission_item_encode(1, 1, seq, frame, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0, 0, 0, 0,
+                                                   47.3977420 + seq * 1e-5, 8.5455940, 5.0, 0))  # fmt: skip
+    assert client.expect("MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    sent = [struct.unpack("<f", struct.pack("<f", 47.3977420 + seq * 1e-5))[0] for seq in range(2)]  # float32
+    north = [item.position_ned_m[0] for item in client.vehicle.autopilot.commander.mission]
+    assert north[1] - north[0] == pytest.approx((sent[1] - sent[0]) * 111_200, rel=0.01)  # m per degree
+    client.send(client.enc.mission_request_encode(1, 1, 1, 0))
+    got = client.expect("MISSION_ITEM")
+    assert (got.seq, got.frame) == (1, frame) and got.x == pytest.approx(sent[1], abs=1e-6)
+    client.send(client.enc.mission_request_int_encode(1, 1, 1, 0))
+    assert client.expect("MISSION_ITEM_INT").x == round(sent[1] * 1e7)
 
 
 def test_a_cancelled_upload_ends_quietly_and_keeps_the_old_plan(client: Client) -> None:
     assert upload(client, [WP]).type == M.MAV_MISSION_ACCEPTED
     client.send(client.enc.mission_count_encode(1, 1, 3, 0))
-    assert client.expect("MISSION_REQUEST_INT").seq == 0
+    assert client.expect("MISSION_REQUEST_INT").seq == 0  # int mode since the first upload
     client.send(client.enc.mission_ack_encode(1, 1, M.MAV_MISSION_OPERATION_CANCELLED, 0))
     later = client.run(250 * 4)  # past every retry
-    assert not [m for m in later if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_ACK")]
+    assert not [m for m in later if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")]
     assert len(client.vehicle.autopilot.commander.mission) == 1
 
 
@@ -115,7 +150,7 @@ def test_a_client_answering_with_wrong_items_is_asked_a_bounded_number_of_times_
     requests, acks = 0, []
     for _ in range(250 * 2):
         for m in client.run():
-            if m.get_type() == "MISSION_REQUEST_INT":
+            if m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
                 requests += 1
                 client.send(client.enc.mission_item_int_encode(1, 1, 1, WP[0], WP[1], 0, 1, *WP[2], WP[3], WP[4], WP[5],
                                                                0))  # fmt: skip
@@ -127,7 +162,7 @@ def test_a_client_answering_with_wrong_items_is_asked_a_bounded_number_of_times_
 def test_a_stalled_upload_is_asked_again_then_given_up_with_operation_cancelled(client: Client) -> None:
     client.send(client.enc.mission_count_encode(1, 1, 2, 0))
     msgs = client.run(250 * 5)
-    requests = [m for m in msgs if m.get_type() == "MISSION_REQUEST_INT"]
+    requests = [m for m in msgs if m.get_type() == "MISSION_REQUEST"]  # no item came: the link stays in float mode
     acks = [m for m in msgs if m.get_type() == "MISSION_ACK"]
     assert len(requests) == 6  # the first and five retries, 0.5 s apart
     assert acks and acks[0].type == M.MAV_MISSION_OPERATION_CANCELLED
