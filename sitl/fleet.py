@@ -15,6 +15,7 @@ must know through a FleetOutput, stops them and gives the exit status.
 from __future__ import annotations
 
 import contextlib
+import math
 import multiprocessing as mp
 import queue
 import signal
@@ -102,9 +103,15 @@ def fleet_table(cfg: FleetConfig) -> str:
 
 def behind_schedule(r: WorkerProgress, speed: float) -> str:
     """What the fleet says, once, when a worker ran slower than `speed` over a report window (a worker that only
-    catches up after a stall runs faster): its core cannot step that many vehicles at that speed."""
+    catches up after a stall runs faster): its core cannot step that many vehicles at that speed, and what one
+    vehicle costs it, measured over the window, says how many it could."""
+    n, cost_ms = len(r.sysids), r.cpu_ms_per_vehicle()
+    each, these = ("its vehicle costs", "this one") if n == 1 else (f"each of its {n} vehicles costs", f"these {n}")
+    cost = (f"; {each} {cost_ms:.0f} ms of CPU per simulated second: a core keeps about "
+            f"{math.floor(1e3 / cost_ms)} at 1x, or {these} at up to {1e3 / (cost_ms * n):.1f}x"
+            if cost_ms > 0 else "")  # fmt: skip
     return (f"worker {r.worker} runs behind its schedule ({r.speed:.2f}x real time, {speed:g}x asked; "
-            f"p99 lateness {r.p99_lateness_ms:.0f} ms): its vehicles fly slower than the speed asked; fewer "
+            f"p99 lateness {r.p99_lateness_ms:.0f} ms): its vehicles fly slower than the speed asked{cost}; fewer "
             f"vehicles a core, a lower speed or a lower physics rate ({DEFAULT_PHYSICS_RATE_HZ // 2} Hz) lets it "
             "keep up")  # fmt: skip
 

@@ -43,7 +43,8 @@ class VehicleNote:
 class WorkerProgress:
     """A worker's pace over its last report window: simulated and wall seconds, the speed it achieved (times
     real time), its control loop's worst and 99th-percentile lateness and its period (ms), the frames its
-    vehicles dropped and the commands they refused, and how many are armed and off the ground."""
+    vehicles dropped and the commands they refused, how many are armed and off the ground, and the CPU time
+    its process used (s)."""
 
     worker: int
     sysids: tuple[int, ...]
@@ -56,6 +57,11 @@ class WorkerProgress:
     dropped: int
     refused: int
     flying: int
+    cpu_s: float = 0.0
+
+    def cpu_ms_per_vehicle(self) -> float:
+        """CPU time each of its vehicles cost per simulated second over the window (ms)."""
+        return 1e3 * self.cpu_s / (len(self.sysids) * self.sim_s) if self.sim_s > 0 and self.sysids else 0.0
 
     def line(self, speed: float) -> str:
         """The report line, against the speed asked for."""

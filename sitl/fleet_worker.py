@@ -182,12 +182,13 @@ class WorkerLoop:
         self.k = 0
         self.schedule: FleetSchedule | None = None  # the fleet's, from run()
         self.window = (0.0, 0)  # the report window's start: wall s, tick
+        self.window_cpu_s = 0.0  # this process's CPU time at the window's start (s)
 
     def run(self, schedule: FleetSchedule, stop: mp.synchronize.Event, duration_s: float | None) -> None:
         """Tick on `schedule` until `stop`, duration_s of simulated time, every vehicle failed, or the parent died."""
         self.schedule = schedule
         start_s = schedule.start_s()
-        self.window = (start_s, 0)
+        self.window, self.window_cpu_s = (start_s, 0), time.process_time()
         while time.monotonic() < start_s:
             time.sleep(0.001)
         while not stop.is_set():
@@ -237,7 +238,7 @@ class WorkerLoop:
             self.schedule.move_to(now - self.k * self.tick_wall_s)
         if now - self.window[0] >= self.cfg.report_period_s:
             self.reports.put(self.progress(now))
-            self.window, self.latenesses = (now, self.k), []
+            self.window, self.window_cpu_s, self.latenesses = (now, self.k), time.process_time(), []
 
     def progress(self, now_s: float) -> WorkerProgress:
         """The pace of the window that ends at now_s (wall)."""
@@ -248,7 +249,8 @@ class WorkerLoop:
         vs = self.vehicles
         return WorkerProgress(self.worker, tuple(v.sysid for v in vs), sim, wall, sim / wall if wall > 0 else 0.0,
                               ordered[-1] * 1e3, p99 * 1e3, self.tick_wall_s * 1e3, sum(v.dropped for v in vs),
-                              sum(v.refused for v in vs), sum(1 for v in vs if v.flying))  # fmt: skip
+                              sum(v.refused for v in vs), sum(1 for v in vs if v.flying),
+                              time.process_time() - self.window_cpu_s)  # fmt: skip
 
     def close(self) -> None:
         self.poller.close()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import re
 from pathlib import Path
 
 from mavfleet.sitl.fleet import FleetOutput, run_fleet
@@ -29,6 +30,14 @@ def test_a_fleet_asked_for_more_speed_than_its_cores_give_says_once_that_it_runs
     behind = [line for line in said.splitlines() if "runs behind its schedule" in line]
     assert len(behind) == 1, said
     assert "100x asked" in behind[0] and "a lower physics rate (500 Hz)" in behind[0]
+    # what a vehicle costs, measured over the window: the worker runs CPU-bound, so its own speed is about what
+    # the cost allows one vehicle on one core
+    found = re.search(r"its vehicle costs (\d+) ms of CPU per simulated second: a core keeps about (\d+) at 1x, "
+                      r"or this one at up to ([\d.]+)x", behind[0])  # fmt: skip
+    assert found, behind[0]
+    cost_ms, at_1x, up_to = int(found[1]), int(found[2]), float(found[3])
+    achieved = float(re.search(r"\(([\d.]+)x real time", behind[0])[1])
+    assert cost_ms > 0 and at_1x == int(1000 / cost_ms) and 0.5 * achieved < up_to < 2.0 * achieved, behind[0]
 
 
 def test_a_fleet_that_keeps_its_schedule_says_nothing_of_it(tmp_path: Path) -> None:
