@@ -93,7 +93,7 @@ class MissionService:
         self._reached_resends = REACHED_RESENDS  # of the last reached item; none before the first
         self._reached_resend_at_s = 0.0
         self._last_current: tuple[int, int, int] | None = None
-        self._int_links: set[int] = set()  # id() of the links in int mode; the others are in float mode
+        self._int_links: set[Link] = set()  # the links in int mode; the others are in float mode
 
     def handlers(self) -> dict[str, Handler]:
         return {
@@ -118,19 +118,16 @@ class MissionService:
                 or (msg.get_srcSystem(), msg.get_srcComponent()) != (up.sysid, up.compid)):  # fmt: skip
             return
         if msg.type == M.MAV_MISSION_UNSUPPORTED:
-            self._set_int_mode(link, not self._in_int_mode(link))
+            self._set_int_mode(link, link not in self._int_links)
             self._request(up)
         elif msg.type == M.MAV_MISSION_OPERATION_CANCELLED:
             self._upload = None
 
-    def _in_int_mode(self, link: Link) -> bool:
-        return id(link) in self._int_links
-
     def _set_int_mode(self, link: Link, int_mode: bool) -> None:
         if int_mode:
-            self._int_links.add(id(link))
+            self._int_links.add(link)
         else:
-            self._int_links.discard(id(link))
+            self._int_links.discard(link)
 
     def builders(self) -> dict[int, Builder]:
         """Telemetry this service owns: MISSION_CURRENT (also sent on every change)."""
@@ -226,7 +223,7 @@ class MissionService:
         up.last_request_s = self.ctx.time_s
         encode = (
             self.ctx.msg.mission_request_int_encode
-            if self._in_int_mode(up.link)
+            if up.link in self._int_links
             else self.ctx.msg.mission_request_encode
         )
         self.ctx.send(up.link, encode(up.sysid, up.compid, len(up.items), up.mission_type))

@@ -168,7 +168,7 @@ class LiveFlight:
     rms_m: dict[int, float]  # each vehicle's slot RMS, the worse axis (m)
     wall_s: float  # the whole flight, the fleet's start to its stop (s)
     said: str  # what the daemon printed
-    fleet_cpu_s: float  # CPU time of `mavfleet sitl` and its workers and recorder (s)
+    fleet_cpu_s: float  # CPU time of `mavfleet sitl`, its workers and recorder, their start-up included (s)
     daemon_cpu_s: float  # CPU time of `mavfleet formation`, its start-up included (s)
     sim_s: float  # the simulated time the fleet ran (its recording's last message, s)
 
