@@ -23,6 +23,7 @@ from mavfleet.autopilot.control import (
     outer_loop,
 )
 from mavfleet.autopilot.control.inner_loop import attitude_to_motors
+from mavfleet.autopilot.control.takeoff import TakeoffHandling, TakeoffState, wants_takeoff
 from mavfleet.autopilot.estimator import Estimate, Estimator
 from mavfleet.autopilot.estimator import pipeline as estimator_pipeline
 from mavfleet.autopilot.events import Event, Severity
@@ -98,7 +99,9 @@ class Autopilot(CommanderStatus):
         self.hover_thrust = HoverThrustEstimator(p)
         self.plugins = Plugins(plugins or {}, p, lambda text: self.commander.report(Severity.CRITICAL, text))
         self._plugged = bool(plugins)  # without plug-ins the control tick never looks for one
-        self.land_detector = LandDetector(self.hover_thrust.hover_thrust)
+        self.land_detector = LandDetector(self.hover_thrust.hover_thrust, p["MPC_THR_MIN"])
+        self.takeoff = TakeoffHandling(p)
+        self._ramping = False  # the takeoff ramp runs: the rotors do not go below idle
         self._descending = False  # the last setpoint asked the vehicle down
         self.estimate: Estimate | None = None
         self.last_gps: GpsSample | None = None
@@ -127,8 +130,9 @@ class Autopilot(CommanderStatus):
             self.hover_thrust.apply_params(self.params)
             if name == "MPC_THR_HOVER":
                 self.hover_thrust.reset()
-        for c in (self.position_control, self.attitude_control, self.rate_control):
+        for c in (self.position_control, self.attitude_control, self.rate_control, self.takeoff):
             c.apply_params(self.params)
+        self.land_detector.min_thrust = self.params["MPC_THR_MIN"]
         self._inner_loop_constants = self._inner_loop_arguments()
 
     def _inner_loop_arguments(self) -> tuple:
@@ -163,7 +167,7 @@ class Autopilot(CommanderStatus):
         if not cmd.armed:
             test = cmd.motor_test_command(self.rotor_count)
             return self._output(None, (0.0, 0.0, 0.0), 0.0, test or [0.0] * self.rotor_count)
-        if self.land_detector.landed and self._idle_on_ground():
+        if self.land_detector.landed and (self._idle_on_ground() or not self.takeoff.taken_off):
             self._reset_integrators()
             idle = self.params["MOT_SPIN_IDLE"]
             return self._output(None, (0.0, 0.0, 0.0), 0.0, [idle] * self.rotor_count)
@@ -203,10 +207,27 @@ class Autopilot(CommanderStatus):
         else:
             traj = task.update(est, cmd.time_s) if task is not None else None
         self._traj_sp = traj
+        takeoff = self.takeoff
+        offboard = cmd.mode is FlightMode.OFFBOARD
+        want = traj is not None and wants_takeoff(traj, est.position_ned_m[2], offboard)
+        takeoff.update_state(cmd.armed, self.land_detector.landed, want, traj is None, cmd.time_s)
+        self._ramping = takeoff.state is TakeoffState.RAMPUP
         if traj is not None:
-            self._att_sp = self._position(traj, est, dt)
+            self._att_sp = self._position(self._limit_for_takeoff(traj, offboard, dt), est, dt)
         elif not isinstance(sp, AttitudeSetpoint | RateSetpoint | RotorSetpoint):
             self._att_sp = None
+
+    def _limit_for_takeoff(self, traj: TrajectorySetpoint, offboard: bool, dt: float) -> TrajectorySetpoint:
+        """The takeoff ramp's climb limit on the position loop (control.takeoff); during the ramp without the
+        vertical acceleration feed-forward, as MulticopterPositionControl.cpp. The ramp rises to the climb limit
+        of the setpoint's source: the auto modes' MPC_Z_V_AUTO_UP, or MPC_Z_VEL_MAX_UP in offboard."""
+        p = self.params
+        climb = p["MPC_Z_VEL_MAX_UP"] if offboard else min(p["MPC_Z_V_AUTO_UP"], p["MPC_Z_VEL_MAX_UP"])
+        self.position_control.limit_for_takeoff(self.takeoff.update_ramp(dt, climb), self.takeoff.flying)
+        if self._ramping and math.isfinite(traj.velocity_ned_m_s[2]):
+            a = traj.acceleration_ned_m_s2
+            return replace(traj, acceleration_ned_m_s2=(a[0], a[1], math.nan))
+        return traj
 
     # -- the levels of the cascade, each a plug-in's when one is set (autopilot.plugins) ------------
     def _position(self, traj: TrajectorySetpoint, est: Estimate, dt: float) -> AttitudeSetpoint:
@@ -234,7 +255,7 @@ class Autopilot(CommanderStatus):
             out = self.plugins.call("rate", rates_sp, est, self._dt)
             if out is not None:
                 return (float(out[0]), float(out[1]), float(out[2]))
-        return self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.landed,
+        return self.rate_control.update(rates_sp, est.rates_frd_rad_s, self._dt, self.land_detector.on_ground,
                                         self.mixer.saturated)  # fmt: skip
 
     def _mix(self, thrust: float, torque, est: Estimate) -> list[float]:
@@ -250,7 +271,7 @@ class Autopilot(CommanderStatus):
         mixer = self.mixer
         rates_sp, c0, c1, c2, c3, rp_cut, yaw_cut = _attitude_to_motors(
             est.quaternion, est.rates_frd_rad_s, att.quaternion, float(att.yawspeed_ff_rad_s), att.thrust,
-            self.land_detector.landed, mixer.saturated, *self._inner_loop_constants)  # fmt: skip
+            self.land_detector.on_ground, mixer.saturated, *self._inner_loop_constants)  # fmt: skip
         mixer.saturated = (rp_cut, rp_cut, False)
         mixer.yaw_cut = yaw_cut
         return self._output(att, rates_sp, att.thrust, [c0, c1, c2, c3])
@@ -258,7 +279,7 @@ class Autopilot(CommanderStatus):
     def _estimate_hover_thrust(self, est: Estimate, dt: float) -> None:
         """Feed the hover thrust estimator in the air, and give its figure to the loops that use it."""
         hte = self.hover_thrust
-        if self.commander.armed and not self.land_detector.landed and self._last_accel is not None:
+        if self.commander.armed and not self.land_detector.on_ground and self._last_accel is not None:
             w, x, y, z = est.quaternion
             r20, r21, r22 = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), w * w - x * x - y * y + z * z
             f = self._last_accel
@@ -292,6 +313,9 @@ class Autopilot(CommanderStatus):
         self.position_control.reset()
 
     def _output(self, att, rates_sp, thrust, commands) -> list[float]:
+        if self._ramping:  # a thrust below idle still spins the rotors at idle, as PX4's output range starts there
+            idle = self.params["MOT_SPIN_IDLE"]
+            commands = [max(c, idle) for c in commands]
         self.status = ControlStatus(self._traj_sp, att, rates_sp, thrust, tuple(commands))
         return commands
 

@@ -102,8 +102,10 @@ class Commander:
             if t - self._landed_since_s >= timeout:
                 self._disarm("Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming")
         if self.armed and self.mode is FlightMode.AUTO_TAKEOFF and self.task is not None and self.task.done:
+            # Hold at the takeoff's own point, not where the vehicle is within the acceptance: PX4's Takeoff sets
+            # the loiter item at its mission item (src/modules/navigator/takeoff.cpp)
             self._intend(FlightMode.AUTO_LOITER)
-            self._switch(FlightMode.AUTO_LOITER, "takeoff complete")
+            self._switch(FlightMode.AUTO_LOITER, "takeoff complete", nav.HoldTask(self.task.end, self.task.yaw))
         task = self.mission_task
         if self.mode is FlightMode.AUTO_MISSION and task is not None and task.progress.finished and not task.said_end:
             # PX4's MissionBase: the end of the mission is said, and commander's checkForMissionUpdate holds there

@@ -69,6 +69,10 @@ class LineTask(Task):
         self.traj, self.yaw, self.params = traj, yaw, params
         self.acceptance = params["NAV_ACC_RAD"] if math.isnan(acceptance_m) else acceptance_m
 
+    @property
+    def end(self) -> Vec3:
+        return self.traj.end
+
     def update(self, est: Estimate, t: float) -> TrajectorySetpoint:
         pos, vel, acc = self.traj.sample(t)
         if self.traj.done(t) and not self.done:

@@ -192,6 +192,8 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("MPC_THR_MAX", 1.0, 0.5, 1.0, "norm", "maximum collective thrust, fraction of maximum"),
     _f("MPC_YAWRAUTO_MAX", 45.0, 5.0, 360.0, "deg/s", "yaw rate limit of auto modes"),
     _f("MPC_TKO_SPEED", 1.5, 0.5, 5.0, "m/s", "takeoff climb rate"),
+    _f("MPC_TKO_RAMP_T", 3.0, 0.1, 10.0, "s", "takeoff: the climb-speed limit ramps up over this (control.takeoff)"),
+    _f("MPC_TILTMAX_LND", 12.0, 0.0, 89.0, "deg", "maximum tilt until the takeoff ramp has ended"),
     _f("MPC_LAND_SPEED", 0.7, 0.2, 2.0, "m/s", "landing descent rate"),
     _f(
         "MPC_LAND_ALT1",
@@ -278,6 +280,7 @@ PARAMS: tuple[ParamDef, ...] = (
     _f("RTL_DESCEND_ALT", 10.0, 0.0, 100.0, "m", "height above the landing point to descend to before landing"),
     _f("RTL_MIN_DIST", 10.0, 0.5, 100.0, "m", "within this of the destination, the return height follows the cone"),
     _i("RTL_CONE_ANG", 45, 0, 90, "deg", "half angle of the cone over the destination (0: always RTL_RETURN_ALT)"),
+    _f("COM_SPOOLUP_TIME", 1.0, 0.0, 30.0, "s", "after arming the rotors idle this long before a takeoff"),
     _f("COM_DISARM_LAND", 2.0, 0.0, 20.0, "s", "time after landing before automatic disarm"),
     _f("COM_DISARM_PRFLT", 10.0, 0.0, 60.0, "s", "time after arming without takeoff before automatic disarm"),
     _f("COM_ARM_TILT_MAX", 10.0, 1.0, 90.0, "deg", "arming refused above this tilt"),

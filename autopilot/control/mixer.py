@@ -5,8 +5,10 @@ As PX4's control allocator: the effectiveness matrix comes from the autopilot's 
 src/modules/control_allocator/ControlAllocation/ControlAllocationPseudoInverse.cpp does it:
 a unit roll or pitch torque moves the motors by +-1/sqrt(2) on a symmetric quad X, a unit yaw
 torque by +-1, a unit thrust all of them by 1. Saturation keeps roll and pitch first: their
-share is scaled down until it fits, thrust is shifted to make room, and yaw gets what headroom
-remains (PX4's allocation without airmode). The per-motor normalised thrust becomes a motor
+share is scaled down until it fits, thrust is lowered to make room at the top but never raised to
+make room at the bottom (there roll and pitch are cut), and yaw gets what headroom remains: PX4's
+allocation without airmode (MC_AIRMODE 0, ControlAllocationSequentialDesaturation::mixAirmodeDisabled,
+"never allow to increase the thrust to unsaturate a motor"). The per-motor normalised thrust becomes a motor
 output through the thrust curve THR_MDL_FAC (PX4's FunctionMotors).
 """
 
@@ -106,11 +108,14 @@ def allocate(mix, thrust_model: float, thrust: float, torque: Vec3):
     rp_cut = span > 1.0
     if rp_cut:  # roll/pitch alone exceed the range: scale them down
         a0, a1, a2, a3 = a0 / span, a1 / span, a2 / span, a3 / span
-    f0, f1, f2, f3 = mix[0, 3] * thrust + a0, mix[1, 3] * thrust + a1, mix[2, 3] * thrust + a2, mix[3, 3] * thrust + a3
-    low = min(f0, f1, f2, f3)
-    high = max(f0, f1, f2, f3) - 1.0
-    shift = -low if low < 0.0 else -high if high > 0.0 else 0.0  # thrust gives way to attitude
-    f0, f1, f2, f3 = f0 + shift, f1 + shift, f2 + shift, f3 + shift
+    t0, t1, t2, t3 = mix[0, 3] * thrust, mix[1, 3] * thrust, mix[2, 3] * thrust, mix[3, 3] * thrust
+    high = max(t0 + a0, t1 + a1, t2 + a2, t3 + a3) - 1.0
+    if high > 0.0:  # thrust gives way to attitude at the top
+        t0, t1, t2, t3 = t0 - high, t1 - high, t2 - high, t3 - high
+    # never more thrust to make room at the bottom: roll and pitch are cut there (at no thrust, to nothing)
+    g = min(_room(t0, a0), _room(t1, a1), _room(t2, a2), _room(t3, a3))
+    rp_cut = rp_cut or g < 1.0
+    f0, f1, f2, f3 = t0 + g * a0, t1 + g * a1, t2 + g * a2, t3 + g * a3
     y0, y1, y2, y3 = mix[0, 2] * tz, mix[1, 2] * tz, mix[2, 2] * tz, mix[3, 2] * tz
     k = min(_yaw_room(f0, y0), _yaw_room(f1, y1), _yaw_room(f2, y2), _yaw_room(f3, y3))
     f = thrust_model
@@ -122,6 +127,14 @@ def allocate(mix, thrust_model: float, thrust: float, torque: Vec3):
         rp_cut,
         k < 1.0,
     )
+
+
+@jittable
+def _room(t: float, a: float) -> float:
+    """Fraction (0..1) of the roll/pitch share a that keeps a motor's normalised thrust t + a at least 0."""
+    if a < 0.0 and t + a < 0.0:
+        return max(0.0, t / -a) if t > 0.0 else 0.0
+    return 1.0
 
 
 @jittable

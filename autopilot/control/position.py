@@ -44,6 +44,7 @@ class PositionController:
         self.vel_max_up = p["MPC_Z_VEL_MAX_UP"]
         self.vel_max_dn = p["MPC_Z_VEL_MAX_DN"]
         self.tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
+        self.tilt_max_takeoff = math.radians(p["MPC_TILTMAX_LND"])
         self.acc_max_xy = p["MPC_ACC_HOR_MAX"]
         self.thr_min = p["MPC_THR_MIN"]
         self.thr_max = p["MPC_THR_MAX"]
@@ -52,6 +53,19 @@ class PositionController:
         self._limits = (self.kp, self.vel_max_xy, self.vel_max_up, self.vel_max_dn)
         self._gains = (self.kv, self.ki, self.kd, self.acc_max_xy, self.thr_min, self.thr_max, self.thr_max**2,
                        math.tan(self.tilt_max))  # fmt: skip
+        self._takeoff: tuple[float, bool] | None = None  # the limits limit_for_takeoff last set
+
+    def limit_for_takeoff(self, climb_m_s: float, flying: bool) -> None:
+        """The takeoff's limits (control.takeoff), as MulticopterPositionControl.cpp sets them: the climb-speed
+        limit climb_m_s (m/s up, at most MPC_Z_VEL_MAX_UP; negative during the ramp's start) and, until the ramp
+        has ended (not flying), a thrust floor of zero and MPC_TILTMAX_LND's tilt."""
+        if self._takeoff == (climb_m_s, flying):
+            return
+        self._takeoff = (climb_m_s, flying)
+        self._limits = (self.kp, self.vel_max_xy, min(climb_m_s, self.vel_max_up), self.vel_max_dn)
+        thr_min, tilt = (self.thr_min, self.tilt_max) if flying else (0.0, self.tilt_max_takeoff)
+        self._gains = (self.kv, self.ki, self.kd, self.acc_max_xy, thr_min, self.thr_max, self.thr_max**2,
+                       math.tan(tilt))  # fmt: skip
 
     def reset(self) -> None:
         self.integral[:] = 0.0
@@ -171,7 +185,10 @@ def velocity_to_attitude(vsp, vel, prev_vel, q, position_valid, acc_ff, yaw_sp, 
     integral[2] = max(-GRAVITY, min(GRAVITY, integral[2]))
 
     f_norm = norm3(thrust)
-    z_b = (-thrust[0] / f_norm, -thrust[1] / f_norm, -thrust[2] / f_norm)
+    if f_norm > 1e-9:
+        z_b = (-thrust[0] / f_norm, -thrust[1] / f_norm, -thrust[2] / f_norm)
+    else:  # no thrust (the takeoff ramp's start): keep level, as PX4's bodyzToAttitude
+        z_b = (0.0, 0.0, 1.0)
     yaw = yaw_sp
     if yaw != yaw:
         yaw = yaw_from_quat(q)

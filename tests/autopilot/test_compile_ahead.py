@@ -36,7 +36,7 @@ if sys.argv[1] == "fly":
     v.run(2.0)
     v.arm()
     v.takeoff(3.0)
-    v.run(4.0)
+    v.run(8.0)  # spool-up and ramp first (control.takeoff)
     assert v.truth.position_ned_m[2] < -2.0
 else:
     from mavfleet.autopilot.control.outer_loop import compile_for_flight

@@ -86,6 +86,7 @@ def test_a_signature_with_ints_in_a_tuple_is_called_through_the_dispatcher() -> 
 _FLY_AND_REPORT = """
 from mavfleet.autopilot import autopilot
 from mavfleet.autopilot.estimator import pipeline
+from mavfleet.autopilot.modes import FlightMode
 from mavfleet.sitl.vehicle import SimVehicle
 
 def pinned(call):
@@ -96,7 +97,7 @@ v = SimVehicle()
 v.run(3.0)
 v.arm()
 v.takeoff(3.0)
-v.run(4.0)
+v.run_until(lambda: v.mode is FlightMode.AUTO_LOITER, timeout_s=30.0)  # after PX4's spool-up and ramp
 print(v.truth.position_ned_m[2] < -2.0, pinned(pipeline._imu_step), pinned(autopilot._attitude_to_motors))
 """
 

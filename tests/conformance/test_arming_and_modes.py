@@ -109,3 +109,37 @@ def test_sys_status_says_rc_is_missing_and_whether_the_vehicle_can_arm_now(clien
     assert set_mode(client, FlightMode.AUTO_LAND) == M.MAV_RESULT_ACCEPTED
     client.inbox.clear()
     assert not client.expect("SYS_STATUS", ticks=300).onboard_control_sensors_health & prearm
+
+
+def test_takeoff_spools_up_ramps_the_thrust_from_zero_and_holds_at_the_takeoff_altitude(client: Client) -> None:
+    """PX4's smooth takeoff (mc_pos_control/Takeoff/Takeoff.cpp): the rotors idle for COM_SPOOLUP_TIME after
+    arming, then the climb-speed limit ramps over MPC_TKO_RAMP_T from a no-thrust start, so the climb starts
+    seconds after the command (PX4 v1.15 SITL: about 4 s) and Hold follows later (about 8 s for 2.5 m); Hold
+    keeps the takeoff's altitude (navigator/takeoff.cpp)."""
+    from mavfleet.autopilot.control.takeoff import TakeoffState
+
+    nan = float("nan")
+    ap = client.vehicle.autopilot
+    idle = ap.params["MOT_SPIN_IDLE"]
+    assert arm(client) == M.MAV_RESULT_ACCEPTED
+    armed_us = client.vehicle.sim.time_us
+    assert command(client, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == M.MAV_RESULT_ACCEPTED
+    states, lift_s, hold_s, commands = [], None, None, []
+    for _ in range(250 * 12):
+        client.run()
+        t = (client.vehicle.sim.time_us - armed_us) / 1e6
+        states.append((t, ap.takeoff.state))
+        commands.append((t, max(ap.status.commands), ap.status.thrust))
+        if lift_s is None and client.vehicle.truth_local()[2] < -0.1:
+            lift_s = t
+        if hold_s is None and client.vehicle.mode is FlightMode.AUTO_LOITER:
+            hold_s = t
+    spooled = next(t for t, s in states if s is not TakeoffState.SPOOLUP and s is not TakeoffState.DISARMED)
+    assert abs(spooled - ap.params["COM_SPOOLUP_TIME"]) < 0.05
+    assert all(c == idle for t, c, _ in commands if t < spooled)  # idle through the spool-up
+    ramp = [thrust for t, _, thrust in commands if spooled < t < spooled + 0.5]
+    assert ramp and max(ramp) < 0.5 * ap.hover_thrust.hover_thrust  # rising from zero, not a step to hover
+    assert sum(ramp[-25:]) > sum(ramp[:25])
+    assert lift_s is not None and hold_s is not None
+    assert 2.5 < lift_s < 5.0 and 5.0 < hold_s < 10.0, (lift_s, hold_s)
+    assert states[-1][1] is TakeoffState.FLIGHT and abs(client.vehicle.truth_local()[2] + 2.5) < 0.1

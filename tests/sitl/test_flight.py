@@ -17,7 +17,8 @@ from mavfleet.sitl.vehicle import CommandRefused, SimVehicle
 def test_takeoff_to_5m_overshoot_and_settling(airframe: str) -> None:
     t = fc.takeoff(airframe)
     assert t.peak < 5.0 * 1.10, f"overshoot to {t.peak:.3f} m"
-    assert t.settle_s < 6.0
+    # from the command: PX4's takeoff first idles COM_SPOOLUP_TIME and ramps MPC_TKO_RAMP_T (1 + 3 s)
+    assert t.settle_s < 6.0 + 1.0 + 3.0
 
 
 def test_hover_30s_holds_position(airframe: str) -> None:

@@ -61,10 +61,10 @@ def test_every_gps_preset_of_the_simulator_can_be_named_by_a_scenario() -> None:
 
 # -- each kind, measured on the vehicle ------------------------------------------------------------------
 def test_an_impulse_gives_the_velocity_step_of_momentum_and_is_timed_from_arming() -> None:
-    kick = Disturbance.impulse(8.0, (0.0, 3.0, 0.0))  # N s, east, 8 s after arming
+    kick = Disturbance.impulse(14.0, (0.0, 3.0, 0.0))  # N s, east, 14 s after arming (in the hover)
     v = hovering("quad_x", seed=2, disturbances=[kick], settle_s=0.0, noise=NoiseConfig.zero())
     armed_s = v._armed_at_us * 1e-6
-    v.run(armed_s + 7.0 - v.time_s)  # to 1 s before the kick
+    v.run(armed_s + 13.0 - v.time_s)  # to 1 s before the kick
     east = []
     for _ in range(150):  # 3 s around the kick at 50 Hz
         v.run(0.02)
@@ -75,11 +75,11 @@ def test_an_impulse_gives_the_velocity_step_of_momentum_and_is_timed_from_arming
 
 
 def test_a_force_pushes_for_its_duration_then_stops() -> None:
-    push = Disturbance(5.0, 2.0, (2.0, 0.0, 0.0))  # 2 N north for 2 s, from 5 s after arming
+    push = Disturbance(14.0, 2.0, (2.0, 0.0, 0.0))  # 2 N north for 2 s, from 14 s after arming (in the hover)
     v = hovering("quad_x", seed=2, disturbances=[push], settle_s=0.0, noise=NoiseConfig.zero())
     start = v.truth_local()[0]
     forces = []
-    for _ in range(400):
+    for _ in range(600):
         v.run(0.02)
         forces.append(v.sim.disturbance_ned_n[0])
     assert max(forces) == 2.0 and forces[-1] == 0.0

@@ -26,7 +26,8 @@ def hovering(height_m: float = 2.0, seed: int = 1) -> SimVehicle:
     v.wait_ready()
     v.arm()
     v.takeoff(height_m)
-    v.run(8.0)
+    v.run_until(lambda: v.mode is FlightMode.AUTO_LOITER, timeout_s=30.0)
+    v.run(3.0)
     return v
 
 
