@@ -37,7 +37,9 @@ def test_a_fleet_asked_for_more_speed_than_its_cores_give_says_once_that_it_runs
     assert found, behind[0]
     cost_ms, at_1x, up_to = int(found[1]), int(found[2]), float(found[3])
     achieved = float(re.search(r"\(([\d.]+)x real time", behind[0])[1])
-    assert cost_ms > 0 and at_1x == int(1000 / cost_ms) and 0.5 * achieved < up_to < 2.0 * achieved, behind[0]
+    # the message rounds the cost it prints but counts the vehicles from the cost it measured
+    assert cost_ms > 0 and int(1000 / (cost_ms + 0.5)) <= at_1x <= int(1000 / (cost_ms - 0.5)), behind[0]
+    assert 0.5 * achieved < up_to < 2.0 * achieved, behind[0]
 
 
 def test_a_fleet_that_keeps_its_schedule_says_nothing_of_it(tmp_path: Path) -> None:
