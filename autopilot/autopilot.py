@@ -27,7 +27,8 @@ from mavfleet.autopilot.control.takeoff import TakeoffHandling, TakeoffState, wa
 from mavfleet.autopilot.estimator import Estimate, Estimator
 from mavfleet.autopilot.estimator import pipeline as estimator_pipeline
 from mavfleet.autopilot.events import Event, Severity
-from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, SensorFrame
+from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, ImuSample, MagSample, SensorFrame
+from mavfleet.autopilot.imu_status import ImuStatus
 from mavfleet.autopilot.jit import compile_ahead, direct
 from mavfleet.autopilot.land_detector import LandDetector
 from mavfleet.autopilot.mathutil import GRAVITY, quat_from_euler, yaw_from_quat
@@ -105,6 +106,9 @@ class Autopilot(CommanderStatus):
         self._descending = False  # the last setpoint asked the vehicle down
         self.estimate: Estimate | None = None
         self.last_gps: GpsSample | None = None
+        self.last_imu: ImuSample | None = None
+        self.last_mag: MagSample | None = None
+        self.imu_status = ImuStatus()
         self.last_baro: BaroSample | None = None
         self.last_battery: BatterySample | None = None
         self.status = ControlStatus(None, None, (0.0, 0.0, 0.0), 0.0, (0.0,) * self.rotor_count)
@@ -146,7 +150,11 @@ class Autopilot(CommanderStatus):
         for this frame, as sitl.vehicle.SimVehicle.run_estimator gives it, or ground truth); None: the estimator
         runs here."""
         est = self.estimator.update(frame) if estimate is None else estimate
-        self._last_accel = frame.imu.accel_m_s2
+        imu = self.last_imu = frame.imu
+        self._last_accel = imu.accel_m_s2
+        self.imu_status.update(imu.accel_m_s2, imu.gyro_rad_s, self._dt)
+        if frame.mag is not None:
+            self.last_mag = frame.mag
         if frame.gps is not None:
             self.last_gps = frame.gps
         if frame.baro is not None:

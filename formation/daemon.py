@@ -53,6 +53,7 @@ STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
 }
+GROUND_HOLD_BELOW_M = 0.5  # before the mission the hold setpoint is this far under the vehicle (NED down)
 TICK_PHASE_STEP_MS = round(1000 / STREAMS_HZ[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED])  # a telemetry period
 
 
@@ -379,11 +380,13 @@ class FormationDaemon:
         return np.zeros((getattr(r.law, "horizon", 0), 2))
 
     def _stream_hold(self, r: AgentRunner, now_s: float) -> None:
-        """Before the mission, a setpoint where the vehicle stands (it stays down, armed); when its
-        leader is lost, the point where it was."""
+        """Before the mission, a setpoint under where the vehicle stands, so that it stays down, armed: PX4
+        starts its takeoff ramp in OFFBOARD on any setpoint above the vehicle's estimate, however little
+        (mc_pos_control/MulticopterPositionControl.cpp, want_takeoff), and a setpoint at the estimate is
+        above it half of the time with the estimate's noise; when its leader is lost, the point where it was."""
         if not r.started:
             s = r.shared()
-            r.hold_ned_m = (s[0], s[1], s[3])
+            r.hold_ned_m = (s[0], s[1], s[3] + GROUND_HOLD_BELOW_M)
         if r.phase != "landing":
             r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
         self._publish(r, self._no_plan(r), now_s)

@@ -9,6 +9,7 @@ from pathlib import Path
 from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError
 from mavfleet.autopilot.mavlink.signing import SigningStore
+from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink
@@ -25,11 +26,13 @@ def open_links(cfg: FleetConfig, instance: int) -> list[Link]:
     try:
         api_local, api_remote = cfg.api_ports(instance)
         coalesce = not cfg.frame_per_datagram
-        links.append(UdpLink((cfg.host, api_local), (cfg.host, api_remote), name="api", coalesce=coalesce))
+        api = UdpLink((cfg.host, api_local), (cfg.host, api_remote), name="api", coalesce=coalesce)
+        api.streams = default_rates(StreamMode.ONBOARD)  # as PX4 SITL's API/offboard link (px4-rc.mavlink)
+        links.append(api)
         gcs_local, gcs_remote = cfg.gcs_ports(instance)
-        links.append(
-            UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name="gcs", follow_sender=True, coalesce=coalesce)
-        )
+        gcs = UdpLink((cfg.host, gcs_local), (cfg.host, gcs_remote), name="gcs", follow_sender=True, coalesce=coalesce)
+        gcs.streams = default_rates(StreamMode.NORMAL, sitl_gcs=True)
+        links.append(gcs)
         if cfg.tcp_base is not None:
             links.append(TcpServerLink((cfg.host, cfg.tcp_base + instance), name="tcp"))
     except LinkError:

@@ -43,6 +43,7 @@ class ImpairedLink(Link):
     def __init__(self, link: Link, faults: LinkFaults, seed: int, clock_us: Callable[[], int]) -> None:
         self.link, self.faults, self.clock_us = link, faults, clock_us
         self.name = link.name
+        self.streams = link.streams
         self.datagrams = getattr(link, "datagrams", True)
         self._rng = random.Random(seed)
         self._inbound: list[tuple[int, int, bytes]] = []

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 from mavfleet.autopilot.mavlink import Link, MemoryLink
 from mavfleet.autopilot.mavlink.links import TcpServerLink
+from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
@@ -117,6 +118,7 @@ class LockstepFleet:
                 continue
             sim = spec.setup.build(spec.home, spec.seed)
             vehicle_end, peer_end = MemoryLink.pair("api", "daemon")
+            vehicle_end.streams = default_rates(StreamMode.ONBOARD)  # the daemon's link, as PX4's API link
             link: Link = vehicle_end
             if link_faults is not None and link_faults.active:
                 link = ImpairedLink(vehicle_end, link_faults, spec.seed + LINK_SEED_OFFSET, _clock(sim))

@@ -56,6 +56,7 @@ class PositionEstimator:
         self._last_gps: GpsSample | None = None
         self._last_gps_vel: Vec3 | None = None
         self.gps_rejected = 0  # fixes the innovation gate turned away
+        self.gps_test_ratio = 0.0  # the last fix's horizontal innovation over the gate (> 1: rejected)
 
     def predict(self, time_us: int, q: Quat, accel: Vec3, dt: float) -> None:
         if self.valid:
@@ -82,7 +83,8 @@ class PositionEstimator:
         n, e, _d = self.frame.to_ned(gps.lat_deg, gps.lon_deg, gps.alt_m)
         past = self._state_at(gps.time_us)
         gate = max(GPS_GATE_MIN_M, GPS_GATE_SIGMAS * gps.eph_m)
-        if math.hypot(n - past[1], e - past[2]) > gate:
+        self.gps_test_ratio = math.hypot(n - past[1], e - past[2]) / gate
+        if self.gps_test_ratio > 1.0:
             self.gps_rejected += 1
             return False
         self._update_kinematic_acc(gps)

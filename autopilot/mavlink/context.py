@@ -14,11 +14,12 @@ from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.autopilot import Autopilot
+from mavfleet.autopilot.autopilot import Autopilot, ControlStatus
 from mavfleet.autopilot.commander import Commander, CommanderStatus
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import Severity
-from mavfleet.autopilot.hal import BatterySample, GpsSample
+from mavfleet.autopilot.hal import BaroSample, BatterySample, GpsSample, ImuSample, MagSample
+from mavfleet.autopilot.imu_status import ImuStatus
 from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
@@ -56,6 +57,7 @@ class VehicleView(CommanderStatus):
         self._ap = autopilot
         self._truth = truth
         self._frame: LocalTangentPlane | None = None
+        self._geodetic: tuple[object, GeodeticPoint | None] = (None, None)  # (estimate, where it puts the vehicle)
 
     @property
     def rotor_count(self) -> int:
@@ -101,6 +103,32 @@ class VehicleView(CommanderStatus):
         return self._ap.last_battery
 
     @property
+    def last_imu(self) -> ImuSample | None:
+        return self._ap.last_imu
+
+    @property
+    def last_mag(self) -> MagSample | None:
+        return self._ap.last_mag
+
+    @property
+    def last_baro(self) -> BaroSample | None:
+        return self._ap.last_baro
+
+    @property
+    def imu_status(self) -> ImuStatus:
+        return self._ap.imu_status
+
+    @property
+    def control(self) -> ControlStatus:
+        """The cascade's last setpoints and rotor commands."""
+        return self._ap.status
+
+    @property
+    def gps_test_ratio(self) -> float:
+        """The last GPS fix's horizontal innovation over the estimator's gate (> 1: the fix was rejected)."""
+        return self._ap.estimator.position.gps_test_ratio
+
+    @property
     def thrust(self) -> float:
         """Collective thrust command, 0..1."""
         return self._ap.status.thrust
@@ -122,6 +150,17 @@ class VehicleView(CommanderStatus):
         if self._frame is None or self._frame.origin != origin:
             self._frame = LocalTangentPlane(origin)
         return self._frame
+
+    def estimated_geodetic(self) -> GeodeticPoint | None:
+        """The estimate's position as latitude, longitude and altitude AMSL (None before the origin is set);
+        computed once per estimate for the messages that carry it."""
+        est = self._ap.estimate
+        seen, point = self._geodetic
+        if seen is not est or est is None:
+            frame = self.frame()
+            point = frame.to_geodetic(*est.position_ned_m) if frame is not None and est is not None else None
+            self._geodetic = (est, point)
+        return point
 
     def home_local(self) -> tuple[float, float, float]:
         """Home in the local frame: where the vehicle armed, or the origin before that."""

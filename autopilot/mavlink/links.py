@@ -45,6 +45,7 @@ class Link:
     datagrams = True  # each receive() item holds whole frames (UDP); False for byte streams (TCP)
     readable = True  # False only while a ReadinessPoller watches the link and saw nothing arrive (UdpLink)
     coalesce = False  # True: an endpoint hands it a tick's frames together, to send_frames (UdpLink)
+    streams: dict[int, float] | None = None  # its default streams, msg id -> Hz (stream_sets); None: PX4's normal
 
     def receive(self) -> list[bytes]:
         raise NotImplementedError

@@ -1,8 +1,9 @@
-"""Telemetry: messages built from the vehicle's state, streamed per link at PX4-like default rates.
+"""Telemetry: messages built from the vehicle's state, streamed per link at PX4's default rates for the link's mode.
 
 Every builder takes the service context (for the vehicle view, time and counters) and returns
 a message, or None when it has nothing to say yet (no GPS fix, no origin). TelemetryService
-streams them per link on simulation time; SET_MESSAGE_INTERVAL changes a link's rates.
+streams them per link on simulation time, each link the set of its mode (stream_sets, `Link.streams`);
+SET_MESSAGE_INTERVAL changes a link's rates.
 """
 
 from __future__ import annotations
@@ -14,36 +15,18 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavfleet.autopilot.hal import pressure_altitude_m
 from mavfleet.autopilot.mathutil import GRAVITY, euler_from_quat, quat_from_euler
 from mavfleet.autopilot.mavlink import px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.links import Link
+from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.autopilot.modes import FlightMode
 
 M = mavlink
 Builder = Callable[[ServiceContext], "mavlink.MAVLink_message | None"]
 STREAM_PHASE_STEP_US = 37_000
 UINT16_MAX = 65535
-
-# Hz, close to PX4's "normal" mavlink mode; SET_MESSAGE_INTERVAL changes them per link
-DEFAULT_RATES_HZ: dict[int, float] = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
-    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
-    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
-    M.MAVLINK_MSG_ID_ALTITUDE: 5.0,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 5.0,
-}
 
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -151,10 +134,11 @@ def local_position_ned(ctx: ServiceContext):
 
 def global_position_int(ctx: ServiceContext):
     est = ctx.vehicle.estimate
-    frame = ctx.vehicle.frame()
-    if est is None or frame is None or not est.position_valid:
+    if est is None or not est.position_valid:
         return None
-    g = frame.to_geodetic(*est.position_ned_m)
+    g = ctx.vehicle.estimated_geodetic()
+    if g is None:
+        return None
     vn, ve, vd = est.velocity_ned_m_s
     heading = math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0
     return ctx.msg.global_position_int_encode(
@@ -210,6 +194,24 @@ def gps_global_origin(ctx: ServiceContext):
     )
 
 
+class GpsGlobalOrigin:
+    """PX4's GPS_GLOBAL_ORIGIN stream (streams/GPS_GLOBAL_ORIGIN.hpp): checked at the stream's rate, sent once
+    the origin is set and again only when it moves; a request (REQUEST_MESSAGE) sends it at once."""
+
+    def __init__(self) -> None:
+        self._sent = None
+
+    def __call__(self, ctx: ServiceContext):
+        origin = ctx.vehicle.origin
+        if origin is None or origin == self._sent:
+            return None
+        return self.request(ctx)
+
+    def request(self, ctx: ServiceContext):
+        self._sent = ctx.vehicle.origin
+        return gps_global_origin(ctx)
+
+
 def home_position(ctx: ServiceContext):
     frame = ctx.vehicle.frame()
     if frame is None:
@@ -251,23 +253,27 @@ def battery_status(ctx: ServiceContext):
 def vfr_hud(ctx: ServiceContext):
     ap = ctx.vehicle
     est = ap.estimate
-    frame = ap.frame()
-    if est is None or frame is None or not est.position_valid:
+    if est is None or not est.position_valid:
+        return None
+    g = ap.estimated_geodetic()
+    if g is None:
         return None
     vn, ve, vd = est.velocity_ned_m_s
     speed = math.hypot(vn, ve)
     heading = round(math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0) % 360
-    alt = frame.to_geodetic(*est.position_ned_m).alt_m
+    alt = g.alt_m
     return ctx.msg.vfr_hud_encode(speed, speed, heading, round(ap.thrust * 100), alt, -vd)
 
 
 def altitude(ctx: ServiceContext):
     est = ctx.vehicle.estimate
-    frame = ctx.vehicle.frame()
-    if est is None or frame is None or not est.position_valid:
+    if est is None or not est.position_valid:
+        return None
+    g = ctx.vehicle.estimated_geodetic()
+    if g is None:
         return None
     z = est.position_ned_m[2]
-    amsl = frame.to_geodetic(*est.position_ned_m).alt_m
+    amsl = g.alt_m
     nan = math.nan
     return ctx.msg.altitude_encode(ctx.time_us, amsl, amsl, -z, ctx.vehicle.home_local()[2] - z, nan, nan)
 
@@ -292,6 +298,152 @@ def position_target_local_ned(ctx: ServiceContext):
     return ctx.msg.position_target_local_ned_encode(
         ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, sp.yaw_rad, sp.yawspeed_rad_s
     )
+
+
+def attitude_target(ctx: ServiceContext):
+    """As PX4's ATTITUDE_TARGET stream (streams/ATTITUDE_TARGET.hpp): the attitude setpoint's quaternion, the
+    rate setpoint and the thrust's length; nothing before the first attitude setpoint."""
+    status = ctx.vehicle.control
+    att = status.attitude
+    if att is None:
+        return None
+    p, q, r = status.rates_sp
+    return ctx.msg.attitude_target_encode(ctx.time_boot_ms, 0, att.quaternion, p, q, r, abs(att.thrust))
+
+
+def odometry(ctx: ServiceContext):
+    """As PX4's ODOMETRY stream (streams/ODOMETRY.hpp): the estimate in MAV_FRAME_LOCAL_NED, its velocity
+    rotated into the body frame FRD; the covariances unknown (NaN first, as the message defines)."""
+    est = ctx.vehicle.estimate
+    if est is None or not est.position_valid:
+        return None
+    w, x, y, z = est.quaternion
+    vn, ve, vd = est.velocity_ned_m_s
+    # the body velocity: R^T v, R the rotation body FRD -> NED of the quaternion
+    vx = (1 - 2 * (y * y + z * z)) * vn + 2 * (x * y + w * z) * ve + 2 * (x * z - w * y) * vd
+    vy = 2 * (x * y - w * z) * vn + (1 - 2 * (x * x + z * z)) * ve + 2 * (y * z + w * x) * vd
+    vz = 2 * (x * z + w * y) * vn + 2 * (y * z - w * x) * ve + (1 - 2 * (x * x + y * y)) * vd
+    p, q, r = est.rates_frd_rad_s
+    return ctx.msg.odometry_encode(
+        est.time_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, *est.position_ned_m, est.quaternion,
+        vx, vy, vz, p, q, r, UNKNOWN_COVARIANCE, UNKNOWN_COVARIANCE, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0,
+    )  # fmt: skip
+
+
+UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20
+
+
+def estimator_status(ctx: ServiceContext):
+    """As PX4's ESTIMATOR_STATUS stream (streams/ESTIMATOR_STATUS.hpp) from what our estimator has: the
+    solution flags of its valid attitude, velocity and position, pos_horiz_ratio the last GPS fix's
+    innovation over the gate (EKF2's test ratio: > 1 rejected), the accuracies the GPS's eph and epv (m);
+    the other ratios 0 (no magnetometer, height or airspeed gate)."""
+    v = ctx.vehicle
+    est = v.estimate
+    if est is None:
+        return None
+    flags = M.ESTIMATOR_ATTITUDE if est.attitude_valid else 0
+    if est.position_valid:
+        flags |= ESTIMATOR_POSITION_FLAGS
+    gps = v.last_gps
+    eph, epv = (gps.eph_m, gps.epv_m) if gps is not None else (0.0, 0.0)
+    ratio = v.gps_test_ratio
+    if ratio > 1.0:
+        flags |= M.ESTIMATOR_GPS_GLITCH
+    return ctx.msg.estimator_status_encode(ctx.time_us, flags, 0.0, ratio, 0.0, 0.0, 0.0, 0.0, eph, epv)
+
+
+ESTIMATOR_POSITION_FLAGS = (
+    M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT | M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS
+    | M.ESTIMATOR_POS_VERT_ABS | M.ESTIMATOR_PRED_POS_HORIZ_REL | M.ESTIMATOR_PRED_POS_HORIZ_ABS
+)  # fmt: skip
+
+
+def scaled_pressure(ctx: ServiceContext):
+    """As PX4's SCALED_PRESSURE stream: the barometer (hPa, cdegC); no differential pressure sensor."""
+    baro = ctx.vehicle.last_baro
+    if baro is None:
+        return None
+    return ctx.msg.scaled_pressure_encode(ctx.time_boot_ms, baro.pressure_pa / 100.0, 0.0,
+                                          round(baro.temperature_c * 100), 0)  # fmt: skip
+
+
+# PX4 SITL's motor outputs (ROMFS/px4fmu_common/init.d-posix/airframes/4001_gz_x500: SIM_GZ_EC_MIN 150,
+# SIM_GZ_EC_MAX 1000, disarmed 0), as SERVO_OUTPUT_RAW_0 reports them (streams/SERVO_OUTPUT_RAW.hpp)
+OUTPUT_MIN, OUTPUT_MAX, OUTPUT_DISARMED = 150, 1000, 0
+
+
+def servo_output_raw(ctx: ServiceContext):
+    v = ctx.vehicle
+    commands = v.control.commands[:16]
+    if v.armed:
+        span = OUTPUT_MAX - OUTPUT_MIN
+        out = [int(OUTPUT_MIN + span * (0.0 if c < 0.0 else 1.0 if c > 1.0 else c) + 0.5) for c in commands]
+    else:
+        out = [OUTPUT_DISARMED] * len(commands)
+    out += NO_OUTPUTS[len(out) :]
+    return ctx.msg.servo_output_raw_encode(ctx.time_us % 2**32, 0, *out)
+
+
+NO_OUTPUTS = [0] * 16
+
+
+def vibration(ctx: ServiceContext):
+    """As PX4's VIBRATION stream (streams/VIBRATION.hpp): x the gyro coning metric, y the gyro and z the
+    accelerometer vibration (autopilot.imu_status); the simulated accelerometer does not clip."""
+    s = ctx.vehicle.imu_status
+    return ctx.msg.vibration_encode(ctx.time_us, s.coning_rad2, s.gyro_vibration_rad, s.accel_vibration_m_s, 0, 0, 0)
+
+
+def timesync(ctx: ServiceContext):
+    """PX4's TIMESYNC stream (streams/TIMESYNC.hpp): a request, tc1 0 and ts1 our clock (ns); the peer's
+    answers are PingService's to read."""
+    return ctx.msg.timesync_encode(0, ctx.time_us * 1000)
+
+
+class HighresImu:
+    """PX4's HIGHRES_IMU stream (streams/HIGHRES_IMU.hpp): the IMU sample, its gyro less the estimator's bias
+    (the estimate's rates), the magnetometer (gauss) and the barometer, abs_pressure in Pa as PX4 fills it;
+    fields_updated marks accel and gyro, and the magnetometer and barometer when a new sample came since
+    the last message."""
+
+    def __init__(self) -> None:
+        self._mag_us = self._baro_us = -1
+
+    def __call__(self, ctx: ServiceContext):
+        v = ctx.vehicle
+        imu, est = v.last_imu, v.estimate
+        if imu is None or est is None:
+            return None
+        updated = 0b111111
+        mag, baro = v.last_mag, v.last_baro
+        mx, my, mz = mag.field_gauss if mag is not None else (0.0, 0.0, 0.0)
+        if mag is not None and mag.time_us != self._mag_us:
+            updated |= 0b111 << 6
+            self._mag_us = mag.time_us
+        pressure = temperature = altitude = 0.0
+        if baro is not None:
+            pressure, temperature = baro.pressure_pa, baro.temperature_c
+            altitude = pressure_altitude_m(pressure)
+            if baro.time_us != self._baro_us:
+                updated |= (1 << 9) | (1 << 11) | (1 << 12)
+                self._baro_us = baro.time_us
+        return ctx.msg.highres_imu_encode(
+            imu.time_us, *imu.accel_m_s2, *est.rates_frd_rad_s, mx, my, mz, pressure, 0.0, altitude, temperature,
+            updated, 0,
+        )  # fmt: skip
+
+
+class PingRequests:
+    """PX4's PING stream (streams/PING.hpp): a request to every system (target 0), its seq counting up; the
+    answers are PingService's to read."""
+
+    def __init__(self) -> None:
+        self._seq = 0
+
+    def __call__(self, ctx: ServiceContext):
+        seq, self._seq = self._seq, (self._seq + 1) % 2**32
+        return ctx.msg.ping_encode(ctx.time_us, seq, 0, 0)
 
 
 def hil_state_quaternion(ctx: ServiceContext):
@@ -371,6 +523,13 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_ALTITUDE: altitude,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: attitude_target,
+    M.MAVLINK_MSG_ID_ODOMETRY: odometry,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: estimator_status,
+    M.MAVLINK_MSG_ID_SCALED_PRESSURE: scaled_pressure,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_output_raw,
+    M.MAVLINK_MSG_ID_VIBRATION: vibration,
+    M.MAVLINK_MSG_ID_TIMESYNC: timesync,
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: hil_state_quaternion,
     px4.ProtocolVersionMessage.id: protocol_version,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
@@ -379,35 +538,46 @@ BUILDERS: dict[int, Builder] = {
 
 @dataclass
 class _Schedule:
-    """One link's streams: msg id -> interval (absent: not streamed) and when each is next due, us; `queue`
-    holds the same dues as a heap of (due, place in intervals_us, msg id), so a tick finds what is due
-    without looking at every stream."""
+    """One link's streams: msg id -> interval (absent: not streamed) and when each is next due, us. `queue`
+    holds them as a heap of groups, (due, place in intervals_us of the first, interval, msg ids): the streams of
+    one interval due at the same time go together, so a tick finds what is due without looking at every stream
+    and moves each group once."""
 
     link: Link
+    defaults_us: dict[int, int]  # the link's default streams: msg id -> interval (us)
     intervals_us: dict[int, int]
     next_due_us: dict[int, int]
     earliest_due_us: int = 0
-    queue: list[tuple[int, int, int]] = field(default_factory=list)
+    queue: list[tuple[int, int, int, tuple[int, ...]]] = field(default_factory=list)
 
     def requeue(self) -> None:
         """The heap anew from intervals_us and next_due_us (after a change of the streams)."""
-        due = self.next_due_us
-        self.queue = [(due.get(mid, 0), place, mid) for place, mid in enumerate(self.intervals_us)]
+        groups: dict[tuple[int, int], list[int]] = {}
+        places: dict[tuple[int, int], int] = {}
+        for place, (mid, interval) in enumerate(self.intervals_us.items()):
+            key = (self.next_due_us.get(mid, 0), interval)
+            groups.setdefault(key, []).append(mid)
+            places.setdefault(key, place)
+        self.queue = [(due, places[due, interval], interval, tuple(mids)) for (due, interval), mids in groups.items()]
         heapq.heapify(self.queue)
 
 
 class TelemetryService:
     """Streams every link's messages when due; answers single requests for any message it can build.
 
-    `builders` adds to BUILDERS the messages other services own (MISSION_CURRENT).
+    `builders` adds to BUILDERS the messages other services own (MISSION_CURRENT). `rates_hz` (msg id -> Hz)
+    replaces every link's default set; without it a link streams its own (`Link.streams`), or PX4's normal
+    mode's when it has none.
     """
 
     def __init__(
         self, ctx: ServiceContext, builders: dict[int, Builder], rates_hz: dict[int, float] | None = None
     ) -> None:
         self.ctx = ctx
-        self._builders = {**BUILDERS, **builders}
-        self._defaults = {mid: round(1e6 / hz) for mid, hz in (rates_hz or DEFAULT_RATES_HZ).items()}
+        stateful = {M.MAVLINK_MSG_ID_HIGHRES_IMU: HighresImu(), M.MAVLINK_MSG_ID_PING: PingRequests(),
+                    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: GpsGlobalOrigin()}  # fmt: skip
+        self._builders = {**BUILDERS, **stateful, **builders}
+        self._rates_hz = rates_hz
         self._schedules: list[_Schedule] = []
         self._next_due_us = 0  # the earliest earliest_due_us of the links (us): before it, update has nothing to do
 
@@ -415,9 +585,11 @@ class TelemetryService:
         return {}
 
     def add_link(self, link: Link) -> None:
+        rates = self._rates_hz or link.streams or default_rates(StreamMode.NORMAL)
+        defaults = {mid: round(1e6 / hz) for mid, hz in rates.items() if mid in self._builders}
         # each vehicle's streams start at their own phase, so a fleet's 1 Hz messages do not all fall on one tick
-        phase = {mid: (self.ctx.sysid * STREAM_PHASE_STEP_US) % interval for mid, interval in self._defaults.items()}
-        schedule = _Schedule(link, dict(self._defaults), phase)
+        phase = {mid: (self.ctx.sysid * STREAM_PHASE_STEP_US) % interval for mid, interval in defaults.items()}
+        schedule = _Schedule(link, defaults, dict(defaults), phase)
         schedule.requeue()
         self._schedules.append(schedule)
         self._next_due_us = 0
@@ -430,7 +602,7 @@ class TelemetryService:
         s = self._schedule(link)
         now = self.ctx.time_us
         if interval_us is None:
-            interval_us = self._defaults.get(msg_id, -1)
+            interval_us = s.defaults_us.get(msg_id, -1)
         if interval_us < 0:
             s.intervals_us.pop(msg_id, None)
         elif s.intervals_us.get(msg_id) != interval_us:  # the same interval again changes nothing (nor the phase)
@@ -448,7 +620,7 @@ class TelemetryService:
     def send_once(self, link: Link, msg_id: int) -> bool:
         """Send msg_id now on this link; False if it cannot be built (unknown, or nothing to say yet)."""
         builder = self._builders.get(msg_id)
-        msg = builder(self.ctx) if builder else None
+        msg = getattr(builder, "request", builder)(self.ctx) if builder else None
         if msg is None:
             return False
         self.ctx.send(link, msg)
@@ -469,13 +641,19 @@ class TelemetryService:
         ready = []
         while queue and queue[0][0] <= now:
             ready.append(heapq.heappop(queue))
-        ready.sort(key=_place)  # in the order of intervals_us, as the link has always sent them
-        for last, place, msg_id in ready:
-            due[msg_id] = next_due = max(last + s.intervals_us[msg_id], now)
-            heapq.heappush(queue, (next_due, place, msg_id))
-            msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, self._builders[msg_id](self.ctx))
-            if msg is not None:
-                self.ctx.send(s.link, msg)
+        if len(ready) > 1:
+            ready.sort(key=_place)  # in the order of intervals_us, as the link has always sent them
+        builders, ctx, link = self._builders, self.ctx, s.link
+        for last, place, interval, mids in ready:
+            next_due = last + interval
+            if next_due < now:
+                next_due = now
+            heapq.heappush(queue, (next_due, place, interval, mids))
+            for msg_id in mids:
+                due[msg_id] = next_due
+                msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, builders[msg_id](ctx))
+                if msg is not None:
+                    ctx.send(link, msg)
         s.earliest_due_us = queue[0][0] if queue else now + 10**6
 
     def _schedule(self, link: Link) -> _Schedule:

@@ -94,7 +94,7 @@ def test_get_message_interval_reports_streamed_unstreamed_and_unknown(client: Cl
             -1
         ].interval_us
 
-    assert interval(M.MAVLINK_MSG_ID_ATTITUDE) == 50_000
+    assert interval(M.MAVLINK_MSG_ID_ATTITUDE) == 66_667  # PX4's 15 Hz on a GCS link (normal mode)
     assert interval(M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION) == -1  # on request only
     assert interval(4242) == 0
 

@@ -141,7 +141,7 @@ def test_autopilot_version_and_message_interval(fleet) -> None:
 def test_ping_and_timesync_answered(fleet) -> None:
     m = connect(5)
     m.mav.ping_send(123456, 7, 0, 0)
-    pong = m.recv_match(type="PING", blocking=True, timeout=5)
+    pong = m.recv_match(type="PING", blocking=True, timeout=5, condition="PING.target_system==250")
     assert pong.seq == 7 and pong.target_system == 250
     m.mav.timesync_send(0, 987654321)
     ts = m.recv_match(type="TIMESYNC", blocking=True, timeout=5, condition="TIMESYNC.tc1!=0")

@@ -235,7 +235,8 @@ def test_csv_has_one_table_per_vehicle_and_type_with_time_first(run_log, tmp_pat
     state_head = (out_dir / "vehicle1_state.csv").read_text().splitlines()[0].split(",")
     assert state_head[0] == "time_s" and "position_ned_m_2" in state_head
     t = [float(x.split(",")[0]) for x in lines[1:]]
-    assert t == sorted(t) and abs(t[1] - t[0] - 0.05) < 0.02  # ATTITUDE at 20 Hz
+    gaps = sorted(b - a for a, b in zip(t, t[1:], strict=False))
+    assert t == sorted(t) and abs(gaps[len(gaps) // 2] - 0.01) < 0.002  # ATTITUDE at PX4's 100 Hz of the API link
 
 
 def test_an_epoch_copy_moves_log_times_to_the_wall_clock_and_keeps_sim_time_inside(run_log, tmp_path, capsys) -> None:

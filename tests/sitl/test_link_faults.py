@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.mavlink import MemoryLink
+from mavfleet.autopilot.mavlink.stream_sets import ONBOARD_HZ
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.tools.scenario import ScenarioError, load_scenario
 from tests.interop.conftest import fleet_process, mavutil_connection
@@ -100,5 +102,5 @@ def test_a_live_fleet_loses_the_asked_share_of_its_frames(tmp_path: Path) -> Non
                     n += 1
         finally:
             m.close()
-    expected = 4.0 * 20  # ATTITUDE streams at 20 Hz on the API link
+    expected = 4.0 * ONBOARD_HZ[M.MAVLINK_MSG_ID_ATTITUDE]  # PX4's onboard rate on the API link: 100 Hz
     assert 0.5 * expected < n < 0.85 * expected, n

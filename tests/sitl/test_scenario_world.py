@@ -167,15 +167,22 @@ def test_lockstep_and_the_live_fleet_build_the_same_vehicles() -> None:
 
 
 def test_a_follower_follows_a_kick_on_its_leader() -> None:
-    """2 N s east on V1 while it holds at UP: V2, 2 m behind, moves east with it (it follows the real V1)."""
-    data = short_data()
-    data["disturbance"] = [{"vehicle": 1, "kind": "impulse", "start_s": 7.0, "impulse_ned_n_s": [0.0, 2.0, 0.0]}]
-    result = run_lockstep(parse_scenario(data, "kick.toml"))
-    t, v1, v2 = result.t_s, result.tracks[1], result.tracks[2]
-    window = (t > 4.0) & (t < 9.0)
-    east1, east2 = v1[window, 1] - v1[window, 1][0], v2[window, 1] - v2[window, 1][0]
-    assert east1.max() > 0.3  # the kick moved V1 east (6x its 0.05 m hover wander; 0.40 m today)
-    assert east2.max() > 0.5 * east1.max()  # and V2 went with it
+    """2 N s east on V1 while it holds at UP: V2, 2 m behind, moves east with it (it follows the real V1). The
+    kick's effect is the flight with it less the same flight (same seed, same noise) without it."""
+    flights = []
+    for kick in (True, False):
+        data = short_data()
+        if kick:
+            data["disturbance"] = [
+                {"vehicle": 1, "kind": "impulse", "start_s": 7.0, "impulse_ned_n_s": [0.0, 2.0, 0.0]}
+            ]
+        flights.append(run_lockstep(parse_scenario(data, "kick.toml")))
+    kicked, calm = flights
+    n = min(len(kicked.t_s), len(calm.t_s))
+    window = (kicked.t_s[:n] > 4.0) & (kicked.t_s[:n] < 9.0)
+    east1, east2 = ((kicked.tracks[v][:n, 1] - calm.tracks[v][:n, 1])[window] for v in (1, 2))
+    assert east1.max() > 0.3  # the kick moved V1 east (0.41 m today)
+    assert east2.max() > 0.5 * east1.max()  # and V2 went with it (0.28 m today)
     assert np.argmax(east2) >= np.argmax(east1)  # after it, not before
 
 

@@ -32,7 +32,9 @@ def test_the_bytecode_count_is_a_vehicle_ticks_python_split_by_module_and_leaves
         sink.close()
     assert sys.gettrace() is None
     names = [name for name, _ in by_module]
-    assert {"mavfleet.sitl.quadrotor", "mavfleet.autopilot.autopilot", "mavfleet.sitl.sensors"} <= set(names[:8])
+    assert {"mavfleet.sitl.quadrotor", "mavfleet.autopilot.autopilot", "mavfleet.sitl.sensors"} <= set(names[:10]), (
+        names
+    )  # with the telemetry and its frames
     assert sum(n for _, n in by_module) == pytest.approx(ops)
     assert 500 < ops < 20_000 and 10 < calls < ops / 5
     assert again == pytest.approx(ops, rel=0.2)  # the same vehicles a moment later: about the same count

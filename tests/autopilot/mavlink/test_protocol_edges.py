@@ -31,7 +31,7 @@ def test_sequence_numbers_advance_on_each_link_and_wrap(client: Client) -> None:
     client.ep.add_link(second)
     seqs1, seqs2 = [], []
     parser2 = M.MAVLink(None)
-    for _ in range(1500):
+    for _ in range(2500):
         seqs1 += [m.get_seq() for m in client.run()]
         for data in peer2.receive():
             seqs2 += [m.get_seq() for m in parser2.parse_buffer(data) or []]
@@ -200,8 +200,8 @@ def test_asking_again_for_the_same_interval_keeps_the_streams_phase(client: Clie
         return [m.time_boot_ms for m in client.run(ticks) if m.get_type() == "ATTITUDE"]
 
     before = attitude_times(100)[1:]  # (the first one catches up with the stream's phase)
-    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, 50_000, 0, 0, 0, 0, 0))
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 30, 66_667, 0, 0, 0, 0, 0))
     after = attitude_times(100)
     times = before + after
-    # 20 Hz on 4 ms control ticks: 48 and 52 ms alternate; a reset phase would put one in between
-    assert set(b - a for a, b in zip(times, times[1:], strict=False)) <= {48, 52}
+    # PX4's 15 Hz of a GCS link on 4 ms control ticks: 64 and 68 ms; a reset phase would put one in between
+    assert set(b - a for a, b in zip(times, times[1:], strict=False)) <= {64, 68}
