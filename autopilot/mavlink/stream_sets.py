@@ -23,8 +23,7 @@ from enum import StrEnum
 from pymavlink.dialects.v20 import common as mavlink
 
 M = mavlink
-GPS_SAMPLE_HZ = 10.0  # sitl.sensors: the simulated GPS's default rate, PX4's unlimited_rate for GPS_RAW_INT
-PER_SAMPLE = GPS_SAMPLE_HZ
+PER_SAMPLE = 10.0  # PX4's unlimited_rate for GPS_RAW_INT: the simulated GPS's default rate (sitl.sensors, a floor up)
 ALWAYS_HZ = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0}
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.hal import pressure_altitude_m
-from mavfleet.autopilot.mathutil import GRAVITY, euler_from_quat, quat_from_euler
+from mavfleet.autopilot.mathutil import GRAVITY, clamp, euler_from_quat, quat_from_euler, rotate_inv
 from mavfleet.autopilot.mavlink import px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.links import Link
@@ -317,12 +317,7 @@ def odometry(ctx: ServiceContext):
     est = ctx.vehicle.estimate
     if est is None or not est.position_valid:
         return None
-    w, x, y, z = est.quaternion
-    vn, ve, vd = est.velocity_ned_m_s
-    # the body velocity: R^T v, R the rotation body FRD -> NED of the quaternion
-    vx = (1 - 2 * (y * y + z * z)) * vn + 2 * (x * y + w * z) * ve + 2 * (x * z - w * y) * vd
-    vy = 2 * (x * y - w * z) * vn + (1 - 2 * (x * x + z * z)) * ve + 2 * (y * z + w * x) * vd
-    vz = 2 * (x * z + w * y) * vn + 2 * (y * z - w * x) * ve + (1 - 2 * (x * x + y * y)) * vd
+    vx, vy, vz = rotate_inv(est.quaternion, est.velocity_ned_m_s)  # into the body frame, as PX4 rotates it
     p, q, r = est.rates_frd_rad_s
     return ctx.msg.odometry_encode(
         est.time_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, *est.position_ned_m, est.quaternion,
@@ -378,7 +373,7 @@ def servo_output_raw(ctx: ServiceContext):
     commands = v.control.commands[:16]
     if v.armed:
         span = OUTPUT_MAX - OUTPUT_MIN
-        out = [int(OUTPUT_MIN + span * (0.0 if c < 0.0 else 1.0 if c > 1.0 else c) + 0.5) for c in commands]
+        out = [int(OUTPUT_MIN + span * clamp(c, 0.0, 1.0) + 0.5) for c in commands]
     else:
         out = [OUTPUT_DISARMED] * len(commands)
     out += NO_OUTPUTS[len(out) :]
