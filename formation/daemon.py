@@ -299,10 +299,15 @@ class FormationDaemon:
             c.land()
 
     def _request_streams(self, r: AgentRunner, now_s: float) -> None:
+        """The rates the agent reads its vehicle at; every other stream that came is stopped (interval -1, which
+        PX4 and ArduPilot take), as it only loads the vehicle, the link and this process."""
         r.streams_requested_s = now_s
-        for msg_id, hz in STREAMS_HZ.items():
-            if msg_id != M.MAVLINK_MSG_ID_ATTITUDE or r.law.needs_heading:
-                r.client.set_message_interval(msg_id, hz)
+        wanted = {mid: hz for mid, hz in STREAMS_HZ.items() if mid != M.MAVLINK_MSG_ID_ATTITUDE or r.law.needs_heading}
+        for msg_id, hz in wanted.items():
+            r.client.set_message_interval(msg_id, hz)
+        unwanted = r.client.take_unread() | (STREAMS_HZ.keys() - wanted.keys())
+        for msg_id in sorted(unwanted):
+            r.client.stop_stream(msg_id)
 
     def _phase_ms(self, r: AgentRunner) -> int:
         """When in its period an agent on its own clock ticks: the root at 0, the others spread over the period

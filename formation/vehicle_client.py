@@ -89,28 +89,34 @@ USED_MESSAGES = frozenset(
 )
 
 
-def _without_unused_frames(data: bytes) -> tuple[bytes, int]:
-    """The datagram less its whole MAVLink 2 frames of messages the client never reads, and how many it left out.
+def _without_unused_frames(data: bytes) -> tuple[bytes, list[int]]:
+    """The datagram less its whole MAVLink 2 frames of messages the client never reads, and the ids of those.
 
     Decoding (and checking the CRC of) the telemetry a daemon ignores is most of its MAVLink cost, and a
     vehicle's datagram holds several frames (sitl UdpLink, ArduPilot, MAVProxy). A datagram that is not whole
     MAVLink 2 frames end to end (MAVLink 1, a cut frame, bytes between) comes back whole, for the parser.
     """
     kept: list[bytes] = []
-    skipped = 0
+    skipped: list[int] = []
     i, n = 0, len(data)
     while i < n:
         if data[i] != 0xFD or i + 12 > n:
-            return data, 0
+            return data, []
         size = v2_frame_size(data, i)
         if i + size > n:
-            return data, 0
-        if (data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16) in USED_MESSAGES:
+            return data, []
+        msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        if msg_id in USED_MESSAGES:
             kept.append(data[i : i + size])
         else:
-            skipped += 1
+            skipped.append(msg_id)
         i += size
-    return (b"".join(kept), skipped) if skipped else (data, 0)
+    return (b"".join(kept), skipped) if skipped else (data, skipped)
+
+
+def _same_params(a: list[float], b: list[float]) -> bool:
+    """Equal, NaN as NaN (NAV_LAND's unset position)."""
+    return all(x == y or (math.isnan(x) and math.isnan(y)) for x, y in zip(a, b, strict=True))
 
 
 @dataclass
@@ -173,6 +179,7 @@ class VehicleClient:
     bad_frames: int = 0
     from_others: int = 0  # messages from other systems or components on this link, ignored
     skipped: int = 0  # whole frames of telemetry the daemon does not use, left undecoded
+    unread: set[int] = field(default_factory=set)  # the ids of those frames since take_unread()
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing: sign and check with it
     clock: VehicleClock = field(default_factory=VehicleClock)
 
@@ -182,7 +189,7 @@ class VehicleClient:
         if self.signing_key is not None:  # as mavutil's setup_signing does
             s = self._mav.signing
             s.secret_key, s.sign_outgoing, s.timestamp = self.signing_key, True, signing_timestamp_now()
-        self._confirmation: dict[int, int] = {}
+        self._confirmation: dict[int, tuple[int, list[float]]] = {}  # command -> its last confirmation, params
 
     # -- reading ---------------------------------------------------------------------------------
     def poll(self, now_s: float) -> int:
@@ -190,7 +197,9 @@ class VehicleClient:
         n = 0
         for data in self.link.receive():
             data, skipped = _without_unused_frames(data)
-            self.skipped += skipped
+            if skipped:
+                self.skipped += len(skipped)
+                self.unread.update(skipped)
             for m in parse_buffer(data, self._mav) if data else ():
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
@@ -248,15 +257,26 @@ class VehicleClient:
         self.link.send(msg.pack(self._mav))
 
     def command(self, command: int, *params: float) -> None:
-        """COMMAND_LONG to the autopilot; a resend of the same command raises its confirmation."""
+        """COMMAND_LONG to the autopilot; a resend of the same command with the same parameters raises its
+        confirmation (the MAVLink command protocol), which tells the autopilot not to do it twice: the same
+        command with other parameters (SET_MESSAGE_INTERVAL for another message) starts again at 0."""
         p = list(params) + [0.0] * (7 - len(params))
-        confirmation = self._confirmation.get(command, -1) + 1
-        self._confirmation[command] = confirmation
+        last = self._confirmation.get(command)
+        confirmation = last[0] + 1 if last is not None and _same_params(last[1], p) else 0
+        self._confirmation[command] = (confirmation, p)
         self.acks.pop(command, None)
         self._send(M.MAVLink_command_long_message(self.sysid, 1, command, min(confirmation, 255), *p))
 
     def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
         self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+
+    def stop_stream(self, msg_id: int) -> None:
+        self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1)  # the interval -1 stops it (MAVLink spec)
+
+    def take_unread(self) -> set[int]:
+        """The ids of the messages that came since the last call which the client does not read."""
+        unread, self.unread = self.unread, set()
+        return unread
 
     def arm(self) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)

@@ -138,8 +138,7 @@ def _wire_values(positions, lengths: list[int]) -> Callable[[tuple], tuple | lis
         out = []
         for i, n in plan:
             if n:
-                v = values[i]
-                out.extend([v[k] for k in range(n)])
+                out.extend(values[i][:n])  # a shorter array leaves the Struct short of values: it raises
             else:
                 out.append(values[i])
         return out

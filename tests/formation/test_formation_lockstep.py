@@ -153,3 +153,18 @@ def test_a_vehicle_slow_to_report_its_origin_is_waited_for_and_asked_again() -> 
     assert hidden["dropped"] >= 2  # streamed (0.2 Hz) and answered (REQUEST_MESSAGE) origins were hidden
     assert any("vehicle 2 (memory://vehicle2): answers, waiting for GPS_GLOBAL_ORIGIN" in x for x in result.log)
     assert any("vehicle 2: landed and disarmed" in line for line in result.log)
+
+
+def test_the_daemon_stops_the_streams_it_does_not_read() -> None:
+    """PX4's onboard set streams 25 messages on the daemon's link; once connected, the daemon asks for the
+    three it reads and stops the rest, which then no longer come."""
+    skipped: dict[float, list[int]] = {}
+
+    def watch(now_s: float, clients, daemon) -> None:
+        for at in (2.0, 15.0, 25.0):
+            if now_s >= at and at not in skipped:
+                skipped[at] = [c.skipped for c in clients.values()]
+
+    run_lockstep(load_scenario(HERE / "short.toml"), fault=watch)
+    assert all(n > 100 for n in skipped[2.0]), skipped  # before the daemon connects: PX4's whole onboard set
+    assert [b - a for a, b in zip(skipped[15.0], skipped[25.0], strict=True)] == [0, 0], skipped
