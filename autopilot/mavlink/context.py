@@ -200,6 +200,9 @@ class ServiceContext(Protocol):
     def send(self, link: Link, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on one link."""
 
+    def send_all(self, link: Link, msgs: list[mavlink.MAVLink_message | Payload]) -> None:
+        """Send each message on one link, in order."""
+
     def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on every link."""
 

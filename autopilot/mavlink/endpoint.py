@@ -265,6 +265,24 @@ class MavlinkEndpoint:
         if self.on_frame is not None:
             self.on_frame("out", link, data)
 
+    def send_all(self, link: Link, msgs: list[mavlink.MAVLink_message | Payload]) -> None:
+        """send() for each of msgs in turn, with the link's state looked up once (a tick's telemetry)."""
+        state = self._state(link)
+        encoder = state.encoder
+        frames = []
+        for msg in msgs:
+            frames.append(pack_frame(msg, encoder))
+            encoder.seq = (encoder.seq + 1) % 256
+        if self._updating and state.outbox is not None:
+            state.outbox.extend(frames)
+        else:
+            for data in frames:
+                link.send(data)
+        self.stats.frames_out += len(frames)
+        if self.on_frame is not None:
+            for data in frames:
+                self.on_frame("out", link, data)
+
     def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         for state in self._links:
             self.send(state.link, msg)

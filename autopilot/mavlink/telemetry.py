@@ -638,7 +638,8 @@ class TelemetryService:
             ready.append(heapq.heappop(queue))
         if len(ready) > 1:
             ready.sort(key=_place)  # in the order of intervals_us, as the link has always sent them
-        builders, ctx, link = self._builders, self.ctx, s.link
+        builders, ctx = self._builders, self.ctx
+        out = []
         for last, place, interval, mids in ready:
             next_due = last + interval
             if next_due < now:
@@ -648,7 +649,9 @@ class TelemetryService:
                 due[msg_id] = next_due
                 msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, builders[msg_id](ctx))
                 if msg is not None:
-                    ctx.send(link, msg)
+                    out.append(msg)
+        if out:
+            ctx.send_all(s.link, out)
         s.earliest_due_us = queue[0][0] if queue else now + 10**6
 
     def _schedule(self, link: Link) -> _Schedule:
