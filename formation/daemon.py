@@ -305,8 +305,7 @@ class FormationDaemon:
         wanted = {mid: hz for mid, hz in STREAMS_HZ.items() if mid != M.MAVLINK_MSG_ID_ATTITUDE or r.law.needs_heading}
         for msg_id, hz in wanted.items():
             r.client.set_message_interval(msg_id, hz)
-        unwanted = r.client.take_unread() | (STREAMS_HZ.keys() - wanted.keys())
-        for msg_id in sorted(unwanted):
+        for msg_id in sorted(r.client.take_unread()):  # ATTITUDE is read when the law needs it, and left as it is
             r.client.stop_stream(msg_id)
 
     def _phase_ms(self, r: AgentRunner) -> int:
