@@ -17,7 +17,7 @@ from collections.abc import Callable
 from mavfleet.autopilot import navigator as nav
 from mavfleet.autopilot.arming_checks import preflight_failures
 from mavfleet.autopilot.estimator import Estimate
-from mavfleet.autopilot.events import ACCEPTED, CommandResult, Event, Reply, Severity
+from mavfleet.autopilot.events import ACCEPTED, ArmDisarmReason, CommandResult, Event, Px4Event, Reply, Severity
 from mavfleet.autopilot.failsafes import Failsafes
 from mavfleet.autopilot.failure_injection import INJECTABLE
 from mavfleet.autopilot.geofence import Geofence
@@ -88,10 +88,10 @@ class Commander:
         t = self.time_s
         if landed and not self._landed:
             if self.armed:  # as PX4's Commander::landDetectorUpdate, said only while armed
-                self._event(Severity.INFO, "Landing detected")
+                self._event(Severity.INFO, "Landing detected", px4=Px4Event("commander_landing_detected"))
             self._landed_since_s = t
         elif not landed and self._landed and self.armed:
-            self._event(Severity.INFO, "Takeoff detected")
+            self._event(Severity.INFO, "Takeoff detected", px4=Px4Event("commander_takeoff_detected"))
         self._landed = landed
         if not landed:
             self._landed_since_s = None
@@ -100,7 +100,9 @@ class Commander:
         if self.armed and landed and self._landed_since_s is not None:
             timeout = self.params["COM_DISARM_LAND"] if self._flew else self.params["COM_DISARM_PRFLT"]
             if t - self._landed_since_s >= timeout:
-                self._disarm("Disarmed by landing" if self._flew else "Disarmed by auto preflight disarming")
+                self._disarm_by(
+                    ArmDisarmReason.AUTO_DISARM_LAND if self._flew else ArmDisarmReason.AUTO_DISARM_PREFLIGHT
+                )
         if self.armed and self.mode is FlightMode.AUTO_TAKEOFF and self.task is not None and self.task.done:
             # Hold at the takeoff's own point, not where the vehicle is within the acceptance: PX4's Takeoff sets
             # the loiter item at its mission item (src/modules/navigator/takeoff.cpp)
@@ -129,7 +131,7 @@ class Commander:
         return self._landed
 
     # -- requests ----------------------------------------------------------------------------
-    def arm(self, force: bool = False, by: str = "external command") -> Reply:
+    def arm(self, force: bool = False, by: ArmDisarmReason = ArmDisarmReason.COMMAND_EXTERNAL) -> Reply:
         """Arm in the mode selected, as PX4's Commander::arm: refused (TEMPORARILY_REJECTED) while a check fails,
         each failure said as "Preflight Fail: ..."; `force` skips the checks (PX4 honours it only from inside the
         autopilot: the MAVLink command service never forces)."""
@@ -150,7 +152,7 @@ class Commander:
         self.home = est.position_ned_m
         self._landed_since_s = self.time_s  # the idle timeout also disarms a vehicle that never takes off
         self.task = self._task_for(self.mode, est)  # the mode selected flies on
-        self._event(Severity.INFO, f"Armed by {by}")
+        self._event(Severity.INFO, f"Armed by {by.text}", px4=Px4Event("commander_armed_by", (by,)))
         return ACCEPTED
 
     def preflight_failures(self) -> list[str]:
@@ -184,12 +186,12 @@ class Commander:
             out.append("Home position not set")
         return out
 
-    def disarm(self, force: bool = False, by: str = "external command") -> Reply:
+    def disarm(self, force: bool = False, by: ArmDisarmReason = ArmDisarmReason.COMMAND_EXTERNAL) -> Reply:
         if not self.armed:
             return ACCEPTED
         if not self._landed and not force:
             return self._refuse(CommandResult.TEMPORARILY_REJECTED, "Disarming denied: not landed")
-        self._disarm(f"Disarmed by {by}")
+        self._disarm_by(by)
         return ACCEPTED
 
     def set_mode(self, mode: FlightMode, say_refusal: bool = True) -> Reply:
@@ -263,7 +265,7 @@ class Commander:
         if not self.armed:
             return
         self._event(Severity.CRITICAL, f"Critical failure detected: crash ({what}), motors stopped")
-        self._disarm("Disarmed by failure detector")
+        self._disarm_by(ArmDisarmReason.FAILURE_DETECTOR)
 
     def gcs_heartbeat(self) -> None:
         """A ground station's HEARTBEAT arrived (the data-link failsafe watches only once one has)."""
@@ -434,13 +436,16 @@ class Commander:
         """Motors off at once, saying `text` (a failsafe's, the failure detector's)."""
         self._disarm(text)
 
-    def _disarm(self, text: str) -> None:
+    def _disarm_by(self, reason: ArmDisarmReason) -> None:
+        self._disarm(f"Disarmed by {reason.text}", Px4Event("commander_disarmed_by", (reason,)))
+
+    def _disarm(self, text: str, px4: Px4Event | None = None) -> None:
         """Motors off; the mode returns to the last intended mode that allows arming (UserModeIntention::
         onDisarm: after a Land-mode landing, Hold; after an offboard-loss landing, Offboard)."""
         self.armed = False
         self.failsafe = None
         self.task = None
-        self._event(Severity.INFO, text)
+        self._event(Severity.INFO, text, px4=px4)
         self.intended = self._after_disarm
         self._switch(self._after_disarm, "disarmed")
 
@@ -452,5 +457,5 @@ class Commander:
         """Add an event from outside the commander (estimator, failsafes)."""
         self._event(severity, text)
 
-    def _event(self, severity: Severity, text: str, internal: bool = False) -> None:
-        self.events.append(Event(self.time_us, severity, text, internal))
+    def _event(self, severity: Severity, text: str, internal: bool = False, px4: Px4Event | None = None) -> None:
+        self.events.append(Event(self.time_us, severity, text, internal, px4))

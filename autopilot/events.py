@@ -19,12 +19,67 @@ class Severity(IntEnum):
     DEBUG = 7
 
 
+class ArmDisarmReason(IntEnum):
+    """Why the vehicle armed or disarmed: PX4's arm_disarm_reason_t (src/lib/events/enums.json), said as PX4's
+    Commander says it ("Armed by external command")."""
+
+    TRANSITION_TO_STANDBY = 0
+    RC_STICK = 1
+    RC_SWITCH = 2
+    COMMAND_INTERNAL = 3
+    COMMAND_EXTERNAL = 4
+    MISSION_START = 5
+    AUTO_DISARM_LAND = 6
+    AUTO_DISARM_PREFLIGHT = 7
+    KILL_SWITCH = 8
+    LOCKDOWN = 9
+    FAILURE_DETECTOR = 10
+    SHUTDOWN = 11
+    UNIT_TEST = 12
+    RC_BUTTON = 13
+    FAILSAFE = 14
+
+    @property
+    def text(self) -> str:
+        return ARM_DISARM_REASON_TEXT[self]
+
+
+ARM_DISARM_REASON_TEXT = {
+    ArmDisarmReason.TRANSITION_TO_STANDBY: "Transition to standby",
+    ArmDisarmReason.RC_STICK: "RC",
+    ArmDisarmReason.RC_SWITCH: "RC (switch)",
+    ArmDisarmReason.COMMAND_INTERNAL: "internal command",
+    ArmDisarmReason.COMMAND_EXTERNAL: "external command",
+    ArmDisarmReason.MISSION_START: "mission start",
+    ArmDisarmReason.AUTO_DISARM_LAND: "landing",
+    ArmDisarmReason.AUTO_DISARM_PREFLIGHT: "auto preflight disarming",
+    ArmDisarmReason.KILL_SWITCH: "kill switch",
+    ArmDisarmReason.LOCKDOWN: "lockdown",
+    ArmDisarmReason.FAILURE_DETECTOR: "failure detector",
+    ArmDisarmReason.SHUTDOWN: "shutdown request",
+    ArmDisarmReason.UNIT_TEST: "unit tests",
+    ArmDisarmReason.RC_BUTTON: "RC (button)",
+    ArmDisarmReason.FAILSAFE: "failsafe",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Event:
+    """One of PX4's events (mavlink.events_metadata.EVENTS names them): its name, its arguments' values in order
+    and its log level (events::Log, whose values are MAV_SEVERITY's)."""
+
+    name: str
+    arguments: tuple[int, ...] = ()
+    log_level: Severity = Severity.INFO
+
+
 @dataclass(frozen=True, slots=True)
 class Event:
     time_us: int
     severity: Severity
     text: str
     internal: bool = False  # for the log only, not sent as STATUSTEXT (PX4's LogInternal: a mode change)
+    px4: Px4Event | None = None  # the event PX4 sends for it besides the text (the events protocol)
 
 
 class CommandResult(IntEnum):

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.commander import Commander
-from mavfleet.autopilot.events import ACCEPTED, CommandResult, Reply, Severity
-from mavfleet.autopilot.mavlink import px4
+from mavfleet.autopilot.events import ACCEPTED, ArmDisarmReason, CommandResult, Reply, Severity
+from mavfleet.autopilot.mavlink import dialect, px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
@@ -85,7 +85,7 @@ class CommandService:
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self.set_message_interval,
             M.MAV_CMD_REQUEST_MESSAGE: self.request_message,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda c, link: self.send_once(link, AUTOPILOT_VERSION),
-            M.MAV_CMD_REQUEST_PROTOCOL_VERSION: lambda c, link: self.send_once(link, px4.ProtocolVersionMessage.id),
+            M.MAV_CMD_REQUEST_PROTOCOL_VERSION: lambda c, link: self.send_once(link, dialect.PROTOCOL_VERSION.id),
             M.MAV_CMD_GET_HOME_POSITION: lambda c, link: self.send_once(link, M.MAVLINK_MSG_ID_HOME_POSITION),
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
             M.MAV_CMD_DO_SET_HOME: self.set_home,
@@ -237,7 +237,7 @@ class CommandService:
         index = self.missions.local_index(int(first)) if math.isfinite(first) and first > 0 else 0
         reply = self.commander.start_mission(index)
         if reply.ok:
-            reply = self.commander.arm(by="mission start")
+            reply = self.commander.arm(by=ArmDisarmReason.MISSION_START)
         return reply if reply.ok else Reply(CommandResult.TEMPORARILY_REJECTED, reply.reason, reported=True)
 
     def set_message_interval(self, cmd: Command, link: Link) -> Reply:
@@ -326,10 +326,10 @@ class CommandService:
         return self.send_once(link, int(msg_id))
 
     def send_once(self, link: Link, msg_id: int) -> Reply:
-        """One message now. A message this vehicle does not have (COMPONENT_INFORMATION 395 and
-        COMPONENT_METADATA 397 among them: there is no MAVLink FTP to host metadata files) is DENIED
-        quietly, as PX4's MavlinkReceiver::handle_request_message_command answers ground stations
-        that ask on connect; one it has but cannot build yet (no position) is TEMPORARILY_REJECTED."""
+        """One message now. A message this vehicle does not have (COMPONENT_INFORMATION 395 among them, which
+        COMPONENT_METADATA replaces) is DENIED quietly, as PX4's MavlinkReceiver::handle_request_message_command
+        answers ground stations that ask on connect; one it has but cannot build yet (no position) is
+        TEMPORARILY_REJECTED."""
         if not self.telemetry.send_once(link, msg_id):
             if self.telemetry.can_stream(msg_id):
                 return Reply(CommandResult.TEMPORARILY_REJECTED, quiet=True)

@@ -206,8 +206,8 @@ class ServiceContext(Protocol):
     def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on every link."""
 
-    def statustext(self, severity: Severity, text: str) -> None:
-        """Tell every link (STATUSTEXT, chunked as the message requires)."""
+    def statustext(self, severity: Severity, text: str, is_event: bool = False) -> None:
+        """Tell every link (STATUSTEXT, chunked as the message requires; ended with a tab if it is an event's)."""
 
     def refuse(self, text: str) -> None:
         """Count a refused request and say why (STATUSTEXT WARNING)."""

@@ -24,7 +24,9 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
+from mavfleet.autopilot.mavlink.events_service import EventsService
 from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder, pack_frame
+from mavfleet.autopilot.mavlink.ftp import FtpService
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_service import MissionService
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
@@ -32,7 +34,7 @@ from mavfleet.autopilot.mavlink.offboard import OffboardService
 from mavfleet.autopilot.mavlink.param_service import ParamService
 from mavfleet.autopilot.mavlink.ping import PingService
 from mavfleet.autopilot.mavlink.signing import INVALID_SIGNATURE, SigningService, SigningStore, allow_unsigned
-from mavfleet.autopilot.mavlink.telemetry import TelemetryService
+from mavfleet.autopilot.mavlink.telemetry import METADATA_FILES, TelemetryService
 from mavfleet.logs.frame_decoder import parse_buffer
 
 log = logging.getLogger(__name__)
@@ -92,6 +94,8 @@ class MavlinkEndpoint:
         self.params = ParamService(self, autopilot.params)
         self.commands = CommandService(self, autopilot.commander, self.missions, self.telemetry)
         self.signing = SigningService(self, signing_store or SigningStore(None), signing_key)
+        self.events = EventsService(self)
+        self.ftp = FtpService(self, METADATA_FILES)
         services = [
             self.signing,
             self.commands,
@@ -100,6 +104,8 @@ class MavlinkEndpoint:
             OffboardService(self, autopilot.set_offboard),
             PingService(self),
             self.telemetry,
+            self.events,
+            self.ftp,
         ]
         self._routes: dict[str, Handler] = {}
         for service in services:
@@ -176,6 +182,9 @@ class MavlinkEndpoint:
         self._mission_service.update()
         if self.autopilot.commander.events:
             self._send_events()
+        self.events.update()
+        if self.ftp.pending:
+            self.ftp.update()
         self.telemetry.update()
         if self._signing_key is not None and time_us >= self._next_signing_tick_us:
             self._next_signing_tick_us = time_us + 1_000_000
@@ -287,13 +296,15 @@ class MavlinkEndpoint:
         for state in self._links:
             self.send(state.link, msg)
 
-    def statustext(self, severity: Severity, text: str) -> None:
-        """Send text to every link (chunked to 50 characters as the message requires)."""
+    def statustext(self, severity: Severity, text: str, is_event: bool = False) -> None:
+        """Send text to every link (chunked to 50 characters as the message requires). `is_event`: the text also
+        goes as an event, and ends with a tab on the wire, as PX4's do (mavlink_log_info(..., "Armed by %s\\t")),
+        for a ground station that shows the event to leave the text out."""
         log.info("sysid %d: %s", self.sysid, text)
         if self.on_text is not None:
             self.on_text(int(severity), text)
         self._statustext_id = (self._statustext_id + 1) % 65536 or 1
-        raw = text.encode("utf-8", "replace")
+        raw = (text + "\t" if is_event else text).encode("utf-8", "replace")
         chunks = [raw[i : i + 50] for i in range(0, len(raw), 50)] or [b""]
         text_id = self._statustext_id if len(chunks) > 1 else 0
         for state in self._links:
@@ -308,8 +319,11 @@ class MavlinkEndpoint:
         self.stats.refused += 1
 
     def _send_events(self) -> None:
+        """Each event as STATUSTEXT, and as PX4's event if it is one."""
         for event in self.autopilot.drain_events():
+            if event.px4 is not None:
+                self.events.send(event.px4, event.time_us // 1000)
             if not event.internal:
-                self.statustext(event.severity, event.text)
+                self.statustext(event.severity, event.text, is_event=event.px4 is not None)
             elif self.on_text is not None:
                 self.on_text(int(event.severity), event.text)

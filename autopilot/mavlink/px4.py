@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import struct
-
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.modes import PX4_MAIN_AUTO, FlightMode
@@ -39,28 +37,3 @@ def mode_from_custom(main_mode: int, sub_mode: int) -> FlightMode | None:
         if mode.main_mode == main_mode and (main_mode != PX4_MAIN_AUTO or mode.sub_mode == sub_mode):
             return mode
     return None
-
-
-class ProtocolVersionMessage(mavlink.MAVLink_message):
-    """PROTOCOL_VERSION (id 300), which pymavlink's dialects no longer carry."""
-
-    id = 300
-    msgname = "PROTOCOL_VERSION"
-    fieldnames = ["version", "min_version", "max_version", "spec_version_hash", "library_version_hash"]
-    ordered_fieldnames = fieldnames
-    crc_extra = 217
-    unpacker = struct.Struct("<HHH8s8s")
-
-    def __init__(self, version: int = 200, min_version: int = 100, max_version: int = 200) -> None:
-        mavlink.MAVLink_message.__init__(self, self.id, self.msgname)
-        self._fieldnames = self.fieldnames
-        self._instance_field = None
-        self._instance_offset = -1
-        self.version, self.min_version, self.max_version = version, min_version, max_version
-        self.spec_version_hash = self.library_version_hash = bytes(8)
-
-    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
-        payload = self.unpacker.pack(
-            self.version, self.min_version, self.max_version, self.spec_version_hash, self.library_version_hash
-        )
-        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)

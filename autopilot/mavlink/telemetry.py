@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -17,8 +18,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.hal import pressure_altitude_m
 from mavfleet.autopilot.mathutil import GRAVITY, clamp, euler_from_quat, quat_from_euler, rotate_inv
-from mavfleet.autopilot.mavlink import px4
+from mavfleet.autopilot.mavlink import dialect, px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.mavlink.events_metadata import GENERAL_PATH, metadata_files
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.autopilot.modes import FlightMode
@@ -469,9 +471,18 @@ def hil_state_quaternion(ctx: ServiceContext):
 
 
 def protocol_version(ctx: ServiceContext):
-    return px4.ProtocolVersionMessage()
+    """As PX4's Mavlink::send_protocol_version: MAVLink 2 (200), from 1.0 (100) to 2.0; no hashes."""
+    return dialect.PROTOCOL_VERSION(200, 100, 200, [0] * 8, [0] * 8)
 
 
+def component_metadata(ctx: ServiceContext):
+    """As PX4's COMPONENT_METADATA stream (streams/COMPONENT_METADATA.hpp): where the general metadata file is
+    on the vehicle's FTP server, and its CRC-32."""
+    general = METADATA_FILES[GENERAL_PATH]
+    return dialect.COMPONENT_METADATA(ctx.time_boot_ms, zlib.crc32(general), f"mftp:/{GENERAL_PATH}".encode())
+
+
+METADATA_FILES = metadata_files()  # the same for every vehicle
 CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -482,6 +493,7 @@ CAPABILITIES = (
     | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
     | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | M.MAV_PROTOCOL_CAPABILITY_FTP
 )
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # reports as PX4 1.15.0 (release)
 
@@ -526,7 +538,8 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_VIBRATION: vibration,
     M.MAVLINK_MSG_ID_TIMESYNC: timesync,
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: hil_state_quaternion,
-    px4.ProtocolVersionMessage.id: protocol_version,
+    dialect.PROTOCOL_VERSION.id: protocol_version,
+    dialect.COMPONENT_METADATA.id: component_metadata,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
 }
 

@@ -46,7 +46,8 @@ def test_arming_and_disarming_say_who_did_it_and_leave_the_mode_alone(client: Cl
     hb = heartbeat(client)
     assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and mode_of(hb) is FlightMode.AUTO_LOITER
     assert command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == M.MAV_RESULT_ACCEPTED
-    assert texts(client)[-2:] == ["Armed by external command", "Disarmed by external command"]
+    # with the tab PX4 ends a text with that it also sends as an event (Commander.cpp: "Armed by %s\t")
+    assert texts(client)[-2:] == ["Armed by external command\t", "Disarmed by external command\t"]
 
 
 def test_disarming_in_the_air_is_temporarily_rejected(client: Client) -> None:

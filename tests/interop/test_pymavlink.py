@@ -124,7 +124,7 @@ def test_autopilot_version_and_message_interval(fleet) -> None:
     )
     ver = m.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=5)
     for cap in ("MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "MAVLINK2", "SET_POSITION_TARGET_LOCAL_NED",
-                "SET_ATTITUDE_TARGET"):  # fmt: skip
+                "SET_ATTITUDE_TARGET", "FTP"):  # fmt: skip
         assert ver.capabilities & getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{cap}"), cap
     # stream HIL_STATE_QUATERNION (ground truth) at 10 Hz of simulation time
     m.mav.command_long_send(6, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 115, 100_000, 0, 0, 0, 0, 0)

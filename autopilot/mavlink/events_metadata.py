@@ -1,0 +1,107 @@
+"""PX4's events that this autopilot raises, and their metadata as a ground station reads it.
+
+An event goes out as an EVENT message that carries only an id and packed arguments; what it says comes from the
+metadata, a JSON file in libevents' format (github.com/mavlink/libevents, validation/schema.json) that PX4 builds
+from its sources (Tools/px4events) and serves over MAVLink FTP, named by COMPONENT_METADATA's general file.
+The ids are PX4's (platforms/common/include/px4_platform_common/events.h, events::ID): the FNV-1a hash of the
+event's name in the low 24 bits, the autopilot's component (1) above them. The names, messages and argument
+types are those of PX4's Commander.cpp, the enums those of PX4's src/lib/events/enums.json.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from dataclasses import dataclass
+
+from mavfleet.autopilot.events import ArmDisarmReason
+
+NAMESPACE = "px4"
+COMPONENT = 1  # PX4's events component: the autopilot
+COMP_METADATA_TYPE_EVENTS = 4  # common.xml COMP_METADATA_TYPE
+EVENTS_PATH = "/etc/extras/all_events.json"  # where the FTP server has the events metadata
+GENERAL_PATH = "/etc/extras/component_general.json"  # and the general metadata, which COMPONENT_METADATA names
+
+
+ENUMS = {
+    "arm_disarm_reason_t": {
+        "type": "uint8_t",
+        "description": "Reason for arming/disarming",
+        "entries": {str(int(r)): {"name": r.name.lower(), "description": r.text} for r in ArmDisarmReason},
+    },
+}
+BASE_TYPES = {"uint8_t": "<B", "int8_t": "<b", "uint16_t": "<H", "int16_t": "<h", "uint32_t": "<I",
+              "int32_t": "<i", "uint64_t": "<Q", "int64_t": "<q", "float": "<f"}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class EventDefinition:
+    """One of PX4's events: its name, message ({1} the first argument) and arguments (type, name) in order."""
+
+    name: str
+    message: str
+    arguments: tuple[tuple[str, str], ...] = ()
+    group: str = "default"
+
+    @property
+    def id(self) -> int:
+        return event_id(self.name)
+
+    def pack_arguments(self, values: tuple) -> bytes:
+        """The arguments as EVENT carries them: each in its type's little-endian bytes, one after the other."""
+        if len(values) != len(self.arguments):
+            raise ValueError(f"{self.name} takes {len(self.arguments)} arguments, got {len(values)}")
+        out = b""
+        for (kind, _), value in zip(self.arguments, values, strict=True):
+            out += struct.pack(BASE_TYPES[ENUMS[kind]["type"] if kind in ENUMS else kind], int(value))
+        return out
+
+
+def event_id(name: str) -> int:
+    """PX4's events::ID(name): FNV-1a (32 bit) of the name, its low 24 bits, with the component above them."""
+    h = 0x811C9DC5
+    for byte in name.encode():
+        h = ((h ^ byte) * 0x01000193) & 0xFFFFFFFF
+    return (h & 0xFFFFFF) | (COMPONENT << 24)
+
+
+EVENTS = {
+    d.name: d
+    for d in (
+        EventDefinition("commander_armed_by", "Armed by {1}", (("arm_disarm_reason_t", "calling_reason"),)),
+        EventDefinition("commander_disarmed_by", "Disarmed by {1}", (("arm_disarm_reason_t", "calling_reason"),)),
+        EventDefinition("commander_takeoff_detected", "Takeoff detected"),
+        EventDefinition("commander_landing_detected", "Landing detected"),
+    )
+}
+
+
+def events_json() -> bytes:
+    """The events metadata file, in libevents' format (version 2)."""
+    groups: dict[str, dict] = {}
+    for d in EVENTS.values():
+        event = {"name": d.name, "message": d.message}
+        if d.arguments:
+            event["arguments"] = [{"type": kind, "name": name} for kind, name in d.arguments]
+        groups.setdefault(d.group, {"events": {}})["events"][str(d.id & 0xFFFFFF)] = event
+    component = {"namespace": NAMESPACE, "enums": ENUMS, "event_groups": groups}
+    return json.dumps({"version": 2, "components": {str(COMPONENT): component}}, indent=1).encode()
+
+
+def general_json(files: dict[str, bytes]) -> bytes:
+    """The general metadata file (COMP_METADATA_TYPE_GENERAL, version 1): where the events metadata is, and its
+    CRC-32 (a ground station caches by it)."""
+    events = {
+        "type": COMP_METADATA_TYPE_EVENTS,
+        "uri": f"mftp:/{EVENTS_PATH}",
+        "fileCrc": zlib.crc32(files[EVENTS_PATH]),
+    }
+    return json.dumps({"version": 1, "metadataTypes": [events]}, indent=1).encode()
+
+
+def metadata_files() -> dict[str, bytes]:
+    """The files the vehicle's FTP server holds: the events metadata and the general file naming it."""
+    files = {EVENTS_PATH: events_json()}
+    files[GENERAL_PATH] = general_json(files)
+    return files

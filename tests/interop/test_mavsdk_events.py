@@ -1,0 +1,44 @@
+"""MAVSDK reads the vehicle's events as it reads PX4's: the metadata over MAVLink FTP (COMPONENT_METADATA names
+it), then each EVENT through it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mavsdk.plugins.events import Events, LogLevel
+from mavsdk.plugins.ftp import FilesystemEntry, Ftp, FtpResult
+
+from mavfleet.autopilot.mavlink.events_metadata import EVENTS_PATH, metadata_files
+from tests.interop.conftest import fleet_process
+from tests.interop.test_mavsdk import Drone, wait
+
+
+def test_mavsdk_shows_the_arming_events_and_downloads_their_metadata_over_ftp(tmp_path: Path) -> None:
+    with fleet_process(tmp_path, "--count", "1", speed=5.0) as fleet:
+        drone = Drone(14540)
+        try:
+            seen = []
+            events = Events(drone.system)
+            events.subscribe_events(lambda event, _: seen.append(event))
+            ftp = Ftp(drone.system)
+            files = metadata_files()
+            listing = {e.name: e for e in ftp.list_directory("/etc/extras").entries}
+            assert listing["all_events.json"].entry_type == FilesystemEntry.EntryType.FILE
+            assert listing["all_events.json"].size_bytes == len(files[EVENTS_PATH])
+            results = []
+            ftp.download_async(EVENTS_PATH, str(tmp_path), True, lambda result, progress, _: results.append(result))
+            wait(lambda: FtpResult.SUCCESS in results, fleet.wall(10), "the burst download")  # as MAVSDK reads metadata
+            assert (tmp_path / "all_events.json").read_bytes() == files[EVENTS_PATH]
+
+            wait(drone.telemetry.health_all_ok, fleet.wall(15), "health_all_ok")
+            drone.action.arm()
+            armed = wait(lambda: [e for e in seen if e.event_name == "commander_armed_by"], fleet.wall(10),
+                         "MAVSDK's event 'commander_armed_by'")  # fmt: skip
+            assert armed[0].message == "Armed by external command" and armed[0].event_namespace == "px4"
+            assert armed[0].log_level == LogLevel.INFO and armed[0].compid == 1
+            drone.action.disarm()
+            disarmed = wait(lambda: [e for e in seen if e.event_name == "commander_disarmed_by"], fleet.wall(10),
+                            "MAVSDK's event 'commander_disarmed_by'")  # fmt: skip
+            assert disarmed[0].message == "Disarmed by external command"
+        finally:
+            drone.close()
