@@ -15,6 +15,12 @@ def preflight_failures(est: Estimate | None, landed: bool, params: ParameterStor
         out.append("attitude estimate not ready")
     if est is None or not est.position_valid:
         out.append("position estimate not ready (waiting for GPS)")
+    return out + attitude_and_landing_failures(est, landed, params)
+
+
+def attitude_and_landing_failures(est: Estimate | None, landed: bool, params: ParameterStore) -> list[str]:
+    """The preflight checks on the vehicle's attitude and land state: not level, not landed."""
+    out = []
     if est is not None and est.attitude_valid:
         w, x, y, _z = est.quaternion
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y)))))

@@ -15,7 +15,8 @@ from collections import deque
 from collections.abc import Callable
 
 from mavfleet.autopilot import navigator as nav
-from mavfleet.autopilot.arming_checks import preflight_failures
+from mavfleet.autopilot.arming_checks import attitude_and_landing_failures, preflight_failures
+from mavfleet.autopilot.arming_report import VehicleState
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import ACCEPTED, ArmDisarmReason, CommandResult, Event, Px4Event, Reply, Severity
 from mavfleet.autopilot.failsafes import Failsafes
@@ -170,6 +171,17 @@ class Commander:
         if mode in NOT_FLOWN and not out:
             out.append(f"{mode.px4_name} mode is not simulated (no stick-to-attitude flight)")
         return out
+
+    def arming_state(self) -> VehicleState:
+        """What the health and arming-check report looks at (arming_report)."""
+        est = self._est
+        own = attitude_and_landing_failures(est, self._landed, self.params)  # the estimates are mode checks in PX4
+        return VehicleState(
+            armed=self.armed, mode=self.mode, attitude_valid=est is not None and est.attitude_valid,
+            position_valid=est is not None and est.position_valid, has_mission=bool(self.mission),
+            offboard_signal=self.offboard_stream_ok(), manual_control=self.sticks_fresh(),
+            home_set=self.home is not None, other_preflight_failures=bool(own),
+        )  # fmt: skip
 
     def cannot_run(self, mode: FlightMode) -> list[str]:
         """What `mode` needs and lacks now (empty: it can run), as PX4's ModeChecks clear its can_run bits."""

@@ -63,14 +63,29 @@ ARM_DISARM_REASON_TEXT = {
 }
 
 
+class EventLogLevel(IntEnum):
+    """An event's log level: libevents' LogLevel (PX4's events::Log), MAV_SEVERITY's values up to DEBUG."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+    PROTOCOL = 8  # the health and arming-check summaries: for the protocol, not to show
+    DISABLED = 9
+
+
 @dataclass(frozen=True, slots=True)
 class Px4Event:
     """One of PX4's events (mavlink.events_metadata.EVENTS names them): its name, its arguments' values in order
-    and its log level (events::Log, whose values are MAV_SEVERITY's)."""
+    and its log level."""
 
     name: str
     arguments: tuple[int, ...] = ()
-    log_level: Severity = Severity.INFO
+    log_level: EventLogLevel = EventLogLevel.INFO
 
 
 @dataclass(frozen=True, slots=True)

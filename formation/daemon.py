@@ -114,6 +114,7 @@ class AgentRunner:
     mission_time_s: float = math.nan
     last_leader_time_us: int = -1
     streams_requested_s: float = -math.inf
+    stopped: set[int] = field(default_factory=set)  # the messages asked not to be streamed, each asked once
     last_reengage_s: float = -math.inf  # when OFFBOARD was last asked for again after the vehicle left it
     reengaged: int = 0
     last_tick_ms: int = -(10**9)  # a follower's last MPC tick, vehicle time
@@ -305,8 +306,11 @@ class FormationDaemon:
         wanted = {mid: hz for mid, hz in STREAMS_HZ.items() if mid != M.MAVLINK_MSG_ID_ATTITUDE or r.law.needs_heading}
         for msg_id, hz in wanted.items():
             r.client.set_message_interval(msg_id, hz)
-        for msg_id in sorted(r.client.take_unread()):  # ATTITUDE is read when the law needs it, and left as it is
+        # once each (an EVENT is no stream, and the vehicle says so); ATTITUDE is read when the law needs it, and
+        # otherwise left as the vehicle streams it
+        for msg_id in sorted(r.client.take_unread() - r.stopped):
             r.client.stop_stream(msg_id)
+            r.stopped.add(msg_id)
 
     def _phase_ms(self, r: AgentRunner) -> int:
         """When in its period an agent on its own clock ticks: the root at 0, the others spread over the period

@@ -16,6 +16,7 @@ from mavfleet.autopilot.commander import Commander
 from mavfleet.autopilot.events import ACCEPTED, ArmDisarmReason, CommandResult, Reply, Severity
 from mavfleet.autopilot.mavlink import dialect, px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
+from mavfleet.autopilot.mavlink.events_service import EventsService
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_store import MissionStore
 from mavfleet.autopilot.mavlink.telemetry import TelemetryService
@@ -66,12 +67,14 @@ class CommandService:
     """
 
     def __init__(
-        self, ctx: ServiceContext, commander: Commander, missions: MissionStore, telemetry: TelemetryService
-    ) -> None:
+        self, ctx: ServiceContext, commander: Commander, missions: MissionStore, telemetry: TelemetryService,
+        events: EventsService,
+    ) -> None:  # fmt: skip
         self.ctx = ctx
         self.commander = commander
         self.missions = missions
         self.telemetry = telemetry
+        self.events = events
         self._recent: dict[tuple[int, int, int], tuple[float, CommandResult]] = {}
         self.by_command = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self.arm_disarm,
@@ -86,6 +89,7 @@ class CommandService:
             M.MAV_CMD_REQUEST_MESSAGE: self.request_message,
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda c, link: self.send_once(link, AUTOPILOT_VERSION),
             M.MAV_CMD_REQUEST_PROTOCOL_VERSION: lambda c, link: self.send_once(link, dialect.PROTOCOL_VERSION.id),
+            M.MAV_CMD_RUN_PREARM_CHECKS: self.run_prearm_checks,
             M.MAV_CMD_GET_HOME_POSITION: lambda c, link: self.send_once(link, M.MAVLINK_MSG_ID_HOME_POSITION),
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self.get_message_interval,
             M.MAV_CMD_DO_SET_HOME: self.set_home,
@@ -242,8 +246,13 @@ class CommandService:
 
     def set_message_interval(self, cmd: Command, link: Link) -> Reply:
         msg_id, interval_us = cmd.params[0], cmd.params[1]
-        if not math.isfinite(msg_id) or not self.telemetry.can_stream(int(msg_id)):
-            return denied(f"Message {msg_id:g} cannot be streamed")
+        if (
+            not math.isfinite(msg_id)
+            or not self.telemetry.can_stream(int(msg_id))
+            or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT
+        ):
+            # PX4's MavlinkReceiver::set_message_interval: no such stream (or HEARTBEAT), an error, said to no one
+            return Reply(CommandResult.FAILED, f"Message {msg_id:g} cannot be streamed", quiet=True)
         if math.isnan(interval_us) or interval_us == 0:
             self.telemetry.set_interval(link, int(msg_id), None)
         elif interval_us == -1:
@@ -318,6 +327,11 @@ class CommandService:
         if not all(math.isfinite(x) and x == int(x) and x >= 0 for x in (unit, kind, instance)):
             return denied("Failure injection denied: unit, type and instance must be whole numbers >= 0")
         return self.commander.inject_failure(int(unit), int(kind), int(instance))
+
+    def run_prearm_checks(self, cmd: Command, link: Link) -> Reply:
+        """As PX4's Commander (VEHICLE_CMD_RUN_PREARM_CHECKS): the checks run and their report goes out now."""
+        self.events.report_checks(force=True)
+        return ACCEPTED
 
     def request_message(self, cmd: Command, link: Link) -> Reply:
         msg_id = cmd.params[0]

@@ -92,9 +92,9 @@ class MavlinkEndpoint:
         mission_service = MissionService(self, autopilot.commander, self.missions)
         self.telemetry = TelemetryService(self, mission_service.builders(), rates_hz)
         self.params = ParamService(self, autopilot.params)
-        self.commands = CommandService(self, autopilot.commander, self.missions, self.telemetry)
-        self.signing = SigningService(self, signing_store or SigningStore(None), signing_key)
         self.events = EventsService(self)
+        self.commands = CommandService(self, autopilot.commander, self.missions, self.telemetry, self.events)
+        self.signing = SigningService(self, signing_store or SigningStore(None), signing_key)
         self.ftp = FtpService(self, METADATA_FILES)
         services = [
             self.signing,

@@ -15,6 +15,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 
+from mavfleet.autopilot.arming_report import MODE_CHECKS, NAV_STATE
 from mavfleet.autopilot.events import ArmDisarmReason
 
 NAMESPACE = "px4"
@@ -31,6 +32,34 @@ ENUMS = {
         "entries": {str(int(r)): {"name": r.name.lower(), "description": r.text} for r in ArmDisarmReason},
     },
 }
+# navigation_mode_group_t: the bit of each nav_state (Report::getModeGroup), named as PX4's enums.json names them
+MODE_GROUP_NAMES = {0: ("manual", "Fully manual mode (w/o any controller support)"), 1: ("altctl", "Altitude mode"),
+                    2: ("posctl", "Position mode"), 3: ("mission", "Mission mode"), 4: ("loiter", "Loiter"),
+                    5: ("rtl", "RTL"), 10: ("acro", "Acro"), 14: ("offboard", "Offboard"), 15: ("stab", "Stabilized"),
+                    17: ("takeoff", "Takeoff"), 18: ("land", "Land")}  # fmt: skip
+# health_component_t: PX4's subsystems, by bit index
+HEALTH_COMPONENT_NAMES = {
+    0: ("none", "None"), 1: ("absolute_pressure", "Absolute pressure"), 2: ("differential_pressure",
+    "Differential pressure"), 3: ("gps", "GPS"), 4: ("optical_flow", "Optical flow"), 5: ("vision_position",
+    "Vision position estimate"), 6: ("distance_sensor", "Distance sensor"), 7: ("remote_control",
+    "Remote Control (RC or Joystick)"), 8: ("motors_escs", "Motors/ESCs"), 9: ("utm", "UTM"), 10: ("logging",
+    "Logging"), 11: ("battery", "Battery"), 12: ("communication_links", "Communication links"),
+    13: ("rate_controller", "Rate controller"), 14: ("attitude_controller", "Attitude controller"),
+    15: ("position_controller", "Position controller"), 16: ("attitude_estimate", "Attitude estimate"),
+    17: ("local_position_estimate", "Local position estimate"), 18: ("mission", "Mission"), 19: ("avoidance",
+    "Avoidance"), 20: ("system", "System"), 21: ("camera", "Camera"), 22: ("gimbal", "Gimbal"), 23: ("payload",
+    "Payload"), 24: ("global_position_estimate", "Global position estimate"), 25: ("storage", "Storage"),
+    26: ("parachute", "Parachute"), 27: ("magnetometer", "Magnetometer"), 28: ("accel", "Accelerometer"),
+    29: ("gyro", "Gyroscope"), 30: ("open_drone_id", "Open Drone ID system"),
+}  # fmt: skip
+ENUMS["navigation_mode_group_t"] = {
+    "type": "uint32_t", "description": "Navigation/flight mode group bits", "is_bitfield": True,
+    "entries": {str(1 << i): {"name": n, "description": d} for i, (n, d) in MODE_GROUP_NAMES.items()},
+}  # fmt: skip
+ENUMS["health_component_t"] = {
+    "type": "uint32_t", "description": "Bitfield for subsystems & components", "is_bitfield": True,
+    "entries": {str(1 << i): {"name": n, "description": d} for i, (n, d) in HEALTH_COMPONENT_NAMES.items()},
+}  # fmt: skip
 BASE_TYPES = {"uint8_t": "<B", "int8_t": "<b", "uint16_t": "<H", "int16_t": "<h", "uint32_t": "<I",
               "int32_t": "<i", "uint64_t": "<Q", "int64_t": "<q", "float": "<f"}  # fmt: skip
 
@@ -43,6 +72,7 @@ class EventDefinition:
     message: str
     arguments: tuple[tuple[str, str], ...] = ()
     group: str = "default"
+    kind: str = ""  # libevents' "type": "summary" for the health and arming-check summaries
 
     @property
     def id(self) -> int:
@@ -66,6 +96,8 @@ def event_id(name: str) -> int:
     return (h & 0xFFFFFF) | (COMPONENT << 24)
 
 
+CHECK_ARGUMENTS = (("navigation_mode_group_t", "modes"), ("uint8_t", "health_component_index"))
+HEALTH = "health_component_t"
 EVENTS = {
     d.name: d
     for d in (
@@ -73,8 +105,18 @@ EVENTS = {
         EventDefinition("commander_disarmed_by", "Disarmed by {1}", (("arm_disarm_reason_t", "calling_reason"),)),
         EventDefinition("commander_takeoff_detected", "Takeoff detected"),
         EventDefinition("commander_landing_detected", "Landing detected"),
+        # HealthAndArmingChecks/Common.cpp, Report::report: the summaries around the failing checks
+        EventDefinition("commander_arming_check_summary", "Arming check summary event",
+                        (("uint8_t", "chunk_idx"), (HEALTH, "error"), (HEALTH, "warning"),
+                         ("navigation_mode_group_t", "can_arm"), ("navigation_mode_group_t", "can_run")),
+                        group="arming_check", kind="summary"),
+        EventDefinition("commander_health_summary", "Health report summary event",
+                        (("uint8_t", "chunk_idx"), (HEALTH, "is_present"), (HEALTH, "error"), (HEALTH, "warning")),
+                        group="health", kind="summary"),
+        *(EventDefinition(name, message, CHECK_ARGUMENTS, group="arming_check")
+          for name, message, _, _ in MODE_CHECKS),
     )
-}
+}  # fmt: skip
 
 
 def events_json() -> bytes:
@@ -84,8 +126,14 @@ def events_json() -> bytes:
         event = {"name": d.name, "message": d.message}
         if d.arguments:
             event["arguments"] = [{"type": kind, "name": name} for kind, name in d.arguments]
+        if d.kind:
+            event["type"] = d.kind
         groups.setdefault(d.group, {"events": {}})["events"][str(d.id & 0xFFFFFF)] = event
-    component = {"namespace": NAMESPACE, "enums": ENUMS, "event_groups": groups}
+    # which custom modes (HEARTBEAT) make up each mode group, for a ground station to find the current mode's
+    mode_groups = {str(NAV_STATE[m]): [m.custom_mode] for m in NAV_STATE}
+    component = {"namespace": NAMESPACE, "enums": ENUMS, "event_groups": groups,
+                 "navigation_mode_groups": {"groups": mode_groups},
+                 "supported_protocols": ["health_and_arming_check"]}  # fmt: skip
     return json.dumps({"version": 2, "components": {str(COMPONENT): component}}, indent=1).encode()
 
 

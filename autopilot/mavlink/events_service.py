@@ -4,15 +4,19 @@ Each of PX4's events the autopilot raises goes to every link as an EVENT with th
 first 65525, events::initial_event_sequence, so that it wraps soon) and is kept in a buffer of the last 20.
 A receiver that misses one asks for it with REQUEST_EVENT: it is sent again, or, gone from the buffer,
 answered RESPONSE_EVENT_ERROR (UNAVAILABLE) with the oldest sequence still there. CURRENT_EVENT_SEQUENCE
-goes to every link every 3 s, with the RESET flag while no event has been sent. A ground station reads what
-an event says from the metadata (events_metadata) it downloads over MAVLink FTP.
+goes to every link every 3 s, with the RESET flag while no event has been sent, and with it before the first
+event (PX4 sends the reset carrying the first event's sequence, which a libevents receiver then takes for one
+it has seen; here it carries the one before). The health and arming-check
+report (arming_report) goes as PX4's commander sends it, a run of events. A ground station reads what an event
+says from the metadata (events_metadata) it downloads over MAVLink FTP.
 """
 
 from __future__ import annotations
 
 from collections import deque
 
-from mavfleet.autopilot.events import Px4Event
+from mavfleet.autopilot.arming_report import ArmingReport, arming_report
+from mavfleet.autopilot.events import EventLogLevel, Px4Event
 from mavfleet.autopilot.mavlink import dialect
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.events_metadata import EVENTS
@@ -23,6 +27,8 @@ BUFFER_SIZE = 20  # events kept for REQUEST_EVENT (PX4's mavlink events buffer)
 CURRENT_SEQUENCE_INTERVAL_US = 3_000_000  # SendProtocol's current_sequence_interval
 MAV_COMP_ID_ALL = 0
 ARGUMENTS_BYTES = 40  # EVENT's arguments field
+CHECK_INTERVAL_US = 500_000  # how often the health and arming checks run
+MIN_REPORT_INTERVAL_US = 2_000_000  # their report at most this often unless asked (Report's min_reporting_interval)
 
 
 class EventsService:
@@ -33,6 +39,10 @@ class EventsService:
         self._latest = (INITIAL_SEQUENCE - 1) & 0xFFFF  # the sequence of the latest event sent
         self._buffer: deque[dialect.EVENT] = deque(maxlen=BUFFER_SIZE)
         self._next_current_us = 0
+        self._next_check_us = 0
+        self._reported: ArmingReport | None = None  # the last health and arming-check report sent
+        self._reported_us = -MIN_REPORT_INTERVAL_US
+        self._unreported = False  # a change came within the minimum interval and is still to be sent
 
     def handlers(self) -> dict[str, Handler]:
         return {"REQUEST_EVENT": self._request}
@@ -40,6 +50,10 @@ class EventsService:
     def send(self, event: Px4Event, time_boot_ms: int) -> None:
         """EVENT on every link; log_levels as events::send packs them, (internal << 4) | external."""
         definition = EVENTS[event.name]
+        if not self._buffer:  # the first event: the sequence is reset first (SendProtocol::update's _first_event)
+            self.ctx.broadcast(
+                dialect.CURRENT_EVENT_SEQUENCE(self._latest, dialect.MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET)
+            )
         self._latest = (self._latest + 1) & 0xFFFF
         arguments = definition.pack_arguments(event.arguments).ljust(ARGUMENTS_BYTES, b"\0")
         level = int(event.log_level)
@@ -49,13 +63,42 @@ class EventsService:
         self.ctx.broadcast(msg)
 
     def update(self) -> None:
-        """CURRENT_EVENT_SEQUENCE on every link when its interval has passed."""
+        """The checks, and their report when it changed; CURRENT_EVENT_SEQUENCE when its interval has passed."""
         now = self.ctx.time_us
+        if now >= self._next_check_us:
+            self._next_check_us = now + CHECK_INTERVAL_US
+            self.report_checks()
         if now < self._next_current_us:
             return
         self._next_current_us = now + CURRENT_SEQUENCE_INTERVAL_US
         flags = 0 if self._buffer else dialect.MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET
         self.ctx.broadcast(dialect.CURRENT_EVENT_SEQUENCE(self._latest, flags))
+
+    def report_checks(self, force: bool = False) -> None:
+        """The health and arming-check report as PX4's Report::report sends it: the arming summary, each failing
+        check, the health summary; when it differs from the last one sent, at most every 2 s, or now if forced
+        (MAV_CMD_RUN_PREARM_CHECKS)."""
+        now = self.ctx.time_us
+        report = arming_report(self.ctx.vehicle.commander.arming_state())
+        differs = self._unreported or report != self._reported
+        if now - self._reported_us < MIN_REPORT_INTERVAL_US and not force:
+            self._unreported = differs
+            return
+        if not (differs or force):
+            return
+        self._reported, self._reported_us, self._unreported = report, now, False
+        ms = self.ctx.time_boot_ms
+        self.send(
+            Px4Event(
+                "commander_arming_check_summary",
+                (0, report.error, report.warning, report.can_arm, report.can_run),
+                EventLogLevel.PROTOCOL,
+            ),
+            ms,
+        )
+        for check in report.checks:
+            self.send(Px4Event(check.event, (check.modes, int(check.component)), check.log_level), ms)
+        self.send(Px4Event("commander_health_summary", (0, report.present, 0, 0), EventLogLevel.PROTOCOL), ms)
 
     def _request(self, link: Link, msg) -> None:
         """SendProtocol::handle_request_event: each sequence from first to last, sent again or refused."""

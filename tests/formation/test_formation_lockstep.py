@@ -157,7 +157,7 @@ def test_a_vehicle_slow_to_report_its_origin_is_waited_for_and_asked_again() -> 
 
 def test_the_daemon_stops_the_streams_it_does_not_read() -> None:
     """PX4's onboard set streams 25 messages on the daemon's link; once connected, the daemon asks for the
-    three it reads and stops the rest, which then no longer come."""
+    three it reads and stops the rest, which then no longer come (the events are no stream, and still come)."""
     skipped: dict[float, list[int]] = {}
 
     def watch(now_s: float, clients, daemon) -> None:
@@ -167,4 +167,5 @@ def test_the_daemon_stops_the_streams_it_does_not_read() -> None:
 
     run_lockstep(load_scenario(HERE / "short.toml"), fault=watch)
     assert all(n > 100 for n in skipped[2.0]), skipped  # before the daemon connects: PX4's whole onboard set
-    assert [b - a for a, b in zip(skipped[15.0], skipped[25.0], strict=True)] == [0, 0], skipped
+    # after: what is no stream, CURRENT_EVENT_SEQUENCE every 3 s and an event or two (some 2600 came before)
+    assert all(b - a <= 10 for a, b in zip(skipped[15.0], skipped[25.0], strict=True)), skipped

@@ -31,6 +31,12 @@ def test_mavsdk_shows_the_arming_events_and_downloads_their_metadata_over_ftp(tm
             assert (tmp_path / "all_events.json").read_bytes() == files[EVENTS_PATH]
 
             wait(drone.telemetry.health_all_ok, fleet.wall(15), "health_all_ok")
+            report = wait(events.get_health_and_arming_checks_report, fleet.wall(10), "the arming-check report")
+            print(report)
+            mode = report.current_mode_intention
+            assert mode.can_arm_or_run, report  # Hold, with a position
+            problems = {p.message for p in report.all_problems}
+            assert {"No offboard signal", "No valid mission available"} <= problems, report
             drone.action.arm()
             armed = wait(lambda: [e for e in seen if e.event_name == "commander_armed_by"], fleet.wall(10),
                          "MAVSDK's event 'commander_armed_by'")  # fmt: skip

@@ -14,7 +14,8 @@ from pymavlink.dialects.v20 import common as M
 from mavfleet.autopilot.mavlink import dialect
 from mavfleet.autopilot.mavlink.events_metadata import EVENTS, event_id
 from mavfleet.autopilot.mavlink.ftp import HEADER, MAX_DATA, FtpError, Opcode
-from tests.autopilot.test_endpoint import Client
+from tests.autopilot.mavlink.test_microservices import WP
+from tests.autopilot.test_endpoint import Client, upload
 from tests.conformance.px4 import texts
 
 
@@ -61,14 +62,16 @@ def test_arming_sends_pxs_event_with_its_reason_after_a_reset_sequence(client: C
     first = of_type(client.run(2), "CURRENT_EVENT_SEQUENCE")
     assert first and first[0].flags == dialect.MAV_EVENT_CURRENT_SEQUENCE_FLAGS_RESET  # no event yet
     assert command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
-    [event] = of_type(client.run(5) + client.inbox, "EVENT")[:1]
+    client.run(5)
+    [event] = [e for e in of_type(client.inbox, "EVENT") if e.id == EVENTS["commander_armed_by"].id]
     assert event.id == event_id("commander_armed_by") == EVENTS["commander_armed_by"].id
-    assert event.id >> 24 == 1 and event.sequence == 65525  # the autopilot component; PX4's first sequence
+    assert event.id >> 24 == 1 and event.id == 0x0190CAF3  # the autopilot component; PX4's id for the name
     assert event.log_levels == 0x66 and event.arguments[0] == 4  # Info, internal and external; command_external
     assert event.destination_component == 0 and event.destination_system == 0
     assert "Armed by external command\t" in texts(client)  # the text too, ended with PX4's tab
-    later = of_type(client.run(800), "CURRENT_EVENT_SEQUENCE")  # every 3 s
-    assert later and later[-1].sequence == 65525 and later[-1].flags == 0
+    later = of_type(client.run(1600), "CURRENT_EVENT_SEQUENCE")  # every 3 s (250 ticks a second)
+    latest = of_type(client.inbox, "EVENT")[-1].sequence
+    assert len(later) >= 2 and later[-1].sequence == latest and later[-1].flags == 0
 
 
 def test_a_missed_event_is_sent_again_and_one_gone_from_the_buffer_is_refused(client: Client) -> None:
@@ -76,14 +79,15 @@ def test_a_missed_event_is_sent_again_and_one_gone_from_the_buffer_is_refused(cl
         command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     sequences = [e.sequence for e in of_type(client.inbox, "EVENT")]
-    assert sequences == [(65525 + i) & 0xFFFF for i in range(24)]  # wraps to 0 after 65535
-    client.send(dialect.REQUEST_EVENT(1, 1, 11, 12))  # the last two
+    assert sequences[0] == 65525 and len(sequences) >= 24  # PX4's first sequence
+    assert sequences == [(65525 + i) & 0xFFFF for i in range(len(sequences))]  # one after the other, 0 after 65535
+    client.send(dialect.REQUEST_EVENT(1, 1, sequences[-2], sequences[-1]))  # the last two
     again = client.run(2)
-    assert [e.sequence for e in of_type(again, "EVENT")] == [11, 12]
+    assert [e.sequence for e in of_type(again, "EVENT")] == sequences[-2:]
     client.send(dialect.REQUEST_EVENT(1, 1, 65526, 65526))  # overwritten by later events
     [refusal] = of_type(client.run(2), "RESPONSE_EVENT_ERROR")
     assert refusal.sequence == 65526 and refusal.reason == dialect.MAV_EVENT_ERROR_REASON_UNAVAILABLE
-    assert refusal.sequence_oldest_available == (65525 + 4) & 0xFFFF  # the oldest of the 20 kept
+    assert refusal.sequence_oldest_available == sequences[-20]  # the oldest of the 20 kept
     assert (refusal.target_system, refusal.target_component) == (255, 190)
 
 
@@ -115,7 +119,8 @@ def test_the_component_metadata_leads_to_the_events_that_say_what_the_texts_say(
 
     command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-    rendered = [render(e) for e in of_type(client.inbox, "EVENT")]
+    default = {int(sub) for sub in component["event_groups"]["default"]["events"]}  # what is shown as it comes
+    rendered = [render(e) for e in of_type(client.inbox, "EVENT") if e.id & 0xFFFFFF in default]
     assert rendered == ["Armed by external command", "Disarmed by external command"]
     assert [t.rstrip("\t") for t in texts(client) if t.endswith("\t")] == rendered
 
@@ -183,3 +188,53 @@ def test_the_messages_pymavlink_lacks_have_mavlinks_crc_extra_and_round_trip() -
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     [back] = M.MAVLink(None).parse_buffer(dialect.COMPONENT_METADATA(5, 7, b"mftp://etc/x.json").pack(mav))
     assert (back.time_boot_ms, back.file_crc, back.uri) == (5, 7, "mftp://etc/x.json")
+
+
+def report_after(client: Client, cmd: int = M.MAV_CMD_RUN_PREARM_CHECKS) -> list:
+    """The health and arming-check report the command makes the vehicle send: its events, in order."""
+    before = len(client.inbox)
+    assert command(client, cmd) == M.MAV_RESULT_ACCEPTED
+    client.run(2)
+    names = {d.id: name for name, d in EVENTS.items()}
+    events = [(names[e.id], bytes(e.arguments), e.log_levels) for e in of_type(client.inbox[before:], "EVENT")]
+    start = max(i for i, e in enumerate(events) if e[0] == "commander_arming_check_summary")
+    return events[start:]
+
+
+def test_the_prearm_check_report_says_per_mode_what_blocks_arming_as_px4s_mode_checks(client: Client) -> None:
+    """On the ground, a position, no mission, no setpoints, no sticks: PX4's Report::report order and bits."""
+    events = report_after(client)
+    names = [name for name, _, _ in events]
+    assert names[0] == "commander_arming_check_summary" and names[-1] == "commander_health_summary"
+    assert set(names[1:-1]) == {"check_modes_mission", "check_modes_offboard_signal", "check_modes_home_position",
+                                "check_modes_manual_control"}  # fmt: skip
+    _, error, warning, can_arm, can_run = struct.unpack_from("<BIIII", events[0][1])
+    group = {"posctl": 1 << 2, "mission": 1 << 3, "loiter": 1 << 4, "rtl": 1 << 5, "offboard": 1 << 14,
+             "takeoff": 1 << 17, "land": 1 << 18}  # fmt: skip
+    # Return lacks a home, the rest a mission, setpoints or sticks; Land prevents arming only once selected, as
+    # ModeChecks::checkArmingRequirement looks at the current mode
+    assert can_arm == group["loiter"] | group["takeoff"] | group["land"]
+    assert can_run & group["loiter"] and can_run & group["land"] and not can_run & group["mission"]
+    assert error == 1 << 20 and warning == 1 << 7  # system (no offboard signal, an error); remote control (a warning)
+    assert events[0][2] == 0x88  # Protocol: for the protocol, not shown
+    checks = {name: struct.unpack_from("<IB", args) + (levels,) for name, args, levels in events[1:-1]}
+    assert checks["check_modes_mission"] == (group["mission"], 20, 0x66)  # Info
+    assert checks["check_modes_offboard_signal"] == (group["offboard"], 20, 0x33)  # Error
+    assert checks["check_modes_manual_control"] == (0xFFFFFFFF, 7, 0x44)  # Warning, reported for every mode
+    _, present, h_error, h_warning = struct.unpack_from("<BIII", events[-1][1])
+    assert present & (1 << 3) and present & (1 << 28) and (h_error, h_warning) == (0, 0)  # GPS, accelerometer
+
+
+def test_selecting_land_blocks_arming_in_it(client: Client) -> None:
+    assert command(client, M.MAV_CMD_DO_SET_MODE, 1, 4, 6) == M.MAV_RESULT_ACCEPTED  # AUTO.LAND
+    events = report_after(client)
+    assert "check_modes_cannot_takeoff" in [n for n, _, _ in events]
+    assert not struct.unpack_from("<BIIII", events[0][1])[3] & 1 << 18
+
+
+def test_a_mission_upload_clears_its_check_in_the_next_report(client: Client) -> None:
+    report_after(client)
+    assert upload(client, [WP, WP], M.MAV_MISSION_TYPE_MISSION).type == M.MAV_MISSION_ACCEPTED
+    client.run(800)  # the report follows a change within the minimum interval (2 s)
+    latest = [n for n, _, _ in report_after(client)]
+    assert "check_modes_mission" not in latest and "check_modes_offboard_signal" in latest
