@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import NamedTuple
 
 from mavfleet.autopilot.events import EventLogLevel
 from mavfleet.autopilot.modes import NEEDS_MANUAL_CONTROL, NEEDS_POSITION, NOT_FLOWN, PREVENTS_ARMING, FlightMode
@@ -62,17 +63,28 @@ class Check:
     component: HealthComponent
 
 
-# PX4's mode checks (modeCheck.cpp): event name, text, log level, subsystem
-ATTITUDE = ("check_modes_attitude", "No valid attitude estimate", EventLogLevel.CRITICAL, HealthComponent.SYSTEM)
-LOCAL_POSITION = ("check_modes_local_pos", "No valid local position estimate", EventLogLevel.ERROR,
-                  HealthComponent.SYSTEM)  # fmt: skip
-MISSION = ("check_modes_mission", "No valid mission available", EventLogLevel.INFO, HealthComponent.SYSTEM)
-OFFBOARD_SIGNAL = ("check_modes_offboard_signal", "No offboard signal", EventLogLevel.ERROR, HealthComponent.SYSTEM)
-HOME_POSITION = ("check_modes_home_position", "Home position not set", EventLogLevel.INFO, HealthComponent.SYSTEM)
-MANUAL_CONTROL = ("check_modes_manual_control", "No manual control input", EventLogLevel.WARNING,
-                  HealthComponent.REMOTE_CONTROL)  # fmt: skip
-CANNOT_TAKEOFF = ("check_modes_cannot_takeoff", "Mode not suitable for arming", EventLogLevel.INFO,
-                  HealthComponent.SYSTEM)  # fmt: skip
+class ModeCheck(NamedTuple):
+    """One of PX4's mode checks (modeCheck.cpp): its event's name, its text, log level and subsystem."""
+
+    event: str
+    message: str
+    log_level: EventLogLevel
+    component: HealthComponent
+
+
+ATTITUDE = ModeCheck("check_modes_attitude", "No valid attitude estimate", EventLogLevel.CRITICAL,
+                     HealthComponent.SYSTEM)  # fmt: skip
+LOCAL_POSITION = ModeCheck("check_modes_local_pos", "No valid local position estimate", EventLogLevel.ERROR,
+                           HealthComponent.SYSTEM)  # fmt: skip
+MISSION = ModeCheck("check_modes_mission", "No valid mission available", EventLogLevel.INFO, HealthComponent.SYSTEM)
+OFFBOARD_SIGNAL = ModeCheck("check_modes_offboard_signal", "No offboard signal", EventLogLevel.ERROR,
+                            HealthComponent.SYSTEM)  # fmt: skip
+HOME_POSITION = ModeCheck("check_modes_home_position", "Home position not set", EventLogLevel.INFO,
+                          HealthComponent.SYSTEM)  # fmt: skip
+MANUAL_CONTROL = ModeCheck("check_modes_manual_control", "No manual control input", EventLogLevel.WARNING,
+                           HealthComponent.REMOTE_CONTROL)  # fmt: skip
+CANNOT_TAKEOFF = ModeCheck("check_modes_cannot_takeoff", "Mode not suitable for arming", EventLogLevel.INFO,
+                           HealthComponent.SYSTEM)  # fmt: skip
 MODE_CHECKS = (ATTITUDE, LOCAL_POSITION, MISSION, OFFBOARD_SIGNAL, HOME_POSITION, MANUAL_CONTROL, CANNOT_TAKEOFF)
 
 
@@ -113,7 +125,7 @@ def arming_report(s: VehicleState) -> ArmingReport:
     checks: list[Check] = []
     error = warning = 0
 
-    def fail(check: tuple, modes: int, arm_modes: int | None = None, reported: int | None = None) -> None:
+    def fail(check: ModeCheck, modes: int, arm_modes: int | None = None, reported: int | None = None) -> None:
         nonlocal can_arm, can_run, error, warning
         event, message, level, component = check
         checks.append(Check(event, message, level, reported if reported is not None else modes or ALL_MODES,

@@ -16,7 +16,15 @@ from collections.abc import Callable
 
 from mavfleet.autopilot import navigator as nav
 from mavfleet.autopilot.arming_checks import attitude_and_landing_failures, preflight_failures
-from mavfleet.autopilot.arming_report import VehicleState
+from mavfleet.autopilot.arming_report import (
+    CANNOT_TAKEOFF,
+    HOME_POSITION,
+    LOCAL_POSITION,
+    MANUAL_CONTROL,
+    MISSION,
+    OFFBOARD_SIGNAL,
+    VehicleState,
+)
 from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import ACCEPTED, ArmDisarmReason, CommandResult, Event, Px4Event, Reply, Severity
 from mavfleet.autopilot.failsafes import Failsafes
@@ -166,7 +174,7 @@ class Commander:
         out = self.preflight_failures()
         mode = self.mode
         if mode in PREVENTS_ARMING:
-            out.append("Mode not suitable for arming")
+            out.append(CANNOT_TAKEOFF.message)
         out.extend(r for r in self.cannot_run(mode) if r not in out)
         if mode in NOT_FLOWN and not out:
             out.append(f"{mode.px4_name} mode is not simulated (no stick-to-attitude flight)")
@@ -187,15 +195,15 @@ class Commander:
         """What `mode` needs and lacks now (empty: it can run), as PX4's ModeChecks clear its can_run bits."""
         est, out = self._est, []
         if mode in NEEDS_POSITION and (est is None or not est.position_valid):
-            out.append("No valid local position estimate")
+            out.append(LOCAL_POSITION.message)
         if mode is FlightMode.AUTO_MISSION and not self.mission:
-            out.append("No mission available")
+            out.append(MISSION.message)
         if mode is FlightMode.OFFBOARD and not self.offboard_stream_ok():
-            out.append("No offboard signal")
+            out.append(OFFBOARD_SIGNAL.message)
         if mode in NEEDS_MANUAL_CONTROL and not self.sticks_fresh():
-            out.append("No manual control input")
+            out.append(MANUAL_CONTROL.message)
         if mode is FlightMode.AUTO_RTL and self.home is None:
-            out.append("Home position not set")
+            out.append(HOME_POSITION.message)
         return out
 
     def disarm(self, force: bool = False, by: ArmDisarmReason = ArmDisarmReason.COMMAND_EXTERNAL) -> Reply:

@@ -28,7 +28,7 @@ def client() -> Client:
                                            (FlightMode.AUTO_RTL, "Mode not suitable for arming"),
                                            (FlightMode.OFFBOARD, "No offboard signal"),
                                            (FlightMode.POSCTL, "No manual control input"),
-                                           (FlightMode.AUTO_MISSION, "No mission available")])  # fmt: skip
+                                           (FlightMode.AUTO_MISSION, "No valid mission available")])  # fmt: skip
 def test_a_mode_is_selectable_on_the_ground_but_arming_in_it_is_refused_with_the_check_that_failed(
     client: Client, mode: FlightMode, why: str
 ) -> None:
