@@ -59,7 +59,7 @@ def define_message(msg_id: int, name: str, fields: list[Field]) -> type[mavlink.
         "fieldenums_by_name": {},
         "fieldunits_by_name": {},
         "format": "<" + codes,
-        "native_format": bytearray("<" + codes, "ascii"),
+        "native_format": bytearray("<" + "".join("c" if k == "char" else TYPES[k][0] for k, _, _ in wire), "ascii"),
         "orders": [wire.index(f) for f in fields],
         "lengths": lengths,
         "array_lengths": [f[2] for f in wire],

@@ -76,6 +76,8 @@ def test_every_message_the_payload_encoder_builds_packs_as_pymavlinks_own(zeros:
     payloads = shortened = 0
     for cls in mavlink.mavlink_map.values():
         name = f"{cls.msgname.lower()}_encode"
+        if not hasattr(mavlink.MAVLink, name):  # one of autopilot.mavlink.dialect's: it packs itself, as pymavlink's
+            continue
         args = field_values(cls, rng, zeros)
         required = len(_required(name))
         for given in {len(args), required, (len(args) + required) // 2}:  # all, none or some of the defaults

@@ -79,8 +79,8 @@ def test_land_mode_landing_ends_disarmed_in_hold_with_px4s_texts(client: Client)
     assert not client.vehicle.armed
     assert mode_of(heartbeat(client)) is FlightMode.AUTO_LOITER  # UserModeIntention::onDisarm
     said = texts(client)
-    assert said.index("Landing detected") < said.index("Disarmed by landing")
-    assert "Takeoff detected" in said and "Landing at current position" in said
+    assert said.index("Landing detected\t") < said.index("Disarmed by landing\t")  # events: PX4's tab
+    assert "Takeoff detected\t" in said and "Landing at current position" in said
 
 
 def test_a_default_takeoff_says_its_altitude(client: Client) -> None:

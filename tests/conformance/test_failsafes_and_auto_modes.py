@@ -122,4 +122,4 @@ def test_a_reposition_below_the_ground_ends_landed(client: Client) -> None:
     hover(client)
     assert command(client, M.MAV_CMD_DO_REPOSITION, -1, 1, 0, NAN, NAN, NAN, -1e9) == M.MAV_RESULT_ACCEPTED
     client.run(250 * 20)
-    assert not client.vehicle.armed and "Disarmed by landing" in texts(client)
+    assert not client.vehicle.armed and "Disarmed by landing\t" in texts(client)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mavsdk.plugins.events import Events, LogLevel
+from mavsdk.plugins.events import Events, EventsError, LogLevel
 from mavsdk.plugins.ftp import FilesystemEntry, Ftp, FtpResult
 
 from mavfleet.autopilot.mavlink.events_metadata import EVENTS_PATH, metadata_files
@@ -31,10 +31,11 @@ def test_mavsdk_shows_the_arming_events_and_downloads_their_metadata_over_ftp(tm
             assert (tmp_path / "all_events.json").read_bytes() == files[EVENTS_PATH]
 
             wait(drone.telemetry.health_all_ok, fleet.wall(15), "health_all_ok")
-            report = wait(events.get_health_and_arming_checks_report, fleet.wall(10), "the arming-check report")
-            print(report)
+            # the first report may be from before the estimates were ready; a changed one follows within 2 s
+            report = wait(lambda: _report(events, can_arm=True), fleet.wall(10), "a report that the vehicle can arm")
             mode = report.current_mode_intention
-            assert mode.can_arm_or_run, report  # Hold, with a position
+            assert mode.mode_name == "Hold" and mode.can_arm_or_run
+            assert [p.message for p in mode.problems] == ["No manual control input"]  # a warning: arming goes on
             problems = {p.message for p in report.all_problems}
             assert {"No offboard signal", "No valid mission available"} <= problems, report
             drone.action.arm()
@@ -48,3 +49,12 @@ def test_mavsdk_shows_the_arming_events_and_downloads_their_metadata_over_ftp(tm
             assert disarmed[0].message == "Disarmed by external command"
         finally:
             drone.close()
+
+
+def _report(events: Events, can_arm: bool):
+    """MAVSDK's health and arming-check report once it says the current mode can arm (or not), else None."""
+    try:
+        report = events.get_health_and_arming_checks_report()
+    except EventsError:  # NOT_AVAILABLE: none yet
+        return None
+    return report if report.current_mode_intention.can_arm_or_run == can_arm else None

@@ -179,7 +179,8 @@ def test_autopilot_version_and_protocol_version_on_request(client: Client) -> No
     client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
     version = client.expect("AUTOPILOT_VERSION")
     for cap in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
-                M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT):  # fmt: skip
+                M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+                M.MAV_PROTOCOL_CAPABILITY_FTP):  # fmt: skip
         assert version.capabilities & cap
     client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_REQUEST_PROTOCOL_VERSION, 0, 1, 0, 0, 0, 0, 0, 0))
     raw = []
@@ -192,5 +193,5 @@ def test_autopilot_version_and_protocol_version_on_request(client: Client) -> No
     assert proto, "no PROTOCOL_VERSION"
     version, min_version, max_version = struct.unpack_from("<HHH", proto[0].data, 10)
     assert version >= 200 and max_version >= 200
-    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 397, 0, 0, 0, 0, 0, 0))
-    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED  # no COMPONENT_METADATA: no MAVLink FTP
+    client.send(client.enc.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 395, 0, 0, 0, 0, 0, 0))
+    assert client.expect("COMMAND_ACK").result == M.MAV_RESULT_DENIED  # COMPONENT_INFORMATION: COMPONENT_METADATA's

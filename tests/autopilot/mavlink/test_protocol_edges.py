@@ -50,7 +50,7 @@ def test_gps_raw_int_carries_dops_and_the_accuracies_in_their_own_fields(client:
     assert gps.vel_acc == round(sample.speed_accuracy_m_s * 1000) > 0
 
 
-@pytest.mark.parametrize("msg_id", [395, 397, 12345])
+@pytest.mark.parametrize("msg_id", [395, 12345])  # COMPONENT_INFORMATION (COMPONENT_METADATA replaces it)
 def test_a_request_for_a_message_it_does_not_have_is_denied_quietly(client: Client, msg_id: int) -> None:
     refused = client.ep.stats.refused
     client.inbox.clear()
