@@ -8,7 +8,7 @@ The endpoint implements the context; services never see the endpoint.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -200,7 +200,7 @@ class ServiceContext(Protocol):
     def send(self, link: Link, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on one link."""
 
-    def send_all(self, link: Link, msgs: list[mavlink.MAVLink_message | Payload]) -> None:
+    def send_all(self, link: Link, msgs: Sequence[mavlink.MAVLink_message | Payload]) -> None:
         """Send each message on one link, in order."""
 
     def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:

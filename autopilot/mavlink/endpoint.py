@@ -15,7 +15,7 @@ reported by STATUSTEXT.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -259,23 +259,13 @@ class MavlinkEndpoint:
 
     # -- the service context -------------------------------------------------------------------------
     def send(self, link: Link, msg: mavlink.MAVLink_message | Payload) -> None:
-        """Pack on the link's own encoder (frames.pack_frame: pymavlink's bytes, faster) and advance its
-        sequence number, as MAVLink.send() does (pack() alone leaves it at 0, and a GCS then counts every
-        frame lost). Sent in update() on a coalescing link, the frame waits for the update's end (update)."""
-        state = self._state(link)
-        encoder = state.encoder
-        data = pack_frame(msg, encoder)
-        encoder.seq = (encoder.seq + 1) % 256
-        if self._updating and state.outbox is not None:
-            state.outbox.append(data)
-        else:
-            link.send(data)
-        self.stats.frames_out += 1
-        if self.on_frame is not None:
-            self.on_frame("out", link, data)
+        self.send_all(link, (msg,))
 
-    def send_all(self, link: Link, msgs: list[mavlink.MAVLink_message | Payload]) -> None:
-        """send() for each of msgs in turn, with the link's state looked up once (a tick's telemetry)."""
+    def send_all(self, link: Link, msgs: Sequence[mavlink.MAVLink_message | Payload]) -> None:
+        """Pack each on the link's own encoder (frames.pack_frame: pymavlink's bytes, faster) and advance its
+        sequence number, as MAVLink.send() does (pack() alone leaves it at 0, and a GCS then counts every
+        frame lost); the link's state is looked up once (a tick's telemetry). Sent in update() on a coalescing
+        link, the frames wait for the update's end (update)."""
         state = self._state(link)
         encoder = state.encoder
         frames = []
