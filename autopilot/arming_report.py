@@ -125,22 +125,21 @@ def arming_report(s: VehicleState) -> ArmingReport:
     checks: list[Check] = []
     error = warning = 0
 
-    def fail(check: ModeCheck, modes: int, arm_modes: int | None = None, reported: int | None = None) -> None:
+    def fail(check: ModeCheck, modes: int, clears_run: bool = True, reported: int | None = None) -> None:
+        """Report::armingCheckFailure for the modes that need what failed, and modeCheck.cpp's clearCanRunBits."""
         nonlocal can_arm, can_run, error, warning
-        event, message, level, component = check
-        checks.append(Check(event, message, level, reported if reported is not None else modes or ALL_MODES,
-                            component))  # fmt: skip
-        if level <= EventLogLevel.ERROR:
-            error |= 1 << component
-        elif level <= EventLogLevel.WARNING:
-            warning |= 1 << component
-        can_arm &= ~(modes if arm_modes is None else arm_modes)
-        can_run &= ~modes
+        checks.append(Check(check.event, check.message, check.log_level, reported or modes or ALL_MODES,
+                            check.component))  # fmt: skip
+        if check.log_level <= EventLogLevel.ERROR:
+            error |= 1 << check.component
+        elif check.log_level <= EventLogLevel.WARNING:
+            warning |= 1 << check.component
+        can_arm &= ~modes
+        if clears_run:
+            can_run &= ~modes
 
-    if not s.armed and s.mode in PREVENTS_ARMING:
-        event, message, level, component = CANNOT_TAKEOFF
-        checks.append(Check(event, message, level, modes_bits(PREVENTS_ARMING), component))
-        can_arm &= ~modes_bits(PREVENTS_ARMING)
+    if not s.armed and s.mode in PREVENTS_ARMING:  # ModeChecks::checkArmingRequirement: the mode selected
+        fail(CANNOT_TAKEOFF, modes_bits(PREVENTS_ARMING), clears_run=False)
     if not s.attitude_valid:
         fail(ATTITUDE, all_modes)
     if not s.position_valid:
@@ -156,7 +155,4 @@ def arming_report(s: VehicleState) -> ArmingReport:
     if s.other_preflight_failures:
         can_arm = 0
         error |= 1 << HealthComponent.SYSTEM
-    present = 0
-    for component in PRESENT:
-        present |= 1 << component
-    return ArmingReport(tuple(checks), error, warning, can_arm, can_run, present)
+    return ArmingReport(tuple(checks), error, warning, can_arm, can_run, sum(1 << c for c in PRESENT))

@@ -24,6 +24,7 @@ from mavfleet.autopilot.autopilot import Autopilot
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
+from mavfleet.autopilot.mavlink.events_metadata import METADATA_FILES
 from mavfleet.autopilot.mavlink.events_service import EventsService
 from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder, pack_frame
 from mavfleet.autopilot.mavlink.ftp import FtpService
@@ -34,7 +35,7 @@ from mavfleet.autopilot.mavlink.offboard import OffboardService
 from mavfleet.autopilot.mavlink.param_service import ParamService
 from mavfleet.autopilot.mavlink.ping import PingService
 from mavfleet.autopilot.mavlink.signing import INVALID_SIGNATURE, SigningService, SigningStore, allow_unsigned
-from mavfleet.autopilot.mavlink.telemetry import METADATA_FILES, TelemetryService
+from mavfleet.autopilot.mavlink.telemetry import TelemetryService
 from mavfleet.logs.frame_decoder import parse_buffer
 
 log = logging.getLogger(__name__)

@@ -142,7 +142,7 @@ def general_json(files: dict[str, bytes]) -> bytes:
     CRC-32 (a ground station caches by it)."""
     events = {
         "type": COMP_METADATA_TYPE_EVENTS,
-        "uri": f"mftp:/{EVENTS_PATH}",
+        "uri": mftp_uri(EVENTS_PATH),
         "fileCrc": zlib.crc32(files[EVENTS_PATH]),
     }
     return json.dumps({"version": 1, "metadataTypes": [events]}, indent=1).encode()
@@ -153,3 +153,11 @@ def metadata_files() -> dict[str, bytes]:
     files = {EVENTS_PATH: events_json()}
     files[GENERAL_PATH] = general_json(files)
     return files
+
+
+def mftp_uri(path: str) -> str:
+    """A file on the vehicle's FTP server as a ground station is given it ("mftp://etc/extras/...")."""
+    return "mftp:/" + path
+
+
+METADATA_FILES = metadata_files()  # the same for every vehicle

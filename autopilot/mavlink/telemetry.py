@@ -20,7 +20,7 @@ from mavfleet.autopilot.hal import pressure_altitude_m
 from mavfleet.autopilot.mathutil import GRAVITY, clamp, euler_from_quat, quat_from_euler, rotate_inv
 from mavfleet.autopilot.mavlink import dialect, px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
-from mavfleet.autopilot.mavlink.events_metadata import GENERAL_PATH, metadata_files
+from mavfleet.autopilot.mavlink.events_metadata import GENERAL_PATH, METADATA_FILES, mftp_uri
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.autopilot.modes import FlightMode
@@ -479,10 +479,9 @@ def component_metadata(ctx: ServiceContext):
     """As PX4's COMPONENT_METADATA stream (streams/COMPONENT_METADATA.hpp): where the general metadata file is
     on the vehicle's FTP server, and its CRC-32."""
     general = METADATA_FILES[GENERAL_PATH]
-    return dialect.COMPONENT_METADATA(ctx.time_boot_ms, zlib.crc32(general), f"mftp:/{GENERAL_PATH}".encode())
+    return dialect.COMPONENT_METADATA(ctx.time_boot_ms, zlib.crc32(general), mftp_uri(GENERAL_PATH).encode())
 
 
-METADATA_FILES = metadata_files()  # the same for every vehicle
 CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
     | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
