@@ -473,9 +473,9 @@ class Commander:
         self._event(Severity.CRITICAL, reason)
         return Reply(result, reason, reported=True)
 
-    def report(self, severity: Severity, text: str) -> None:
+    def report(self, severity: Severity, text: str, internal: bool = False, px4: Px4Event | None = None) -> None:
         """Add an event from outside the commander (estimator, failsafes)."""
-        self._event(severity, text)
+        self._event(severity, text, internal, px4)
 
     def _event(self, severity: Severity, text: str, internal: bool = False, px4: Px4Event | None = None) -> None:
         self.events.append(Event(self.time_us, severity, text, internal, px4))

@@ -78,14 +78,72 @@ class EventLogLevel(IntEnum):
     DISABLED = 9
 
 
+class FailsafeAction(IntEnum):
+    """What a failsafe does: PX4's failsafe_action_t (src/lib/events/enums.json, the framework's Action), with its
+    description as a failsafe event says it ("switching to RTL")."""
+
+    NONE = 0
+    WARN = 1
+    FALLBACK_POSCTRL = 2
+    FALLBACK_ALTCTRL = 3
+    FALLBACK_STABILIZED = 4
+    HOLD = 5
+    RTL = 6
+    LAND = 7
+    DESCEND = 8
+    DISARM = 9
+    TERMINATE = 10
+
+    @property
+    def text(self) -> str:
+        return FAILSAFE_ACTION_TEXT[self]
+
+
+FAILSAFE_ACTION_TEXT = {
+    FailsafeAction.NONE: "", FailsafeAction.WARN: "warning",
+    FailsafeAction.FALLBACK_POSCTRL: "fallback to position control",
+    FailsafeAction.FALLBACK_ALTCTRL: "fallback to altitude control",
+    FailsafeAction.FALLBACK_STABILIZED: "fallback to stabilized",
+    FailsafeAction.HOLD: "hold", FailsafeAction.RTL: "RTL", FailsafeAction.LAND: "land",
+    FailsafeAction.DESCEND: "descend", FailsafeAction.DISARM: "disarm", FailsafeAction.TERMINATE: "terminate",
+}  # fmt: skip
+
+
+class FailsafeCause(IntEnum):
+    """Why a failsafe acts: PX4's failsafe_cause_t (src/lib/events/enums.json); GENERIC for the mode fallbacks and
+    the checks that give no cause of their own (the geofence)."""
+
+    GENERIC = 0
+    MANUAL_CONTROL_LOSS = 1
+    GCS_CONNECTION_LOSS = 2
+    LOW_BATTERY_LEVEL = 3
+    CRITICAL_BATTERY_LEVEL = 4
+    EMERGENCY_BATTERY_LEVEL = 5
+    LOW_REMAINING_FLIGHT_TIME = 6
+
+    @property
+    def text(self) -> str:
+        return FAILSAFE_CAUSE_TEXT[self]
+
+
+FAILSAFE_CAUSE_TEXT = {
+    FailsafeCause.GENERIC: "", FailsafeCause.MANUAL_CONTROL_LOSS: "manual control loss",
+    FailsafeCause.GCS_CONNECTION_LOSS: "GCS connection loss", FailsafeCause.LOW_BATTERY_LEVEL: "low battery level",
+    FailsafeCause.CRITICAL_BATTERY_LEVEL: "critical battery level",
+    FailsafeCause.EMERGENCY_BATTERY_LEVEL: "emergency battery level",
+    FailsafeCause.LOW_REMAINING_FLIGHT_TIME: "low remaining flight time",
+}  # fmt: skip
+
+
 @dataclass(frozen=True, slots=True)
 class Px4Event:
-    """One of PX4's events (mavlink.events_metadata.EVENTS names them): its name, its arguments' values in order
-    and its log level."""
+    """One of PX4's events (mavlink.events_metadata.EVENTS names them): its name, its arguments' values in order,
+    its log level, and the level PX4 logs it at internally (events::LogInternal) when that differs."""
 
     name: str
     arguments: tuple[int, ...] = ()
     log_level: EventLogLevel = EventLogLevel.INFO
+    internal_log_level: EventLogLevel | None = None  # None: the log level
 
 
 @dataclass(frozen=True, slots=True)

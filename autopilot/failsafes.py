@@ -1,6 +1,9 @@
 """The commander's failsafes, each after PX4's: position loss, the attitude failure detector, the geofence, data
 link loss, manual control loss, offboard loss and the battery. Each watches the vehicle every tick, says once
-what it saw (PX4's words), and acts through the commander's one mode switch (Commander.failsafe_to).
+what it saw (PX4's words), and acts through the commander's one mode switch (Commander.failsafe_to). When one
+acts, it is announced as PX4's failsafe framework announces it (failsafe/framework.cpp, FailsafeBase::notifyUser:
+the failsafe event with its action and cause, and the text "Failsafe activated"); a text of ours that PX4 does
+not send goes to the log only.
 
 The actions are PX4's parameter values (autopilot.failsafe_actions, after PX4's
 src/modules/commander/failsafe/failsafe.h).
@@ -12,7 +15,7 @@ import math
 from typing import Protocol
 
 from mavfleet.autopilot.estimator import Estimate
-from mavfleet.autopilot.events import Severity
+from mavfleet.autopilot.events import EventLogLevel, FailsafeAction, FailsafeCause, Px4Event, Severity
 from mavfleet.autopilot.failsafe_actions import GeofenceAction, LinkLossAction, LowBatteryAction, OffboardLossAction
 from mavfleet.autopilot.geofence import Geofence
 from mavfleet.autopilot.mathutil import Vec3, euler_from_quat
@@ -34,7 +37,7 @@ class FailsafeHost(Protocol):
     @property
     def landed(self) -> bool: ...
 
-    def report(self, severity: Severity, text: str) -> None: ...
+    def report(self, severity: Severity, text: str, internal: bool = False, px4: Px4Event | None = None) -> None: ...
 
     def failsafe_to(self, mode: FlightMode, why: str) -> None: ...
 
@@ -58,6 +61,45 @@ RC_LOSS_AS_OFFBOARD_LOSS = {LinkLossAction.HOLD: OffboardLossAction.HOLD,
                             LinkLossAction.LAND: OffboardLossAction.LAND}  # fmt: skip
 GEOFENCE_MODE = {GeofenceAction.HOLD: FlightMode.AUTO_LOITER, GeofenceAction.RETURN: FlightMode.AUTO_RTL,
                  GeofenceAction.LAND: FlightMode.AUTO_LAND}  # fmt: skip
+# each parameter value as the framework's action (failsafe.cpp: fromNavDllOrRclActParam, fromOfflossActParam,
+# fromGfActParam)
+LINK_LOSS_ACTION = {LinkLossAction.HOLD: FailsafeAction.HOLD, LinkLossAction.RETURN: FailsafeAction.RTL,
+                    LinkLossAction.LAND: FailsafeAction.LAND}  # fmt: skip
+OFFBOARD_LOSS_ACTION = {OffboardLossAction.POSITION: FailsafeAction.FALLBACK_POSCTRL,
+                        OffboardLossAction.RETURN: FailsafeAction.RTL, OffboardLossAction.LAND: FailsafeAction.LAND,
+                        OffboardLossAction.HOLD: FailsafeAction.HOLD, OffboardLossAction.TERMINATE:
+                        FailsafeAction.TERMINATE, OffboardLossAction.DISARM: FailsafeAction.DISARM}  # fmt: skip
+GEOFENCE_ACTION = {GeofenceAction.WARNING: FailsafeAction.WARN, GeofenceAction.HOLD: FailsafeAction.HOLD,
+                   GeofenceAction.RETURN: FailsafeAction.RTL, GeofenceAction.TERMINATE: FailsafeAction.TERMINATE,
+                   GeofenceAction.LAND: FailsafeAction.LAND}  # fmt: skip
+# a critical battery's COM_LOW_BAT_ACT in the air: the mode it flies, and that mode as the framework's action
+BATTERY_CRITICAL_MODE = {
+    LowBatteryAction.LAND: FlightMode.AUTO_LAND,
+    LowBatteryAction.RETURN_OR_LAND: FlightMode.AUTO_RTL,
+}
+BATTERY_ACTION = {FlightMode.AUTO_LAND: FailsafeAction.LAND, FlightMode.AUTO_RTL: FailsafeAction.RTL}
+# the battery warnings' own events (notifyUser, action Warn): name, log level
+BATTERY_WARNING_EVENT = {
+    FailsafeCause.LOW_BATTERY_LEVEL: ("commander_failsafe_enter_low_bat", EventLogLevel.WARNING),
+    FailsafeCause.CRITICAL_BATTERY_LEVEL: ("commander_failsafe_enter_crit_bat_warn", EventLogLevel.CRITICAL),
+    FailsafeCause.EMERGENCY_BATTERY_LEVEL: ("commander_failsafe_enter_crit_low_bat_warn", EventLogLevel.EMERGENCY),
+}
+
+
+def failsafe_event(action: FailsafeAction, cause: FailsafeCause, intended: FlightMode) -> Px4Event:
+    """The event PX4 sends when a failsafe acts at once (FailsafeBase::notifyUser without a delayed Hold), with
+    the user's intended mode as its custom_mode."""
+    mode, critical, warning = intended.custom_mode, EventLogLevel.CRITICAL, EventLogLevel.WARNING
+    if cause is FailsafeCause.GENERIC:
+        if action is FailsafeAction.WARN:
+            return Px4Event("commander_failsafe_enter_generic_warn", (mode,), warning, warning)
+        return Px4Event("commander_failsafe_enter_generic", (mode, action), critical, warning)
+    if action is FailsafeAction.WARN:
+        if cause in BATTERY_WARNING_EVENT:
+            name, level = BATTERY_WARNING_EVENT[cause]
+            return Px4Event(name, (), level, EventLogLevel.INFO)
+        return Px4Event("commander_failsafe_enter_warn", (mode, cause), warning, warning)
+    return Px4Event("commander_failsafe_enter", (mode, action, cause), critical, warning)
 
 
 class Failsafes:
@@ -94,7 +136,8 @@ class Failsafes:
             return
         if not self._position_lost:
             self._position_lost = True
-            c.report(Severity.CRITICAL, "Failsafe: no local position, descending")
+            c.report(Severity.CRITICAL, "Failsafe: no local position, descending", internal=True)
+            self._activated(FailsafeAction.DESCEND)
             if c.mode is FlightMode.AUTO_LAND:
                 c.failsafe = "position loss"
             else:
@@ -153,6 +196,7 @@ class Failsafes:
         if action is GeofenceAction.NONE:
             return
         c.report(Severity.CRITICAL, f"Geofence violated: {why}")
+        self._activated(GEOFENCE_ACTION[action])
         if action in GEOFENCE_MODE:
             c.failsafe_to(GEOFENCE_MODE[action], "geofence")
         elif action is GeofenceAction.TERMINATE:
@@ -175,7 +219,8 @@ class Failsafes:
         if t - self._gcs_seen_s <= self.params["COM_DL_LOSS_T"]:
             return
         self._link_lost = True
-        c.report(Severity.CRITICAL, "Connection to ground station lost")
+        c.report(Severity.CRITICAL, "Connection to ground station lost")  # Commander.cpp's, before the failsafe's
+        self._activated(LINK_LOSS_ACTION[action], FailsafeCause.GCS_CONNECTION_LOSS)
         c.failsafe_to(LINK_LOSS_MODE[action], "data link loss")
 
     def _check_manual_loss(self, landed: bool) -> None:
@@ -184,8 +229,9 @@ class Failsafes:
         if c.mode is not FlightMode.POSCTL or not c.armed or c.sticks_fresh():
             return
         action = LinkLossAction.DISABLED if landed else LinkLossAction(int(self.params["NAV_RCL_ACT"]))
-        c.report(Severity.CRITICAL, "Manual control lost")
+        c.report(Severity.CRITICAL, "Manual control lost", internal=True)
         # disabled (or on the ground): hold, since without sticks POSCTL cannot go on
+        self._activated(LINK_LOSS_ACTION.get(action, FailsafeAction.HOLD), FailsafeCause.MANUAL_CONTROL_LOSS)
         c.failsafe_to(LINK_LOSS_MODE.get(action, FlightMode.AUTO_LOITER), "manual control loss")
 
     def _check_offboard(self, t: float) -> None:
@@ -201,7 +247,7 @@ class Failsafes:
         if lost and self._offboard_fallback is None:
             action = self._offboard_loss_action()
             self._offboard_fallback = action
-            c.report(Severity.CRITICAL, "Failsafe activated")
+            self._activated(OFFBOARD_LOSS_ACTION[action])
             if action is OffboardLossAction.DISARM:
                 c.disarm_now("Disarmed by failsafe")
             elif action is OffboardLossAction.TERMINATE:
@@ -238,15 +284,25 @@ class Failsafes:
         action = LowBatteryAction(int(p["COM_LOW_BAT_ACT"]))
         flying = c.armed and not c.landed
         if level == 1:
-            c.report(Severity.WARNING, "Low battery level! Return advised")
+            c.report(Severity.WARNING, "Low battery level! Return advised", internal=True)
+            self._activated(FailsafeAction.WARN, FailsafeCause.LOW_BATTERY_LEVEL)
         elif level == 2:
             then = {LowBatteryAction.LAND: " Landing", LowBatteryAction.RETURN_OR_LAND: " Returning"}.get(action, "")
-            c.report(Severity.CRITICAL, "Critical battery level!" + then)
-            if flying and action is LowBatteryAction.LAND:
-                c.failsafe_to(FlightMode.AUTO_LAND, "battery critical")
-            elif flying and action is LowBatteryAction.RETURN_OR_LAND:
-                c.failsafe_to(FlightMode.AUTO_RTL, "battery critical")
+            c.report(Severity.CRITICAL, "Critical battery level!" + then, internal=True)
+            mode = BATTERY_CRITICAL_MODE.get(action) if flying else None
+            self._activated(BATTERY_ACTION[mode] if mode else FailsafeAction.WARN, FailsafeCause.CRITICAL_BATTERY_LEVEL)
+            if mode:
+                c.failsafe_to(mode, "battery critical")
         else:
-            c.report(Severity.EMERGENCY, "Emergency battery level! Landing immediately")
-            if flying and action in (LowBatteryAction.LAND, LowBatteryAction.RETURN_OR_LAND):
+            c.report(Severity.EMERGENCY, "Emergency battery level! Landing immediately", internal=True)
+            lands = flying and action in (LowBatteryAction.LAND, LowBatteryAction.RETURN_OR_LAND)
+            self._activated(
+                FailsafeAction.LAND if lands else FailsafeAction.WARN, FailsafeCause.EMERGENCY_BATTERY_LEVEL
+            )
+            if lands:
                 c.failsafe_to(FlightMode.AUTO_LAND, "battery emergency")
+
+    def _activated(self, action: FailsafeAction, cause: FailsafeCause = FailsafeCause.GENERIC) -> None:
+        """Say that a failsafe acts, as PX4's FailsafeBase::notifyUser: its event, then "Failsafe activated"."""
+        c = self.commander
+        c.report(Severity.CRITICAL, "Failsafe activated", px4=failsafe_event(action, cause, c.intended))

@@ -5,7 +5,8 @@ metadata, a JSON file in libevents' format (github.com/mavlink/libevents, valida
 from its sources (Tools/px4events) and serves over MAVLink FTP, named by COMPONENT_METADATA's general file.
 The ids are PX4's (platforms/common/include/px4_platform_common/events.h, events::ID): the FNV-1a hash of the
 event's name in the low 24 bits, the autopilot's component (1) above them. The names, messages and argument
-types are those of PX4's Commander.cpp, the enums those of PX4's src/lib/events/enums.json.
+types are those of PX4's Commander.cpp and failsafe/framework.cpp, the enums those of PX4's
+src/lib/events/enums.json.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import zlib
 from dataclasses import dataclass
 
 from mavfleet.autopilot.arming_report import MODE_CHECKS, NAV_STATE
-from mavfleet.autopilot.events import ArmDisarmReason
+from mavfleet.autopilot.events import ArmDisarmReason, FailsafeAction, FailsafeCause
 
 NAMESPACE = "px4"
 COMPONENT = 1  # PX4's events component: the autopilot
@@ -30,6 +31,16 @@ ENUMS = {
         "type": "uint8_t",
         "description": "Reason for arming/disarming",
         "entries": {str(int(r)): {"name": r.name.lower(), "description": r.text} for r in ArmDisarmReason},
+    },
+    "failsafe_action_t": {
+        "type": "uint8_t",
+        "description": "failsafe action",
+        "entries": {str(int(a)): {"name": a.name.lower(), "description": a.text} for a in FailsafeAction},
+    },
+    "failsafe_cause_t": {
+        "type": "uint8_t",
+        "description": "Cause for entering failsafe",
+        "entries": {str(int(c)): {"name": c.name.lower(), "description": c.text} for c in FailsafeCause},
     },
 }
 # navigation_mode_group_t: the bit of each nav_state (Report::getModeGroup), named as PX4's enums.json names them
@@ -104,6 +115,19 @@ EVENTS = {
         EventDefinition("commander_armed_by", "Armed by {1}", (("arm_disarm_reason_t", "calling_reason"),)),
         EventDefinition("commander_disarmed_by", "Disarmed by {1}", (("arm_disarm_reason_t", "calling_reason"),)),
         EventDefinition("commander_takeoff_detected", "Takeoff detected"),
+        # failsafe/framework.cpp, FailsafeBase::notifyUser (no delayed Hold); the mode is the user's intended one
+        EventDefinition("commander_failsafe_enter_generic",
+                        "Failsafe activated: Autopilot disengaged, switching to {2}",
+                        (("uint32_t", "mavlink_mode"), ("failsafe_action_t", "failsafe_action"))),
+        EventDefinition("commander_failsafe_enter_generic_warn", "Failsafe warning:", (("uint32_t", "mavlink_mode"),)),
+        EventDefinition("commander_failsafe_enter", "{3}: switching to {2}",
+                        (("uint32_t", "mavlink_mode"), ("failsafe_action_t", "failsafe_action"),
+                         ("failsafe_cause_t", "failsafe_cause"))),
+        EventDefinition("commander_failsafe_enter_warn", "Failsafe warning: {2}",
+                        (("uint32_t", "mavlink_mode"), ("failsafe_cause_t", "failsafe_cause"))),
+        EventDefinition("commander_failsafe_enter_low_bat", "Low battery level, return advised"),
+        EventDefinition("commander_failsafe_enter_crit_bat_warn", "Critical battery level, land now"),
+        EventDefinition("commander_failsafe_enter_crit_low_bat_warn", "Emergency battery level, land immediately"),
         EventDefinition("commander_landing_detected", "Landing detected"),
         # HealthAndArmingChecks/Common.cpp, Report::report: the summaries around the failing checks
         EventDefinition("commander_arming_check_summary", "Arming check summary event",

@@ -57,8 +57,9 @@ class EventsService:
         self._latest = (self._latest + 1) & 0xFFFF
         arguments = definition.pack_arguments(event.arguments).ljust(ARGUMENTS_BYTES, b"\0")
         level = int(event.log_level)
+        internal = level if event.internal_log_level is None else int(event.internal_log_level)
         msg = dialect.EVENT(MAV_COMP_ID_ALL, 0, definition.id, time_boot_ms & 0xFFFFFFFF, self._latest,
-                            (level << 4) | level, list(arguments))  # fmt: skip
+                            (internal << 4) | level, list(arguments))  # fmt: skip
         self._buffer.append(msg)
         self.ctx.broadcast(msg)
 

@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import common as M
 from mavfleet.autopilot import FlightMode
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
 from tests.autopilot.test_endpoint import Client
+from tests.conformance.px4 import events
 
 NAN = math.nan
 
@@ -154,7 +155,8 @@ def test_gps_off_in_flight_is_detected_and_the_vehicle_descends_level_instead_of
         fixes += [m.fix_type for m in client.run() if m.get_type() == "GPS_RAW_INT"]
         if not client.vehicle.armed:
             break
-    assert any("Failsafe: no local position, descending" in t for t in texts(client)), texts(client)
+    assert events(client).count("Failsafe activated: Autopilot disengaged, switching to descend") == 1
+    assert texts(client).count("Failsafe activated\t") == 1  # our own words go to the log only
     assert fixes[-1] == M.GPS_FIX_TYPE_NO_FIX
     assert not client.vehicle.armed, "it did not come down and disarm"
     drift = np.hypot(*(np.asarray(client.vehicle.truth_local()) - start)[:2])
@@ -209,13 +211,15 @@ def test_battery_low_critical_and_emergency_are_announced_and_critical_lands(cli
     client.vehicle.params.set("COM_LOW_BAT_ACT", 2)
     hover(client)
     battery = client.vehicle.sim.battery
-    for remaining, expect in ((0.14, "Low battery level! Return advised"), (0.06, "Critical battery level! Landing")):
+    said = ("Low battery level, return advised", "critical battery level: switching to land")  # PX4's events
+    for remaining, expect in zip((0.14, 0.06), said, strict=True):
         battery.consumed_mah = battery.capacity_mah * (1.0 - remaining)
         client.run(250 * 2)
-        assert sum(expect in t for t in texts(client)) == 1, texts(client)
+        assert events(client).count(expect) == 1, events(client)
     assert client.vehicle.mode is FlightMode.AUTO_LAND
     client.run(250 * 2)
-    assert sum("Critical battery level" in t for t in texts(client)) == 1  # said once
+    assert [e for e in events(client) if e in said] == list(said)  # each said once
+    assert texts(client).count("Failsafe activated\t") == 2
 
 
 def test_data_link_loss_in_the_air_triggers_nav_dll_act_and_its_return_is_said(client: Client) -> None:
@@ -230,6 +234,7 @@ def test_data_link_loss_in_the_air_triggers_nav_dll_act_and_its_return_is_said(c
     client.run(250 * 3)
     assert client.vehicle.mode is FlightMode.AUTO_RTL
     assert sum("Connection to ground station lost" in t for t in texts(client)) == 1
+    assert events(client).count("GCS connection loss: switching to RTL") == 1
     client.send(client.enc.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0))
     client.run(5)
     assert any("Data link regained" in t for t in texts(client))

@@ -14,6 +14,7 @@ from mavfleet.autopilot import FlightMode
 from mavfleet.autopilot.geofence import inside_polygon, self_intersects
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
 from tests.autopilot.test_endpoint import Client, upload
+from tests.conformance.px4 import events
 from tests.interop.conftest import fleet_process
 
 LAT, LON = 473977420, 85455940
@@ -78,6 +79,7 @@ def test_a_breach_triggers_gf_action_once(client: Client) -> None:
         client.run()
     texts = [m.text for m in client.inbox if m.get_type() == "STATUSTEXT"]
     assert sum("Geofence violated" in t for t in texts) == 1, texts
+    assert events(client).count("Failsafe activated: Autopilot disengaged, switching to hold") == 1
     assert v.mode is FlightMode.AUTO_LOITER  # GF_ACTION 2: hold
     north = v.truth_local()[0] - here[0]
     assert 14.0 < north < 20.0, f"held at {north:.1f} m north, the fence is at 15 m"

@@ -10,6 +10,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from tests.autopilot.test_endpoint import Client, upload
+from tests.conformance.px4 import events
 
 LAT, LON = 473977420, 85455940
 DEG_PER_M = 1e7 / 111_320.0
@@ -186,8 +187,9 @@ def test_posctl_flies_on_manual_control_sticks_and_holds_when_they_centre(client
     sticks(client, z=1000, seconds=2.0)  # full throttle: climb
     assert client.vehicle.truth_local()[2] < held[2] - 3.0
     client.run(250 * 2)  # the sticks stop coming: manual control lost -> NAV_RCL_ACT 2, return
-    texts = [m.text for m in client.inbox if m.get_type() == "STATUSTEXT"]
-    assert sum("Manual control lost" in t for t in texts) == 1
+    # PX4's failsafe framework says it with its event and "Failsafe activated" (framework.cpp, notifyUser)
+    assert events(client).count("manual control loss: switching to RTL") == 1
+    assert [m.text for m in client.inbox if m.get_type() == "STATUSTEXT"].count("Failsafe activated\t") == 1
     from mavfleet.autopilot import FlightMode
 
     assert client.vehicle.mode is FlightMode.AUTO_RTL

@@ -4,8 +4,12 @@ endpoint on in-memory links (tests.autopilot.test_endpoint.Client)."""
 
 from __future__ import annotations
 
+import re
+import struct
+
 from pymavlink.dialects.v20 import common as M
 
+from mavfleet.autopilot.mavlink.events_metadata import BASE_TYPES, ENUMS, EVENTS
 from mavfleet.autopilot.modes import FlightMode
 from tests.autopilot.test_endpoint import Client
 
@@ -45,6 +49,28 @@ def texts(c: Client) -> list[str]:
         else:
             out.append(m.text)
         open_id = m.id or None
+    return out
+
+
+def events(c: Client) -> list[str]:
+    """Every EVENT so far as a ground station shows it: its message from the metadata, "{n}" the n-th argument (an
+    enum's by its entry's description)."""
+    by_id = {d.id: d for d in EVENTS.values()}
+    out = []
+    for m in c.inbox:
+        if m.get_type() != "EVENT":
+            continue
+        definition, raw, values = by_id[m.id], bytes(m.arguments), []
+        for kind, _ in definition.arguments:
+            fmt = struct.Struct(BASE_TYPES[ENUMS[kind]["type"] if kind in ENUMS else kind])
+            values.append(fmt.unpack_from(raw)[0])
+            raw = raw[fmt.size :]
+
+        def argument(match: re.Match, definition=definition, values=values) -> str:
+            kind, value = definition.arguments[int(match[1]) - 1][0], values[int(match[1]) - 1]
+            return ENUMS[kind]["entries"][str(value)]["description"] if kind in ENUMS else str(value)
+
+        out.append(re.sub(r"\{(\d+)\}", argument, definition.message))
     return out
 
 

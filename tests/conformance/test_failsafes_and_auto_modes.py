@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import common as M
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.setpoints import TrajectorySetpoint
 from tests.autopilot.test_endpoint import Client, upload
-from tests.conformance.px4 import command, heartbeat, hover, mode_of, set_mode, texts
+from tests.conformance.px4 import command, events, heartbeat, hover, mode_of, set_mode, texts
 
 NAN = math.nan
 LAT, LON = 473977420, 85455940
@@ -50,8 +50,9 @@ def run_until(c: Client, done, ticks: int) -> list:
 def test_offboard_loss_without_rc_returns_lands_and_disarms_then_shows_offboard(client: Client) -> None:
     offboard_hover(client)
     last_setpoint_s = client.vehicle.autopilot.commander.offboard_time_s
-    run_until(client, lambda: "Failsafe activated" in texts(client), 250 * 3)
+    run_until(client, lambda: "Failsafe activated\t" in texts(client), 250 * 3)  # the tab: an event's text
     assert 1.0 <= client.vehicle.sim.time_us * 1e-6 - last_setpoint_s <= 1.05  # COM_OF_LOSS_T
+    assert events(client)[-1] == "Failsafe activated: Autopilot disengaged, switching to RTL"
     assert client.vehicle.mode is FlightMode.AUTO_RTL  # COM_OBL_RC_ACT 0 needs RC; NAV_RCL_ACT 2: Return
     assert heartbeat(client).system_status == M.MAV_STATE_CRITICAL
     run_until(client, lambda: not client.vehicle.armed, 250 * 30)
@@ -64,7 +65,8 @@ def test_offboard_loss_without_rc_returns_lands_and_disarms_then_shows_offboard(
 def test_offboard_loss_with_hold_holds_and_flies_offboard_again_when_the_setpoints_return(client: Client) -> None:
     client.vehicle.params.set("COM_OBL_RC_ACT", 5)
     here = offboard_hover(client)
-    run_until(client, lambda: "Failsafe activated" in texts(client), 250 * 3)
+    run_until(client, lambda: "Failsafe activated\t" in texts(client), 250 * 3)
+    assert events(client)[-1] == "Failsafe activated: Autopilot disengaged, switching to hold"
     assert client.vehicle.mode is FlightMode.AUTO_LOITER and client.vehicle.autopilot.commander.failsafe
     for _ in range(50):
         client.vehicle.autopilot.set_offboard(here)
