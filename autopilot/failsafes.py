@@ -18,7 +18,7 @@ from mavfleet.autopilot.estimator import Estimate
 from mavfleet.autopilot.events import EventLogLevel, FailsafeAction, FailsafeCause, Px4Event, Severity
 from mavfleet.autopilot.failsafe_actions import GeofenceAction, LinkLossAction, LowBatteryAction, OffboardLossAction
 from mavfleet.autopilot.geofence import Geofence
-from mavfleet.autopilot.mathutil import Vec3, euler_from_quat
+from mavfleet.autopilot.mathutil import Vec3
 from mavfleet.autopilot.modes import FlightMode
 from mavfleet.autopilot.params import ParameterStore
 
@@ -149,7 +149,7 @@ class Failsafes:
         if not c.armed or landed:
             self._tilt_since_s = None
             return
-        roll, pitch, _ = euler_from_quat(est.quaternion)
+        roll, pitch, _ = est.euler()
         p = self.params
         over_r, over_p = abs(math.degrees(roll)) > p["FD_FAIL_R"], abs(math.degrees(pitch)) > p["FD_FAIL_P"]
         if not (over_r or over_p):

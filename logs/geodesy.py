@@ -63,8 +63,13 @@ class LocalTangentPlane:
         self._r_east = (WGS84_A / w + origin.alt_m) * math.cos(lat)  # m per rad lon
 
     def to_geodetic(self, north_m: float, east_m: float, down_m: float) -> GeodeticPoint:
+        return GeodeticPoint(*self.to_lat_lon_alt(north_m, east_m, down_m))
+
+    def to_lat_lon_alt(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
+        """to_geodetic's latitude, longitude (degrees) and altitude AMSL (m) as they are, unchecked (telemetry's, at
+        its rates: a GeodeticPoint checks its values when it is made)."""
         o = self.origin
-        return GeodeticPoint(
+        return (
             o.lat_deg + math.degrees(north_m / self._r_north),
             o.lon_deg + math.degrees(east_m / self._r_east),
             o.alt_m - down_m,

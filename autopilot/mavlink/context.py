@@ -57,7 +57,7 @@ class VehicleView(CommanderStatus):
         self._ap = autopilot
         self._truth = truth
         self._frame: LocalTangentPlane | None = None
-        self._geodetic: tuple[object, GeodeticPoint | None] = (None, None)  # (estimate, where it puts the vehicle)
+        self._geodetic: tuple[object, tuple[float, float, float] | None] = (None, None)  # (estimate, its lat, lon, alt)
 
     @property
     def rotor_count(self) -> int:
@@ -147,18 +147,19 @@ class VehicleView(CommanderStatus):
         origin = self._ap.origin
         if origin is None:
             return None
-        if self._frame is None or self._frame.origin != origin:
-            self._frame = LocalTangentPlane(origin)
-        return self._frame
+        frame = self._frame
+        if frame is None or (frame.origin is not origin and frame.origin != origin):
+            self._frame = frame = LocalTangentPlane(origin)
+        return frame
 
-    def estimated_geodetic(self) -> GeodeticPoint | None:
-        """The estimate's position as latitude, longitude and altitude AMSL (None before the origin is set);
-        computed once per estimate for the messages that carry it."""
+    def estimated_geodetic(self) -> tuple[float, float, float] | None:
+        """The estimate's position as latitude, longitude (degrees) and altitude AMSL (m), None before the origin is
+        set; computed once per estimate for the messages that carry it."""
         est = self._ap.estimate
         seen, point = self._geodetic
         if seen is not est or est is None:
             frame = self.frame()
-            point = frame.to_geodetic(*est.position_ned_m) if frame is not None and est is not None else None
+            point = frame.to_lat_lon_alt(*est.position_ned_m) if frame is not None and est is not None else None
             self._geodetic = (est, point)
         return point
 

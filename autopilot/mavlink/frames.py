@@ -18,12 +18,13 @@ The tests compare every message of the dialect (mavfleet.logs.frame_decoder read
     data = pack_frame(msg, encoder)     # the same frame as pymavlink's message packed
 
 An endpoint builds what it sends with a PayloadEncoder: a message without text comes back as a Payload,
-its fields packed once (0.4 us) for all the links it goes to, where pymavlink builds a message object
-(0.76 us) that pack_frame then packs again for every link (0.96 us each). Any other message is pymavlink's.
+its fields packed once for all the links it goes to, where pymavlink builds a message object that
+pack_frame would pack again for every link. Any other message is pymavlink's.
 """
 
 from __future__ import annotations
 
+import functools
 import inspect
 import operator
 import struct
@@ -34,8 +35,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavfleet.logs.mavlink_frames import HEADER_V2
 
 _CRC = struct.Struct("<H")
+_HEAD = struct.Struct(
+    "<" + HEADER_V2.format[2:]
+)  # the header after the magic: what the checksum covers, with the payload
 _mcrf4xx = getattr(mavlink, "mcrf4xx", None)  # None without fastcrc: then pymavlink packs every frame
 _fields: dict[type, Callable | None] = {}  # message class -> the getter of its payload's values, or None
+_ids: dict[type, tuple[int, int, bytes]] = {}  # message class -> its id's low 16 and high 8 bits, its CRC_EXTRA
 
 
 class Payload:
@@ -69,28 +74,35 @@ class PayloadEncoder:
         return build
 
 
+@functools.cache  # one function per message for every endpoint
 def _payload_builder(name: str) -> Callable | None:
-    """x_encode for a message without text, as a function that packs its payload; None for any other."""
+    """x_encode for a message without text, as a function that packs its payload; None for any other.
+
+    The function is generated, as collections.namedtuple generates its classes: x_encode's own parameters and
+    defaults, and one call of the message's Struct with the fields in wire order, an array's elements one by one
+    (pymavlink's pack indexes them, v[0] ... v[n - 1]; a shorter array raises IndexError, as there)."""
     cls = getattr(mavlink, f"MAVLink_{name.removesuffix('_encode')}_message", None)
     if not name.endswith("_encode") or cls is None or _wire_fields(cls) is None:
         return None
     parameters = list(inspect.signature(getattr(mavlink.MAVLink, name)).parameters.values())[1:]  # after self
     if [p.name for p in parameters] != cls.fieldnames:
         return None
-    defaults = tuple(p.default for p in parameters if p.default is not inspect.Parameter.empty)
-    required = len(parameters) - len(defaults)
-    wire_values = _wire_values([cls.fieldnames.index(f) for f in cls.ordered_fieldnames], cls.array_lengths)
-    pack = cls.unpacker.pack
-
-    def build(*values) -> Payload:
-        if len(values) != len(parameters):
-            if not required <= len(values) <= len(parameters):
-                raise TypeError(f"{name}() takes {required} to {len(parameters)} values, got {len(values)}")
-            values += defaults[len(values) - required :]
-        return Payload(cls, pack(*wire_values(values)).rstrip(b"\0") or b"\0", values)
-
-    build.__name__ = name
-    return build
+    namespace = {"Payload": Payload, "cls": cls, "pack": cls.unpacker.pack}
+    signature = []
+    for i, p in enumerate(parameters):
+        if p.default is inspect.Parameter.empty:
+            signature.append(p.name)
+        else:
+            namespace[f"_default{i}"] = p.default
+            signature.append(f"{p.name}=_default{i}")
+    wire = []
+    for field, length in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):
+        wire += [f"{field}[{k}]" for k in range(length)] if length else [field]
+    values = ", ".join(p.name for p in parameters)
+    source = (f"def {name}({', '.join(signature)}):\n"
+              f"    return Payload(cls, pack({', '.join(wire)}).rstrip(b'\\0') or b'\\0', ({values},))\n")  # fmt: skip
+    exec(source, namespace)  # noqa: S102 - our own source, from pymavlink's field names
+    return namespace[name]
 
 
 def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink) -> bytes:
@@ -105,10 +117,9 @@ def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink)
         if fields is None or encoder.signing.sign_outgoing:
             return msg.pack(encoder)
         payload = cls.unpacker.pack(*fields(msg)).rstrip(b"\0") or b"\0"
-    mid = cls.id
-    frame = HEADER_V2.pack(0xFD, len(payload), 0, 0, encoder.seq, encoder.srcSystem, encoder.srcComponent,
-                         mid & 0xFFFF, mid >> 16) + payload  # fmt: skip
-    return frame + _CRC.pack(_mcrf4xx(frame[1:] + bytes((cls.crc_extra,)), 0xFFFF))
+    low, high, extra = _ids[cls]
+    body = _HEAD.pack(len(payload), 0, 0, encoder.seq, encoder.srcSystem, encoder.srcComponent, low, high) + payload
+    return b"\xfd" + body + _CRC.pack(_mcrf4xx(extra, _mcrf4xx(body, 0xFFFF)))
 
 
 def _wire_fields(cls: type) -> Callable | None:
@@ -119,6 +130,7 @@ def _wire_fields(cls: type) -> Callable | None:
     packable = names and lengths is not None and len(names) > 1 and hasattr(cls, "unpacker") and _mcrf4xx is not None
     getter = None
     if packable and "char" not in cls.fieldtypes:
+        _ids[cls] = (cls.id & 0xFFFF, cls.id >> 16, bytes((cls.crc_extra,)))
         get = operator.attrgetter(*names)
         spread = _wire_values(range(len(names)), lengths)
         getter = get if not any(lengths) else lambda msg: spread(get(msg))

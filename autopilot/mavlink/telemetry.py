@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.hal import pressure_altitude_m
-from mavfleet.autopilot.mathutil import GRAVITY, clamp, euler_from_quat, quat_from_euler, rotate_inv
+from mavfleet.autopilot.mathutil import GRAVITY, clamp, quat_from_euler, rotate_inv
 from mavfleet.autopilot.mavlink import dialect, px4
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.events_metadata import GENERAL_PATH, METADATA_FILES, mftp_uri
@@ -114,7 +114,7 @@ def attitude(ctx: ServiceContext):
     est = ctx.vehicle.estimate
     if est is None:
         return None
-    roll, pitch, yaw = euler_from_quat(est.quaternion)
+    roll, pitch, yaw = est.euler()
     p, q, r = est.rates_frd_rad_s
     return ctx.msg.attitude_encode(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
 
@@ -141,13 +141,14 @@ def global_position_int(ctx: ServiceContext):
     g = ctx.vehicle.estimated_geodetic()
     if g is None:
         return None
+    lat, lon, alt = g
     vn, ve, vd = est.velocity_ned_m_s
-    heading = math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0
+    heading = math.degrees(est.euler()[2]) % 360.0
     return ctx.msg.global_position_int_encode(
         ctx.time_boot_ms,
-        round(g.lat_deg * 1e7),
-        round(g.lon_deg * 1e7),
-        round(g.alt_m * 1000),
+        round(lat * 1e7),
+        round(lon * 1e7),
+        round(alt * 1000),
         round((ctx.vehicle.home_local()[2] - est.position_ned_m[2]) * 1000),
         round(vn * 100),
         round(ve * 100),
@@ -262,8 +263,8 @@ def vfr_hud(ctx: ServiceContext):
         return None
     vn, ve, vd = est.velocity_ned_m_s
     speed = math.hypot(vn, ve)
-    heading = round(math.degrees(euler_from_quat(est.quaternion)[2]) % 360.0) % 360
-    alt = g.alt_m
+    heading = round(math.degrees(est.euler()[2]) % 360.0) % 360
+    alt = g[2]
     return ctx.msg.vfr_hud_encode(speed, speed, heading, round(ap.thrust * 100), alt, -vd)
 
 
@@ -275,7 +276,7 @@ def altitude(ctx: ServiceContext):
     if g is None:
         return None
     z = est.position_ned_m[2]
-    amsl = g.alt_m
+    amsl = g[2]
     nan = math.nan
     return ctx.msg.altitude_encode(ctx.time_us, amsl, amsl, -z, ctx.vehicle.home_local()[2] - z, nan, nan)
 
@@ -406,6 +407,7 @@ class HighresImu:
 
     def __init__(self) -> None:
         self._mag_us = self._baro_us = -1
+        self._altitude_m = 0.0  # the pressure altitude of the barometer sample of _baro_us (m)
 
     def __call__(self, ctx: ServiceContext):
         v = ctx.vehicle
@@ -421,10 +423,11 @@ class HighresImu:
         pressure = temperature = altitude = 0.0
         if baro is not None:
             pressure, temperature = baro.pressure_pa, baro.temperature_c
-            altitude = pressure_altitude_m(pressure)
             if baro.time_us != self._baro_us:
                 updated |= (1 << 9) | (1 << 11) | (1 << 12)
                 self._baro_us = baro.time_us
+                self._altitude_m = pressure_altitude_m(pressure)
+            altitude = self._altitude_m
         return ctx.msg.highres_imu_encode(
             imu.time_us, *imu.accel_m_s2, *est.rates_frd_rad_s, mx, my, mz, pressure, 0.0, altitude, temperature,
             updated, 0,
