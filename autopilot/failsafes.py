@@ -61,23 +61,15 @@ RC_LOSS_AS_OFFBOARD_LOSS = {LinkLossAction.HOLD: OffboardLossAction.HOLD,
                             LinkLossAction.LAND: OffboardLossAction.LAND}  # fmt: skip
 GEOFENCE_MODE = {GeofenceAction.HOLD: FlightMode.AUTO_LOITER, GeofenceAction.RETURN: FlightMode.AUTO_RTL,
                  GeofenceAction.LAND: FlightMode.AUTO_LAND}  # fmt: skip
-# each parameter value as the framework's action (failsafe.cpp: fromNavDllOrRclActParam, fromOfflossActParam,
-# fromGfActParam)
-LINK_LOSS_ACTION = {LinkLossAction.HOLD: FailsafeAction.HOLD, LinkLossAction.RETURN: FailsafeAction.RTL,
-                    LinkLossAction.LAND: FailsafeAction.LAND}  # fmt: skip
-OFFBOARD_LOSS_ACTION = {OffboardLossAction.POSITION: FailsafeAction.FALLBACK_POSCTRL,
-                        OffboardLossAction.RETURN: FailsafeAction.RTL, OffboardLossAction.LAND: FailsafeAction.LAND,
-                        OffboardLossAction.HOLD: FailsafeAction.HOLD, OffboardLossAction.TERMINATE:
-                        FailsafeAction.TERMINATE, OffboardLossAction.DISARM: FailsafeAction.DISARM}  # fmt: skip
-GEOFENCE_ACTION = {GeofenceAction.WARNING: FailsafeAction.WARN, GeofenceAction.HOLD: FailsafeAction.HOLD,
-                   GeofenceAction.RETURN: FailsafeAction.RTL, GeofenceAction.TERMINATE: FailsafeAction.TERMINATE,
-                   GeofenceAction.LAND: FailsafeAction.LAND}  # fmt: skip
-# a critical battery's COM_LOW_BAT_ACT in the air: the mode it flies, and that mode as the framework's action
+# the framework's action for each mode a failsafe flies (failsafe/framework.cpp, modeFromAction the other way)
+MODE_ACTION = {FlightMode.AUTO_LOITER: FailsafeAction.HOLD, FlightMode.AUTO_RTL: FailsafeAction.RTL,
+               FlightMode.AUTO_LAND: FailsafeAction.LAND,
+               FlightMode.POSCTL: FailsafeAction.FALLBACK_POSCTRL}  # fmt: skip
+# a critical battery's COM_LOW_BAT_ACT in the air: the mode it flies
 BATTERY_CRITICAL_MODE = {
     LowBatteryAction.LAND: FlightMode.AUTO_LAND,
     LowBatteryAction.RETURN_OR_LAND: FlightMode.AUTO_RTL,
 }
-BATTERY_ACTION = {FlightMode.AUTO_LAND: FailsafeAction.LAND, FlightMode.AUTO_RTL: FailsafeAction.RTL}
 # the battery warnings' own events (notifyUser, action Warn): name, log level
 BATTERY_WARNING_EVENT = {
     FailsafeCause.LOW_BATTERY_LEVEL: ("commander_failsafe_enter_low_bat", EventLogLevel.WARNING),
@@ -92,13 +84,13 @@ def failsafe_event(action: FailsafeAction, cause: FailsafeCause, intended: Fligh
     mode, critical, warning = intended.custom_mode, EventLogLevel.CRITICAL, EventLogLevel.WARNING
     if cause is FailsafeCause.GENERIC:
         if action is FailsafeAction.WARN:
-            return Px4Event("commander_failsafe_enter_generic_warn", (mode,), warning, warning)
+            return Px4Event("commander_failsafe_enter_generic_warn", (mode,), warning)
         return Px4Event("commander_failsafe_enter_generic", (mode, action), critical, warning)
     if action is FailsafeAction.WARN:
         if cause in BATTERY_WARNING_EVENT:
             name, level = BATTERY_WARNING_EVENT[cause]
             return Px4Event(name, (), level, EventLogLevel.INFO)
-        return Px4Event("commander_failsafe_enter_warn", (mode, cause), warning, warning)
+        return Px4Event("commander_failsafe_enter_warn", (mode, cause), warning)
     return Px4Event("commander_failsafe_enter", (mode, action, cause), critical, warning)
 
 
@@ -196,10 +188,13 @@ class Failsafes:
         if action is GeofenceAction.NONE:
             return
         c.report(Severity.CRITICAL, f"Geofence violated: {why}")
-        self._activated(GEOFENCE_ACTION[action])
         if action in GEOFENCE_MODE:
+            self._activated(MODE_ACTION[GEOFENCE_MODE[action]])
             c.failsafe_to(GEOFENCE_MODE[action], "geofence")
+        elif action is GeofenceAction.WARNING:
+            self._activated(FailsafeAction.WARN)
         elif action is GeofenceAction.TERMINATE:
+            self._activated(FailsafeAction.TERMINATE)
             c.report(Severity.EMERGENCY, "Flight termination: geofence")
             c.disarm_now("Disarmed: flight termination")
 
@@ -220,7 +215,7 @@ class Failsafes:
             return
         self._link_lost = True
         c.report(Severity.CRITICAL, "Connection to ground station lost")  # Commander.cpp's, before the failsafe's
-        self._activated(LINK_LOSS_ACTION[action], FailsafeCause.GCS_CONNECTION_LOSS)
+        self._activated(MODE_ACTION[LINK_LOSS_MODE[action]], FailsafeCause.GCS_CONNECTION_LOSS)
         c.failsafe_to(LINK_LOSS_MODE[action], "data link loss")
 
     def _check_manual_loss(self, landed: bool) -> None:
@@ -230,9 +225,9 @@ class Failsafes:
             return
         action = LinkLossAction.DISABLED if landed else LinkLossAction(int(self.params["NAV_RCL_ACT"]))
         c.report(Severity.CRITICAL, "Manual control lost", internal=True)
-        # disabled (or on the ground): hold, since without sticks POSCTL cannot go on
-        self._activated(LINK_LOSS_ACTION.get(action, FailsafeAction.HOLD), FailsafeCause.MANUAL_CONTROL_LOSS)
-        c.failsafe_to(LINK_LOSS_MODE.get(action, FlightMode.AUTO_LOITER), "manual control loss")
+        mode = LINK_LOSS_MODE.get(action, FlightMode.AUTO_LOITER)  # disabled (or on the ground): hold, since
+        self._activated(MODE_ACTION[mode], FailsafeCause.MANUAL_CONTROL_LOSS)  # without sticks POSCTL cannot go on
+        c.failsafe_to(mode, "manual control loss")
 
     def _check_offboard(self, t: float) -> None:
         """PX4's offboard loss (src/modules/commander/failsafe/failsafe.cpp, checkModeFallback, and framework.cpp):
@@ -247,13 +242,15 @@ class Failsafes:
         if lost and self._offboard_fallback is None:
             action = self._offboard_loss_action()
             self._offboard_fallback = action
-            self._activated(OFFBOARD_LOSS_ACTION[action])
             if action is OffboardLossAction.DISARM:
+                self._activated(FailsafeAction.DISARM)
                 c.disarm_now("Disarmed by failsafe")
             elif action is OffboardLossAction.TERMINATE:
+                self._activated(FailsafeAction.TERMINATE)
                 c.report(Severity.EMERGENCY, "Flight termination: offboard loss")
                 c.disarm_now("Disarmed by lockdown")
             else:
+                self._activated(MODE_ACTION[OFFBOARD_LOSS_MODE[action]])
                 c.failsafe_to(OFFBOARD_LOSS_MODE[action], "offboard loss")
         elif not lost and self._offboard_fallback is not None:
             self._offboard_fallback = None
@@ -290,7 +287,7 @@ class Failsafes:
             then = {LowBatteryAction.LAND: " Landing", LowBatteryAction.RETURN_OR_LAND: " Returning"}.get(action, "")
             c.report(Severity.CRITICAL, "Critical battery level!" + then, internal=True)
             mode = BATTERY_CRITICAL_MODE.get(action) if flying else None
-            self._activated(BATTERY_ACTION[mode] if mode else FailsafeAction.WARN, FailsafeCause.CRITICAL_BATTERY_LEVEL)
+            self._activated(MODE_ACTION[mode] if mode else FailsafeAction.WARN, FailsafeCause.CRITICAL_BATTERY_LEVEL)
             if mode:
                 c.failsafe_to(mode, "battery critical")
         else:

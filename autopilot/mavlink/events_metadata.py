@@ -15,6 +15,7 @@ import json
 import struct
 import zlib
 from dataclasses import dataclass
+from enum import IntEnum
 
 from mavfleet.autopilot.arming_report import MODE_CHECKS, NAV_STATE
 from mavfleet.autopilot.events import ArmDisarmReason, FailsafeAction, FailsafeCause
@@ -26,22 +27,16 @@ EVENTS_PATH = "/etc/extras/all_events.json"  # where the FTP server has the even
 GENERAL_PATH = "/etc/extras/component_general.json"  # and the general metadata, which COMPONENT_METADATA names
 
 
+def _enum(description: str, values: type[IntEnum]) -> dict:
+    """An enum of ours as the metadata has it: uint8_t, each value's lower-case name and its text."""
+    entries = {str(int(v)): {"name": v.name.lower(), "description": v.text} for v in values}
+    return {"type": "uint8_t", "description": description, "entries": entries}
+
+
 ENUMS = {
-    "arm_disarm_reason_t": {
-        "type": "uint8_t",
-        "description": "Reason for arming/disarming",
-        "entries": {str(int(r)): {"name": r.name.lower(), "description": r.text} for r in ArmDisarmReason},
-    },
-    "failsafe_action_t": {
-        "type": "uint8_t",
-        "description": "failsafe action",
-        "entries": {str(int(a)): {"name": a.name.lower(), "description": a.text} for a in FailsafeAction},
-    },
-    "failsafe_cause_t": {
-        "type": "uint8_t",
-        "description": "Cause for entering failsafe",
-        "entries": {str(int(c)): {"name": c.name.lower(), "description": c.text} for c in FailsafeCause},
-    },
+    "arm_disarm_reason_t": _enum("Reason for arming/disarming", ArmDisarmReason),
+    "failsafe_action_t": _enum("failsafe action", FailsafeAction),
+    "failsafe_cause_t": _enum("Cause for entering failsafe", FailsafeCause),
 }
 # navigation_mode_group_t: the bit of each nav_state (Report::getModeGroup), named as PX4's enums.json names them
 MODE_GROUP_NAMES = {0: ("manual", "Fully manual mode (w/o any controller support)"), 1: ("altctl", "Altitude mode"),
