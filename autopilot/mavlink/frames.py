@@ -35,9 +35,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavfleet.logs.mavlink_frames import HEADER_V2
 
 _CRC = struct.Struct("<H")
-_HEAD = struct.Struct(
-    "<" + HEADER_V2.format[2:]
-)  # the header after the magic: what the checksum covers, with the payload
+# the header after the magic: what the checksum covers, with the payload
+_HEAD = struct.Struct("<" + HEADER_V2.format[2:])
 _mcrf4xx = getattr(mavlink, "mcrf4xx", None)  # None without fastcrc: then pymavlink packs every frame
 _fields: dict[type, Callable | None] = {}  # message class -> the getter of its payload's values, or None
 _ids: dict[type, tuple[int, int, bytes]] = {}  # message class -> its id's low 16 and high 8 bits, its CRC_EXTRA
@@ -117,7 +116,10 @@ def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink)
         if fields is None or encoder.signing.sign_outgoing:
             return msg.pack(encoder)
         payload = cls.unpacker.pack(*fields(msg)).rstrip(b"\0") or b"\0"
-    low, high, extra = _ids[cls]
+    ids = _ids.get(cls)
+    if ids is None:
+        ids = _ids[cls] = (cls.id & 0xFFFF, cls.id >> 16, bytes((cls.crc_extra,)))
+    low, high, extra = ids
     body = _HEAD.pack(len(payload), 0, 0, encoder.seq, encoder.srcSystem, encoder.srcComponent, low, high) + payload
     return b"\xfd" + body + _CRC.pack(_mcrf4xx(extra, _mcrf4xx(body, 0xFFFF)))
 
@@ -130,29 +132,19 @@ def _wire_fields(cls: type) -> Callable | None:
     packable = names and lengths is not None and len(names) > 1 and hasattr(cls, "unpacker") and _mcrf4xx is not None
     getter = None
     if packable and "char" not in cls.fieldtypes:
-        _ids[cls] = (cls.id & 0xFFFF, cls.id >> 16, bytes((cls.crc_extra,)))
         get = operator.attrgetter(*names)
-        spread = _wire_values(range(len(names)), lengths)
-        getter = get if not any(lengths) else lambda msg: spread(get(msg))
+        getter = get if not any(lengths) else lambda msg: _spread(get(msg), lengths)
     _fields[cls] = getter
     return getter
 
 
-def _wire_values(positions, lengths: list[int]) -> Callable[[tuple], tuple | list]:
-    """The values a message's Struct packs from its fields' values (field i in wire order at positions[i]), an
-    array field's elements one by one, as pymavlink's pack indexes them (v[0] ... v[n - 1])."""
-    positions = list(positions)
-    if not any(lengths):
-        return operator.itemgetter(*positions)
-    plan = list(zip(positions, lengths, strict=True))
-
-    def spread(values: tuple) -> list:
-        out = []
-        for i, n in plan:
-            if n:
-                out.extend(values[i][:n])  # a shorter array leaves the Struct short of values: it raises
-            else:
-                out.append(values[i])
-        return out
-
-    return spread
+def _spread(values: tuple, lengths: list[int]) -> list:
+    """The fields' values (in wire order) as the Struct packs them, an array field's elements one by one, as
+    pymavlink's pack indexes them (v[0] ... v[n - 1]); a shorter array leaves the Struct short of values: it raises."""
+    out = []
+    for value, n in zip(values, lengths, strict=True):
+        if n:
+            out.extend(value[:n])
+        else:
+            out.append(value)
+    return out
