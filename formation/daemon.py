@@ -244,8 +244,11 @@ class FormationDaemon:
             self._landing(r, now_s)
 
     def _connect(self, r: AgentRunner, now_s: float) -> None:
-        """Connected once the vehicle has a heartbeat, its GPS origin and a position: its frame is then known."""
+        """Connected once the vehicle has a heartbeat, its GPS origin and a position: its frame is then known. A
+        vehicle that signs its frames, to a daemon without a key, would drop every command: an error at once."""
         c = r.client
+        if c.signs and c.signing_key is None:
+            raise FormationError(f"vehicle {r.spec.id} ({c.url}): {SIGNING_REQUIRED}")
         if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
             r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
             self._request_streams(r, now_s)
@@ -338,7 +341,8 @@ class FormationDaemon:
         if "HEARTBEAT" in missing or waited > ORIGIN_TIMEOUT_S:
             limit = self.connect_timeout_s if "HEARTBEAT" in missing else ORIGIN_TIMEOUT_S
             raise FormationError(f"vehicle {r.spec.id} ({c.url}): no answer within {limit:g} s "
-                                 f"(missing {', '.join(missing)})")  # fmt: skip
+                                 f"(missing {', '.join(missing)}){_other_autopilots(r.spec.id, c)}"
+                                 f"{_bad_signatures(c)}")  # fmt: skip
         if not r.warned_waiting:
             r.warned_waiting = True
             self.log(f"vehicle {r.spec.id} ({c.url}): answers, waiting for {', '.join(missing)} (GPS fix?)")
@@ -594,3 +598,28 @@ def command_problem(command: object) -> str | None:
         if plan.ndim != 2 or plan.shape[1] != 2 or not np.all(np.isfinite(plan)):
             return f"returned a plan of shape {plan.shape}, not rows x 2 finite numbers"
     return None
+
+
+SIGNING_REQUIRED = ("requires MAVLink signing: it signs its frames and drops unsigned ones (give --signing-key "
+                    "with its key; `mavfleet sitl` says where a vehicle's key came from)")  # fmt: skip
+
+
+def _bad_signatures(c: VehicleClient) -> str:
+    """What to say when the vehicle's frames failed the signature check of the daemon's key."""
+    if not c.bad_signatures:
+        return ""
+    return (f"; {c.bad_signatures} of its frames failed the signature check: it signs with another key than "
+            "--signing-key's")  # fmt: skip
+
+
+def _other_autopilots(vehicle_id: int, c: VehicleClient) -> str:
+    """What to say when other autopilots than the one awaited answer on the link: a fleet started with another
+    --first-instance, whose vehicle k is sysid first_instance + k (logs.ports)."""
+    if not c.other_autopilots:
+        return ""
+    heard = sorted(c.other_autopilots)
+    hint = ""
+    if len(heard) == 1 and heard[0] >= vehicle_id:
+        hint = f": a fleet started with --first-instance {heard[0] - vehicle_id}? give the daemon the same option"
+    return (f"; heartbeats arrive there from sysid {', '.join(map(str, heard))}, not from sysid {c.sysid}"
+            f"{hint}")  # fmt: skip

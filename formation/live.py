@@ -26,16 +26,26 @@ IDLE_WAIT_S = 0.02
 
 
 def open_clients(
-    spec: FormationSpec, agents: list[int], urls: list[str] | None, signing_key: bytes | None = None
+    spec: FormationSpec,
+    agents: list[int],
+    urls: list[str] | None,
+    signing_key: bytes | None = None,
+    first_instance: int = 0,
 ) -> dict[int, VehicleClient]:
-    """One client per vehicle flown here; urls (in the order of `agents`) override the vehicles' own."""
+    """One client per vehicle flown here; urls (in the order of `agents`) override the vehicles' own. Vehicle k
+    is the fleet's instance first_instance + k - 1 (logs.ports.vehicle_instance): its sysid, and its default URL."""
     if urls is not None and len(urls) != len(agents):
         raise FormationError(f"urls: {len(urls)} URLs for {len(agents)} agents ({agents})")
     clients = {}
     for k, vid in enumerate(agents):
-        url = urls[k] if urls is not None else spec.vehicle(vid).connection_url
+        vehicle = spec.vehicle(vid)
+        sysid = vehicle.sysid(first_instance)
+        if not 1 <= sysid <= 254:
+            raise FormationError(f"--first-instance {first_instance}: vehicle {vid} would be sysid {sysid}, "
+                                 "outside MAVLink's 1..254")  # fmt: skip
+        url = urls[k] if urls is not None else vehicle.connection_url(first_instance)
         try:
-            clients[vid] = VehicleClient(MavutilLink(url), vid, url=url, signing_key=signing_key)
+            clients[vid] = VehicleClient(MavutilLink(url), sysid, url=url, signing_key=signing_key)
         except OSError as exc:
             raise FormationError(f"vehicle {vid} ({url}): cannot open: {exc}") from None
     return clients
@@ -51,15 +61,17 @@ def run_live(
     signing_key: bytes | None = None,
     connect_timeout_s: float = CONNECT_TIMEOUT_S,
     event: Callable[[int, int, int, str], None] | None = None,
+    first_instance: int = 0,
 ) -> FormationDaemon:
     """Fly the formation's agents `agents` (all by default) until they are landed and disarmed; connect_timeout_s
-    and event: FormationDaemon's (the wall clock paces the run: a law that overruns its period is stopped)."""
+    and event: FormationDaemon's (the wall clock paces the run: a law that overruns its period is stopped);
+    first_instance: the fleet's --first-instance (open_clients)."""
     everyone = [v.id for v in spec.vehicles]
     agents = agents or everyone
     for a in agents:
         if a not in everyone:
             raise FormationError(f"agents: no vehicle {a} in the formation (ids {everyone})")
-    clients = open_clients(spec, agents, urls, signing_key)
+    clients = open_clients(spec, agents, urls, signing_key, first_instance)
     bus = LocalPlanBus() if set(agents) == set(everyone) else UdpPlanBus(agents, everyone, base_port=plan_port)
     daemon = FormationDaemon(
         spec, clients, bus=bus, log=log, record=record, connect_timeout_s=connect_timeout_s, event=event, live=True

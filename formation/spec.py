@@ -26,7 +26,7 @@ from mavfleet.formation.law import Agent
 from mavfleet.formation.laws import DEFAULT_LAW, LawChoice, law_choice, law_class
 from mavfleet.formation.reference import Leg, Reference
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
-from mavfleet.logs.ports import api_remote_port
+from mavfleet.logs.ports import api_remote_port, instance_sysid, vehicle_instance
 from mavfleet.logs.spec_checks import check_known_keys, is_number
 
 MIN_SEPARATION_M = 1.0
@@ -65,10 +65,14 @@ class VehicleSpec:
                     f"vehicle {self.id}: neighbours = {list(self.neighbours)!r}: must be other vehicles' ids"
                 )
 
-    @property
-    def connection_url(self) -> str:
-        """Where the daemon listens for this vehicle: the fleet's API port of its instance (id - 1) by default."""
-        return self.url or f"udpin://0.0.0.0:{api_remote_port(self.id - 1)}"
+    def connection_url(self, first_instance: int = 0) -> str:
+        """Where the daemon listens for this vehicle: its `url`, or the API port of the fleet instance it flies as
+        (id - 1, shifted by the fleet's --first-instance: logs.ports.vehicle_instance)."""
+        return self.url or f"udpin://0.0.0.0:{api_remote_port(vehicle_instance(self.id, first_instance))}"
+
+    def sysid(self, first_instance: int = 0) -> int:
+        """The vehicle's MAVLink system id in a fleet started with this --first-instance: its id when 0."""
+        return instance_sysid(vehicle_instance(self.id, first_instance))
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.geodesy import GeodeticPoint
-from mavfleet.logs.mavlink_frames import signing_timestamp_now, v2_frame_size
+from mavfleet.logs.mavlink_frames import IFLAG_SIGNED, INVALID_SIGNATURE, signing_timestamp_now, v2_frame_size
 
 M = mavlink
 DAEMON_SYSID = 250
@@ -177,7 +177,10 @@ class VehicleClient:
     last_alarm: str = ""  # the latest STATUSTEXT of severity CRITICAL or worse
     received: int = 0
     bad_frames: int = 0
+    bad_signatures: int = 0  # of those, frames whose signature did not check with signing_key
+    signs: bool = False  # the vehicle's heartbeats come signed: it drops what is not signed with its key
     from_others: int = 0  # messages from other systems or components on this link, ignored
+    other_autopilots: set[int] = field(default_factory=set)  # sysids of other autopilots heard here (HEARTBEAT)
     skipped: int = 0  # whole frames of telemetry the daemon does not use, left undecoded
     unread: set[int] = field(default_factory=set)  # the ids of those frames since take_unread()
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing: sign and check with it
@@ -203,9 +206,12 @@ class VehicleClient:
             for m in parse_buffer(data, self._mav) if data else ():
                 if m.get_type() == "BAD_DATA":
                     self.bad_frames += 1
+                    self.bad_signatures += getattr(m, "reason", "") == INVALID_SIGNATURE
                     continue
                 if m.get_srcSystem() != self.sysid or m.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
                     self.from_others += 1
+                    if m.get_msgId() == M.MAVLINK_MSG_ID_HEARTBEAT and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
+                        self.other_autopilots.add(m.get_srcSystem())
                     continue
                 n += 1
                 self._take(m, now_s)
@@ -216,6 +222,7 @@ class VehicleClient:
         kind = m.get_msgId()
         if kind == M.MAVLINK_MSG_ID_HEARTBEAT:
             self.heartbeat_at_s = now_s
+            self.signs = bool(m._header.incompat_flags & IFLAG_SIGNED)
             self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             self.custom_mode = m.custom_mode
         elif kind == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:

@@ -20,6 +20,8 @@ SIGNATURE_LEN = 13
 # a v2 header: magic, length, incompat, compat, seq, sysid, compid, msgid (low 16 bits, high 8)
 HEADER_V2 = struct.Struct("<BBBBBBBHB")
 SIGNING_EPOCH_S = 1420070400.0  # 2015-01-01 UTC: https://mavlink.io/en/guide/message_signing.html
+INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason for a frame the signing refused
+IFLAG_SIGNED = 0x01  # a MAVLink 2 frame's incompat_flags bit: the frame carries a signature
 
 
 def signing_timestamp_now() -> int:

@@ -9,6 +9,17 @@ GCS_PORT = 14550  # every instance's GCS link sends here (QGroundControl, MAVPro
 API_MOVED_REMOTE_BASE = 24540  # an API link's remote port when API_REMOTE_BASE + i would be the GCS port
 
 
+def instance_sysid(instance: int) -> int:
+    """The MAVLink system id of instance i's vehicle: i + 1, as PX4 SITL's (MAV_SYS_ID = px4_instance + 1)."""
+    return instance + 1
+
+
+def vehicle_instance(vehicle_id: int, first_instance: int = 0) -> int:
+    """The instance a scenario's vehicle flies as: id - 1, shifted by a fleet's --first-instance (so vehicle 1 of
+    a fleet started with --first-instance 20 is instance 20, sysid 21, on the API port 14560)."""
+    return first_instance + vehicle_id - 1
+
+
 def api_remote_port(
     instance: int, base: int = API_REMOTE_BASE, gcs_port: int = GCS_PORT, moved_base: int = API_MOVED_REMOTE_BASE
 ) -> int:

@@ -37,6 +37,7 @@ from mavfleet.sitl.fleet_reports import (
     WorkerReady,
     WorkerReport,
 )
+from mavfleet.sitl.fleet_vehicles import signing_source, signing_store
 from mavfleet.sitl.fleet_worker import FleetSchedule, run_worker
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
 
@@ -74,7 +75,10 @@ def fleet_table(cfg: FleetConfig) -> str:
     airframes = sorted({cfg.setup(i).airframe for i in cfg.instances()})
     rates = sorted({cfg.setup(i).physics_rate_hz for i in cfg.instances()})
     physics = "" if rates == [DEFAULT_PHYSICS_RATE_HZ] else f", physics at {'/'.join(map(str, rates))} Hz"
+    signing = {i: signing_source(cfg, i) for i in cfg.instances() if not cfg.is_hil(i)}
+    signs = any(signing.values())
     head = f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt"
+    head += f"{'signing':>40}" if signs else ""
     lines = [f"{cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time{physics}", head]
     for i in cfg.instances():
         h = cfg.vehicle_home(i)
@@ -87,6 +91,8 @@ def fleet_table(cfg: FleetConfig) -> str:
         tcp = f"  tcpin {cfg.tcp_base + i}" if cfg.tcp_base is not None else ""
         if len(airframes) > 1:
             tcp += f"  {cfg.setup(i).airframe}"
+        if signs:
+            tcp += f"  signing: {signing[i] or 'off'}"
         lines.append(f"{i:>4} {cfg.sysid(i):>5} {f'{a_local} -> {a_remote}':>22} {f'{g_local} -> {g_remote}':>22}  "
                      f"{home}{tcp}")  # fmt: skip
     hil = [i for i in cfg.instances() if cfg.is_hil(i)]
@@ -96,6 +102,12 @@ def fleet_table(cfg: FleetConfig) -> str:
     if len(hil) < cfg.count:
         lines.append(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "
                      f"QGroundControl/MAVProxy to udp {cfg.gcs_remote_port}")  # fmt: skip
+    saved = [i for i, source in signing.items() if source == "saved"]
+    if saved:
+        where = ", ".join(str(signing_store(cfg, i).path) for i in saved)
+        sysids = ", ".join(str(cfg.sysid(i)) for i in saved)
+        lines.append(f"signing: sysid {sysids} keep a key an earlier SETUP_SIGNING saved and drop unsigned frames: "
+                     f"give clients that key (formation --signing-key), or delete {where} to fly unsigned")  # fmt: skip
     if cfg.world is not None:
         lines.append(f"world: {len(cfg.world.actors)} actors; one worker flies every vehicle, so that they can touch")
     return "\n".join(lines)

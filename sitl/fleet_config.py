@@ -12,7 +12,7 @@ from pathlib import Path
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.plugins import load as load_plugin
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
-from mavfleet.logs.ports import API_MOVED_REMOTE_BASE, API_REMOTE_BASE, GCS_PORT, api_remote_port
+from mavfleet.logs.ports import API_MOVED_REMOTE_BASE, API_REMOTE_BASE, GCS_PORT, api_remote_port, instance_sysid
 from mavfleet.logs.recorder import LogExistsError, check_new_log
 from mavfleet.logs.spec_checks import Setting as S
 from mavfleet.logs.spec_checks import SettingError
@@ -20,7 +20,7 @@ from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.physics_rate import physics_rate_problem
-from mavfleet.sitl.vehicle_setup import VehicleSetup
+from mavfleet.sitl.vehicle_setup import VehicleSetup, vehicle_seed
 from mavfleet.sitl.world import WorldSpec
 
 REPORT_PERIOD_S = 10.0
@@ -56,7 +56,9 @@ class FleetConfig:
     empty) have no autopilot of ours and serve that simulator protocol on TCP hil_base + i; hil_timeout_s:
     a silent external controller is lost after this (wall s); world: actors the vehicles can touch (then
     one worker flies them all); physics_rate_hz: every vehicle's JSBSim steps per second (None: its
-    setup's); strict_handlers: an exception in a vehicle's MAVLink handlers stops it (MavlinkEndpoint).
+    setup's); strict_handlers: an exception in a vehicle's MAVLink handlers stops it (MavlinkEndpoint);
+    seed_ids: the id each vehicle's noise is seeded by, in instance order (a scenario's vehicle ids, so a
+    scenario flies the same noise on any instances, as in lockstep; empty: each vehicle's sysid).
     """
 
     count: int = 1
@@ -96,6 +98,7 @@ class FleetConfig:
     world: WorldSpec | None = None
     physics_rate_hz: int | None = None
     strict_handlers: bool = False
+    seed_ids: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -110,6 +113,8 @@ class FleetConfig:
             raise FleetConfigError(
                 f"the layout places {len(self.layout_ned_m)} vehicles, ", S("count"), f" is {self.count}"
             )
+        if self.seed_ids and len(self.seed_ids) != self.count:
+            raise FleetConfigError(S("seed_ids"), f" gives {len(self.seed_ids)} ids for {self.count} vehicles")
         if self.setups and len(self.setups) != self.count:
             raise FleetConfigError(f"{len(self.setups)} vehicle setups for ", S("count"), f" {self.count}")
         self._check_ports()
@@ -187,7 +192,12 @@ class FleetConfig:
         return list(range(self.first_instance, self.first_instance + self.count))
 
     def sysid(self, instance: int) -> int:
-        return instance + 1
+        return instance_sysid(instance)
+
+    def vehicle_seed(self, instance: int) -> int:
+        """The seed of the instance's vehicle (sitl.vehicle_setup.vehicle_seed of its seed id, or of its sysid)."""
+        k = instance - self.first_instance
+        return vehicle_seed(self.seed, self.seed_ids[k] if self.seed_ids else self.sysid(instance))
 
     def vehicle_home(self, instance: int) -> GeodeticPoint:
         """Vehicles stand in a row eastwards, `spacing` apart (or where the layout puts them), each its home there."""

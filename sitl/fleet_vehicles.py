@@ -15,7 +15,6 @@ from mavfleet.sitl.hil import HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle
 from mavfleet.sitl.vehicle import CommandRefused
-from mavfleet.sitl.vehicle_setup import vehicle_seed
 
 LINK_SEED_STRIDE = 7919  # link k of a vehicle draws its losses from the vehicle's seed + 7919 (k + 1)
 
@@ -50,9 +49,22 @@ def state_dir(cfg: FleetConfig, instance: int) -> Path:
     return (base if cfg.state_dir else base / "mavfleet") / f"instance{instance}"
 
 
+def signing_store(cfg: FleetConfig, instance: int) -> SigningStore:
+    """Where the instance keeps a signing key SETUP_SIGNING gave it, as PX4 keeps its mavlink/mavlink-key."""
+    return SigningStore(state_dir(cfg, instance) / "mavlink-signing-key.bin")
+
+
+def signing_source(cfg: FleetConfig, instance: int) -> str | None:
+    """Where the instance's signing key comes from: "--signing-key", "saved" (a key an earlier SETUP_SIGNING left in
+    its state folder, which it keeps requiring), or None: it flies unsigned."""
+    if cfg.signing_key is not None:
+        return "--signing-key"
+    return "saved" if signing_store(cfg, instance).load() is not None else None
+
+
 def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=None) -> HilVehicle:
     """A vehicle for an external flight controller (sitl.hil): physics and sensors on TCP hil_base + i."""
-    sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), vehicle_seed(cfg.seed, cfg.sysid(instance)))
+    sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), cfg.vehicle_seed(instance))
     link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
     return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,
                       protocol=cfg.hil, record=record)  # fmt: skip
@@ -60,10 +72,10 @@ def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=Non
 
 def build_vehicle(cfg: FleetConfig, instance: int, record=None) -> MavlinkVehicle:
     """Our autopilot's vehicle behind its MAVLink endpoint on the instance's links."""
-    seed = vehicle_seed(cfg.seed, cfg.sysid(instance))
+    seed = cfg.vehicle_seed(instance)
     # each vehicle's 50 Hz loop on its own tick: a worker's ticks then cost the same, not 5x every fifth
     sim = cfg.setup(instance).build(cfg.vehicle_home(instance), seed, cfg.params or None, outer_loop_phase=instance)
-    store = SigningStore(state_dir(cfg, instance) / "mavlink-signing-key.bin")
+    store = signing_store(cfg, instance)
     links = open_links(cfg, instance)
     if cfg.link_faults is not None and cfg.link_faults.active:
         links = [ImpairedLink(link, cfg.link_faults, seed + LINK_SEED_STRIDE * (k + 1), _sim_clock(sim))

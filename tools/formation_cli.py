@@ -107,6 +107,9 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--vehicles", default=None, help="MAVLink URLs of the agents' vehicles, comma separated, "
                     "in the order of --agents (default udpin://0.0.0.0:14540+id-1; 24550 for id 11)")  # fmt: skip
     ap.add_argument("--agents", type=int_list, default=None, help="fly only these vehicle ids (others run elsewhere)")
+    ap.add_argument("--first-instance", type=int, default=0, metavar="N",
+                    help="the fleet's --first-instance: vehicle id k is its instance N + k - 1, sysid N + k, on API "
+                    "port 14540 + N + k - 1 (default 0)")  # fmt: skip
     ap.add_argument("--plan-port", type=int, default=14900, help="agents in other processes: UDP plan_port + id")
     ap.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
                     help=f"give up on a vehicle silent for S seconds (default {CONNECT_TIMEOUT_S:g})")  # fmt: skip
@@ -159,7 +162,7 @@ def formation(args: argparse.Namespace) -> int:
         key = read_key_file(args.signing_key) if args.signing_key else None
         daemon = run_live(scenario.formation, args.agents, urls, args.plan_port, record,
                           log=lambda s: print(s, flush=True), signing_key=key,
-                          connect_timeout_s=args.connect_timeout,
+                          connect_timeout_s=args.connect_timeout, first_instance=args.first_instance,
                           event=recorder.event if recorder is not None else None)  # fmt: skip
     finally:
         if recorder is not None:

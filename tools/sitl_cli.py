@@ -10,6 +10,7 @@ import argparse
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
+from mavfleet.logs.ports import GCS_PORT, instance_sysid, vehicle_instance
 from mavfleet.sitl.fleet import FleetOutput, fleet_table, run_fleet
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
@@ -26,6 +27,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--home", type=GeodeticPoint.parse, default=PX4_DEFAULT_HOME, help="LAT,LON,ALT of instance 0")
     ap.add_argument("--first-instance", type=int, default=0, help="first instance number (ports and sysids)")
     ap.add_argument("--tcp", type=int, default=None, metavar="PORT", help="also serve tcpin on PORT+i")
+    ap.add_argument("--gcs-port", type=int, default=GCS_PORT, metavar="PORT",
+                    help=f"every vehicle's GCS link sends to this UDP port (default {GCS_PORT}, where QGroundControl "
+                    "and MAVProxy listen)")  # fmt: skip
     ap.add_argument("--frame-per-datagram", action="store_true",
                     help="send every UDP frame in a datagram of its own, as PX4 does (default: the frames of a "
                     "tick share datagrams of up to 1472 bytes, as ArduPilot and MAVProxy send them)")  # fmt: skip
@@ -136,10 +140,11 @@ def run(args: argparse.Namespace) -> int:
     faults = LinkFaults()
     if args.scenario:
         scenario = load_scenario(args.scenario)
-        placed = scenario_fleet(scenario)
+        placed = scenario_fleet(scenario, args.first_instance)
         placed["seed"] = placed["seed"] if args.seed is None else args.seed
         placed["record_metadata"] = scenario_metadata(scenario)
         faults = scenario.simulation.sim.link_faults
+    placed.setdefault("first_instance", args.first_instance)
     hil, hil_sysids = args.hil, tuple(args.hil_sysid)
     scenario_hil = placed.pop("hil_sysids", ())
     if scenario_hil and not (args.hil and not hil_sysids):  # --hil alone already serves every vehicle
@@ -150,8 +155,8 @@ def run(args: argparse.Namespace) -> int:
         airframe=args.airframe,
         speed=args.speed,
         spacing_m=args.spacing,
-        first_instance=args.first_instance,
         tcp_base=args.tcp,
+        gcs_remote_port=args.gcs_port,
         frame_per_datagram=args.frame_per_datagram,
         plugins=tuple(args.plugin),
         hil=hil,
@@ -177,25 +182,37 @@ def run(args: argparse.Namespace) -> int:
     return run_fleet(cfg, args.duration, FleetOutput.to_streams("mavfleet sitl"))
 
 
-def scenario_fleet(scenario: Scenario) -> dict:
-    """FleetConfig fields that stand and build a formation scenario's vehicles as lockstep runs do
-    (ids must be 1..N): count, home, layout, seed and each vehicle's setup (airframe, mass, wind,
-    turbulence, noise and GPS preset, disturbances) and which an external controller flies (hil)."""
+def scenario_fleet(scenario: Scenario, first_instance: int = 0) -> dict:
+    """FleetConfig fields that stand and build a formation scenario's vehicles as lockstep runs do: count, home,
+    layout, seed and each vehicle's setup (airframe, mass, wind, turbulence, noise and GPS preset, disturbances),
+    which an external controller flies (hil), and the first instance: vehicle id k is instance first_instance +
+    k - 1, sysid first_instance + k (logs.ports.vehicle_instance), as the daemon's --first-instance maps them, its
+    noise seeded by its id as in lockstep. A fleet's instances are consecutive, so the ids must be too (1, 2, 3
+    or 21, 22)."""
     sim = scenario.simulation
     ids = sorted(v.id for v in sim.vehicles)
-    if ids != list(range(1, len(ids) + 1)):
-        raise ValueError(f"--scenario {scenario.source}: vehicle ids must be 1..N to map onto instances, got {ids}")
+    if ids != list(range(ids[0], ids[0] + len(ids))):
+        raise ValueError(f"--scenario {scenario.source}: vehicle ids {ids}: a fleet's vehicles are consecutive "
+                         "instances, so the ids must be consecutive (1, 2, 3 or 21, 22)")  # fmt: skip
+    first = vehicle_instance(ids[0], first_instance)
+    if not 0 <= first <= 254 - len(ids):
+        raise ValueError(f"--scenario {scenario.source}: vehicle ids {ids} with --first-instance {first_instance} "
+                         f"would be sysids {first + 1}..{first + len(ids)}, outside MAVLink's 1..254")  # fmt: skip
     vehicles = [sim.vehicle(i) for i in ids]
     for v in vehicles:
-        if v.hil and v.simulator_port != HIL_PORT_BASE + v.id - 1:
-            raise ValueError(f"--scenario {scenario.source}: vehicle {v.id}: hil_port = {v.hil_port}: a live fleet "
-                             f"serves vehicle i's simulator port on {HIL_PORT_BASE} + i - 1")  # fmt: skip
+        port = HIL_PORT_BASE + vehicle_instance(v.id, first_instance)
+        if v.hil and v.hil_port and v.hil_port != port:
+            raise ValueError(f"--scenario {scenario.source}: vehicle {v.id}: hil_port = {v.hil_port}: "
+                             f"a live fleet serves this vehicle's simulator port on {port} ({HIL_PORT_BASE} + "
+                             "instance)")  # fmt: skip
     return {
-        "hil_sysids": tuple(v.id for v in vehicles if v.hil),
+        "first_instance": first,
+        "hil_sysids": tuple(instance_sysid(vehicle_instance(v.id, first_instance)) for v in vehicles if v.hil),
         "count": len(ids),
         "home": sim.origin,
         "layout_ned_m": tuple(v.start_ned_m for v in vehicles),
         "seed": sim.sim.seed,
+        "seed_ids": tuple(ids),
         "setups": tuple(sim.setup(i) for i in ids),
         "world": sim.world,
     }

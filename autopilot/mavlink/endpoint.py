@@ -34,9 +34,10 @@ from mavfleet.autopilot.mavlink.mission_store import MissionStore
 from mavfleet.autopilot.mavlink.offboard import OffboardService
 from mavfleet.autopilot.mavlink.param_service import ParamService
 from mavfleet.autopilot.mavlink.ping import PingService
-from mavfleet.autopilot.mavlink.signing import INVALID_SIGNATURE, SigningService, SigningStore, allow_unsigned
+from mavfleet.autopilot.mavlink.signing import SigningService, SigningStore, allow_unsigned
 from mavfleet.autopilot.mavlink.telemetry import TelemetryService
 from mavfleet.logs.frame_decoder import parse_buffer
+from mavfleet.logs.mavlink_frames import INVALID_SIGNATURE
 
 log = logging.getLogger(__name__)
 M = mavlink

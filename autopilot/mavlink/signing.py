@@ -31,7 +31,6 @@ from mavfleet.logs.spec_checks import SettingError
 M = mavlink
 KEY_LEN = 32
 UNSIGNED_OK = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
-INVALID_SIGNATURE = "Invalid signature"  # pymavlink's BAD_DATA reason for a frame the signing refused
 
 
 timestamp_now = signing_timestamp_now

@@ -71,3 +71,26 @@ def test_a_signed_client_flies_and_unsigned_mavsdk_cannot_arm(tmp_path: Path) ->
             assert status.errors_count3 >= 1  # MAVSDK's unsigned commands, dropped and counted
         finally:
             m.close()
+
+
+def test_a_key_left_by_an_earlier_run_is_said_by_the_fleet_and_the_daemon(tmp_path: Path) -> None:
+    """A key SETUP_SIGNING saved in an instance's state folder makes that vehicle drop unsigned frames on the next
+    boot: the fleet's table says which vehicle signs and where its key lies, and a daemon without the key says the
+    vehicle requires signing (it would otherwise fail to set up offboard after 30 s, naming nothing)."""
+    from mavfleet.autopilot.mavlink.signing import SigningStore, timestamp_now
+    from tests.interop.test_formation_live import SHORT, daemon
+
+    state = tmp_path / "state"
+    saved = state / "instance62" / "mavlink-signing-key.bin"
+    SigningStore(saved).save(KEY, timestamp_now())
+    with fleet_process(tmp_path / "fleet", "--scenario", str(SHORT), "--first-instance", "62", "--state-dir",
+                       str(state)) as fleet:  # fmt: skip
+        proc = daemon(str(SHORT), "--first-instance", "62", "--connect-timeout", "20")
+        out, _ = proc.communicate(timeout=60)
+        table = fleet.output()
+    rows = {line.split()[0]: line for line in table.splitlines() if line.strip().startswith(("62 ", "63 "))}
+    assert rows["62"].endswith("signing: saved") and rows["63"].endswith("signing: off"), table
+    assert "signing: sysid 63 keep a key an earlier SETUP_SIGNING saved and drop unsigned frames" in table, table
+    assert f"or delete {saved} to fly unsigned" in table, table
+    assert proc.returncode == 2, out
+    assert "vehicle 1 (udpin://0.0.0.0:14602): requires MAVLink signing: it signs its frames and drops unsigned" in out

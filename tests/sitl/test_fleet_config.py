@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from mavfleet.sitl import GeodeticPoint
 from mavfleet.sitl.fleet_config import FleetConfig
+from tests.interop.conftest import sitl_command
 
 
 @pytest.mark.parametrize(
@@ -38,7 +38,7 @@ def test_bad_fleet_options_are_named(kwargs: dict, message: str) -> None:
     ],
 )
 def test_the_command_line_names_its_own_options_in_the_fleets_errors(options: list[str], message: str) -> None:
-    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", *options], capture_output=True,
+    done = subprocess.run([*sitl_command(), *options], capture_output=True,
                           text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2 and message in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
@@ -99,7 +99,7 @@ def test_instance_10_sends_its_api_link_to_24550_where_the_daemon_listens_and_no
 
     cfg = FleetConfig(count=12)
     assert cfg.api_ports(10) == (14590, 24550) and cfg.api_ports(9) == (14589, 14549) and cfg.gcs_ports(10)[1] == 14550
-    url = VehicleSpec(id=11, leader=0, offset_m=(0.0, 0.0), start_ned_m=(0.0, 0.0)).connection_url
+    url = VehicleSpec(id=11, leader=0, offset_m=(0.0, 0.0), start_ned_m=(0.0, 0.0)).connection_url()
     assert url == "udpin://0.0.0.0:24550"
     links = open_links(cfg, 0) + open_links(cfg, 10)
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -12,6 +12,7 @@ import pytest
 
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.sitl.disturbance import Disturbance
+from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.flight_checks import hovering
 from mavfleet.sitl.sensors import GPS_PRESETS, NoiseConfig
 from mavfleet.sitl.wind import WindConfig
@@ -207,5 +208,40 @@ def test_a_vehicle_an_external_controller_flies_serves_the_simulator_port_in_bot
         fleet.close()
     assert scenario_fleet(scenario)["hil_sysids"] == (2,)
     data["vehicle"][1]["hil_port"] = 5000
-    with pytest.raises(ValueError, match="vehicle 2: hil_port = 5000: a live fleet serves vehicle i's simulator port"):
+    with pytest.raises(ValueError, match="vehicle 2: hil_port = 5000: a live fleet serves this vehicle's .* on 4561"):
         scenario_fleet(parse_scenario(data, "hil.toml"))
+
+
+def renumbered(data: dict, shift: int) -> dict:
+    """The scenario with every vehicle id (and leader) moved up by `shift`."""
+    for v in data["vehicle"]:
+        v["id"] += shift
+        v["leader"] = v["leader"] + shift if v["leader"] else 0
+    return data
+
+
+def test_a_live_fleet_takes_any_consecutive_ids_and_the_first_instance_the_daemon_is_given() -> None:
+    """Vehicle id k flies as instance first_instance + k - 1, sysid first_instance + k (logs.ports), in the fleet
+    (`sitl --scenario`) as in the daemon (`formation --first-instance`)."""
+    from mavfleet.formation.live import open_clients
+
+    assert scenario_fleet(parse_scenario(short_data(), "short.toml"))["first_instance"] == 0
+    assert scenario_fleet(parse_scenario(short_data(), "short.toml"), 20)["first_instance"] == 20
+    shifted = parse_scenario(renumbered(short_data(), 20), "short21.toml")  # ids 21 and 22: sysids 21 and 22
+    assert scenario_fleet(shifted)["first_instance"] == 20
+    assert scenario_fleet(shifted, 5)["first_instance"] == 25
+    cfg = FleetConfig(**scenario_fleet(shifted, 5))  # the noise is the scenario's, on whatever instances
+    assert [cfg.vehicle_seed(i) for i in cfg.instances()] == [shifted.simulation.seed(21), shifted.simulation.seed(22)]
+    clients = open_clients(parse_scenario(short_data(), "short.toml").formation, [1, 2], None, first_instance=138)
+    try:
+        assert [c.sysid for c in clients.values()] == [139, 140]
+        assert [c.url for c in clients.values()] == ["udpin://0.0.0.0:14678", "udpin://0.0.0.0:14679"]
+    finally:
+        for c in clients.values():
+            c.link.close()
+    data = short_data()
+    data["vehicle"][1]["id"] = 3
+    with pytest.raises(ValueError, match=r"short.toml: vehicle ids \[1, 3\]: .* must be consecutive"):
+        scenario_fleet(parse_scenario(data, "short.toml"))
+    with pytest.raises(ValueError, match=r"with --first-instance 253 would be sysids 254..255, outside"):
+        scenario_fleet(parse_scenario(short_data(), "short.toml"), 253)
