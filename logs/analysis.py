@@ -17,7 +17,7 @@ fleet's vehicles share one simulation clock, so their truth tracks align on it.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -29,10 +29,30 @@ from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.logs.mavlink_frames import split_frames
 from mavfleet.logs.reader import read_messages
+from mavfleet.logs.recorder import POSE_PERIOD_US
 from mavfleet.logs.schemas import formation_topic, location_topic, pose_topic, state_topic
 from mavfleet.logs.spec_checks import Setting, SettingError
 
-SAMPLE_PERIOD_S = 0.02  # tracks resampled from a log at 50 Hz, as lockstep runs sample them
+# The one sampling of a flight's figures, lockstep or from a log: the ground truth at multiples of SAMPLE_PERIOD_US of
+# vehicle time (the instants the recorder writes its 50 Hz location and pose at), resampled linearly to mission times
+# 0, SAMPLE_PERIOD_S, ... (resample_track)
+SAMPLE_PERIOD_US = POSE_PERIOD_US
+SAMPLE_PERIOD_S = SAMPLE_PERIOD_US * 1e-6
+
+
+def mission_times(duration_s: float) -> np.ndarray:
+    """The mission times (s) a flight's figures are taken at: 0 to duration_s every SAMPLE_PERIOD_S."""
+    return np.arange(0.0, duration_s + 1e-9, SAMPLE_PERIOD_S)
+
+
+def resample_track(t_s: np.ndarray, t_north_east_s: np.ndarray, north: np.ndarray, east: np.ndarray,
+                   t_yaw_s: np.ndarray, yaw: np.ndarray) -> np.ndarray:  # fmt: skip
+    """(north m, east m, yaw rad) at the mission times t_s, linear between samples (mission times of the samples
+    given); NaN past the last sample (a cut log)."""
+    nan = math.nan
+    return np.column_stack([np.interp(t_s, t_north_east_s, north, right=nan),
+                            np.interp(t_s, t_north_east_s, east, right=nan),
+                            np.interp(t_s, t_yaw_s, np.unwrap(yaw), right=nan)])  # fmt: skip
 
 
 class Phase(Protocol):
@@ -210,6 +230,22 @@ def mission_start_from_setpoints(fleet_log: str | Path, root: int) -> int:
     )
 
 
+def logged_vehicles(log: str | Path, topic: Callable[[int], str]) -> list[int]:
+    """The vehicles a log has a channel `topic(vehicle)` of (state_topic: a fleet's sysids; formation_topic: a
+    daemon's agents), read from its channels alone."""
+    prefix, suffix = topic(0).split("0", 1)
+    seen: set[str] = set()
+
+    def offered(t: str) -> bool:
+        seen.add(t)
+        return False
+
+    for _ in read_messages(log, topics=offered):
+        pass
+    found = (t[len(prefix) : len(t) - len(suffix)] for t in seen if t.startswith(prefix) and t.endswith(suffix))
+    return sorted(int(v) for v in found if v.isdigit())
+
+
 def has_ticks(formation_log: str | Path, root: int) -> bool:
     topic = formation_topic(root)
     return any(True for _ in read_messages(formation_log, topics=lambda t: t == topic))
@@ -222,17 +258,20 @@ def truth_tracks(
     t0_us: int,
     t_s: np.ndarray,
     report: list | None = None,
+    sysids: dict[int, int] | None = None,
 ) -> dict[int, np.ndarray]:
-    """Each vehicle's recorded ground truth as (north m, east m, yaw rad) in `frame`, at mission times t_s.
+    """Each vehicle's recorded ground truth as (north m, east m, yaw rad) in `frame`, at mission times t_s; the
+    log names vehicle v by its sysid, sysids[v] (v itself when not given: a lockstep run's).
 
     Where the log ends before t_s does (a cut file), the samples beyond its end are NaN.
     Read from the 50 Hz truth channels (foxglove.LocationFix for the position, foxglove.PoseInFrame for
     the yaw), the rate lockstep runs sample the truth at; logs without them fall back to the full state.
     """
     vehicles = list(vehicles)
-    location = {location_topic(v): v for v in vehicles}
-    pose = {pose_topic(v): v for v in vehicles}
-    state = {state_topic(v): v for v in vehicles}
+    sysid = sysids or {v: v for v in vehicles}
+    location = {location_topic(sysid[v]): v for v in vehicles}
+    pose = {pose_topic(sysid[v]): v for v in vehicles}
+    state = {state_topic(sysid[v]): v for v in vehicles}
     fixes: dict[int, list[tuple[int, float, float]]] = {v: [] for v in vehicles}
     yaws: dict[int, list[tuple[int, float]]] = {v: [] for v in vehicles}
     states: dict[int, list[tuple[int, float, float, float]]] = {v: [] for v in vehicles}
@@ -258,10 +297,12 @@ def truth_tracks(
             tf, lat, lon, yaw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
             ty = tf
         tf, ty = (tf - t0_us * 1000) * 1e-9, (ty - t0_us * 1000) * 1e-9
-        if not len(tf) or tf[0] > t_s[0] or tf[-1] < t_s[0]:
+        if not len(tf):
+            held = ", ".join(map(str, logged_vehicles(fleet_log, state_topic))) or "none"
+            raise ValueError(f"{fleet_log}: no vehicle with sysid {sysid[vid]} (the scenario's vehicle {vid}) in "
+                             f"this log: its vehicles are sysids {held} (a fleet of another scenario?)")  # fmt: skip
+        if tf[0] > t_s[0] or tf[-1] < t_s[0]:
             raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the start of the mission")
         north, east, _ = frame.to_ned(lat, lon, 0.0)
-        nan = math.nan
-        tracks[vid] = np.column_stack([np.interp(t_s, tf, north, right=nan), np.interp(t_s, tf, east, right=nan),
-                                       np.interp(t_s, ty, np.unwrap(yaw), right=nan)])  # fmt: skip
+        tracks[vid] = resample_track(t_s, tf, north, east, ty, yaw)
     return tracks

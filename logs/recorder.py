@@ -38,7 +38,9 @@ from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, FinishedChunk, M
 from mavfleet.logs.state_codec import encode_state, pose_fields
 
 FLUSH_PERIOD_NS = 1_000_000_000
-POSE_PERIOD_US = 20_000  # pose and location at 50 Hz; the full state goes at the control rate
+# pose and location at 50 Hz, at multiples of the period of the vehicle's time (those the figures sample the truth
+# at: logs.analysis); the full state goes at the control rate
+POSE_PERIOD_US = 20_000
 TRANSFORM_PERIOD_US = 1_000_000
 SHARED_TOPICS = {schemas.TRANSFORMS_TOPIC: "foxglove.FrameTransform"}  # topics of all vehicles, one channel each
 VERSIONED = ("mavfleet", "jsbsim", "pymavlink", "casadi", "mcap", "numpy")
@@ -263,7 +265,7 @@ class McapRecorder:
             self._transform(time_us, sysid, position, lat, lon, alt)
         if not pose_due:
             return
-        v.next_pose_us = time_us + POSE_PERIOD_US
+        v.next_pose_us = (time_us // POSE_PERIOD_US + 1) * POSE_PERIOD_US
         stamp = timestamp(time_us)
         self._write(v.location, time_us, encode_location(stamp, v.frame_id, lat, lon, alt))
         w, x, y, z = _quat(*euler)

@@ -28,7 +28,7 @@ from mavfleet.formation.scene import FormationScene
 from mavfleet.formation.spec import MIN_SEPARATION_M, FormationSpec
 from mavfleet.formation.vehicle_client import MavutilLink, VehicleClient
 from mavfleet.logs.analysis import (
-    SAMPLE_PERIOD_S,
+    SAMPLE_PERIOD_US,
     FollowerResult,
     Pair,
     Separation,
@@ -37,11 +37,17 @@ from mavfleet.logs.analysis import (
     follower_errors,
     format_rows,
     has_ticks,
+    logged_vehicles,
     mission_start_from_setpoints,
     mission_start_us,
+    mission_times,
+    resample_track,
     truth_tracks,
 )
 from mavfleet.logs.geodesy import LocalTangentPlane
+from mavfleet.logs.ports import instance_sysid
+from mavfleet.logs.reader import LogReader
+from mavfleet.logs.schemas import formation_topic
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
@@ -50,7 +56,6 @@ from mavfleet.sitl.world.scene import WorldScene
 from mavfleet.tools.scenario import Scenario
 
 PLAN_SEED = 999  # the plan exchange's loss draws from its own generator, seeded as a vehicle of this id
-SAMPLE_EVERY_TICKS = 5  # truth sampled at 50 Hz for the error statistics
 END_MARGIN_S = 60.0  # the run fails if the vehicles are not down this long after the mission
 PHASES_UP_TO = 4  # formations of more vehicles print the whole flight only
 
@@ -106,7 +111,7 @@ def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleC
     clients = {}
     for v in scenario.formation.vehicles:
         if fleet.is_hil(v.id):
-            link, url = fleet.tap(MavutilLink(v.connection_url)), v.connection_url
+            link, url = fleet.tap(MavutilLink(v.connection_url())), v.connection_url()
         else:
             link, url = fleet.peer_link(v.id), f"memory://vehicle{v.id}"
         clients[v.id] = VehicleClient(link, v.id, url=url)
@@ -200,7 +205,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
             fault(now_s, clients, daemon)
         daemon.poll(now_s)
         k += 1
-        if k % SAMPLE_EVERY_TICKS == 0 and root.t0_ms is not None:
+        if fleet.time_us % SAMPLE_PERIOD_US == 0:  # the instants a recording's 50 Hz truth is written at
             t_us.append(fleet.time_us)
             for vid, track in tracks.items():
                 tr = fleet.truth(vid)
@@ -210,14 +215,21 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
             raise RunError(f"the formation did not finish within {limit_s:.0f} s of simulation time: "
                            + "; ".join(f"vehicle {r.spec.id} {r.phase}" for r in daemon.runners))  # fmt: skip
     wall = time.perf_counter() - wall0
-    t_mission = (np.asarray(t_us) - root.t0_ms * 1000) * 1e-6
-    track_arrays = {i: np.asarray(tr) for i, tr in tracks.items()}
+    if root.t0_ms is None:
+        raise RunError("the mission never started")
+    sampled_s = (np.asarray(t_us) - root.t0_ms * 1000) * 1e-6
+    t_mission = mission_times(formation.duration_s)  # resampled as from a recording (figures_from_logs)
+    track_arrays = {}
+    for i, tr in tracks.items():
+        a = np.asarray(tr)
+        track_arrays[i] = resample_track(t_mission, sampled_s, a[:, 0], a[:, 1], sampled_s, a[:, 2])
     found = figures(formation, t_mission, track_arrays)
     solve = [ms for r in daemon.runners for ms in r.solve_ms]
     return RunResult(
         scenario, found.followers, fleet.time_s, wall, fleet.stream_sha256, solve,
         sum(r.solve_failures for r in daemon.runners), messages, ticks,
-        {i: np.asarray(e) for i, e in estimate_errors.items()}, t_mission, track_arrays,
+        {i: _resampled(t_mission, sampled_s, np.asarray(e)) for i, e in estimate_errors.items()}, t_mission,
+        track_arrays,
         found.slots, found.separation,
     )  # fmt: skip
 
@@ -228,6 +240,11 @@ def record_tick(recorder, scene: FormationScene, tick: TickRecord) -> None:  # r
     update = scene.on_tick(tick)
     if update is not None:
         recorder.scene(tick.time_us, update)
+
+
+def _resampled(t_s: np.ndarray, sampled_s: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Each column of values (taken at sampled_s) at the times t_s, linear between samples."""
+    return np.column_stack([np.interp(t_s, sampled_s, values[:, k]) for k in range(values.shape[1])])
 
 
 def _estimate_error(vehicle: SimVehicle | None) -> tuple[float, float]:
@@ -294,6 +311,17 @@ def errors_from_logs(
     return figures_from_logs(scenario, fleet_log, formation_log, report).followers
 
 
+def fleet_sysids(scenario: Scenario, fleet_log: str | Path) -> dict[int, int]:
+    """Each of the scenario's vehicles' sysid in a fleet's recording. A live fleet stands the scenario's vehicles
+    on consecutive instances from the first one its metadata records, the lowest id there (`mavfleet sitl
+    --scenario ... --first-instance`: logs.ports.vehicle_instance); a lockstep run's vehicles are their ids."""
+    ids = sorted(v.id for v in scenario.formation.vehicles)
+    first = LogReader(fleet_log).read_metadata().get("mavfleet", {}).get("first_instance")
+    if first is None or not str(first).isdigit():
+        return {i: i for i in ids}
+    return {i: instance_sysid(int(first) + i - ids[0]) for i in ids}
+
+
 def figures_from_logs(
     scenario: Scenario, fleet_log: str | Path, formation_log: str | Path | None = None, report: list | None = None
 ) -> Figures:
@@ -306,13 +334,18 @@ def figures_from_logs(
     """
     formation = scenario.formation
     root = formation.root
+    sysids = fleet_sysids(scenario, fleet_log)
     if formation_log is not None and has_ticks(formation_log, root):
         t0_us = mission_start_us(formation_log, root)
+    elif formation_log is not None and Path(formation_log).resolve() != Path(fleet_log).resolve():
+        agents = ", ".join(map(str, logged_vehicles(formation_log, formation_topic))) or "none"
+        raise ValueError(f"{formation_log}: no tick of vehicle {root}, the root of {scenario.source}: the daemon's "
+                         f"log has ticks of vehicles {agents} (a daemon of another scenario?)")  # fmt: skip
     else:
-        t0_us = mission_start_from_setpoints(fleet_log, root)
-    t = np.arange(0.0, formation.duration_s + 1e-9, SAMPLE_PERIOD_S)
+        t0_us = mission_start_from_setpoints(fleet_log, sysids[root])
+    t = mission_times(formation.duration_s)
     frame = LocalTangentPlane(formation.origin)
-    tracks = truth_tracks(fleet_log, frame, [v.id for v in formation.vehicles], t0_us, t, report)
+    tracks = truth_tracks(fleet_log, frame, [v.id for v in formation.vehicles], t0_us, t, report, sysids)
     covered = np.all([np.isfinite(tr[:, 0]) for tr in tracks.values()], axis=0)  # a cut log ends early
     return figures(formation, t[covered], {i: tr[covered] for i, tr in tracks.items()})
 

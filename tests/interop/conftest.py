@@ -30,12 +30,26 @@ class Fleet:
         return sim_s / self.speed * 1.5 + 2.0
 
 
+# The suite's fleets keep off the ports a user's own PX4 SITL, ground station or fleet use (14540+, 14550): each
+# test gives its fleet a --first-instance of its own, and every fleet's GCS link sends here, not to 14550.
+TEST_GCS_PORT = 19550
+
+
+def sitl_command(*args: str) -> list[str]:
+    """`mavfleet sitl ARGS` as the tests start it: handlers strict, the GCS link on the suite's own port."""
+    return [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers", "--gcs-port", str(TEST_GCS_PORT),
+            *args]  # fmt: skip
+
+
 @contextlib.contextmanager
 def fleet_process(tmp_path: Path, *args: str, speed: float = 1.0) -> Iterator[Fleet]:
+    """A fleet on the test's own instances: args must say --first-instance (a scenario's ids 1..N otherwise take
+    instances 0.., a user's)."""
+    assert "--first-instance" in args, "a test's fleet takes instances of its own (--first-instance)"
     tmp_path.mkdir(parents=True, exist_ok=True)
     log_path = tmp_path / "fleet.log"
     log = log_path.open("w")
-    cmd = [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers", "--speed", str(speed), *args]
+    cmd = [*sitl_command("--speed", str(speed)), *args]
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     fleet = Fleet(proc, log_path, speed)
     try:

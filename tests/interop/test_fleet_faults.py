@@ -19,18 +19,18 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as M
 
-from tests.interop.conftest import mavutil_connection
+from tests.interop.conftest import TEST_GCS_PORT, mavutil_connection, sitl_command
 
 CLI = [sys.executable, "-m", "mavfleet.tools.cli"]
 
 
 def sitl(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([*CLI, "sitl", "--strict-handlers", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([*sitl_command(), *args], capture_output=True, text=True, timeout=timeout)
 
 
 def test_a_vehicle_whose_physics_diverges_stops_alone_and_the_fleet_exits_1(tmp_path: Path) -> None:
     # instances 50 and 51 in one worker: API links send to 14590 and 14591
-    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers",
+    proc = subprocess.Popen([*sitl_command(),
                              "--count", "2", "--first-instance", "50", "--workers", "1",
                              "--inject-fault", "52@4", "--duration", "10", "--record", str(tmp_path / "f.mcap")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
@@ -85,7 +85,7 @@ def test_a_port_in_use_fails_fast_and_touches_no_log(tmp_path: Path) -> None:
 
 
 def test_a_full_disk_stops_the_recording_not_the_fleet_and_signals_still_stop_it() -> None:
-    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers",
+    proc = subprocess.Popen([*sitl_command(),
                              "--first-instance", "55", "--record", "/dev/full", "--force"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     m = mavutil_connection("udpin:127.0.0.1:14595")
@@ -125,7 +125,7 @@ def youngest_child(pid: int) -> int:
 def recorded_fleet(log: Path, first: int, *more: str) -> subprocess.Popen:
     """A 2-vehicle fleet, one vehicle a worker, recording to `log`, in a process group of its own; returns once
     its first chunks are in the file."""
-    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers", "--first-instance", str(first), "--count", "2",
+    proc = subprocess.Popen([*sitl_command(), "--first-instance", str(first), "--count", "2",
                              "--workers", "2", "--record", str(log), *more],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)  # fmt: skip
@@ -175,7 +175,7 @@ def test_sigterm_or_sighup_to_the_process_group_is_a_requested_stop_with_a_compl
 
 def test_a_killed_recorder_is_said_at_once_and_the_fleet_flies_on_and_still_stops(tmp_path: Path) -> None:
     log = tmp_path / "k.mcap"
-    proc = subprocess.Popen([*CLI, "sitl", "--strict-handlers",
+    proc = subprocess.Popen([*sitl_command(),
                              "--first-instance", "57", "--count", "2", "--record", str(log)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     m = mavutil_connection("udpin:127.0.0.1:14597")
@@ -211,7 +211,10 @@ def test_bad_ports_are_one_line_naming_the_option() -> None:
 
 def test_ctrl_c_ends_every_command_with_one_line_and_130(tmp_path: Path) -> None:
     # each is interrupted once it is flying: the fleet once it says its vehicles run, the run once its mission starts
-    for args, ready in ((["sitl", "--first-instance", "56"], "vehicles running"), (["run", "paper"], "mission starts")):
+    for args, ready in (
+        (["sitl", "--gcs-port", str(TEST_GCS_PORT), "--first-instance", "56"], "vehicles running"),
+        (["run", "paper"], "mission starts"),
+    ):
         proc = subprocess.Popen([*CLI, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, bufsize=0)
         seen = b""  # unbuffered, byte by byte: select() then sees all that is unread
         deadline = time.monotonic() + 30

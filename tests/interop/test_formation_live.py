@@ -22,6 +22,9 @@ SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 BOX4 = Path(__file__).parents[1] / "scenarios" / "box4.toml"
 PAPER = bundled_scenarios()["paper"]  # the installed, shipped file
 SPEED = 4.0
+# each test's fleet and daemon on instances of their own (vehicle k is instance FIRST + k - 1), clear of a user's
+# PX4 SITL or fleet on 14540..: the daemon is given the fleet's --first-instance
+FIRST = 138
 
 
 def daemon(*args: str) -> subprocess.Popen:
@@ -43,9 +46,12 @@ def finish(proc: subprocess.Popen, timeout_s: float) -> str:
 
 def test_one_daemon_flies_the_live_fleet(tmp_path: Path) -> None:
     scenario = load_scenario(SHORT)
-    with fleet_process(tmp_path, "--scenario", str(SHORT), "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
-        out = finish(daemon(str(SHORT), "--record", str(tmp_path / "formation.mcap")), 60)
-    assert "vehicle 1 (udpin://0.0.0.0:14540): connected" in out
+    first = ("--first-instance", str(FIRST))
+    with fleet_process(
+        tmp_path, "--scenario", str(SHORT), *first, "--record", str(tmp_path / "fleet.mcap"), speed=SPEED
+    ):
+        out = finish(daemon(str(SHORT), *first, "--record", str(tmp_path / "formation.mcap")), 60)
+    assert f"vehicle 1 (udpin://0.0.0.0:{14540 + FIRST}): connected" in out
     assert "all 2 vehicles ready, mission starts" in out
     assert "vehicle 2: landed and disarmed" in out and "vehicle 1: landed and disarmed" in out
     v2 = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "formation.mcap")[1]
@@ -74,10 +80,11 @@ def test_agents_in_two_processes_exchange_plans_over_udp_whatever_law_each_flies
     own clock (it joins the mission from vehicle 1's messages) and vehicle 4 the ND-MPC behind vehicle 2,
     whose plans come over UDP."""
     box = str(mixed_box(tmp_path))
-    with fleet_process(tmp_path, "--scenario", box, "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
-        back = daemon(box, "--agents", "3,4", "--plan-port", "14950")
+    first = ("--first-instance", str(FIRST + 2))
+    with fleet_process(tmp_path, "--scenario", box, *first, "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
+        back = daemon(box, *first, "--agents", "3,4", "--plan-port", "14950")
         time.sleep(0.5)
-        front = daemon(box, "--agents", "1,2", "--plan-port", "14950", "--record", str(tmp_path / "f.mcap"))
+        front = daemon(box, *first, "--agents", "1,2", "--plan-port", "14950", "--record", str(tmp_path / "f.mcap"))
         out_front, out_back = finish(front, 90), finish(back, 90)
     assert "vehicle 1: all 4 vehicles ready, mission starts" in out_front
     rest = out_front.replace("all 4 vehicles", "")
@@ -94,8 +101,9 @@ def test_agents_in_two_processes_exchange_plans_over_udp_whatever_law_each_flies
 def test_a_daemon_that_loses_its_vehicles_mid_mission_says_which_and_exits_1(tmp_path: Path) -> None:
     """The fleet stops once the mission has started: every vehicle falls silent, each is named lost, and the
     daemon's exit status says the formation did not fly to its end (a script must not read it as a success)."""
-    with fleet_process(tmp_path, "--scenario", str(SHORT), speed=SPEED):
-        proc = daemon(str(SHORT))
+    first = ("--first-instance", str(FIRST + 6))
+    with fleet_process(tmp_path, "--scenario", str(SHORT), *first, speed=SPEED):
+        proc = daemon(str(SHORT), *first)
         said = []
         for line in proc.stdout:
             said.append(line)
@@ -106,7 +114,7 @@ def test_a_daemon_that_loses_its_vehicles_mid_mission_says_which_and_exits_1(tmp
     out, _ = proc.communicate(timeout=30)
     out = "".join(said) + out
     assert proc.returncode == 1, out
-    assert "vehicle 1 (udpin://0.0.0.0:14540): lost, no telemetry for 1 s" in out, out
+    assert f"vehicle 1 (udpin://0.0.0.0:{14540 + FIRST + 6}): lost, no telemetry for 1 s" in out, out
     assert "mavfleet formation: 2 of 2 vehicles lost during the flight (1, 2): exit 1" in out, out
 
 
@@ -118,14 +126,33 @@ def test_vehicles_whose_clocks_started_apart_fly_the_formation_in_step(tmp_path:
     origin = scenario.formation.origin
     v2_home = LocalTangentPlane(origin).to_geodetic(-2.0, -2.0, 0.0)
     home = ",".join(f"{c:.7f}" for c in v2_home.astuple())
-    with fleet_process(tmp_path / "v2", "--count", "1", "--first-instance", "1", "--home", home, speed=SPEED):
+    first = FIRST + 8
+    with fleet_process(
+        tmp_path / "v2", "--count", "1", "--first-instance", str(first + 1), "--home", home, speed=SPEED
+    ):
         time.sleep(3.0)
         v1_home = ",".join(f"{c:.7f}" for c in origin.astuple())
-        with fleet_process(tmp_path / "v1", "--count", "1", "--home", v1_home, speed=SPEED):
-            out = finish(daemon(str(SHORT)), 90)
+        with fleet_process(tmp_path / "v1", "--count", "1", "--first-instance", str(first), "--home", v1_home,
+                           speed=SPEED):  # fmt: skip
+            out = finish(daemon(str(SHORT), "--first-instance", str(first)), 90)
     line = next(x for x in out.splitlines() if x.startswith("vehicle 2: ") and "error on the estimates" in x)
     ex, ey = (float(v) for v in re.findall(r"[xy] (\d+\.\d+)", line))
     assert ex < 0.3 and ey < 0.3, out  # with its clock compared to V1's: 1.4 m along x, then it landed early
+
+
+def test_a_daemon_pointed_at_another_fleets_instances_says_which_first_instance_to_give(tmp_path: Path) -> None:
+    """The fleet serves the scenario as instances FIRST and FIRST + 1 (sysids FIRST + 1, FIRST + 2); a daemon given
+    their ports but not the fleet's --first-instance waits for sysids 1 and 2, and must say what it hears instead."""
+    urls = f"udpin://127.0.0.1:{14540 + FIRST},udpin://127.0.0.1:{14541 + FIRST}"
+    with fleet_process(tmp_path, "--scenario", str(SHORT), "--first-instance", str(FIRST), speed=SPEED):
+        proc = daemon(str(SHORT), "--vehicles", urls, "--connect-timeout", "3")
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 2, out
+    assert (
+        f"vehicle 1 (udpin://127.0.0.1:{14540 + FIRST}): no answer within 3 s (missing HEARTBEAT, "
+        f"GPS_GLOBAL_ORIGIN, LOCAL_POSITION_NED); heartbeats arrive there from sysid {FIRST + 1}, not from sysid "
+        f"1: a fleet started with --first-instance {FIRST}? give the daemon the same option"
+    ) in out, out
 
 
 def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
@@ -145,8 +172,11 @@ def test_a_vehicle_that_does_not_answer_is_named(tmp_path: Path) -> None:
 def test_paper_mission_live_within_20_percent_of_lockstep(tmp_path: Path) -> None:
     scenario = load_scenario(PAPER)
     lock = run_lockstep(scenario).followers[1].whole
-    with fleet_process(tmp_path, "--scenario", str(PAPER), "--record", str(tmp_path / "fleet.mcap"), speed=SPEED):
-        finish(daemon(str(PAPER), "--record", str(tmp_path / "formation.mcap")), 200 / SPEED + 60)
+    first = ("--first-instance", str(FIRST + 10))
+    with fleet_process(
+        tmp_path, "--scenario", str(PAPER), *first, "--record", str(tmp_path / "fleet.mcap"), speed=SPEED
+    ):
+        finish(daemon(str(PAPER), *first, "--record", str(tmp_path / "formation.mcap")), 200 / SPEED + 60)
     live = errors_from_logs(scenario, tmp_path / "fleet.mcap", tmp_path / "formation.mcap")[1].whole
     print(f"lockstep {lock}\nlive     {live}")
     for a, b in ((live.rms_x_m, lock.rms_x_m), (live.rms_y_m, lock.rms_y_m)):
@@ -156,8 +186,10 @@ def test_paper_mission_live_within_20_percent_of_lockstep(tmp_path: Path) -> Non
 def test_a_live_fleet_builds_the_scenarios_vehicles(tmp_path: Path) -> None:
     """`mavfleet sitl --scenario` honours the per-vehicle keys: V2 of paper_disturbed is a quad_250."""
     disturbed = bundled_scenarios()["paper_disturbed"]
-    with fleet_process(tmp_path, "--scenario", str(disturbed), "--first-instance", "0", speed=1.0) as fleet:
+    with fleet_process(tmp_path, "--scenario", str(disturbed), "--first-instance", str(FIRST + 10), speed=1.0) as fleet:
         table = fleet.output()
     assert "2 x quad_250/quad_x" in table, table
-    rows = [line.split() for line in table.splitlines() if line.strip().startswith(("0 ", "1 "))]
+    rows = [
+        line.split() for line in table.splitlines() if line.strip().startswith((f"{FIRST + 10} ", f"{FIRST + 11} "))
+    ]
     assert [r[-1] for r in rows] == ["quad_x", "quad_250"], table

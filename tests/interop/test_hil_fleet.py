@@ -5,18 +5,18 @@ from __future__ import annotations
 
 import math
 import subprocess
-import sys
 import time
 from itertools import pairwise
 
 from mavfleet.tools.examples.px4_protocol_hover import fly
+from tests.interop.conftest import sitl_command
 
 FIRST = 100  # simulator ports 4660.., clear of a PX4 SITL a developer may run on 4560 and of the other tests
 
 
 def test_the_example_flies_a_fleet_vehicle_on_the_simulator_port_and_a_silent_one_is_reported() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+        [*sitl_command(),
          "--hil", "--count", "2", "--first-instance", str(FIRST),
          "--speed", "4", "--hil-timeout", "1"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -35,7 +35,7 @@ def test_the_example_flies_a_fleet_vehicle_on_the_simulator_port_and_a_silent_on
 
 
 def test_hil_refuses_what_belongs_to_our_autopilot() -> None:
-    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+    done = subprocess.run([*sitl_command(),
                            "--hil", "--param", "MPC_XY_P=1"],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2 and "--hil: --param is not supported" in done.stderr
@@ -45,7 +45,7 @@ def test_the_table1_example_flies_its_square_on_a_fleet_vehicle() -> None:
     from mavfleet.tools.examples.table1_square import fly as fly_square
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+        [*sitl_command(),
          "--hil", "table1", "--first-instance", str(FIRST + 5),
          "--speed", "8"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -64,7 +64,7 @@ def test_two_hil_vehicles_and_two_of_our_autopilots_fly_side_by_side_in_one_flee
     first = FIRST + 10  # sysids first+1..first+4: the first two serve the simulator port, the others fly ours
     ours_id = first + 3
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+        [*sitl_command(),
          "--hil", "--hil-sysid", f"{first + 1},{first + 2}",
          "--count", "4",
          "--first-instance", str(first), "--speed", "4"],
@@ -110,7 +110,7 @@ def test_a_hil_fleet_is_recorded_state_frames_and_events(tmp_path) -> None:
 
     log = tmp_path / "hil.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+        [*sitl_command(),
          "--hil", "--first-instance", str(FIRST + 20),
          "--speed", "4", "--record", str(log)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

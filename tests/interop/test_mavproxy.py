@@ -1,4 +1,4 @@
-"""MAVProxy, run without a terminal, on the GCS port 14550 of a two-vehicle fleet."""
+"""MAVProxy, run without a terminal, on the GCS port of a two-vehicle fleet (the suite's own, not 14550)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from pathlib import Path
 import pytest
 
 from mavfleet.autopilot.params import PARAMS
-from tests.interop.conftest import fleet_process
+from tests.interop.conftest import TEST_GCS_PORT, fleet_process
+
+FIRST = 130  # sysids 131 and 132, their GCS links on the suite's own port
 
 
 class MavProxy:
@@ -22,7 +24,7 @@ class MavProxy:
     def __init__(self, cwd: Path) -> None:
         exe = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
         self.proc = subprocess.Popen(
-            [sys.executable, exe, "--master=udpin:127.0.0.1:14550", "--nowait", "--source-system=245"],
+            [sys.executable, exe, f"--master=udpin:127.0.0.1:{TEST_GCS_PORT}", "--nowait", "--source-system=245"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -63,7 +65,7 @@ class MavProxy:
 
 @pytest.fixture
 def mavproxy(tmp_path: Path):
-    with fleet_process(tmp_path, "--count", "2", speed=2.0) as fleet:
+    with fleet_process(tmp_path, "--count", "2", "--first-instance", str(FIRST), speed=2.0) as fleet:
         mp = MavProxy(tmp_path)
         try:
             yield fleet, mp
@@ -73,10 +75,10 @@ def mavproxy(tmp_path: Path):
 
 def test_mavproxy_sees_both_vehicles_arms_takes_off_and_lands_one(mavproxy) -> None:
     fleet, mp = mavproxy
-    mp.expect("Detected vehicle 1:1", 15)
-    mp.expect("Detected vehicle 2:1", 15)
+    mp.expect(f"Detected vehicle {FIRST + 1}:1", 15)
+    mp.expect(f"Detected vehicle {FIRST + 2}:1", 15)
     mp.expect(f"Received {len(PARAMS)} parameters", 30)  # MAVProxy downloads the whole parameter table
-    mp.send("vehicle 1")
+    mp.send(f"vehicle {FIRST + 1}")
     mp.send("mode")
     i = mp.expect("Available modes:", 10)
     for name in ("POSCTL", "LOITER", "MISSION", "RTL", "LAND", "OFFBOARD", "TAKEOFF"):

@@ -16,6 +16,7 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry
 from tests.interop.conftest import fleet_process
 
 EARTH_M_PER_DEG = 111_320.0
+FIRST = 134  # the fleets' first instance: sysids 135.., API ports 14674.., clear of a user's 14540
 
 
 class Drone:
@@ -60,7 +61,7 @@ def fly_everything(fleet, drones: list[Drone]) -> None:
     """The whole MAVSDK flight: both vehicles, arm, takeoff, goto, offboard, mission, RTL, land."""
     w = fleet.wall
     a, b = drones
-    assert a.system.get_system_id() == 1 and b.system.get_system_id() == 2
+    assert a.system.get_system_id() == FIRST + 1 and b.system.get_system_id() == FIRST + 2
     for d in drones:
         wait(d.telemetry.health_all_ok, w(10), "health_all_ok")
         assert d.telemetry.health().is_armable
@@ -158,8 +159,8 @@ def _at(lat: float, lon: float):
 
 
 def run_flight(tmp_path, speed: float) -> float:
-    with fleet_process(tmp_path, "--count", "2", speed=speed) as fleet:
-        drones = [Drone(14540), Drone(14541)]
+    with fleet_process(tmp_path, "--count", "2", "--first-instance", str(FIRST), speed=speed) as fleet:
+        drones = [Drone(14540 + FIRST), Drone(14541 + FIRST)]
         try:
             t0 = time.monotonic()
             fly_everything(fleet, drones)
@@ -181,11 +182,11 @@ def test_mavsdk_flies_two_vehicles_at_1x_and_5x_is_five_times_faster(tmp_path) -
 
 
 def test_gcs_and_mavsdk_are_served_at_once(tmp_path) -> None:
-    from tests.interop.conftest import mavutil_connection
+    from tests.interop.conftest import TEST_GCS_PORT, mavutil_connection
 
-    with fleet_process(tmp_path, "--count", "1", speed=5.0) as fleet:
-        drone = Drone(14540)
-        gcs = mavutil_connection("udpin:127.0.0.1:14550")
+    with fleet_process(tmp_path, "--count", "1", "--first-instance", str(FIRST + 2), speed=5.0) as fleet:
+        drone = Drone(14540 + FIRST + 2)
+        gcs = mavutil_connection(f"udpin:127.0.0.1:{TEST_GCS_PORT}")
         try:
             assert gcs.wait_heartbeat(timeout=10)
             wait(drone.telemetry.health_all_ok, fleet.wall(10), "health_all_ok")
@@ -193,7 +194,7 @@ def test_gcs_and_mavsdk_are_served_at_once(tmp_path) -> None:
             wait(lambda: drone.telemetry.armed(), fleet.wall(2), "MAVSDK sees armed")
             hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5, condition="HEARTBEAT.base_mode & 128")
             assert hb is not None, "the GCS never saw the vehicle armed"
-            gcs.mav.param_request_read_send(1, 1, b"MPC_XY_VEL_MAX", -1)
+            gcs.mav.param_request_read_send(FIRST + 3, 1, b"MPC_XY_VEL_MAX", -1)
             pv = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=5)
             assert pv.param_value == pytest.approx(12.0)
             assert drone.param.get_param_float("MPC_XY_VEL_MAX") == pytest.approx(12.0)

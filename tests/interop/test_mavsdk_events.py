@@ -14,8 +14,8 @@ from tests.interop.test_mavsdk import Drone, wait
 
 
 def test_mavsdk_shows_the_arming_events_and_downloads_their_metadata_over_ftp(tmp_path: Path) -> None:
-    with fleet_process(tmp_path, "--count", "1", speed=5.0) as fleet:
-        drone = Drone(14540)
+    with fleet_process(tmp_path, "--count", "1", "--first-instance", "137", speed=5.0) as fleet:
+        drone = Drone(14540 + 137)
         try:
             seen = []
             events = Events(drone.system)

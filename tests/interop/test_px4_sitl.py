@@ -12,14 +12,13 @@ from __future__ import annotations
 import math
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from tests.interop.conftest import mavutil_connection
+from tests.interop.conftest import mavutil_connection, sitl_command
 
 PX4 = os.environ.get("PX4_SITL_BIN")
 INSTANCE = 7  # clear of a PX4 SITL a developer runs as instance 0 and of the other tests' ports
@@ -28,7 +27,7 @@ pytestmark = pytest.mark.skipif(not PX4 or not Path(PX4).is_file(),
 
 
 def test_px4_sitl_arms_takes_off_and_lands_our_vehicle(tmp_path: Path) -> None:
-    fleet = subprocess.Popen([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--hil", "--count", "1",
+    fleet = subprocess.Popen([*sitl_command("--hil", "--count", "1"),
                               "--first-instance", str(INSTANCE)],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
     env = {**os.environ, "PX4_SIM_MODEL": "none_iris", "PX4_SYS_AUTOSTART": "10016"}

@@ -8,7 +8,6 @@ import random
 import socket
 import struct
 import subprocess
-import sys
 import time
 from itertools import pairwise
 from pathlib import Path
@@ -18,7 +17,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.params import PARAMS
-from tests.interop.conftest import fleet_process, mavutil_connection
+from tests.interop.conftest import fleet_process, mavutil_connection, sitl_command
 
 SPEED = 5.0
 
@@ -193,11 +192,7 @@ def test_port_in_use_is_named(tmp_path: Path) -> None:
     try:
         proc = subprocess.run(
             [
-                sys.executable,
-                "-m",
-                "mavfleet.tools.cli",
-                "sitl",
-                "--strict-handlers",
+                *sitl_command(),
                 "--count",
                 "1",
                 "--first-instance",

@@ -6,7 +6,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections import Counter
 from itertools import pairwise
@@ -16,21 +15,23 @@ from mcap.reader import make_reader
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.logs.reader import read_messages
-from tests.interop.conftest import fleet_process, mavutil_connection
+from tests.interop.conftest import fleet_process, mavutil_connection, sitl_command
 
 
-def arm_and_take_off(port: int) -> None:
+def arm_and_take_off(port: int, sysid: int) -> None:
     m = mavutil_connection(f"udpin:127.0.0.1:{port}")
     try:
         assert m.wait_heartbeat(timeout=10)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline:  # arming is refused until the estimator is ready
-            m.mav.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+            m.mav.command_long_send(sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
             ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=1)
             if ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED:
                 break
             time.sleep(0.3)
-        m.mav.command_long_send(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+        m.mav.command_long_send(
+            sysid, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, math.nan
+        )
         m.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
     finally:
         m.close()
@@ -38,37 +39,33 @@ def arm_and_take_off(port: int) -> None:
 
 def test_record_has_frames_truth_and_events(tmp_path: Path) -> None:
     log = tmp_path / "fleet.mcap"
-    with fleet_process(tmp_path, "--count", "2", "--record", str(log), speed=4.0):
-        arm_and_take_off(14540)
+    with fleet_process(tmp_path, "--count", "2", "--first-instance", "132", "--record", str(log), speed=4.0):
+        arm_and_take_off(14540 + 132, 133)
         time.sleep(2.0)
     with log.open("rb") as f:  # a clean stop writes the summary: a seeking reader works
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics.message_count > 1000
     topics = Counter(m.topic for m in read_messages(log))
-    for sysid in (1, 2):
+    for sysid in (133, 134):
         for topic in ("state", "location", "pose", "events", "mavlink/api/out", "mavlink/gcs/out"):
             assert topics[f"/vehicle{sysid}/{topic}"] > 0, topic
-    assert topics["/vehicle1/mavlink/api/in"] > 0  # what our client sent
-    events = [m.json()["message"] for m in read_messages(log) if m.topic == "/vehicle1/events"]
+    assert topics["/vehicle133/mavlink/api/in"] > 0  # what our client sent
+    events = [m.json()["message"] for m in read_messages(log) if m.topic == "/vehicle133/events"]
     assert "Armed by external command" in events and any("AUTO.TAKEOFF" in e for e in events)
-    states = [m.decode() for m in read_messages(log) if m.topic == "/vehicle1/state"]
+    states = [m.decode() for m in read_messages(log) if m.topic == "/vehicle133/state"]
     assert states[-1]["armed"] and min(s["position_ned_m"][2] for s in states) < -1.0  # it climbed
     gaps = {b["time_us"] - a["time_us"] for a, b in pairwise(states)}
     assert gaps == {4000}  # every control tick, in simulation time
-    frame = next(m for m in read_messages(log) if m.topic == "/vehicle1/mavlink/api/out")
+    frame = next(m for m in read_messages(log) if m.topic == "/vehicle133/mavlink/api/out")
     parser = mavlink.MAVLink(None)
-    assert parser.parse_buffer(frame.data)[0].get_srcSystem() == 1  # raw MAVLink 2 bytes, as sent
+    assert parser.parse_buffer(frame.data)[0].get_srcSystem() == 133  # raw MAVLink 2 bytes, as sent
 
 
 def test_record_survives_sigkill_up_to_its_last_second(tmp_path: Path) -> None:
     log = tmp_path / "killed.mcap"
     proc = subprocess.Popen(
         [
-            sys.executable,
-            "-m",
-            "mavfleet.tools.cli",
-            "sitl",
-            "--strict-handlers",
+            *sitl_command(),
             "--count",
             "1",
             "--first-instance",

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 
 from mavfleet.logs.reader import read_messages
 from mavfleet.logs.schemas import WORLD_SCENE_TOPIC
+from tests.interop.conftest import sitl_command
 
 FIRST = 150  # ports 14730.., clear of the other tests
 
@@ -14,7 +14,7 @@ FIRST = 150  # ports 14730.., clear of the other tests
 def test_a_live_fleet_flies_in_the_scenarios_world_and_records_its_scene(tmp_path) -> None:
     log = tmp_path / "live.mcap"
     done = subprocess.run(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+        [*sitl_command(),
          "--scenario", "obstacles", "--duration", "6",
          "--speed", "4", "--first-instance", str(FIRST), "--record", str(log)],
         capture_output=True, text=True, timeout=120,

@@ -30,6 +30,7 @@ from mcap.reader import make_reader
 from mavfleet.logs.export import Selection, recorded_frames
 from mavfleet.logs.reader import LogReader
 from mavfleet.tools.cli import main
+from mavfleet.tools.scenario import bundled_scenarios
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 
@@ -584,3 +585,35 @@ def test_a_replay_to_a_host_that_does_not_resolve_fails_naming_it() -> None:
 
     with pytest.raises(ValueError, match="nosuchhost.invalid.*resolve"):
         open_targets(["udpout:nosuchhost.invalid:14550"])
+
+
+# -- one Table 2 -------------------------------------------------------------------------------------
+def test_a_run_and_logs_analyze_of_its_recording_print_the_same_figures(paper_recording, capsys) -> None:
+    """One definition of the mission start, the sampling and V0: `mavfleet run paper` and `mavfleet logs analyze`
+    on its recording agree to the digit (Table 2, the slots, the closest approach)."""
+    from mavfleet.tools.formation_run import Figures, format_figures
+
+    result, path = paper_recording
+    printed = format_figures(result.scenario, Figures(result.followers, result.slots, result.separation))
+    code, out, err = cli(capsys, "logs", "analyze", str(path))
+    assert code == 0, err
+    assert printed in out, f"run:\n{printed}\nanalyze:\n{out}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(bundled_scenarios()))
+def test_every_shipped_scenario_gives_one_table_2_run_or_analyzed(name: str, tmp_path: Path) -> None:
+    from mavfleet.logs.recorder import McapRecorder, run_metadata
+    from mavfleet.tools.formation_run import Figures, figures_from_logs, format_figures
+    from mavfleet.tools.scenario import load_scenario, scenario_metadata
+    from tests.strict import run_lockstep
+
+    scenario = load_scenario(bundled_scenarios()[name])
+    path = tmp_path / f"{name}.mcap"
+    recorder = McapRecorder(path, run_metadata("mavfleet run", scenario_metadata(scenario)), scenario.formation.origin)
+    try:
+        result = run_lockstep(scenario, recorder)
+    finally:
+        recorder.close()
+    ran = format_figures(scenario, Figures(result.followers, result.slots, result.separation))
+    assert format_figures(scenario, figures_from_logs(scenario, path, path)) == ran

@@ -9,13 +9,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 from pymavlink import mavutil
 
 from mavfleet.logs.ports import api_remote_port
+from tests.interop.conftest import sitl_command
 
 FIRST_INSTANCE = 231
 STALL_S = 1.5  # longer than any catch-up: a worker this late moves the fleet's schedule
@@ -49,7 +49,7 @@ def test_a_worker_that_stalls_holds_every_worker_back_so_the_vehicles_clocks_sta
     links = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{api_remote_port(i)}", source_system=250)
              for i in (FIRST_INSTANCE, FIRST_INSTANCE + 1)]  # fmt: skip
     fleet = subprocess.Popen(
-        [sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--count", "2", "--workers", "2",
+        [*sitl_command("--count", "2", "--workers", "2"),
          "--first-instance", str(FIRST_INSTANCE), "--state-dir", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip

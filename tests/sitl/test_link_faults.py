@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -15,7 +14,7 @@ from mavfleet.autopilot.mavlink import MemoryLink
 from mavfleet.autopilot.mavlink.stream_sets import ONBOARD_HZ
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.tools.scenario import ScenarioError, load_scenario
-from tests.interop.conftest import fleet_process, mavutil_connection
+from tests.interop.conftest import fleet_process, mavutil_connection, sitl_command
 from tests.strict import run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
@@ -74,7 +73,7 @@ def test_bad_link_fault_values_name_the_key() -> None:
         LinkFaults(loss=1.5)
     with pytest.raises(ScenarioError, match=r"sim.link_latency_ms = -1"):
         load_scenario(SHORT, ["sim.link_latency_ms=-1"])
-    done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--strict-handlers",
+    done = subprocess.run([*sitl_command(),
                            "--link-loss", "2", "--duration", "1"],
                           capture_output=True, text=True, timeout=60)  # fmt: skip
     assert done.returncode == 2 and "link_loss = 2" in done.stderr and "Traceback" not in done.stderr
