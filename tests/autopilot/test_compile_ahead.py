@@ -74,6 +74,7 @@ def test_a_booting_autopilot_has_a_helper_compile_the_outer_loop_for_later_proce
     assert _compiles_of_the_laws(tmp_path, "warm up") == [0, 0]  # loaded, not compiled
 
 
+@pytest.mark.slow
 def test_a_flight_calls_the_outer_loop_with_the_types_the_helper_compiles_for(tmp_path) -> None:
     assert _compiles_of_the_laws(tmp_path, "warm up") == [1, 1]  # compiled for compile_for_flight's types
     assert _compiles_of_the_laws(tmp_path, "fly") == [0, 0]
@@ -88,6 +89,7 @@ print(jit.__file__, jit.helper_files(Path(sys.argv[1]), WARM_UP)[1])
 """
 
 
+@pytest.mark.slow
 def test_another_install_of_the_same_sources_has_a_helper_of_its_own(tmp_path) -> None:
     """numba keeps its entries per source path: what one install's helper compiled is nothing to another install
     of the same sources, though the two share a cache folder (named by the sources' contents)."""

@@ -130,6 +130,7 @@ def test_bad_scenario_is_refused_before_anything_flies(tmp_path: Path) -> None:
     assert "bad.toml: vehicle 2: leader = 2: a vehicle cannot lead itself" in done.stderr
 
 
+@pytest.mark.slow
 def test_a_vehicle_slow_to_report_its_origin_is_waited_for_and_asked_again() -> None:
     hidden = {"until_s": 16.0, "dropped": 0}
 

@@ -158,6 +158,7 @@ def test_the_consensus_law_keeps_every_vehicle_in_its_slot() -> None:
     assert result.separation.distance_m > 2.5
 
 
+@pytest.mark.slow
 def test_the_separation_law_keeps_its_distance_where_plain_nd_mpc_flies_through() -> None:
     kept = run_lockstep(load_scenario(SWAP2))
     plain = run_lockstep(load_scenario(SWAP2, ['formation.law="holonomic"']))

@@ -48,6 +48,7 @@ def test_a_vehicle_that_only_hovers_keeps_the_prior() -> None:
     assert tau.tolist() == [0.5, 0.5] and gain.tolist() == [1.0, 1.0]
 
 
+@pytest.mark.slow
 def test_a_slow_velocity_loop_is_identified_in_flight_on_the_real_autopilot(tmp_path) -> None:
     # vee with V2's MPC_XY_VEL_P_ACC halved (paper_slow_v2's change): from truth, a step response's time
     # constant 0.99 s against 0.52 s; the four agents identify theirs from telemetry in a 26 s mission

@@ -30,6 +30,15 @@ class Fleet:
         return sim_s / self.speed * 1.5 + 2.0
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Every test here runs real third-party clients against live fleets on loopback: marked `interop`, so that
+    `pytest -m "not interop"` runs the in-process part alone."""
+    here = Path(__file__).parent
+    for item in items:
+        if Path(item.path).is_relative_to(here):
+            item.add_marker(pytest.mark.interop)
+
+
 # The suite's fleets keep off the ports a user's own PX4 SITL, ground station or fleet use (14540+, 14550): each
 # test gives its fleet a --first-instance of its own, and every fleet's GCS link sends here, not to 14550.
 TEST_GCS_PORT = 19550

@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink.dialects.v20 import common as M
 
 from tests.interop.conftest import TEST_GCS_PORT, mavutil_connection, sitl_command
@@ -84,6 +85,7 @@ def test_a_port_in_use_fails_fast_and_touches_no_log(tmp_path: Path) -> None:
     assert took < 20, f"{took:.0f} s to report a port in use"
 
 
+@pytest.mark.slow
 def test_a_full_disk_stops_the_recording_not_the_fleet_and_signals_still_stop_it() -> None:
     proc = subprocess.Popen([*sitl_command(),
                              "--first-instance", "55", "--record", "/dev/full", "--force"],
@@ -173,6 +175,7 @@ def test_sigterm_or_sighup_to_the_process_group_is_a_requested_stop_with_a_compl
         assert sum(1 for _ in reader.messages()) > 1000 and reader.report.complete, (out, err)
 
 
+@pytest.mark.slow
 def test_a_killed_recorder_is_said_at_once_and_the_fleet_flies_on_and_still_stops(tmp_path: Path) -> None:
     log = tmp_path / "k.mcap"
     proc = subprocess.Popen([*sitl_command(),

@@ -118,6 +118,7 @@ def test_a_daemon_that_loses_its_vehicles_mid_mission_says_which_and_exits_1(tmp
     assert "mavfleet formation: 2 of 2 vehicles lost during the flight (1, 2): exit 1" in out, out
 
 
+@pytest.mark.slow
 def test_vehicles_whose_clocks_started_apart_fly_the_formation_in_step(tmp_path: Path) -> None:
     """Each vehicle counts its time from its own boot, as real PX4 vehicles do: V2's fleet starts 3 s before
     V1's, so V2's clock is 3 s ahead. The daemon must not compare the two clocks (V2 would fly V1's plan as if

@@ -8,6 +8,8 @@ import subprocess
 import time
 from itertools import pairwise
 
+import pytest
+
 from mavfleet.tools.examples.px4_protocol_hover import fly
 from tests.interop.conftest import sitl_command
 
@@ -41,6 +43,7 @@ def test_hil_refuses_what_belongs_to_our_autopilot() -> None:
     assert done.returncode == 2 and "--hil: --param is not supported" in done.stderr
 
 
+@pytest.mark.slow
 def test_the_table1_example_flies_its_square_on_a_fleet_vehicle() -> None:
     from mavfleet.tools.examples.table1_square import fly as fly_square
 

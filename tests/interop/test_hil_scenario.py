@@ -100,6 +100,7 @@ def fly_paper_with_an_external_follower(tmp_path: Path, short: bool = False):
     return result, out
 
 
+@pytest.mark.slow
 def test_the_paper_missions_first_legs_with_v2_flown_from_another_process_over_the_simulator_port(
     tmp_path: Path,
 ) -> None:

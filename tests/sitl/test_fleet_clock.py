@@ -12,6 +12,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from mavfleet.logs.ports import api_remote_port
@@ -45,6 +46,7 @@ def _clocks(links: list, seconds: float) -> list[float]:
     return latest
 
 
+@pytest.mark.slow
 def test_a_worker_that_stalls_holds_every_worker_back_so_the_vehicles_clocks_stay_together(tmp_path: Path) -> None:
     links = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{api_remote_port(i)}", source_system=250)
              for i in (FIRST_INSTANCE, FIRST_INSTANCE + 1)]  # fmt: skip

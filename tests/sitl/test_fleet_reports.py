@@ -6,6 +6,8 @@ import io
 import re
 from pathlib import Path
 
+import pytest
+
 from mavfleet.sitl.fleet import FleetOutput, run_fleet
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.tools.bench.fleet import gcs_sink
@@ -23,6 +25,7 @@ def _fly(tmp_path: Path, speed: float, duration_s: float) -> str:
         sink.close()
 
 
+@pytest.mark.slow
 def test_a_fleet_asked_for_more_speed_than_its_cores_give_says_once_that_it_runs_behind(tmp_path: Path) -> None:
     said = _fly(tmp_path, speed=100.0, duration_s=60.0)  # one vehicle a worker runs at some 50x, not 100x
     reports = [line for line in said.splitlines() if line.startswith("[worker ")]

@@ -58,6 +58,7 @@ def test_a_scenario_with_a_bad_physics_rate_is_refused_naming_key_and_value(rate
         parse_scenario(data, "short.toml")
 
 
+@pytest.mark.slow
 def test_a_scenarios_physics_rate_flies_its_lockstep_formation_within_the_same_bounds() -> None:
     scenario = load_scenario(SHORT, ["sim.physics_rate_hz=500"])
     fleet = lockstep_fleet(scenario)

@@ -135,6 +135,7 @@ def test_a_vehicle_flown_into_a_wall_crashes_its_motors_stop_and_it_falls() -> N
     assert max(v.sim.truth().rotor_rpm) < 100  # the motors stopped
 
 
+@pytest.mark.slow
 def test_a_dynamic_box_is_pushed_by_a_vehicle_and_rests_on_the_ground() -> None:
     v = hovering(0.6)
     box = parse_actor({"name": "crate", "shape": "box", "size_m": [0.6, 0.6, 1.2], "position_ned_m": [3.0, 0.0, -0.55],
@@ -181,6 +182,7 @@ def test_the_misconfigured_follower_hits_the_pillar_and_the_rest_of_the_fleet_la
     assert len(moved) > 100 and max(moved) > 14.0  # the box's pose over time, at 10 Hz
 
 
+@pytest.mark.slow
 def test_obstacles_without_contact_fly_the_paper_mission_bit_for_bit(paper_run) -> None:
     """The world costs nothing to a flight it does not touch: the same message stream as paper.toml."""
     from mavfleet.tools.scenario import load_scenario

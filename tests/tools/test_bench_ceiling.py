@@ -1,6 +1,7 @@
 """The batched-tick ceiling: its compiled step is the vehicles' own laws to the bit, and its tick keeps them flying."""
 
 import numpy as np
+import pytest
 
 from mavfleet.autopilot.control.inner_loop import attitude_to_motors
 from mavfleet.autopilot.estimator.attitude import NO_MAG
@@ -11,6 +12,7 @@ from mavfleet.tools.bench.hover import hovering_fleet
 ARRAYS = ("attitude", "position", "history", "rate")
 
 
+@pytest.mark.slow
 def test_the_batched_step_computes_each_vehicle_as_its_estimator_and_autopilot_do_to_the_last_bit() -> None:
     fleet, _, close = hovering_fleet(2, 240)
     try:

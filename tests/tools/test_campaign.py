@@ -109,6 +109,7 @@ def test_a_run_whose_solver_keeps_failing_counts_as_failed() -> None:
     assert solver_verdict(361, 3600) == "the MPC failed on 361 of 3600 ticks (more than 10%)"
 
 
+@pytest.mark.slow
 def test_a_dask_cluster_flies_the_same_runs_as_local_processes() -> None:
     from distributed import LocalCluster
 

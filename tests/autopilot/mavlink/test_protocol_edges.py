@@ -99,6 +99,7 @@ def test_in_strict_mode_a_handler_bug_fails_loudly() -> None:
         c.run(2)
 
 
+@pytest.mark.slow
 def test_a_slow_tcp_client_gets_whole_frames_and_the_overflow_is_counted() -> None:
     server = TcpServerLink(("127.0.0.1", 0))
     port = server._server.getsockname()[1]
