@@ -142,13 +142,25 @@ def plot_log(
     origin = scenario.formation.origin if scenario is not None else _origin(log, arrays)
     frame = LocalTangentPlane(origin) if origin is not None else None
     save(_xy(plt, arrays, frame, scenario, path), "xy.png")
-    if scenario is not None:
-        fig = _formation_error(plt, scenario, path)
-        if fig is not None:
-            save(fig, "formation_error.png")
+    start_s = _mission_start_s(scenario, path)
+    if start_s is not None:
+        save(_formation_error(plt, scenario, path), "formation_error.png")
     for name, unit, values, setpoints, labels, title in TIME_PLOTS:
-        save(_time_plot(plt, series, arrays, unit, values, setpoints, labels, title), name)
+        save(_time_plot(plt, series, arrays, unit, values, setpoints, labels, title, start_s), name)
     return written, log.report
+
+
+def _mission_start_s(scenario, path) -> float | None:
+    """Mission time 0 in the log's time (s), as the figures take it (tools.formation_run); None without a
+    scenario or a mission in the log (a fleet flown without the daemon)."""
+    from mavfleet.tools.formation_run import mission_start_from_logs
+
+    if scenario is None:
+        return None
+    try:
+        return mission_start_from_logs(scenario, path, path) * 1e-6
+    except ValueError:
+        return None
 
 
 def _columns(key: str):
@@ -192,18 +204,19 @@ def _xy(plt, arrays, frame, scenario, path):
         ref = scenario.formation.reference
         pts = np.asarray([ref.sample(t)[0] for t in np.arange(0.0, ref.duration_s, 0.5)])
         ax.plot(pts[:, 1], pts[:, 0], "k--", lw=1, label="reference (V0)")
-    tracks = {}
+    tracks, colours = {}, {}
     for vid, a in arrays.items():
         if frame is None or not len(a["lla"]):
             continue
         n, e, _ = frame.to_ned(a["lla"][:, 0], a["lla"][:, 1], a["lla"][:, 2])
         tracks[vid] = (n, e)
-        ax.plot(e, n, lw=1.2, label=f"V{vid}")
-    if scenario is not None:
+        colours[vid] = ax.plot(e, n, lw=1.2, label=f"V{vid}", zorder=2)[0].get_color()
+    if scenario is not None:  # a slot as a wide pale band in its vehicle's colour, under the thin track
         for v in scenario.formation.vehicles:
             if v.leader and v.leader in tracks and v.id in tracks:
                 n, e = tracks[v.leader]
-                ax.plot(e - v.offset_m[1], n - v.offset_m[0], ":", lw=0.8, label=f"V{v.id}'s slot")
+                ax.plot(e - v.offset_m[1], n - v.offset_m[0], "-", lw=5, alpha=0.3, color=colours[v.id], zorder=1,
+                        solid_capstyle="round", label=f"V{v.id}'s slot (V{v.leader} + offset)")  # fmt: skip
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -217,10 +230,7 @@ def _xy(plt, arrays, frame, scenario, path):
 def _formation_error(plt, scenario, path):
     from mavfleet.tools.formation_run import errors_from_logs
 
-    try:
-        rows = errors_from_logs(scenario, path, path)
-    except ValueError:
-        return None  # no mission in this log (a fleet flown without the daemon)
+    rows = errors_from_logs(scenario, path, path)
     fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.6 * len(rows)), sharex=True, squeeze=False)
     for ax, r in zip(axes[:, 0], rows, strict=True):
         for k, p in enumerate(scenario.formation.reference.phases()):
@@ -239,42 +249,70 @@ def _formation_error(plt, scenario, path):
     return fig
 
 
-def _time_plot(plt, series, arrays, unit, values, setpoints, names, title):
+def _time_plot(plt, series, arrays, unit, values, setpoints, names, title, start_s: float | None):
+    """One row per value against mission time (the formation error's axis; boot time on the top axis), or log
+    time when the log has no mission; the first vehicle's flight modes shaded (a legend of them) and its events
+    numbered on the top row and listed to the right."""
+    from matplotlib.patches import Patch
+
+    shift = start_s or 0.0  # log time of the plotted time 0
     n = len(names)
-    fig, axes = plt.subplots(n, 1, figsize=(10, 2.2 * n + 0.6), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(n, 1, figsize=(13, 2.2 * n + 0.8), sharex=True, squeeze=False)
     for vid, a in arrays.items():
-        t = a["t"]
+        t = a["t"] - shift
         if not len(t):
             continue
         for k, y in enumerate(values(a)):
             line = axes[k, 0].plot(t, y, lw=0.8, label=f"V{vid}")[0]
             if setpoints is not None:
                 axes[k, 0].plot(t, setpoints(a)[k], "--", lw=0.7, color=line.get_color())
-    first = next(iter(series.values()), None)
+    vid, first = next(iter(series.items()), (None, None))
+    shaded: list[str] = []
     for k, name in enumerate(names):
         ax = axes[k, 0]
         ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
         ax.grid(True, alpha=0.3)
         if first is not None:
-            _shade_modes(ax, np.asarray(first.t_s), first.modes)
+            shaded = _shade_modes(ax, np.asarray(first.t_s) - shift, first.modes)
             for t, _ in first.events:
-                ax.axvline(t, color="0.5", lw=0.5, ls=":")
-    if first is not None:
-        for t, text in first.events:
-            axes[0, 0].text(t, 1.0, text[:28], rotation=90, fontsize=5, va="bottom",
-                            transform=axes[0, 0].get_xaxis_transform())  # fmt: skip
-    axes[0, 0].legend(loc="upper right", fontsize=7)
-    axes[-1, 0].set_xlabel("log time (s since boot); shading: V1's flight mode, dotted: its events")
+                ax.axvline(t - shift, color="0.5", lw=0.5, ls=":")
+    top = axes[0, 0]
+    if first is not None and first.events:
+        listed, level, last_t = [], 0, -np.inf
+        close_s = 0.012 * (first.t_s[-1] - first.t_s[0])  # labels nearer than this would overlap: staggered
+        for number, (t, text) in enumerate(first.events, start=1):
+            level = (level + 1) % 4 if t - last_t < close_s else 0
+            last_t = t
+            top.text(t - shift, 0.97 - 0.12 * level, str(number), fontsize=6, ha="center", va="top", color="0.2",
+                     transform=top.get_xaxis_transform(), bbox={"boxstyle": "round,pad=0.15", "fc": "white",
+                                                                "ec": "0.6", "lw": 0.4})  # fmt: skip
+            listed.append(f"{number:>2} {t - shift:6.1f} s  {text[:38]}")
+        fig.text(0.79, 0.93, f"V{vid}'s events:\n" + "\n".join(listed), fontsize=6, va="top", family="monospace")
+    handles, _ = top.get_legend_handles_labels()
+    modes = [Patch(color=MODE_COLOURS[m], label=m) for m in shaded]
+    top.legend(handles=handles + modes, loc="upper left", bbox_to_anchor=(1.005, 1.0), fontsize=7,
+               title=f"shading: V{vid}'s mode" if modes else None, title_fontsize=7)  # fmt: skip
+    if start_s is not None:
+        axes[-1, 0].set_xlabel("mission time (s)")
+        boot = top.secondary_xaxis("top", functions=(lambda x: x + shift, lambda x: x - shift))
+        boot.set_xlabel("log time (s since boot)", fontsize=7)
+        boot.tick_params(labelsize=6)
+    else:
+        axes[-1, 0].set_xlabel("log time (s since boot): no mission in this log")
     fig.suptitle(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 0.78, 1.0))
     return fig
 
 
-def _shade_modes(ax, t: np.ndarray, modes: list[str]) -> None:
-    start = 0
+def _shade_modes(ax, t: np.ndarray, modes: list[str]) -> list[str]:
+    """Each stretch of a mode that has a colour shaded; the modes shaded, in the order they first came."""
+    start, shaded = 0, []
     for i in range(1, len(modes) + 1):
         if i == len(modes) or modes[i] != modes[start]:
             colour = MODE_COLOURS.get(modes[start])
             if colour is not None:
                 ax.axvspan(t[start], t[i - 1], color=colour, lw=0, zorder=0)
+                if modes[start] not in shaded:
+                    shaded.append(modes[start])
             start = i
+    return shaded

@@ -100,8 +100,13 @@ def test_the_page_draws_a_lockstep_vehicle_at_30_deg_roll_and_its_true_altitude(
         browser.save_screenshot(str(artifacts() / "instruments_30deg_roll.png"))
         frames = browser.execute_script(f"return window.mavfleetFrames['{SYSID}'].length")
         errors = browser.execute_script("return window.mavfleetErrors")
+        state = browser.execute_script(f"return document.querySelector('#vehicle{SYSID} h2 .state').textContent")
+        widths = browser.execute_script(f"return [document.querySelector('#vehicle{SYSID}').offsetWidth, "
+                                        "document.getElementById('panels').offsetWidth]")  # fmt: skip
     finally:
         mv.close()
+    assert state == "OFFBOARD · ARMED", state  # the flight mode and the armed state, from the heartbeat
+    assert widths[0] >= 0.95 * widths[1], widths  # one vehicle's panel spans the page
     assert abs(math.degrees(truth.euler_rad[0]) - 30.0) < 1.0  # the vehicle really is at 30 deg
     assert angle == pytest.approx(math.degrees(truth.euler_rad[0]), abs=1.0), angle
     assert float(readout) == pytest.approx(truth.alt_m, abs=0.1), (readout, truth.alt_m)

@@ -1,16 +1,21 @@
 """One vehicle's instrument data, from MAVLink telemetry: what the panel draws, each field checked.
 
-ATTITUDE gives roll and pitch (rad) and yaw; VFR_HUD the heading (deg), climb (m/s) and altitude;
-ALTITUDE the AMSL and relative altitudes (m); GLOBAL_POSITION_INT the same from the position
-(mm, cdeg, cm/s) when ALTITUDE is not streamed. A field that is NaN or out of its range is
-invalid (NaN here), and so is everything once its message is STALE_S old: the instrument that
-needs it then shows its flag.
+HEARTBEAT gives the flight mode (PX4's custom mode by its MAVLink name, e.g. AUTO.LOITER; another autopilot's custom
+mode number) and whether the vehicle is armed; ATTITUDE gives roll and pitch (rad) and yaw; VFR_HUD the heading
+(deg), climb (m/s) and altitude; ALTITUDE the AMSL and relative altitudes (m); GLOBAL_POSITION_INT the same from
+the position (mm, cdeg, cm/s) when ALTITUDE is not streamed. A field that is NaN or out of its range is invalid
+(NaN here), and so is everything once its message is STALE_S old: the instrument that needs it then shows its
+flag.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as M
+
+from mavfleet.autopilot.mavlink.px4 import mode_from_custom
 
 NAN = math.nan
 STALE_S = 2.0
@@ -29,6 +34,8 @@ class PanelState:
     alt_rel_m: float = NAN
     climb_m_s: float = NAN
     baro_hpa: float = STANDARD_HPA
+    mode: str = ""  # the flight mode's name; "" until a heartbeat came, or once it is stale
+    armed: bool | None = None  # None: not known (no fresh heartbeat)
 
 
 def _within(x: float, lo: float, hi: float) -> float:
@@ -47,7 +54,10 @@ class VehicleTelemetry:
     def take(self, msg, now_s: float) -> None:
         kind = msg.get_type()
         s = self.state
-        if kind == "ATTITUDE":
+        if kind == "HEARTBEAT":
+            s.mode = mode_name(msg.autopilot, msg.custom_mode)
+            s.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "ATTITUDE":
             s.roll_rad = _within(msg.roll, -math.pi, math.pi)
             s.pitch_rad = _within(msg.pitch, -math.pi / 2, math.pi / 2)
         elif kind == "VFR_HUD":
@@ -85,4 +95,24 @@ class VehicleTelemetry:
             s.alt_rel_m if fresh & {"ALTITUDE", "GLOBAL_POSITION_INT"} else NAN,
             s.climb_m_s if heading else NAN,
             s.baro_hpa,
+            s.mode if "HEARTBEAT" in fresh else "",
+            s.armed if "HEARTBEAT" in fresh else None,
         )
+
+
+def mode_name(autopilot: int, custom_mode: int) -> str:
+    """A HEARTBEAT's mode as a ground station names it: PX4's by its MAVLink name (main mode in bits 16-23, sub
+    mode in 24-31: autopilot.modes), any other autopilot's custom mode as its number."""
+    if autopilot == M.MAV_AUTOPILOT_PX4:
+        mode = mode_from_custom((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+        if mode is not None:
+            return mode.label
+    return f"mode {custom_mode}"
+
+
+def status_line(s: PanelState) -> str:
+    """The panel's title line after the vehicle: its flight mode and whether it is armed, as a ground station's
+    toolbar says them."""
+    if s.armed is None:
+        return "no heartbeat"
+    return f"{s.mode} · {'ARMED' if s.armed else 'disarmed'}"

@@ -6,7 +6,8 @@
 
 The server listens on 127.0.0.1 only. GET / is the page (everything inline: no CDN, no internet);
 GET /events is a server-sent event stream: every PERIOD_S, the instruments of each vehicle whose
-data changed, as SVG drawn here (tools.instruments.gauges); GET /state.json the data behind them.
+data changed, as SVG drawn here (tools.instruments.gauges), and its flight mode and armed state;
+GET /state.json the data behind them.
 The page stamps each vehicle's updates with performance.now() in window.mavfleetFrames, so a
 browser can measure the rate it really draws at.
 """
@@ -27,7 +28,7 @@ from pymavlink.dialects.v20 import common as M
 
 from mavfleet.logs.frame_decoder import parse_buffer
 from mavfleet.tools.instruments.gauges import INSTRUMENTS
-from mavfleet.tools.instruments.panel import STALE_S, VehicleTelemetry
+from mavfleet.tools.instruments.panel import STALE_S, VehicleTelemetry, status_line
 
 PERIOD_S = 0.04  # 25 Hz: the page's 20 Hz target with room
 DEFAULT_CONNECT = "udpin://127.0.0.1:14550"
@@ -68,6 +69,7 @@ class Fleet:
                 drawn = self._drawn.get(sysid)
                 if drawn is None or drawn[0] != key:
                     svgs = {i.name: i.render(state, f"v{sysid}-{i.name}") for i in INSTRUMENTS}
+                    svgs["status"] = status_line(state)
                     drawn = self._drawn[sysid] = (key, svgs)
                 out[sysid] = drawn
             return out
