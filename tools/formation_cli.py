@@ -72,7 +72,9 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth, agents and events")
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
-    ap.add_argument("--quiet", action="store_true", help="print only the results")
+    ap.add_argument("--quiet", action="store_true",
+                    help="print the results only (Table 2, the slots, the run's summary), not the flight's "
+                    "progress")  # fmt: skip
     add_strict_handlers_option(ap)
 
 
@@ -97,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         if recorder is not None:
             recorder.close()
     print(format_table(result))
-    print(f"message stream sha256 {result.stream_sha256[:16]}")
+    print(f"message stream sha256 {result.stream_sha256[:16]} (every MAVLink byte the vehicles and the daemon "
+          "exchanged: the same scenario and seed give the same digest, bit for bit)")  # fmt: skip
     return 0
 
 

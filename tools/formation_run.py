@@ -47,7 +47,7 @@ from mavfleet.logs.analysis import (
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.logs.ports import instance_sysid
 from mavfleet.logs.reader import LogReader
-from mavfleet.logs.schemas import formation_topic
+from mavfleet.logs.schemas import formation_topic, state_topic
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
@@ -80,6 +80,7 @@ class RunResult:
     tracks: dict[int, np.ndarray] = field(default_factory=dict)  # per vehicle: true north, east (m), yaw (rad)
     slots: list[FollowerResult] = field(default_factory=list)  # each vehicle against its slot (formation frame)
     separation: Separation | None = None  # the closest approach of two vehicles
+    mission_start_s: float = 0.0  # the simulation time the mission started at (the vehicles booted, armed)
 
     def estimate_floor(self, follower: FollowerResult) -> tuple[float, float]:
         """RMS (x, y, m) of the error no controller acting on estimates can remove: the difference of the
@@ -230,7 +231,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
         sum(r.solve_failures for r in daemon.runners), messages, ticks,
         {i: _resampled(t_mission, sampled_s, np.asarray(e)) for i, e in estimate_errors.items()}, t_mission,
         track_arrays,
-        found.slots, found.separation,
+        found.slots, found.separation, root.t0_ms / 1000,
     )  # fmt: skip
 
 
@@ -322,6 +323,28 @@ def fleet_sysids(scenario: Scenario, fleet_log: str | Path) -> dict[int, int]:
     return {i: instance_sysid(int(first) + i - ids[0]) for i in ids}
 
 
+def mission_start_from_logs(
+    scenario: Scenario, fleet_log: str | Path, formation_log: str | Path | None, sysids: dict[int, int] | None = None
+) -> int:
+    """The root vehicle's time (us) at mission time 0: from the daemon's ticks (`formation_log`, which may be the
+    fleet's own file, as `mavfleet run --record` writes), or without them from the setpoints the root vehicle
+    received (sysids: fleet_sysids, computed when not given)."""
+    root = scenario.formation.root
+    if formation_log is not None and has_ticks(formation_log, root):
+        return mission_start_us(formation_log, root)
+    if formation_log is not None and Path(formation_log).resolve() != Path(fleet_log).resolve():
+        agents = ", ".join(map(str, logged_vehicles(formation_log, formation_topic))) or "none"
+        raise ValueError(f"{formation_log}: no tick of vehicle {root}, the root of {scenario.source}: the daemon's "
+                         f"log has ticks of vehicles {agents} (a daemon of another scenario?)")  # fmt: skip
+    sysids = sysids or fleet_sysids(scenario, fleet_log)
+    held = logged_vehicles(fleet_log, state_topic)
+    if sysids[root] not in held:  # the setpoints' absence would say nothing of the real cause
+        raise ValueError(f"{fleet_log}: no vehicle with sysid {sysids[root]} (the root of {scenario.source}, vehicle "
+                         f"{root}) in this log: its vehicles are sysids {', '.join(map(str, held)) or 'none'} (a "
+                         "fleet of another scenario?)")  # fmt: skip
+    return mission_start_from_setpoints(fleet_log, sysids[root])
+
+
 def figures_from_logs(
     scenario: Scenario, fleet_log: str | Path, formation_log: str | Path | None = None, report: list | None = None
 ) -> Figures:
@@ -333,16 +356,8 @@ def figures_from_logs(
     ends before the mission does gives the figures over the part it holds.
     """
     formation = scenario.formation
-    root = formation.root
     sysids = fleet_sysids(scenario, fleet_log)
-    if formation_log is not None and has_ticks(formation_log, root):
-        t0_us = mission_start_us(formation_log, root)
-    elif formation_log is not None and Path(formation_log).resolve() != Path(fleet_log).resolve():
-        agents = ", ".join(map(str, logged_vehicles(formation_log, formation_topic))) or "none"
-        raise ValueError(f"{formation_log}: no tick of vehicle {root}, the root of {scenario.source}: the daemon's "
-                         f"log has ticks of vehicles {agents} (a daemon of another scenario?)")  # fmt: skip
-    else:
-        t0_us = mission_start_from_setpoints(fleet_log, sysids[root])
+    t0_us = mission_start_from_logs(scenario, fleet_log, formation_log, sysids)
     t = mission_times(formation.duration_s)
     frame = LocalTangentPlane(formation.origin)
     tracks = truth_tracks(fleet_log, frame, [v.id for v in formation.vehicles], t0_us, t, report, sysids)
@@ -372,9 +387,12 @@ def format_table(result: RunResult, phases: bool | None = None) -> str:
     """A lockstep run's figures (format_figures), its wall time and solver figures."""
     solve = np.median(result.solve_ms) if result.solve_ms else 0.0
     found = Figures(result.followers, result.slots, result.separation)
+    mission_s = result.scenario.formation.duration_s
+    after_s = result.sim_s - result.mission_start_s - mission_s
     return (
         format_figures(result.scenario, found, phases)
-        + f"\n\n{result.sim_s:.0f} s simulated in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
+        + f"\n\n{result.sim_s:.0f} s simulated ({result.mission_start_s:.0f} s to boot, fix GPS and arm, the "
+        f"{mission_s:.0f} s mission, {after_s:.0f} s to disarm) in {result.wall_s:.1f} s wall ({result.speed:.1f}x), "
         f"{len(result.solve_ms)} MPC solves, median {solve:.3f} ms, {result.solver_failures} solver failures"
     )
 

@@ -117,11 +117,12 @@ def read_cut(src: Path, size: int, work: Path) -> CutOutcome:
     return CutOutcome(size, len(got), messages_digest(got), log.report.complete, runs)
 
 
-def test_every_subcommand_reads_a_file_cut_anywhere_up_to_its_last_good_record(run_log, tmp_path) -> None:
+@pytest.mark.parametrize("random_cuts", [12, pytest.param(60, marks=pytest.mark.slow)])
+def test_every_subcommand_reads_a_file_cut_anywhere_up_to_its_last_good_record(run_log, tmp_path, random_cuts) -> None:
     data_len = run_log.stat().st_size
     full = whole_messages(run_log)
     rng = random.Random(7)
-    offsets = sorted({9, 40, 200, data_len - 1, data_len - 30, *rng.sample(range(8, data_len), 40)})
+    offsets = sorted({9, 40, 200, data_len - 1, data_len - 30, *rng.sample(range(8, data_len), random_cuts)})
     spawn = multiprocessing.get_context("spawn")  # two cores: the cuts in two processes, each its own files
     with ProcessPoolExecutor(2, mp_context=spawn) as pool:
         outcomes = list(pool.map(read_cut, [run_log] * len(offsets), offsets, [tmp_path] * len(offsets)))
@@ -585,6 +586,20 @@ def test_a_replay_to_a_host_that_does_not_resolve_fails_naming_it() -> None:
 
     with pytest.raises(ValueError, match="nosuchhost.invalid.*resolve"):
         open_targets(["udpout:nosuchhost.invalid:14550"])
+
+
+def test_analyze_names_a_vehicle_the_log_does_not_hold(run_log, tmp_path, capsys) -> None:
+    """A scenario whose ids are not the log's vehicles (here 21 and 22 against the recording's sysids 1 and 2):
+    the error names the missing vehicle and what the log holds, not a missing daemon log."""
+    text = SHORT.read_text().replace("id = 1\n", "id = 21\n").replace("id = 2\n", "id = 22\n")
+    shifted = tmp_path / "short21.toml"
+    shifted.write_text(text.replace("leader = 1\n", "leader = 21\n"))
+    code, out, err = cli(capsys, "logs", "analyze", str(shifted), "--fleet", str(run_log))
+    assert code == 2, (out, err)
+    assert "no vehicle with sysid 21 (the root of" in err and "its vehicles are sysids 1, 2" in err, err
+    assert "--formation" not in err, err
+    code, out, err = cli(capsys, "logs", "analyze", str(shifted), "--fleet", str(run_log), "--formation", str(run_log))
+    assert code == 2 and "no vehicle with sysid 21" in err, err
 
 
 # -- one Table 2 -------------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ READMES = [REPO / "README.md", *(REPO / package / "README.md" for package in ("l
                                                                               "sitl", "tools"))]  # fmt: skip
 BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 # programs a shell block may start besides mavfleet: set-up steps and third-party clients
-OTHER_PROGRAMS = {"python3.11", "pip", "mavproxy.py"}
+OTHER_PROGRAMS = {"python3.11", "pip", "mavproxy.py", "chromium"}
 MAVSDK_PORT = 14540
 TEST_INSTANCE = 12  # the README's MAVSDK snippet is pointed at instance 12's API port instead
 
