@@ -27,25 +27,10 @@ def airframe(request: pytest.FixtureRequest) -> str:
 
 
 @pytest.fixture(scope="session")
-def paper_recording(tmp_path_factory):
-    """The paper mission as `mavfleet run paper --record` flies it (the shipped paper.toml, in lockstep), flown
-    once for the tests that read its result or its recording: about 13 s of flight each time it was flown again.
-    (result, the recording's path)."""
-    from mavfleet.logs.recorder import McapRecorder, run_metadata
-    from mavfleet.tools.scenario import bundled_scenarios, load_scenario, scenario_metadata
+def paper_run():
+    """The paper mission as `mavfleet run paper` flies it (the shipped paper.toml, in lockstep), flown once for
+    the tests that read its result: about 13 s of flight each time it was flown again."""
+    from mavfleet.tools.scenario import bundled_scenarios, load_scenario
     from tests.strict import run_lockstep
 
-    scenario = load_scenario(bundled_scenarios()["paper"])
-    path = tmp_path_factory.mktemp("paper") / "paper.mcap"
-    recorder = McapRecorder(path, run_metadata("mavfleet run", scenario_metadata(scenario)), scenario.formation.origin)
-    try:
-        result = run_lockstep(scenario, recorder)
-    finally:
-        recorder.close()
-    return result, path
-
-
-@pytest.fixture(scope="session")
-def paper_run(paper_recording):
-    """The paper mission's RunResult (paper_recording)."""
-    return paper_recording[0]
+    return run_lockstep(load_scenario(bundled_scenarios()["paper"]))

@@ -110,6 +110,7 @@ def test_another_install_of_the_same_sources_has_a_helper_of_its_own(tmp_path) -
     assert len(list(cache.rglob("*.nbi"))) > entries  # the copy's helper compiled for the copy's paths
 
 
+@pytest.mark.slow
 def test_a_helpers_lock_keeps_others_out_until_it_is_stale(tmp_path) -> None:
     from mavfleet.autopilot import jit
 

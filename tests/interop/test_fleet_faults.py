@@ -29,6 +29,7 @@ def sitl(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run([*sitl_command(), *args], capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_a_vehicle_whose_physics_diverges_stops_alone_and_the_fleet_exits_1(tmp_path: Path) -> None:
     # instances 50 and 51 in one worker: API links send to 14590 and 14591
     proc = subprocess.Popen([*sitl_command(),

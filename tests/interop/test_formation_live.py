@@ -75,6 +75,7 @@ def mixed_box(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_agents_in_two_processes_exchange_plans_over_udp_whatever_law_each_flies(tmp_path: Path) -> None:
     """Vehicles 1 and 2 fly the ND-MPC in one process; in another, vehicle 3 flies the README's law on its
     own clock (it joins the mission from vehicle 1's messages) and vehicle 4 the ND-MPC behind vehicle 2,

@@ -37,8 +37,12 @@ SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
 
 @pytest.fixture(scope="module")
 def run_log(tmp_path_factory) -> Path:
+    """`mavfleet run short.toml --record run.mcap --quiet`; what it printed is kept beside, in run.txt."""
     path = tmp_path_factory.mktemp("logs") / "run.mcap"
-    assert main(["run", str(SHORT), "--record", str(path), "--quiet"]) == 0
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["run", str(SHORT), "--record", str(path), "--quiet"]) == 0
+    path.with_suffix(".txt").write_text(printed.getvalue())
     return path
 
 
@@ -603,16 +607,14 @@ def test_analyze_names_a_vehicle_the_log_does_not_hold(run_log, tmp_path, capsys
 
 
 # -- one Table 2 -------------------------------------------------------------------------------------
-def test_a_run_and_logs_analyze_of_its_recording_print_the_same_figures(paper_recording, capsys) -> None:
-    """One definition of the mission start, the sampling and V0: `mavfleet run paper` and `mavfleet logs analyze`
-    on its recording agree to the digit (Table 2, the slots, the closest approach)."""
-    from mavfleet.tools.formation_run import Figures, format_figures
-
-    result, path = paper_recording
-    printed = format_figures(result.scenario, Figures(result.followers, result.slots, result.separation))
-    code, out, err = cli(capsys, "logs", "analyze", str(path))
+def test_a_run_and_logs_analyze_of_its_recording_print_the_same_figures(run_log, capsys) -> None:
+    """One definition of the mission start, the sampling and V0: `mavfleet run` and `mavfleet logs analyze` on its
+    recording agree to the digit (Table 2, the slots, the closest approach; every shipped scenario under -m slow)."""
+    ran = run_log.with_suffix(".txt").read_text()
+    code, out, err = cli(capsys, "logs", "analyze", str(run_log))
     assert code == 0, err
-    assert printed in out, f"run:\n{printed}\nanalyze:\n{out}"
+    figures = out.strip()
+    assert "V2     V1" in figures and figures in ran, f"run:\n{ran}\nanalyze:\n{out}"
 
 
 @pytest.mark.slow

@@ -18,6 +18,7 @@ from tests.interop.conftest import fleet_process, mavutil_connection, sitl_comma
 from tests.strict import run_lockstep
 
 SHORT = Path(__file__).parents[1] / "scenarios" / "short.toml"
+TINY = Path(__file__).parents[1] / "scenarios" / "tiny.toml"
 
 
 class Clock:
@@ -80,11 +81,11 @@ def test_bad_link_fault_values_name_the_key() -> None:
 
 
 def test_a_lossy_lockstep_formation_flies_on_and_is_deterministic() -> None:
-    scenario = load_scenario(SHORT, ["sim.link_loss=0.2", "sim.link_latency_ms=10", "sim.link_jitter_ms=10"])
+    scenario = load_scenario(TINY, ["sim.link_loss=0.2", "sim.link_latency_ms=10", "sim.link_jitter_ms=10"])
     a, b = run_lockstep(scenario), run_lockstep(scenario)
     assert a.stream_sha256 == b.stream_sha256
     assert any("vehicle 2: landed and disarmed" in line for line in a.log), a.log
-    clean = run_lockstep(load_scenario(SHORT))
+    clean = run_lockstep(load_scenario(TINY))
     assert a.stream_sha256 != clean.stream_sha256
     v2 = a.followers[1].whole
     assert v2.rms_x_m < 0.2 and v2.rms_y_m < 0.2, v2  # degraded, still a formation

@@ -44,6 +44,7 @@ def test_the_batched_step_computes_each_vehicle_as_its_estimator_and_autopilot_d
         close()
 
 
+@pytest.mark.slow
 def test_the_ceiling_tick_flies_the_vehicles_and_hands_them_back_to_todays_tick() -> None:
     fleet, poller, close = hovering_fleet(2, 244)
     try:

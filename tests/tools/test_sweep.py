@@ -51,7 +51,7 @@ def test_sweep_flies_every_point_for_every_seed_and_prints_median_and_p95() -> N
     import sys
     from pathlib import Path
 
-    short = Path(__file__).parents[1] / "scenarios" / "short.toml"
+    short = Path(__file__).parents[1] / "scenarios" / "tiny.toml"
     args = ["sweep", str(short), "--rho", "3.8", "--mu", "0.1", "--horizon", "10", "--seeds", "1-2", "--jobs", "2"]
     done = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", *args], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
