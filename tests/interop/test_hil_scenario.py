@@ -20,7 +20,7 @@ from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.tools.scenario import bundled_scenarios, load_scenario
 from tests.strict import run_lockstep
 
-INSTANCE = 37  # simulator port 4597, API 14577 <- 14617, GCS 18607: clear of PX4 SITL and the other tests
+INSTANCE = 39  # simulator port 4599, API 14579 <- 14619, GCS 18609: clear of PX4 SITL and the other tests
 
 
 def autopilot(*args: str) -> subprocess.Popen:
@@ -32,7 +32,7 @@ def autopilot(*args: str) -> subprocess.Popen:
 def test_our_autopilot_flies_the_simulator_port_and_takes_commands_on_px4_sitls_api_port() -> None:
     link = TcpServerLink(("127.0.0.1", 0), name="hil")
     port = link._server.getsockname()[1]
-    hil = HilVehicle(QuadrotorSim("quad_x", seed=4), 38, link)
+    hil = HilVehicle(QuadrotorSim("quad_x", seed=4), INSTANCE + 1, link)
     api = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + INSTANCE}", source_system=245)
     proc = autopilot("--simulator", f"127.0.0.1:{port}")
     texts, acks = [], {}
@@ -46,10 +46,10 @@ def test_our_autopilot_flies_the_simulator_port_and_takes_commands_on_px4_sitls_
                     acks[m.command] = m.result
             t = hil.sim.time_us
             if t == 12_000_000:
-                api.mav.command_long_send(38, 1, M_ARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                api.mav.command_long_send(INSTANCE + 1, 1, M_ARM, 0, 1, 0, 0, 0, 0, 0, 0)
             if t == 13_000_000:
                 amsl = hil.sim.truth().alt_m + 5.0
-                api.mav.command_long_send(38, 1, M_TAKEOFF, 0, 0, 0, 0, 0, float("nan"), float("nan"), amsl)
+                api.mav.command_long_send(INSTANCE + 1, 1, M_TAKEOFF, 0, 0, 0, 0, 0, float("nan"), float("nan"), amsl)
     finally:
         hil.close()  # the controller sees the simulator go and ends
         out, _ = proc.communicate(timeout=30)
@@ -59,7 +59,7 @@ def test_our_autopilot_flies_the_simulator_port_and_takes_commands_on_px4_sitls_
     s = hil.stats
     assert s.steps > 7000 and s.steps <= s.controls <= s.steps + 1  # one answer per sample: lockstep
     assert hil.dropped == 0 and s.lost == 0
-    assert "connected; MAVLink as sysid 38" in out and "0 bad frames" in out
+    assert f"connected; MAVLink as sysid {INSTANCE + 1}" in out and "0 bad frames" in out
 
 
 M_ARM, M_TAKEOFF = 400, 22

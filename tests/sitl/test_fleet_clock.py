@@ -18,7 +18,7 @@ from pymavlink import mavutil
 from mavfleet.logs.ports import api_remote_port
 from tests.interop.conftest import sitl_command
 
-FIRST_INSTANCE = 231
+FIRST_INSTANCE = 244
 STALL_S = 1.5  # longer than any catch-up: a worker this late moves the fleet's schedule
 AGREE_MS = 100.0  # two vehicles' clocks, each read from its latest ATTITUDE (streamed on the API link)
 

@@ -66,8 +66,8 @@ def test_frame_per_datagram_gives_udp_links_that_send_each_frame_alone(argv: lis
     ap = argparse.ArgumentParser()
     add_arguments(ap)
     args = ap.parse_args(argv)
-    cfg = FleetConfig(count=1, first_instance=231, frame_per_datagram=args.frame_per_datagram)
-    links = open_links(cfg, 231)
+    cfg = FleetConfig(count=1, first_instance=226, frame_per_datagram=args.frame_per_datagram)
+    links = open_links(cfg, 226)
     try:
         assert [(link.name, link.coalesce) for link in links] == [("api", coalesce), ("gcs", coalesce)]
     finally:
