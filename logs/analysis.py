@@ -246,6 +246,14 @@ def logged_vehicles(log: str | Path, topic: Callable[[int], str]) -> list[int]:
     return sorted(int(v) for v in found if v.isdigit())
 
 
+def missing_vehicle(fleet_log: str | Path, sysid: int, which: str) -> ValueError:
+    """The error for a vehicle a fleet's log does not hold (`which` says what it is to the caller), naming the
+    vehicles the log does hold."""
+    held = ", ".join(map(str, logged_vehicles(fleet_log, state_topic))) or "none"
+    return ValueError(f"{fleet_log}: no vehicle with sysid {sysid} ({which}) in this log: its vehicles are sysids "
+                      f"{held} (a fleet of another scenario?)")  # fmt: skip
+
+
 def has_ticks(formation_log: str | Path, root: int) -> bool:
     topic = formation_topic(root)
     return any(True for _ in read_messages(formation_log, topics=lambda t: t == topic))
@@ -298,9 +306,7 @@ def truth_tracks(
             ty = tf
         tf, ty = (tf - t0_us * 1000) * 1e-9, (ty - t0_us * 1000) * 1e-9
         if not len(tf):
-            held = ", ".join(map(str, logged_vehicles(fleet_log, state_topic))) or "none"
-            raise ValueError(f"{fleet_log}: no vehicle with sysid {sysid[vid]} (the scenario's vehicle {vid}) in "
-                             f"this log: its vehicles are sysids {held} (a fleet of another scenario?)")  # fmt: skip
+            raise missing_vehicle(fleet_log, sysid[vid], f"the scenario's vehicle {vid}")
         if tf[0] > t_s[0] or tf[-1] < t_s[0]:
             raise ValueError(f"{fleet_log}: the truth of vehicle {vid} does not cover the start of the mission")
         north, east, _ = frame.to_ned(lat, lon, 0.0)

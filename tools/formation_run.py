@@ -38,6 +38,7 @@ from mavfleet.logs.analysis import (
     format_rows,
     has_ticks,
     logged_vehicles,
+    missing_vehicle,
     mission_start_from_setpoints,
     mission_start_us,
     mission_times,
@@ -48,6 +49,7 @@ from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.logs.ports import instance_sysid
 from mavfleet.logs.reader import LogReader
 from mavfleet.logs.schemas import formation_topic, state_topic
+from mavfleet.logs.spec_checks import SettingError
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
@@ -196,7 +198,6 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
     gc.collect()
     gc.freeze()  # the models and solvers built above stay: keep the collector off them
     wall0 = time.perf_counter()
-    k = 0
     while not daemon.done:
         check_interrupt()
         now_s = fleet.step()
@@ -205,7 +206,6 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
         if fault is not None:
             fault(now_s, clients, daemon)
         daemon.poll(now_s)
-        k += 1
         if fleet.time_us % SAMPLE_PERIOD_US == 0:  # the instants a recording's 50 Hz truth is written at
             t_us.append(fleet.time_us)
             for vid, track in tracks.items():
@@ -336,13 +336,13 @@ def mission_start_from_logs(
         agents = ", ".join(map(str, logged_vehicles(formation_log, formation_topic))) or "none"
         raise ValueError(f"{formation_log}: no tick of vehicle {root}, the root of {scenario.source}: the daemon's "
                          f"log has ticks of vehicles {agents} (a daemon of another scenario?)")  # fmt: skip
-    sysids = sysids or fleet_sysids(scenario, fleet_log)
-    held = logged_vehicles(fleet_log, state_topic)
-    if sysids[root] not in held:  # the setpoints' absence would say nothing of the real cause
-        raise ValueError(f"{fleet_log}: no vehicle with sysid {sysids[root]} (the root of {scenario.source}, vehicle "
-                         f"{root}) in this log: its vehicles are sysids {', '.join(map(str, held)) or 'none'} (a "
-                         "fleet of another scenario?)")  # fmt: skip
-    return mission_start_from_setpoints(fleet_log, sysids[root])
+    sysid = (sysids or fleet_sysids(scenario, fleet_log))[root]
+    try:
+        return mission_start_from_setpoints(fleet_log, sysid)
+    except SettingError:  # no setpoint: name the vehicle if the log does not even hold it
+        if sysid not in logged_vehicles(fleet_log, state_topic):
+            raise missing_vehicle(fleet_log, sysid, f"the root of {scenario.source}, vehicle {root}") from None
+        raise
 
 
 def figures_from_logs(
