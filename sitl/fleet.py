@@ -78,7 +78,6 @@ def fleet_table(cfg: FleetConfig) -> str:
     signing = {i: signing_source(cfg, i) for i in cfg.instances() if not cfg.is_hil(i)}
     signs = any(signing.values())
     head = f"{'inst':>4} {'sysid':>5} {'API (MAVSDK)':>22} {'GCS (QGC/MAVProxy)':>22}  home lat, lon, alt"
-    head += f"{'signing':>40}" if signs else ""
     lines = [f"{cfg.count} x {'/'.join(airframes)} at {cfg.speed:g}x real time{physics}", head]
     for i in cfg.instances():
         h = cfg.vehicle_home(i)
