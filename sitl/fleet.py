@@ -40,6 +40,7 @@ from mavfleet.sitl.fleet_reports import (
 from mavfleet.sitl.fleet_vehicles import signing_source, signing_store
 from mavfleet.sitl.fleet_worker import FleetSchedule, run_worker
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
+from mavfleet.sitl.simulator_ports import port_rule
 
 BEHIND = 0.98  # a worker whose report window ran slower than this share of the speed asked cannot keep up
 START_MARGIN_S = 0.05  # from the last worker's ready to the first tick: time for every worker to wake
@@ -83,7 +84,7 @@ def fleet_table(cfg: FleetConfig) -> str:
         h = cfg.vehicle_home(i)
         home = f"{h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_m:.1f}"
         if cfg.is_hil(i):
-            port = f"simulator ({cfg.hil}) on tcp {cfg.host}:{cfg.hil_base + i}"
+            port = f"simulator ({cfg.hil}) on {port_rule(cfg.hil).transport} {cfg.host}:{cfg.hil_port(i)}"
             lines.append(f"{i:>4} {cfg.sysid(i):>5} {port:>45}  {home}")
             continue
         (a_local, a_remote), (g_local, g_remote) = cfg.api_ports(i), cfg.gcs_ports(i)
@@ -96,8 +97,8 @@ def fleet_table(cfg: FleetConfig) -> str:
                      f"{home}{tcp}")  # fmt: skip
     hil = [i for i in cfg.instances() if cfg.is_hil(i)]
     if hil:
-        lines.append(f"connect each flight controller to its simulator port (PX4 SITL: PX4_SIM_MODEL=none_iris ... "
-                     f"px4 -i {hil[0]} for tcp {cfg.hil_base + hil[0]})")  # fmt: skip
+        how = port_rule(cfg.hil).controller.format(i=hil[0], port=cfg.hil_port(hil[0]))
+        lines.append(f"connect each flight controller to its simulator port ({how})")
     if len(hil) < cfg.count:
         lines.append(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "
                      f"QGroundControl/MAVProxy to udp {cfg.gcs_remote_port}")  # fmt: skip

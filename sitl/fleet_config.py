@@ -17,9 +17,10 @@ from mavfleet.logs.recorder import LogExistsError, check_new_log
 from mavfleet.logs.spec_checks import Setting as S
 from mavfleet.logs.spec_checks import SettingError
 from mavfleet.sitl.airframe import load_airframe
-from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS, SENSOR_RATE_HZ
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, SENSOR_RATE_HZ
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.physics_rate import physics_rate_problem
+from mavfleet.sitl.simulator_ports import PROTOCOLS, port_rule
 from mavfleet.sitl.vehicle_setup import VehicleSetup, vehicle_seed
 from mavfleet.sitl.world import WorldSpec
 
@@ -52,8 +53,9 @@ class FleetConfig:
     (32 bytes); state_dir: where each instance keeps what persists (None: the user's state folder);
     link_faults: frames lost and delayed on every link, seeded; takeoff_m: arm and take off to this height
     (m) as soon as each vehicle can (benchmarks); plugins: (level, "module:Class") controllers of the user's
-    on every vehicle (autopilot.plugins); hil: "px4" or "table1": the vehicles in hil_sysids (all when
-    empty) have no autopilot of ours and serve that simulator protocol on TCP hil_base + i; hil_timeout_s:
+    on every vehicle (autopilot.plugins); hil: "px4", "table1" or "ardupilot": the vehicles in hil_sysids (all when
+    empty) have no autopilot of ours and serve that simulator protocol on its port for instance i (hil_port:
+    sitl.simulator_ports, from hil_base, None: the protocol's own, 4560 or 9002); hil_timeout_s:
     a silent external controller is lost after this (wall s); world: actors the vehicles can touch (then
     one worker flies them all); physics_rate_hz: every vehicle's JSBSim steps per second (None: its
     setup's); strict_handlers: an exception in a vehicle's MAVLink handlers stops it (MavlinkEndpoint);
@@ -92,7 +94,7 @@ class FleetConfig:
     takeoff_m: float | None = None
     plugins: tuple[tuple[str, str], ...] = ()
     hil: str | None = None
-    hil_base: int = HIL_PORT_BASE
+    hil_base: int | None = None
     hil_sysids: tuple[int, ...] = ()
     hil_timeout_s: float = CONTROLLER_TIMEOUT_S
     world: WorldSpec | None = None
@@ -178,15 +180,24 @@ class FleetConfig:
             ranges.append("api_moved_remote_base")
         if self.tcp_base is not None:
             ranges.append("tcp_base")
-        if self.hil:
-            ranges.append("hil_base")
         for name in ranges:
             base = getattr(self, name)
             if not (isinstance(base, int) and base + self.first_instance >= 1 and base + last <= 65535):
                 ports = f"{base + self.first_instance}..{base + last}"
                 raise FleetConfigError(S(name), f" {base}: the fleet's ports {ports} must lie in 1..65535")
+        if self.hil in PROTOCOLS:
+            if not (self.hil_base is None or type(self.hil_base) is int):
+                raise FleetConfigError(S("hil_base"), f" {self.hil_base!r}: must be a port number")
+            first, end = self.hil_port(self.first_instance), self.hil_port(last)
+            if not (first >= 1 and end <= 65535):
+                raise FleetConfigError(S("hil_base"), f" {self.hil_base}: the fleet's simulator ports {first}..{end} "
+                                       "must lie in 1..65535")  # fmt: skip
         if not 1 <= self.gcs_remote_port <= 65535:
             raise FleetConfigError(S("gcs_remote_port"), f" {self.gcs_remote_port} must lie in 1..65535")
+
+    def hil_port(self, instance: int) -> int:
+        """The instance's simulator port (its protocol's rule: sitl.simulator_ports)."""
+        return port_rule(self.hil).port(instance, self.hil_base)
 
     def instances(self) -> list[int]:
         return list(range(self.first_instance, self.first_instance + self.count))

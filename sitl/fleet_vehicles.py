@@ -10,6 +10,7 @@ from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError
 from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
+from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle, JsonPortConfig
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink
@@ -62,10 +63,15 @@ def signing_source(cfg: FleetConfig, instance: int) -> str | None:
     return "saved" if signing_store(cfg, instance).load() is not None else None
 
 
-def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=None) -> HilVehicle:
-    """A vehicle for an external flight controller (sitl.hil): physics and sensors on TCP hil_base + i."""
+def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=None) -> HilVehicle | ArduPilotJsonVehicle:
+    """A vehicle for an external flight controller: physics and sensors on the instance's simulator port (PX4's
+    protocol or Table 1's, sitl.hil; ArduPilot's JSON interface, sitl.ardupilot_json)."""
     sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), cfg.vehicle_seed(instance))
-    link = TcpServerLink((cfg.host, cfg.hil_base + instance), name="hil")
+    port = cfg.hil_port(instance)
+    if cfg.hil == "ardupilot":
+        return ArduPilotJsonVehicle(sim, cfg.sysid(instance), (cfg.host, port), JsonPortConfig(cfg.hil_timeout_s),
+                                    on_event=on_event, record=record)  # fmt: skip
+    link = TcpServerLink((cfg.host, port), name="hil")
     return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,
                       protocol=cfg.hil, record=record)  # fmt: skip
 
@@ -88,7 +94,7 @@ def _sim_clock(sim):
     return lambda: sim.sim.time_us
 
 
-def take_off_when_ready(v: MavlinkVehicle | HilVehicle, height_m: float) -> None:
+def take_off_when_ready(v: MavlinkVehicle | HilVehicle | ArduPilotJsonVehicle, height_m: float) -> None:
     """Arm and take off once the vehicle allows it (its estimator converged); a flying one is left alone."""
     if not isinstance(v, MavlinkVehicle):
         return  # a simulator port's controller decides

@@ -23,6 +23,7 @@ from mavfleet.autopilot.mavlink import Link, MemoryLink
 from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle, JsonPortConfig
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record, tick_all
@@ -36,14 +37,16 @@ from mavfleet.sitl.world import World, WorldSpec
 class LockstepVehicle:
     """One vehicle of a lockstep fleet: its system id, home (where it boots), noise seed and setup.
 
-    hil_port: no autopilot of ours; the vehicle serves PX4's simulator protocol on this TCP port
-    (mavfleet.sitl.hil) and the fleet steps it in lockstep with the external flight controller."""
+    hil_port: no autopilot of ours; the vehicle serves hil_protocol on this port, PX4's simulator protocol on TCP
+    (mavfleet.sitl.hil) or ArduPilot's JSON interface on UDP (mavfleet.sitl.ardupilot_json), and the fleet steps it
+    in lockstep with the external flight controller."""
 
     sysid: int
     home: GeodeticPoint
     seed: int
     setup: VehicleSetup = field(default_factory=VehicleSetup)
     hil_port: int | None = None
+    hil_protocol: str = "px4"
 
 
 class StreamTap(Link):
@@ -110,7 +113,7 @@ class LockstepFleet:
         if not vehicles:
             raise ValueError("a lockstep fleet needs at least one vehicle")
         self._digest = hashlib.sha256()
-        self.vehicles: list[MavlinkVehicle | HilVehicle] = []
+        self.vehicles: list[MavlinkVehicle | HilVehicle | ArduPilotJsonVehicle] = []
         self._peers: dict[int, StreamTap] = {}
         for spec in vehicles:
             if spec.hil_port is not None:
@@ -130,7 +133,11 @@ class LockstepFleet:
         self.world = World.for_fleet(world, self.vehicles, record) if world is not None else None
 
     @staticmethod
-    def _hil_vehicle(spec: LockstepVehicle, record, timeout_s: float) -> HilVehicle:
+    def _hil_vehicle(spec: LockstepVehicle, record, timeout_s: float) -> HilVehicle | ArduPilotJsonVehicle:
+        if spec.hil_protocol == "ardupilot":
+            sim = spec.setup.physics(spec.home, spec.seed)
+            return ArduPilotJsonVehicle(sim, spec.sysid, ("127.0.0.1", spec.hil_port), JsonPortConfig(timeout_s),
+                                        record=record)  # fmt: skip
         link = TcpServerLink(("127.0.0.1", spec.hil_port), name="hil")
         return HilVehicle(spec.setup.physics(spec.home, spec.seed), spec.sysid, link, HilConfig(timeout_s),
                           record=record, defer_samples=True)  # fmt: skip
@@ -146,7 +153,7 @@ class LockstepFleet:
         return StreamTap(link, self._digest)
 
     def is_hil(self, sysid: int) -> bool:
-        return isinstance(self._by_sysid[sysid], HilVehicle)
+        return isinstance(self._by_sysid[sysid], HilVehicle | ArduPilotJsonVehicle)
 
     def step(self) -> float:
         """Advance every vehicle one control period; returns the simulation time, s."""
@@ -157,7 +164,7 @@ class LockstepFleet:
             raise next(iter(failed.values()))
         return self.time_s
 
-    def _step_hil(self, v: HilVehicle) -> None:
+    def _step_hil(self, v: HilVehicle | ArduPilotJsonVehicle) -> None:
         v.step_in_lockstep(self._connect_timeout_s)
 
     @property
@@ -176,7 +183,7 @@ class LockstepFleet:
         """The vehicle's physics and flight software (its estimate, parameters, trace); None for a vehicle
         flown by an external controller."""
         v = self._by_sysid[sysid]
-        return None if isinstance(v, HilVehicle) else v.vehicle
+        return None if isinstance(v, HilVehicle | ArduPilotJsonVehicle) else v.vehicle
 
     @property
     def stream_sha256(self) -> str:

@@ -15,6 +15,7 @@ from mavfleet.sitl.vehicle import SimVehicle
 
 Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, bytes) | ("event", ...)
 # | ("scene", t_us, foxglove.SceneUpdate dict): the world's actors
+# | ("raw", t_us, topic, encoding, bytes): a simulator port's traffic that is not MAVLink (sitl.ardupilot_json)
 
 
 class MavlinkVehicle:
@@ -214,3 +215,5 @@ def write_record(recorder, record: Record) -> None:  # a mavfleet.logs.McapRecor
         recorder.event(*record[1:])
     elif kind == "scene":  # the world's actors (mavfleet.sitl.world.scene)
         recorder.scene(record[1], record[2], WORLD_SCENE_TOPIC)
+    elif kind == "raw":
+        recorder.raw(record[2], record[3], record[1], record[4])

@@ -19,17 +19,17 @@ from mavfleet.autopilot.params import ParameterError, ParameterStore
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.spec_checks import check_known_keys, check_range, check_vector, is_number
 from mavfleet.sitl.disturbance import Disturbance
-from mavfleet.sitl.hil import HIL_PORT_BASE
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ, check_physics_rate
 from mavfleet.sitl.sensors import GPS_PRESETS, NoiseConfig
+from mavfleet.sitl.simulator_ports import port_rule
 from mavfleet.sitl.vehicle_setup import VehicleSetup, vehicle_seed
 from mavfleet.sitl.wind import WindConfig
 from mavfleet.sitl.world import WorldSpec, parse_world
 
 NOISE_MODES = ("default", "none")
 DISTURBANCE_KINDS = ("impulse", "force")
-HIL_PROTOCOLS = ("px4",)
+HIL_PROTOCOLS = ("px4", "ardupilot")  # the simulator protocols of an external controller with a MAVLink API
 # the ranges of the numeric settings without one of their own elsewhere
 MAX_SEED = 2**32 - 1
 MAX_WIND_M_S = 60.0  # per axis: beyond a hurricane, and beyond what any multicopter flies in
@@ -92,8 +92,9 @@ class SimVehicleSpec:
     airframe's name or a folder; mass_scale: its true mass over the airframe's, in (0, 5] (the autopilot knows
     the airframe's); wind_ned_m_s: its own steady wind (m/s NED, each axis within +-60), else sim's; plugins:
     level -> "module:Class", controllers of the user's (mavfleet.autopilot.plugins); hil: "px4" when an external flight
-    controller flies it over PX4's simulator protocol (mavfleet.sitl.hil), "" for our autopilot;
-    hil_port: that port (TCP; 0: 4560 + id - 1, as PX4 SITL instance id - 1); params: its autopilot's
+    controller flies it over PX4's simulator protocol (mavfleet.sitl.hil), "ardupilot" over ArduPilot's JSON
+    interface (mavfleet.sitl.ardupilot_json), "" for our autopilot; hil_port: that port (0: PX4 SITL instance
+    id - 1's, TCP 4560 + id - 1, or ArduPilot SITL instance id - 1's, UDP 9002 + 10 (id - 1)); params: its autopilot's
     parameters (PX4 names, over the airframe's autopilot.toml), e.g. { MPC_XY_VEL_P_ACC = 1.25 }.
     """
 
@@ -125,10 +126,14 @@ class SimVehicleSpec:
             raise ValueError(f'vehicle {self.id}: plugins = {plugins!r}: must be a table of level = "module:Class"')
         if self.hil not in ("", *HIL_PROTOCOLS):
             why = " (a Table 1 controller has no MAVLink API to command)" if self.hil == "table1" else ""
-            raise ValueError(f'vehicle {self.id}: hil = {self.hil!r}: must be "px4" (PX4\'s simulator protocol){why}')
+            raise ValueError(
+                f'vehicle {self.id}: hil = {self.hil!r}: must be "px4" (PX4\'s simulator protocol) or '
+                f'"ardupilot" (ArduPilot\'s JSON interface){why}'
+            )
         port = self.hil_port
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
-            raise ValueError(f"vehicle {self.id}: hil_port = {port!r}: must be a TCP port (0: 4560 + id - 1)")
+            raise ValueError(f"vehicle {self.id}: hil_port = {port!r}: must be a port number (0: the protocol's port "
+                             "for instance id - 1)")  # fmt: skip
         if self.hil and self.plugins:
             raise ValueError(f"vehicle {self.id}: plugins: an external flight controller (hil) has no levels of ours")
         if self.hil and self.params:
@@ -137,10 +142,10 @@ class SimVehicleSpec:
 
     @property
     def simulator_port(self) -> int | None:
-        """The TCP port an external flight controller connects to (PX4 SITL instance id - 1's), None for ours."""
+        """The port an external flight controller uses (its protocol's for instance id - 1), None for ours."""
         if not self.hil:
             return None
-        return self.hil_port or HIL_PORT_BASE + self.id - 1
+        return self.hil_port or port_rule(self.hil).port(self.id - 1)
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,8 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None, strict_ha
     """The scenario's simulated vehicles, each booted where it starts and seeded as in `mavfleet sitl`."""
     sim = scenario.simulation
     specs = [
-        LockstepVehicle(v.id, sim.home(v.id), sim.seed(v.id), sim.setup(v.id), v.simulator_port) for v in sim.vehicles
+        LockstepVehicle(v.id, sim.home(v.id), sim.seed(v.id), sim.setup(v.id), v.simulator_port, v.hil or "px4")
+        for v in sim.vehicles
     ]
     return LockstepFleet(specs, record, sim.sim.link_faults, world=sim.world, strict_handlers=strict_handlers)
 

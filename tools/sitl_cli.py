@@ -13,8 +13,9 @@ from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint
 from mavfleet.logs.ports import GCS_PORT, instance_sysid, vehicle_instance
 from mavfleet.sitl.fleet import FleetOutput, fleet_table, run_fleet
 from mavfleet.sitl.fleet_config import FleetConfig
-from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HIL_PORT_BASE, PROTOCOLS
+from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S
 from mavfleet.sitl.link_faults import LinkFaults
+from mavfleet.sitl.simulator_ports import PROTOCOLS, port_rule
 from mavfleet.tools.cli_types import positive_seconds
 from mavfleet.tools.scenario import Scenario, load_scenario, scenario_metadata
 
@@ -34,9 +35,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="send every UDP frame in a datagram of its own, as PX4 does (default: the frames of a "
                     "tick share datagrams of up to 1472 bytes, as ArduPilot and MAVProxy send them)")  # fmt: skip
     ap.add_argument("--hil", nargs="?", const="px4", default=None, choices=PROTOCOLS,
-                    help="no autopilot of ours: instance i serves PX4's simulator protocol (or with 'table1' "
-                    "the paper's Table 1) on TCP 4560+i for an external flight controller (PX4 SITL, "
-                    "tools/examples)")  # fmt: skip
+                    help="no autopilot of ours: instance i serves PX4's simulator protocol on TCP 4560+i for an "
+                    "external flight controller (PX4 SITL, tools/examples), with 'table1' the paper's Table 1 on the "
+                    "same port, with 'ardupilot' ArduPilot's JSON interface on UDP 9002+10i (sim_vehicle.py "
+                    "--model JSON -I i)")  # fmt: skip
     ap.add_argument("--hil-sysid", type=_ids, default=(), metavar="ID,ID",
                     help="with --hil: only these vehicles serve the simulator port; the others fly our "
                     "autopilot")  # fmt: skip
@@ -147,8 +149,12 @@ def run(args: argparse.Namespace) -> int:
     placed.setdefault("first_instance", args.first_instance)
     hil, hil_sysids = args.hil, tuple(args.hil_sysid)
     scenario_hil = placed.pop("hil_sysids", ())
+    scenario_protocol = placed.pop("hil", None)
+    if scenario_protocol and hil and hil != scenario_protocol:
+        raise ValueError(f"--hil {hil}: the scenario's vehicles {', '.join(map(str, scenario_hil))} are flown over "
+                         f"{scenario_protocol!r} (hil in its [[vehicle]])")  # fmt: skip
     if scenario_hil and not (args.hil and not hil_sysids):  # --hil alone already serves every vehicle
-        hil = hil or "px4"
+        hil = hil or scenario_protocol
         hil_sysids = tuple(sorted({*hil_sysids, *scenario_hil}))
     cfg = FleetConfig(
         **placed,
@@ -199,14 +205,22 @@ def scenario_fleet(scenario: Scenario, first_instance: int = 0) -> dict:
         raise ValueError(f"--scenario {scenario.source}: vehicle ids {ids} with --first-instance {first_instance} "
                          f"would be sysids {first + 1}..{first + len(ids)}, outside MAVLink's 1..254")  # fmt: skip
     vehicles = [sim.vehicle(i) for i in ids]
+    protocols = sorted({v.hil for v in vehicles if v.hil})
+    if len(protocols) > 1:
+        raise ValueError(f"--scenario {scenario.source}: hil = {' and '.join(map(repr, protocols))}: a live fleet "
+                         "serves one simulator protocol (mavfleet run flies a mix)")  # fmt: skip
     for v in vehicles:
-        port = HIL_PORT_BASE + vehicle_instance(v.id, first_instance)
-        if v.hil and v.hil_port and v.hil_port != port:
+        if not v.hil:
+            continue
+        rule = port_rule(v.hil)
+        port = rule.port(vehicle_instance(v.id, first_instance))
+        if v.hil_port and v.hil_port != port:
             raise ValueError(f"--scenario {scenario.source}: vehicle {v.id}: hil_port = {v.hil_port}: "
-                             f"a live fleet serves this vehicle's simulator port on {port} ({HIL_PORT_BASE} + "
-                             "instance)")  # fmt: skip
+                             f"a live fleet serves this vehicle's simulator port on {port} ({rule.base} + "
+                             f"{'' if rule.stride == 1 else f'{rule.stride} x '}instance)")  # fmt: skip
     return {
         "first_instance": first,
+        "hil": protocols[0] if protocols else None,
         "hil_sysids": tuple(instance_sysid(vehicle_instance(v.id, first_instance)) for v in vehicles if v.hil),
         "count": len(ids),
         "home": sim.origin,

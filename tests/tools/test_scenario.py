@@ -93,7 +93,7 @@ def _refused(edit, match: str) -> None:
         (lambda d: d["sim"].update(noise="loud"), r"sim.noise = 'loud'"),
         (lambda d: d["vehicle"][1].update(hil="table1"), r"vehicle 2: hil = 'table1': .* has no MAVLink API"),
         (lambda d: d["vehicle"][1].update(hil="gazebo"), r"vehicle 2: hil = 'gazebo': must be \"px4\""),
-        (lambda d: d["vehicle"][1].update(hil="px4", hil_port=70000), r"vehicle 2: hil_port = 70000: must be a TCP"),
+        (lambda d: d["vehicle"][1].update(hil="px4", hil_port=70000), r"hil_port = 70000: must be a port"),
         (lambda d: d["vehicle"][1].update(hil="px4", plugins={"attitude": "m:C"}), r"vehicle 2: plugins: an external"),
         (
             lambda d: (
