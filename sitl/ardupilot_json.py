@@ -60,6 +60,7 @@ MAGIC_16, MAGIC_32 = 18458, 29569
 PACKETS = {MAGIC_16: struct.Struct("<HHI16H"), MAGIC_32: struct.Struct("<HHI32H")}  # SIM_JSON.h servo_packet_16/32
 PACKET_SIZES = {p.size: magic for magic, p in PACKETS.items()}
 PWM_MIN_US, PWM_MAX_US = 1000, 2000  # MOT_PWM_MIN, MOT_PWM_MAX: command 0 and 1
+SPIN_ARM, SPIN_MIN = 0.05, 0.08  # MOT_SPIN_ARM, MOT_SPIN_MIN: ArduCopter's defaults are 0.10 and 0.15
 PWM_VALID_US = (500, 2200)  # SERVOn_MIN's lowest and SERVOn_MAX's highest; 0 is no pulse
 CONTROL_RATE_HZ = 250  # the fleet's tick: the physics advances a control period per tick, in frames
 CONTROLLER_TIMEOUT_S = 2.0
@@ -153,15 +154,19 @@ def ardupilot_defaults(airframe: Airframe, physics_rate_hz: int = DEFAULT_PHYSIC
     """ArduCopter's parameters for this frame, as a .parm file sets them (sim_vehicle.py --add-param-file, MAVProxy
     `param load`): a quad X (FRAME_CLASS 1, FRAME_TYPE 1) on SERVO1..4 as Motor1..4; the PWM range `rotor_commands`
     maps; MOT_THST_EXPO 1, since the rotors' thrust goes as the command squared (thrust ~ rpm^2, rpm = command x
-    rpm_max); MOT_THST_HOVER the hover's share of full thrust; the simulator's rate (SIM_RATE_HZ) equal to the
-    physics'; and the JSON backend's own settings (SIM_JSON.cpp's sim_defaults leave the INS calibrated)."""
+    rpm_max); small spin-up outputs (a simulated rotor has no stall to keep clear of); MOT_THST_HOVER the throttle
+    that hovers; and the simulator's rate (SIM_RATE_HZ) equal to the physics'."""
     if len(airframe.rotors) != 4:
         raise ValueError(f"airframe {airframe.name}: {len(airframe.rotors)} rotors; only a quad X is mapped")
-    hover_share = airframe.hover_command**2
+    # ArduPilot's motor output is MOT_SPIN_MIN + (MOT_SPIN_MAX - MOT_SPIN_MIN) sqrt(throttle) with MOT_THST_EXPO 1
+    # (libraries/AP_Motors/AP_MotorsMulticopter.cpp, thrust_to_actuator), MOT_SPIN_MAX 1 here (our rotors saturate at
+    # command 1, not before): the throttle that gives the hover command
+    spin_min = SPIN_MIN
+    hover = ((airframe.hover_command - spin_min) / (1.0 - spin_min)) ** 2
     out: dict[str, float] = {"FRAME_CLASS": 1, "FRAME_TYPE": 1}
     out.update({f"SERVO{k}_FUNCTION": 32 + k for k in range(1, 5)})
     out.update(MOT_PWM_TYPE=0, MOT_PWM_MIN=PWM_MIN_US, MOT_PWM_MAX=PWM_MAX_US, MOT_THST_EXPO=1.0)
-    out.update(MOT_THST_HOVER=round(hover_share, 3), MOT_SPIN_ARM=0.05, MOT_SPIN_MIN=0.08)
+    out.update(MOT_THST_HOVER=round(hover, 3), MOT_SPIN_ARM=SPIN_ARM, MOT_SPIN_MIN=spin_min, MOT_SPIN_MAX=1.0)
     out.update(SIM_RATE_HZ=physics_rate_hz)
     return out
 

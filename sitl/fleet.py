@@ -97,7 +97,9 @@ def fleet_table(cfg: FleetConfig) -> str:
                      f"{home}{tcp}")  # fmt: skip
     hil = [i for i in cfg.instances() if cfg.is_hil(i)]
     if hil:
-        how = port_rule(cfg.hil).controller.format(i=hil[0], port=cfg.hil_port(hil[0]))
+        h = cfg.vehicle_home(hil[0])
+        how = port_rule(cfg.hil).controller.format(i=hil[0], port=cfg.hil_port(hil[0]), lat=f"{h.lat_deg:.7f}",
+                                                   lon=f"{h.lon_deg:.7f}", alt=f"{h.alt_m:.1f}")  # fmt: skip
         lines.append(f"connect each flight controller to its simulator port ({how})")
     if len(hil) < cfg.count:
         lines.append(f"connect MAVSDK to udpin://0.0.0.0:{cfg.api_remote_base + cfg.first_instance}, "

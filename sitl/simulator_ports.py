@@ -17,7 +17,7 @@ from mavfleet.sitl.hil import PROTOCOLS as MAVLINK_PROTOCOLS
 @dataclass(frozen=True, slots=True)
 class PortRule:
     """transport: "tcp" or "udp"; base: instance 0's port; stride: the ports between two instances'; controller:
-    how the user starts the flight controller for instance {i} on port {port}."""
+    how the user starts the flight controller for instance {i} on port {port}, at home {lat},{lon},{alt}."""
 
     transport: str
     base: int
@@ -33,14 +33,13 @@ RULES = {
     "px4": _PX4,
     "table1": PortRule(
         "tcp", HIL_PORT_BASE, 1, "a Table 1 controller: python -m mavfleet.tools.examples.table1_square --port {port}"
-    ),  # fmt: skip
+    ),
     "ardupilot": PortRule(
         "udp",
         JSON_PORT_BASE,
         INSTANCE_PORT_STRIDE,
-        "ArduPilot SITL: sim_vehicle.py -v ArduCopter "
-        "--model JSON -I {i} for udp {port} (mavfleet.sitl.ardupilot_json)",
-    ),  # fmt: skip
+        "ArduPilot SITL: sim_vehicle.py -v ArduCopter --model JSON -I {i} -l {lat},{lon},{alt},0 for udp {port}",
+    ),
 }
 PROTOCOLS = tuple(RULES)
 assert set(MAVLINK_PROTOCOLS) <= set(PROTOCOLS)

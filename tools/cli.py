@@ -8,7 +8,7 @@ import sys
 
 from mavfleet.formation.daemon import FormationError
 from mavfleet.logs.spec_checks import SettingError
-from mavfleet.tools import autopilot_cli, demo, formation_cli, instruments_cli, logs_cli, sitl_cli
+from mavfleet.tools import airframe_cli, autopilot_cli, demo, formation_cli, instruments_cli, logs_cli, sitl_cli
 from mavfleet.tools.scenario import ScenarioError
 
 INTERRUPTED = 130  # what a shell reports for a program ended by SIGINT
@@ -45,6 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
                                         "from MAVLink or a log")  # fmt: skip
     instruments_cli.add_arguments(instruments_parser)
     instruments_parser.set_defaults(run=instruments_cli.run)
+    airframe_parser = sub.add_parser("airframe", help="an airframe's parameters for PX4 or ArduPilot flying it on "
+                                     "the simulator port")  # fmt: skip
+    airframe_cli.add_arguments(airframe_parser)
+    airframe_parser.set_defaults(run=airframe_cli.run)
     formation_cli.register(sub)
     logs_cli.register(sub)
     return parser

@@ -133,3 +133,41 @@ def test_a_hil_fleet_is_recorded_state_frames_and_events(tmp_path) -> None:
     assert {f"/vehicle{sysid}/mavlink/hil/in", f"/vehicle{sysid}/mavlink/hil/out", f"/vehicle{sysid}/events"} <= topics
     events = [m.decode()["message"] for m in messages if m.topic == f"/vehicle{sysid}/events"]
     assert any("controller (system 1) connected" in e for e in events)
+
+
+def test_an_ardupilot_json_fleet_is_flown_by_its_controller_and_recorded(tmp_path) -> None:
+    import json
+
+    from mavfleet.logs import LogReader
+    from mavfleet.tools.examples import ardupilot_json_hover
+
+    first = FIRST + 25  # JSON ports 9002 + 10 x 125.., ArduPilot SITL's for -I 125
+    log = tmp_path / "ardupilot.mcap"
+    proc = subprocess.Popen(
+        [*sitl_command(),
+         "--hil", "ardupilot", "--count", "2", "--first-instance", str(first),
+         "--hil-timeout", "1", "--record", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        state = ardupilot_json_hover.fly("127.0.0.1", 9002 + 10 * first, seconds=5.0)  # re-sends until it listens
+        time.sleep(1.5)  # the example is gone: lost after --hil-timeout
+    finally:
+        proc.terminate()
+        out, _ = proc.communicate(timeout=30)
+    assert -state["position"][2] > 1.5, state
+    assert f"udp 127.0.0.1:{9002 + 10 * first}" in out and f"udp 127.0.0.1:{9002 + 10 * (first + 1)}" in out
+    assert f"sim_vehicle.py -v ArduCopter --model JSON -I {first} -l " in out
+    sysid = first + 1
+    assert f"vehicle {sysid}: JSON port: ArduPilot connected from 127.0.0.1:" in out
+    assert f"vehicle {sysid}: JSON port: ArduPilot lost (no servo packet for 1 s), motors cut" in out
+    assert f"vehicle {sysid + 1}" not in out.split("Ctrl-C stops", 1)[1]  # nobody flew it: nothing to say
+    messages = list(LogReader(log).messages())
+    states = [m.decode() for m in messages if m.topic == f"/vehicle{sysid}/state"]
+    flown = [s for s in states if s["mode"] == "ArduPilot JSON" and s["armed"]]
+    assert len(flown) >= 5 * 250 and min(s["position_ned_m"][2] for s in flown) < -1.5
+    assert {s["time_us"] - r["time_us"] for r, s in pairwise(states)} == {4000}  # every control period
+    servo = [m for m in messages if m.topic == f"/vehicle{sysid}/ardupilot/servo"]
+    answers = [m for m in messages if m.topic == f"/vehicle{sysid}/ardupilot/state"]
+    assert len(servo) >= 5000 and len(answers) >= 5000  # each 1 kHz frame and its answer
+    assert json.loads(answers[-1].data)["timestamp"] > 5.0

@@ -189,4 +189,25 @@ def test_the_ardupilot_parameters_describe_our_quad_x() -> None:
     assert params["FRAME_CLASS"] == 1 and params["FRAME_TYPE"] == 1  # quad, X
     assert [params[f"SERVO{k}_FUNCTION"] for k in range(1, 5)] == [33, 34, 35, 36]  # Motor1..4
     assert params["MOT_PWM_MIN"] == 1000 and params["MOT_PWM_MAX"] == 2000 and params["MOT_THST_EXPO"] == 1.0
-    assert params["MOT_THST_HOVER"] == pytest.approx(0.414, abs=0.005) and params["SIM_RATE_HZ"] == 1000
+    # the throttle whose motor output (AP_MotorsMulticopter::thrust_to_actuator: MOT_SPIN_MIN + (MOT_SPIN_MAX -
+    # MOT_SPIN_MIN) sqrt(throttle) with MOT_THST_EXPO 1) is the hover command, 0.644
+    spin_min, spin_max = params["MOT_SPIN_MIN"], params["MOT_SPIN_MAX"]
+    hover_output = spin_min + (spin_max - spin_min) * math.sqrt(params["MOT_THST_HOVER"])
+    assert hover_output == pytest.approx(load_airframe("quad_x").hover_command, abs=0.002)
+    assert params["SIM_RATE_HZ"] == 1000
+
+
+def test_mavfleet_airframe_prints_the_parameters_each_autopilot_loads(capsys) -> None:
+    from mavfleet.tools.cli import main
+
+    assert main(["airframe", "quad_x", "--for", "ardupilot"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("# ") and all(len(line.split()) == 2 for line in lines[1:])  # a .parm file
+    assert {"FRAME_CLASS 1", "FRAME_TYPE 1", "SERVO1_FUNCTION 33", "MOT_THST_EXPO 1", "SIM_RATE_HZ 1000"} <= set(lines)
+    assert main(["airframe", "quad_x", "--for", "ardupilot", "--physics-rate", "500"]) == 0
+    assert "SIM_RATE_HZ 500" in capsys.readouterr().out.splitlines()
+    assert main(["airframe", "quad_x"]) == 0  # PX4's, as an airframe file sets them
+    lines = capsys.readouterr().out.splitlines()
+    assert "param set-default CA_ROTOR_COUNT 4" in lines and "param set-default THR_MDL_FAC 1" in lines
+    assert main(["airframe", "quad_x", "--for", "ardupilot", "--physics-rate", "333"]) == 2
+    assert "--physics-rate = 333: must be a multiple" in capsys.readouterr().err
