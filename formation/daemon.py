@@ -1,13 +1,15 @@
 """The formation daemon: flies a formation (FormationSpec) with one agent per vehicle, over standard MAVLink.
 
 For each vehicle it runs in this process, the daemon waits for heartbeat, GPS_GLOBAL_ORIGIN and
-LOCAL_POSITION_NED, asks for the telemetry it needs, streams a hold setpoint, switches to
-OFFBOARD and arms (as PX4 requires: setpoints first), then reports READY on the plan bus. The
+LOCAL_POSITION_NED, asks for the telemetry it needs, and sets the vehicle up in its autopilot's dialect
+(formation.dialects, by HEARTBEAT's autopilot; a fleet may mix them): PX4 streams a hold setpoint, switches
+to OFFBOARD and arms (setpoints first, as PX4 requires); ArduPilot Copter switches to GUIDED, arms and takes
+off to the mission's starting height. It then reports READY on the plan bus. The
 root's agent (the first vehicle whose leader is V0) starts the mission when every agent of the
 formation is READY; every agent whose leader is V0 ticks at its law's period on its vehicle's clock,
 and every other agent ticks when its leader's plan arrives, so a tree runs leaders first in one
 process and with one message of latency across processes. At the end every vehicle lands
-(NAV_LAND) and is done when disarmed.
+(PX4: NAV_LAND; ArduPilot: LAND mode) and is done when disarmed.
 
 Every tick calls the vehicle's formation law (formation.law) with what the vehicle reports
 (LOCAL_POSITION_NED, ATTITUDE) mapped into the shared frame, what it hears of its neighbours on the
@@ -31,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavfleet.formation.dialects import Dialect, dialect_for
 from mavfleet.formation.law import Agent, Command, FormationLaw, MeasuredState, Neighbour
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
 from mavfleet.formation.spec import FormationSpec, VehicleSpec
@@ -53,6 +56,7 @@ STREAMS_HZ = {
     M.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
 }
+TAKEOFF_REACHED_M = 0.5  # a vehicle that takes off itself is ready this close to its take-off height
 GROUND_HOLD_BELOW_M = 0.5  # before the mission the hold setpoint is this far under the vehicle (NED down)
 TICK_PHASE_STEP_MS = round(1000 / STREAMS_HZ[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED])  # a telemetry period
 
@@ -79,12 +83,6 @@ class TickRecord:
     status: int
 
 
-def _offboard_failsafe(c: VehicleClient) -> bool:
-    """The vehicle left OFFBOARD for its offboard-loss failsafe (its STATUSTEXT says so), not for a geofence,
-    a battery failsafe or a pilot: only that one the daemon undoes."""
-    return any("offboard" in t.lower() and "lost" in t.lower() for t in c.texts[-3:])
-
-
 def _accepted(ack) -> bool:
     """An ACK that means done or doing: ACCEPTED, or IN_PROGRESS."""
     return ack is not None and ack.result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS)
@@ -101,6 +99,8 @@ class AgentRunner:
     law_name: str
     ts_ms: int  # the law's period (ms)
     phase: str = "connecting"
+    dialect: Dialect | None = None  # the vehicle's autopilot's (formation.dialects), from its first heartbeat
+    takeoff_down_m: float = math.nan  # a vehicle that takes off itself (ArduPilot): to this local down (m)
     offset_ned_m: tuple[float, float, float] | None = None  # shared = local + offset
     next_tick_ms: int | None = None
     phase_since_s: float = math.nan
@@ -225,39 +225,53 @@ class FormationDaemon:
             self._request_streams(r, now_s)  # again: a request lost on the link would leave the rate low
         if self._lost(r, now_s):
             return
-        c = r.client
-        if r.phase == "offboard":
-            if c.offboard:
+        c, d = r.client, r.dialect
+        if r.phase == "mode":
+            if d.in_mode(c):
                 self._enter(r, "arming", now_s)
-            elif self._retry_due(r, now_s) and now_s - r.phase_since_s >= 0.5:  # setpoints stream first
-                c.set_offboard()
+            elif self._retry_due(r, now_s) and (not d.setpoints_before_mode or now_s - r.phase_since_s >= 0.5):
+                d.set_mode(c)  # PX4: once the setpoints stream
         elif r.phase == "arming":
-            if c.armed:
-                self.log(f"vehicle {r.spec.id}: armed in OFFBOARD, ready")
+            if c.armed and d.takes_off:
+                self._take_off(r, now_s)
+            elif c.armed:
+                self.log(f"vehicle {r.spec.id}: armed in {d.mode_name}, ready")
                 r.status = READY
                 self._enter(r, "ready", now_s)
+            elif d.mode_may_reset and not d.in_mode(c):
+                self._enter(r, "mode", now_s)  # ArduCopter's boot put it back in STABILIZE: ask again
             elif self._retry_due(r, now_s):
                 c.arm()
-        elif r.phase in ("ready", "flying", "holding") and c.armed and not c.offboard and _offboard_failsafe(c):
+        elif r.phase == "takeoff":
+            self._taking_off(r, now_s)
+        elif r.phase in ("ready", "flying", "holding") and c.armed and not d.in_mode(c) and d.left_for_failsafe(c):
             self._reengage(r, now_s)
         elif r.phase == "landing":
             self._landing(r, now_s)
 
     def _connect(self, r: AgentRunner, now_s: float) -> None:
         """Connected once the vehicle has a heartbeat, its GPS origin and a position: its frame is then known. A
-        vehicle that signs its frames, to a daemon without a key, would drop every command: an error at once."""
+        vehicle that signs its frames, to a daemon without a key, would drop every command: an error at once; so is
+        an autopilot the daemon has no dialect for."""
         c = r.client
         if c.signs and c.signing_key is None:
             raise FormationError(f"vehicle {r.spec.id} ({c.url}): {SIGNING_REQUIRED}")
-        if c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
+        if r.dialect is None and c.autopilot is not None:
+            dialect = dialect_for(c.autopilot, c.vehicle_type)
+            if isinstance(dialect, str):
+                raise FormationError(f"vehicle {r.spec.id} ({c.url}): {dialect}")
+            r.dialect = dialect
+        if r.dialect is None:
+            pass  # no heartbeat yet
+        elif c.origin is not None and c.has_position and now_s - c.heartbeat_at_s < 3.0:
             r.offset_ned_m = self.frame.to_ned(c.origin.lat_deg, c.origin.lon_deg, c.origin.alt_m)
             self._request_streams(r, now_s)
-            self.log(f"vehicle {r.spec.id} ({c.url}): connected, origin {r.offset_ned_m[0]:+.2f} N "
-                     f"{r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
+            self.log(f"vehicle {r.spec.id} ({c.url}): connected to {r.dialect.name}, origin {r.offset_ned_m[0]:+.2f} "
+                     f"N {r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
             r.next_tick_ms = c.local.time_boot_ms + self._phase_ms(r)
-            self._enter(r, "offboard", now_s)
-        elif now_s - c.heartbeat_at_s < 3.0 and c.origin is None and self._retry_due(r, now_s):
-            c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)  # PX4 sends it on change only
+            self._enter(r, "mode", now_s)
+        elif now_s - c.heartbeat_at_s < 3.0 and r.dialect.wants_request(c) and self._retry_due(r, now_s):
+            r.dialect.request_while_connecting(c)
         if r.phase == "connecting" and now_s - r.phase_since_s > self.connect_timeout_s:
             self._check_connecting(r, now_s)
 
@@ -279,15 +293,48 @@ class FormationDaemon:
         return True
 
     def _reengage(self, r: AgentRunner, now_s: float) -> None:
-        """The vehicle left OFFBOARD (its failsafe: the setpoint stream paused over a lossy link, or a pilot
-        switched): the setpoints still stream, so ask for OFFBOARD again, as a MAVSDK client would."""
+        """The vehicle left its mode for a failsafe the dialect undoes (PX4's offboard loss: the setpoint stream
+        paused over a lossy link): the setpoints still stream, so ask for the mode again, as a MAVSDK client would."""
         if now_s - r.last_reengage_s < RETRY_S:
             return
+        d = r.dialect
         if r.last_reengage_s == -math.inf or now_s - r.last_reengage_s > 5.0:
-            self.log(f"vehicle {r.spec.id}: left OFFBOARD (mode {r.client.custom_mode:#x}), asking for it again")
+            self.log(f"vehicle {r.spec.id}: left {d.mode_name} ({d.mode_label(r.client)}), asking for it again")
         r.last_reengage_s = now_s
         r.reengaged += 1
-        r.client.set_offboard()
+        d.set_mode(r.client)
+
+    def _take_off(self, r: AgentRunner, now_s: float) -> None:
+        """Armed, a vehicle that takes off itself (ArduPilot) climbs to the mission's starting height: at once, as
+        ArduCopter disarms an armed vehicle that does not take off (DISARM_DELAY)."""
+        c = r.client
+        start_down = r.to_local((0.0, 0.0, self.spec.reference.sample(0.0)[0][2]))[2]
+        height = max(1.0, c.local.position_ned_m[2] - start_down)
+        r.takeoff_down_m = c.local.position_ned_m[2] - height
+        self.log(f"vehicle {r.spec.id}: armed in {r.dialect.mode_name}, taking off to {height:.1f} m")
+        self._enter(r, "takeoff", now_s)
+        r.last_retry_s = now_s
+        r.dialect.takeoff(c, height)
+
+    def _taking_off(self, r: AgentRunner, now_s: float) -> None:
+        """Ready at the take-off height; the take-off asked again while it is refused, and the vehicle armed and put
+        back in its mode if it disarmed or left it meanwhile."""
+        c, d = r.client, r.dialect
+        if abs(c.local.position_ned_m[2] - r.takeoff_down_m) < TAKEOFF_REACHED_M:
+            s = r.shared()
+            r.hold_ned_m = (s[0], s[1], s[3])
+            self.log(f"vehicle {r.spec.id}: took off, ready")
+            r.status = READY
+            self._enter(r, "ready", now_s)
+        elif not c.armed or not d.in_mode(c):
+            self.log(f"vehicle {r.spec.id}: {'disarmed' if not c.armed else 'left ' + d.mode_name} before its "
+                     f"take-off ({'; '.join(c.texts[-2:]) or 'no reason given'}), setting it up again")  # fmt: skip
+            self._enter(r, "mode", now_s)
+        elif self._retry_due(r, now_s) and not _accepted(c.acks.get(M.MAV_CMD_NAV_TAKEOFF)):
+            ack = c.acks.get(M.MAV_CMD_NAV_TAKEOFF)
+            if ack is not None:
+                self.log(f"vehicle {r.spec.id}: NAV_TAKEOFF refused (result {ack.result}), asking again")
+            d.takeoff(c, c.local.position_ned_m[2] - r.takeoff_down_m)
 
     def _landing(self, r: AgentRunner, now_s: float) -> None:
         """Done once disarmed; NAV_LAND asked again while it is not accepted."""
@@ -296,11 +343,11 @@ class FormationDaemon:
             self.log(f"vehicle {r.spec.id}: landed and disarmed")
             r.status = DONE
             self._enter(r, "done", now_s)
-        elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not _accepted(c.acks.get(M.MAV_CMD_NAV_LAND)):
-            ack = c.acks.get(M.MAV_CMD_NAV_LAND)
+        elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not r.dialect.is_landing(c):
+            ack = c.acks.get(M.MAV_CMD_NAV_LAND) or c.acks.get(M.MAV_CMD_DO_SET_MODE)
             if ack is not None:  # refused (DENIED, TEMPORARILY_REJECTED...): say so, and ask again
-                self.log(f"vehicle {r.spec.id}: NAV_LAND refused (result {ack.result}), asking again")
-            c.land()
+                self.log(f"vehicle {r.spec.id}: landing refused (result {ack.result}), asking again")
+            r.dialect.land(c)
 
     def _request_streams(self, r: AgentRunner, now_s: float) -> None:
         """The rates the agent reads its vehicle at; every other stream that came is stopped (interval -1, which
@@ -396,10 +443,13 @@ class FormationDaemon:
         starts its takeoff ramp in OFFBOARD on any setpoint above the vehicle's estimate, however little
         (mc_pos_control/MulticopterPositionControl.cpp, want_takeoff), and a setpoint at the estimate is
         above it half of the time with the estimate's noise; when its leader is lost, the point where it was."""
-        if not r.started:
+        takes_off = r.dialect.takes_off
+        if not r.started and not takes_off:
             s = r.shared()
             r.hold_ned_m = (s[0], s[1], s[3] + GROUND_HOLD_BELOW_M)
-        if r.phase != "landing":
+        # a vehicle that takes off itself gets no setpoint before it has (one would replace its take-off), then its
+        # hold where the take-off ended (_taking_off)
+        if r.phase != "landing" and (not takes_off or r.phase in ("ready", "holding")):
             r.client.position_velocity(r.to_local(r.hold_ned_m), (0.0, 0.0, 0.0), math.nan)
         self._publish(r, self._no_plan(r), now_s)
 
@@ -522,7 +572,7 @@ class FormationDaemon:
         vn, ve = command.velocity_ne_m_s
         pos, vel = self.spec.reference.sample(t)
         down, vz = (pos[2] if command.down_m is None else command.down_m), vel[2]
-        r.client.velocity_altitude((vn, ve, vz), r.to_local((0.0, 0.0, down))[2], command.yaw_rad)
+        r.dialect.fly(r.client, (vn, ve, vz), r.to_local((0.0, 0.0, down))[2], command.yaw_rad)
         r.status = READY | FLYING
         r.ticks += 1
         r.solve_ms.append(command.solve_ms)
@@ -566,7 +616,7 @@ class FormationDaemon:
         if note:
             self.log(f"vehicle {r.spec.id}: {note}")
         r.status = READY
-        r.client.land()
+        r.dialect.land(r.client)
         self._enter(r, "landing", now_s)
         r.last_retry_s = now_s
 

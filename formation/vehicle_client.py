@@ -2,9 +2,10 @@
 
 It works over any byte link with `receive() -> list[bytes]` and `send(bytes)`: `connect(url)`
 opens one from a MAVSDK-style URL (udpin://0.0.0.0:14540, udpout://host:port, tcp://host:port,
-serial:///dev/ttyACM0:57600) through pymavlink's mavutil, so a real PX4 over a radio works as
-a simulated one; lockstep runs hand it an in-memory link. Only messages a real PX4 accepts
-are sent: COMMAND_LONG, SET_MESSAGE_INTERVAL (as a command) and SET_POSITION_TARGET_LOCAL_NED.
+serial:///dev/ttyACM0:57600) through pymavlink's mavutil, so a real PX4 or ArduPilot vehicle over a
+radio works as a simulated one; lockstep runs hand it an in-memory link. Only standard messages that
+PX4 and ArduPilot accept are sent: COMMAND_LONG, SET_POSITION_TARGET_LOCAL_NED and (for older
+ArduPilot firmware) REQUEST_DATA_STREAM; what each autopilot is asked, and how, is formation.dialects'.
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ from mavfleet.logs.mavlink_frames import IFLAG_SIGNED, INVALID_SIGNATURE, signin
 M = mavlink
 DAEMON_SYSID = 250
 DAEMON_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
-PX4_CUSTOM_MAIN_MODE_OFFBOARD = 6
 IGNORE_POSITION = 0b111
 IGNORE_XY = 0b011
 IGNORE_ACCELERATION = 0b1_1100_0000
@@ -169,6 +169,8 @@ class VehicleClient:
     telemetry_at_s: float = -math.inf
     armed: bool = False
     custom_mode: int = 0
+    autopilot: int | None = None  # HEARTBEAT's MAV_AUTOPILOT: which dialect the daemon speaks (formation.dialects)
+    vehicle_type: int = M.MAV_TYPE_GENERIC  # HEARTBEAT's MAV_TYPE
     landed_state: int = M.MAV_LANDED_STATE_UNDEFINED
     origin: GeodeticPoint | None = None
     local: LocalState = field(default_factory=LocalState)
@@ -225,6 +227,7 @@ class VehicleClient:
             self.signs = bool(m._header.incompat_flags & IFLAG_SIGNED)
             self.armed = bool(m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             self.custom_mode = m.custom_mode
+            self.autopilot, self.vehicle_type = m.autopilot, m.type
         elif kind == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             self.telemetry_at_s = now_s
             self.local.time_boot_ms = m.time_boot_ms
@@ -244,10 +247,6 @@ class VehicleClient:
             if m.severity <= M.MAV_SEVERITY_CRITICAL:  # the latest alarm, its 50-character chunks joined
                 chunk = m.text.rstrip("\0")
                 self.last_alarm = self.last_alarm + chunk if getattr(m, "chunk_seq", 0) else chunk
-
-    @property
-    def offboard(self) -> bool:
-        return (self.custom_mode >> 16) & 0xFF == PX4_CUSTOM_MAIN_MODE_OFFBOARD
 
     @property
     def has_position(self) -> bool:
@@ -288,8 +287,10 @@ class VehicleClient:
     def arm(self) -> None:
         self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
 
-    def set_offboard(self) -> None:
-        self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_CUSTOM_MAIN_MODE_OFFBOARD)
+    def request_data_stream(self, stream_id: int, rate_hz: int) -> None:
+        """REQUEST_DATA_STREAM (deprecated by SET_MESSAGE_INTERVAL, which ArduPilot before 4.0 lacks): a group of
+        messages (MAV_DATA_STREAM) at rate_hz."""
+        self._send(M.MAVLink_request_data_stream_message(self.sysid, 1, stream_id, rate_hz, 1))
 
     def land(self) -> None:
         self.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
