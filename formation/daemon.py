@@ -57,6 +57,7 @@ STREAMS_HZ = {
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
 }
 TAKEOFF_REACHED_M = 0.5  # a vehicle that takes off itself is ready this close to its take-off height
+MIN_TAKEOFF_M = 1.0
 GROUND_HOLD_BELOW_M = 0.5  # before the mission the hold setpoint is this far under the vehicle (NED down)
 TICK_PHASE_STEP_MS = round(1000 / STREAMS_HZ[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED])  # a telemetry period
 
@@ -305,11 +306,14 @@ class FormationDaemon:
         d.set_mode(r.client)
 
     def _take_off(self, r: AgentRunner, now_s: float) -> None:
-        """Armed, a vehicle that takes off itself (ArduPilot) climbs to the mission's starting height: at once, as
-        ArduCopter disarms an armed vehicle that does not take off (DISARM_DELAY)."""
+        """Armed, a vehicle that takes off itself (ArduPilot) climbs at once (ArduCopter disarms an armed vehicle
+        that does not take off, DISARM_DELAY) to the height of the reference's first leg's end (the take-off of a
+        mission that starts on the ground), at least MIN_TAKEOFF_M; it then flies no lower until it lands (_fly):
+        ArduCopter's GUIDED flown into the ground lands and takes no velocity up again."""
         c = r.client
-        start_down = r.to_local((0.0, 0.0, self.spec.reference.sample(0.0)[0][2]))[2]
-        height = max(1.0, c.local.position_ned_m[2] - start_down)
+        legs = self.spec.reference.legs
+        first = legs[0].to_ned_m if legs else self.spec.reference.start
+        height = max(MIN_TAKEOFF_M, c.local.position_ned_m[2] - r.to_local(first)[2])
         r.takeoff_down_m = c.local.position_ned_m[2] - height
         self.log(f"vehicle {r.spec.id}: armed in {r.dialect.mode_name}, taking off to {height:.1f} m")
         self._enter(r, "takeoff", now_s)
@@ -572,7 +576,10 @@ class FormationDaemon:
         vn, ve = command.velocity_ne_m_s
         pos, vel = self.spec.reference.sample(t)
         down, vz = (pos[2] if command.down_m is None else command.down_m), vel[2]
-        r.dialect.fly(r.client, (vn, ve, vz), r.to_local((0.0, 0.0, down))[2], command.yaw_rad)
+        local_down = r.to_local((0.0, 0.0, down))[2]
+        if r.dialect.takes_off:  # no lower than its take-off until it lands (_take_off)
+            local_down = min(local_down, r.takeoff_down_m)
+        r.dialect.fly(r.client, (vn, ve, vz), local_down, command.yaw_rad)
         r.status = READY | FLYING
         r.ticks += 1
         r.solve_ms.append(command.solve_ms)

@@ -46,7 +46,6 @@ class CopterMode(IntEnum):
 
 ALTITUDE_GAIN_1_S = 1.0  # ArduPilot: the vertical velocity toward the commanded altitude, per metre off it
 MAX_CLIMB_M_S = 2.5  # and at most this (ArduCopter's WPNAV_SPEED_UP default)
-TAKEOFF_REACHED_M = 0.5  # a take-off is done this close to its height
 
 
 class Px4Dialect:
