@@ -38,7 +38,6 @@ physics runs on a control period per tick; its next packet resumes the lockstep.
 
 from __future__ import annotations
 
-import json
 import math
 import select
 import socket
@@ -55,6 +54,7 @@ from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 
 JSON_PORT_BASE = 9002  # ArduPilot SITL's SIM_OUT_PORT
+ARDUPILOT_MAVLINK_TCP_BASE = 5760  # and its BASE_PORT: SERIAL0's MAVLink on TCP
 INSTANCE_PORT_STRIDE = 10  # `-I i` adds 10 i to each of ArduPilot SITL's ports
 MAGIC_16, MAGIC_32 = 18458, 29569
 PACKETS = {MAGIC_16: struct.Struct("<HHI16H"), MAGIC_32: struct.Struct("<HHI32H")}  # SIM_JSON.h servo_packet_16/32
@@ -65,7 +65,6 @@ PWM_VALID_US = (500, 2200)  # SERVOn_MIN's lowest and SERVOn_MAX's highest; 0 is
 CONTROL_RATE_HZ = 250  # the fleet's tick: the physics advances a control period per tick, in frames
 CONTROLLER_TIMEOUT_S = 2.0
 LOCKSTEP_POLL_S = 0.0002  # waiting for the next packet, the socket is polled this long before select sleeps (sitl.hil)
-STATE_SEPARATORS = (",", ":")  # compact JSON: SIM_JSON reads a vector right after `"key":`
 REPORT_EVERY = 1000  # after the first, every this many of a kind of bad packet gets a line
 
 
@@ -138,16 +137,19 @@ def rotor_commands(pwm_us: tuple[int, ...]) -> list[float]:
     return [min(1.0, max(0.0, (p - PWM_MIN_US) / span)) if p else 0.0 for p in pwm_us]
 
 
+# the answer's text, compact as json.dumps(separators=(",", ":")) writes it: the time to the microsecond (the physics
+# clock's unit), the vectors to 9 significant digits (what a float32, SIM_JSON's Vector3f, holds); a format costs a
+# third of json.dumps's, once a frame
+_STATE = ('\n{"timestamp":%.6f,"imu":{"gyro":[%.9g,%.9g,%.9g],"accel_body":[%.9g,%.9g,%.9g]},"position":[%.9g,%.9g,'
+          '%.9g],"velocity":[%.9g,%.9g,%.9g],"attitude":[%.9g,%.9g,%.9g]}\n')  # fmt: skip
+
+
 def state_json(truth: TruthState) -> bytes:
-    """The answer to a frame: the state after it, one line of compact JSON between newlines."""
-    doc = {
-        "timestamp": truth.time_us / 1e6,
-        "imu": {"gyro": list(truth.rates_frd_rad_s), "accel_body": list(truth.accel_frd_m_s2)},
-        "position": list(truth.position_ned_m),
-        "velocity": list(truth.velocity_ned_m_s),
-        "attitude": list(truth.euler_rad),
-    }
-    return b"\n" + json.dumps(doc, separators=STATE_SEPARATORS).encode() + b"\n"
+    """The answer to a frame: the state after it, one line of compact JSON between newlines (the physics never holds
+    a NaN, which JSON has no text for)."""
+    values = (truth.time_us / 1e6, *truth.rates_frd_rad_s, *truth.accel_frd_m_s2, *truth.position_ned_m,
+              *truth.velocity_ned_m_s, *truth.euler_rad)  # fmt: skip
+    return (_STATE % values).encode()
 
 
 def ardupilot_defaults(airframe: Airframe, physics_rate_hz: int = DEFAULT_PHYSICS_RATE_HZ) -> dict[str, float]:

@@ -46,10 +46,11 @@ from mavfleet.logs.analysis import (
     truth_tracks,
 )
 from mavfleet.logs.geodesy import LocalTangentPlane
-from mavfleet.logs.ports import instance_sysid
+from mavfleet.logs.ports import api_remote_port, instance_sysid
 from mavfleet.logs.reader import LogReader
 from mavfleet.logs.schemas import formation_topic, state_topic
 from mavfleet.logs.spec_checks import SettingError
+from mavfleet.sitl.ardupilot_json import ARDUPILOT_MAVLINK_TCP_BASE, INSTANCE_PORT_STRIDE
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
 from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
@@ -109,13 +110,25 @@ def lockstep_fleet(scenario: Scenario, record: Callable | None = None, strict_ha
     return LockstepFleet(specs, record, sim.sim.link_faults, world=sim.world, strict_handlers=strict_handlers)
 
 
+def external_controller_url(protocol: str, vehicle_id: int) -> str:
+    """Where the flight controller of a scenario vehicle flown over a simulator port serves MAVLink, when the
+    scenario gives no url: PX4 SITL instance id - 1's API port (it sends to UDP 14540 + i), ArduPilot SITL
+    instance id - 1's first serial port (TCP 5760 + 10 i, sim_vehicle.py --no-mavproxy; with MAVProxy, give its
+    --out as the url)."""
+    instance = vehicle_id - 1
+    if protocol == "ardupilot":
+        return f"tcp://127.0.0.1:{ARDUPILOT_MAVLINK_TCP_BASE + INSTANCE_PORT_STRIDE * instance}"
+    return f"udpin://0.0.0.0:{api_remote_port(instance)}"
+
+
 def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleClient]:
     """The daemon's client per vehicle: the in-memory link to ours, the controller's MAVLink API (the
-    scenario's url, the fleet's API port of id - 1 by default) for a vehicle an external controller flies."""
+    scenario's url, by default external_controller_url's) for a vehicle an external controller flies."""
     clients = {}
     for v in scenario.formation.vehicles:
         if fleet.is_hil(v.id):
-            link, url = fleet.tap(MavutilLink(v.connection_url())), v.connection_url()
+            url = v.url or external_controller_url(scenario.simulation.vehicle(v.id).hil, v.id)
+            link = fleet.tap(MavutilLink(url))
         else:
             link, url = fleet.peer_link(v.id), f"memory://vehicle{v.id}"
         clients[v.id] = VehicleClient(link, v.id, url=url)

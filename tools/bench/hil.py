@@ -9,9 +9,16 @@
     (HilVehicle.step_in_lockstep: the link polled for 0.2 ms, then select);
 (c) the same port answered by a controller that computes nothing (fixed controls, sent back as soon as
     a sample arrives, with no parsing): the cost of the port and the round trip alone, the floor (b)
-    could reach with a controller that costs nothing (PX4's C++ modules come close).
+    could reach with a controller that costs nothing (PX4's C++ modules come close);
+(d) an ArduPilotJsonVehicle serving ArduPilot's JSON interface on loopback UDP, flown by the example controller
+    (tools/examples/ardupilot_json_hover) in a process of its own, in lockstep at 1000 frames per simulated second
+    (one physics step each, as ArduCopter with SIM_RATE_HZ 1000);
+(e) the JSON port answered by a controller that computes nothing (a fixed servo packet for each answer, not
+    parsed): the JSON port's floor, what ArduCopter's own loop adds to it aside.
 Prints the wall time per simulated second of each (median of the repeats) and the ratios to (a).
-Target (the gray-box issue's): (b)/(a) <= 2; exit 1 if missed.
+Targets: (b)/(a) <= 2 (the gray-box issue's), and (e) <= 0.5 s wall per simulated s (ArduPilot's issue): ArduCopter
+at SIM_RATE_HZ 1000 and real time has a millisecond a frame, and the port's floor leaves it at least half of it for
+its own loop. Exit 1 if one is missed.
 """
 
 from __future__ import annotations
@@ -26,11 +33,13 @@ import time
 from pymavlink.dialects.v20 import common as M
 
 from mavfleet.autopilot.mavlink.links import TcpServerLink
+from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle, servo_packet
 from mavfleet.sitl.hil import HilVehicle
 from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.sitl.vehicle import SimVehicle
 
 TARGET_RATIO = 2.0
+TARGET_JSON_S_PER_S = 0.5
 CONNECT_TIMEOUT_S = 30.0  # the controller's process starting
 
 
@@ -55,6 +64,49 @@ def answer_at_once(port: int) -> None:
     controls = mav.hil_actuator_controls_encode(0, [0.41] * 4 + [0.0] * 12, 128, 1).pack(mav)
     while sock.recv(65536):
         sock.sendall(controls)
+
+
+def answer_json(port: int) -> None:
+    """(e)'s controller: a fixed servo packet (the next frame count) for each answer, until the port goes quiet."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(5.0)
+    frame = 0
+    try:
+        while True:
+            sock.sendto(servo_packet(frame, [1644] * 4), ("127.0.0.1", port))
+            sock.recv(4096)
+            frame += 1
+    except (TimeoutError, OSError):
+        return
+
+
+def over_json(seconds: float, null: bool = False) -> float:
+    """Wall s per simulated s of the JSON port's lockstep with the example controller (or (e)'s) in another
+    process."""
+    v = ArduPilotJsonVehicle(QuadrotorSim("quad_x", seed=1), 1, ("127.0.0.1", 0))
+    port = v.local[1]
+    command = (
+        ["-m", "mavfleet.tools.bench.hil", "--answer-json", str(port)]
+        if null
+        else ["-m", "mavfleet.tools.examples.ardupilot_json_hover", "--port", str(port), "--seconds", str(seconds + 6)]
+    )
+    controller = subprocess.Popen([sys.executable, *command], stdout=subprocess.DEVNULL)  # fmt: skip
+    try:
+        warm, total = 5 * 250, round((seconds + 5) * 250)
+        t0 = None
+        while v.stats.steps < total:
+            v.step_in_lockstep(CONNECT_TIMEOUT_S)
+            if v.stats.steps == warm:
+                t0 = time.perf_counter()
+            if v.stats.steps % 1000 == 0 and controller.poll() is not None:
+                raise RuntimeError("the controller ended early")
+        if v.lost:
+            raise RuntimeError("the controller was lost during the run")
+        return (time.perf_counter() - t0) / seconds
+    finally:
+        controller.terminate()
+        controller.wait(timeout=10)
+        v.close()
 
 
 def over_tcp(seconds: float, null: bool = False) -> float:
@@ -89,21 +141,34 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds measured per run")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--answer", type=int, default=None, metavar="PORT", help=argparse.SUPPRESS)  # (c)'s controller
+    ap.add_argument("--answer-json", type=int, default=None, metavar="PORT", help=argparse.SUPPRESS)  # (e)'s
     args = ap.parse_args(argv)
     if args.answer is not None:
         answer_at_once(args.answer)
         return 0
+    if args.answer_json is not None:
+        answer_json(args.answer_json)
+        return 0
     a_runs = [in_process(args.seconds) for _ in range(args.repeats)]
     b_runs = [over_tcp(args.seconds) for _ in range(args.repeats)]
     c_runs = [over_tcp(args.seconds, null=True) for _ in range(args.repeats)]
-    a, b, c = (statistics.median(runs) for runs in (a_runs, b_runs, c_runs))
-    met = b / a <= TARGET_RATIO
+    d_runs = [over_json(args.seconds) for _ in range(args.repeats)]
+    e_runs = [over_json(args.seconds, null=True) for _ in range(args.repeats)]
+    a, b, c, d, e = (statistics.median(runs) for runs in (a_runs, b_runs, c_runs, d_runs, e_runs))
+    met = b / a <= TARGET_RATIO and e <= TARGET_JSON_S_PER_S
     print(f"gray-box benchmark: quad_x hovering, {args.seconds:g} s simulated, median of {args.repeats}")
     print(f"(a) our autopilot, in process          : {a * 1e3:6.1f} ms wall per simulated s ({1 / a:.0f}x)")
     print(f"(b) external controller, lockstep TCP  : {b * 1e3:6.1f} ms wall per simulated s ({1 / b:.0f}x)")
     print(f"(c) a controller that computes nothing : {c * 1e3:6.1f} ms wall per simulated s ({1 / c:.0f}x), "
           f"(c)/(a) = {c / a:.2f}: the port and the round trip alone")  # fmt: skip
-    print(f"(b)/(a) = {b / a:.2f}, target <= {TARGET_RATIO}: {'met' if met else 'MISSED'}")
+    print(f"(d) ArduPilot's JSON port, example     : {d * 1e3:6.1f} ms wall per simulated s ({1 / d:.0f}x), "
+          "1000 frames a second")  # fmt: skip
+    print(f"(e) the JSON port, a null controller   : {e * 1e3:6.1f} ms wall per simulated s ({1 / e:.0f}x), "
+          f"(e)/(a) = {e / a:.2f}: the JSON port and its round trips alone")  # fmt: skip
+    print(f"(b)/(a) = {b / a:.2f}, target <= {TARGET_RATIO}: {'met' if b / a <= TARGET_RATIO else 'MISSED'}")
+    verdict = "met" if e <= TARGET_JSON_S_PER_S else "MISSED"
+    print(f"(e) = {e:.3f} s wall per simulated s, target <= {TARGET_JSON_S_PER_S}: {verdict}; "
+          f"(d)/(a) = {d / a:.2f}, (e)/(a) = {e / a:.2f}")  # fmt: skip
     return 0 if met else 1
 
 
