@@ -211,3 +211,45 @@ def test_mavfleet_airframe_prints_the_parameters_each_autopilot_loads(capsys) ->
     assert "param set-default CA_ROTOR_COUNT 4" in lines and "param set-default THR_MDL_FAC 1" in lines
     assert main(["airframe", "quad_x", "--for", "ardupilot", "--physics-rate", "333"]) == 2
     assert "--physics-rate = 333: must be a multiple" in capsys.readouterr().err
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_lockstep_fleet_steps_a_json_vehicle_beside_ours_on_one_clock() -> None:
+    from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
+    from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
+
+    port = _free_udp_port()
+    ours = LockstepVehicle(1, PX4_DEFAULT_HOME, 1)
+    theirs = LockstepVehicle(2, PX4_DEFAULT_HOME, 2, hil_port=port, hil_protocol="ardupilot")
+    fleet = LockstepFleet([ours, theirs])
+    flier = threading.Thread(target=lambda: ardupilot_json_hover.fly(port=port, seconds=4.0))
+    flier.start()
+    try:
+        for _ in range(3 * 250):
+            fleet.step()
+        assert fleet.is_hil(2) and fleet.vehicle(2) is None and not fleet.is_hil(1)
+        assert {v.physics.time_us for v in fleet.vehicles} == {3_000_000}  # one clock, a control period a step
+        assert -fleet.truth(2).position_ned_m[2] > 1.0  # ArduPilot's side flew it up meanwhile
+    finally:
+        flier.join(10)
+        fleet.close()
+
+
+def test_a_lockstep_json_vehicle_whose_ardupilot_never_comes_stops_the_run_naming_the_port() -> None:
+    from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
+    from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
+
+    port = _free_udp_port()
+    fleet = LockstepFleet([LockstepVehicle(1, PX4_DEFAULT_HOME, 1, hil_port=port, hil_protocol="ardupilot")],
+                          hil_connect_timeout_s=0.5)  # fmt: skip
+    try:
+        with pytest.raises(TimeoutError, match=rf"vehicle 1: no ArduPilot SITL sent to the JSON port udp "
+                                               rf"127.0.0.1:{port} within 0.5 s"):  # fmt: skip
+            fleet.step()
+    finally:
+        fleet.close()
