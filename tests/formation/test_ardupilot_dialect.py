@@ -94,3 +94,41 @@ def test_an_autopilot_without_a_dialect_is_named() -> None:
     with pytest.raises(FormationError, match=r"vehicle 1 .*: its autopilot is MAV_AUTOPILOT_GENERIC \(0\): the "
                                              r"daemon speaks PX4's and ArduPilot's"):  # fmt: skip
         fly({1: {"autopilot": M.MAV_AUTOPILOT_GENERIC}}, until_s=10.0)
+
+
+def test_one_formation_mixes_our_px4_vehicle_and_an_arducopter() -> None:
+    """V1 is our autopilot (PX4's dialect) in a lockstep fleet, V2 an ArduCopter double on UDP: one daemon, one
+    clock (the fleet's), each vehicle asked in its own autopilot's words."""
+    from mavfleet.logs.geodesy import LocalTangentPlane
+    from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
+
+    scenario = load_scenario(TINY)
+    sim, spec = scenario.simulation, scenario.formation
+    fleet = LockstepFleet([LockstepVehicle(1, sim.home(1), sim.seed(1), sim.setup(1))])
+    port = free_udp_port()
+    lat, lon, alt = LocalTangentPlane(sim.origin).to_lat_lon_alt(*sim.vehicle(2).start_ned_m, 0.0)
+    copter = ArduCopterDouble(port, sysid=2, origin=(round(lat * 1e7), round(lon * 1e7), round(alt * 1000)))
+    clients = {
+        1: VehicleClient(fleet.peer_link(1), 1, url="memory://vehicle1"),
+        2: VehicleClient(MavutilLink(f"udpin://127.0.0.1:{port}"), 2, url=f"udpin://127.0.0.1:{port}"),
+    }
+    log: list[str] = []
+    daemon = FormationDaemon(spec, clients, log=log.append)
+    try:
+        while not daemon.done and fleet.time_s < 120.0:
+            fleet.step()
+            if fleet.time_us % 20_000 == 0:
+                copter.step(DT)
+            daemon.poll(fleet.time_s)
+    finally:
+        copter.close()
+        clients[2].link.close()
+        fleet.close()
+    assert daemon.done, log[-5:]
+    assert {r.spec.id: r.dialect.name for r in daemon.runners} == {1: "PX4", 2: "ArduPilot Copter"}
+    assert "vehicle 1: armed in OFFBOARD, ready" in log and "vehicle 2: took off, ready" in log
+    assert not fleet.vehicle(1).armed and copter.mode == CopterMode.LAND and not copter.armed  # both landed
+    v1 = fleet.truth(1).position_ned_m  # in V1's home frame, which is the shared frame's origin here
+    v2 = (copter.position[0] - 2.0, copter.position[1] - 2.0)  # V2's EKF origin stands at (-2, -2)
+    assert abs(v1[0] - 4.0) < 0.5 and abs(v1[1]) < 0.5, v1
+    assert abs(v2[0] - (v1[0] - 2.0)) < 0.5 and abs(v2[1] - (v1[1] - 2.0)) < 0.5, (v1, v2)  # in its slot
