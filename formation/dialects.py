@@ -25,10 +25,14 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.autopilot.modes import PX4_MAIN_OFFBOARD
 from mavfleet.formation.vehicle_client import VehicleClient
 
 M = mavlink
+
+
+# PX4's main mode OFFBOARD (src/modules/commander/px4_custom_mode.h), HEARTBEAT custom_mode bits 16-23: the
+# daemon's own, as it flies any PX4 and depends on no autopilot of ours (tests/test_layout.py)
+PX4_MAIN_OFFBOARD = 6
 
 
 class CopterMode(IntEnum):

@@ -189,7 +189,7 @@ class ArduPilotJsonVehicle:
         clock: Callable[[], float] = time.monotonic,
         on_event: Callable[[int, str], None] | None = None,
         record: Callable[[tuple], None] | None = None,
-        tick_budget_s: float = 0.002,
+        tick_budget_s: float = 0.001,
     ) -> None:
         """local: the UDP address to listen on; record: as sitl.mavlink_vehicle.MavlinkVehicle's (the state at every
         control period, the packets in and the answers out, the events); tick_budget_s: in a live fleet, how long a
@@ -213,6 +213,7 @@ class ArduPilotJsonVehicle:
         self._period_us = 1_000_000 // CONTROL_RATE_HZ
         self._target_us = sim.time_us + self._period_us  # the end of the control period being served
         self._heard_wall = clock()
+        self._done_between_ticks = False  # a live fleet's wait completed a control period since the last tick
         self.commands = [0.0] * len(sim.airframe.rotors)
         self.armed = False
         self.lost = False
@@ -239,16 +240,26 @@ class ArduPilotJsonVehicle:
     def udp_links(self) -> list:
         return []  # the port's socket is read here, not by the worker's MAVLink poller
 
-    def sockets(self) -> list[socket.socket]:
-        return [self._sock]
+    @property
+    def socket(self) -> socket.socket:
+        """The port's socket, for a live fleet to wait on between its ticks (serve_waiting)."""
+        return self._sock
 
     def tick(self) -> bool:
         """A live fleet's tick: serve ArduPilot's frames until the physics has stepped one control period, waiting
-        for packets up to tick_budget_s; True if the period was completed."""
+        for packets up to tick_budget_s; True if the period was completed. Between ticks the fleet answers the
+        frames that come (serve_waiting), so the tick finds most of its period flown."""
+        self._done_between_ticks = False
         while not self.started:
             if not self._read_one():
                 return False
         return self._serve(time.perf_counter() + self.tick_budget_s)
+
+    def serve_waiting(self) -> None:
+        """The frames that came, answered without waiting for more: the control period being served, and the next
+        one at most (the vehicle never runs more than a period ahead of its fleet's ticks)."""
+        if not self._done_between_ticks and self._serve(0.0):
+            self._done_between_ticks = True
 
     def step_in_lockstep(self, connect_timeout_s: float) -> None:
         """Serve frames until the physics has stepped one control period (ArduPilot's packets, or the controller

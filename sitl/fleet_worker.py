@@ -6,12 +6,14 @@ from __future__ import annotations
 import gc
 import multiprocessing as mp
 import os
+import select
 import signal
 import time
 
 from mavfleet.autopilot.autopilot import compile_for_flight
 from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
 from mavfleet.logs.recorder import McapRecorder, channel_block
+from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_reports import VehicleFault, VehicleNote, WorkerFailed, WorkerProgress, WorkerReady
 from mavfleet.sitl.fleet_vehicles import build_hil_vehicle, build_vehicle, take_off_when_ready
@@ -233,12 +235,25 @@ class WorkerLoop:
         now = time.monotonic()
         self.latenesses.append(max(0.0, now - target))
         if now < target:
-            time.sleep(target - now)
+            self.wait(target - now)
         elif now - target > RESYNC_AFTER_S:
             self.schedule.move_to(now - self.k * self.tick_wall_s)
         if now - self.window[0] >= self.cfg.report_period_s:
             self.reports.put(self.progress(now))
             self.window, self.window_cpu_s, self.latenesses = (now, self.k), time.process_time(), []
+
+    def wait(self, seconds: float) -> None:
+        """Sleep `seconds` (wall), answering ArduPilot's frames meanwhile: ArduPilot leads its lockstep and sends the
+        next frame as soon as it has the last one's answer, a millisecond apart at real time."""
+        ardupilots = {v.socket: v for v in self.vehicles if isinstance(v, ArduPilotJsonVehicle) and v.started}
+        if not ardupilots:
+            time.sleep(seconds)
+            return
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            ready, _, _ = select.select(list(ardupilots), [], [], left)
+            for sock in ready:
+                ardupilots[sock].serve_waiting()
 
     def progress(self, now_s: float) -> WorkerProgress:
         """The pace of the window that ends at now_s (wall)."""
