@@ -151,8 +151,10 @@ def run(args: argparse.Namespace) -> int:
     scenario_hil = placed.pop("hil_sysids", ())
     scenario_protocol = placed.pop("hil", None)
     if scenario_protocol and hil and hil != scenario_protocol:
-        raise ValueError(f"--hil {hil}: the scenario's vehicles {', '.join(map(str, scenario_hil))} are flown over "
-                         f"{scenario_protocol!r} (hil in its [[vehicle]])")  # fmt: skip
+        sysids = ", ".join(map(str, scenario_hil))
+        raise ValueError(f"--hil {hil}: the scenario's external controllers (sysids {sysids}) speak "
+                         f"{scenario_protocol!r} (hil in their [[vehicle]]): leave --hil out, or give --hil "
+                         f"{scenario_protocol}")  # fmt: skip
     if scenario_hil and not (args.hil and not hil_sysids):  # --hil alone already serves every vehicle
         hil = hil or scenario_protocol
         hil_sysids = tuple(sorted({*hil_sysids, *scenario_hil}))

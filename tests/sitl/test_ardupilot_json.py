@@ -10,6 +10,7 @@ import math
 import re
 import socket
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -253,3 +254,29 @@ def test_a_lockstep_json_vehicle_whose_ardupilot_never_comes_stops_the_run_namin
             fleet.step()
     finally:
         fleet.close()
+
+
+def test_a_fleets_json_ports_follow_ardupilot_sitls_instances_and_a_scenario_says_its_protocol(tmp_path) -> None:
+    from mavfleet.sitl.fleet_config import FleetConfig
+    from mavfleet.tools.scenario import load_scenario
+    from mavfleet.tools.sitl_cli import scenario_fleet
+
+    cfg = FleetConfig(count=2, first_instance=3, hil="ardupilot")
+    assert [cfg.hil_port(i) for i in cfg.instances()] == [9032, 9042]  # 9002 + 10 i: ArduPilot SITL's -I i
+    assert FleetConfig(count=2, first_instance=3, hil="px4").hil_port(3) == 4563
+    tiny = (Path(__file__).parents[1] / "scenarios" / "tiny.toml").read_text()
+    marker = "start_ned_m = [-2.0, -2.0]"
+    path = tmp_path / "tiny_ardupilot.toml"
+    path.write_text(tiny.replace(marker, f'hil = "ardupilot"\n{marker}'))
+    placed = scenario_fleet(load_scenario(path), first_instance=20)
+    assert placed["hil"] == "ardupilot" and placed["hil_sysids"] == (22,)
+    path.write_text(tiny.replace(marker, f'hil = "ardupilot"\nhil_port = 9012\n{marker}'))
+    with pytest.raises(ValueError, match=r"vehicle 2: hil_port = 9012: a live fleet serves this vehicle's "
+                                         r"simulator port on 9212 \(9002 \+ 10 x instance\)"):  # fmt: skip
+        scenario_fleet(load_scenario(path), first_instance=20)
+    mixed = tiny.replace(marker, f'hil = "ardupilot"\n{marker}').replace(
+        "start_ned_m = [0.0, 0.0]", 'hil = "px4"\nstart_ned_m = [0.0, 0.0]'
+    )
+    path.write_text(mixed)
+    with pytest.raises(ValueError, match=r"hil = 'ardupilot' and 'px4': a live fleet serves one simulator protocol"):
+        scenario_fleet(load_scenario(path))
