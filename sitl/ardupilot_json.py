@@ -176,7 +176,6 @@ def ardupilot_defaults(airframe: Airframe, physics_rate_hz: int = DEFAULT_PHYSIC
 class ArduPilotJsonVehicle:
     """One vehicle's physics behind ArduPilot's JSON interface on a UDP port; ticked as a fleet ticks its vehicles."""
 
-    protocol = "ardupilot"
     control_rate_hz = CONTROL_RATE_HZ
     refused = 0  # there is no command to refuse on the simulator port
 
@@ -241,7 +240,7 @@ class ArduPilotJsonVehicle:
         return []  # the port's socket is read here, not by the worker's MAVLink poller
 
     @property
-    def socket(self) -> socket.socket:
+    def port_socket(self) -> socket.socket:
         """The port's socket, for a live fleet to wait on between its ticks (serve_waiting)."""
         return self._sock
 

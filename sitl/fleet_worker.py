@@ -245,7 +245,7 @@ class WorkerLoop:
     def wait(self, seconds: float) -> None:
         """Sleep `seconds` (wall), answering ArduPilot's frames meanwhile: ArduPilot leads its lockstep and sends the
         next frame as soon as it has the last one's answer, a millisecond apart at real time."""
-        ardupilots = {v.socket: v for v in self.vehicles if isinstance(v, ArduPilotJsonVehicle) and v.started}
+        ardupilots = {v.port_socket: v for v in self.vehicles if isinstance(v, ArduPilotJsonVehicle) and v.started}
         if not ardupilots:
             time.sleep(seconds)
             return
