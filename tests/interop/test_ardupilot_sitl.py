@@ -35,14 +35,16 @@ pytestmark = pytest.mark.skipif(not ARDUCOPTER or not Path(ARDUCOPTER).is_file()
                                 reason="set ARDUPILOT_SITL to a built ArduCopter SITL binary (arducopter)")  # fmt: skip
 
 
-def arducopter(tmp_path: Path, instance: int, home: tuple[float, float, float]) -> subprocess.Popen:
+def arducopter(tmp_path: Path, instance: int, home: tuple[float, float, float], sysid: int = 1) -> subprocess.Popen:
     """ArduCopter SITL instance on the JSON model, with our frame's parameters (mavfleet airframe --for ardupilot)
-    after the defaults; it has opened its MAVLink port (and waits for a client there) when this returns."""
+    and its sysid (every ArduPilot boots as 1) after the defaults; it has opened its MAVLink port (and waits for a
+    client there) when this returns."""
     folder = tmp_path / f"arducopter{instance}"
     folder.mkdir()
     params = folder / "quad_x.parm"
-    params.write_text(subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "airframe", "quad_x", "--for",
-                                      "ardupilot"], capture_output=True, text=True, check=True).stdout)  # fmt: skip
+    frame = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "airframe", "quad_x", "--for", "ardupilot"],
+                           capture_output=True, text=True, check=True).stdout  # fmt: skip
+    params.write_text(f"{frame}SYSID_THISMAV {sysid}\n")
     defaults = ",".join(filter(None, [DEFAULTS, str(params)]))
     lat, lon, alt = home
     proc = subprocess.Popen([ARDUCOPTER, "--model", "JSON:127.0.0.1", "-I", str(instance), "-w",
@@ -73,7 +75,7 @@ def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path) -> Non
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
     from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
 
-    ap = arducopter(tmp_path, INSTANCE, PX4_DEFAULT_HOME.astuple())
+    ap = arducopter(tmp_path, INSTANCE, PX4_DEFAULT_HOME.astuple(), sysid=INSTANCE + 1)
     m = mavutil.mavlink_connection(f"tcp:127.0.0.1:{5760 + 10 * INSTANCE}", source_system=245)
     try:
         hb = m.wait_heartbeat(timeout=60)
@@ -130,7 +132,7 @@ def test_the_paper_mission_flown_by_two_arducopters_commanded_by_the_daemon(tmp_
     path.write_text(text)
     plane = LocalTangentPlane(scenario.simulation.origin)
     copters = [arducopter(tmp_path, INSTANCE + 2 + k,
-                          plane.to_lat_lon_alt(*scenario.simulation.vehicle(k + 1).start_ned_m, 0.0))
+                          plane.to_lat_lon_alt(*scenario.simulation.vehicle(k + 1).start_ned_m, 0.0), sysid=k + 1)
                for k in (0, 1)]  # fmt: skip
     try:
         result = run_lockstep(load_scenario(path))
