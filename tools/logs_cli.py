@@ -128,6 +128,9 @@ def plot(args: argparse.Namespace) -> int:
 
 # -- export -------------------------------------------------------------------------------------
 def export(args: argparse.Namespace) -> int:
+    if args.ulog:
+        _export_ulog(args)
+        return 0
     sel = _selection(args)
     types = set(args.types.split(",")) if args.types else None
     if args.tlog:
@@ -221,6 +224,19 @@ def _row(r) -> dict:
 
 
 # -- the parser ---------------------------------------------------------------------------------
+def _export_ulog(args: argparse.Namespace) -> None:
+    from mavfleet.tools.ulog_export import write_ulogs  # pymavlink and the airframes: only when asked
+
+    other = [o for o, on in (("--types", args.types), ("--epoch", args.epoch), ("--with-incoming", args.with_incoming),
+                             ("--link", args.link), ("--start", args.start is not None),
+                             ("--end", args.end is not None)) if on]  # fmt: skip
+    if other:
+        raise ExportError(f"{', '.join(other)}: not with --ulog, which writes each vehicle's whole flight")
+    for path, missing in write_ulogs(args.file, args.ulog, args.vehicles):
+        lacks = f"; no {', '.join(missing)} (not in the recording)" if missing else ""
+        print(f"{path}{lacks}")
+
+
 def register(sub) -> None:  # argparse subparsers
     logs = sub.add_parser(
         "logs",
@@ -276,6 +292,7 @@ def register(sub) -> None:  # argparse subparsers
     out.add_argument("--tlog", metavar="OUT.tlog", help="the vehicles' frames as a tlog")
     out.add_argument("--csv", metavar="DIR", help="one CSV per vehicle and message type or channel")
     out.add_argument("--mcap", metavar="OUT.mcap", help="a copy (with --epoch: log times on the wall clock)")
+    out.add_argument("--ulog", metavar="DIR", help="one PX4 ULog per vehicle (Flight Review, pyulog, PlotJuggler)")
     p.add_argument("--types", default=None, help="comma separated MAVLink names (ATTITUDE) or channels (state)")
     p.add_argument("--epoch", action="store_true", help="times from the run's wall-clock start (tlog, mcap)")
     p.add_argument("--with-incoming", action="store_true", help="tlog: also the frames the vehicles received")
