@@ -12,6 +12,8 @@ It records the paper mission in lockstep (or takes --log), then:
   process, which stamps each datagram's arrival on the monotonic clock; the timing error is the
   arrival less the recorded schedule divided by 10. Target p99 < 5 ms.
 - plot: every figure of `logs plot`. Target < 10 s.
+- ulog: `logs export --ulog` of both vehicles, median over runs (target < 3 s), and pyulog reading each file
+  (ULog(path), the slowest file's median; target < 2 s), beside the same bare mcap read.
 
 Exits 1 when a target is missed.
 """
@@ -32,6 +34,8 @@ import numpy as np
 TARGET_ANALYZE_S = 1.0
 TARGET_REPLAY_P99_MS = 5.0
 TARGET_PLOT_S = 10.0
+TARGET_ULOG_EXPORT_S = 3.0
+TARGET_ULOG_READ_S = 2.0
 REPLAY_SPEED = 10.0
 
 
@@ -111,6 +115,24 @@ def bench_plot(path: Path, out: Path) -> float:
     return time.perf_counter() - t
 
 
+def bench_ulog(path: Path, out: Path, runs: int) -> tuple[float, float]:
+    """(median s of the export of every vehicle, the slowest file's median s of pyulog reading it)."""
+    from pyulog import ULog
+
+    from mavfleet.tools.ulog_export import write_ulogs
+
+    exports, reads = [], {}
+    for _ in range(runs):
+        t = time.perf_counter()
+        files = write_ulogs(path, out)
+        exports.append(time.perf_counter() - t)
+        for f, _ in files:
+            t = time.perf_counter()
+            ULog(str(f))
+            reads.setdefault(f, []).append(time.perf_counter() - t)
+    return statistics.median(exports), max(statistics.median(r) for r in reads.values())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mavfleet.tools.bench.logs", description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -142,6 +164,13 @@ def main(argv: list[str] | None = None) -> int:
         met = plot_s < TARGET_PLOT_S
         ok &= met
         print(f"plot: {plot_s:.2f} s for every figure  | target < {TARGET_PLOT_S:g} s: {'met' if met else 'MISSED'}")
+
+        export_s, read_s = bench_ulog(path, Path(tmp) / "ulog", args.runs)
+        met = export_s < TARGET_ULOG_EXPORT_S and read_s < TARGET_ULOG_READ_S
+        ok &= met
+        print(f"ulog: export of both vehicles median {export_s:.2f} s (target < {TARGET_ULOG_EXPORT_S:g} s), pyulog "
+              f"reads the slowest file in {read_s:.2f} s (target < {TARGET_ULOG_READ_S:g} s), beside the bare mcap "
+              f"read {bare:.3f} s: {'met' if met else 'MISSED'}")  # fmt: skip
     return 0 if ok else 1
 
 
