@@ -171,3 +171,12 @@ def test_an_ardupilot_json_fleet_is_flown_by_its_controller_and_recorded(tmp_pat
     answers = [m for m in messages if m.topic == f"/vehicle{sysid}/ardupilot/state"]
     assert len(servo) >= 5000 and len(answers) >= 5000  # each 1 kHz frame and its answer
     assert json.loads(answers[-1].data)["timestamp"] > 5.0
+    # its ULog holds what we know of it, and says what it lacks: the estimate is ArduPilot's, not in our log
+    from pyulog import ULog
+
+    from mavfleet.tools.ulog_export import write_ulogs
+
+    [(path, missing)] = write_ulogs(log, tmp_path / "ulog")  # the other never stepped: no state, no ULog
+    names = {d.name for d in ULog(str(path)).data_list}
+    assert {"vehicle_local_position_groundtruth", "vehicle_attitude_groundtruth", "actuator_motors"} <= names
+    assert "vehicle_local_position" in missing and "vehicle_local_position" not in names
