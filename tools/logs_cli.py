@@ -207,6 +207,19 @@ def analyze(args: argparse.Namespace) -> int:
     return _warn(reports[0]) if reports else 0
 
 
+def compare(args: argparse.Namespace) -> int:
+    from mavfleet.tools.logs_compare import CompareError, comparison_json, format_comparison, load_run, plot_comparison
+
+    if not 2 <= len(args.files) <= 26:
+        raise CompareError(f"compare takes 2 to 26 runs, got {len(args.files)}")
+    runs = [load_run(path, chr(ord("A") + k)) for k, path in enumerate(args.files)]
+    print(json.dumps(comparison_json(runs), indent=2) if args.json else format_comparison(runs))
+    if args.plot:
+        for path in plot_comparison(runs, args.plot):
+            print(path)
+    return 0
+
+
 def _row(r) -> dict:
     def stats(s) -> dict:
         return {
@@ -313,6 +326,13 @@ def register(sub) -> None:  # argparse subparsers
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="the figures as JSON, for scripts")
     p.set_defaults(run=analyze)
+
+    p = cmds.add_parser("compare", help="runs side by side: the settings that differ, their Table 2 rows and the "
+                        "differences")  # fmt: skip
+    p.add_argument("files", nargs="+", metavar="RUN.mcap", help="two or more recordings of `mavfleet run --record`")
+    p.add_argument("--json", action="store_true", help="the comparison as JSON")
+    p.add_argument("--plot", default=None, metavar="DIR", help="each vehicle's formation error, a line per run")
+    p.set_defaults(run=compare)
 
     p = cmds.add_parser("recover", help="a complete, indexed copy of what a cut or damaged log holds")
     p.add_argument("input")
