@@ -7,6 +7,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from mavfleet.autopilot.mavlink.signing import read_key_file
@@ -14,14 +15,12 @@ from mavfleet.formation.daemon import CONNECT_TIMEOUT_S, FormationError, TickRec
 from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
 from mavfleet.formation.scene import FormationScene
-from mavfleet.logs.recorder import LogExistsError, McapRecorder, run_metadata
 from mavfleet.tools import sweep_plot, sweep_results
-from mavfleet.tools.formation_run import format_table, record_tick, run_lockstep
+from mavfleet.tools.formation_run import format_table, open_recorder, record_tick, run_lockstep
 from mavfleet.tools.scenario import (
     Scenario,
     bundled_scenarios,
     load_scenario,
-    scenario_metadata,
     scenario_summary,
 )
 from mavfleet.tools.sitl_cli import add_strict_handlers_option
@@ -53,18 +52,6 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected numbers like 0.5,1.5, got {text!r}") from None
 
 
-def _recorder(path: str | None, scenario: Scenario, command: str, force: bool = False) -> McapRecorder | None:
-    if path is None:
-        return None
-    meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
-    try:
-        return McapRecorder(path, meta, scenario.formation.origin, overwrite=force)
-    except LogExistsError as exc:
-        raise ValueError(f"--record {exc.advice('--force')}") from None
-    except ValueError as exc:
-        raise ValueError(f"--record {exc}") from None
-
-
 # -- mavfleet run --------------------------------------------------------------------------------
 def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("scenario", nargs="?", help="scenario TOML file, or a shipped scenario's name (see --list)")
@@ -90,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario is None:
         raise ValueError("give a scenario file or a shipped scenario's name (mavfleet run --list shows them)")
     scenario = load_scenario(args.scenario, args.set)
-    recorder = _recorder(args.record, scenario, "run", args.force)
+    recorder = open_recorder(args.record, scenario, "run", args.force)
     try:
         result = run_lockstep(
             scenario, recorder, log=None if args.quiet else print, strict_handlers=args.strict_handlers
@@ -147,7 +134,7 @@ def _check_agents(scenario: Scenario, agents: list[int] | None, urls: list[str] 
 def formation(args: argparse.Namespace) -> int:
     _check_seconds("--connect-timeout", args.connect_timeout)
     scenario = load_scenario(args.scenario, args.set)
-    recorder = _recorder(args.record, scenario, "formation", args.force)
+    recorder = open_recorder(args.record, scenario, "formation", args.force)
     scene = FormationScene(scenario.formation)
     worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 
@@ -204,6 +191,8 @@ def add_sweep_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--scheduler-timeout", type=float, default=10.0, metavar="S",
                     help="seconds to wait for the --scheduler to answer (default: 10)")  # fmt: skip
     ap.add_argument("--plot", default=None, metavar="DIR", help="Table 3 as heat maps into DIR (the plot extra)")
+    ap.add_argument("--record-dir", default=None, metavar="DIR", help="record every run into DIR, one MCAP each named "
+                    "by its grid point and seed (for logs compare, analyze, plot)")  # fmt: skip
 
 
 RHO_AXIS = "mpc.rho_x+mpc.rho_y"
@@ -231,6 +220,9 @@ def sweep(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise ValueError("--resume needs --out (the file whose runs it skips)")
     specs = plan(args.scenario, args.set, axes, seeds)
+    if args.record_dir:
+        Path(args.record_dir).mkdir(parents=True, exist_ok=True)
+        specs = [replace(s, record_dir=args.record_dir) for s in specs]
     names = [a.name for a in axes]
     out = results_path(args.out) if args.out else None
     mark = fingerprint(args.scenario, args.set, axes)

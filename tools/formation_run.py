@@ -135,6 +135,23 @@ def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleC
     return clients
 
 
+def open_recorder(path: str | Path | None, scenario: Scenario, command: str, force: bool = False):
+    """The McapRecorder of a run's --record (None without one), its metadata the scenario's; a file that exists
+    (without force) or cannot be written is a ValueError naming --record."""
+    from mavfleet.logs.recorder import LogExistsError, McapRecorder, run_metadata
+    from mavfleet.tools.scenario import scenario_metadata
+
+    if path is None:
+        return None
+    meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
+    try:
+        return McapRecorder(str(path), meta, scenario.formation.origin, overwrite=force)
+    except LogExistsError as exc:
+        raise ValueError(f"--record {exc.advice('--force')}") from None
+    except ValueError as exc:
+        raise ValueError(f"--record {exc}") from None
+
+
 def run_lockstep(
     scenario: Scenario,
     recorder=None,  # a mavfleet.logs.McapRecorder

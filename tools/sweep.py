@@ -80,6 +80,14 @@ class RunSpec:
     point: tuple[tuple[str, str], ...]  # (axis name, value) in the axes' order
     seed: int
     number: int  # the grid point's number, 1.. in the grid's order
+    record_dir: str | None = None  # record the run to record_path() in this folder (sweep --record-dir)
+
+    def record_path(self) -> Path | None:
+        """point003_mpc.mu=0.5_seed2.mcap: the grid point's number and values, and the seed."""
+        if self.record_dir is None:
+            return None
+        label = "_".join(f"{k}={v}" for k, v in self.point).replace("/", "-").replace(" ", "")
+        return Path(self.record_dir) / f"point{self.number:03d}{'_' + label if label else ''}_seed{self.seed}.mcap"
 
     def settings(self) -> list[str]:
         sets = list(self.overrides)
@@ -128,15 +136,23 @@ SOLVER_FAILURE_SHARE = 0.1  # a run whose MPC failed on more of its ticks than t
 
 def fly(spec: RunSpec) -> dict:
     """One lockstep run as a results row (in a worker process or on a Dask worker); never raises."""
-    from mavfleet.tools.formation_run import run_lockstep
+    from mavfleet.tools.formation_run import open_recorder, run_lockstep
 
     row: dict = {"number": spec.number, **dict(spec.point), "seed": spec.seed}
     t0 = time.perf_counter()
+    recorder = None
     try:
-        result = run_lockstep(load_scenario(spec.scenario, spec.settings()))
+        scenario = load_scenario(spec.scenario, spec.settings())
+        recorder = open_recorder(spec.record_path(), scenario, "sweep")
+        result = run_lockstep(scenario, recorder)
     except Exception as exc:  # noqa: BLE001 - a failed run is a row, and the campaign goes on
         return {**row, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": round(time.perf_counter() - t0, 3)}  # fmt: skip
+    finally:
+        if recorder is not None:
+            recorder.close()
+    if spec.record_dir is not None:
+        row["record"] = str(spec.record_path())
     error = solver_verdict(result.solver_failures, len(result.solve_ms))
     row.update(status="failed" if error else "ok", error=error, wall_s=round(time.perf_counter() - t0, 3),
                solver_failures=result.solver_failures, sha256=result.stream_sha256)  # fmt: skip

@@ -20,7 +20,7 @@ import numpy as np
 from mavfleet.tools.sweep import FIGURES, RunSpec
 
 FIRST_COLUMNS = ("kind", "number")
-RUN_COLUMNS = ("seed", "status", "error", "wall_s", "solver_failures", "sha256")
+RUN_COLUMNS = ("seed", "status", "error", "wall_s", "solver_failures", "sha256", "record")  # record: sweep --record-dir
 RUN_COLUMNS += ("min_distance_pair", "min_distance_t_s", "pairs_below_min_separation")  # who came closest, when
 SEPARATION_FIGURES = ("min_distance_m",)  # a run's closest approach (m), aggregated as the others
 

@@ -61,3 +61,19 @@ def test_compare_refuses_what_it_cannot_compare(two_runs, tmp_path, capsys) -> N
     assert "compare takes 2 to 26 runs, got 1" in capsys.readouterr().err
     assert main(["logs", "compare", str(a), str(tmp_path / "gone.mcap")]) == 2
     assert "gone.mcap: no such log" in capsys.readouterr().err
+
+
+def test_a_sweeps_recordings_are_named_by_point_and_seed_and_compare(tmp_path, capsys) -> None:
+    rec = tmp_path / "runs"
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = main(["sweep", str(TINY), "--grid", "mpc.mu=0.1,0.5", "--jobs", "2", "--record-dir", str(rec),
+                     "--out", str(tmp_path / "results.json")])  # fmt: skip
+    assert code == 0
+    names = sorted(p.name for p in rec.iterdir())
+    assert names == ["point001_mpc.mu=0.1_seed1.mcap", "point002_mpc.mu=0.5_seed1.mcap"]
+    runs = json.loads((tmp_path / "results.json").read_text())["runs"]
+    assert sorted(Path(r["record"]).name for r in runs) == names  # each row says where its run is recorded
+    capsys.readouterr()
+    assert main(["logs", "compare", *(str(rec / n) for n in names), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["differences"]["mpc.mu"] == {"A": "0.1", "B": "0.5"}
