@@ -50,6 +50,7 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.links import _bound
 from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.airframe import Airframe
+from mavfleet.sitl.hil import LOCKSTEP_POLL_S, HilConfig
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
 
@@ -63,21 +64,7 @@ PWM_MIN_US, PWM_MAX_US = 1000, 2000  # MOT_PWM_MIN, MOT_PWM_MAX: command 0 and 1
 SPIN_ARM, SPIN_MIN = 0.05, 0.08  # MOT_SPIN_ARM, MOT_SPIN_MIN: ArduCopter's defaults are 0.10 and 0.15
 PWM_VALID_US = (500, 2200)  # SERVOn_MIN's lowest and SERVOn_MAX's highest; 0 is no pulse
 CONTROL_RATE_HZ = 250  # the fleet's tick: the physics advances a control period per tick, in frames
-CONTROLLER_TIMEOUT_S = 2.0
-LOCKSTEP_POLL_S = 0.0002  # waiting for the next packet, the socket is polled this long before select sleeps (sitl.hil)
 REPORT_EVERY = 1000  # after the first, every this many of a kind of bad packet gets a line
-
-
-@dataclass(frozen=True, slots=True)
-class JsonPortConfig:
-    """controller_timeout_s: wall seconds without a servo packet, once ArduPilot has started, after which the
-    controller counts as lost and the motors are cut."""
-
-    controller_timeout_s: float = CONTROLLER_TIMEOUT_S
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.controller_timeout_s) and self.controller_timeout_s > 0):
-            raise ValueError(f"controller_timeout_s must be > 0, got {self.controller_timeout_s!r}")
 
 
 @dataclass
@@ -184,18 +171,20 @@ class ArduPilotJsonVehicle:
         sim: QuadrotorSim,
         sysid: int,
         local: tuple[str, int],
-        config: JsonPortConfig | None = None,
+        config: HilConfig | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_event: Callable[[int, str], None] | None = None,
         record: Callable[[tuple], None] | None = None,
         tick_budget_s: float = 0.001,
     ) -> None:
-        """local: the UDP address to listen on; record: as sitl.mavlink_vehicle.MavlinkVehicle's (the state at every
-        control period, the packets in and the answers out, the events); tick_budget_s: in a live fleet, how long a
-        tick waits for ArduPilot's next packet before the worker moves on (wall s)."""
+        """local: the UDP address to listen on; config: the simulator ports' (sitl.hil.HilConfig: ArduPilot is lost
+        after its controller_timeout_s without a servo packet, once it has started); record: as
+        sitl.mavlink_vehicle.MavlinkVehicle's (the state at every control period, the packets in and the answers out,
+        the events); tick_budget_s: in a live fleet, how long a tick waits for ArduPilot's next packet before the
+        worker moves on (wall s)."""
         self.sim = sim
         self.sysid = sysid
-        self.config = config or JsonPortConfig()
+        self.config = config or HilConfig()
         self.stats = JsonStats()
         self.record = record
         self.tick_budget_s = tick_budget_s

@@ -10,7 +10,7 @@ from mavfleet.autopilot.mavlink import Link, TcpServerLink, UdpLink
 from mavfleet.autopilot.mavlink.links import LinkError
 from mavfleet.autopilot.mavlink.signing import SigningStore
 from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
-from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle, JsonPortConfig
+from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink
@@ -69,7 +69,7 @@ def build_hil_vehicle(cfg: FleetConfig, instance: int, on_event=None, record=Non
     sim = cfg.setup(instance).physics(cfg.vehicle_home(instance), cfg.vehicle_seed(instance))
     port = cfg.hil_port(instance)
     if cfg.hil == "ardupilot":
-        return ArduPilotJsonVehicle(sim, cfg.sysid(instance), (cfg.host, port), JsonPortConfig(cfg.hil_timeout_s),
+        return ArduPilotJsonVehicle(sim, cfg.sysid(instance), (cfg.host, port), HilConfig(cfg.hil_timeout_s),
                                     on_event=on_event, record=record)  # fmt: skip
     link = TcpServerLink((cfg.host, port), name="hil")
     return HilVehicle(sim, cfg.sysid(instance), link, HilConfig(cfg.hil_timeout_s), on_event=on_event,

@@ -70,8 +70,9 @@ COMPID_SIMULATOR = 51  # what PX4's Gazebo bridge uses; PX4's simulator_mavlink 
 
 @dataclass(frozen=True, slots=True)
 class HilConfig:
-    """controller_timeout_s: wall seconds without HIL_ACTUATOR_CONTROLS (while the simulator waits for
-    them) after which the controller counts as lost and the motors are cut."""
+    """controller_timeout_s: wall seconds without the controller's answer (HIL_ACTUATOR_CONTROLS while the
+    simulator waits for them; ArduPilot's servo packet on the JSON port, sitl.ardupilot_json) after which the
+    controller counts as lost and the motors are cut."""
 
     controller_timeout_s: float = CONTROLLER_TIMEOUT_S
 

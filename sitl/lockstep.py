@@ -23,7 +23,7 @@ from mavfleet.autopilot.mavlink import Link, MemoryLink
 from mavfleet.autopilot.mavlink.links import TcpServerLink
 from mavfleet.autopilot.mavlink.stream_sets import StreamMode, default_rates
 from mavfleet.logs.geodesy import GeodeticPoint
-from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle, JsonPortConfig
+from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
 from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record, tick_all
@@ -136,7 +136,7 @@ class LockstepFleet:
     def _hil_vehicle(spec: LockstepVehicle, record, timeout_s: float) -> HilVehicle | ArduPilotJsonVehicle:
         if spec.hil_protocol == "ardupilot":
             sim = spec.setup.physics(spec.home, spec.seed)
-            return ArduPilotJsonVehicle(sim, spec.sysid, ("127.0.0.1", spec.hil_port), JsonPortConfig(timeout_s),
+            return ArduPilotJsonVehicle(sim, spec.sysid, ("127.0.0.1", spec.hil_port), HilConfig(timeout_s),
                                         record=record)  # fmt: skip
         link = TcpServerLink(("127.0.0.1", spec.hil_port), name="hil")
         return HilVehicle(spec.setup.physics(spec.home, spec.seed), spec.sysid, link, HilConfig(timeout_s),

@@ -18,10 +18,10 @@ from mavfleet.sitl.airframe import load_airframe
 from mavfleet.sitl.ardupilot_json import (
     MAGIC_16,
     ArduPilotJsonVehicle,
-    JsonPortConfig,
     ardupilot_defaults,
     servo_packet,
 )
+from mavfleet.sitl.hil import HilConfig
 from mavfleet.sitl.quadrotor import QuadrotorSim
 from mavfleet.tools.examples import ardupilot_json_hover
 
@@ -162,7 +162,7 @@ def test_a_pulse_out_of_range_is_flown_on_the_last_good_commands(port) -> None:
 
 def test_a_silent_controller_is_lost_and_the_lockstep_resumes_when_it_comes_back(port) -> None:
     v, ctl, clock, events = port
-    v.config = JsonPortConfig(controller_timeout_s=1.0)
+    v.config = HilConfig(controller_timeout_s=1.0)
     exchange(v, ctl, servo_packet(0, HOVER_PWM))
     assert not v.tick()  # the control period waits for ArduPilot's frames
     clock.t = 1.5
