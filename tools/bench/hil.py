@@ -84,56 +84,40 @@ def over_json(seconds: float, null: bool = False) -> float:
     """Wall s per simulated s of the JSON port's lockstep with the example controller (or (e)'s) in another
     process."""
     v = ArduPilotJsonVehicle(QuadrotorSim("quad_x", seed=1), 1, ("127.0.0.1", 0))
-    port = v.local[1]
-    command = (
-        ["-m", "mavfleet.tools.bench.hil", "--answer-json", str(port)]
-        if null
-        else ["-m", "mavfleet.tools.examples.ardupilot_json_hover", "--port", str(port), "--seconds", str(seconds + 6)]
-    )
-    controller = subprocess.Popen([sys.executable, *command], stdout=subprocess.DEVNULL)  # fmt: skip
-    try:
-        warm, total = 5 * 250, round((seconds + 5) * 250)
-        t0 = None
-        while v.stats.steps < total:
-            v.step_in_lockstep(CONNECT_TIMEOUT_S)
-            if v.stats.steps == warm:
-                t0 = time.perf_counter()
-            if v.stats.steps % 1000 == 0 and controller.poll() is not None:
-                raise RuntimeError("the controller ended early")
-        if v.lost:
-            raise RuntimeError("the controller was lost during the run")
-        return (time.perf_counter() - t0) / seconds
-    finally:
-        controller.terminate()
-        controller.wait(timeout=10)
-        v.close()
+    example = "mavfleet.tools.examples.ardupilot_json_hover"
+    return _timed(v, v.local[1], seconds, "--answer-json" if null else None, example)
 
 
 def over_tcp(seconds: float, null: bool = False) -> float:
     """Wall s per simulated s of the lockstep loop with the example controller (or (c)'s) in another process."""
     link = TcpServerLink(("127.0.0.1", 0), name="hil")
-    port = link._server.getsockname()[1]
     hil = HilVehicle(QuadrotorSim("quad_x", seed=1), 1, link)
-    command = (
-        ["-m", "mavfleet.tools.bench.hil", "--answer", str(port)]
-        if null
-        else ["-m", "mavfleet.tools.examples.px4_protocol_hover", "--port", str(port), "--seconds", str(seconds + 6)]
-    )
-    controller = subprocess.Popen([sys.executable, *command], stdout=subprocess.DEVNULL)  # fmt: skip
+    example = "mavfleet.tools.examples.px4_protocol_hover"
+    return _timed(hil, link._server.getsockname()[1], seconds, "--answer" if null else None, example)
+
+
+def _timed(vehicle, port: int, seconds: float, null_option: str | None, example: str) -> float:
+    """A simulator port's vehicle stepped as a lockstep fleet steps it (step_in_lockstep), its controller in another
+    process (this module's null one with null_option, else the example), timed after 5 s of warm-up."""
+    command = ["-m", "mavfleet.tools.bench.hil", null_option, str(port)] if null_option else \
+        ["-m", example, "--port", str(port), "--seconds", str(seconds + 6)]  # fmt: skip
+    controller = subprocess.Popen([sys.executable, *command], stdout=subprocess.DEVNULL)
     try:
         warm, total = 5 * 250, round((seconds + 5) * 250)
         t0 = None
-        while hil.stats.steps < total:
-            hil.step_in_lockstep(CONNECT_TIMEOUT_S)  # as a lockstep fleet steps it
-            if hil.stats.steps == warm:
+        while vehicle.stats.steps < total:
+            vehicle.step_in_lockstep(CONNECT_TIMEOUT_S)
+            if vehicle.stats.steps == warm:
                 t0 = time.perf_counter()
-            if hil.stats.steps % 1000 == 0 and controller.poll() is not None:  # a syscall: not on every step
+            if vehicle.stats.steps % 1000 == 0 and controller.poll() is not None:  # a syscall: not on every step
                 raise RuntimeError("the controller ended early")
+        if vehicle.lost:
+            raise RuntimeError("the controller was lost during the run")
         return (time.perf_counter() - t0) / seconds
     finally:
         controller.terminate()
         controller.wait(timeout=10)
-        hil.close()
+        vehicle.close()
 
 
 def main(argv: list[str] | None = None) -> int:
