@@ -24,26 +24,20 @@ from dataclasses import dataclass
 
 from mavfleet.autopilot.mathutil import GRAVITY
 from mavfleet.sitl.ardupilot_json import JSON_PORT_BASE, PWM_MAX_US, PWM_MIN_US, servo_packet
-from mavfleet.tools.examples.px4_protocol_hover import mix
+from mavfleet.tools.examples.px4_protocol_hover import HoverGains, mix
 
 FRAME_RATE_HZ = 1000
 RESEND_AFTER_S = 1.0  # ArduPilot re-sends its frame after a second without an answer
 
 
 @dataclass
-class JsonHoverGains:
-    altitude_m: float = 2.0
-    hover_thrust: float = 0.41  # collective thrust fraction that holds the weight (quad_x: 0.414)
-    kp_z: float = 2.0  # (m/s^2)/m
-    kd_z: float = 2.5  # (m/s^2)/(m/s)
-    ki_z: float = 0.5  # (m/s^2)/(m s)
+class JsonHoverGains(HoverGains):
+    """px4_protocol_hover's altitude and attitude gains, and a horizontal hold on the state's position."""
+
     integrate_within_m: float = 0.3  # the height error is integrated only this close to the target
     kp_xy: float = 0.12  # rad of tilt per m
     kd_xy: float = 0.2  # rad of tilt per m/s
     max_tilt_rad: float = 0.25
-    kp_att: float = 0.15  # thrust-fraction torque per rad
-    kd_att: float = 0.04  # per rad/s
-    kd_yaw: float = 0.3  # per rad/s of yaw rate
 
 
 class JsonHoverController:
