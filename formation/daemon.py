@@ -341,14 +341,14 @@ class FormationDaemon:
             d.takeoff(c, c.local.position_ned_m[2] - r.takeoff_down_m)
 
     def _landing(self, r: AgentRunner, now_s: float) -> None:
-        """Done once disarmed; NAV_LAND asked again while it is not accepted."""
+        """Done once disarmed; the landing (the dialect's: NAV_LAND, LAND mode) asked again while it is not taken."""
         c = r.client
         if not c.armed:
             self.log(f"vehicle {r.spec.id}: landed and disarmed")
             r.status = DONE
             self._enter(r, "done", now_s)
         elif self._retry_due(r, now_s, LANDING_TIMEOUT_S) and not r.dialect.is_landing(c):
-            ack = c.acks.get(M.MAV_CMD_NAV_LAND) or c.acks.get(M.MAV_CMD_DO_SET_MODE)
+            ack = c.acks.get(r.dialect.land_command)
             if ack is not None:  # refused (DENIED, TEMPORARILY_REJECTED...): say so, and ask again
                 self.log(f"vehicle {r.spec.id}: landing refused (result {ack.result}), asking again")
             r.dialect.land(c)

@@ -58,6 +58,7 @@ class Px4Dialect:
     setpoints_before_mode = True  # PX4 refuses OFFBOARD without a setpoint stream
     takes_off = False  # armed on the ground, the mission's setpoints lift it
     mode_may_reset = False
+    land_command = M.MAV_CMD_NAV_LAND  # what land() sends, whose ACK says a refusal
 
     def in_mode(self, c: VehicleClient) -> bool:
         return (c.custom_mode >> 16) & 0xFF == PX4_MAIN_OFFBOARD
@@ -85,7 +86,7 @@ class Px4Dialect:
 
     def is_landing(self, c: VehicleClient) -> bool:
         """The landing was asked and taken: NAV_LAND acknowledged."""
-        ack = c.acks.get(M.MAV_CMD_NAV_LAND)
+        ack = c.acks.get(self.land_command)
         return ack is not None and ack.result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS)
 
     def left_for_failsafe(self, c: VehicleClient) -> bool:
@@ -103,6 +104,7 @@ class ArduCopterDialect:
     setpoints_before_mode = False
     takes_off = True
     mode_may_reset = True  # ArduCopter's boot ends in STABILIZE ("ArduPilot Ready"), whatever was set before
+    land_command = M.MAV_CMD_DO_SET_MODE  # LAND mode
 
     def in_mode(self, c: VehicleClient) -> bool:
         return c.custom_mode == CopterMode.GUIDED
