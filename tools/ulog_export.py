@@ -10,11 +10,12 @@ the fields our recording has and under PX4's names; what comes from where:
   commands), `vehicle_status` (arming_state, nav_state from the mode, on each change), `vehicle_attitude_setpoint`
   and `vehicle_rates_setpoint` (the state's setpoints);
 - the vehicle's own estimate and sensors from the MAVLink frames it sent (its API link's, else its GCS link's), at
-  their stream rates: `vehicle_local_position` (LOCAL_POSITION_NED, heading from ATTITUDE, the reference from
-  GPS_GLOBAL_ORIGIN), `vehicle_attitude` (ATTITUDE_QUATERNION), `vehicle_angular_velocity` (its rates),
-  `vehicle_global_position` (GLOBAL_POSITION_INT), `sensor_combined` (HIGHRES_IMU), `vehicle_gps_position`
-  (GPS_RAW_INT), `battery_status` (SYS_STATUS), `vehicle_land_detected` (EXTENDED_SYS_STATE, on change),
-  `trajectory_setpoint` and `vehicle_local_position_setpoint` (POSITION_TARGET_LOCAL_NED);
+  their stream rates thinned to the logger's intervals: `vehicle_local_position` (LOCAL_POSITION_NED, heading from
+  ATTITUDE, the reference from GPS_GLOBAL_ORIGIN), `vehicle_attitude` (ATTITUDE_QUATERNION),
+  `vehicle_angular_velocity` (its rates), `vehicle_global_position` (GLOBAL_POSITION_INT), `sensor_combined`
+  (HIGHRES_IMU), `vehicle_gps_position` (GPS_RAW_INT), `battery_status` (SYS_STATUS), `vehicle_land_detected`
+  (EXTENDED_SYS_STATE, on change), `trajectory_setpoint` and `vehicle_local_position_setpoint`
+  (POSITION_TARGET_LOCAL_NED);
 - the logged messages from the vehicle's events (its STATUSTEXTs and the simulator's), levels as PX4's (0 emergency
   .. 7 debug);
 - the parameters: the airframe's as the vehicle booted with them (the run's `airframe`), then each PARAM_VALUE the
