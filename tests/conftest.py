@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+import sys
+import threading
+import traceback
 from pathlib import Path
 
 import pytest
@@ -19,6 +22,25 @@ def pytest_configure(config: pytest.Config) -> None:
     where = Path(mavfleet.sitl.__file__).resolve()
     if where.parent == (REPO / "sitl").resolve():
         raise pytest.UsageError(f"mavfleet is imported from the source tree ({where}), not from the installed wheel")
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """A thread a test left running keeps the interpreter from exiting after the summary, and CI waits for it until
+    its time is up: name the threads with where they are, and end the run failed instead."""
+    left = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    for t in left:
+        t.join(5.0)
+    left = [t for t in left if t.is_alive()]
+    if not left:
+        return
+    frames = sys._current_frames()
+    sys.stderr.write(f"\n{len(left)} thread(s) a test started still run after the session:\n")
+    for t in left:
+        stack = "".join(traceback.format_stack(frames[t.ident])) if t.ident in frames else "  (no stack)\n"
+        sys.stderr.write(f"thread {t.name!r}:\n{stack}")
+    sys.stderr.flush()
+    sys.stdout.flush()
+    os._exit(3)
 
 
 @pytest.fixture(params=["quad_x", "quad_250"])

@@ -360,7 +360,7 @@ def test_replay_sends_every_vehicles_frames_and_never_answers(run_log, capsys, t
             pass
         c.close()
 
-    g = threading.Thread(target=gcs)
+    g = threading.Thread(target=gcs, daemon=True)
     g.start()
     try:
         targets = ["--to", f"udpout:127.0.0.1:{port}", "--to", f"tcpin:127.0.0.1:{tcp_port}"]

@@ -80,7 +80,8 @@ def exchange(v: ArduPilotJsonVehicle, ctl: Controller, data: bytes) -> bytes | N
 def test_the_example_controller_hovers_our_vehicle_on_the_json_port() -> None:
     v = ArduPilotJsonVehicle(QuadrotorSim("quad_x", seed=5), 1, ("127.0.0.1", 0))
     out: dict = {}
-    flier = threading.Thread(target=lambda: out.update(ardupilot_json_hover.fly(port=v.local[1], seconds=8.0)))
+    flier = threading.Thread(target=lambda: out.update(ardupilot_json_hover.fly(port=v.local[1], seconds=8.0)),
+                             daemon=True)  # fmt: skip
     flier.start()
     heights = []
     try:
@@ -93,6 +94,7 @@ def test_the_example_controller_hovers_our_vehicle_on_the_json_port() -> None:
     finally:
         flier.join(5)
         v.close()
+    assert not flier.is_alive()
     truth = v.sim.truth()
     n, e, d = truth.position_ned_m
     assert abs(-d - 2.0) < 0.1 and math.hypot(n, e) < 0.2, truth  # what the vehicle did, not what it was told
@@ -228,7 +230,15 @@ def test_a_lockstep_fleet_steps_a_json_vehicle_beside_ours_on_one_clock() -> Non
     ours = LockstepVehicle(1, PX4_DEFAULT_HOME, 1)
     theirs = LockstepVehicle(2, PX4_DEFAULT_HOME, 2, hil_port=port, hil_protocol="ardupilot")
     fleet = LockstepFleet([ours, theirs])
-    flier = threading.Thread(target=lambda: ardupilot_json_hover.fly(port=port, seconds=4.0))
+    ended: list[str] = []
+
+    def fly() -> None:  # longer than the fleet steps: it ends when the closed fleet stops answering
+        try:
+            ardupilot_json_hover.fly(port=port, seconds=4.0, give_up_after_s=2.0)
+        except TimeoutError as e:
+            ended.append(str(e))
+
+    flier = threading.Thread(target=fly, daemon=True)
     flier.start()
     try:
         for _ in range(3 * 250):
@@ -237,8 +247,9 @@ def test_a_lockstep_fleet_steps_a_json_vehicle_beside_ours_on_one_clock() -> Non
         assert {v.physics.time_us for v in fleet.vehicles} == {3_000_000}  # one clock, a control period a step
         assert -fleet.truth(2).position_ned_m[2] > 1.0  # ArduPilot's side flew it up meanwhile
     finally:
-        flier.join(10)
         fleet.close()
+        flier.join(10)
+    assert ended == [f"no answer from the simulator at udp 127.0.0.1:{port} for 2 s"]
 
 
 def test_a_lockstep_json_vehicle_whose_ardupilot_never_comes_stops_the_run_naming_the_port() -> None:

@@ -20,6 +20,7 @@ import argparse
 import json
 import math
 import socket
+import time
 from dataclasses import dataclass
 
 from mavfleet.autopilot.mathutil import GRAVITY
@@ -28,6 +29,7 @@ from mavfleet.tools.examples.px4_protocol_hover import HoverGains, mix
 
 FRAME_RATE_HZ = 1000
 RESEND_AFTER_S = 1.0  # ArduPilot re-sends its frame after a second without an answer
+GIVE_UP_AFTER_S = 30.0  # wall seconds without any answer before fly() stops, where ArduPilot waits forever
 
 
 @dataclass
@@ -83,8 +85,9 @@ def _clamp(x: float, limit: float) -> float:
 
 
 def fly(host: str = "127.0.0.1", port: int = JSON_PORT_BASE, seconds: float = 20.0,
-        gains: JsonHoverGains | None = None) -> dict:  # fmt: skip
-    """Hover for `seconds` of physics time; returns the last state."""
+        gains: JsonHoverGains | None = None, give_up_after_s: float = GIVE_UP_AFTER_S) -> dict:  # fmt: skip
+    """Hover for `seconds` of physics time; returns the last state. Raises TimeoutError when the simulator sends
+    nothing for `give_up_after_s` wall seconds (it never came, or it stopped before `seconds`)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(RESEND_AFTER_S)
     ctl = JsonHoverController(gains)
@@ -92,6 +95,7 @@ def fly(host: str = "127.0.0.1", port: int = JSON_PORT_BASE, seconds: float = 20
     frame = 0
     state: dict = {}
     start_s = None
+    silent_since = time.monotonic()
     try:
         while True:
             packet = servo_packet(frame, pwm, FRAME_RATE_HZ)
@@ -99,7 +103,11 @@ def fly(host: str = "127.0.0.1", port: int = JSON_PORT_BASE, seconds: float = 20
             try:
                 data = sock.recv(4096)
             except TimeoutError:
+                if time.monotonic() - silent_since >= give_up_after_s:
+                    raise TimeoutError(f"no answer from the simulator at udp {host}:{port} "
+                                       f"for {give_up_after_s:g} s") from None  # fmt: skip
                 continue  # the same frame again
+            silent_since = time.monotonic()
             state = json.loads(data)
             start_s = state["timestamp"] if start_s is None else start_s
             pwm = ctl.step(state)
@@ -116,7 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=JSON_PORT_BASE)
     ap.add_argument("--seconds", type=float, default=20.0, help="physics seconds to hover")
     args = ap.parse_args(argv)
-    state = fly(args.host, args.port, args.seconds)
+    try:
+        state = fly(args.host, args.port, args.seconds)
+    except TimeoutError as e:
+        print(f"ardupilot_json_hover: {e}")
+        return 1
     n, e, d = state["position"]
     print(f"hovered {args.seconds:g} s; at {-d:.2f} m, {math.hypot(n, e):.2f} m from the start")
     return 0
