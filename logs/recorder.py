@@ -34,6 +34,7 @@ from mcap.records import Channel, Schema
 from mavfleet.logs import foxglove_codec, schemas, state_codec
 from mavfleet.logs.foxglove_codec import encode_location, encode_pose, timestamp
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.live_view import LiveView, LiveViewStats
 from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, FinishedChunk, McapFile
 from mavfleet.logs.state_codec import encode_state, pose_fields
 
@@ -94,6 +95,20 @@ PROTOBUF_SCHEMAS = {
 SCHEMA_IDS: dict[str, int] = {
     name: i for i, name in enumerate((*(t for t in schemas.SCHEMAS if t not in PROTOBUF_SCHEMAS), *PROTOBUF_SCHEMAS), 1)
 }  # the same in every process writing chunks for one file
+_SCHEMA_NAMES = {i: name for name, i in SCHEMA_IDS.items()}
+
+
+def schema_definition(schema_id: int) -> tuple[str, str, bytes] | None:
+    """A schema id's (name, encoding, data) as the file holds it: protobuf's FileDescriptorSet or a JSON schema;
+    None for 0 (a channel without a schema)."""
+    name = _SCHEMA_NAMES.get(schema_id)
+    if name is None:
+        return None
+    if name in PROTOBUF_SCHEMAS:
+        return name, "protobuf", PROTOBUF_SCHEMAS[name]
+    return name, "jsonschema", schemas.schema_bytes(name)
+
+
 CHANNEL_ID_MAX = 65535  # MCAP channel ids are uint16
 
 
@@ -140,6 +155,8 @@ class McapRecorder:
         overwrite: bool = False,
         send: Callable[[WorkerChunk], None] | None = None,
         channel_ids: range = range(1, CHANNEL_ID_MAX + 1),
+        live: LiveView | None = None,
+        flush_period_ns: int = FLUSH_PERIOD_NS,
     ) -> None:
         """`frame_origin`: the shared frame's origin (lat, lon deg, alt m AMSL); without it no transforms.
 
@@ -147,11 +164,21 @@ class McapRecorder:
         another fleet's log. With `path` None the recorder has no file: it hands every finished chunk
         to `send` (a fleet worker's, to the recording process's `add_chunk`), numbering its channels
         from `channel_ids`, a range no other recorder of the file uses.
+
+        With `live` (logs.live_view) every message, its own and those of the chunks added, is also served to the
+        live view's viewers; the recorder closes it. A recorder with `live` alone writes no file (`--foxglove`
+        without `--record`). A chunk is finished at least every `flush_period_ns` of log time.
         """
-        if (path is None) == (send is None):
+        if path is not None and send is not None:
             raise ValueError("a recorder writes a file (path) or hands its chunks on (send), not both")
+        if path is None and send is None and live is None:
+            raise ValueError("a recorder writes a file (path), hands its chunks on (send) or serves a live view")
         self._chunks = ChunkBuilder()
         self._send = send
+        self._live = live
+        self.live_stats: LiveViewStats | None = None  # the live view's, once closed
+        self._chunked = path is not None or send is not None  # a live view alone builds no chunks
+        self._flush_period_ns = flush_period_ns
         self._file: McapFile | None = None
         if path is not None:
             self.path = Path(path)
@@ -162,12 +189,9 @@ class McapRecorder:
                 raise OSError(exc.errno, f"cannot write the log {self.path}: {exc.strerror}") from None
             try:
                 self._file = McapFile(self._stream, library="mavfleet")
-                for name, sid in SCHEMA_IDS.items():
-                    if name in PROTOBUF_SCHEMAS:
-                        schema = Schema(id=sid, name=name, encoding="protobuf", data=PROTOBUF_SCHEMAS[name])
-                    else:
-                        schema = Schema(id=sid, name=name, encoding="jsonschema", data=schemas.schema_bytes(name))
-                    self._file.add_schema(schema)
+                for sid in SCHEMA_IDS.values():
+                    name, encoding, data = schema_definition(sid)
+                    self._file.add_schema(Schema(id=sid, name=name, encoding=encoding, data=data))
             except OSError:
                 with contextlib.suppress(OSError):  # what could not be written cannot be flushed either
                     self._stream.close()
@@ -195,22 +219,31 @@ class McapRecorder:
                 raise ValueError(f"the log has no channel id left for {topic}")
             self._channels[topic] = cid
             sid = SCHEMA_IDS[schema] if schema else 0
-            self._chunks.add_channel(Channel(id=cid, schema_id=sid, topic=topic, message_encoding=encoding,
-                                             metadata={}))  # fmt: skip
+            if self._chunked:
+                self._chunks.add_channel(Channel(id=cid, schema_id=sid, topic=topic, message_encoding=encoding,
+                                                 metadata={}))  # fmt: skip
+            if self._live is not None:
+                self._live.advertise(cid, topic, encoding, schema_definition(sid))
         return cid
 
     def _write(self, channel: int, time_us: int, data: bytes) -> None:
         t_ns = time_us * 1000
+        if self._live is not None:
+            self._live.publish(channel, t_ns, data)
+        if not self._chunked:
+            return
         seq = self._seq.get(channel, 0)
         self._seq[channel] = seq + 1
         size = self._chunks.add_message(channel, t_ns, data, seq)
-        if t_ns - self._last_flush_ns >= FLUSH_PERIOD_NS:
+        if t_ns - self._last_flush_ns >= self._flush_period_ns:
             self._last_flush_ns = t_ns
             self.flush()
         elif size > CHUNK_SIZE:
             self._finish_chunk()
 
     def _finish_chunk(self) -> None:
+        if not self._chunked:
+            return
         chunk = self._chunks.finish()
         if self._file is not None:
             if chunk is not None:
@@ -226,12 +259,15 @@ class McapRecorder:
             self._file.flush()
 
     def add_chunk(self, item: WorkerChunk) -> None:
-        """A worker recorder's chunk, and its messages on shared topics, into this recorder's file."""
-        if self._file is None:
-            raise ValueError("add_chunk needs the recorder that writes the file")
+        """A worker recorder's chunk, and its messages on shared topics, into this recorder's file and live view."""
+        if self._send is not None:
+            raise ValueError("add_chunk needs the recorder that writes the file or serves the live view")
         if item.chunk is not None:
-            self._file.add_chunk(item.chunk)
-            self._file.flush()  # a worker's chunk holds up to a second of its log: on the disk at once
+            if self._file is not None:
+                self._file.add_chunk(item.chunk)
+                self._file.flush()  # a worker's chunk holds up to a second of its log: on the disk at once
+            if self._live is not None:
+                self._live.publish_chunk(item.chunk, schema_definition)
         for topic, time_us, data in item.shared:
             self._write(self._channel(topic, "json", SHARED_TOPICS[topic]), time_us, data)
 
@@ -295,7 +331,7 @@ class McapRecorder:
             "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
         }
         data = json.dumps(transform).encode()
-        if self._file is None:  # a topic every worker writes: the file's recorder gives it one channel
+        if self._send is not None:  # a topic every worker writes: the file's recorder gives it one channel
             self._shared_out.append((schemas.TRANSFORMS_TOPIC, time_us, data))
         else:
             self._write(self._channel(schemas.TRANSFORMS_TOPIC, "json", SHARED_TOPICS[schemas.TRANSFORMS_TOPIC]),
@@ -326,17 +362,33 @@ class McapRecorder:
         self._write(cid, time_us, json.dumps(tick, allow_nan=False, default=_finite).encode())
 
     def close(self) -> None:
-        """Finish the file (its last chunk and the summary), or hand a worker's last chunk on."""
-        self._finish_chunk()
-        if self._file is not None:
-            self._file.finish()
-            self._stream.close()
+        """Finish the file (its last chunk and the summary), or hand a worker's last chunk on; stop the live view."""
+        try:
+            self._finish_chunk()
+            if self._file is not None:
+                self._file.finish()
+                self._stream.close()
+        finally:
+            self._close_live()
 
     def abandon(self) -> None:
-        """Stop after a write error: close the file as it is (readable up to its last whole chunk)."""
+        """Stop after a write error: close the file as it is (readable up to its last whole chunk); the live view
+        goes on."""
         if self._file is not None:
             with contextlib.suppress(OSError):
                 self._stream.close()
+        self._file = None
+        self._chunked = False
+
+    def _close_live(self) -> None:
+        if self._live is not None:
+            self._live.close()
+            self.live_stats = self._live.stats
+            self._live = None
+
+    @property
+    def live(self) -> LiveView | None:
+        return self._live
 
 
 def _finite(value):
