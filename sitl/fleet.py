@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TextIO
 
+from mavfleet.logs.live_view import live_view_line
 from mavfleet.logs.recorder import run_metadata
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_recorder import run_recorder
@@ -112,6 +113,8 @@ def fleet_table(cfg: FleetConfig) -> str:
                      f"give clients that key (formation --signing-key), or delete {where} to fly unsigned")  # fmt: skip
     if cfg.world is not None:
         lines.append(f"world: {len(cfg.world.actors)} actors; one worker flies every vehicle, so that they can touch")
+    if cfg.foxglove is not None:
+        lines.append(live_view_line(cfg.foxglove.address))
     return "\n".join(lines)
 
 
@@ -161,21 +164,21 @@ class Supervisor:
         self.groups = [cfg.instances()[w::n] for w in range(n)]
         self.schedule = FleetSchedule(ctx)
         # one queue a worker: a worker killed while writing holds its queue's lock for good, and only its own
-        self.records = [ctx.Queue() for _ in range(n)] if cfg.record else None
-        self.gone = ctx.Array("b", n, lock=False) if cfg.record else None  # workers that died: nothing more comes
-        self.recorder_died = ctx.Event() if cfg.record else None
+        self.records = [ctx.Queue() for _ in range(n)] if cfg.recorded else None
+        self.gone = ctx.Array("b", n, lock=False) if cfg.recorded else None  # workers that died: nothing more comes
+        self.recorder_died = ctx.Event() if cfg.recorded else None
         self.procs = [ctx.Process(target=run_worker, name=f"fleet-worker-{w}",
                                   args=(w, cfg, g, self.schedule, self.stop, self.reports, duration_s,
                                         self.records[w] if self.records else None, self.recorder_died))
                       for w, g in enumerate(self.groups)]  # fmt: skip
         self.recorder = None
-        if cfg.record:
+        if cfg.recorded:
             meta = run_metadata("mavfleet sitl", {**cfg.record_metadata, "count": cfg.count, "airframe": cfg.airframe,
                                 "speed": cfg.speed, "seed": cfg.seed, "first_instance": cfg.first_instance,
                                 "physics_rate_hz": cfg.physics_rate_hz})  # fmt: skip
             self.recorder = ctx.Process(target=run_recorder, name="fleet-recorder",
                                         args=(cfg.record, self.records, self.gone, meta, cfg.home,
-                                              cfg.record_overwrite, self.reports))  # fmt: skip
+                                              cfg.record_overwrite, self.reports, cfg.foxglove))  # fmt: skip
         self.status = 0
         self.signal: int | None = None
         self.ready: dict[int, int] = {}  # worker: its vehicle count
@@ -276,6 +279,8 @@ class Supervisor:
             recorder.terminate()
             recorder.join()
         self._drain_reports()  # what it said of a failed write comes before the verdict on the log
+        if self.cfg.record is None:  # the live view's alone
+            return
         if recorder.exitcode == 0:
             self.out.say(f"log written to {self.cfg.record}")
         elif not self.recorder_died.is_set():
@@ -304,14 +309,17 @@ class Supervisor:
 
     def _recorder_died(self) -> bool:
         """True the first time the recording process is seen to have ended while a worker flies (killed, crashed:
-        it ends by itself only once every worker is done): it is said, and recorder_died tells the workers to
-        drop their chunks and fly on unrecorded."""
+        it ends by itself only once every worker is done) with a log to write: it is said, and recorder_died tells
+        the workers to drop their chunks and fly on unrecorded (and without the live view it served)."""
         r = self.recorder
         if r is None or r.pid is None or r.exitcode is None or self.recorder_died.is_set():
             return False
         if not any(p.is_alive() for p in self.procs):
             return False
         self.recorder_died.set()
+        if self.cfg.record is None:
+            self.out.warn(f"the live view's process ended (exit code {r.exitcode}); the fleet flies on without it")
+            return False
         self.out.warn(f"the recorder died (exit code {r.exitcode}); {self.cfg.record} ends where it stopped "
                       "(`mavfleet logs recover` indexes it); the fleet flies on unrecorded")  # fmt: skip
         return True

@@ -12,6 +12,7 @@ from pathlib import Path
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.autopilot.plugins import load as load_plugin
 from mavfleet.logs.geodesy import PX4_DEFAULT_HOME, GeodeticPoint, LocalTangentPlane
+from mavfleet.logs.live_view import LiveViewError, LiveViewSettings
 from mavfleet.logs.ports import API_MOVED_REMOTE_BASE, API_REMOTE_BASE, GCS_PORT, api_remote_port, instance_sysid
 from mavfleet.logs.recorder import LogExistsError, check_new_log
 from mavfleet.logs.spec_checks import Setting as S
@@ -47,7 +48,8 @@ class FleetConfig:
     frame_per_datagram: send every UDP frame in a datagram of its own, as PX4 does. seed: the run's seed
     (vehicle_seed); workers: worker processes (0: one per core, at most one per vehicle); record: the MCAP
     file to record to (None: none), record_overwrite: whether it may replace a file, record_metadata: more
-    for its metadata (a scenario's); report_period_s: how often each worker reports its pace (s); params:
+    for its metadata (a scenario's); foxglove: serve the recording's channels live to Foxglove viewers there
+    (logs.live_view; None: no live view); report_period_s: how often each worker reports its pace (s); params:
     parameters every autopilot boots with; inject_faults: (sysid, simulated s) at which that vehicle's
     physics diverges (fault-isolation tests); signing_key: MAVLink 2 signing on every vehicle from boot
     (32 bytes); state_dir: where each instance keeps what persists (None: the user's state folder);
@@ -101,6 +103,7 @@ class FleetConfig:
     physics_rate_hz: int | None = None
     strict_handlers: bool = False
     seed_ids: tuple[int, ...] = ()
+    foxglove: LiveViewSettings | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 254:
@@ -135,6 +138,16 @@ class FleetConfig:
             self._check_hil()
         if self.record is not None:
             _check_writable(self.record, self.record_overwrite)
+        if self.foxglove is not None:
+            try:
+                self.foxglove.check_free()
+            except LiveViewError as exc:
+                raise FleetConfigError(S("foxglove"), f" {str(exc).removeprefix('--foxglove ')}") from None
+
+    @property
+    def recorded(self) -> bool:
+        """Whether a recording process runs: for the log, the live view or both."""
+        return self.record is not None or self.foxglove is not None
 
     def _check_hil(self) -> None:
         """A simulator port serves the simulator protocol alone: what belongs to our autopilot's MAVLink is refused."""

@@ -1,4 +1,4 @@
-"""A live fleet's recording process: it appends every worker's chunks to one MCAP file."""
+"""A live fleet's recording process: it appends every worker's chunks to one MCAP file, and serves the live view."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import sys
 import time
 
 from mavfleet.logs.geodesy import GeodeticPoint
+from mavfleet.logs.live_view import LiveView, LiveViewError, LiveViewSettings
 from mavfleet.logs.recorder import McapRecorder, channel_block
 from mavfleet.sitl.fleet_reports import RecordingFailed
 
@@ -18,17 +19,19 @@ POLL_S = 0.02  # the wait between passes over the workers' queues when none had 
 
 
 def run_recorder(
-    path: str,
+    path: str | None,
     records: list[mp.Queue],
     gone,
     metadata: dict[str, str],
     origin: GeodeticPoint | None = None,
     overwrite: bool = False,
     reports: mp.Queue | None = None,
+    live: LiveViewSettings | None = None,
 ) -> None:
     """Append every worker's chunks (logs.recorder.WorkerChunk, one queue a worker) to one MCAP file until each
     worker said it is done, or died (`gone[w]` set by the fleet's parent: its queue is read no more, since a
     worker killed mid-write leaves a part of a message there), so the survivors are recorded to the end.
+    With `live`, the chunks' messages are served to Foxglove viewers too (logs.live_view); `path` None: only there.
 
     `origin` is the shared frame's: the fleet's home, where the vehicles' layout is measured from.
     A write error (a full disk) stops the recording with a RecordingFailed on `reports` and exit status 1,
@@ -52,10 +55,18 @@ def run_recorder(
                 f"{exc.strerror or exc}; the fleet flies on unrecorded")  # fmt: skip
 
     recorder: McapRecorder | None = None
+    view = None
     try:
-        recorder = McapRecorder(path, metadata, origin, overwrite=overwrite, channel_ids=channel_block(0, len(records)))
+        view = LiveView(live) if live is not None else None
+    except LiveViewError as exc:  # taken since the fleet checked it: the fleet flies on without the view
+        stop_recording(f"{exc}; the fleet flies on without the live view")
+    try:
+        if path is not None or view is not None:
+            recorder = McapRecorder(path, metadata, origin, overwrite=overwrite,
+                                    channel_ids=channel_block(0, len(records)), live=view)  # fmt: skip
     except OSError as exc:
         stop_recording(cannot_write(exc))
+        recorder = McapRecorder(None, channel_ids=channel_block(0, len(records)), live=view) if view else None
     open_parts = set(range(len(records)))
     while open_parts:
         got = False
@@ -76,8 +87,8 @@ def run_recorder(
                     last_us = max(last_us, item.end_us)
                 except OSError as exc:
                     stop_recording(cannot_write(exc))
-                    recorder.abandon()
-                    recorder = None
+                    recorder.abandon()  # the live view, if any, goes on
+                    recorder = recorder if recorder.live is not None else None
         if not got:
             if os.getppid() != parent:
                 break
@@ -87,5 +98,7 @@ def run_recorder(
             recorder.close()
         except OSError as exc:
             stop_recording(f"cannot finish {path}: {exc.strerror or exc}")
+        if recorder.live_stats is not None:
+            print(f"mavfleet sitl: {recorder.live_stats.line()}", flush=True)
     if failed:
         sys.exit(RECORDER_WRITE_FAILED)

@@ -12,7 +12,8 @@ import time
 
 from mavfleet.autopilot.autopilot import compile_for_flight
 from mavfleet.autopilot.mavlink.links import LinkError, ReadinessPoller
-from mavfleet.logs.recorder import McapRecorder, channel_block
+from mavfleet.logs.live_view import LIVE_FLUSH_PERIOD_NS
+from mavfleet.logs.recorder import FLUSH_PERIOD_NS, McapRecorder, channel_block
 from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_reports import VehicleFault, VehicleNote, WorkerFailed, WorkerProgress, WorkerReady
@@ -81,7 +82,9 @@ class WorkerRecording:
         self._died = died
         self._lost = False
         ids = channel_block(worker + 1, cfg.worker_count())
-        self._recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids)
+        flush_ns = LIVE_FLUSH_PERIOD_NS if cfg.foxglove is not None else FLUSH_PERIOD_NS
+        self._recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids,
+                                      flush_period_ns=flush_ns)  # fmt: skip
 
     def write(self) -> None:
         """The records of the last ticks into the worker's chunk (handed on when full or a second old)."""
