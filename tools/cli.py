@@ -18,6 +18,7 @@ OPTIONS = {
     "inject_faults": "--inject-fault", "physics_rate_hz": "--physics-rate", "hil": "--hil",
     "hil_sysids": "--hil-sysid", "signing_key": "--signing-key", "tcp_base": "--tcp", "params": "--param",
     "link_faults": "--link-loss/--link-latency-ms", "record": "--record", "record_overwrite": "--force",
+    "foxglove": "--foxglove",
     "api_local_base": "API local port base", "api_remote_base": "API remote port base",
     "gcs_local_base": "GCS local port base", "api_moved_local_base": "moved API local port base",
     "api_moved_remote_base": "moved API remote port base",

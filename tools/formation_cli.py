@@ -16,6 +16,7 @@ from mavfleet.formation.live import run_live
 from mavfleet.formation.plans import FLYING
 from mavfleet.formation.scene import FormationScene
 from mavfleet.tools import sweep_plot, sweep_results
+from mavfleet.tools.cli_types import add_foxglove_option
 from mavfleet.tools.formation_run import format_table, open_recorder, record_tick, run_lockstep
 from mavfleet.tools.scenario import (
     Scenario,
@@ -59,6 +60,7 @@ def add_run_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override, e.g. mpc.horizon=10")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth, agents and events")
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
+    add_foxglove_option(ap)
     ap.add_argument("--quiet", action="store_true",
                     help="print the results only (Table 2, the slots, the run's summary), not the flight's "
                     "progress")  # fmt: skip
@@ -77,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario is None:
         raise ValueError("give a scenario file or a shipped scenario's name (mavfleet run --list shows them)")
     scenario = load_scenario(args.scenario, args.set)
-    recorder = open_recorder(args.record, scenario, "run", args.force)
+    recorder = open_recorder(args.record, scenario, "run", args.force, args.foxglove, print)
     try:
         result = run_lockstep(
             scenario, recorder, log=None if args.quiet else print, strict_handlers=args.strict_handlers
@@ -85,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if recorder is not None:
             recorder.close()
+    if recorder is not None and recorder.live_stats is not None:
+        print(recorder.live_stats.line())
     print(format_table(result))
     print(f"message stream sha256 {result.stream_sha256[:16]} (every MAVLink byte the vehicles and the daemon "
           "exchanged: the same scenario and seed give the same digest, bit for bit)")  # fmt: skip
@@ -112,6 +116,7 @@ def add_formation_arguments(ap: argparse.ArgumentParser) -> None:
         help="sign with this 32-byte MAVLink 2 key (32 raw bytes or 64 hex characters), as the vehicles",
     )
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
+    add_foxglove_option(ap)
 
 
 def _check_seconds(option: str, value: float) -> None:
@@ -134,7 +139,7 @@ def _check_agents(scenario: Scenario, agents: list[int] | None, urls: list[str] 
 def formation(args: argparse.Namespace) -> int:
     _check_seconds("--connect-timeout", args.connect_timeout)
     scenario = load_scenario(args.scenario, args.set)
-    recorder = open_recorder(args.record, scenario, "formation", args.force)
+    recorder = open_recorder(args.record, scenario, "formation", args.force, args.foxglove, print)
     scene = FormationScene(scenario.formation)
     worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 
@@ -157,6 +162,8 @@ def formation(args: argparse.Namespace) -> int:
     finally:
         if recorder is not None:
             recorder.close()
+    if recorder is not None and recorder.live_stats is not None:
+        print(recorder.live_stats.line())
     for r in daemon.runners:
         if r.spec.id != scenario.formation.root and r.spec.id in worst:
             n, ex, ey = worst[r.spec.id]

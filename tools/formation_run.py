@@ -46,6 +46,7 @@ from mavfleet.logs.analysis import (
     truth_tracks,
 )
 from mavfleet.logs.geodesy import LocalTangentPlane
+from mavfleet.logs.live_view import LiveViewSettings
 from mavfleet.logs.ports import api_remote_port, instance_sysid
 from mavfleet.logs.reader import LogReader
 from mavfleet.logs.schemas import formation_topic, state_topic
@@ -135,21 +136,30 @@ def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleC
     return clients
 
 
-def open_recorder(path: str | Path | None, scenario: Scenario, command: str, force: bool = False):
-    """The McapRecorder of a run's --record (None without one), its metadata the scenario's; a file that exists
-    (without force) or cannot be written is a ValueError naming --record."""
+def open_recorder(path: str | Path | None, scenario: Scenario, command: str, force: bool = False,
+                  live: LiveViewSettings | None = None, log: Callable[[str], None] | None = None):  # fmt: skip
+    """The McapRecorder of a run's --record and --foxglove (None without either), its metadata the scenario's; a
+    file that exists (without force) or cannot be written is a ValueError naming --record, a live view that cannot
+    listen one naming --foxglove. `log` hears where the live view listens."""
+    from mavfleet.logs.live_view import LiveView, live_view_line
     from mavfleet.logs.recorder import LogExistsError, McapRecorder, run_metadata
     from mavfleet.tools.scenario import scenario_metadata
 
-    if path is None:
+    if path is None and live is None:
         return None
     meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
+    view = LiveView(live) if live is not None else None  # first: a port in use leaves no file behind
     try:
-        return McapRecorder(str(path), meta, scenario.formation.origin, overwrite=force)
-    except LogExistsError as exc:
-        raise ValueError(f"--record {exc.advice('--force')}") from None
-    except ValueError as exc:
-        raise ValueError(f"--record {exc}") from None
+        recorder = McapRecorder(None if path is None else str(path), meta, scenario.formation.origin,
+                                overwrite=force, live=view)  # fmt: skip
+    except (LogExistsError, ValueError) as exc:
+        if view is not None:
+            view.close()
+        why = exc.advice("--force") if isinstance(exc, LogExistsError) else exc
+        raise ValueError(f"--record {why}") from None
+    if view is not None and log is not None:
+        log(live_view_line(f"{live.host}:{view.port}"))
+    return recorder
 
 
 def run_lockstep(
@@ -328,11 +338,15 @@ class Figures:
     followers: list[FollowerResult]
     slots: list[FollowerResult]
     separation: Separation
+    tracks: dict[int, np.ndarray] = field(default_factory=dict)  # vehicle id -> true north, east (m), yaw (rad)
 
 
 def figures(formation: FormationSpec, t_s: np.ndarray, tracks: dict[int, np.ndarray]) -> Figures:
     return Figures(
-        table2(formation, t_s, tracks), slot_table(formation, t_s, tracks), separation(formation, t_s, tracks)
+        table2(formation, t_s, tracks),
+        slot_table(formation, t_s, tracks),
+        separation(formation, t_s, tracks),
+        tracks,
     )
 
 

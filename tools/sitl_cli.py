@@ -16,7 +16,7 @@ from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S
 from mavfleet.sitl.link_faults import LinkFaults
 from mavfleet.sitl.simulator_ports import PROTOCOLS, port_rule
-from mavfleet.tools.cli_types import positive_seconds
+from mavfleet.tools.cli_types import add_foxglove_option, positive_seconds
 from mavfleet.tools.scenario import Scenario, load_scenario, scenario_metadata
 
 
@@ -60,6 +60,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--duration", type=positive_seconds, default=None, help="stop after this many simulated seconds")
     ap.add_argument("--record", default=None, metavar="FILE.mcap", help="record frames, truth and events to MCAP")
     ap.add_argument("--force", action="store_true", help="let --record overwrite a file that exists")
+    add_foxglove_option(ap)
     ap.add_argument(
         "--signing-key",
         default=None,
@@ -173,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
         record=args.record,
         record_overwrite=args.force,
+        foxglove=args.foxglove,
         inject_faults=tuple(args.inject_fault),
         signing_key=read_key_file(args.signing_key) if args.signing_key else None,
         state_dir=args.state_dir,
