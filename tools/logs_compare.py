@@ -16,6 +16,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from mavfleet.logs.analysis import FollowerResult
 from mavfleet.logs.reader import LogReader
 from mavfleet.logs.spec_checks import SettingError
@@ -39,6 +41,7 @@ class Run:
     scenario: Scenario
     settings: dict[str, str]
     followers: list[FollowerResult]
+    tracks: dict[int, np.ndarray]  # vehicle id -> true north, east (m), yaw (rad) over mission time, shared frame
 
 
 def load_run(path: str | Path, label: str) -> Run:
@@ -49,7 +52,7 @@ def load_run(path: str | Path, label: str) -> Run:
     scenario = scenario_from_metadata(meta, str(p))
     found = figures_from_logs(scenario, p, p, [])
     flown = {f"flown.{k}": str(v) for k, v in settings(scenario).__dict__.items()}  # the law's, defaults included
-    return Run(p, label, scenario, {**run_settings(meta), **flown}, found.followers)
+    return Run(p, label, scenario, {**run_settings(meta), **flown}, found.followers, found.tracks)
 
 
 def run_settings(meta: dict[str, str]) -> dict[str, str]:
@@ -133,7 +136,8 @@ def comparison_json(runs: list[Run]) -> dict:
 
 
 def plot_comparison(runs: list[Run], out_dir: str | Path) -> list[Path]:
-    """formation_error_V<k>.png per vehicle (|eq. 24| over mission time, a line per run)."""
+    """formation_error_V<k>.png per vehicle (|eq. 24| over mission time, a line per run), and tracks.png (every
+    vehicle's true track north over east in the shared frame, a colour per run)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,6 +161,21 @@ def plot_comparison(runs: list[Run], out_dir: str | Path) -> list[Path]:
         fig.savefig(path, dpi=110)
         plt.close(fig)
         files.append(path)
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for k, r in enumerate(runs):
+        colour = f"C{k}"
+        for vehicle, track in sorted(r.tracks.items()):
+            ax.plot(track[:, 1], track[:, 0], color=colour, lw=0.9, label=f"{r.label}: {r.path.name}" if
+                    vehicle == min(r.tracks) else None)  # fmt: skip
+            ax.annotate(f"V{vehicle}", (track[0, 1], track[0, 0]), color=colour, fontsize=8)
+    ax.set(xlabel="east (m)", ylabel="north (m)", title="tracks (ground truth, shared frame)", aspect="equal")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    path = out / "tracks.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    files.append(path)
     return files
 
 

@@ -47,11 +47,11 @@ def test_compare_names_the_setting_that_differs_and_puts_table_2_side_by_side(tw
     assert f"{d:+7.3f}" in text  # the difference printed is B's less A's
 
 
-def test_compare_plots_each_vehicles_error_a_line_per_run(two_runs, tmp_path, capsys) -> None:
+def test_compare_plots_each_vehicles_error_and_the_tracks_a_line_per_run(two_runs, tmp_path, capsys) -> None:
     a, b = two_runs
     assert main(["logs", "compare", str(a), str(b), "--plot", str(tmp_path / "plots")]) == 0
     pngs = sorted(p.name for p in (tmp_path / "plots").iterdir())
-    assert pngs == ["formation_error_V1.png", "formation_error_V2.png"]
+    assert pngs == ["formation_error_V1.png", "formation_error_V2.png", "tracks.png"]
     assert all((tmp_path / "plots" / p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
 
 
