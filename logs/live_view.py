@@ -9,7 +9,9 @@ The server is foxglove-sdk's (`foxglove.start_server`), the protocol the Foxglov
 at ws://HOST:PORT. Its channels are the recorder's (logs.recorder: the same topics, encodings and schemas, the same
 log times: simulation time since boot), so a layout made for a recording shows the live fleet too.
 
-A message goes to the server only while a viewer subscribes to its channel; foxglove-sdk queues it for each viewer
+A message goes to the server only while a viewer subscribes to its channel, in bursts of BURST_S of wall time (one
+handed over alone wakes the server's sending thread each time, which cost a lockstep run a third more wall time
+than the bursts do); foxglove-sdk queues it for each viewer
 (up to `backlog` messages, then it drops that viewer's oldest, and disconnects a viewer whose control messages back
 up), so a slow or vanished viewer costs the flight nothing. `stats` counts what was published and what arrived on
 channels nobody watched; foxglove-sdk 0.30 does not report how many of a slow viewer's messages it dropped.
@@ -20,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import struct
+import time
 from dataclasses import dataclass
 
 import zstandard
@@ -31,6 +34,8 @@ DEFAULT_PORT = 8765  # Foxglove's WebSocket default
 # a live fleet's workers hand their chunks to the recording process this often (log time) while a view is served:
 # what a viewer sees of them is at most this late (a recording alone hands them on each second)
 LIVE_FLUSH_PERIOD_NS = 100_000_000
+BURST_S = 0.02  # wall seconds of messages handed to the server together (a viewer sees them this much later)
+CLOSE_GRACE_S = 0.25  # wall seconds the server has to send the last messages to its viewers before it stops
 _OPCODE_MESSAGE = 0x05  # the MCAP spec's Message record
 _RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
@@ -127,6 +132,8 @@ class LiveView:
         self._ours: dict[int, int] = {}  # foxglove channel id -> our channel id
         self._watched: dict[int, object] = {}  # our channel id -> its foxglove channel's log, while subscribed
         self._decompressor = zstandard.ZstdDecompressor()
+        self._held: list[tuple] = []  # (log, data, log time ns) not yet handed to the server
+        self._burst_at = time.monotonic()
         settings.check_free()
         try:
             self._server = foxglove.start_server(name=name, host=settings.host, port=settings.port,
@@ -167,13 +174,25 @@ class LiveView:
         self._ours[channel.id()] = channel_id
 
     def publish(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
-        """One message on an advertised channel, if a viewer watches it."""
+        """One message on an advertised channel, if a viewer watches it: held with the others of the last
+        BURST_S of wall time and handed to the server together (a message handed alone wakes its sending thread
+        each time, which costs the flight more than the message)."""
         log = self._watched.get(channel_id)
         if log is None:
             self.stats.unwatched += 1
             return
-        log(data, log_time_ns)
-        self.stats.published += 1
+        self._held.append((log, data, log_time_ns))
+        now = time.monotonic()
+        if now - self._burst_at >= BURST_S:
+            self.flush(now)
+
+    def flush(self, now: float | None = None) -> None:
+        """Hand the held messages to the server."""
+        held, self._held = self._held, []
+        for log, data, log_time_ns in held:
+            log(data, log_time_ns)
+        self.stats.published += len(held)
+        self._burst_at = time.monotonic() if now is None else now
 
     def publish_chunk(self, chunk: FinishedChunk, schema_of) -> None:
         """Every channel and message of a finished MCAP chunk (a fleet worker's), in its order; `schema_of(id)`
@@ -201,5 +220,9 @@ class LiveView:
             at += length
 
     def close(self) -> None:
+        """Hand on what is held and stop the server, after CLOSE_GRACE_S for it to send that to its viewers."""
+        self.flush()
+        if self._watched:
+            time.sleep(CLOSE_GRACE_S)
         with contextlib.suppress(RuntimeError):
             self._server.stop()
