@@ -573,13 +573,7 @@ class FormationDaemon:
             r.solve_failures += 1
             self.log(f"vehicle {r.spec.id}: tick {r.ticks + 1} (mission {t:.1f} s): "
                      f"solver failed, flying the shifted previous plan")  # fmt: skip
-        vn, ve = command.velocity_ne_m_s
-        pos, vel = self.spec.reference.sample(t)
-        down, vz = (pos[2] if command.down_m is None else command.down_m), vel[2]
-        local_down = r.to_local((0.0, 0.0, down))[2]
-        if r.dialect.takes_off:  # no lower than its take-off until it lands (_take_off)
-            local_down = min(local_down, r.takeoff_down_m)
-        r.dialect.fly(r.client, (vn, ve, vz), local_down, command.yaw_rad)
+        pos = self.fly_setpoint(r, t, command)
         r.status = READY | FLYING
         r.ticks += 1
         r.solve_ms.append(command.solve_ms)
@@ -589,6 +583,18 @@ class FormationDaemon:
             error = (pos[0] + slot[0] - own.x_m, pos[1] + slot[1] - own.y_m)
         self._log_tick(r, error, command.velocity_ne_m_s, command.solve_ms)
         self._publish(r, command.plan if command.plan is not None else np.zeros((0, 2)), now_s)
+
+    def fly_setpoint(self, r: AgentRunner, t: float, command: Command) -> tuple[float, float, float]:
+        """The command's horizontal velocity at its altitude (the reference's at mission time `t` without one) to
+        the vehicle, in its dialect; returns the reference's position at `t` (shared frame NED, m)."""
+        vn, ve = command.velocity_ne_m_s
+        pos, vel = self.spec.reference.sample(t)
+        down, vz = (pos[2] if command.down_m is None else command.down_m), vel[2]
+        local_down = r.to_local((0.0, 0.0, down))[2]
+        if r.dialect.takes_off:  # no lower than its take-off until it lands (_take_off)
+            local_down = min(local_down, r.takeoff_down_m)
+        r.dialect.fly(r.client, (vn, ve, vz), local_down, command.yaw_rad)
+        return pos
 
     def _law_failed(self, r: AgentRunner, problem: str, now_s: float) -> None:
         """The law is stopped for good: its vehicle holds where it is (its followers with it), the event

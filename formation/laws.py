@@ -53,6 +53,23 @@ class LawChoice:
                            f"{type(exc).__name__}: {exc}") from None  # fmt: skip
 
 
+def import_named(spec: str, key: str, from_cwd: bool = True, shown: str | None = None) -> object:
+    """What `module:name` names, imported from the current folder (`from_cwd`) or the installed packages; a
+    LawError naming `key` and the value (`shown`, else spec) when it cannot be imported or has no such name."""
+    module_name, sep, attr = spec.partition(":")
+    shown = spec if shown is None else shown
+    if not sep or not module_name or not attr:
+        raise LawError(f"{key} = {shown!r}: expected module:name")
+    here = os.getcwd()
+    if from_cwd and "" not in sys.path and here not in sys.path:
+        sys.path.insert(0, here)  # a module in the current folder imports as under `python -m`
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - an import error in the user's module is theirs to read
+        raise LawError(f"{key} = {shown!r}: cannot import {module_name}: {type(exc).__name__}: {exc}") from None
+    return getattr(module, attr, None)
+
+
 def law_class(name: str, key: str = "law") -> type:
     """The class a law's name gives: a shipped name, or `module:Class` imported from the current folder or
     the installed packages (errors name `key`)."""
@@ -60,14 +77,7 @@ def law_class(name: str, key: str = "law") -> type:
     module_name, sep, class_name = str(spec).partition(":")
     if not sep or not module_name or not class_name:
         raise LawError(f"{key} = {name!r}: not a shipped law ({', '.join(SHIPPED)}) nor module:Class")
-    here = os.getcwd()
-    if name not in SHIPPED and "" not in sys.path and here not in sys.path:
-        sys.path.insert(0, here)  # a law in the current folder imports as under `python -m`
-    try:
-        module = importlib.import_module(module_name)
-    except Exception as exc:  # noqa: BLE001 - an import error in the user's module is theirs to read
-        raise LawError(f"{key} = {name!r}: cannot import {module_name}: {type(exc).__name__}: {exc}") from None
-    cls = getattr(module, class_name, None)
+    cls = import_named(str(spec), key, from_cwd=name not in SHIPPED, shown=name)
     if not isinstance(cls, type) or not callable(getattr(cls, "step", None)):
         raise LawError(f"{key} = {name!r}: {module_name} has no class {class_name} with step()")
     if not is_dataclass(getattr(cls, "Settings", None)):

@@ -4,7 +4,9 @@
     floor 2  mavfleet.autopilot   flight software of one vehicle; knows no simulator
              mavfleet.formation   the ND-MPC daemon, a pure MAVLink client
     floor 3  mavfleet.sitl        the simulated world and the SITL vehicle, fleet and lockstep clock
-    floor 4  mavfleet.tools       the command line and the benchmarks; nothing imports it
+    floor 4  mavfleet.tools       the command line and the benchmarks; nothing imports it but the environments
+    floor 5  mavfleet.envs        the learning environments (a front end a program imports, as the CLI is one)
+             mavfleet.tools.bench the benchmarks, which measure every floor (envs too)
 
 Every import statement counts, at module level, inside functions and under TYPE_CHECKING.
 """
@@ -21,13 +23,15 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-FLOORS = ("logs", "autopilot", "formation", "sitl", "tools")
+FLOORS = ("logs", "autopilot", "formation", "sitl", "tools", "envs")
 MAY_IMPORT = {
     "logs": set(),
     "autopilot": {"logs"},
     "formation": {"logs"},
     "sitl": {"autopilot", "logs"},
     "tools": {"sitl", "formation", "autopilot", "logs"},
+    "envs": {"tools", "sitl", "formation", "autopilot", "logs"},
+    "bench": {"envs", "tools", "sitl", "formation", "autopilot", "logs"},
 }
 # third-party libraries a floor must not load: the flight software flies real vehicles one day,
 # the daemon must work unchanged against any MAVLink vehicle
@@ -81,6 +85,8 @@ GRAPH = {name: imports_of(name, path) for name, path in MODULES.items()}
 
 
 def floor_of(module: str) -> str:
+    if module == "mavfleet.tools.bench" or module.startswith("mavfleet.tools.bench."):
+        return "bench"
     return module.split(".")[1]
 
 
