@@ -77,6 +77,7 @@ class Episode:
         self.tracks: dict[int, list[tuple[float, float]]] = {v.id: [] for v in self.formation.vehicles}
         self._now_s = 0.0
         self._airborne: set[int] = set()  # vehicles off the ground since the mission started
+        self._events_seen = 0  # the world's contact events already looked at
 
     def start(self) -> None:
         """Boot, arm and take off: step until every agent's law has been called (the mission's start)."""
@@ -125,6 +126,12 @@ class Episode:
                 d = math.dist(truth[a][:2], truth[b][:2])
                 if d < self.settings.separation_m and out.crashed is None:
                     out.crashed = f"vehicles {a} and {b} {d:.2f} m apart"
+        world = self.fleet.world
+        if world is not None:  # the world's contact events since the last period: a crash ends the episode
+            for event in world.events[self._events_seen :]:
+                if event.crash and out.crashed is None:
+                    out.crashed = f"vehicle {event.sysid} crashed into {event.other} at {event.closing_m_s:.1f} m/s"
+            self._events_seen = len(world.events)
         for vid, runner in self.runners.items():
             on_ground = self.fleet.truth(vid).on_ground
             if not on_ground:

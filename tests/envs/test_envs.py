@@ -140,3 +140,19 @@ def test_a_policy_flies_as_a_formation_law_through_the_daemon() -> None:
     assert code == 0
     rows = {line.split()[0]: line.split() for line in out.getvalue().splitlines() if line.strip().startswith("V")}
     assert float(rows["V2"][2]) < 1.0  # RMS x against its slot (m): flown as in the environment
+
+
+def test_a_crash_into_the_worlds_pillar_ends_the_episode() -> None:
+    env = FormationParallelEnv("obstacles")  # a pillar stands at 10 m north, 4 m west
+
+    def at_the_pillar(agent, obs):
+        if agent != "vehicle_2":
+            return np.zeros(2)
+        to = np.array([10.0 - obs[0], -4.0 - obs[1]])
+        return 3.0 * to / max(np.linalg.norm(to), 1e-6)
+
+    _, rewards, infos = rollout(env, at_the_pillar, seed=1, steps=200)
+    env.close()
+    assert len(rewards) < 200
+    assert infos[-1]["vehicle_2"]["ended"].startswith("vehicle 2 crashed into pillar at ")
+    assert rewards[-1]["vehicle_2"] < -env.settings.end_penalty
