@@ -22,6 +22,7 @@ class LawInputs:
 
 class EnvLaw(Law):
     table = "env"  # no settings: the environment sets the command
+    needs_heading = True  # the daemon asks for ATTITUDE: the observation holds the attitude and rates
 
     def __init__(self, agent, settings) -> None:
         super().__init__(agent, settings)

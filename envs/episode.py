@@ -25,6 +25,7 @@ from mavfleet.tools.formation_run import PLAN_SEED, lockstep_fleet, open_clients
 from mavfleet.tools.scenario import Scenario
 
 from .env_law import EnvLaw
+from .observation import ActionLevel
 
 ENV_LAW = LawChoice("mavfleet.envs.env_law:EnvLaw", EnvLaw, NoSettings())
 BOOT_LIMIT_S = 120.0  # simulated seconds for every agent to reach the mission's start before reset() gives up
@@ -36,13 +37,16 @@ STEP_LIMIT_PERIODS = 3  # agent periods an advance() waits for every agent's nex
 class EnvSettings:
     """How an environment flies and scores its agents.
 
-    observe_truth: each agent observes its true state instead of its estimate (a policy trained so cannot fly real
-    vehicles as it learnt). weights: (rho_x 1/m^2, rho_y 1/m^2, mu s^2/m^2) of the reward, the paper's J (eq. 21)
-    negated; None: the scenario law's where it has them, else (1, 1, 0.1). separation_m: two vehicles closer than
-    this (truth, m) end the episode. end_penalty: what every agent loses when a separation or a crash ends it.
+    observe_truth: each agent observes its true state instead of its estimate (a policy trained so cannot fly
+    real vehicles as it learnt). action_level: what an action commands (envs.observation.ActionLevel: the velocity,
+    the attitude and thrust, or the body rates and thrust). weights: (rho_x 1/m^2, rho_y 1/m^2, mu s^2/m^2) of the
+    reward, the paper's J (eq. 21) negated, mu on the commanded velocity; None: the scenario law's where it has
+    them, else (1, 1, 0.1). separation_m: two vehicles closer than this (truth, m) end the episode. end_penalty:
+    what every agent loses when a separation or a crash ends it.
     """
 
     observe_truth: bool = False
+    action_level: ActionLevel = ActionLevel.VELOCITY
     weights: tuple[float, float, float] | None = None
     separation_m: float = MIN_SEPARATION_M
     end_penalty: float = 100.0
@@ -172,7 +176,8 @@ class Episode:
         t = self.fleet.truth(a)
         n, e, d = self.truth_ned(a)
         vn, ve, _ = t.velocity_ned_m_s
-        return MeasuredState(n, e, t.euler_rad[2], vn, ve, d, t.time_us)
+        roll, pitch, yaw = t.euler_rad
+        return MeasuredState(n, e, yaw, vn, ve, d, t.time_us, roll, pitch, tuple(t.rates_frd_rad_s))
 
     def is_flying(self, a: int) -> bool:
         return bool(self.runners[a].status & FLYING)

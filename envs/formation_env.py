@@ -6,12 +6,15 @@ vehicle (the others fly their scenario's law) or for the whole formation as one 
     obs, infos = env.reset(seed=1)                       # `mavfleet run paper --set sim.seed=1`'s fleet
     obs, rewards, terminations, truncations, infos = env.step({a: env.action_space(a).sample() for a in env.agents})
 
-An agent's action (velocity level, the formation laws' own): [v_north m/s, v_east m/s], within the scenario law's
-v_max_m_s, sent as a SET_POSITION_TARGET_LOCAL_NED over MAVLink to our autopilot, which flies it at the reference's
-altitude (the daemon's setpoint, as for every formation law). Its observation: envs.observation (field by field).
-Its reward each period: -(rho_x e_x^2 + rho_y e_y^2 + mu |v|^2), the paper's J (eq. 21) on the true slot error (eq.
-24) and the commanded velocity, and -end_penalty when a separation or a crash ends the episode (terminated); the
-mission's end truncates it. `reward_fn(agent, info) -> float` replaces the default.
+An agent's action, at EnvSettings.action_level (envs.observation.ActionLevel): by default the formation laws' own,
+[v_north m/s, v_east m/s] within the scenario law's v_max_m_s, sent as a SET_POSITION_TARGET_LOCAL_NED over MAVLink
+to our autopilot, which flies it at the reference's altitude (the daemon's setpoint, as for every formation law); or
+[roll, pitch, yaw rad, thrust 0..1] or [p, q, r rad/s, thrust 0..1] as PX4's OFFBOARD SET_ATTITUDE_TARGET, within
+the vehicle's MPC_TILTMAX_AIR and MC_*RATE_MAX. Its observation: envs.observation (field by field). Its reward each
+period: -(rho_x e_x^2 + rho_y e_y^2 + mu |v|^2), the paper's J (eq. 21) on the true slot error (eq. 24) and the
+commanded velocity (the true one at the attitude and rates levels), and -end_penalty when a separation or a crash
+ends the episode (terminated); the mission's end truncates it. `reward_fn(vehicle, info) -> float` replaces the
+default.
 """
 
 from __future__ import annotations
@@ -30,11 +33,21 @@ except ImportError as exc:
     raise ImportError(f"mavfleet.envs needs gymnasium and pettingzoo ({exc.name} is missing): "
                       "pip install 'mavfleet[envs]'") from None  # fmt: skip
 
+from mavfleet.autopilot.params import ParameterStore
 from mavfleet.formation.law import Command
+from mavfleet.sitl.airframe import autopilot_defaults
 from mavfleet.tools.scenario import Scenario, bundled_scenarios, load_scenario
 
 from .episode import EnvSettings, Episode, Outcome, default_weights
-from .observation import ACTION_SIZE, observation_bounds, observe, others_of, velocity_command
+from .observation import (
+    ACTION_FIELDS,
+    ActionLevel,
+    action_bounds,
+    action_command,
+    observation_bounds,
+    observe,
+    others_of,
+)
 from .render import render_tracks
 
 DEFAULT_V_MAX_M_S = 3.0  # the velocity bound when the scenario's law has no v_max_m_s
@@ -69,8 +82,12 @@ class _Formation:
         self.v_max_m_s = float(getattr(self.scenario.formation.law.settings, "v_max_m_s", DEFAULT_V_MAX_M_S))
         self.episode: Episode | None = None
         self._ids = ids
-        v = self.v_max_m_s
-        self._low, self._high = np.array([-v, -v], np.float32), np.array([v, v], np.float32)
+        level = self.settings.action_level
+        setup = self.scenario.simulation.setup(self.vehicle_ids[0])  # the bounds are the first vehicle's parameters
+        params = ParameterStore(dict(setup.params), autopilot_defaults(setup.airframe))
+        low, high = action_bounds(level, self.v_max_m_s, params)
+        self._low, self._high = low.astype(np.float32), high.astype(np.float32)
+        self.action_size = len(ACTION_FIELDS[level])
 
     def vehicle_observation_space(self) -> spaces.Box:
         low, high = observation_bounds(len(self._ids))
@@ -92,7 +109,7 @@ class _Formation:
 
     def _command(self, vehicle: int, action) -> Command:
         """The action, clipped to the space, as the law's command."""
-        return velocity_command(action, self._low, self._high)
+        return action_command(self.settings.action_level, action, self._low, self._high)
 
     def _observation(self, vehicle: int) -> np.ndarray:
         ep = self.episode
@@ -106,7 +123,10 @@ class _Formation:
         info = {"vehicle": vehicle, "mission_time_s": law.inputs.t_s}
         if outcome is not None:
             info["true_error_m"] = outcome.true_errors[vehicle]
-            info["command_m_s"] = law.command.velocity_ne_m_s
+            if self.settings.action_level == ActionLevel.VELOCITY:
+                info["effort_m_s"] = law.command.velocity_ne_m_s  # the commanded velocity, eq. (21)'s u
+            else:  # what the attitude or rates made of it: the true horizontal velocity
+                info["effort_m_s"] = tuple(self.episode.fleet.truth(vehicle).velocity_ned_m_s[:2])
             if outcome.crashed:
                 info["ended"] = outcome.crashed
         return info
@@ -116,7 +136,7 @@ class _Formation:
             return float(self.reward_fn(vehicle, info))
         rx, ry, mu = self.weights
         ex, ey = outcome.true_errors[vehicle]
-        vn, ve = info["command_m_s"]
+        vn, ve = info["effort_m_s"]
         reward = -(rx * ex * ex + ry * ey * ey + mu * (vn * vn + ve * ve))
         return reward - (self.settings.end_penalty if outcome.crashed else 0.0)
 
@@ -194,7 +214,7 @@ class FormationEnv(_Formation, gymnasium.Env):
         return np.concatenate([self._observation(v) for v in self.vehicle_ids])
 
     def step(self, action):
-        parts = np.asarray(action, dtype=float).reshape(len(self.vehicle_ids), ACTION_SIZE)
+        parts = np.asarray(action, dtype=float).reshape(len(self.vehicle_ids), self.action_size)
         outcome = self._advance(dict(zip(self.vehicle_ids, parts, strict=True)))
         infos = {v: self._info(v, outcome) for v in self.vehicle_ids}
         reward = sum(self._reward(v, infos[v], outcome) for v in self.vehicle_ids)

@@ -34,7 +34,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.formation.dialects import Dialect, dialect_for
-from mavfleet.formation.law import Agent, Command, FormationLaw, MeasuredState, Neighbour
+from mavfleet.formation.law import Agent, AttitudeCommand, Command, FormationLaw, MeasuredState, Neighbour
 from mavfleet.formation.plans import DONE, FLYING, HOLDING, LOST, READY, LocalPlanBus, PlanMessage, UdpPlanBus
 from mavfleet.formation.spec import FormationSpec, VehicleSpec
 from mavfleet.formation.vehicle_client import VehicleClient
@@ -135,8 +135,9 @@ class AgentRunner:
         return (p[0] + o[0], p[1] + o[1], self.client.local.yaw_rad, p[2] + o[2], v[0], v[1], v[2], 0.0, 0.0, 0.0)
 
     def measured(self) -> MeasuredState:
-        s = self.shared()
-        return MeasuredState(s[0], s[1], s[2], s[4], s[5], s[3], self.time_us)
+        s, local = self.shared(), self.client.local
+        return MeasuredState(s[0], s[1], s[2], s[4], s[5], s[3], self.time_us, local.roll_rad, local.pitch_rad,
+                             local.rates_frd_rad_s)  # fmt: skip
 
     def to_local(self, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         o = self.offset_ned_m
@@ -559,6 +560,8 @@ class FormationDaemon:
         try:
             command = r.law.step(t, own, self._neighbours(r, own, now_s), reference)
             problem = command_problem(command)
+            if problem is None and command.attitude is not None and not hasattr(r.dialect, "fly_attitude"):
+                problem = f"commanded an attitude, which the daemon does not fly on {r.dialect.name}"
         except Exception as exc:  # noqa: BLE001 - whatever a user's law raises, the formation flies on
             command, problem = None, f"raised {type(exc).__name__}: {exc}"
         elapsed_s = time.perf_counter() - t0
@@ -585,10 +588,14 @@ class FormationDaemon:
         self._publish(r, command.plan if command.plan is not None else np.zeros((0, 2)), now_s)
 
     def fly_setpoint(self, r: AgentRunner, t: float, command: Command) -> tuple[float, float, float]:
-        """The command's horizontal velocity at its altitude (the reference's at mission time `t` without one) to
-        the vehicle, in its dialect; returns the reference's position at `t` (shared frame NED, m)."""
+        """The command's horizontal velocity at its altitude (the reference's at mission time `t` without one), or its
+        attitude and thrust, to the vehicle, in its dialect; returns the reference's position at `t` (shared frame
+        NED, m)."""
         vn, ve = command.velocity_ne_m_s
         pos, vel = self.spec.reference.sample(t)
+        if command.attitude is not None:
+            r.dialect.fly_attitude(r.client, command.attitude)
+            return pos
         down, vz = (pos[2] if command.down_m is None else command.down_m), vel[2]
         local_down = r.to_local((0.0, 0.0, down))[2]
         if r.dialect.takes_off:  # no lower than its take-off until it lands (_take_off)
@@ -660,6 +667,20 @@ def command_problem(command: object) -> str | None:
         plan = np.asarray(command.plan, dtype=float)
         if plan.ndim != 2 or plan.shape[1] != 2 or not np.all(np.isfinite(plan)):
             return f"returned a plan of shape {plan.shape}, not rows x 2 finite numbers"
+    return attitude_problem(command.attitude) if command.attitude is not None else None
+
+
+def attitude_problem(a: object) -> str | None:
+    """Why an AttitudeCommand cannot be flown, or None."""
+    if not isinstance(a, AttitudeCommand):
+        return f"returned an attitude of {type(a).__name__}, not an AttitudeCommand"
+    if not (math.isfinite(a.thrust) and 0.0 <= a.thrust <= 1.0):
+        return f"returned a thrust of {a.thrust!r}, outside [0, 1]"
+    angles = list(a.rates_frd_rad_s) + list(a.euler_rad or ())
+    if len(a.rates_frd_rad_s) != 3 or (a.euler_rad is not None and len(a.euler_rad) != 3):
+        return "returned an attitude or rates that are not three numbers"
+    if not all(math.isfinite(x) for x in angles):
+        return "returned an attitude or rates with a NaN or an infinity"
     return None
 
 

@@ -25,7 +25,9 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavfleet.formation.law import AttitudeCommand
 from mavfleet.formation.vehicle_client import VehicleClient
+from mavfleet.logs.rotations import quat_from_euler
 
 M = mavlink
 
@@ -80,6 +82,14 @@ class Px4Dialect:
     def fly(self, c: VehicleClient, vel_ned_m_s, down_m: float, yaw_rad: float) -> None:
         """Horizontal velocity at an altitude (local down, m), PX4's velocity-and-position-z setpoint."""
         c.velocity_altitude(vel_ned_m_s, down_m, yaw_rad)
+
+    def fly_attitude(self, c: VehicleClient, a: AttitudeCommand) -> None:
+        """An attitude (or body rates) and thrust: SET_ATTITUDE_TARGET, which PX4 flies in OFFBOARD
+        (mavlink_receiver.cpp handle_message_set_attitude_target)."""
+        if a.euler_rad is None:
+            c.rates_target(a.rates_frd_rad_s, a.thrust)
+        else:
+            c.attitude_target(quat_from_euler(*a.euler_rad), a.thrust)
 
     def land(self, c: VehicleClient) -> None:
         c.land()

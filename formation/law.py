@@ -43,7 +43,8 @@ Configuration = tuple[float, float, float]  # x north (m), y east (m), theta hea
 @dataclass(frozen=True)
 class MeasuredState:
     """A vehicle as its telemetry says: shared-frame position (m), heading (rad), velocity (NED m/s),
-    height as down (m) and the vehicle's clock (us) at the measurement."""
+    height as down (m) and the vehicle's clock (us) at the measurement; for a law that `needs_heading` also its
+    roll and pitch (rad) and body rates (FRD rad/s) from ATTITUDE (0 otherwise, and in what neighbours publish)."""
 
     x_m: float
     y_m: float
@@ -52,6 +53,9 @@ class MeasuredState:
     vy_m_s: float = 0.0
     down_m: float = 0.0
     time_us: int = 0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    rates_frd_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def configuration(self) -> Configuration:
@@ -83,6 +87,17 @@ class Agent:
     slots: dict[int, tuple[float, float]] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class AttitudeCommand:
+    """An attitude or body rates with a collective thrust, flown in place of the velocity (PX4's OFFBOARD
+    SET_ATTITUDE_TARGET): euler_rad (roll, pitch, yaw, rad) or, when None, rates_frd_rad_s (body FRD rad/s);
+    thrust 0..1 of full (PX4's normalised thrust)."""
+
+    thrust: float
+    euler_rad: tuple[float, float, float] | None = None
+    rates_frd_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
 @dataclass
 class Command:
     """What a law commands for the next period.
@@ -92,7 +107,8 @@ class Command:
     plan: what it publishes to its neighbours (rows x 2 floats in the law's own coordinates; None:
     nothing). estimated_error_m: the formation error the law acts on (N, E m, for the log; None:
     the daemon's slot error). solve_ms: the law's own solver time (ms). failed: its solver failed and
-    it flies a fallback (counted; the agent goes on).
+    it flies a fallback (counted; the agent goes on). attitude: fly this attitude (or rates) and thrust
+    instead of the velocity and altitude (a dialect that cannot refuses it, and the law is stopped).
     """
 
     velocity_ne_m_s: tuple[float, float]
@@ -102,6 +118,7 @@ class Command:
     estimated_error_m: tuple[float, float] | None = None
     solve_ms: float = 0.0
     failed: bool = False
+    attitude: AttitudeCommand | None = None
 
 
 class FormationLaw(Protocol):

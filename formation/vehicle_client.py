@@ -30,6 +30,7 @@ IGNORE_XY = 0b011
 IGNORE_ACCELERATION = 0b1_1100_0000
 IGNORE_YAW = 1 << 10
 IGNORE_YAW_RATE = 1 << 11
+ATTITUDE_RATES_IGNORED = 0b111  # SET_ATTITUDE_TARGET type_mask: body roll, pitch and yaw rate ignored
 
 
 class ByteLink(Protocol):
@@ -127,6 +128,9 @@ class LocalState:
     position_ned_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     velocity_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    rates_frd_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 CLOCK_WINDOW_S = 2.0  # daemon seconds over which the rate of a vehicle's clock is measured
@@ -235,7 +239,8 @@ class VehicleClient:
             self.local.position_ned_m = (m.x, m.y, m.z)
             self.local.velocity_ned_m_s = (m.vx, m.vy, m.vz)
         elif kind == M.MAVLINK_MSG_ID_ATTITUDE:
-            self.local.yaw_rad = m.yaw
+            self.local.roll_rad, self.local.pitch_rad, self.local.yaw_rad = m.roll, m.pitch, m.yaw
+            self.local.rates_frd_rad_s = (m.rollspeed, m.pitchspeed, m.yawspeed)
         elif kind == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
             self.origin = GeodeticPoint(m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
         elif kind == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
@@ -330,6 +335,19 @@ class VehicleClient:
                 0.0, 0.0, 0.0, *vel_ned_m_s, 0.0, 0.0, 0.0, 0.0 if math.isnan(yaw_rad) else yaw_rad, 0.0,
             )
         )  # fmt: skip
+
+    def attitude_target(self, q_wxyz, thrust: float) -> None:
+        """An attitude (quaternion w, x, y, z, NED to FRD) and a thrust 0..1: SET_ATTITUDE_TARGET, body rates
+        ignored."""
+        self._send(M.MAVLink_set_attitude_target_message(self.local.time_boot_ms, self.sysid, 1,
+                                                         ATTITUDE_RATES_IGNORED, list(q_wxyz), 0.0, 0.0, 0.0,
+                                                         thrust))  # fmt: skip
+
+    def rates_target(self, rates_frd_rad_s, thrust: float) -> None:
+        """Body rates (FRD rad/s) and a thrust 0..1: SET_ATTITUDE_TARGET, the attitude ignored."""
+        self._send(M.MAVLink_set_attitude_target_message(self.local.time_boot_ms, self.sysid, 1,
+                                                         M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE,
+                                                         [1.0, 0.0, 0.0, 0.0], *rates_frd_rad_s, thrust))  # fmt: skip
 
     def send_raw(self, frame: bytes) -> None:
         self.link.send(frame)

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
 import platform
 import sys
@@ -36,6 +35,7 @@ from mavfleet.logs.foxglove_codec import encode_location, encode_pose, timestamp
 from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.live_view import LiveView, LiveViewStats
 from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, FinishedChunk, McapFile
+from mavfleet.logs.rotations import quat_from_euler
 from mavfleet.logs.state_codec import encode_state, pose_fields
 
 FLUSH_PERIOD_NS = 1_000_000_000
@@ -304,7 +304,7 @@ class McapRecorder:
         v.next_pose_us = (time_us // POSE_PERIOD_US + 1) * POSE_PERIOD_US
         stamp = timestamp(time_us)
         self._write(v.location, time_us, encode_location(stamp, v.frame_id, lat, lon, alt))
-        w, x, y, z = _quat(*euler)
+        w, x, y, z = quat_from_euler(*euler)
         self._write(v.pose, time_us, encode_pose(stamp, v.home_frame, position, (x, y, z, w)))
 
     def _add_vehicle(self, sysid: int) -> _VehicleChannels:
@@ -393,15 +393,3 @@ class McapRecorder:
 
 def _finite(value):
     raise TypeError(f"not JSON serialisable: {value!r}")
-
-
-def _quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )

@@ -92,7 +92,7 @@ def test_a_scripted_policy_flies_the_formation_and_its_reward_is_the_true_error(
     assert np.sqrt(np.mean(errors**2, axis=0)).max() < 1.0  # it really flew to its slot, from ground truth
     rx, ry, mu = env.weights
     ex, ey = infos[50]["vehicle_2"]["true_error_m"]
-    vn, ve = infos[50]["vehicle_2"]["command_m_s"]
+    vn, ve = infos[50]["vehicle_2"]["effort_m_s"]
     assert rewards[50]["vehicle_2"] == pytest.approx(-(rx * ex**2 + ry * ey**2 + mu * (vn**2 + ve**2)))
 
 
@@ -156,3 +156,29 @@ def test_a_crash_into_the_worlds_pillar_ends_the_episode() -> None:
     assert len(rewards) < 200
     assert infos[-1]["vehicle_2"]["ended"].startswith("vehicle 2 crashed into pillar at ")
     assert rewards[-1]["vehicle_2"] < -env.settings.end_penalty
+
+
+def test_attitude_and_rates_actions_fly_through_offboard_attitude_setpoints() -> None:
+    from mavfleet.envs.observation import ActionLevel
+
+    yaw = OWN_FIELDS.index("yaw_rad")
+    env = FormationEnv(str(TINY), vehicle=1, settings=EnvSettings(action_level=ActionLevel.ATTITUDE))
+    assert env.action_space.shape == (4,) and env.action_space.high[3] == 1.0
+    obs, _ = env.reset(seed=1)
+    for _ in range(15):  # full of thrust, level: up
+        obs, *_ = env.step(np.array([0.0, 0.0, obs[yaw], 0.75], np.float32))
+    high = -env.episode.truth_ned(1)[2]
+    for _ in range(10):  # nose down 0.2 rad, heading held: north
+        obs, *_ = env.step(np.array([0.0, -0.2, obs[yaw], 0.6], np.float32))
+    truth = env.episode.fleet.truth(1)
+    assert high > 3.0 and truth.velocity_ned_m_s[0] > 1.0, (high, truth.velocity_ned_m_s)
+    assert truth.euler_rad[1] == pytest.approx(-0.2, abs=0.05)  # the autopilot holds the commanded pitch
+    env.close()
+    env = FormationEnv(str(TINY), vehicle=1, settings=EnvSettings(action_level=ActionLevel.RATES))
+    obs, _ = env.reset(seed=1)
+    start = obs[yaw]
+    for _ in range(20):  # up, turning right at 0.5 rad/s
+        obs, *_ = env.step(np.array([0.0, 0.0, 0.5, 0.7], np.float32))
+    turned = (obs[yaw] - start) % (2 * math.pi)
+    assert turned == pytest.approx(0.5 * 2.0, abs=0.25)  # 2 s at 0.5 rad/s, as the estimate saw it
+    env.close()
