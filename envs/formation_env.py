@@ -19,7 +19,6 @@ default.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -162,14 +161,13 @@ class FormationParallelEnv(_Formation, ParallelEnv):
         self.possible_agents = [f"vehicle_{v}" for v in self.vehicle_ids]
         self.agents: list[str] = []
         self._vehicle = dict(zip(self.possible_agents, self.vehicle_ids, strict=True))
+        self._observation_space, self._action_space = self.vehicle_observation_space(), self.vehicle_action_space()
 
-    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
-        return self.vehicle_observation_space()
+        return self._observation_space  # one object for the env's life, as PettingZoo asks
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
-        return self.vehicle_action_space()
+        return self._action_space
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         self._start(seed)
