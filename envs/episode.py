@@ -12,12 +12,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-import numpy as np
-
 from mavfleet.formation.daemon import FormationDaemon
-from mavfleet.formation.law import Command, NoSettings
+from mavfleet.formation.law import Command, MeasuredState, NoSettings
 from mavfleet.formation.laws import LawChoice
-from mavfleet.formation.plans import FLYING, LocalPlanBus
+from mavfleet.formation.plans import LocalPlanBus
 from mavfleet.formation.spec import MIN_SEPARATION_M
 from mavfleet.logs.geodesy import LocalTangentPlane
 from mavfleet.sitl.vehicle_setup import vehicle_seed
@@ -95,8 +93,9 @@ class Episode:
         self._now_s = self.fleet.step()
         self.daemon.poll(self._now_s)
 
-    def truth_ned(self, vid: int) -> tuple[float, float, float]:
-        t = self.fleet.truth(vid)
+    def truth_ned(self, vid: int, state=None) -> tuple[float, float, float]:
+        """The vehicle's true position in the shared frame (NED m), from `state` (its TruthState) if given."""
+        t = self.fleet.truth(vid) if state is None else state
         return self.frame.to_ned(t.lat_deg, t.lon_deg, t.alt_m)
 
     def advance(self, commands: dict[int, Command]) -> Outcome:
@@ -114,16 +113,19 @@ class Episode:
             if self._now_s > limit_s or self.daemon.done:
                 break
             flying = self._flying()
+        states = {v.id: self.fleet.truth(v.id) for v in self.formation.vehicles}
+        truth = {vid: self.truth_ned(vid, st) for vid, st in states.items()}
         for vid, track in self.tracks.items():
-            track.append(self.truth_ned(vid)[:2])
-        return self._outcome()
+            track.append(truth[vid][:2])
+        return self._outcome(states, truth)
 
     def _flying(self) -> list[int]:
         return [a for a in self.agents if self.runners[a].phase == "flying"]
 
-    def _outcome(self) -> Outcome:
+    def _outcome(self, states: dict, truth: dict[int, tuple[float, float, float]]) -> Outcome:
+        """Why the episode ends, if it does, and each agent's true slot error, from the vehicles' true `states` and
+        their shared-frame positions `truth`."""
         out = Outcome()
-        truth = {v.id: self.truth_ned(v.id) for v in self.formation.vehicles}
         ids = sorted(truth)
         for i, a in enumerate(ids):
             for b in ids[i + 1 :]:
@@ -137,7 +139,7 @@ class Episode:
                     out.crashed = f"vehicle {event.sysid} crashed into {event.other} at {event.closing_m_s:.1f} m/s"
             self._events_seen = len(world.events)
         for vid, runner in self.runners.items():
-            on_ground = self.fleet.truth(vid).on_ground
+            on_ground = states[vid].on_ground
             if not on_ground:
                 self._airborne.add(vid)
             if out.crashed is not None:
@@ -153,8 +155,7 @@ class Episode:
 
     def _aloft(self, runner) -> bool:
         """Whether the reference is higher than ALOFT_M at the runner's mission time (a vehicle there should be)."""
-        t = runner.mission_time_s if math.isfinite(runner.mission_time_s) else 0.0
-        (_, _, down), _ = self.formation.reference.sample(t)
+        (_, _, down), _ = self.formation.reference.sample(_mission_time(runner))
         return -down > ALOFT_M
 
     def _true_error(self, a: int, truth: dict[int, tuple[float, float, float]]) -> tuple[float, float]:
@@ -163,24 +164,18 @@ class Episode:
         runner, spec = self.runners[a], self.runners[a].spec
         n, e, _ = truth[a]
         if spec.leader == 0:
-            t = runner.mission_time_s if math.isfinite(runner.mission_time_s) else 0.0
-            (rn, re, _), _ = self.formation.reference.sample(t)
+            (rn, re, _), _ = self.formation.reference.sample(_mission_time(runner))
             return (rn + runner.agent.slot_m[0] - n, re + runner.agent.slot_m[1] - e)
         ln, le, _ = truth[spec.leader]
         return (ln - spec.offset_m[0] - n, le - spec.offset_m[1] - e)
 
-    def true_own(self, a: int):
+    def true_own(self, a: int) -> MeasuredState:
         """The agent's true state as a MeasuredState (EnvSettings.observe_truth)."""
-        from mavfleet.formation.law import MeasuredState
-
         t = self.fleet.truth(a)
         n, e, d = self.truth_ned(a)
         vn, ve, _ = t.velocity_ned_m_s
         roll, pitch, yaw = t.euler_rad
         return MeasuredState(n, e, yaw, vn, ve, d, t.time_us, roll, pitch, tuple(t.rates_frd_rad_s))
-
-    def is_flying(self, a: int) -> bool:
-        return bool(self.runners[a].status & FLYING)
 
     def close(self) -> None:
         self.fleet.close()
@@ -191,5 +186,6 @@ def default_weights(scenario: Scenario) -> tuple[float, float, float]:
     return (getattr(s, "rho_x", 1.0), getattr(s, "rho_y", 1.0), getattr(s, "mu", 0.1))
 
 
-def true_tracks(episode: Episode) -> dict[int, np.ndarray]:
-    return {vid: np.asarray(tr) for vid, tr in episode.tracks.items()}
+def _mission_time(runner) -> float:
+    """The runner's mission time (s), 0 before the mission has one."""
+    return runner.mission_time_s if math.isfinite(runner.mission_time_s) else 0.0

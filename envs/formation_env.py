@@ -204,7 +204,7 @@ class FormationEnv(_Formation, gymnasium.Env):
         self.action_space = spaces.Box(np.tile(one_act.low, n), np.tile(one_act.high, n), dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        gymnasium.Env.reset(self, seed=seed)  # seeds self.np_random, as Gymnasium asks
+        super().reset(seed=seed)  # gymnasium.Env's: seeds self.np_random
         self._start(seed)
         return self._obs(), {"vehicles": {v: self._info(v, None) for v in self.vehicle_ids}}
 
