@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import contextlib
 import socket
-import struct
 import time
 from dataclasses import dataclass
 
 import zstandard
 
-from mavfleet.logs.mcap_chunks import FinishedChunk
+from mavfleet.logs.mcap_chunks import FinishedChunk, chunk_messages
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765  # Foxglove's WebSocket default
@@ -36,10 +35,6 @@ DEFAULT_PORT = 8765  # Foxglove's WebSocket default
 LIVE_FLUSH_PERIOD_NS = 100_000_000
 BURST_S = 0.02  # wall seconds of messages handed to the server together (a viewer sees them this much later)
 CLOSE_GRACE_S = 0.25  # wall seconds the server has to send the last messages to its viewers before it stops
-_OPCODE_MESSAGE = 0x05  # the MCAP spec's Message record
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, record length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-_CHUNK_FIELDS = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC (after opcode and length)
 
 
 def live_view_line(address: str) -> str:
@@ -202,22 +197,8 @@ class LiveView:
         if not self._watched:
             self.stats.unwatched += sum(chunk.counts.values())
             return
-        record = chunk.record
-        # the Chunk record: opcode, length, start, end, size, CRC, compression (length-prefixed), records (same)
-        at = _RECORD_HEAD.size + _CHUNK_FIELDS.size
-        (compression_length,) = struct.unpack_from("<I", record, at)
-        at += 4 + compression_length + 8
-        records = self._decompressor.decompress(record[at:], max_output_size=chunk.uncompressed_size)
-        view = memoryview(records)
-        at, end = 0, len(records)
-        while at < end:
-            opcode, length = _RECORD_HEAD.unpack_from(records, at)
-            at += _RECORD_HEAD.size
-            if opcode == _OPCODE_MESSAGE:
-                cid, _seq, log_ns, _pub = _MESSAGE_HEAD.unpack_from(records, at)
-                start = at + _MESSAGE_HEAD.size
-                self.publish(cid, log_ns, bytes(view[start : at + length]))
-            at += length
+        for channel_id, log_time_ns, data in chunk_messages(chunk, self._decompressor):
+            self.publish(channel_id, log_time_ns, data)
 
     def close(self) -> None:
         """Hand on what is held and stop the server, after CLOSE_GRACE_S for it to send that to its viewers."""

@@ -31,6 +31,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import IO
 
@@ -57,6 +58,7 @@ _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequen
 _OPCODE_MESSAGE = int(Opcode.MESSAGE)  # read for every message: an IntEnum member takes 70 ns to read, a global 15
 _MESSAGE_FIELDS = 2 + 4 + 8 + 8
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, record length, start, end, uncompressed size, uncompressed CRC
+_RECORD_HEAD = struct.Struct("<BQ")  # any record's opcode and length
 
 
 @dataclass(slots=True)
@@ -124,6 +126,23 @@ class ChunkBuilder:
         self._index = {}
         self._channels = []
         return chunk
+
+
+def chunk_messages(chunk: FinishedChunk, decompressor: zstandard.ZstdDecompressor) -> Iterator[tuple[int, int, bytes]]:
+    """(channel id, log time ns, data) of every message of a chunk ChunkBuilder finished, in its order: its records
+    read back (for a live view of chunks built in other processes)."""
+    record = chunk.record
+    at = _CHUNK_HEAD.size  # then the compression's name, length-prefixed, and the records' length
+    (name_length,) = struct.unpack_from("<I", record, at)
+    records = decompressor.decompress(record[at + 4 + name_length + 8 :], max_output_size=chunk.uncompressed_size)
+    view = memoryview(records)
+    at, end = 0, len(records)
+    while at < end:
+        opcode, length = _RECORD_HEAD.unpack_from(records, at)
+        if opcode == _OPCODE_MESSAGE:
+            _, _, channel_id, _, log_time_ns, _ = _MESSAGE.unpack_from(records, at)
+            yield channel_id, log_time_ns, bytes(view[at + _MESSAGE.size : at + _RECORD_HEAD.size + length])
+        at += _RECORD_HEAD.size + length
 
 
 def _message_index(channel_id: int, entries: list[int]) -> bytes:

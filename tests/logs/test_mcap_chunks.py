@@ -12,7 +12,7 @@ from mcap.records import Channel, Schema
 
 from mavfleet.logs import LogReader
 from mavfleet.logs.geodesy import GeodeticPoint
-from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, McapFile
+from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, McapFile, chunk_messages
 from mavfleet.logs.recorder import McapRecorder, WorkerChunk, channel_block
 from mavfleet.logs.schemas import home_frame
 from mavfleet.logs.state_codec import decode_state, encode_fields, pose_fields
@@ -175,3 +175,16 @@ def test_a_log_that_cannot_be_written_is_an_error_at_once(tmp_path) -> None:
         McapRecorder("/dev/full", overwrite=True)
     with pytest.raises(ValueError, match="not both"):
         McapRecorder(tmp_path / "x.mcap", send=print)
+
+
+def test_a_finished_chunks_messages_read_back_in_order_as_written() -> None:
+    import zstandard
+
+    builder = ChunkBuilder()
+    builder.add_channel(Channel(id=3, schema_id=0, topic="/a", message_encoding="json", metadata={}))
+    builder.add_channel(Channel(id=9, schema_id=0, topic="/b", message_encoding="json", metadata={}))
+    written = [(3 if k % 3 else 9, 1000 * k, f'{{"k": {k}}}'.encode() * (k % 4)) for k in range(50)]
+    for seq, (cid, t_ns, data) in enumerate(written):
+        builder.add_message(cid, t_ns, data, seq)
+    chunk = builder.finish()
+    assert list(chunk_messages(chunk, zstandard.ZstdDecompressor())) == written  # empty messages too
