@@ -5,7 +5,6 @@ finds it the recording's own messages; a stalled viewer costs the flight nothing
 from __future__ import annotations
 
 import base64
-import os
 import socket
 import subprocess
 import sys
@@ -18,17 +17,11 @@ from mcap.reader import make_reader
 
 from mavfleet.logs.reader import LogReader
 from mavfleet.logs.state_codec import decode_state
-from mavfleet.tools.bench.foxglove_viewer import Viewer
+from mavfleet.tools.bench.foxglove_viewer import Viewer, free_port
 from tests.interop.conftest import fleet_process
 
 TINY = Path(__file__).parents[1] / "scenarios" / "tiny.toml"
 FIRST = 140  # the live fleet's instances: clear of the other interop tests' blocks
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_command(*args: str) -> list[str]:
@@ -137,7 +130,7 @@ def test_a_port_in_use_is_refused_naming_it_and_nothing_is_written(tmp_path) -> 
         assert not log.exists()
         sitl = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "sitl", "--first-instance", str(FIRST),
                                "--foxglove", f"127.0.0.1:{port}"],
-                              capture_output=True, text=True, timeout=120, env={**os.environ})  # fmt: skip
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
         assert sitl.returncode == 2
         assert f"--foxglove 127.0.0.1:{port}: cannot listen there: Address already in use" in sitl.stderr
     bad = subprocess.run(run_command("--foxglove", "localhost:http"), capture_output=True, text=True, timeout=60)

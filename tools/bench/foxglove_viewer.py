@@ -19,6 +19,13 @@ _MESSAGE_DATA = 0x01
 _HEAD = struct.Struct("<BIQ")  # opcode, subscription id, log time (ns)
 
 
+def free_port() -> int:
+    """A TCP port nothing on loopback listens on now, for a live view of its own."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 @dataclass
 class Received:
     topic: str

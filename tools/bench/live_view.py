@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -29,18 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mavfleet.tools.bench.foxglove_viewer import Viewer
+from mavfleet.tools.bench.foxglove_viewer import Viewer, free_port
 
 TARGET_LOCKSTEP_RATIO = 1.10
 TARGET_LIVE_SPEED = 0.98
 FIRST_INSTANCE = 180  # the live fleet's instances: clear of a developer's fleet and of the test suite's
 GCS_PORT = 19650  # the live fleet's GCS link: nobody's ground station
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def cli(*args: str) -> list[str]:
