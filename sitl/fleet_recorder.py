@@ -44,11 +44,14 @@ def run_recorder(
     failed = False
     last_us = 0
 
+    def warn(text: str) -> None:
+        if reports is not None:
+            reports.put(RecordingFailed(text))
+
     def stop_recording(text: str) -> None:
         nonlocal failed
         failed = True
-        if reports is not None:
-            reports.put(RecordingFailed(text))
+        warn(text)
 
     def cannot_write(exc: OSError) -> str:
         return (f"recording stopped at log time {last_us / 1e6:.1f} s: cannot write {path}: "
@@ -58,8 +61,8 @@ def run_recorder(
     view = None
     try:
         view = LiveView(live) if live is not None else None
-    except LiveViewError as exc:  # taken since the fleet checked it: the fleet flies on without the view
-        stop_recording(f"{exc}; the fleet flies on without the live view")
+    except LiveViewError as exc:  # taken since the fleet checked it: the fleet flies on, its log whole
+        warn(f"{exc}; the fleet flies on without the live view")
     try:
         if path is not None or view is not None:
             recorder = McapRecorder(path, metadata, origin, overwrite=overwrite,

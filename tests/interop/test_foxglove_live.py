@@ -135,3 +135,34 @@ def test_a_port_in_use_is_refused_naming_it_and_nothing_is_written(tmp_path) -> 
         assert f"--foxglove 127.0.0.1:{port}: cannot listen there: Address already in use" in sitl.stderr
     bad = subprocess.run(run_command("--foxglove", "localhost:http"), capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--foxglove: localhost:http: expected HOST:PORT like 127.0.0.1:8765" in bad.stderr
+
+
+def test_a_view_whose_port_is_taken_after_the_check_leaves_the_recording_whole(tmp_path) -> None:
+    """The recording process cannot serve the view (its port taken since the fleet checked it): it says so, and
+    the log is written whole with exit status 0."""
+    import multiprocessing as mp
+
+    from mavfleet.logs.live_view import LiveViewSettings
+    from mavfleet.logs.recorder import McapRecorder, channel_block
+    from mavfleet.sitl.fleet_recorder import run_recorder
+
+    ctx = mp.get_context("spawn")
+    records, reports = ctx.Queue(), ctx.Queue()
+    worker = McapRecorder(None, send=records.put, channel_ids=channel_block(1, 1))
+    for k in range(10):
+        worker.raw("/vehicle1/ardupilot/state", "json", 1000 * k, b"{}")
+    worker.close()
+    records.put(None)
+    log = tmp_path / "fleet.mcap"
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = ctx.Process(target=run_recorder, args=(str(log), [records], ctx.Array("b", 1, lock=False), {}, None,
+                                                      False, reports, LiveViewSettings(port=port)))  # fmt: skip
+        proc.start()
+        proc.join(60)
+    assert proc.exitcode == 0
+    said = reports.get(timeout=5).text
+    assert f"127.0.0.1:{port}: cannot listen there" in said and "flies on without the live view" in said
+    assert sum(1 for _ in LogReader(log).messages()) == 10
