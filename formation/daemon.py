@@ -560,7 +560,7 @@ class FormationDaemon:
         try:
             command = r.law.step(t, own, self._neighbours(r, own, now_s), reference)
             problem = command_problem(command)
-            if problem is None and command.attitude is not None and not hasattr(r.dialect, "fly_attitude"):
+            if problem is None and command.attitude is not None and not r.dialect.flies_attitude:
                 problem = f"commanded an attitude, which the daemon does not fly on {r.dialect.name}"
         except Exception as exc:  # noqa: BLE001 - whatever a user's law raises, the formation flies on
             command, problem = None, f"raised {type(exc).__name__}: {exc}"

@@ -59,6 +59,7 @@ class Px4Dialect:
     mode_name = "OFFBOARD"
     setpoints_before_mode = True  # PX4 refuses OFFBOARD without a setpoint stream
     takes_off = False  # armed on the ground, the mission's setpoints lift it
+    flies_attitude = True  # a law's AttitudeCommand, as OFFBOARD SET_ATTITUDE_TARGET (fly_attitude)
     mode_may_reset = False
     land_command = M.MAV_CMD_NAV_LAND  # what land() sends, whose ACK says a refusal
 
@@ -113,6 +114,9 @@ class ArduCopterDialect:
     mode_name = "GUIDED"
     setpoints_before_mode = False
     takes_off = True
+    # GUIDED reads SET_ATTITUDE_TARGET's thrust as a climb rate unless GUID_OPTIONS has SetAttitudeTarget_ThrustAsThrust
+    # (ArduCopter/mode_guided.cpp set_attitude_target_provides_thrust): not flown
+    flies_attitude = False
     mode_may_reset = True  # ArduCopter's boot ends in STABILIZE ("ArduPilot Ready"), whatever was set before
     land_command = M.MAV_CMD_DO_SET_MODE  # LAND mode
 

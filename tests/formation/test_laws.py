@@ -11,7 +11,7 @@ import pytest
 
 from mavfleet.formation.consensus import ConsensusSettings
 from mavfleet.formation.daemon import command_problem
-from mavfleet.formation.law import Command
+from mavfleet.formation.law import AttitudeCommand, Command
 from mavfleet.logs import McapRecorder
 from mavfleet.logs.reader import read_messages
 from mavfleet.logs.schemas import events_topic
@@ -178,7 +178,15 @@ def test_every_kind_of_bad_return_is_named() -> None:
         (Command((0.0, 0.0), down_m=math.nan), "returned a NaN or an infinity"),
         (Command((0.0, 0.0), plan=np.zeros((3, 3))), "returned a plan of shape (3, 3)"),
         (Command((0.0, 0.0), plan=np.full((2, 2), np.nan)), "returned a plan of shape (2, 2), not rows x 2 finite"),
+        (Command((0.0, 0.0), attitude=(0.0, 0.0, 0.0)), "returned an attitude of tuple, not an AttitudeCommand"),
+        (Command((0.0, 0.0), attitude=AttitudeCommand(1.5)), "returned a thrust of 1.5, outside [0, 1]"),
+        (Command((0.0, 0.0), attitude=AttitudeCommand(0.5, euler_rad=(0.0, 0.0))), "returned an attitude or rates"),
+        (
+            Command((0.0, 0.0), attitude=AttitudeCommand(0.5, rates_frd_rad_s=(0.0, math.nan, 0.0))),
+            "returned an attitude or rates with a NaN",
+        ),
     ]
     for command, why in cases:
         assert command_problem(command).startswith(why), (command, command_problem(command))
     assert command_problem(Command((1.0, -1.0), plan=np.zeros((20, 2)))) is None
+    assert command_problem(Command((0.0, 0.0), attitude=AttitudeCommand(0.5, euler_rad=(0.1, 0.0, 1.0)))) is None
