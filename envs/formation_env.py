@@ -35,7 +35,7 @@ except ImportError as exc:
 from mavfleet.autopilot.params import ParameterStore
 from mavfleet.formation.law import Command
 from mavfleet.sitl.airframe import autopilot_defaults
-from mavfleet.tools.scenario import Scenario, bundled_scenarios, load_scenario
+from mavfleet.tools.scenario import Scenario, load_scenario
 
 from .episode import EnvSettings, Episode, Outcome, default_weights
 from .observation import (
@@ -52,12 +52,6 @@ from .render import render_tracks
 DEFAULT_V_MAX_M_S = 3.0  # the velocity bound when the scenario's law has no v_max_m_s
 
 
-def _load(scenario: str | Scenario, overrides: list[str]) -> Scenario:
-    if isinstance(scenario, Scenario):
-        return scenario
-    return load_scenario(bundled_scenarios().get(scenario, scenario), overrides)
-
-
 class _Formation:
     """What both environments share: the scenario, the episode, observations, actions and rewards per vehicle."""
 
@@ -66,9 +60,8 @@ class _Formation:
     def __init__(self, scenario: str | Scenario, vehicles: list[int] | None = None,
                  settings: EnvSettings | None = None, reward_fn: Callable[[int, dict], float] | None = None,
                  overrides: list[str] | None = None, render_mode: str | None = "rgb_array") -> None:  # fmt: skip
-        self._source = scenario
-        self._overrides = list(overrides or [])
-        self.scenario = _load(scenario, self._overrides)
+        # a file or a shipped scenario's name, as `mavfleet run` takes it, or a Scenario already read
+        self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, overrides or [])
         ids = [v.id for v in self.scenario.formation.vehicles]
         self.vehicle_ids = list(vehicles or ids)
         unknown = [a for a in self.vehicle_ids if a not in ids]
