@@ -272,8 +272,8 @@ class FormationDaemon:
                      f"N {r.offset_ned_m[1]:+.2f} E {r.offset_ned_m[2]:+.2f} D m in the shared frame")  # fmt: skip
             r.next_tick_ms = c.local.time_boot_ms + self._phase_ms(r)
             self._enter(r, "mode", now_s)
-        elif now_s - c.heartbeat_at_s < 3.0 and r.dialect.wants_request(c) and self._retry_due(r, now_s):
-            r.dialect.request_while_connecting(c)
+        elif now_s - c.heartbeat_at_s < 3.0 and r.dialect.wants_request(c) and self._retry_due(r, now_s, math.inf):
+            r.dialect.request_while_connecting(c)  # asked until it answers: _check_connecting says when to stop
         if r.phase == "connecting" and now_s - r.phase_since_s > self.connect_timeout_s:
             self._check_connecting(r, now_s)
 

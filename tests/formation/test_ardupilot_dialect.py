@@ -132,3 +132,12 @@ def test_one_formation_mixes_our_px4_vehicle_and_an_arducopter() -> None:
     v2 = (copter.position[0] - 2.0, copter.position[1] - 2.0)  # V2's EKF origin stands at (-2, -2)
     assert abs(v1[0] - 4.0) < 0.5 and abs(v1[1]) < 0.5, v1
     assert abs(v2[0] - (v1[0] - 2.0)) < 0.5 and abs(v2[1] - (v1[1] - 2.0)) < 0.5, (v1, v2)  # in its slot
+
+
+def test_the_daemon_waits_for_an_ekf_as_slow_as_arducopters_on_our_physics() -> None:
+    # genuine ArduCopter 4.7 on the JSON port sets its origin about 19 s after boot and uses its GPS at about 40 s
+    # (tests/interop/test_ardupilot_sitl.py): the daemon asks for the position until then, past its 30 s for a step
+    daemon, log, doubles = fly({1: {"ekf_ready_s": 42.0}, 2: {"ekf_ready_s": 41.0}}, until_s=150.0)
+    assert daemon.done, log
+    assert any("vehicle 1 (udpin://127.0.0.1:" in line and "connected to ArduPilot Copter" in line for line in log)
+    assert all(d.mode == CopterMode.LAND and not d.armed for d in doubles.values())
