@@ -37,28 +37,38 @@ pytestmark = pytest.mark.skipif(not ARDUCOPTER or not Path(ARDUCOPTER).is_file()
 
 def arducopter(tmp_path: Path, instance: int, home: tuple[float, float, float], sysid: int = 1) -> subprocess.Popen:
     """ArduCopter SITL instance on the JSON model, with our frame's parameters (mavfleet airframe --for ardupilot)
-    and its sysid (every ArduPilot boots as 1) after the defaults; it has opened its MAVLink port (and waits for a
+    after the defaults, and its sysid (every ArduPilot boots as 1; `--sysid` sets SYSID_THISMAV in 4.5, MAV_SYSID
+    from 4.7, libraries/AP_HAL_SITL/SITL_cmdline.cpp); it has opened its MAVLink port (and waits for a
     client there) when this returns."""
     folder = tmp_path / f"arducopter{instance}"
     folder.mkdir()
     params = folder / "quad_x.parm"
     frame = subprocess.run([sys.executable, "-m", "mavfleet.tools.cli", "airframe", "quad_x", "--for", "ardupilot"],
                            capture_output=True, text=True, check=True).stdout  # fmt: skip
-    params.write_text(f"{frame}SYSID_THISMAV {sysid}\n")
+    params.write_text(frame)
     defaults = ",".join(filter(None, [DEFAULTS, str(params)]))
     lat, lon, alt = home
-    proc = subprocess.Popen([ARDUCOPTER, "--model", "JSON:127.0.0.1", "-I", str(instance), "-w",
-                             "--home", f"{lat:.7f},{lon:.7f},{alt:.1f},0", "--defaults", defaults],
-                            cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    log = folder / "arducopter.log"  # a file, not a pipe nobody reads once it runs (a full pipe would stop it)
+    with log.open("w") as out:
+        proc = subprocess.Popen([ARDUCOPTER, "--model", "JSON:127.0.0.1", "-I", str(instance), "-w", "--sysid",
+                                 str(sysid), "--home", f"{lat:.7f},{lon:.7f},{alt:.1f},0", "--defaults", defaults],
+                                cwd=folder, stdout=out, stderr=subprocess.STDOUT)  # fmt: skip
     deadline = time.monotonic() + 30
-    seen = []
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        seen.append(line)
-        if "Waiting for connection" in line or not line:
-            break
-    assert any("Waiting for connection" in s for s in seen), "".join(seen)
+    while "Waiting for connection" not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert "Waiting for connection" in log.read_text(), log.read_text()
     return proc
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """End an ArduCopter: SIGTERM, then SIGKILL, for one blocked waiting on its simulator ("No JSON sensor message
+    received, resending servos") does not leave that loop for a SIGTERM."""
+    proc.terminate()
+    try:
+        proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate(timeout=10)
 
 
 def wait_for(m, predicate, timeout_s: float, what: str, kind: str | None = None):
@@ -68,6 +78,30 @@ def wait_for(m, predicate, timeout_s: float, what: str, kind: str | None = None)
         if msg is not None and predicate(msg):
             return msg
     raise AssertionError(f"ArduCopter: no {what} within {timeout_s:g} s")
+
+
+def arm_in_guided(m, sysid: int, timeout_s: float) -> None:
+    """GUIDED, then armed in it: asked again every 2 s until the HEARTBEAT says both. ArduCopter resets a mode set
+    during its boot to STABILIZE at "ArduPilot Ready" (and arms in STABILIZE, where NAV_TAKEOFF is refused), and refuses
+    to arm until its EKF uses the GPS ("Arm: Need Position Estimate", some 40 s after boot on our physics)."""
+    deadline, last_ask, mode, armed, refusals = time.monotonic() + timeout_s, 0.0, None, False, []
+    while time.monotonic() < deadline:
+        msg = m.recv_match(type=["HEARTBEAT", "STATUSTEXT"], blocking=True, timeout=1)
+        if msg is not None and msg.get_type() == "STATUSTEXT":
+            refusals = [*refusals[-3:], msg.text]
+        elif msg is not None and msg.get_srcSystem() == sysid:
+            mode, armed = msg.custom_mode, bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            if mode == CopterMode.GUIDED and armed:
+                return
+        if time.monotonic() - last_ask >= 2.0:
+            last_ask = time.monotonic()
+            if mode != CopterMode.GUIDED:
+                m.mav.command_long_send(sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                        CopterMode.GUIDED, 0, 0, 0, 0, 0)  # fmt: skip
+            elif not armed:
+                m.mav.command_long_send(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    raise AssertionError(f"ArduCopter: not armed in GUIDED within {timeout_s:g} s (mode {mode}, armed {armed}; "
+                         f"last texts {refusals})")  # fmt: skip
 
 
 def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path) -> None:
@@ -81,23 +115,10 @@ def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path) -> Non
         hb = m.wait_heartbeat(timeout=60)
         assert hb is not None and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
         sysid = m.target_system
+        assert sysid == INSTANCE + 1, f"ArduCopter is sysid {sysid}, not the {INSTANCE + 1} it was given"
         m.mav.command_long_send(sysid, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                                 100_000, 0, 0, 0, 0, 0)  # fmt: skip
-        deadline, guided = time.monotonic() + 120, False
-        while not guided and time.monotonic() < deadline:  # refused until the EKF has a position, reset at boot's end
-            m.mav.command_long_send(sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                    CopterMode.GUIDED, 0, 0, 0, 0, 0)  # fmt: skip
-            hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
-            guided = hb is not None and hb.custom_mode == CopterMode.GUIDED
-            time.sleep(1.0)
-        assert guided, "ArduCopter never took GUIDED on our physics"
-        deadline, armed = time.monotonic() + 60, False
-        while not armed and time.monotonic() < deadline:
-            m.mav.command_long_send(sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
-            ack = wait_for(m, lambda a: a.command == M.MAV_CMD_COMPONENT_ARM_DISARM, 5, "arming ACK", "COMMAND_ACK")
-            armed = ack.result == M.MAV_RESULT_ACCEPTED
-            time.sleep(1.0)
-        assert armed, "ArduCopter refused to arm"
+        arm_in_guided(m, sysid, timeout_s=120)
         m.mav.command_long_send(sysid, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan, 5.0)
         wait_for(m, lambda p: p.z < -4.7, 30, "climb to 5 m", "LOCAL_POSITION_NED")
         start = wait_for(m, lambda p: True, 5, "position", "LOCAL_POSITION_NED")
@@ -112,12 +133,12 @@ def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path) -> Non
                  "landing and disarm", "HEARTBEAT")  # fmt: skip
     finally:
         m.close()
-        ap.terminate()
         fleet.terminate()
-        ap.communicate(timeout=30)
+        stop(ap)
         fleet_out, _ = fleet.communicate(timeout=30)
     assert f"vehicle {INSTANCE + 1}: JSON port: ArduPilot connected" in fleet_out, fleet_out
-    assert "dropped" not in fleet_out and "ArduPilot lost" not in fleet_out, fleet_out
+    assert "JSON port: dropped" not in fleet_out and "JSON port: motor pulse" not in fleet_out, fleet_out
+    assert "ArduPilot lost" not in fleet_out and "dropped frames 0" in fleet_out, fleet_out
 
 
 def test_the_paper_mission_flown_by_two_arducopters_commanded_by_the_daemon(tmp_path: Path, capsys) -> None:
@@ -138,8 +159,7 @@ def test_the_paper_mission_flown_by_two_arducopters_commanded_by_the_daemon(tmp_
         result = run_lockstep(load_scenario(path))
     finally:
         for c in copters:
-            c.terminate()
-            c.communicate(timeout=30)
+            stop(c)
     with capsys.disabled():
         print("\n" + format_table(result))  # Table 2, ArduCopter flying both vehicles
     assert "landed and disarmed" in result.log[-1], result.log[-5:]
