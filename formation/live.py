@@ -82,7 +82,7 @@ def run_live(
         stop["signal"] = signum
 
     old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
-    waits = [c.link.fileno() for c in clients.values()] + (bus.filenos() if isinstance(bus, UdpPlanBus) else [])
+    bus_waits = bus.filenos() if isinstance(bus, UdpPlanBus) else []
     try:
         while not daemon.poll(time.monotonic()):
             if stop["signal"] is not None:
@@ -91,7 +91,8 @@ def run_live(
                     c.land()
                 break
             with contextlib.suppress(InterruptedError):
-                select.select(waits, [], [], IDLE_WAIT_S)
+                links = [c.link.fileno() for c in clients.values()]  # a TCP link dialled again has a new one
+                select.select([f for f in links if f is not None] + bus_waits, [], [], IDLE_WAIT_S)
     finally:
         signal.signal(signal.SIGINT, old[0])
         signal.signal(signal.SIGTERM, old[1])

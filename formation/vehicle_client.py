@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import socket
+import time
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -30,6 +32,8 @@ IGNORE_XY = 0b011
 IGNORE_ACCELERATION = 0b1_1100_0000
 IGNORE_YAW = 1 << 10
 IGNORE_YAW_RATE = 1 << 11
+RECONNECT_S = 1.0  # a TCP link the vehicle closed is dialled again this often
+RECONNECT_TIMEOUT_S = 0.2  # the longest the daemon waits for such a dial to connect
 ATTITUDE_RATES_IGNORED = 0b111  # SET_ATTITUDE_TARGET type_mask: body roll, pitch and yaw rate ignored
 
 
@@ -39,13 +43,22 @@ class ByteLink(Protocol):
 
 
 class MavutilLink:
-    """A pymavlink mavutil connection (UDP, TCP, serial) as a byte link."""
+    """A pymavlink mavutil connection (UDP, TCP, serial) as a byte link.
+
+    A TCP link the vehicle closes (ArduPilot SITL exiting or restarting; a telemetry bridge going away) is dialled
+    again every RECONNECT_S, as MAVProxy's --autoreconnect does, without blocking the daemon: pymavlink's own recv
+    would print "EOF on TCP socket" on every call and its socket would stay readable, a busy loop."""
 
     def __init__(self, url: str) -> None:
         self.url = self.name = url
         self.conn = mavutil.mavlink_connection(mavutil_address(url), source_system=DAEMON_SYSID)
+        self._tcp = isinstance(self.conn, mavutil.mavtcp)
+        self._closed_at = 0.0  # monotonic s when the TCP peer closed the link (dialled again RECONNECT_S later)
+        self.reconnects = 0  # TCP links dialled again after the vehicle closed them
 
     def receive(self) -> list[bytes]:
+        if self._tcp:
+            return self._receive_tcp()
         out = []
         for _ in range(256):
             data = self.conn.recv(65535)
@@ -54,16 +67,58 @@ class MavutilLink:
             out.append(bytes(data))
         return out
 
+    def _receive_tcp(self) -> list[bytes]:
+        port = self.conn.port
+        if port is None:
+            self._redial()
+            return []
+        out = []
+        for _ in range(256):
+            try:
+                data = port.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # reset by the peer
+                data = b""
+            if not data:  # closed by the peer
+                port.close()
+                self.conn.port, self._closed_at = None, time.monotonic()
+                break
+            out.append(data)
+        return out
+
+    def _redial(self) -> None:
+        if time.monotonic() - self._closed_at < RECONNECT_S:
+            return
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.settimeout(RECONNECT_TIMEOUT_S)
+        try:
+            sock.connect(self.conn.destination_addr)
+        except OSError:
+            sock.close()
+            self._closed_at = time.monotonic()
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.conn.port, self.conn.fd = sock, sock.fileno()
+        self.reconnects += 1
+
     def send(self, data: bytes) -> None:
+        if self._tcp and self.conn.port is None:
+            return  # closed by the vehicle: what it would have been sent is lost, as over a radio
         with contextlib.suppress(OSError):  # udpin before the vehicle's first datagram has no address yet
             self.conn.write(data)
 
-    def fileno(self) -> int:
-        """The descriptor to wait on for what the vehicle sends (select)."""
+    def fileno(self) -> int | None:
+        """The descriptor to wait on for what the vehicle sends (select); None while a closed TCP link waits to be
+        dialled again."""
+        if self._tcp:
+            return self.conn.port.fileno() if self.conn.port is not None else None
         return self.conn.fd
 
     def close(self) -> None:
-        self.conn.close()
+        if not self._tcp or self.conn.port is not None:
+            self.conn.close()
 
 
 def mavutil_address(url: str) -> str:

@@ -53,3 +53,37 @@ def test_only_a_resend_of_the_same_command_raises_its_confirmation() -> None:
     client.land()
     # NAV_LAND's NaN parameters (position unset) are the same parameters
     assert sent() == [(32, 20000, 0), (30, 20000, 0), (30, 20000, 1), (30, -1, 0), (0, 0, 0), (0, 0, 1)]
+
+
+def test_a_tcp_link_the_vehicle_closes_is_dialled_again_without_a_busy_loop(capfd) -> None:
+    """ArduPilot SITL serves MAVLink on TCP 5760 + 10 i; when it exits or restarts its end closes. The link stops
+    waiting on that socket (pymavlink's recv would say "EOF on TCP socket" on every call of a busy loop) and dials
+    the port again a second later, as MAVProxy's --autoreconnect does."""
+    import socket
+    import time
+
+    from mavfleet.formation.vehicle_client import RECONNECT_S, MavutilLink
+
+    heartbeat = mavlink.MAVLink_heartbeat_message(2, 3, 81, 0, 3, 3).pack(mavlink.MAVLink(None, 1, 1))
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        link = MavutilLink(f"tcp://127.0.0.1:{server.getsockname()[1]}")
+        vehicle, _ = server.accept()
+        vehicle.sendall(heartbeat)
+        vehicle.close()  # the vehicle's end closes after one heartbeat
+        got, t0 = [], time.monotonic()
+        while link.fileno() is not None and time.monotonic() - t0 < 2:
+            got += link.receive()
+        assert b"".join(got) == heartbeat and link.fileno() is None
+        assert [link.receive() for _ in range(1000)] == [[]] * 1000  # nothing to wait on, nothing read, no dial yet
+        time.sleep(RECONNECT_S)
+        link.receive()  # dials again
+        assert link.reconnects == 1 and link.fileno() is not None
+        vehicle, _ = server.accept()
+        vehicle.sendall(heartbeat)
+        got, t0 = [], time.monotonic()
+        while not got and time.monotonic() - t0 < 2:
+            got += link.receive()
+        assert b"".join(got) == heartbeat
+        vehicle.close()
+        link.close()
+    assert "EOF" not in capfd.readouterr().out
