@@ -90,12 +90,9 @@ class MavutilLink:
     def _redial(self) -> None:
         if time.monotonic() - self._closed_at < RECONNECT_S:
             return
-        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        sock.settimeout(RECONNECT_TIMEOUT_S)
         try:
-            sock.connect(self.conn.destination_addr)
+            sock = socket.create_connection(self.conn.destination_addr, timeout=RECONNECT_TIMEOUT_S)
         except OSError:
-            sock.close()
             self._closed_at = time.monotonic()
             return
         sock.setblocking(False)
@@ -104,8 +101,7 @@ class MavutilLink:
         self.reconnects += 1
 
     def send(self, data: bytes) -> None:
-        if self._tcp and self.conn.port is None:
-            return  # closed by the vehicle: what it would have been sent is lost, as over a radio
+        # pymavlink's write drops what goes to a closed TCP link (lost, as over a radio)
         with contextlib.suppress(OSError):  # udpin before the vehicle's first datagram has no address yet
             self.conn.write(data)
 

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import socket
+import time
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.mavlink.links import MemoryLink
-from mavfleet.formation.vehicle_client import VehicleClient, _without_unused_frames, mavutil_address
+from mavfleet.formation.vehicle_client import (
+    RECONNECT_S,
+    MavutilLink,
+    VehicleClient,
+    _without_unused_frames,
+    mavutil_address,
+)
 
 
 def test_the_daemon_client_skips_only_whole_frames_it_never_reads() -> None:
@@ -59,11 +68,6 @@ def test_a_tcp_link_the_vehicle_closes_is_dialled_again_without_a_busy_loop(capf
     """ArduPilot SITL serves MAVLink on TCP 5760 + 10 i; when it exits or restarts its end closes. The link stops
     waiting on that socket (pymavlink's recv would say "EOF on TCP socket" on every call of a busy loop) and dials
     the port again a second later, as MAVProxy's --autoreconnect does."""
-    import socket
-    import time
-
-    from mavfleet.formation.vehicle_client import RECONNECT_S, MavutilLink
-
     heartbeat = mavlink.MAVLink_heartbeat_message(2, 3, 81, 0, 3, 3).pack(mavlink.MAVLink(None, 1, 1))
     with socket.create_server(("127.0.0.1", 0)) as server:
         link = MavutilLink(f"tcp://127.0.0.1:{server.getsockname()[1]}")

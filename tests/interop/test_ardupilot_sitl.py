@@ -104,7 +104,7 @@ def arm_in_guided(m, sysid: int, timeout_s: float) -> None:
                          f"last texts {refusals})")  # fmt: skip
 
 
-def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path) -> None:
+def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path, capsys) -> None:
     fleet = subprocess.Popen([*sitl_command("--hil", "ardupilot", "--count", "1"), "--first-instance", str(INSTANCE)],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
     from mavfleet.logs.geodesy import PX4_DEFAULT_HOME
@@ -126,6 +126,8 @@ def test_arducopter_takes_off_holds_and_lands_our_vehicle(tmp_path: Path) -> Non
         while time.monotonic() < deadline:  # the hold: within 0.5 m of where the climb ended
             p = wait_for(m, lambda p: True, 5, "position", "LOCAL_POSITION_NED")
             worst = max(worst, math.dist((p.x, p.y, p.z), (start.x, start.y, start.z)))
+        with capsys.disabled():
+            print(f"\nArduCopter held within {worst:.2f} m of where its climb ended, for 10 s")
         assert worst < 0.5, f"held within {worst:.2f} m"
         m.mav.command_long_send(sysid, 1, M.MAV_CMD_DO_SET_MODE, 0, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                 CopterMode.LAND, 0, 0, 0, 0, 0)  # fmt: skip
