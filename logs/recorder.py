@@ -4,6 +4,7 @@
     rec.frame(time_us, sysid, "api", "out", data)
     rec.state(time_us, sysid, state_dict)
     rec.event(time_us, sysid, severity, text)
+    rec.write(("frame", time_us, sysid, "api", "out", data))   # any of these as a record (RECORD_KINDS)
     rec.close()
 
 Chunks are zstd-compressed and flushed to the file at least once a second of log time, so
@@ -36,7 +37,7 @@ from mavfleet.logs.geodesy import GeodeticPoint, LocalTangentPlane
 from mavfleet.logs.live_view import LiveView, LiveViewStats
 from mavfleet.logs.mcap_chunks import CHUNK_SIZE, ChunkBuilder, FinishedChunk, McapFile
 from mavfleet.logs.rotations import quat_from_euler
-from mavfleet.logs.state_codec import encode_state, pose_fields
+from mavfleet.logs.state_codec import encode_fields, encode_state, pose_fields
 
 FLUSH_PERIOD_NS = 1_000_000_000
 # pose and location at 50 Hz, at multiples of the period of the vehicle's time (those the figures sample the truth
@@ -110,6 +111,18 @@ def schema_definition(schema_id: int) -> tuple[str, str, bytes] | None:
 
 
 CHANNEL_ID_MAX = 65535  # MCAP channel ids are uint16
+
+# What a simulated vehicle, its world and a run hand the recorder as tuples (McapRecorder.write): the kind, then
+# the arguments of the method that kind names, but for "state", whose last element is logs.state_codec.encode_fields'
+# arguments (all immutable, so a record can wait to be encoded: a batch written after the tick, or another process).
+RECORD_KINDS = {
+    "state": "(t_us, sysid, fields): the control-rate truth, rotors and setpoints",
+    "frame": "(t_us, sysid, link, direction, bytes): a MAVLink datagram in or out of a link",
+    "event": "(t_us, sysid, severity, text)",
+    "scene": "(t_us, foxglove.SceneUpdate dict, topic): the formation's slots and path, the world's actors",
+    "formation": "(t_us, sysid, tick dict): a formation agent's tick",
+    "raw": "(t_us, topic, encoding, bytes): a simulator port's traffic that is not MAVLink",
+}
 
 
 @dataclass(slots=True)
@@ -272,6 +285,24 @@ class McapRecorder:
             self._write(self._channel(topic, "json", SHARED_TOPICS[topic]), time_us, data)
 
     # -- what is recorded ---------------------------------------------------------------------
+    def write(self, record: tuple) -> None:
+        """One record (RECORD_KINDS)."""
+        kind = record[0]
+        if kind == "state":  # every vehicle, every control tick: first
+            self.state(record[1], record[2], encode_fields(*record[3]))
+        elif kind == "frame":
+            self.frame(record[1], record[2], record[3], record[4], record[5])
+        elif kind == "event":
+            self.event(record[1], record[2], record[3], record[4])
+        elif kind == "scene":
+            self.scene(record[1], record[2], record[3])
+        elif kind == "formation":
+            self.formation(record[1], record[2], record[3])
+        elif kind == "raw":
+            self.raw(record[2], record[3], record[1], record[4])
+        else:
+            raise ValueError(f"no record kind {kind!r} (RECORD_KINDS)")
+
     def raw(self, topic: str, encoding: str, time_us: int, data: bytes) -> None:
         """A message of any encoding on a topic of its own, without a schema (tools and benchmarks)."""
         self._write(self._channel(topic, encoding, None), time_us, data)

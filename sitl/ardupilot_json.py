@@ -48,11 +48,11 @@ from dataclasses import dataclass, field
 
 from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mavlink.links import _bound
-from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.airframe import Airframe
 from mavfleet.sitl.hil import LOCKSTEP_POLL_S, HilConfig
 from mavfleet.sitl.physics_rate import DEFAULT_PHYSICS_RATE_HZ
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
+from mavfleet.sitl.records import external_state_fields
 
 JSON_PORT_BASE = 9002  # ArduPilot SITL's SIM_OUT_PORT
 ARDUPILOT_MAVLINK_TCP_BASE = 5760  # and its BASE_PORT: SERIAL0's MAVLink on TCP
@@ -390,12 +390,9 @@ class ArduPilotJsonVehicle:
         if self.record is not None:
             self.record(("raw", self.sim.time_us, f"/vehicle{self.sysid}/ardupilot/state", "json", data))
 
-    def _state_record(self, t: TruthState) -> bytes:
-        """The log's state record (logs.state_codec): the truth and the commands; no setpoints of ours."""
+    def _state_record(self, t: TruthState) -> tuple:
         mode = "ArduPilot JSON (lost)" if self.lost else "ArduPilot JSON"
-        return encode_fields(t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s,
-                             t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, self.commands, t.on_ground, self.armed,
-                             mode, None, None, None)  # fmt: skip
+        return external_state_fields(t, self.commands, self.armed, mode)
 
     # -- the worker's other questions ----------------------------------------------------------------
     def crash(self, what: str) -> None:

@@ -19,7 +19,8 @@ from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_reports import VehicleFault, VehicleNote, WorkerFailed, WorkerProgress, WorkerReady
 from mavfleet.sitl.fleet_vehicles import build_hil_vehicle, build_vehicle, take_off_when_ready
 from mavfleet.sitl.hil import HilVehicle
-from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all, write_record
+from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all
+from mavfleet.sitl.records import RecordBatch
 from mavfleet.sitl.world import World
 from mavfleet.sitl.world.scene import WorldScene
 
@@ -71,13 +72,12 @@ class WorkerRecording:
     """A fleet worker's part of the log: it builds and compresses its own chunks, and the recording process
     only appends them to the file (fleet_recorder.run_recorder).
 
-    The vehicles' records gather in `batch` during a tick and are written after it, all together, so the
-    recorder's code runs warm. If the recording process dies (`died`, set by the fleet's parent), they are
-    discarded from then on and the worker exits without waiting on chunks nobody will read.
+    The vehicles' records gather in `batch` during a tick and are written after it (sitl.records). If the
+    recording process dies (`died`, set by the fleet's parent), they are discarded from then on and the worker
+    exits without waiting on chunks nobody will read.
     """
 
     def __init__(self, worker: int, cfg: FleetConfig, records: mp.Queue, died: mp.synchronize.Event | None) -> None:
-        self.batch: list = []
         self._records = records
         self._died = died
         self._lost = False
@@ -85,6 +85,7 @@ class WorkerRecording:
         flush_ns = LIVE_FLUSH_PERIOD_NS if cfg.foxglove is not None else FLUSH_PERIOD_NS
         self._recorder = McapRecorder(None, frame_origin=cfg.home, send=records.put, channel_ids=ids,
                                       flush_period_ns=flush_ns)  # fmt: skip
+        self.batch = RecordBatch(self._recorder)
 
     def write(self) -> None:
         """The records of the last ticks into the worker's chunk (handed on when full or a second old)."""
@@ -93,11 +94,9 @@ class WorkerRecording:
             # a process killed while reading a queue may hold its lock for good: what the queue holds is lost
             self._records.cancel_join_thread()
         if self._lost:
-            self.batch.clear()
-            return
-        for record in self.batch:
-            write_record(self._recorder, record)
-        self.batch.clear()
+            self.batch.discard()
+        else:
+            self.batch.write()
 
     def close(self) -> None:
         """The last records and chunk, and the end of this worker's part."""

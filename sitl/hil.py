@@ -51,9 +51,9 @@ from mavfleet.autopilot.mathutil import GRAVITY, quat_from_euler
 from mavfleet.autopilot.mavlink import Link
 from mavfleet.autopilot.mavlink.frames import PayloadEncoder, pack_frame
 from mavfleet.logs.frame_decoder import parse_buffer
-from mavfleet.logs.state_codec import encode_fields
 from mavfleet.sitl.physics_rate import check_physics_rate
 from mavfleet.sitl.quadrotor import QuadrotorSim, TruthState
+from mavfleet.sitl.records import external_state_fields
 
 HIL_PORT_BASE = 4560
 SENSOR_RATE_HZ = 250
@@ -131,7 +131,7 @@ class HilVehicle:
         record: Callable[[tuple], None] | None = None,
         defer_samples: bool = False,
     ) -> None:
-        """record: as MavlinkVehicle's (sitl.mavlink_vehicle.Record): the state at every step, the frames
+        """record: as MavlinkVehicle's (sitl.records): the state at every step, the frames
         on the port ("hil", in and out) and the events, for a fleet's MCAP log.
 
         defer_samples: send each step's sensor sample at the start of the next tick rather than at once.
@@ -223,12 +223,8 @@ class HilVehicle:
         self._awaiting = True
         self._heard_wall = self._clock()
 
-    def _state_record(self, t: TruthState, commands: list[float]) -> bytes:
-        """The log's state record (logs.state_codec): the truth and the commands; no setpoints of ours."""
-        mode = "HIL (controller lost)" if self.lost else "HIL"
-        return encode_fields(t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s,
-                             t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, commands, t.on_ground, self.armed, mode,
-                             None, None, None)  # fmt: skip
+    def _state_record(self, t: TruthState, commands: list[float]) -> tuple:
+        return external_state_fields(t, commands, self.armed, "HIL (controller lost)" if self.lost else "HIL")
 
     # -- what a fleet worker asks of any vehicle it steps (as sitl.mavlink_vehicle.MavlinkVehicle) ---
     @property

@@ -26,8 +26,9 @@ from mavfleet.logs.geodesy import GeodeticPoint
 from mavfleet.sitl.ardupilot_json import ArduPilotJsonVehicle
 from mavfleet.sitl.hil import CONTROLLER_TIMEOUT_S, HilConfig, HilVehicle
 from mavfleet.sitl.link_faults import ImpairedLink, LinkFaults
-from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, Record, tick_all
+from mavfleet.sitl.mavlink_vehicle import MavlinkVehicle, tick_all
 from mavfleet.sitl.quadrotor import TruthState
+from mavfleet.sitl.records import Record
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.vehicle_setup import VehicleSetup
 from mavfleet.sitl.world import World, WorldSpec
@@ -84,7 +85,7 @@ class LockstepFleet:
     """Vehicles (physics + autopilot + endpoint) on in-memory links, stepped together on simulation time.
 
     With `record` set, every vehicle's frames, events and control-rate state go to record(...)
-    (see mavfleet.sitl.mavlink_vehicle.write_record for an MCAP recorder).
+    (mavfleet.sitl.records: a RecordBatch writes them to an MCAP recorder).
 
     A vehicle with a hil_port is flown by an external flight controller (PX4 SITL, `mavfleet
     autopilot`): each step waits for its actuator controls, as PX4's lockstep simulators do, so the

@@ -9,19 +9,14 @@ from mavfleet.autopilot.events import Severity
 from mavfleet.autopilot.mathutil import euler_from_quat
 from mavfleet.autopilot.mavlink import Link, MavlinkEndpoint, UdpLink
 from mavfleet.autopilot.mavlink.signing import SigningStore
-from mavfleet.logs.schemas import WORLD_SCENE_TOPIC
-from mavfleet.logs.state_codec import encode_fields
+from mavfleet.sitl.records import Record
 from mavfleet.sitl.vehicle import SimVehicle
-
-Record = tuple  # ("frame", t_us, sysid, link, direction, bytes) | ("state", t_us, sysid, bytes) | ("event", ...)
-# | ("scene", t_us, foxglove.SceneUpdate dict): the world's actors
-# | ("raw", t_us, topic, encoding, bytes): a simulator port's traffic that is not MAVLink (sitl.ardupilot_json)
 
 
 class MavlinkVehicle:
     """Steps the physics and autopilot, then lets the endpoint read and answer its links.
 
-    With `record` set, every frame, event and the control-rate state go to record(...).
+    With `record` set, every frame, event and the control-rate state go to record(...) (sitl.records).
     """
 
     def __init__(
@@ -39,7 +34,7 @@ class MavlinkVehicle:
         self.strict_handlers = strict_handlers
         self.record = record
         self._signing = (signing_store, signing_key)
-        self._euler_sp: tuple = (None, None)  # the last attitude setpoint and its euler angles (state_record)
+        self._euler_sp: tuple = (None, None)  # the last attitude setpoint and its euler angles (state_fields)
         self.endpoint = self._endpoint(sysid, links)
         self.endpoint.update(vehicle.sim.time_us)
 
@@ -68,7 +63,7 @@ class MavlinkVehicle:
             self.endpoint = self._endpoint(self.endpoint.sysid, self.endpoint.links)
         self.endpoint.update(self.vehicle.sim.time_us)
         if self.record is not None:
-            self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state_record()))
+            self.record(("state", self.vehicle.sim.time_us, self.sysid, self.state_fields()))
 
     def fail(self, error: BaseException) -> str:
         """The vehicle stops for good: an EMERGENCY STATUSTEXT on every link and an error event in the log.
@@ -107,18 +102,17 @@ class MavlinkVehicle:
             "velocity_sp_ned_m_s": _finite(status.trajectory.velocity_ned_m_s) if status.trajectory else None,
         }
 
-    def state_record(self) -> bytes:
-        """state() as the log records it (logs.state_codec's protobuf), encoded straight from the truth."""
+    def state_fields(self) -> tuple:
+        """state() as the log records it: logs.state_codec.encode_fields' arguments, straight from the truth."""
         v = self.vehicle
         t = v.sim.truth()
         status = v.autopilot.status
         att, traj = status.attitude, status.trajectory
         if att is not self._euler_sp[0]:  # the attitude setpoint changes at the outer loop's rate, not every tick
             self._euler_sp = (att, euler_from_quat(att.quaternion) if att else None)
-        return encode_fields(t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s,
-                             t.lat_deg, t.lon_deg, t.alt_m, t.rotor_rpm, status.commands, t.on_ground, v.armed,
-                             v.mode.label, self._euler_sp[1], status.rates_sp,
-                             traj.velocity_ned_m_s if traj else None)  # fmt: skip
+        return (t.time_us, t.position_ned_m, t.velocity_ned_m_s, t.euler_rad, t.rates_frd_rad_s, t.lat_deg, t.lon_deg,
+                t.alt_m, t.rotor_rpm, status.commands, t.on_ground, v.armed, v.mode.label, self._euler_sp[1],
+                status.rates_sp, traj.velocity_ned_m_s if traj else None)  # fmt: skip
 
     def _on_frame(self, direction: str, link: Link, data: bytes) -> None:
         self.record(("frame", self.vehicle.sim.time_us, self.sysid, link.name, direction, bytes(data)))
@@ -203,17 +197,3 @@ _SIM_PARTS = (SimVehicle.sense, SimVehicle.run_estimator, SimVehicle.fly, SimVeh
 def _finite(values) -> list[float | None]:
     """JSON has no NaN: a free axis of a setpoint is null."""
     return [x if math.isfinite(x) else None for x in values]
-
-
-def write_record(recorder, record: Record) -> None:  # a mavfleet.logs.McapRecorder
-    kind = record[0]
-    if kind == "state":  # every vehicle, every control tick: first
-        recorder.state(record[1], record[2], record[3])
-    elif kind == "frame":
-        recorder.frame(record[1], record[2], record[3], record[4], record[5])
-    elif kind == "event":
-        recorder.event(*record[1:])
-    elif kind == "scene":  # the world's actors (mavfleet.sitl.world.scene)
-        recorder.scene(record[1], record[2], WORLD_SCENE_TOPIC)
-    elif kind == "raw":
-        recorder.raw(record[2], record[3], record[1], record[4])

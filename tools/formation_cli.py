@@ -139,7 +139,7 @@ def _check_agents(scenario: Scenario, agents: list[int] | None, urls: list[str] 
 def formation(args: argparse.Namespace) -> int:
     _check_seconds("--connect-timeout", args.connect_timeout)
     scenario = load_scenario(args.scenario, args.set)
-    recorder = open_recorder(args.record, scenario, "formation", args.force, args.foxglove, print)
+    recorder = open_recorder(args.record, scenario, "formation", args.force, args.foxglove, print, batch_records=1)
     scene = FormationScene(scenario.formation)
     worst: dict[int, list[float]] = {}  # vehicle -> [ticks, max |x|, max |y|] of its estimated error
 

@@ -1,4 +1,5 @@
-"""`mavfleet run SCENARIO`: a formation scenario's vehicles, its daemon and a recorder in one process.
+"""`mavfleet run SCENARIO`: a formation scenario's vehicles and its daemon in one process (its recording in one of
+its own: logs.recorder_process).
 
 The scenario is wired into a lockstep fleet (mavfleet.sitl.lockstep): each vehicle's endpoint and
 the daemon's client for it are the two ends of an in-memory link carrying the same MAVLink bytes as
@@ -46,14 +47,15 @@ from mavfleet.logs.analysis import (
     truth_tracks,
 )
 from mavfleet.logs.geodesy import LocalTangentPlane
-from mavfleet.logs.live_view import LiveViewSettings
+from mavfleet.logs.live_view import LiveViewError, LiveViewSettings
 from mavfleet.logs.ports import api_remote_port, instance_sysid
 from mavfleet.logs.reader import LogReader
+from mavfleet.logs.recorder import McapRecorder
+from mavfleet.logs.recorder_process import BATCH_RECORDS, RecordingSettings, RunRecorder
 from mavfleet.logs.schemas import formation_topic, state_topic
 from mavfleet.logs.spec_checks import SettingError
 from mavfleet.sitl.ardupilot_json import ARDUPILOT_MAVLINK_TCP_BASE, INSTANCE_PORT_STRIDE
 from mavfleet.sitl.lockstep import LockstepFleet, LockstepVehicle
-from mavfleet.sitl.mavlink_vehicle import write_record
 from mavfleet.sitl.vehicle import SimVehicle
 from mavfleet.sitl.vehicle_setup import vehicle_seed
 from mavfleet.sitl.world.scene import WorldScene
@@ -137,34 +139,33 @@ def open_clients(scenario: Scenario, fleet: LockstepFleet) -> dict[int, VehicleC
 
 
 def open_recorder(path: str | Path | None, scenario: Scenario, command: str, force: bool = False,
-                  live: LiveViewSettings | None = None, log: Callable[[str], None] | None = None):  # fmt: skip
-    """The McapRecorder of a run's --record and --foxglove (None without either), its metadata the scenario's; a
-    file that exists (without force) or cannot be written is a ValueError naming --record, a live view that cannot
-    listen one naming --foxglove. `log` hears where the live view listens."""
-    from mavfleet.logs.live_view import LiveView, live_view_line
-    from mavfleet.logs.recorder import LogExistsError, McapRecorder, run_metadata
+                  live: LiveViewSettings | None = None, log: Callable[[str], None] | None = None,
+                  batch_records: int = BATCH_RECORDS) -> RunRecorder | None:  # fmt: skip
+    """The recording of a run's --record and --foxglove (None without either; logs.recorder_process), its metadata
+    the scenario's; a file that exists (without force) is a ValueError naming --record, one that cannot be written
+    an OSError naming it, a live view that cannot listen a LiveViewError naming --foxglove. `log` hears where the
+    live view listens. batch_records: records handed to the recording process together (1 for a live daemon's)."""
+    from mavfleet.logs.recorder import LogExistsError, run_metadata
     from mavfleet.tools.scenario import scenario_metadata
 
     if path is None and live is None:
         return None
     meta = run_metadata(f"mavfleet {command}", scenario_metadata(scenario))
-    view = LiveView(live) if live is not None else None  # first: a port in use leaves no file behind
+    settings = RecordingSettings(None if path is None else Path(path), meta, scenario.formation.origin, force, live,
+                                 batch_records)  # fmt: skip
     try:
-        recorder = McapRecorder(None if path is None else str(path), meta, scenario.formation.origin,
-                                overwrite=force, live=view)  # fmt: skip
-    except (LogExistsError, ValueError) as exc:
-        if view is not None:
-            view.close()
-        why = exc.advice("--force") if isinstance(exc, LogExistsError) else exc
-        raise ValueError(f"--record {why}") from None
-    if view is not None and log is not None:
-        log(live_view_line(f"{live.host}:{view.port}"))
-    return recorder
+        return RunRecorder(settings, log)
+    except LiveViewError:
+        raise
+    except LogExistsError as exc:
+        raise ValueError(f"--record {exc.advice('--force')}") from None
+    except ValueError as exc:
+        raise ValueError(f"--record {exc}") from None
 
 
 def run_lockstep(
     scenario: Scenario,
-    recorder=None,  # a mavfleet.logs.McapRecorder
+    recorder: RunRecorder | McapRecorder | None = None,
     log: Callable[[str], None] | None = None,
     fault: Callable[[float, dict[int, VehicleClient], FormationDaemon], None] | None = None,
     strict_handlers: bool = False,
@@ -214,7 +215,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
         if log is not None:
             log(text)
 
-    record = (lambda r: write_record(recorder, r)) if recorder is not None else None
+    record = None if recorder is None else recorder.append if isinstance(recorder, RunRecorder) else recorder.write
     fleet = lockstep_fleet(scenario, record, strict_handlers)
     clients = open_clients(scenario, fleet)
     ticks: list[TickRecord] = []
@@ -276,7 +277,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
     )  # fmt: skip
 
 
-def record_tick(recorder, scene: FormationScene, tick: TickRecord) -> None:  # recorder: a McapRecorder
+def record_tick(recorder: RunRecorder | McapRecorder, scene: FormationScene, tick: TickRecord) -> None:
     """One agent tick into the log, and the Foxglove scene it moves (the slots, the path once)."""
     recorder.formation(tick.time_us, tick.vehicle, tick.__dict__)
     update = scene.on_tick(tick)

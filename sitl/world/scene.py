@@ -1,7 +1,7 @@
 """The world's actors for Foxglove's 3D panel, as foxglove.SceneUpdate in the shared frame.
 
     scene = WorldScene(world)
-    every tick, after world.step: scene.record(record)   # ("scene", time_us, update) for write_record
+    every tick, after world.step: scene.record(record)   # ("scene", time_us, update, topic): logs.recorder's record
 
 A box is a cube, an ellipsoid a sphere scaled to its diameters, a capsule a cylinder along its
 axis with a sphere at each end. Every actor goes out at the start; then the ones that move
@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mavfleet.logs.schemas import scene_entity
+from mavfleet.logs.schemas import WORLD_SCENE_TOPIC, scene_entity
 from mavfleet.sitl.world.actors import BodyState
 from mavfleet.sitl.world.shapes import Shape, quaternion_xyzw
 from mavfleet.sitl.world.world import World
@@ -43,11 +43,11 @@ class WorldScene:
         return {"deletions": [], "entities": entities} if entities else None
 
     def record(self, record: Callable[[tuple], None]) -> None:
-        """The update due now, if any, as a record for a vehicle log (sitl.mavlink_vehicle.write_record)."""
+        """The update due now, if any, as a record for the log (logs.recorder.RECORD_KINDS)."""
         t = self.world.time_us
         update = self.update(t)
         if update is not None:
-            record(("scene", t, update))
+            record(("scene", t, update, WORLD_SCENE_TOPIC))
 
 
 def actor_entity(name: str, shape: Shape, rgba: tuple[float, ...], s: BodyState, time_us: int) -> dict:

@@ -210,7 +210,7 @@ class World:
         params: ContactParams | None = None,
         record: Callable[[tuple], None] | None = None,
     ) -> None:
-        """record: as a vehicle's (sitl.mavlink_vehicle.Record): the contact events, per vehicle."""
+        """record: as a vehicle's (sitl.records.Record): the contact events, per vehicle."""
         names = [a.name for a in actors]
         if len(set(names)) != len(names):
             raise ValueError(f"actor names must be unique, got {names}")

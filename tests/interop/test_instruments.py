@@ -146,13 +146,12 @@ def test_a_recorded_flight_replays_into_the_page_and_bad_options_are_refused(tmp
     import urllib.request
 
     from mavfleet.logs.recorder import McapRecorder
-    from mavfleet.sitl.mavlink_vehicle import write_record
 
     log = tmp_path / "flight.mcap"
     recorder = McapRecorder(log)
     v = SimVehicle("quad_x", seed=5, trace=False)
     link = UdpLink(("127.0.0.1", 0), ("127.0.0.1", 9), name="gcs")  # nobody listens: only the recording counts
-    mv = MavlinkVehicle(v, 4, [link], record=lambda r: write_record(recorder, r), strict_handlers=True)
+    mv = MavlinkVehicle(v, 4, [link], record=recorder.write, strict_handlers=True)
     step(mv, 6.0, pace=False)
     mv.close()
     recorder.close()
