@@ -75,7 +75,7 @@ class RunRecorder:
             try:  # the file exists from now, so a folder that is not there is said before the run
                 path.open("wb").close()
             except OSError as exc:
-                raise OSError(exc.errno, f"cannot write the log {path}: {exc.strerror}") from None
+                raise OSError(f"cannot write the log {path}: {exc.strerror}") from None
         from_parent, to_child = os.pipe()
         from_child, to_parent = os.pipe()
         self._process = subprocess.Popen([sys.executable, "-m", __name__, str(from_parent), str(to_parent)],

@@ -124,8 +124,10 @@ def test_a_users_script_without_a_main_guard_and_a_daemonic_worker_both_record(t
 
 
 def test_a_log_in_a_missing_folder_is_refused_before_the_run(tmp_path: Path) -> None:
-    with pytest.raises(OSError, match=r"cannot write the log .*nowhere/run.mcap: No such file or directory"):
-        RunRecorder(RecordingSettings(tmp_path / "nowhere" / "run.mcap"))
+    missing = tmp_path / "nowhere" / "run.mcap"
+    with pytest.raises(OSError) as refused:
+        RunRecorder(RecordingSettings(missing))
+    assert str(refused.value) == f"cannot write the log {missing}: No such file or directory"
     with pytest.raises(ValueError, match="the file exists"):
         (tmp_path / "old.mcap").write_bytes(b"another run's")
         RunRecorder(RecordingSettings(tmp_path / "old.mcap"))

@@ -93,13 +93,17 @@ def _measure(n, speed, seconds, signing_key, gcs_port, record, physics_rate_hz) 
     start_s = time.monotonic() + 3.0 + 0.1 * n
     start = FleetSchedule(ctx)
     start.set(start_s)  # a fixed instant, so that the measurement's end is known
-    records = ctx.Queue() if record else None
+    records = [ctx.Queue() for _ in range(workers)] if record else None  # one a worker, as sitl.fleet's
     procs = [
-        ctx.Process(target=run_worker, args=(w, cfg, instances[w::workers], start, stop, reports, None, records))
+        ctx.Process(
+            target=run_worker,
+            args=(w, cfg, instances[w::workers], start, stop, reports, None, records[w] if records else None),
+        )  # fmt: skip
         for w in range(workers)
     ]
     if record:
-        procs.append(ctx.Process(target=run_recorder, args=(record, records, workers, {}, cfg.home)))
+        gone = ctx.Array("b", workers, lock=False)  # none dies here
+        procs.append(ctx.Process(target=run_recorder, args=(record, records, gone, {}, cfg.home)))
     for p in procs:
         p.start()
     last: dict[int, WorkerProgress] = {}

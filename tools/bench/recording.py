@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from mavfleet.logs.recorder import McapRecorder
-from mavfleet.logs.state_codec import decode_state, encode_state
+from mavfleet.logs.state_codec import decode_state, encode_fields, encode_state
 from mavfleet.sitl.fleet_config import FleetConfig
 from mavfleet.sitl.fleet_vehicles import build_vehicle
 from mavfleet.tools.bench.fleet import gcs_sink, measure
@@ -49,7 +49,7 @@ def encoding_costs(ticks: int = 5000) -> dict[str, tuple[float, float]]:
     finally:
         mv.close()
         sink.close()
-    states = [(r[1], decode_state(r[3])) for r in records if r[0] == "state"]
+    states = [(r[1], decode_state(encode_fields(*r[3]))) for r in records if r[0] == "state"]  # as the log holds it
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, encode in (("json", _json), ("protobuf", encode_state)):
