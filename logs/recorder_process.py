@@ -66,6 +66,7 @@ class RunRecorder:
         self._log = log
         self._pending: list[tuple] = []
         self._ready = False
+        self._broken = False  # the process said an error or went away: it is told nothing more
         path = settings.path
         if path is not None:
             check_new_log(path, settings.overwrite)
@@ -106,6 +107,9 @@ class RunRecorder:
         self.append(("scene", time_us, update, topic))
 
     def _hand_over(self) -> None:
+        if self._broken:
+            self._pending.clear()
+            return
         if not self._ready:  # still starting: the records wait here, not in a pipe the run would block on
             if not self._in.poll():
                 return
@@ -113,6 +117,7 @@ class RunRecorder:
         try:
             self._out.send_bytes(pickle.dumps(self._pending, protocol=pickle.HIGHEST_PROTOCOL))
         except OSError:
+            self._broken = True
             raise OSError(f"the recording process stopped ({self._exit()}): {self._where()} ends there") from None
         self._pending = []
 
@@ -137,19 +142,21 @@ class RunRecorder:
         try:
             kind, value = self._in.recv()
         except (EOFError, OSError):
-            raise OSError(f"the recording process stopped ({self._exit()})") from None
-        if kind == "error":
-            raise OSError(value)
-        if kind != expected:
-            raise OSError(f"the recording process said {kind!r}, not {expected!r}")
-        return value
+            kind, value = "error", f"the recording process stopped ({self._exit()})"
+        if kind == expected:
+            return value
+        self._broken = True
+        raise OSError(value if kind == "error" else f"the recording process said {kind!r}, not {expected!r}")
 
     def close(self) -> None:
         """Hand over the rest and let the process finish the file (its summary) and stop the live view; raises
-        OSError if the recording failed (a full disk), naming the file."""
+        OSError if the recording failed (a full disk), naming the file, unless that was said already (raised by
+        append, which the run stopped on)."""
         if self._process is None:
             return
         try:
+            if self._broken:
+                return
             if not self._ready:
                 self._await_ready()
             if self._pending:

@@ -84,15 +84,38 @@ def run(args: argparse.Namespace) -> int:
         result = run_lockstep(
             scenario, recorder, log=None if args.quiet else print, strict_handlers=args.strict_handlers
         )
-    finally:
-        if recorder is not None:
-            recorder.close()
+    except BaseException:
+        say_failure(close_recording(recorder), "run")
+        raise
+    failure = close_recording(recorder)
     if recorder is not None and recorder.live_stats is not None:
         print(recorder.live_stats.line())
     print(format_table(result))
     print(f"message stream sha256 {result.stream_sha256[:16]} (every MAVLink byte the vehicles and the daemon "
           "exchanged: the same scenario and seed give the same digest, bit for bit)")  # fmt: skip
-    return 0
+    return say_failure(failure, "run")
+
+
+RECORDING_FAILED = 1  # the exit status of a flight whose recording could not be written whole (a full disk)
+
+
+def close_recording(recorder) -> str | None:
+    """Close a run's recording (None: there is none); why it could not be written whole, or None."""
+    if recorder is None:
+        return None
+    try:
+        recorder.close()
+    except OSError as exc:
+        return str(exc)
+    return None
+
+
+def say_failure(failure: str | None, command: str) -> int:
+    """A recording's failure as the command's last line on stderr; the exit status it gives (0 for none)."""
+    if failure is None:
+        return 0
+    print(f"mavfleet {command}: {failure}", file=sys.stderr)
+    return RECORDING_FAILED
 
 
 # -- mavfleet formation -------------------------------------------------------------------------
@@ -159,9 +182,10 @@ def formation(args: argparse.Namespace) -> int:
                           log=lambda s: print(s, flush=True), signing_key=key,
                           connect_timeout_s=args.connect_timeout, first_instance=args.first_instance,
                           event=recorder.event if recorder is not None else None)  # fmt: skip
-    finally:
-        if recorder is not None:
-            recorder.close()
+    except BaseException:
+        say_failure(close_recording(recorder), "formation")
+        raise
+    failure = close_recording(recorder)
     if recorder is not None and recorder.live_stats is not None:
         print(recorder.live_stats.line())
     for r in daemon.runners:
@@ -175,8 +199,9 @@ def formation(args: argparse.Namespace) -> int:
     if lost:
         print(f"mavfleet formation: {len(lost)} of {len(daemon.runners)} vehicles lost during the flight "
               f"({', '.join(map(str, lost))}): exit 1")  # fmt: skip
+        say_failure(failure, "formation")
         return 1
-    return 0
+    return say_failure(failure, "formation")
 
 
 # -- mavfleet sweep -----------------------------------------------------------------------------

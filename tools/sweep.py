@@ -14,6 +14,7 @@ set `sim.seed`, so a point's runs are the formation issue's Monte Carlo.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import signal
@@ -145,12 +146,16 @@ def fly(spec: RunSpec) -> dict:
         scenario = load_scenario(spec.scenario, spec.settings())
         recorder = open_recorder(spec.record_path(), scenario, "sweep")
         result = run_lockstep(scenario, recorder)
+        if recorder is not None:
+            recorder, closing = None, recorder
+            closing.close()  # a recording that could not be written whole fails the run's row
     except Exception as exc:  # noqa: BLE001 - a failed run is a row, and the campaign goes on
         return {**row, "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": round(time.perf_counter() - t0, 3)}  # fmt: skip
     finally:
         if recorder is not None:
-            recorder.close()
+            with contextlib.suppress(OSError):  # the run failed already: its row says why
+                recorder.close()
     if spec.record_dir is not None:
         row["record"] = str(spec.record_path())
     error = solver_verdict(result.solver_failures, len(result.solve_ms))

@@ -173,3 +173,24 @@ def test_ctrl_c_to_the_run_ends_it_with_a_whole_log(tmp_path: Path) -> None:
     _, err = run.communicate(timeout=60)
     assert run.returncode == 130, err
     assert whole(log)
+
+
+def test_a_log_that_cannot_grow_mid_run_is_said_after_the_flights_results_with_exit_1(tmp_path: Path) -> None:
+    """The file system refuses more of the file part way (RLIMIT_FSIZE: EFBIG, as a full disk's ENOSPC): the
+    flight goes on, its Table 2 is printed, the recording's failure is one line naming the file, exit 1; what was
+    written reads."""
+    log = tmp_path / "run.mcap"
+    limited = textwrap.dedent(f"""
+        import resource, signal, sys
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails instead of killing
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+        from mavfleet.tools.cli import main
+        sys.exit(main(["run", {str(SCENARIOS / "tiny.toml")!r}, "--quiet", "--record", {str(log)!r}]))
+    """)
+    done = subprocess.run([sys.executable, "-c", limited], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr
+    assert "max|err x|" in done.stdout and "message stream sha256" in done.stdout
+    said = done.stderr.strip().splitlines()
+    assert len(said) == 1 and said[0].startswith("mavfleet run: recording stopped at log time "), said
+    assert f"cannot write {log}: File too large" in said[0]
+    assert sum(1 for _ in LogReader(log).messages()) > 1000
