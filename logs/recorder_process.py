@@ -1,17 +1,17 @@
 """A run's recording in a process of its own: its records become the MCAP file and the live view on another core.
 
     rec = RunRecorder(RecordingSettings(path="run.mcap", metadata=meta, frame_origin=origin))
-    rec.append(("state", time_us, sysid, fields))   # any record (logs.recorder.RECORD_KINDS), as McapRecorder.write
+    rec.write(("state", time_us, sysid, fields))    # any record (logs.recorder.RECORD_KINDS), as McapRecorder.write
     rec.event(time_us, sysid, severity, text)       # and the McapRecorder methods a formation daemon calls
     rec.close()                                     # the rest, the file's summary; raises if the recording failed
 
 A lockstep run records about 800 messages per simulated second per vehicle, and encoding them, building the MCAP
 chunks, compressing them and serving the live view cost the run about a fifth of its time when done in its process.
 Here the run's process only gathers the records and hands them over in batches of `batch_records`, pickled (about a
-microsecond a record), through a pipe to `python -m mavfleet.logs.recorder_process`, which writes them with the same
-McapRecorder: the file and the live view are what an in-process recorder makes of the same records, message for
-message. It is a plain subprocess, not a multiprocessing one, so a user's script needs no `__main__` guard and a
-daemonic worker (Dask's) may record too; it loads only mavfleet.logs.
+microsecond a record warm, about 3 inside a flight), through a pipe to `python -m mavfleet.logs.recorder_process`,
+which writes them with the same McapRecorder: the file and the live view are what an in-process recorder makes of
+the same records, message for message. It is a plain subprocess, not a multiprocessing one, so a user's script
+needs no `__main__` guard and a daemonic worker (Dask's) may record too; it loads only mavfleet.logs.
 
 The process runs in a session of its own, so a Ctrl-C or a stop signal meant for the run reaches only the run's
 process, which closes the recording; it finishes the file when the records stop coming, after close() and also when
@@ -90,21 +90,21 @@ class RunRecorder:
             self._await_ready()
 
     # -- the records ----------------------------------------------------------------------------------------
-    def append(self, record: tuple) -> None:
-        """One record (logs.recorder.RECORD_KINDS)."""
+    def write(self, record: tuple) -> None:
+        """One record (logs.recorder.RECORD_KINDS), handed over with the rest of its batch."""
         pending = self._pending
         pending.append(record)
         if len(pending) >= self.settings.batch_records:
             self._hand_over()
 
     def event(self, time_us: int, sysid: int, severity: int, text: str) -> None:
-        self.append(("event", time_us, sysid, severity, text))
+        self.write(("event", time_us, sysid, severity, text))
 
     def formation(self, time_us: int, sysid: int, tick: dict) -> None:
-        self.append(("formation", time_us, sysid, tick))
+        self.write(("formation", time_us, sysid, tick))
 
     def scene(self, time_us: int, update: dict, topic: str = SCENE_TOPIC) -> None:
-        self.append(("scene", time_us, update, topic))
+        self.write(("scene", time_us, update, topic))
 
     def _hand_over(self) -> None:
         if self._broken:
@@ -151,7 +151,7 @@ class RunRecorder:
     def close(self) -> None:
         """Hand over the rest and let the process finish the file (its summary) and stop the live view; raises
         OSError if the recording failed (a full disk), naming the file, unless that was said already (raised by
-        append, which the run stopped on)."""
+        write, which the run stopped on)."""
         if self._process is None:
             return
         try:

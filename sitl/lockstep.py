@@ -85,7 +85,7 @@ class LockstepFleet:
     """Vehicles (physics + autopilot + endpoint) on in-memory links, stepped together on simulation time.
 
     With `record` set, every vehicle's frames, events and control-rate state go to record(...)
-    (mavfleet.sitl.records: a RecordBatch writes them to an MCAP recorder).
+    (logs.recorder.RECORD_KINDS: an McapRecorder's or a logs.recorder_process.RunRecorder's write takes them).
 
     A vehicle with a hil_port is flown by an external flight controller (PX4 SITL, `mavfleet
     autopilot`): each step waits for its actuator controls, as PX4's lockstep simulators do, so the

@@ -1,8 +1,8 @@
-"""How a simulated vehicle's records reach an MCAP recorder: gathered during a tick, written after it.
+"""How a fleet worker's vehicles' records reach its MCAP recorder: gathered during a tick, written after it.
 
-A vehicle hands each record (logs.recorder.RECORD_KINDS: a tuple, its kind first) to a callable during its tick.
-A RecordBatch gathers them and writes them together after the tick, so the encoding and the recorder's code run in
-one pass of their own, not a little at a time between the flight software's parts.
+A vehicle hands each record (logs.recorder.RECORD_KINDS: a tuple, its kind first) to a callable during its tick; a
+fleet worker's RecordBatch gathers them and writes them together after the tick. (A lockstep run hands them to
+logs.recorder_process.RunRecorder, or to an McapRecorder's write.)
 """
 
 from __future__ import annotations

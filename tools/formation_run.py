@@ -215,7 +215,7 @@ def _run_lockstep(scenario, recorder, log, fault, check_interrupt: Callable[[], 
         if log is not None:
             log(text)
 
-    record = None if recorder is None else recorder.append if isinstance(recorder, RunRecorder) else recorder.write
+    record = recorder.write if recorder is not None else None
     fleet = lockstep_fleet(scenario, record, strict_handlers)
     clients = open_clients(scenario, fleet)
     ticks: list[TickRecord] = []

@@ -96,7 +96,7 @@ from mavfleet.logs.recorder_process import RecordingSettings, RunRecorder
 
 rec = RunRecorder(RecordingSettings(Path({path!r})))
 for k in range(1000):
-    rec.append(("raw", 1000 * k, "/vehicle1/test", "json", b"{{}}"))
+    rec.write(("raw", 1000 * k, "/vehicle1/test", "json", b"{{}}"))
 rec.event(1_000_000, 1, 6, "done")
 rec.close()
 print("recorded")
