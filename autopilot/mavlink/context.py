@@ -204,6 +204,13 @@ class ServiceContext(Protocol):
     def send_all(self, link: Link, msgs: Sequence[mavlink.MAVLink_message | Payload]) -> None:
         """Send each message on one link, in order."""
 
+    def encoder(self, link: Link) -> mavlink.MAVLink:
+        """The link's pymavlink encoder: its system and component id, and its sequence number (the next frame's)."""
+
+    def send_packed(self, link: Link, data: bytes, frames: int) -> None:
+        """Send frames packed elsewhere (the compiled streams: stream_packer), `frames` whole unsigned frames in
+        `data`, numbered from the link's sequence number as it was, which the caller has advanced past them."""
+
     def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         """Send one message on every link."""
 

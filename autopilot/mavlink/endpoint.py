@@ -26,7 +26,7 @@ from mavfleet.autopilot.mavlink.commands import CommandService
 from mavfleet.autopilot.mavlink.context import EndpointStats, Handler, VehicleView
 from mavfleet.autopilot.mavlink.events_metadata import METADATA_FILES
 from mavfleet.autopilot.mavlink.events_service import EventsService
-from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder, pack_frame
+from mavfleet.autopilot.mavlink.frames import Payload, PayloadEncoder, pack_frame, split_frames
 from mavfleet.autopilot.mavlink.ftp import FtpService
 from mavfleet.autopilot.mavlink.links import Link
 from mavfleet.autopilot.mavlink.mission_service import MissionService
@@ -284,6 +284,31 @@ class MavlinkEndpoint:
             for data in frames:
                 self.on_frame("out", link, data)
 
+    def encoder(self, link: Link) -> mavlink.MAVLink:
+        return self._state(link).encoder
+
+    def send_packed(self, link: Link, data: bytes, frames: int) -> None:
+        """As send_all sends its frames. On a coalescing link in update(), unrecorded and unsigned, the frames go
+        as they are, one run under a datagram (stream_packer.FRAMES_CAPACITY); else frame by frame, each signed
+        by pymavlink on a signing link (what it signs is its own pack of the frame's message)."""
+        state = self._state(link)
+        signing = state.encoder.signing.sign_outgoing
+        self.stats.frames_out += frames
+        if self._updating and state.outbox is not None and not signing and self.on_frame is None:
+            state.outbox.append(data)
+            return
+        each = split_frames(data)
+        if signing:
+            each = [_signed(state.encoder, frame) for frame in each]
+        if self._updating and state.outbox is not None:
+            state.outbox.extend(each)
+        else:
+            for frame in each:
+                link.send(frame)
+        if self.on_frame is not None:
+            for frame in each:
+                self.on_frame("out", link, frame)
+
     def broadcast(self, msg: mavlink.MAVLink_message | Payload) -> None:
         for state in self._links:
             self.send(state.link, msg)
@@ -319,3 +344,16 @@ class MavlinkEndpoint:
                 self.statustext(event.severity, event.text, is_event=event.px4 is not None)
             elif self.on_text is not None:
                 self.on_text(int(event.severity), event.text)
+
+
+_unsigned = M.MAVLink(None)  # reads the compiled streams' frames back for a signing link
+
+
+def _signed(encoder: mavlink.MAVLink, frame: bytes) -> bytes:
+    """The unsigned frame's message packed and signed by the link's encoder, with the frame's sequence number."""
+    after = encoder.seq
+    encoder.seq = frame[4]
+    try:
+        return _unsigned.decode(bytearray(frame)).pack(encoder)
+    finally:
+        encoder.seq = after

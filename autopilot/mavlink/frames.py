@@ -124,6 +124,16 @@ def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink)
     return b"\xfd" + body + _CRC.pack(_mcrf4xx(extra, _mcrf4xx(body, 0xFFFF)))
 
 
+def split_frames(data: bytes) -> list[bytes]:
+    """Unsigned MAVLink 2 frames run together, one by one (each is its payload's length and 12 bytes)."""
+    out, at = [], 0
+    while at < len(data):
+        end = at + data[at + 1] + 12
+        out.append(data[at:end])
+        at = end
+    return out
+
+
 def _wire_fields(cls: type) -> Callable | None:
     """A getter of the values the message's Struct packs, in wire order, if it has no text (pymavlink's generated
     pack passes exactly these attributes, arrays element by element); None for the rest."""

@@ -1,24 +1,28 @@
 """Telemetry: messages built from the vehicle's state, streamed per link at PX4's default rates for the link's mode.
 
 Every builder takes the service context (for the vehicle view, time and counters) and returns
-a message, or None when it has nothing to say yet (no GPS fix, no origin). TelemetryService
-streams them per link on simulation time, each link the set of its mode (stream_sets, `Link.streams`);
-SET_MESSAGE_INTERVAL changes a link's rates.
+a message, or None when it has nothing to say yet (no GPS fix, no origin). The high-rate messages
+(ATTITUDE, GLOBAL_POSITION_INT and ten more) are built in compiled code instead (stream_packer), from a
+snapshot of the vehicle the service takes. TelemetryService streams them per link on simulation time,
+each link the set of its mode (stream_sets, `Link.streams`); SET_MESSAGE_INTERVAL changes a link's rates.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
+import struct
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavfleet.autopilot.hal import pressure_altitude_m
-from mavfleet.autopilot.mathutil import GRAVITY, clamp, quat_from_euler, rotate_inv
+from mavfleet.autopilot.jit import direct
+from mavfleet.autopilot.mathutil import GRAVITY, quat_from_euler
 from mavfleet.autopilot.mavlink import dialect, px4
+from mavfleet.autopilot.mavlink import stream_packer as packer
 from mavfleet.autopilot.mavlink.context import Handler, ServiceContext
 from mavfleet.autopilot.mavlink.events_metadata import GENERAL_PATH, METADATA_FILES, mftp_uri
 from mavfleet.autopilot.mavlink.links import Link
@@ -108,53 +112,6 @@ def extended_sys_state(ctx: ServiceContext):
     else:
         state = M.MAV_LANDED_STATE_IN_AIR
     return ctx.msg.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, state)
-
-
-def attitude(ctx: ServiceContext):
-    est = ctx.vehicle.estimate
-    if est is None:
-        return None
-    roll, pitch, yaw = est.euler()
-    p, q, r = est.rates_frd_rad_s
-    return ctx.msg.attitude_encode(ctx.time_boot_ms, roll, pitch, yaw, p, q, r)
-
-
-def attitude_quaternion(ctx: ServiceContext):
-    est = ctx.vehicle.estimate
-    if est is None:
-        return None
-    p, q, r = est.rates_frd_rad_s
-    return ctx.msg.attitude_quaternion_encode(ctx.time_boot_ms, *est.quaternion, p, q, r, (0.0, 0.0, 0.0, 0.0))
-
-
-def local_position_ned(ctx: ServiceContext):
-    est = ctx.vehicle.estimate
-    if est is None or not est.position_valid:
-        return None
-    return ctx.msg.local_position_ned_encode(ctx.time_boot_ms, *est.position_ned_m, *est.velocity_ned_m_s)
-
-
-def global_position_int(ctx: ServiceContext):
-    est = ctx.vehicle.estimate
-    if est is None or not est.position_valid:
-        return None
-    g = ctx.vehicle.estimated_geodetic()
-    if g is None:
-        return None
-    lat, lon, alt = g
-    vn, ve, vd = est.velocity_ned_m_s
-    heading = math.degrees(est.euler()[2]) % 360.0
-    return ctx.msg.global_position_int_encode(
-        ctx.time_boot_ms,
-        round(lat * 1e7),
-        round(lon * 1e7),
-        round(alt * 1000),
-        round((ctx.vehicle.home_local()[2] - est.position_ned_m[2]) * 1000),
-        round(vn * 100),
-        round(ve * 100),
-        round(vd * 100),
-        round(heading * 100) % 36000,
-    )
 
 
 GPS_STALE_US = 2_000_000
@@ -253,84 +210,6 @@ def battery_status(ctx: ServiceContext):
     )
 
 
-def vfr_hud(ctx: ServiceContext):
-    ap = ctx.vehicle
-    est = ap.estimate
-    if est is None or not est.position_valid:
-        return None
-    g = ap.estimated_geodetic()
-    if g is None:
-        return None
-    vn, ve, vd = est.velocity_ned_m_s
-    speed = math.hypot(vn, ve)
-    heading = round(math.degrees(est.euler()[2]) % 360.0) % 360
-    alt = g[2]
-    return ctx.msg.vfr_hud_encode(speed, speed, heading, round(ap.thrust * 100), alt, -vd)
-
-
-def altitude(ctx: ServiceContext):
-    est = ctx.vehicle.estimate
-    if est is None or not est.position_valid:
-        return None
-    g = ctx.vehicle.estimated_geodetic()
-    if g is None:
-        return None
-    z = est.position_ned_m[2]
-    amsl = g[2]
-    nan = math.nan
-    return ctx.msg.altitude_encode(ctx.time_us, amsl, amsl, -z, ctx.vehicle.home_local()[2] - z, nan, nan)
-
-
-def system_time(ctx: ServiceContext):
-    # no wall clock on simulated vehicles: Unix time unknown (0), boot time is simulation time
-    return ctx.msg.system_time_encode(0, ctx.time_boot_ms)
-
-
-def position_target_local_ned(ctx: ServiceContext):
-    sp = ctx.vehicle.trajectory_setpoint
-    if sp is None:
-        return None
-    p, v, a = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
-    mask = 0
-    for i, bit in enumerate((1, 2, 4)):
-        mask |= bit if math.isnan(p[i]) else 0
-        mask |= bit << 3 if math.isnan(v[i]) else 0
-        mask |= bit << 6 if math.isnan(a[i]) else 0
-    mask |= 1024 if math.isnan(sp.yaw_rad) else 0
-    mask |= 2048 if math.isnan(sp.yawspeed_rad_s) else 0
-    return ctx.msg.position_target_local_ned_encode(
-        ctx.time_boot_ms, M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, sp.yaw_rad, sp.yawspeed_rad_s
-    )
-
-
-def attitude_target(ctx: ServiceContext):
-    """As PX4's ATTITUDE_TARGET stream (streams/ATTITUDE_TARGET.hpp): the attitude setpoint's quaternion, the
-    rate setpoint and the thrust's length; nothing before the first attitude setpoint."""
-    status = ctx.vehicle.control
-    att = status.attitude
-    if att is None:
-        return None
-    p, q, r = status.rates_sp
-    return ctx.msg.attitude_target_encode(ctx.time_boot_ms, 0, att.quaternion, p, q, r, abs(att.thrust))
-
-
-def odometry(ctx: ServiceContext):
-    """As PX4's ODOMETRY stream (streams/ODOMETRY.hpp): the estimate in MAV_FRAME_LOCAL_NED, its velocity
-    rotated into the body frame FRD; the covariances unknown (NaN first, as the message defines)."""
-    est = ctx.vehicle.estimate
-    if est is None or not est.position_valid:
-        return None
-    vx, vy, vz = rotate_inv(est.quaternion, est.velocity_ned_m_s)  # into the body frame, as PX4 rotates it
-    p, q, r = est.rates_frd_rad_s
-    return ctx.msg.odometry_encode(
-        est.time_us, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, *est.position_ned_m, est.quaternion,
-        vx, vy, vz, p, q, r, UNKNOWN_COVARIANCE, UNKNOWN_COVARIANCE, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 0,
-    )  # fmt: skip
-
-
-UNKNOWN_COVARIANCE = [math.nan] + [0.0] * 20
-
-
 def estimator_status(ctx: ServiceContext):
     """As PX4's ESTIMATOR_STATUS stream (streams/ESTIMATOR_STATUS.hpp) from what our estimator has: the
     solution flags of its valid attitude, velocity and position, pos_horiz_ratio the last GPS fix's
@@ -366,37 +245,11 @@ def scaled_pressure(ctx: ServiceContext):
                                           round(baro.temperature_c * 100), 0)  # fmt: skip
 
 
-# PX4 SITL's motor outputs (ROMFS/px4fmu_common/init.d-posix/airframes/4001_gz_x500: SIM_GZ_EC_MIN 150,
-# SIM_GZ_EC_MAX 1000, disarmed 0), as SERVO_OUTPUT_RAW_0 reports them (streams/SERVO_OUTPUT_RAW.hpp)
-OUTPUT_MIN, OUTPUT_MAX, OUTPUT_DISARMED = 150, 1000, 0
-
-
-def servo_output_raw(ctx: ServiceContext):
-    v = ctx.vehicle
-    commands = v.control.commands[:16]
-    if v.armed:
-        span = OUTPUT_MAX - OUTPUT_MIN
-        out = [int(OUTPUT_MIN + span * clamp(c, 0.0, 1.0) + 0.5) for c in commands]
-    else:
-        out = [OUTPUT_DISARMED] * len(commands)
-    out += NO_OUTPUTS[len(out) :]
-    return ctx.msg.servo_output_raw_encode(ctx.time_us % 2**32, 0, *out)
-
-
-NO_OUTPUTS = [0] * 16
-
-
 def vibration(ctx: ServiceContext):
     """As PX4's VIBRATION stream (streams/VIBRATION.hpp): x the gyro coning metric, y the gyro and z the
     accelerometer vibration (autopilot.imu_status); the simulated accelerometer does not clip."""
     s = ctx.vehicle.imu_status
     return ctx.msg.vibration_encode(ctx.time_us, s.coning_rad2, s.gyro_vibration_rad, s.accel_vibration_m_s, 0, 0, 0)
-
-
-def timesync(ctx: ServiceContext):
-    """PX4's TIMESYNC stream (streams/TIMESYNC.hpp): a request, tc1 0 and ts1 our clock (ns); the peer's
-    answers are PingService's to read."""
-    return ctx.msg.timesync_encode(0, ctx.time_us * 1000)
 
 
 class HighresImu:
@@ -520,25 +373,13 @@ BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: heartbeat,
     M.MAVLINK_MSG_ID_SYS_STATUS: sys_status,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
-    M.MAVLINK_MSG_ID_ATTITUDE: attitude,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: gps_raw_int,
     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: gps_global_origin,
     M.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
-    M.MAVLINK_MSG_ID_VFR_HUD: vfr_hud,
-    M.MAVLINK_MSG_ID_ALTITUDE: altitude,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
-    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: position_target_local_ned,
-    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: attitude_target,
-    M.MAVLINK_MSG_ID_ODOMETRY: odometry,
     M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: estimator_status,
     M.MAVLINK_MSG_ID_SCALED_PRESSURE: scaled_pressure,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_output_raw,
     M.MAVLINK_MSG_ID_VIBRATION: vibration,
-    M.MAVLINK_MSG_ID_TIMESYNC: timesync,
     M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: hil_state_quaternion,
     dialect.PROTOCOL_VERSION.id: protocol_version,
     dialect.COMPONENT_METADATA.id: component_metadata,
@@ -548,33 +389,22 @@ BUILDERS: dict[int, Builder] = {
 
 @dataclass
 class _Schedule:
-    """One link's streams: msg id -> interval (absent: not streamed) and when each is next due, us. `queue`
-    holds them as a heap of groups, (due, place in intervals_us of the first, interval, msg ids): the streams of
-    one interval due at the same time go together, so a tick finds what is due without looking at every stream
-    and moves each group once."""
+    """One link's streams: msg id -> interval (us; absent: not streamed), in the order the link sends them (its
+    defaults', then those added), and when each is next due (us) as of the service's last change of the streams
+    (between changes, the service's `due` array has it)."""
 
     link: Link
+    encoder: mavlink.MAVLink  # the link's own (its sequence number)
     defaults_us: dict[int, int]  # the link's default streams: msg id -> interval (us)
     intervals_us: dict[int, int]
     next_due_us: dict[int, int]
-    earliest_due_us: int = 0
-    queue: list[tuple[int, int, int, tuple[int, ...]]] = field(default_factory=list)
-
-    def requeue(self) -> None:
-        """The heap anew from intervals_us and next_due_us (after a change of the streams)."""
-        groups: dict[tuple[int, int], list[int]] = {}
-        places: dict[tuple[int, int], int] = {}
-        for place, (mid, interval) in enumerate(self.intervals_us.items()):
-            key = (self.next_due_us.get(mid, 0), interval)
-            groups.setdefault(key, []).append(mid)
-            places.setdefault(key, place)
-        self.queue = [(due, places[due, interval], interval, tuple(mids)) for (due, interval), mids in groups.items()]
-        heapq.heapify(self.queue)
 
 
 class TelemetryService:
     """Streams every link's messages when due; answers single requests for any message it can build.
 
+    The messages of stream_packer.COMPILED are built there, in one compiled call a tick for every link, from a
+    snapshot of the vehicle (`_snapshot`); the rest by their builders here, after them on the same link.
     `builders` adds to BUILDERS the messages other services own (MISSION_CURRENT). `rates_hz` (msg id -> Hz)
     replaces every link's default set; without it a link streams its own (`Link.streams`), or PX4's normal
     mode's when it has none.
@@ -587,30 +417,37 @@ class TelemetryService:
         stateful = {M.MAVLINK_MSG_ID_HIGHRES_IMU: HighresImu(), M.MAVLINK_MSG_ID_PING: PingRequests(),
                     M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: GpsGlobalOrigin()}  # fmt: skip
         self._builders = {**BUILDERS, **stateful, **builders}
+        self._streamable = {**dict.fromkeys(self._builders, packer.PYTHON), **packer.KINDS}  # msg id -> kind
         self._rates_hz = rates_hz
         self._schedules: list[_Schedule] = []
-        self._next_due_us = 0  # the earliest earliest_due_us of the links (us): before it, update has nothing to do
+        self._next_due_us = 0  # the earliest time anything is due on a link (us): before it, update has nothing to do
+        self._geo_due_us = 0  # the earliest a message that carries latitude and longitude is (us)
+        self._snap = np.zeros(packer.SNAPSHOT_SLOTS + packer.MAX_VALUES)  # and a compiled message's values
+        self._snap_bytes = memoryview(self._snap).cast("B")  # the same memory, for struct.pack_into
+        self._bits = packer.float_bits()
+        self._arrays(0)
 
     def handlers(self) -> dict[str, Handler]:
         return {}
 
     def add_link(self, link: Link) -> None:
         rates = self._rates_hz or link.streams or default_rates(StreamMode.NORMAL)
-        defaults = {mid: round(1e6 / hz) for mid, hz in rates.items() if mid in self._builders}
+        defaults = {mid: round(1e6 / hz) for mid, hz in rates.items() if mid in self._streamable}
         # each vehicle's streams start at their own phase, so a fleet's 1 Hz messages do not all fall on one tick
         phase = {mid: (self.ctx.sysid * STREAM_PHASE_STEP_US) % interval for mid, interval in defaults.items()}
-        schedule = _Schedule(link, defaults, dict(defaults), phase)
-        schedule.requeue()
-        self._schedules.append(schedule)
-        self._next_due_us = 0
+        self._keep_due()
+        self._schedules.append(_Schedule(link, self.ctx.encoder(link), defaults, dict(defaults), phase))
+        self._arrays(len(self._schedules))
+        self._next_due_us = self._geo_due_us = 0
 
     def can_stream(self, msg_id: int) -> bool:
-        return msg_id in self._builders
+        return msg_id in self._streamable
 
     def set_interval(self, link: Link, msg_id: int, interval_us: int | None) -> None:
         """Stream msg_id every interval_us on this link; None restores the default, -1 stops it."""
         s = self._schedule(link)
         now = self.ctx.time_us
+        self._keep_due()
         if interval_us is None:
             interval_us = s.defaults_us.get(msg_id, -1)
         if interval_us < 0:
@@ -618,56 +455,118 @@ class TelemetryService:
         elif s.intervals_us.get(msg_id) != interval_us:  # the same interval again changes nothing (nor the phase)
             s.intervals_us[msg_id] = interval_us
             s.next_due_us[msg_id] = now
-        s.requeue()
-        s.earliest_due_us = self._next_due_us = now
+        self._arrays(len(self._schedules))
+        self._next_due_us = self._geo_due_us = now
 
     def interval_us(self, link: Link, msg_id: int) -> int:
         """As MESSAGE_INTERVAL reports it: the interval (us), -1 if not streamed here, 0 if there is no such message."""
-        if msg_id not in self._builders:
+        if msg_id not in self._streamable:
             return 0
         return self._schedule(link).intervals_us.get(msg_id, -1)
 
     def send_once(self, link: Link, msg_id: int) -> bool:
         """Send msg_id now on this link; False if it cannot be built (unknown, or nothing to say yet)."""
-        builder = self._builders.get(msg_id)
-        msg = getattr(builder, "request", builder)(self.ctx) if builder else None
-        if msg is None:
+        kind = self._streamable.get(msg_id)
+        if kind is None:
             return False
-        self.ctx.send(link, msg)
-        return True
+        if kind == packer.PYTHON:
+            builder = self._builders[msg_id]
+            msg = getattr(builder, "request", builder)(self.ctx)
+            if msg is not None:
+                self.ctx.send(link, msg)
+            return msg is not None
+        self._snapshot(geo=True)
+        encoder = self.ctx.encoder(link)
+        frame = packer.pack_one(self._snap, self.ctx.time_us, kind, encoder.seq, encoder.srcSystem,
+                                encoder.srcComponent)  # fmt: skip
+        if frame:
+            encoder.seq = (encoder.seq + 1) % 256
+            self.ctx.send_packed(link, frame, 1)
+        return bool(frame)
 
     def update(self) -> None:
         now = self.ctx.time_us
-        if now < self._next_due_us:  # on most ticks nothing is due on any link
+        if now < self._next_due_us or not self._schedules:  # on most ticks nothing is due on any link
             return
+        schedules, io = self._schedules, self._io
+        for i, s in enumerate(schedules):
+            io[i, packer.SEQ] = s.encoder.seq
+        self._snapshot(geo=now >= self._geo_due_us)
+        encoder = schedules[0].encoder
+        ids = encoder.srcSystem, encoder.srcComponent
+        self._next_due_us, self._geo_due_us = _stream_due(
+            self._snap, now, self._table, io, self._out, *ids, packer.LAYOUT, *self._bits
+        )
         built: dict[int, object] = {}  # a message due on several links this tick is built once
-        for s in self._schedules:
-            if now >= s.earliest_due_us:
-                self._stream(s, built, now)
-        self._next_due_us = min(s.earliest_due_us for s in self._schedules) if self._schedules else now + 10**6
-
-    def _stream(self, s: _Schedule, built: dict[int, object], now: int) -> None:
-        queue, due = s.queue, s.next_due_us
-        ready = []
-        while queue and queue[0][0] <= now:
-            ready.append(heapq.heappop(queue))
-        if len(ready) > 1:
-            ready.sort(key=_place)  # in the order of intervals_us, as the link has always sent them
         builders, ctx = self._builders, self.ctx
-        out = []
-        for last, place, interval, mids in ready:
-            next_due = last + interval
-            if next_due < now:
-                next_due = now
-            heapq.heappush(queue, (next_due, place, interval, mids))
-            for msg_id in mids:
-                due[msg_id] = next_due
-                msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, builders[msg_id](ctx))
-                if msg is not None:
-                    out.append(msg)
-        if out:
-            ctx.send_all(s.link, out)
-        s.earliest_due_us = queue[0][0] if queue else now + 10**6
+        for s, (size, frames, waiting, seq), row, mids, python_due in zip(
+            schedules, io.tolist(), self._rows, self._mids, self._python_due, strict=True
+        ):
+            s.encoder.seq = seq
+            if size:
+                ctx.send_packed(s.link, row[:size].tobytes(), frames)
+            if waiting:
+                out = []
+                for k in python_due[:waiting].tolist():
+                    msg_id = mids[k]
+                    msg = built[msg_id] if msg_id in built else built.setdefault(msg_id, builders[msg_id](ctx))
+                    if msg is not None:
+                        out.append(msg)
+                if out:
+                    ctx.send_all(s.link, out)
+
+    def _snapshot(self, geo: bool) -> None:
+        """The vehicle into the snapshot the compiled messages are built from (stream_packer's slots); its latitude,
+        longitude and altitude only when `geo` (a message that carries them is due: they cost a conversion)."""
+        v, snap = self.ctx.vehicle, self._snap
+        est = v.estimate
+        snap[packer.T_US] = self.ctx.time_us
+        if est is None:
+            snap[packer.EST] = 0.0
+        else:
+            _ESTIMATE.pack_into(self._snap_bytes, 8 * packer.EST, 1.0, est.position_valid, est.time_us,
+                                *est.position_ned_m, *est.velocity_ned_m_s, *est.quaternion, *est.rates_frd_rad_s,
+                                *est.euler())  # fmt: skip
+        if geo:
+            g = v.estimated_geodetic()
+            if g is None:
+                snap[packer.GEO] = 0.0
+            else:
+                _GEODETIC.pack_into(self._snap_bytes, 8 * packer.GEO, 1.0, *g, v.home_local()[2])
+        control = v.control
+        sp, att = control.trajectory, control.attitude
+        if sp is None:
+            snap[packer.TRAJECTORY] = 0.0
+        else:
+            _TRAJECTORY.pack_into(self._snap_bytes, 8 * packer.TRAJECTORY, 1.0, *sp.position_ned_m,
+                                  *sp.velocity_ned_m_s, *sp.acceleration_ned_m_s2, sp.yaw_rad,
+                                  sp.yawspeed_rad_s)  # fmt: skip
+        commands = control.commands[: packer.MAX_OUTPUTS]
+        _OUTPUTS.pack_into(self._snap_bytes, 8 * packer.ATTITUDE_SP, att is not None,
+                           *(att.quaternion if att is not None else _NO_QUATERNION),
+                           att.thrust if att is not None else 0.0, *control.rates_sp, v.armed, control.thrust,
+                           len(commands), *commands, *_NO_COMMANDS[len(commands) :])  # fmt: skip
+
+    def _keep_due(self) -> None:
+        """Each link's streams' next due times from the table into its schedule (before the table is rebuilt)."""
+        for s, mids, due in zip(self._schedules, self._mids, self._table[:, packer.DUE_ROW].tolist(), strict=True):
+            s.next_due_us = dict(zip(mids, due, strict=False))
+
+    def _arrays(self, links: int) -> None:
+        """The compiled scheduler's arrays anew from the schedules, rows per link (stream_packer.stream_due)."""
+        self._table = np.zeros((links, 4, len(self._streamable)), np.int64)
+        self._table[:, packer.KINDS_ROW] = packer.PYTHON
+        self._table[:, packer.INTERVALS_ROW] = packer.OFF
+        self._mids: list[list[int]] = []  # each link's streams' msg ids, in the order of its table's columns
+        for i, s in enumerate(self._schedules):
+            mids = list(s.intervals_us)
+            self._mids.append(mids)
+            for k, mid in enumerate(mids):
+                self._table[i, :3, k] = self._streamable[mid], s.intervals_us[mid], s.next_due_us.get(mid, 0)
+        self._python_due = list(self._table[:, packer.PYTHON_DUE_ROW])  # each link's row of them, a view
+        self._io = np.zeros((links, 4), np.int64)
+        self._out = np.zeros((links, packer.FRAMES_CAPACITY), np.uint8)
+        self._rows = [memoryview(row) for row in self._out]  # each link's frames, as bytes are cut from them
 
     def _schedule(self, link: Link) -> _Schedule:
         for s in self._schedules:
@@ -676,5 +575,12 @@ class TelemetryService:
         raise KeyError(link.name)
 
 
-def _place(entry: tuple[int, int, int]) -> int:
-    return entry[1]
+_stream_due = direct(packer.stream_due)  # every tick a stream is due: past numba's dispatcher
+
+# the snapshot's groups, packed at their first slot (stream_packer's slot constants say what each holds)
+_ESTIMATE = struct.Struct(f"<{packer.GEO - packer.EST}d")
+_GEODETIC = struct.Struct(f"<{packer.TRAJECTORY - packer.GEO}d")
+_TRAJECTORY = struct.Struct(f"<{packer.ATTITUDE_SP - packer.TRAJECTORY}d")
+_OUTPUTS = struct.Struct(f"<{packer.SNAPSHOT_SLOTS - packer.ATTITUDE_SP}d")
+_NO_QUATERNION = (1.0, 0.0, 0.0, 0.0)
+_NO_COMMANDS = (0.0,) * packer.MAX_OUTPUTS
