@@ -17,9 +17,10 @@ slots after SNAPSHOT_SLOTS are a message's values while it is built.
 
 A message's fields are written in wire order from its values in the order of pymavlink's x_encode
 arguments (an array element by element), at the offsets and types LAYOUT takes from pymavlink's own
-message classes; integer fields take values already rounded as the builders round them (Python's
-round: half to even), and a value that is not finite is written 0 in an integer field (Python's round
-would raise). The payload loses its trailing zero bytes (at least one is kept), as in MAVLink 2.
+message classes; integer fields take values already rounded (`rounded`: Python's round, half to even),
+and a value that is not finite is written 0 in an integer field (Python's round would raise). The
+payload loses its trailing zero bytes (at least one is kept), as in MAVLink 2. NUMBA_DISABLE_JIT=1 runs it
+all as Python, giving the same frames (the tests compare them).
 """
 
 from __future__ import annotations
@@ -214,13 +215,13 @@ def build(kind, s, v) -> bool:
             return False
         heading = math.degrees(s[EULER + 2]) % 360.0
         v[0] = boot_ms
-        v[1] = round(s[LAT_LON_ALT] * 1e7)
-        v[2] = round(s[LAT_LON_ALT + 1] * 1e7)
-        v[3] = round(s[LAT_LON_ALT + 2] * 1000)
-        v[4] = round((s[HOME_D] - s[POS + 2]) * 1000)  # relative_alt: above home
+        v[1] = rounded(s[LAT_LON_ALT] * 1e7)
+        v[2] = rounded(s[LAT_LON_ALT + 1] * 1e7)
+        v[3] = rounded(s[LAT_LON_ALT + 2] * 1000)
+        v[4] = rounded((s[HOME_D] - s[POS + 2]) * 1000)  # relative_alt: above home
         for i in range(3):
-            v[5 + i] = round(s[VEL + i] * 100)
-        v[8] = round(heading * 100) % 36000
+            v[5 + i] = rounded(s[VEL + i] * 100)
+        v[8] = rounded(heading * 100) % 36000
     elif kind == POSITION_TARGET_LOCAL_NED:
         if s[TRAJECTORY] == 0.0:
             return False
@@ -299,8 +300,8 @@ def build(kind, s, v) -> bool:
             return False
         speed = math.hypot(s[VEL], s[VEL + 1])
         v[0] = v[1] = speed  # airspeed: no wind estimate, the ground speed
-        v[2] = round(math.degrees(s[EULER + 2]) % 360.0) % 360
-        v[3] = round(s[THRUST] * 100)
+        v[2] = rounded(math.degrees(s[EULER + 2]) % 360.0) % 360
+        v[3] = rounded(s[THRUST] * 100)
         v[4] = s[LAT_LON_ALT + 2]
         v[5] = -s[VEL + 2]
     elif kind == TIMESYNC:
@@ -314,6 +315,13 @@ def build(kind, s, v) -> bool:
     else:
         return False
     return True
+
+
+@jittable
+def rounded(x: float) -> float:
+    """x rounded as Python's round rounds it (half to even), a value that is not finite as it is (frame writes it
+    0 in an integer field, where round would raise)."""
+    return float(round(x)) if math.isfinite(x) else x
 
 
 @jittable
@@ -355,7 +363,7 @@ def frame(row, values, out, at, seq, sysid, compid, f32, i32):
     end = payload + length
     crc = 0xFFFF  # CRC-16/MCRF4XX (X.25) over all but the magic, then CRC_EXTRA, as MAVLink's checksum.h
     for i in range(at + 1, end + 1):
-        byte = out[i] if i < end else row[1]
+        byte = int(out[i]) if i < end else row[1]
         tmp = (byte ^ crc) & 0xFF
         tmp = (tmp ^ (tmp << 4)) & 0xFF
         crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF

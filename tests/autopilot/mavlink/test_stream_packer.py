@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as M
 from mavfleet.autopilot.mathutil import rotate_inv
 from mavfleet.autopilot.mavlink import stream_packer as P
 from mavfleet.autopilot.mavlink.links import MAX_DATAGRAM_BYTES
+from tests.autopilot.jit_cases import compiled_and_python
 
 NAN = math.nan
 
@@ -162,3 +163,22 @@ def test_a_due_stream_is_built_once_moved_to_its_next_time_and_a_python_one_list
     assert out[0, :size].tobytes() == expected(mav, P.ATTITUDE, s).pack(mav)
     P.stream_due(s, 25_000, schedule, io, out, 7, 1, P.LAYOUT, *P.float_bits())  # late: due from now, not from when due
     assert schedule[0, P.DUE_ROW, 0] == 25_000 and io[0, P.FRAMES] == 1
+
+
+CASES = """
+import json
+import numpy as np
+from mavfleet.autopilot.mavlink import stream_packer as P
+from tests.autopilot.mavlink.test_stream_packer import snapshot
+frames = []
+for seed in range(3):
+    s = snapshot(np.random.default_rng(seed), armed=seed != 1, free_axes=(seed, 4))
+    s[P.LAT_LON_ALT] = float("nan") if seed == 2 else s[P.LAT_LON_ALT]
+    frames += [P.pack_one(s, int(s[P.T_US]), kind, seed, 1, 1).hex() for kind in range(len(P.COMPILED))]
+print(json.dumps(frames))
+"""
+
+
+def test_the_compiled_streams_give_the_frames_their_python_gives() -> None:
+    compiled, python = compiled_and_python(CASES)
+    assert compiled == python and len(compiled) == 3 * len(P.COMPILED) and all(compiled)
