@@ -8,6 +8,7 @@ frame must be that frame.
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -169,16 +170,16 @@ CASES = """
 import json
 import numpy as np
 from mavfleet.autopilot.mavlink import stream_packer as P
-from tests.autopilot.mavlink.test_stream_packer import snapshot
 frames = []
-for seed in range(3):
-    s = snapshot(np.random.default_rng(seed), armed=seed != 1, free_axes=(seed, 4))
-    s[P.LAT_LON_ALT] = float("nan") if seed == 2 else s[P.LAT_LON_ALT]
+for seed, s in enumerate(json.loads({snapshots!r})):
+    s = np.array(s)
     frames += [P.pack_one(s, int(s[P.T_US]), kind, seed, 1, 1).hex() for kind in range(len(P.COMPILED))]
 print(json.dumps(frames))
 """
 
 
 def test_the_compiled_streams_give_the_frames_their_python_gives() -> None:
-    compiled, python = compiled_and_python(CASES)
+    snapshots = [snapshot(np.random.default_rng(seed), armed=seed != 1, free_axes=(seed, 4)) for seed in range(3)]
+    snapshots[2][P.LAT_LON_ALT] = NAN  # a value that is not finite, in an integer field
+    compiled, python = compiled_and_python(CASES.format(snapshots=json.dumps([s.tolist() for s in snapshots])))
     assert compiled == python and len(compiled) == 3 * len(P.COMPILED) and all(compiled)
