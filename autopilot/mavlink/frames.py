@@ -32,7 +32,7 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavfleet.logs.mavlink_frames import HEADER_V2
+from mavfleet.logs.mavlink_frames import HEADER_V2, v2_frame_size
 
 _CRC = struct.Struct("<H")
 # the header after the magic: what the checksum covers, with the payload
@@ -125,10 +125,12 @@ def pack_frame(msg: mavlink.MAVLink_message | Payload, encoder: mavlink.MAVLink)
 
 
 def split_frames(data: bytes) -> list[bytes]:
-    """Unsigned MAVLink 2 frames run together, one by one (each is its payload's length and 12 bytes)."""
+    """Our own MAVLink 2 frames run together (the compiled streams'), one by one, each as long as its header
+    says (logs.mavlink_frames.v2_frame_size). A recorded datagram, which may hold anything, is
+    logs.mavlink_frames.split_frames's to read."""
     out, at = [], 0
     while at < len(data):
-        end = at + data[at + 1] + 12
+        end = at + v2_frame_size(data, at)
         out.append(data[at:end])
         at = end
     return out

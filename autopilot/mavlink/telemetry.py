@@ -391,7 +391,7 @@ BUILDERS: dict[int, Builder] = {
 class _Schedule:
     """One link's streams: msg id -> interval (us; absent: not streamed), in the order the link sends them (its
     defaults', then those added), and when each is next due (us) as of the service's last change of the streams
-    (between changes, the service's `due` array has it)."""
+    (between changes, the link's DUE_ROW of the service's table has it)."""
 
     link: Link
     encoder: mavlink.MAVLink  # the link's own (its sequence number)
