@@ -7,8 +7,8 @@
 
 A lockstep run records about 800 messages per simulated second per vehicle, and encoding them, building the MCAP
 chunks, compressing them and serving the live view cost the run about a fifth of its time when done in its process.
-Here the run's process only gathers the records and hands them over in batches of `batch_records`, pickled (about a
-microsecond a record warm, about 3 inside a flight), through a pipe to `python -m mavfleet.logs.recorder_process`,
+Here the run's process only gathers the records and hands them over in batches of `batch_records` (`pack_records`:
+marshal's format, half pickle's cost a record each way), through a pipe to `python -m mavfleet.logs.recorder_process`,
 which writes them with the same McapRecorder: the file and the live view are what an in-process recorder makes of
 the same records, message for message. It is a plain subprocess, not a multiprocessing one, so a user's script
 needs no `__main__` guard and a daemonic worker (Dask's) may record too; it loads only mavfleet.logs.
@@ -22,6 +22,7 @@ the run's process dies, so a crash leaves a whole file. A live view whose port w
 from __future__ import annotations
 
 import contextlib
+import marshal
 import os
 import pickle
 import subprocess
@@ -36,7 +37,7 @@ from mavfleet.logs.live_view import LiveView, LiveViewError, LiveViewSettings, L
 from mavfleet.logs.recorder import McapRecorder, check_new_log
 from mavfleet.logs.schemas import SCENE_TOPIC
 
-BATCH_RECORDS = 256  # records per hand-over: a few dozen ticks of a lockstep run, ~50 kB pickled
+BATCH_RECORDS = 256  # records per hand-over: a few dozen ticks of a lockstep run, ~50 kB packed
 READY_TIMEOUT_S = 60.0  # wall seconds the process may take to start (its imports, on a loaded machine)
 FINISH_TIMEOUT_S = 60.0  # wall seconds it may take to write what it was handed and the summary
 
@@ -115,7 +116,7 @@ class RunRecorder:
                 return
             self._on_ready(self._reply("ready"))
         try:
-            self._out.send_bytes(pickle.dumps(self._pending, protocol=pickle.HIGHEST_PROTOCOL))
+            self._out.send_bytes(pack_records(self._pending))
         except OSError:
             self._broken = True
             raise OSError(f"the recording process stopped ({self._exit()}): {self._where()} ends there") from None
@@ -189,6 +190,26 @@ class RunRecorder:
         return f"the log {path}" if path is not None else "the live view"
 
 
+def pack_records(records: list[tuple]) -> bytes:
+    """A batch of records as the pipe carries it: in marshal's format when marshal can write every record (the
+    records are tuples of numbers, strings, bytes and dicts of them), else pickled (a record holding a numpy
+    scalar, a named tuple). Both processes run the same Python, whose marshal format it is. Marshal remembers
+    only the objects referenced more than once, pickle every tuple it wrote: the 163,000 records of a lockstep
+    paper run are dumped in 57 ms against pickle's 141 and loaded in 92 against 179 (warm, best of five)."""
+    try:
+        return marshal.dumps(records)
+    except ValueError:  # "unmarshallable object"
+        return pickle.dumps(records, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def unpack_records(data: bytes) -> list[tuple]:
+    """pack_records' batch back: a pickle starts with its PROTO opcode, which no marshalled list does."""
+    return pickle.loads(data) if data[0] == PICKLE_PROTO else marshal.loads(data)
+
+
+PICKLE_PROTO = pickle.PROTO[0]  # 0x80; a marshalled list starts with "[" (0x5b, or 0xdb flagged as referenced)
+
+
 def serve(receive: Connection, reply: Connection) -> None:
     """The recording process: its settings, then each batch it is handed written, until the empty one or the end
     of the pipe (the run's process gone: what it handed over is written, and the file finished)."""
@@ -221,7 +242,7 @@ def serve(receive: Connection, reply: Connection) -> None:
             break
         if recorder is None:
             continue  # nothing to write to: drain only
-        records = pickle.loads(data)
+        records = unpack_records(data)
         try:
             for record in records:
                 recorder.write(record)

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from collections import namedtuple
 from pathlib import Path
 
 import pytest
@@ -18,7 +19,14 @@ import pytest
 from mavfleet.logs.live_view import LiveViewSettings
 from mavfleet.logs.reader import LogReader
 from mavfleet.logs.recorder import McapRecorder
-from mavfleet.logs.recorder_process import RecordingSettings, RunRecorder, serve
+from mavfleet.logs.recorder_process import (
+    PICKLE_PROTO,
+    RecordingSettings,
+    RunRecorder,
+    pack_records,
+    serve,
+    unpack_records,
+)
 from mavfleet.tools.formation_run import run_lockstep
 from mavfleet.tools.scenario import load_scenario
 
@@ -157,6 +165,26 @@ def test_a_view_whose_port_was_taken_since_the_check_is_said_and_the_log_is_whol
     assert f"127.0.0.1:{port}: cannot listen there" in warning and "flies on without the live view" in warning
     assert from_serve.recv() == ("done", (None, None))
     assert sum(1 for _ in LogReader(log).messages()) == 10
+
+
+Point = namedtuple("Point", "x y")  # at module level, where pickle finds it
+
+
+def test_a_batch_crosses_the_pipe_as_it_was_made_marshalled_or_pickled() -> None:
+    """Plain records go in marshal's format; a record holding what marshal cannot write (a numpy scalar, a named
+    tuple) makes its batch a pickle: each comes back equal, of the same types."""
+    import numpy as np
+
+    state = ("state", 4000, 1, (4000, (1.0, -2.0, 3.5), True, "OFFBOARD", None, 2**40))
+    plain = [state, ("frame", 4000, 1, "api", "out", b"\xfd\x09\x00"), ("formation", 4000, 1, {"slot": (1.0, 2.0)})]
+    packed = pack_records(plain)
+    assert packed[0] != PICKLE_PROTO and unpack_records(packed) == plain
+    point = Point(1.0, 2.0)
+    odd = [*plain, ("scene", 4000, {"x": np.float64(0.25), "p": point})]
+    packed = pack_records(odd)
+    assert packed[0] == PICKLE_PROTO
+    back = unpack_records(packed)
+    assert back == odd and type(back[-1][2]["x"]) is np.float64 and type(back[-1][2]["p"]) is type(point)
 
 
 def test_ctrl_c_to_the_run_ends_it_with_a_whole_log(tmp_path: Path) -> None:

@@ -1,11 +1,13 @@
 """What the live view (`--foxglove`) costs the flight, with a viewer subscribed to every channel.
 
-    python -m mavfleet.tools.bench.live_view [--runs 3] [--count 32] [--seconds 20]
+    python -m mavfleet.tools.bench.live_view [--runs 9] [--count 32] [--seconds 20]
 
 - lockstep: `mavfleet run paper --quiet` in a process of its own, without and with `--foxglove` and a viewer
   (tools.bench.foxglove_viewer: a real WebSocket client on Foxglove's protocol, in this process) subscribed to
-  every channel, alternating, --runs each; the wall time of each, median, and their ratio. Target: at most 1.10.
-  Beside them the same run with `--record` (no view): the view's messages are the recording's, built alike.
+  every channel, alternating, --runs each; the wall time of each, median, and the median of the runs' ratios,
+  each run with the view against the run without it just before it (a shared host's speed drifts by more than the
+  target within minutes: a pair of runs side by side in time sees less of it). Target: at most 1.10. Beside them
+  the same run with `--record` (no view): the view's messages are the recording's, built alike.
 - live: `mavfleet sitl --count 32 --duration 20 --foxglove` at 1x with a viewer subscribed to every vehicle's
   state; the speed the viewer saw the fleet fly at (the slope of the states' log times against their arrival on
   the viewer's monotonic clock, all vehicles together) and the fleet's own wall time for its 20 simulated
@@ -59,8 +61,9 @@ def paper_wall_s(live: bool, record: Path | None = None) -> float:
     return wall
 
 
-def bench_lockstep(runs: int) -> tuple[float, float, float]:
-    """(median s without, median s with the live view, median s with --record instead), alternating."""
+def bench_lockstep(runs: int) -> tuple[float, float, float, float, float]:
+    """(median s without, median s with the live view, median s with --record instead, the median of the runs' ratios
+    with the view to without, the same for --record), alternating."""
     bare, live, recorded = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(runs):
@@ -69,7 +72,10 @@ def bench_lockstep(runs: int) -> tuple[float, float, float]:
             recorded.append(paper_wall_s(False, Path(tmp) / "paper.mcap"))
             print(f"  paper run: {bare[-1]:.1f} s without, {live[-1]:.1f} s with --foxglove and a viewer, "
                   f"{recorded[-1]:.1f} s with --record", flush=True)  # fmt: skip
-    return statistics.median(bare), statistics.median(live), statistics.median(recorded)
+    ratios = [v / b for v, b in zip(live, bare, strict=True)]
+    recorded_ratios = [r / b for r, b in zip(recorded, bare, strict=True)]
+    return (statistics.median(bare), statistics.median(live), statistics.median(recorded), statistics.median(ratios),
+            statistics.median(recorded_ratios))  # fmt: skip
 
 
 def bench_live(count: int, seconds: float) -> tuple[float, float, str]:
@@ -106,21 +112,20 @@ def bench_live(count: int, seconds: float) -> tuple[float, float, str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--runs", type=int, default=9)
     ap.add_argument("--count", type=int, default=32, help="the live fleet's vehicles")
     ap.add_argument("--seconds", type=float, default=20.0, help="the live fleet's simulated seconds")
     ap.add_argument("--skip-lockstep", action="store_true")
     args = ap.parse_args(argv)
     missed = []
     if not args.skip_lockstep:
-        bare, live, recorded = bench_lockstep(args.runs)
-        ratio = live / bare
+        bare, live, recorded, ratio, recorded_ratio = bench_lockstep(args.runs)
         ok = ratio <= TARGET_LOCKSTEP_RATIO
         missed += [] if ok else ["lockstep"]
         print(f"lockstep paper run, median of {args.runs}: {bare:.2f} s without (baseline), {live:.2f} s with "
-              f"--foxglove and a viewer of every channel: ratio {ratio:.3f}, target <= {TARGET_LOCKSTEP_RATIO:.2f} "
-              f"{'met' if ok else 'MISSED'}; with --record instead {recorded:.2f} s (ratio {recorded / bare:.3f}: "
-              "building the messages the view and the file share)")  # fmt: skip
+              f"--foxglove and a viewer of every channel: median ratio of the pairs {ratio:.3f}, target <= "
+              f"{TARGET_LOCKSTEP_RATIO:.2f} {'met' if ok else 'MISSED'}; with --record instead {recorded:.2f} s "
+              f"(median ratio {recorded_ratio:.3f}: building the messages the view and the file share)")  # fmt: skip
     speed, wall, printed = bench_live(args.count, args.seconds)
     behind = "behind" in printed
     ok = speed >= TARGET_LIVE_SPEED and not behind
