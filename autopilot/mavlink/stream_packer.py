@@ -1,7 +1,8 @@
 """The high-rate telemetry streams, scheduled, built and framed in compiled code from one snapshot of the vehicle.
 
     snap = np.zeros(SNAPSHOT_SLOTS + MAX_VALUES)  # the vehicle, filled by TelemetryService once a tick
-    earliest, geo = stream_due(snap, now_us, schedule, io, out, sysid, compid, LAYOUT, *float_bits())
+    earliest, geo, trajectory, outputs = stream_due(snap, now_us, schedule, io, out, sysid, compid, LAYOUT,
+                                                    *float_bits())
 
 At PX4's default rates a vehicle sends about 760 frames a second on its two links, 80 % of them the dozen
 messages built here; building each in Python (the builder, pymavlink's x_encode, the frame's header and
@@ -64,6 +65,9 @@ THRUST = 47  # the collective thrust command (0..1)
 OUTPUTS = 48  # the number of actuator commands (up to 16)
 COMMANDS = 49  # the actuator commands (0..1), 16
 SNAPSHOT_SLOTS = 65
+# the groups of slots after the estimate's (GEO, TRAJECTORY, ATTITUDE_SP on): TelemetryService fills one only on a tick
+# a stream that reads it is due, which stream_due tells for the next tick
+GEO_GROUP, TRAJECTORY_GROUP, OUTPUTS_GROUP = 1, 2, 4  # bits
 
 # -- the messages built here, one kind each -------------------------------------------------------------------
 COMPILED = (
@@ -83,6 +87,12 @@ COMPILED = (
 (ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, POSITION_TARGET_LOCAL_NED, ATTITUDE_TARGET,
  SERVO_OUTPUT_RAW, ODOMETRY, ALTITUDE, VFR_HUD, TIMESYNC, SYSTEM_TIME) = range(len(COMPILED))  # fmt: skip
 KINDS = {getattr(M, f"MAVLINK_MSG_ID_{name}"): kind for kind, name in enumerate(COMPILED)}  # msg id -> kind
+# the groups each kind's message reads (build), by kind
+READS = np.zeros(len(COMPILED), np.int64)
+READS[[GLOBAL_POSITION_INT, ALTITUDE]] = GEO_GROUP
+READS[VFR_HUD] = GEO_GROUP | OUTPUTS_GROUP  # the throttle
+READS[POSITION_TARGET_LOCAL_NED] = TRAJECTORY_GROUP
+READS[[ATTITUDE_TARGET, SERVO_OUTPUT_RAW]] = OUTPUTS_GROUP
 PYTHON = -1  # the kind of a stream whose message Python builds
 OFF = -1  # the interval of a slot that streams nothing
 KINDS_ROW, INTERVALS_ROW, DUE_ROW, PYTHON_DUE_ROW = range(4)  # a link's rows of `schedule`
@@ -143,9 +153,10 @@ def float_bits() -> tuple[np.ndarray, np.ndarray]:
 @jit
 def stream_due(snap, now, schedule, io, out, sysid, compid, layout, f32, i32):
     """Every link's streams due at `now` (us) moved on, and their messages built (see the module's doc): the
-    earliest time (us) anything is due next, and the earliest a message that carries latitude and longitude is."""
+    earliest time (us) anything is due next, and the earliest a message that reads the snapshot's GEO, TRAJECTORY
+    and OUTPUTS groups is (READS)."""
     values = snap[SNAPSHOT_SLOTS:]
-    earliest = geo = now + 1_000_000
+    earliest = geo = trajectory = outputs = now + 1_000_000
     for link in range(schedule.shape[0]):
         kinds, intervals = schedule[link, KINDS_ROW], schedule[link, INTERVALS_ROW]
         due, python_due = schedule[link, DUE_ROW], schedule[link, PYTHON_DUE_ROW]
@@ -167,10 +178,15 @@ def stream_due(snap, now, schedule, io, out, sysid, compid, layout, f32, i32):
                     seq = (seq + 1) & 0xFF
                     frames += 1
             earliest = min(earliest, when)
-            if kind in (GLOBAL_POSITION_INT, ALTITUDE, VFR_HUD):
+            reads = READS[kind] if kind != PYTHON else 0
+            if reads & GEO_GROUP:
                 geo = min(geo, when)
+            if reads & TRAJECTORY_GROUP:
+                trajectory = min(trajectory, when)
+            if reads & OUTPUTS_GROUP:
+                outputs = min(outputs, when)
         io[link, BYTES], io[link, FRAMES], io[link, WAITING], io[link, SEQ] = size, frames, waiting, seq
-    return earliest, geo
+    return earliest, geo, trajectory, outputs
 
 
 def pack_one(snap: np.ndarray, now: int, kind: int, seq: int, sysid: int, compid: int) -> bytes:

@@ -421,7 +421,7 @@ class TelemetryService:
         self._rates_hz = rates_hz
         self._schedules: list[_Schedule] = []
         self._next_due_us = 0  # the earliest time anything is due on a link (us): before it, update has nothing to do
-        self._geo_due_us = 0  # the earliest a message that carries latitude and longitude is (us)
+        self._groups_due_us = (0, 0, 0)  # the earliest a message reads the GEO, TRAJECTORY, OUTPUTS group (us)
         self._snap = np.zeros(packer.SNAPSHOT_SLOTS + packer.MAX_VALUES)  # and a compiled message's values
         self._snap_bytes = memoryview(self._snap).cast("B")  # the same memory, for struct.pack_into
         self._bits = packer.float_bits()
@@ -438,7 +438,7 @@ class TelemetryService:
         self._keep_due()
         self._schedules.append(_Schedule(link, self.ctx.encoder(link), defaults, dict(defaults), phase))
         self._arrays(len(self._schedules))
-        self._next_due_us = self._geo_due_us = 0
+        self._next_due_us, self._groups_due_us = 0, (0, 0, 0)
 
     def can_stream(self, msg_id: int) -> bool:
         return msg_id in self._streamable
@@ -456,7 +456,7 @@ class TelemetryService:
             s.intervals_us[msg_id] = interval_us
             s.next_due_us[msg_id] = now
         self._arrays(len(self._schedules))
-        self._next_due_us = self._geo_due_us = now
+        self._next_due_us, self._groups_due_us = now, (now, now, now)
 
     def interval_us(self, link: Link, msg_id: int) -> int:
         """As MESSAGE_INTERVAL reports it: the interval (us), -1 if not streamed here, 0 if there is no such message."""
@@ -475,7 +475,7 @@ class TelemetryService:
             if msg is not None:
                 self.ctx.send(link, msg)
             return msg is not None
-        self._snapshot(geo=True)
+        self._snapshot(True, True, True)
         encoder = self.ctx.encoder(link)
         frame = packer.pack_one(self._snap, self.ctx.time_us, kind, encoder.seq, encoder.srcSystem,
                                 encoder.srcComponent)  # fmt: skip
@@ -491,12 +491,14 @@ class TelemetryService:
         schedules, io = self._schedules, self._io
         for i, s in enumerate(schedules):
             io[i, packer.SEQ] = s.encoder.seq
-        self._snapshot(geo=now >= self._geo_due_us)
+        geo, trajectory, outputs = self._groups_due_us
+        self._snapshot(now >= geo, now >= trajectory, now >= outputs)
         encoder = schedules[0].encoder
         ids = encoder.srcSystem, encoder.srcComponent
-        self._next_due_us, self._geo_due_us = _stream_due(
+        self._next_due_us, *groups = _stream_due(
             self._snap, now, self._table, io, self._out, *ids, packer.LAYOUT, *self._bits
         )
+        self._groups_due_us = tuple(groups)
         built: dict[int, object] = {}  # a message due on several links this tick is built once
         builders, ctx = self._builders, self.ctx
         for s, (size, frames, waiting, seq), row, mids, python_due in zip(
@@ -515,9 +517,12 @@ class TelemetryService:
                 if out:
                     ctx.send_all(s.link, out)
 
-    def _snapshot(self, geo: bool) -> None:
-        """The vehicle into the snapshot the compiled messages are built from (stream_packer's slots); its latitude,
-        longitude and altitude only when `geo` (a message that carries them is due: they cost a conversion)."""
+    def _snapshot(self, geo: bool, trajectory: bool, outputs: bool) -> None:
+        """The vehicle into the snapshot the compiled messages are built from (stream_packer's slots): its estimate,
+        and each later group of slots only when a message that reads it is due (stream_packer.READS): the latitude,
+        longitude and altitude (`geo`: a conversion), the trajectory setpoint, the attitude setpoint and outputs.
+        On most ticks that send anything only the estimate is read (ATTITUDE at 100 Hz), and packing the groups
+        costs three times what the estimate does."""
         v, snap = self.ctx.vehicle, self._snap
         est = v.estimate
         snap[packer.T_US] = self.ctx.time_us
@@ -533,19 +538,24 @@ class TelemetryService:
                 snap[packer.GEO] = 0.0
             else:
                 _GEODETIC.pack_into(self._snap_bytes, 8 * packer.GEO, 1.0, *g, v.home_local()[2])
+        if not (trajectory or outputs):
+            return
         control = v.control
-        sp, att = control.trajectory, control.attitude
-        if sp is None:
-            snap[packer.TRAJECTORY] = 0.0
-        else:
-            _TRAJECTORY.pack_into(self._snap_bytes, 8 * packer.TRAJECTORY, 1.0, *sp.position_ned_m,
-                                  *sp.velocity_ned_m_s, *sp.acceleration_ned_m_s2, sp.yaw_rad,
-                                  sp.yawspeed_rad_s)  # fmt: skip
-        commands = control.commands[: packer.MAX_OUTPUTS]
-        _OUTPUTS.pack_into(self._snap_bytes, 8 * packer.ATTITUDE_SP, att is not None,
-                           *(att.quaternion if att is not None else _NO_QUATERNION),
-                           att.thrust if att is not None else 0.0, *control.rates_sp, v.armed, control.thrust,
-                           len(commands), *commands, *_NO_COMMANDS[len(commands) :])  # fmt: skip
+        if trajectory:
+            sp = control.trajectory
+            if sp is None:
+                snap[packer.TRAJECTORY] = 0.0
+            else:
+                _TRAJECTORY.pack_into(self._snap_bytes, 8 * packer.TRAJECTORY, 1.0, *sp.position_ned_m,
+                                      *sp.velocity_ned_m_s, *sp.acceleration_ned_m_s2, sp.yaw_rad,
+                                      sp.yawspeed_rad_s)  # fmt: skip
+        if outputs:
+            att = control.attitude
+            commands = control.commands[: packer.MAX_OUTPUTS]
+            _OUTPUTS.pack_into(self._snap_bytes, 8 * packer.ATTITUDE_SP, att is not None,
+                               *(att.quaternion if att is not None else _NO_QUATERNION),
+                               att.thrust if att is not None else 0.0, *control.rates_sp, v.armed, control.thrust,
+                               len(commands), *commands, *_NO_COMMANDS[len(commands) :])  # fmt: skip
 
     def _keep_due(self) -> None:
         """Each link's streams' next due times from the table into its schedule (before the table is rebuilt)."""

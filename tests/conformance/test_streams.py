@@ -132,3 +132,42 @@ def test_what_the_new_streams_say_matches_the_vehicle(hovering) -> None:
     assert all(m.tc1 == 0 for m in api if m.get_type() == "TIMESYNC")  # requests, as PX4's stream
     pressure = last["SCALED_PRESSURE"]
     assert pressure.press_abs == pytest.approx(imu.abs_pressure / 100, rel=0.01)
+
+
+def test_every_compiled_frame_is_built_from_the_vehicle_of_its_tick() -> None:
+    """The compiled streams read a snapshot whose setpoint, output and geodetic slots are filled only on a tick a
+    message that reads them is due: through an arming, a take-off and a climb, where every setpoint and output
+    changes, each compiled frame on the wire is, byte for byte, the frame built from a whole snapshot of the
+    vehicle taken at its tick."""
+    import copy
+
+    import numpy as np
+
+    from mavfleet.autopilot.mavlink import stream_packer as packer
+
+    v = TwoLinks()
+    v.vehicle.wait_ready()
+    telemetry = v.ep.telemetry
+    whole = copy.copy(telemetry)  # the same vehicle, a snapshot of its own
+    whole._snap = np.zeros_like(telemetry._snap)
+    whole._snap_bytes = memoryview(whole._snap).cast("B")
+    # streams at intervals of their own, off the others' ticks, each the only reader of its slots on some ticks
+    for msg_id, interval_us in ((M.MAVLINK_MSG_ID_VFR_HUD, 7_000), (M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, 9_000)):
+        telemetry.set_interval(v.ep.links[1], msg_id, interval_us)
+    v.vehicle.arm()
+    v.vehicle.takeoff(5.0)
+    checked = Counter()
+    for _ in range(1500):  # 6 s: spool-up, take-off, climb
+        v.vehicle.tick()
+        v.ep.update(v.vehicle.sim.time_us)
+        whole._snapshot(True, True, True)
+        for peer in (v.api, v.gcs):
+            for data in peer.receive():
+                for msg in v.parsers[peer].parse_buffer(data) or []:
+                    kind = packer.KINDS.get(msg.get_msgId())
+                    if kind is None:
+                        continue
+                    frame = packer.pack_one(whole._snap, v.vehicle.sim.time_us, kind, msg.get_seq(), 1, 1)
+                    assert bytes(msg.get_msgbuf()) == frame, msg.get_type()
+                    checked[msg.get_type()] += 1
+    assert set(checked) == set(packer.COMPILED) and min(checked.values()) >= 5, checked

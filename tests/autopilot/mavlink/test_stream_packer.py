@@ -154,9 +154,10 @@ def test_a_due_stream_is_built_once_moved_to_its_next_time_and_a_python_one_list
     io = np.zeros((1, 4), np.int64)
     io[0, P.SEQ] = 255
     out = np.zeros((1, P.FRAMES_CAPACITY), np.uint8)
-    earliest, geo = P.stream_due(s, 4_000, schedule, io, out, 7, 1, P.LAYOUT, *P.float_bits())
+    due = P.stream_due(s, 4_000, schedule, io, out, 7, 1, P.LAYOUT, *P.float_bits())
     assert schedule[0, P.DUE_ROW].tolist() == [10_000, 1_000_000, 30_000]  # the two due moved on, the third not
-    assert (earliest, geo) == (10_000, 30_000)
+    # the earliest anything is due; that GLOBAL_POSITION_INT reads the geodetic slots; no stream reads the others
+    assert due == (10_000, 30_000, 1_004_000, 1_004_000)
     size, frames, waiting, seq = io[0].tolist()
     assert (frames, waiting, seq) == (1, 1, 0) and schedule[0, P.PYTHON_DUE_ROW, 0] == 1
     mav = M.MAVLink(None, srcSystem=7, srcComponent=1)
