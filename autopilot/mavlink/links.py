@@ -120,9 +120,6 @@ class UdpLink(Link):
     def send_frames(self, frames: list[bytes]) -> None:
         """The frames in order, in as few datagrams of whole frames as MAX_DATAGRAM_BYTES allows (a frame is
         at most 280 bytes)."""
-        if len(frames) == 1:  # most ticks: the telemetry's one run of frames (stream_packer), a datagram
-            self.send(frames[0])
-            return
         batch: list[bytes] = []
         size = 0
         for data in frames:
