@@ -521,8 +521,8 @@ class TelemetryService:
         """The vehicle into the snapshot the compiled messages are built from (stream_packer's slots): its estimate,
         and each later group of slots only when a message that reads it is due (stream_packer.READS): the latitude,
         longitude and altitude (`geo`: a conversion), the trajectory setpoint, the attitude setpoint and outputs.
-        On most ticks that send anything only the estimate is read (ATTITUDE at 100 Hz), and packing the groups
-        costs three times what the estimate does."""
+        A message that reads only the estimate (ATTITUDE at 100 Hz, LOCAL_POSITION_NED, ODOMETRY) needs none of
+        them, and packing them costs twice what the estimate does."""
         v, snap = self.ctx.vehicle, self._snap
         est = v.estimate
         snap[packer.T_US] = self.ctx.time_us
